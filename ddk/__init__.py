@@ -1,0 +1,1 @@
+"""Model and control mathematics on arrays (numpy/torch). Never imports `pipeline`."""

@@ -1,0 +1,57 @@
+"""Registry of model kinds: name -> class with `load(directory)` and `fit`/training entry.
+
+Each model module registers itself with `register`; `load_model` reads a model
+directory's config.json and dispatches on its "kind".
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Callable
+
+from ddk.predictor import Predictor
+
+# kind -> "module:attribute" of a loader `load(directory: Path) -> Predictor`.
+# Lazy so that importing the registry does not import torch for numpy-only models.
+LOADERS: dict[str, str] = {}
+
+
+class ModelLoadError(ValueError):
+    """A model directory cannot be loaded: missing, tampered, wrong version or shape."""
+
+
+def register(kind: str, loader: str) -> None:
+    LOADERS[kind] = loader
+
+
+def load_model(directory: str | Path) -> Predictor:
+    directory = Path(directory)
+    cfg_path = directory / "config.json"
+    if not cfg_path.is_file():
+        raise ModelLoadError(f"{directory}: no config.json, not a model directory")
+    try:
+        kind = json.loads(cfg_path.read_text())["kind"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ModelLoadError(f"{cfg_path}: not a model config ({exc})") from None
+    _import_builtin()
+    if kind not in LOADERS:
+        raise ModelLoadError(f"{cfg_path}: unknown model kind {kind!r} (known: {sorted(LOADERS)})")
+    module, attr = LOADERS[kind].split(":")
+    loader: Callable[[Path], Predictor] = getattr(importlib.import_module(module), attr)
+    return loader(directory)
+
+
+def _import_builtin() -> None:
+    """Built-in model kinds; each line names where a kind's loader lives."""
+    for kind, loader in {
+        "ddk": "ddk.model:load",
+        "wddk": "ddk.model:load",
+        "deepedmd": "ddk.model:load",
+        "lran": "ddk.model:load",
+        "edmdc": "ddk.baselines.edmdc:load",
+        "physics": "ddk.baselines.physics:load",
+        "constant_velocity": "ddk.baselines.constant:load",
+    }.items():
+        LOADERS.setdefault(kind, loader)
