@@ -1,0 +1,520 @@
+"""DDK-MPC: a linear MPC on an LTI latent model (paper Sec. IV, eqs. (17)-(20), Alg. 2).
+
+Nouns and one verb, as in qpmpc:
+
+    LatentModel + MpcConfig -> MpcProblem -> QP -> MpcSolver.solve(...) -> Plan
+
+The model is LTI, so the condensed QP's Hessian and constraint matrix never
+change: they are built and factored once (OSQP), and each step only the linear
+term q and the bounds l, u are updated, warm-started from the shifted previous
+solution.
+
+Incremental form (eq. (17)): the augmented state is Phi = [z; u_prev] and the
+decision vector is x = [dU; eps] with dU = (du_0 .. du_{Nc-1}) and one slack
+eps. Beyond N_c the control is held (du = 0). Outputs y = C Phi are the first
+m latent entries, which for DDK are the (normalised) physical state itself.
+
+Condensing: Y = Sx Phi + Su dU, cost (eq. (18)-(20))
+
+    J = sum_i |y_i - r_i|_Q^2 + sum_j |du_j|_R^2 + rho eps^2
+      = 1/2 x' P x + q' x + const,  P = 2 blkdiag(Su' Q Su + R, rho),
+      q = [2 Su' Q (Sx Phi - Y_ref); 0].
+
+Constraints (rows of one constant matrix):
+    u_min - u_prev <= T dU <= u_max - u_prev      (T: block lower-triangular ones; U = u_prev + cumsum dU)
+    dU - eps 1 <= du_max,   dU + eps 1 >= du_min
+    0 <= eps <= eps_max
+Only the first block's bounds depend on the step (through u_prev).
+
+Fallback: every solve's status is checked. On anything but "solved" the plan is
+the previous plan shifted by one step (its increments moved forward, the last
+held at zero), re-based on the actual u_prev and clipped to the control
+bounds; with no previous plan, u_prev is held (clipped to the
+bounds). Each fallback is counted by status in `MpcSolver.fallbacks`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from ddk.frames import to_vehicle_frame
+from ddk.normalise import Normalisation
+
+
+class MpcConfigError(ValueError):
+    """A model, weight, bound or horizon given to the MPC is inconsistent (checked once, at construction)."""
+
+
+# ----------------------------------------------------------------------------- model
+
+
+@dataclass(frozen=True)
+class LatentModel:
+    """z' = A z + B u, y = z[:m]; `encode` maps a normalised state (m,) to z (K,).
+
+    `powers`, when given, is A^0 .. A^N (at least N_p + 1 of them) computed by
+    the caller, e.g. in closed form from the eigenvalues (`block_diagonal_powers`).
+    """
+
+    A: np.ndarray  # (K, K)
+    B: np.ndarray  # (K, n)
+    m: int
+    encode: Callable[[np.ndarray], np.ndarray] | None = None
+    powers: Sequence[np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        A = np.asarray(self.A, dtype=np.float64)
+        B = np.asarray(self.B, dtype=np.float64)
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise MpcConfigError(f"A must be square (K, K), got shape {A.shape}")
+        if B.ndim != 2 or B.shape[0] != A.shape[0]:
+            raise MpcConfigError(f"B must be (K, n) with K = {A.shape[0]}, got shape {B.shape}")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise MpcConfigError("A and B must be finite")
+        if not 1 <= int(self.m) <= A.shape[0]:
+            raise MpcConfigError(f"m = {self.m} outputs must lie in 1..K = {A.shape[0]}")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "m", int(self.m))
+
+    @property
+    def K(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.B.shape[1]
+
+
+def matrix_powers(A: np.ndarray, count: int) -> list[np.ndarray]:
+    """A^0 .. A^(count-1) by repeated multiplication in float64 (well conditioned for |mu| <= 1)."""
+    A = np.asarray(A, dtype=np.float64)
+    out = [np.eye(A.shape[0])]
+    for _ in range(count - 1):
+        out.append(out[-1] @ A)
+    return out
+
+
+def block_diagonal_powers(
+    conj_real: np.ndarray, conj_imag: np.ndarray, real: np.ndarray, count: int
+) -> list[np.ndarray]:
+    """Closed-form powers of the paper's eq. (A): diag(B_1 .. B_j, R_1 .. R_k).
+
+    Each 2x2 block [[C, P], [-P, C]] = r [[cos t, sin t], [-sin t, cos t]] has
+    k-th power r^k [[cos kt, sin kt], [-sin kt, cos kt]]; no error accumulates
+    with k, unlike repeated multiplication.
+    """
+    C = np.asarray(conj_real, dtype=np.float64).ravel()
+    P = np.asarray(conj_imag, dtype=np.float64).ravel()
+    R = np.asarray(real, dtype=np.float64).ravel()
+    if C.shape != P.shape:
+        raise MpcConfigError(f"conj_real {C.shape} and conj_imag {P.shape} differ in length")
+    j = C.size
+    K = 2 * j + R.size
+    r = np.hypot(C, P)
+    t = np.arctan2(P, C)
+    out = []
+    idx = np.arange(j)
+    for k in range(count):
+        M = np.zeros((K, K))
+        rk = r**k
+        c, s = rk * np.cos(k * t), rk * np.sin(k * t)
+        M[2 * idx, 2 * idx] = c
+        M[2 * idx, 2 * idx + 1] = s
+        M[2 * idx + 1, 2 * idx] = -s
+        M[2 * idx + 1, 2 * idx + 1] = c
+        M[2 * j + np.arange(R.size), 2 * j + np.arange(R.size)] = R**k
+        out.append(M)
+    return out
+
+
+# ----------------------------------------------------------------------------- config / problem
+
+
+def _vec(value: float | Sequence[float], size: int, name: str) -> np.ndarray:
+    v = np.asarray(value, dtype=np.float64).ravel()
+    if v.size == 1:
+        v = np.full(size, float(v[0]))
+    if v.size != size:
+        raise MpcConfigError(f"{name} needs {size} entries, got {v.size}")
+    if not np.all(np.isfinite(v)):
+        raise MpcConfigError(f"{name} must be finite")
+    return v
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Horizons, weights and bounds (defaults: paper Table III, in normalised units).
+
+    eps_abs/eps_rel: OSQP tolerances. The default 1e-3 can move the first
+    control by nearly the whole du bound on a QP of this size; benchmarks/mpc.py
+    measures the first-move error against a tight solve for the chosen value.
+    """
+
+    n_p: int = 30
+    n_c: int = 30
+    q: tuple[float, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
+    r: tuple[float, ...] = (1.0, 1.0)
+    rho: float = 10.0
+    u_min: tuple[float, ...] = (-1.0, -1.0)
+    u_max: tuple[float, ...] = (1.0, 1.0)
+    du_min: tuple[float, ...] = (-0.5, -0.5)
+    du_max: tuple[float, ...] = (0.5, 0.5)
+    eps_max: float = 100.0
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    max_iter: int = 4000
+    polish: bool = False
+
+
+class MpcProblem:
+    """The condensed prediction of one LTI model over N_p, controls over N_c (checked here, once)."""
+
+    def __init__(self, model: LatentModel, config: MpcConfig) -> None:
+        K, n, m = model.K, model.n, model.m
+        n_p, n_c = int(config.n_p), int(config.n_c)
+        if n_p < 1 or not 1 <= n_c <= n_p:
+            raise MpcConfigError(f"horizons need 1 <= N_c <= N_p, got N_p = {n_p}, N_c = {n_c}")
+        self.model, self.config = model, config
+        self.n_p, self.n_c, self.K, self.n, self.m = n_p, n_c, K, n, m
+        self.q = _vec(config.q, m, "q")
+        self.r = _vec(config.r, n, "r")
+        if np.any(self.q < 0) or np.any(self.r <= 0):
+            raise MpcConfigError("q must be >= 0 and r > 0 (R positive definite)")
+        if not (np.isfinite(config.rho) and config.rho > 0):
+            raise MpcConfigError(f"rho must be positive, got {config.rho}")
+        self.u_min = _vec(config.u_min, n, "u_min")
+        self.u_max = _vec(config.u_max, n, "u_max")
+        self.du_min = _vec(config.du_min, n, "du_min")
+        self.du_max = _vec(config.du_max, n, "du_max")
+        if np.any(self.u_min > self.u_max) or np.any(self.du_min > self.du_max):
+            raise MpcConfigError("each lower bound must not exceed its upper bound")
+        if not (config.eps_max >= 0):
+            raise MpcConfigError(f"eps_max must be >= 0, got {config.eps_max}")
+
+        powers = model.powers
+        if powers is None:
+            powers = matrix_powers(model.A, n_p + 1)
+        elif len(powers) < n_p + 1 or any(np.shape(P) != (K, K) for P in powers[: n_p + 1]):
+            raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
+        powers = [np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]]
+        self.Sx, self.Su = _condense(powers, model.B, m, n_p, n_c)
+
+    def predict(self, phi: np.ndarray, du: np.ndarray) -> np.ndarray:
+        """Outputs y_1 .. y_Np (N_p, m) for augmented state phi = [z; u_prev] and increments du (N_c, n)."""
+        return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m)
+
+
+def _condense(powers: list[np.ndarray], B: np.ndarray, m: int, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19).
+
+    With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]]:
+    y_i = C A^i z + C G_{i-1} u_prev + sum_{j<i, j<N_c} C G_{i-1-j} du_j.
+    """
+    K, n = B.shape
+    CG = np.zeros((n_p, m, n))  # C G_k, k = 0 .. N_p-1
+    acc = np.zeros((K, n))
+    for k in range(n_p):
+        acc = acc + powers[k] @ B
+        CG[k] = acc[:m]
+    Sx = np.zeros((n_p * m, K + n))
+    Su = np.zeros((n_p * m, n_c * n))
+    for i in range(1, n_p + 1):
+        rows = slice((i - 1) * m, i * m)
+        Sx[rows, :K] = powers[i][:m]
+        Sx[rows, K:] = CG[i - 1]
+        for j in range(min(i, n_c)):
+            Su[rows, j * n : (j + 1) * n] = CG[i - 1 - j]
+    return Sx, Su
+
+
+# ----------------------------------------------------------------------------- QP
+
+
+@dataclass(frozen=True)
+class QP:
+    """min 1/2 x'Px + q'x  s.t.  l <= A x <= u, x = [dU; eps]; P and A constant."""
+
+    P: sp.csc_matrix  # upper triangle, (N_c n + 1)^2
+    A: sp.csc_matrix  # (3 N_c n + 1, N_c n + 1)
+    q_phi: np.ndarray  # (N_c n, K+n): q[:N_c n] = q_phi phi - q_ref Y_ref
+    q_ref: np.ndarray  # (N_c n, N_p m)
+    l0: np.ndarray
+    u0: np.ndarray
+    n_c: int
+    n: int
+
+    @property
+    def n_var(self) -> int:
+        return self.n_c * self.n + 1
+
+    def vectors(self, phi: np.ndarray, u_prev: np.ndarray, y_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The step's q, l, u for augmented state phi, previous control u_prev, reference (N_p, m)."""
+        q = np.zeros(self.n_var)
+        q[:-1] = self.q_phi @ phi - self.q_ref @ np.asarray(y_ref).ravel()
+        l, u = self.l0.copy(), self.u0.copy()
+        k = self.n_c * self.n
+        tiled = np.tile(u_prev, self.n_c)
+        l[:k] -= tiled
+        u[:k] -= tiled
+        return q, l, u
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """Full symmetric P and dense A (for reference solvers)."""
+        P = self.P.toarray()
+        return P + np.triu(P, 1).T, self.A.toarray()
+
+
+def _upper_csc(P: np.ndarray) -> sp.csc_matrix:
+    """Upper triangle as CSC with every entry structural (zeros kept), so that a new model with
+    the same shapes has the same sparsity pattern and OSQP can take it by `update(Px=...)`."""
+    r, c = np.triu_indices(P.shape[0])
+    order = np.lexsort((r, c))  # column-major, as CSC stores it
+    r, c = r[order], c[order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=P.shape[1]))])
+    return sp.csc_matrix((P[r, c], r, indptr), shape=P.shape)
+
+
+def build_qp(problem: MpcProblem) -> QP:
+    n_c, n, n_p, m = problem.n_c, problem.n, problem.n_p, problem.m
+    nu = n_c * n
+    Qd = np.tile(problem.q, n_p)  # diag of the stacked Q
+    Rd = np.tile(problem.r, n_c)
+    SuQ = problem.Su.T * Qd  # Su' Q
+    H = 2.0 * (SuQ @ problem.Su) + 2.0 * np.diag(Rd)
+    H = 0.5 * (H + H.T)
+    P = np.zeros((nu + 1, nu + 1))
+    P[:nu, :nu] = H
+    P[nu, nu] = 2.0 * problem.config.rho
+    P_csc = _upper_csc(P)
+
+    T = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(n))
+    I = np.eye(nu)
+    ones = np.ones((nu, 1))
+    A = np.block(
+        [
+            [T, np.zeros((nu, 1))],
+            [I, -ones],
+            [I, ones],
+            [np.zeros((1, nu)), np.ones((1, 1))],
+        ]
+    )
+    inf = np.full(nu, np.inf)
+    l0 = np.concatenate([np.tile(problem.u_min, n_c), -inf, np.tile(problem.du_min, n_c), [0.0]])
+    u0 = np.concatenate([np.tile(problem.u_max, n_c), np.tile(problem.du_max, n_c), inf, [problem.config.eps_max]])
+    return QP(
+        P=P_csc,
+        A=sp.csc_matrix(A),
+        q_phi=2.0 * SuQ @ problem.Sx,
+        q_ref=2.0 * SuQ,
+        l0=l0,
+        u0=u0,
+        n_c=n_c,
+        n=n,
+    )
+
+
+# ----------------------------------------------------------------------------- plan / solver
+
+
+@dataclass(frozen=True)
+class Plan:
+    du: np.ndarray  # (N_c, n) increments
+    u: np.ndarray  # (N_c, n) controls u_prev + cumsum(du); u[0] is applied
+    eps: float  # slack on the increment bounds
+    y: np.ndarray  # (N_p, m) predicted outputs
+    status: str  # solver status ("solved", "primal infeasible", ...)
+    fallback: bool  # True when the plan is the fallback, not the solver's answer
+    iterations: int
+    solve_time_s: float  # wall time of update + solve
+
+    @property
+    def first(self) -> np.ndarray:
+        return self.u[0]
+
+
+@dataclass
+class MpcSolver:
+    """Holds the factored OSQP workspace and the previous plan; `solve` is the one verb."""
+
+    problem: MpcProblem
+    warm_start: bool = True
+    qp: QP = field(init=False)
+    fallbacks: Counter = field(init=False, default_factory=Counter)
+    solves: int = field(init=False, default=0)
+    _prev: Plan | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        self.qp = build_qp(self.problem)
+        cfg = self.problem.config
+        self._osqp = osqp.OSQP()
+        self._osqp.setup(
+            self.qp.P,
+            np.zeros(self.qp.n_var),
+            self.qp.A,
+            self.qp.l0,
+            self.qp.u0,
+            eps_abs=cfg.eps_abs,
+            eps_rel=cfg.eps_rel,
+            max_iter=cfg.max_iter,
+            polishing=cfg.polish,
+            warm_starting=self.warm_start,
+            verbose=False,
+        )
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def update_model(self, model: LatentModel) -> None:
+        """Replace the model (same K, n, m; for LTV-MPC): new P and q maps, same constraint matrix.
+
+        OSQP then refactors its KKT matrix on the next solve, which is what a time-varying model costs.
+        """
+        old = self.problem
+        if (model.K, model.n, model.m) != (old.K, old.n, old.m):
+            raise MpcConfigError(
+                f"update_model needs K, n, m = {old.K}, {old.n}, {old.m}; got {model.K}, {model.n}, {model.m}"
+            )
+        self.problem = MpcProblem(model, old.config)
+        self.qp = build_qp(self.problem)
+        self._osqp.update(Px=self.qp.P.data)
+
+    def solve(self, z0: np.ndarray, u_prev: np.ndarray, y_ref: np.ndarray) -> Plan:
+        """Plan from latent state z0 (K,), previous control u_prev (n,), reference y_1..y_Np (N_p, m)."""
+        pb = self.problem
+        z0 = np.asarray(z0, dtype=np.float64).ravel()
+        u_prev = np.asarray(u_prev, dtype=np.float64).ravel()
+        y_ref = np.asarray(y_ref, dtype=np.float64)
+        if z0.shape != (pb.K,) or u_prev.shape != (pb.n,) or y_ref.shape != (pb.n_p, pb.m):
+            raise MpcConfigError(
+                f"solve needs z0 ({pb.K},), u_prev ({pb.n},), y_ref ({pb.n_p}, {pb.m}); "
+                f"got {z0.shape}, {u_prev.shape}, {y_ref.shape}"
+            )
+        phi = np.concatenate([z0, u_prev])
+        t0 = time.perf_counter()
+        q, l, u = self.qp.vectors(phi, u_prev, y_ref)
+        self._osqp.update(q=q, l=l, u=u)
+        if self.warm_start and self._prev is not None:
+            self._osqp.warm_start(x=_shifted(self._prev.du, self._prev.eps))
+        res = self._osqp.solve(raise_error=False)
+        elapsed = time.perf_counter() - t0
+        self.solves += 1
+        status = res.info.status
+        if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x)):
+            du = res.x[:-1].reshape(pb.n_c, pb.n)
+            plan = Plan(
+                du=du,
+                u=u_prev + np.cumsum(du, axis=0),
+                eps=float(res.x[-1]),
+                y=pb.predict(phi, du),
+                status=status,
+                fallback=False,
+                iterations=int(res.info.iter),
+                solve_time_s=elapsed,
+            )
+        else:
+            self.fallbacks[status] += 1
+            plan = self._fallback(phi, u_prev, status, int(res.info.iter), elapsed)
+        self._prev = plan
+        return plan
+
+    def _fallback(self, phi: np.ndarray, u_prev: np.ndarray, status: str, iters: int, elapsed: float) -> Plan:
+        pb = self.problem
+        if self._prev is None:
+            du = np.zeros((pb.n_c, pb.n))
+        else:
+            du = np.vstack([self._prev.du[1:], np.zeros((1, pb.n))])
+        # Re-base on the actual u_prev and keep the controls inside their bounds (the control
+        # bounds win over the increment bounds when u_prev itself lies outside them).
+        u = np.clip(u_prev + np.cumsum(du, axis=0), pb.u_min, pb.u_max)
+        du = np.diff(np.vstack([u_prev, u]), axis=0)
+        return Plan(
+            du=du,
+            u=u,
+            eps=0.0,
+            y=pb.predict(phi, du),
+            status=status,
+            fallback=True,
+            iterations=iters,
+            solve_time_s=elapsed,
+        )
+
+
+def _shifted(du: np.ndarray, eps: float) -> np.ndarray:
+    """The previous solution moved one step forward, last increment zero (warm start)."""
+    x = np.zeros(du.size + 1)
+    x[: du.size - du.shape[1]] = du[1:].ravel()
+    x[-1] = eps
+    return x
+
+
+# ----------------------------------------------------------------------------- physical tracking (Alg. 2)
+
+
+def relative_yaw(yaw: np.ndarray, origin_yaw: float) -> np.ndarray:
+    """yaw - origin_yaw with the first entry wrapped to (-pi, pi] and the rest kept continuous with it."""
+    d = np.unwrap(np.asarray(yaw, dtype=np.float64) - origin_yaw)
+    return d - 2 * np.pi * np.round(d[0] / (2 * np.pi))
+
+
+def pedal_to_throttle_brake(pedal: np.ndarray, throttle_full: float = 100.0, brake_full: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of the ingest transform pedal = throttle/throttle_full - brake/brake_full (signed, [-1, 1])."""
+    p = np.clip(np.asarray(pedal, dtype=np.float64), -1.0, 1.0)
+    return np.maximum(p, 0.0) * throttle_full, np.maximum(-p, 0.0) * brake_full
+
+
+class DdkTracker:
+    """DDK-MPC in physical units: one call per 20 ms control step (Alg. 2).
+
+    Current state and the reference horizon are moved into the vehicle frame at
+    the current pose (so the current x = y = yaw = 0), normalised, the state is
+    encoded; the QP runs in normalised units; the first control is denormalised
+    back to actuator units (steering wheel [rad], signed pedal) and clipped to
+    the physical actuator range `u_phys_min .. u_phys_max`.
+    """
+
+    def __init__(
+        self,
+        model: LatentModel,
+        normalisation: Normalisation,
+        config: MpcConfig,
+        u_phys_min: Sequence[float] | None = None,
+        u_phys_max: Sequence[float] | None = None,
+        warm_start: bool = True,
+    ) -> None:
+        if model.encode is None:
+            raise MpcConfigError("DdkTracker needs a model with an encoder")
+        if normalisation.m != model.m or normalisation.n != model.n:
+            raise MpcConfigError(
+                f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}"
+            )
+        self.model, self.norm = model, normalisation
+        self.solver = MpcSolver(MpcProblem(model, config), warm_start=warm_start)
+        n = model.n
+        self.u_phys_min = np.full(n, -np.inf) if u_phys_min is None else _vec(u_phys_min, n, "u_phys_min")
+        self.u_phys_max = np.full(n, np.inf) if u_phys_max is None else _vec(u_phys_max, n, "u_phys_max")
+
+    @property
+    def horizon(self) -> int:
+        return self.solver.problem.n_p
+
+    def step(self, state: np.ndarray, reference: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, Plan]:
+        """state (6,) and reference s_{k+1}..s_{k+Np} (N_p, 6) physical in one fixed frame; u_prev (n,) physical."""
+        state = np.asarray(state, dtype=np.float64)
+        reference = np.asarray(reference, dtype=np.float64)
+        origin = state[:3]
+        s_v = to_vehicle_frame(state[None], origin)[0]
+        s_v[2] = 0.0
+        r_v = to_vehicle_frame(reference, origin)
+        r_v[:, 2] = relative_yaw(reference[:, 2], state[2])
+        z0 = np.asarray(self.model.encode(self.norm.normalise_state(s_v)), dtype=np.float64)
+        plan = self.solver.solve(z0, self.norm.normalise_control(u_prev), self.norm.normalise_state(r_v))
+        u = np.clip(self.norm.denormalise_control(plan.first), self.u_phys_min, self.u_phys_max)
+        return u, plan

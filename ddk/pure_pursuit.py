@@ -1,0 +1,103 @@
+"""Pure Pursuit with a speed PID: the path-tracking comparator (paper Sec. V, ref. [snider2009automatic]).
+
+It tracks the path, not the time schedule: each step it finds the reference
+point nearest the vehicle (searching forward from the last one, so a path that
+crosses itself is not short-cut), looks ahead by L_d = max(l_min, k_d vx) of arc
+length, and steers the rear axle onto a circle through that point:
+
+    delta = atan(2 L sin(alpha) / L_d),  alpha = bearing of the target in the vehicle frame
+
+(steering wheel = steering_ratio * delta). The speed PID tracks the reference's
+vx at the nearest point (or a constant `cruise_speed` as in the paper), output
+a signed pedal in [-1, 1], with integrator clamping against wind-up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ddk.mpc import MpcConfigError
+
+
+@dataclass(frozen=True)
+class PurePursuitConfig:
+    k_d: float = 0.2  # preview gain [s] (paper: 0.2)
+    l_min: float = 2.0  # [m] shortest look-ahead
+    wheelbase: float = 2.9  # [m]
+    steering_ratio: float = 16.0
+    max_steer_wheel: float = 8.0  # [rad] at the steering wheel
+    kp: float = 0.5  # [1/(m/s)] pedal per speed error
+    ki: float = 0.1  # [1/m]
+    kd: float = 0.0  # [s/m]
+    integral_limit: float = 10.0  # [m] clamp of the integrated speed error
+    cruise_speed: float | None = None  # [m/s] constant target speed; None = the reference's vx
+    search_window: int = 200  # reference points searched ahead of the last nearest one
+
+    def __post_init__(self) -> None:
+        for name in ("k_d", "wheelbase", "steering_ratio", "max_steer_wheel"):
+            if not getattr(self, name) > 0:
+                raise MpcConfigError(f"pure pursuit {name} must be positive, got {getattr(self, name)}")
+        if self.l_min < 0 or self.kp < 0 or self.ki < 0 or self.kd < 0 or self.search_window < 1:
+            raise MpcConfigError("pure pursuit l_min, gains must be >= 0 and search_window >= 1")
+
+
+class PurePursuit:
+    """Stateful controller over one reference path: `step(state, dt) -> (steer_wheel, pedal)`."""
+
+    def __init__(self, reference: np.ndarray, config: PurePursuitConfig) -> None:
+        """reference: (T, 6) states (x, y, yaw, vx, vy, yaw_rate) along the path, T >= 2."""
+        ref = np.asarray(reference, dtype=np.float64)
+        if ref.ndim != 2 or ref.shape[0] < 2 or ref.shape[1] < 4 or not np.all(np.isfinite(ref[:, :4])):
+            raise MpcConfigError(f"pure pursuit needs a finite (T >= 2, 6) reference, got shape {ref.shape}")
+        self.ref, self.cfg = ref, config
+        seg = np.hypot(np.diff(ref[:, 0]), np.diff(ref[:, 1]))
+        self.s = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each point
+        self.nearest = 0
+        self._integral = 0.0
+        self._prev_err: float | None = None
+
+    def reset(self) -> None:
+        self.nearest, self._integral, self._prev_err = 0, 0.0, None
+
+    def _find_nearest(self, x: float, y: float) -> int:
+        lo = self.nearest
+        hi = min(len(self.ref), lo + self.cfg.search_window)
+        d = np.hypot(self.ref[lo:hi, 0] - x, self.ref[lo:hi, 1] - y)
+        self.nearest = lo + int(np.argmin(d))
+        return self.nearest
+
+    def target_point(self, x: float, y: float, vx: float) -> tuple[np.ndarray, float]:
+        """The look-ahead point (2,) on the path (interpolated in arc length) and L_d."""
+        i = self._find_nearest(x, y)
+        ld = max(self.cfg.l_min, self.cfg.k_d * max(vx, 0.0))
+        s_t = self.s[i] + ld
+        if s_t >= self.s[-1]:  # past the end: aim along the last segment's extension
+            d = self.ref[-1, :2] - self.ref[-2, :2]
+            d = d / max(np.hypot(*d), 1e-9)
+            return self.ref[-1, :2] + d * (s_t - self.s[-1]), ld
+        return np.array([np.interp(s_t, self.s, self.ref[:, 0]), np.interp(s_t, self.s, self.ref[:, 1])]), ld
+
+    def step(self, state: np.ndarray, dt: float) -> tuple[float, float]:
+        x, y, yaw, vx = (float(v) for v in np.asarray(state, dtype=np.float64)[:4])
+        cfg = self.cfg
+        target, _ = self.target_point(x, y, vx)
+        dx, dy = target[0] - x, target[1] - y
+        # bearing of the target in the vehicle frame; the actual distance is the chord of the arc
+        alpha = np.arctan2(dy, dx) - yaw
+        alpha = (alpha + np.pi) % (2 * np.pi) - np.pi
+        dist = max(np.hypot(dx, dy), 1e-6)
+        delta = np.arctan2(2.0 * cfg.wheelbase * np.sin(alpha), dist)
+        steer = float(np.clip(cfg.steering_ratio * delta, -cfg.max_steer_wheel, cfg.max_steer_wheel))
+
+        v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(self.ref[self.nearest, 3])
+        err = v_ref - vx
+        deriv = 0.0 if self._prev_err is None or dt <= 0 else (err - self._prev_err) / dt
+        self._prev_err = err
+        integral = float(np.clip(self._integral + err * dt, -cfg.integral_limit, cfg.integral_limit))
+        raw = cfg.kp * err + cfg.ki * integral + cfg.kd * deriv
+        pedal = float(np.clip(raw, -1.0, 1.0))
+        if pedal == raw or np.sign(err) != np.sign(raw):  # clamp: do not integrate into saturation
+            self._integral = integral
+        return steer, pedal

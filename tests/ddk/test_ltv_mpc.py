@@ -1,0 +1,102 @@
+"""LTV-MPC: its linearisation against the nonlinear model, its physics, and closed-loop tracking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ddk.ltv_mpc import BicycleParams, LtvMpc, affine_latent_model, bicycle_step, linearise
+from ddk.mpc import MpcConfig, MpcConfigError
+from ddk.normalise import Normalisation
+
+DT = 0.02
+
+
+def integrate(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The plant of these tests: the nonlinear model, RK4 at 2 ms."""
+    return bicycle_step(p, s, u, DT, 10)
+
+
+def norm() -> Normalisation:
+    return Normalisation(
+        state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        control_names=("steer", "pedal"),
+        state_center=np.array([0, 0, 0, 10.0, 0, 0]),
+        state_scale=np.array([5.0, 2.0, 0.5, 5.0, 0.5, 0.3]),
+        control_center=np.zeros(2),
+        control_scale=np.array([8.0, 1.0]),
+    )
+
+
+def test_linearisation_is_first_order_accurate() -> None:
+    p = BicycleParams()
+    s0, u0 = np.array([0.0, 0.0, 0.0, 12.0, 0.3, 0.1]), np.array([0.8, 0.3])
+    Ad, Bd, w = linearise(p, s0, u0, DT)
+    # at the linearisation point the step is exact up to the motion within dt (O(dt^2) curvature)
+    np.testing.assert_allclose(Ad @ s0 + Bd @ u0 + w, integrate(p, s0, u0), atol=1e-4)
+    rng = np.random.default_rng(0)
+    ds, du = rng.normal(size=6) * [0.1, 0.1, 0.05, 0.5, 0.1, 0.05], rng.normal(size=2) * [0.3, 0.1]
+    errs = []
+    for scale in (1.0, 0.5, 0.25):
+        s, u = s0 + scale * ds, u0 + scale * du
+        errs.append(np.abs(Ad @ s + Bd @ u + w - integrate(p, s, u)).max())
+    # second-order remainder: halving the offset quarters the error
+    assert errs[1] / errs[0] == pytest.approx(0.25, abs=0.06)
+    assert errs[2] / errs[1] == pytest.approx(0.25, abs=0.06)
+
+
+def test_steady_cornering_matches_the_linear_understeer_formula() -> None:
+    p = BicycleParams(drag=0.0, a_throttle=0.0)
+    steer = 0.5  # small wheel angle: tyres linear
+    s = np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0])
+    for _ in range(250):
+        s = integrate(p, s, np.array([steer, 0.0]))
+        s[3] = 10.0  # hold speed: the formula is for constant vx
+    L = p.lf + p.lr
+    k_us = p.mass / L * (p.lr / p.cf - p.lf / p.cr)
+    r_expected = 10.0 * (steer / p.steering_ratio) / (L + k_us * 10.0**2)
+    assert s[5] == pytest.approx(r_expected, rel=0.02)
+    assert s[5] > 0  # positive steer turns left (CCW)
+
+
+def test_affine_latent_model_reproduces_the_affine_step_in_normalised_units() -> None:
+    p, nm = BicycleParams(), norm()
+    s0, u0 = np.array([0.0, 0.0, 0.0, 9.0, 0.1, 0.05]), np.array([1.0, 0.2])
+    Ad, Bd, w = linearise(p, s0, u0, DT)
+    lm = affine_latent_model(Ad, Bd, w, nm)
+    z = np.concatenate([nm.normalise_state(s0), [1.0]])
+    z1 = lm.A @ z + lm.B @ nm.normalise_control(u0)
+    np.testing.assert_allclose(nm.denormalise_state(z1[:6]), Ad @ s0 + Bd @ u0 + w, atol=1e-12)
+    assert z1[6] == 1.0
+
+
+def test_tracks_a_reference_driven_by_the_same_plant() -> None:
+    p, nm = BicycleParams(), norm()
+    T, N = 150, 20
+    t = np.arange(T + N) * DT
+    u_ref = np.stack([1.5 * np.sin(2 * np.pi * t / 3.0), 0.15 + 0.2 * np.sin(2 * np.pi * t / 2.0)], axis=1)
+    s = np.array([3.0, -2.0, 0.4, 10.0, 0.0, 0.0])
+    ref = []
+    sr = s.copy()
+    for k in range(T + N):
+        sr = integrate(p, sr, u_ref[k])
+        ref.append(sr)
+    ref = np.array(ref)
+    cfg = MpcConfig(n_p=N, n_c=N, q=(50.0, 50.0, 20.0, 5.0, 1.0, 1.0), r=(0.1, 0.1))
+    ctl = LtvMpc(p, nm, cfg, dt=DT, u_phys_min=(-8.0, -1.0), u_phys_max=(8.0, 1.0))
+    u_prev, errs = np.zeros(2), []
+    for k in range(T):
+        u, plan = ctl.step(s, ref[k : k + N], u_prev)
+        assert plan.status == "solved" and np.all(np.abs(u) <= [8.0, 1.0])
+        s = integrate(p, s, u)
+        u_prev = u
+        errs.append(np.hypot(*(s[:2] - ref[k, :2])))
+    assert ctl.solver.fallbacks == {}
+    assert max(errs[50:]) < 0.05  # cm-level once the initial control offset has been worked off
+
+
+def test_rejects_bad_parameters() -> None:
+    with pytest.raises(MpcConfigError):
+        BicycleParams(mass=0.0)
+    with pytest.raises(MpcConfigError):
+        LtvMpc(BicycleParams(), norm(), MpcConfig(), dt=0.0)

@@ -1,0 +1,243 @@
+"""DDK-MPC against exact linear plants: condensing, tracking, saturation, fallback, frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as sp
+
+from ddk.frames import from_vehicle_frame
+from ddk.mpc import (
+    DdkTracker,
+    LatentModel,
+    MpcConfig,
+    MpcConfigError,
+    MpcProblem,
+    MpcSolver,
+    block_diagonal_powers,
+    matrix_powers,
+    pedal_to_throttle_brake,
+    relative_yaw,
+)
+from ddk.normalise import Normalisation
+
+
+def random_model(K: int = 8, m: int = 3, n: int = 2, seed: int = 0) -> LatentModel:
+    rng = np.random.default_rng(seed)
+    j = K // 2
+    r, t = rng.uniform(0.9, 1.0, j), rng.uniform(0, 0.3, j)
+    powers = block_diagonal_powers(r * np.cos(t), r * np.sin(t), rng.uniform(0.8, 0.99, K % 2), 2)
+    return LatentModel(A=powers[1], B=rng.normal(0, 0.2, (K, n)), m=m)
+
+
+def rollout(model: LatentModel, z0: np.ndarray, u_prev: np.ndarray, du: np.ndarray, n_p: int) -> np.ndarray:
+    """Step-by-step y_1..y_Np with u held after the control horizon."""
+    z, u, ys = z0.copy(), u_prev.copy(), []
+    for i in range(n_p):
+        if i < len(du):
+            u = u + du[i]
+        z = model.A @ z + model.B @ u
+        ys.append(z[: model.m].copy())
+    return np.array(ys)
+
+
+@pytest.mark.parametrize("n_p,n_c", [(12, 12), (12, 4), (1, 1)])
+def test_condensed_prediction_equals_rollout(n_p: int, n_c: int) -> None:
+    model = random_model(K=9, m=4)
+    pb = MpcProblem(model, MpcConfig(n_p=n_p, n_c=n_c, q=(1.0,) * 4))
+    rng = np.random.default_rng(1)
+    z0, u_prev, du = rng.normal(size=9), rng.normal(size=2), rng.normal(size=(n_c, 2))
+    np.testing.assert_allclose(pb.predict(np.concatenate([z0, u_prev]), du), rollout(model, z0, u_prev, du, n_p), atol=1e-12)
+
+
+def test_closed_form_powers_match_repeated_products_and_stay_bounded() -> None:
+    rng = np.random.default_rng(2)
+    C, P = rng.uniform(-0.7, 0.7, 5), rng.uniform(-0.7, 0.7, 5)
+    mod = np.hypot(C, P)
+    C, P = C / mod, P / mod  # |mu| = 1 exactly: the hardest case for long horizons
+    R = np.array([1.0, 0.5])
+    closed = block_diagonal_powers(C, P, R, 400)
+    product = matrix_powers(closed[1], 400)
+    for k in (0, 1, 2, 17, 399):
+        np.testing.assert_allclose(closed[k], product[k], atol=1e-11)
+    # a rotation's power stays orthogonal in closed form
+    M = closed[399][:10, :10]
+    np.testing.assert_allclose(M @ M.T, np.eye(10), atol=1e-12)
+
+
+def test_tracks_a_feasible_reference_to_near_zero_error() -> None:
+    model = random_model(K=8, m=3, seed=3)
+    cfg = MpcConfig(n_p=20, n_c=20, q=(1.0, 1.0, 1.0), r=(1e-6, 1e-6), eps_abs=1e-9, eps_rel=1e-9)
+    solver = MpcSolver(MpcProblem(model, cfg))
+    # reference: the plant's own outputs under small, smooth controls from the same initial state
+    T = 120
+    t = np.arange(T + cfg.n_p)
+    u_ref = 0.3 * np.stack([np.sin(t / 15.0), np.cos(t / 23.0)], axis=1)
+    z = np.zeros(model.K)
+    ref, zr = [], np.zeros(model.K)
+    for k in range(T + cfg.n_p):
+        zr = model.A @ zr + model.B @ u_ref[k]
+        ref.append(zr[: model.m].copy())
+    ref = np.array(ref)
+    u_prev = np.zeros(2)
+    errs = []
+    for k in range(T):
+        plan = solver.solve(z, u_prev, ref[k : k + cfg.n_p])
+        assert not plan.fallback
+        z = model.A @ z + model.B @ plan.first
+        u_prev = plan.first
+        errs.append(np.abs(z[: model.m] - ref[k]).max())
+    assert max(errs) < 1e-3 * np.abs(ref).max()
+    assert solver.fallbacks == {}
+
+
+def test_demand_beyond_actuator_limits_gives_bounded_controls_and_positive_slack() -> None:
+    model = random_model(K=8, m=3, seed=4)
+    cfg = MpcConfig(n_p=15, n_c=15, q=(100.0,) * 3, r=(0.01, 0.01), rho=1.0)
+    solver = MpcSolver(MpcProblem(model, cfg))
+    z, u_prev = np.zeros(model.K), np.zeros(2)
+    target = np.full((cfg.n_p, model.m), 50.0)  # far outside what |u| <= 1 can reach
+    eps_seen = []
+    for _ in range(30):
+        plan = solver.solve(z, u_prev, target)
+        assert plan.status == "solved"
+        assert np.all(plan.u >= -1 - 1e-4) and np.all(plan.u <= 1 + 1e-4)
+        assert 0 - 1e-6 <= plan.eps <= cfg.eps_max + 1e-6
+        assert np.all(np.abs(plan.du) <= 0.5 + plan.eps + 1e-4)
+        eps_seen.append(plan.eps)
+        z = model.A @ z + model.B @ plan.first
+        u_prev = plan.first
+    assert max(eps_seen) > 1e-3  # the first moves want more than the du bound
+    assert np.isfinite(z).all()
+
+
+def test_first_move_matches_an_interior_point_reference_solve() -> None:
+    model = random_model(K=10, m=4, seed=5)
+    cfg = MpcConfig(n_p=25, n_c=25, q=(5.0, 5.0, 1.0, 1.0), eps_abs=1e-7, eps_rel=1e-7)
+    solver = MpcSolver(MpcProblem(model, cfg))
+    rng = np.random.default_rng(6)
+    z0, u_prev, y_ref = rng.normal(size=10), np.array([0.9, -0.8]), rng.normal(0, 3, (25, 4))
+    plan = solver.solve(z0, u_prev, y_ref)
+    q, l, u = solver.qp.vectors(np.concatenate([z0, u_prev]), u_prev, y_ref)
+    P, A = solver.qp.dense()
+    fu, fl = np.isfinite(u), np.isfinite(l)
+    x = qpsolvers.solve_qp(sp.csc_matrix(P), q, np.vstack([A[fu], -A[fl]]), np.concatenate([u[fu], -l[fl]]), solver="cvxopt", abstol=1e-12, reltol=1e-12, feastol=1e-12)
+    np.testing.assert_allclose(plan.first, u_prev + x[:2], atol=1e-4)
+    np.testing.assert_allclose(plan.eps, x[-1], atol=1e-4)
+
+
+def test_failed_solve_takes_the_shifted_previous_plan_and_is_counted() -> None:
+    model = random_model(K=8, m=3, seed=7)
+    good = MpcSolver(MpcProblem(model, MpcConfig(n_p=10, n_c=10, q=(1.0,) * 3)))
+    rng = np.random.default_rng(8)
+    z0, u_prev, ref = rng.normal(size=8), np.zeros(2), rng.normal(0, 2, (10, 3))
+    first = good.solve(z0, u_prev, ref)
+    # the same workspace, now limited to 1 iteration at a tolerance it cannot reach in one
+    good._osqp.update_settings(max_iter=1, eps_abs=1e-12, eps_rel=1e-12)
+    u1 = first.first
+    plan = good.solve(rng.normal(size=8), u1, ref)
+    assert plan.fallback and plan.status != "solved"
+    assert sum(good.fallbacks.values()) == 1 and good.solves == 2
+    # shifted (re-based on u1 = first.u[0]), last one held, clipped to the bounds
+    np.testing.assert_allclose(plan.u[:-1], np.clip(first.u[1:], -1, 1), atol=1e-12)
+    np.testing.assert_allclose(plan.u[-1], np.clip(first.u[-1], -1, 1), atol=1e-12)
+
+
+def test_infeasible_solve_holds_the_clipped_control_and_is_counted() -> None:
+    model = random_model(K=6, m=2, seed=9)
+    cfg = MpcConfig(n_p=8, n_c=8, q=(1.0, 1.0), eps_max=0.0)  # no slack allowed
+    solver = MpcSolver(MpcProblem(model, cfg))
+    # u_prev = 5 outside [-1, 1] and |du| <= 0.5 without slack: no feasible u_0
+    plan = solver.solve(np.zeros(6), np.array([5.0, 0.0]), np.zeros((8, 2)))
+    assert plan.fallback and "infeasible" in plan.status
+    assert solver.fallbacks[plan.status] == 1
+    np.testing.assert_allclose(plan.u, np.tile([1.0, 0.0], (8, 1)))
+
+
+def test_construction_rejects_inconsistent_input() -> None:
+    model = random_model()
+    with pytest.raises(MpcConfigError):
+        MpcProblem(model, MpcConfig(n_p=5, n_c=6, q=(1.0,) * 3))
+    with pytest.raises(MpcConfigError):
+        MpcProblem(model, MpcConfig(q=(1.0, 1.0)))  # m = 3
+    with pytest.raises(MpcConfigError):
+        MpcProblem(model, MpcConfig(q=(1.0,) * 3, r=(0.0, 1.0)))
+    with pytest.raises(MpcConfigError):
+        MpcProblem(model, MpcConfig(q=(1.0,) * 3, u_min=(2.0, -1.0)))
+    with pytest.raises(MpcConfigError):
+        LatentModel(A=np.eye(3), B=np.ones((2, 1)), m=1)
+    with pytest.raises(MpcConfigError):
+        MpcProblem(LatentModel(A=np.eye(3), B=np.ones((3, 1)), m=1, powers=[np.eye(3)]), MpcConfig(n_p=4, n_c=4, q=(1.0,), r=(1.0,)))
+    solver = MpcSolver(MpcProblem(model, MpcConfig(n_p=5, n_c=5, q=(1.0,) * 3)))
+    with pytest.raises(MpcConfigError):
+        solver.solve(np.zeros(8), np.zeros(2), np.zeros((4, 3)))
+
+
+# ----------------------------------------------------------------------------- physical tracker
+
+
+def kinematic_model() -> tuple[LatentModel, Normalisation]:
+    """A linear vehicle-like model in the vehicle frame (K = m = 6, identity encoder)."""
+    dt = 0.02
+    A = np.eye(6)
+    A[0, 3] = dt  # x += vx dt
+    A[1, 4] = dt  # y += vy dt
+    A[2, 5] = dt  # yaw += r dt
+    A[3, 3], A[4, 4], A[5, 5] = 0.999, 0.95, 0.95
+    A[1, 5] = 0.5 * dt  # heading change moves y
+    B = np.zeros((6, 2))
+    B[3, 1] = 0.05  # pedal -> vx
+    B[5, 0] = 0.02  # steer -> yaw rate
+    B[4, 0] = 0.01
+    norm = Normalisation(
+        state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        control_names=("steer", "pedal"),
+        state_center=np.array([0, 0, 0, 10.0, 0, 0]),
+        state_scale=np.array([5.0, 2.0, 0.5, 5.0, 0.5, 0.3]),
+        control_center=np.array([0.0, 0.1]),
+        control_scale=np.array([7.0, 0.9]),
+    )
+    return LatentModel(A=A, B=B, m=6, encode=lambda s: np.asarray(s, dtype=float)), norm
+
+
+def test_tracker_is_invariant_to_the_global_frame() -> None:
+    model, norm = kinematic_model()
+    cfg = MpcConfig(n_p=20, n_c=20, eps_abs=1e-9, eps_rel=1e-9)
+    state_local = np.array([0.0, 0.0, 0.0, 9.0, 0.1, 0.02])
+    ref_local = np.cumsum(np.tile([0.2, 0.01, 0.001, 0.0, 0.0, 0.0], (20, 1)), axis=0) + [0, 0, 0, 10.0, 0, 0.01]
+    u_prev = np.array([0.3, 0.2])
+    out = []
+    for origin in ([0.0, 0.0, 0.0], [120.0, -40.0, 2.5], [-3.0, 7.0, -2 * np.pi + 0.4]):
+        o = np.array(origin)
+        state = from_vehicle_frame(state_local[None], o)[0]
+        ref = from_vehicle_frame(ref_local, o)
+        tracker = DdkTracker(model, norm, cfg)
+        u, plan = tracker.step(state, ref, u_prev)
+        assert not plan.fallback
+        out.append(u)
+    for u in out[1:]:
+        np.testing.assert_allclose(u, out[0], atol=1e-6)
+
+
+def test_tracker_denormalises_controls_exactly_as_the_normalisation() -> None:
+    model, norm = kinematic_model()
+    tracker = DdkTracker(model, norm, MpcConfig(n_p=10, n_c=10), u_phys_min=(-8.0, -1.0), u_phys_max=(8.0, 1.0))
+    state = np.array([5.0, 3.0, 0.3, 10.0, 0.0, 0.0])
+    ref = np.tile(state, (10, 1))
+    ref[:, 3] = 10.0
+    u_prev = np.array([0.7, 0.5])
+    u, plan = tracker.step(state, ref, u_prev)
+    np.testing.assert_allclose(u, np.clip(norm.denormalise_control(plan.first), [-8, -1], [8, 1]))
+    # the QP ran in normalised units: its u_prev is the normalised physical one
+    np.testing.assert_allclose(plan.u[0] - plan.du[0], norm.normalise_control(u_prev))
+
+
+def test_relative_yaw_and_pedal_split() -> None:
+    d = relative_yaw(np.array([3.1, 3.2, 3.3, 9.5]), -3.1)
+    assert abs(d[0] - (6.2 - 2 * np.pi)) < 1e-12 and np.all(np.abs(np.diff(d)[:2] - 0.1) < 1e-12)
+    th, br = pedal_to_throttle_brake(np.array([0.5, -0.25, 0.0, 1.7]), 100.0, 80.0)
+    np.testing.assert_allclose(th, [50.0, 0.0, 0.0, 100.0])
+    np.testing.assert_allclose(br, [0.0, 20.0, 0.0, 0.0])
+    # round trip through the ingest transform throttle/full - brake/full
+    np.testing.assert_allclose(th / 100.0 - br / 80.0, [0.5, -0.25, 0.0, 1.0])

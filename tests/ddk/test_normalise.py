@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from ddk.normalise import Normalisation, fit_normalisation
+
+STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+
+
+def _fit(rng):
+    vel = np.column_stack([rng.uniform(0, 27, 500), rng.uniform(-1.4, 1.7, 500), rng.uniform(-1.1, 1.1, 500)])
+    poses = rng.normal(size=(500, 3)) * [30, 5, 0.3]
+    ctl = np.column_stack([rng.uniform(-7.85, 7.85, 500), rng.uniform(-1, 1, 500)])
+    return fit_normalisation(STATE, ("steer", "pedal"), vel, poses, ctl), vel, poses, ctl
+
+
+def test_ranges_match_the_paper():
+    norm, vel, poses, ctl = _fit(np.random.default_rng(0))
+    v = norm.normalise_state(np.column_stack([poses, vel]))
+    assert v[:, 3:].min(axis=0) == pytest.approx([-2, -2, -2])
+    assert v[:, 3:].max(axis=0) == pytest.approx([2, 2, 2])
+    assert np.abs(v[:, :3]).max(axis=0) == pytest.approx([2, 2, 2])
+    u = norm.normalise_control(ctl)
+    assert u.min(axis=0) == pytest.approx([-1, -1]) and u.max(axis=0) == pytest.approx([1, 1])
+    # Poses keep their origin: the vehicle-frame origin normalises to zero.
+    np.testing.assert_array_equal(norm.normalise_state(np.zeros(6))[:3], 0.0)
+
+
+def test_round_trip_and_json(tmp_path):
+    norm, vel, poses, ctl = _fit(np.random.default_rng(1))
+    s = np.column_stack([poses, vel])
+    np.testing.assert_allclose(norm.denormalise_state(norm.normalise_state(s)), s, atol=1e-12)
+    norm.save(tmp_path / "n.json")
+    back = Normalisation.load(tmp_path / "n.json")
+    np.testing.assert_array_equal(back.state_scale, norm.state_scale)
+    assert back.control_names == ("steer", "pedal")
+
+
+def test_refuses_bad_scale():
+    norm, *_ = _fit(np.random.default_rng(2))
+    d = norm.to_dict()
+    d["state"]["vx"]["scale"] = 0.0
+    with pytest.raises(ValueError, match="scales"):
+        Normalisation.from_dict(d)

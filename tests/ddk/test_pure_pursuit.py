@@ -1,0 +1,52 @@
+"""Pure Pursuit + speed PID: its geometry on a circle, and closed-loop path tracking on a bicycle plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ddk.ltv_mpc import BicycleParams, bicycle_step
+from ddk.mpc import MpcConfigError
+from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
+
+DT = 0.02
+
+
+def circle(radius: float, speed: float, n: int = 4000) -> np.ndarray:
+    th = np.linspace(0, 2 * np.pi, n)
+    return np.stack(
+        [radius * np.sin(th), radius * (1 - np.cos(th)), th, np.full(n, speed), np.zeros(n), np.full(n, speed / radius)],
+        axis=1,
+    )
+
+
+def test_on_a_circle_the_steering_is_the_geometric_atan_of_wheelbase_over_radius() -> None:
+    R, L = 25.0, 2.9
+    cfg = PurePursuitConfig(wheelbase=L, steering_ratio=1.0, max_steer_wheel=1.0)
+    pp = PurePursuit(circle(R, 10.0), cfg)
+    steer, _ = pp.step(np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]), DT)
+    # the chord to the look-ahead point (arc 2 m) subtends alpha = s/(2R): delta = atan(2 L sin(alpha)/chord) = atan(L/R)
+    assert steer == pytest.approx(np.arctan(L / R), rel=1e-3)
+
+
+def test_tracks_a_circle_path_and_its_speed_on_a_bicycle_plant() -> None:
+    p = BicycleParams()
+    ref = circle(30.0, 9.0)
+    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio))
+    s = np.array([0.0, -1.0, 0.0, 6.0, 0.0, 0.0])  # 1 m off the path, slower than the reference
+    lat, speed = [], []
+    for _ in range(800):
+        steer, pedal = pp.step(s, DT)
+        assert -1 <= pedal <= 1
+        s = bicycle_step(p, s, np.array([steer, pedal]), DT)
+        lat.append(np.hypot(ref[:, 0] - s[0], ref[:, 1] - s[1]).min())
+        speed.append(s[3])
+    assert lat[0] > 0.5 and max(lat[300:]) < 0.3
+    assert abs(np.mean(speed[600:]) - 9.0) < 0.05
+
+
+def test_rejects_bad_input() -> None:
+    with pytest.raises(MpcConfigError):
+        PurePursuit(np.zeros((1, 6)), PurePursuitConfig())
+    with pytest.raises(MpcConfigError):
+        PurePursuitConfig(k_d=0.0)
