@@ -11,6 +11,7 @@ import typer
 import yaml
 from rich.console import Console
 
+from ddk.registry import ModelLoadError
 from pipeline.errors import ConfigError, InputError, PipelineError
 
 app = typer.Typer(
@@ -51,6 +52,9 @@ def stage(func: F) -> F:
         except PipelineError as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise typer.Exit(exc.exit_code) from None
+        except ModelLoadError as exc:  # ddk cannot import pipeline.errors; same treatment
+            print(f"error: {exc}", file=sys.stderr)
+            raise typer.Exit(2) from None
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             raise typer.Exit(130) from None

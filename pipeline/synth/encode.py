@@ -1,0 +1,83 @@
+"""Vectorised DBC encoding: physical signal arrays -> CAN payloads, driven by a cantools Message.
+
+Packing one frame at a time with cantools costs ~20 microseconds; a synthetic
+drive has millions of frames, so the bit packing here works on whole columns:
+raw integers are shifted into one little-endian and one big-endian 64-bit
+accumulator per frame and the two byte views are OR-ed. Tests check the bytes
+against `cantools` `encode_message` and `decode_message`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# CRC8 SAE J1850: poly 0x1D, init 0xFF, final XOR 0xFF.
+_CRC_POLY = 0x1D
+
+
+def _crc_table() -> np.ndarray:
+    table = np.zeros(256, dtype=np.uint8)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = ((c << 1) ^ _CRC_POLY) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        table[i] = c
+    return table
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc8_j1850(data: np.ndarray) -> np.ndarray:
+    """CRC8 (SAE J1850) of each row of a (n, k) uint8 array."""
+    crc = np.full(data.shape[0], 0xFF, dtype=np.uint8)
+    for j in range(data.shape[1]):
+        crc = _CRC_TABLE[crc ^ data[:, j]]
+    return crc ^ np.uint8(0xFF)
+
+
+def raw_values(signal, phys: np.ndarray) -> np.ndarray:
+    """Physical values -> raw integers (rounded half-to-even as cantools does), saturated at the DBC range."""
+    phys = np.asarray(phys, dtype=np.float64)
+    lo = signal.minimum if signal.minimum is not None else -np.inf
+    hi = signal.maximum if signal.maximum is not None else np.inf
+    raw = np.rint((np.clip(phys, lo, hi) - signal.offset) / signal.scale)
+    bits = signal.length
+    rmin, rmax = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signal.is_signed else (0, 2**bits - 1)
+    return np.clip(raw, rmin, rmax).astype(np.int64)
+
+
+def encode(message, values: dict[str, np.ndarray], n: int | None = None) -> np.ndarray:
+    """(n, message.length) uint8 payloads for `values` (signal name -> array or scalar).
+
+    Signals missing from `values` encode as raw 0. A signal named like the message's
+    checksum (ending in `_Checksum`, one byte) is filled in last with CRC8 over the
+    payload's other bytes, so callers pass counters but never checksums.
+    """
+    if n is None:
+        n = max((np.size(v) for v in values.values()), default=0)
+    le = np.zeros(n, dtype=np.uint64)
+    be = np.zeros(n, dtype=np.uint64)
+    checksum = None
+    for sig in message.signals:
+        if sig.name.endswith("_Checksum"):
+            checksum = sig
+            continue
+        if sig.name not in values:
+            continue
+        raw = np.broadcast_to(raw_values(sig, values[sig.name]), (n,))
+        u = raw.astype(np.uint64) & np.uint64((1 << sig.length) - 1)  # two's complement bits
+        if sig.byte_order == "little_endian":
+            le |= u << np.uint64(sig.start)
+        else:
+            # DBC Motorola: start is the MSB in "sawtooth" numbering; in a big-endian
+            # 64-bit word (byte 0 most significant) that MSB sits at this position.
+            msb = (7 - sig.start // 8) * 8 + sig.start % 8
+            be |= u << np.uint64(msb - sig.length + 1)
+    data = le.astype("<u8").view(np.uint8).reshape(n, 8) | be.astype(">u8").view(np.uint8).reshape(n, 8)
+    data = np.ascontiguousarray(data[:, : message.length])
+    if checksum is not None:
+        byte = checksum.start // 8
+        others = np.delete(data, byte, axis=1)
+        data[:, byte] = crc8_j1850(others)
+    return data

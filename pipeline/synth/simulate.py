@@ -1,0 +1,56 @@
+"""Closed-loop simulation of many episodes at once: routes, driver and plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from pipeline.channels import DT
+from pipeline.synth.driver import Driver, Route, make_route
+from pipeline.synth.vehicle import N_OUT, N_STATE, VehicleParams, record_now, simulate_interval
+
+REC_DT = 0.01  # [s] output recording step: every sensor period is a multiple of it
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Everything the sensor models need, per episode."""
+
+    rec: np.ndarray  # (N, K_rec, N_OUT) outputs at tau = k * REC_DT, k = 0 .. 2*steps
+    cmd: np.ndarray  # (N, steps + 1, 2) command knots at tau = k * DT (linear in between)
+    routes: list[Route]
+
+
+def simulate(n_episodes: int, duration_s: float, seed: int, dt_sim: float = 0.002,
+             params: VehicleParams | None = None, progress: Callable[[float], None] | None = None) -> Simulation:
+    """Drive `n_episodes` seeded routes for `duration_s` each; all episodes step together."""
+    p = params or VehicleParams()
+    n_sub = int(round(DT / dt_sim))
+    if n_sub < 2 or abs(n_sub * dt_sim - DT) > 1e-12 or n_sub % 2:
+        raise ValueError(f"dt_sim must divide {DT} s into an even number of steps, not {dt_sim}")
+    steps = int(round(duration_s / DT))
+    routes = []
+    starts = np.zeros((n_episodes, N_STATE))
+    for e in range(n_episodes):
+        rng = np.random.default_rng([seed, e, 0])
+        x0, y0 = rng.uniform(-2000.0, 2000.0, 2)
+        # Heading in (-pi, pi/2]: both ways of turning a compass heading into yaw start the same.
+        h0 = rng.uniform(-np.pi + 0.1, np.pi / 2 - 0.1)
+        routes.append(make_route(rng, 28.0 * duration_s + 200.0, x0, y0, h0))
+        starts[e, :3] = (x0, y0, h0)
+    driver = Driver(routes, p, np.random.default_rng([seed, 10**6]))
+    pa = p.as_array()
+    rec = np.empty((n_episodes, 2 * steps + 1, N_OUT))
+    cmd = np.zeros((n_episodes, steps + 1, 2))
+    states = starts
+    record_now(states, cmd[:, 0], pa, rec, 0)
+    every = max(steps // 100, 1)
+    for k in range(steps):
+        # The driver reacts to the state at k*DT; its command is reached one step later.
+        cmd[:, k + 1] = driver.update(states)
+        simulate_interval(states, cmd[:, k], cmd[:, k + 1], dt_sim, n_sub, n_sub // 2, pa, rec, 2 * k + 1)
+        if progress is not None and (k + 1) % every == 0:
+            progress((k + 1) / steps)
+    return Simulation(rec, cmd, routes)
