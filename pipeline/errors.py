@@ -23,6 +23,9 @@ class InputError(PipelineError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
+    def __reduce__(self):  # picklable across process pools despite the two-argument constructor
+        return (type(self), (self.path, self.problem))
+
 
 class ConfigError(PipelineError):
     """A parameter in params.yaml (or on the command line) is missing or out of range."""

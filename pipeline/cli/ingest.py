@@ -1,0 +1,70 @@
+"""`ddk ingest`: CAN/CSV logs + DBC + vehicle profile -> Parquet on the 20 ms grid + report.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from pipeline.cli._common import app, build_config, console, load_params, stage
+from pipeline.ingest import IngestConfig, LogReport, run_ingest
+from pipeline.readers import find_logs
+
+
+@app.command()
+@stage
+def ingest(
+    logs: Annotated[Optional[Path], typer.Option(help="A log file or a folder of logs (default: params ingest.logs).")] = None,
+    dbc: Annotated[Optional[Path], typer.Option(help="The car's DBC (default: params ingest.dbc).")] = None,
+    profile: Annotated[Optional[Path], typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Output folder for <log>.parquet and report.json (default: params ingest.out).")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Processes for the map over logs (default: params ingest.workers).")] = None,
+    params: Annotated[Path, typer.Option(help="params.yaml whose ingest: section gives the defaults.")] = Path("params.yaml"),
+) -> None:
+    """Decode and resample logs onto the 20 ms grid.
+
+    Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
+    """
+    section = load_params(params, "ingest") if params.exists() else {}
+    overrides = {"logs": logs, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
+    section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
+    cfg: IngestConfig = build_config(IngestConfig, section, f"{params}: ingest")
+    paths = find_logs(cfg.logs)
+    with Progress(TextColumn("ingest"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.description}"), console=console) as bar:
+        task = bar.add_task("", total=len(paths))
+
+        def step(rep: LogReport) -> None:
+            bar.update(task, advance=1, description=Path(rep.log).name)
+
+        report = run_ingest(paths, cfg.dbc, cfg.profile, cfg.out, cfg, progress=step)
+    table = Table(title=f"ingest -> {cfg.out}")
+    for col in ("log", "frames", "decoded", "rejected", "segments", "rows", "min coverage"):
+        table.add_column(col, justify="left" if col == "log" else "right")
+    for r in report["logs"]:
+        if r["error"]:
+            table.add_row(Path(r["log"]).name, "-", "-", "-", "-", "-", f"error: {r['error']}")
+            continue
+        table.add_row(
+            Path(r["log"]).name,
+            str(r["frames_read"]),
+            str(r["frames_decoded"]),
+            ", ".join(f"{k} {v}" for k, v in r["rejected"].items() if v) or "0",
+            str(r["segments"]),
+            str(r["rows"]),
+            f"{min(r['coverage'].values(), default=0.0):.3f}",
+        )
+    tot = report["total"]
+    table.add_row("total", str(tot["frames_read"]), str(tot["frames_decoded"]), ", ".join(f"{k} {v}" for k, v in tot["rejected"].items() if v) or "0", str(tot["segments"]), str(tot["rows"]), f"{min(tot['coverage'].values(), default=0.0):.3f}", style="bold")
+    print_table(table)
+
+
+def print_table(table: Table) -> None:
+    from rich.console import Console
+
+    Console().print(table)
+
+
+__all__ = ["ingest"]

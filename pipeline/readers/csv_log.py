@@ -1,0 +1,78 @@
+"""CSV logs whose columns a vehicle profile maps (`channels.*.columns`, `csv.time`).
+
+One row is one sample of every mapped column. Rows that do not parse (wrong
+number of fields, a time that is not a number) are counted as `garbage_line`;
+a cell that is not a number is a missing sample of that column, counted as
+`bad_value` per column. A python-can CSV (its own header) is a CAN log instead:
+`is_python_can_csv` tells them apart.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import LogFormatError
+
+PYTHON_CAN_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def is_python_can_csv(path: str | Path) -> bool:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.readline().strip().replace(" ", "") == PYTHON_CAN_HEADER
+    except OSError as exc:
+        raise LogFormatError(path, f"cannot read ({exc.strerror})") from None
+
+
+@dataclass(frozen=True)
+class CsvTable:
+    line: np.ndarray  # (M,) int64 file line number of each kept row (1 = header)
+    t: np.ndarray  # (M,) float64 [s]
+    columns: dict[str, np.ndarray]  # name -> (M,) float64, NaN where a cell did not parse
+    garbage_lines: int = 0
+    bad_values: dict[str, int] = field(default_factory=dict)
+
+
+def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns: Sequence[str]) -> CsvTable:
+    """The time column (times `time_scale` -> seconds) and the named columns of a CSV log."""
+    path = Path(path)
+    if not path.is_file():
+        raise LogFormatError(path, "log file not found")
+    try:
+        with open(path, newline="", encoding="utf-8", errors="replace") as f:
+            rows = list(csv.reader(f))
+    except (OSError, csv.Error) as exc:
+        raise LogFormatError(path, f"not a readable CSV ({exc})") from None
+    if not rows:
+        raise LogFormatError(path, "empty CSV (no header)")
+    header = [h.strip() for h in rows[0]]
+    need = [time_column, *dict.fromkeys(columns)]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise LogFormatError(path, f"column(s) {', '.join(missing)} missing from the header (the profile maps them)")
+    width = len(header)
+    body = rows[1:]
+    good = [i for i, r in enumerate(body) if len(r) == width]
+    garbage = len(body) - len(good)
+    idx = {c: header.index(c) for c in need}
+    frame = pd.DataFrame({c: [body[i][idx[c]] for i in good] for c in need})
+    t = pd.to_numeric(frame[time_column].str.strip(), errors="coerce").to_numpy(np.float64) * time_scale
+    t_ok = np.isfinite(t)
+    garbage += int((~t_ok).sum())
+    cols: dict[str, np.ndarray] = {}
+    bad: dict[str, int] = {}
+    for c in need[1:]:
+        raw = frame[c].str.strip()
+        v = pd.to_numeric(raw, errors="coerce").to_numpy(np.float64)[t_ok]
+        # an empty cell is "no sample" (sparse exports); text that is not a number is counted
+        nonempty = (raw != "").to_numpy()[t_ok]
+        bad[c] = int((~np.isfinite(v) & nonempty).sum())
+        cols[c] = v
+    line = np.asarray(good, np.int64)[t_ok] + 2
+    return CsvTable(line, t[t_ok], cols, garbage, bad)
