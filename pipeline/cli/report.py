@@ -1,0 +1,40 @@
+"""`ddk report`: the Markdown report (RMSE tables, plots, ingest quality, provenance)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from pipeline.cli._common import app, console, stage
+from pipeline.report import run_report
+
+
+@app.command()
+@stage
+def report(
+    evaluate: Annotated[Path, typer.Option("--evaluate", help="Output folder of `ddk evaluate`.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder; report.md and its plots go here.")],
+    params: Annotated[Path, typer.Option("--params", help="params.yaml, quoted in the provenance.")] = Path("params.yaml"),
+    ingest_report: Annotated[
+        Optional[Path], typer.Option("--ingest-report", help="The ingest stage's report.json.")
+    ] = None,
+    models: Annotated[
+        Optional[list[Path]], typer.Option("--models", help="A folder of model directories (or one model dir); repeatable.")
+    ] = None,
+    replay: Annotated[
+        Optional[Path], typer.Option("--replay", help="Replay summary JSON; included when the file exists.")
+    ] = None,
+    track: Annotated[
+        Optional[Path], typer.Option("--track", help="Tracking metrics JSON; included when the file exists.")
+    ] = None,
+) -> None:
+    """Write a report a person reads from the evaluation outputs.
+
+    Example: ddk report --evaluate results/evaluate --ingest-report data/ingested/report.json
+    --models models --params params.yaml --out results/report
+    """
+    extras = {title: p for title, p in (("Replay (streaming evaluation)", replay), ("Tracking (DDK-MPC)", track)) if p}
+    path = run_report(evaluate, ingest_report, models, params, out, extras=extras)
+    console.print(f"wrote {path}")

@@ -1,0 +1,444 @@
+"""Episodes: ingested logs -> train/val/test episodes, normalisation, seeded evaluation windows.
+
+The split is by log, never by window, so no stretch of road is seen in training
+and scored in evaluation. An episode is one gap-free run of a log (an ingest
+segment, cut again wherever the 20 ms grid is broken or a value is not finite)
+that is long enough to use; shorter runs are dropped and counted.
+
+Normalisation (paper Sec. V-A), on the train split only:
+
+- velocities (vx, vy, yaw_rate) and controls: min/max over every train sample;
+- poses: over train windows of `pose_horizon + 1` steps (every `pose_stride`
+  rows). Training moves each window into a vehicle frame whose origin is the
+  window's first pose plus offsets drawn uniformly from
+  [-dx, dx] x [-dy, dy] x [-dpsi, dpsi]. The pose scale is the *worst case over
+  that offset box* (not a sample of it), so no training draw leaves [-2, 2]:
+  with (xi, eta, theta) the window in the frame of its first pose, an extra
+  frame rotation c in [-dpsi, dpsi] and a translation offset of norm at most
+  rho = hypot(dx, dy),
+      |x'| <= max_c |cos(c) xi + sin(c) eta| + rho,
+      |y'| <= max_c |-sin(c) xi + cos(c) eta| + rho,
+      |yaw'| <= |theta| + dpsi,
+  where the max over c is exact (endpoints and the one interior peak).
+
+Evaluation windows (val and test episodes): `window_steps + 1` rows starting at
+`history_rows`, `history_rows + window_stride`, ...; `history_rows` rows are
+left before the first start so that models reading c <= history_rows + 1 frames
+score every window. Shorter horizons (2 s, 4 s) are the first steps of the same
+windows. Offsets are drawn once, seeded, and stored with the absolute origin
+    xo = x0 + dx,  yo = y0 + dy,  psio = yaw0 + dpsi
+(offsets added in the ingested local frame, not rotated), (x0, y0, yaw0) the
+window's first pose.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ddk.frames import to_vehicle_frame
+from ddk.normalise import Normalisation, fit_normalisation
+from pipeline.channels import DT, LONGITUDINAL, STATE, STEER, VELOCITY, controls_for
+from pipeline.errors import ConfigError, InputError
+
+SPLITS: tuple[str, ...] = ("train", "val", "test")
+EVAL_SPLITS: tuple[str, ...] = ("val", "test")
+WINDOW_COLUMNS: tuple[str, ...] = (
+    "split", "window", "episode", "start", "length", "xo", "yo", "psio", "dx", "dy", "dpsi",
+)
+# Grid times are multiples of 20 ms of absolute float64 timestamps; 1e-4 s is far
+# above their rounding error and far below a missing step.
+_DT_TOL = 1e-4
+# Independent seeded streams, so changing the split does not change the offsets.
+_STREAM_SPLIT, _STREAM_OFFSETS = 1, 2
+
+
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """The `episodes:` section of params.yaml."""
+
+    seed: int = 11
+    split: Mapping[str, float] = field(default_factory=lambda: {"train": 0.7, "val": 0.15, "test": 0.15})
+    min_length_s: float = 12.0  # shorter runs are dropped (counted)
+    pose_horizon: int = 80  # steps of the pose-normalisation windows (= train.p)
+    pose_stride: int | None = None  # rows between pose windows; None -> pose_horizon // 4
+    window_steps: int = 500  # evaluation windows: window_steps + 1 rows (10 s)
+    window_stride: int = 250
+    history_rows: int = 4  # rows before each window start, for models with history c > 1
+    offsets: Mapping[str, float] = field(default_factory=lambda: {"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0})
+
+    def __post_init__(self) -> None:
+        if set(self.split) != set(SPLITS):
+            raise ConfigError(f"episodes.split: needs exactly the keys {', '.join(SPLITS)}, got {sorted(self.split)}")
+        fr = [float(self.split[s]) for s in SPLITS]
+        if any(not (f > 0) for f in fr) or abs(sum(fr) - 1.0) > 1e-6:
+            raise ConfigError(f"episodes.split: fractions must be > 0 and sum to 1, got {dict(self.split)}")
+        if set(self.offsets) != {"dx", "dy", "dpsi_deg"}:
+            raise ConfigError(f"episodes.offsets: needs keys dx, dy, dpsi_deg, got {sorted(self.offsets)}")
+        if self.dx < 0 or self.dy < 0 or not (0 <= self.offsets["dpsi_deg"] < 90):
+            raise ConfigError("episodes.offsets: dx, dy must be >= 0 and 0 <= dpsi_deg < 90")
+        for name in ("pose_horizon", "window_steps", "window_stride"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"episodes.{name}: must be >= 1, got {getattr(self, name)}")
+        if self.history_rows < 0:
+            raise ConfigError(f"episodes.history_rows: must be >= 0, got {self.history_rows}")
+        if self.pose_stride is not None and self.pose_stride < 1:
+            raise ConfigError(f"episodes.pose_stride: must be >= 1, got {self.pose_stride}")
+        if not (self.min_length_s >= 0):
+            raise ConfigError(f"episodes.min_length_s: must be >= 0, got {self.min_length_s}")
+
+    @property
+    def dx(self) -> float:
+        return float(self.offsets["dx"])
+
+    @property
+    def dy(self) -> float:
+        return float(self.offsets["dy"])
+
+    @property
+    def dpsi(self) -> float:
+        """Yaw offset bound [rad]."""
+        return math.radians(float(self.offsets["dpsi_deg"]))
+
+    @property
+    def stride_poses(self) -> int:
+        return self.pose_stride if self.pose_stride is not None else max(1, self.pose_horizon // 4)
+
+    @property
+    def min_rows(self) -> int:
+        """Rows an episode needs: min_length_s, and at least one pose window."""
+        return max(int(math.ceil(self.min_length_s / DT - 1e-9)), self.pose_horizon + 1)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One gap-free, finite run of a log: a candidate episode."""
+
+    log: str
+    segment: int
+    frame: pd.DataFrame  # columns t, STATE, controls; consecutive 20 ms rows
+
+
+# ---------------------------------------------------------------- pure parts
+
+
+def split_logs(logs: Sequence[str], fractions: Mapping[str, float], seed: int) -> dict[str, list[str]]:
+    """Assign whole logs to train/val/test: seeded shuffle, every split at least one log.
+
+    Counts follow the fractions by largest remainder after giving each split one
+    log. Fewer than 3 logs cannot be split this way: ConfigError.
+    """
+    logs = sorted(logs)
+    if len(logs) < len(SPLITS):
+        raise ConfigError(
+            f"episodes: {len(logs)} usable log(s) ({', '.join(logs) or 'none'}); splitting by log needs at "
+            f"least {len(SPLITS)} so that train, val and test each get one"
+        )
+    ideal = np.array([float(fractions[s]) for s in SPLITS]) * len(logs)
+    counts = np.ones(len(SPLITS), dtype=int)
+    for _ in range(len(logs) - len(SPLITS)):
+        counts[int(np.argmax(ideal - counts))] += 1  # argmax: ties go to the earlier split
+    rng = np.random.default_rng([seed, _STREAM_SPLIT])
+    order = [logs[i] for i in rng.permutation(len(logs))]
+    out, k = {}, 0
+    for s, c in zip(SPLITS, counts):
+        out[s] = sorted(order[k : k + c])
+        k += c
+    return out
+
+
+def split_runs(log: str, frame: pd.DataFrame) -> tuple[list[Run], dict[str, int]]:
+    """Cut a log's rows into gap-free finite runs; counts what was dropped or cut.
+
+    frame: rows of one ingested log (t, segment, channels), in file order.
+    """
+    counts = {"non_finite_samples": 0, "cuts_inside_segment": 0}
+    values = frame.drop(columns=["t", "segment"]).to_numpy(dtype=np.float64)
+    finite = np.isfinite(values).all(axis=1) & np.isfinite(frame["t"].to_numpy())
+    counts["non_finite_samples"] = int((~finite).sum())
+    t = frame["t"].to_numpy(dtype=np.float64)
+    seg = frame["segment"].to_numpy()
+    n = len(frame)
+    # A new run starts after a dropped row, at a segment change, or where the grid step is not 20 ms.
+    new = np.ones(n, dtype=bool)
+    if n > 1:
+        steady = np.abs(np.diff(t) - DT) <= _DT_TOL
+        same_seg = seg[1:] == seg[:-1]
+        new[1:] = ~(steady & same_seg & finite[1:] & finite[:-1])
+        counts["cuts_inside_segment"] = int((same_seg & ~steady & finite[1:] & finite[:-1]).sum())
+    runs: list[Run] = []
+    run_id = np.cumsum(new)
+    for rid in np.unique(run_id[finite]):
+        rows = np.flatnonzero((run_id == rid) & finite)
+        part = frame.iloc[rows].drop(columns=["segment"]).reset_index(drop=True)
+        runs.append(Run(log=log, segment=int(seg[rows[0]]), frame=part))
+    return runs, counts
+
+
+def pose_window_bounds(local_poses: np.ndarray, dx: float, dy: float, dpsi: float) -> np.ndarray:
+    """Worst-case |x'|, |y'|, |yaw'| of each window over the offset box (module docstring).
+
+    local_poses: (W, T, 3) windows in the frame of their first pose (no offsets).
+    returns:     (W, 3) upper bounds, attained up to the translation term.
+    """
+    xi, eta, theta = local_poses[..., 0], local_poses[..., 1], local_poses[..., 2]
+    r = np.hypot(xi, eta)
+    phi = np.arctan2(eta, xi)
+    rho = math.hypot(dx, dy)
+
+    def max_abs_cos(peak: np.ndarray) -> np.ndarray:
+        # max over c in [-dpsi, dpsi] of |cos(peak - c)|: the peak's nearest congruent
+        # point mod pi (clipped into the interval) or an endpoint.
+        pm = peak - np.pi * np.round(peak / np.pi)
+        cands = [np.full_like(peak, -dpsi), np.full_like(peak, dpsi), np.clip(pm, -dpsi, dpsi)]
+        return np.max([np.abs(np.cos(peak - c)) for c in cands], axis=0)
+
+    bx = (r * max_abs_cos(phi)).max(axis=1) + rho  # x' = r cos(phi - c)
+    by = (r * max_abs_cos(phi - np.pi / 2)).max(axis=1) + rho  # y' = r sin(phi - c)
+    byaw = np.abs(theta).max(axis=1) + dpsi
+    return np.stack([bx, by, byaw], axis=1)
+
+
+def train_pose_windows(states: np.ndarray, horizon: int, stride: int) -> np.ndarray:
+    """(W, horizon + 1, 3) pose windows of one episode, each in the frame of its first pose."""
+    if len(states) < horizon + 1:
+        return np.empty((0, horizon + 1, 3))
+    starts = np.arange(0, len(states) - horizon, stride)
+    idx = starts[:, None] + np.arange(horizon + 1)[None, :]
+    win = states[idx]  # (W, T, 6)
+    return to_vehicle_frame(win, win[:, 0, :3])[..., :3]
+
+
+def fit_train_normalisation(
+    train: Sequence[np.ndarray], control_names: tuple[str, str], cfg: EpisodesConfig
+) -> Normalisation:
+    """Normalisation from train episodes only; each episode (T, 8): STATE then controls."""
+    arr = np.concatenate(train, axis=0)
+    bounds = np.concatenate(
+        [
+            pose_window_bounds(train_pose_windows(ep[:, :6], cfg.pose_horizon, cfg.stride_poses), cfg.dx, cfg.dy, cfg.dpsi)
+            for ep in train
+        ],
+        axis=0,
+    )
+    return fit_normalisation(
+        STATE,
+        control_names,
+        velocities=arr[:, [STATE.index(v) for v in VELOCITY]],
+        poses_in_frame=bounds,
+        controls=arr[:, 6:8],
+    )
+
+
+def draw_windows(
+    episodes: Sequence[tuple[str, int, np.ndarray]], cfg: EpisodesConfig
+) -> pd.DataFrame:
+    """Seeded evaluation windows.
+
+    episodes: (split, episode id, states (T, 6)) in a fixed order; offsets are drawn
+    from one seeded stream in that order, so the table depends on nothing else.
+    """
+    rows = []
+    length = cfg.window_steps + 1
+    for split, ep, states in episodes:
+        for start in range(cfg.history_rows, len(states) - length + 1, cfg.window_stride):
+            rows.append((split, ep, start, states[start, 0], states[start, 1], states[start, 2]))
+    rng = np.random.default_rng([cfg.seed, _STREAM_OFFSETS])
+    off = rng.uniform(-1.0, 1.0, size=(len(rows), 3)) * np.array([cfg.dx, cfg.dy, cfg.dpsi])
+    df = pd.DataFrame(
+        {
+            "split": [r[0] for r in rows],
+            "window": np.arange(len(rows), dtype=np.int64),
+            "episode": np.array([r[1] for r in rows], dtype=np.int32),
+            "start": np.array([r[2] for r in rows], dtype=np.int64),
+            "length": np.full(len(rows), length, dtype=np.int64),
+            "xo": np.array([r[3] for r in rows], dtype=np.float64) + off[:, 0],
+            "yo": np.array([r[4] for r in rows], dtype=np.float64) + off[:, 1],
+            "psio": np.array([r[5] for r in rows], dtype=np.float64) + off[:, 2],
+            "dx": off[:, 0],
+            "dy": off[:, 1],
+            "dpsi": off[:, 2],
+        }
+    )
+    return df
+
+
+# ---------------------------------------------------------------- files
+
+
+def read_ingested(path: Path) -> tuple[pd.DataFrame, str]:
+    """One ingested log and its longitudinal control name; InputError on a bad file."""
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    names = set(table.column_names)
+    lon = [c for c in LONGITUDINAL if c in names]
+    if len(lon) != 1:
+        raise InputError(path, f"needs exactly one longitudinal control column of {LONGITUDINAL}, found {lon or 'none'}")
+    need = ["t", "segment", *STATE, STEER, lon[0]]
+    missing = [c for c in need if c not in names]
+    if missing:
+        raise InputError(path, f"missing column(s) {', '.join(missing)}")
+    meta = (table.schema.metadata or {}).get(b"ddk")
+    if meta is not None:
+        try:
+            declared = json.loads(meta).get("longitudinal", lon[0])
+        except (json.JSONDecodeError, AttributeError):
+            raise InputError(path, "Parquet metadata 'ddk' is not a JSON object") from None
+        if declared != lon[0]:
+            raise InputError(path, f"metadata says longitudinal {declared!r} but the column is {lon[0]!r}")
+    frame = table.select(need).to_pandas()
+    for c in need:
+        if not pd.api.types.is_numeric_dtype(frame[c]):
+            raise InputError(path, f"column {c!r} is not numeric ({frame[c].dtype})")
+    return frame, lon[0]
+
+
+def _write_parquet(df: pd.DataFrame, path: Path, meta: dict) -> None:
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(meta).encode()})
+    pq.write_table(table, path, row_group_size=65536)
+
+
+def read_split(episodes_dir: str | Path, split: str) -> pd.DataFrame:
+    """One split's episode rows (episodes output contract); InputError if missing or malformed."""
+    path = Path(episodes_dir) / f"{split}.parquet"
+    if not path.is_file():
+        raise InputError(path, "episode split file not found (run the episodes stage)")
+    try:
+        df = pq.read_table(path).to_pandas()
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    lon = [c for c in LONGITUDINAL if c in df.columns]
+    missing = [c for c in ("episode", "log", "segment", "t", *STATE, STEER) if c not in df.columns]
+    if missing or len(lon) != 1:
+        raise InputError(path, f"not an episodes file (missing {', '.join(missing) or 'the longitudinal control'})")
+    return df
+
+
+def read_windows(episodes_dir: str | Path) -> pd.DataFrame:
+    path = Path(episodes_dir) / "windows.parquet"
+    if not path.is_file():
+        raise InputError(path, "evaluation windows file not found (run the episodes stage)")
+    try:
+        df = pq.read_table(path).to_pandas()
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    missing = [c for c in WINDOW_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(path, f"missing column(s) {', '.join(missing)}")
+    return df
+
+
+def control_columns(df: pd.DataFrame) -> tuple[str, str]:
+    """(steer, pedal|accel) of an episodes frame."""
+    return controls_for(next(c for c in LONGITUDINAL if c in df.columns))
+
+
+def run_episodes(
+    ingested_dir: str | Path,
+    out_dir: str | Path,
+    cfg: EpisodesConfig,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """The episodes stage: read every `*.parquet` in `ingested_dir`, write `out_dir`; returns report.json's dict."""
+    ingested_dir, out_dir = Path(ingested_dir), Path(out_dir)
+    files = sorted(ingested_dir.glob("*.parquet")) if ingested_dir.is_dir() else []
+    if not files:
+        raise InputError(ingested_dir, "no ingested *.parquet logs found")
+    logs = [f.stem for f in files]
+    if len(set(logs)) != len(logs):
+        raise InputError(ingested_dir, "two logs share a file stem")
+
+    longitudinal: str | None = None
+    kept: dict[str, list[Run]] = {}
+    dropped = {"segments": {"shorter_than_min_length": 0}, "samples": {"non_finite": 0, "shorter_than_min_length": 0}}
+    cuts = 0
+    rows_read = 0
+    for i, path in enumerate(files):
+        frame, lon = read_ingested(path)
+        if longitudinal is None:
+            longitudinal = lon
+        elif lon != longitudinal:
+            raise InputError(path, f"longitudinal control {lon!r} differs from the other logs' {longitudinal!r}")
+        rows_read += len(frame)
+        runs, counts = split_runs(path.stem, frame)
+        dropped["samples"]["non_finite"] += counts["non_finite_samples"]
+        cuts += counts["cuts_inside_segment"]
+        good = []
+        for run in runs:
+            if len(run.frame) < cfg.min_rows:
+                dropped["segments"]["shorter_than_min_length"] += 1
+                dropped["samples"]["shorter_than_min_length"] += len(run.frame)
+            else:
+                good.append(run)
+        if good:
+            kept[path.stem] = good
+        if progress is not None:
+            progress(i + 1, len(files))
+    assert longitudinal is not None
+    controls = controls_for(longitudinal)
+    assignment = split_logs(list(kept), cfg.split, cfg.seed)
+    split_of = {log: s for s, ls in assignment.items() for log in ls}
+
+    # Episode ids in (log name, run) order: unique across splits and independent of the split.
+    frames: dict[str, list[pd.DataFrame]] = {s: [] for s in SPLITS}
+    ep_id = 0
+    for log in sorted(kept):
+        for run in kept[log]:
+            f = run.frame[["t", *STATE, *controls]].copy()
+            f.insert(0, "segment", np.int32(run.segment))
+            f.insert(0, "log", log)
+            f.insert(0, "episode", np.int32(ep_id))
+            frames[split_of[log]].append(f)
+            ep_id += 1
+    tables = {s: pd.concat(frames[s], ignore_index=True) for s in SPLITS}
+
+    def episode_arrays(df: pd.DataFrame) -> list[tuple[int, np.ndarray]]:
+        return [(int(e), g[[*STATE, *controls]].to_numpy(np.float64)) for e, g in df.groupby("episode", sort=True)]
+
+    norm = fit_train_normalisation([a for _, a in episode_arrays(tables["train"])], controls, cfg)
+    windows = draw_windows(
+        [(s, e, a[:, :6]) for s in EVAL_SPLITS for e, a in episode_arrays(tables[s])], cfg
+    )
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"longitudinal": longitudinal, "seed": cfg.seed}
+    for s in SPLITS:
+        _write_parquet(tables[s], out_dir / f"{s}.parquet", {**meta, "split": s})
+    _write_parquet(windows, out_dir / "windows.parquet", meta)
+    norm.save(out_dir / "normalisation.json")
+
+    report = {
+        "logs_read": len(files),
+        "rows_read": rows_read,
+        "logs_without_usable_segment": sorted(set(logs) - set(kept)),
+        "min_rows": cfg.min_rows,
+        "cuts_inside_segment": cuts,
+        "dropped_segments": dropped["segments"],
+        "dropped_samples": dropped["samples"],
+        "splits": {
+            s: {
+                "logs": assignment[s],
+                "episodes": int(tables[s]["episode"].nunique()),
+                "samples": int(len(tables[s])),
+                "duration_s": round(len(tables[s]) * DT, 6),
+                **({"windows": int((windows["split"] == s).sum())} if s in EVAL_SPLITS else {}),
+            }
+            for s in SPLITS
+        },
+        "longitudinal": longitudinal,
+        "window_steps": cfg.window_steps,
+        "seed": cfg.seed,
+    }
+    (out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report

@@ -1,0 +1,118 @@
+"""PNG figures of the evaluation: RMSE against horizon, predicted vs true windows, eigenvalues.
+
+Figures are built as `matplotlib.figure.Figure` objects rendered by the Agg
+canvas, never through pyplot's global state, so they work headless and in
+worker processes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from pipeline.channels import STATE, UNITS
+
+LABELS: dict[str, str] = {
+    "x": r"$x$",
+    "y": r"$y$",
+    "yaw": r"$\psi$",
+    "vx": r"$v_x$",
+    "vy": r"$v_y$",
+    "yaw_rate": r"$\dot\psi$",
+}
+
+
+def channel_label(ch: str) -> str:
+    return f"{LABELS.get(ch, ch)} [{UNITS[ch]}]"
+
+
+def _save(fig: Figure, path: Path) -> None:
+    FigureCanvasAgg(fig)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def rmse_vs_horizon(curves: Mapping[str, np.ndarray], dt: float, marks: Sequence[int], path: Path) -> None:
+    """One panel per channel: RMSE at horizon H (curves[name]: (H_max, 6), H = 1..H_max) against H*dt."""
+    fig = Figure(figsize=(12, 6.5), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
+    for j, (ax, ch) in enumerate(zip(axes, STATE)):
+        for name, curve in curves.items():
+            t = dt * np.arange(1, len(curve) + 1)
+            (line,) = ax.plot(t, curve[:, j], label=name, lw=1.4)
+            hs = [h for h in marks if h <= len(curve)]
+            ax.plot([dt * h for h in hs], [curve[h - 1, j] for h in hs], "o", color=line.get_color(), ms=4)
+        ax.set_xlabel("horizon [s]")
+        ax.set_ylabel(f"RMSE {channel_label(ch)}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Open-loop prediction RMSE against horizon")
+    _save(fig, path)
+
+
+def window_prediction(
+    t: np.ndarray, true: np.ndarray, preds: Mapping[str, np.ndarray], path: Path, title: str = ""
+) -> None:
+    """Predicted against true states of one window (vehicle frame): x-y path plus each channel over time."""
+    fig = Figure(figsize=(14, 7), layout="constrained")
+    grid = fig.add_gridspec(2, 4)
+    ax_xy = fig.add_subplot(grid[:, 0])
+    ax_xy.plot(true[:, 0], true[:, 1], "k-", lw=2, label="true")
+    for name, p in preds.items():
+        ax_xy.plot(p[:, 0], p[:, 1], "--", lw=1.3, label=name)
+    ax_xy.plot(true[0, 0], true[0, 1], "ko", ms=5)
+    ax_xy.set_xlabel(channel_label("x"))
+    ax_xy.set_ylabel(channel_label("y"))
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.grid(alpha=0.3)
+    ax_xy.legend(fontsize=8)
+    for j, ch in enumerate(STATE):
+        ax = fig.add_subplot(grid[j // 3, 1 + j % 3])
+        ax.plot(t, true[:, j], "k-", lw=1.8)
+        for name, p in preds.items():
+            ax.plot(t, p[:, j], "--", lw=1.2)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(channel_label(ch))
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    _save(fig, path)
+
+
+def eigenvalues(eigs: Mapping[str, np.ndarray], path: Path) -> None:
+    """Each model's eigenvalues in the complex plane with the unit circle; outside it is unstable."""
+    k = len(eigs)
+    fig = Figure(figsize=(4.2 * k, 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, k))
+    th = np.linspace(0, 2 * np.pi, 361)
+    for ax, (name, mu) in zip(axes, eigs.items()):
+        mu = np.asarray(mu, dtype=np.complex128)
+        ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
+        out = np.abs(mu) > 1
+        ax.plot(mu.real[~out], mu.imag[~out], "o", ms=5, label=r"$|\mu| \leq 1$")
+        if out.any():
+            ax.plot(mu.real[out], mu.imag[out], "rx", ms=7, label=r"$|\mu| > 1$ (unstable)")
+        lim = max(1.1, float(np.abs(mu).max(initial=0)) * 1.05)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel(r"Re $\mu$")
+        ax.set_ylabel(r"Im $\mu$")
+        ax.set_title(name)
+        if len(mu) and np.ptp(mu.real) < 0.5 and np.ptp(mu.imag) < 0.5:
+            # Discrete-time eigenvalues of a 20 ms model crowd near 1: zoom in beside the circle.
+            pad = max(0.02, 0.15 * max(np.ptp(mu.real), np.ptp(mu.imag)))
+            ins = ax.inset_axes([0.08, 0.55, 0.4, 0.4])
+            ins.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
+            ins.plot(mu.real[~out], mu.imag[~out], "o", ms=4)
+            ins.plot(mu.real[out], mu.imag[out], "rx", ms=6)
+            ins.set_xlim(mu.real.min() - pad, mu.real.max() + pad)
+            ins.set_ylim(mu.imag.min() - pad, mu.imag.max() + pad)
+            ins.tick_params(labelsize=6)
+            ins.grid(alpha=0.3)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    _save(fig, path)

@@ -1,0 +1,189 @@
+"""Evaluate stage against oracle predictors: exact models, known biases, frame changes, history."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ddk import registry
+from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
+from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
+from pipeline.errors import ConfigError
+
+sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helper beside this file
+from _synthetic_logs import (  # noqa: E402
+    CtrvOracle,
+    CtrvWithSubsystem,
+    FiniteDifferenceOracle,
+    ZeroPredictor,
+    make_logs,
+)
+
+STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+EP_CFG = EpisodesConfig(
+    seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=20, history_rows=2,
+    offsets={"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0},
+)
+CFG = EvaluateConfig(horizons=(10, 20, 50), batch_size=4, plot_windows=2)
+
+
+def _episodes(tmp_path: Path, straight: bool = False, cfg: EpisodesConfig = EP_CFG) -> Path:
+    make_logs(tmp_path / "in", n_logs=6, rows=240, straight=straight)
+    run_episodes(tmp_path / "in", tmp_path / "ep", cfg)
+    return tmp_path / "ep"
+
+
+@pytest.fixture(scope="module")
+def arcs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _episodes(tmp_path_factory.mktemp("arcs"))
+
+
+def _test_windows(ep: Path):
+    """Independent reading of the stored test windows: (true abs (W, 51, 6), controls, origins, history)."""
+    df = read_split(ep, "test")
+    eps = {e: g.reset_index(drop=True) for e, g in df.groupby("episode")}
+    out = []
+    for r in read_windows(ep).query("split == 'test'").sort_values("window").itertuples():
+        g = eps[r.episode]
+        s = g[list(STATE)].to_numpy()
+        out.append((s[r.start : r.start + 51], g[["steer", "pedal"]].to_numpy()[r.start : r.start + 50],
+                    np.array([r.xo, r.yo, r.psio]), s[: r.start]))
+    return out
+
+
+def test_exact_model_scores_zero(arcs: Path, tmp_path: Path) -> None:
+    m = run_evaluate(arcs, {"oracle": CtrvOracle()}, tmp_path / "ev", CFG)
+    assert set(m) == {"oracle"} and set(m["oracle"]) == {"0.2s", "0.4s", "1s"}
+    for h in m["oracle"].values():
+        for ch in STATE:
+            assert h[ch]["rmse"] < 1e-9 and h[ch]["max_abs"] < 1e-9 and h[ch]["rmse_pooled"] < 1e-9
+
+
+def test_known_bias_gives_that_rmse(arcs: Path, tmp_path: Path) -> None:
+    bias = np.array([0.5, -0.25, 0.01, 1.5, -0.1, 0.002])
+    sub = np.array([1.0, 2.0, 0.1, 0.2, 0.3, 0.04])
+    m = run_evaluate(arcs, {"biased": CtrvWithSubsystem(bias=bias, subsystem_bias=sub)}, tmp_path / "ev", CFG)
+    assert set(m) == {"biased", "biased-subsystem"}
+    for key in m["biased"]:
+        for j, ch in enumerate(STATE):
+            for stat in ("rmse", "rmse_pooled", "max_abs"):
+                assert m["biased"][key][ch][stat] == pytest.approx(abs(bias[j]), rel=1e-7)
+                assert m["biased-subsystem"][key][ch][stat] == pytest.approx(abs(sub[j]), rel=1e-7)
+    on_disk = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert on_disk == m
+    # per-step curves: the bias at every step (step 0 included: the reconstruction)
+    rows = list(csv.DictReader((tmp_path / "ev" / "curves" / "biased.csv").open()))
+    assert len(rows) == 51 and rows[0]["step"] == "0" and rows[-1]["t"] == "1.00"
+    assert all(float(r["x"]) == pytest.approx(0.5, rel=1e-7) for r in rows)
+    long = list(csv.DictReader((tmp_path / "ev" / "horizon_rmse.csv").open()))
+    assert len(long) == 2 * 3 * 6
+    assert {(r["model"], r["horizon_s"], r["channel"]) for r in long} >= {("biased", "1", "vx")}
+
+
+def test_errors_are_in_the_vehicle_frame_of_the_stored_origin(arcs: Path, tmp_path: Path) -> None:
+    """A predictor of zeros has error = -(true state in the vehicle frame): compare with a hand-made frame change."""
+    m = run_evaluate(arcs, {"zero": ZeroPredictor()}, tmp_path / "ev", CFG)
+    per_window = []
+    for true, _, (xo, yo, po), _ in _test_windows(arcs):
+        xl = np.cos(po) * (true[:, 0] - xo) + np.sin(po) * (true[:, 1] - yo)
+        yl = -np.sin(po) * (true[:, 0] - xo) + np.cos(po) * (true[:, 1] - yo)
+        local = np.column_stack([xl, yl, true[:, 2] - po, true[:, 3:]])
+        per_window.append(np.sqrt(np.mean(local[1:21] ** 2, axis=0)))
+    expected = np.mean(per_window, axis=0)
+    got = np.array([m["zero"]["0.4s"][ch]["rmse"] for ch in STATE])
+    assert np.allclose(got, expected, rtol=1e-12)
+    assert got[0] > 1.0 and got[2] > 0.01  # the frame change matters: positions and yaw are not trivially 0
+
+
+def test_history_frames_and_skips(tmp_path: Path) -> None:
+    cfg0 = EpisodesConfig(**{**EP_CFG.__dict__, "history_rows": 0})
+    ep = _episodes(tmp_path, straight=True, cfg=cfg0)
+    m = run_evaluate(ep, {"fd": FiniteDifferenceOracle()}, tmp_path / "ev", CFG)
+    for ch in STATE:
+        assert m["fd"]["1s"][ch]["max_abs"] < 1e-8
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    win = read_windows(ep).query("split == 'test'")
+    assert summary["windows"]["skipped"]["insufficient_history"] == int((win["start"] < 2).sum()) > 0
+    assert summary["windows"]["scored"] == int((win["start"] >= 2).sum())
+    # with a wrong frame for the history (none moved), the same oracle is far off: the test can fail
+    class Unmoved(FiniteDifferenceOracle):
+        def predict(self, states, controls):
+            states = states.copy()
+            states[:, :-1, :2] += 1.0  # history in another frame
+            return super().predict(states, controls)
+    m2 = run_evaluate(ep, {"fd": Unmoved()}, tmp_path / "ev2", CFG)
+    assert m2["fd"]["1s"]["x"]["rmse"] > 1.0
+
+
+def test_streaming_scorer_gives_identical_numbers(arcs: Path, tmp_path: Path) -> None:
+    model = CtrvOracle(bias=np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    cfg1 = EvaluateConfig(horizons=(10, 20, 50), batch_size=1, plots=False)
+    batch = run_evaluate(arcs, {"m": model}, tmp_path / "ev", cfg1)
+    # per window, as a replay would: the same numbers bit for bit
+    errs = np.stack([score_window(t, u, o, model, h) for t, u, o, h in _test_windows(arcs)])
+    assert aggregate(errs, (10, 20, 50)) == batch["m"]
+    # and batching changes nothing beyond rounding
+    big = run_evaluate(arcs, {"m": model}, tmp_path / "ev2", EvaluateConfig(horizons=(10, 20, 50), batch_size=5, plots=False))
+    for k in big["m"]:
+        for ch in STATE:
+            assert big["m"][k][ch]["rmse"] == pytest.approx(batch["m"][k][ch]["rmse"], rel=1e-12, abs=1e-15)
+
+
+def test_outputs_plots_and_eigenvalues(arcs: Path, tmp_path: Path) -> None:
+    eig = np.array([0.9 + 0.2j, 0.9 - 0.2j, 1.02, 0.5])
+    run_evaluate(arcs, {"a": CtrvOracle(eigenvalues=eig), "b": ZeroPredictor()}, tmp_path / "ev", CFG)
+    out = tmp_path / "ev"
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert "rmse_vs_horizon.png" in pngs and "eigenvalues.png" in pngs
+    assert sum(n.startswith("window_") for n in pngs) == 2
+    assert all((out / "plots" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in pngs)
+    stored = json.loads((out / "eigenvalues.json").read_text())
+    assert set(stored) == {"a"}
+    assert np.allclose(np.array(stored["a"]["real"]) + 1j * np.array(stored["a"]["imag"]), eig)
+    rows = list(csv.DictReader((out / "windows.csv").open()))
+    n_test = len(read_windows(arcs).query("split == 'test'"))
+    assert len(rows) == 2 * 3 * n_test
+
+
+def test_non_finite_predictions_are_null_and_counted(arcs: Path, tmp_path: Path) -> None:
+    class Diverging(CtrvOracle):
+        def predict(self, states, controls):
+            out = super().predict(states, controls)
+            out[0, -1, 3] = np.inf  # one window blows up at the last step
+            return out
+    m = run_evaluate(arcs, {"d": Diverging()}, tmp_path / "ev", EvaluateConfig(horizons=(10, 50), batch_size=1000, plots=False))
+    assert m["d"]["1s"]["vx"]["rmse"] is None and m["d"]["1s"]["x"]["rmse"] < 1e-9
+    assert m["d"]["0.2s"]["vx"]["rmse"] < 1e-9
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["models"]["d"]["non_finite_windows"] == 1
+    assert "Infinity" not in (tmp_path / "ev" / "metrics.json").read_text()
+
+
+def test_bad_config(arcs: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="exceed the stored windows"):
+        run_evaluate(arcs, {"o": CtrvOracle()}, tmp_path / "ev", EvaluateConfig(horizons=(10, 60)))
+    with pytest.raises(ConfigError, match="no models"):
+        run_evaluate(arcs, {}, tmp_path / "ev", CFG)
+
+
+def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> None:
+    from pipeline.cli import app
+
+    registry.register("test_ctrv", "_synthetic_logs:load_oracle")
+    CtrvOracle(bias=np.full(6, 0.125)).save(tmp_path / "models" / "ctrv")
+    params = tmp_path / "params.yaml"
+    params.write_text("evaluate:\n  horizons: [10, 50]\n  plots: false\n")
+    res = CliRunner().invoke(app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "models" / "ctrv"),
+                                   "--out", str(tmp_path / "ev"), "--params", str(params)])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert m["ctrv"][horizon_key(50)]["yaw"]["rmse"] == pytest.approx(0.125, rel=1e-9)
+    res = CliRunner().invoke(app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "nomodel"),
+                                   "--out", str(tmp_path / "ev"), "--params", str(params)])
+    assert res.exit_code == 2 and "no config.json" in res.output
