@@ -1,0 +1,525 @@
+"""Replay a CAN log onto a bus with its recorded timing, and receive it back into a stream consumer.
+
+Two halves that only meet on the bus:
+
+- the *sender* reads the log with python-can (through `pipeline.readers.can_log`, so it
+  sees exactly the frames batch ingest sees) and sends them with their recorded timing
+  (`can.MessageSync`), `speed` times real time, or as fast as possible (`speed = 0`);
+- the *receiver* is a `can.Listener` on a second bus handle, run by a `can.Notifier`
+  thread, that hands every frame to a `FrameConsumer` (the streaming evaluation of
+  `pipeline.stream`).
+
+Timestamps. The consumer works on the log's clock, so that the streaming grid is the
+batch grid. python-can's virtual interface keeps a sent message's timestamp
+(`preserve_timestamps`); other interfaces (socketcan ...) stamp frames on receipt, so
+with `clock="log"` the receiver re-attaches the recorded timestamp of the frame the
+sender sent (frames of one id and payload arrive in send order). `clock="bus"` keeps
+the interface's receive stamps: what a live car gives, usable only in real time.
+
+Backpressure. The receiver's virtual bus has a bounded queue and the virtual
+interface blocks the sender while it is full, so as-fast-as-possible replay runs at
+the receiver's pace and drops nothing; any frame that still does not make it (a send
+the interface refuses, a frame that never arrives) is counted by reason.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Mapping, Protocol, Sequence
+
+import can
+import numpy as np
+
+from ddk.predictor import Predictor
+from pipeline.errors import ConfigError, InputError, PipelineError
+from pipeline.readers.can_log import read_can_log
+from pipeline.readers.frames import FrameBatch
+
+CLOCKS = ("log", "bus")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """params.yaml `replay:` bus and timing settings (the evaluation settings live in `StreamConfig`)."""
+
+    interface: str = "virtual"
+    channel: str | None = None  # None: a fresh private channel on the virtual interface
+    speed: float = 0.0  # multiple of real time; 0 = as fast as possible
+    clock: str = "log"  # log | bus (see module docstring)
+    queue_size: int = 4096  # receiver queue on the virtual bus (the sender blocks while full)
+    skip_s: float = 60.0  # MessageSync: idle stretches of the log longer than this are cut short
+    drain_timeout_s: float = 2.0  # after the last send, wait this long without progress for stragglers
+    send_timeout_s: float = 1.0  # per frame; a send that fails after retries is counted, not fatal
+    send_retries: int = 20
+
+    def __post_init__(self) -> None:
+        if not (self.speed >= 0 and np.isfinite(self.speed)):
+            raise ValueError(f"speed must be >= 0 (0 = as fast as possible), not {self.speed}")
+        if self.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, not {self.clock!r}")
+        if self.clock == "bus" and self.speed != 1.0:
+            raise ValueError("clock 'bus' uses receive times, so it needs speed 1 (real time)")
+        if self.queue_size < 0 or self.drain_timeout_s <= 0 or self.send_timeout_s <= 0 or self.send_retries < 0:
+            raise ValueError("queue_size >= 0, drain_timeout_s > 0, send_timeout_s > 0, send_retries >= 0")
+
+
+class FrameConsumer(Protocol):
+    """What the receiver feeds; `pipeline.stream.StreamEvaluator` is the real one."""
+
+    def feed(self, msg: can.Message) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+# ---------------------------------------------------------------- bus and frames
+
+
+def open_bus(interface: str, channel: str | None, *, queue_size: int = 0, receive_own: bool = False) -> can.BusABC:
+    """A python-can bus handle; a bad interface or channel is a ConfigError, not a traceback."""
+    kwargs: dict = {}
+    if interface == "virtual":
+        # preserve_timestamps: the log's own stamps travel with the frame;
+        # rx_queue_size: bounded queue whose `put` blocks the sender when full (backpressure).
+        kwargs = {"preserve_timestamps": True, "rx_queue_size": queue_size}
+    try:
+        return can.Bus(interface=interface, channel=channel, receive_own_messages=receive_own, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise ConfigError(f"replay: cannot open CAN interface {interface!r} channel {channel!r}: {exc}") from None
+
+
+def messages_from_batch(batch: FrameBatch) -> Iterator[can.Message]:
+    """python-can messages of a `FrameBatch`, in its order (the inverse of `from_messages`)."""
+    ts, ids, lens, data = batch.timestamp, batch.arbitration_id, batch.length, batch.data
+    ext, err, rtr = batch.is_extended, batch.is_error, batch.is_remote
+    for i in range(len(batch)):
+        n = int(lens[i])
+        remote = bool(rtr[i])
+        yield can.Message(
+            timestamp=float(ts[i]),
+            arbitration_id=int(ids[i]),
+            is_extended_id=bool(ext[i]),
+            is_error_frame=bool(err[i]),
+            is_remote_frame=remote,
+            is_fd=n > 8,
+            dlc=n,
+            data=b"" if remote else data[i, :n].tobytes(),
+            check=False,
+        )
+
+
+def paced(messages: Iterable[can.Message], speed: float, skip_s: float = 60.0) -> Iterator[can.Message]:
+    """The messages at their recorded timing times `speed` (`can.MessageSync`); 0 = no waiting.
+
+    MessageSync paces by the timestamps it is given; for speed != 1 it is given
+    copies with the time axis compressed, and the original message is yielded.
+    """
+    if speed == 0:
+        yield from messages
+        return
+    pending: deque[can.Message] = deque()
+
+    def scaled() -> Iterator[can.Message]:
+        t0: float | None = None
+        for m in messages:
+            if t0 is None:
+                t0 = m.timestamp
+            pending.append(m)
+            yield can.Message(timestamp=t0 + (m.timestamp - t0) / speed, check=False)
+
+    for _ in can.MessageSync(scaled(), timestamps=True, skip=skip_s / speed):
+        yield pending.popleft()
+
+
+class TimestampRestorer:
+    """Puts the recorded timestamp back on frames an interface re-stamped on receipt.
+
+    A bus keeps the order of frames from one sender, so the k-th received frame
+    with a given id and payload is the k-th sent one.
+    """
+
+    def __init__(self) -> None:
+        self._sent: dict[tuple, deque[float]] = defaultdict(deque)
+        self._lock = threading.Lock()
+        self.unmatched = 0
+
+    @staticmethod
+    def _key(msg: can.Message) -> tuple:
+        return (msg.arbitration_id, msg.is_extended_id, msg.is_error_frame, bytes(msg.data))
+
+    def sent(self, msg: can.Message) -> None:
+        with self._lock:
+            self._sent[self._key(msg)].append(msg.timestamp)
+
+    def restore(self, msg: can.Message) -> bool:
+        with self._lock:
+            q = self._sent.get(self._key(msg))
+            if not q:
+                self.unmatched += 1  # a frame we did not send (another node on the bus)
+                return False
+            msg.timestamp = q.popleft()
+            return True
+
+
+class StreamListener(can.Listener):
+    """Receives frames in the Notifier's thread and feeds the consumer there.
+
+    An exception in the consumer is kept (the Notifier would only log it) and
+    re-raised in the main thread by `run_replay`.
+    """
+
+    def __init__(self, consumer: FrameConsumer, restorer: TimestampRestorer | None = None) -> None:
+        self.consumer = consumer
+        self.restorer = restorer
+        self.received = 0
+        self.foreign = 0  # frames not sent by this replay (clock "log" on a shared bus): not fed
+        self.error: BaseException | None = None
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.error is not None:
+            return
+        with self._lock:
+            self.received += 1
+            if self.restorer is not None and not self.restorer.restore(msg):
+                self.foreign += 1
+                return
+            self.consumer.feed(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.error = exc
+
+    def finish(self) -> None:
+        with self._lock:
+            self.consumer.finish()
+
+
+# ---------------------------------------------------------------- the run
+
+
+@dataclass(frozen=True)
+class ReplayProgress:
+    sent: int
+    total: int
+    received: int
+    elapsed_s: float
+
+
+@dataclass
+class ReplayRun:
+    """What the bus side of a replay saw (the consumer holds the evaluation)."""
+
+    log: str
+    interface: str
+    channel: str | None
+    speed: float
+    clock: str
+    frames_read: int
+    frames_sent: int
+    frames_received: int
+    dropped: dict[str, int]
+    wall_s: float
+    interrupted: bool
+
+    def to_dict(self) -> dict:
+        return {
+            "log": self.log,
+            "interface": self.interface,
+            "channel": self.channel,
+            "speed": self.speed,
+            "clock": self.clock,
+            "frames_read": self.frames_read,
+            "frames_sent": self.frames_sent,
+            "frames_received": self.frames_received,
+            "dropped": dict(self.dropped),
+            "wall_s": self.wall_s,
+            "frames_per_s": self.frames_received / self.wall_s if self.wall_s > 0 else float("nan"),
+            "interrupted": self.interrupted,
+        }
+
+
+def run_replay(
+    log: str | Path,
+    consumer: FrameConsumer,
+    cfg: ReplayConfig,
+    *,
+    stop: threading.Event | None = None,
+    on_progress: Callable[[ReplayProgress], None] | None = None,
+    progress_every_s: float = 0.1,
+) -> ReplayRun:
+    """Replay `log` onto the configured bus and feed what arrives on it to `consumer`.
+
+    Ctrl-C (KeyboardInterrupt in the calling thread) or `stop` ends the replay early;
+    the consumer is still finished, so it keeps what it has, and the run says
+    `interrupted`. Errors raised by the consumer (in the Notifier thread) are re-raised here.
+    """
+    log = Path(log)
+    batch, _ = read_can_log(log)
+    frames_read = len(batch)
+    virtual = cfg.interface == "virtual"
+    channel = cfg.channel if cfg.channel is not None or not virtual else f"ddk-replay-{uuid.uuid4().hex[:12]}"
+    restorer = TimestampRestorer() if (cfg.clock == "log" and not virtual) else None
+
+    rx = open_bus(cfg.interface, channel, queue_size=cfg.queue_size)
+    try:
+        tx = open_bus(cfg.interface, channel)
+    except PipelineError:
+        rx.shutdown()
+        raise
+    listener = StreamListener(consumer, restorer)
+    dropped: dict[str, int] = defaultdict(int)
+    sent = 0
+    interrupted = False
+    t_start = time.perf_counter()
+    notifier = can.Notifier(rx, [listener], timeout=0.05)
+    try:
+        try:
+            last_report = 0.0
+            for msg in paced(messages_from_batch(batch), cfg.speed, cfg.skip_s):
+                if (stop is not None and stop.is_set()) or listener.error is not None:
+                    interrupted = stop is not None and stop.is_set()
+                    break
+                if msg.is_error_frame and not virtual:
+                    dropped["error_frame_not_sendable"] += 1  # real interfaces cannot transmit error frames
+                    continue
+                if restorer is not None:
+                    restorer.sent(msg)
+                if _send(tx, msg, cfg):
+                    sent += 1
+                else:
+                    dropped["send_failed"] += 1
+                now = time.perf_counter()
+                if on_progress is not None and now - last_report >= progress_every_s:
+                    last_report = now
+                    on_progress(ReplayProgress(sent, frames_read, listener.received, now - t_start))
+            _drain(listener, sent, cfg.drain_timeout_s, stop)
+        except KeyboardInterrupt:
+            interrupted = True
+    finally:
+        notifier.stop(timeout=1.0)
+        tx.shutdown()
+        rx.shutdown()
+    if listener.error is not None:
+        raise listener.error
+    lost = sent - listener.received
+    if lost > 0 and not interrupted:
+        dropped["lost_on_bus"] += lost
+    if listener.foreign:
+        dropped["foreign_frame"] += listener.foreign
+    listener.finish()
+    wall = time.perf_counter() - t_start
+    if on_progress is not None:
+        on_progress(ReplayProgress(sent, frames_read, listener.received, wall))
+    return ReplayRun(
+        log=str(log),
+        interface=cfg.interface,
+        channel=None if virtual and cfg.channel is None else channel,
+        speed=cfg.speed,
+        clock=cfg.clock,
+        frames_read=frames_read,
+        frames_sent=sent,
+        frames_received=listener.received,
+        dropped=dict(dropped),
+        wall_s=wall,
+        interrupted=interrupted,
+    )
+
+
+def _send(bus: can.BusABC, msg: can.Message, cfg: ReplayConfig) -> bool:
+    # A real interface refuses sends while its transmit buffer is full (ENOBUFS): wait and retry.
+    for attempt in range(cfg.send_retries + 1):
+        try:
+            bus.send(msg, timeout=cfg.send_timeout_s)
+            return True
+        except can.CanOperationError:
+            time.sleep(min(0.001 * 2**attempt, 0.05))
+    return False
+
+
+def _drain(listener: StreamListener, sent: int, timeout_s: float, stop: threading.Event | None) -> None:
+    """Wait until every sent frame has been received, or nothing has arrived for `timeout_s`."""
+    last, t_last = listener.received, time.perf_counter()
+    while listener.received < sent and listener.error is None and not (stop is not None and stop.is_set()):
+        time.sleep(0.002)
+        if listener.received != last:
+            last, t_last = listener.received, time.perf_counter()
+        elif time.perf_counter() - t_last > timeout_s:
+            return
+
+
+# ---------------------------------------------------------------- replay into the evaluation
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """The `replay:` section of params.yaml: bus, timing and streaming-evaluation settings."""
+
+    interface: str = "virtual"
+    channel: str | None = None
+    speed: float = 0.0  # 0 = as fast as possible, 1 = real time
+    clock: str = "log"
+    queue_size: int = 4096
+    horizons: tuple[int, ...] = (100, 200, 500)  # steps, as evaluate.horizons
+    window_stride: int = 250  # windows without --episodes: every stride rows of each run ...
+    first_row: int = 4  # ... from this row on (episodes.history_rows), origin = the window's first pose
+    chunk_frames: int = 512
+    backjump_s: float = 1.0  # as ingest.backjump_s
+    drain_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        hs = tuple(sorted(int(h) for h in self.horizons))
+        if not hs or hs[0] < 1 or len(set(hs)) != len(hs):
+            raise ValueError(f"horizons: distinct step counts >= 1 needed, got {list(self.horizons)}")
+        object.__setattr__(self, "horizons", hs)
+        if self.window_stride < 1 or self.first_row < 0 or self.chunk_frames < 1 or not self.backjump_s > 0:
+            raise ValueError("window_stride >= 1, first_row >= 0, chunk_frames >= 1, backjump_s > 0 needed")
+        self.bus()  # checks the bus part
+
+    def bus(self) -> ReplayConfig:
+        return ReplayConfig(
+            interface=self.interface, channel=self.channel, speed=float(self.speed), clock=self.clock,
+            queue_size=self.queue_size, drain_timeout_s=self.drain_timeout_s,
+        )
+
+
+def find_logs(paths: Iterable[str | Path]) -> list[Path]:
+    """Files as given; folders expand to the CAN logs python-can reads, sorted."""
+    from pipeline.readers.can_log import can_suffixes
+
+    out: list[Path] = []
+    suffixes = set(can_suffixes())
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(f for f in p.iterdir() if f.is_file() and (f.suffix.lower() in suffixes or f.name.lower().endswith(tuple(s + ".gz" for s in suffixes))))
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise InputError(p, "log file or folder not found")
+    if not out:
+        raise InputError(", ".join(map(str, paths)), "no CAN logs found")
+    return out
+
+
+def _stem(path: Path) -> str:
+    return path.name.split(".")[0] if path.suffix.lower() == ".gz" else path.stem
+
+
+def _clean(o: object) -> object:
+    """JSON-safe: NaN/inf -> None (DVC metrics and strict JSON readers reject NaN)."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        return float(o) if np.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
+
+
+def replay_logs(
+    logs: Sequence[str | Path],
+    dbc: str | Path,
+    profile_path: str | Path,
+    models: Mapping[str, Predictor],
+    settings: ReplaySettings,
+    *,
+    episodes_dir: str | Path | None = None,
+    split: str = "test",
+    stop: threading.Event | None = None,
+    on_progress: Callable[..., None] | None = None,
+) -> dict:
+    """Replay each log onto the bus and evaluate every model on the stream; returns the summary.
+
+    With `episodes_dir`, only logs of `split` are replayed and their stored windows
+    (windows.parquet) are scored, so the metrics compare with the evaluate stage's;
+    without it, windows start every `window_stride` rows of each run.
+    """
+    from pipeline.decode import compile_plan, load_dbc
+    from pipeline.evaluate import aggregate
+    from pipeline.profile import check_against_dbc, load_profile
+    from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowScorer, windows_from_episodes
+
+    if not models:
+        raise ConfigError("replay: no models given")
+    profile = load_profile(profile_path)
+    db = load_dbc(dbc)
+    check_against_dbc(profile, db)
+    plan = compile_plan(db, profile.can_signals())
+    files = find_logs(logs)
+    skipped: list[str] = []
+    if episodes_dir is not None:
+        from pipeline.episodes import read_split
+
+        in_split = set(read_split(episodes_dir, split)["log"].astype(str))
+        skipped = [str(f) for f in files if _stem(f) not in in_split]
+        files = [f for f in files if _stem(f) in in_split]
+        if not files:
+            raise InputError(episodes_dir, f"none of the given logs is in the {split} split")
+    bus_cfg = settings.bus()
+    scfg = StreamConfig(chunk_frames=settings.chunk_frames)
+    n_controls = len(profile.output_channels) - 6
+    per_log: list[dict] = []
+    errors: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in models}
+    latency = LatencyRecorder()
+    interrupted = False
+    totals = {"read": 0, "sent": 0, "received": 0, "decoded": 0}
+    rejected: dict[str, int] = defaultdict(int)
+    dropped: dict[str, int] = defaultdict(int)
+    wcounts: dict[str, dict[str, int]] = {name: defaultdict(int) for name in models}
+    offset = 0
+    for f in files:
+        windows = windows_from_episodes(episodes_dir, split, _stem(f)) if episodes_dir is not None else None
+        scorers = {
+            name: WindowScorer(p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row)
+            for name, p in models.items()
+        }
+        ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s)
+
+        def progress(p: ReplayProgress, _f: Path = f, _ev: StreamEvaluator = ev) -> None:
+            if on_progress is not None:
+                on_progress(str(_f), p.sent, p.total, p.received, _ev.snapshot, _ev.latency.summary_ms(), profile.output_channels[6:])
+
+        run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress)
+        s = ev.summary()
+        per_log.append({**run.to_dict(), **s})
+        latency.samples += ev.latency.samples
+        totals["read"] += run.frames_read
+        totals["sent"] += run.frames_sent
+        totals["received"] += run.frames_received
+        totals["decoded"] += s["frames"]["decoded"]
+        for r, n in s["frames"]["rejected"].items():
+            rejected[r] += n
+        for r, n in run.dropped.items():
+            dropped[r] += n
+        for name, sc in scorers.items():
+            for k, v in sc.counts.to_dict().items():
+                wcounts[name][k] += v
+            # window ids: the stored ones, or numbered on across logs
+            errors[name] += [(w.window if windows is not None else offset + w.window, w.errors) for w in sc.scored]
+        offset += max((sc._next_id for sc in scorers.values()), default=0)
+        if run.interrupted:
+            interrupted = True
+            break
+    metrics = {}
+    for name, errs in errors.items():
+        if errs:
+            errs.sort(key=lambda x: x[0])
+            metrics[name] = aggregate(np.stack([e for _, e in errs]), settings.horizons)
+    first = next(iter(wcounts))
+    summary = {
+        "metrics": metrics,
+        "latency_ms": latency.summary_ms(),
+        "frames": {**totals, "rejected": dict(rejected), "dropped": dict(dropped)},
+        "windows": {**dict(wcounts[first]), "by_model": {k: dict(v) for k, v in wcounts.items()}},
+        "interrupted": interrupted,
+        "settings": {"interface": settings.interface, "channel": settings.channel, "speed": settings.speed, "clock": settings.clock,
+                     "split": split if episodes_dir is not None else None, "horizons": list(settings.horizons)},
+        "logs": per_log,
+        "logs_not_in_split": skipped,
+    }
+    return _clean(summary)  # type: ignore[return-value]

@@ -1,0 +1,212 @@
+"""Replay onto a CAN bus -> streaming evaluation, against the batch path on the same log (the oracle)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _can_logs import Faults, write_files, write_log  # noqa: E402
+
+from ddk.baselines.constant import ConstantVelocity  # noqa: E402
+from pipeline.channels import DT, STATE  # noqa: E402
+from pipeline.decode import compile_plan, load_dbc  # noqa: E402
+from pipeline.episodes import split_runs  # noqa: E402
+from pipeline.evaluate import aggregate, score_windows  # noqa: E402
+from pipeline.ingest import ingest_log  # noqa: E402
+from pipeline.profile import load_profile  # noqa: E402
+from pipeline.replay import ReplayConfig, ReplaySettings, paced, replay_logs, run_replay  # noqa: E402
+from pipeline.stream import StreamEvaluator, WindowScorer  # noqa: E402
+
+HORIZONS = (25, 75)
+STRIDE, FIRST = 60, 4
+
+
+class Arc:
+    """A deterministic history-2 predictor (constant-velocity arc from the mean of the last two states)."""
+
+    kind = "test_arc"
+    history = 2
+
+    def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        s = states.copy()
+        s[:, -1, 3:] = states[:, -2:, 3:].mean(axis=1) + 0.01 * controls[:, 0, :1]
+        return ConstantVelocity().predict(s[:, -1:], controls)
+
+    def save(self, directory: Path) -> None:  # pragma: no cover - not stored
+        raise NotImplementedError
+
+
+@pytest.fixture(scope="module")
+def car(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    d = tmp_path_factory.mktemp("car")
+    dbc, prof = write_files(d)
+    return d, dbc, prof
+
+
+def _stream(log: Path, dbc: Path, prof: Path, predictor, cfg: ReplayConfig = ReplayConfig()):
+    profile = load_profile(prof)
+    plan = compile_plan(load_dbc(dbc), profile.can_signals())
+    rows: list = []
+    sc = WindowScorer(predictor, HORIZONS, 2, None, STRIDE, FIRST)
+    ev = StreamEvaluator(profile, plan, {"m": sc}, on_row=lambda k, s, v: rows.append((k * DT, s, *v)))
+    run = run_replay(log, ev, cfg)
+    return run, ev, sc, pd.DataFrame(rows, columns=["t", "segment", *profile.output_channels])
+
+
+def _batch_metrics(df: pd.DataFrame, predictor) -> tuple[dict, int]:
+    """The batch scorer on the batch-ingested rows, windows every STRIDE rows of each run from FIRST on."""
+    runs, _ = split_runs("log", df)
+    need, hmax = predictor.history - 1, max(HORIZONS)
+    true, u, org, hist = [], [], [], []
+    for run in runs:
+        s = run.frame[list(STATE)].to_numpy()
+        c = run.frame[["steer", "pedal"]].to_numpy()
+        for start in range(FIRST, len(s) - hmax, STRIDE):
+            true.append(s[start : start + hmax + 1])
+            u.append(c[start : start + hmax])
+            org.append(s[start, :3])
+            hist.append(s[start - need : start])
+    err = score_windows(np.array(true), np.array(u), np.array(org), predictor, np.array(hist))
+    return aggregate(err, HORIZONS), len(true)
+
+
+def _assert_same_rows(batch: pd.DataFrame, stream: pd.DataFrame) -> None:
+    assert len(stream) == len(batch) > 0
+    np.testing.assert_array_equal(np.rint(stream["t"] / DT), np.rint(batch["t"] / DT))
+    np.testing.assert_array_equal(stream["segment"].to_numpy(), batch["segment"].to_numpy())
+    for c in batch.columns.drop(["t", "segment"]):
+        np.testing.assert_allclose(stream[c].to_numpy(), batch[c].to_numpy(), rtol=0, atol=1e-9, err_msg=c)
+
+
+def _assert_same_metrics(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for h in a:
+        for ch in STATE:
+            for stat in ("rmse", "rmse_pooled", "max_abs"):
+                assert a[h][ch][stat] == pytest.approx(b[h][ch][stat], rel=1e-9, abs=1e-12), (h, ch, stat)
+
+
+def test_streaming_equals_batch_on_virtual_bus(car, tmp_path: Path) -> None:
+    d, dbc, prof = car
+    log = write_log(tmp_path / "drive.log", duration_s=14.0, seed=3)
+    rep = ingest_log(log, dbc, prof, tmp_path / "ingested")
+    batch = pd.read_parquet(rep.output)
+    pred = Arc()
+    run, ev, sc, stream = _stream(log, dbc, prof, pred)
+
+    assert run.frames_sent == run.frames_read == run.frames_received and not run.dropped
+    _assert_same_rows(batch, stream)
+    want, n_windows = _batch_metrics(batch, pred)
+    assert sc.counts.scored == n_windows >= 2
+    _assert_same_metrics(sc.metrics(), want)
+    lat = ev.latency.summary_ms()
+    assert lat["steps"] > 0 and 0 < lat["p50"] <= lat["p99"] <= lat["max"]
+
+
+def test_gap_faults_new_segment_and_counts(car, tmp_path: Path) -> None:
+    """A silent bus in the middle, unknown IDs, error frames, late frames: same rows and counts as batch."""
+    d, dbc, prof = car
+    faults = Faults(silent=(6.0, 6.6), unknown_ids=15, error_frames=4, out_of_order=8)
+    log = write_log(tmp_path / "gap.log", duration_s=13.0, seed=5, faults=faults)
+    rep = ingest_log(log, dbc, prof, tmp_path / "ingested")
+    batch = pd.read_parquet(rep.output)
+    run, ev, sc, stream = _stream(log, dbc, prof, ConstantVelocity())
+
+    _assert_same_rows(batch, stream)
+    assert stream["segment"].nunique() == 2  # the silence splits the run
+    t0 = 1_700_000_000.0
+    silent = (stream["t"] > t0 + 6.0) & (stream["t"] < t0 + 6.6)
+    assert not silent.any()  # no made-up data inside the silence
+    s = ev.summary()
+    assert s["frames"]["rejected"] == rep.rejected
+    assert s["frames"]["rejected"]["unknown_id"] == 15 and s["frames"]["rejected"]["error_frame"] == 4
+    assert s["frames"]["rejected"]["out_of_order"] == 8
+    assert s["grid"]["gaps"] == rep.gaps > 0 and s["grid"]["segments"] == rep.segments == 2
+    want, n = _batch_metrics(batch, ConstantVelocity())
+    assert sc.counts.scored == n
+    _assert_same_metrics(sc.metrics(), want)
+
+
+def test_paced_keeps_recorded_timing() -> None:
+    import time
+
+    import can
+
+    msgs = [can.Message(timestamp=100.0 + 0.02 * i, arbitration_id=1, data=b"\0") for i in range(11)]
+    t = time.perf_counter()
+    assert list(paced(msgs, speed=2.0)) == msgs
+    took = time.perf_counter() - t
+    assert 0.09 <= took < 0.2  # 0.2 s of log at 2x real time
+
+
+def test_stop_ends_cleanly_with_what_it_has(car, tmp_path: Path) -> None:
+    d, dbc, prof = car
+    log = write_log(tmp_path / "long.log", duration_s=20.0, seed=7)
+    profile = load_profile(prof)
+    plan = compile_plan(load_dbc(dbc), profile.can_signals())
+    stop = threading.Event()
+    ev = StreamEvaluator(profile, plan, {"m": WindowScorer(ConstantVelocity(), HORIZONS, 2, None, STRIDE, FIRST)})
+
+    def progress(p) -> None:
+        if p.sent > p.total // 3:
+            stop.set()  # what a Ctrl-C handler does
+
+    run = run_replay(log, ev, ReplayConfig(speed=0.0), stop=stop, on_progress=progress, progress_every_s=0.0)
+    assert run.interrupted and 0 < run.frames_sent < run.frames_read
+    assert ev.finished and ev.rows > 0  # finished with the rows it had
+
+
+def test_cli_writes_summary(car, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    d, dbc, prof = car
+    log = write_log(tmp_path / "cli.log", duration_s=9.0, seed=9)
+    model = tmp_path / "models" / "cv"
+    ConstantVelocity().save(model)
+    params = tmp_path / "params.yaml"
+    params.write_text(f"replay:\n  horizons: [{HORIZONS[0]}, {HORIZONS[1]}]\n  window_stride: {STRIDE}\n")
+    out = tmp_path / "summary.json"
+    res = CliRunner().invoke(
+        app,
+        ["replay", str(log), "--dbc", str(dbc), "--profile", str(prof), "--model", str(model), "--out", str(out),
+         "--params", str(params), "--no-live"],
+    )
+    assert res.exit_code == 0, res.output
+    s = json.loads(out.read_text())
+    assert s["frames"]["received"] == s["frames"]["read"] > 0 and not s["frames"]["dropped"]
+    assert s["windows"]["scored"] >= 1 and set(s["metrics"]["cv"]) == {f"{h * DT:g}s" for h in HORIZONS}
+    assert s["latency_ms"]["p99"] >= s["latency_ms"]["p50"] > 0
+
+
+def test_bad_speed_and_interface_are_config_errors(car, tmp_path: Path) -> None:
+    from pipeline.errors import ConfigError
+    from pipeline.replay import open_bus
+
+    with pytest.raises(ValueError):
+        ReplaySettings(speed=-1.0)
+    with pytest.raises(ConfigError):
+        open_bus("no_such_interface", "x")
+
+
+def _vcan0() -> bool:
+    return Path("/sys/class/net/vcan0").exists()
+
+
+@pytest.mark.skipif(not _vcan0(), reason="no vcan0 (modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0)")
+def test_socketcan_vcan0_equals_batch(car, tmp_path: Path) -> None:
+    d, dbc, prof = car
+    log = write_log(tmp_path / "vcan.log", duration_s=8.0, seed=11)
+    rep = ingest_log(log, dbc, prof, tmp_path / "ingested")
+    batch = pd.read_parquet(rep.output)
+    run, ev, sc, stream = _stream(log, dbc, prof, ConstantVelocity(), ReplayConfig(interface="socketcan", channel="vcan0", speed=0.0))
+    assert run.frames_received == run.frames_sent == run.frames_read
+    _assert_same_rows(batch, stream)
