@@ -9,7 +9,7 @@ import importlib
 from pipeline.cli._common import app
 
 # One module per stage; a missing one is a packaging bug, so import errors surface.
-for _name in ("synth", "ingest", "episodes", "train", "evaluate", "report", "replay", "track"):
+for _name in ("synth", "ingest", "episodes", "train", "baselines", "evaluate", "report", "replay", "track"):
     try:
         importlib.import_module(f"pipeline.cli.{_name}")
     except ModuleNotFoundError as exc:  # stage not written yet

@@ -1,0 +1,361 @@
+"""Physics baseline: a dynamic single-track (bicycle) model with linear tyres.
+
+State (x, y, yaw, vx, vy, yaw_rate) in the window's vehicle frame, controls
+(steer, u2): steer is the steering wheel angle, the road-wheel angle is
+delta = steer / steering_ratio; u2 is the pedal (or acceleration command).
+
+    x'   = vx cos(yaw) - vy sin(yaw)         y' = vx sin(yaw) + vy cos(yaw)
+    yaw' = r
+    vx'  =  vy r + k_pos max(u2, 0) + k_neg min(u2, 0) - c_d vx|vx| - c_r
+    vy'  = -vx r + a_delta delta + (a_v vy + a_r r) / vx
+    r'   =         b_delta delta + (b_v vy + b_r r) / vx
+
+The lateral/yaw lines are the linear-tyre bicycle (small angles, cos(delta) = 1):
+with slip angles alpha_f = delta - (vy + lf r)/vx, alpha_r = -(vy - lr r)/vx,
+m (vy' + vx r) = Cf alpha_f + Cr alpha_r and Iz r' = lf Cf alpha_f - lr Cr alpha_r,
+so a_delta = Cf/m, a_v = -(Cf + Cr)/m, a_r = (lr Cr - lf Cf)/m,
+b_delta = lf Cf/Iz, b_v = (lr Cr - lf Cf)/Iz, b_r = -(lf^2 Cf + lr^2 Cr)/Iz.
+
+Fitting is linear least squares on finite-difference accelerations: the
+difference quotient (v[k+1] - v[k]) / dt is regressed on the right-hand side
+evaluated at the step's midpoint state with the step's (zero-order-held)
+control, which is second-order accurate in dt. Two lateral variants:
+- lf and lr given (config): the four physical groups Cf/m, Cr/m, lf Cf/Iz,
+  lr Cr/Iz are fitted (the steering ratio then matters);
+- lf, lr unset: the six coefficients above are fitted freely (identifiable
+  groups; no geometry needed, the steering ratio is absorbed in a_delta, b_delta).
+
+Low speed: the 1/vx terms blow up as vx -> 0. Below `v_min` the lateral state
+(vy, r) is set to its quasi-static value, the solution of vy' = r' = 0 for the
+current vx and delta, which tends to the kinematic bicycle (r = vx delta / L)
+as vx -> 0. The lateral time constants there are far shorter than a step, so the
+dynamic state is already close to it when the switch happens. Forward driving
+only: vx is clipped at 0 (a braking car stops, it does not reverse).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ddk.baselines._io import check_inputs, read_config, write_config
+from ddk.registry import ModelLoadError
+
+KIND = "physics"
+FORMAT_VERSION = 1
+
+PARAMETER_NAMES: tuple[str, ...] = (
+    "a_delta", "a_v", "a_r", "b_delta", "b_v", "b_r", "k_pos", "k_neg", "c_d", "c_r",
+)
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    steering_ratio: float = 16.0  # steering wheel angle / road-wheel angle (1.0 if steer is road-wheel)
+    lf: float | None = None  # [m] CoG to front axle; with lr: fit the 4 physical groups
+    lr: float | None = None  # [m] CoG to rear axle
+    v_min: float = 1.0  # [m/s] below this the lateral state is quasi-static (see module doc)
+    fit_min_speed: float = 3.0  # [m/s] samples slower than this are left out of the fit (1/vx noise)
+    substeps: int = 4  # RK4 substeps per 20 ms step
+    refine: bool = True  # polish the finite-difference fit by one-step prediction error (see fit)
+    refine_max_samples: int = 50_000  # evenly thinned beyond this, to bound the refinement's cost
+    dt: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not self.steering_ratio > 0:
+            raise ValueError(f"steering_ratio must be positive, got {self.steering_ratio}")
+        if (self.lf is None) != (self.lr is None):
+            raise ValueError("give both lf and lr, or neither")
+        if self.lf is not None and not (self.lf > 0 and self.lr > 0):
+            raise ValueError(f"lf and lr must be positive, got {self.lf}, {self.lr}")
+        if not (self.v_min > 0 and self.fit_min_speed >= self.v_min):
+            raise ValueError(f"need 0 < v_min <= fit_min_speed, got {self.v_min}, {self.fit_min_speed}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+        if not self.dt > 0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        if int(self.refine_max_samples) != self.refine_max_samples or self.refine_max_samples < 100:
+            raise ValueError(f"refine_max_samples must be an integer >= 100, got {self.refine_max_samples}")
+
+
+@dataclass(frozen=True)
+class BicycleParams:
+    a_delta: float
+    a_v: float
+    a_r: float
+    b_delta: float
+    b_v: float
+    b_r: float
+    k_pos: float  # [m/s^2 per unit u2] traction gain for u2 > 0
+    k_neg: float  # [m/s^2 per unit u2] brake gain for u2 < 0
+    c_d: float  # [1/m] aerodynamic drag / m
+    c_r: float  # [m/s^2] rolling resistance
+
+    @classmethod
+    def from_physical(cls, cf_m: float, cr_m: float, lfcf_iz: float, lrcr_iz: float, lf: float, lr: float,
+                      k_pos: float, k_neg: float, c_d: float, c_r: float) -> "BicycleParams":
+        """From the physical groups Cf/m, Cr/m, lf Cf/Iz, lr Cr/Iz and the axle distances."""
+        return cls(
+            a_delta=cf_m, a_v=-(cf_m + cr_m), a_r=lr * cr_m - lf * cf_m,
+            b_delta=lfcf_iz, b_v=lrcr_iz - lfcf_iz, b_r=-(lf * lfcf_iz + lr * lrcr_iz),
+            k_pos=k_pos, k_neg=k_neg, c_d=c_d, c_r=c_r,
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in dataclasses.asdict(self).items()}
+
+
+def _quasi_static(p: BicycleParams, vx: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vy, r) with vy' = r' = 0 at speed vx and road-wheel angle delta (times vx: no 1/vx)."""
+    m11, m12 = p.a_v, p.a_r - vx**2
+    m21, m22 = p.b_v, p.b_r
+    r1, r2 = -vx * delta * p.a_delta, -vx * delta * p.b_delta
+    det = m11 * m22 - m12 * m21
+    ok = np.abs(det) > 1e-12
+    det = np.where(ok, det, 1.0)
+    vy = np.where(ok, (r1 * m22 - m12 * r2) / det, 0.0)
+    r = np.where(ok, (m11 * r2 - r1 * m21) / det, 0.0)
+    return vy, r
+
+
+def _derivative(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, v_min: float) -> np.ndarray:
+    """ds/dt, s (B, 6); lateral derivatives are zero where |vx| < v_min (held quasi-static there)."""
+    psi, vx, vy, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
+    slow = np.abs(vx) < v_min
+    inv_vx = 1.0 / np.where(slow, v_min, vx)
+    c, sn = np.cos(psi), np.sin(psi)
+    ax = vy * r + p.k_pos * np.maximum(u2, 0) + p.k_neg * np.minimum(u2, 0) - p.c_d * vx * np.abs(vx) - p.c_r
+    # A stopped car is held by its brakes and resistance: they cannot drive it backwards.
+    ax = np.where((vx <= 0) & (ax < 0), 0.0, ax)
+    vx_fwd = np.maximum(vx, 0.0)  # RK4 stages may overshoot below 0 near a stop
+    d = np.empty_like(s)
+    d[:, 0] = vx_fwd * c - vy * sn
+    d[:, 1] = vx_fwd * sn + vy * c
+    d[:, 2] = r
+    d[:, 3] = ax
+    d[:, 4] = np.where(slow, 0.0, -vx * r + p.a_delta * delta + (p.a_v * vy + p.a_r * r) * inv_vx)
+    d[:, 5] = np.where(slow, 0.0, p.b_delta * delta + (p.b_v * vy + p.b_r * r) * inv_vx)
+    return d
+
+
+def _settle(p: BicycleParams, s: np.ndarray, delta: np.ndarray, v_min: float) -> None:
+    """In place: forward driving only; slow rows get their quasi-static lateral state."""
+    s[:, 3] = np.maximum(s[:, 3], 0.0)
+    slow = np.abs(s[:, 3]) < v_min
+    if slow.any():
+        vy, r = _quasi_static(p, s[slow, 3], delta[slow])
+        s[slow, 4], s[slow, 5] = vy, r
+
+
+def _step(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cfg: PhysicsConfig) -> np.ndarray:
+    """One dt step (RK4, cfg.substeps substeps) with delta, u2 held; s (B, 6) -> (B, 6)."""
+    h = cfg.dt / cfg.substeps
+    s = s.copy()
+    _settle(p, s, delta, cfg.v_min)
+    for _ in range(cfg.substeps):
+        k1 = _derivative(p, s, delta, u2, cfg.v_min)
+        k2 = _derivative(p, s + h / 2 * k1, delta, u2, cfg.v_min)
+        k3 = _derivative(p, s + h / 2 * k2, delta, u2, cfg.v_min)
+        k4 = _derivative(p, s + h * k3, delta, u2, cfg.v_min)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        _settle(p, s, delta, cfg.v_min)
+    return s
+
+
+class BicycleModel:
+    kind: str = KIND
+
+    def __init__(self, params: BicycleParams, config: PhysicsConfig, vx_ref: float,
+                 summary: dict | None = None) -> None:
+        self.params = params
+        self.config = config
+        self.vx_ref = float(vx_ref)  # speed of the linearisation behind `eigenvalues`
+        self.summary = dict(summary or {})
+
+    @property
+    def history(self) -> int:
+        return 1
+
+    def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        s0, controls = check_inputs(states, controls)
+        cfg = self.config
+        out = np.empty((s0.shape[0], controls.shape[1] + 1, 6))
+        out[:, 0] = s0
+        s = s0.copy()
+        for k in range(controls.shape[1]):
+            s = _step(self.params, s, controls[:, k, 0] / cfg.steering_ratio, controls[:, k, 1], cfg)
+            out[:, k + 1] = s
+        return out
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        """Discrete-time (dt) eigenvalues of the linearisation about straight driving at vx_ref.
+
+        Order: x, y, yaw (integrators, 1), vx (drag), then the lateral pair (vy, r).
+        """
+        p, v = self.params, self.vx_ref
+        lat = np.array([[p.a_v / v, p.a_r / v - v], [p.b_v / v, p.b_r / v]])
+        cont = np.concatenate([np.zeros(3), [-2 * p.c_d * v], np.linalg.eigvals(lat)]).astype(complex)
+        return np.exp(cont * self.config.dt)
+
+    def save(self, directory: Path) -> None:
+        eig = self.eigenvalues
+        write_config(Path(directory), {
+            "kind": KIND,
+            "format_version": FORMAT_VERSION,
+            "config": dataclasses.asdict(self.config),
+            "parameters": self.params.as_dict(),
+            "vx_ref": self.vx_ref,
+            "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
+            "training": self.summary,
+        })
+
+
+def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    return coef, float(np.sqrt(np.mean((X @ coef - y) ** 2)))
+
+
+def _refine(params: BicycleParams, physical: dict[str, float], d: dict[str, np.ndarray],
+            config: PhysicsConfig) -> tuple[BicycleParams, dict[str, float], dict]:
+    """Minimise the one-step prediction error of (vx, vy, r) through the model's own RK4 step.
+
+    The finite-difference fit carries an O(dt^2) bias (the difference quotient is
+    the step's mean acceleration, the regressors are midpoint values), which the
+    near-collinear lateral regressors amplify; the one-step fit has none beyond
+    the integrator's. Started from the linear fit, it converges in a few
+    iterations. Same parameterisation and bounds as the linear fit.
+    """
+    from scipy.optimize import least_squares
+
+    idx = np.arange(len(d["vx"]))
+    if len(idx) > config.refine_max_samples:
+        idx = np.linspace(0, len(idx) - 1, config.refine_max_samples).astype(int)
+    s_now = d["s_now"][idx].copy()
+    s_now[:, :3] = 0.0  # poses do not influence velocities
+    target = d["s_next"][idx, 3:]
+    delta, u2 = d["delta"][idx], d["u2"][idx]
+    weight = 1.0 / np.maximum((target - s_now[:, 3:]).std(axis=0), 1e-9)  # per-channel step-change scale
+    lon = ("k_pos", "k_neg", "c_d", "c_r")
+    if physical:
+        names = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz") + lon
+        x0 = np.array([physical[k] for k in names[:4]] + [getattr(params, k) for k in lon])
+
+        def build(x: np.ndarray) -> BicycleParams:
+            return BicycleParams.from_physical(*x[:4], config.lf, config.lr, *x[4:])
+    else:
+        names = PARAMETER_NAMES
+        x0 = np.array([getattr(params, k) for k in names])
+
+        def build(x: np.ndarray) -> BicycleParams:
+            return BicycleParams(*x)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return ((_step(build(x), s_now, delta, u2, config)[:, 3:] - target) * weight).ravel()
+
+    r0 = float(np.sqrt(np.mean(residual(x0) ** 2)))
+    lower = np.full(len(x0), -np.inf)
+    lower[-4:] = 0.0  # the longitudinal parameters, as in the linear fit
+    x0 = np.maximum(x0, lower)
+    sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, np.inf), method="trf")
+    r1 = float(np.sqrt(np.mean(sol.fun**2)))
+    if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
+        return params, physical, {"used": False, "message": str(sol.message), "rms_before": r0}
+    new_physical = {k: float(v) for k, v in zip(names[:4], sol.x[:4])} if physical else {}
+    return build(sol.x), new_physical, {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev),
+                                        "rms_before": r0, "rms_after": r1}
+
+
+def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig) -> BicycleModel:
+    """Fit on training episodes, each (states (T, 6), controls (T, 2)) at step config.dt.
+
+    Control row k is held over step k -> k+1 (the Predictor convention). Frames
+    do not matter: only velocities enter the fit.
+    """
+    t0 = time.perf_counter()
+    cols: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")
+    }
+    for states, controls in episodes:
+        states, controls = np.asarray(states, float), np.asarray(controls, float)
+        if len(states) < 2:
+            continue
+        mid = (states[1:] + states[:-1]) / 2
+        diff = np.diff(states, axis=0) / config.dt
+        for key, val in (("vx", mid[:, 3]), ("vy", mid[:, 4]), ("r", mid[:, 5]),
+                         ("delta", controls[:-1, 0] / config.steering_ratio), ("u2", controls[:-1, 1]),
+                         ("dvx", diff[:, 3]), ("dvy", diff[:, 4]), ("dr", diff[:, 5]),
+                         ("s_now", states[:-1]), ("s_next", states[1:])):
+            cols[key].append(val)
+    if not cols["vx"]:
+        raise ValueError("no episode with at least two samples to fit the physics model on")
+    d = {k: np.concatenate(v) for k, v in cols.items()}
+    keep = d["vx"] > config.fit_min_speed
+    n_fit = int(keep.sum())
+    if n_fit < 50:
+        raise ValueError(f"only {n_fit} samples faster than fit_min_speed={config.fit_min_speed} m/s; need >= 50")
+    d = {k: v[keep] for k, v in d.items()}
+    vx, vy, r, delta, u2 = d["vx"], d["vy"], d["r"], d["delta"], d["u2"]
+
+    lon_X = np.stack([np.maximum(u2, 0), np.minimum(u2, 0), -vx * np.abs(vx), -np.ones_like(vx)], axis=1)
+    # Gains, drag and rolling resistance are non-negative: a car whose powertrain is not linear in
+    # the pedal would otherwise get negative drag (an unstable vx pole) from unconstrained least squares.
+    from scipy.optimize import lsq_linear
+
+    lon = lsq_linear(lon_X, d["dvx"] - vy * r, bounds=(0.0, np.inf))
+    k_pos, k_neg, c_d, c_r = lon.x
+    lon_rms = float(np.sqrt(np.mean(lon.fun**2)))
+    y_lat, y_yaw = d["dvy"] + vx * r, d["dr"]
+    physical: dict[str, float] = {}
+    if config.lf is not None:
+        alpha_f = delta - (vy + config.lf * r) / vx
+        alpha_r = -(vy - config.lr * r) / vx
+        (cf_m, cr_m), lat_rms = _lstsq(np.stack([alpha_f, alpha_r], axis=1), y_lat)
+        (lfcf_iz, lrcr_iz), yaw_rms = _lstsq(np.stack([alpha_f, -alpha_r], axis=1), y_yaw)
+        params = BicycleParams.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr,
+                                             k_pos, k_neg, c_d, c_r)
+        physical = {"cf_m": float(cf_m), "cr_m": float(cr_m), "lfcf_iz": float(lfcf_iz), "lrcr_iz": float(lrcr_iz)}
+    else:
+        X = np.stack([delta, vy / vx, r / vx], axis=1)
+        (a_d, a_v, a_r), lat_rms = _lstsq(X, y_lat)
+        (b_d, b_v, b_r), yaw_rms = _lstsq(X, y_yaw)
+        params = BicycleParams(a_d, a_v, a_r, b_d, b_v, b_r, k_pos, k_neg, c_d, c_r)
+    if not all(np.isfinite(v) for v in params.as_dict().values()):
+        raise ValueError("physics fit produced non-finite parameters (degenerate training data)")
+    refined = None
+    if config.refine:
+        params, physical, refined = _refine(params, physical, d, config)
+    summary = {
+        "samples": n_fit,
+        "samples_below_fit_min_speed": int((~keep).sum()),
+        "residual_rms": {"vx_dot": lon_rms, "vy_dot": lat_rms, "yaw_rate_dot": yaw_rms},
+        "physical_groups": physical,
+        "refinement": refined,
+        "fit_seconds": time.perf_counter() - t0,
+    }
+    return BicycleModel(params, config, vx_ref=float(np.median(vx)), summary=summary)
+
+
+def load(directory: Path) -> BicycleModel:
+    directory = Path(directory)
+    cfg = read_config(directory, KIND, FORMAT_VERSION)
+    where = directory / "config.json"
+    try:
+        config = PhysicsConfig(**cfg["config"])
+        raw = cfg["parameters"]
+        if set(raw) != set(PARAMETER_NAMES):
+            raise ValueError(f"parameters {sorted(raw)}, expected {sorted(PARAMETER_NAMES)}")
+        values = {k: float(raw[k]) for k in PARAMETER_NAMES}
+        if not all(np.isfinite(v) for v in values.values()):
+            raise ValueError("non-finite parameter")
+        vx_ref = float(cfg["vx_ref"])
+        if not vx_ref > 0:
+            raise ValueError(f"vx_ref must be positive, got {vx_ref}")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelLoadError(f"{where}: bad physics model ({exc})") from None
+    return BicycleModel(BicycleParams(**values), config, vx_ref, cfg.get("training"))

@@ -1,0 +1,207 @@
+"""The baselines stage: read the training episodes, fit a comparison model by name, save it.
+
+`FITTERS` maps a baseline kind to its fit function (a registry, no if-chain).
+Each params.yaml `baselines:` entry is one model, named by its key; the entry's
+optional `kind` picks the fitter (default: the name), so that e.g.
+`edmdc_rbf: {kind: edmdc, lift: rbf}` sits beside `edmdc:`.
+
+Only the train split is read. EDMDc trains on windows of the train episodes
+moved into vehicle frames (origin = the window's first pose plus seeded
+uniform offsets, as for the DDK), since poses are frame dependent; the
+physics model reads velocities and controls only, which are frame free.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import yaml
+
+from ddk.baselines import constant, edmdc, physics
+from ddk.frames import to_vehicle_frame
+from ddk.normalise import Normalisation
+from ddk.predictor import Predictor
+from pipeline.channels import DT, STATE
+from pipeline.episodes import control_columns, read_split
+from pipeline.errors import ConfigError, InputError
+
+Progress = Callable[[str, float], None]  # (what is happening, fraction done in [0, 1])
+
+
+@dataclass(frozen=True)
+class TrainEpisodes:
+    episodes: list[tuple[np.ndarray, np.ndarray]]  # per episode: states (T, 6), controls (T, 2), local frame
+    controls: tuple[str, str]
+    normalisation: Normalisation
+    source: Path  # train.parquet, for messages
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """How EDMDc's training pairs are cut from the episodes."""
+
+    window_steps: int = 80  # steps per window (= the DDK's train horizon and the pose-normalisation horizon)
+    window_stride: int = 40  # rows between window starts; the first start is seeded per episode
+    frames_per_window: int = 2  # independent random frames drawn for every window
+    offsets: Mapping[str, float] = field(default_factory=lambda: {"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0})
+    window_seed: int = 13
+
+    def __post_init__(self) -> None:
+        for name in ("window_steps", "window_stride", "frames_per_window"):
+            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)}")
+        if set(self.offsets) != {"dx", "dy", "dpsi_deg"} or min(self.offsets.values()) < 0:
+            raise ValueError(f"offsets needs non-negative dx, dy, dpsi_deg, got {dict(self.offsets)}")
+
+
+def read_train(episodes_dir: Path) -> TrainEpisodes:
+    """train.parquet and normalisation.json of an episodes folder, checked."""
+    episodes_dir = Path(episodes_dir)
+    df = read_split(episodes_dir, "train")
+    path = episodes_dir / "train.parquet"
+    ctrl = control_columns(df)
+    npath = episodes_dir / "normalisation.json"
+    if not npath.is_file():
+        raise InputError(npath, "normalisation file not found (run the episodes stage)")
+    try:
+        nz = Normalisation.load(npath)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(npath, f"not a normalisation file ({exc})") from None
+    if nz.state_names != STATE or nz.control_names != ctrl:
+        raise InputError(npath, f"channels {nz.state_names + nz.control_names} do not match "
+                                f"train.parquet's {STATE + ctrl}")
+    cols = list(STATE) + list(ctrl)
+    if not np.isfinite(df[cols].to_numpy(np.float64)).all():
+        raise InputError(path, "non-finite state or control values (episodes must be clean)")
+    episodes = []
+    for ep, g in df.groupby("episode", sort=False):
+        t = g["t"].to_numpy(np.float64)
+        if len(t) > 1 and np.abs(np.diff(t) - DT).max() > 1e-6:
+            raise InputError(path, f"episode {int(ep)} is not on the {DT} s grid or not time ordered")
+        episodes.append((g[list(STATE)].to_numpy(np.float64), g[list(ctrl)].to_numpy(np.float64)))
+    if not episodes:
+        raise InputError(path, "no training episodes")
+    return TrainEpisodes(episodes, ctrl, nz, path)
+
+
+def training_windows(episodes: list[tuple[np.ndarray, np.ndarray]], wc: WindowConfig
+                     ) -> tuple[np.ndarray, np.ndarray, int]:
+    """(states (W, L+1, 6) in vehicle frames, controls (W, L, 2), episodes too short to hold a window)."""
+    rng = np.random.default_rng(wc.window_seed)
+    L = wc.window_steps
+    bound = np.array([wc.offsets["dx"], wc.offsets["dy"], math.radians(wc.offsets["dpsi_deg"])])
+    S, U, short = [], [], 0
+    for s, u in episodes:
+        if len(s) < L + 1:
+            short += 1  # counted in the summary, never silently lost
+            continue
+        first = int(rng.integers(0, min(wc.window_stride, len(s) - L)))
+        starts = np.arange(first, len(s) - L, wc.window_stride)
+        idx = starts[:, None] + np.arange(L + 1)[None]  # (w, L+1)
+        for _ in range(wc.frames_per_window):
+            win = s[idx]
+            origin = win[:, 0, :3] + rng.uniform(-1.0, 1.0, size=(len(starts), 3)) * bound
+            S.append(to_vehicle_frame(win, origin))
+            U.append(u[idx[:, :-1]])
+    if not S:
+        raise ValueError(f"no training episode holds a window of {L} steps")
+    return np.concatenate(S), np.concatenate(U), short
+
+
+def _build(cls: type, kw: dict):
+    try:
+        return cls(**kw)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _split_keys(mapping: dict, *classes: type) -> list[dict]:
+    """Distribute a params mapping over config dataclasses; unknown keys are an error."""
+    names = [{f.name for f in dataclasses.fields(c)} for c in classes]
+    unknown = sorted(set(mapping) - set().union(*names))
+    if unknown:
+        raise ConfigError(f"unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(set().union(*names)))})")
+    return [{k: v for k, v in mapping.items() if k in n} for n in names]
+
+
+def _fit_edmdc(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
+    model_kw, window_kw = _split_keys(params, edmdc.EdmdcConfig, WindowConfig)
+    cfg, wc = _build(edmdc.EdmdcConfig, model_kw), _build(WindowConfig, window_kw)
+    progress("cutting training windows", 0.1)
+    states, controls, short = training_windows(data.episodes, wc)
+    progress(f"fitting EDMDc on {states.shape[0]} windows", 0.3)
+    model = edmdc.fit(states, controls, data.normalisation, cfg)
+    model.summary.update({"episodes": len(data.episodes), "episodes_too_short": short,
+                          "windows_config": dataclasses.asdict(wc)})
+    return model
+
+
+def _physics_config(params: dict) -> physics.PhysicsConfig:
+    params = dict(params)
+    profile = params.pop("profile", None)
+    (kw,) = _split_keys(params, physics.PhysicsConfig)
+    if profile is not None and "steering_ratio" not in kw:
+        # The vehicle profile names the steering ratio and whether steer is the wheel or the road wheel.
+        try:
+            prof = yaml.safe_load(Path(profile).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(profile, f"vehicle profile unreadable ({str(exc).splitlines()[0]})") from None
+        if prof.get("steer_is", "steering_wheel") == "road_wheel":
+            kw["steering_ratio"] = 1.0
+        elif "steering_ratio" in prof:
+            kw["steering_ratio"] = float(prof["steering_ratio"])
+        else:
+            raise InputError(profile, "no steering_ratio for a steering_wheel profile")
+    return _build(physics.PhysicsConfig, kw)
+
+
+def _fit_physics(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
+    cfg = _physics_config(params)
+    progress(f"fitting the bicycle model on {len(data.episodes)} episodes", 0.2)
+    model = physics.fit(data.episodes, cfg)
+    model.summary["episodes"] = len(data.episodes)
+    return model
+
+
+def _fit_constant(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
+    _split_keys(params)  # takes no parameters
+    return constant.fit(DT)
+
+
+FITTERS: dict[str, Callable[[TrainEpisodes, dict, Progress], Predictor]] = {
+    "edmdc": _fit_edmdc,
+    "physics": _fit_physics,
+    "constant_velocity": _fit_constant,
+}
+
+
+def run_baseline(name: str, episodes_dir: Path, out_dir: Path, cfg: dict,
+                 progress: Progress | None = None) -> Predictor:
+    """Fit baseline `name` with its params entry `cfg` (may hold `kind`), save it to `out_dir`, return it."""
+    progress = progress or (lambda what, frac: None)
+    params = dict(cfg or {})
+    kind = params.pop("kind", name)
+    if kind not in FITTERS:
+        raise ConfigError(f"baselines.{name}: unknown baseline kind {kind!r} (known: {', '.join(sorted(FITTERS))})")
+    progress("reading training episodes", 0.0)
+    data = read_train(Path(episodes_dir))
+    t0 = time.perf_counter()
+    try:
+        model = FITTERS[kind](data, params, progress)
+    except ConfigError as exc:
+        raise ConfigError(f"baselines.{name}: {exc}") from None
+    except ValueError as exc:
+        # Configs are checked above (ConfigError): what remains is training data the fit cannot use.
+        raise InputError(data.source, f"cannot fit baseline {name!r}: {exc}") from None
+    if hasattr(model, "summary"):
+        model.summary["fit_seconds_total"] = time.perf_counter() - t0
+    progress("saving", 0.95)
+    model.save(Path(out_dir))
+    progress("done", 1.0)
+    return model

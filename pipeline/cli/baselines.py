@@ -1,0 +1,49 @@
+"""`ddk baseline NAME`: fit one comparison model (EDMDc, physics, constant velocity) on the train episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+from rich.progress import Progress
+
+from pipeline.baselines import run_baseline
+from pipeline.cli._common import app, console, load_params, stage
+
+
+@app.command()
+@stage
+def baseline(
+    name: Annotated[str, typer.Argument(help="Baseline name: a key of params.yaml `baselines:` or a kind "
+                                             "(edmdc, physics, constant_velocity).")],
+    episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (train.parquet, normalisation.json).")],
+    out: Annotated[Optional[Path], typer.Option("--out", help="Model folder to write; default models/NAME.")] = None,
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `baselines.NAME` entry is used.")] = Path(
+        "params.yaml"
+    ),
+) -> None:
+    """Fit a baseline on the training split and write its model folder (config.json, weights).
+
+    Example: ddk baseline edmdc --episodes data/episodes --out models/edmdc --params params.yaml
+    """
+    entry = load_params(params, "baselines").get(name) or {}
+    out = out if out is not None else Path("models") / name
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task(f"baseline {name}", total=1.0)
+        model = run_baseline(name, episodes, out, dict(entry),
+                             progress=lambda what, frac: bar.update(task, description=what, completed=frac))
+    summary = getattr(model, "summary", {}) or {}
+    seconds = summary.get("fit_seconds_total")
+    console.print(f"{name} ({model.kind}): fitted" + (f" in {seconds:.2f} s" if seconds is not None else ""))
+    parameters = getattr(model, "params", None)
+    if parameters is not None:
+        console.print("  parameters: " + ", ".join(f"{k}={v:.5g}" for k, v in parameters.as_dict().items()))
+    for key in ("one_step_rmse_normalised", "residual_rms", "physical_groups"):
+        if summary.get(key):
+            console.print(f"  {key}: " + ", ".join(f"{k}={v:.4g}" for k, v in summary[key].items()))
+    eig = getattr(model, "eigenvalues", None)
+    if eig is not None:
+        console.print(f"  eigenvalue moduli: max {np.abs(eig).max():.6f}, min {np.abs(eig).min():.6f} ({len(eig)})")
+    console.print(f"wrote {out}")
