@@ -1,0 +1,143 @@
+# One section per stage. Paths a user chooses live here; dvc.yaml reads them.
+# Which models the pipeline trains and compares (names of models/<name>).
+models:
+  koopman: [ddk, wddk, deepedmd, lran]          # ddk train --variant NAME
+  baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME (settings in baselines.NAME)
+
+synth:
+  seed: 7
+  episodes: 20
+  duration_s: 260          # per episode; ~60 km in all at the driver's speeds
+  format: blf              # blf | asc | log | trc
+  dt_sim: 0.002            # integration step [s] (RK4; must split 20 ms into an even number of steps)
+  workers: 2               # processes writing the logs (1 = in-process)
+
+ingest:
+  logs: data/synth/logs     # a folder of logs or one file
+  dbc: data/synth/suv.dbc
+  profile: data/synth/suv_profile.yaml
+  out: data/ingested        # <log>.parquet per log + report.json
+  workers: 2                # processes for the map over logs (1 = in-process)
+  executor: local           # local (process pool) | dask (dask.distributed, if installed)
+  dask_address: null        # dask scheduler address; null = a local cluster of `workers`
+  backjump_s: 1.0           # a timestamp this much earlier than the latest starts a new segment
+  allow_truncated: false    # truncated BLF: ingest the readable part (flagged) instead of failing
+  on_bad_log: fail          # fail | skip (skip: the error is recorded in report.json)
+
+episodes:
+  seed: 11
+  split: {train: 0.7, val: 0.15, test: 0.15}   # fractions of logs; every split gets >= 1 log (needs >= 3 logs)
+  min_length_s: 12.0        # shorter gap-free runs are dropped (counted in report.json)
+  pose_horizon: 80          # steps of the pose-normalisation windows (= train.p)
+  pose_stride: null         # rows between those windows; null = pose_horizon // 4
+  window_steps: 500         # evaluation windows: 10 s (2 s / 4 s are their first 100 / 200 steps)
+  window_stride: 250
+  history_rows: 4           # rows before each window start, so models with history c <= 5 score every window
+  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}   # vehicle-frame origin offsets (paper: training hyperparameters)
+
+model:                      # the Koopman network (ddk/model.py ModelConfig); m, n come from the data
+  K: 16                     # latent size (paper, real SUV); ddk/deepedmd: z = [s (6); encoder (K - 6)]
+  c: 1                      # past frames stacked as the encoder's input (paper's c)
+  encoder_hidden: [64, 128] # paper: [m c, 64, 128, K - m]
+  decoder_hidden: [128, 64, 64]  # paper: [K, 128, 64, 64, m]
+  activation: elu
+  stable: true              # eigenvalues r e^{i theta}, r < max_radius (false: the paper's free C, P, R)
+  max_radius: 0.99999       # 0.99999^500 = 0.995: slow enough for 10 s, never growing
+  init_radius: [0.9, 0.999]
+  init_angle_max: 0.2       # [rad/step] initial eigenvalue angles uniform in [0, this]
+  init_b_std: 0.01
+
+train:                      # ddk/train.py TrainConfig
+  seed: 0
+  p: 80                     # multi-step loss horizon (paper, real SUV)
+  batch_size: 256           # paper
+  # lr 1e-3, not the paper's 1e-4: the budget below is ~4000 Adam steps, and on bicycle-model data
+  # 300 steps at 1e-3 reached a validation loss 6x lower than at 1e-4 (9.5 vs 56, same seed).
+  lr: 1.0e-3
+  lr_decay: 0.98            # per epoch: 1e-3 -> 2e-4 over 80 epochs
+  # Budget: the default dvc repro must finish in 15 min on 2 CPU cores. One step (K 16, p 80,
+  # batch 256) takes ~80 ms on 2 free cores -> 80 x 50 steps ~ 5.5 min; max_minutes caps the
+  # loop at 7 min on a slower machine (the run is then no longer bit-reproducible; the model's
+  # config.json says stopped_by: max_minutes).
+  epochs: 80
+  steps_per_epoch: 50
+  max_minutes: 7.0          # wall-clock cap on the loop (0 = none); ddk train --max-minutes overrides
+  val_windows: 1024         # fixed, seeded validation windows scored after every epoch
+  patience: 15              # epochs without a better validation loss before stopping
+  grad_clip: 0.0            # max gradient norm (0 = off)
+  alpha_r: 1.0              # eq. (15) weights (paper)
+  alpha_l: 1.0
+  alpha_mr: 1.0
+  alpha_l2: 1.0e-6
+  dx: 2.0                   # frame-origin offsets [m, m, deg] drawn afresh per window (paper)
+  dy: 2.0
+  dpsi_deg: 20.0
+  vehicle_frame: true
+  device: auto              # cuda when present, else cpu
+
+evaluate:
+  split: test               # val | test: which stored windows are scored
+  horizons: [100, 200, 500] # steps (20 ms): 2 s, 4 s, 10 s
+  batch_size: 64            # windows per predict call (1 = exactly the per-window streaming scorer)
+  subsystem: true           # also score the interpretable subsystem where a model has one
+  plot_windows: 3           # predicted-vs-true figures
+  plots: true
+
+report: {}                  # no parameters; its inputs are dvc.yaml paths (--evaluate, --models, ...)
+
+track:
+  horizons: [30, 40]        # N_p = N_c (paper Table IX)
+  controllers: [ddk, ltv, pure_pursuit]
+  # MPC cost (both MPCs, normalised units): Q on (x, y, yaw, vx, vy, yaw_rate), R on the increments
+  q: [10.0, 10.0, 10.0, 1.0, 1.0, 1.0]
+  r: [1.0, 1.0]
+  rho: 10.0                 # slack penalty (paper Table III)
+  u_min: [-1.0, -1.0]
+  u_max: [1.0, 1.0]
+  du_min: [-0.5, -0.5]
+  du_max: [0.5, 0.5]
+  eps_max: 100.0
+  osqp_eps: 1.0e-5          # OSQP eps_abs = eps_rel; 1e-3 (default) moves the first control noticeably
+  references: 2             # windows of the test split
+  reference_s: 30.0
+  hand_made: true           # plus the two-bend course with strong braking
+  dt_sim: 0.002             # plant integration step [s]
+  pp_k_d: 0.2               # Pure Pursuit preview L_d = k_d vx (paper)
+  pp_l_min: 2.0
+  pp_kp: 0.5                # speed PID
+  pp_ki: 0.1
+  seed: 0
+
+baselines:                  # one entry per comparison model; the key names models/<key>, `kind` picks the fitter
+  edmdc:                    # EDMDc: [s, monomials(s), 1], z' = A z + B u (pykoop Edmd)
+    lift: polynomial        # state | polynomial | rbf
+    order: 2
+    constant: true
+    alpha: 1.0e-3           # Tikhonov coefficient
+    window_steps: 80        # training windows (vehicle frames at window starts, seeded offsets)
+    window_stride: 40
+    frames_per_window: 2
+    offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}
+    window_seed: 13
+  physics:                  # dynamic bicycle, linear tyres
+    steering_ratio: 16.0    # or `profile: <vehicle profile>` to read it from there
+    lf: 1.35                # [m] synthetic SUV geometry; null + null: fit the free 6-coefficient form
+    lr: 1.55
+    v_min: 1.0              # below: quasi-static (kinematic-limit) lateral state
+    fit_min_speed: 3.0
+    substeps: 4
+    refine: true            # one-step prediction-error polish of the finite-difference fit
+  constant_velocity: {}
+
+replay:                     # CAN log -> bus -> streaming evaluation (ddk replay)
+  interface: virtual        # any python-can interface, e.g. socketcan
+  channel: null             # e.g. vcan0; null on virtual: a private channel per run
+  speed: 0                  # multiple of real time; 0 = as fast as possible
+  clock: log                # log: recorded timestamps (re-attached on re-stamping interfaces) | bus: receive times (speed 1)
+  queue_size: 4096          # receiver queue; the virtual bus blocks the sender while full (no drops)
+  horizons: [100, 200, 500] # steps, as evaluate.horizons
+  window_stride: 250        # without --episodes: windows every stride rows of each run ...
+  first_row: 4              # ... from this row on, origin = the window's first pose
+  chunk_frames: 512
+  backjump_s: 1.0           # as ingest.backjump_s
+  drain_timeout_s: 2.0
