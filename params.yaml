@@ -56,12 +56,11 @@ train:                      # ddk/train.py TrainConfig
   lr: 1.0e-3
   lr_decay: 0.98            # per epoch: 1e-3 -> 2e-4 over 80 epochs
   # Budget: the default dvc repro must finish in 15 min on 2 CPU cores. One step (K 16, p 80,
-  # batch 256) takes ~80 ms on 2 free cores -> 80 x 50 steps ~ 5.5 min; max_minutes caps the
-  # loop at 7 min on a slower machine (the run is then no longer bit-reproducible; the model's
-  # config.json says stopped_by: max_minutes).
+  # batch 256) takes ~80 ms on 2 free cores -> 80 x 50 steps ~ 5.5 min. The budget is a step
+  # count, not a clock, so that `dvc repro` is reproducible on any machine.
   epochs: 80
   steps_per_epoch: 50
-  max_minutes: 7.0          # wall-clock cap on the loop (0 = none); ddk train --max-minutes overrides
+  max_minutes: 0            # optional wall-clock cap (0 = none); a capped run is not bit-reproducible
   val_windows: 1024         # fixed, seeded validation windows scored after every epoch
   patience: 15              # epochs without a better validation loss before stopping
   grad_clip: 0.0            # max gradient norm (0 = off)
@@ -74,6 +73,10 @@ train:                      # ddk/train.py TrainConfig
   dpsi_deg: 20.0
   vehicle_frame: true
   device: auto              # cuda when present, else cpu
+  variants:                 # per-variant overrides of the keys above (comparison models get fewer epochs)
+    wddk: {epochs: 25}
+    deepedmd: {epochs: 25}
+    lran: {epochs: 25}
 
 evaluate:
   split: test               # val | test: which stored windows are scored

@@ -1,0 +1,42 @@
+"""The paper's training loss, eq. (14)-(15), on the tensors `KoopmanNet.forward` returns.
+
+L   = alpha_1 L_r + alpha_2 L_l + alpha_3 L_mr + alpha_4 l_2
+L_r  = mean_i ||s_i - dec(z_i)||^2               (reconstruction; i = 0..p, the paper's i = 1..p plus s_0,
+                                                  which is what a prediction starts from)
+L_l  = 1/p sum_{i=1..p} ||z_i - K^i z_0||^2      (linearity of the latent dynamics)
+L_mr = sum_{i=1..p} ||s_i - dec(K^i z_0)||^2     (multi-step reconstruction: a sum, as in the paper)
+l_2  = squared norm of every trainable tensor    (encoder, decoder, eigenvalue parameters or A, B)
+
+Squared norms are over the channel axis; every term is averaged over the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    alpha_r: float = 1.0
+    alpha_l: float = 1.0
+    alpha_mr: float = 1.0
+    alpha_l2: float = 1e-6
+
+
+TERMS = ("loss_r", "loss_l", "loss_mr", "l2")
+
+
+def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -> tuple[torch.Tensor, dict[str, float]]:
+    """Weighted total and each term (as floats, for the training curve)."""
+    s, s_rec, s_pred = out["s_true"], out["s_rec"], out["s_pred"]  # (B, p+1, m)
+    z_enc, z_roll = out["z_enc"], out["z_roll"]  # (B, p+1, K)
+    loss_r = (s - s_rec).pow(2).sum(-1).mean()
+    loss_l = (z_enc[:, 1:] - z_roll[:, 1:]).pow(2).sum(-1).mean()
+    loss_mr = (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1).sum(-1).mean()
+    l2 = sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad)
+    total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
+    terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}
+    return total, {k: float(v.detach()) for k, v in terms.items()}

@@ -1,0 +1,349 @@
+"""The DDK network and its comparison variants, the predictor around it, save and load.
+
+Latent state z_k = [s_k; encoder(s_{k-c+1..k})] (DDK, DeepEDMD) or
+z_k = encoder(s_{k-c+1..k}) (WDDK, LRAN); z' = A z + B u; s = decoder(z).
+Which of the four the paper compares is one row of `VARIANTS`; nothing else
+branches on the variant's name.
+
+Everything inside the network is in normalised units; `KoopmanPredictor` is
+the `ddk.predictor.Predictor` that takes and returns physical units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from ddk.koopman import DenseOperator, EigenOperator, rollout_stepwise
+from ddk.normalise import Normalisation
+from ddk.registry import ModelLoadError
+
+FORMAT_VERSION = 1
+WEIGHTS = "weights.safetensors"
+CONFIG = "config.json"
+
+
+@dataclass(frozen=True)
+class Variant:
+    concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
+    operator: str  # key of OPERATORS
+
+
+# The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods.
+VARIANTS: dict[str, Variant] = {
+    "ddk": Variant(concat_state=True, operator="eigen"),
+    "wddk": Variant(concat_state=False, operator="eigen"),
+    "deepedmd": Variant(concat_state=True, operator="dense"),
+    "lran": Variant(concat_state=False, operator="dense"),
+}
+
+ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "tanh": nn.Tanh,
+    "gelu": nn.GELU,
+    "silu": nn.SiLU,
+}
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The `model:` section of params.yaml (plus m, n, which the data fix)."""
+
+    K: int = 16  # latent size (paper: 16 for the real SUV)
+    c: int = 1  # past frames stacked as the encoder's input
+    m: int = 6
+    n: int = 2
+    encoder_hidden: tuple[int, ...] = (64, 128)  # paper: [mc, 64, 128, K - m]
+    decoder_hidden: tuple[int, ...] = (128, 64, 64)  # paper: [K, 128, 64, 64, m]
+    activation: str = "elu"
+    stable: bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
+    max_radius: float = 0.99999
+    init_radius: tuple[float, float] = (0.9, 0.999)
+    init_angle_max: float = 0.2  # [rad per step]
+    init_b_std: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_hidden", "decoder_hidden", "init_radius"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        if self.m < 1 or self.n < 1 or self.c < 1:
+            raise ValueError(f"m, n, c must be >= 1 (got m={self.m}, n={self.n}, c={self.c})")
+        if self.K < self.m:
+            raise ValueError(f"K={self.K} must be at least m={self.m}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation {self.activation!r} not one of {sorted(ACTIVATIONS)}")
+        if len(self.init_radius) != 2:
+            raise ValueError("init_radius must be [low, high]")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+
+def mlp(sizes: list[int], activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+def _eigen(cfg: ModelConfig) -> EigenOperator:
+    return EigenOperator(cfg.K, cfg.stable, cfg.max_radius, cfg.init_radius, cfg.init_angle_max)
+
+
+def _dense(cfg: ModelConfig) -> DenseOperator:
+    # Start from the same ring of slow modes as the eigen-parameterised A, so the
+    # variants differ in what they may learn, not in where they start.
+    init = EigenOperator(cfg.K, True, max(cfg.max_radius, cfg.init_radius[1] + 1e-6), cfg.init_radius, cfg.init_angle_max)
+    with torch.no_grad():
+        A0 = init.matrix()
+    return DenseOperator(cfg.K, A0)
+
+
+OPERATORS: dict[str, Callable[[ModelConfig], nn.Module]] = {"eigen": _eigen, "dense": _dense}
+
+
+class KoopmanNet(nn.Module):
+    """Encoder, linear latent operator (A, B), decoder. All tensors normalised."""
+
+    def __init__(self, cfg: ModelConfig, kind: str = "ddk") -> None:
+        super().__init__()
+        if kind not in VARIANTS:
+            raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
+        self.cfg, self.kind, self.variant = cfg, kind, VARIANTS[kind]
+        n_features = cfg.K - cfg.m if self.variant.concat_state else cfg.K
+        if n_features < 1 and not self.variant.concat_state:
+            raise ValueError("a variant without state concatenation needs K >= 1 encoder outputs")
+        # K == m with concatenation: no learned features (z is the state), used by linear oracles.
+        self.encoder = mlp([cfg.m * cfg.c, *cfg.encoder_hidden, n_features], cfg.activation) if n_features > 0 else None
+        self.decoder = mlp([cfg.K, *cfg.decoder_hidden, cfg.m], cfg.activation)
+        self.operator = OPERATORS[self.variant.operator](cfg)
+        self.B = nn.Parameter(cfg.init_b_std * torch.randn(cfg.K, cfg.n))
+
+    def lift(self, states: torch.Tensor) -> torch.Tensor:
+        """Latent states of every step that has c frames: (B, T, m) -> (B, T - c + 1, K)."""
+        c = self.cfg.c
+        hist = states.unfold(1, c, 1).transpose(-1, -2).flatten(-2)  # (B, T-c+1, c*m), oldest frame first
+        parts = [states[:, c - 1 :]] if self.variant.concat_state else []
+        if self.encoder is not None:
+            parts.append(self.encoder(hist))
+        return torch.cat(parts, dim=-1)
+
+    def rollout(self, z0: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> torch.Tensor:
+        """z_0 .. z_H from z0 (B, K) and normalised controls (B, H, n) -> (B, H + 1, K)."""
+        v = controls @ self.B.T  # (B, H, K)
+        return self.operator.rollout_stepwise(z0, v) if stepwise else self.operator.rollout(z0, v)
+
+    def forward(self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> dict[str, torch.Tensor]:
+        """states (B, p + c, m), controls (B, p, n) -> the tensors the losses compare.
+
+        z_enc (B, p+1, K): encoded states s_0..s_p; z_roll (B, p+1, K): K^i z_0;
+        s_rec: decoder(z_enc); s_pred: decoder(z_roll); s_true (B, p+1, m).
+        """
+        z_enc = self.lift(states)  # encoder on all p + 1 states at once
+        z_roll = self.rollout(z_enc[:, 0], controls, stepwise=stepwise)
+        return {
+            "s_true": states[:, self.cfg.c - 1 :],
+            "z_enc": z_enc,
+            "z_roll": z_roll,
+            "s_rec": self.decoder(z_enc),
+            "s_pred": self.decoder(z_roll),
+        }
+
+    def subsystem(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(A_m, B_m): the leading m x m block of A and the first m rows of B (paper eq. (12))."""
+        m = self.cfg.m
+        return self.operator.matrix()[:m, :m], self.B[:m]
+
+
+class KoopmanPredictor:
+    """A trained Koopman model as a `ddk.predictor.Predictor`, in physical units.
+
+    Computes in float64 (weights are stored in float32) so that 10 s rollouts
+    are not limited by rounding.
+    """
+
+    def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None) -> None:
+        if normalisation.m != net.cfg.m or normalisation.n != net.cfg.n:
+            raise ValueError(
+                f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}"
+            )
+        self.net = net.double().eval()
+        self.kind = net.kind
+        self.config = net.cfg
+        self.normalisation = normalisation
+        self.training = dict(training or {})
+
+    # -- Predictor contract -------------------------------------------------
+    @property
+    def history(self) -> int:
+        return self.config.c
+
+    @property
+    def concat_state(self) -> bool:
+        return self.net.variant.concat_state
+
+    def _inputs(self, states: np.ndarray, controls: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.config
+        states, controls = np.asarray(states, dtype=np.float64), np.asarray(controls, dtype=np.float64)
+        if states.ndim != 3 or states.shape[1:] != (cfg.c, cfg.m):
+            raise ValueError(f"states must be (B, {cfg.c}, {cfg.m}), got {states.shape}")
+        if controls.ndim != 3 or controls.shape[0] != states.shape[0] or controls.shape[2] != cfg.n:
+            raise ValueError(f"controls must be (B, H, {cfg.n}) with B={states.shape[0]}, got {controls.shape}")
+        sn = torch.from_numpy(self.normalisation.normalise_state(states))
+        un = torch.from_numpy(self.normalisation.normalise_control(controls))
+        return sn, un
+
+    @torch.no_grad()
+    def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """(B, c, m) physical states, (B, H, n) physical controls -> (B, H + 1, m) physical."""
+        sn, un = self._inputs(states, controls)
+        z0 = self.net.lift(sn)[:, 0]
+        s = self.net.decoder(self.net.rollout(z0, un))
+        return self.normalisation.denormalise_state(s.numpy())
+
+    @torch.no_grad()
+    def predict_subsystem(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """The interpretable subsystem s' = A_m s + B_m u rolled out alone, physical units."""
+        if not self.concat_state:
+            raise ValueError(f"{self.kind}: latent state is not the physical state; no interpretable subsystem")
+        sn, un = self._inputs(states, controls)
+        Am, Bm = self.net.subsystem()
+        s = rollout_stepwise(Am, sn[:, -1], un @ Bm.T)
+        return self.normalisation.denormalise_state(s.numpy())
+
+    # -- what the MPC needs -------------------------------------------------
+    @property
+    def A(self) -> np.ndarray:
+        with torch.no_grad():
+            return self.net.operator.matrix().numpy().copy()
+
+    @property
+    def B(self) -> np.ndarray:
+        return self.net.B.detach().numpy().copy()
+
+    @property
+    def A_m(self) -> np.ndarray:
+        return self.A[: self.config.m, : self.config.m]
+
+    @property
+    def B_m(self) -> np.ndarray:
+        return self.B[: self.config.m]
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        with torch.no_grad():
+            return self.net.operator.eigenvalues().numpy().astype(np.complex128)
+
+    @torch.no_grad()
+    def encode(self, states_norm: np.ndarray) -> np.ndarray:
+        """Normalised states (B, c, m) -> latent z (B, K)."""
+        s = torch.as_tensor(np.asarray(states_norm, dtype=np.float64))
+        return self.net.lift(s)[:, 0].numpy()
+
+    @torch.no_grad()
+    def decode(self, z: np.ndarray) -> np.ndarray:
+        """Latent z (..., K) -> normalised states (..., m)."""
+        return self.net.decoder(torch.as_tensor(np.asarray(z, dtype=np.float64))).numpy()
+
+    # -- files ----------------------------------------------------------------
+    def save(self, directory: Path) -> None:
+        save(self.net, self.normalisation, Path(directory), self.training)
+
+
+def _describe(net: KoopmanNet, normalisation: Normalisation, training: dict) -> dict:
+    with torch.no_grad():
+        mu = net.operator.eigenvalues().detach().cpu().to(torch.complex128).numpy()
+        Am, Bm = (t.detach().cpu().double().numpy() for t in net.subsystem())
+    out = {
+        "kind": net.kind,
+        "format_version": FORMAT_VERSION,
+        "model": net.cfg.to_dict(),
+        "normalisation": normalisation.to_dict(),
+        "eigenvalues": {"real": mu.real.tolist(), "imag": mu.imag.tolist(), "modulus": np.abs(mu).tolist()},
+        "training": training,
+    }
+    if net.variant.concat_state:
+        out["subsystem"] = {"A_m": Am.tolist(), "B_m": Bm.tolist()}
+    return out
+
+
+def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, training: dict | None = None) -> None:
+    """Write weights.safetensors (float32, no pickle) and config.json (with the weights' sha256)."""
+    from safetensors.torch import save_file
+
+    directory.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().cpu().float().contiguous() for k, v in net.state_dict().items()}
+    save_file(tensors, str(directory / WEIGHTS), metadata={"kind": net.kind, "format_version": str(FORMAT_VERSION)})
+    desc = _describe(net, normalisation, dict(training or {}))
+    desc["weights"] = {"file": WEIGHTS, "sha256": _sha256(directory / WEIGHTS)}
+    (directory / CONFIG).write_text(json.dumps(desc, indent=2) + "\n")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def load(directory: str | Path) -> KoopmanPredictor:
+    """Rebuild a saved model; refuse (ModelLoadError, one line) anything that does not fit."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    directory = Path(directory)
+    cfg_path, w_path = directory / CONFIG, directory / WEIGHTS
+    if not cfg_path.is_file():
+        raise ModelLoadError(f"{directory}: no {CONFIG}, not a model directory")
+    try:
+        desc = json.loads(cfg_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ModelLoadError(f"{cfg_path}: not valid JSON ({exc})") from None
+    if not isinstance(desc, dict):
+        raise ModelLoadError(f"{cfg_path}: not a model config")
+    if desc.get("format_version") != FORMAT_VERSION:
+        raise ModelLoadError(f"{cfg_path}: format_version {desc.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+    kind = desc.get("kind")
+    if kind not in VARIANTS:
+        raise ModelLoadError(f"{cfg_path}: kind {kind!r} is not a Koopman variant ({sorted(VARIANTS)})")
+    try:
+        mc = desc["model"]
+        names = {f.name for f in dataclasses.fields(ModelConfig)}
+        if not isinstance(mc, dict) or set(mc) - names:
+            raise ValueError(f"unknown model keys {sorted(set(mc) - names) if isinstance(mc, dict) else mc!r}")
+        cfg = ModelConfig(**mc)
+        normalisation = Normalisation.from_dict(desc["normalisation"])
+        expected_sha = desc["weights"]["sha256"]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelLoadError(f"{cfg_path}: bad model config ({exc})") from None
+    if not w_path.is_file():
+        raise ModelLoadError(f"{directory}: {WEIGHTS} missing")
+    if _sha256(w_path) != expected_sha:
+        raise ModelLoadError(f"{w_path}: checksum differs from {CONFIG} (file modified or from another model)")
+    try:
+        tensors = load_file(str(w_path))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelLoadError(f"{w_path}: not a readable safetensors file ({exc})") from None
+    try:
+        net = KoopmanNet(cfg, kind)
+    except ValueError as exc:
+        raise ModelLoadError(f"{cfg_path}: {exc}") from None
+    own = net.state_dict()
+    missing, extra = sorted(set(own) - set(tensors)), sorted(set(tensors) - set(own))
+    if missing or extra:
+        raise ModelLoadError(f"{w_path}: tensors do not match the config (missing {missing}, unexpected {extra})")
+    for k, v in own.items():
+        if tuple(tensors[k].shape) != tuple(v.shape):
+            raise ModelLoadError(f"{w_path}: tensor {k} has shape {tuple(tensors[k].shape)}, config implies {tuple(v.shape)}")
+    net.load_state_dict(tensors)
+    try:
+        return KoopmanPredictor(net, normalisation, desc.get("training"))
+    except ValueError as exc:
+        raise ModelLoadError(f"{cfg_path}: {exc}") from None

@@ -1,0 +1,237 @@
+"""The training loop (paper Algorithm 1), on arrays: plain PyTorch, Adam, early stopping.
+
+Each step draws a batch of p + c step windows from the training episodes, each
+in a freshly sampled vehicle frame, normalises them, encodes all p + 1 states
+at once, rolls z_0 out p steps in closed form and minimises eq. (15). After
+every epoch the loss on a fixed, seeded set of validation windows decides
+early stopping and which weights are kept.
+
+Deterministic on CPU for a given seed (torch seed, numpy Generator, torch's
+deterministic algorithms), unless the wall-clock cap `max_minutes` ends the
+run: that depends on the machine, and the summary says when it happened.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from ddk.losses import TERMS, LossWeights, koopman_loss
+from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig
+from ddk.normalise import Normalisation
+from ddk.windows import Batch, Offsets, WindowSampler
+
+Episode = tuple[np.ndarray, np.ndarray]  # states (T, m) physical, controls (T, n) physical
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The `train:` section of params.yaml."""
+
+    seed: int = 0
+    p: int = 80  # steps of the multi-step losses (paper: 80 for the real SUV)
+    batch_size: int = 256
+    lr: float = 1e-3
+    lr_decay: float = 1.0  # learning rate multiplied by this after every epoch (1 = constant)
+    epochs: int = 60
+    steps_per_epoch: int = 50
+    val_windows: int = 1024
+    patience: int = 10  # epochs without a better validation loss before stopping
+    max_minutes: float = 7.0  # wall-clock cap on the training loop (0 = none)
+    grad_clip: float = 0.0  # max global gradient norm (0 = off)
+    alpha_r: float = 1.0
+    alpha_l: float = 1.0
+    alpha_mr: float = 1.0
+    alpha_l2: float = 1e-6
+    dx: float = 2.0  # [m] frame-origin offsets, uniform in [-d, d]
+    dy: float = 2.0
+    dpsi_deg: float = 20.0
+    vehicle_frame: bool = True  # False: windows stay in the episodes' frame (systems without SE(2) symmetry)
+    device: str = "auto"  # auto | cpu | cuda
+
+    def __post_init__(self) -> None:
+        for name in ("p", "batch_size", "epochs", "steps_per_epoch", "val_windows", "patience"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, not {getattr(self, name)}")
+        if not 0 < self.lr_decay <= 1:
+            raise ValueError(f"lr_decay must lie in (0, 1], not {self.lr_decay}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, not {self.lr}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, not {self.device!r}")
+
+    @property
+    def weights(self) -> LossWeights:
+        return LossWeights(self.alpha_r, self.alpha_l, self.alpha_mr, self.alpha_l2)
+
+    @property
+    def offsets(self) -> Offsets:
+        return Offsets(self.dx, self.dy, math.radians(self.dpsi_deg))
+
+
+@dataclass
+class TrainResult:
+    predictor: KoopmanPredictor
+    history: list[dict[str, float]] = field(default_factory=list)  # one row per epoch
+    summary: dict = field(default_factory=dict)
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def to_tensors(batch: Batch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.from_numpy(batch.states).to(device), torch.from_numpy(batch.controls).to(device)
+
+
+def train_step(
+    net: KoopmanNet,
+    opt: torch.optim.Optimizer,
+    states: torch.Tensor,
+    controls: torch.Tensor,
+    weights: LossWeights,
+    grad_clip: float = 0.0,
+    stepwise: bool = False,
+) -> tuple[float, dict[str, float]]:
+    """One Adam step on one batch; `stepwise` swaps the closed-form rollout for the step-by-step one."""
+    out = net(states, controls, stepwise=stepwise)
+    loss, terms = koopman_loss(out, net, weights)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    opt.step()
+    return float(loss.detach()), terms
+
+
+@torch.no_grad()
+def evaluate(net: KoopmanNet, batch: Batch, weights: LossWeights, device: torch.device, chunk: int = 512) -> tuple[float, dict[str, float]]:
+    """Loss on a fixed batch, computed in chunks, averaged per window."""
+    net.eval()
+    n = batch.states.shape[0]
+    total, terms = 0.0, dict.fromkeys(TERMS, 0.0)
+    for s in range(0, n, chunk):
+        part = Batch(batch.states[s : s + chunk], batch.controls[s : s + chunk])
+        loss, t = koopman_loss(net(*to_tensors(part, device)), net, weights)
+        k = part.states.shape[0] / n
+        total += float(loss) * k
+        for name in TERMS:
+            terms[name] += t[name] * k
+    net.train()
+    return total, terms
+
+
+def train(
+    model_cfg: ModelConfig,
+    cfg: TrainConfig,
+    train_episodes: Sequence[Episode],
+    val_episodes: Sequence[Episode],
+    normalisation: Normalisation,
+    kind: str = "ddk",
+    progress: Callable[[dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train a Koopman model of variant `kind`; returns the best-validation predictor and the curve.
+
+    `progress`, if given, is called after every epoch with that epoch's row.
+    """
+    previous_det = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress)
+    finally:
+        torch.use_deterministic_algorithms(previous_det)
+
+
+def _train(
+    model_cfg: ModelConfig,
+    cfg: TrainConfig,
+    train_episodes: Sequence[Episode],
+    val_episodes: Sequence[Episode],
+    normalisation: Normalisation,
+    kind: str,
+    progress: Callable[[dict[str, float]], None] | None,
+) -> TrainResult:
+    device = pick_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
+
+    samplers = {
+        name: WindowSampler(eps, model_cfg.c, cfg.p, normalisation, cfg.offsets, cfg.vehicle_frame)
+        for name, eps in (("train", train_episodes), ("val", val_episodes))
+    }
+    val_batch = samplers["val"].fixed(cfg.val_windows, val_rng)
+    net = KoopmanNet(model_cfg, kind).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    schedule = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
+    weights = cfg.weights
+
+    history: list[dict[str, float]] = []
+    best_val, best_state, best_epoch, bad_epochs = math.inf, copy.deepcopy(net.state_dict()), 0, 0
+    stopped_by, steps = "epochs", 0
+    t0 = time.monotonic()
+    deadline = t0 + cfg.max_minutes * 60 if cfg.max_minutes > 0 else math.inf
+    for epoch in range(1, cfg.epochs + 1):
+        sums, n_steps = dict.fromkeys(("loss", *TERMS), 0.0), 0
+        for _ in range(cfg.steps_per_epoch):
+            states, controls = to_tensors(samplers["train"].sample(cfg.batch_size, rng), device)
+            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip)
+            steps += 1
+            n_steps += 1
+            sums["loss"] += loss
+            for k in TERMS:
+                sums[k] += terms[k]
+            if not math.isfinite(loss):
+                stopped_by = "diverged"
+                break
+            if time.monotonic() > deadline:
+                stopped_by = "max_minutes"
+                break
+        val_loss, val_terms = evaluate(net, val_batch, weights, device)
+        row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"], "train_loss": sums["loss"] / n_steps, "val_loss": val_loss}
+        schedule.step()
+        row |= {f"train_{k}": sums[k] / n_steps for k in TERMS}
+        row |= {f"val_{k}": v for k, v in val_terms.items()}
+        row["seconds"] = time.monotonic() - t0
+        history.append(row)
+        if progress is not None:
+            progress(row)
+        if math.isfinite(val_loss) and val_loss < best_val:
+            best_val, best_epoch, bad_epochs = val_loss, epoch, 0
+            best_state = copy.deepcopy(net.state_dict())
+        else:
+            bad_epochs += 1
+        if stopped_by != "epochs":
+            break
+        if not math.isfinite(val_loss):
+            stopped_by = "diverged"
+            break
+        if bad_epochs >= cfg.patience:
+            stopped_by = "patience"
+            break
+
+    net.load_state_dict(best_state)
+    summary = {
+        "kind": kind,
+        "seed": cfg.seed,
+        "epochs_run": len(history),
+        "steps": steps,
+        "best_epoch": best_epoch,
+        "best_val_loss": best_val if math.isfinite(best_val) else None,
+        "stopped_by": stopped_by,
+        "seconds": round(time.monotonic() - t0, 3),
+        "device": str(device),
+        "train_windows": samplers["train"].n_windows,
+        "val_windows_used": int(val_batch.states.shape[0]),
+        "episodes_too_short": {k: s.episodes_short for k, s in samplers.items()},
+        "sequences_per_second": round(steps * cfg.batch_size / max(time.monotonic() - t0, 1e-9), 1),
+    }
+    return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary), history, summary)

@@ -1,0 +1,101 @@
+"""Training windows: p + c consecutive steps of an episode, moved into a fresh vehicle frame, normalised.
+
+The frame origin of each window is its step-0 pose (the last of its c history
+frames: the current state, as in control) plus uniform offsets in
+[-dx, dx] x [-dy, dy] x [-dpsi, dpsi], drawn anew every time a window is drawn
+(paper Sec. V-A), from the caller's seeded generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ddk.frames import to_vehicle_frame
+from ddk.normalise import Normalisation
+
+
+@dataclass(frozen=True)
+class Offsets:
+    dx: float = 2.0  # [m]
+    dy: float = 2.0  # [m]
+    dpsi: float = np.deg2rad(20.0)  # [rad]
+
+
+@dataclass(frozen=True)
+class Batch:
+    states: np.ndarray  # (B, c + p, m) normalised, float32; row c - 1 is step 0
+    controls: np.ndarray  # (B, p, n) normalised u_0 .. u_{p-1}, float32
+
+
+class WindowSampler:
+    """Uniform over every window start in every episode long enough to hold one."""
+
+    def __init__(
+        self,
+        episodes: Sequence[tuple[np.ndarray, np.ndarray]],
+        history: int,
+        horizon: int,
+        normalisation: Normalisation,
+        offsets: Offsets = Offsets(),
+        vehicle_frame: bool = True,
+    ) -> None:
+        self.c, self.p = history, horizon
+        self.length = history + horizon
+        self.normalisation, self.offsets, self.vehicle_frame = normalisation, offsets, vehicle_frame
+        states, controls, starts = [], [], []
+        row = 0
+        self.episodes_short = 0
+        for i, (s, u) in enumerate(episodes):
+            s, u = np.asarray(s, dtype=np.float64), np.asarray(u, dtype=np.float64)
+            if s.ndim != 2 or s.shape[1] != normalisation.m or u.shape != (s.shape[0], normalisation.n):
+                raise ValueError(f"episode {i}: states {s.shape} / controls {u.shape} do not fit m={normalisation.m}, n={normalisation.n}")
+            if not (np.isfinite(s).all() and np.isfinite(u).all()):
+                raise ValueError(f"episode {i}: non-finite values")
+            T = s.shape[0]
+            if T < self.length:
+                self.episodes_short += 1  # too short for one window; counted, not silently lost
+                continue
+            states.append(s)
+            controls.append(u)
+            starts.append(row + np.arange(T - self.length + 1))
+            row += T
+        if not starts:
+            raise ValueError(f"no episode holds a window of {self.length} steps")
+        self._states = np.concatenate(states)
+        self._controls = np.concatenate(controls)
+        self._starts = np.concatenate(starts)
+        self._rows = np.arange(self.length)
+
+    @property
+    def n_windows(self) -> int:
+        return len(self._starts)
+
+    def sample(self, batch: int, rng: np.random.Generator) -> Batch:
+        starts = self._starts[rng.integers(0, len(self._starts), size=batch)]
+        return self.gather(starts, rng)
+
+    def gather(self, starts: np.ndarray, rng: np.random.Generator) -> Batch:
+        idx = starts[:, None] + self._rows[None]  # (B, c + p)
+        s = self._states[idx]  # (B, c + p, m), episode frame
+        u = self._controls[idx[:, self.c - 1 : self.c - 1 + self.p]]  # (B, p, n)
+        if self.vehicle_frame:
+            o = self.offsets
+            off = rng.uniform(-1.0, 1.0, size=(len(starts), 3)) * np.array([o.dx, o.dy, o.dpsi])
+            origin = s[:, self.c - 1, :3] + off
+            s = to_vehicle_frame(s, origin)
+        norm = self.normalisation
+        return Batch(
+            states=norm.normalise_state(s).astype(np.float32),
+            controls=norm.normalise_control(u).astype(np.float32),
+        )
+
+    def fixed(self, count: int, rng: np.random.Generator) -> Batch:
+        """`count` windows (all of them if fewer), drawn once: a validation set comparable across epochs."""
+        if count >= len(self._starts):
+            starts = self._starts
+        else:
+            starts = np.sort(rng.choice(self._starts, size=count, replace=False))
+        return self.gather(starts, rng)

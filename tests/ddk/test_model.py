@@ -1,0 +1,165 @@
+"""The network, its variants, the predictor contract, and save -> load."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ddk.model import VARIANTS, KoopmanNet, KoopmanPredictor, ModelConfig, load
+from ddk.normalise import Normalisation
+from ddk.predictor import Predictor
+from ddk.registry import ModelLoadError, load_model
+
+NORM = Normalisation(
+    state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+    control_names=("steer", "pedal"),
+    state_center=np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]),
+    state_scale=np.array([5.0, 2.0, 0.3, 4.0, 0.5, 0.2]),
+    control_center=np.array([0.0, 0.1]),
+    control_scale=np.array([3.0, 0.9]),
+)
+SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16))
+
+
+def _predictor(kind: str, cfg: ModelConfig = SMALL, seed: int = 0) -> KoopmanPredictor:
+    torch.manual_seed(seed)
+    return KoopmanPredictor(KoopmanNet(cfg, kind), NORM, {"note": "untrained"})
+
+
+def _inputs(cfg: ModelConfig, B: int = 3, H: int = 25, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    states = NORM.denormalise_state(rng.uniform(-1, 1, (B, cfg.c, cfg.m)))
+    controls = NORM.denormalise_control(rng.uniform(-1, 1, (B, H, cfg.n)))
+    return states, controls
+
+
+@pytest.mark.parametrize("kind", sorted(VARIANTS))
+def test_predict_is_the_linear_latent_rollout(kind: str) -> None:
+    """predict == decoder(A^k z0 + sum A^(k-1-i) B u_i), with A, B, encode taken from the accessors."""
+    pr = _predictor(kind)
+    assert isinstance(pr, Predictor) and pr.kind == kind and pr.history == SMALL.c
+    states, controls = _inputs(SMALL)
+    out = pr.predict(states, controls)
+    assert out.shape == (3, 26, 6)
+    z = pr.encode(NORM.normalise_state(states))
+    assert z.shape == (3, SMALL.K)
+    A, B = pr.A, pr.B
+    un = NORM.normalise_control(controls)
+    zs = [z]
+    for k in range(controls.shape[1]):
+        zs.append(zs[-1] @ A.T + un[:, k] @ B.T)
+    want = NORM.denormalise_state(pr.decode(np.stack(zs, 1)))
+    np.testing.assert_allclose(out, want, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(pr.eigenvalues), np.sort_complex(np.linalg.eigvals(A)), atol=1e-6)
+
+
+def test_concatenated_latent_starts_with_the_state() -> None:
+    pr = _predictor("ddk")
+    states, _ = _inputs(SMALL)
+    sn = NORM.normalise_state(states)
+    np.testing.assert_allclose(pr.encode(sn)[:, :6], sn[:, -1], atol=1e-12)
+    assert pr.concat_state and not _predictor("wddk").concat_state
+
+
+def test_subsystem_is_the_leading_block_and_decoupled() -> None:
+    """Block-diagonal A with even m: the subsystem alone evolves like the first m latent entries."""
+    pr = _predictor("ddk")
+    states, controls = _inputs(SMALL)
+    sub = pr.predict_subsystem(states, controls)
+    z = pr.encode(NORM.normalise_state(states))
+    un = NORM.normalise_control(controls)
+    for k in range(controls.shape[1]):
+        z = z @ pr.A.T + un[:, k] @ pr.B.T
+    np.testing.assert_allclose(NORM.normalise_state(sub[:, -1]), z[:, :6], atol=1e-9)
+    np.testing.assert_allclose(pr.A_m, pr.A[:6, :6])
+    assert np.all(pr.A[:6, 6:] == 0) and np.all(pr.A[6:, :6] == 0)
+    with pytest.raises(ValueError, match="interpretable"):
+        _predictor("lran").predict_subsystem(states, controls)
+
+
+def test_dense_variants_have_dense_trainable_matrix() -> None:
+    net = KoopmanNet(SMALL, "deepedmd")
+    names = dict(net.named_parameters())
+    assert names["operator.A"].shape == (10, 10)
+    assert "operator.nu" not in names
+    assert "operator.nu" in dict(KoopmanNet(SMALL, "wddk").named_parameters())
+
+
+def test_bad_input_shapes_are_refused() -> None:
+    pr = _predictor("ddk")
+    states, controls = _inputs(SMALL)
+    with pytest.raises(ValueError, match="states must be"):
+        pr.predict(states[:, -1:], controls)
+    with pytest.raises(ValueError, match="controls must be"):
+        pr.predict(states, controls[..., :1])
+
+
+@pytest.mark.parametrize("kind", ["ddk", "deepedmd"])
+def test_save_load_identical_predictions(tmp_path: Path, kind: str) -> None:
+    pr = _predictor(kind)
+    states, controls = _inputs(SMALL)
+    pr.save(tmp_path / "m")
+    loaded = load_model(tmp_path / "m")  # through the registry, as evaluation does
+    assert isinstance(loaded, KoopmanPredictor) and loaded.kind == kind
+    np.testing.assert_array_equal(loaded.predict(states, controls), pr.predict(states, controls))
+    cfg = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert cfg["kind"] == kind and cfg["model"]["K"] == 10
+    assert cfg["normalisation"] == NORM.to_dict()
+    mu = np.array(cfg["eigenvalues"]["real"]) + 1j * np.array(cfg["eigenvalues"]["imag"])
+    np.testing.assert_allclose(np.sort_complex(mu), np.sort_complex(pr.eigenvalues), atol=1e-6)
+    np.testing.assert_allclose(np.array(cfg["subsystem"]["A_m"]), pr.A_m, atol=1e-7)
+    assert cfg["training"] == {"note": "untrained"}
+
+
+def test_tampered_weights_refused(tmp_path: Path) -> None:
+    _predictor("ddk").save(tmp_path)
+    w = tmp_path / "weights.safetensors"
+    data = bytearray(w.read_bytes())
+    data[-3] ^= 0x01  # one flipped bit in a weight
+    w.write_bytes(bytes(data))
+    with pytest.raises(ModelLoadError, match="checksum"):
+        load(tmp_path)
+
+
+def test_weights_of_another_model_refused(tmp_path: Path) -> None:
+    _predictor("ddk").save(tmp_path / "a")
+    _predictor("ddk", ModelConfig(K=12, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16))).save(tmp_path / "b")
+    cfg_a = json.loads((tmp_path / "a" / "config.json").read_text())
+    cfg_b = json.loads((tmp_path / "b" / "config.json").read_text())
+    # A config that claims K=12 with a's weights (and a's checksum, so only the shapes disagree).
+    cfg_a["model"] = cfg_b["model"]
+    (tmp_path / "a" / "config.json").write_text(json.dumps(cfg_a))
+    with pytest.raises(ModelLoadError, match="shape|missing"):
+        load(tmp_path / "a")
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(format_version=99), "format_version"),
+        (lambda d: d.update(kind="edmdc_typo"), "kind"),
+        (lambda d: d["model"].update(bogus=1), "unknown model keys"),
+        (lambda d: d["normalisation"].update(format_version=0), "normalisation"),
+    ],
+)
+def test_mismatched_config_refused(tmp_path: Path, edit, message: str) -> None:
+    _predictor("ddk").save(tmp_path)
+    path = tmp_path / "config.json"
+    d = json.loads(path.read_text())
+    edit(d)
+    path.write_text(json.dumps(d))
+    with pytest.raises(ModelLoadError, match=message):
+        load(tmp_path)
+
+
+def test_missing_or_garbage_files_refused(tmp_path: Path) -> None:
+    with pytest.raises(ModelLoadError, match="no config.json"):
+        load(tmp_path)
+    _predictor("ddk").save(tmp_path)
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(ModelLoadError, match="not valid JSON"):
+        load(tmp_path)

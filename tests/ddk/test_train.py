@@ -1,0 +1,165 @@
+"""Training: the exact-linear oracle, stability, determinism, early stopping, window sampling."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ddk.frames import from_vehicle_frame
+from ddk.koopman import block_matrix
+from ddk.model import ModelConfig
+from ddk.normalise import Normalisation
+from ddk.train import TrainConfig, train
+from ddk.windows import Offsets, WindowSampler
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # The test machine's cores are shared; oversubscribed intra-op threads make these runs 10x slower.
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+UNIT = Normalisation(tuple("abcdef"), ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
+
+
+def linear_system(radii, angles, seed: int = 0):
+    """A block-diagonal in the model's own basis (pair j: [[C, P], [-P, C]]), known eigenvalues, random B."""
+    r, th = np.asarray(radii, float), np.asarray(angles, float)
+    C, P = r * np.cos(th), -r * np.sin(th)
+    A = block_matrix(torch.tensor(C), torch.tensor(P), torch.zeros(0, dtype=torch.float64)).numpy()
+    B = np.random.default_rng(seed).normal(0, 0.05, (6, 2))
+    mu = np.concatenate([C + 1j * P, C - 1j * P])
+    return A, B, mu
+
+
+def simulate(A, B, n_eps: int, T: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    eps = []
+    for _ in range(n_eps):
+        u = np.clip(np.cumsum(rng.normal(0, 0.1, (T, 2)), 0), -1, 1)  # smooth, persistently exciting
+        s = np.zeros((T, 6))
+        s[0] = rng.normal(0, 0.5, 6)
+        for k in range(T - 1):
+            s[k + 1] = A @ s[k] + B @ u[k]
+        eps.append((s, u))
+    return eps
+
+
+ORACLE_MODEL = ModelConfig(K=6, decoder_hidden=(32,), init_radius=(0.9, 0.99))
+ORACLE_TRAIN = TrainConfig(
+    seed=0, p=30, batch_size=64, lr=3e-2, epochs=100, steps_per_epoch=25, val_windows=128,
+    patience=100, max_minutes=0, vehicle_frame=False,
+)
+
+
+def test_oracle_linear_system_is_recovered() -> None:
+    """Data from an exactly linear system: eigenvalues, B and 10 s predictions come back."""
+    A, B, mu = linear_system([0.995, 0.98, 0.96], [0.03, 0.08, 0.15])
+    eps = simulate(A, B, 12, 600, seed=1)
+    res = train(ORACLE_MODEL, ORACLE_TRAIN, eps[:10], eps[10:], UNIT, "ddk")
+    pr = res.predictor
+    np.testing.assert_allclose(np.sort_complex(pr.eigenvalues), np.sort_complex(mu), atol=3e-3)
+    np.testing.assert_allclose(pr.B_m, B, atol=3e-3)
+    s, u = eps[11]
+    scale = np.abs(s[:501]).max()
+    sub = pr.predict_subsystem(s[None, :1], u[None, :500])[0]  # 500 steps = 10 s at 20 ms
+    dec = pr.predict(s[None, :1], u[None, :500])[0]
+    assert np.abs(sub - s[:501]).max() < 0.06 * scale
+    assert np.abs(dec - s[:501]).max() < 0.08 * scale
+    assert res.summary["stopped_by"] == "epochs" and len(res.history) == 100
+
+
+def test_stable_parameterisation_stays_inside_unit_circle() -> None:
+    """Data with modes on the unit circle (undamped rotations): the stable model stays |mu| < 1, the free one may not."""
+    A, B, _ = linear_system([1.0, 1.0, 0.999], [0.02, 0.05, 0.1])
+    eps = simulate(A, B, 6, 300, seed=2)
+    cfg = TrainConfig(seed=0, p=30, batch_size=64, lr=3e-2, epochs=8, steps_per_epoch=25, val_windows=64,
+                      patience=100, max_minutes=0, vehicle_frame=False)
+    res = train(ModelConfig(K=6, decoder_hidden=(16,), init_radius=(0.95, 0.99)), cfg, eps[:5], eps[5:], UNIT, "ddk")
+    mod = np.abs(res.predictor.eigenvalues)
+    assert np.all(mod < 1.0)
+    assert mod.max() > 0.99  # it did learn the slow modes, right up against the bound
+
+
+TINY = ModelConfig(K=8, c=2, encoder_hidden=(8,), decoder_hidden=(8,))
+
+
+def _tiny_run(kind: str = "ddk", seed: int = 3, **over):
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 4, 120, seed=4)
+    base = dict(seed=seed, p=10, batch_size=16, lr=1e-2, epochs=3, steps_per_epoch=5, val_windows=32,
+                patience=100, max_minutes=0, dx=1.0, dy=1.0, dpsi_deg=10.0)
+    base.update(over)
+    return train(TINY, TrainConfig(**base), eps[:3], eps[3:], UNIT, kind)
+
+
+@pytest.mark.parametrize("kind", ["ddk", "lran"])
+def test_same_seed_same_weights(kind: str) -> None:
+    a, b = _tiny_run(kind), _tiny_run(kind)
+    sa, sb = a.predictor.net.state_dict(), b.predictor.net.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert [r["val_loss"] for r in a.history] == [r["val_loss"] for r in b.history]
+    c = _tiny_run(kind, seed=4)
+    assert not all(torch.equal(sa[k], c.predictor.net.state_dict()[k]) for k in sa)
+
+
+def test_best_checkpoint_kept_and_patience_stops() -> None:
+    res = _tiny_run(epochs=40, patience=2, lr=0.3)  # a large step size that makes validation wander
+    vals = [r["val_loss"] for r in res.history]
+    best = res.summary["best_epoch"]
+    assert vals[best - 1] == min(v for v in vals if math.isfinite(v))
+    assert res.summary["stopped_by"] in ("patience", "diverged")
+    assert len(vals) < 40
+    # The returned model is the best epoch's, not the last one's: its val loss is the best val loss.
+    from ddk.train import evaluate, pick_device
+    from ddk.windows import WindowSampler as WS
+
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 4, 120, seed=4)
+    cfg = TrainConfig(seed=3, p=10, val_windows=32, dx=1.0, dy=1.0, dpsi_deg=10.0)
+    val = WS(eps[3:], TINY.c, cfg.p, UNIT, cfg.offsets).fixed(32, np.random.default_rng([3, 1]))
+    net = res.predictor.net.float()
+    loss, _ = evaluate(net, val, cfg.weights, pick_device("cpu"))
+    assert loss == pytest.approx(res.summary["best_val_loss"], rel=1e-5)
+
+
+def test_progress_called_each_epoch_with_curve_rows() -> None:
+    rows: list[dict] = []
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 4, 120, seed=4)
+    cfg = TrainConfig(seed=0, p=10, batch_size=16, epochs=2, steps_per_epoch=2, val_windows=16, max_minutes=0)
+    train(TINY, cfg, eps[:3], eps[3:], UNIT, "wddk", progress=rows.append)
+    assert [r["epoch"] for r in rows] == [1, 2]
+    assert {"train_loss", "val_loss", "train_loss_mr", "val_loss_l"} <= set(rows[0])
+
+
+def test_windows_frame_change_and_offsets() -> None:
+    rng = np.random.default_rng(0)
+    T = 50
+    states = np.column_stack([np.linspace(100, 140, T), np.linspace(-20, 5, T), np.linspace(0.3, 1.2, T),
+                              np.full(T, 10.0), np.zeros(T), np.full(T, 0.1)])
+    controls = rng.normal(size=(T, 2))
+    off = Offsets(dx=2.0, dy=1.0, dpsi=0.2)
+    sampler = WindowSampler([(states, controls), (states[:5], controls[:5])], history=3, horizon=10,
+                            normalisation=UNIT, offsets=off)
+    assert sampler.episodes_short == 1 and sampler.n_windows == T - 13 + 1
+    b = sampler.sample(200, rng)
+    assert b.states.shape == (200, 13, 6) and b.controls.shape == (200, 10, 2)
+    # Step 0 (row c - 1) sits at minus the offset from the frame origin: within the offset box, rotated.
+    p0 = b.states[:, 2, :3].astype(float)
+    assert np.all(np.hypot(p0[:, 0], p0[:, 1]) <= math.hypot(2.0, 1.0) + 1e-4)
+    assert np.all(np.abs(p0[:, 2]) <= 0.2 + 1e-6)
+    assert np.abs(p0[:, 2]).max() > 0.1  # offsets are drawn, not zero
+    # Velocities are untouched; every window is a rigid motion of a true piece of the episode.
+    np.testing.assert_allclose(b.states[:, :, 3:], np.broadcast_to(states[0, 3:], (200, 13, 3)), atol=1e-6)
+    zero = WindowSampler([(states, controls)], 1, 10, UNIT, Offsets(0.0, 0.0, 0.0))
+    bz = zero.gather(np.array([7]), rng)
+    np.testing.assert_allclose(bz.states[0, 0, :3], 0.0, atol=1e-6)
+    back = from_vehicle_frame(bz.states[0].astype(float), states[7, :3])
+    np.testing.assert_allclose(back, states[7:18], atol=1e-4)
+    np.testing.assert_allclose(bz.controls[0], controls[7:17], atol=1e-6)

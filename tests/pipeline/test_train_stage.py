@@ -1,0 +1,153 @@
+"""The train stage end to end on a small episodes folder written per docs/contracts.md."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from ddk.normalise import Normalisation
+from ddk.registry import load_model
+from pipeline.channels import DT, STATE
+from pipeline.cli import app
+from pipeline.errors import InputError
+from pipeline.train import read_episodes
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def bicycle_episode(T: int, rng: np.random.Generator, x0: float) -> pd.DataFrame:
+    """A kinematic bicycle (wheelbase 2.8 m, steering ratio 16) driven by smooth random commands."""
+    steer = np.clip(np.cumsum(rng.normal(0, 0.02, T)), -3.0, 3.0)
+    pedal = np.clip(np.cumsum(rng.normal(0, 0.02, T)), -1.0, 1.0)
+    s = np.zeros((T, 6))
+    s[0] = [x0, 5.0, 0.3, 8.0, 0.0, 0.0]
+    for k in range(T - 1):
+        x, y, yaw, vx = s[k, :4]
+        delta = steer[k] / 16.0
+        r = vx * np.tan(delta) / 2.8
+        vy = 0.3 * r  # a little side slip, proportional to yaw rate
+        s[k + 1, 0] = x + DT * (vx * np.cos(yaw) - vy * np.sin(yaw))
+        s[k + 1, 1] = y + DT * (vx * np.sin(yaw) + vy * np.cos(yaw))
+        s[k + 1, 2] = yaw + DT * r
+        s[k + 1, 3] = np.clip(vx + DT * 2.0 * pedal[k], 0.5, 30.0)
+        s[k, 4], s[k, 5] = vy, r
+    s[-1, 4:] = s[-2, 4:]
+    df = pd.DataFrame(s, columns=list(STATE))
+    df.insert(0, "t", 1000.0 + DT * np.arange(T))
+    df["steer"], df["pedal"] = steer, pedal
+    return df
+
+
+def write_episodes(folder: Path, seed: int = 0) -> Normalisation:
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True)
+    ep = 0
+    frames = {}
+    for split, n in (("train", 3), ("val", 1), ("test", 1)):
+        parts = []
+        for _ in range(n):
+            df = bicycle_episode(150, rng, x0=100.0 * ep)
+            df.insert(0, "segment", np.int32(0))
+            df.insert(0, "log", f"log{ep}")
+            df.insert(0, "episode", np.int32(ep))
+            parts.append(df)
+            ep += 1
+        frames[split] = pd.concat(parts, ignore_index=True)
+        frames[split].to_parquet(folder / f"{split}.parquet", index=False)
+    tr = frames["train"]
+    norm = Normalisation(
+        STATE, ("steer", "pedal"),
+        np.array([0, 0, 0, tr.vx.mean(), 0, 0]), np.array([10.0, 10.0, 1.0, 3.0, 0.3, 0.3]),
+        np.zeros(2), np.array([3.0, 1.0]),
+    )
+    norm.save(folder / "normalisation.json")
+    return norm
+
+
+PARAMS = """
+model: {K: 8, encoder_hidden: [8], decoder_hidden: [8]}
+train: {seed: 1, p: 20, batch_size: 16, epochs: 3, steps_per_epoch: 4, val_windows: 32, max_minutes: 0}
+other_stage: {ignored: true}
+"""
+
+
+def test_cli_trains_writes_model_and_curve(tmp_path: Path) -> None:
+    norm = write_episodes(tmp_path / "episodes")
+    (tmp_path / "params.yaml").write_text(PARAMS)
+    out, curve = tmp_path / "models" / "ddk", tmp_path / "results" / "train" / "ddk.csv"
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out),
+                                   "--params", str(tmp_path / "params.yaml"), "--curve", str(curve)])
+    assert res.exit_code == 0, res.output
+    pr = load_model(out)
+    assert pr.kind == "ddk" and pr.config.K == 8 and pr.config.m == 6 and pr.config.n == 2
+    assert pr.normalisation.to_dict() == norm.to_dict()
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["training"]["episodes"] == {"train": 3, "val": 1} and cfg["training"]["epochs_run"] == 3
+    assert cfg["training"]["train_windows"] == 3 * (150 - 21 + 1)
+    rows = list(csv.DictReader(curve.open()))
+    assert [r["epoch"] for r in rows] == ["1", "2", "3"]
+    assert list(rows[0])[:3] == ["epoch", "train_loss", "val_loss"] and "val_loss_mr" in rows[0]
+    assert not (out / "training_curve.csv").exists()
+    # The trained model predicts in physical units on an episode slice.
+    eps = read_episodes(tmp_path / "episodes", "test", norm)
+    s, u = eps[0]
+    pred = pr.predict(s[None, :1], u[None, :50])
+    assert pred.shape == (1, 51, 6) and np.isfinite(pred).all()
+
+
+def test_variant_and_default_curve_location(tmp_path: Path) -> None:
+    write_episodes(tmp_path / "episodes")
+    (tmp_path / "params.yaml").write_text(PARAMS)
+    out = tmp_path / "m"
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out),
+                                   "--params", str(tmp_path / "params.yaml"), "--variant", "lran"])
+    assert res.exit_code == 0, res.output
+    assert load_model(out).kind == "lran" and (out / "training_curve.csv").is_file()
+
+
+@pytest.mark.parametrize(
+    "params, args, message",
+    [
+        (PARAMS, ["--variant", "koopman9000"], "unknown model variant"),
+        (PARAMS.replace("K: 8", "K: 8, bogus: 1"), [], "unknown parameter"),
+        (PARAMS.replace("p: 20", "p: 500"), [], "no episode has the 501 steps"),
+    ],
+)
+def test_bad_params_one_line_error(tmp_path: Path, params: str, args: list[str], message: str) -> None:
+    write_episodes(tmp_path / "episodes")
+    (tmp_path / "params.yaml").write_text(params)
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "m"),
+                                   "--params", str(tmp_path / "params.yaml"), *args])
+    assert res.exit_code == 2
+    assert message in res.output and "Traceback" not in res.output
+
+
+def test_bad_episode_files_refused(tmp_path: Path) -> None:
+    norm = write_episodes(tmp_path / "episodes")
+    (tmp_path / "episodes" / "normalisation.json").write_text("{}")
+    from pipeline.train import read_normalisation
+
+    with pytest.raises(InputError, match="normalisation"):
+        read_normalisation(tmp_path / "episodes")
+    df = pd.read_parquet(tmp_path / "episodes" / "train.parquet")
+    df.loc[10:20, "t"] += 0.5  # a gap inside an episode
+    df.to_parquet(tmp_path / "episodes" / "train.parquet", index=False)
+    with pytest.raises(InputError, match="consecutive"):
+        read_episodes(tmp_path / "episodes", "train", norm)
+    df = pd.read_parquet(tmp_path / "episodes" / "val.parquet").rename(columns={"pedal": "accel"})
+    df.to_parquet(tmp_path / "episodes" / "val.parquet", index=False)
+    with pytest.raises(InputError, match="differ from normalisation"):
+        read_episodes(tmp_path / "episodes", "val", norm)
