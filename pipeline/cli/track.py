@@ -1,0 +1,46 @@
+"""`ddk track`: closed-loop P2P tracking on the synthetic SUV, DDK-MPC against LTV-MPC and Pure Pursuit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.progress import Progress
+
+from ddk.registry import ModelLoadError, load_model
+from pipeline.cli._common import app, build_config, console, load_params, stage
+from pipeline.errors import ModelFileError
+from pipeline.track import TrackConfig, hand_made_course, load_test_references, run_track, summary_table, write_outputs
+
+
+@app.command()
+@stage
+def track(
+    episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (test.parquet, normalisation.json).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, plots.")],
+    model: Annotated[Optional[Path], typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `track:` section is used.")] = Path("params.yaml"),
+) -> None:
+    """Track test-split references and a hand-made two-bend course with each controller and horizon.
+
+    Example: ddk track --episodes data/episodes --model models/ddk --out results/track
+    """
+    cfg = build_config(TrackConfig, dict(load_params(params, "track")), f"{params}: track")
+    net = None
+    if "ddk" in cfg.controllers:
+        if model is None:
+            raise ModelFileError("--model", "controller 'ddk' needs a model directory")
+        try:
+            net = load_model(model)
+        except ModelLoadError as exc:
+            raise ModelFileError(model, str(exc)) from None
+    refs, norm = load_test_references(episodes, cfg)
+    if cfg.hand_made:
+        refs.append(hand_made_course(dt_sim=cfg.dt_sim))
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("tracking", total=None)
+        metrics, traces = run_track(refs, cfg, model=net, normalisation=norm, progress=lambda s: bar.update(task, description=s))
+    write_outputs(out, metrics, traces, refs)
+    console.print(summary_table(metrics))
+    console.print(f"wrote {out}")

@@ -1,0 +1,399 @@
+"""Closed-loop P2P trajectory tracking on the synthetic SUV (paper Sec. V, Table IX).
+
+The plant is the SUV simulator (`pipeline.synth.vehicle.SuvPlant`) at its fine
+integration step; every controller runs every 20 ms from the reference's
+initial state. Controllers (registry `CONTROLLERS`):
+
+  ddk           DDK-MPC on a trained Koopman model (ddk.mpc.DdkTracker)
+  ltv           LTV-MPC, a dynamic bicycle model linearised each step (ddk.ltv_mpc.LtvMpc)
+  pure_pursuit  Pure Pursuit + speed PID; tracks the path, not the time schedule
+
+Both MPCs share the cost, weights and bounds (normalised units, `TrackConfig`).
+References: windows of the test split (time-indexed states) plus a hand-made
+course driven open loop on the plant itself (so it is feasible for the plant):
+two tight bends entered under strong braking.
+
+Metrics per run (mean and max): point-to-point position error, lateral error
+(distance to the nearest point of the reference polyline), |yaw|, |vx|, |vy|,
+|yaw_rate| errors; controller time per step (median, p99, max); fallbacks.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+import pandas as pd
+
+from ddk.ltv_mpc import BicycleParams, LtvMpc
+from ddk.mpc import DdkTracker, LatentModel, MpcConfig
+from ddk.normalise import Normalisation
+from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
+from pipeline.channels import DT
+from pipeline.errors import ConfigError
+from pipeline.synth.vehicle import SuvPlant, VehicleParams
+
+STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """The `track:` section of params.yaml."""
+
+    horizons: tuple[int, ...] = (30, 40)
+    controllers: tuple[str, ...] = ("ddk", "ltv", "pure_pursuit")
+    q: tuple[float, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
+    r: tuple[float, ...] = (1.0, 1.0)
+    rho: float = 10.0
+    u_min: tuple[float, ...] = (-1.0, -1.0)
+    u_max: tuple[float, ...] = (1.0, 1.0)
+    du_min: tuple[float, ...] = (-0.5, -0.5)
+    du_max: tuple[float, ...] = (0.5, 0.5)
+    eps_max: float = 100.0
+    osqp_eps: float = 1e-5
+    references: int = 2  # windows of the test split
+    reference_s: float = 30.0  # length of each [s]
+    hand_made: bool = True
+    dt_sim: float = 0.002
+    pp_k_d: float = 0.2
+    pp_l_min: float = 2.0
+    pp_kp: float = 0.5
+    pp_ki: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("horizons", "controllers", "q", "r", "u_min", "u_max", "du_min", "du_max"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        unknown = set(self.controllers) - set(CONTROLLERS)
+        if unknown:
+            raise ConfigError(f"track.controllers: unknown {sorted(unknown)} (known: {sorted(CONTROLLERS)})")
+        if not self.horizons or any(int(h) < 1 for h in self.horizons):
+            raise ConfigError(f"track.horizons must be positive integers, got {self.horizons}")
+        if self.reference_s <= 0 or self.references < 0:
+            raise ConfigError("track.reference_s must be positive and track.references >= 0")
+
+    def mpc(self, horizon: int) -> MpcConfig:
+        return MpcConfig(
+            n_p=horizon, n_c=horizon, q=self.q, r=self.r, rho=self.rho, u_min=self.u_min, u_max=self.u_max,
+            du_min=self.du_min, du_max=self.du_max, eps_max=self.eps_max, eps_abs=self.osqp_eps, eps_rel=self.osqp_eps,
+        )
+
+
+@dataclass(frozen=True)
+class Reference:
+    name: str
+    states: np.ndarray  # (T, 6) physical, one 20 ms step apart, in one fixed frame
+
+
+class Controller(Protocol):
+    def __call__(self, state: np.ndarray, horizon_ref: np.ndarray, u_prev: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class Trace:
+    states: np.ndarray  # (T, 6): s_0 .. s_{T-1}, s_0 = the reference's first state
+    controls: np.ndarray  # (T - 1, 2)
+    step_time_s: np.ndarray  # (T - 1,) controller wall time
+    fallbacks: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- references
+
+
+def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, seed: int) -> list[Reference]:
+    """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice)."""
+    steps = int(round(length_s / DT)) + 1
+    missing = [c for c in ("episode", *STATES) if c not in test.columns]
+    if missing:
+        raise ConfigError(f"test split lacks column(s) {missing}")
+    groups = [(e, g) for e, g in test.groupby("episode", sort=True) if len(g) >= steps]
+    if count and not groups:
+        raise ConfigError(f"no test episode is {length_s} s long; lower track.reference_s")
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(groups), size=min(count, len(groups)), replace=False) if count else []
+    out = []
+    for i in sorted(int(c) for c in chosen):
+        e, g = groups[i]
+        start = int(rng.integers(0, len(g) - steps + 1))
+        out.append(Reference(f"test_ep{int(e)}_{start}", g[list(STATES)].to_numpy(np.float64)[start : start + steps]))
+    return out
+
+
+def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002) -> Reference:
+    """Straight at 20 m/s, a hard stop-and-turn into a tight left bend, a short straight, then a
+    tight right bend entered under full braking (the paper's demanding "second bend").
+    Driven open loop on the plant, so the reference is exactly what this vehicle can do."""
+    plant = SuvPlant(params, dt=dt_sim)
+    s = plant.reset(0.0, 0.0, 0.0, 20.0)
+    states = [s]
+    # (duration [s], steering wheel [rad] at the end of the segment, pedal): ramps between segments
+    script = [(3.0, 0.0, 0.15), (1.5, 0.0, -0.7), (2.5, 4.0, 0.1), (1.0, 0.0, 0.4), (2.0, 0.0, 0.3),
+              (1.2, -1.0, -0.9), (2.5, -5.0, 0.05), (1.0, 0.0, 0.3), (2.0, 0.0, 0.2)]
+    steer = 0.0
+    for dur, steer_end, pedal in script:
+        n = int(round(dur / DT))
+        for k in range(n):
+            sw = steer + (steer_end - steer) * min(1.0, (k + 1) / max(1, n // 2))
+            states.append(plant.step(sw, pedal, DT))
+        steer = steer_end
+    return Reference("hand_made_two_bends", np.array(states))
+
+
+# ----------------------------------------------------------------------------- controllers
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every controller builder may use."""
+
+    cfg: TrackConfig
+    vehicle: VehicleParams
+    normalisation: Normalisation | None
+    model: object | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
+
+    @property
+    def u_phys(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        w = self.vehicle.max_steering_wheel
+        return (-w, -1.0), (w, 1.0)
+
+
+Built = tuple[Controller, Callable[[], dict]]
+
+
+def ddk_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
+    model, norm = setup.model, setup.normalisation
+    if model is None or norm is None:
+        raise ConfigError("track: controller 'ddk' needs a model and its normalisation")
+    c = int(getattr(getattr(model, "config", None), "c", 1))
+    if c != 1:
+        raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
+    latent = LatentModel(
+        A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m,
+        encode=lambda s: np.asarray(model.encode(np.asarray(s)[None, None, :]))[0],
+    )
+    lo, hi = setup.u_phys
+    tracker = DdkTracker(latent, norm, setup.cfg.mpc(horizon), u_phys_min=lo, u_phys_max=hi)
+    return (lambda s, ref, u: tracker.step(s, ref, u)[0]), (lambda: dict(tracker.solver.fallbacks))
+
+
+def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
+    if setup.normalisation is None:
+        raise ConfigError("track: controller 'ltv' needs the normalisation (it shares DDK-MPC's units and weights)")
+    lo, hi = setup.u_phys
+    ctl = LtvMpc(bicycle_from_vehicle(setup.vehicle), setup.normalisation, setup.cfg.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi)
+    return (lambda s, ref, u: ctl.step(s, ref, u)[0]), (lambda: dict(ctl.solver.fallbacks))
+
+
+def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
+    cfg, vp = setup.cfg, setup.vehicle
+    pp = PurePursuit(reference.states, PurePursuitConfig(
+        k_d=cfg.pp_k_d, l_min=cfg.pp_l_min, wheelbase=vp.wheelbase, steering_ratio=vp.steering_ratio,
+        max_steer_wheel=vp.max_steering_wheel, kp=cfg.pp_kp, ki=cfg.pp_ki))
+    return (lambda s, ref, u: np.array(pp.step(s, DT))), dict
+
+
+# name -> (builder, uses the MPC horizons)
+CONTROLLERS: dict[str, tuple[Callable[[Setup, int, Reference], Built], bool]] = {
+    "ddk": (ddk_controller, True),
+    "ltv": (ltv_controller, True),
+    "pure_pursuit": (pure_pursuit_controller, False),
+}
+
+
+def bicycle_from_vehicle(vp: VehicleParams) -> BicycleParams:
+    """The LTV-MPC's model from the plant's nominal parameters (what a designer would know)."""
+    cf, cr = vp.axle_cornering_stiffness()
+    v_ref = 15.0
+    wheel_force = min(vp.max_drive_torque, vp.max_power * vp.wheel_radius / v_ref) / vp.wheel_radius
+    brake_force = vp.max_brake_pressure * 2 * (vp.brake_gain_front + vp.brake_gain_rear) / vp.wheel_radius
+    return BicycleParams(
+        mass=vp.mass, iz=vp.iz, lf=vp.lf, lr=vp.lr, cf=cf, cr=cr, mu=vp.mu, steering_ratio=vp.steering_ratio,
+        a_throttle=wheel_force / vp.mass, a_brake=min(brake_force / vp.mass, vp.mu * 9.81),
+        drag=0.5 * vp.rho_air * vp.cd_a / vp.mass, v_min=vp.v_slip_min,
+    )
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def run_closed_loop(
+    plant: SuvPlant, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None
+) -> Trace:
+    ref = reference.states
+    T = len(ref)
+    s = plant.reset(*ref[0])
+    states, controls, times = [s], [], []
+    u_prev = np.zeros(2)
+    pad = np.vstack([ref, np.repeat(ref[-1:], horizon, axis=0)])  # hold the last point past the end
+    for k in range(T - 1):
+        t0 = time.perf_counter()
+        u = np.asarray(controller(s, pad[k + 1 : k + 1 + horizon], u_prev), dtype=np.float64)
+        times.append(time.perf_counter() - t0)
+        s = plant.step(float(u[0]), float(u[1]), DT)
+        if not np.all(np.isfinite(s)):
+            break
+        states.append(s)
+        controls.append(u)
+        u_prev = u
+    return Trace(np.array(states), np.array(controls), np.array(times), fallbacks() if fallbacks else {})
+
+
+def lateral_errors(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance of each point (N, 2) to the polyline `path` (M, 2)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(1), 1e-12)
+    out = np.empty(len(points))
+    for i in range(0, len(points), 256):  # chunks keep the (N, M) temporaries small
+        p = points[i : i + 256, None, :]
+        t = np.clip(((p - a) * ab).sum(-1) / L2, 0.0, 1.0)
+        d = np.hypot(*np.moveaxis(a + t[..., None] * ab - p, -1, 0))
+        out[i : i + 256] = d.min(1)
+    return out
+
+
+def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str, np.ndarray]]:
+    """(metrics, per-step error series) of one run."""
+    ref = reference.states[: len(trace.states)]
+    s = trace.states
+    yaw_err = np.angle(np.exp(1j * (s[:, 2] - ref[:, 2])))
+    errors = {
+        "p2p": np.hypot(s[:, 0] - ref[:, 0], s[:, 1] - ref[:, 1]),
+        "lateral": lateral_errors(s[:, :2], reference.states[:, :2]),
+        "yaw": np.abs(yaw_err),
+        "vx": np.abs(s[:, 3] - ref[:, 3]),
+        "vy": np.abs(s[:, 4] - ref[:, 4]),
+        "yaw_rate": np.abs(s[:, 5] - ref[:, 5]),
+    }
+    t = trace.step_time_s * 1e3
+    return {
+        "mean": {k: float(v.mean()) for k, v in errors.items()},
+        "max": {k: float(v.max()) for k, v in errors.items()},
+        "step_ms": {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(t.max())} if len(t) else {},
+        "steps": int(len(trace.controls)),
+        "completed": bool(len(trace.states) == len(reference.states)),
+        "fallbacks": {str(k): int(v) for k, v in trace.fallbacks.items()},
+    }, errors
+
+
+def run_track(
+    references: list[Reference],
+    cfg: TrackConfig,
+    model: object | None = None,
+    normalisation: Normalisation | None = None,
+    vehicle: VehicleParams | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[dict, dict]:
+    """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference]."""
+    setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model)
+    metrics: dict = {}
+    traces: dict = {}
+    for name in cfg.controllers:
+        build, uses_horizon = CONTROLLERS[name]
+        for horizon in cfg.horizons if uses_horizon else (1,):
+            key_h = f"{horizon}|{horizon}" if uses_horizon else "-"
+            for ref in references:
+                if progress:
+                    progress(f"{name} {key_h} {ref.name}")
+                ctl, fallbacks = build(setup, horizon, ref)
+                trace = run_closed_loop(SuvPlant(setup.vehicle, dt=cfg.dt_sim), ctl, ref, horizon, fallbacks)
+                m, errs = tracking_metrics(trace, ref)
+                metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
+                traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
+    return metrics, traces
+
+
+def summary_table(metrics: dict) -> str:
+    """Markdown table as the paper's Table IX: mean and max over all references, per controller and horizon."""
+    cols = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+    lines = ["| stat | controller | Np|Nc | P2P (m) | Lat (m) | yaw (rad) | vx (m/s) | vy (m/s) | yaw rate (rad/s) | T_s median / p99 / max (ms) | fallbacks |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for stat in ("mean", "max"):
+        for name, by_h in metrics.items():
+            for h, by_ref in by_h.items():
+                runs = list(by_ref.values())
+                agg = np.mean if stat == "mean" else np.max
+                vals = [agg([r[stat][c] for r in runs]) for c in cols]
+                t = [np.max([r["step_ms"].get(k, np.nan) for r in runs]) if k != "median" else np.median([r["step_ms"].get(k, np.nan) for r in runs]) for k in ("median", "p99", "max")]
+                fb = sum(sum(r["fallbacks"].values()) for r in runs)
+                lines.append(f"| {stat} | {name} | {h} | " + " | ".join(f"{v:.3f}" for v in vals) + f" | {t[0]:.2f} / {t[1]:.2f} / {t[2]:.2f} | {fb} |")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- stage edges
+
+
+def load_test_references(episodes_dir, cfg: TrackConfig) -> tuple[list[Reference], Normalisation]:
+    """The test-split references and the episodes' normalisation (read at the stage's edge)."""
+    from pathlib import Path
+
+    from pipeline.errors import InputError
+
+    d = Path(episodes_dir)
+    test_path, norm_path = d / "test.parquet", d / "normalisation.json"
+    if not norm_path.is_file():
+        raise InputError(norm_path, "no normalisation.json in the episodes folder")
+    try:
+        norm = Normalisation.load(norm_path)
+    except (ValueError, KeyError) as exc:
+        raise InputError(norm_path, f"not a normalisation file ({exc})") from None
+    refs: list[Reference] = []
+    if cfg.references:
+        if not test_path.is_file():
+            raise InputError(test_path, "no test split in the episodes folder")
+        refs = references_from_episodes(pd.read_parquet(test_path), cfg.references, cfg.reference_s, cfg.seed)
+    return refs, norm
+
+
+def write_outputs(out, metrics: dict, traces: dict, references: list[Reference]) -> list[str]:
+    """metrics.json (controller -> Np|Nc -> reference -> metrics), report.md (Table IX), plots; returns file names."""
+    import json
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    table = summary_table(metrics)
+    (out / "report.md").write_text(
+        "# Closed-loop P2P tracking on the synthetic SUV\n\n"
+        f"References: {', '.join(r.name for r in references)}. Errors are absolute, "
+        "mean and max over all references; T_s is the controller's wall time per 20 ms step.\n\n" + table
+    )
+    written = ["metrics.json", "report.md"]
+    names = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+    for ref in references:
+        fig, ax = plt.subplots(figsize=(7, 6))
+        ax.plot(ref.states[:, 0], ref.states[:, 1], "k-", lw=2, label="reference")
+        ax.plot(ref.states[0, 0], ref.states[0, 1], "ko")
+        fig_e, axes = plt.subplots(len(names), 1, figsize=(8, 12), sharex=True)
+        for ctl, by_h in traces.items():
+            for h, by_ref in by_h.items():
+                if ref.name not in by_ref:
+                    continue
+                trace, errs = by_ref[ref.name]
+                label = f"{ctl} {h}" if h != "-" else ctl
+                ax.plot(trace.states[:, 0], trace.states[:, 1], lw=1, label=label)
+                t = np.arange(len(trace.states)) * DT
+                for a, n in zip(axes, names):
+                    a.plot(t, errs[n], lw=0.8, label=label)
+                    a.set_ylabel(n)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(fontsize=7)
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("t [s]")
+        for f, suffix in ((fig, "path"), (fig_e, "errors")):
+            name = f"{ref.name}_{suffix}.png"
+            f.tight_layout()
+            f.savefig(out / name, dpi=110)
+            plt.close(f)
+            written.append(name)
+    return written
