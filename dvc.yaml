@@ -97,6 +97,8 @@ stages:
     outs:
       - results/evaluate/plots
       - results/evaluate/windows.csv
+      - results/evaluate/summary.json
+      - results/evaluate/eigenvalues.json
     metrics:
       - results/evaluate/metrics.json:
           cache: false
@@ -138,6 +140,7 @@ stages:
       - track
     outs:
       - results/track/plots
+      - results/track/report.md
     metrics:
       - results/track/metrics.json:
           cache: false
@@ -149,6 +152,9 @@ stages:
       --params params.yaml --out results/report
     deps:
       - results/evaluate/metrics.json
+      - results/evaluate/summary.json
+      - results/evaluate/eigenvalues.json
+      - results/evaluate/horizon_rmse.csv
       - results/evaluate/plots
       - results/replay/summary.json
       - results/track/metrics.json

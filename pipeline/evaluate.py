@@ -235,7 +235,7 @@ def _scored_models(models: Mapping[str, Predictor], subsystem: bool) -> list[tup
     out = []
     for name, p in models.items():  # each model followed by its interpretable subsystem
         out.append((name, p, False))
-        if subsystem and hasattr(p, "predict_subsystem"):
+        if subsystem and hasattr(p, "predict_subsystem") and getattr(p, "has_subsystem", True):
             out.append((name + SUBSYSTEM_SUFFIX, p, True))
     names = [n for n, _, _ in out]
     if len(set(names)) != len(names):

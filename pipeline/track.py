@@ -390,8 +390,9 @@ def write_outputs(out, metrics: dict, traces: dict, references: list[Reference])
         ax.legend(fontsize=7)
         axes[0].legend(fontsize=7)
         axes[-1].set_xlabel("t [s]")
+        (out / "plots").mkdir(exist_ok=True)
         for f, suffix in ((fig, "path"), (fig_e, "errors")):
-            name = f"{ref.name}_{suffix}.png"
+            name = f"plots/{ref.name}_{suffix}.png"
             f.tight_layout()
             f.savefig(out / name, dpi=110)
             plt.close(f)
