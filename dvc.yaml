@@ -121,6 +121,11 @@ stages:
       - models/ddk
       - pipeline/replay.py
       - pipeline/stream.py
+      - pipeline/evaluate.py
+      - pipeline/decode.py
+      - pipeline/ingest.py
+      - pipeline/resample.py
+      - pipeline/readers
     params:
       - replay
     metrics:

@@ -137,10 +137,11 @@ replay:                     # CAN log -> bus -> streaming evaluation (ddk replay
   channel: null             # e.g. vcan0; null on virtual: a private channel per run
   speed: 0                  # multiple of real time; 0 = as fast as possible
   clock: log                # log: recorded timestamps (re-attached on re-stamping interfaces) | bus: receive times (speed 1)
-  queue_size: 4096          # receiver queue; the virtual bus blocks the sender while full (no drops)
+  queue_size: 65536         # receiver queue; the virtual bus blocks the sender while full (no drops); as fast as possible, the stream processes what queued as one chunk
   horizons: [100, 200, 500] # steps, as evaluate.horizons
   window_stride: 250        # without --episodes: windows every stride rows of each run ...
   first_row: 4              # ... from this row on, origin = the window's first pose
   chunk_frames: 512
   backjump_s: 1.0           # as ingest.backjump_s
   drain_timeout_s: 2.0
+  subsystem: true           # as evaluate.subsystem: also score <model>-subsystem where a model has one

@@ -5,9 +5,9 @@ Two halves that only meet on the bus:
 - the *sender* reads the log with python-can (through `pipeline.readers.can_log`, so it
   sees exactly the frames batch ingest sees) and sends them with their recorded timing
   (`can.MessageSync`), `speed` times real time, or as fast as possible (`speed = 0`);
-- the *receiver* is a `can.Listener` on a second bus handle, run by a `can.Notifier`
-  thread, that hands every frame to a `FrameConsumer` (the streaming evaluation of
-  `pipeline.stream`).
+- the *receiver* (`StreamListener`) is a thread on a second bus handle that hands the
+  frames to a `FrameConsumer` (the streaming evaluation of `pipeline.stream`): each
+  turn, every frame queued on the bus so far, in one call.
 
 Timestamps. The consumer works on the log's clock, so that the streaming grid is the
 batch grid. python-can's virtual interface keeps a sent message's timestamp
@@ -24,13 +24,15 @@ the interface refuses, a frame that never arrives) is counted by reason.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import threading
 import time
 import uuid
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Mapping, Protocol, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Mapping, Protocol, Sequence
 
 import can
 import numpy as np
@@ -39,6 +41,9 @@ from ddk.predictor import Predictor
 from pipeline.errors import ConfigError, InputError, PipelineError
 from pipeline.readers.can_log import read_can_log
 from pipeline.readers.frames import FrameBatch
+
+if TYPE_CHECKING:
+    from pipeline.stream import LatencyRecorder
 
 CLOCKS = ("log", "bus")
 
@@ -51,7 +56,7 @@ class ReplayConfig:
     channel: str | None = None  # None: a fresh private channel on the virtual interface
     speed: float = 0.0  # multiple of real time; 0 = as fast as possible
     clock: str = "log"  # log | bus (see module docstring)
-    queue_size: int = 4096  # receiver queue on the virtual bus (the sender blocks while full)
+    queue_size: int = 65536  # receiver queue on the virtual bus (the sender blocks while full)
     skip_s: float = 60.0  # MessageSync: idle stretches of the log longer than this are cut short
     drain_timeout_s: float = 2.0  # after the last send, wait this long without progress for stragglers
     send_timeout_s: float = 1.0  # per frame; a send that fails after retries is counted, not fatal
@@ -71,7 +76,7 @@ class ReplayConfig:
 class FrameConsumer(Protocol):
     """What the receiver feeds; `pipeline.stream.StreamEvaluator` is the real one."""
 
-    def feed(self, msg: can.Message) -> None: ...
+    def feed_batch(self, msgs: Sequence[can.Message]) -> None: ...
 
     def finish(self) -> None: ...
 
@@ -165,37 +170,94 @@ class TimestampRestorer:
             return True
 
 
-class StreamListener(can.Listener):
-    """Receives frames in the Notifier's thread and feeds the consumer there.
+class StreamListener:
+    """Takes frames off the receiving bus in its own thread and feeds the consumer there.
 
-    An exception in the consumer is kept (the Notifier would only log it) and
-    re-raised in the main thread by `run_replay`.
+    Each turn it waits for one frame, then takes every frame already queued (up to
+    `max_batch`) and hands them to the consumer in one `feed_batch` call: when the
+    consumer keeps up (real time) that is a frame or two; when frames pile up (as fast
+    as possible) the consumer gets them all and processes their 20 ms steps as one
+    chunk, instead of paying its per-chunk cost once per step.
+
+    An exception in the consumer is kept and re-raised in the main thread by `run_replay`.
     """
 
-    def __init__(self, consumer: FrameConsumer, restorer: TimestampRestorer | None = None) -> None:
+    def __init__(self, bus: can.BusABC, consumer: FrameConsumer, restorer: TimestampRestorer | None = None, max_batch: int = 65536) -> None:
+        self.bus = bus
         self.consumer = consumer
         self.restorer = restorer
+        self.max_batch = max(int(max_batch), 1)
         self.received = 0
         self.foreign = 0  # frames not sent by this replay (clock "log" on a shared bus): not fed
+        self.largest_batch = 0
+        self.busy = False  # the consumer is processing a batch (`_drain` does not time out meanwhile)
         self.error: BaseException | None = None
-        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="ddk-replay-receiver", daemon=True)
 
-    def on_message_received(self, msg: can.Message) -> None:
-        if self.error is not None:
-            return
-        with self._lock:
-            self.received += 1
-            if self.restorer is not None and not self.restorer.restore(msg):
-                self.foreign += 1
-                return
-            self.consumer.feed(msg)
+    def start(self) -> None:
+        self._thread.start()
 
-    def on_error(self, exc: Exception) -> None:
-        self.error = exc
+    def stop(self) -> None:
+        # no timeout: the consumer must be done with its last batch before `finish`
+        # (a batch is bounded by max_batch frames, so this is short)
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def _run(self) -> None:
+        recv, cap = self.bus.recv, self.max_batch
+        try:
+            while not self._stop.is_set():
+                msg = recv(0.05)
+                if msg is None:
+                    continue
+                batch = [msg]
+                while len(batch) < cap:
+                    msg = recv(0.0)
+                    if msg is None:
+                        break
+                    batch.append(msg)
+                self._feed(batch)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+            self.error = exc
+
+    def _feed(self, batch: list[can.Message]) -> None:
+        n = len(batch)
+        self.largest_batch = max(self.largest_batch, n)
+        if self.restorer is not None:
+            mine = [m for m in batch if self.restorer.restore(m)]
+            self.foreign += n - len(mine)
+            batch = mine
+        if batch:
+            self.busy = True
+            try:
+                self.consumer.feed_batch(batch)
+            finally:
+                self.busy = False
+        self.received += n  # counted once fed, so `_drain` also waits for the consumer
 
     def finish(self) -> None:
-        with self._lock:
-            self.consumer.finish()
+        self.consumer.finish()
+
+
+@contextlib.contextmanager
+def ctrl_c_sets(stop: threading.Event) -> Iterator[threading.Event]:
+    """While inside, Ctrl-C (SIGINT) sets `stop` instead of raising KeyboardInterrupt.
+
+    So a replay interrupted at any point (sending, draining, between logs, a second
+    Ctrl-C during the cleanup) still finishes its consumer and returns what it has.
+    Only in the main thread and only over Python's default handler (a caller's own
+    handler is left alone).
+    """
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield stop
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # ---------------------------------------------------------------- the run
@@ -224,6 +286,7 @@ class ReplayRun:
     dropped: dict[str, int]
     wall_s: float
     interrupted: bool
+    largest_batch: int = 0  # most frames the receiver took off the bus in one turn (1-2: it kept up)
 
     def to_dict(self) -> dict:
         return {
@@ -239,6 +302,7 @@ class ReplayRun:
             "wall_s": self.wall_s,
             "frames_per_s": self.frames_received / self.wall_s if self.wall_s > 0 else float("nan"),
             "interrupted": self.interrupted,
+            "largest_receive_batch": self.largest_batch,
         }
 
 
@@ -253,11 +317,23 @@ def run_replay(
 ) -> ReplayRun:
     """Replay `log` onto the configured bus and feed what arrives on it to `consumer`.
 
-    Ctrl-C (KeyboardInterrupt in the calling thread) or `stop` ends the replay early;
+    Ctrl-C (in the main thread: `ctrl_c_sets`) or `stop` ends the replay early;
     the consumer is still finished, so it keeps what it has, and the run says
-    `interrupted`. Errors raised by the consumer (in the Notifier thread) are re-raised here.
+    `interrupted`. Errors raised by the consumer (in the receiver thread) are re-raised here.
     """
-    log = Path(log)
+    stop = stop if stop is not None else threading.Event()
+    with ctrl_c_sets(stop):
+        return _run_replay(Path(log), consumer, cfg, stop, on_progress, progress_every_s)
+
+
+def _run_replay(
+    log: Path,
+    consumer: FrameConsumer,
+    cfg: ReplayConfig,
+    stop: threading.Event,
+    on_progress: Callable[[ReplayProgress], None] | None,
+    progress_every_s: float,
+) -> ReplayRun:
     batch, _ = read_can_log(log)
     frames_read = len(batch)
     virtual = cfg.interface == "virtual"
@@ -270,18 +346,18 @@ def run_replay(
     except PipelineError:
         rx.shutdown()
         raise
-    listener = StreamListener(consumer, restorer)
+    listener = StreamListener(rx, consumer, restorer)
     dropped: dict[str, int] = defaultdict(int)
     sent = 0
     interrupted = False
     t_start = time.perf_counter()
-    notifier = can.Notifier(rx, [listener], timeout=0.05)
+    listener.start()
     try:
         try:
             last_report = 0.0
             for msg in paced(messages_from_batch(batch), cfg.speed, cfg.skip_s):
-                if (stop is not None and stop.is_set()) or listener.error is not None:
-                    interrupted = stop is not None and stop.is_set()
+                if stop.is_set() or listener.error is not None:
+                    interrupted = stop.is_set()
                     break
                 if msg.is_error_frame and not virtual:
                     dropped["error_frame_not_sendable"] += 1  # real interfaces cannot transmit error frames
@@ -297,10 +373,12 @@ def run_replay(
                     last_report = now
                     on_progress(ReplayProgress(sent, frames_read, listener.received, now - t_start))
             _drain(listener, sent, cfg.drain_timeout_s, stop)
+            if stop.is_set() and listener.received < sent:
+                interrupted = True  # stopped while frames were still on their way
         except KeyboardInterrupt:
             interrupted = True
     finally:
-        notifier.stop(timeout=1.0)
+        listener.stop()
         tx.shutdown()
         rx.shutdown()
     if listener.error is not None:
@@ -326,6 +404,7 @@ def run_replay(
         dropped=dict(dropped),
         wall_s=wall,
         interrupted=interrupted,
+        largest_batch=listener.largest_batch,
     )
 
 
@@ -345,7 +424,7 @@ def _drain(listener: StreamListener, sent: int, timeout_s: float, stop: threadin
     last, t_last = listener.received, time.perf_counter()
     while listener.received < sent and listener.error is None and not (stop is not None and stop.is_set()):
         time.sleep(0.002)
-        if listener.received != last:
+        if listener.received != last or listener.busy:
             last, t_last = listener.received, time.perf_counter()
         elif time.perf_counter() - t_last > timeout_s:
             return
@@ -362,13 +441,14 @@ class ReplaySettings:
     channel: str | None = None
     speed: float = 0.0  # 0 = as fast as possible, 1 = real time
     clock: str = "log"
-    queue_size: int = 4096
+    queue_size: int = 65536
     horizons: tuple[int, ...] = (100, 200, 500)  # steps, as evaluate.horizons
     window_stride: int = 250  # windows without --episodes: every stride rows of each run ...
     first_row: int = 4  # ... from this row on (episodes.history_rows), origin = the window's first pose
     chunk_frames: int = 512
     backjump_s: float = 1.0  # as ingest.backjump_s
     drain_timeout_s: float = 2.0
+    subsystem: bool = True  # as evaluate.subsystem: also score a model's interpretable subsystem (<name>-subsystem)
 
     def __post_init__(self) -> None:
         hs = tuple(sorted(int(h) for h in self.horizons))
@@ -421,6 +501,36 @@ def _clean(o: object) -> object:
     return o
 
 
+TIMING_DEFINITIONS = {
+    "chunk": "frames processed in one go: every 20 ms step (of bus time) the receiver had complete when it took the frames "
+    "queued on the bus; 1 step when it keeps up (real time), many when frames were queued (as fast as possible)",
+    "step_time_ms": "per-step processing time = chunk wall time / steps in the chunk (screen + decode + resample + scoring), "
+    "percentiles over steps",
+    "latency_ms": "per-step latency = wall time from the receiver taking a step's closing frame off the bus to that step's rows "
+    "being scored (the chunk time, for each step of the chunk); time a frame queued before that is not in it, so it is "
+    "reported only with real-time pacing (speed > 0), null as fast as possible; merged_chunks > 0 means the receiver fell behind",
+    "frames_per_s": "frames received / replay wall time (reading the log, sending, receiving and the evaluation)",
+    "realtime_factor": "grid points (20 ms each) evaluated per second of wall time x 0.02 s",
+}
+
+
+def timing_summary(latency: "LatencyRecorder", speed: float, wall_s: float, frames: int, rows: int, grid_points: int) -> dict:
+    """The summary's `timing` section (definitions in TIMING_DEFINITIONS)."""
+    from pipeline.channels import DT
+
+    per_s = (lambda n: n / wall_s) if wall_s > 0 else (lambda n: float("nan"))
+    return {
+        "mode": "real_time" if speed > 0 else "as_fast_as_possible",
+        "speed": float(speed),
+        "wall_s": wall_s,
+        "frames_per_s": per_s(frames),
+        "grid_rows_per_s": per_s(rows),
+        "realtime_factor": per_s(grid_points * DT),
+        "step_time_ms": latency.step_time_ms(),
+        "definitions": TIMING_DEFINITIONS,
+    }
+
+
 def replay_logs(
     logs: Sequence[str | Path],
     dbc: str | Path,
@@ -440,7 +550,7 @@ def replay_logs(
     without it, windows start every `window_stride` rows of each run.
     """
     from pipeline.decode import compile_plan, load_dbc
-    from pipeline.evaluate import aggregate
+    from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
     from pipeline.profile import check_against_dbc, load_profile
     from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowScorer, windows_from_episodes
 
@@ -461,50 +571,70 @@ def replay_logs(
         if not files:
             raise InputError(episodes_dir, f"none of the given logs is in the {split} split")
     bus_cfg = settings.bus()
+    # as the evaluate stage: each model, then its interpretable subsystem where it has one,
+    # and windows skipped by the longest history of all models (so all score the same windows)
+    scored_models = []
+    for name, p in models.items():
+        scored_models.append((name, p, False))
+        if settings.subsystem and hasattr(p, "predict_subsystem"):
+            scored_models.append((name + SUBSYSTEM_SUFFIX, p, True))
+    if len({n for n, _, _ in scored_models}) != len(scored_models):
+        raise ConfigError(f"replay: model names collide ({', '.join(n for n, _, _ in scored_models)}); rename a model directory")
+    min_start = max(int(p.history) for p in models.values()) - 1
     scfg = StreamConfig(chunk_frames=settings.chunk_frames)
     n_controls = len(profile.output_channels) - 6
     per_log: list[dict] = []
-    errors: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in models}
+    errors: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name, _, _ in scored_models}
     latency = LatencyRecorder()
+    wall, grid_rows, grid_points = 0.0, 0, 0
     interrupted = False
     totals = {"read": 0, "sent": 0, "received": 0, "decoded": 0}
     rejected: dict[str, int] = defaultdict(int)
     dropped: dict[str, int] = defaultdict(int)
-    wcounts: dict[str, dict[str, int]] = {name: defaultdict(int) for name in models}
+    wcounts: dict[str, dict[str, int]] = {name: defaultdict(int) for name, _, _ in scored_models}
     offset = 0
-    for f in files:
-        windows = windows_from_episodes(episodes_dir, split, _stem(f)) if episodes_dir is not None else None
-        scorers = {
-            name: WindowScorer(p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row)
-            for name, p in models.items()
-        }
-        ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s)
+    stop = stop if stop is not None else threading.Event()
+    with ctrl_c_sets(stop):  # one handler for all logs: a Ctrl-C between two logs also stops cleanly
+        for f in files:
+            if stop.is_set():
+                interrupted = True
+                break
+            windows = windows_from_episodes(episodes_dir, split, _stem(f)) if episodes_dir is not None else None
+            scorers = {
+                name: WindowScorer(p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row,
+                                   subsystem=sub, min_start_row=min_start)
+                for name, p, sub in scored_models
+            }
+            ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s)
 
-        def progress(p: ReplayProgress, _f: Path = f, _ev: StreamEvaluator = ev) -> None:
-            if on_progress is not None:
-                on_progress(str(_f), p.sent, p.total, p.received, _ev.snapshot, _ev.latency.summary_ms(), profile.output_channels[6:])
+            def progress(p: ReplayProgress, _f: Path = f, _ev: StreamEvaluator = ev) -> None:
+                if on_progress is not None:
+                    on_progress(str(_f), p.sent, p.total, p.received, _ev.snapshot, _ev.latency, profile.output_channels[6:])
 
-        run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress)
-        s = ev.summary()
-        per_log.append({**run.to_dict(), **s})
-        latency.samples += ev.latency.samples
-        totals["read"] += run.frames_read
-        totals["sent"] += run.frames_sent
-        totals["received"] += run.frames_received
-        totals["decoded"] += s["frames"]["decoded"]
-        for r, n in s["frames"]["rejected"].items():
-            rejected[r] += n
-        for r, n in run.dropped.items():
-            dropped[r] += n
-        for name, sc in scorers.items():
-            for k, v in sc.counts.to_dict().items():
-                wcounts[name][k] += v
-            # window ids: the stored ones, or numbered on across logs
-            errors[name] += [(w.window if windows is not None else offset + w.window, w.errors) for w in sc.scored]
-        offset += max((sc._next_id for sc in scorers.values()), default=0)
-        if run.interrupted:
-            interrupted = True
-            break
+            run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress)
+            s = ev.summary()
+            per_log.append({**run.to_dict(), **s})
+            latency.extend(ev.latency)
+            wall += run.wall_s
+            grid_rows += ev.rows
+            grid_points += s["grid"]["grid_points"]
+            totals["read"] += run.frames_read
+            totals["sent"] += run.frames_sent
+            totals["received"] += run.frames_received
+            totals["decoded"] += s["frames"]["decoded"]
+            for r, n in s["frames"]["rejected"].items():
+                rejected[r] += n
+            for r, n in run.dropped.items():
+                dropped[r] += n
+            for name, sc in scorers.items():
+                for k, v in sc.counts.to_dict().items():
+                    wcounts[name][k] += v
+                # window ids: the stored ones, or numbered on across logs
+                errors[name] += [(w.window if windows is not None else offset + w.window, w.errors) for w in sc.scored]
+            offset += max((sc._next_id for sc in scorers.values()), default=0)
+            if run.interrupted:
+                interrupted = True
+                break
     metrics = {}
     for name, errs in errors.items():
         if errs:
@@ -513,7 +643,8 @@ def replay_logs(
     first = next(iter(wcounts))
     summary = {
         "metrics": metrics,
-        "latency_ms": latency.summary_ms(),
+        "timing": timing_summary(latency, settings.speed, wall, totals["received"], grid_rows, grid_points),
+        "latency_ms": latency.latency_ms() if settings.speed > 0 else None,
         "frames": {**totals, "rejected": dict(rejected), "dropped": dict(dropped)},
         "windows": {**dict(wcounts[first]), "by_model": {k: dict(v) for k, v in wcounts.items()}},
         "interrupted": interrupted,

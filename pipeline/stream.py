@@ -8,8 +8,15 @@ The same code as the batch path, applied incrementally:
 - decoded samples go through the channel transforms and the resampling rules of batch
   ingest (`pipeline.ingest`/`pipeline.resample`) on a sliding buffer (see `GridStream`);
 - every grid row goes to the `WindowScorer`, which scores each evaluation window with
-  `pipeline.evaluate.score_window` once its last row (the truth at the full horizon) has
+  `pipeline.evaluate.score_windows` once its last row (the truth at the full horizon) has
   arrived, and aggregates with `pipeline.evaluate.aggregate`.
+
+Chunks. Frames are cut into 20 ms steps of bus time; each `StreamEvaluator.feed_batch`
+processes the steps it completed as one chunk. A receiver that keeps up (real time)
+hands over a frame or two at a time, so a chunk is one step; one that is behind (as
+fast as possible) hands over everything queued, so a chunk is many steps and the
+per-chunk numpy overhead is paid once for all of them. Rows and errors do not depend
+on the chunking (every function is the batch one on a buffer; tests check it).
 
 Latency of the state. Linear interpolation at grid time t needs the first sample after
 t, and a gap or an invalid stretch is only known once `max_age`/`gap` has passed, so the
@@ -18,12 +25,14 @@ t + `GridStream.delay_s`. Rows are final when emitted; nothing is revised.
 
 Prediction timing. A window is scored when its last row arrives: the Predictor
 contract predicts from the recorded controls u_0 .. u_{H-1}, which a stream only has by
-then. Per-step latency is the processing time of one 20 ms chunk of frames
-(screen + decode + resample + any window scored in that chunk).
+then. Timing (`LatencyRecorder`): per-step processing time = chunk wall time / steps
+in it (screen + decode + resample + the windows scored in it); per-step latency = the
+chunk's wall time for each of its steps, meaningful only under real-time pacing.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -35,32 +44,72 @@ import numpy as np
 
 from ddk.predictor import Predictor
 from pipeline.channels import DT, STATE
-from pipeline.evaluate import aggregate, score_window, window_rmse
+from pipeline.evaluate import aggregate, score_windows, window_rmse
 
 
 # ---------------------------------------------------------------- latency
 
 
+def _stats_ms(a: np.ndarray) -> dict[str, float]:
+    if not a.size:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "mean": float("nan")}
+    a = a * 1e3
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "mean": float(a.mean())}
+
+
 @dataclass
 class LatencyRecorder:
-    """Per-step processing times [s]; percentiles over all steps."""
+    """Processing time of each chunk [s] and the number of 20 ms steps it held.
 
-    samples: list[float] = field(default_factory=list)
+    A chunk is what the stream processed in one go: one 20 ms step when the receiver
+    keeps up with the bus, several when frames of several steps were already queued
+    (it fell behind, or replay runs as fast as possible). Two views:
 
-    def add(self, seconds: float) -> None:
-        self.samples.append(seconds)
+    - per-step processing time: chunk time / steps in the chunk, one value per step;
+    - per-step latency: the chunk time, one value per step of it, i.e. the wall time from
+      the receiver taking the frame that closed the step off the bus to the step's rows
+      being resampled and scored. It leaves out any time the frame waited in the bus
+      queue before that, so it is only a latency where nothing queues: real-time pacing
+      with every chunk a single step (`merged_chunks == 0`).
+    """
+
+    seconds: list[float] = field(default_factory=list)
+    steps: list[int] = field(default_factory=list)
+
+    def add(self, seconds: float, steps: int = 1) -> None:
+        self.seconds.append(float(seconds))
+        self.steps.append(max(int(steps), 1))
+
+    def extend(self, other: "LatencyRecorder") -> None:
+        self.seconds += other.seconds
+        self.steps += other.steps
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        # a live display reads this while the receiver thread appends: cut both to a common length
+        n = min(len(self.seconds), len(self.steps))
+        return np.asarray(self.seconds[:n], np.float64), np.asarray(self.steps[:n], np.int64)
+
+    def counts(self) -> dict[str, int]:
+        sec, st = self._arrays()
+        return {
+            "chunks": int(sec.size),
+            "steps": int(st.sum()),
+            "merged_chunks": int((st > 1).sum()),
+            "max_steps_per_chunk": int(st.max()) if st.size else 0,
+        }
+
+    def step_time_ms(self) -> dict[str, float | int]:
+        """Per-step processing time (chunk time / steps), percentiles over steps."""
+        sec, st = self._arrays()
+        return {**self.counts(), **_stats_ms(np.repeat(sec / np.maximum(st, 1), st))}
+
+    def latency_ms(self) -> dict[str, float | int]:
+        """Per-step latency (the chunk time for each of its steps), percentiles over steps."""
+        sec, st = self._arrays()
+        return {**self.counts(), **_stats_ms(np.repeat(sec, st))}
 
     def summary_ms(self) -> dict[str, float | int]:
-        if not self.samples:
-            return {"steps": 0, "p50": float("nan"), "p99": float("nan"), "max": float("nan"), "mean": float("nan")}
-        a = np.asarray(self.samples) * 1e3
-        return {
-            "steps": int(a.size),
-            "p50": float(np.percentile(a, 50)),
-            "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()),
-            "mean": float(a.mean()),
-        }
+        return self.step_time_ms()
 
 
 # ---------------------------------------------------------------- windows
@@ -119,12 +168,21 @@ class WindowCounts:
 
 
 class WindowScorer:
-    """Grid rows in; each window scored with `score_window` once its truth has arrived.
+    """Grid rows in; each window scored with `score_windows` once its truth has arrived.
 
     Two sources of windows: a fixed list (`windows`, e.g. `windows_from_episodes`), or,
     with `windows=None`, every `stride` rows of each run from `first_row` on with the
     window's first pose as origin (zero offsets) — the same rule as
     `pipeline.episodes.draw_windows` without the offsets.
+
+    `push` takes the rows; a window whose last row arrived is cut out then and scored
+    at the next `flush` (the evaluator flushes after every chunk), all windows due in
+    one call: a chunk of many steps scores its windows as one batch, as the evaluate
+    stage does (a batch only changes float rounding inside a model).
+    `min_start_row`: windows starting earlier in their run are skipped (counted as
+    insufficient history), whatever this model's history: the evaluate stage skips
+    windows by the longest history of all models it scores, so a replay of several
+    models passes that here to score the same windows.
     """
 
     def __init__(
@@ -135,19 +193,27 @@ class WindowScorer:
         windows: Sequence[StreamWindow] | None = None,
         stride: int = 250,
         first_row: int = 4,
+        *,
+        subsystem: bool = False,
+        min_start_row: int = 0,
+        batch_size: int = 64,
     ) -> None:
         self.predictor = predictor
+        self.subsystem = bool(subsystem)
         self.horizons = tuple(sorted(int(h) for h in horizons))
         self.hmax = self.horizons[-1]
         self.need = int(predictor.history) - 1
+        self.min_start = max(self.need, int(min_start_row))
         self.n = n_controls
         self.stride, self.first_row = int(stride), int(first_row)
+        self.batch_size = max(int(batch_size), 1)
         self.fixed = windows is not None
         self._pending: dict[int, list[StreamWindow]] = {}
+        self._due: list[tuple[StreamWindow, np.ndarray]] = []  # (window, its rows: history + H + 1)
         self.counts = WindowCounts()
         if windows is not None:
             for w in windows:
-                if w.start_row < self.need:
+                if w.start_row < self.min_start:
                     self.counts.insufficient_history += 1
                     continue
                 self._pending.setdefault(w.k_start + self.hmax, []).append(w)
@@ -160,7 +226,7 @@ class WindowScorer:
         self.latest: ScoredWindow | None = None
 
     def push(self, k: int, segment: int, values: np.ndarray) -> int:
-        """One grid row (k: grid index; values: STATE then the controls). Returns windows scored."""
+        """One grid row (k: grid index; values: STATE then the controls). Returns windows now due (see `flush`)."""
         if self._last_k is None or k != self._last_k + 1 or segment != self._last_seg:
             self._rows.clear()
             self._run_start_k = k
@@ -171,7 +237,7 @@ class WindowScorer:
         if not self.fixed and row >= self.first_row and (row - self.first_row) % self.stride == 0:
             w = StreamWindow(self._next_id, k, row, None)
             self._next_id += 1
-            if row < self.need:
+            if row < self.min_start:
                 self.counts.insufficient_history += 1
             else:
                 self._pending.setdefault(k + self.hmax, []).append(w)
@@ -181,23 +247,30 @@ class WindowScorer:
                 if self.fixed:
                     self.counts.not_contiguous += 1
                 continue  # a self-made window always fits; a stored one must match the batch run
-            self._score(w)
+            n = self.hmax + 1 + self.need
+            self._due.append((w, np.asarray([self._rows[i] for i in range(len(self._rows) - n, len(self._rows))])))
             done += 1
         return done
 
-    def _score(self, w: StreamWindow) -> None:
-        rows = np.asarray(self._rows)  # (L, 6 + n), the last row is step H
-        span = rows[len(rows) - (self.hmax + 1 + self.need) :]
-        hist, win = span[: self.need, :6], span[self.need :]
-        true, u = win[:, :6], win[:-1, 6 : 6 + self.n]
-        origin = win[0, :3] if w.origin is None else w.origin
-        err = score_window(true, u, origin, self.predictor, hist if self.need else None)
-        sw = ScoredWindow(w.window, w.k_start * DT, err)
-        self.scored.append(sw)
-        self.latest = sw
-        self.counts.scored += 1
+    def flush(self) -> int:
+        """Score every window due, in batches of `batch_size`; returns how many."""
+        due, self._due = self._due, []
+        for a in range(0, len(due), self.batch_size):
+            part = due[a : a + self.batch_size]
+            spans = np.stack([sp for _, sp in part])  # (B, need + H + 1, 6 + n)
+            hist, win = spans[:, : self.need, :6], spans[:, self.need :]
+            true, u = win[:, :, :6], win[:, :-1, 6 : 6 + self.n]
+            origins = np.stack([win[i, 0, :3] if w.origin is None else w.origin for i, (w, _) in enumerate(part)])
+            err = score_windows(true, u, origins, self.predictor, hist if self.need else None, self.subsystem)
+            for (w, _), e in zip(part, err):
+                sw = ScoredWindow(w.window, w.k_start * DT, e)
+                self.scored.append(sw)
+                self.latest = sw
+                self.counts.scored += 1
+        return len(due)
 
     def close(self) -> None:
+        self.flush()
         self.counts.incomplete += sum(len(v) for v in self._pending.values())
         self._pending.clear()
 
@@ -234,14 +307,16 @@ class StreamConfig:
 class StreamSnapshot:
     """What a live display shows; replaced as a whole, so a reader never sees half an update."""
 
-    t: float = float("nan")
+    t: float = float("nan")  # grid time of the latest row [s, log clock]
+    t_first: float = float("nan")  # grid time of the stream's first row (a display shows t - t_first)
     segment: int = -1
     state: np.ndarray = field(default_factory=lambda: np.full(8, np.nan))
     rows: int = 0
     frames: int = 0
-    latest_window: int | None = None
-    latest_rmse: dict[int, np.ndarray] | None = None
-    last_latency_s: float = float("nan")
+    scored: int = 0  # windows scored so far (first model)
+    latest: dict[str, tuple[int, float, dict[int, np.ndarray]]] = field(default_factory=dict)  # model -> (window, t0, horizon -> RMSE (6,))
+    last_latency_s: float = float("nan")  # processing time of the last chunk
+    last_steps: int = 0  # 20 ms steps in the last chunk
 
 
 class GridStream:
@@ -406,20 +481,23 @@ class GridStream:
             if self._yaw_raw_last is not None and np.isfinite(yaw[0]):
                 self._yaw_shift += 2 * np.pi * np.round((yaw[0] - self._yaw_raw_last) / (2 * np.pi))
             i0 = 1
-        for i in range(i0, len(k)):
-            ki = int(k[i])
-            self.grid_points += 1
-            for c in self.channels:
-                self.valid_counts[c] += int(valid[c][i])
-            if ok[i]:
+        self.grid_points += len(k) - i0
+        for c in self.channels:
+            self.valid_counts[c] += int(np.count_nonzero(valid[c][i0:]))
+        table = np.column_stack([values[c] for c in self.channels])  # (n, channels): one row copy per grid point
+        iyaw = self.channels.index("yaw")
+        klist, oklist, yawlist = k.tolist(), ok.tolist(), yaw.tolist()
+        for i in range(i0, len(klist)):
+            ki, oki, yi = klist[i], oklist[i], yawlist[i]
+            if oki:
                 if not (self._last_ok and self._last_k == ki - 1):
                     self.segments += 1  # new segment: after an invalid run, a gap, or a new epoch
-                    self._yaw_shift = 2 * np.pi * np.floor((yaw[i] + np.pi) / (2 * np.pi))
-                row = np.array([values[c][i] for c in self.channels])
-                row[self.channels.index("yaw")] = yaw[i] - self._yaw_shift
+                    self._yaw_shift = 2 * np.pi * np.floor((yi + np.pi) / (2 * np.pi))
+                row = table[i].copy()
+                row[iyaw] = yi - self._yaw_shift
                 out.append((ki, self.segments - 1, row))
-            self._last_k, self._last_ok = ki, bool(ok[i])
-            self._yaw_raw_last = float(yaw[i]) if np.isfinite(yaw[i]) else None
+            self._last_k, self._last_ok = ki, oki
+            self._yaw_raw_last = yi if math.isfinite(yi) else None
         self._trim()
         return out
 
@@ -440,9 +518,13 @@ class GridStream:
 class StreamEvaluator:
     """The `FrameConsumer` of a replay: frames -> `GridStream` -> one `WindowScorer` per model.
 
-    Frames are collected into 20 ms chunks of bus time (a chunk closes when a frame
-    at or after the next grid boundary arrives); each chunk is processed in one go,
-    and its wall time is one per-step latency sample.
+    Frames are cut into 20 ms steps of bus time (a step closes when a frame at or
+    after the next grid boundary arrives, or after `chunk_frames` frames). Every
+    call of `feed_batch` processes all steps it closed as one chunk: one step when
+    the receiver keeps up with the bus (real time), many when frames were queued
+    (as fast as possible). The results do not depend on the chunking (`GridStream`
+    applies the batch functions to whatever samples it holds; tests check stream ==
+    batch for several chunkings); only the timing does (`LatencyRecorder`).
     """
 
     def __init__(
@@ -462,25 +544,40 @@ class StreamEvaluator:
         self.snapshot = StreamSnapshot()
         self.rows = 0
         self._buf: list[can.Message] = []
+        self._closed = 0  # frames of _buf in closed steps (processed at the end of feed_batch)
+        self._closed_steps = 0
         self._chunk_end = -np.inf
         self.finished = False
 
     def feed(self, msg: can.Message) -> None:
-        ts = msg.timestamp
-        if self._buf and (ts >= self._chunk_end or ts < self._chunk_end - self.cfg.backjump_reset_s):
-            self._process()
-        if not self._buf:
-            self._chunk_end = (np.floor(ts / DT + 1e-9) + 1) * DT
-        self._buf.append(msg)
-        if len(self._buf) >= self.cfg.chunk_frames:
+        self.feed_batch((msg,))
+
+    def feed_batch(self, msgs: Sequence[can.Message]) -> None:
+        """Frames in arrival order; every 20 ms step they close is processed, as one chunk."""
+        buf, closed, steps, end = self._buf, self._closed, self._closed_steps, self._chunk_end
+        back, cap = self.cfg.backjump_reset_s, self.cfg.chunk_frames
+        for m in msgs:
+            ts = m.timestamp
+            if len(buf) > closed and (ts >= end or ts < end - back):
+                closed, steps = len(buf), steps + 1
+            if len(buf) == closed:
+                end = (math.floor(ts / DT + 1e-9) + 1) * DT
+            buf.append(m)
+            if len(buf) - closed >= cap:
+                closed, steps = len(buf), steps + 1
+        self._closed, self._closed_steps, self._chunk_end = closed, steps, end
+        if closed:
             self._process()
 
     def _process(self, final: bool = False) -> None:
         from pipeline.readers.frames import from_messages
 
         t0 = time.perf_counter()
-        rows = self.grid.push_frames(from_messages(self._buf)) if self._buf else []
-        self._buf = []
+        n = len(self._buf) if final else self._closed
+        steps = self._closed_steps + (1 if final and n > self._closed else 0)
+        chunk, self._buf = self._buf[:n], self._buf[n:]
+        self._closed = self._closed_steps = 0
+        rows = self.grid.push_frames(from_messages(chunk)) if chunk else []
         if final:
             rows += self.grid.finish()
         for k, seg, values in rows:
@@ -488,20 +585,28 @@ class StreamEvaluator:
                 self.on_row(k, seg, values)
             for sc in self.scorers.values():
                 sc.push(k, seg, values)
+        for sc in self.scorers.values():
+            sc.flush()
         dt = time.perf_counter() - t0
-        if rows or not final:
-            self.latency.add(dt)
+        if steps:
+            self.latency.add(dt, steps)
         self.rows += len(rows)
-        snap = StreamSnapshot(frames=self.grid.frames_seen, rows=self.rows, last_latency_s=dt)
+        snap = StreamSnapshot(frames=self.grid.frames_seen, rows=self.rows, last_latency_s=dt, last_steps=steps)
+        snap.t_first = self.snapshot.t_first if rows == [] or np.isfinite(self.snapshot.t_first) else rows[0][0] * DT
         if rows:
             k, seg, values = rows[-1]
             snap.t, snap.segment, snap.state = k * DT, seg, values
         else:
             old = self.snapshot
             snap.t, snap.segment, snap.state = old.t, old.segment, old.state
-        first = next(iter(self.scorers.values()), None)
-        if first is not None and first.latest is not None:
-            snap.latest_window, snap.latest_rmse = first.latest.window, first.latest_rmse()
+        old_latest = self.snapshot.latest
+        for name, sc in self.scorers.items():
+            if sc.latest is None:
+                continue
+            prev = old_latest.get(name)
+            same = prev is not None and prev[0] == sc.latest.window
+            snap.latest[name] = prev if same else (sc.latest.window, sc.latest.t_start, sc.latest_rmse())  # type: ignore[assignment]
+        snap.scored = next(iter(self.scorers.values())).counts.scored if self.scorers else 0
         self.snapshot = snap
 
     def finish(self) -> None:
@@ -526,5 +631,5 @@ class StreamEvaluator:
                 "state_delay_s": g.delay_s,
             },
             "windows": {name: sc.counts.to_dict() for name, sc in self.scorers.items()},
-            "latency_ms": self.latency.summary_ms(),
+            "step_time_ms": self.latency.step_time_ms(),
         }

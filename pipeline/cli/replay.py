@@ -12,6 +12,7 @@ import numpy as np
 import typer
 from rich.console import Group
 from rich.live import Live
+from rich.markup import escape
 from rich.table import Table
 
 from ddk.registry import ModelLoadError, load_model
@@ -20,31 +21,59 @@ from pipeline.cli._common import app, build_config, console, load_params, stage
 from pipeline.errors import ConfigError, ModelFileError
 from pipeline.evaluate import horizon_key
 from pipeline.replay import ReplayConfig, ReplaySettings, replay_logs
-from pipeline.stream import StreamSnapshot
+from pipeline.stream import LatencyRecorder, StreamSnapshot
 
 
-def _display(snap: StreamSnapshot, log: str, progress: tuple[int, int, int], latency: dict, controls: tuple[str, ...]) -> Group:
+def _ms(v: float) -> str:
+    return "n/a" if not np.isfinite(v) else f"{v:.2f}"
+
+
+def _display(
+    snap: StreamSnapshot, log: str, progress: tuple[int, int, int], latency: LatencyRecorder, controls: tuple[str, ...], speed: float
+) -> Group:
     sent, total, received = progress
     head = Table.grid(padding=(0, 2))
-    head.add_row("log", log, "frames", f"{received}/{sent} received of {total}")
-    head.add_row("t", f"{snap.t:.2f} s", "segment", str(snap.segment))
+    head.add_column(style="bold")
+    head.add_column()
+    pct = 100.0 * sent / total if total else 0.0
+    head.add_row("log", f"{Path(log).name}   frames {received:,} received / {sent:,} sent / {total:,} ({pct:.0f}%)")
     head.add_row(
-        "latency/step",
-        f"last {snap.last_latency_s * 1e3:.2f} ms",
-        "p50 / p99 / max",
-        f"{latency.get('p50', float('nan')):.2f} / {latency.get('p99', float('nan')):.2f} / {latency.get('max', float('nan')):.2f} ms",
+        "stream",
+        f"t = {snap.t - snap.t_first:.2f} s since the first row   segment {snap.segment}   {snap.rows:,} grid rows   "
+        f"{snap.scored} windows scored",
     )
-    state = Table(title="current state", show_header=True)
+    steps = max(snap.last_steps, 1)
+    if speed > 0:
+        lat = latency.latency_ms()
+        head.add_row(
+            "latency / 20 ms step",
+            f"last {_ms(snap.last_latency_s * 1e3)} ms   p50 {_ms(lat['p50'])}   p99 {_ms(lat['p99'])}   max {_ms(lat['max'])} ms"
+            f"   ({lat['merged_chunks']} chunks held > 1 step)",
+        )
+    else:
+        st = latency.step_time_ms()
+        head.add_row(
+            "processing / step",
+            f"last chunk {_ms(snap.last_latency_s * 1e3)} ms for {steps} steps = {_ms(snap.last_latency_s * 1e3 / steps)} ms/step"
+            f"   p50 {_ms(st['p50'])}   p99 {_ms(st['p99'])} ms/step   (as fast as possible: no latency)",
+        )
+    state = Table(title="current state", title_justify="left", show_header=True, header_style="bold")
     names = (*STATE, *controls)
     for n in names:
-        state.add_column(f"{n} [{UNITS.get(n, '')}]", justify="right")
-    state.add_row(*(f"{v:.3f}" for v in snap.state[: len(names)]))
-    err = Table(title=f"latest prediction error (window {snap.latest_window})", show_header=True)
-    err.add_column("horizon")
+        state.add_column(escape(f"{n} [{UNITS.get(n, '')}]"), justify="right")
+    state.add_row(*(f"{v:.3f}" if np.isfinite(v) else "-" for v in snap.state[: len(names)]))
+    err = Table(title="latest prediction error (RMSE over the window's steps, vehicle frame)", title_justify="left", header_style="bold")
+    err.add_column("model")
+    err.add_column("window", justify="right", min_width=17)
+    err.add_column("horizon", justify="right")
     for n in STATE:
-        err.add_column(f"{n} RMSE", justify="right")
-    for h, v in (snap.latest_rmse or {}).items():
-        err.add_row(horizon_key(h), *(f"{x:.4g}" for x in v))
+        err.add_column(escape(f"{n} [{UNITS.get(n, '')}]"), justify="right")
+    if not snap.latest:
+        err.add_row("-", "-", "-", *("-" for _ in STATE))
+    for name, (wid, t0, by_h) in snap.latest.items():
+        for i, (h, v) in enumerate(by_h.items()):
+            where = f"{wid} (t = {t0 - snap.t_first:.1f} s)" if i == 0 else ""
+            err.add_row(name if i == 0 else "", where, horizon_key(h), *(f"{x:.4g}" for x in v))
     return Group(head, state, err)
 
 
@@ -96,12 +125,14 @@ def replay(
     live_view: Live | None = None
     last_draw = [0.0]
 
-    def on_progress(log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: dict, controls: tuple) -> None:
+    def on_progress(
+        log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple
+    ) -> None:
         now = time.perf_counter()
         if live_view is None or now - last_draw[0] < 0.1:
             return
         last_draw[0] = now
-        live_view.update(_display(snap, log, (sent, total, received), latency, controls))
+        live_view.update(_display(snap, log, (sent, total, received), latency, controls, settings.speed))
 
     summary: dict
     try:
@@ -117,11 +148,22 @@ def replay(
             live_view.stop()
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
-    lat = summary["latency_ms"]
+    tm = summary["timing"]
+    st = tm["step_time_ms"]
     console.print(
-        f"replayed {len(summary['logs'])} log(s): {summary['frames']['received']} frames, "
-        f"{summary['windows']['scored']} windows; latency/step p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms"
+        f"replayed {len(summary['logs'])} log(s): {summary['frames']['received']:,} frames in {tm['wall_s']:.1f} s "
+        f"({tm['frames_per_s']:,.0f} frames/s, {tm['realtime_factor']:.1f}x real time), {summary['windows']['scored']} windows"
     )
+    console.print(
+        f"processing per 20 ms step: p50 {st['p50']:.3f} ms, p99 {st['p99']:.3f} ms, max {st['max']:.3f} ms "
+        f"({st['steps']} steps in {st['chunks']} chunks)"
+    )
+    lat = summary.get("latency_ms")
+    if lat:
+        console.print(
+            f"latency per step (real time): p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms; "
+            f"{lat['merged_chunks']} chunk(s) held more than one step"
+        )
     for name, m in (summary.get("metrics") or {}).items():
         longest = max(m, key=lambda k: float(k.rstrip("s")))
         cells = "  ".join(f"{ch}={v['rmse']:.4g}" if v["rmse"] is not None else f"{ch}=n/a" for ch, v in m[longest].items())

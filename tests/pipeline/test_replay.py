@@ -21,8 +21,9 @@ from pipeline.episodes import split_runs  # noqa: E402
 from pipeline.evaluate import aggregate, score_windows  # noqa: E402
 from pipeline.ingest import ingest_log  # noqa: E402
 from pipeline.profile import load_profile  # noqa: E402
-from pipeline.replay import ReplayConfig, ReplaySettings, paced, replay_logs, run_replay  # noqa: E402
-from pipeline.stream import StreamEvaluator, WindowScorer  # noqa: E402
+from pipeline.readers.can_log import read_can_log  # noqa: E402
+from pipeline.replay import ReplayConfig, ReplaySettings, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
+from pipeline.stream import StreamConfig, StreamEvaluator, WindowScorer  # noqa: E402
 
 HORIZONS = (25, 75)
 STRIDE, FIRST = 60, 4
@@ -38,6 +39,10 @@ class Arc:
         s = states.copy()
         s[:, -1, 3:] = states[:, -2:, 3:].mean(axis=1) + 0.01 * controls[:, 0, :1]
         return ConstantVelocity().predict(s[:, -1:], controls)
+
+    def predict_subsystem(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        # a second, different prediction, so "<name>-subsystem" scoring is checked too
+        return ConstantVelocity().predict(states[:, -1:], 0.5 * controls)
 
     def save(self, directory: Path) -> None:  # pragma: no cover - not stored
         raise NotImplementedError
@@ -106,8 +111,8 @@ def test_streaming_equals_batch_on_virtual_bus(car, tmp_path: Path) -> None:
     want, n_windows = _batch_metrics(batch, pred)
     assert sc.counts.scored == n_windows >= 2
     _assert_same_metrics(sc.metrics(), want)
-    lat = ev.latency.summary_ms()
-    assert lat["steps"] > 0 and 0 < lat["p50"] <= lat["p99"] <= lat["max"]
+    st = ev.latency.step_time_ms()
+    assert st["steps"] >= st["chunks"] > 0 and 0 < st["p50"] <= st["p99"] <= st["max"]
 
 
 def test_gap_faults_new_segment_and_counts(car, tmp_path: Path) -> None:
@@ -132,6 +137,88 @@ def test_gap_faults_new_segment_and_counts(car, tmp_path: Path) -> None:
     want, n = _batch_metrics(batch, ConstantVelocity())
     assert sc.counts.scored == n
     _assert_same_metrics(sc.metrics(), want)
+
+
+def test_chunking_does_not_change_results(car, tmp_path: Path) -> None:
+    """Frame by frame (one 20 ms step per chunk), everything in one chunk, and ragged chunks: identical rows and errors."""
+    d, dbc, prof = car
+    log = write_log(tmp_path / "chunks.log", duration_s=11.0, seed=13, faults=Faults(silent=(5.0, 5.5), out_of_order=5, unknown_ids=5))
+    profile = load_profile(prof)
+    plan = compile_plan(load_dbc(dbc), profile.can_signals())
+    msgs = list(messages_from_batch(read_can_log(log)[0]))
+    rng = np.random.default_rng(0)
+    cuts = np.sort(rng.choice(np.arange(1, len(msgs)), size=40, replace=False))
+
+    def run(feed, cfg: StreamConfig = StreamConfig()) -> tuple[np.ndarray, np.ndarray, StreamEvaluator]:
+        rows: list = []
+        ev = StreamEvaluator(profile, plan, {"m": WindowScorer(Arc(), HORIZONS, 2, None, STRIDE, FIRST)}, cfg,
+                             on_row=lambda k, s, v: rows.append((k, s, *v)))
+        feed(ev)
+        ev.finish()
+        return np.array(rows), ev.scorers["m"].errors(), ev
+
+    one = run(lambda ev: [ev.feed(m) for m in msgs])
+    whole = run(lambda ev: ev.feed_batch(msgs))
+    ragged = run(lambda ev: [ev.feed_batch(part) for part in np.split(np.array(msgs, dtype=object), cuts)])
+    # chunks of 3 frames cut steps anywhere: rows must wait until every source has passed them
+    tiny = run(lambda ev: [ev.feed(m) for m in msgs], StreamConfig(chunk_frames=3))
+    assert one[2].latency.counts()["merged_chunks"] == 0  # frame by frame: every chunk one step
+    assert whole[2].latency.counts()["chunks"] <= 2 and whole[2].latency.counts()["steps"] == one[2].latency.counts()["steps"]
+    assert len(one[0]) > 400 and one[1].shape[0] >= 2
+    for other in (whole, ragged, tiny):
+        np.testing.assert_array_equal(other[0], one[0])  # bit for bit
+        np.testing.assert_allclose(other[1], one[1], rtol=1e-12, atol=1e-12)
+        assert other[2].summary()["frames"] == one[2].summary()["frames"]
+        assert other[2].summary()["grid"] == one[2].summary()["grid"]
+
+
+def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
+    """--episodes: the stored test windows scored on the stream == `run_evaluate` on the stored rows (same windows)."""
+    from pipeline.episodes import EpisodesConfig, run_episodes
+    from pipeline.evaluate import EvaluateConfig, run_evaluate
+
+    d, dbc, prof = car
+    logs = tmp_path / "logs"
+    for i in range(4):
+        write_log(logs / f"drive{i}.log", duration_s=10.0, seed=20 + i, faults=Faults(silent=(5.0, 5.6)) if i % 2 else Faults())
+    for f in sorted(logs.iterdir()):
+        ingest_log(f, dbc, prof, tmp_path / "ingested")
+    ep = tmp_path / "episodes"
+    # history_rows 0: a window may start at row 0, which Arc (history 2) cannot score: the evaluate
+    # stage then skips it for every model, and so must the replay
+    run_episodes(tmp_path / "ingested", ep, EpisodesConfig(
+        seed=1, split={"train": 0.25, "val": 0.25, "test": 0.5}, min_length_s=2.0, pose_horizon=20,
+        window_steps=max(HORIZONS), window_stride=40, history_rows=0))
+    models = {"arc": Arc(), "cv": ConstantVelocity()}
+    want = run_evaluate(ep, models, tmp_path / "eval", EvaluateConfig(split="test", horizons=HORIZONS, plots=False, batch_size=3))
+    ev_summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+
+    got = replay_logs([logs], dbc, prof, models, ReplaySettings(horizons=HORIZONS), episodes_dir=ep, split="test")
+    assert set(got["metrics"]) == set(want) == {"arc", "arc-subsystem", "cv"}
+    for name in want:
+        _assert_same_metrics(got["metrics"][name], want[name])
+    test_logs = set(pd.read_parquet(ep / "test.parquet")["log"])
+    assert len(test_logs) == 2 and len(got["logs"]) == 2 and len(got["logs_not_in_split"]) == 2
+    assert got["windows"]["scored"] == ev_summary["windows"]["scored"] > 0
+    skipped = ev_summary["windows"]["skipped"]["insufficient_history"]
+    assert skipped > 0
+    for name in want:
+        w = got["windows"]["by_model"][name]
+        assert w["scored"] == ev_summary["windows"]["scored"] and w["insufficient_history"] == skipped
+        assert w["not_contiguous"] == w["incomplete"] == 0
+
+
+def test_real_time_mode_reports_latency(car, tmp_path: Path) -> None:
+    d, dbc, prof = car
+    log = write_log(tmp_path / "rt.log", duration_s=3.0, seed=17)
+    model = {"cv": ConstantVelocity()}
+    s = replay_logs([log], dbc, prof, model, ReplaySettings(horizons=(25,), window_stride=STRIDE, speed=2.0))
+    assert s["timing"]["mode"] == "real_time"
+    lat, st = s["latency_ms"], s["timing"]["step_time_ms"]
+    # paced at 10 ms a step: the receiver keeps up, so mostly one step per chunk (loose: CI machines are shared)
+    assert lat["steps"] == st["steps"] > 140 and lat["chunks"] > 0.5 * lat["steps"]
+    assert lat["p50"] >= st["p50"] > 0  # latency counts the whole chunk; processing time divides it
+    assert 2.9 / 2 <= s["timing"]["wall_s"] < 6.0  # 3 s of log at 2x real time
 
 
 def test_paced_keeps_recorded_timing() -> None:
@@ -184,7 +271,9 @@ def test_cli_writes_summary(car, tmp_path: Path) -> None:
     s = json.loads(out.read_text())
     assert s["frames"]["received"] == s["frames"]["read"] > 0 and not s["frames"]["dropped"]
     assert s["windows"]["scored"] >= 1 and set(s["metrics"]["cv"]) == {f"{h * DT:g}s" for h in HORIZONS}
-    assert s["latency_ms"]["p99"] >= s["latency_ms"]["p50"] > 0
+    st = s["timing"]["step_time_ms"]
+    assert s["timing"]["mode"] == "as_fast_as_possible" and s["latency_ms"] is None
+    assert st["p99"] >= st["p50"] > 0 and st["steps"] >= st["chunks"] > 0
 
 
 def test_bad_speed_and_interface_are_config_errors(car, tmp_path: Path) -> None:
