@@ -192,6 +192,11 @@ class KoopmanPredictor:
     def concat_state(self) -> bool:
         return self.net.variant.concat_state
 
+    @property
+    def has_subsystem(self) -> bool:
+        """Only when the first m latent entries are the physical state is there a subsystem to score."""
+        return self.net.variant.concat_state
+
     def _inputs(self, states: np.ndarray, controls: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         cfg = self.config
         states, controls = np.asarray(states, dtype=np.float64), np.asarray(controls, dtype=np.float64)
