@@ -74,3 +74,16 @@ def build_config(cls: type, mapping: dict, where: str) -> Any:
         return cls(**mapping)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def load_models(dirs: list[Path], command: str) -> dict:
+    """Model directories -> {directory name: Predictor}; names must be unique (they key the metrics)."""
+    from ddk.registry import load_model
+
+    models: dict = {}
+    for d in dirs:
+        if d.name in models:
+            raise ConfigError(f"{command}: two model directories are named {d.name!r}")
+        models[d.name] = load_model(d)  # a ModelLoadError names the file; `stage` prints it
+    return models
+

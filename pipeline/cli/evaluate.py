@@ -8,9 +8,8 @@ from typing import Annotated
 import typer
 from rich.progress import Progress
 
-from ddk.registry import ModelLoadError, load_model
-from pipeline.cli._common import app, build_config, console, load_params, stage
-from pipeline.errors import ConfigError, ModelFileError
+from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
+
 from pipeline.evaluate import EvaluateConfig, horizon_key, run_evaluate
 
 
@@ -29,14 +28,7 @@ def evaluate(
     Example: ddk evaluate --episodes data/episodes --model models/ddk --model models/edmdc --out results/evaluate
     """
     cfg = build_config(EvaluateConfig, load_params(params, "evaluate"), f"{params}: evaluate")
-    models = {}
-    for d in model:
-        if d.name in models:
-            raise ConfigError(f"evaluate: two model directories are named {d.name!r}")
-        try:
-            models[d.name] = load_model(d)
-        except ModelLoadError as exc:
-            raise ModelFileError(d, str(exc)) from None
+    models = load_models(model, "evaluate")
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("scoring windows", total=None)
         metrics = run_evaluate(episodes, models, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n))

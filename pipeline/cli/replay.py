@@ -15,10 +15,9 @@ from rich.live import Live
 from rich.markup import escape
 from rich.table import Table
 
-from ddk.registry import ModelLoadError, load_model
 from pipeline.channels import STATE, UNITS
-from pipeline.cli._common import app, build_config, console, load_params, stage
-from pipeline.errors import ConfigError, ModelFileError
+from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
+
 from pipeline.evaluate import horizon_key
 from pipeline.replay import ReplayConfig, ReplaySettings, replay_logs
 from pipeline.stream import LatencyRecorder, StreamSnapshot
@@ -111,14 +110,7 @@ def replay(
         if value is not None:
             mapping[key] = value
     settings = build_config(ReplaySettings, mapping, f"{params}: replay")
-    models = {}
-    for d in model:
-        if d.name in models:
-            raise ConfigError(f"replay: two model directories are named {d.name!r}")
-        try:
-            models[d.name] = load_model(d)
-        except ModelLoadError as exc:
-            raise ModelFileError(d, str(exc)) from None
+    models = load_models(model, "replay")
 
     stop = threading.Event()
     state: dict = {"log": "", "progress": (0, 0, 0)}
