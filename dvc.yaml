@@ -163,6 +163,7 @@ stages:
       - results/evaluate/plots
       - results/replay/summary.json
       - results/track/metrics.json
+      - results/track/plots
       - data/ingested/report.json
       - models/ddk
       - models/wddk

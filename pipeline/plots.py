@@ -36,22 +36,46 @@ def _save(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+# Smallest half-range of a predicted-vs-true panel per channel, so a nearly constant true signal
+# does not zoom in on noise; a prediction far outside the truth is clipped, not allowed to squash it.
+MIN_SPAN = {"x": 2.0, "y": 2.0, "yaw": 0.1, "vx": 1.0, "vy": 0.2, "yaw_rate": 0.1}
+
+
+def _style(name: str) -> dict:
+    # the constant-velocity floor is the reference line every model should beat
+    return {"color": "0.45", "ls": ":", "lw": 1.6} if name == "constant_velocity" else {"lw": 1.4}
+
+
 def rmse_vs_horizon(curves: Mapping[str, np.ndarray], dt: float, marks: Sequence[int], path: Path) -> None:
-    """One panel per channel: RMSE at horizon H (curves[name]: (H_max, 6), H = 1..H_max) against H*dt."""
-    fig = Figure(figsize=(12, 6.5), layout="constrained")
+    """One panel per channel: RMSE at horizon H (curves[name]: (H_max, 6), H = 1..H_max) against H*dt.
+
+    Log scale: the models' errors span orders of magnitude (a diverging model would flatten the others).
+    """
+    fig = Figure(figsize=(12, 7), layout="constrained")
     axes = fig.subplots(2, 3).ravel()
+    handles = []
     for j, (ax, ch) in enumerate(zip(axes, STATE)):
         for name, curve in curves.items():
             t = dt * np.arange(1, len(curve) + 1)
-            (line,) = ax.plot(t, curve[:, j], label=name, lw=1.4)
+            y = np.where(curve[:, j] > 0, curve[:, j], np.nan)  # log axis: a zero error (step 0) is not drawn
+            (line,) = ax.plot(t, y, label=name, **_style(name))
             hs = [h for h in marks if h <= len(curve)]
-            ax.plot([dt * h for h in hs], [curve[h - 1, j] for h in hs], "o", color=line.get_color(), ms=4)
+            ax.plot([dt * h for h in hs], [y[h - 1] for h in hs], "o", color=line.get_color(), ms=4)
+            if j == 0:
+                handles.append(line)
+        ax.set_yscale("log")
         ax.set_xlabel("horizon [s]")
         ax.set_ylabel(f"RMSE {channel_label(ch)}")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Open-loop prediction RMSE against horizon")
+        ax.grid(alpha=0.3, which="both")
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6), fontsize=9)
+    fig.suptitle("Open-loop prediction RMSE against horizon (log scale; dots at the reported horizons)")
     _save(fig, path)
+
+
+def _limits(true: np.ndarray, min_span: float) -> tuple[float, float]:
+    lo, hi = float(np.nanmin(true)), float(np.nanmax(true))
+    pad = max(hi - lo, min_span)
+    return lo - pad, hi + pad
 
 
 def window_prediction(
@@ -65,20 +89,34 @@ def window_prediction(
     for name, p in preds.items():
         ax_xy.plot(p[:, 0], p[:, 1], "--", lw=1.3, label=name)
     ax_xy.plot(true[0, 0], true[0, 1], "ko", ms=5)
+    # the x-y view keeps the truth's scale (equal aspect): a diverging prediction leaves the frame
+    (x0, x1), (y0, y1) = _limits(true[:, 0], MIN_SPAN["x"]), _limits(true[:, 1], MIN_SPAN["y"])
+    half = max(x1 - x0, y1 - y0) / 2
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    ax_xy.set_xlim(cx - half, cx + half)
+    ax_xy.set_ylim(cy - half, cy + half)
+    ax_xy.set_aspect("equal", adjustable="datalim")
     ax_xy.set_xlabel(channel_label("x"))
     ax_xy.set_ylabel(channel_label("y"))
-    ax_xy.set_aspect("equal", adjustable="datalim")
     ax_xy.grid(alpha=0.3)
     ax_xy.legend(fontsize=8)
+    clipped = set()
     for j, ch in enumerate(STATE):
         ax = fig.add_subplot(grid[j // 3, 1 + j % 3])
         ax.plot(t, true[:, j], "k-", lw=1.8)
+        lo, hi = _limits(true[:, j], MIN_SPAN[ch])
+        out = False
         for name, p in preds.items():
             ax.plot(t, p[:, j], "--", lw=1.2)
+            if np.any(~np.isfinite(p[:, j]) | (p[:, j] < lo) | (p[:, j] > hi)):
+                out = True
+                clipped.add(name)
+        ax.set_ylim(lo, hi)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel(channel_label(ch))
+        ax.set_ylabel(channel_label(ch) + (" (clipped)" if out else ""))
         ax.grid(alpha=0.3)
-    fig.suptitle(title)
+    note = f"; leaves the frame: {', '.join(sorted(clipped))}" if clipped else ""
+    fig.suptitle(title + note)
     _save(fig, path)
 
 
@@ -87,7 +125,7 @@ def eigenvalues(eigs: Mapping[str, np.ndarray], path: Path) -> None:
     k = len(eigs)
     fig = Figure(figsize=(4.2 * k, 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, k))
-    th = np.linspace(0, 2 * np.pi, 361)
+    th = np.linspace(0, 2 * np.pi, 3601)
     for ax, (name, mu) in zip(axes, eigs.items()):
         mu = np.asarray(mu, dtype=np.complex128)
         ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
@@ -101,16 +139,19 @@ def eigenvalues(eigs: Mapping[str, np.ndarray], path: Path) -> None:
         ax.set_aspect("equal")
         ax.set_xlabel(r"Re $\mu$")
         ax.set_ylabel(r"Im $\mu$")
-        ax.set_title(name)
-        if len(mu) and np.ptp(mu.real) < 0.5 and np.ptp(mu.imag) < 0.5:
-            # Discrete-time eigenvalues of a 20 ms model crowd near 1: zoom in beside the circle.
-            pad = max(0.02, 0.15 * max(np.ptp(mu.real), np.ptp(mu.imag)))
-            ins = ax.inset_axes([0.08, 0.55, 0.4, 0.4])
+        near = mu[np.abs(mu) > 0.8]
+        zoom = bool(near.size) and np.ptp(near.real) < 0.5 and np.ptp(near.imag) < 0.5
+        ax.set_title(name + (r" (inset: $|\mu| > 0.8$)" if zoom else ""))
+        if zoom:
+            # Discrete-time eigenvalues of a 20 ms model crowd near 1: zoom on the slow ones
+            # (|mu| > 0.8) with the unit circle, so a mode just outside it is visible.
+            pad = max(0.01, 0.15 * max(np.ptp(near.real), np.ptp(near.imag)))
+            ins = ax.inset_axes([0.06, 0.56, 0.4, 0.4])
             ins.plot(np.cos(th), np.sin(th), "k-", lw=0.8)
             ins.plot(mu.real[~out], mu.imag[~out], "o", ms=4)
             ins.plot(mu.real[out], mu.imag[out], "rx", ms=6)
-            ins.set_xlim(mu.real.min() - pad, mu.real.max() + pad)
-            ins.set_ylim(mu.imag.min() - pad, mu.imag.max() + pad)
+            ins.set_xlim(near.real.min() - pad, max(near.real.max(), 1.0) + pad)
+            ins.set_ylim(near.imag.min() - pad, near.imag.max() + pad)
             ins.tick_params(labelsize=6)
             ins.grid(alpha=0.3)
         ax.grid(alpha=0.3)

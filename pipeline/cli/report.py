@@ -1,4 +1,4 @@
-"""`ddk report`: the Markdown report (RMSE tables, plots, ingest quality, provenance)."""
+"""`ddk report`: the Markdown report (findings, RMSE tables, plots, replay, tracking, ingest quality, provenance)."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def report(
         Optional[Path], typer.Option("--replay", help="Replay summary JSON; included when the file exists.")
     ] = None,
     track: Annotated[
-        Optional[Path], typer.Option("--track", help="Tracking metrics JSON; included when the file exists.")
+        Optional[Path], typer.Option("--track", help="The track stage's metrics.json (its plots/ beside it are linked); included when the file exists.")
     ] = None,
 ) -> None:
     """Write a report a person reads from the evaluation outputs.
@@ -35,6 +35,5 @@ def report(
     Example: ddk report --evaluate results/evaluate --ingest-report data/ingested/report.json
     --models models --params params.yaml --out results/report
     """
-    extras = {title: p for title, p in (("Replay (streaming evaluation)", replay), ("Tracking (DDK-MPC)", track)) if p}
-    path = run_report(evaluate, ingest_report, models, params, out, extras=extras)
+    path = run_report(evaluate, ingest_report, models, params, out, replay=replay, track=track)
     console.print(f"wrote {path}")

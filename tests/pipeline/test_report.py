@@ -1,9 +1,11 @@
-"""Report stage: the tables hold the metrics.json numbers; best marked; unstable eigenvalues flagged."""
+"""Report stage: the tables hold the metrics.json numbers; best marked; unstable eigenvalues flagged;
+the findings name the right winner and factor; replay stream next to batch; tracking as Table IX."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -15,12 +17,19 @@ from typer.testing import CliRunner
 from pipeline.episodes import EpisodesConfig, run_episodes
 from pipeline.errors import InputError
 from pipeline.evaluate import EvaluateConfig, run_evaluate
-from pipeline.report import run_report
+from pipeline.report import automatic_reading, fmt_modulus, run_report, track_section
 
-sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helper beside this file
+sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helpers beside this file
 from _synthetic_logs import CtrvOracle, CtrvWithSubsystem, make_logs  # noqa: E402
 
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+
+
+def _ddk_config(epochs: int, seconds: float, loss: float, kind: str = "ddk") -> dict:
+    # the training summary as ddk/train.py writes it into config.json
+    return {"kind": kind, "format_version": 1, "model": {"K": 4},
+            "training": {"kind": kind, "epochs_run": epochs, "steps": 50 * epochs, "best_epoch": epochs - 1,
+                         "best_val_loss": loss, "stopped_by": "epochs", "seconds": seconds}}
 
 
 @pytest.fixture(scope="module")
@@ -38,46 +47,61 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     run_evaluate(root / "ep", models, root / "ev", EvaluateConfig(horizons=(10, 20, 50), plot_windows=1))
     mdir = root / "models" / "ddk"
     mdir.mkdir(parents=True)
-    (mdir / "config.json").write_text(json.dumps({"kind": "ddk", "format_version": 1,
-                                                   "training": {"epochs": 12, "wall_s": 81.5, "best_val_loss": 0.0123}}))
     save_file({"A": np.zeros((4, 4)), "B": np.zeros((4, 2)), "enc.w": np.zeros((3, 5))}, str(mdir / "weights.safetensors"))
+    cfg = _ddk_config(12, 81.5, 0.0123)
+    cfg["weights"] = {"file": "weights.safetensors", "sha256": hashlib.sha256((mdir / "weights.safetensors").read_bytes()).hexdigest()}
+    (mdir / "config.json").write_text(json.dumps(cfg))
+    wdir = root / "models" / "wddk"
+    wdir.mkdir()
+    save_file({"A": np.zeros((2, 2))}, str(wdir / "weights.safetensors"))
+    (wdir / "config.json").write_text(json.dumps({**_ddk_config(5, 20.0, 0.5, "wddk"),
+                                                  "weights": {"file": "weights.safetensors", "sha256": "0" * 64}}))
     ingest = root / "ingest_report.json"
-    ingest.write_text(json.dumps({"total": {"frames_read": 1000, "decoded": 990, "rejected": {"crc": 4, "unknown_id": 6}},
-                                  "logs": {"a.blf": {"frames_read": 600, "gaps": 1}, "b.blf": {"frames_read": 400, "gaps": 0}}}))
+    ingest.write_text(json.dumps({
+        "total": {"logs": 2, "frames_read": 1000, "frames_decoded": 990, "rejected": {"crc": 4, "unknown_id": 6, "duplicate": 0},
+                  "gaps": 1, "segments": 3},
+        "logs": {"a.blf": {"frames_read": 600, "gaps": 1, "segments": 2, "rejected": {"crc": 4, "unknown_id": 3}},
+                 "b.blf": {"frames_read": 400, "gaps": 0, "segments": 1, "rejected": {"unknown_id": 3}}}}))
     params = root / "params.yaml"
     params.write_text("episodes:\n  seed: 1\nevaluate:\n  horizons: [10, 20, 50]\n")
-    replay = root / "replay.json"
-    replay.write_text(json.dumps({"frames": 5000, "max_abs_diff_vs_offline": 0.0, "rate_hz": 812.5}))
-    return {"root": root, "ev": root / "ev", "models": root / "models", "ingest": ingest, "params": params, "replay": replay}
+    return {"root": root, "ev": root / "ev", "models": root / "models", "ingest": ingest, "params": params}
 
 
-def _table_after(md: str, heading: str, skip: int = 0) -> list[list[str]]:
-    """Rows (cells) of the `skip`-th Markdown table after the line `heading`."""
+def _tables_after(md: str, heading: str) -> list[list[list[str]]]:
+    """The Markdown tables (header, rows; no separator) after the line `heading`, up to the next heading."""
     lines = md.splitlines()
     i = lines.index(heading)
     tables, cur = [], []
     for line in lines[i + 1 :]:
-        if line.startswith("#") and tables:
+        if line.startswith("#"):
             break
         if line.startswith("|"):
-            cur.append([c.strip() for c in line.strip("|").split("|")])
+            cur.append([c.strip() for c in re.split(r"(?<!\\)\|", line.strip()[1:-1])])
         elif cur:
             tables.append(cur)
             cur = []
     if cur:
         tables.append(cur)
-    t = tables[skip]
-    return [t[0]] + t[2:]  # header, rows (no separator)
+    return [[t[0]] + t[2:] for t in tables]
+
+
+def _table_after(md: str, heading: str, skip: int = 0) -> list[list[str]]:
+    return _tables_after(md, heading)[skip]
 
 
 def _num(cell: str) -> float:
-    return float(cell.strip("*"))
+    return float(cell.strip("*").replace(",", ""))
+
+
+def _section(md: str, heading: str) -> str:
+    rest = md[md.index(heading) + len(heading):]
+    return rest[: rest.find("\n## ")] if "\n## " in rest else rest
 
 
 @pytest.fixture(scope="module")
 def report(inputs: dict[str, Path]) -> str:
     path = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], inputs["root"] / "out",
-                      extras={"Replay": inputs["replay"], "Tracking": inputs["root"] / "absent.json"})
+                      track=inputs["root"] / "absent.json")
     return path.read_text()
 
 
@@ -106,20 +130,45 @@ def test_comparison_marks_the_best(inputs: dict[str, Path], report: str) -> None
         assert bold == [best]
 
 
-def test_eigenvalues_flagged_models_ingest_extras_provenance(inputs: dict[str, Path], report: str) -> None:
-    rows = _table_after(report, "## Eigenvalues of the linear latent model")
+def test_findings_in_the_report_come_from_its_metrics(inputs: dict[str, Path], report: str) -> None:
+    metrics = json.loads((inputs["ev"] / "metrics.json").read_text())
+    full = ["ddk", "edmdc"]  # rankings are among whole models; ddk-subsystem is compared with ddk
+    geo = {n: np.sqrt(metrics[n]["1s"]["x"]["rmse"] * metrics[n]["1s"]["y"]["rmse"]) for n in full}
+    best, other = sorted(full, key=geo.get)
+    line = next(s for s in _section(report, "## Findings").splitlines() if s.startswith("- At **1 s**"))
+    assert f"positions: **{best}** best ({geo[best]:.3g} m), {geo[other] / geo[best]:.1f}× lower than {other}" in line
+    assert "**ddk is unstable**: 1 eigenvalue with |μ| > 1, max |μ| = 1.0030" in report
+    assert "cannot be checked: no ddk, deepedmd, wddk, lran model was evaluated" in report  # kinds: test_ctrv
+
+
+def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], report: str) -> None:
+    rows = _table_after(report, "## Eigenvalues of the linear latent models")
     by = {r[0]: r for r in rows[1:]}
     assert by["ddk"][4] == "**1 unstable**" and by["edmdc"][4] == "0 (stable)"
     assert float(by["ddk"][2]) == pytest.approx(1.003)
-    assert "**1.0030 (unstable)**" in report
+    assert f"- ddk: **1.0030 (unstable)**, {abs(0.99 + 0.05j):.4f} ×2, 0.7000" in report  # conjugate pair merged
+
     models = _table_after(report, "## Models")
-    assert models[0][:2] == ["model", "kind"]
-    row = dict(zip(models[0], models[1]))
-    assert row["parameters"] == str(16 + 8 + 15) and row["training.epochs"] == "12" and row["training.wall_s"] == "81.5"
-    ingest = dict((r[0], r[1]) for r in _table_after(report, "## Ingest quality")[1:])
-    assert ingest["rejected.crc"] == "4" and ingest["frames_read"] == "1000"
-    assert "## Replay" in report and "## Tracking" not in report
-    assert "812.5" in report
+    assert models[0] == ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss",
+                         "max \\|μ\\|", "note"]
+    row = {r[0]: dict(zip(models[0], r)) for r in models[1:]}
+    assert [r[0] for r in models[1:]] == ["ddk", "wddk"]
+    assert row["ddk"]["parameters"] == str(16 + 8 + 15) and row["ddk"]["steps / epochs"] == "600 / 12"
+    assert row["ddk"]["training time [s]"] == "81.5" and row["ddk"]["best val loss"] == "0.0123"
+    assert row["ddk"]["kind"] == "ddk, 4 lifted" and row["ddk"]["stopped by"] == "epochs (best epoch 11)"
+    assert row["ddk"]["max \\|μ\\|"] == "**1.0030**" and "unstable" in row["ddk"]["note"] and "sha256" not in row["ddk"]["note"]
+    assert "fewer epochs than ddk (5 vs 12)" in row["wddk"]["note"]
+    assert "weights differ from the sha256" in row["wddk"]["note"] and "not in this evaluation" in row["wddk"]["note"]
+
+    ingest = _tables_after(report, "## Ingest quality")
+    totals = dict((r[0], r[1]) for r in ingest[0][1:])
+    assert totals["frames read"] == "1,000" and totals["gaps"] == "1" and totals["segments"] == "3"
+    assert totals["rejected"] == "crc 4, unknown id 6 (CAN ids not in the DBC)" and "coverage" not in totals
+    per_log = ingest[1]
+    assert [r[0] for r in per_log[1:]] == ["a.blf"]  # b.blf only had frames of unknown ids: clean
+    assert per_log[1][4] == "rejected crc 4; 1 gaps" and per_log[1][3] == "n/a"
+    assert "1 of 2 logs had problems" in report
+    assert "## CAN replay" not in report and "## Closed-loop tracking" not in report
     sha = hashlib.sha256(inputs["params"].read_bytes()).hexdigest()[:16]
     assert sha in report and "horizons: [10, 20, 50]" in report
 
@@ -127,8 +176,260 @@ def test_eigenvalues_flagged_models_ingest_extras_provenance(inputs: dict[str, P
 def test_plots_copied_and_linked(inputs: dict[str, Path], report: str) -> None:
     out = inputs["root"] / "out"
     links = [line[line.index("](") + 2 : -1] for line in report.splitlines() if line.startswith("![")]
-    assert "plots/rmse_vs_horizon.png" in links and "plots/eigenvalues.png" in links
+    assert links[0] == "plots/rmse_vs_horizon.png" and "plots/eigenvalues.png" in links
     assert all((out / link).is_file() for link in links)
+
+
+def test_deterministic(inputs: dict[str, Path], report: str, tmp_path: Path) -> None:
+    again = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], tmp_path / "again")
+    assert again.read_text() == report
+
+
+# ---------------------------------------------------------------- the automatic reading on hand-made metrics
+
+
+def _metrics(pos: dict[str, tuple[float, float]], vel: dict[str, tuple[float, float, float]], horizons=("2s", "10s")) -> dict:
+    """model -> horizon -> channel -> rmse; yaw 0.1 everywhere; the 10 s values are the 2 s values x `grow`."""
+    out: dict = {}
+    for name in pos:
+        for h in horizons:
+            grow = 10.0 if h == "10s" else 1.0
+            x, y = pos[name]
+            vx, vy, r = vel[name]
+            chans = dict(x=x, y=y, yaw=0.1, vx=vx, vy=vy, yaw_rate=r)
+            out.setdefault(name, {})[h] = {c: {"rmse": v * grow, "max_abs": 3 * v * grow} for c, v in chans.items()}
+    return out
+
+
+POS = {"ddk": (1.0, 4.0), "deepedmd": (2.0, 8.0), "wddk": (4.0, 16.0), "lran": (8.0, 32.0), "constant_velocity": (10.0, 10.0)}
+VEL = {"ddk": (0.2, 0.2, 0.2), "deepedmd": (0.1, 0.1, 0.1), "wddk": (0.4, 0.4, 0.4), "lran": (0.8, 0.8, 0.8),
+       "constant_velocity": (0.5, 0.5, 0.5)}
+
+
+def test_reading_names_winner_and_factor() -> None:
+    m = _metrics(POS, VEL)
+    s = automatic_reading(m)
+    # positions: geometric means ddk 2, deepedmd 4, wddk 8, lran 16, cv 10 (m): ddk best, 2x deepedmd, 5x cv
+    assert s[0].startswith("At **2 s** — positions: **ddk** best (2 m), 2.0× lower than deepedmd and 5.0× lower than "
+                           "constant velocity; velocities: **deepedmd** best, 2.0× lower than ddk and 5.0× lower than constant velocity.")
+    assert "**ddk** ranks 1st/1st on positions and 2nd/2nd on velocities of 5 models (2 s / 10 s)." in s
+    assert any("ordering (DDK and DeepEDMD ahead of WDDK and LRAN on position) **holds** at every horizon "
+               "(at 10 s: deepedmd 40 m, the worse of them, against wddk 80 m, the better of the others)" in x for x in s)
+
+
+def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
+    pos = {**POS, "lran": (0.5, 0.5)}  # lran 0.5 m beats everything, constant velocity included
+    vel = {**VEL, "constant_velocity": (0.01, 0.01, 0.01)}
+    m = _metrics(pos, vel)
+    m["ddk"]["10s"]["x"]["rmse"] = None  # a non-finite channel: ddk is not ranked at 10 s
+    s = automatic_reading(m)
+    assert "positions: **lran** best (0.5 m), 4.0× lower than ddk and 20× lower than constant velocity" in s[0]
+    assert "velocities: **constant velocity** best, 10× lower than deepedmd (no model beats the constant-velocity floor)" in s[0]
+    assert "positions: **lran** best (5 m), 8.0× lower than deepedmd" in s[1]
+    assert any(x.startswith("**ddk** ranks 2nd/n/a on positions") for x in s)
+    assert any("**does not hold** at 2 s, 10 s (at 10 s: lran 5 m is not behind deepedmd 40 m)" in x for x in s)
+    assert any(x == "**ddk** has non-finite errors at 10 s (left out of the rankings there)." for x in s)
+
+
+def test_reading_flags_unstable_model_with_growth() -> None:
+    m = _metrics({"edmdc": (1.0, 1.0), "physics": (0.5, 0.5), "constant_velocity": (2.0, 2.0)},
+                 {"edmdc": (1, 1, 1), "physics": (1, 1, 1), "constant_velocity": (1, 1, 1)})
+    for c in STATE:
+        m["edmdc"]["10s"][c]["rmse"] = 300.0  # grows 300x, the others 10x
+    eigs = {"edmdc": np.array([1.02, 0.5, 1.001 + 0.01j, 1.001 - 0.01j]), "physics": np.array([1.0, 0.9])}
+    s = automatic_reading(m, eigenvalues=eigs)
+    text = next(x for x in s if "edmdc is unstable" in x)
+    assert f"3 eigenvalues with |μ| > 1, max |μ| = 1.0200 (a mode grows ×{1.02 ** 500:.3g} over the 500 steps of 10 s)" in text
+    assert "its position error grows 300× from 2 s to 10 s (physics, the best other model: 10×) and at 10 s is 60× physics's" in text
+    assert not any("physics is unstable" in x for x in s)
+    stable = automatic_reading(m, eigenvalues={"physics": np.array([1.0, 0.9])})
+    assert "No model has an eigenvalue outside the unit circle." in stable
+
+
+def test_modulus_digits() -> None:
+    assert fmt_modulus(1.00004) == "1.00004" and fmt_modulus(0.99999) == "0.99999"
+    assert fmt_modulus(1.003) == "1.0030" and fmt_modulus(0.98455) == "0.9846" and fmt_modulus(1.0) == "1"
+    assert fmt_modulus(1 + 3e-8) == "1.00000003"
+
+
+def test_eigenvalue_list_is_capped(inputs: dict[str, Path], tmp_path: Path) -> None:
+    ev = tmp_path / "ev"
+    ev.mkdir()
+    (ev / "metrics.json").write_text((inputs["ev"] / "metrics.json").read_text())
+    mods = np.concatenate([[1.00004, 0.99999], np.linspace(0.9, 0.5, 18)])
+    (ev / "eigenvalues.json").write_text(json.dumps({"ddk": {"real": list(mods), "imag": [0.0] * 20}}))
+    md = run_report(ev, None, None, inputs["params"], tmp_path / "out").read_text()
+    line = next(x for x in md.splitlines() if x.startswith("- ddk:"))
+    assert line.startswith("- ddk: **1.00004 (unstable)**, 0.99999, 0.9000, ")
+    assert line.count(",") == 8 and line.endswith(f"… 12 more ≤ {mods[8]:.4f}")
+    row = {r[0]: r for r in _table_after(md, "## Eigenvalues of the linear latent models")[1:]}
+    assert row["ddk"][2] == "1.00004" and row["ddk"][4] == "**1 unstable**"
+
+
+# ---------------------------------------------------------------- replay: stream and batch from the real code
+
+
+@pytest.fixture(scope="module")
+def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Real CAN logs -> ingest -> episodes -> evaluate, and the same logs replayed on a virtual bus."""
+    from _can_logs import Faults, write_files, write_log
+
+    from ddk.baselines.constant import ConstantVelocity
+    from pipeline.ingest import run_ingest
+    from pipeline.replay import ReplaySettings, replay_logs
+
+    root = tmp_path_factory.mktemp("can")
+    dbc, prof = write_files(root / "car")
+    logs = root / "logs"
+    faults = [Faults(), Faults(silent=(5.0, 5.6)), Faults(unknown_ids=7), Faults(out_of_order=3)]
+    for i, f in enumerate(faults):
+        write_log(logs / f"drive{i}.log", duration_s=10.0, seed=30 + i, faults=f)
+    run_ingest(sorted(logs.iterdir()), dbc, prof, root / "ingested")
+    run_episodes(root / "ingested", root / "ep", EpisodesConfig(
+        seed=1, split={"train": 0.25, "val": 0.25, "test": 0.5}, min_length_s=2.0, pose_horizon=20,
+        window_steps=75, window_stride=40, history_rows=0))
+    models = {"cv": ConstantVelocity()}
+    run_evaluate(root / "ep", models, root / "ev", EvaluateConfig(split="test", horizons=(25, 75), plots=False))
+    summary = replay_logs([logs], dbc, prof, models, ReplaySettings(horizons=(25, 75)), episodes_dir=root / "ep", split="test")
+    # batch side of the comparison: make one number differ, so the difference column is exercised
+    metrics = json.loads((root / "ev" / "metrics.json").read_text())
+    metrics["cv"]["0.5s"]["vx"]["rmse"] += 0.125
+    (root / "ev" / "metrics.json").write_text(json.dumps(metrics))
+    (root / "replay.json").write_text(json.dumps(summary))
+    params = root / "params.yaml"
+    params.write_text("replay:\n  speed: 0\n")
+    out = run_report(root / "ev", root / "ingested" / "report.json", None, params, root / "out", replay=root / "replay.json")
+    return {"root": root, "md": out, "summary": root / "replay.json", "ev": root / "ev"}
+
+
+def test_replay_stream_next_to_batch(can_run: dict[str, Path]) -> None:
+    md = can_run["md"].read_text()
+    summary = json.loads(can_run["summary"].read_text())
+    batch = json.loads((can_run["ev"] / "metrics.json").read_text())
+    tables = _tables_after(md, "## CAN replay: streaming against batch")
+    rmse = tables[0]
+    assert rmse[0][:3] == ["model", "steps (20 ms)", "source"] and rmse[0][-1] == "max \\|Δ\\|"
+    assert [r[2] for r in rmse[1:]] == ["stream", "batch"] * 2
+    for i, h in enumerate(("0.5s", "1.5s")):
+        s_row, b_row = rmse[1 + 2 * i], rmse[2 + 2 * i]
+        for j, ch in enumerate(STATE):
+            assert _num(s_row[3 + j]) == pytest.approx(summary["metrics"]["cv"][h][ch]["rmse"], rel=5e-4)
+            assert _num(b_row[3 + j]) == pytest.approx(batch["cv"][h][ch]["rmse"], rel=5e-4)
+        want = max(abs(summary["metrics"]["cv"][h][c]["rmse"] - batch["cv"][h][c]["rmse"]) for c in STATE)
+        assert _num(s_row[-1]) == pytest.approx(want, rel=5e-4, abs=1e-12)
+    assert _num(rmse[1][-1]) == pytest.approx(0.125, rel=1e-3)  # the planted difference, at 0.5 s
+    assert _num(rmse[3][-1]) < 1e-9  # the real stream and batch agree
+    n = summary["windows"]["scored"]
+    assert f"{n} windows scored on the stream, {n} in the batch evaluation" in md
+    frames = dict((r[0], r[1]) for r in tables[2][1:])
+    assert frames["received"] == f"{summary['frames']['received']:,}" and frames["dropped"] == "none"
+    rej = {k: v for k, v in summary["frames"]["rejected"].items() if v}
+    assert frames["rejected"] == ", ".join(f"{k.replace('_', ' ')} {v:,}" for k, v in rej.items())
+    timing = tables[1]
+    assert timing[0] == ["", "p50", "p99", "max", "mean"]
+    assert _num(timing[1][1]) == pytest.approx(summary["timing"]["step_time_ms"]["p50"], rel=5e-4)
+    assert "latency not measured" in md  # as fast as possible
+
+
+def test_replay_summary_missing_parts_skips_tables(can_run: dict[str, Path], tmp_path: Path) -> None:
+    summary = json.loads(can_run["summary"].read_text())
+    for key in ("timing", "frames", "latency_ms", "settings"):
+        summary.pop(key)
+    (tmp_path / "s.json").write_text(json.dumps(summary))
+    md = run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o", replay=tmp_path / "s.json").read_text()
+    assert len(_tables_after(md, "## CAN replay: streaming against batch")) == 1
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    md = run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o2", replay=tmp_path / "bad.json").read_text()
+    assert "The replay summary is not a JSON object." in md
+
+
+def test_real_ingest_report_lists_only_faulty_logs(can_run: dict[str, Path]) -> None:
+    md = can_run["md"].read_text()
+    rep = json.loads((can_run["root"] / "ingested" / "report.json").read_text())
+    tables = _tables_after(md, "## Ingest quality")
+    totals = dict((r[0], r[1]) for r in tables[0][1:])
+    assert totals["frames read"] == f"{rep['total']['frames_read']:,}" and totals["gaps"] == str(rep["total"]["gaps"])
+    listed = [r[0] for r in tables[1][1:]]
+    # drive1 has a silent gap, drive3 out-of-order frames; drive0 is clean, drive2 only has frames of unknown ids
+    assert listed == ["drive1.log", "drive3.log"]
+    assert tables[1][1][4] == f"{rep['logs'][1]['gaps']} gaps" and tables[1][2][4] == "rejected out of order 3"
+    assert totals["rejected"] == "unknown id 7 (CAN ids not in the DBC), out of order 3"
+
+
+def test_all_clean_logs_are_one_line(inputs: dict[str, Path], tmp_path: Path) -> None:
+    ing = tmp_path / "ingest.json"
+    rec = {"frames_read": 10, "gaps": 0, "rejected": {"unknown_id": 2, "duplicate": 0}, "coverage": {"x": 1.0}, "error": None}
+    ing.write_text(json.dumps({"total": {"logs": 3, "frames_read": 30, "rejected": {"unknown_id": 6}},
+                               "logs": [{"log": f"d/l{i}.blf", **rec} for i in range(3)]}))
+    md = run_report(inputs["ev"], ing, None, inputs["params"], tmp_path / "out").read_text()
+    sec = _section(md, "## Ingest quality")
+    assert "All 3 logs were clean: no gaps, nothing rejected (besides 2 frames per log of CAN ids not in the DBC)." in sec
+    assert len(_tables_after(md, "## Ingest quality")) == 1
+
+
+# ---------------------------------------------------------------- tracking: Table IX
+
+
+def _track_metrics() -> dict:
+    def run(scale: float, ms: float | None, done: bool = True, fallbacks: int = 0) -> dict:
+        base = dict(p2p=1.0, lateral=0.5, yaw=0.02, vx=0.3, vy=0.05, yaw_rate=0.01)
+        return {"mean": {k: v * scale for k, v in base.items()}, "max": {k: 4 * v * scale for k, v in base.items()},
+                "step_ms": {"median": 1.5 * (ms or 0.1), "p99": 3 * (ms or 0.1), "max": 4.5 * (ms or 0.1)},
+                "solve_ms": {"median": ms, "p99": 2 * ms, "max": 3 * ms} if ms else {}, "steps": 100, "completed": done,
+                "fallbacks": {"infeasible": fallbacks} if fallbacks else {}}
+
+    return {"ddk": {"10|10": {"r1": run(1.0, 2.0), "r2": run(3.0, 4.0, fallbacks=2)},
+                    "20|20": {"r1": run(0.5, 5.0), "r2": run(0.7, 7.0)}},
+            "ltv": {"10|10": {"r1": run(2.0, 10.0), "r2": run(0.1, 12.0, done=False)}},
+            "pure_pursuit": {"-": {"r1": run(4.0, None), "r2": run(5.0, None)}}}
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in re.split(r"(?<!\\)\|", line.strip()[1:-1])]
+
+
+def _times(cell: str) -> list[float]:
+    return [] if cell in ("-", "–") else [float(x) for x in cell.split(" / ")]
+
+
+@pytest.mark.parametrize("with_aggregate", [False, True])
+def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path, with_aggregate: bool) -> None:
+    from matplotlib.figure import Figure
+
+    from pipeline.track import aggregate_rows, summary_table
+
+    m = _track_metrics()
+    if with_aggregate:  # as the track stage writes it: the rows beside the runs
+        m["aggregate"] = aggregate_rows(m)
+    tdir = tmp_path / "track"
+    (tdir / "plots").mkdir(parents=True)
+    (tdir / "metrics.json").write_text(json.dumps(m))
+    Figure().savefig(tdir / "plots" / "r1_path.png")
+    md = run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", track=tdir / "metrics.json").read_text()
+    rows = _table_after(md, "## Closed-loop tracking (paper Table IX layout)")
+    assert rows[0][:3] == ["stat", "controller", "N<sub>p</sub>\\|N<sub>c</sub>"] and rows[0][-2:] == ["fallbacks", "completed"]
+    # the oracle: the track stage's own Table IX (same aggregation), cell by cell
+    theirs = [_cells(line.replace("10|10", "10/10").replace("20|20", "20/20")) for line in summary_table(m).splitlines()[2:]]
+    ours = rows[1:]
+    assert len(ours) == len(theirs) == 8
+    for a, b in zip(ours, theirs):
+        assert a[0] == b[0] and a[2].replace("\\|", "/") == b[2]
+        assert [_num(x) for x in a[3:9]] == pytest.approx([float(x) for x in b[3:9]], abs=1e-3)
+        for i in (9, 10):  # QP solve and step times
+            assert _times(a[i]) == pytest.approx(_times(b[i]), abs=5e-3)
+        assert a[11] == b[11] and a[12].strip("*") == b[12]
+    mean = {(r[1], r[2]): r for r in ours if r[0] == "mean"}
+    assert mean[("DDK-MPC", "10\\|10")][3] == "2.000"  # mean of 1.0 and 3.0
+    assert mean[("DDK-MPC", "20\\|20")][3] == "**0.600**"  # lowest mean P2P, bold
+    assert mean[("DDK-MPC", "10\\|10")][9] == "3.00 / 8.00 / 12.00"  # median of medians, max of p99, max of max
+    assert mean[("pure pursuit", "-")][9] == "–"  # no QP
+    assert mean[("DDK-MPC", "10\\|10")][11] == "2" and mean[("LTV-MPC", "10\\|10")][12] == "**1/2**"
+    assert "Did not complete every reference: LTV-MPC 10|10." in md
+    assert "![r1_path](plots/track/r1_path.png)" in md and (tmp_path / "out" / "plots" / "track" / "r1_path.png").is_file()
+    assert track_section({"ddk": {}}) == "The tracking metrics hold no runs.\n"
+
+
+# ---------------------------------------------------------------- errors and CLI
 
 
 def test_missing_metrics_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
@@ -136,11 +437,18 @@ def test_missing_metrics_is_an_input_error(tmp_path: Path, inputs: dict[str, Pat
         run_report(tmp_path, None, None, inputs["params"], tmp_path / "out")
 
 
+def test_bad_replay_json_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
+    (tmp_path / "r.json").write_text("{not json")
+    with pytest.raises(InputError, match="r.json: replay summary is not valid JSON"):
+        run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", replay=tmp_path / "r.json")
+
+
 def test_cli(inputs: dict[str, Path], tmp_path: Path) -> None:
     from pipeline.cli import app
 
     res = CliRunner().invoke(app, ["report", "--evaluate", str(inputs["ev"]), "--models", str(inputs["models"]),
                                    "--params", str(inputs["params"]), "--out", str(tmp_path / "r"),
-                                   "--replay", str(tmp_path / "none.json")])
+                                   "--replay", str(tmp_path / "none.json"), "--track", str(tmp_path / "none.json")])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "r" / "report.md").is_file()
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "## Models" in md and "## CAN replay" not in md
