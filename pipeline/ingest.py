@@ -348,8 +348,23 @@ def make_executor(cfg: IngestConfig) -> Executor | None:
         except ImportError:
             raise ConfigError("ingest.executor: dask needs dask.distributed installed (pip install 'dask[distributed]')") from None
         client = Client(cfg.dask_address) if cfg.dask_address else Client(n_workers=cfg.workers, threads_per_worker=1)
-        return client.get_executor()
+        return _DaskExecutor(client)
     return ProcessPoolExecutor(cfg.workers) if cfg.workers > 1 else None
+
+
+class _DaskExecutor(Executor):
+    """Dask's concurrent.futures executor that also closes its client (and a local cluster) on shutdown."""
+
+    def __init__(self, client) -> None:  # client: dask.distributed.Client
+        self._client = client
+        self._executor = client.get_executor()
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._executor.shutdown(wait=wait)
+        self._client.close()
 
 
 def run_ingest(

@@ -272,3 +272,14 @@ def test_bad_log_skip_mode_records_error(tmp_path, profile):
         run_ingest([good, bad], DBC, profile, tmp_path / "o", IngestConfig(workers=2))
     rep = run_ingest([good, bad], DBC, profile, tmp_path / "o", IngestConfig(on_bad_log="skip"))
     assert rep["total"]["logs_failed"] == 1 and "b.blf" in rep["logs"][1]["error"]
+
+
+def test_dask_executor_gives_the_same_answer(tmp_path, profile):
+    # The same pure per-log function mapped by a real (local) Dask cluster: DESIGN's 'unchanged on Dask'.
+    pytest.importorskip("dask.distributed")
+    logs = [write_log(tmp_path / f"l{i}.blf", make_drive(1.5, seed=i).messages) for i in range(2)]
+    r1 = run_ingest(logs, DBC, profile, tmp_path / "serial", IngestConfig(workers=1))
+    r2 = run_ingest(logs, DBC, profile, tmp_path / "dask", IngestConfig(workers=1, executor="dask"))
+    for a, b in zip(r1["logs"], r2["logs"]):
+        assert pd.read_parquet(a["output"]).equals(pd.read_parquet(b["output"]))
+    assert r1["total"] == r2["total"]
