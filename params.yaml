@@ -91,10 +91,25 @@ report: {}                  # no parameters; its inputs are dvc.yaml paths (--ev
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
-  # MPC cost (both MPCs, normalised units): Q on (x, y, yaw, vx, vy, yaw_rate), R on the increments
-  q: [10.0, 10.0, 10.0, 1.0, 1.0, 1.0]
-  r: [1.0, 1.0]
+  # DDK-MPC output matrix C. "paper": C = [I_m 0], the first m latent entries; with A block-diagonal
+  # those evolve alone (s' = A_m s + B_m u, pairs (x,y), (yaw,vx), (vy,yaw_rate)), so predicted position
+  # never integrates velocity and moves only through B u. "least_squares": a constant read-out
+  # y = C_ls z + d of the (normalised) state from the whole latent, fitted once per horizon on latents
+  # rolled out over training windows (Koopman modes by least squares, as EDMD); the QP stays LTI and
+  # constant. Default least_squares: it tracks far better (results/track/report.md: ddk vs ddk_paper).
+  output: least_squares
+  compare_outputs: true     # also run DDK-MPC with the other output (controller ddk_paper)
+  readout_windows: 2000     # training windows (horizon + 1 steps each) for the read-out fit
+  readout_ridge: 1.0e-8
+  # MPC cost (both MPCs, normalised units): Q on (x, y, yaw, vx, vy, yaw_rate), R on the increments.
+  # Tuned on the synthetic SUV (paper: fix R, try Q): positions need a large Q (a 0.1 m error is
+  # 0.004 normalised), and R = 10 stops the steering chattering between its limits at 20 m/s.
+  q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]
+  r: [10.0, 10.0]
   rho: 10.0                 # slack penalty (paper Table III)
+  # "actuator": u bounds = the plant's actuator range (steering wheel +-ratio*max road wheel, pedal -1..1),
+  # normalised exactly as the data were; "normalised": u_min/u_max below (paper Table III, the data's range)
+  control_bounds: actuator
   u_min: [-1.0, -1.0]
   u_max: [1.0, 1.0]
   du_min: [-0.5, -0.5]
@@ -107,7 +122,7 @@ track:
   dt_sim: 0.002             # plant integration step [s]
   pp_k_d: 0.2               # Pure Pursuit preview L_d = k_d vx (paper)
   pp_l_min: 2.0
-  pp_kp: 0.5                # speed PID
+  pp_kp: 0.5                # speed PID (higher gains overshoot at the stops of the test references)
   pp_ki: 0.1
   seed: 0
 

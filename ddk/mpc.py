@@ -35,6 +35,7 @@ bounds). Each fallback is counted by status in `MpcSolver.fallbacks`.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -57,7 +58,11 @@ class MpcConfigError(ValueError):
 
 @dataclass(frozen=True)
 class LatentModel:
-    """z' = A z + B u, y = z[:m]; `encode` maps a normalised state (m,) to z (K,).
+    """z' = A z + B u, y = C z + d; `encode` maps a normalised state (m,) to z (K,).
+
+    C defaults to the paper's output matrix [I_m 0] (y = z[:m]) and d to 0. A
+    constant read-out (C, d) fitted by `fit_readout` keeps the QP LTI and
+    constant: y then combines every latent mode, not only the first m entries.
 
     `powers`, when given, is A^0 .. A^N (at least N_p + 1 of them) computed by
     the caller, e.g. in closed form from the eigenvalues (`block_diagonal_powers`).
@@ -68,6 +73,8 @@ class LatentModel:
     m: int
     encode: Callable[[np.ndarray], np.ndarray] | None = None
     powers: Sequence[np.ndarray] | None = None
+    C: np.ndarray | None = None  # (m, K) output matrix; None = [I_m 0]
+    d: np.ndarray | None = None  # (m,) output offset; None = 0
 
     def __post_init__(self) -> None:
         A = np.asarray(self.A, dtype=np.float64)
@@ -80,9 +87,18 @@ class LatentModel:
             raise MpcConfigError("A and B must be finite")
         if not 1 <= int(self.m) <= A.shape[0]:
             raise MpcConfigError(f"m = {self.m} outputs must lie in 1..K = {A.shape[0]}")
+        m = int(self.m)
+        C = np.eye(m, A.shape[0]) if self.C is None else np.asarray(self.C, dtype=np.float64)
+        d = np.zeros(m) if self.d is None else np.asarray(self.d, dtype=np.float64).ravel()
+        if C.shape != (m, A.shape[0]) or d.shape != (m,):
+            raise MpcConfigError(f"C must be ({m}, {A.shape[0]}) and d ({m},); got {C.shape}, {d.shape}")
+        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(d))):
+            raise MpcConfigError("C and d must be finite")
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
-        object.__setattr__(self, "m", int(self.m))
+        object.__setattr__(self, "m", m)
+        object.__setattr__(self, "C", C)
+        object.__setattr__(self, "d", d)
 
     @property
     def K(self) -> int:
@@ -91,6 +107,28 @@ class LatentModel:
     @property
     def n(self) -> int:
         return self.B.shape[1]
+
+
+def fit_readout(Z: np.ndarray, Y: np.ndarray, ridge: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares linear read-out Y ~= Z C' + d (Koopman modes, as EDMD fits them).
+
+    Z: (N, K) latents, Y: (N, m) targets. A small ridge (relative to the mean
+    diagonal of the centred Gram matrix) keeps it defined when some latent
+    directions are never excited. Returns C (m, K), d (m,).
+    """
+    Z = np.asarray(Z, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    if Z.ndim != 2 or Y.ndim != 2 or len(Z) != len(Y) or len(Z) <= Z.shape[1]:
+        raise MpcConfigError(f"fit_readout needs (N, K) latents and (N, m) targets with N > K; got {Z.shape}, {Y.shape}")
+    if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(Y))):
+        raise MpcConfigError("fit_readout: latents and targets must be finite")
+    zm, ym = Z.mean(0), Y.mean(0)
+    Zc, Yc = Z - zm, Y - ym
+    G = Zc.T @ Zc
+    G += ridge * max(np.trace(G) / len(G), 1e-12) * np.eye(len(G))
+    # lstsq: the minimum-norm answer when a latent never varies (ridge 0, e.g. a constant mode)
+    C = np.linalg.lstsq(G, Zc.T @ Yc, rcond=None)[0].T
+    return C, ym - C @ zm
 
 
 def matrix_powers(A: np.ndarray, count: int) -> list[np.ndarray]:
@@ -205,30 +243,32 @@ class MpcProblem:
         elif len(powers) < n_p + 1 or any(np.shape(P) != (K, K) for P in powers[: n_p + 1]):
             raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
         powers = [np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]]
-        self.Sx, self.Su = _condense(powers, model.B, m, n_p, n_c)
+        self.Sx, self.Su = _condense(powers, model.B, model.C, n_p, n_c)
+        self.offset = model.d
 
     def predict(self, phi: np.ndarray, du: np.ndarray) -> np.ndarray:
         """Outputs y_1 .. y_Np (N_p, m) for augmented state phi = [z; u_prev] and increments du (N_c, n)."""
-        return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m)
+        return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m) + self.offset
 
 
-def _condense(powers: list[np.ndarray], B: np.ndarray, m: int, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19).
+def _condense(powers: list[np.ndarray], B: np.ndarray, C: np.ndarray, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offset d).
 
     With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]]:
     y_i = C A^i z + C G_{i-1} u_prev + sum_{j<i, j<N_c} C G_{i-1-j} du_j.
     """
     K, n = B.shape
+    m = C.shape[0]
     CG = np.zeros((n_p, m, n))  # C G_k, k = 0 .. N_p-1
     acc = np.zeros((K, n))
     for k in range(n_p):
         acc = acc + powers[k] @ B
-        CG[k] = acc[:m]
+        CG[k] = C @ acc
     Sx = np.zeros((n_p * m, K + n))
     Su = np.zeros((n_p * m, n_c * n))
     for i in range(1, n_p + 1):
         rows = slice((i - 1) * m, i * m)
-        Sx[rows, :K] = powers[i][:m]
+        Sx[rows, :K] = C @ powers[i]
         Sx[rows, K:] = CG[i - 1]
         for j in range(min(i, n_c)):
             Su[rows, j * n : (j + 1) * n] = CG[i - 1 - j]
@@ -282,8 +322,9 @@ def _upper_csc(P: np.ndarray) -> sp.csc_matrix:
     return sp.csc_matrix((P[r, c], r, indptr), shape=P.shape)
 
 
-def build_qp(problem: MpcProblem) -> QP:
-    n_c, n, n_p, m = problem.n_c, problem.n, problem.n_p, problem.m
+def _cost(problem: MpcProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+    """The model-dependent part of the QP: P (upper CSC), q_phi, q_ref."""
+    n_c, n, n_p = problem.n_c, problem.n, problem.n_p
     nu = n_c * n
     Qd = np.tile(problem.q, n_p)  # diag of the stacked Q
     Rd = np.tile(problem.r, n_c)
@@ -293,7 +334,13 @@ def build_qp(problem: MpcProblem) -> QP:
     P = np.zeros((nu + 1, nu + 1))
     P[:nu, :nu] = H
     P[nu, nu] = 2.0 * problem.config.rho
-    P_csc = _upper_csc(P)
+    return _upper_csc(P), 2.0 * SuQ @ problem.Sx, 2.0 * SuQ
+
+
+def build_qp(problem: MpcProblem) -> QP:
+    n_c, n = problem.n_c, problem.n
+    nu = n_c * n
+    P_csc, q_phi, q_ref = _cost(problem)
 
     T = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(n))
     I = np.eye(nu)
@@ -312,8 +359,8 @@ def build_qp(problem: MpcProblem) -> QP:
     return QP(
         P=P_csc,
         A=sp.csc_matrix(A),
-        q_phi=2.0 * SuQ @ problem.Sx,
-        q_ref=2.0 * SuQ,
+        q_phi=q_phi,
+        q_ref=q_ref,
         l0=l0,
         u0=u0,
         n_c=n_c,
@@ -383,7 +430,8 @@ class MpcSolver:
                 f"update_model needs K, n, m = {old.K}, {old.n}, {old.m}; got {model.K}, {model.n}, {model.m}"
             )
         self.problem = MpcProblem(model, old.config)
-        self.qp = build_qp(self.problem)
+        P, q_phi, q_ref = _cost(self.problem)  # the constraints do not depend on the model: kept
+        self.qp = dataclasses.replace(self.qp, P=P, q_phi=q_phi, q_ref=q_ref)
         self._osqp.update(Px=self.qp.P.data)
 
     def solve(self, z0: np.ndarray, u_prev: np.ndarray, y_ref: np.ndarray) -> Plan:
@@ -399,7 +447,7 @@ class MpcSolver:
             )
         phi = np.concatenate([z0, u_prev])
         t0 = time.perf_counter()
-        q, l, u = self.qp.vectors(phi, u_prev, y_ref)
+        q, l, u = self.qp.vectors(phi, u_prev, y_ref - pb.offset)  # y = C z + d: track r - d with C z
         self._osqp.update(q=q, l=l, u=u)
         if self.warm_start and self._prev is not None:
             self._osqp.warm_start(x=_shifted(self._prev.du, self._prev.eps))

@@ -9,7 +9,10 @@ length, and steers the rear axle onto a circle through that point:
 
 (steering wheel = steering_ratio * delta). The speed PID tracks the reference's
 vx at the nearest point (or a constant `cruise_speed` as in the paper), output
-a signed pedal in [-1, 1], with integrator clamping against wind-up.
+a signed pedal in [-1, 1], with integrator clamping against wind-up. The speed
+target is the reference's vx at the look-ahead point, not at the nearest one: a
+reference that stops and drives on again would otherwise hold the vehicle at the
+stop forever (the nearest point's speed stays 0 while the vehicle does not move).
 """
 
 from __future__ import annotations
@@ -34,13 +37,14 @@ class PurePursuitConfig:
     integral_limit: float = 10.0  # [m] clamp of the integrated speed error
     cruise_speed: float | None = None  # [m/s] constant target speed; None = the reference's vx
     search_window: int = 200  # reference points searched ahead of the last nearest one
+    min_spacing: float = 0.1  # [m] path points closer than this to the last kept one are dropped
 
     def __post_init__(self) -> None:
         for name in ("k_d", "wheelbase", "steering_ratio", "max_steer_wheel"):
             if not getattr(self, name) > 0:
                 raise MpcConfigError(f"pure pursuit {name} must be positive, got {getattr(self, name)}")
-        if self.l_min < 0 or self.kp < 0 or self.ki < 0 or self.kd < 0 or self.search_window < 1:
-            raise MpcConfigError("pure pursuit l_min, gains must be >= 0 and search_window >= 1")
+        if self.l_min < 0 or self.kp < 0 or self.ki < 0 or self.kd < 0 or self.search_window < 1 or self.min_spacing < 0:
+            raise MpcConfigError("pure pursuit l_min, gains, min_spacing must be >= 0 and search_window >= 1")
 
 
 class PurePursuit:
@@ -51,6 +55,16 @@ class PurePursuit:
         ref = np.asarray(reference, dtype=np.float64)
         if ref.ndim != 2 or ref.shape[0] < 2 or ref.shape[1] < 4 or not np.all(np.isfinite(ref[:, :4])):
             raise MpcConfigError(f"pure pursuit needs a finite (T >= 2, 6) reference, got shape {ref.shape}")
+        # Thin the path by distance: at standstill the recorded positions jitter (sensor noise),
+        # and summing that jitter would add metres of arc length where the vehicle does not move,
+        # so the look-ahead would land on the stop and the speed target stay 0 (a stall).
+        keep = [0]
+        for i in range(1, len(ref)):
+            if np.hypot(*(ref[i, :2] - ref[keep[-1], :2])) >= config.min_spacing:
+                keep.append(i)
+        if len(keep) < 2:
+            keep.append(len(ref) - 1)
+        ref = ref[keep]
         self.ref, self.cfg = ref, config
         seg = np.hypot(np.diff(ref[:, 0]), np.diff(ref[:, 1]))
         self.s = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each point
@@ -82,7 +96,7 @@ class PurePursuit:
     def step(self, state: np.ndarray, dt: float) -> tuple[float, float]:
         x, y, yaw, vx = (float(v) for v in np.asarray(state, dtype=np.float64)[:4])
         cfg = self.cfg
-        target, _ = self.target_point(x, y, vx)
+        target, ld = self.target_point(x, y, vx)
         dx, dy = target[0] - x, target[1] - y
         # bearing of the target in the vehicle frame; the actual distance is the chord of the arc
         alpha = np.arctan2(dy, dx) - yaw
@@ -91,7 +105,8 @@ class PurePursuit:
         delta = np.arctan2(2.0 * cfg.wheelbase * np.sin(alpha), dist)
         steer = float(np.clip(cfg.steering_ratio * delta, -cfg.max_steer_wheel, cfg.max_steer_wheel))
 
-        v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(self.ref[self.nearest, 3])
+        v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(
+            np.interp(self.s[self.nearest] + ld, self.s, self.ref[:, 3]))
         err = v_ref - vx
         deriv = 0.0 if self._prev_err is None or dt <= 0 else (err - self._prev_err) / dt
         self._prev_err = err

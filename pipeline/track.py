@@ -28,7 +28,8 @@ import numpy as np
 import pandas as pd
 
 from ddk.ltv_mpc import BicycleParams, LtvMpc
-from ddk.mpc import DdkTracker, LatentModel, MpcConfig
+from ddk.frames import to_vehicle_frame
+from ddk.mpc import DdkTracker, LatentModel, MpcConfig, fit_readout, relative_yaw
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
 from pipeline.channels import DT
@@ -53,6 +54,15 @@ class TrackConfig:
     du_max: tuple[float, ...] = (0.5, 0.5)
     eps_max: float = 100.0
     osqp_eps: float = 1e-5
+    # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
+    # normalised units; "normalised": u_min/u_max as given, in normalised units (the paper's [-1, 1])
+    control_bounds: str = "actuator"
+    # DDK-MPC output matrix: "paper" = first m latent entries; "least_squares" = a read-out of
+    # the physical state from the whole latent, fitted on rolled-out training windows
+    output: str = "least_squares"
+    compare_outputs: bool = True  # also run DDK-MPC with the other output, as controller ddk_<output>
+    readout_windows: int = 2000  # training windows for the least-squares read-out
+    readout_ridge: float = 1e-8
     references: int = 2  # windows of the test split
     reference_s: float = 30.0  # length of each [s]
     hand_made: bool = True
@@ -73,12 +83,23 @@ class TrackConfig:
             raise ConfigError(f"track.horizons must be positive integers, got {self.horizons}")
         if self.reference_s <= 0 or self.references < 0:
             raise ConfigError("track.reference_s must be positive and track.references >= 0")
+        if self.output not in OUTPUTS:
+            raise ConfigError(f"track.output must be one of {OUTPUTS}, got {self.output!r}")
+        if self.control_bounds not in ("actuator", "normalised"):
+            raise ConfigError(f"track.control_bounds must be actuator or normalised, got {self.control_bounds!r}")
+        if self.readout_windows < 1 or not self.readout_ridge >= 0:
+            raise ConfigError("track.readout_windows must be >= 1 and track.readout_ridge >= 0")
 
-    def mpc(self, horizon: int) -> MpcConfig:
+    def mpc(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
+        """MPC settings; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
+        lo, hi = (self.u_min, self.u_max) if u_bounds is None else (tuple(u_bounds[0]), tuple(u_bounds[1]))
         return MpcConfig(
-            n_p=horizon, n_c=horizon, q=self.q, r=self.r, rho=self.rho, u_min=self.u_min, u_max=self.u_max,
+            n_p=horizon, n_c=horizon, q=self.q, r=self.r, rho=self.rho, u_min=lo, u_max=hi,
             du_min=self.du_min, du_max=self.du_max, eps_max=self.eps_max, eps_abs=self.osqp_eps, eps_rel=self.osqp_eps,
         )
+
+
+OUTPUTS = ("paper", "least_squares")
 
 
 @dataclass(frozen=True)
@@ -88,15 +109,18 @@ class Reference:
 
 
 class Controller(Protocol):
-    def __call__(self, state: np.ndarray, horizon_ref: np.ndarray, u_prev: np.ndarray) -> np.ndarray: ...
+    """(state, reference horizon, u_prev) -> (control, QP solve time [s] or nan when there is no QP)."""
+
+    def __call__(self, state: np.ndarray, horizon_ref: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float]: ...
 
 
 @dataclass
 class Trace:
     states: np.ndarray  # (T, 6): s_0 .. s_{T-1}, s_0 = the reference's first state
     controls: np.ndarray  # (T - 1, 2)
-    step_time_s: np.ndarray  # (T - 1,) controller wall time
+    step_time_s: np.ndarray  # (T - 1,) controller wall time (frame change, encoding / linearisation, QP)
     fallbacks: dict = field(default_factory=dict)
+    solve_time_s: np.ndarray | None = None  # (T - 1,) QP update + solve only (MPCs)
 
 
 # ----------------------------------------------------------------------------- references
@@ -152,38 +176,123 @@ class Setup:
     vehicle: VehicleParams
     normalisation: Normalisation | None
     model: object | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
+    readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None  # (states, controls) segments for C_ls
+    _readouts: dict = field(default_factory=dict, compare=False)
 
     @property
     def u_phys(self) -> tuple[tuple[float, float], tuple[float, float]]:
         w = self.vehicle.max_steering_wheel
         return (-w, -1.0), (w, 1.0)
 
+    def mpc(self, horizon: int) -> MpcConfig:
+        """The shared MPC settings; with control_bounds: actuator the u bounds are the actuator range,
+        normalised exactly as the data pipeline normalised the controls."""
+        if self.cfg.control_bounds == "normalised" or self.normalisation is None:
+            return self.cfg.mpc(horizon)
+        lo, hi = self.u_phys
+        return self.cfg.mpc(horizon, (self.normalisation.normalise_control(np.array(lo)),
+                                      self.normalisation.normalise_control(np.array(hi))))
+
+    def readout(self, horizon: int) -> tuple[np.ndarray, np.ndarray, dict]:
+        """The least-squares read-out (C, d) for this horizon and its fit report (cached)."""
+        if horizon not in self._readouts:
+            if not self.readout_data:
+                raise ConfigError("track.output least_squares needs training segments to fit the read-out")
+            self._readouts[horizon] = fit_latent_readout(
+                self.model, self.normalisation, self.readout_data, horizon, self.cfg.readout_windows,
+                self.cfg.seed, self.cfg.readout_ridge)
+        return self._readouts[horizon]
+
 
 Built = tuple[Controller, Callable[[], dict]]
 
 
-def ddk_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
+def _encoder(model: object) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda s: np.asarray(model.encode(np.asarray(s)[None, None, :]))[0]
+
+
+def fit_latent_readout(
+    model: object, norm: Normalisation, segments: list[tuple[np.ndarray, np.ndarray]], horizon: int,
+    windows: int, seed: int, ridge: float = 1e-8,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """C_ls, d: the physical state (normalised) read linearly from the whole latent.
+
+    Fitted on latents the controller's own prediction produces: `windows` seeded
+    windows of horizon + 1 steps from the training segments, each moved into its
+    step-0 vehicle frame (as Alg. 2 does), normalised, encoded at step 0 and
+    rolled out with the recorded controls, z_i = A^i z_0 + ...; every (z_i, s_i),
+    i = 0 .. horizon, is one least-squares row. (On encoded latents alone the
+    fit is degenerate: z = [s; g(s)] holds s exactly, so C = [I 0] would fit.)
+    Returns (C, d, report) with the per-output RMSE of both read-outs over the rolled-out windows.
+    """
+    A, B = np.asarray(model.A, dtype=np.float64), np.asarray(model.B, dtype=np.float64)
+    m = norm.m
+    long = [(s, u) for s, u in segments if len(s) > horizon]
+    if not long:
+        raise ConfigError(f"no training segment is longer than {horizon} steps; cannot fit the read-out")
+    rng = np.random.default_rng(seed)
+    sizes = np.array([len(s) - horizon for s, _ in long], dtype=np.float64)
+    which = rng.choice(len(long), size=windows, p=sizes / sizes.sum())
+    S, U = [], []
+    for i in which:
+        s, u = long[int(i)]
+        k = int(rng.integers(0, len(s) - horizon))
+        w = to_vehicle_frame(s[k : k + horizon + 1], s[k, :3])
+        w[:, 2] = relative_yaw(s[k : k + horizon + 1, 2], s[k, 2])
+        S.append(w)
+        U.append(u[k : k + horizon])
+    Sn = norm.normalise_state(np.array(S))  # (W, H+1, m)
+    Un = norm.normalise_control(np.array(U))  # (W, H, n)
+    z = np.asarray(model.encode(Sn[:, :1]), dtype=np.float64)  # (W, K)
+    Z = [z]
+    for i in range(horizon):
+        z = z @ A.T + Un[:, i] @ B.T
+        Z.append(z)
+    Z = np.stack(Z, axis=1)  # (W, H+1, K)
+    Zf, Yf = Z.reshape(-1, Z.shape[-1]), Sn.reshape(-1, m)
+    C, d = fit_readout(Zf, Yf, ridge)
+    rmse = lambda P: np.sqrt(((P - Yf) ** 2).mean(0))  # noqa: E731
+    report = {
+        "horizon": horizon, "windows": int(windows), "rows": int(len(Zf)),
+        "rmse_normalised": {"paper": dict(zip(norm.state_names, rmse(Zf[:, :m]).round(6).tolist())),
+                            "least_squares": dict(zip(norm.state_names, rmse(Zf @ C.T + d).round(6).tolist()))},
+    }
+    return C, d, report
+
+
+def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str | None = None) -> Built:
     model, norm = setup.model, setup.normalisation
     if model is None or norm is None:
         raise ConfigError("track: controller 'ddk' needs a model and its normalisation")
     c = int(getattr(getattr(model, "config", None), "c", 1))
     if c != 1:
         raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
-    latent = LatentModel(
-        A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m,
-        encode=lambda s: np.asarray(model.encode(np.asarray(s)[None, None, :]))[0],
-    )
+    output = output or setup.cfg.output
+    C = d = None
+    if output == "least_squares":
+        C, d, _ = setup.readout(horizon)
+    latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d)
     lo, hi = setup.u_phys
-    tracker = DdkTracker(latent, norm, setup.cfg.mpc(horizon), u_phys_min=lo, u_phys_max=hi)
-    return (lambda s, ref, u: tracker.step(s, ref, u)[0]), (lambda: dict(tracker.solver.fallbacks))
+    tracker = DdkTracker(latent, norm, setup.mpc(horizon), u_phys_min=lo, u_phys_max=hi)
+
+    def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
+        out, plan = tracker.step(s, ref, u)
+        return out, plan.solve_time_s
+
+    return ctl, (lambda: dict(tracker.solver.fallbacks))
 
 
 def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
     if setup.normalisation is None:
         raise ConfigError("track: controller 'ltv' needs the normalisation (it shares DDK-MPC's units and weights)")
     lo, hi = setup.u_phys
-    ctl = LtvMpc(bicycle_from_vehicle(setup.vehicle), setup.normalisation, setup.cfg.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi)
-    return (lambda s, ref, u: ctl.step(s, ref, u)[0]), (lambda: dict(ctl.solver.fallbacks))
+    mpc = LtvMpc(bicycle_from_vehicle(setup.vehicle), setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi)
+
+    def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
+        out, plan = mpc.step(s, ref, u)
+        return out, plan.solve_time_s
+
+    return ctl, (lambda: dict(mpc.solver.fallbacks))
 
 
 def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
@@ -191,7 +300,7 @@ def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) ->
     pp = PurePursuit(reference.states, PurePursuitConfig(
         k_d=cfg.pp_k_d, l_min=cfg.pp_l_min, wheelbase=vp.wheelbase, steering_ratio=vp.steering_ratio,
         max_steer_wheel=vp.max_steering_wheel, kp=cfg.pp_kp, ki=cfg.pp_ki))
-    return (lambda s, ref, u: np.array(pp.step(s, DT))), dict
+    return (lambda s, ref, u: (np.array(pp.step(s, DT)), float("nan"))), dict
 
 
 # name -> (builder, uses the MPC horizons)
@@ -224,20 +333,24 @@ def run_closed_loop(
     ref = reference.states
     T = len(ref)
     s = plant.reset(*ref[0])
-    states, controls, times = [s], [], []
+    states, controls, times, solves = [s], [], [], []
     u_prev = np.zeros(2)
     pad = np.vstack([ref, np.repeat(ref[-1:], horizon, axis=0)])  # hold the last point past the end
     for k in range(T - 1):
         t0 = time.perf_counter()
-        u = np.asarray(controller(s, pad[k + 1 : k + 1 + horizon], u_prev), dtype=np.float64)
+        u, t_qp = controller(s, pad[k + 1 : k + 1 + horizon], u_prev)
         times.append(time.perf_counter() - t0)
+        u = np.asarray(u, dtype=np.float64)
+        solves.append(t_qp)
         s = plant.step(float(u[0]), float(u[1]), DT)
         if not np.all(np.isfinite(s)):
             break
         states.append(s)
         controls.append(u)
         u_prev = u
-    return Trace(np.array(states), np.array(controls), np.array(times), fallbacks() if fallbacks else {})
+    solve_s = np.array(solves[: len(controls)])
+    return Trace(np.array(states), np.array(controls), np.array(times[: len(controls)]), fallbacks() if fallbacks else {},
+                 solve_s if np.all(np.isfinite(solve_s)) and len(solve_s) else None)
 
 
 def lateral_errors(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -267,11 +380,17 @@ def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str
         "vy": np.abs(s[:, 4] - ref[:, 4]),
         "yaw_rate": np.abs(s[:, 5] - ref[:, 5]),
     }
-    t = trace.step_time_s * 1e3
+    def stats(t: np.ndarray | None) -> dict:
+        if t is None or not len(t):
+            return {}
+        t = t * 1e3
+        return {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(t.max())}
+
     return {
         "mean": {k: float(v.mean()) for k, v in errors.items()},
         "max": {k: float(v.max()) for k, v in errors.items()},
-        "step_ms": {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(t.max())} if len(t) else {},
+        "step_ms": stats(trace.step_time_s),  # the whole controller call
+        "solve_ms": stats(trace.solve_time_s),  # QP update + solve only (MPCs)
         "steps": int(len(trace.controls)),
         "completed": bool(len(trace.states) == len(reference.states)),
         "fallbacks": {str(k): int(v) for k, v in trace.fallbacks.items()},
@@ -285,13 +404,25 @@ def run_track(
     normalisation: Normalisation | None = None,
     vehicle: VehicleParams | None = None,
     progress: Callable[[str], None] | None = None,
+    readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict, dict]:
-    """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference]."""
-    setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model)
+    """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference].
+
+    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<other output>".
+    readout_data: training (states, controls) segments, physical, for the least-squares read-out.
+    """
+    setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model, readout_data)
     metrics: dict = {}
     traces: dict = {}
+    runs: list[tuple[str, Callable]] = []
     for name in cfg.controllers:
         build, uses_horizon = CONTROLLERS[name]
+        runs.append((name, build))
+        if name == "ddk" and cfg.compare_outputs:
+            other = next(o for o in OUTPUTS if o != cfg.output)
+            runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
+    for name, build in runs:
+        uses_horizon = name not in CONTROLLERS or CONTROLLERS[name][1]
         for horizon in cfg.horizons if uses_horizon else (1,):
             key_h = f"{horizon}|{horizon}" if uses_horizon else "-"
             for ref in references:
@@ -302,23 +433,54 @@ def run_track(
                 m, errs = tracking_metrics(trace, ref)
                 metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
                 traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
+    metrics = dict(metrics)
+    # Non-mapping entries, so that readers iterating controller -> Np|Nc -> reference skip them.
+    metrics["aggregate"] = aggregate_rows(metrics)
+    if setup._readouts:
+        metrics["readout"] = [setup._readouts[h][2] for h in sorted(setup._readouts)]
     return metrics, traces
+
+
+COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+
+
+def _runs(metrics: dict):
+    for name, by_h in metrics.items():
+        if isinstance(by_h, dict):
+            for h, by_ref in by_h.items():
+                yield name, h, list(by_ref.values())
+
+
+def aggregate_rows(metrics: dict) -> list[dict]:
+    """Per controller and Np|Nc over all references (paper Table IX): mean of the runs' means, max of their
+    maxes; times: median of the runs' medians, max of their p99 and max; fallbacks summed."""
+    out = []
+    for name, h, runs in _runs(metrics):
+        row = {"controller": name, "horizon": h, "references": len(runs),
+               "completed": sum(bool(r["completed"]) for r in runs),
+               "mean": {c: float(np.mean([r["mean"][c] for r in runs])) for c in COLUMNS},
+               "max": {c: float(np.max([r["max"][c] for r in runs])) for c in COLUMNS},
+               "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in runs))}
+        for key in ("step_ms", "solve_ms"):
+            if all(r.get(key) for r in runs):
+                row[key] = {"median": float(np.median([r[key]["median"] for r in runs])),
+                            "p99": float(np.max([r[key]["p99"] for r in runs])),
+                            "max": float(np.max([r[key]["max"] for r in runs]))}
+        out.append(row)
+    return out
 
 
 def summary_table(metrics: dict) -> str:
     """Markdown table as the paper's Table IX: mean and max over all references, per controller and horizon."""
-    cols = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
-    lines = ["| stat | controller | Np|Nc | P2P (m) | Lat (m) | yaw (rad) | vx (m/s) | vy (m/s) | yaw rate (rad/s) | T_s median / p99 / max (ms) | fallbacks |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = metrics.get("aggregate") if isinstance(metrics.get("aggregate"), list) else aggregate_rows(metrics)
+    lines = ["| stat | controller | Np|Nc | P2P (m) | Lat (m) | yaw (rad) | vx (m/s) | vy (m/s) | yaw rate (rad/s) "
+             "| T_s QP median / p99 / max (ms) | step median / p99 / max (ms) | fallbacks | completed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    fmt = lambda t: " / ".join(f"{t[k]:.3f}" for k in ("median", "p99", "max")) if t else "-"  # noqa: E731
     for stat in ("mean", "max"):
-        for name, by_h in metrics.items():
-            for h, by_ref in by_h.items():
-                runs = list(by_ref.values())
-                agg = np.mean if stat == "mean" else np.max
-                vals = [agg([r[stat][c] for r in runs]) for c in cols]
-                t = [np.max([r["step_ms"].get(k, np.nan) for r in runs]) if k != "median" else np.median([r["step_ms"].get(k, np.nan) for r in runs]) for k in ("median", "p99", "max")]
-                fb = sum(sum(r["fallbacks"].values()) for r in runs)
-                lines.append(f"| {stat} | {name} | {h} | " + " | ".join(f"{v:.3f}" for v in vals) + f" | {t[0]:.2f} / {t[1]:.2f} / {t[2]:.2f} | {fb} |")
+        for r in rows:
+            lines.append(f"| {stat} | {r['controller']} | {r['horizon']} | " + " | ".join(f"{r[stat][c]:.3f}" for c in COLUMNS)
+                         + f" | {fmt(r.get('solve_ms'))} | {fmt(r.get('step_ms'))} | {r['fallbacks']} | {r['completed']}/{r['references']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -347,6 +509,41 @@ def load_test_references(episodes_dir, cfg: TrackConfig) -> tuple[list[Reference
     return refs, norm
 
 
+def load_training_segments(episodes_dir) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(states (T, 6), controls (T, 2)) physical, per contiguous segment of the training split."""
+    from pathlib import Path
+
+    from pipeline.errors import InputError
+
+    path = Path(episodes_dir) / "train.parquet"
+    if not path.is_file():
+        raise InputError(path, "no training split in the episodes folder (the least-squares read-out is fitted on it)")
+    df = pd.read_parquet(path)
+    keys = [k for k in ("episode", "segment") if k in df.columns]
+    missing = [c for c in (*STATES, "steer", "pedal") if c not in df.columns]
+    if missing or not keys:
+        raise InputError(path, f"training split lacks column(s) {missing or ['episode']}")
+    return [(g[list(STATES)].to_numpy(np.float64), g[["steer", "pedal"]].to_numpy(np.float64))
+            for _, g in df.groupby(keys, sort=True)]
+
+
+def _readout_section(metrics: dict) -> str:
+    fits = metrics.get("readout")
+    if not isinstance(fits, list) or not fits:
+        return ""
+    names = list(fits[0]["rmse_normalised"]["paper"])
+    lines = ["\n## DDK-MPC output matrix: paper C = [I 0] vs least-squares read-out C_ls\n",
+             "With A block-diagonal the first m latent entries evolve on their own (pairs (x, y), (yaw, vx), "
+             "(vy, yaw rate)), so under the paper's C predicted position never integrates velocity. C_ls reads "
+             "the state from every latent mode; it is fitted once per horizon on latents rolled out over "
+             "training windows. RMSE (normalised units) of each read-out over those rolled-out windows:\n",
+             "| N_p | read-out | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for f in fits:
+        for k in ("paper", "least_squares"):
+            lines.append(f"| {f['horizon']} | {k} | " + " | ".join(f"{f['rmse_normalised'][k][n]:.4f}" for n in names) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_outputs(out, metrics: dict, traces: dict, references: list[Reference]) -> list[str]:
     """metrics.json (controller -> Np|Nc -> reference -> metrics), report.md (Table IX), plots; returns file names."""
     import json
@@ -364,7 +561,11 @@ def write_outputs(out, metrics: dict, traces: dict, references: list[Reference])
     (out / "report.md").write_text(
         "# Closed-loop P2P tracking on the synthetic SUV\n\n"
         f"References: {', '.join(r.name for r in references)}. Errors are absolute, "
-        "mean and max over all references; T_s is the controller's wall time per 20 ms step.\n\n" + table
+        "mean and max over all references (mean of the runs' means, max of their maxes). T_s QP is the OSQP update + "
+        "solve per 20 ms step (median of the runs' medians, max of their p99 / max); step is the whole controller "
+        "call (frame change, encoding or linearisation and QP rebuild, solve). `ddk` is DDK-MPC with the configured "
+        "output matrix, `ddk_<other>` the same controller with the other one (track.output, track.compare_outputs).\n\n"
+        + table + _readout_section(metrics)
     )
     written = ["metrics.json", "report.md"]
     names = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")

@@ -11,7 +11,15 @@ from rich.progress import Progress
 from ddk.registry import ModelLoadError, load_model
 from pipeline.cli._common import app, build_config, console, load_params, stage
 from pipeline.errors import ModelFileError
-from pipeline.track import TrackConfig, hand_made_course, load_test_references, run_track, summary_table, write_outputs
+from pipeline.track import (
+    TrackConfig,
+    hand_made_course,
+    load_test_references,
+    load_training_segments,
+    run_track,
+    summary_table,
+    write_outputs,
+)
 
 
 @app.command()
@@ -36,11 +44,14 @@ def track(
         except ModelLoadError as exc:
             raise ModelFileError(model, str(exc)) from None
     refs, norm = load_test_references(episodes, cfg)
+    needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
+    segments = load_training_segments(episodes) if needs_readout else None
     if cfg.hand_made:
         refs.append(hand_made_course(dt_sim=cfg.dt_sim))
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("tracking", total=None)
-        metrics, traces = run_track(refs, cfg, model=net, normalisation=norm, progress=lambda s: bar.update(task, description=s))
+        metrics, traces = run_track(refs, cfg, model=net, normalisation=norm, readout_data=segments,
+                                    progress=lambda s: bar.update(task, description=s))
     write_outputs(out, metrics, traces, refs)
     console.print(summary_table(metrics))
     console.print(f"wrote {out}")

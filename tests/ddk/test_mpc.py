@@ -16,6 +16,7 @@ from ddk.mpc import (
     MpcProblem,
     MpcSolver,
     block_diagonal_powers,
+    fit_readout,
     matrix_powers,
     pedal_to_throttle_brake,
     relative_yaw,
@@ -241,3 +242,56 @@ def test_relative_yaw_and_pedal_split() -> None:
     np.testing.assert_allclose(br, [0.0, 20.0, 0.0, 0.0])
     # round trip through the ingest transform throttle/full - brake/full
     np.testing.assert_allclose(th / 100.0 - br / 80.0, [0.5, -0.25, 0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- output read-out C z + d
+
+
+def test_fit_readout_recovers_an_exact_linear_map() -> None:
+    rng = np.random.default_rng(11)
+    C_true, d_true = rng.normal(size=(3, 7)), rng.normal(size=3)
+    Z = rng.normal(size=(400, 7))
+    C, d = fit_readout(Z, Z @ C_true.T + d_true, ridge=0.0)
+    np.testing.assert_allclose(C, C_true, atol=1e-10)
+    np.testing.assert_allclose(d, d_true, atol=1e-10)
+    with pytest.raises(MpcConfigError):
+        fit_readout(Z[:5], Z[:5, :3])  # fewer rows than latents
+
+
+def test_condensed_prediction_with_a_readout_equals_rollout() -> None:
+    base = random_model(K=9, m=4, seed=12)
+    rng = np.random.default_rng(13)
+    C, d = rng.normal(size=(4, 9)), rng.normal(size=4)
+    model = LatentModel(A=base.A, B=base.B, m=4, C=C, d=d)
+    pb = MpcProblem(model, MpcConfig(n_p=15, n_c=6, q=(1.0,) * 4))
+    z0, u_prev, du = rng.normal(size=9), rng.normal(size=2), rng.normal(size=(6, 2))
+    expect = rollout(LatentModel(A=base.A, B=base.B, m=9), z0, u_prev, du, 15) @ C.T + d  # all of z, then C z + d
+    np.testing.assert_allclose(pb.predict(np.concatenate([z0, u_prev]), du), expect, atol=1e-12)
+    with pytest.raises(MpcConfigError):
+        LatentModel(A=base.A, B=base.B, m=4, C=np.ones((3, 9)))
+
+
+def test_tracks_through_a_readout_to_near_zero_error() -> None:
+    """Outputs that are a mix of every latent entry plus an offset: the offset is removed from the reference."""
+    base = random_model(K=8, m=3, seed=14)
+    rng = np.random.default_rng(15)
+    C, d = rng.normal(size=(3, 8)), np.array([0.5, -1.0, 2.0])
+    model = LatentModel(A=base.A, B=base.B, m=3, C=C, d=d)
+    cfg = MpcConfig(n_p=20, n_c=20, q=(1.0,) * 3, r=(1e-6, 1e-6), eps_abs=1e-9, eps_rel=1e-9)
+    solver = MpcSolver(MpcProblem(model, cfg))
+    T = 100
+    t = np.arange(T + cfg.n_p)
+    u_ref = 0.3 * np.stack([np.sin(t / 15.0), np.cos(t / 23.0)], axis=1)
+    zr, ref = np.zeros(8), []
+    for k in range(T + cfg.n_p):
+        zr = model.A @ zr + model.B @ u_ref[k]
+        ref.append(C @ zr + d)
+    ref = np.array(ref)
+    z, u_prev, errs = np.zeros(8), np.zeros(2), []
+    for k in range(T):
+        plan = solver.solve(z, u_prev, ref[k : k + cfg.n_p])
+        assert not plan.fallback
+        z = model.A @ z + model.B @ plan.first
+        u_prev = plan.first
+        errs.append(np.abs(C @ z + d - ref[k]).max())
+    assert max(errs) < 1e-3 * np.abs(ref).max()

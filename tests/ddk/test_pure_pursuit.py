@@ -50,3 +50,20 @@ def test_rejects_bad_input() -> None:
         PurePursuit(np.zeros((1, 6)), PurePursuitConfig())
     with pytest.raises(MpcConfigError):
         PurePursuitConfig(k_d=0.0)
+
+
+def test_a_stop_with_jittering_positions_does_not_stall_the_vehicle() -> None:
+    """A reference that stops for 4 s (positions jitter by sensor noise) and drives on: the vehicle drives on too."""
+    p = BicycleParams()
+    rng = np.random.default_rng(0)
+    v = np.concatenate([np.full(200, 8.0), np.linspace(8.0, 0.0, 150), np.zeros(200), np.linspace(0.0, 8.0, 200), np.full(300, 8.0)])
+    x = np.cumsum(v) * DT
+    ref = np.zeros((len(v), 6))
+    ref[:, 0] = x + rng.normal(0.0, 0.02, len(v))  # 2 cm noise: 200 stopped samples add ~4 m of fake arc length
+    ref[:, 1] = rng.normal(0.0, 0.02, len(v))
+    ref[:, 3] = v
+    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio))
+    s = np.array([0.0, 0.0, 0.0, 8.0, 0.0, 0.0])
+    for _ in range(len(v) + 200):
+        s = bicycle_step(p, s, np.array(pp.step(s, DT)), DT, 5)
+    assert s[0] > x[-1] - 5.0  # reached the end of the path, not held at the stop (x ~ 30 m)
