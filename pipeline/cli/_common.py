@@ -23,6 +23,12 @@ app = typer.Typer(
 )
 console = Console(stderr=True)
 
+
+@app.callback()
+def _main() -> None:
+    """Vehicle logs -> DDK linear vehicle model -> evaluation and DDK-MPC tracking."""
+    # A callback keeps `ddk` a group of sub-commands even when only one is imported (see __init__).
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
