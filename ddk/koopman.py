@@ -13,6 +13,11 @@ Two operators, chosen by the model's variant table (ddk/model.py):
 - `DenseOperator` (DeepEDMD, LRAN): A is a dense trainable K x K matrix; there is
   no closed form, so it rolls out step by step.
 
+Training uses `rollout_strided` (both operators): the latent state at every s-th
+step only, exactly, from the controls and B, in two levels (the forcing of each
+block of s steps as one matrix product, then the H/s block steps), so that a
+long training horizon whose losses are scored at every s-th step stays cheap.
+
 Stable parameterisation (default): every eigenvalue is r e^{i theta} with
 log r = log(max_radius) - exp(nu), so 0 < r < max_radius < 1 whatever nu is,
 and Adam's steps on nu move log(1 - r) evenly, which keeps radii near 1 (slow,
@@ -180,6 +185,57 @@ class EigenOperator(nn.Module):
             w, r = ow[:, -1], orr[:, -1]
         return from_modes(torch.cat(outs_w, dim=1), torch.cat(outs_r, dim=1))
 
+    def rollout_strided(self, z0: torch.Tensor, controls: torch.Tensor, Bmat: torch.Tensor, stride: int) -> torch.Tensor:
+        """z_0, z_s, z_2s, .. z_H of z' = A z + Bmat u (s = stride; H = controls.shape[1], a multiple of s), exactly.
+
+        z0 (B, K), controls (B, H, n), Bmat (K, n) -> (B, H / s + 1, K). Two
+        levels of closed form: within each block of s steps the forcing
+        G_b = sum_j mu^(s-1-j) (Bmat u_(bs+j)) is one matrix product of the
+        controls, reshaped (B H/s, s n), with an (s n, 2M) weight; then the block
+        recursion w_(b+1) = mu^s w_b + G_b is one (H/s x H/s) lower-triangular
+        Toeplitz product per mode with the powers of mu^s. Cost O(B H n M +
+        B (H/s)^2 M) instead of O(B H^2 M), so a long training horizon costs
+        little when only every s-th step is scored. Real arithmetic throughout (a
+        pair (a, b) times mu = c + i d is (ac - bd, ad + bc)): complex batched
+        products are several times slower on CPU, and slicing (B, H, K) forcing
+        tensors costs more than the arithmetic.
+        """
+        Bn, H, n = controls.shape
+        if stride < 1 or H % stride:
+            raise ValueError(f"horizon {H} is not a multiple of stride {stride}")
+        nb, npair, nreal = H // stride, n_pairs(self.K), n_real(self.K)
+        r, th = self.pair_polar()
+        # The real modes act as pairs with angle 0 and no imaginary part.
+        rad = torch.cat([r, self.real_values()])  # (M,)
+        ang = torch.cat([th, th.new_zeros(nreal)])
+        Ba = torch.cat([Bmat[0 : 2 * npair : 2], Bmat[2 * npair :]])  # (M, n): forcing of the real parts
+        Bb = torch.cat([Bmat[1 : 2 * npair : 2], Bmat.new_zeros(nreal, n)])  # imaginary parts
+        a0 = torch.cat([z0[:, 0 : 2 * npair : 2], z0[:, 2 * npair :]], dim=-1)  # (B, M)
+        b0 = torch.cat([z0[:, 1 : 2 * npair : 2], z0.new_zeros(Bn, nreal)], dim=-1)
+        # Within-block weights mu^(s-1-j), j = 0..s-1, folded into B.
+        j = torch.arange(stride - 1, -1, -1, device=rad.device, dtype=rad.dtype)[:, None]
+        wr, wi = rad**j * torch.cos(ang * j), rad**j * torch.sin(ang * j)  # (s, M)
+        Wa = wr[:, None, :] * Ba.T[None] - wi[:, None, :] * Bb.T[None]  # (s, n, M)
+        Wb = wi[:, None, :] * Ba.T[None] + wr[:, None, :] * Bb.T[None]
+        W = torch.cat([Wa, Wb], dim=-1).reshape(stride * n, -1)  # (s n, 2M)
+        G = (controls.reshape(Bn * nb, stride * n) @ W).reshape(Bn, nb, 2, -1)  # (B, nb, [a|b], M)
+        # Powers of mu^s: q^k, k = 0..nb.
+        k = stride * torch.arange(nb + 1, device=rad.device, dtype=rad.dtype)[:, None]
+        qr, qi = rad**k * torch.cos(ang * k), rad**k * torch.sin(ang * k)  # (nb + 1, M)
+        idx = torch.arange(nb, device=rad.device)
+        lag = idx[:, None] - idx[None, :]
+        mask = (lag >= 0).to(rad.dtype)[..., None]
+        Tr, Ti = qr[lag.clamp(min=0)] * mask, qi[lag.clamp(min=0)] * mask  # (nb, nb, M)
+        # One real batched product per mode: [[Tr, -Ti], [Ti, Tr]] @ [Ga; Gb].
+        T = torch.cat([torch.cat([Tr, -Ti], 1), torch.cat([Ti, Tr], 1)], 0).permute(2, 0, 1)  # (M, 2nb, 2nb)
+        F = (T @ G.permute(3, 2, 1, 0).reshape(-1, 2 * nb, Bn)).permute(2, 1, 0)  # (B, 2nb, M)
+        oa = qr[None, 1:] * a0[:, None] - qi[None, 1:] * b0[:, None] + F[:, :nb]
+        ob = qi[None, 1:] * a0[:, None] + qr[None, 1:] * b0[:, None] + F[:, nb:]
+        oa = torch.cat([a0[:, None], oa], 1)  # (B, nb + 1, M)
+        ob = torch.cat([b0[:, None], ob], 1)
+        pairs = torch.stack([oa[..., :npair], ob[..., :npair]], dim=-1).flatten(-2)
+        return torch.cat([pairs, oa[..., npair:]], dim=-1)
+
     def rollout_stepwise(self, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """The same rollout one matrix step at a time (the baseline the closed form is checked against)."""
         return rollout_stepwise(self.matrix(), z0, v)
@@ -206,6 +262,27 @@ class DenseOperator(nn.Module):
 
     def rollout_stepwise(self, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         return rollout_stepwise(self.A, z0, v)
+
+    def rollout_strided(self, z0: torch.Tensor, controls: torch.Tensor, Bmat: torch.Tensor, stride: int) -> torch.Tensor:
+        """z_0, z_s, .. z_H of z' = A z + Bmat u: (B, K), (B, H, n), (K, n) -> (B, H / s + 1, K).
+
+        No closed form for a dense A, but two levels still help: the forcing of
+        each block of s steps, sum_j A^(s-1-j) Bmat u_(bs+j), is one matrix product
+        with the stacked (s n, K) weights [A^(s-1) Bmat; ..; Bmat], and only the
+        H / s block steps z <- A^s z + G_b run sequentially.
+        """
+        Bn, H, n = controls.shape
+        if stride < 1 or H % stride:
+            raise ValueError(f"horizon {H} is not a multiple of stride {stride}")
+        nb = H // stride
+        A = self.A.to(z0.dtype)
+        pw = [Bmat.to(z0.dtype)]  # A^j Bmat, j = 0..s-1
+        for _ in range(stride - 1):
+            pw.append(A @ pw[-1])
+        W = torch.stack(pw[::-1]).transpose(1, 2).reshape(stride * n, self.K)  # row block j: (A^(s-1-j) Bmat)^T
+        G = (controls.reshape(Bn * nb, stride * n) @ W).reshape(Bn, nb, self.K)
+        As = torch.linalg.matrix_power(A, stride)
+        return rollout_stepwise(As, z0, G)
 
 
 def rollout_stepwise(A: torch.Tensor, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:

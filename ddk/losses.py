@@ -8,6 +8,10 @@ L_mr = sum_{i=1..p} ||s_i - dec(K^i z_0)||^2     (multi-step reconstruction: a s
 l_2  = squared norm of every trainable tensor    (encoder, decoder, eigenvalue parameters or A, B)
 
 Squared norms are over the channel axis; every term is averaged over the batch.
+With a loss stride s (train.loss_stride; a deviation from the paper, which scores
+every step) the terms are evaluated at steps 0, s, 2s, .., p only: L_r and L_l
+are then means over those steps and L_mr is s times their sum, an unbiased
+estimate of the paper's sum that keeps its scale.
 """
 
 from __future__ import annotations
@@ -35,7 +39,8 @@ def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -
     z_enc, z_roll = out["z_enc"], out["z_roll"]  # (B, p+1, K)
     loss_r = (s - s_rec).pow(2).sum(-1).mean()
     loss_l = (z_enc[:, 1:] - z_roll[:, 1:]).pow(2).sum(-1).mean()
-    loss_mr = (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1).sum(-1).mean()
+    # Scored at every stride-th step only: the sum over p steps is estimated as stride x the sum over those.
+    loss_mr = out.get("stride", 1) * (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1).sum(-1).mean()
     l2 = sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad)
     total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
     terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}

@@ -129,11 +129,11 @@ class KoopmanNet(nn.Module):
         self.operator = OPERATORS[self.variant.operator](cfg)
         self.B = nn.Parameter(cfg.init_b_std * torch.randn(cfg.K, cfg.n))
 
-    def lift(self, states: torch.Tensor) -> torch.Tensor:
-        """Latent states of every step that has c frames: (B, T, m) -> (B, T - c + 1, K)."""
+    def lift(self, states: torch.Tensor, stride: int = 1) -> torch.Tensor:
+        """Latent states of every stride-th step that has c frames: (B, T, m) -> (B, ceil((T - c + 1) / stride), K)."""
         c = self.cfg.c
-        hist = states.unfold(1, c, 1).transpose(-1, -2).flatten(-2)  # (B, T-c+1, c*m), oldest frame first
-        parts = [states[:, c - 1 :]] if self.variant.concat_state else []
+        hist = states.unfold(1, c, 1).transpose(-1, -2).flatten(-2)[:, ::stride]  # (B, ., c*m), oldest frame first
+        parts = [states[:, c - 1 :: stride]] if self.variant.concat_state else []
         if self.encoder is not None:
             parts.append(self.encoder(hist))
         return torch.cat(parts, dim=-1)
@@ -143,16 +143,26 @@ class KoopmanNet(nn.Module):
         v = controls @ self.B.T  # (B, H, K)
         return self.operator.rollout_stepwise(z0, v) if stepwise else self.operator.rollout(z0, v)
 
-    def forward(self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> dict[str, torch.Tensor]:
+    def forward(
+        self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1
+    ) -> dict[str, torch.Tensor | int]:
         """states (B, p + c, m), controls (B, p, n) -> the tensors the losses compare.
 
         z_enc (B, p+1, K): encoded states s_0..s_p; z_roll (B, p+1, K): K^i z_0;
         s_rec: decoder(z_enc); s_pred: decoder(z_roll); s_true (B, p+1, m).
+        With stride s > 1 (p a multiple of s) only steps 0, s, 2s, .. p are encoded,
+        rolled out (exactly, `rollout_strided`) and decoded: (B, p/s + 1, .) each.
         """
-        z_enc = self.lift(states)  # encoder on all p + 1 states at once
-        z_roll = self.rollout(z_enc[:, 0], controls, stepwise=stepwise)
+        z_enc = self.lift(states, stride)  # encoder on all scored states at once
+        # The two-level real-arithmetic closed form (exact for every stride, stride 1 included).
+        z_roll = (
+            self.operator.rollout_stepwise(z_enc[:, 0], controls @ self.B.T)[:, ::stride]
+            if stepwise
+            else self.operator.rollout_strided(z_enc[:, 0], controls, self.B, stride)
+        )
         return {
-            "s_true": states[:, self.cfg.c - 1 :],
+            "stride": stride,
+            "s_true": states[:, self.cfg.c - 1 :: stride],
             "z_enc": z_enc,
             "z_roll": z_roll,
             "s_rec": self.decoder(z_enc),

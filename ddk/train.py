@@ -2,7 +2,9 @@
 
 Each step draws a batch of p + c step windows from the training episodes, each
 in a freshly sampled vehicle frame, normalises them, encodes all p + 1 states
-at once, rolls z_0 out p steps in closed form and minimises eq. (15). After
+at once, rolls z_0 out p steps in closed form and minimises eq. (15) (with
+`loss_stride` s > 1 only at steps 0, s, .., p: a deviation from the paper that
+makes p = 500, the 10 s evaluation horizon, affordable). After
 every epoch the loss on a fixed, seeded set of validation windows decides
 early stopping and which weights are kept.
 
@@ -38,7 +40,10 @@ class TrainConfig:
     p: int = 80  # steps of the multi-step losses (paper: 80 for the real SUV)
     batch_size: int = 256
     lr: float = 1e-3
-    lr_decay: float = 1.0  # learning rate multiplied by this after every epoch (1 = constant)
+    lr_decay: float = 1.0  # exponential schedule: lr multiplied by this after every epoch (1 = constant)
+    lr_schedule: str = "exponential"  # exponential (per epoch, lr_decay) | cosine (per step, lr -> lr * lr_final)
+    lr_final: float = 0.01  # cosine: final lr as a fraction of lr
+    loss_stride: int = 1  # score the losses at every loss_stride-th step of p only (1 = every step, the paper)
     epochs: int = 60
     steps_per_epoch: int = 50
     val_windows: int = 1024
@@ -59,6 +64,12 @@ class TrainConfig:
         for name in ("p", "batch_size", "epochs", "steps_per_epoch", "val_windows", "patience"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, not {getattr(self, name)}")
+        if self.loss_stride < 1 or self.p % self.loss_stride:
+            raise ValueError(f"loss_stride must be >= 1 and divide p={self.p}, not {self.loss_stride}")
+        if self.lr_schedule not in ("exponential", "cosine"):
+            raise ValueError(f"lr_schedule must be exponential or cosine, not {self.lr_schedule!r}")
+        if not 0 < self.lr_final <= 1:
+            raise ValueError(f"lr_final must lie in (0, 1], not {self.lr_final}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"lr_decay must lie in (0, 1], not {self.lr_decay}")
         if not self.lr > 0:
@@ -100,9 +111,10 @@ def train_step(
     weights: LossWeights,
     grad_clip: float = 0.0,
     stepwise: bool = False,
+    stride: int = 1,
 ) -> tuple[float, dict[str, float]]:
     """One Adam step on one batch; `stepwise` swaps the closed-form rollout for the step-by-step one."""
-    out = net(states, controls, stepwise=stepwise)
+    out = net(states, controls, stepwise=stepwise, stride=stride)
     loss, terms = koopman_loss(out, net, weights)
     opt.zero_grad(set_to_none=True)
     loss.backward()
@@ -113,14 +125,16 @@ def train_step(
 
 
 @torch.no_grad()
-def evaluate(net: KoopmanNet, batch: Batch, weights: LossWeights, device: torch.device, chunk: int = 512) -> tuple[float, dict[str, float]]:
+def evaluate(
+    net: KoopmanNet, batch: Batch, weights: LossWeights, device: torch.device, chunk: int = 512, stride: int = 1
+) -> tuple[float, dict[str, float]]:
     """Loss on a fixed batch, computed in chunks, averaged per window."""
     net.eval()
     n = batch.states.shape[0]
     total, terms = 0.0, dict.fromkeys(TERMS, 0.0)
     for s in range(0, n, chunk):
         part = Batch(batch.states[s : s + chunk], batch.controls[s : s + chunk])
-        loss, t = koopman_loss(net(*to_tensors(part, device)), net, weights)
+        loss, t = koopman_loss(net(*to_tensors(part, device), stride=stride), net, weights)
         k = part.states.shape[0] / n
         total += float(loss) * k
         for name in TERMS:
@@ -171,7 +185,12 @@ def _train(
     val_batch = samplers["val"].fixed(cfg.val_windows, val_rng)
     net = KoopmanNet(model_cfg, kind).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    schedule = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
+    if cfg.lr_schedule == "cosine":
+        total = cfg.epochs * cfg.steps_per_epoch
+        lam = lambda k: cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * min(k, total) / total))  # noqa: E731
+        step_schedule, schedule = torch.optim.lr_scheduler.LambdaLR(opt, lam), None
+    else:
+        step_schedule, schedule = None, torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
     weights = cfg.weights
 
     history: list[dict[str, float]] = []
@@ -183,7 +202,9 @@ def _train(
         sums, n_steps = dict.fromkeys(("loss", *TERMS), 0.0), 0
         for _ in range(cfg.steps_per_epoch):
             states, controls = to_tensors(samplers["train"].sample(cfg.batch_size, rng), device)
-            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip)
+            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride)
+            if step_schedule is not None:
+                step_schedule.step()
             steps += 1
             n_steps += 1
             sums["loss"] += loss
@@ -195,9 +216,10 @@ def _train(
             if time.monotonic() > deadline:
                 stopped_by = "max_minutes"
                 break
-        val_loss, val_terms = evaluate(net, val_batch, weights, device)
+        val_loss, val_terms = evaluate(net, val_batch, weights, device, stride=cfg.loss_stride)
         row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"], "train_loss": sums["loss"] / n_steps, "val_loss": val_loss}
-        schedule.step()
+        if schedule is not None:
+            schedule.step()
         row |= {f"train_{k}": sums[k] / n_steps for k in TERMS}
         row |= {f"val_{k}": v for k, v in val_terms.items()}
         row["seconds"] = time.monotonic() - t0

@@ -102,3 +102,49 @@ def test_dense_operator_rollout() -> None:
     for k in range(7):
         z = An @ z + v[0, k].numpy()
     np.testing.assert_allclose(out[0, -1].detach().numpy(), z, atol=1e-12)
+
+
+@pytest.mark.parametrize("K", [16, 7, 1])
+@pytest.mark.parametrize("stride", [1, 4, 25, 100])
+@pytest.mark.parametrize("stable", [True, False])
+def test_strided_rollout_equals_every_stride_th_stepwise_state(K: int, stride: int, stable: bool) -> None:
+    torch.manual_seed(10 + K)
+    op = EigenOperator(K, stable=stable, init_radius=(0.95, 0.9995), init_angle_max=0.3).double()
+    z0 = torch.randn(3, K, dtype=torch.float64)
+    u, Bm = torch.randn(3, 100, 2, dtype=torch.float64), torch.randn(K, 2, dtype=torch.float64)
+    with torch.no_grad():
+        got = op.rollout_strided(z0, u, Bm, stride)
+        want = rollout_stepwise(op.matrix(), z0, u @ Bm.T)[:, ::stride]
+    assert got.shape == (3, 100 // stride + 1, K)
+    np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=0, atol=1e-11 * want.abs().max().item())
+
+
+def test_strided_rollout_gradients_match_stepwise() -> None:
+    torch.manual_seed(4)
+    op = EigenOperator(7).double()
+    Bm = torch.nn.Parameter(torch.randn(7, 2, dtype=torch.float64))
+    z0, u = torch.randn(3, 7, dtype=torch.float64), torch.randn(3, 60, 2, dtype=torch.float64)
+    grads = []
+    for fn in (lambda: op.rollout_strided(z0, u, Bm, 6), lambda: rollout_stepwise(op.matrix(), z0, u @ Bm.T)[:, ::6]):
+        op.zero_grad()
+        Bm.grad = None
+        fn().pow(2).sum().backward()
+        grads.append(torch.cat([p.grad.flatten() for p in [*op.parameters(), Bm]]))
+    np.testing.assert_allclose(grads[0].numpy(), grads[1].numpy(), rtol=1e-9, atol=1e-9)
+
+
+def test_strided_rollout_rejects_a_horizon_that_is_no_multiple() -> None:
+    op = EigenOperator(4)
+    with pytest.raises(ValueError, match="multiple"):
+        op.rollout_strided(torch.zeros(1, 4), torch.zeros(1, 10, 2), torch.zeros(4, 2), 3)
+
+
+@pytest.mark.parametrize("stride", [1, 5, 40])
+def test_dense_strided_rollout_equals_every_stride_th_stepwise_state(stride: int) -> None:
+    torch.manual_seed(6)
+    op = DenseOperator(5, torch.randn(5, 5, dtype=torch.float64) * 0.4).double()
+    z0, u, Bm = torch.randn(2, 5, dtype=torch.float64), torch.randn(2, 40, 2, dtype=torch.float64), torch.randn(5, 2, dtype=torch.float64)
+    with torch.no_grad():
+        got = op.rollout_strided(z0, u, Bm, stride)
+        want = rollout_stepwise(op.A, z0, u @ Bm.T)[:, ::stride]
+    np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=0, atol=1e-11 * want.abs().max().item())

@@ -163,3 +163,19 @@ def test_missing_or_garbage_files_refused(tmp_path: Path) -> None:
     (tmp_path / "config.json").write_text("{not json")
     with pytest.raises(ModelLoadError, match="not valid JSON"):
         load(tmp_path)
+
+
+@pytest.mark.parametrize("kind", sorted(VARIANTS))
+def test_strided_forward_is_every_stride_th_step_of_the_full_forward(kind: str) -> None:
+    """forward(stride=s) scores exactly steps 0, s, .. p of forward(stride=1), for c > 1 too."""
+    torch.manual_seed(5)
+    net = KoopmanNet(SMALL, kind).double()
+    states = torch.randn(2, 24 + SMALL.c, SMALL.m, dtype=torch.float64)
+    controls = torch.randn(2, 24, SMALL.n, dtype=torch.float64)
+    with torch.no_grad():
+        full, strided = net(states, controls), net(states, controls, stride=6)
+        stepwise = net(states, controls, stepwise=True, stride=6)
+    for key in ("s_true", "z_enc", "z_roll", "s_rec", "s_pred"):
+        assert strided[key].shape[1] == 5
+        np.testing.assert_allclose(strided[key].numpy(), full[key][:, ::6].numpy(), atol=1e-10)
+        np.testing.assert_allclose(stepwise[key].numpy(), full[key][:, ::6].numpy(), atol=1e-10)

@@ -163,3 +163,37 @@ def test_windows_frame_change_and_offsets() -> None:
     back = from_vehicle_frame(bz.states[0].astype(float), states[7, :3])
     np.testing.assert_allclose(back, states[7:18], atol=1e-4)
     np.testing.assert_allclose(bz.controls[0], controls[7:17], atol=1e-6)
+
+
+def test_strided_loss_estimates_the_full_sum() -> None:
+    """loss_stride s: L_mr is s x the sum over every s-th step, close to the paper's full sum on smooth errors."""
+    from ddk.losses import LossWeights, koopman_loss
+    from ddk.model import KoopmanNet
+
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 2, 200, seed=5)
+    sampler = WindowSampler(eps, 1, 100, UNIT, vehicle_frame=False)
+    b = sampler.sample(32, np.random.default_rng(0))
+    torch.manual_seed(0)
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,)), "ddk")
+    s, u = torch.from_numpy(b.states), torch.from_numpy(b.controls)
+    with torch.no_grad():
+        _, full = koopman_loss(net(s, u), net, LossWeights())
+        _, strided = koopman_loss(net(s, u, stride=5), net, LossWeights())
+    assert strided["loss_mr"] == pytest.approx(full["loss_mr"], rel=0.1)
+    assert strided["loss_r"] == pytest.approx(full["loss_r"], rel=0.1)
+    with pytest.raises(ValueError, match="loss_stride"):
+        TrainConfig(p=80, loss_stride=7)
+
+
+def test_cosine_schedule_ends_at_lr_final() -> None:
+    res = _tiny_run(epochs=4, lr=1e-2, lr_schedule="cosine", lr_final=0.1)
+    lrs = [r["lr"] for r in res.history]
+    assert lrs == sorted(lrs, reverse=True) and lrs[-1] == pytest.approx(1e-3)
+
+
+def test_same_seed_same_weights_with_strided_loss_and_cosine() -> None:
+    over = dict(loss_stride=5, lr_schedule="cosine")
+    a, b = _tiny_run(**over), _tiny_run(**over)
+    sa, sb = a.predictor.net.state_dict(), b.predictor.net.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
