@@ -24,6 +24,7 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from ddk.distributed import World, leave, local_device, world_from_env, wrap
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig
 from ddk.normalise import Normalisation
@@ -112,9 +113,14 @@ def train_step(
     grad_clip: float = 0.0,
     stepwise: bool = False,
     stride: int = 1,
+    forward: torch.nn.Module | None = None,
 ) -> tuple[float, dict[str, float]]:
-    """One Adam step on one batch; `stepwise` swaps the closed-form rollout for the step-by-step one."""
-    out = net(states, controls, stepwise=stepwise, stride=stride)
+    """One Adam step on one batch; `stepwise` swaps the closed-form rollout for the step-by-step one.
+
+    `forward`: the module to run the batch through, when it wraps `net` (DistributedDataParallel,
+    whose hooks average the gradients over ranks); the l2 term always reads `net`'s parameters.
+    """
+    out = (forward or net)(states, controls, stepwise=stepwise, stride=stride)
     loss, terms = koopman_loss(out, net, weights)
     opt.zero_grad(set_to_none=True)
     loss.backward()
@@ -158,10 +164,13 @@ def train(
     """
     previous_det = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    device = local_device(pick_device(cfg.device))
+    world = world_from_env(device)
     try:
-        return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress)
+        return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress, device, world)
     finally:
         torch.use_deterministic_algorithms(previous_det)
+        leave(world)
 
 
 def _train(
@@ -172,8 +181,12 @@ def _train(
     normalisation: Normalisation,
     kind: str,
     progress: Callable[[dict[str, float]], None] | None,
+    device: torch.device,
+    world: World,
 ) -> TrainResult:
-    device = pick_device(cfg.device)
+    if world.active and cfg.max_minutes > 0:
+        raise ValueError("train.max_minutes must be 0 under distributed training (ranks would stop at different steps)")
+    shard = world.shard(cfg.batch_size)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
@@ -183,7 +196,8 @@ def _train(
         for name, eps in (("train", train_episodes), ("val", val_episodes))
     }
     val_batch = samplers["val"].fixed(cfg.val_windows, val_rng)
-    net = KoopmanNet(model_cfg, kind).to(device)
+    net = KoopmanNet(model_cfg, kind).to(device)  # same seed: every rank starts from the same weights
+    forward = wrap(net, world, device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     if cfg.lr_schedule == "cosine":
         total = cfg.epochs * cfg.steps_per_epoch
@@ -201,8 +215,12 @@ def _train(
     for epoch in range(1, cfg.epochs + 1):
         sums, n_steps = dict.fromkeys(("loss", *TERMS), 0.0), 0
         for _ in range(cfg.steps_per_epoch):
-            states, controls = to_tensors(samplers["train"].sample(cfg.batch_size, rng), device)
-            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride)
+            # Every rank draws the same full batch and trains on its slice: N ranks take the steps one
+            # process takes on the whole batch, so the result does not depend on the world size.
+            full = samplers["train"].sample(cfg.batch_size, rng)
+            states, controls = to_tensors(Batch(full.states[shard], full.controls[shard]), device)
+            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, forward=forward)
+            loss, terms = world.mean(loss), {k: world.mean(v) for k, v in terms.items()}
             if step_schedule is not None:
                 step_schedule.step()
             steps += 1
@@ -251,6 +269,8 @@ def _train(
         "stopped_by": stopped_by,
         "seconds": round(time.monotonic() - t0, 3),
         "device": str(device),
+        "world_size": world.size,
+        "batch_per_rank": shard.stop - shard.start,
         "train_windows": samplers["train"].n_windows,
         "val_windows_used": int(val_batch.states.shape[0]),
         "episodes_too_short": {k: s.episodes_short for k, s in samplers.items()},

@@ -8,6 +8,8 @@ hands them to `ddk.train.train`.
 
 from __future__ import annotations
 
+import os
+
 import csv
 import dataclasses
 import json
@@ -104,6 +106,7 @@ def run_train(
         raise ConfigError(f"train: {exc}") from None
     result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
     result.predictor.training = dict(result.summary)
-    result.predictor.save(out_dir)
-    write_curve(result.history, Path(curve_path) if curve_path is not None else out_dir / CURVE_NAME)
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
+        result.predictor.save(out_dir)
+        write_curve(result.history, Path(curve_path) if curve_path is not None else out_dir / CURVE_NAME)
     return result
