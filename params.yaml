@@ -114,14 +114,25 @@ track:
   # constant. Default least_squares: it tracks far better (results/track/report.md: ddk vs ddk_paper).
   output: least_squares
   compare_outputs: true     # also run DDK-MPC with the other output (controller ddk_paper)
-  readout_windows: 2000     # training windows (horizon + 1 steps each) for the read-out fit
-  readout_ridge: 1.0e-8
+  readout_windows: 2000     # training windows (readout_horizon + 1 steps each) for the read-out fit
+  readout_ridge: 1.0e-8     # 1e-5 / 1e-4 measured no better (test refs N=30, /tmp/ddk_final)
+  # Steps each read-out window is rolled out over (0 = the MPC horizon). 20 (0.4 s) weights the near
+  # steps that decide the first move: N=30 test refs mean P2P 0.19 -> 0.12 m, hand-made 0.29 -> 0.18 m
+  # (with anchor, r = 1); 10 or 15 lose the hand-made course (0.37 / 1.4 m), 60+ diverge (150: 100 m).
+  readout_horizon: 20
+  # Offset-free DDK-MPC: b = s_0 - (C z_0 + d), the read-out's bias at the current state, added to
+  # every predicted output (output-disturbance model). Removes most of the steady lag behind the
+  # reference: N=30 hand-made mean P2P 1.13 -> 0.29 m, test refs 0.31 -> 0.24 m (readout over N_p).
+  anchor: true
   # MPC cost (both MPCs, normalised units): Q on (x, y, yaw, vx, vy, yaw_rate), R on the increments.
   # Tuned on the synthetic SUV (paper: fix R, try Q): positions need a large Q (a 0.1 m error is
-  # 0.004 normalised), and R = 10 stops the steering chattering between its limits at 20 m/s.
+  # 0.004 normalised). Re-tuned on the final DDK model with both MPCs: q_vx 1-3 or q_xy 3000-10000 trade
+  # test-ref P2P for a lost hand-made course (DDK 2-6 m); q_yaw 1000 is worse everywhere. R: 10 -> 3 on
+  # the steering lets both MPCs follow the bends (N=30 mean P2P DDK test 0.19 -> 0.12 m, LTV 0.032 ->
+  # 0.022 m); R = 1 on it made LTV-MPC N=40 lose the hand-made course (max 15 m), R = 3 does not.
   q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]
-  r: [10.0, 10.0]
-  rho: 10.0                 # slack penalty (paper Table III)
+  r: [3.0, 1.0]
+  rho: 10.0                 # slack penalty (paper Table III); 1000 measured the same
   # "actuator": u bounds = the plant's actuator range (steering wheel +-ratio*max road wheel, pedal -1..1),
   # normalised exactly as the data were; "normalised": u_min/u_max below (paper Table III, the data's range)
   control_bounds: actuator

@@ -66,7 +66,7 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     C = d = None
     what = f"trained {model_dir}, output paper"
     if episodes and cfg.output == "least_squares":
-        C, d, _ = fit_latent_readout(net, net.normalisation, load_training_segments(episodes), horizon,
+        C, d, _ = fit_latent_readout(net, net.normalisation, load_training_segments(episodes), cfg.readout_horizon or horizon,
                                      cfg.readout_windows, cfg.seed, cfg.readout_ridge)
         what = f"trained {model_dir}, output least_squares"
     return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what

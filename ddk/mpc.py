@@ -526,6 +526,15 @@ class DdkTracker:
     encoded; the QP runs in normalised units; the first control is denormalised
     back to actuator units (steering wheel [rad], signed pedal) and clipped to
     the physical actuator range `u_phys_min .. u_phys_max`.
+
+    anchor: offset-free tracking with a constant output disturbance (the
+    standard output-disturbance model of offset-free MPC). Each step the read-out
+    of the encoded current state, C z_0 + d, is compared with the measured state;
+    the difference b = s_0 - (C z_0 + d) is added to every predicted output of
+    the horizon (equivalently: the QP tracks r_i - b). With the paper's C = [I 0]
+    and an encoder that keeps the state b is 0; with a fitted read-out it removes
+    the read-out's bias at the operating point, which otherwise shows as a steady
+    lag behind the reference. `Plan.y` stays the model's own prediction (without b).
     """
 
     def __init__(
@@ -536,6 +545,7 @@ class DdkTracker:
         u_phys_min: Sequence[float] | None = None,
         u_phys_max: Sequence[float] | None = None,
         warm_start: bool = True,
+        anchor: bool = False,
     ) -> None:
         if model.encode is None:
             raise MpcConfigError("DdkTracker needs a model with an encoder")
@@ -543,7 +553,7 @@ class DdkTracker:
             raise MpcConfigError(
                 f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}"
             )
-        self.model, self.norm = model, normalisation
+        self.model, self.norm, self.anchor = model, normalisation, bool(anchor)
         self.solver = MpcSolver(MpcProblem(model, config), warm_start=warm_start)
         n = model.n
         self.u_phys_min = np.full(n, -np.inf) if u_phys_min is None else _vec(u_phys_min, n, "u_phys_min")
@@ -562,7 +572,11 @@ class DdkTracker:
         s_v[2] = 0.0
         r_v = to_vehicle_frame(reference, origin)
         r_v[:, 2] = relative_yaw(reference[:, 2], state[2])
-        z0 = np.asarray(self.model.encode(self.norm.normalise_state(s_v)), dtype=np.float64)
-        plan = self.solver.solve(z0, self.norm.normalise_control(u_prev), self.norm.normalise_state(r_v))
+        s_n = self.norm.normalise_state(s_v)
+        z0 = np.asarray(self.model.encode(s_n), dtype=np.float64)
+        r_n = self.norm.normalise_state(r_v)
+        if self.anchor:  # output disturbance b = s_0 - y_0, held over the horizon
+            r_n = r_n - (s_n - (self.model.C @ z0 + self.model.d))
+        plan = self.solver.solve(z0, self.norm.normalise_control(u_prev), r_n)
         u = np.clip(self.norm.denormalise_control(plan.first), self.u_phys_min, self.u_phys_max)
         return u, plan

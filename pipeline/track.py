@@ -63,6 +63,8 @@ class TrackConfig:
     compare_outputs: bool = True  # also run DDK-MPC with the other output, as controller ddk_<output>
     readout_windows: int = 2000  # training windows for the least-squares read-out
     readout_ridge: float = 1e-8
+    readout_horizon: int = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
+    anchor: bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
     references: int = 2  # windows of the test split
     reference_s: float = 30.0  # length of each [s]
     hand_made: bool = True
@@ -106,6 +108,11 @@ OUTPUTS = ("paper", "least_squares")
 class Reference:
     name: str
     states: np.ndarray  # (T, 6) physical, one 20 ms step apart, in one fixed frame
+    # What follows the scored window (the same drive continued), shown to the controllers' horizon
+    # near the end but never scored. Without it the horizon past the end held the last point: a
+    # position that stops while its speed does not, which made every MPC brake over the last
+    # N_p steps and set the max errors of the test references (up to 0.7 m P2P, 2-4 m/s vx).
+    preview: np.ndarray = field(default_factory=lambda: np.empty((0, 6)))
 
 
 class Controller(Protocol):
@@ -126,8 +133,11 @@ class Trace:
 # ----------------------------------------------------------------------------- references
 
 
-def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, seed: int) -> list[Reference]:
-    """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice)."""
+def references_from_episodes(
+    test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0
+) -> list[Reference]:
+    """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice), each with
+    up to `preview_steps` following rows of its episode as the unscored preview."""
     steps = int(round(length_s / DT)) + 1
     missing = [c for c in ("episode", *STATES) if c not in test.columns]
     if missing:
@@ -140,12 +150,15 @@ def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, se
     out = []
     for i in sorted(int(c) for c in chosen):
         e, g = groups[i]
-        start = int(rng.integers(0, len(g) - steps + 1))
-        out.append(Reference(f"test_ep{int(e)}_{start}", g[list(STATES)].to_numpy(np.float64)[start : start + steps]))
+        # leave room for the preview where the episode allows it
+        start = int(rng.integers(0, max(len(g) - steps - preview_steps, 0) + 1))
+        rows = g[list(STATES)].to_numpy(np.float64)
+        out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps],
+                             rows[start + steps : start + steps + preview_steps]))
     return out
 
 
-def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002) -> Reference:
+def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002, preview_steps: int = 0) -> Reference:
     """Straight at 20 m/s, a hard stop-and-turn into a tight left bend, a short straight, then a
     tight right bend entered under full braking (the paper's demanding "second bend").
     Driven open loop on the plant, so the reference is exactly what this vehicle can do."""
@@ -162,7 +175,10 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002)
             sw = steer + (steer_end - steer) * min(1.0, (k + 1) / max(1, n // 2))
             states.append(plant.step(sw, pedal, DT))
         steer = steer_end
-    return Reference("hand_made_two_bends", np.array(states))
+    tail = []  # the preview: the last segment driven on
+    for _ in range(preview_steps):
+        tail.append(plant.step(steer, script[-1][2], DT))
+    return Reference("hand_made_two_bends", np.array(states), np.array(tail).reshape(-1, 6))
 
 
 # ----------------------------------------------------------------------------- controllers
@@ -199,7 +215,7 @@ class Setup:
             if not self.readout_data:
                 raise ConfigError("track.output least_squares needs training segments to fit the read-out")
             self._readouts[horizon] = fit_latent_readout(
-                self.model, self.normalisation, self.readout_data, horizon, self.cfg.readout_windows,
+                self.model, self.normalisation, self.readout_data, self.cfg.readout_horizon or horizon, self.cfg.readout_windows,
                 self.cfg.seed, self.cfg.readout_ridge)
         return self._readouts[horizon]
 
@@ -273,7 +289,7 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
         C, d, _ = setup.readout(horizon)
     latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d)
     lo, hi = setup.u_phys
-    tracker = DdkTracker(latent, norm, setup.mpc(horizon), u_phys_min=lo, u_phys_max=hi)
+    tracker = DdkTracker(latent, norm, setup.mpc(horizon), u_phys_min=lo, u_phys_max=hi, anchor=setup.cfg.anchor)
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = tracker.step(s, ref, u)
@@ -335,7 +351,8 @@ def run_closed_loop(
     s = plant.reset(*ref[0])
     states, controls, times, solves = [s], [], [], []
     u_prev = np.zeros(2)
-    pad = np.vstack([ref, np.repeat(ref[-1:], horizon, axis=0)])  # hold the last point past the end
+    # past the end: the reference's preview, then (if that is short) its last point held
+    pad = np.vstack([ref, reference.preview, np.repeat(ref[-1:], horizon, axis=0)])
     for k in range(T - 1):
         t0 = time.perf_counter()
         u, t_qp = controller(s, pad[k + 1 : k + 1 + horizon], u_prev)
@@ -505,7 +522,8 @@ def load_test_references(episodes_dir, cfg: TrackConfig) -> tuple[list[Reference
     if cfg.references:
         if not test_path.is_file():
             raise InputError(test_path, "no test split in the episodes folder")
-        refs = references_from_episodes(pd.read_parquet(test_path), cfg.references, cfg.reference_s, cfg.seed)
+        refs = references_from_episodes(pd.read_parquet(test_path), cfg.references, cfg.reference_s, cfg.seed,
+                                        preview_steps=max(cfg.horizons))
     return refs, norm
 
 

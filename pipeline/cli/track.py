@@ -47,7 +47,7 @@ def track(
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     segments = load_training_segments(episodes) if needs_readout else None
     if cfg.hand_made:
-        refs.append(hand_made_course(dt_sim=cfg.dt_sim))
+        refs.append(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons)))
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("tracking", total=None)
         metrics, traces = run_track(refs, cfg, model=net, normalisation=norm, readout_data=segments,

@@ -295,3 +295,21 @@ def test_tracks_through_a_readout_to_near_zero_error() -> None:
         u_prev = plan.first
         errs.append(np.abs(C @ z + d - ref[k]).max())
     assert max(errs) < 1e-3 * np.abs(ref).max()
+
+
+def test_anchor_removes_a_constant_readout_bias_exactly() -> None:
+    # With encode = identity and C = I, a read-out offset d is a pure bias: b = s_0 - (z_0 + d) = -d,
+    # so the anchored tracker on the biased model must plan exactly as the unbiased one, and the
+    # unanchored biased tracker must not.
+    model, norm = kinematic_model()
+    biased = LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, d=np.array([0.05, -0.03, 0.02, 0.1, 0.0, 0.0]))
+    cfg = MpcConfig(n_p=20, n_c=20, eps_abs=1e-9, eps_rel=1e-9)
+    state = np.array([4.0, -2.0, 0.2, 9.0, 0.1, 0.02])
+    ref_local = np.cumsum(np.tile([0.2, 0.01, 0.001, 0.0, 0.0, 0.0], (20, 1)), axis=0) + [0, 0, 0, 10.0, 0, 0.01]
+    ref = from_vehicle_frame(ref_local, state[:3])
+    u_prev = np.array([0.3, 0.2])
+    u_true, _ = DdkTracker(model, norm, cfg).step(state, ref, u_prev)
+    u_anch, _ = DdkTracker(biased, norm, cfg, anchor=True).step(state, ref, u_prev)
+    u_bias, _ = DdkTracker(biased, norm, cfg).step(state, ref, u_prev)
+    np.testing.assert_allclose(u_anch, u_true, atol=1e-6)
+    assert np.abs(u_bias - u_true).max() > 1e-3

@@ -58,6 +58,11 @@ def test_references_from_episodes_are_time_indexed_windows() -> None:
     assert all(np.all(np.diff(r.states[:, 0]) == 1.0) for r in refs)  # contiguous rows
     with pytest.raises(ConfigError):
         references_from_episodes(df, 1, 100.0, seed=0)
+    # the preview is the episode's next rows, contiguous with the scored window
+    refs = references_from_episodes(df, 2, 4.0, seed=3, preview_steps=30)
+    for r in refs:
+        assert r.preview.shape == (30, 6)
+        np.testing.assert_array_equal(r.preview[:, 0], r.states[-1, 0] + 1.0 + np.arange(30))
 
 
 def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
