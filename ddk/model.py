@@ -298,7 +298,9 @@ def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, trainin
 
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().float().contiguous() for k, v in net.state_dict().items()}
-    save_file(tensors, str(directory / WEIGHTS), metadata={"kind": net.kind, "format_version": str(FORMAT_VERSION)})
+    # One metadata key: safetensors writes a multi-key metadata map in hash order, which made the
+    # file's bytes (and so DVC's hash of the model) differ between identical runs.
+    save_file(tensors, str(directory / WEIGHTS), metadata={"ddk": f"{net.kind} format {FORMAT_VERSION}"})
     desc = _describe(net, normalisation, dict(training or {}))
     desc["weights"] = {"file": WEIGHTS, "sha256": _sha256(directory / WEIGHTS)}
     (directory / CONFIG).write_text(json.dumps(desc, indent=2) + "\n")

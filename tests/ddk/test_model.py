@@ -179,3 +179,18 @@ def test_strided_forward_is_every_stride_th_step_of_the_full_forward(kind: str) 
         assert strided[key].shape[1] == 5
         np.testing.assert_allclose(strided[key].numpy(), full[key][:, ::6].numpy(), atol=1e-10)
         np.testing.assert_allclose(stepwise[key].numpy(), full[key][:, ::6].numpy(), atol=1e-10)
+
+
+def test_identical_models_write_identical_bytes(tmp_path):
+    # DVC hashes the model directory: the same weights must give the same file, byte for byte.
+    import hashlib
+
+    from ddk.model import KoopmanNet, ModelConfig, save
+
+    torch.manual_seed(0)
+    net = KoopmanNet(ModelConfig(K=8), "wddk")
+    digests = set()
+    for i in range(6):
+        save(net, NORM, tmp_path / str(i))
+        digests.add(hashlib.md5((tmp_path / str(i) / "weights.safetensors").read_bytes()).hexdigest())
+    assert len(digests) == 1
