@@ -8,8 +8,7 @@ from typing import Annotated, Optional
 import typer
 from rich.progress import Progress
 
-from ddk.registry import ModelLoadError, load_model
-from pipeline.cli._common import app, build_config, console, load_params, stage
+from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
 from pipeline.errors import ModelFileError
 from pipeline.track import (
     TrackConfig,
@@ -39,10 +38,11 @@ def track(
     if "ddk" in cfg.controllers:
         if model is None:
             raise ModelFileError("--model", "controller 'ddk' needs a model directory")
-        try:
-            net = load_model(model)
-        except ModelLoadError as exc:
-            raise ModelFileError(model, str(exc)) from None
+        net = load_models([model], "track")[model.name]
+        if not all(hasattr(net, a) for a in ("A", "B", "encode")):  # DDK-MPC needs a latent LTI model
+            raise ModelFileError(model, f"a {net.kind!r} model has no latent linear model (A, B, encoder) for DDK-MPC")
+        if cfg.output == "paper" and not getattr(net, "has_subsystem", False):
+            raise ModelFileError(model, f"track.output: paper needs the state inside the latent; {net.kind!r} has none")
     refs, norm = load_test_references(episodes, cfg)
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     segments = load_training_segments(episodes) if needs_readout else None

@@ -134,3 +134,16 @@ def test_actuator_bounds_are_normalised_as_the_data_pipeline_normalised_controls
     assert Setup(TrackConfig(control_bounds="normalised"), vp, NORM, None).mpc(10).u_min == (-1.0, -1.0)
     with pytest.raises(ConfigError):
         TrackConfig(output="decoder")
+
+
+def test_cli_refuses_a_model_without_a_latent_linear_model(tmp_path) -> None:
+    # A baseline has no A, B, encoder: a one-line error naming the model, not an AttributeError.
+    from typer.testing import CliRunner
+
+    from ddk.baselines.constant import ConstantVelocity
+    from pipeline.cli import app
+
+    ConstantVelocity(0.02).save(tmp_path / "cv")
+    res = CliRunner().invoke(app, ["track", "--episodes", str(tmp_path), "--model", str(tmp_path / "cv"), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "no latent linear model" in res.output and str(tmp_path / "cv") in res.output
