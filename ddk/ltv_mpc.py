@@ -25,8 +25,7 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg import expm
 
-from ddk.frames import to_vehicle_frame
-from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolver, Plan, relative_yaw
+from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolver, Plan, in_current_frame
 from ddk.normalise import Normalisation
 
 
@@ -166,14 +165,8 @@ class LtvMpc:
 
     def step(self, state: np.ndarray, reference: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, Plan]:
         t0 = time.perf_counter()
-        state = np.asarray(state, dtype=np.float64)
-        reference = np.asarray(reference, dtype=np.float64)
         u_prev = np.asarray(u_prev, dtype=np.float64)
-        origin = state[:3]
-        s_v = to_vehicle_frame(state[None], origin)[0]
-        s_v[2] = 0.0
-        r_v = to_vehicle_frame(reference, origin)
-        r_v[:, 2] = relative_yaw(reference[:, 2], state[2])
+        s_v, r_v = in_current_frame(state, reference)
         Ad, Bd, w = linearise(self.params, s_v, u_prev, self.dt)
         self.solver.update_model(affine_latent_model(Ad, Bd, w, self.norm))
         z0 = np.concatenate([self._n_state(s_v), [1.0]])

@@ -512,6 +512,21 @@ def relative_yaw(yaw: np.ndarray, origin_yaw: float) -> np.ndarray:
     return d - 2 * np.pi * np.round(d[0] / (2 * np.pi))
 
 
+def in_current_frame(state: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Alg. 2, step 3: the state (6,) and the reference horizon (N_p, 6) in the vehicle frame at the current pose.
+
+    The state's pose becomes (0, 0, 0); the reference yaw is made relative and continuous (relative_yaw).
+    """
+    state = np.asarray(state, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    origin = state[:3]
+    s_v = to_vehicle_frame(state[None], origin)[0]
+    s_v[2] = 0.0
+    r_v = to_vehicle_frame(reference, origin)
+    r_v[:, 2] = relative_yaw(reference[:, 2], state[2])
+    return s_v, r_v
+
+
 def pedal_to_throttle_brake(pedal: np.ndarray, throttle_full: float = 100.0, brake_full: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of the ingest transform pedal = throttle/throttle_full - brake/brake_full (signed, [-1, 1])."""
     p = np.clip(np.asarray(pedal, dtype=np.float64), -1.0, 1.0)
@@ -565,13 +580,7 @@ class DdkTracker:
 
     def step(self, state: np.ndarray, reference: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, Plan]:
         """state (6,) and reference s_{k+1}..s_{k+Np} (N_p, 6) physical in one fixed frame; u_prev (n,) physical."""
-        state = np.asarray(state, dtype=np.float64)
-        reference = np.asarray(reference, dtype=np.float64)
-        origin = state[:3]
-        s_v = to_vehicle_frame(state[None], origin)[0]
-        s_v[2] = 0.0
-        r_v = to_vehicle_frame(reference, origin)
-        r_v[:, 2] = relative_yaw(reference[:, 2], state[2])
+        s_v, r_v = in_current_frame(state, reference)
         s_n = self.norm.normalise_state(s_v)
         z0 = np.asarray(self.model.encode(s_n), dtype=np.float64)
         r_n = self.norm.normalise_state(r_v)
