@@ -309,15 +309,20 @@ def _write_parquet(df: pd.DataFrame, path: Path, meta: dict) -> None:
     pq.write_table(table, path, row_group_size=65536)
 
 
+def _read_parquet(path: Path, what: str) -> pd.DataFrame:
+    """A Parquet file of the episodes stage; InputError naming it if missing or unreadable."""
+    if not path.is_file():
+        raise InputError(path, f"{what} not found (run the episodes stage)")
+    try:
+        return pq.read_table(path).to_pandas()
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+
+
 def read_split(episodes_dir: str | Path, split: str) -> pd.DataFrame:
     """One split's episode rows (episodes output contract); InputError if missing or malformed."""
     path = Path(episodes_dir) / f"{split}.parquet"
-    if not path.is_file():
-        raise InputError(path, "episode split file not found (run the episodes stage)")
-    try:
-        df = pq.read_table(path).to_pandas()
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    df = _read_parquet(path, "episode split file")
     lon = [c for c in LONGITUDINAL if c in df.columns]
     missing = [c for c in ("episode", "log", "segment", "t", *STATE, STEER) if c not in df.columns]
     if missing or len(lon) != 1:
@@ -327,12 +332,7 @@ def read_split(episodes_dir: str | Path, split: str) -> pd.DataFrame:
 
 def read_windows(episodes_dir: str | Path) -> pd.DataFrame:
     path = Path(episodes_dir) / "windows.parquet"
-    if not path.is_file():
-        raise InputError(path, "evaluation windows file not found (run the episodes stage)")
-    try:
-        df = pq.read_table(path).to_pandas()
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    df = _read_parquet(path, "evaluation windows file")
     missing = [c for c in WINDOW_COLUMNS if c not in df.columns]
     if missing:
         raise InputError(path, f"missing column(s) {', '.join(missing)}")
