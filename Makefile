@@ -1,10 +1,10 @@
 # The two quick-start commands: `make repro` (whole pipeline on the synthetic SUV) and `make test`.
 PY ?= python3
 VENV ?= .venv
-BIN := $(VENV)/bin
+BIN := $(abspath $(VENV))/bin
 export DVC_NO_ANALYTICS := 1
 
-.PHONY: install repro test bench
+.PHONY: install repro test lint bench
 
 $(BIN)/ddk: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -18,10 +18,15 @@ install: $(BIN)/ddk
 
 repro: install
 	$(BIN)/dvc config core.check_update false
-	PATH=$(CURDIR)/$(BIN):$$PATH $(BIN)/dvc repro
+	PATH=$(BIN):$$PATH $(BIN)/dvc repro
 
 test: install
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2
+
+# ruff (lint and format); CI runs it before the tests.
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 bench: install
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done

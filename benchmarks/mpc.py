@@ -55,8 +55,8 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     import yaml
 
     from ddk.registry import load_model
-    from pipeline.track import Setup, TrackConfig, fit_latent_readout, load_training_segments
     from pipeline.synth.vehicle import VehicleParams
+    from pipeline.track import Setup, TrackConfig, fit_latent_readout, load_training_segments
 
     net = load_model(model_dir)
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}
@@ -66,8 +66,9 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     C = d = None
     what = f"trained {model_dir}, output paper"
     if episodes and cfg.output == "least_squares":
-        C, d, _ = fit_latent_readout(net, net.normalisation, load_training_segments(episodes), cfg.readout_horizon or horizon,
-                                     cfg.readout_windows, cfg.seed, cfg.readout_ridge)
+        C, d, _ = fit_latent_readout(
+            net, net.normalisation, load_training_segments(episodes), cfg.readout_horizon or horizon, cfg.readout_windows, cfg.seed, cfg.readout_ridge
+        )
         what = f"trained {model_dir}, output least_squares"
     return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what
 
@@ -166,8 +167,10 @@ def main() -> None:
         u_prev = plan.first
 
     med = lambda a: float(np.median(a))  # noqa: E731
-    print(f"DDK-MPC QP ({what}): K={model.K} m={model.m} n={model.n}, N_p=N_c={N}: {qp.n_var} variables, {qp.A.shape[0]} constraints, "
-          f"P nnz {qp.P.nnz}, A nnz {qp.A.nnz}; OSQP {osqp.__version__}, eps {args.eps:g}, {args.steps} steps")
+    print(
+        f"DDK-MPC QP ({what}): K={model.K} m={model.m} n={model.n}, N_p=N_c={N}: {qp.n_var} variables, {qp.A.shape[0]} constraints, "
+        f"P nnz {qp.P.nnz}, A nnz {qp.A.nnz}; OSQP {osqp.__version__}, eps {args.eps:g}, {args.steps} steps"
+    )
     print(f"  warm (controller)    {percentile_ms(t_warm)}   iters median {med(it_warm):.0f}")
     print(f"  cold (no warm start) {percentile_ms(t_cold)}   iters median {med(it_cold):.0f}")
     print(f"  fresh qpsolvers call {percentile_ms(t_qps)}   ({len(t_qps)} calls)")

@@ -102,14 +102,18 @@ def main() -> None:
     line("batch ingest", t_batch, n, None)
     line("stream, fed directly (no bus)", t_direct, n, direct.latency.step_time_ms())
     line("stream replay, virtual bus, asap", run.wall_s, run.frames_received, ev.latency.step_time_ms())
-    print(f"ratio stream/batch frames/s: fed directly {t_batch / t_direct:.3f}, over the bus {t_batch / run.wall_s:.3f}"
-          f"  (bus replay {steps * DT / run.wall_s:.1f}x real time; dropped {run.dropped or 0}; "
-          f"largest receive batch {run.largest_batch} frames)")
+    print(
+        f"ratio stream/batch frames/s: fed directly {t_batch / t_direct:.3f}, over the bus {t_batch / run.wall_s:.3f}"
+        f"  (bus replay {steps * DT / run.wall_s:.1f}x real time; dropped {run.dropped or 0}; "
+        f"largest receive batch {run.largest_batch} frames)"
+    )
     if rt is not None:
         lat = rt.latency.latency_ms()
-        print(f"real time, first {a.realtime_s:g} s: per-step latency p50 {lat['p50']:.3f}  p99 {lat['p99']:.3f}  "
-              f"max {lat['max']:.3f} ms over {lat['steps']} steps (budget 20 ms); "
-              f"{lat['merged_chunks']} chunk(s) held > 1 step; frames {run_rt.frames_received}")
+        print(
+            f"real time, first {a.realtime_s:g} s: per-step latency p50 {lat['p50']:.3f}  p99 {lat['p99']:.3f}  "
+            f"max {lat['max']:.3f} ms over {lat['steps']} steps (budget 20 ms); "
+            f"{lat['merged_chunks']} chunk(s) held > 1 step; frames {run_rt.frames_received}"
+        )
 
 
 if __name__ == "__main__":

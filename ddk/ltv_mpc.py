@@ -19,8 +19,8 @@ which is the price the paper reports for LTV-MPC.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.linalg import expm
@@ -111,9 +111,7 @@ def linearise(p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float) -> tu
     return E[:6, :6], E[:6, 6:8], E[:6, 8]
 
 
-def affine_latent_model(
-    Ad: np.ndarray, Bd: np.ndarray, w: np.ndarray, norm: Normalisation | None
-) -> LatentModel:
+def affine_latent_model(Ad: np.ndarray, Bd: np.ndarray, w: np.ndarray, norm: Normalisation | None) -> LatentModel:
     """The affine model in normalised units as an LTI model on z = [s_n; 1]."""
     m, n = Bd.shape
     if norm is None:

@@ -14,9 +14,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -143,9 +144,7 @@ class KoopmanNet(nn.Module):
         v = controls @ self.B.T  # (B, H, K)
         return self.operator.rollout_stepwise(z0, v) if stepwise else self.operator.rollout(z0, v)
 
-    def forward(
-        self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1
-    ) -> dict[str, torch.Tensor | int]:
+    def forward(self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1) -> dict[str, torch.Tensor | int]:
         """states (B, p + c, m), controls (B, p, n) -> the tensors the losses compare.
 
         z_enc (B, p+1, K): encoded states s_0..s_p; z_roll (B, p+1, K): K^i z_0;
@@ -184,9 +183,7 @@ class KoopmanPredictor:
 
     def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None) -> None:
         if normalisation.m != net.cfg.m or normalisation.n != net.cfg.n:
-            raise ValueError(
-                f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}"
-            )
+            raise ValueError(f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}")
         self.net = net.double().eval()
         self.kind = net.kind
         self.config = net.cfg

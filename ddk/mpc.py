@@ -38,8 +38,8 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 import osqp
@@ -140,9 +140,7 @@ def matrix_powers(A: np.ndarray, count: int) -> list[np.ndarray]:
     return out
 
 
-def block_diagonal_powers(
-    conj_real: np.ndarray, conj_imag: np.ndarray, real: np.ndarray, count: int
-) -> list[np.ndarray]:
+def block_diagonal_powers(conj_real: np.ndarray, conj_imag: np.ndarray, real: np.ndarray, count: int) -> list[np.ndarray]:
     """Closed-form powers of the paper's eq. (A): diag(B_1 .. B_j, R_1 .. R_k).
 
     Each 2x2 block [[C, P], [-P, C]] = r [[cos t, sin t], [-sin t, cos t]] has
@@ -426,9 +424,7 @@ class MpcSolver:
         """
         old = self.problem
         if (model.K, model.n, model.m) != (old.K, old.n, old.m):
-            raise MpcConfigError(
-                f"update_model needs K, n, m = {old.K}, {old.n}, {old.m}; got {model.K}, {model.n}, {model.m}"
-            )
+            raise MpcConfigError(f"update_model needs K, n, m = {old.K}, {old.n}, {old.m}; got {model.K}, {model.n}, {model.m}")
         self.problem = MpcProblem(model, old.config)
         P, q_phi, q_ref = _cost(self.problem)  # the constraints do not depend on the model: kept
         self.qp = dataclasses.replace(self.qp, P=P, q_phi=q_phi, q_ref=q_ref)
@@ -442,8 +438,7 @@ class MpcSolver:
         y_ref = np.asarray(y_ref, dtype=np.float64)
         if z0.shape != (pb.K,) or u_prev.shape != (pb.n,) or y_ref.shape != (pb.n_p, pb.m):
             raise MpcConfigError(
-                f"solve needs z0 ({pb.K},), u_prev ({pb.n},), y_ref ({pb.n_p}, {pb.m}); "
-                f"got {z0.shape}, {u_prev.shape}, {y_ref.shape}"
+                f"solve needs z0 ({pb.K},), u_prev ({pb.n},), y_ref ({pb.n_p}, {pb.m}); got {z0.shape}, {u_prev.shape}, {y_ref.shape}"
             )
         phi = np.concatenate([z0, u_prev])
         t0 = time.perf_counter()
@@ -565,9 +560,7 @@ class DdkTracker:
         if model.encode is None:
             raise MpcConfigError("DdkTracker needs a model with an encoder")
         if normalisation.m != model.m or normalisation.n != model.n:
-            raise MpcConfigError(
-                f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}"
-            )
+            raise MpcConfigError(f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}")
         self.model, self.norm, self.anchor = model, normalisation, bool(anchor)
         self.solver = MpcSolver(MpcProblem(model, config), warm_start=warm_start)
         n = model.n

@@ -49,18 +49,14 @@ class Normalisation:
     def to_dict(self) -> dict:
         return {
             "format_version": FORMAT_VERSION,
-            "state": {
-                name: {"center": float(c), "scale": float(s)}
-                for name, c, s in zip(self.state_names, self.state_center, self.state_scale)
-            },
+            "state": {name: {"center": float(c), "scale": float(s)} for name, c, s in zip(self.state_names, self.state_center, self.state_scale)},
             "control": {
-                name: {"center": float(c), "scale": float(s)}
-                for name, c, s in zip(self.control_names, self.control_center, self.control_scale)
+                name: {"center": float(c), "scale": float(s)} for name, c, s in zip(self.control_names, self.control_center, self.control_scale)
             },
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Normalisation":
+    def from_dict(cls, d: dict) -> Normalisation:
         if d.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"normalisation format_version {d.get('format_version')!r}, expected {FORMAT_VERSION}")
         st, ct = d["state"], d["control"]
@@ -80,7 +76,7 @@ class Normalisation:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Normalisation":
+    def load(cls, path: str | Path) -> Normalisation:
         return cls.from_dict(json.loads(Path(path).read_text()))
 
 

@@ -105,8 +105,7 @@ class PurePursuit:
         delta = np.arctan2(2.0 * cfg.wheelbase * np.sin(alpha), dist)
         steer = float(np.clip(cfg.steering_ratio * delta, -cfg.max_steer_wheel, cfg.max_steer_wheel))
 
-        v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(
-            np.interp(self.s[self.nearest] + ld, self.s, self.ref[:, 3]))
+        v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(np.interp(self.s[self.nearest] + ld, self.s, self.ref[:, 3]))
         err = v_ref - vx
         deriv = 0.0 if self._prev_err is None or dt <= 0 else (err - self._prev_err) / dt
         self._prev_err = err

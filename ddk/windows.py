@@ -8,8 +8,8 @@ frames: the current state, as in control) plus uniform offsets in
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -16,9 +16,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping
 
 import numpy as np
 import yaml
@@ -74,8 +74,7 @@ def read_train(episodes_dir: Path) -> TrainEpisodes:
     except (ValueError, KeyError, TypeError) as exc:
         raise InputError(npath, f"not a normalisation file ({exc})") from None
     if nz.state_names != STATE or nz.control_names != ctrl:
-        raise InputError(npath, f"channels {nz.state_names + nz.control_names} do not match "
-                                f"train.parquet's {STATE + ctrl}")
+        raise InputError(npath, f"channels {nz.state_names + nz.control_names} do not match train.parquet's {STATE + ctrl}")
     cols = list(STATE) + list(ctrl)
     if not np.isfinite(df[cols].to_numpy(np.float64)).all():
         raise InputError(path, "non-finite state or control values (episodes must be clean)")
@@ -90,8 +89,7 @@ def read_train(episodes_dir: Path) -> TrainEpisodes:
     return TrainEpisodes(episodes, ctrl, nz, path)
 
 
-def training_windows(episodes: list[tuple[np.ndarray, np.ndarray]], wc: WindowConfig
-                     ) -> tuple[np.ndarray, np.ndarray, int]:
+def training_windows(episodes: list[tuple[np.ndarray, np.ndarray]], wc: WindowConfig) -> tuple[np.ndarray, np.ndarray, int]:
     """(states (W, L+1, 6) in vehicle frames, controls (W, L, 2), episodes too short to hold a window)."""
     rng = np.random.default_rng(wc.window_seed)
     L = wc.window_steps
@@ -137,8 +135,7 @@ def _fit_edmdc(data: TrainEpisodes, params: dict, progress: Progress) -> Predict
     states, controls, short = training_windows(data.episodes, wc)
     progress(f"fitting EDMDc on {states.shape[0]} windows", 0.3)
     model = edmdc.fit(states, controls, data.normalisation, cfg)
-    model.summary.update({"episodes": len(data.episodes), "episodes_too_short": short,
-                          "windows_config": dataclasses.asdict(wc)})
+    model.summary.update({"episodes": len(data.episodes), "episodes_too_short": short, "windows_config": dataclasses.asdict(wc)})
     return model
 
 
@@ -181,8 +178,7 @@ FITTERS: dict[str, Callable[[TrainEpisodes, dict, Progress], Predictor]] = {
 }
 
 
-def run_baseline(name: str, episodes_dir: Path, out_dir: Path, cfg: dict,
-                 progress: Progress | None = None) -> Predictor:
+def run_baseline(name: str, episodes_dir: Path, out_dir: Path, cfg: dict, progress: Progress | None = None) -> Predictor:
     """Fit baseline `name` with its params entry `cfg` (may hold `kind`), save it to `out_dir`, return it."""
     progress = progress or (lambda what, frac: None)
     params = dict(cfg or {})

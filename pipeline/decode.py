@@ -12,9 +12,10 @@ chunk a streaming listener just received (pass the previous `ScreenState` on).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -100,6 +101,23 @@ def load_dbc(path: str | Path) -> Any:
     return db
 
 
+def _selectors_first(names: Sequence[str], sigs: Mapping[str, Any]) -> list[str]:
+    """`names` with each multiplexed signal's selector before it (a multiplexed signal needs its selector's raw value)."""
+    order: list[str] = []
+
+    def add(n: str) -> None:
+        if n in order:
+            return
+        sel = sigs[n].multiplexer_signal
+        if sel is not None:
+            add(sel)
+        order.append(n)
+
+    for n in names:
+        add(n)
+    return order
+
+
 def compile_plan(db: Any, wanted: Mapping[str, Sequence[str]] | None = None) -> DecodePlan:
     """Compile the cantools database `db`; decode only `wanted` message -> signals (None: all)."""
     by_id: dict[int, MessagePlan] = {}
@@ -111,19 +129,7 @@ def compile_plan(db: Any, wanted: Mapping[str, Sequence[str]] | None = None) -> 
             names = list(sigs)
         else:
             names = list(wanted.get(msg.name, ()))
-        # selectors first: a multiplexed signal needs its selector's raw value
-        order: list[str] = []
-
-        def add(n: str) -> None:
-            if n in order:
-                return
-            sel = sigs[n].multiplexer_signal
-            if sel is not None:
-                add(sel)
-            order.append(n)
-
-        for n in names:
-            add(n)
+        order = _selectors_first(names, sigs)
         plans = tuple(
             SignalPlan(
                 name=n,

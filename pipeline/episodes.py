@@ -52,7 +52,17 @@ from pipeline.errors import ConfigError, InputError
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 EVAL_SPLITS: tuple[str, ...] = ("val", "test")
 WINDOW_COLUMNS: tuple[str, ...] = (
-    "split", "window", "episode", "start", "length", "xo", "yo", "psio", "dx", "dy", "dpsi",
+    "split",
+    "window",
+    "episode",
+    "start",
+    "length",
+    "xo",
+    "yo",
+    "psio",
+    "dx",
+    "dy",
+    "dpsi",
 )
 # Grid times are multiples of 20 ms of absolute float64 timestamps; 1e-4 s is far
 # above their rounding error and far below a missing step.
@@ -217,16 +227,11 @@ def train_pose_windows(states: np.ndarray, horizon: int, stride: int) -> np.ndar
     return to_vehicle_frame(win, win[:, 0, :3])[..., :3]
 
 
-def fit_train_normalisation(
-    train: Sequence[np.ndarray], control_names: tuple[str, str], cfg: EpisodesConfig
-) -> Normalisation:
+def fit_train_normalisation(train: Sequence[np.ndarray], control_names: tuple[str, str], cfg: EpisodesConfig) -> Normalisation:
     """Normalisation from train episodes only; each episode (T, 8): STATE then controls."""
     arr = np.concatenate(train, axis=0)
     bounds = np.concatenate(
-        [
-            pose_window_bounds(train_pose_windows(ep[:, :6], cfg.pose_horizon, cfg.stride_poses), cfg.dx, cfg.dy, cfg.dpsi)
-            for ep in train
-        ],
+        [pose_window_bounds(train_pose_windows(ep[:, :6], cfg.pose_horizon, cfg.stride_poses), cfg.dx, cfg.dy, cfg.dpsi) for ep in train],
         axis=0,
     )
     return fit_normalisation(
@@ -238,9 +243,7 @@ def fit_train_normalisation(
     )
 
 
-def draw_windows(
-    episodes: Sequence[tuple[str, int, np.ndarray]], cfg: EpisodesConfig
-) -> pd.DataFrame:
+def draw_windows(episodes: Sequence[tuple[str, int, np.ndarray]], cfg: EpisodesConfig) -> pd.DataFrame:
     """Seeded evaluation windows.
 
     episodes: (split, episode id, states (T, 6)) in a fixed order; offsets are drawn
@@ -407,9 +410,7 @@ def run_episodes(
         return [(int(e), g[[*STATE, *controls]].to_numpy(np.float64)) for e, g in df.groupby("episode", sort=True)]
 
     norm = fit_train_normalisation([a for _, a in episode_arrays(tables["train"])], controls, cfg)
-    windows = draw_windows(
-        [(s, e, a[:, :6]) for s in EVAL_SPLITS for e, a in episode_arrays(tables[s])], cfg
-    )
+    windows = draw_windows([(s, e, a[:, :6]) for s in EVAL_SPLITS for e, a in episode_arrays(tables[s])], cfg)
 
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = {"longitudinal": longitudinal, "seed": cfg.seed}

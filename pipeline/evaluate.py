@@ -109,9 +109,7 @@ def score_windows(
     fn = predictor.predict_subsystem if subsystem else predictor.predict  # type: ignore[attr-defined]
     pred = np.asarray(fn(inputs, np.asarray(controls, dtype=np.float64)), dtype=np.float64)
     if pred.shape != (b, h1, 6):
-        raise InputError(
-            f"model {predictor.kind!r}", f"predict returned shape {pred.shape}, expected {(b, h1, 6)}"
-        )
+        raise InputError(f"model {predictor.kind!r}", f"predict returned shape {pred.shape}, expected {(b, h1, 6)}")
     return pred - local_true
 
 
@@ -125,9 +123,7 @@ def score_window(
 ) -> np.ndarray:
     """`score_windows` for one window: (H+1, 6), (H, n), (3,), history (>= c-1, 6) -> errors (H+1, 6)."""
     hist = None if history is None else np.asarray(history)[None]
-    return score_windows(
-        np.asarray(true_states)[None], np.asarray(controls)[None], np.asarray(origin)[None], predictor, hist, subsystem
-    )[0]
+    return score_windows(np.asarray(true_states)[None], np.asarray(controls)[None], np.asarray(origin)[None], predictor, hist, subsystem)[0]
 
 
 def window_rmse(errors: np.ndarray, horizon: int) -> np.ndarray:
@@ -162,8 +158,7 @@ def aggregate(errors: np.ndarray, horizons: Sequence[int]) -> dict[str, dict[str
             pooled = np.sqrt(np.mean(seg**2, axis=(0, 1)))
             mx = np.abs(seg).max(axis=(0, 1))
             out[horizon_key(h)] = {
-                ch: {"rmse": _num(per_window[j]), "rmse_pooled": _num(pooled[j]), "max_abs": _num(mx[j])}
-                for j, ch in enumerate(STATE)
+                ch: {"rmse": _num(per_window[j]), "rmse_pooled": _num(pooled[j]), "max_abs": _num(mx[j])} for j, ch in enumerate(STATE)
             }
     return out
 
@@ -199,8 +194,7 @@ def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_row
     short = int((sel["length"] < horizon + 1).sum())
     if short:
         raise ConfigError(
-            f"evaluate.horizons: {horizon} steps exceed the stored windows ({int(sel['length'].min()) - 1} steps); "
-            "raise episodes.window_steps"
+            f"evaluate.horizons: {horizon} steps exceed the stored windows ({int(sel['length'].min()) - 1} steps); raise episodes.window_steps"
         )
     df = read_split(episodes_dir, split)
     ctrl = list(control_columns(df))
@@ -344,15 +338,10 @@ def _write_window_rmse(out_dir: Path, ws: WindowSet, errors: Mapping[str, np.nda
             per_h = {h: window_rmse(err, h) for h in horizons}
             for i in range(len(ws.ids)):
                 for h in horizons:
-                    w.writerow(
-                        [name, int(ws.ids[i]), int(ws.episodes[i]), int(ws.starts[i]), f"{h * DT:g}",
-                         *(f"{v:.9g}" for v in per_h[h][i])]
-                    )
+                    w.writerow([name, int(ws.ids[i]), int(ws.episodes[i]), int(ws.starts[i]), f"{h * DT:g}", *(f"{v:.9g}" for v in per_h[h][i])])
 
 
-def _write_plots(
-    plot_dir: Path, ws: WindowSet, errors: Mapping[str, np.ndarray], eig: Mapping[str, np.ndarray], cfg: EvaluateConfig
-) -> None:
+def _write_plots(plot_dir: Path, ws: WindowSet, errors: Mapping[str, np.ndarray], eig: Mapping[str, np.ndarray], cfg: EvaluateConfig) -> None:
     plot_dir.mkdir(parents=True, exist_ok=True)
     with np.errstate(over="ignore", invalid="ignore"):
         curves = {name: horizon_curve(err) for name, err in errors.items()}
@@ -363,7 +352,10 @@ def _write_plots(
         true = to_vehicle_frame(ws.true_states[i], ws.origins[i])
         preds = {name: err[i] + true for name, err in errors.items()}
         plots.window_prediction(
-            DT * np.arange(len(true)), true, preds, plot_dir / f"window_{int(ws.ids[i])}.png",
+            DT * np.arange(len(true)),
+            true,
+            preds,
+            plot_dir / f"window_{int(ws.ids[i])}.png",
             title=f"{cfg.split} window {int(ws.ids[i])} (episode {int(ws.episodes[i])}, row {int(ws.starts[i])})",
         )
     if eig:

@@ -14,10 +14,10 @@ which a streaming listener can call on its buffers (see the module docs of
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -108,7 +108,9 @@ def first_fix(profile: VehicleProfile, samples: Mapping[str, MessageSamples]) ->
     return None
 
 
-def channel_on_grid(spec: ChannelSpec, samples: Mapping[str, MessageSamples], tg: np.ndarray, gap: float, ctx: TransformContext) -> tuple[np.ndarray, np.ndarray]:
+def channel_on_grid(
+    spec: ChannelSpec, samples: Mapping[str, MessageSamples], tg: np.ndarray, gap: float, ctx: TransformContext
+) -> tuple[np.ndarray, np.ndarray]:
     """One channel's (values, valid) at grid times tg from decoded samples (time-sorted).
 
     Sources from one message (or CSV row) are transformed at the sample times and
@@ -136,7 +138,9 @@ def channel_on_grid(spec: ChannelSpec, samples: Mapping[str, MessageSamples], tg
     return np.where(valid, out, np.nan), valid
 
 
-def channels_on_grid(profile: VehicleProfile, samples: Mapping[str, MessageSamples], tg: np.ndarray, ctx: TransformContext) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+def channels_on_grid(
+    profile: VehicleProfile, samples: Mapping[str, MessageSamples], tg: np.ndarray, ctx: TransformContext
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Every output channel's (values, valid) at grid times tg."""
     values, valid = {}, {}
     for name in profile.output_channels:
@@ -167,7 +171,9 @@ def _check_sources(log: Path, profile: VehicleProfile, samples: Mapping[str, Mes
 # --------------------------------------------------------------------------- one log
 
 
-def _read(log: Path, profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, report: LogReport) -> tuple[dict[str, MessageSamples], np.ndarray]:
+def _read(
+    log: Path, profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, report: LogReport
+) -> tuple[dict[str, MessageSamples], np.ndarray]:
     """Decoded samples per message (group) and the epoch of each sample row, filling the report's counts."""
     report.kind = kind_of(log)
     if report.kind == "can":
@@ -289,7 +295,10 @@ def ingest_log(
     out = Path(out_dir) / f"{log_stem(log)}.parquet"
     out.parent.mkdir(parents=True, exist_ok=True)
     tbl = pa.Table.from_pandas(df, preserve_index=False)
-    meta = {**(tbl.schema.metadata or {}), b"ddk": json.dumps({"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}).encode()}
+    meta = {
+        **(tbl.schema.metadata or {}),
+        b"ddk": json.dumps({"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}).encode(),
+    }
     pq.write_table(tbl.replace_schema_metadata(meta), out)
     report.output = str(out)
     return report

@@ -78,9 +78,7 @@ def _limits(true: np.ndarray, min_span: float) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
-def window_prediction(
-    t: np.ndarray, true: np.ndarray, preds: Mapping[str, np.ndarray], path: Path, title: str = ""
-) -> None:
+def window_prediction(t: np.ndarray, true: np.ndarray, preds: Mapping[str, np.ndarray], path: Path, title: str = "") -> None:
     """Predicted against true states of one window (vehicle frame): x-y path plus each channel over time."""
     fig = Figure(figsize=(14, 7), layout="constrained")
     grid = fig.add_gridspec(2, 4)

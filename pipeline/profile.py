@@ -8,9 +8,10 @@ raise `ProfileError` with a one-line message naming the profile and the problem.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -173,7 +174,7 @@ def _channel(path: Path, name: str, spec: Any) -> ChannelSpec:
     t = TRANSFORMS[transform]
     if len(sources) != t.arity:
         raise ProfileError(path, f"{where}: transform {transform} takes {t.arity} signal(s), {len(sources)} given")
-    if t.needs_samples and not from_csv and len({s.split('.', 1)[0] for s in sources}) > 1:
+    if t.needs_samples and not from_csv and len({s.split(".", 1)[0] for s in sources}) > 1:
         raise ProfileError(path, f"{where}: transform {transform} needs all its signals from one message")
     params = spec.get("params", {}) or {}
     if not isinstance(params, dict):

@@ -30,9 +30,10 @@ import threading
 import time
 import uuid
 from collections import defaultdict, deque
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Mapping, Protocol, Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import numpy as np
@@ -461,8 +462,12 @@ class ReplaySettings:
 
     def bus(self) -> ReplayConfig:
         return ReplayConfig(
-            interface=self.interface, channel=self.channel, speed=float(self.speed), clock=self.clock,
-            queue_size=self.queue_size, drain_timeout_s=self.drain_timeout_s,
+            interface=self.interface,
+            channel=self.channel,
+            speed=float(self.speed),
+            clock=self.clock,
+            queue_size=self.queue_size,
+            drain_timeout_s=self.drain_timeout_s,
         )
 
 
@@ -474,7 +479,11 @@ def find_logs(paths: Iterable[str | Path]) -> list[Path]:
     suffixes = set(can_suffixes())
     for p in map(Path, paths):
         if p.is_dir():
-            out += sorted(f for f in p.iterdir() if f.is_file() and (f.suffix.lower() in suffixes or f.name.lower().endswith(tuple(s + ".gz" for s in suffixes))))
+            out += sorted(
+                f
+                for f in p.iterdir()
+                if f.is_file() and (f.suffix.lower() in suffixes or f.name.lower().endswith(tuple(s + ".gz" for s in suffixes)))
+            )
         elif p.is_file():
             out.append(p)
         else:
@@ -504,8 +513,7 @@ def _clean(o: object) -> object:
 TIMING_DEFINITIONS = {
     "chunk": "frames processed in one go: every 20 ms step (of bus time) the receiver had complete when it took the frames "
     "queued on the bus; 1 step when it keeps up (real time), many when frames were queued (as fast as possible)",
-    "step_time_ms": "per-step processing time = chunk wall time / steps in the chunk (screen + decode + resample + scoring), "
-    "percentiles over steps",
+    "step_time_ms": "per-step processing time = chunk wall time / steps in the chunk (screen + decode + resample + scoring), percentiles over steps",
     "latency_ms": "per-step latency = wall time from the receiver taking a step's closing frame off the bus to that step's rows "
     "being scored (the chunk time, for each step of the chunk); time a frame queued before that is not in it, so it is "
     "reported only with real-time pacing (speed > 0), null as fast as possible; merged_chunks > 0 means the receiver fell behind",
@@ -514,7 +522,7 @@ TIMING_DEFINITIONS = {
 }
 
 
-def timing_summary(latency: "LatencyRecorder", speed: float, wall_s: float, frames: int, rows: int, grid_points: int) -> dict:
+def timing_summary(latency: LatencyRecorder, speed: float, wall_s: float, frames: int, rows: int, grid_points: int) -> dict:
     """The summary's `timing` section (definitions in TIMING_DEFINITIONS)."""
     from pipeline.channels import DT
 
@@ -601,8 +609,9 @@ def replay_logs(
                 break
             windows = windows_from_episodes(episodes_dir, split, _stem(f)) if episodes_dir is not None else None
             scorers = {
-                name: WindowScorer(p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row,
-                                   subsystem=sub, min_start_row=min_start)
+                name: WindowScorer(
+                    p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row, subsystem=sub, min_start_row=min_start
+                )
                 for name, p, sub in scored_models
             }
             ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s)
@@ -648,8 +657,14 @@ def replay_logs(
         "frames": {**totals, "rejected": dict(rejected), "dropped": dict(dropped)},
         "windows": {**dict(wcounts[first]), "by_model": {k: dict(v) for k, v in wcounts.items()}},
         "interrupted": interrupted,
-        "settings": {"interface": settings.interface, "channel": settings.channel, "speed": settings.speed, "clock": settings.clock,
-                     "split": split if episodes_dir is not None else None, "horizons": list(settings.horizons)},
+        "settings": {
+            "interface": settings.interface,
+            "channel": settings.channel,
+            "speed": settings.speed,
+            "clock": settings.clock,
+            "split": split if episodes_dir is not None else None,
+            "horizons": list(settings.horizons),
+        },
         "logs": per_log,
         "logs_not_in_split": skipped,
     }

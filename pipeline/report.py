@@ -26,7 +26,12 @@ from pipeline.channels import DT, STATE, UNITS
 from pipeline.errors import InputError
 
 SYMBOLS: dict[str, str] = {
-    "x": "x", "y": "y", "yaw": "ψ", "vx": "v<sub>x</sub>", "vy": "v<sub>y</sub>", "yaw_rate": "ψ̇",
+    "x": "x",
+    "y": "y",
+    "yaw": "ψ",
+    "vx": "v<sub>x</sub>",
+    "vy": "v<sub>y</sub>",
+    "yaw_rate": "ψ̇",
 }
 UNSTABLE_TOL = 1e-9  # |mu| above 1 + this counts as unstable (rounding of a unit eigenvalue is not)
 SUBSYSTEM_SUFFIX = "-subsystem"  # as pipeline.evaluate names a model's interpretable subsystem
@@ -281,14 +286,18 @@ def automatic_reading(
                 rs.append(ordinal(ranked.index(name) + 1) if name in ranked else "n/a")
             ranks[group] = "/".join(rs)
         n_models = len(full)
-        txt = (f"**{name}** ranks {ranks['positions']} on positions and {ranks['velocities']} on velocities "
-               f"of {n_models} models ({' / '.join(short_horizon(h) for h in horizons)})")
+        txt = (
+            f"**{name}** ranks {ranks['positions']} on positions and {ranks['velocities']} on velocities "
+            f"of {n_models} models ({' / '.join(short_horizon(h) for h in horizons)})"
+        )
         h_last = horizons[-1]
         ranked = _ranked(metrics, full, h_last, GROUPS["positions"])
         mine = group_score(metrics, name, h_last, GROUPS["positions"])
         if ranked and mine is not None and ranked[0][0] != name:
-            txt += (f"; at {short_horizon(h_last)} its position error is {fmt_factor(_ratio(mine, ranked[0][1]))} "
-                    f"the best's ({display_name(ranked[0][0])})")
+            txt += (
+                f"; at {short_horizon(h_last)} its position error is {fmt_factor(_ratio(mine, ranked[0][1]))} "
+                f"the best's ({display_name(ranked[0][0])})"
+            )
         out.append(txt + ".")
 
     # 3. the interpretable subsystems against their full model
@@ -302,8 +311,7 @@ def automatic_reading(
         ]
         if rs:
             span = fmt_factor(rs[0]) if len(rs) == 1 else f"{fmt_factor(min(rs))} to {fmt_factor(max(rs))}"
-            out.append(f"The interpretable subsystem **{sub}** (physical states only) has {span} the position error of {parent} "
-                       f"over the horizons.")
+            out.append(f"The interpretable subsystem **{sub}** (physical states only) has {span} the position error of {parent} over the horizons.")
 
     # 4. the paper's ordering on position
     front = [n for n in full if roles[n][0] in PAPER_FRONT]
@@ -325,13 +333,17 @@ def automatic_reading(
             out.append(f"{claim} cannot be checked: no finite position errors.")
         elif not failed:
             h, wf, bb = held[-1]
-            out.append(f"{claim} **holds** at every horizon (at {short_horizon(h)}: {wf[0]} {wf[1]:.4g} m, the worse of them, "
-                       f"against {bb[0]} {bb[1]:.4g} m, the better of the others).")
+            out.append(
+                f"{claim} **holds** at every horizon (at {short_horizon(h)}: {wf[0]} {wf[1]:.4g} m, the worse of them, "
+                f"against {bb[0]} {bb[1]:.4g} m, the better of the others)."
+            )
         else:
             h, wf, bb = failed[-1]
             where = f"holds at {', '.join(short_horizon(x[0]) for x in held)} but " if held else ""
-            out.append(f"{claim} {where}**does not hold** at {', '.join(short_horizon(x[0]) for x in failed)} "
-                       f"(at {short_horizon(h)}: {bb[0]} {bb[1]:.4g} m is not behind {wf[0]} {wf[1]:.4g} m).")
+            out.append(
+                f"{claim} {where}**does not hold** at {', '.join(short_horizon(x[0]) for x in failed)} "
+                f"(at {short_horizon(h)}: {bb[0]} {bb[1]:.4g} m is not behind {wf[0]} {wf[1]:.4g} m)."
+            )
 
     # 5. unstable learned models, and how their long-horizon error behaves
     unstable = []
@@ -344,7 +356,7 @@ def automatic_reading(
         txt = f"**{name} is unstable**: {n_out} eigenvalue{'s' if n_out > 1 else ''} with |μ| > 1, max |μ| = {fmt_modulus(mmax)}"
         if horizons:
             steps = round(horizon_seconds(horizons[-1]) / DT)
-            txt += f" (a mode grows ×{mmax ** steps:.3g} over the {steps} steps of {short_horizon(horizons[-1])})"
+            txt += f" (a mode grows ×{mmax**steps:.3g} over the {steps} steps of {short_horizon(horizons[-1])})"
         if name in metrics and len(horizons) > 1:
             h0, h1 = horizons[0], horizons[-1]
             a, b = (group_score(metrics, name, h, GROUPS["positions"]) for h in (h0, h1))
@@ -507,15 +519,20 @@ def models_table(infos: Mapping[str, Mapping], eigs: Mapping[str, np.ndarray], e
             notes.append("**weights differ from the sha256 in config.json**")
         if name not in evaluated:
             notes.append("not in this evaluation")
-        rows.append([
-            esc(name), esc(kind), fmt_count(i["parameters"]) if i.get("parameters") is not None else "–",
-            f"{i['seconds']:.1f}" if i.get("seconds") is not None else "–", budget, esc(stopped),
-            fmt(i.get("best_val_loss")) if i.get("best_val_loss") is not None else "–",
-            (f"**{fmt_modulus(mmax)}**" if mmax > 1 + UNSTABLE_TOL else fmt_modulus(mmax)) if mmax is not None else "–",
-            "; ".join(notes) or "–",
-        ])
-    headers = ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss",
-               "max \\|μ\\|", "note"]
+        rows.append(
+            [
+                esc(name),
+                esc(kind),
+                fmt_count(i["parameters"]) if i.get("parameters") is not None else "–",
+                f"{i['seconds']:.1f}" if i.get("seconds") is not None else "–",
+                budget,
+                esc(stopped),
+                fmt(i.get("best_val_loss")) if i.get("best_val_loss") is not None else "–",
+                (f"**{fmt_modulus(mmax)}**" if mmax > 1 + UNSTABLE_TOL else fmt_modulus(mmax)) if mmax is not None else "–",
+                "; ".join(notes) or "–",
+            ]
+        )
+    headers = ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss", "max \\|μ\\|", "note"]
     return markdown_table(headers, rows)
 
 
@@ -650,12 +667,21 @@ def ingest_section(rep: Any) -> str:
             parts.append(f"All {len(recs)} logs were clean: no gaps, nothing rejected{extra}.\n")
         else:
             parts.append(f"{len(bad)} of {len(recs)} logs had problems (the others were clean):\n")
-            parts.append(markdown_table(
-                ["log", "frames read", "segments", "coverage", "problems"],
-                [[esc(n), fmt_count(r.get("frames_read")) if "frames_read" in r else "n/a",
-                  fmt_count(r.get("segments")) if "segments" in r else "n/a", esc(_coverage(r.get("coverage"))),
-                  esc("; ".join(i))] for n, r, i in bad],
-            ))
+            parts.append(
+                markdown_table(
+                    ["log", "frames read", "segments", "coverage", "problems"],
+                    [
+                        [
+                            esc(n),
+                            fmt_count(r.get("frames_read")) if "frames_read" in r else "n/a",
+                            fmt_count(r.get("segments")) if "segments" in r else "n/a",
+                            esc(_coverage(r.get("coverage"))),
+                            esc("; ".join(i)),
+                        ]
+                        for n, r, i in bad
+                    ],
+                )
+            )
     if not parts:
         parts.append(mapping_table(rep))
     return "\n".join(parts)
@@ -681,8 +707,12 @@ def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: An
     head = f"{len(logs) if logs else 'The'} log{'s' if len(logs) != 1 else ''}{split} replayed {where} {pace}".strip()
     if st.get("clock"):
         head += f" (timestamps: {st['clock']} clock)"
-    parts.append(head + "; the stream is decoded, resampled and scored frame by frame."
-                 + (" **The replay was interrupted: partial results.**" if summary.get("interrupted") else "") + "\n")
+    parts.append(
+        head
+        + "; the stream is decoded, resampled and scored frame by frame."
+        + (" **The replay was interrupted: partial results.**" if summary.get("interrupted") else "")
+        + "\n"
+    )
 
     metrics = summary.get("metrics") if isinstance(summary.get("metrics"), Mapping) else {}
     win = summary.get("windows") if isinstance(summary.get("windows"), Mapping) else {}
@@ -706,8 +736,11 @@ def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: An
             note += f", {fmt_count(batch_windows)} in the batch evaluation"
             if n_stream is not None and n_stream != batch_windows:
                 note += " (**different window sets**: the stream replays only some logs, so the RMSE differ)"
-        agree = (f"Largest |stream − batch| RMSE difference: {worst[0]:.3g} ({worst[1][0]}, {short_horizon(worst[1][1])})"
-                 if worst[1] is not None else "No model is in both the stream and the batch metrics")
+        agree = (
+            f"Largest |stream − batch| RMSE difference: {worst[0]:.3g} ({worst[1][0]}, {short_horizon(worst[1][1])})"
+            if worst[1] is not None
+            else "No model is in both the stream and the batch metrics"
+        )
         parts.append(f"RMSE per horizon, streaming against batch ({note}). {agree}.\n")
         parts.append(markdown_table(["model", "steps (20 ms)", "source", *(channel_header(ch) for ch in STATE), "max \\|Δ\\|"], rows))
 
@@ -735,14 +768,19 @@ def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: An
 
     frames = summary.get("frames") if isinstance(summary.get("frames"), Mapping) else {}
     if frames:
-        frows = [[what, fmt_count(frames[k])] for k, what in (("read", "read from the logs"), ("sent", "sent"),
-                                                             ("received", "received"), ("decoded", "decoded")) if k in frames]
+        frows = [
+            [what, fmt_count(frames[k])]
+            for k, what in (("read", "read from the logs"), ("sent", "sent"), ("received", "received"), ("decoded", "decoded"))
+            if k in frames
+        ]
         rej = _nonzero(frames.get("rejected"))
         frows.append(["rejected", _reasons(rej)])
         frows.append(["dropped", _reasons(_nonzero(frames.get("dropped")))])
-        for k, what in (("insufficient_history", "windows skipped: insufficient history"),
-                        ("not_contiguous", "windows skipped: not contiguous on the stream"),
-                        ("incomplete", "windows incomplete at the end")):
+        for k, what in (
+            ("insufficient_history", "windows skipped: insufficient history"),
+            ("not_contiguous", "windows skipped: not contiguous on the stream"),
+            ("incomplete", "windows incomplete at the end"),
+        ):
             if _num(win.get(k)):
                 frows.append([what, fmt_count(win[k])])
         parts.append("Frames:\n")
@@ -756,8 +794,11 @@ def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: An
 def _aggregate(runs: list[Mapping]) -> dict:
     """One Table IX row from a controller's runs (as pipeline.track.aggregate_rows): the mean of the runs'
     means and the max of their maxes; times the median of the medians, the max of the p99 and max."""
-    row: dict = {"references": len(runs), "completed": sum(1 for r in runs if r.get("completed", True)),
-                 "fallbacks": sum(int(v) for r in runs for v in (r.get("fallbacks") or {}).values() if _num(v) is not None)}
+    row: dict = {
+        "references": len(runs),
+        "completed": sum(1 for r in runs if r.get("completed", True)),
+        "fallbacks": sum(int(v) for r in runs for v in (r.get("fallbacks") or {}).values() if _num(v) is not None),
+    }
     for stat, fn in (("mean", np.mean), ("max", np.max)):
         row[stat] = {}
         for c in TRACK_COLUMNS:
@@ -765,8 +806,7 @@ def _aggregate(runs: list[Mapping]) -> dict:
             row[stat][c] = float(fn(xs)) if xs and all(x is not None for x in xs) else None
     for key in ("solve_ms", "step_ms"):
         if runs and all(isinstance(r.get(key), Mapping) and r[key] for r in runs):
-            row[key] = {k: float(fn([r[key].get(k, np.nan) for r in runs]))
-                        for k, fn in (("median", np.median), ("p99", np.max), ("max", np.max))}
+            row[key] = {k: float(fn([r[key].get(k, np.nan) for r in runs])) for k, fn in (("median", np.median), ("p99", np.max), ("max", np.max))}
     return row
 
 
@@ -808,29 +848,51 @@ def track_section(metrics: Any) -> str:
     rows = track_rows(metrics)
     if not rows:
         return "The tracking metrics hold no runs.\n"
-    refs = sorted({ref for by_h in metrics.values() if isinstance(by_h, Mapping)
-                   for by_ref in by_h.values() if isinstance(by_ref, Mapping) for ref in by_ref})
+    refs = sorted(
+        {ref for by_h in metrics.values() if isinstance(by_h, Mapping) for by_ref in by_h.values() if isinstance(by_ref, Mapping) for ref in by_ref}
+    )
     table = []
     for stat in ("mean", "max"):
         vals = [[_num((r.get(stat) or {}).get(c)) for c in TRACK_COLUMNS] for r in rows]
         best = [min((v for v in col if v is not None), default=None) for col in zip(*vals)]
         for r, vs in zip(rows, vals):
-            cells = [f"**{v:.3f}**" if v is not None and v == b and len(rows) > 1 else (f"{v:.3f}" if v is not None else "n/a")
-                     for v, b in zip(vs, best)]
+            cells = [
+                f"**{v:.3f}**" if v is not None and v == b and len(rows) > 1 else (f"{v:.3f}" if v is not None else "n/a") for v, b in zip(vs, best)
+            ]
             done, n = r.get("completed"), r.get("references")
             completed = f"{done}/{n}" if done == n else f"**{done}/{n}**"
-            table.append([stat, esc(controller_name(str(r.get("controller")))), esc(r.get("horizon", "")), *cells,
-                          _times(r.get("solve_ms")), _times(r.get("step_ms")), fmt_count(r.get("fallbacks", 0)), completed])
+            table.append(
+                [
+                    stat,
+                    esc(controller_name(str(r.get("controller")))),
+                    esc(r.get("horizon", "")),
+                    *cells,
+                    _times(r.get("solve_ms")),
+                    _times(r.get("step_ms")),
+                    fmt_count(r.get("fallbacks", 0)),
+                    completed,
+                ]
+            )
     failed = [f"{controller_name(str(r['controller']))} {r.get('horizon')}" for r in rows if r.get("completed") != r.get("references")]
-    text = (f"Closed-loop P2P tracking on the synthetic SUV plant, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
-            f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "
-            "means and the max of the maxes over the references. T<sub>s</sub>: the MPC's QP update and solve per 20 ms "
-            "step, and the whole controller call (median of the runs' medians, max of their p99 and max). "
-            "Lowest error per column in bold.")
+    text = (
+        f"Closed-loop P2P tracking on the synthetic SUV plant, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
+        f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "
+        "means and the max of the maxes over the references. T<sub>s</sub>: the MPC's QP update and solve per 20 ms "
+        "step, and the whole controller call (median of the runs' medians, max of their p99 and max). "
+        "Lowest error per column in bold."
+    )
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
-    headers = ["stat", "controller", "N<sub>p</sub>\\|N<sub>c</sub>", *TRACK_HEADERS,
-               "T<sub>s</sub> QP median / p99 / max [ms]", "step median / p99 / max [ms]", "fallbacks", "completed"]
+    headers = [
+        "stat",
+        "controller",
+        "N<sub>p</sub>\\|N<sub>c</sub>",
+        *TRACK_HEADERS,
+        "T<sub>s</sub> QP median / p99 / max [ms]",
+        "step median / p99 / max [ms]",
+        "fallbacks",
+        "completed",
+    ]
     return text + "\n\n" + markdown_table(headers, table)
 
 
@@ -907,9 +969,11 @@ def run_report(
     )
 
     md.append("## Findings\n")
-    md.append("Computed from the tables below. Positions = x, y; velocities = v<sub>x</sub>, v<sub>y</sub>, ψ̇; a group's "
-              "error is the geometric mean of its channels' RMSE (in metres for positions), so a factor is the geometric "
-              "mean of the per-channel ratios.\n")
+    md.append(
+        "Computed from the tables below. Positions = x, y; velocities = v<sub>x</sub>, v<sub>y</sub>, ψ̇; a group's "
+        "error is the geometric mean of its channels' RMSE (in metres for positions), so a factor is the geometric "
+        "mean of the per-channel ratios.\n"
+    )
     md.append("\n".join(f"- {s}" for s in automatic_reading(metrics, summary.get("models"), eigs)) + "\n")
 
     if len(metrics) > 1:

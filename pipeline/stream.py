@@ -35,17 +35,17 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import can
 import numpy as np
 
 from ddk.predictor import Predictor
-from pipeline.channels import DT, STATE
+from pipeline.channels import DT
 from pipeline.evaluate import aggregate, score_windows, window_rmse
-
 
 # ---------------------------------------------------------------- latency
 
@@ -80,7 +80,7 @@ class LatencyRecorder:
         self.seconds.append(float(seconds))
         self.steps.append(max(int(steps), 1))
 
-    def extend(self, other: "LatencyRecorder") -> None:
+    def extend(self, other: LatencyRecorder) -> None:
         self.seconds += other.seconds
         self.steps += other.steps
 
@@ -140,9 +140,7 @@ def windows_from_episodes(episodes_dir: str | Path, split: str, log: str) -> lis
     sel = windows[(windows["split"] == split) & windows["episode"].isin(list(t_of))].sort_values("window")
     out = []
     for wid, ep, start, xo, yo, psio in sel[["window", "episode", "start", "xo", "yo", "psio"]].itertuples(index=False):
-        out.append(
-            StreamWindow(int(wid), int(grid_index(t_of[int(ep)][int(start)])), int(start), np.array([xo, yo, psio], dtype=np.float64))
-        )
+        out.append(StreamWindow(int(wid), int(grid_index(t_of[int(ep)][int(start)])), int(start), np.array([xo, yo, psio], dtype=np.float64)))
     return out
 
 
@@ -367,9 +365,7 @@ class GridStream:
     # -- buffers of the current epoch
     def _reset_epoch(self) -> None:
         self._t: dict[str, np.ndarray] = {g: np.zeros(0) for g in self.plan_groups()}
-        self._sig: dict[str, dict[str, np.ndarray]] = {
-            g: {s: np.zeros(0) for s in sigs} for g, sigs in self._group_signals().items()
-        }
+        self._sig: dict[str, dict[str, np.ndarray]] = {g: {s: np.zeros(0) for s in sigs} for g, sigs in self._group_signals().items()}
         self._last_k: int | None = None  # last grid index computed (emitted or invalid)
         self._last_ok = False
         self._yaw_raw_last: float | None = None  # buffer-unwrapped yaw of the last row (before the shift)
@@ -534,7 +530,7 @@ class StreamEvaluator:
         scorers: dict[str, WindowScorer],
         cfg: StreamConfig = StreamConfig(),
         backjump: float = 1.0,
-        on_row: "Callable[[int, int, np.ndarray], None] | None" = None,
+        on_row: Callable[[int, int, np.ndarray], None] | None = None,
     ) -> None:
         self.grid = GridStream(profile, plan, backjump)
         self.on_row = on_row  # sees every final grid row (grid index, segment, values)

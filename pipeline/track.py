@@ -21,14 +21,15 @@ Metrics per run (mean and max): point-to-point position error, lateral error
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 import pandas as pd
 
-from ddk.ltv_mpc import BicycleParams, LtvMpc
 from ddk.frames import to_vehicle_frame
+from ddk.ltv_mpc import BicycleParams, LtvMpc
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig, fit_readout, relative_yaw
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
@@ -96,8 +97,18 @@ class TrackConfig:
         """MPC settings; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
         lo, hi = (self.u_min, self.u_max) if u_bounds is None else (tuple(u_bounds[0]), tuple(u_bounds[1]))
         return MpcConfig(
-            n_p=horizon, n_c=horizon, q=self.q, r=self.r, rho=self.rho, u_min=lo, u_max=hi,
-            du_min=self.du_min, du_max=self.du_max, eps_max=self.eps_max, eps_abs=self.osqp_eps, eps_rel=self.osqp_eps,
+            n_p=horizon,
+            n_c=horizon,
+            q=self.q,
+            r=self.r,
+            rho=self.rho,
+            u_min=lo,
+            u_max=hi,
+            du_min=self.du_min,
+            du_max=self.du_max,
+            eps_max=self.eps_max,
+            eps_abs=self.osqp_eps,
+            eps_rel=self.osqp_eps,
         )
 
 
@@ -133,9 +144,7 @@ class Trace:
 # ----------------------------------------------------------------------------- references
 
 
-def references_from_episodes(
-    test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0
-) -> list[Reference]:
+def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0) -> list[Reference]:
     """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice), each with
     up to `preview_steps` following rows of its episode as the unscored preview."""
     steps = int(round(length_s / DT)) + 1
@@ -153,8 +162,7 @@ def references_from_episodes(
         # leave room for the preview where the episode allows it
         start = int(rng.integers(0, max(len(g) - steps - preview_steps, 0) + 1))
         rows = g[list(STATES)].to_numpy(np.float64)
-        out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps],
-                             rows[start + steps : start + steps + preview_steps]))
+        out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps], rows[start + steps : start + steps + preview_steps]))
     return out
 
 
@@ -166,8 +174,17 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002,
     s = plant.reset(0.0, 0.0, 0.0, 20.0)
     states = [s]
     # (duration [s], steering wheel [rad] at the end of the segment, pedal): ramps between segments
-    script = [(3.0, 0.0, 0.15), (1.5, 0.0, -0.7), (2.5, 4.0, 0.1), (1.0, 0.0, 0.4), (2.0, 0.0, 0.3),
-              (1.2, -1.0, -0.9), (2.5, -5.0, 0.05), (1.0, 0.0, 0.3), (2.0, 0.0, 0.2)]
+    script = [
+        (3.0, 0.0, 0.15),
+        (1.5, 0.0, -0.7),
+        (2.5, 4.0, 0.1),
+        (1.0, 0.0, 0.4),
+        (2.0, 0.0, 0.3),
+        (1.2, -1.0, -0.9),
+        (2.5, -5.0, 0.05),
+        (1.0, 0.0, 0.3),
+        (2.0, 0.0, 0.2),
+    ]
     steer = 0.0
     for dur, steer_end, pedal in script:
         n = int(round(dur / DT))
@@ -206,8 +223,7 @@ class Setup:
         if self.cfg.control_bounds == "normalised" or self.normalisation is None:
             return self.cfg.mpc(horizon)
         lo, hi = self.u_phys
-        return self.cfg.mpc(horizon, (self.normalisation.normalise_control(np.array(lo)),
-                                      self.normalisation.normalise_control(np.array(hi))))
+        return self.cfg.mpc(horizon, (self.normalisation.normalise_control(np.array(lo)), self.normalisation.normalise_control(np.array(hi))))
 
     def readout(self, horizon: int) -> tuple[np.ndarray, np.ndarray, dict]:
         """The least-squares read-out (C, d) for this horizon and its fit report (cached)."""
@@ -215,8 +231,14 @@ class Setup:
             if not self.readout_data:
                 raise ConfigError("track.output least_squares needs training segments to fit the read-out")
             self._readouts[horizon] = fit_latent_readout(
-                self.model, self.normalisation, self.readout_data, self.cfg.readout_horizon or horizon, self.cfg.readout_windows,
-                self.cfg.seed, self.cfg.readout_ridge)
+                self.model,
+                self.normalisation,
+                self.readout_data,
+                self.cfg.readout_horizon or horizon,
+                self.cfg.readout_windows,
+                self.cfg.seed,
+                self.cfg.readout_ridge,
+            )
         return self._readouts[horizon]
 
 
@@ -228,8 +250,13 @@ def _encoder(model: object) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def fit_latent_readout(
-    model: object, norm: Normalisation, segments: list[tuple[np.ndarray, np.ndarray]], horizon: int,
-    windows: int, seed: int, ridge: float = 1e-8,
+    model: object,
+    norm: Normalisation,
+    segments: list[tuple[np.ndarray, np.ndarray]],
+    horizon: int,
+    windows: int,
+    seed: int,
+    ridge: float = 1e-8,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """C_ls, d: the physical state (normalised) read linearly from the whole latent.
 
@@ -269,9 +296,13 @@ def fit_latent_readout(
     C, d = fit_readout(Zf, Yf, ridge)
     rmse = lambda P: np.sqrt(((P - Yf) ** 2).mean(0))  # noqa: E731
     report = {
-        "horizon": horizon, "windows": int(windows), "rows": int(len(Zf)),
-        "rmse_normalised": {"paper": dict(zip(norm.state_names, rmse(Zf[:, :m]).round(6).tolist())),
-                            "least_squares": dict(zip(norm.state_names, rmse(Zf @ C.T + d).round(6).tolist()))},
+        "horizon": horizon,
+        "windows": int(windows),
+        "rows": int(len(Zf)),
+        "rmse_normalised": {
+            "paper": dict(zip(norm.state_names, rmse(Zf[:, :m]).round(6).tolist())),
+            "least_squares": dict(zip(norm.state_names, rmse(Zf @ C.T + d).round(6).tolist())),
+        },
     }
     return C, d, report
 
@@ -313,9 +344,18 @@ def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
 
 def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
     cfg, vp = setup.cfg, setup.vehicle
-    pp = PurePursuit(reference.states, PurePursuitConfig(
-        k_d=cfg.pp_k_d, l_min=cfg.pp_l_min, wheelbase=vp.wheelbase, steering_ratio=vp.steering_ratio,
-        max_steer_wheel=vp.max_steering_wheel, kp=cfg.pp_kp, ki=cfg.pp_ki))
+    pp = PurePursuit(
+        reference.states,
+        PurePursuitConfig(
+            k_d=cfg.pp_k_d,
+            l_min=cfg.pp_l_min,
+            wheelbase=vp.wheelbase,
+            steering_ratio=vp.steering_ratio,
+            max_steer_wheel=vp.max_steering_wheel,
+            kp=cfg.pp_kp,
+            ki=cfg.pp_ki,
+        ),
+    )
     return (lambda s, ref, u: (np.array(pp.step(s, DT)), float("nan"))), dict
 
 
@@ -334,9 +374,18 @@ def bicycle_from_vehicle(vp: VehicleParams) -> BicycleParams:
     wheel_force = min(vp.max_drive_torque, vp.max_power * vp.wheel_radius / v_ref) / vp.wheel_radius
     brake_force = vp.max_brake_pressure * 2 * (vp.brake_gain_front + vp.brake_gain_rear) / vp.wheel_radius
     return BicycleParams(
-        mass=vp.mass, iz=vp.iz, lf=vp.lf, lr=vp.lr, cf=cf, cr=cr, mu=vp.mu, steering_ratio=vp.steering_ratio,
-        a_throttle=wheel_force / vp.mass, a_brake=min(brake_force / vp.mass, vp.mu * 9.81),
-        drag=0.5 * vp.rho_air * vp.cd_a / vp.mass, v_min=vp.v_slip_min,
+        mass=vp.mass,
+        iz=vp.iz,
+        lf=vp.lf,
+        lr=vp.lr,
+        cf=cf,
+        cr=cr,
+        mu=vp.mu,
+        steering_ratio=vp.steering_ratio,
+        a_throttle=wheel_force / vp.mass,
+        a_brake=min(brake_force / vp.mass, vp.mu * 9.81),
+        drag=0.5 * vp.rho_air * vp.cd_a / vp.mass,
+        v_min=vp.v_slip_min,
     )
 
 
@@ -366,8 +415,13 @@ def run_closed_loop(
         controls.append(u)
         u_prev = u
     solve_s = np.array(solves[: len(controls)])
-    return Trace(np.array(states), np.array(controls), np.array(times[: len(controls)]), fallbacks() if fallbacks else {},
-                 solve_s if np.all(np.isfinite(solve_s)) and len(solve_s) else None)
+    return Trace(
+        np.array(states),
+        np.array(controls),
+        np.array(times[: len(controls)]),
+        fallbacks() if fallbacks else {},
+        solve_s if np.all(np.isfinite(solve_s)) and len(solve_s) else None,
+    )
 
 
 def lateral_errors(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -397,6 +451,7 @@ def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str
         "vy": np.abs(s[:, 4] - ref[:, 4]),
         "yaw_rate": np.abs(s[:, 5] - ref[:, 5]),
     }
+
     def stats(t: np.ndarray | None) -> dict:
         if t is None or not len(t):
             return {}
@@ -473,16 +528,22 @@ def aggregate_rows(metrics: dict) -> list[dict]:
     maxes; times: median of the runs' medians, max of their p99 and max; fallbacks summed."""
     out = []
     for name, h, runs in _runs(metrics):
-        row = {"controller": name, "horizon": h, "references": len(runs),
-               "completed": sum(bool(r["completed"]) for r in runs),
-               "mean": {c: float(np.mean([r["mean"][c] for r in runs])) for c in COLUMNS},
-               "max": {c: float(np.max([r["max"][c] for r in runs])) for c in COLUMNS},
-               "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in runs))}
+        row = {
+            "controller": name,
+            "horizon": h,
+            "references": len(runs),
+            "completed": sum(bool(r["completed"]) for r in runs),
+            "mean": {c: float(np.mean([r["mean"][c] for r in runs])) for c in COLUMNS},
+            "max": {c: float(np.max([r["max"][c] for r in runs])) for c in COLUMNS},
+            "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in runs)),
+        }
         for key in ("step_ms", "solve_ms"):
             if all(r.get(key) for r in runs):
-                row[key] = {"median": float(np.median([r[key]["median"] for r in runs])),
-                            "p99": float(np.max([r[key]["p99"] for r in runs])),
-                            "max": float(np.max([r[key]["max"] for r in runs]))}
+                row[key] = {
+                    "median": float(np.median([r[key]["median"] for r in runs])),
+                    "p99": float(np.max([r[key]["p99"] for r in runs])),
+                    "max": float(np.max([r[key]["max"] for r in runs])),
+                }
         out.append(row)
     return out
 
@@ -490,14 +551,19 @@ def aggregate_rows(metrics: dict) -> list[dict]:
 def summary_table(metrics: dict) -> str:
     """Markdown table as the paper's Table IX: mean and max over all references, per controller and horizon."""
     rows = metrics.get("aggregate") if isinstance(metrics.get("aggregate"), list) else aggregate_rows(metrics)
-    lines = ["| stat | controller | Np|Nc | P2P (m) | Lat (m) | yaw (rad) | vx (m/s) | vy (m/s) | yaw rate (rad/s) "
-             "| T_s QP median / p99 / max (ms) | step median / p99 / max (ms) | fallbacks | completed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| stat | controller | Np|Nc | P2P (m) | Lat (m) | yaw (rad) | vx (m/s) | vy (m/s) | yaw rate (rad/s) "
+        "| T_s QP median / p99 / max (ms) | step median / p99 / max (ms) | fallbacks | completed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     fmt = lambda t: " / ".join(f"{t[k]:.3f}" for k in ("median", "p99", "max")) if t else "-"  # noqa: E731
     for stat in ("mean", "max"):
         for r in rows:
-            lines.append(f"| {stat} | {r['controller']} | {r['horizon']} | " + " | ".join(f"{r[stat][c]:.3f}" for c in COLUMNS)
-                         + f" | {fmt(r.get('solve_ms'))} | {fmt(r.get('step_ms'))} | {r['fallbacks']} | {r['completed']}/{r['references']} |")
+            lines.append(
+                f"| {stat} | {r['controller']} | {r['horizon']} | "
+                + " | ".join(f"{r[stat][c]:.3f}" for c in COLUMNS)
+                + f" | {fmt(r.get('solve_ms'))} | {fmt(r.get('step_ms'))} | {r['fallbacks']} | {r['completed']}/{r['references']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -522,8 +588,7 @@ def load_test_references(episodes_dir, cfg: TrackConfig) -> tuple[list[Reference
     if cfg.references:
         if not test_path.is_file():
             raise InputError(test_path, "no test split in the episodes folder")
-        refs = references_from_episodes(pd.read_parquet(test_path), cfg.references, cfg.reference_s, cfg.seed,
-                                        preview_steps=max(cfg.horizons))
+        refs = references_from_episodes(pd.read_parquet(test_path), cfg.references, cfg.reference_s, cfg.seed, preview_steps=max(cfg.horizons))
     return refs, norm
 
 
@@ -541,8 +606,7 @@ def load_training_segments(episodes_dir) -> list[tuple[np.ndarray, np.ndarray]]:
     missing = [c for c in (*STATES, "steer", "pedal") if c not in df.columns]
     if missing or not keys:
         raise InputError(path, f"training split lacks column(s) {missing or ['episode']}")
-    return [(g[list(STATES)].to_numpy(np.float64), g[["steer", "pedal"]].to_numpy(np.float64))
-            for _, g in df.groupby(keys, sort=True)]
+    return [(g[list(STATES)].to_numpy(np.float64), g[["steer", "pedal"]].to_numpy(np.float64)) for _, g in df.groupby(keys, sort=True)]
 
 
 def _readout_section(metrics: dict) -> str:
@@ -550,12 +614,15 @@ def _readout_section(metrics: dict) -> str:
     if not isinstance(fits, list) or not fits:
         return ""
     names = list(fits[0]["rmse_normalised"]["paper"])
-    lines = ["\n## DDK-MPC output matrix: paper C = [I 0] vs least-squares read-out C_ls\n",
-             "With A block-diagonal the first m latent entries evolve on their own (pairs (x, y), (yaw, vx), "
-             "(vy, yaw rate)), so under the paper's C predicted position never integrates velocity. C_ls reads "
-             "the state from every latent mode; it is fitted once per horizon on latents rolled out over "
-             "training windows. RMSE (normalised units) of each read-out over those rolled-out windows:\n",
-             "| N_p | read-out | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    lines = [
+        "\n## DDK-MPC output matrix: paper C = [I 0] vs least-squares read-out C_ls\n",
+        "With A block-diagonal the first m latent entries evolve on their own (pairs (x, y), (yaw, vx), "
+        "(vy, yaw rate)), so under the paper's C predicted position never integrates velocity. C_ls reads "
+        "the state from every latent mode; it is fitted once per horizon on latents rolled out over "
+        "training windows. RMSE (normalised units) of each read-out over those rolled-out windows:\n",
+        "| N_p | read-out | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
     for f in fits:
         for k in ("paper", "least_squares"):
             lines.append(f"| {f['horizon']} | {k} | " + " | ".join(f"{f['rmse_normalised'][k][n]:.4f}" for n in names) + " |")
@@ -583,7 +650,8 @@ def write_outputs(out, metrics: dict, traces: dict, references: list[Reference])
         "solve per 20 ms step (median of the runs' medians, max of their p99 / max); step is the whole controller "
         "call (frame change, encoding or linearisation and QP rebuild, solve). `ddk` is DDK-MPC with the configured "
         "output matrix, `ddk_<other>` the same controller with the other one (track.output, track.compare_outputs).\n\n"
-        + table + _readout_section(metrics)
+        + table
+        + _readout_section(metrics)
     )
     written = ["metrics.json", "report.md"]
     names = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")

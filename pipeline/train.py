@@ -8,13 +8,12 @@ hands them to `ddk.train.train`.
 
 from __future__ import annotations
 
-import os
-
 import csv
 import dataclasses
 import json
+import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -36,8 +35,7 @@ def read_episodes(episodes_dir: Path, split: str, normalisation: Normalisation) 
     if tuple(normalisation.control_names) != tuple(controls) or tuple(normalisation.state_names) != STATE:
         raise InputError(
             path,
-            f"channels {STATE + controls} differ from normalisation.json's "
-            f"{tuple(normalisation.state_names) + tuple(normalisation.control_names)}",
+            f"channels {STATE + controls} differ from normalisation.json's {tuple(normalisation.state_names) + tuple(normalisation.control_names)}",
         )
     out = []
     for ep, g in df.groupby("episode", sort=True):

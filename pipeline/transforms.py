@@ -8,8 +8,8 @@ frame's reference), so batch ingest and a streaming listener get the same values
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Callable, Mapping
 
 import numpy as np
 

@@ -25,8 +25,14 @@ pytestmark = pytest.mark.slow
 SMALL = {
     "synth": {"episodes": 5, "duration_s": 40, "workers": 1},
     "ingest": {"workers": 1},
-    "train": {"p": 20, "batch_size": 32, "epochs": 2, "steps_per_epoch": 3, "val_windows": 32,
-              "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}}},
+    "train": {
+        "p": 20,
+        "batch_size": 32,
+        "epochs": 2,
+        "steps_per_epoch": 3,
+        "val_windows": 32,
+        "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}},
+    },
     "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},
     "evaluate": {"plot_windows": 1},
 }

@@ -38,9 +38,7 @@ def read_config(directory: Path, kind: str, format_version: int) -> dict:
         got = cfg.get("kind") if isinstance(cfg, dict) else None
         raise ModelLoadError(f"{path}: kind {got!r}, expected {kind!r}")
     if cfg.get("format_version") != format_version:
-        raise ModelLoadError(
-            f"{path}: format_version {cfg.get('format_version')!r}, this code reads {format_version}"
-        )
+        raise ModelLoadError(f"{path}: format_version {cfg.get('format_version')!r}, this code reads {format_version}")
     return cfg
 
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -107,9 +107,7 @@ def make_lifting(config: EdmdcConfig):
     if config.lift == "polynomial":
         state_fns.append(("poly", pykoop.PolynomialLiftingFn(order=config.order)))
     elif config.lift == "rbf":
-        centers = pykoop.ClusterCenters(
-            estimator=sklearn.cluster.KMeans(n_clusters=config.n_centers, random_state=config.seed, n_init=1)
-        )
+        centers = pykoop.ClusterCenters(estimator=sklearn.cluster.KMeans(n_clusters=config.n_centers, random_state=config.seed, n_init=1))
         state_fns.append(("rbf", pykoop.RbfLiftingFn(rbf=config.rbf, centers=centers, shape=config.shape)))
     if config.constant:
         state_fns.append(("const", pykoop.ConstantLiftingFn()))
@@ -138,8 +136,9 @@ def dictionary_of(split, config: EdmdcConfig, m: int) -> Dictionary:
 class Edmdc:
     kind: str = KIND
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, dictionary: Dictionary, normalisation: Normalisation,
-                 config: EdmdcConfig, summary: dict | None = None) -> None:
+    def __init__(
+        self, A: np.ndarray, B: np.ndarray, dictionary: Dictionary, normalisation: Normalisation, config: EdmdcConfig, summary: dict | None = None
+    ) -> None:
         K = dictionary.size
         if A.shape != (K, K) or B.shape != (K, normalisation.n) or dictionary.m != normalisation.m:
             raise ValueError(f"inconsistent shapes A {A.shape}, B {B.shape}, K {K}, m {normalisation.m}")
@@ -179,19 +178,21 @@ class Edmdc:
     def save(self, directory: Path) -> None:
         directory = Path(directory)
         eig = self.eigenvalues
-        write_config(directory, {
-            "kind": KIND,
-            "format_version": FORMAT_VERSION,
-            "config": dataclasses.asdict(self.config),
-            "dictionary_size": self.dictionary.size,
-            "n_powers": len(self.dictionary.powers),
-            "n_centers": len(self.dictionary.centers),
-            "normalisation": self.normalisation.to_dict(),
-            "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
-            "training": self.summary,
-        })
-        write_weights(directory, {"A": self.A, "B": self.B, "powers": self.dictionary.powers,
-                                  "centers": self.dictionary.centers})
+        write_config(
+            directory,
+            {
+                "kind": KIND,
+                "format_version": FORMAT_VERSION,
+                "config": dataclasses.asdict(self.config),
+                "dictionary_size": self.dictionary.size,
+                "n_powers": len(self.dictionary.powers),
+                "n_centers": len(self.dictionary.centers),
+                "normalisation": self.normalisation.to_dict(),
+                "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
+                "training": self.summary,
+            },
+        )
+        write_weights(directory, {"A": self.A, "B": self.B, "powers": self.dictionary.powers, "centers": self.dictionary.centers})
 
 
 def fit(states: np.ndarray, controls: np.ndarray, normalisation: Normalisation, config: EdmdcConfig) -> Edmdc:
@@ -203,8 +204,7 @@ def fit(states: np.ndarray, controls: np.ndarray, normalisation: Normalisation, 
     controls = np.asarray(controls, dtype=np.float64)
     W, L1, m = states.shape
     if W < 1 or L1 < 2 or controls.shape != (W, L1 - 1, normalisation.n) or m != normalisation.m:
-        raise ValueError(f"need states (W, L+1, {normalisation.m}) and controls (W, L, {normalisation.n}), "
-                         f"got {states.shape} and {controls.shape}")
+        raise ValueError(f"need states (W, L+1, {normalisation.m}) and controls (W, L, {normalisation.n}), got {states.shape} and {controls.shape}")
     t0 = time.perf_counter()
     s_n = normalisation.normalise_state(states)
     u_n = normalisation.normalise_control(controls)
@@ -256,6 +256,5 @@ def load(directory: Path) -> Edmdc:
     w = read_weights(directory, {"A": (K, K), "B": (K, nz.n), "powers": (P, nz.m), "centers": (C, nz.m)})
     if np.any(w["powers"] != np.round(w["powers"])) or np.any(w["powers"] < 0):
         raise ModelLoadError(f"{directory / 'weights.safetensors'}: monomial powers must be non-negative integers")
-    dictionary = Dictionary(config.lift, nz.m, w["powers"], w["centers"], config.rbf, float(config.shape),
-                            config.constant)
+    dictionary = Dictionary(config.lift, nz.m, w["powers"], w["centers"], config.rbf, float(config.shape), config.constant)
     return Edmdc(w["A"], w["B"], dictionary, nz, config, cfg.get("training"))

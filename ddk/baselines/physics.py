@@ -37,9 +37,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -50,7 +50,16 @@ KIND = "physics"
 FORMAT_VERSION = 1
 
 PARAMETER_NAMES: tuple[str, ...] = (
-    "a_delta", "a_v", "a_r", "b_delta", "b_v", "b_r", "k_pos", "k_neg", "c_d", "c_r",
+    "a_delta",
+    "a_v",
+    "a_r",
+    "b_delta",
+    "b_v",
+    "b_r",
+    "k_pos",
+    "k_neg",
+    "c_d",
+    "c_r",
 )
 
 
@@ -97,13 +106,21 @@ class BicycleParams:
     c_r: float  # [m/s^2] rolling resistance
 
     @classmethod
-    def from_physical(cls, cf_m: float, cr_m: float, lfcf_iz: float, lrcr_iz: float, lf: float, lr: float,
-                      k_pos: float, k_neg: float, c_d: float, c_r: float) -> "BicycleParams":
+    def from_physical(
+        cls, cf_m: float, cr_m: float, lfcf_iz: float, lrcr_iz: float, lf: float, lr: float, k_pos: float, k_neg: float, c_d: float, c_r: float
+    ) -> BicycleParams:
         """From the physical groups Cf/m, Cr/m, lf Cf/Iz, lr Cr/Iz and the axle distances."""
         return cls(
-            a_delta=cf_m, a_v=-(cf_m + cr_m), a_r=lr * cr_m - lf * cf_m,
-            b_delta=lfcf_iz, b_v=lrcr_iz - lfcf_iz, b_r=-(lf * lfcf_iz + lr * lrcr_iz),
-            k_pos=k_pos, k_neg=k_neg, c_d=c_d, c_r=c_r,
+            a_delta=cf_m,
+            a_v=-(cf_m + cr_m),
+            a_r=lr * cr_m - lf * cf_m,
+            b_delta=lfcf_iz,
+            b_v=lrcr_iz - lfcf_iz,
+            b_r=-(lf * lfcf_iz + lr * lrcr_iz),
+            k_pos=k_pos,
+            k_neg=k_neg,
+            c_d=c_d,
+            c_r=c_r,
         )
 
     def as_dict(self) -> dict[str, float]:
@@ -170,8 +187,7 @@ def _step(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cf
 class BicycleModel:
     kind: str = KIND
 
-    def __init__(self, params: BicycleParams, config: PhysicsConfig, vx_ref: float,
-                 summary: dict | None = None) -> None:
+    def __init__(self, params: BicycleParams, config: PhysicsConfig, vx_ref: float, summary: dict | None = None) -> None:
         self.params = params
         self.config = config
         self.vx_ref = float(vx_ref)  # speed of the linearisation behind `eigenvalues`
@@ -205,15 +221,18 @@ class BicycleModel:
 
     def save(self, directory: Path) -> None:
         eig = self.eigenvalues
-        write_config(Path(directory), {
-            "kind": KIND,
-            "format_version": FORMAT_VERSION,
-            "config": dataclasses.asdict(self.config),
-            "parameters": self.params.as_dict(),
-            "vx_ref": self.vx_ref,
-            "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
-            "training": self.summary,
-        })
+        write_config(
+            Path(directory),
+            {
+                "kind": KIND,
+                "format_version": FORMAT_VERSION,
+                "config": dataclasses.asdict(self.config),
+                "parameters": self.params.as_dict(),
+                "vx_ref": self.vx_ref,
+                "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
+                "training": self.summary,
+            },
+        )
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
@@ -221,8 +240,9 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
     return coef, float(np.sqrt(np.mean((X @ coef - y) ** 2)))
 
 
-def _refine(params: BicycleParams, physical: dict[str, float], d: dict[str, np.ndarray],
-            config: PhysicsConfig) -> tuple[BicycleParams, dict[str, float], dict]:
+def _refine(
+    params: BicycleParams, physical: dict[str, float], d: dict[str, np.ndarray], config: PhysicsConfig
+) -> tuple[BicycleParams, dict[str, float], dict]:
     """Minimise the one-step prediction error of (vx, vy, r) through the model's own RK4 step.
 
     The finite-difference fit carries an O(dt^2) bias (the difference quotient is
@@ -267,8 +287,7 @@ def _refine(params: BicycleParams, physical: dict[str, float], d: dict[str, np.n
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
         return params, physical, {"used": False, "message": str(sol.message), "rms_before": r0}
     new_physical = {k: float(v) for k, v in zip(names[:4], sol.x[:4])} if physical else {}
-    return build(sol.x), new_physical, {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev),
-                                        "rms_before": r0, "rms_after": r1}
+    return build(sol.x), new_physical, {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1}
 
 
 def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig) -> BicycleModel:
@@ -278,19 +297,25 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     do not matter: only velocities enter the fit.
     """
     t0 = time.perf_counter()
-    cols: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")
-    }
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")}
     for states, controls in episodes:
         states, controls = np.asarray(states, float), np.asarray(controls, float)
         if len(states) < 2:
             continue
         mid = (states[1:] + states[:-1]) / 2
         diff = np.diff(states, axis=0) / config.dt
-        for key, val in (("vx", mid[:, 3]), ("vy", mid[:, 4]), ("r", mid[:, 5]),
-                         ("delta", controls[:-1, 0] / config.steering_ratio), ("u2", controls[:-1, 1]),
-                         ("dvx", diff[:, 3]), ("dvy", diff[:, 4]), ("dr", diff[:, 5]),
-                         ("s_now", states[:-1]), ("s_next", states[1:])):
+        for key, val in (
+            ("vx", mid[:, 3]),
+            ("vy", mid[:, 4]),
+            ("r", mid[:, 5]),
+            ("delta", controls[:-1, 0] / config.steering_ratio),
+            ("u2", controls[:-1, 1]),
+            ("dvx", diff[:, 3]),
+            ("dvy", diff[:, 4]),
+            ("dr", diff[:, 5]),
+            ("s_now", states[:-1]),
+            ("s_next", states[1:]),
+        ):
             cols[key].append(val)
     if not cols["vx"]:
         raise ValueError("no episode with at least two samples to fit the physics model on")
@@ -317,8 +342,7 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         alpha_r = -(vy - config.lr * r) / vx
         (cf_m, cr_m), lat_rms = _lstsq(np.stack([alpha_f, alpha_r], axis=1), y_lat)
         (lfcf_iz, lrcr_iz), yaw_rms = _lstsq(np.stack([alpha_f, -alpha_r], axis=1), y_yaw)
-        params = BicycleParams.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr,
-                                             k_pos, k_neg, c_d, c_r)
+        params = BicycleParams.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr, k_pos, k_neg, c_d, c_r)
         physical = {"cf_m": float(cf_m), "cr_m": float(cr_m), "lfcf_iz": float(lfcf_iz), "lrcr_iz": float(lrcr_iz)}
     else:
         X = np.stack([delta, vy / vx, r / vx], axis=1)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import functools
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, TypeVar
 
 import typer
 import yaml
@@ -28,6 +29,7 @@ console = Console(stderr=True)
 def _main() -> None:
     """Vehicle logs -> DDK linear vehicle model -> evaluation and DDK-MPC tracking."""
     # A callback keeps `ddk` a group of sub-commands even when only one is imported (see __init__).
+
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -92,4 +94,3 @@ def load_models(dirs: list[Path], command: str) -> dict:
             raise ConfigError(f"{command}: two model directories are named {d.name!r}")
         models[d.name] = load_model(d)  # a ModelLoadError names the file; `stage` prints it
     return models
-

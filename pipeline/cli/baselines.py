@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -16,13 +16,10 @@ from pipeline.cli._common import app, console, load_params, stage
 @app.command()
 @stage
 def baseline(
-    name: Annotated[str, typer.Argument(help="Baseline name: a key of params.yaml `baselines:` or a kind "
-                                             "(edmdc, physics, constant_velocity).")],
+    name: Annotated[str, typer.Argument(help="Baseline name: a key of params.yaml `baselines:` or a kind (edmdc, physics, constant_velocity).")],
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (train.parquet, normalisation.json).")],
-    out: Annotated[Optional[Path], typer.Option("--out", help="Model folder to write; default models/NAME.")] = None,
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `baselines.NAME` entry is used.")] = Path(
-        "params.yaml"
-    ),
+    out: Annotated[Path | None, typer.Option("--out", help="Model folder to write; default models/NAME.")] = None,
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `baselines.NAME` entry is used.")] = Path("params.yaml"),
 ) -> None:
     """Fit a baseline on the training split and write its model folder (config.json, weights).
 
@@ -32,8 +29,7 @@ def baseline(
     out = out if out is not None else Path("models") / name
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task(f"baseline {name}", total=1.0)
-        model = run_baseline(name, episodes, out, dict(entry),
-                             progress=lambda what, frac: bar.update(task, description=what, completed=frac))
+        model = run_baseline(name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(task, description=what, completed=frac))
     summary = getattr(model, "summary", {}) or {}
     seconds = summary.get("fit_seconds_total")
     console.print(f"{name} ({model.kind}): fitted" + (f" in {seconds:.2f} s" if seconds is not None else ""))

@@ -17,9 +17,7 @@ from pipeline.episodes import SPLITS, EpisodesConfig, run_episodes
 def episodes(
     ingested: Annotated[Path, typer.Option("--ingested", help="Folder of ingested <log>.parquet files.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder for the episodes.")],
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `episodes:` section is used.")] = Path(
-        "params.yaml"
-    ),
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `episodes:` section is used.")] = Path("params.yaml"),
 ) -> None:
     """Split logs into train/val/test episodes (by log), fit the normalisation, draw evaluation windows.
 

@@ -9,7 +9,6 @@ import typer
 from rich.progress import Progress
 
 from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
-
 from pipeline.evaluate import EvaluateConfig, horizon_key, run_evaluate
 
 
@@ -19,9 +18,7 @@ def evaluate(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (windows.parquet, <split>.parquet).")],
     model: Annotated[list[Path], typer.Option("--model", help="A model directory; repeat for several. Name = folder name.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder for metrics, curves and plots.")],
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `evaluate:` section is used.")] = Path(
-        "params.yaml"
-    ),
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `evaluate:` section is used.")] = Path("params.yaml"),
 ) -> None:
     """Score each model on the stored evaluation windows at 2 s / 4 s / 10 s.
 

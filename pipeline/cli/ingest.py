@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -17,11 +17,11 @@ from pipeline.readers import find_logs
 @app.command()
 @stage
 def ingest(
-    logs: Annotated[Optional[Path], typer.Option(help="A log file or a folder of logs (default: params ingest.logs).")] = None,
-    dbc: Annotated[Optional[Path], typer.Option(help="The car's DBC (default: params ingest.dbc).")] = None,
-    profile: Annotated[Optional[Path], typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
-    out: Annotated[Optional[Path], typer.Option(help="Output folder for <log>.parquet and report.json (default: params ingest.out).")] = None,
-    workers: Annotated[Optional[int], typer.Option(help="Processes for the map over logs (default: params ingest.workers).")] = None,
+    logs: Annotated[Path | None, typer.Option(help="A log file or a folder of logs (default: params ingest.logs).")] = None,
+    dbc: Annotated[Path | None, typer.Option(help="The car's DBC (default: params ingest.dbc).")] = None,
+    profile: Annotated[Path | None, typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder for <log>.parquet and report.json (default: params ingest.out).")] = None,
+    workers: Annotated[int | None, typer.Option(help="Processes for the map over logs (default: params ingest.workers).")] = None,
     params: Annotated[Path, typer.Option(help="params.yaml whose ingest: section gives the defaults.")] = Path("params.yaml"),
 ) -> None:
     """Decode and resample logs onto the 20 ms grid.
@@ -33,7 +33,9 @@ def ingest(
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
     cfg: IngestConfig = build_config(IngestConfig, section, f"{params}: ingest")
     paths = find_logs(cfg.logs)
-    with Progress(TextColumn("ingest"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.description}"), console=console) as bar:
+    with Progress(
+        TextColumn("ingest"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.description}"), console=console
+    ) as bar:
         task = bar.add_task("", total=len(paths))
 
         def step(rep: LogReport) -> None:
@@ -57,7 +59,16 @@ def ingest(
             f"{min(r['coverage'].values(), default=0.0):.3f}",
         )
     tot = report["total"]
-    table.add_row("total", str(tot["frames_read"]), str(tot["frames_decoded"]), ", ".join(f"{k} {v}" for k, v in tot["rejected"].items() if v) or "0", str(tot["segments"]), str(tot["rows"]), f"{min(tot['coverage'].values(), default=0.0):.3f}", style="bold")
+    table.add_row(
+        "total",
+        str(tot["frames_read"]),
+        str(tot["frames_decoded"]),
+        ", ".join(f"{k} {v}" for k, v in tot["rejected"].items() if v) or "0",
+        str(tot["segments"]),
+        str(tot["rows"]),
+        f"{min(tot['coverage'].values(), default=0.0):.3f}",
+        style="bold",
+    )
     print_table(table)
 
 

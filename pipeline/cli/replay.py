@@ -6,7 +6,7 @@ import json
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -17,9 +17,8 @@ from rich.table import Table
 
 from pipeline.channels import STATE, UNITS
 from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
-
 from pipeline.evaluate import horizon_key
-from pipeline.replay import ReplayConfig, ReplaySettings, replay_logs
+from pipeline.replay import ReplaySettings, replay_logs
 from pipeline.stream import LatencyRecorder, StreamSnapshot
 
 
@@ -38,8 +37,7 @@ def _display(
     head.add_row("log", f"{Path(log).name}   frames {received:,} received / {sent:,} sent / {total:,} ({pct:.0f}%)")
     head.add_row(
         "stream",
-        f"t = {snap.t - snap.t_first:.2f} s since the first row   segment {snap.segment}   {snap.rows:,} grid rows   "
-        f"{snap.scored} windows scored",
+        f"t = {snap.t - snap.t_first:.2f} s since the first row   segment {snap.segment}   {snap.rows:,} grid rows   {snap.scored} windows scored",
     )
     steps = max(snap.last_steps, 1)
     if speed > 0:
@@ -85,13 +83,13 @@ def replay(
     model: Annotated[list[Path], typer.Option("--model", help="A model directory; repeat for several. Name = folder name.")],
     out: Annotated[Path, typer.Option("--out", help="Summary JSON to write (also written on Ctrl-C).")],
     episodes: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option("--episodes", help="Episodes folder: score its stored windows of --split (logs not in the split are skipped)."),
     ] = None,
     split: Annotated[str, typer.Option("--split", help="Split whose stored windows are scored (with --episodes).")] = "test",
-    interface: Annotated[Optional[str], typer.Option("--interface", help="python-can interface (default: params, virtual).")] = None,
-    channel: Annotated[Optional[str], typer.Option("--channel", help="Bus channel, e.g. vcan0.")] = None,
-    speed: Annotated[Optional[float], typer.Option("--speed", help="Multiple of real time; 0 = as fast as possible.")] = None,
+    interface: Annotated[str | None, typer.Option("--interface", help="python-can interface (default: params, virtual).")] = None,
+    channel: Annotated[str | None, typer.Option("--channel", help="Bus channel, e.g. vcan0.")] = None,
+    speed: Annotated[float | None, typer.Option("--speed", help="Multiple of real time; 0 = as fast as possible.")] = None,
     live: Annotated[bool, typer.Option("--live/--no-live", help="Show the live display.")] = True,
     params: Annotated[Path, typer.Option("--params", help="params.yaml; its `replay:` section is used.")] = Path("params.yaml"),
 ) -> None:
@@ -113,13 +111,10 @@ def replay(
     models = load_models(model, "replay")
 
     stop = threading.Event()
-    state: dict = {"log": "", "progress": (0, 0, 0)}
     live_view: Live | None = None
     last_draw = [0.0]
 
-    def on_progress(
-        log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple
-    ) -> None:
+    def on_progress(log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple) -> None:
         now = time.perf_counter()
         if live_view is None or now - last_draw[0] < 0.1:
             return
@@ -132,8 +127,15 @@ def replay(
             live_view = Live(console=console, refresh_per_second=10, transient=False)
             live_view.start()
         summary = replay_logs(
-            logs, dbc, profile, models, settings,
-            episodes_dir=episodes, split=split, stop=stop, on_progress=on_progress if live else None,
+            logs,
+            dbc,
+            profile,
+            models,
+            settings,
+            episodes_dir=episodes,
+            split=split,
+            stop=stop,
+            on_progress=on_progress if live else None,
         )
     finally:
         if live_view is not None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -17,17 +17,11 @@ def report(
     evaluate: Annotated[Path, typer.Option("--evaluate", help="Output folder of `ddk evaluate`.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder; report.md and its plots go here.")],
     params: Annotated[Path, typer.Option("--params", help="params.yaml, quoted in the provenance.")] = Path("params.yaml"),
-    ingest_report: Annotated[
-        Optional[Path], typer.Option("--ingest-report", help="The ingest stage's report.json.")
-    ] = None,
-    models: Annotated[
-        Optional[list[Path]], typer.Option("--models", help="A folder of model directories (or one model dir); repeatable.")
-    ] = None,
-    replay: Annotated[
-        Optional[Path], typer.Option("--replay", help="Replay summary JSON; included when the file exists.")
-    ] = None,
+    ingest_report: Annotated[Path | None, typer.Option("--ingest-report", help="The ingest stage's report.json.")] = None,
+    models: Annotated[list[Path] | None, typer.Option("--models", help="A folder of model directories (or one model dir); repeatable.")] = None,
+    replay: Annotated[Path | None, typer.Option("--replay", help="Replay summary JSON; included when the file exists.")] = None,
     track: Annotated[
-        Optional[Path], typer.Option("--track", help="The track stage's metrics.json (its plots/ beside it are linked); included when the file exists.")
+        Path | None, typer.Option("--track", help="The track stage's metrics.json (its plots/ beside it are linked); included when the file exists.")
     ] = None,
 ) -> None:
     """Write a report a person reads from the evaluation outputs.

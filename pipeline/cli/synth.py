@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
@@ -17,7 +17,7 @@ from pipeline.cli._common import app, build_config, console, load_params, stage
 def synth(
     params: Annotated[Path, typer.Option(help="params.yaml; its `synth` section configures the run")] = Path("params.yaml"),
     out: Annotated[Path, typer.Option(help="output folder (logs/, truth/, suv.dbc, suv_profile.yaml, manifest.json)")] = Path("data/synth"),
-    format: Annotated[Optional[str], typer.Option("--format", help="log format: blf | asc | log | trc (overrides params)")] = None,
+    format: Annotated[str | None, typer.Option("--format", help="log format: blf | asc | log | trc (overrides params)")] = None,
 ) -> None:
     """Simulate the synthetic electric SUV and write real CAN logs with its DBC and profile.
 

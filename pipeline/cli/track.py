@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.progress import Progress
@@ -26,7 +26,7 @@ from pipeline.track import (
 def track(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (test.parquet, normalisation.json).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, plots.")],
-    model: Annotated[Optional[Path], typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
+    model: Annotated[Path | None, typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
     params: Annotated[Path, typer.Option("--params", help="params.yaml; its `track:` section is used.")] = Path("params.yaml"),
 ) -> None:
     """Track test-split references and a hand-made two-bend course with each controller and horizon.
@@ -50,8 +50,9 @@ def track(
         refs.append(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons)))
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("tracking", total=None)
-        metrics, traces = run_track(refs, cfg, model=net, normalisation=norm, readout_data=segments,
-                                    progress=lambda s: bar.update(task, description=s))
+        metrics, traces = run_track(
+            refs, cfg, model=net, normalisation=norm, readout_data=segments, progress=lambda s: bar.update(task, description=s)
+        )
     write_outputs(out, metrics, traces, refs)
     console.print(summary_table(metrics))
     console.print(f"wrote {out}")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -19,16 +19,10 @@ from pipeline.train import run_train
 def train(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (train/val Parquet, normalisation.json).")],
     out: Annotated[Path, typer.Option("--out", help="Model directory to write.")],
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `model:` and `train:` sections are used.")] = Path(
-        "params.yaml"
-    ),
+    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `model:` and `train:` sections are used.")] = Path("params.yaml"),
     variant: Annotated[str, typer.Option("--variant", help="ddk | wddk | deepedmd | lran")] = "ddk",
-    curve: Annotated[
-        Optional[Path], typer.Option("--curve", help="Training-curve CSV (default: inside the model directory).")
-    ] = None,
-    max_minutes: Annotated[
-        Optional[float], typer.Option("--max-minutes", help="Override train.max_minutes (e.g. shorter runs for variants).")
-    ] = None,
+    curve: Annotated[Path | None, typer.Option("--curve", help="Training-curve CSV (default: inside the model directory).")] = None,
+    max_minutes: Annotated[float | None, typer.Option("--max-minutes", help="Override train.max_minutes (e.g. shorter runs for variants).")] = None,
 ) -> None:
     """Train a Koopman model on the training episodes, early-stopped on the validation episodes.
 

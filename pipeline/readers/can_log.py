@@ -18,9 +18,10 @@ from __future__ import annotations
 import gzip
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from can.io.generic import TextIOMessageReader
 from can.io.player import MESSAGE_READERS
@@ -49,7 +50,7 @@ class _CountingText:
         self._f = f
         self.lineno = 0
 
-    def __iter__(self) -> "_CountingText":
+    def __iter__(self) -> _CountingText:
         return self
 
     def __next__(self) -> str:

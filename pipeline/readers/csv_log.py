@@ -10,9 +10,9 @@ a cell that is not a number is a missing sample of that column, counted as
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pandas as pd

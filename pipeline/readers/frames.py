@@ -7,8 +7,8 @@ screening and decoding are the same pure functions offline and online.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class FrameBatch:
     def __len__(self) -> int:
         return int(self.timestamp.shape[0])
 
-    def take(self, index: np.ndarray) -> "FrameBatch":
+    def take(self, index: np.ndarray) -> FrameBatch:
         """The frames at `index` (an integer or boolean index)."""
         return FrameBatch(
             self.timestamp[index],

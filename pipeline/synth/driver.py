@@ -164,7 +164,7 @@ class Driver:
             for i, r in enumerate(routes):
                 a = getattr(r, name)
                 out[i, : a.size] = a
-                out[i, a.size:] = a[-1]
+                out[i, a.size :] = a[-1]
             return out
 
         self.px, self.py, self.pv = pad("x"), pad("y"), pad("v_plan")

@@ -53,8 +53,9 @@ def write_log(frames: Frames, path: Path, fmt: str) -> None:
     try:
         for i in range(n):
             writer.on_message_received(
-                can.Message(timestamp=t[i], arbitration_id=ids[i], is_extended_id=ext[i], dlc=8,
-                            data=payload[8 * i: 8 * i + 8], channel=0, check=False)
+                can.Message(
+                    timestamp=t[i], arbitration_id=ids[i], is_extended_id=ext[i], dlc=8, data=payload[8 * i : 8 * i + 8], channel=0, check=False
+                )
             )
     finally:
         writer.stop()

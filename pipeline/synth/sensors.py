@@ -9,8 +9,8 @@ adds the jitter, as a logger's receive timestamp would.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

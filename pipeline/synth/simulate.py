@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -23,8 +23,14 @@ class Simulation:
     routes: list[Route]
 
 
-def simulate(n_episodes: int, duration_s: float, seed: int, dt_sim: float = 0.002,
-             params: VehicleParams | None = None, progress: Callable[[float], None] | None = None) -> Simulation:
+def simulate(
+    n_episodes: int,
+    duration_s: float,
+    seed: int,
+    dt_sim: float = 0.002,
+    params: VehicleParams | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Simulation:
     """Drive `n_episodes` seeded routes for `duration_s` each; all episodes step together."""
     p = params or VehicleParams()
     n_sub = int(round(DT / dt_sim))

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import cantools
 import numpy as np
@@ -79,9 +79,14 @@ def _write_episode(job: tuple) -> dict:
     steps = cmd.shape[0]
     truth = {
         "t": (k0 + np.arange(steps, dtype=np.int64)) * DT,
-        "x": rec[::2, 0], "y": rec[::2, 1], "yaw": rec[::2, 2],
-        "vx": rec[::2, 3], "vy": rec[::2, 4], "yaw_rate": rec[::2, 5],
-        "steer": cmd[:, 0], "pedal": cmd[:, 1],
+        "x": rec[::2, 0],
+        "y": rec[::2, 1],
+        "yaw": rec[::2, 2],
+        "vx": rec[::2, 3],
+        "vy": rec[::2, 4],
+        "yaw_rate": rec[::2, 5],
+        "steer": cmd[:, 0],
+        "pedal": cmd[:, 1],
     }
     table = pa.table({k: pa.array(np.ascontiguousarray(v, dtype=np.float64)) for k, v in truth.items()})
     meta = {"episode": name, "log": f"logs/{name}.{fmt}", "longitudinal": "pedal", "kind": "ground truth (tests/oracles only)"}

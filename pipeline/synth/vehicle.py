@@ -35,8 +35,21 @@ N_STATE = 11
 # Outputs recorded by `simulate_interval`: the 6 states, then body accelerations,
 # the four wheel speeds [rad/s], drive torque, brake pressure and road-wheel angle.
 OUTPUTS: tuple[str, ...] = (
-    "x", "y", "yaw", "vx", "vy", "yaw_rate", "ax", "ay",
-    "omega_fl", "omega_fr", "omega_rl", "omega_rr", "drive_torque", "brake_pressure", "delta",
+    "x",
+    "y",
+    "yaw",
+    "vx",
+    "vy",
+    "yaw_rate",
+    "ax",
+    "ay",
+    "omega_fl",
+    "omega_fr",
+    "omega_rl",
+    "omega_rr",
+    "drive_torque",
+    "brake_pressure",
+    "delta",
 )
 N_OUT = len(OUTPUTS)
 G = 9.81
@@ -120,7 +133,9 @@ P_M, P_IZ, P_LF, P_LR, P_TW, P_H, P_ROLLF, P_TAUL = (_P[k] for k in ("mass", "iz
 P_RW, P_RATIO, P_DMAX, P_TAUS = (_P[k] for k in ("wheel_radius", "steering_ratio", "max_road_wheel", "tau_steer"))
 P_TMAX, P_PMAX, P_SPLIT, P_TAUD = (_P[k] for k in ("max_drive_torque", "max_power", "drive_split_front", "tau_drive"))
 P_BMAX, P_KBF, P_KBR, P_TAUB = (_P[k] for k in ("max_brake_pressure", "brake_gain_front", "brake_gain_rear", "tau_brake"))
-P_MU, P_MUL, P_CA0, P_CA1, P_FZN, P_PC, P_PE, P_CK = (_P[k] for k in ("mu", "mu_load_sens", "c_alpha0", "c_alpha1", "fz_nominal", "pac_c", "pac_e", "c_kappa"))
+P_MU, P_MUL, P_CA0, P_CA1, P_FZN, P_PC, P_PE, P_CK = (
+    _P[k] for k in ("mu", "mu_load_sens", "c_alpha0", "c_alpha1", "fz_nominal", "pac_c", "pac_e", "c_kappa")
+)
 P_CFC = _P["front_compliance"]
 P_CRR, P_CDA, P_RHO, P_VMIN, P_VSTICK = (_P[k] for k in ("c_rr", "cd_a", "rho_air", "v_slip_min", "v_stick"))
 
@@ -304,8 +319,17 @@ def record_now(states, cmd, p, rec, rec_index):
         _record(states[e], cmd[e, 0], cmd[e, 1], p, rec[e, rec_index], ds, aux)
 
 
-def initial_state(x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0,
-                  params: VehicleParams | None = None, steer_wheel: float = 0.0, pedal: float = 0.0) -> np.ndarray:
+def initial_state(
+    x: float,
+    y: float,
+    yaw: float,
+    vx: float,
+    vy: float = 0.0,
+    yaw_rate: float = 0.0,
+    params: VehicleParams | None = None,
+    steer_wheel: float = 0.0,
+    pedal: float = 0.0,
+) -> np.ndarray:
     """A full state vector with the actuators settled at the given commands."""
     p = params or VehicleParams()
     s = np.zeros(N_STATE)
@@ -337,8 +361,9 @@ class SuvPlant:
         self._rec = np.zeros((1, 1, N_OUT))
         self.t = 0.0
 
-    def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0,
-              *, steer_wheel: float = 0.0, pedal: float = 0.0) -> np.ndarray:
+    def reset(
+        self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0, *, steer_wheel: float = 0.0, pedal: float = 0.0
+    ) -> np.ndarray:
         """Place the vehicle; actuators start settled at `steer_wheel` [rad] and `pedal`."""
         self._s = initial_state(x, y, yaw, vx, vy, yaw_rate, self.params, steer_wheel, pedal)[None, :]
         self.t = 0.0

@@ -21,8 +21,9 @@ def _identity_norm() -> Normalisation:
 
 
 def _shifted_norm() -> Normalisation:
-    return Normalisation(STATE, CONTROL, np.array([0, 0, 0, 15.0, 0.1, -0.05]), np.array([20, 3, 0.3, 5, 0.4, 0.2]),
-                         np.array([0.1, -0.2]), np.array([2.0, 0.8]))
+    return Normalisation(
+        STATE, CONTROL, np.array([0, 0, 0, 15.0, 0.1, -0.05]), np.array([20, 3, 0.3, 5, 0.4, 0.2]), np.array([0.1, -0.2]), np.array([2.0, 0.8])
+    )
 
 
 def _stable_system(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -91,22 +92,20 @@ def _powers_order2() -> np.ndarray:
 @pytest.mark.parametrize("lift", ["polynomial", "rbf"])
 def test_pykoop_matches_plain_ridge_least_squares(lift: str) -> None:
     rng = np.random.default_rng(2)
-    s, u = _simulate(lambda x, v: np.tanh(x @ _stable_system(8)[0].T) + 0.1 * v @ rng.normal(size=(2, 6)),
-                     W=30, L=25, seed=3)
+    s, u = _simulate(lambda x, v: np.tanh(x @ _stable_system(8)[0].T) + 0.1 * v @ rng.normal(size=(2, 6)), W=30, L=25, seed=3)
     nz = _shifted_norm()
     cfg = EdmdcConfig(lift=lift, order=2, n_centers=8, shape=0.7, constant=True, alpha=0.5)
     model = fit(s, u, nz, cfg)
     s_n, u_n = nz.normalise_state(s), nz.normalise_control(u)
     # Our numpy dictionary equals pykoop's transform on the same data.
     flat = np.concatenate([s_n[:, :-1], u_n], axis=2).reshape(-1, 8)
-    lifted = make_lifting(cfg).fit(flat, n_inputs=2).transform(flat)[:, :model.dictionary.size]
+    lifted = make_lifting(cfg).fit(flat, n_inputs=2).transform(flat)[:, : model.dictionary.size]
     np.testing.assert_allclose(model.dictionary(s_n[:, :-1].reshape(-1, 6)), lifted, atol=1e-12)
     # Plain ridge least squares on the same lifted pairs.
     Psi = np.concatenate([model.dictionary(s_n[:, :-1]).reshape(-1, model.dictionary.size), u_n.reshape(-1, 2)], 1)
     Theta = model.dictionary(s_n[:, 1:]).reshape(-1, model.dictionary.size)
     p = Psi.shape[1]
-    coef, *_ = np.linalg.lstsq(np.vstack([Psi, np.sqrt(cfg.alpha) * np.eye(p)]),
-                               np.vstack([Theta, np.zeros((p, Theta.shape[1]))]), rcond=None)
+    coef, *_ = np.linalg.lstsq(np.vstack([Psi, np.sqrt(cfg.alpha) * np.eye(p)]), np.vstack([Theta, np.zeros((p, Theta.shape[1]))]), rcond=None)
     np.testing.assert_allclose(np.hstack([model.A, model.B]), coef.T, atol=1e-8)
 
 

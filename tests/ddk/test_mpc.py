@@ -123,7 +123,9 @@ def test_first_move_matches_an_interior_point_reference_solve() -> None:
     q, l, u = solver.qp.vectors(np.concatenate([z0, u_prev]), u_prev, y_ref)
     P, A = solver.qp.dense()
     fu, fl = np.isfinite(u), np.isfinite(l)
-    x = qpsolvers.solve_qp(sp.csc_matrix(P), q, np.vstack([A[fu], -A[fl]]), np.concatenate([u[fu], -l[fl]]), solver="cvxopt", abstol=1e-12, reltol=1e-12, feastol=1e-12)
+    x = qpsolvers.solve_qp(
+        sp.csc_matrix(P), q, np.vstack([A[fu], -A[fl]]), np.concatenate([u[fu], -l[fl]]), solver="cvxopt", abstol=1e-12, reltol=1e-12, feastol=1e-12
+    )
     np.testing.assert_allclose(plan.first, u_prev + x[:2], atol=1e-4)
     np.testing.assert_allclose(plan.eps, x[-1], atol=1e-4)
 

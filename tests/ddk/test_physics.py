@@ -12,8 +12,7 @@ from ddk.predictor import Predictor
 from ddk.registry import ModelLoadError, load_model
 
 DT = 0.02
-TRUE = dict(m=2000.0, Iz=3600.0, lf=1.3, lr=1.6, Cf=80_000.0, Cr=95_000.0,
-            k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15, ratio=16.0)
+TRUE = dict(m=2000.0, Iz=3600.0, lf=1.3, lr=1.6, Cf=80_000.0, Cr=95_000.0, k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15, ratio=16.0)
 
 
 def _truth_rhs(s: np.ndarray, steer: np.ndarray, u2: np.ndarray) -> np.ndarray:
@@ -24,14 +23,17 @@ def _truth_rhs(s: np.ndarray, steer: np.ndarray, u2: np.ndarray) -> np.ndarray:
     Fyf = p["Cf"] * (delta - (vy + p["lf"] * r) / vx)
     Fyr = p["Cr"] * (-(vy - p["lr"] * r) / vx)
     Fx = p["m"] * (p["k_pos"] * np.maximum(u2, 0) + p["k_neg"] * np.minimum(u2, 0) - p["c_d"] * vx**2 - p["c_r"])
-    return np.stack([
-        vx * np.cos(psi) - vy * np.sin(psi),
-        vx * np.sin(psi) + vy * np.cos(psi),
-        r,
-        Fx / p["m"] + vy * r,
-        (Fyf + Fyr) / p["m"] - vx * r,
-        (p["lf"] * Fyf - p["lr"] * Fyr) / p["Iz"],
-    ], axis=1)
+    return np.stack(
+        [
+            vx * np.cos(psi) - vy * np.sin(psi),
+            vx * np.sin(psi) + vy * np.cos(psi),
+            r,
+            Fx / p["m"] + vy * r,
+            (Fyf + Fyr) / p["m"] - vx * r,
+            (p["lf"] * Fyf - p["lr"] * Fyr) / p["Iz"],
+        ],
+        axis=1,
+    )
 
 
 def _simulate(s0: np.ndarray, controls: np.ndarray, sub: int = 20) -> np.ndarray:
@@ -72,8 +74,7 @@ def episodes() -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _physical_truth() -> dict[str, float]:
     p = TRUE
-    return {"cf_m": p["Cf"] / p["m"], "cr_m": p["Cr"] / p["m"],
-            "lfcf_iz": p["lf"] * p["Cf"] / p["Iz"], "lrcr_iz": p["lr"] * p["Cr"] / p["Iz"]}
+    return {"cf_m": p["Cf"] / p["m"], "cr_m": p["Cr"] / p["m"], "lfcf_iz": p["lf"] * p["Cf"] / p["Iz"], "lrcr_iz": p["lr"] * p["Cr"] / p["Iz"]}
 
 
 def test_fit_with_geometry_recovers_physical_groups(episodes) -> None:
@@ -87,8 +88,9 @@ def test_fit_with_geometry_recovers_physical_groups(episodes) -> None:
 
 def test_free_fit_recovers_identifiable_coefficients(episodes) -> None:
     model = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"]))
-    want = BicycleParams.from_physical(**_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"],
-                                       k_pos=TRUE["k_pos"], k_neg=TRUE["k_neg"], c_d=TRUE["c_d"], c_r=TRUE["c_r"])
+    want = BicycleParams.from_physical(
+        **_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"], k_pos=TRUE["k_pos"], k_neg=TRUE["k_neg"], c_d=TRUE["c_d"], c_r=TRUE["c_r"]
+    )
     for key, value in want.as_dict().items():
         assert getattr(model.params, key) == pytest.approx(value, rel=0.01), key
 
@@ -101,7 +103,7 @@ def test_prediction_follows_the_true_system(episodes) -> None:
     # Move each window into its own vehicle frame: pose at the origin.
     s0 = s0.copy()
     s0[:, :3] = 0.0
-    u = np.stack([controls[k:k + 200] for k in starts])
+    u = np.stack([controls[k : k + 200] for k in starts])
     truth = _simulate(s0, u)
     pred = model.predict(s0[:, None], u)
     assert pred.shape == (len(starts), 201, 6)
@@ -110,8 +112,7 @@ def test_prediction_follows_the_true_system(episodes) -> None:
 
 
 def test_low_speed_is_finite_and_kinematic() -> None:
-    p = BicycleParams.from_physical(**_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"],
-                                    k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15)
+    p = BicycleParams.from_physical(**_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"], k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15)
     from ddk.baselines.physics import BicycleModel
 
     model = BicycleModel(p, PhysicsConfig(steering_ratio=16.0), vx_ref=10.0)

@@ -15,6 +15,7 @@ from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
 from ddk.windows import Offsets, WindowSampler
 
+
 @pytest.fixture(autouse=True)
 def _one_thread():
     # The test machine's cores are shared; oversubscribed intra-op threads make these runs 10x slower.
@@ -52,8 +53,16 @@ def simulate(A, B, n_eps: int, T: int, seed: int) -> list[tuple[np.ndarray, np.n
 
 ORACLE_MODEL = ModelConfig(K=6, decoder_hidden=(32,), init_radius=(0.9, 0.99))
 ORACLE_TRAIN = TrainConfig(
-    seed=0, p=30, batch_size=64, lr=3e-2, epochs=100, steps_per_epoch=25, val_windows=128,
-    patience=100, max_minutes=0, vehicle_frame=False,
+    seed=0,
+    p=30,
+    batch_size=64,
+    lr=3e-2,
+    epochs=100,
+    steps_per_epoch=25,
+    val_windows=128,
+    patience=100,
+    max_minutes=0,
+    vehicle_frame=False,
 )
 
 
@@ -78,8 +87,9 @@ def test_stable_parameterisation_stays_inside_unit_circle() -> None:
     """Data with modes on the unit circle (undamped rotations): the stable model stays |mu| < 1, the free one may not."""
     A, B, _ = linear_system([1.0, 1.0, 0.999], [0.02, 0.05, 0.1])
     eps = simulate(A, B, 6, 300, seed=2)
-    cfg = TrainConfig(seed=0, p=30, batch_size=64, lr=3e-2, epochs=8, steps_per_epoch=25, val_windows=64,
-                      patience=100, max_minutes=0, vehicle_frame=False)
+    cfg = TrainConfig(
+        seed=0, p=30, batch_size=64, lr=3e-2, epochs=8, steps_per_epoch=25, val_windows=64, patience=100, max_minutes=0, vehicle_frame=False
+    )
     res = train(ModelConfig(K=6, decoder_hidden=(16,), init_radius=(0.95, 0.99)), cfg, eps[:5], eps[5:], UNIT, "ddk")
     mod = np.abs(res.predictor.eigenvalues)
     assert np.all(mod < 1.0)
@@ -92,8 +102,20 @@ TINY = ModelConfig(K=8, c=2, encoder_hidden=(8,), decoder_hidden=(8,))
 def _tiny_run(kind: str = "ddk", seed: int = 3, **over):
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)
-    base = dict(seed=seed, p=10, batch_size=16, lr=1e-2, epochs=3, steps_per_epoch=5, val_windows=32,
-                patience=100, max_minutes=0, dx=1.0, dy=1.0, dpsi_deg=10.0)
+    base = dict(
+        seed=seed,
+        p=10,
+        batch_size=16,
+        lr=1e-2,
+        epochs=3,
+        steps_per_epoch=5,
+        val_windows=32,
+        patience=100,
+        max_minutes=0,
+        dx=1.0,
+        dy=1.0,
+        dpsi_deg=10.0,
+    )
     base.update(over)
     return train(TINY, TrainConfig(**base), eps[:3], eps[3:], UNIT, kind)
 
@@ -141,12 +163,12 @@ def test_progress_called_each_epoch_with_curve_rows() -> None:
 def test_windows_frame_change_and_offsets() -> None:
     rng = np.random.default_rng(0)
     T = 50
-    states = np.column_stack([np.linspace(100, 140, T), np.linspace(-20, 5, T), np.linspace(0.3, 1.2, T),
-                              np.full(T, 10.0), np.zeros(T), np.full(T, 0.1)])
+    states = np.column_stack(
+        [np.linspace(100, 140, T), np.linspace(-20, 5, T), np.linspace(0.3, 1.2, T), np.full(T, 10.0), np.zeros(T), np.full(T, 0.1)]
+    )
     controls = rng.normal(size=(T, 2))
     off = Offsets(dx=2.0, dy=1.0, dpsi=0.2)
-    sampler = WindowSampler([(states, controls), (states[:5], controls[:5])], history=3, horizon=10,
-                            normalisation=UNIT, offsets=off)
+    sampler = WindowSampler([(states, controls), (states[:5], controls[:5])], history=3, horizon=10, normalisation=UNIT, offsets=off)
     assert sampler.episodes_short == 1 and sampler.n_windows == T - 13 + 1
     b = sampler.sample(200, rng)
     assert b.states.shape == (200, 13, 6) and b.controls.shape == (200, 10, 2)

@@ -6,11 +6,10 @@ import json
 
 import pytest
 import yaml
+from _drive import DBC, PROFILE, make_drive, write_log
 from typer.testing import CliRunner
 
 from pipeline.cli import app
-
-from _drive import DBC, PROFILE, make_drive, write_log
 
 
 @pytest.fixture()
@@ -36,7 +35,22 @@ def test_cli_ingest_writes_parquet_and_report(tmp_path, logs):
 def test_cli_bad_dbc_one_line_nonzero(tmp_path, logs):
     bad = tmp_path / "bad.dbc"
     bad.write_text("BO_ nonsense\n SG_ ???\n")
-    res = CliRunner().invoke(app, ["ingest", "--logs", str(logs), "--dbc", str(bad), "--profile", str(PROFILE), "--out", str(tmp_path / "o"), "--params", str(tmp_path / "none.yaml")])
+    res = CliRunner().invoke(
+        app,
+        [
+            "ingest",
+            "--logs",
+            str(logs),
+            "--dbc",
+            str(bad),
+            "--profile",
+            str(PROFILE),
+            "--out",
+            str(tmp_path / "o"),
+            "--params",
+            str(tmp_path / "none.yaml"),
+        ],
+    )
     assert res.exit_code == 2
     lines = [x for x in res.output.splitlines() if x.strip()]
     assert lines[-1].startswith(f"error: {bad}: ") and "Traceback" not in res.output

@@ -10,11 +10,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from _drive import DBC, LAT0, LON0, PROFILE, QUANT, T0, make_drive, truth, write_log
 
 from pipeline.errors import LogFormatError, ProfileError
 from pipeline.ingest import IngestConfig, ingest_log, run_ingest
-
-from _drive import DBC, LAT0, LON0, PROFILE, QUANT, T0, make_drive, truth, write_log
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +78,7 @@ def test_partly_bad_log_counts_every_rejected_frame(tmp_path, drive, profile):
         m = msgs[int(i)]
         extra.append(("unknown_id", can.Message(timestamp=m.timestamp, arbitration_id=0x7AB, data=m.data)))
     bad = []
-    for j, (_, m) in enumerate(extra):
+    for _, m in extra:
         bad.append(m)
     # wrong length, error and remote frames, duplicates, out of order
     out = []
@@ -130,7 +129,14 @@ def _with_late_frames(sorted_frames, originals):
 
 
 def _is_late(m):
-    return not m.is_error_frame and not m.is_remote_frame and m.arbitration_id != 0x7AB and len(m.data) > 0 and not any(m.data) and m.arbitration_id in (0x100, 0x101, 0x102, 0x200, 0x201, 0x300, 0x301)
+    return (
+        not m.is_error_frame
+        and not m.is_remote_frame
+        and m.arbitration_id != 0x7AB
+        and len(m.data) > 0
+        and not any(m.data)
+        and m.arbitration_id in (0x100, 0x101, 0x102, 0x200, 0x201, 0x300, 0x301)
+    )
 
 
 def test_gap_and_backwards_jump_split_segments(tmp_path, profile):

@@ -6,12 +6,11 @@ import copy
 
 import pytest
 import yaml
+from _drive import DBC, PROFILE
 
 from pipeline.decode import load_dbc
 from pipeline.errors import ProfileError
 from pipeline.profile import check_against_dbc, load_profile
-
-from _drive import DBC, PROFILE
 
 
 @pytest.fixture()
@@ -71,7 +70,9 @@ def test_malformed_profile(tmp_path, raw, path, value, needle):
     assert msg.startswith(str(p)) and needle in msg and "\n" not in msg
 
 
-@pytest.mark.parametrize("signal,needle", [("INS_Velocity.VelFwd", "signal 'INS_Velocity.VelFwd' is not in the DBC"), ("Nope.VelForward", "message 'Nope'")])
+@pytest.mark.parametrize(
+    "signal,needle", [("INS_Velocity.VelFwd", "signal 'INS_Velocity.VelFwd' is not in the DBC"), ("Nope.VelForward", "message 'Nope'")]
+)
 def test_profile_naming_signal_dbc_lacks(tmp_path, raw, signal, needle):
     p = _write(tmp_path, _bad(raw, ("channels", "vx", "signals"), [signal]))
     with pytest.raises(ProfileError) as e:

@@ -36,9 +36,14 @@ def arc(n: int, x0: float, y0: float, yaw0: float, vx: float, vy: float, r: floa
     return pd.DataFrame(
         {
             "t": (k0 + k) * DT + 1.7e9,
-            "x": x, "y": y, "yaw": yaw,
-            "vx": np.full(n, vx), "vy": np.full(n, vy), "yaw_rate": np.full(n, r),
-            "steer": 0.3 * np.sin(0.5 * t + x0), "pedal": 0.5 * np.cos(0.3 * t + y0),
+            "x": x,
+            "y": y,
+            "yaw": yaw,
+            "vx": np.full(n, vx),
+            "vy": np.full(n, vy),
+            "yaw_rate": np.full(n, r),
+            "steer": 0.3 * np.sin(0.5 * t + x0),
+            "pedal": 0.5 * np.cos(0.3 * t + y0),
         }
     )
 
@@ -73,8 +78,11 @@ def make_logs(folder: Path, n_logs: int = 6, rows: int = 240, seed: int = 0, str
             segs.append(
                 arc(
                     rows,
-                    x0=rng.uniform(-500, 500), y0=rng.uniform(-500, 500), yaw0=rng.uniform(-np.pi, np.pi),
-                    vx=rng.uniform(3, 25), vy=0.0 if straight else rng.uniform(-0.5, 0.5),
+                    x0=rng.uniform(-500, 500),
+                    y0=rng.uniform(-500, 500),
+                    yaw0=rng.uniform(-np.pi, np.pi),
+                    vx=rng.uniform(3, 25),
+                    vy=0.0 if straight else rng.uniform(-0.5, 0.5),
                     r=0.0 if straight else rng.uniform(-0.3, 0.3),
                 )
             )
@@ -107,8 +115,7 @@ class CtrvOracle:
 
     kind = "test_ctrv"
 
-    def __init__(self, bias: np.ndarray | None = None, subsystem_bias: np.ndarray | None = None,
-                 eigenvalues: np.ndarray | None = None) -> None:
+    def __init__(self, bias: np.ndarray | None = None, subsystem_bias: np.ndarray | None = None, eigenvalues: np.ndarray | None = None) -> None:
         self.bias = np.zeros(6) if bias is None else np.asarray(bias, dtype=float)
         self.sub_bias = subsystem_bias
         if eigenvalues is not None:

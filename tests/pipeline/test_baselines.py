@@ -18,8 +18,7 @@ from pipeline.baselines import FITTERS, run_baseline
 from pipeline.channels import STATE
 from pipeline.errors import ConfigError, InputError
 
-TRUE = BicycleParams.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6,
-                                   k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
+TRUE = BicycleParams.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
 
 
 @pytest.fixture(scope="module")
@@ -32,21 +31,36 @@ def episodes_dir(tmp_path_factory):
     all_s, all_u = [], []
     for ep in range(3):
         f, ph = rng.uniform(0.1, 0.6, 3), rng.uniform(0, 2 * np.pi, 3)
-        u = np.stack([np.sin(2 * np.pi * f[0] * t + ph[0]) + 0.4 * np.sin(2 * np.pi * f[1] * t + ph[1]),
-                      0.1 + 0.3 * np.sin(2 * np.pi * 0.4 * f[2] * t + ph[2])], axis=1)
+        u = np.stack(
+            [
+                np.sin(2 * np.pi * f[0] * t + ph[0]) + 0.4 * np.sin(2 * np.pi * f[1] * t + ph[1]),
+                0.1 + 0.3 * np.sin(2 * np.pi * 0.4 * f[2] * t + ph[2]),
+            ],
+            axis=1,
+        )
         s0 = np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-3, 3), rng.uniform(12, 18), 0, 0])
         s = sim.predict(s0[None, None], u[None, :-1])[0]
         all_s.append(s), all_u.append(u)
-        rows.append(pd.DataFrame({"episode": np.int32(ep), "log": f"log{ep}.blf", "segment": np.int32(0),
-                                  "t": 1000.0 + t, **{c: s[:, i] for i, c in enumerate(STATE)},
-                                  "steer": u[:, 0], "pedal": u[:, 1]}))
+        rows.append(
+            pd.DataFrame(
+                {
+                    "episode": np.int32(ep),
+                    "log": f"log{ep}.blf",
+                    "segment": np.int32(0),
+                    "t": 1000.0 + t,
+                    **{c: s[:, i] for i, c in enumerate(STATE)},
+                    "steer": u[:, 0],
+                    "pedal": u[:, 1],
+                }
+            )
+        )
     out = tmp_path_factory.mktemp("episodes")
     df = pd.concat(rows, ignore_index=True)
     df["episode"] = df["episode"].astype("int32")
     df["segment"] = df["segment"].astype("int32")
     df.to_parquet(out / "train.parquet", index=False)
     S, U = np.concatenate(all_s), np.concatenate(all_u)
-    poses = np.concatenate([to_vehicle_frame(s[k:k + 81], s[k, :3])[:, :3] for s in all_s for k in range(0, 1400, 40)])
+    poses = np.concatenate([to_vehicle_frame(s[k : k + 81], s[k, :3])[:, :3] for s in all_s for k in range(0, 1400, 40)])
     fit_normalisation(STATE, ("steer", "pedal"), S[:, 3:], poses, U).save(out / "normalisation.json")
     return out
 
@@ -54,8 +68,7 @@ def episodes_dir(tmp_path_factory):
 def test_physics_by_name_recovers_parameters(episodes_dir, tmp_path) -> None:
     model = run_baseline("physics", episodes_dir, tmp_path / "physics", {"steering_ratio": 16.0, "lf": 1.3, "lr": 1.6})
     for key in ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz"):
-        assert model.summary["physical_groups"][key] == pytest.approx(
-            {"cf_m": 42.0, "cr_m": 47.0, "lfcf_iz": 30.0, "lrcr_iz": 38.0}[key], rel=0.01)
+        assert model.summary["physical_groups"][key] == pytest.approx({"cf_m": 42.0, "cr_m": 47.0, "lfcf_iz": 30.0, "lrcr_iz": 38.0}[key], rel=0.01)
     for key in ("k_pos", "k_neg", "c_d", "c_r"):
         assert getattr(model.params, key) == pytest.approx(getattr(TRUE, key), rel=0.01)
     assert load_model(tmp_path / "physics").params == model.params
@@ -64,9 +77,11 @@ def test_physics_by_name_recovers_parameters(episodes_dir, tmp_path) -> None:
 def test_edmdc_and_constant_by_name_round_trip(episodes_dir, tmp_path) -> None:
     s0 = np.array([[[0.0, 0.0, 0.0, 15.0, 0.1, 0.05]]])
     u = np.tile([0.3, 0.1], (1, 100, 1))
-    for name, cfg in (("edmdc", {"order": 2, "window_steps": 40}),
-                      ("edmdc_rbf", {"kind": "edmdc", "lift": "rbf", "n_centers": 10, "window_steps": 40}),
-                      ("constant_velocity", {})):
+    for name, cfg in (
+        ("edmdc", {"order": 2, "window_steps": 40}),
+        ("edmdc_rbf", {"kind": "edmdc", "lift": "rbf", "n_centers": 10, "window_steps": 40}),
+        ("constant_velocity", {}),
+    ):
         model = run_baseline(name, episodes_dir, tmp_path / name, cfg)
         again = load_model(tmp_path / name)
         np.testing.assert_array_equal(again.predict(s0, u), model.predict(s0, u))
@@ -97,11 +112,9 @@ def test_cli(episodes_dir, tmp_path) -> None:
 
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump({"baselines": {"physics": {"steering_ratio": 16.0}}}))
-    res = CliRunner().invoke(app, ["baseline", "physics", "--episodes", str(episodes_dir),
-                                   "--out", str(tmp_path / "m"), "--params", str(params)])
+    res = CliRunner().invoke(app, ["baseline", "physics", "--episodes", str(episodes_dir), "--out", str(tmp_path / "m"), "--params", str(params)])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "m" / "config.json").is_file()
     params.write_text(yaml.safe_dump({"baselines": {"physics": {"steering_ratio": -1.0}}}))
-    res = CliRunner().invoke(app, ["baseline", "physics", "--episodes", str(episodes_dir),
-                                   "--out", str(tmp_path / "m2"), "--params", str(params)])
+    res = CliRunner().invoke(app, ["baseline", "physics", "--episodes", str(episodes_dir), "--out", str(tmp_path / "m2"), "--params", str(params)])
     assert res.exit_code == 2 and "steering_ratio" in res.output

@@ -29,7 +29,12 @@ sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helpe
 from _synthetic_logs import arc, make_logs, write_log  # noqa: E402
 
 CFG = EpisodesConfig(
-    seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=25, history_rows=2,
+    seed=3,
+    min_length_s=2.0,
+    pose_horizon=20,
+    window_steps=50,
+    window_stride=25,
+    history_rows=2,
     offsets={"dx": 2.0, "dy": 1.0, "dpsi_deg": 20.0},
 )
 
@@ -100,9 +105,7 @@ def test_normalisation_uses_train_only(ingested: Path, tmp_path: Path) -> None:
         df["x"] *= 5.0
         pq.write_table(pa_table(df, table.schema.metadata), path)
     rep2 = run_episodes(ingested, tmp_path / "b", CFG)
-    assert [rep2["splits"][s]["logs"] for s in ("train", "val", "test")] == [
-        rep["splits"][s]["logs"] for s in ("train", "val", "test")
-    ]
+    assert [rep2["splits"][s]["logs"] for s in ("train", "val", "test")] == [rep["splits"][s]["logs"] for s in ("train", "val", "test")]
     assert (tmp_path / "a" / "normalisation.json").read_text() == (tmp_path / "b" / "normalisation.json").read_text()
     # and they are the train min/max (velocities to [-2, 2], controls to [-1, 1])
     norm = Normalisation.load(tmp_path / "a" / "normalisation.json")
@@ -219,9 +222,7 @@ def test_cli(ingested: Path, tmp_path: Path) -> None:
     from pipeline.cli import app
 
     params = tmp_path / "params.yaml"
-    params.write_text(
-        "episodes:\n  seed: 3\n  min_length_s: 2.0\n  pose_horizon: 20\n  window_steps: 50\n  window_stride: 25\n"
-    )
+    params.write_text("episodes:\n  seed: 3\n  min_length_s: 2.0\n  pose_horizon: 20\n  window_steps: 50\n  window_stride: 25\n")
     res = CliRunner().invoke(app, ["episodes", "--ingested", str(ingested), "--out", str(tmp_path / "ep"), "--params", str(params)])
     assert res.exit_code == 0, res.output
     assert json.loads((tmp_path / "ep" / "report.json").read_text())["seed"] == 3

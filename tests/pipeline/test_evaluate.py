@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 
 from ddk import registry
 from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
-from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
 from pipeline.errors import ConfigError
+from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
 
 sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helper beside this file
 from _synthetic_logs import (  # noqa: E402
@@ -27,7 +27,12 @@ from _synthetic_logs import (  # noqa: E402
 
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 EP_CFG = EpisodesConfig(
-    seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=20, history_rows=2,
+    seed=3,
+    min_length_s=2.0,
+    pose_horizon=20,
+    window_steps=50,
+    window_stride=20,
+    history_rows=2,
     offsets={"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0},
 )
 CFG = EvaluateConfig(horizons=(10, 20, 50), batch_size=4, plot_windows=2)
@@ -52,8 +57,9 @@ def _test_windows(ep: Path):
     for r in read_windows(ep).query("split == 'test'").sort_values("window").itertuples():
         g = eps[r.episode]
         s = g[list(STATE)].to_numpy()
-        out.append((s[r.start : r.start + 51], g[["steer", "pedal"]].to_numpy()[r.start : r.start + 50],
-                    np.array([r.xo, r.yo, r.psio]), s[: r.start]))
+        out.append(
+            (s[r.start : r.start + 51], g[["steer", "pedal"]].to_numpy()[r.start : r.start + 50], np.array([r.xo, r.yo, r.psio]), s[: r.start])
+        )
     return out
 
 
@@ -111,12 +117,14 @@ def test_history_frames_and_skips(tmp_path: Path) -> None:
     win = read_windows(ep).query("split == 'test'")
     assert summary["windows"]["skipped"]["insufficient_history"] == int((win["start"] < 2).sum()) > 0
     assert summary["windows"]["scored"] == int((win["start"] >= 2).sum())
+
     # with a wrong frame for the history (none moved), the same oracle is far off: the test can fail
     class Unmoved(FiniteDifferenceOracle):
         def predict(self, states, controls):
             states = states.copy()
             states[:, :-1, :2] += 1.0  # history in another frame
             return super().predict(states, controls)
+
     m2 = run_evaluate(ep, {"fd": Unmoved()}, tmp_path / "ev2", CFG)
     assert m2["fd"]["1s"]["x"]["rmse"] > 1.0
 
@@ -157,6 +165,7 @@ def test_non_finite_predictions_are_null_and_counted(arcs: Path, tmp_path: Path)
             out = super().predict(states, controls)
             out[0, -1, 3] = np.inf  # one window blows up at the last step
             return out
+
     m = run_evaluate(arcs, {"d": Diverging()}, tmp_path / "ev", EvaluateConfig(horizons=(10, 50), batch_size=1000, plots=False))
     assert m["d"]["1s"]["vx"]["rmse"] is None and m["d"]["1s"]["x"]["rmse"] < 1e-9
     assert m["d"]["0.2s"]["vx"]["rmse"] < 1e-9
@@ -179,11 +188,14 @@ def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> No
     CtrvOracle(bias=np.full(6, 0.125)).save(tmp_path / "models" / "ctrv")
     params = tmp_path / "params.yaml"
     params.write_text("evaluate:\n  horizons: [10, 50]\n  plots: false\n")
-    res = CliRunner().invoke(app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "models" / "ctrv"),
-                                   "--out", str(tmp_path / "ev"), "--params", str(params)])
+    res = CliRunner().invoke(
+        app,
+        ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "models" / "ctrv"), "--out", str(tmp_path / "ev"), "--params", str(params)],
+    )
     assert res.exit_code == 0, res.output
     m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     assert m["ctrv"][horizon_key(50)]["yaw"]["rmse"] == pytest.approx(0.125, rel=1e-9)
-    res = CliRunner().invoke(app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "nomodel"),
-                                   "--out", str(tmp_path / "ev"), "--params", str(params)])
+    res = CliRunner().invoke(
+        app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "nomodel"), "--out", str(tmp_path / "ev"), "--params", str(params)]
+    )
     assert res.exit_code == 2 and "no config.json" in res.output

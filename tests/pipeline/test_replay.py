@@ -151,8 +151,9 @@ def test_chunking_does_not_change_results(car, tmp_path: Path) -> None:
 
     def run(feed, cfg: StreamConfig = StreamConfig()) -> tuple[np.ndarray, np.ndarray, StreamEvaluator]:
         rows: list = []
-        ev = StreamEvaluator(profile, plan, {"m": WindowScorer(Arc(), HORIZONS, 2, None, STRIDE, FIRST)}, cfg,
-                             on_row=lambda k, s, v: rows.append((k, s, *v)))
+        ev = StreamEvaluator(
+            profile, plan, {"m": WindowScorer(Arc(), HORIZONS, 2, None, STRIDE, FIRST)}, cfg, on_row=lambda k, s, v: rows.append((k, s, *v))
+        )
         feed(ev)
         ev.finish()
         return np.array(rows), ev.scorers["m"].errors(), ev
@@ -186,9 +187,19 @@ def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
     ep = tmp_path / "episodes"
     # history_rows 0: a window may start at row 0, which Arc (history 2) cannot score: the evaluate
     # stage then skips it for every model, and so must the replay
-    run_episodes(tmp_path / "ingested", ep, EpisodesConfig(
-        seed=1, split={"train": 0.25, "val": 0.25, "test": 0.5}, min_length_s=2.0, pose_horizon=20,
-        window_steps=max(HORIZONS), window_stride=40, history_rows=0))
+    run_episodes(
+        tmp_path / "ingested",
+        ep,
+        EpisodesConfig(
+            seed=1,
+            split={"train": 0.25, "val": 0.25, "test": 0.5},
+            min_length_s=2.0,
+            pose_horizon=20,
+            window_steps=max(HORIZONS),
+            window_stride=40,
+            history_rows=0,
+        ),
+    )
     models = {"arc": Arc(), "cv": ConstantVelocity()}
     want = run_evaluate(ep, models, tmp_path / "eval", EvaluateConfig(split="test", horizons=HORIZONS, plots=False, batch_size=3))
     ev_summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
@@ -264,8 +275,21 @@ def test_cli_writes_summary(car, tmp_path: Path) -> None:
     out = tmp_path / "summary.json"
     res = CliRunner().invoke(
         app,
-        ["replay", str(log), "--dbc", str(dbc), "--profile", str(prof), "--model", str(model), "--out", str(out),
-         "--params", str(params), "--no-live"],
+        [
+            "replay",
+            str(log),
+            "--dbc",
+            str(dbc),
+            "--profile",
+            str(prof),
+            "--model",
+            str(model),
+            "--out",
+            str(out),
+            "--params",
+            str(params),
+            "--no-live",
+        ],
     )
     assert res.exit_code == 0, res.output
     s = json.loads(out.read_text())

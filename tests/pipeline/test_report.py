@@ -27,21 +27,34 @@ STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 def _ddk_config(epochs: int, seconds: float, loss: float, kind: str = "ddk") -> dict:
     # the training summary as ddk/train.py writes it into config.json
-    return {"kind": kind, "format_version": 1, "model": {"K": 4},
-            "training": {"kind": kind, "epochs_run": epochs, "steps": 50 * epochs, "best_epoch": epochs - 1,
-                         "best_val_loss": loss, "stopped_by": "epochs", "seconds": seconds}}
+    return {
+        "kind": kind,
+        "format_version": 1,
+        "model": {"K": 4},
+        "training": {
+            "kind": kind,
+            "epochs_run": epochs,
+            "steps": 50 * epochs,
+            "best_epoch": epochs - 1,
+            "best_val_loss": loss,
+            "stopped_by": "epochs",
+            "seconds": seconds,
+        },
+    }
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("rep")
     make_logs(root / "in", n_logs=5, rows=200)
-    run_episodes(root / "in", root / "ep", EpisodesConfig(seed=1, min_length_s=2.0, pose_horizon=20, window_steps=50,
-                                                         window_stride=25, history_rows=0))
+    run_episodes(
+        root / "in", root / "ep", EpisodesConfig(seed=1, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=25, history_rows=0)
+    )
     rng = np.random.default_rng(0)
     models = {
-        "ddk": CtrvWithSubsystem(bias=rng.uniform(0.01, 1, 6), subsystem_bias=rng.uniform(0.01, 1, 6),
-                                 eigenvalues=np.array([0.99 + 0.05j, 0.99 - 0.05j, 1.003, 0.7])),
+        "ddk": CtrvWithSubsystem(
+            bias=rng.uniform(0.01, 1, 6), subsystem_bias=rng.uniform(0.01, 1, 6), eigenvalues=np.array([0.99 + 0.05j, 0.99 - 0.05j, 1.003, 0.7])
+        ),
         "edmdc": CtrvOracle(bias=rng.uniform(0.01, 1, 6), eigenvalues=np.array([0.95, 0.9 + 0.1j, 0.9 - 0.1j])),
     }
     run_evaluate(root / "ep", models, root / "ev", EvaluateConfig(horizons=(10, 20, 50), plot_windows=1))
@@ -54,14 +67,28 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     wdir = root / "models" / "wddk"
     wdir.mkdir()
     save_file({"A": np.zeros((2, 2))}, str(wdir / "weights.safetensors"))
-    (wdir / "config.json").write_text(json.dumps({**_ddk_config(5, 20.0, 0.5, "wddk"),
-                                                  "weights": {"file": "weights.safetensors", "sha256": "0" * 64}}))
+    (wdir / "config.json").write_text(
+        json.dumps({**_ddk_config(5, 20.0, 0.5, "wddk"), "weights": {"file": "weights.safetensors", "sha256": "0" * 64}})
+    )
     ingest = root / "ingest_report.json"
-    ingest.write_text(json.dumps({
-        "total": {"logs": 2, "frames_read": 1000, "frames_decoded": 990, "rejected": {"crc": 4, "unknown_id": 6, "duplicate": 0},
-                  "gaps": 1, "segments": 3},
-        "logs": {"a.blf": {"frames_read": 600, "gaps": 1, "segments": 2, "rejected": {"crc": 4, "unknown_id": 3}},
-                 "b.blf": {"frames_read": 400, "gaps": 0, "segments": 1, "rejected": {"unknown_id": 3}}}}))
+    ingest.write_text(
+        json.dumps(
+            {
+                "total": {
+                    "logs": 2,
+                    "frames_read": 1000,
+                    "frames_decoded": 990,
+                    "rejected": {"crc": 4, "unknown_id": 6, "duplicate": 0},
+                    "gaps": 1,
+                    "segments": 3,
+                },
+                "logs": {
+                    "a.blf": {"frames_read": 600, "gaps": 1, "segments": 2, "rejected": {"crc": 4, "unknown_id": 3}},
+                    "b.blf": {"frames_read": 400, "gaps": 0, "segments": 1, "rejected": {"unknown_id": 3}},
+                },
+            }
+        )
+    )
     params = root / "params.yaml"
     params.write_text("episodes:\n  seed: 1\nevaluate:\n  horizons: [10, 20, 50]\n")
     return {"root": root, "ev": root / "ev", "models": root / "models", "ingest": ingest, "params": params}
@@ -94,14 +121,15 @@ def _num(cell: str) -> float:
 
 
 def _section(md: str, heading: str) -> str:
-    rest = md[md.index(heading) + len(heading):]
+    rest = md[md.index(heading) + len(heading) :]
     return rest[: rest.find("\n## ")] if "\n## " in rest else rest
 
 
 @pytest.fixture(scope="module")
 def report(inputs: dict[str, Path]) -> str:
-    path = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], inputs["root"] / "out",
-                      track=inputs["root"] / "absent.json")
+    path = run_report(
+        inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], inputs["root"] / "out", track=inputs["root"] / "absent.json"
+    )
     return path.read_text()
 
 
@@ -149,8 +177,7 @@ def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], r
     assert f"- ddk: **1.0030 (unstable)**, {abs(0.99 + 0.05j):.4f} ×2, 0.7000" in report  # conjugate pair merged
 
     models = _table_after(report, "## Models")
-    assert models[0] == ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss",
-                         "max \\|μ\\|", "note"]
+    assert models[0] == ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss", "max \\|μ\\|", "note"]
     row = {r[0]: dict(zip(models[0], r)) for r in models[1:]}
     assert [r[0] for r in models[1:]] == ["ddk", "wddk"]
     assert row["ddk"]["parameters"] == str(16 + 8 + 15) and row["ddk"]["steps / epochs"] == "600 / 12"
@@ -202,19 +229,23 @@ def _metrics(pos: dict[str, tuple[float, float]], vel: dict[str, tuple[float, fl
 
 
 POS = {"ddk": (1.0, 4.0), "deepedmd": (2.0, 8.0), "wddk": (4.0, 16.0), "lran": (8.0, 32.0), "constant_velocity": (10.0, 10.0)}
-VEL = {"ddk": (0.2, 0.2, 0.2), "deepedmd": (0.1, 0.1, 0.1), "wddk": (0.4, 0.4, 0.4), "lran": (0.8, 0.8, 0.8),
-       "constant_velocity": (0.5, 0.5, 0.5)}
+VEL = {"ddk": (0.2, 0.2, 0.2), "deepedmd": (0.1, 0.1, 0.1), "wddk": (0.4, 0.4, 0.4), "lran": (0.8, 0.8, 0.8), "constant_velocity": (0.5, 0.5, 0.5)}
 
 
 def test_reading_names_winner_and_factor() -> None:
     m = _metrics(POS, VEL)
     s = automatic_reading(m)
     # positions: geometric means ddk 2, deepedmd 4, wddk 8, lran 16, cv 10 (m): ddk best, 2x deepedmd, 5x cv
-    assert s[0].startswith("At **2 s** — positions: **ddk** best (2 m), 2.0× lower than deepedmd and 5.0× lower than "
-                           "constant velocity; velocities: **deepedmd** best, 2.0× lower than ddk and 5.0× lower than constant velocity.")
+    assert s[0].startswith(
+        "At **2 s** — positions: **ddk** best (2 m), 2.0× lower than deepedmd and 5.0× lower than "
+        "constant velocity; velocities: **deepedmd** best, 2.0× lower than ddk and 5.0× lower than constant velocity."
+    )
     assert "**ddk** ranks 1st/1st on positions and 2nd/2nd on velocities of 5 models (2 s / 10 s)." in s
-    assert any("ordering (DDK and DeepEDMD ahead of WDDK and LRAN on position) **holds** at every horizon "
-               "(at 10 s: deepedmd 40 m, the worse of them, against wddk 80 m, the better of the others)" in x for x in s)
+    assert any(
+        "ordering (DDK and DeepEDMD ahead of WDDK and LRAN on position) **holds** at every horizon "
+        "(at 10 s: deepedmd 40 m, the worse of them, against wddk 80 m, the better of the others)" in x
+        for x in s
+    )
 
 
 def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
@@ -232,14 +263,16 @@ def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
 
 
 def test_reading_flags_unstable_model_with_growth() -> None:
-    m = _metrics({"edmdc": (1.0, 1.0), "physics": (0.5, 0.5), "constant_velocity": (2.0, 2.0)},
-                 {"edmdc": (1, 1, 1), "physics": (1, 1, 1), "constant_velocity": (1, 1, 1)})
+    m = _metrics(
+        {"edmdc": (1.0, 1.0), "physics": (0.5, 0.5), "constant_velocity": (2.0, 2.0)},
+        {"edmdc": (1, 1, 1), "physics": (1, 1, 1), "constant_velocity": (1, 1, 1)},
+    )
     for c in STATE:
         m["edmdc"]["10s"][c]["rmse"] = 300.0  # grows 300x, the others 10x
     eigs = {"edmdc": np.array([1.02, 0.5, 1.001 + 0.01j, 1.001 - 0.01j]), "physics": np.array([1.0, 0.9])}
     s = automatic_reading(m, eigenvalues=eigs)
     text = next(x for x in s if "edmdc is unstable" in x)
-    assert f"3 eigenvalues with |μ| > 1, max |μ| = 1.0200 (a mode grows ×{1.02 ** 500:.3g} over the 500 steps of 10 s)" in text
+    assert f"3 eigenvalues with |μ| > 1, max |μ| = 1.0200 (a mode grows ×{1.02**500:.3g} over the 500 steps of 10 s)" in text
     assert "its position error grows 300× from 2 s to 10 s (physics, the best other model: 10×) and at 10 s is 60× physics's" in text
     assert not any("physics is unstable" in x for x in s)
     stable = automatic_reading(m, eigenvalues={"physics": np.array([1.0, 0.9])})
@@ -285,9 +318,19 @@ def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for i, f in enumerate(faults):
         write_log(logs / f"drive{i}.log", duration_s=10.0, seed=30 + i, faults=f)
     run_ingest(sorted(logs.iterdir()), dbc, prof, root / "ingested")
-    run_episodes(root / "ingested", root / "ep", EpisodesConfig(
-        seed=1, split={"train": 0.25, "val": 0.25, "test": 0.5}, min_length_s=2.0, pose_horizon=20,
-        window_steps=75, window_stride=40, history_rows=0))
+    run_episodes(
+        root / "ingested",
+        root / "ep",
+        EpisodesConfig(
+            seed=1,
+            split={"train": 0.25, "val": 0.25, "test": 0.5},
+            min_length_s=2.0,
+            pose_horizon=20,
+            window_steps=75,
+            window_stride=40,
+            history_rows=0,
+        ),
+    )
     models = {"cv": ConstantVelocity()}
     run_evaluate(root / "ep", models, root / "ev", EvaluateConfig(split="test", horizons=(25, 75), plots=False))
     summary = replay_logs([logs], dbc, prof, models, ReplaySettings(horizons=(25, 75)), episodes_dir=root / "ep", split="test")
@@ -359,8 +402,11 @@ def test_real_ingest_report_lists_only_faulty_logs(can_run: dict[str, Path]) -> 
 def test_all_clean_logs_are_one_line(inputs: dict[str, Path], tmp_path: Path) -> None:
     ing = tmp_path / "ingest.json"
     rec = {"frames_read": 10, "gaps": 0, "rejected": {"unknown_id": 2, "duplicate": 0}, "coverage": {"x": 1.0}, "error": None}
-    ing.write_text(json.dumps({"total": {"logs": 3, "frames_read": 30, "rejected": {"unknown_id": 6}},
-                               "logs": [{"log": f"d/l{i}.blf", **rec} for i in range(3)]}))
+    ing.write_text(
+        json.dumps(
+            {"total": {"logs": 3, "frames_read": 30, "rejected": {"unknown_id": 6}}, "logs": [{"log": f"d/l{i}.blf", **rec} for i in range(3)]}
+        )
+    )
     md = run_report(inputs["ev"], ing, None, inputs["params"], tmp_path / "out").read_text()
     sec = _section(md, "## Ingest quality")
     assert "All 3 logs were clean: no gaps, nothing rejected (besides 2 frames per log of CAN ids not in the DBC)." in sec
@@ -373,15 +419,21 @@ def test_all_clean_logs_are_one_line(inputs: dict[str, Path], tmp_path: Path) ->
 def _track_metrics() -> dict:
     def run(scale: float, ms: float | None, done: bool = True, fallbacks: int = 0) -> dict:
         base = dict(p2p=1.0, lateral=0.5, yaw=0.02, vx=0.3, vy=0.05, yaw_rate=0.01)
-        return {"mean": {k: v * scale for k, v in base.items()}, "max": {k: 4 * v * scale for k, v in base.items()},
-                "step_ms": {"median": 1.5 * (ms or 0.1), "p99": 3 * (ms or 0.1), "max": 4.5 * (ms or 0.1)},
-                "solve_ms": {"median": ms, "p99": 2 * ms, "max": 3 * ms} if ms else {}, "steps": 100, "completed": done,
-                "fallbacks": {"infeasible": fallbacks} if fallbacks else {}}
+        return {
+            "mean": {k: v * scale for k, v in base.items()},
+            "max": {k: 4 * v * scale for k, v in base.items()},
+            "step_ms": {"median": 1.5 * (ms or 0.1), "p99": 3 * (ms or 0.1), "max": 4.5 * (ms or 0.1)},
+            "solve_ms": {"median": ms, "p99": 2 * ms, "max": 3 * ms} if ms else {},
+            "steps": 100,
+            "completed": done,
+            "fallbacks": {"infeasible": fallbacks} if fallbacks else {},
+        }
 
-    return {"ddk": {"10|10": {"r1": run(1.0, 2.0), "r2": run(3.0, 4.0, fallbacks=2)},
-                    "20|20": {"r1": run(0.5, 5.0), "r2": run(0.7, 7.0)}},
-            "ltv": {"10|10": {"r1": run(2.0, 10.0), "r2": run(0.1, 12.0, done=False)}},
-            "pure_pursuit": {"-": {"r1": run(4.0, None), "r2": run(5.0, None)}}}
+    return {
+        "ddk": {"10|10": {"r1": run(1.0, 2.0), "r2": run(3.0, 4.0, fallbacks=2)}, "20|20": {"r1": run(0.5, 5.0), "r2": run(0.7, 7.0)}},
+        "ltv": {"10|10": {"r1": run(2.0, 10.0), "r2": run(0.1, 12.0, done=False)}},
+        "pure_pursuit": {"-": {"r1": run(4.0, None), "r2": run(5.0, None)}},
+    }
 
 
 def _cells(line: str) -> list[str]:
@@ -446,9 +498,24 @@ def test_bad_replay_json_is_an_input_error(tmp_path: Path, inputs: dict[str, Pat
 def test_cli(inputs: dict[str, Path], tmp_path: Path) -> None:
     from pipeline.cli import app
 
-    res = CliRunner().invoke(app, ["report", "--evaluate", str(inputs["ev"]), "--models", str(inputs["models"]),
-                                   "--params", str(inputs["params"]), "--out", str(tmp_path / "r"),
-                                   "--replay", str(tmp_path / "none.json"), "--track", str(tmp_path / "none.json")])
+    res = CliRunner().invoke(
+        app,
+        [
+            "report",
+            "--evaluate",
+            str(inputs["ev"]),
+            "--models",
+            str(inputs["models"]),
+            "--params",
+            str(inputs["params"]),
+            "--out",
+            str(tmp_path / "r"),
+            "--replay",
+            str(tmp_path / "none.json"),
+            "--track",
+            str(tmp_path / "none.json"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     md = (tmp_path / "r" / "report.md").read_text()
     assert "## Models" in md and "## CAN replay" not in md

@@ -69,9 +69,12 @@ def write_episodes(folder: Path, seed: int = 0) -> Normalisation:
         frames[split].to_parquet(folder / f"{split}.parquet", index=False)
     tr = frames["train"]
     norm = Normalisation(
-        STATE, ("steer", "pedal"),
-        np.array([0, 0, 0, tr.vx.mean(), 0, 0]), np.array([10.0, 10.0, 1.0, 3.0, 0.3, 0.3]),
-        np.zeros(2), np.array([3.0, 1.0]),
+        STATE,
+        ("steer", "pedal"),
+        np.array([0, 0, 0, tr.vx.mean(), 0, 0]),
+        np.array([10.0, 10.0, 1.0, 3.0, 0.3, 0.3]),
+        np.zeros(2),
+        np.array([3.0, 1.0]),
     )
     norm.save(folder / "normalisation.json")
     return norm
@@ -88,8 +91,9 @@ def test_cli_trains_writes_model_and_curve(tmp_path: Path) -> None:
     norm = write_episodes(tmp_path / "episodes")
     (tmp_path / "params.yaml").write_text(PARAMS)
     out, curve = tmp_path / "models" / "ddk", tmp_path / "results" / "train" / "ddk.csv"
-    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out),
-                                   "--params", str(tmp_path / "params.yaml"), "--curve", str(curve)])
+    res = CliRunner().invoke(
+        app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(tmp_path / "params.yaml"), "--curve", str(curve)]
+    )
     assert res.exit_code == 0, res.output
     pr = load_model(out)
     assert pr.kind == "ddk" and pr.config.K == 8 and pr.config.m == 6 and pr.config.n == 2
@@ -112,8 +116,9 @@ def test_variant_and_default_curve_location(tmp_path: Path) -> None:
     write_episodes(tmp_path / "episodes")
     (tmp_path / "params.yaml").write_text(PARAMS)
     out = tmp_path / "m"
-    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out),
-                                   "--params", str(tmp_path / "params.yaml"), "--variant", "lran"])
+    res = CliRunner().invoke(
+        app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(tmp_path / "params.yaml"), "--variant", "lran"]
+    )
     assert res.exit_code == 0, res.output
     assert load_model(out).kind == "lran" and (out / "training_curve.csv").is_file()
 
@@ -129,8 +134,9 @@ def test_variant_and_default_curve_location(tmp_path: Path) -> None:
 def test_bad_params_one_line_error(tmp_path: Path, params: str, args: list[str], message: str) -> None:
     write_episodes(tmp_path / "episodes")
     (tmp_path / "params.yaml").write_text(params)
-    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "m"),
-                                   "--params", str(tmp_path / "params.yaml"), *args])
+    res = CliRunner().invoke(
+        app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "m"), "--params", str(tmp_path / "params.yaml"), *args]
+    )
     assert res.exit_code == 2
     assert message in res.output and "Traceback" not in res.output
 

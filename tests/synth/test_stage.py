@@ -68,8 +68,12 @@ def test_ins_and_sensors_decode_to_truth(blf_run) -> None:
         if dm.name in rows:
             rows[dm.name].append((msg.timestamp, dm.decode(msg.data)))
     t_ins = np.array([t for t, _ in rows["INS_Position"]])
-    east, north = local_from_geodetic(np.array([d["Latitude"] for _, d in rows["INS_Position"]]),
-                                      np.array([d["Longitude"] for _, d in rows["INS_Position"]]), REFERENCE_LAT, REFERENCE_LON)
+    east, north = local_from_geodetic(
+        np.array([d["Latitude"] for _, d in rows["INS_Position"]]),
+        np.array([d["Longitude"] for _, d in rows["INS_Position"]]),
+        REFERENCE_LAT,
+        REFERENCE_LON,
+    )
     inner = slice(2, -2)
     dx = np.interp(truth.t, t_ins, east) - truth.x
     assert np.std(dx[inner]) < 0.04 and abs(np.mean(dx[inner])) < 0.02  # 2 cm white noise
@@ -143,8 +147,18 @@ def test_routes_contain_every_manoeuvre() -> None:
     labels: set[str] = set()
     for seed in range(6):
         labels |= set(make_route(np.random.default_rng(seed), 4000.0, 0.0, 0.0, 0.0).manoeuvres)
-    assert {"turn_left", "turn_right", "uturn", "roundabout", "lane_change_left", "lane_change_right", "stop",
-            "curve_left", "curve_right", "straight"} <= labels
+    assert {
+        "turn_left",
+        "turn_right",
+        "uturn",
+        "roundabout",
+        "lane_change_left",
+        "lane_change_right",
+        "stop",
+        "curve_left",
+        "curve_right",
+        "straight",
+    } <= labels
 
 
 def test_cli_runs_and_rejects_bad_params(tmp_path: Path) -> None:
