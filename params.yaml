@@ -25,7 +25,9 @@ ingest:
 
 episodes:
   seed: 11
-  split: {train: 0.7, val: 0.15, test: 0.15}  # fractions of logs
+  split: {by: log, fractions: {train: 0.7, val: 0.15, test: 0.15}, block_s: 120.0, guard_s: null}  # log | time | pinned (pipeline/splits.py)
+  min_speed: 0.0            # [m/s] drop standstill slower than this for >= standstill_s (0 = off)
+  standstill_s: 2.0
   min_length_s: 12.0        # shorter runs dropped (counted)
   pose_horizon: 80          # sets the x scale DDK was tuned with
   pose_stride: null         # null = pose_horizon // 4

@@ -1,9 +1,11 @@
 """Episodes: ingested logs -> train/val/test episodes, normalisation, seeded evaluation windows.
 
-The split is by log, never by window, so no stretch of road is seen in training
-and scored in evaluation. An episode is one gap-free run of a log (an ingest
-segment, cut again wherever the 20 ms grid is broken or a value is not finite)
-that is long enough to use; shorter runs are dropped and counted.
+The split is never by window, so no stretch of road is seen in training and
+scored in evaluation: by whole logs, by time blocks inside logs with guard gaps,
+or pinned by the user (`pipeline.splits`). An episode is one gap-free run of a log
+(an ingest segment, cut again wherever the 20 ms grid is broken, a value is not
+finite, the car stands still longer than `standstill_s` below `min_speed`, or the
+split changes) that is long enough to use; what is dropped is counted by reason.
 
 Normalisation (paper Sec. V-A), on the train split only:
 
@@ -38,6 +40,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -48,8 +51,10 @@ from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation, fit_normalisation
 from pipeline.channels import DT, LONGITUDINAL, STATE, STEER, VELOCITY, controls_for
 from pipeline.errors import ConfigError, InputError
+from pipeline.splits import GUARD, SPLITS, SplitConfig, assign_logs, split_logs, time_labels
 
-SPLITS: tuple[str, ...] = ("train", "val", "test")
+__all__ = ["SPLITS", "split_logs"]  # re-exported: the split itself lives in pipeline.splits
+
 EVAL_SPLITS: tuple[str, ...] = ("val", "test")
 WINDOW_COLUMNS: tuple[str, ...] = (
     "split",
@@ -68,7 +73,7 @@ WINDOW_COLUMNS: tuple[str, ...] = (
 # above their rounding error and far below a missing step.
 _DT_TOL = 1e-4
 # Independent seeded streams, so changing the split does not change the offsets.
-_STREAM_SPLIT, _STREAM_OFFSETS = 1, 2
+_STREAM_OFFSETS = 2  # (1 and 3: pipeline.splits)
 
 
 @dataclass(frozen=True)
@@ -76,8 +81,12 @@ class EpisodesConfig:
     """The `episodes:` section of params.yaml."""
 
     seed: int = 11
-    split: Mapping[str, float] = field(default_factory=lambda: {"train": 0.7, "val": 0.15, "test": 0.15})
+    # {by: log|time|pinned, fractions, block_s, guard_s, train/val/test: [logs]} (pipeline.splits); the
+    # original {train: f, val: f, test: f} is by log
+    split: Mapping[str, Any] = field(default_factory=lambda: {"train": 0.7, "val": 0.15, "test": 0.15})
     min_length_s: float = 12.0  # shorter runs are dropped (counted)
+    min_speed: float = 0.0  # [m/s] standstill trim: stretches slower than this ...
+    standstill_s: float = 2.0  # [s] ... for at least this long are dropped (counted); min_speed 0 = off
     pose_horizon: int = 80  # steps of the pose-normalisation windows (= train.p)
     pose_stride: int | None = None  # rows between pose windows; None -> pose_horizon // 4
     window_steps: int = 500  # evaluation windows: window_steps + 1 rows (10 s)
@@ -86,11 +95,9 @@ class EpisodesConfig:
     offsets: Mapping[str, float] = field(default_factory=lambda: {"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0})
 
     def __post_init__(self) -> None:
-        if set(self.split) != set(SPLITS):
-            raise ConfigError(f"episodes.split: needs exactly the keys {', '.join(SPLITS)}, got {sorted(self.split)}")
-        fr = [float(self.split[s]) for s in SPLITS]
-        if any(not (f > 0) for f in fr) or abs(sum(fr) - 1.0) > 1e-6:
-            raise ConfigError(f"episodes.split: fractions must be > 0 and sum to 1, got {dict(self.split)}")
+        self.split_config  # noqa: B018 (checks episodes.split)
+        if not (self.min_speed >= 0 and self.standstill_s >= 0):
+            raise ConfigError(f"episodes.min_speed and standstill_s must be >= 0, got {self.min_speed}, {self.standstill_s}")
         if set(self.offsets) != {"dx", "dy", "dpsi_deg"}:
             raise ConfigError(f"episodes.offsets: needs keys dx, dy, dpsi_deg, got {sorted(self.offsets)}")
         if self.dx < 0 or self.dy < 0 or not (0 <= self.offsets["dpsi_deg"] < 90):
@@ -104,6 +111,15 @@ class EpisodesConfig:
             raise ConfigError(f"episodes.pose_stride: must be >= 1, got {self.pose_stride}")
         if not (self.min_length_s >= 0):
             raise ConfigError(f"episodes.min_length_s: must be >= 0, got {self.min_length_s}")
+
+    @property
+    def window_s(self) -> float:
+        """Length of an evaluation window [s]."""
+        return self.window_steps * DT
+
+    @property
+    def split_config(self) -> SplitConfig:
+        return SplitConfig.from_params(self.split, self.window_s)
 
     @property
     def dx(self) -> float:
@@ -138,31 +154,6 @@ class Run:
 
 
 # ---------------------------------------------------------------- pure parts
-
-
-def split_logs(logs: Sequence[str], fractions: Mapping[str, float], seed: int) -> dict[str, list[str]]:
-    """Assign whole logs to train/val/test: seeded shuffle, every split at least one log.
-
-    Counts follow the fractions by largest remainder after giving each split one
-    log. Fewer than 3 logs cannot be split this way: ConfigError.
-    """
-    logs = sorted(logs)
-    if len(logs) < len(SPLITS):
-        raise ConfigError(
-            f"episodes: {len(logs)} usable log(s) ({', '.join(logs) or 'none'}); splitting by log needs at "
-            f"least {len(SPLITS)} so that train, val and test each get one"
-        )
-    ideal = np.array([float(fractions[s]) for s in SPLITS]) * len(logs)
-    counts = np.ones(len(SPLITS), dtype=int)
-    for _ in range(len(logs) - len(SPLITS)):
-        counts[int(np.argmax(ideal - counts))] += 1  # argmax: ties go to the earlier split
-    rng = np.random.default_rng([seed, _STREAM_SPLIT])
-    order = [logs[i] for i in rng.permutation(len(logs))]
-    out, k = {}, 0
-    for s, c in zip(SPLITS, counts):
-        out[s] = sorted(order[k : k + c])
-        k += c
-    return out
 
 
 def split_runs(log: str, frame: pd.DataFrame) -> tuple[list[Run], dict[str, int]]:
@@ -347,6 +338,33 @@ def control_columns(df: pd.DataFrame) -> tuple[str, str]:
     return controls_for(next(c for c in LONGITUDINAL if c in df.columns))
 
 
+def trim_standstill(run: Run, min_speed: float, min_rows: int) -> tuple[list[Run], int]:
+    """Cut stretches of at least `min_rows` rows slower than `min_speed` out of a run; (pieces, rows dropped)."""
+    if not min_speed > 0:
+        return [run], 0
+    slow = run.frame["vx"].to_numpy(np.float64) < min_speed
+    if not slow.any():
+        return [run], 0
+    # lengths of the slow stretches, spread onto their rows
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], slow.astype(np.int8), [0]])))
+    drop = np.zeros(len(slow), bool)
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= min_rows:
+            drop[a:b] = True
+    return _pieces(run, np.where(drop, -1, 0))[0], int(drop.sum())
+
+
+def _pieces(run: Run, labels: np.ndarray) -> tuple[list[Run], list[int]]:
+    """Consecutive rows of equal label >= 0 as runs (rows labelled < 0 dropped), and each piece's label."""
+    out, labs = [], []
+    change = np.flatnonzero(np.diff(labels)) + 1
+    for a, b in zip(np.concatenate([[0], change]), np.concatenate([change, [len(labels)]])):
+        if labels[a] >= 0:
+            out.append(Run(run.log, run.segment, run.frame.iloc[a:b].reset_index(drop=True)))
+            labs.append(int(labels[a]))
+    return out, labs
+
+
 def run_episodes(
     ingested_dir: str | Path,
     out_dir: str | Path,
@@ -361,12 +379,18 @@ def run_episodes(
     logs = [f.stem for f in files]
     if len(set(logs)) != len(logs):
         raise InputError(ingested_dir, "two logs share a file stem")
+    split_cfg = cfg.split_config
+    guard_s = split_cfg.guard(cfg.window_s)
 
     longitudinal: str | None = None
-    kept: dict[str, list[Run]] = {}
-    dropped = {"segments": {"shorter_than_min_length": 0}, "samples": {"non_finite": 0, "shorter_than_min_length": 0}}
+    runs_of: dict[str, list[Run]] = {}
+    dropped = {
+        "segments": {"shorter_than_min_length": 0},
+        "samples": {"non_finite": 0, "shorter_than_min_length": 0, "standstill": 0, "guard_gap": 0, "log_not_in_any_split": 0},
+    }
     cuts = 0
     rows_read = 0
+    still_rows = max(1, int(math.ceil(cfg.standstill_s / DT - 1e-9)))
     for i, path in enumerate(files):
         frame, lon = read_ingested(path)
         if longitudinal is None:
@@ -377,33 +401,70 @@ def run_episodes(
         runs, counts = split_runs(path.stem, frame)
         dropped["samples"]["non_finite"] += counts["non_finite_samples"]
         cuts += counts["cuts_inside_segment"]
-        good = []
+        moving = []
         for run in runs:
-            if len(run.frame) < cfg.min_rows:
-                dropped["segments"]["shorter_than_min_length"] += 1
-                dropped["samples"]["shorter_than_min_length"] += len(run.frame)
-            else:
-                good.append(run)
-        if good:
-            kept[path.stem] = good
+            pieces, n = trim_standstill(run, cfg.min_speed, still_rows)
+            dropped["samples"]["standstill"] += n
+            moving += pieces
+        runs_of[path.stem] = moving
         if progress is not None:
             progress(i + 1, len(files))
     assert longitudinal is not None
     controls = controls_for(longitudinal)
-    assignment = split_logs(list(kept), cfg.split, cfg.seed)
-    split_of = {log: s for s, ls in assignment.items() for log in ls}
 
-    # Episode ids in (log name, run) order: unique across splits and independent of the split.
+    def drop_short(run: Run) -> bool:
+        if len(run.frame) < cfg.min_rows:
+            dropped["segments"]["shorter_than_min_length"] += 1
+            dropped["samples"]["shorter_than_min_length"] += len(run.frame)
+            return True
+        return False
+
+    # Logs that hold at least one usable run take part in the split.
+    usable = sorted(log for log, rs in runs_of.items() if any(len(r.frame) >= cfg.min_rows for r in rs))
+    feeds, unassigned = assign_logs(usable, split_cfg, cfg.seed)
+    for log in unassigned:
+        dropped["samples"]["log_not_in_any_split"] += sum(len(r.frame) for r in runs_of[log])
+    # Episodes, in (log name, time) order: ids unique across splits and independent of the split.
     frames: dict[str, list[pd.DataFrame]] = {s: [] for s in SPLITS}
+    seconds: dict[str, dict[str, float]] = {}
     ep_id = 0
-    for log in sorted(kept):
-        for run in kept[log]:
-            f = run.frame[["t", *STATE, *controls]].copy()
-            f.insert(0, "segment", np.int32(run.segment))
-            f.insert(0, "log", log)
-            f.insert(0, "episode", np.int32(ep_id))
-            frames[split_of[log]].append(f)
-            ep_id += 1
+    for log in sorted(runs_of):
+        if log not in feeds:
+            for run in runs_of[log]:
+                if log not in unassigned:
+                    drop_short(run)  # a log with no usable run: every run is too short
+            continue
+        rs = runs_of[log]
+        t_all = np.concatenate([r.frame["t"].to_numpy(np.float64) for r in rs])
+        order = np.argsort(t_all, kind="stable")
+        labels_sorted = time_labels(t_all[order], feeds[log], split_cfg, guard_s, cfg.seed, log)
+        labels = np.empty_like(labels_sorted)
+        labels[order] = labels_sorted
+        k = 0
+        for run in rs:
+            lab = labels[k : k + len(run.frame)]
+            k += len(run.frame)
+            dropped["samples"]["guard_gap"] += int((lab == GUARD).sum())
+            pieces, labs = _pieces(run, lab)
+            for piece, li in zip(pieces, labs):
+                if drop_short(piece):
+                    continue
+                s = SPLITS[li]
+                f = piece.frame[["t", *STATE, *controls]].copy()
+                f.insert(0, "segment", np.int32(piece.segment))
+                f.insert(0, "log", log)
+                f.insert(0, "episode", np.int32(ep_id))
+                frames[s].append(f)
+                seconds.setdefault(log, {}).setdefault(s, 0.0)
+                seconds[log][s] = round(seconds[log][s] + len(f) * DT, 6)
+                ep_id += 1
+    empty = [s for s in SPLITS if not frames[s]]
+    if empty:
+        raise ConfigError(
+            f"episodes: no episode of at least {cfg.min_rows} rows for split(s) {', '.join(empty)} "
+            f"(split by {split_cfg.by}; {len(usable)} usable log(s)); "
+            + ("name logs for them in episodes.split" if split_cfg.by == "pinned" else "use more logs, by: time, or a lower min_length_s")
+        )
     tables = {s: pd.concat(frames[s], ignore_index=True) for s in SPLITS}
 
     def episode_arrays(df: pd.DataFrame) -> list[tuple[int, np.ndarray]]:
@@ -411,6 +472,12 @@ def run_episodes(
 
     norm = fit_train_normalisation([a for _, a in episode_arrays(tables["train"])], controls, cfg)
     windows = draw_windows([(s, e, a[:, :6]) for s in EVAL_SPLITS for e, a in episode_arrays(tables[s])], cfg)
+    no_windows = [s for s in EVAL_SPLITS if not (windows["split"] == s).any()]
+    if no_windows:
+        raise ConfigError(
+            f"episodes: split(s) {', '.join(no_windows)} hold no evaluation window of {cfg.window_steps + 1} rows "
+            f"after {cfg.history_rows} history rows; give them longer episodes (more logs, a longer block_s) or shorter windows"
+        )
 
     out_dir.mkdir(parents=True, exist_ok=True)
     meta = {"longitudinal": longitudinal, "seed": cfg.seed}
@@ -422,14 +489,23 @@ def run_episodes(
     report = {
         "logs_read": len(files),
         "rows_read": rows_read,
-        "logs_without_usable_segment": sorted(set(logs) - set(kept)),
+        "logs_without_usable_segment": sorted(set(logs) - set(usable)),
+        "logs_not_in_any_split": unassigned,
         "min_rows": cfg.min_rows,
         "cuts_inside_segment": cuts,
         "dropped_segments": dropped["segments"],
         "dropped_samples": dropped["samples"],
+        "split": {
+            "by": split_cfg.by,
+            "fractions": dict(split_cfg.fractions),
+            **({"block_s": split_cfg.block_s, "guard_s": guard_s} if any(len(f) > 1 for f in feeds.values()) else {}),
+            **({"pinned": {s: list(v) for s, v in split_cfg.pinned.items()}} if split_cfg.by == "pinned" else {}),
+            "seconds_per_log": {log: seconds[log] for log in sorted(seconds)},
+        },
+        "standstill": {"min_speed": cfg.min_speed, "standstill_s": cfg.standstill_s, "samples_dropped": dropped["samples"]["standstill"]},
         "splits": {
             s: {
-                "logs": assignment[s],
+                "logs": sorted({str(v) for v in tables[s]["log"].unique()}),
                 "episodes": int(tables[s]["episode"].nunique()),
                 "samples": int(len(tables[s])),
                 "duration_s": round(len(tables[s]) * DT, 6),

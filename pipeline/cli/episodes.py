@@ -19,11 +19,12 @@ def episodes(
     out: Annotated[Path, typer.Option("--out", help="Output folder for the episodes.")],
     params: Annotated[Path, typer.Option("--params", help="params.yaml; its `episodes:` section is used.")] = Path("params.yaml"),
 ) -> None:
-    """Split logs into train/val/test episodes (by log), fit the normalisation, draw evaluation windows.
+    """Split logs into train/val/test episodes (by log, by time or pinned), fit the normalisation, draw evaluation windows.
 
     Example: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     """
-    cfg = build_config(EpisodesConfig, load_params(params, "episodes"), f"{params}: episodes")
+    section = load_params(params, "episodes") if params.exists() else {}  # no params.yaml: the defaults, as ddk ingest
+    cfg = build_config(EpisodesConfig, section, f"{params}: episodes")
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("reading logs", total=None)
         report = run_episodes(ingested, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n))
@@ -32,5 +33,11 @@ def episodes(
         extra = f", {sp['windows']} windows" if "windows" in sp else ""
         console.print(f"{s:5s}: {len(sp['logs'])} logs, {sp['episodes']} episodes, {sp['duration_s']:.0f} s{extra}")
     dropped = report["dropped_segments"]["shorter_than_min_length"]
-    console.print(f"dropped {dropped} short segment(s), {report['dropped_samples']['non_finite']} non-finite sample(s)")
+    ds = report["dropped_samples"]
+    console.print(
+        f"split by {report['split']['by']}; dropped {dropped} short segment(s), {ds['non_finite']} non-finite, "
+        f"{ds['standstill']} standstill, {ds['guard_gap']} guard-gap sample(s)"
+    )
+    if report["logs_not_in_any_split"]:
+        console.print(f"[yellow]logs in no split (episodes.split names none of them): {', '.join(report['logs_not_in_any_split'])}[/]")
     console.print(f"wrote {out}")

@@ -171,7 +171,13 @@ def test_short_and_non_finite_are_dropped_and_counted(tmp_path: Path) -> None:
     rep = run_episodes(tmp_path / "in", tmp_path / "ep", CFG)
     assert CFG.min_rows == 100
     assert rep["dropped_segments"]["shorter_than_min_length"] == 3
-    assert rep["dropped_samples"] == {"non_finite": 1, "shorter_than_min_length": 80 + 70 + 79}
+    assert rep["dropped_samples"] == {
+        "non_finite": 1,
+        "shorter_than_min_length": 80 + 70 + 79,
+        "standstill": 0,
+        "guard_gap": 0,
+        "log_not_in_any_split": 0,
+    }
     df = _all(tmp_path / "ep")
     assert len(df) == 4 * 2 * 200 + 200
     assert df.groupby("episode").size().min() >= CFG.min_rows
