@@ -82,6 +82,7 @@ class LogReport:
     rows: int = 0  # rows written (grid points valid for every channel)
     coverage: dict[str, float] = field(default_factory=dict)  # channel -> valid fraction of grid points
     error: str | None = None  # on_bad_log: skip
+    read: dict = field(default_factory=dict)  # the reader's ReadStats (which reader, fallbacks, skipped objects, time base)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -181,6 +182,7 @@ def _read(
             raise LogFormatError(log, "a CAN log needs a DBC, but the profile maps CSV columns")
         frames, stats = read_can_log(log, allow_truncated=allow_truncated)
         report.lines_skipped, report.truncated = stats.lines_skipped, stats.truncated
+        report.read = stats.to_dict()
         scr = screen_frames(frames, plan, backjump)
         report.frames_read = len(frames)
         report.rejected = scr.counts()

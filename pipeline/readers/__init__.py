@@ -1,7 +1,9 @@
 """Log readers: one module per source kind, one registry keyed by file suffix.
 
 - `can_log`: every format python-can's LogReader reads (.asc, .blf, .log, .trc,
-  .mf4, .db, python-can .csv, and their .gz forms), frames -> `FrameBatch`;
+  .mf4, .db, python-can .csv, and their .gz forms), frames -> `FrameBatch`, whole
+  (`read_can_log`) or in bounded chunks (`iter_can_log`); the fast readers of
+  `fast` (candump .log, BLF) sit behind it and hand over to python-can, never silently;
 - `csv_log`: CSV exports whose columns a vehicle profile maps.
 
 `kind_of(path)` says which one a file needs; `find_logs` lists the logs in a folder.
@@ -12,9 +14,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.errors import LogFormatError
-from pipeline.readers.can_log import ReadStats, can_suffixes, read_can_log
+from pipeline.readers.can_log import DEFAULT_CHUNK_FRAMES, TIME_BASES, ReadStats, can_suffixes, classify_time_base, iter_can_log, read_can_log
 from pipeline.readers.csv_log import CsvTable, is_python_can_csv, read_csv_log
-from pipeline.readers.frames import FrameBatch, concat, from_messages
+from pipeline.readers.frames import FrameBatch, concat, from_messages, to_messages
 
 # suffix -> source kind; ".csv" is resolved by its header (python-can's own CSV is a CAN log)
 READERS: dict[str, str] = {**{s: "can" for s in can_suffixes()}, ".csv": "table"}
@@ -53,14 +55,19 @@ def find_logs(path: str | Path) -> list[Path]:
 
 
 __all__ = [
+    "DEFAULT_CHUNK_FRAMES",
     "READERS",
+    "TIME_BASES",
     "CsvTable",
     "FrameBatch",
     "ReadStats",
+    "classify_time_base",
     "concat",
     "find_logs",
     "from_messages",
+    "iter_can_log",
     "kind_of",
     "read_can_log",
     "read_csv_log",
+    "to_messages",
 ]

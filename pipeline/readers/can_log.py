@@ -1,46 +1,190 @@
 """CAN logs in every format python-can's LogReader reads (its suffix registry, `.gz` too).
 
-python-can does the parsing; this module only wraps it so that a bad file ends
-in a one-line `LogFormatError` naming the file and where it broke, and so that
-what the reader passes over is counted rather than lost silently:
+Two paths, one result:
 
-- text formats (ASC, candump .log, TRC, python-can CSV): a line-counting file
-  wrapper gives the line number of a line that makes the reader raise, and the
-  number of lines it skipped (headers, comments, events it does not support,
-  garbage: python-can's ASC and TRC readers skip what they cannot parse);
-- BLF: the header records the file size and object count that the writer saw;
-  a file shorter than its header says is truncated (python-can would stop
-  silently at the last complete object).
+- the fast readers (`pipeline.readers.fast`: candump `.log`, BLF) parse the file's
+  bytes with numpy into `FrameBatch` columns, no Python object per frame;
+- python-can's readers do every other format, and whatever a fast reader does not
+  handle (it hands over, and says why in `ReadStats.fallback`: never silently).
+
+Both give the same frames as python-can's `LogReader`, frame for frame (tests/readers
+verify it on every fixture), and a bad file ends in the same one-line `LogFormatError`
+naming the file and where it broke. What a reader passes over is counted, not lost:
+
+- text formats (ASC, candump .log, TRC, python-can CSV): lines that gave no frame
+  (headers, comments, events, garbage python-can skips) are `lines_skipped`;
+- BLF: objects that are not CAN frames (`skipped_objects`, by type); a file shorter
+  than its header says is truncated (python-can would stop silently at the last
+  complete object): an error, or with `allow_truncated` the readable part, flagged.
+
+The channel (bus) of each frame, as each format names it (FrameBatch.channel/channels):
+
+- BLF, ASC: the file's channel number minus one, as python-can reports it (file
+  channel 1 -> 0; python-can's writers write channel c as c + 1);
+- TRC: the file's bus number minus one too. python-can's TRC reader reports the
+  file's number (1-based) while its writer adds one, so its round trip shifts the
+  bus; made 0-based here so that one profile names the same bus in every format.
+  A TRC 1.x file without a bus column is bus 0;
+- candump .log: the interface name as written (`can0`, `vcan1`; an all-digit name
+  is an int, as python-can reports it); error frames carry no channel (None);
+- python-can CSV: none (None), the format has no channel column.
+
+Direction (`is_rx`): candump `R`/`T` (no flag: rx), ASC/TRC `Rx`/`Tx`, the BLF
+direction bit; python-can CSV has none (rx).
+
+Time (ReadStats.time_base, see `classify_time_base`): each file's clock is reported as
+`absolute` (Unix epoch), `relative` (starts near 0) or `boot_clock` (seconds since
+some power-up), with where the origin came from. ASC header dates are parsed in the
+time zone given (`time_zone`, default UTC), never the machine's. Timestamps that are
+NaN, infinite or absurd are passed through unchanged: screening rejects them.
 """
 
 from __future__ import annotations
 
 import gzip
+import math
 import struct
 import zlib
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
+from can.io.asc import ASCReader
 from can.io.generic import TextIOMessageReader
 from can.io.player import MESSAGE_READERS
 
-from pipeline.errors import LogFormatError
-from pipeline.readers.frames import FrameBatch, from_messages
+from pipeline.errors import ConfigError, LogFormatError
+from pipeline.readers.frames import FrameBatch, concat, from_messages
 
 # Exceptions python-can's readers raise on malformed input (BLFParseError is a Exception subclass
 # with no common base, so it is caught by name below).
-_PARSE_ERRORS = (ValueError, IndexError, KeyError, struct.error, zlib.error, EOFError, UnicodeDecodeError, OSError)
+_PARSE_ERRORS = (ValueError, IndexError, KeyError, struct.error, zlib.error, EOFError, UnicodeDecodeError, OSError, OverflowError)
+
+DEFAULT_CHUNK_FRAMES = 1_000_000  # frames per FrameBatch of iter_can_log (about 30 MB of columns for 8-byte frames)
+
+EPOCH_1990 = 631152000.0  # python-can's BLF writer drops header start times before this
+EPOCH_2100 = 4102444800.0
+RELATIVE_BELOW = 1.0  # [s] a first timestamp below this: the clock counts from the recording's start
+TIME_BASES = ("absolute", "relative", "boot_clock", "unknown")
 
 
 @dataclass
 class ReadStats:
-    """What a reader saw besides the frames it returned."""
+    """What a reader saw besides the frames it returned (goes into the ingest report, `read`)."""
 
-    lines_skipped: int = 0  # text formats: lines python-can passed over without yielding a frame
+    format: str = ""  # the file's format suffix, e.g. ".blf"
+    reader: str = "python-can"  # fast | python-can (which produced the frames)
+    fallback: str | None = None  # why python-can read a file (or part of it) that a fast reader exists for
+    frames: int = 0
+    lines_skipped: int = 0  # text formats: lines that gave no frame (headers, comments, events, blank lines)
+    lines_by_python_can: int = 0  # fast text readers: odd lines handed to python-can's parser one by one
+    skipped_objects: dict[str, int] = field(default_factory=dict)  # BLF: objects that are not CAN frames, by type
     truncated: bool = False  # BLF: file shorter than its header says (only with allow_truncated)
+    time_base: str = "unknown"  # absolute | relative | boot_clock | unknown (no plausible timestamp)
+    time_origin: str = ""  # where the clock's origin comes from, in words
+    time_start: float | None = None  # first plausible timestamp [s]
+    time_end: float | None = None  # latest plausible timestamp [s]
+    bad_timestamps: int = 0  # NaN, infinite, negative or after 2100: passed on, screening rejects them
+    header_start: float | None = None  # BLF header / ASC date / TRC start time [s since epoch], where the file has one
     notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def observe(self, batch: FrameBatch) -> None:
+        """Count a batch the reader is about to yield (frames, time span, implausible stamps)."""
+        import numpy as np
+
+        self.frames += len(batch)
+        t = batch.timestamp
+        ok = np.isfinite(t) & (t >= 0) & (t < EPOCH_2100)
+        self.bad_timestamps += int(len(t) - ok.sum())
+        if ok.any():
+            good = t[ok]
+            if self.time_start is None:
+                self.time_start = float(good[0])
+            hi = float(good.max())
+            self.time_end = hi if self.time_end is None else max(self.time_end, hi)
+
+
+def classify_time_base(first: float | None) -> str:
+    """absolute / relative / boot_clock from a clock's first plausible timestamp (None: unknown)."""
+    if first is None or not math.isfinite(first):
+        return "unknown"
+    if EPOCH_1990 <= first < EPOCH_2100:
+        return "absolute"
+    if 0 <= first < RELATIVE_BELOW:
+        return "relative"
+    return "boot_clock" if 0 <= first < EPOCH_1990 else "unknown"
+
+
+def _finish_time_base(stats: ReadStats) -> None:
+    stats.time_base = classify_time_base(stats.time_start)
+    if stats.time_origin:
+        return
+    stats.time_origin = {
+        "absolute": "the frames' timestamps (Unix epoch)",
+        "relative": "the frames' timestamps, counted from the start of the recording",
+        "boot_clock": "the frames' timestamps, seconds since an unknown origin (a boot or power-up clock)",
+        "unknown": "no frame with a plausible timestamp",
+    }[stats.time_base]
+
+
+# --------------------------------------------------------------------------- time zones (ASC dates)
+
+
+def zone(name: str | None) -> ZoneInfo:
+    """The IANA time zone `name` (None: UTC), or a ConfigError naming it."""
+    try:
+        return ZoneInfo(name or "UTC")
+    except (ZoneInfoNotFoundError, ValueError):
+        raise ConfigError(f"unknown time zone {name!r} (an IANA name such as UTC or Europe/Berlin)") from None
+
+
+_MONTHS = {
+    **{m: i + 1 for i, m in enumerate(("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"))},
+    "Mär": 3,
+    "Mai": 5,
+    "Okt": 10,
+    "Dez": 12,
+}
+_ASC_DATE_FORMATS = ("%m %d %I:%M:%S.%f %p %Y", "%m %d %I:%M:%S %p %Y", "%m %d %H:%M:%S.%f %Y", "%m %d %H:%M:%S %Y")
+
+
+def asc_date_to_timestamp(text: str, tz: ZoneInfo) -> float:
+    """An ASC `date`/`Begin Triggerblock` date (weekday already removed) as seconds since the epoch, read in `tz`.
+
+    The same formats and (English and German) month names as python-can's ASCReader,
+    which reads them in the machine's local time zone instead.
+    """
+    for name, number in _MONTHS.items():
+        text = text.replace(name, f"{number:02d}")
+    for fmt in _ASC_DATE_FORMATS:
+        try:
+            return datetime.strptime(text, fmt).replace(tzinfo=tz).timestamp()
+        except ValueError:
+            continue
+    raise ValueError(f"Incompatible datetime string {text}")
+
+
+class ZonedASCReader(ASCReader):
+    """python-can's ASCReader with its header dates read in a named time zone and the last one kept."""
+
+    def __init__(self, file: Any, time_zone: str | None = None, **kwargs: Any) -> None:
+        super().__init__(file, **kwargs)
+        self._tz = zone(time_zone)
+        self.header_start: float | None = None
+
+    def _datetime_to_timestamp(self, datetime_string: str) -> float:  # type: ignore[override]
+        t = asc_date_to_timestamp(datetime_string, self._tz)
+        self.header_start = t if self.header_start is None else self.header_start
+        return t
+
+
+# --------------------------------------------------------------------------- the python-can path
 
 
 class _CountingText:
@@ -74,17 +218,13 @@ class _CountingText:
         return getattr(self._f, name)
 
 
-# python-can's ASC reader reports times relative to the file start unless told
-# otherwise; the pipeline's grid needs absolute times (docs/contracts.md).
-_READER_KWARGS: dict[str, dict[str, Any]] = {".asc": {"relative_timestamp": False}}
-
-
 def can_suffixes() -> tuple[str, ...]:
     """Suffixes python-can reads (plugins included), lower case with the dot."""
     return tuple(sorted(MESSAGE_READERS))
 
 
-def _real_suffix(path: Path) -> tuple[str, bool]:
+def real_suffix(path: Path) -> tuple[str, bool]:
+    """The format suffix of a log and whether it is gzipped (`x.asc.gz` -> ('.asc', True))."""
     suffixes = [s.lower() for s in path.suffixes]
     if suffixes and suffixes[-1] == ".gz":
         if len(suffixes) < 2:
@@ -93,47 +233,64 @@ def _real_suffix(path: Path) -> tuple[str, bool]:
     return (suffixes[-1] if suffixes else ""), False
 
 
-def read_can_log(path: str | Path, allow_truncated: bool = False) -> tuple[FrameBatch, ReadStats]:
-    """All frames of a CAN log, in file order, and the read statistics."""
-    path = Path(path)
-    suffix, gz = _real_suffix(path)
-    reader_cls = MESSAGE_READERS.get(suffix)
-    if reader_cls is None:
-        raise LogFormatError(path, f"unknown log format {suffix!r} (python-can reads {', '.join(can_suffixes())})")
-    if not path.is_file():
-        raise LogFormatError(path, "log file not found")
-    stats = ReadStats()
-    text = issubclass(reader_cls, TextIOMessageReader)
+def _open_python_can(path: Path, suffix: str, gz: bool, time_zone: str | None) -> tuple[Any, _CountingText | None]:
+    reader_cls = MESSAGE_READERS[suffix]
+    if reader_cls is ASCReader:
+        reader_cls = ZonedASCReader
+    kwargs: dict[str, Any] = {"relative_timestamp": False, "time_zone": time_zone} if reader_cls is ZonedASCReader else {}
+    if issubclass(reader_cls, TextIOMessageReader):
+        raw = gzip.open(path, "rt", encoding="utf-8", errors="replace") if gz else open(path, encoding="utf-8", errors="replace")
+        counting = _CountingText(raw)
+        return reader_cls(counting, **kwargs), counting
+    return reader_cls(gzip.open(path, "rb") if gz else path, **kwargs), None
+
+
+def _python_can_chunks(
+    path: Path, suffix: str, gz: bool, chunk_frames: int, stats: ReadStats, allow_truncated: bool, time_zone: str | None, skip: int = 0
+) -> Iterator[FrameBatch]:
+    """python-can's reader over the file, collected into batches of at most chunk_frames (after `skip` frames)."""
     counting: _CountingText | None = None
-    n_yielded = 0
-
-    def counted(reader: Any) -> Iterator:
-        nonlocal n_yielded
-        for m in reader:
-            n_yielded += 1
-            yield m
-
     reader: Any = None
+    n_yielded = 0
     try:
-        if text:
-            raw = gzip.open(path, "rt", encoding="utf-8", errors="replace") if gz else open(path, encoding="utf-8", errors="replace")
-            counting = _CountingText(raw)
-            reader = reader_cls(counting, **_READER_KWARGS.get(suffix, {}))
-        else:
-            reader = reader_cls(gzip.open(path, "rb") if gz else path, **_READER_KWARGS.get(suffix, {}))
+        reader, counting = _open_python_can(path, suffix, gz, time_zone)
         with reader:
             if suffix == ".blf":
-                _check_blf_size(path, reader, stats, allow_truncated, gz)
-            batch = from_messages(counted(reader))
+                _blf_header_stats(path, reader.start_timestamp, getattr(reader, "file_size", 0), stats, allow_truncated, gz)
+            buf: list = []
+            for m in reader:
+                n_yielded += 1
+                if n_yielded <= skip:
+                    continue
+                buf.append(m)
+                if len(buf) >= chunk_frames:
+                    yield _normalised(from_messages(buf), suffix)
+                    buf = []
+            if buf:
+                yield _normalised(from_messages(buf), suffix)
+            if isinstance(reader, ZonedASCReader):
+                _asc_header_stats(reader.header_start, time_zone, stats)
+            elif suffix == ".trc" and getattr(reader, "_start_time", 0):
+                stats.header_start = float(reader._start_time)
+                stats.time_origin = "TRC $STARTTIME + message offsets"
     except LogFormatError:
         raise
     except Exception as exc:  # noqa: BLE001 - python-can's parse errors have no common base
+        if isinstance(exc, ConfigError):
+            raise
         if not isinstance(exc, _PARSE_ERRORS) and type(exc).__name__ not in ("BLFParseError", "MdfException"):
             raise
-        raise LogFormatError(path, _where(suffix, counting, reader, n_yielded) + _describe(exc)) from None
+        raise LogFormatError(path, _where(suffix, counting, reader, n_yielded) + describe(exc)) from None
     if counting is not None:
         stats.lines_skipped = max(0, counting.lineno - n_yielded)
-    return batch, stats
+
+
+def _normalised(batch: FrameBatch, suffix: str) -> FrameBatch:
+    """TRC buses 0-based like BLF/ASC (see the module docs)."""
+    if suffix != ".trc":
+        return batch
+    table = tuple(v - 1 if isinstance(v, int) and not isinstance(v, bool) else v for v in batch.channels)
+    return FrameBatch(**batch.columns(), channels=table)
 
 
 def _where(suffix: str, counting: _CountingText | None, reader: Any, n: int) -> str:
@@ -148,15 +305,28 @@ def _where(suffix: str, counting: _CountingText | None, reader: Any, n: int) -> 
     return f"corrupt {kind} after {n} frames" + (f" (near byte {pos})" if pos is not None else "") + ": "
 
 
-def _describe(exc: BaseException) -> str:
+def describe(exc: BaseException) -> str:
+    """An exception as `Type (first line of its message)`."""
     msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     return f"{type(exc).__name__}" + (f" ({msg})" if msg else "")
 
 
-def _check_blf_size(path: Path, reader: Any, stats: ReadStats, allow_truncated: bool, gz: bool) -> None:
+def _blf_header_stats(path: Path, start: float, expected_size: int, stats: ReadStats, allow_truncated: bool, gz: bool) -> None:
+    """BLF: the header's start time (its time base) and the size check."""
+    stats.header_start = float(start) if start else None
+    if start:
+        stamp = datetime.fromtimestamp(start, timezone.utc).replace(tzinfo=None).isoformat(timespec="milliseconds")
+        kind = "absolute" if classify_time_base(start) == "absolute" else "a pre-1990 date (a boot clock)"
+        stats.time_origin = f"BLF header start {stamp} UTC ({kind}, ms resolution) + object times"
+    else:
+        stats.time_origin = "no start date in the BLF header: times count from the first object"
+        stats.notes.append(
+            "BLF header has no start date: python-can's BLFWriter writes none for start times before 1990, so a "
+            "boot-clock recording reads as relative (its offset, to the ms, is lost)"
+        )
     if gz:
         return
-    expected = int(getattr(reader, "file_size", 0) or 0)
+    expected = int(expected_size or 0)
     actual = path.stat().st_size
     if expected and actual < expected:
         problem = f"truncated BLF: header says {expected} bytes, file has {actual} (cut at byte {actual})"
@@ -164,3 +334,82 @@ def _check_blf_size(path: Path, reader: Any, stats: ReadStats, allow_truncated: 
             raise LogFormatError(path, problem)
         stats.truncated = True
         stats.notes.append(problem)
+
+
+def _asc_header_stats(header_start: float | None, time_zone: str | None, stats: ReadStats) -> None:
+    if header_start is None:
+        stats.time_origin = "no date in the ASC header: times as written"
+        return
+    stats.header_start = header_start
+    stats.time_origin = f"ASC date read in {time_zone or 'UTC'} (ms resolution) + event times"
+    stats.notes.append(
+        "ASC dates have ms resolution; python-can's ASCWriter stamps its start truncated to the ms but counts event "
+        "times from the exact first frame, so an ASC it wrote reads up to 1 ms early against the other formats"
+    )
+
+
+# --------------------------------------------------------------------------- the API
+
+# suffix -> fast chunk reader (filled by pipeline.readers.fast): (path, chunk_frames, stats, options) -> batches
+FastReader = Callable[..., Iterator[FrameBatch]]
+FAST_READERS: dict[str, FastReader] = {}
+
+
+def iter_can_log(
+    path: str | Path,
+    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
+    allow_truncated: bool = False,
+    time_zone: str | None = "UTC",
+    stats: ReadStats | None = None,
+    fast: bool = True,
+) -> Iterator[FrameBatch]:
+    """The frames of a CAN log in file order, as batches of at most `chunk_frames` frames.
+
+    The batches joined are exactly what `read_can_log` returns (the same frames as
+    python-can's LogReader). `stats` (optional) is filled as reading goes and is
+    complete once the iterator is exhausted. `fast=False` forces python-can's readers.
+    """
+    path = Path(path)
+    if chunk_frames < 1:
+        raise ValueError(f"chunk_frames must be >= 1, not {chunk_frames}")
+    suffix, gz = real_suffix(path)
+    if suffix not in MESSAGE_READERS:
+        raise LogFormatError(path, f"unknown log format {suffix!r} (python-can reads {', '.join(can_suffixes())})")
+    if not path.is_file():
+        raise LogFormatError(path, "log file not found")
+    zone(time_zone)  # an unknown zone fails before any reading
+    stats = stats if stats is not None else ReadStats()
+    stats.format = suffix
+    fast_reader = FAST_READERS.get(suffix) if fast else None
+    if fast_reader is not None and gz:
+        stats.fallback = f"gzipped {suffix}: read by python-can (the fast reader reads plain files)"
+        fast_reader = None
+    if fast_reader is not None:
+        stats.reader = "fast"
+        source = fast_reader(path, chunk_frames, stats, allow_truncated=allow_truncated, time_zone=time_zone)
+    else:
+        source = _python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone)
+    for batch in source:
+        stats.observe(batch)
+        yield batch
+    _finish_time_base(stats)
+
+
+def read_can_log(path: str | Path, allow_truncated: bool = False, time_zone: str | None = "UTC", fast: bool = True) -> tuple[FrameBatch, ReadStats]:
+    """All frames of a CAN log, in file order, and the read statistics."""
+    stats = ReadStats()
+    batches = list(iter_can_log(path, DEFAULT_CHUNK_FRAMES, allow_truncated, time_zone, stats, fast))
+    return concat(batches), stats
+
+
+def python_can_fallback(
+    path: Path, chunk_frames: int, stats: ReadStats, why: str, skip: int = 0, allow_truncated: bool = False, time_zone: str | None = "UTC"
+) -> Iterator[FrameBatch]:
+    """A fast reader's hand-over: python-can reads the file from the start, the first `skip` frames (already
+    yielded by the fast reader) are passed over. Recorded in stats.fallback and the notes."""
+    suffix, gz = real_suffix(path)
+    stats.reader = "python-can" if skip == 0 else "fast+python-can"
+    stats.fallback = why
+    stats.notes.append(f"read by python-can from frame {skip}: {why}")
+    stats.skipped_objects.clear()
+    yield from _python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone, skip=skip)
