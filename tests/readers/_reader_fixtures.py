@@ -23,7 +23,7 @@ def mixed_messages(n: int = 600, seed: int = 0, t0: float = T0, fd: bool = True,
     rng = np.random.default_rng(seed)
     out = []
     t = t0
-    for i in range(n):
+    for _ in range(n):
         t += float(rng.uniform(1e-4, 3e-3))
         kind = rng.choice(["std", "ext", "remote", "error", "fd", "empty"], p=[0.45, 0.2, 0.05, 0.05, 0.2 if fd else 0.0, 0.05 if fd else 0.25])
         ch = channels[int(rng.integers(len(channels)))]
@@ -33,7 +33,17 @@ def mixed_messages(n: int = 600, seed: int = 0, t0: float = T0, fd: bool = True,
             arb = arb if rng.random() < 0.5 else int(rng.integers(0, 1 << 29))  # extended with a standard-looking number too
         data = bytes(rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8))
         if kind == "remote":
-            out.append(can.Message(timestamp=t, arbitration_id=arb, is_extended_id=bool(rng.random() < 0.5), is_remote_frame=True, dlc=int(rng.integers(0, 9)), channel=ch, is_rx=rx))
+            out.append(
+                can.Message(
+                    timestamp=t,
+                    arbitration_id=arb,
+                    is_extended_id=bool(rng.random() < 0.5),
+                    is_remote_frame=True,
+                    dlc=int(rng.integers(0, 9)),
+                    channel=ch,
+                    is_rx=rx,
+                )
+            )
         elif kind == "error":
             out.append(can.Message(timestamp=t, is_error_frame=True, arbitration_id=0, dlc=0, channel=ch))
         elif kind == "fd":
