@@ -23,9 +23,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from ddk.errors import ModelFileError
 from ddk.koopman import DenseOperator, EigenOperator, rollout_stepwise
 from ddk.normalise import Normalisation
-from ddk.registry import ModelLoadError
 
 FORMAT_VERSION = 1
 WEIGHTS = "weights.safetensors"
@@ -308,25 +308,25 @@ def _sha256(path: Path) -> str:
 
 
 def load(directory: str | Path) -> KoopmanPredictor:
-    """Rebuild a saved model; refuse (ModelLoadError, one line) anything that does not fit."""
+    """Rebuild a saved model; refuse (ModelFileError, one line) anything that does not fit."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
     directory = Path(directory)
     cfg_path, w_path = directory / CONFIG, directory / WEIGHTS
     if not cfg_path.is_file():
-        raise ModelLoadError(f"{directory}: no {CONFIG}, not a model directory")
+        raise ModelFileError(directory, f"no {CONFIG}, not a model directory")
     try:
         desc = json.loads(cfg_path.read_text())
     except json.JSONDecodeError as exc:
-        raise ModelLoadError(f"{cfg_path}: not valid JSON ({exc})") from None
+        raise ModelFileError(cfg_path, f"not valid JSON ({exc})") from None
     if not isinstance(desc, dict):
-        raise ModelLoadError(f"{cfg_path}: not a model config")
+        raise ModelFileError(cfg_path, "not a model config")
     if desc.get("format_version") != FORMAT_VERSION:
-        raise ModelLoadError(f"{cfg_path}: format_version {desc.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+        raise ModelFileError(cfg_path, f"format_version {desc.get('format_version')!r}, this code reads {FORMAT_VERSION}")
     kind = desc.get("kind")
     if kind not in VARIANTS:
-        raise ModelLoadError(f"{cfg_path}: kind {kind!r} is not a Koopman variant ({sorted(VARIANTS)})")
+        raise ModelFileError(cfg_path, f"kind {kind!r} is not a Koopman variant ({sorted(VARIANTS)})")
     try:
         mc = desc["model"]
         names = {f.name for f in dataclasses.fields(ModelConfig)}
@@ -336,28 +336,28 @@ def load(directory: str | Path) -> KoopmanPredictor:
         normalisation = Normalisation.from_dict(desc["normalisation"])
         expected_sha = desc["weights"]["sha256"]
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelLoadError(f"{cfg_path}: bad model config ({exc})") from None
+        raise ModelFileError(cfg_path, f"bad model config ({exc})") from None
     if not w_path.is_file():
-        raise ModelLoadError(f"{directory}: {WEIGHTS} missing")
+        raise ModelFileError(directory, f"{WEIGHTS} missing")
     if _sha256(w_path) != expected_sha:
-        raise ModelLoadError(f"{w_path}: checksum differs from {CONFIG} (file modified or from another model)")
+        raise ModelFileError(w_path, f"checksum differs from {CONFIG} (file modified or from another model)")
     try:
         tensors = load_file(str(w_path))
     except (SafetensorError, OSError, ValueError) as exc:
-        raise ModelLoadError(f"{w_path}: not a readable safetensors file ({exc})") from None
+        raise ModelFileError(w_path, f"not a readable safetensors file ({exc})") from None
     try:
         net = KoopmanNet(cfg, kind)
     except ValueError as exc:
-        raise ModelLoadError(f"{cfg_path}: {exc}") from None
+        raise ModelFileError(cfg_path, f"{exc}") from None
     own = net.state_dict()
     missing, extra = sorted(set(own) - set(tensors)), sorted(set(tensors) - set(own))
     if missing or extra:
-        raise ModelLoadError(f"{w_path}: tensors do not match the config (missing {missing}, unexpected {extra})")
+        raise ModelFileError(w_path, f"tensors do not match the config (missing {missing}, unexpected {extra})")
     for k, v in own.items():
         if tuple(tensors[k].shape) != tuple(v.shape):
-            raise ModelLoadError(f"{w_path}: tensor {k} has shape {tuple(tensors[k].shape)}, config implies {tuple(v.shape)}")
+            raise ModelFileError(w_path, f"tensor {k} has shape {tuple(tensors[k].shape)}, config implies {tuple(v.shape)}")
     net.load_state_dict(tensors)
     try:
         return KoopmanPredictor(net, normalisation, desc.get("training"))
     except ValueError as exc:
-        raise ModelLoadError(f"{cfg_path}: {exc}") from None
+        raise ModelFileError(cfg_path, f"{exc}") from None

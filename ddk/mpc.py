@@ -45,11 +45,12 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from ddk.errors import ConfigError
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
 
 
-class MpcConfigError(ValueError):
+class MpcConfigError(ConfigError):
     """A model, weight, bound or horizon given to the MPC is inconsistent (checked once, at construction)."""
 
 

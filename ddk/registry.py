@@ -11,15 +11,12 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+from ddk.errors import ModelFileError
 from ddk.predictor import Predictor
 
 # kind -> "module:attribute" of a loader `load(directory: Path) -> Predictor`.
 # Lazy so that importing the registry does not import torch for numpy-only models.
 LOADERS: dict[str, str] = {}
-
-
-class ModelLoadError(ValueError):
-    """A model directory cannot be loaded: missing, tampered, wrong version or shape."""
 
 
 def register(kind: str, loader: str) -> None:
@@ -30,14 +27,14 @@ def load_model(directory: str | Path) -> Predictor:
     directory = Path(directory)
     cfg_path = directory / "config.json"
     if not cfg_path.is_file():
-        raise ModelLoadError(f"{directory}: no config.json, not a model directory")
+        raise ModelFileError(directory, "no config.json, not a model directory")
     try:
         kind = json.loads(cfg_path.read_text())["kind"]
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ModelLoadError(f"{cfg_path}: not a model config ({exc})") from None
+        raise ModelFileError(cfg_path, f"not a model config ({exc})") from None
     _import_builtin()
     if kind not in LOADERS:
-        raise ModelLoadError(f"{cfg_path}: unknown model kind {kind!r} (known: {sorted(LOADERS)})")
+        raise ModelFileError(cfg_path, f"unknown model kind {kind!r} (known: {sorted(LOADERS)})")
     module, attr = LOADERS[kind].split(":")
     loader: Callable[[Path], Predictor] = getattr(importlib.import_module(module), attr)
     return loader(directory)

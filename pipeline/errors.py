@@ -1,4 +1,4 @@
-"""The one error hierarchy of the pipeline.
+"""The one error hierarchy of the pipeline, on top of ddk's base (`ddk.errors.DdkError`).
 
 Library code raises these where bad input enters; only the CLI catches them and
 turns them into a one-line message and a non-zero exit code.
@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ddk.errors import ConfigError, DdkError, ModelFileError
 
-class PipelineError(Exception):
-    """Base of every error the CLI reports as a one-line message."""
 
-    exit_code: int = 2
+class PipelineError(DdkError):
+    """Base of the pipeline's own errors (input files); `DdkError` is the base the CLI catches."""
 
 
 class InputError(PipelineError):
@@ -23,12 +23,8 @@ class InputError(PipelineError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
-    def __reduce__(self):  # picklable across process pools despite the two-argument constructor
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # picklable across process pools
         return (type(self), (self.path, self.problem))
-
-
-class ConfigError(PipelineError):
-    """A parameter in params.yaml (or on the command line) is missing or out of range."""
 
 
 class ProfileError(InputError):
@@ -43,5 +39,4 @@ class LogFormatError(InputError):
     """A log file is truncated, corrupt or of an unknown format."""
 
 
-class ModelFileError(InputError):
-    """A model directory is missing, tampered with, or of another version/shape."""
+__all__ = ["ConfigError", "DbcError", "DdkError", "InputError", "LogFormatError", "ModelFileError", "PipelineError", "ProfileError"]

@@ -475,10 +475,12 @@ def run_track(
     model: object | None = None,
     normalisation: Normalisation | None = None,
     vehicle: VehicleParams | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict, dict]:
     """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference].
+
+    progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
 
     With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<other output>".
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
@@ -493,13 +495,16 @@ def run_track(
         if name == "ddk" and cfg.compare_outputs:
             other = next(o for o in OUTPUTS if o != cfg.output)
             runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
-    for name, build in runs:
-        uses_horizon = name not in CONTROLLERS or CONTROLLERS[name][1]
+    plan = [(name, build, name not in CONTROLLERS or CONTROLLERS[name][1]) for name, build in runs]
+    total = sum(len(cfg.horizons) if uses else 1 for _, _, uses in plan) * len(references)
+    done = 0
+    for name, build, uses_horizon in plan:
         for horizon in cfg.horizons if uses_horizon else (1,):
             key_h = f"{horizon}|{horizon}" if uses_horizon else "-"
             for ref in references:
                 if progress:
-                    progress(f"{name} {key_h} {ref.name}")
+                    progress(done, total, f"{name} {key_h} {ref.name}")
+                done += 1
                 ctl, fallbacks = build(setup, horizon, ref)
                 trace = run_closed_loop(SuvPlant(setup.vehicle, dt=cfg.dt_sim), ctl, ref, horizon, fallbacks)
                 m, errs = tracking_metrics(trace, ref)

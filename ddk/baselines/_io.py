@@ -2,7 +2,7 @@
 
 config.json holds kind, format_version, the model's config and (where used)
 the normalisation; arrays go into weights.safetensors. Every check failure is a
-one-line `ModelLoadError` naming the file and the problem.
+one-line `ModelFileError` naming the file and the problem.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ddk.errors import ModelFileError
 from ddk.normalise import Normalisation
-from ddk.registry import ModelLoadError
 
 CONFIG = "config.json"
 WEIGHTS = "weights.safetensors"
@@ -29,16 +29,16 @@ def read_config(directory: Path, kind: str, format_version: int) -> dict:
     """config.json of `directory`, checked to be of `kind` and `format_version`."""
     path = Path(directory) / CONFIG
     if not path.is_file():
-        raise ModelLoadError(f"{path}: missing, {directory} is not a model directory")
+        raise ModelFileError(path, f"missing, {directory} is not a model directory")
     try:
         cfg = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
-        raise ModelLoadError(f"{path}: not valid JSON ({exc})") from None
+        raise ModelFileError(path, f"not valid JSON ({exc})") from None
     if not isinstance(cfg, dict) or cfg.get("kind") != kind:
         got = cfg.get("kind") if isinstance(cfg, dict) else None
-        raise ModelLoadError(f"{path}: kind {got!r}, expected {kind!r}")
+        raise ModelFileError(path, f"kind {got!r}, expected {kind!r}")
     if cfg.get("format_version") != format_version:
-        raise ModelLoadError(f"{path}: format_version {cfg.get('format_version')!r}, this code reads {format_version}")
+        raise ModelFileError(path, f"format_version {cfg.get('format_version')!r}, this code reads {format_version}")
     return cfg
 
 
@@ -46,7 +46,7 @@ def read_normalisation(directory: Path, cfg: dict) -> Normalisation:
     try:
         return Normalisation.from_dict(cfg["normalisation"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelLoadError(f"{Path(directory) / CONFIG}: bad normalisation ({exc})") from None
+        raise ModelFileError(Path(directory) / CONFIG, f"bad normalisation ({exc})") from None
 
 
 def write_weights(directory: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -62,18 +62,18 @@ def read_weights(directory: Path, shapes: dict[str, tuple[int, ...]]) -> dict[st
 
     path = Path(directory) / WEIGHTS
     if not path.is_file():
-        raise ModelLoadError(f"{path}: missing")
+        raise ModelFileError(path, "missing")
     try:
         arrays = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
-        raise ModelLoadError(f"{path}: not a safetensors file ({exc})") from None
+        raise ModelFileError(path, f"not a safetensors file ({exc})") from None
     for name, shape in shapes.items():
         if name not in arrays:
-            raise ModelLoadError(f"{path}: no tensor {name!r}")
+            raise ModelFileError(path, f"no tensor {name!r}")
         if tuple(arrays[name].shape) != tuple(shape):
-            raise ModelLoadError(f"{path}: tensor {name!r} has shape {tuple(arrays[name].shape)}, expected {tuple(shape)}")
+            raise ModelFileError(path, f"tensor {name!r} has shape {tuple(arrays[name].shape)}, expected {tuple(shape)}")
         if not np.all(np.isfinite(arrays[name])):
-            raise ModelLoadError(f"{path}: tensor {name!r} holds non-finite values")
+            raise ModelFileError(path, f"tensor {name!r} holds non-finite values")
     return {name: arrays[name].astype(np.float64) for name in shapes}
 
 

@@ -64,6 +64,6 @@ def load(directory: Path) -> ConstantVelocity:
     try:
         return ConstantVelocity(dt=float(cfg["config"]["dt"]))
     except (KeyError, TypeError, ValueError) as exc:
-        from ddk.registry import ModelLoadError
+        from ddk.errors import ModelFileError
 
-        raise ModelLoadError(f"{Path(directory) / 'config.json'}: bad config ({exc})") from None
+        raise ModelFileError(Path(directory) / "config.json", f"bad config ({exc})") from None

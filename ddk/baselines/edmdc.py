@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, read_normalisation, read_weights, write_config, write_weights
+from ddk.errors import ModelFileError
 from ddk.normalise import Normalisation
-from ddk.registry import ModelLoadError
 
 KIND = "edmdc"
 FORMAT_VERSION = 1
@@ -250,11 +250,11 @@ def load(directory: Path) -> Edmdc:
         config = EdmdcConfig(**cfg["config"])
         K, P, C = int(cfg["dictionary_size"]), int(cfg["n_powers"]), int(cfg["n_centers"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelLoadError(f"{where}: bad EDMDc config ({exc})") from None
+        raise ModelFileError(where, f"bad EDMDc config ({exc})") from None
     if K != nz.m + P + C + int(config.constant):
-        raise ModelLoadError(f"{where}: dictionary_size {K} does not match m + n_powers + n_centers + constant")
+        raise ModelFileError(where, f"dictionary_size {K} does not match m + n_powers + n_centers + constant")
     w = read_weights(directory, {"A": (K, K), "B": (K, nz.n), "powers": (P, nz.m), "centers": (C, nz.m)})
     if np.any(w["powers"] != np.round(w["powers"])) or np.any(w["powers"] < 0):
-        raise ModelLoadError(f"{directory / 'weights.safetensors'}: monomial powers must be non-negative integers")
+        raise ModelFileError(directory / "weights.safetensors", "monomial powers must be non-negative integers")
     dictionary = Dictionary(config.lift, nz.m, w["powers"], w["centers"], config.rbf, float(config.shape), config.constant)
     return Edmdc(w["A"], w["B"], dictionary, nz, config, cfg.get("training"))

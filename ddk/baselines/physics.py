@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, write_config
-from ddk.registry import ModelLoadError
+from ddk.errors import ModelFileError
 
 KIND = "physics"
 FORMAT_VERSION = 1
@@ -381,5 +381,5 @@ def load(directory: Path) -> BicycleModel:
         if not vx_ref > 0:
             raise ValueError(f"vx_ref must be positive, got {vx_ref}")
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelLoadError(f"{where}: bad physics model ({exc})") from None
+        raise ModelFileError(where, f"bad physics model ({exc})") from None
     return BicycleModel(BicycleParams(**values), config, vx_ref, cfg.get("training"))

@@ -2,41 +2,49 @@
 (parse, call the library, write, print). Each stage's command lives in its own
 module here and registers itself on `app`.
 
-Only the invoked sub-command's module is imported (the others pull in torch,
-python-can, scipy...: seconds of start-up per DVC stage); `ddk --help`, an
-unknown command, or a caller that is not the console script import them all.
+Every command module is light at import (see `_common`): `ddk --help` lists all
+commands without importing torch, and `ddk ingest` pays only for what ingest uses.
+`main` is the console script: Ctrl-C at any moment, start-up imports included,
+ends in one line and exit code 130.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
 
-from pipeline.cli._common import app
-
-# command name -> module under pipeline.cli
-COMMANDS: dict[str, str] = {
-    "synth": "synth",
-    "ingest": "ingest",
-    "episodes": "episodes",
-    "train": "train",
-    "baseline": "baselines",
-    "evaluate": "evaluate",
-    "report": "report",
-    "replay": "replay",
-    "track": "track",
-}
+EXIT_INTERRUPTED = 130
 
 
-def _modules(argv: list[str]) -> list[str]:
-    invoked = argv[0].endswith(("ddk", "ddk.exe")) or argv[0].endswith("__main__.py")
-    command = next((a for a in argv[1:] if not a.startswith("-")), None)
-    if invoked and command in COMMANDS and "--help" not in argv:
-        return [COMMANDS[command]]
-    return list(dict.fromkeys(COMMANDS.values()))
+def main() -> None:
+    """Entry point of the `ddk` console script (and `python -m pipeline`)."""
+    try:
+        from pipeline.cli._commands import register
+        from pipeline.cli._common import app
+
+        register()
+        app()
+    except KeyboardInterrupt:  # during the start-up imports (inside a command, `stage` reports it)
+        print("interrupted", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+    except SystemExit as exc:  # typer turns a Ctrl-C while it parses the arguments into a silent exit 130
+        if exc.code == EXIT_INTERRUPTED and not _interrupt_reported():
+            print("interrupted", file=sys.stderr)
+        raise
 
 
-for _name in _modules(sys.argv):
-    importlib.import_module(f"pipeline.cli.{_name}")
+def _interrupt_reported() -> bool:
+    common = sys.modules.get("pipeline.cli._common")
+    return bool(common is not None and getattr(common, "INTERRUPT_REPORTED", False))
 
-__all__ = ["app"]
+
+def __getattr__(name: str) -> object:
+    if name == "app":  # `from pipeline.cli import app` (tests, typer's CliRunner): every command registered
+        from pipeline.cli._commands import register
+        from pipeline.cli._common import app
+
+        register()
+        return app
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["app", "main"]

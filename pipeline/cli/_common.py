@@ -1,19 +1,26 @@
-"""What every stage command shares: the typer app, params loading, error reporting."""
+"""What every stage command shares: the typer app, error reporting, params loading, model loading.
+
+Start-up stays light: this module and every command module import only the standard library,
+typer, rich and small pipeline modules at the top; each command imports the library it calls
+inside its body. So `ddk --help` and `ddk ingest` never import torch (`ddk train` does, when it runs).
+"""
 
 from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, TypeVar
 
 import typer
-import yaml
 from rich.console import Console
 
-from ddk.registry import ModelLoadError
-from pipeline.errors import ConfigError, InputError, PipelineError
+from pipeline.errors import ConfigError, DdkError
+
+if TYPE_CHECKING:
+    from ddk.predictor import Predictor
 
 app = typer.Typer(
     name="ddk",
@@ -24,73 +31,110 @@ app = typer.Typer(
 )
 console = Console(stderr=True)
 
+EXIT_ERROR = 2  # bad input, config, model file, or an OSError on a stage's input or output
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT), as a shell reports it
+
 
 @app.callback()
 def _main() -> None:
     """Vehicle logs -> DDK linear vehicle model -> evaluation and DDK-MPC tracking."""
-    # A callback keeps `ddk` a group of sub-commands even when only one is imported (see __init__).
+    # A callback keeps `ddk` a group of sub-commands even when only one is registered.
 
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-def load_params(path: Path, section: str) -> dict:
-    """The `section` mapping of a params.yaml file (empty mapping if absent)."""
+def one_line(text: str) -> str:
+    """A message on one line (a multi-line library message joined with '; ')."""
+    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def describe_os_error(exc: OSError) -> str:
+    """'<file>: <what the OS said>' where the error names a file, else the error's own text."""
+    what = exc.strerror or str(exc) or type(exc).__name__
+    if exc.filename is not None:
+        where = f"{exc.filename} -> {exc.filename2}" if exc.filename2 is not None else str(exc.filename)
+        return f"{where}: {what}"
+    return str(exc) or what
+
+
+def fail(message: str, code: int = EXIT_ERROR) -> NoReturn:
+    print(f"error: {one_line(message)}", file=sys.stderr)
+    raise typer.Exit(code)
+
+
+INTERRUPT_REPORTED = False  # `main` prints the line itself only when no command did
+
+
+def interrupted(message: str = "interrupted") -> NoReturn:
+    global INTERRUPT_REPORTED
+    INTERRUPT_REPORTED = True
+    print(message, file=sys.stderr)
+    raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@contextmanager
+def reported_errors() -> Iterator[None]:
+    """Bad input (any DdkError), an OSError on a file, or Ctrl-C -> one line and an exit code, never a traceback."""
     try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except FileNotFoundError:
-        raise InputError(path, "params file not found") from None
-    except yaml.YAMLError as exc:
-        raise InputError(path, f"not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise InputError(path, "params file must be a mapping of sections")
-    sec = data.get(section, {}) or {}
-    if not isinstance(sec, dict):
-        raise InputError(path, f"section {section!r} must be a mapping")
-    return sec
+        yield
+    except DdkError as exc:
+        fail(str(exc), exc.exit_code)
+    except OSError as exc:
+        fail(describe_os_error(exc))
+    except KeyboardInterrupt:
+        interrupted()
 
 
 def stage(func: F) -> F:
-    """Turn pipeline errors into a one-line message and a non-zero exit code."""
+    """The command body runs inside `reported_errors`."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
+        with reported_errors():
             return func(*args, **kwargs)
-        except PipelineError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            raise typer.Exit(exc.exit_code) from None
-        except ModelLoadError as exc:  # ddk cannot import pipeline.errors; same treatment
-            print(f"error: {exc}", file=sys.stderr)
-            raise typer.Exit(2) from None
-        except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            raise typer.Exit(130) from None
 
     return wrapper  # type: ignore[return-value]
 
 
+# Every stage's --params, with one rule (pipeline.config.resolve_params).
+ParamsOption = Annotated[
+    Path | None,
+    typer.Option("--params", help="params.yaml (must exist if given; default ./params.yaml if present, else the built-in defaults)."),
+]
+
+
+def params_file(path: Path | None) -> Path | None:
+    """The params file to read (None: the built-in defaults, said in one line)."""
+    from pipeline.config import resolve_params
+
+    found = resolve_params(path)
+    if found is None:
+        console.print("no --params and no ./params.yaml: using the built-in defaults (those of the shipped params.yaml)")
+    return found
+
+
+def load_params(path: Path | None, section: str) -> dict:
+    """The `section` mapping of a params file (empty mapping if the file is None or lacks the section)."""
+    from pipeline.config import read_section
+
+    return read_section(path, section)
+
+
 def build_config(cls: type, mapping: dict, where: str) -> Any:
-    """Build a frozen config dataclass from a params mapping; unknown keys are an error."""
-    import dataclasses
+    """Build a config from a params mapping; unknown keys, wrong types and ranges are a ConfigError naming the key."""
+    from ddk.config import build
 
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(mapping) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})")
-    try:
-        return cls(**mapping)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: {exc}") from None
+    return build(cls, mapping, where)
 
 
-def load_models(dirs: list[Path], command: str) -> dict:
+def load_models(dirs: list[Path], command: str) -> dict[str, Predictor]:
     """Model directories -> {directory name: Predictor}; names must be unique (they key the metrics)."""
     from ddk.registry import load_model
 
-    models: dict = {}
+    models: dict[str, Predictor] = {}
     for d in dirs:
         if d.name in models:
             raise ConfigError(f"{command}: two model directories are named {d.name!r}")
-        models[d.name] = load_model(d)  # a ModelLoadError names the file; `stage` prints it
+        models[d.name] = load_model(d)  # a ModelFileError names the file; `stage` prints it
     return models

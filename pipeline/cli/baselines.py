@@ -5,12 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from rich.progress import Progress
 
-from pipeline.baselines import run_baseline
-from pipeline.cli._common import app, console, load_params, stage
+from pipeline.cli._common import ParamsOption, app, console, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
 
 
 @app.command()
@@ -19,17 +17,20 @@ def baseline(
     name: Annotated[str, typer.Argument(help="Baseline name: a key of params.yaml `baselines:` or a kind (edmdc, physics, constant_velocity).")],
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (train.parquet, normalisation.json).")],
     out: Annotated[Path | None, typer.Option("--out", help="Model folder to write; default models/NAME.")] = None,
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `baselines.NAME` entry is used.")] = Path("params.yaml"),
+    params: ParamsOption = None,
 ) -> None:
     """Fit a baseline on the training split and write its model folder (config.json, weights).
 
     Example: ddk baseline edmdc --episodes data/episodes --out models/edmdc --params params.yaml
     """
-    entry = load_params(params, "baselines").get(name) or {}
+    import numpy as np
+
+    from pipeline.baselines import run_baseline
+
+    entry = load_params(params_file(params), "baselines").get(name) or {}
     out = out if out is not None else Path("models") / name
-    with Progress(console=console, transient=True) as bar:
-        task = bar.add_task(f"baseline {name}", total=1.0)
-        model = run_baseline(name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(task, description=what, completed=frac))
+    with StageProgress(f"baseline {name}", total=100, unit="%", console=console) as bar:
+        model = run_baseline(name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(round(100 * frac), detail=what))
     summary = getattr(model, "summary", {}) or {}
     seconds = summary.get("fit_seconds_total")
     console.print(f"{name} ({model.kind}): fitted" + (f" in {seconds:.2f} s" if seconds is not None else ""))

@@ -6,10 +6,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import Progress
 
-from pipeline.cli._common import app, build_config, console, load_params, stage
-from pipeline.episodes import SPLITS, EpisodesConfig, run_episodes
+from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
 
 
 @app.command()
@@ -17,17 +16,18 @@ from pipeline.episodes import SPLITS, EpisodesConfig, run_episodes
 def episodes(
     ingested: Annotated[Path, typer.Option("--ingested", help="Folder of ingested <log>.parquet files.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder for the episodes.")],
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `episodes:` section is used.")] = Path("params.yaml"),
+    params: ParamsOption = None,
 ) -> None:
     """Split logs into train/val/test episodes (by log, by time or pinned), fit the normalisation, draw evaluation windows.
 
     Example: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     """
-    section = load_params(params, "episodes") if params.exists() else {}  # no params.yaml: the defaults, as ddk ingest
-    cfg = build_config(EpisodesConfig, section, f"{params}: episodes")
-    with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("reading logs", total=None)
-        report = run_episodes(ingested, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n))
+    from pipeline.episodes import SPLITS, EpisodesConfig, run_episodes
+
+    path = params_file(params)
+    cfg = build_config(EpisodesConfig, load_params(path, "episodes"), f"{path or 'built-in defaults'}: episodes")
+    with StageProgress("episodes", unit="logs read", console=console) as bar:
+        report = run_episodes(ingested, out, cfg, progress=lambda i, n: bar.update(i, total=n))
     for s in SPLITS:
         sp = report["splits"][s]
         extra = f", {sp['windows']} windows" if "windows" in sp else ""

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from pipeline.cli._common import app, build_config, console, load_params, stage
-from pipeline.ingest import IngestConfig, LogReport, run_ingest
-from pipeline.readers import find_logs
+from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from pipeline.ingest import LogReport
 
 
 @app.command()
@@ -22,27 +24,38 @@ def ingest(
     profile: Annotated[Path | None, typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder for <log>.parquet and report.json (default: params ingest.out).")] = None,
     workers: Annotated[int | None, typer.Option(help="Processes for the map over logs (default: params ingest.workers).")] = None,
-    params: Annotated[Path, typer.Option(help="params.yaml whose ingest: section gives the defaults.")] = Path("params.yaml"),
+    params: ParamsOption = None,
 ) -> None:
     """Decode and resample logs onto the 20 ms grid.
 
     Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
     """
-    section = load_params(params, "ingest") if params.exists() else {}
+    from pipeline.ingest import IngestConfig, run_ingest
+    from pipeline.readers import find_logs
+
+    path = params_file(params)
+    section = load_params(path, "ingest")
     overrides = {"logs": logs, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
-    cfg: IngestConfig = build_config(IngestConfig, section, f"{params}: ingest")
+    cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
     paths = find_logs(cfg.logs)
-    with Progress(
-        TextColumn("ingest"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.description}"), console=console
-    ) as bar:
-        task = bar.add_task("", total=len(paths))
+    frames = [0]
+    with StageProgress("ingest", total=len(paths), unit="logs", console=console) as bar:
 
         def step(rep: LogReport) -> None:
-            bar.update(task, advance=1, description=Path(rep.log).name)
+            frames[0] += int(rep.frames_read or 0)
+            bar.update(advance=1, detail=f"{frames[0]:,} frames read, last {Path(rep.log).name}")
 
         report = run_ingest(paths, cfg.dbc, cfg.profile, cfg.out, cfg, progress=step)
-    table = Table(title=f"ingest -> {cfg.out}")
+    print_table(report, cfg.out)
+
+
+def print_table(report: dict, out: str | Path) -> None:
+    """The per-log table (frames, rejects by reason, segments, rows, coverage) on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table: Table = Table(title=f"ingest -> {out}")
     for col in ("log", "frames", "decoded", "rejected", "segments", "rows", "min coverage"):
         table.add_column(col, justify="left" if col == "log" else "right")
     for r in report["logs"]:
@@ -69,12 +82,6 @@ def ingest(
         f"{min(tot['coverage'].values(), default=0.0):.3f}",
         style="bold",
     )
-    print_table(table)
-
-
-def print_table(table: Table) -> None:
-    from rich.console import Console
-
     Console().print(table)
 
 

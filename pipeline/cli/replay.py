@@ -3,32 +3,38 @@
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
-from rich.console import Group
-from rich.live import Live
-from rich.markup import escape
-from rich.table import Table
 
-from pipeline.channels import STATE, UNITS
-from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
-from pipeline.evaluate import horizon_key
-from pipeline.replay import ReplaySettings, replay_logs
-from pipeline.stream import LatencyRecorder, StreamSnapshot
+from pipeline.cli._common import ParamsOption, app, build_config, console, interrupted, load_models, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
+
+if TYPE_CHECKING:
+    from rich.console import Group
+    from rich.live import Live
+
+    from pipeline.stream import LatencyRecorder, StreamSnapshot
 
 
 def _ms(v: float) -> str:
-    return "n/a" if not np.isfinite(v) else f"{v:.2f}"
+    return "n/a" if not math.isfinite(v) else f"{v:.2f}"
 
 
 def _display(
     snap: StreamSnapshot, log: str, progress: tuple[int, int, int], latency: LatencyRecorder, controls: tuple[str, ...], speed: float
 ) -> Group:
+    from rich.console import Group
+    from rich.markup import escape
+    from rich.table import Table
+
+    from pipeline.channels import STATE, UNITS
+    from pipeline.evaluate import horizon_key
+
     sent, total, received = progress
     head = Table.grid(padding=(0, 2))
     head.add_column(style="bold")
@@ -58,7 +64,7 @@ def _display(
     names = (*STATE, *controls)
     for n in names:
         state.add_column(escape(f"{n} [{UNITS.get(n, '')}]"), justify="right")
-    state.add_row(*(f"{v:.3f}" if np.isfinite(v) else "-" for v in snap.state[: len(names)]))
+    state.add_row(*(f"{v:.3f}" if math.isfinite(v) else "-" for v in snap.state[: len(names)]))
     err = Table(title="latest prediction error (RMSE over the window's steps, vehicle frame)", title_justify="left", header_style="bold")
     err.add_column("model")
     err.add_column("window", justify="right", min_width=17)
@@ -91,7 +97,7 @@ def replay(
     channel: Annotated[str | None, typer.Option("--channel", help="Bus channel, e.g. vcan0.")] = None,
     speed: Annotated[float | None, typer.Option("--speed", help="Multiple of real time; 0 = as fast as possible.")] = None,
     live: Annotated[bool, typer.Option("--live/--no-live", help="Show the live display.")] = True,
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `replay:` section is used.")] = Path("params.yaml"),
+    params: ParamsOption = None,
 ) -> None:
     """Replay logs onto a CAN bus with their recorded timing and evaluate the model(s) on the stream.
 
@@ -101,73 +107,93 @@ def replay(
     Example (a real virtual CAN device, real time): ddk replay drive.blf --dbc car.dbc --profile car.yaml
     --model models/ddk --interface socketcan --channel vcan0 --speed 1 --out replay.json
     """
-    mapping = dict(load_params(params, "replay"))
+    from rich.live import Live
+
+    from pipeline.replay import ReplaySettings, replay_logs
+
+    path = params_file(params)
+    mapping = dict(load_params(path, "replay"))
     if "horizons" in mapping and isinstance(mapping["horizons"], list):
         mapping["horizons"] = tuple(mapping["horizons"])
     for key, value in (("interface", interface), ("channel", channel), ("speed", speed)):
         if value is not None:
             mapping[key] = value
-    settings = build_config(ReplaySettings, mapping, f"{params}: replay")
+    settings = build_config(ReplaySettings, mapping, f"{path or 'built-in defaults'}: replay")
     models = load_models(model, "replay")
 
     stop = threading.Event()
     live_view: Live | None = None
     last_draw = [0.0]
+    done_before = [0, ""]  # frames received in the logs before the current one, the current log
 
-    def on_progress(log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple) -> None:
+    def on_live(log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple) -> None:
         now = time.perf_counter()
         if live_view is None or now - last_draw[0] < 0.1:
             return
         last_draw[0] = now
         live_view.update(_display(snap, log, (sent, total, received), latency, controls, settings.speed))
 
+    def on_plain(bar: StageProgress, log: str, sent: int, total: int, received: int, snap: StreamSnapshot, *_: Any) -> None:
+        if log != done_before[1]:
+            done_before[0] = int(bar.completed)
+            done_before[1] = log
+        pct = 100.0 * sent / total if total else 0.0
+        bar.update(done_before[0] + received, detail=f"{Path(log).name} {pct:.0f}% sent, {snap.scored} windows scored")
+
+    def run(on_progress: Any) -> dict:
+        return replay_logs(logs, dbc, profile, models, settings, episodes_dir=episodes, split=split, stop=stop, on_progress=on_progress)
+
     summary: dict
-    try:
-        if live:
+    if live:
+        try:
             live_view = Live(console=console, refresh_per_second=10, transient=False)
             live_view.start()
-        summary = replay_logs(
-            logs,
-            dbc,
-            profile,
-            models,
-            settings,
-            episodes_dir=episodes,
-            split=split,
-            stop=stop,
-            on_progress=on_progress if live else None,
-        )
-    finally:
-        if live_view is not None:
+            summary = run(on_live)
+        finally:
             live_view.stop()
+    else:
+        with StageProgress("replay", unit="frames received", console=console) as bar:
+            summary = run(lambda *a: on_plain(bar, *a))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    _print_summary(summary)
+    console.print(f"wrote {out}")
+    if summary.get("interrupted"):
+        interrupted(f"interrupted: {out} covers what was replayed until then")
+
+
+def _f(v: object, spec: str = ".3f") -> str:
+    return format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
+
+
+def _print_summary(summary: dict) -> None:
     tm = summary["timing"]
     st = tm["step_time_ms"]
     console.print(
-        f"replayed {len(summary['logs'])} log(s): {summary['frames']['received']:,} frames in {tm['wall_s']:.1f} s "
-        f"({tm['frames_per_s']:,.0f} frames/s, {tm['realtime_factor']:.1f}x real time), {summary['windows']['scored']} windows"
+        f"replayed {len(summary['logs'])} log(s): {summary['frames']['received']:,} frames in {_f(tm['wall_s'], '.1f')} s "
+        f"({_f(tm['frames_per_s'], ',.0f')} frames/s, {_f(tm['realtime_factor'], '.1f')}x real time), {summary['windows']['scored']} windows"
     )
     console.print(
-        f"processing per 20 ms step: p50 {st['p50']:.3f} ms, p99 {st['p99']:.3f} ms, max {st['max']:.3f} ms "
+        f"processing per 20 ms step: p50 {_f(st['p50'])} ms, p99 {_f(st['p99'])} ms, max {_f(st['max'])} ms "
         f"({st['steps']} steps in {st['chunks']} chunks)"
     )
     lat = summary.get("latency_ms")
     if lat:
         console.print(
-            f"latency per step (real time): p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms; "
+            f"latency per step (real time): p50 {_f(lat['p50'])} ms, p99 {_f(lat['p99'])} ms, max {_f(lat['max'])} ms; "
             f"{lat['merged_chunks']} chunk(s) held more than one step"
         )
     for name, m in (summary.get("metrics") or {}).items():
+        if not m:
+            continue
         longest = max(m, key=lambda k: float(k.rstrip("s")))
-        cells = "  ".join(f"{ch}={v['rmse']:.4g}" if v["rmse"] is not None else f"{ch}=n/a" for ch, v in m[longest].items())
+        cells = "  ".join(f"{ch}={_f(v['rmse'], '.4g')}" for ch, v in m[longest].items())
         console.print(f"{name} @ {longest}: {cells}")
-    console.print(f"wrote {out}")
-    if summary.get("interrupted"):
-        raise typer.Exit(130)
 
 
 def _json_default(o: object) -> object:
+    import numpy as np
+
     if isinstance(o, (np.integer,)):
         return int(o)
     if isinstance(o, (np.floating,)):

@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from pipeline.cli._common import app, console, stage
-from pipeline.report import run_report
 
 
 @app.command()
@@ -29,5 +28,7 @@ def report(
     Example: ddk report --evaluate results/evaluate --ingest-report data/ingested/report.json
     --models models --params params.yaml --out results/report
     """
+    from pipeline.report import run_report
+
     path = run_report(evaluate, ingest_report, models, params, out, replay=replay, track=track)
     console.print(f"wrote {path}")

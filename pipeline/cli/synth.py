@@ -7,15 +7,15 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-from pipeline.cli._common import app, build_config, console, load_params, stage
+from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
 
 
 @app.command()
 @stage
 def synth(
-    params: Annotated[Path, typer.Option(help="params.yaml; its `synth` section configures the run")] = Path("params.yaml"),
+    params: ParamsOption = None,
     out: Annotated[Path, typer.Option(help="output folder (logs/, truth/, suv.dbc, suv_profile.yaml, manifest.json)")] = Path("data/synth"),
     format: Annotated[str | None, typer.Option("--format", help="log format: blf | asc | log | trc (overrides params)")] = None,
 ) -> None:
@@ -25,17 +25,21 @@ def synth(
     """
     from pipeline.synth.stage import SynthConfig, run_synth
 
-    mapping = dict(load_params(params, "synth"))
+    path = params_file(params)
+    mapping = dict(load_params(path, "synth"))
     if format is not None:
         mapping["format"] = format
-    config = build_config(SynthConfig, mapping, f"{params}: synth")
+    config = build_config(SynthConfig, mapping, f"{path or 'built-in defaults'}: synth")
     start = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(), console=console) as bar:
-        tasks = {
-            "simulate": bar.add_task(f"simulating {config.episodes} episodes", total=1.0),
-            "write": bar.add_task(f"writing {config.format} logs", total=1.0),
-        }
-        manifest = run_synth(config, out, progress=lambda what, f: bar.update(tasks[what], completed=f))
+    # Two phases of one bar: simulating the episodes (0-50 %), writing the logs (50-100 %).
+    with StageProgress("synth", total=100, unit="%", console=console) as bar:
+        phase = {"simulate": (0, f"simulating {config.episodes} episodes"), "write": (50, f"writing {config.format} logs")}
+
+        def step(what: str, fraction: float) -> None:
+            base, text = phase[what]
+            bar.update(round(base + 50 * fraction), detail=text)
+
+        manifest = run_synth(config, out, progress=step)
     elapsed = time.perf_counter() - start
     frames = sum(manifest["frames"].values())
     console.print(

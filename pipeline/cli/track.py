@@ -6,19 +6,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import Progress
 
-from pipeline.cli._common import app, build_config, console, load_models, load_params, stage
+from pipeline.cli._common import ParamsOption, app, build_config, console, load_models, load_params, params_file, stage
+from pipeline.cli.progress import StageProgress
 from pipeline.errors import ModelFileError
-from pipeline.track import (
-    TrackConfig,
-    hand_made_course,
-    load_test_references,
-    load_training_segments,
-    run_track,
-    summary_table,
-    write_outputs,
-)
 
 
 @app.command()
@@ -27,13 +18,16 @@ def track(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (test.parquet, normalisation.json).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, plots.")],
     model: Annotated[Path | None, typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
-    params: Annotated[Path, typer.Option("--params", help="params.yaml; its `track:` section is used.")] = Path("params.yaml"),
+    params: ParamsOption = None,
 ) -> None:
     """Track test-split references and a hand-made two-bend course with each controller and horizon.
 
     Example: ddk track --episodes data/episodes --model models/ddk --out results/track
     """
-    cfg = build_config(TrackConfig, dict(load_params(params, "track")), f"{params}: track")
+    from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
+
+    path = params_file(params)
+    cfg = build_config(TrackConfig, load_params(path, "track"), f"{path or 'built-in defaults'}: track")
     net = None
     if "ddk" in cfg.controllers:
         if model is None:
@@ -48,10 +42,14 @@ def track(
     segments = load_training_segments(episodes) if needs_readout else None
     if cfg.hand_made:
         refs.append(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons)))
-    with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("tracking", total=None)
+    with StageProgress("track", unit="runs (controller x horizon x reference)", console=console) as bar:
         metrics, traces = run_track(
-            refs, cfg, model=net, normalisation=norm, readout_data=segments, progress=lambda s: bar.update(task, description=s)
+            refs,
+            cfg,
+            model=net,
+            normalisation=norm,
+            readout_data=segments,
+            progress=lambda done, total, what: bar.update(done, total=total, detail=f"now {what}"),
         )
     write_outputs(out, metrics, traces, refs)
     console.print(summary_table(metrics))

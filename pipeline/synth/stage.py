@@ -16,7 +16,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.channels import DT
-from pipeline.errors import ConfigError
 from pipeline.synth.logs import WRITERS, write_log
 from pipeline.synth.sensors import Episode, bus_frames
 from pipeline.synth.simulate import simulate
@@ -157,13 +156,3 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
     }
     (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
     return manifest
-
-
-def load_config(mapping: dict) -> SynthConfig:
-    """SynthConfig from a params mapping, with a ConfigError naming the bad key."""
-    from pipeline.cli._common import build_config
-
-    try:
-        return build_config(SynthConfig, mapping, "params.synth")
-    except ValueError as exc:  # pragma: no cover - build_config already converts
-        raise ConfigError(str(exc)) from None

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from ddk.baselines.constant import ConstantVelocity, load
+from ddk.errors import ModelFileError
 from ddk.predictor import Predictor
-from ddk.registry import ModelLoadError, load_model
+from ddk.registry import load_model
 
 
 def test_circle_matches_hand_computed() -> None:
@@ -53,7 +54,7 @@ def test_save_load_and_bad_files(tmp_path) -> None:
     cfg = json.loads((tmp_path / "cv" / "config.json").read_text())
     cfg["format_version"] = 99
     (tmp_path / "cv" / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(ModelLoadError, match="format_version"):
+    with pytest.raises(ModelFileError, match="format_version"):
         load(tmp_path / "cv")
     with pytest.raises(ValueError, match="states must have shape"):
         model.predict(np.zeros((1, 1, 5)), np.zeros((1, 3, 2)))

@@ -16,14 +16,13 @@ from pathlib import Path
 import pytest
 import torch
 
-HERE = Path(__file__).parent
-sys.path.insert(0, str(HERE))
-from test_train import _tiny_run  # noqa: E402
+from tests.ddk.test_train import _tiny_run
+
+ROOT = Path(__file__).resolve().parents[2]  # the rank script imports the same helper (tests.ddk.test_train) from here
 
 RANK_SCRIPT = """
-import os, sys, torch
-sys.path.insert(0, {here!r})
-from test_train import _tiny_run
+import os, torch
+from tests.ddk.test_train import _tiny_run
 torch.set_num_threads(1)
 res = _tiny_run("ddk", epochs=2, batch_size=16)
 rank = int(os.environ["RANK"])
@@ -41,8 +40,8 @@ def test_two_ranks_under_torchrun_equal_one_process(tmp_path, monkeypatch):
     torch.set_num_threads(1)
     single = _tiny_run("ddk", epochs=2, batch_size=16)
     script = tmp_path / "rank.py"
-    script.write_text(RANK_SCRIPT.format(here=str(HERE), out=str(tmp_path)))
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    script.write_text(RANK_SCRIPT.format(out=str(tmp_path)))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", str(script)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from ddk.baselines.edmdc import Dictionary, EdmdcConfig, fit, load, make_lifting
+from ddk.errors import ModelFileError
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
-from ddk.registry import ModelLoadError, load_model
+from ddk.registry import load_model
 
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 CONTROL = ("steer", "pedal")
@@ -121,16 +122,16 @@ def test_save_load_round_trip_and_tampering(tmp_path) -> None:
     np.testing.assert_array_equal(again.predict(s[:3, :1], u[:3]), model.predict(s[:3, :1], u[:3]))
     cfg["dictionary_size"] += 1
     (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(ModelLoadError, match="dictionary_size"):
+    with pytest.raises(ModelFileError, match="dictionary_size"):
         load(tmp_path / "m")
     cfg["dictionary_size"] -= 1
     cfg["n_centers"] += 1
     cfg["dictionary_size"] += 1
     (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(ModelLoadError, match="shape"):
+    with pytest.raises(ModelFileError, match="shape"):
         load(tmp_path / "m")
     (tmp_path / "m" / "weights.safetensors").write_bytes(b"not a tensor file")
-    with pytest.raises(ModelLoadError, match="safetensors"):
+    with pytest.raises(ModelFileError, match="safetensors"):
         load(tmp_path / "m")
 
 

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import torch
 
+from ddk.errors import ModelFileError
 from ddk.model import VARIANTS, KoopmanNet, KoopmanPredictor, ModelConfig, load
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
-from ddk.registry import ModelLoadError, load_model
+from ddk.registry import load_model
 
 NORM = Normalisation(
     state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
@@ -121,7 +122,7 @@ def test_tampered_weights_refused(tmp_path: Path) -> None:
     data = bytearray(w.read_bytes())
     data[-3] ^= 0x01  # one flipped bit in a weight
     w.write_bytes(bytes(data))
-    with pytest.raises(ModelLoadError, match="checksum"):
+    with pytest.raises(ModelFileError, match="checksum"):
         load(tmp_path)
 
 
@@ -133,7 +134,7 @@ def test_weights_of_another_model_refused(tmp_path: Path) -> None:
     # A config that claims K=12 with a's weights (and a's checksum, so only the shapes disagree).
     cfg_a["model"] = cfg_b["model"]
     (tmp_path / "a" / "config.json").write_text(json.dumps(cfg_a))
-    with pytest.raises(ModelLoadError, match="shape|missing"):
+    with pytest.raises(ModelFileError, match="shape|missing"):
         load(tmp_path / "a")
 
 
@@ -152,16 +153,16 @@ def test_mismatched_config_refused(tmp_path: Path, edit, message: str) -> None:
     d = json.loads(path.read_text())
     edit(d)
     path.write_text(json.dumps(d))
-    with pytest.raises(ModelLoadError, match=message):
+    with pytest.raises(ModelFileError, match=message):
         load(tmp_path)
 
 
 def test_missing_or_garbage_files_refused(tmp_path: Path) -> None:
-    with pytest.raises(ModelLoadError, match="no config.json"):
+    with pytest.raises(ModelFileError, match="no config.json"):
         load(tmp_path)
     _predictor("ddk").save(tmp_path)
     (tmp_path / "config.json").write_text("{not json")
-    with pytest.raises(ModelLoadError, match="not valid JSON"):
+    with pytest.raises(ModelFileError, match="not valid JSON"):
         load(tmp_path)
 
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from ddk.baselines.physics import BicycleParams, PhysicsConfig, fit, load
+from ddk.errors import ModelFileError
 from ddk.predictor import Predictor
-from ddk.registry import ModelLoadError, load_model
+from ddk.registry import load_model
 
 DT = 0.02
 TRUE = dict(m=2000.0, Iz=3600.0, lf=1.3, lr=1.6, Cf=80_000.0, Cr=95_000.0, k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15, ratio=16.0)
@@ -145,7 +146,7 @@ def test_save_load_round_trip_and_bad_files(tmp_path, episodes) -> None:
     cfg = json.loads((tmp_path / "phys" / "config.json").read_text())
     del cfg["parameters"]["c_d"]
     (tmp_path / "phys" / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(ModelLoadError, match="parameters"):
+    with pytest.raises(ModelFileError, match="parameters"):
         load(tmp_path / "phys")
 
 

@@ -6,10 +6,10 @@ import json
 
 import pytest
 import yaml
-from _drive import DBC, PROFILE, make_drive, write_log
 from typer.testing import CliRunner
 
 from pipeline.cli import app
+from tests.helpers.drive import DBC, PROFILE, make_drive, write_log
 
 
 @pytest.fixture()
@@ -35,6 +35,8 @@ def test_cli_ingest_writes_parquet_and_report(tmp_path, logs):
 def test_cli_bad_dbc_one_line_nonzero(tmp_path, logs):
     bad = tmp_path / "bad.dbc"
     bad.write_text("BO_ nonsense\n SG_ ???\n")
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"ingest": {"workers": 1}}))
     res = CliRunner().invoke(
         app,
         [
@@ -48,7 +50,7 @@ def test_cli_bad_dbc_one_line_nonzero(tmp_path, logs):
             "--out",
             str(tmp_path / "o"),
             "--params",
-            str(tmp_path / "none.yaml"),
+            str(params),
         ],
     )
     assert res.exit_code == 2
@@ -61,3 +63,12 @@ def test_cli_unknown_param_is_config_error(tmp_path, logs):
     params.write_text(yaml.safe_dump({"ingest": {"wrokers": 3}}))
     res = CliRunner().invoke(app, ["ingest", "--logs", str(logs), "--params", str(params)])
     assert res.exit_code != 0 and "wrokers" in res.output and "Traceback" not in res.output
+
+
+def test_cli_missing_params_file_is_one_line_error(tmp_path, logs):
+    """The one rule of every stage: a --params that does not exist is refused, never replaced by defaults."""
+    missing = tmp_path / "missing.yaml"
+    res = CliRunner().invoke(app, ["ingest", "--logs", str(logs), "--out", str(tmp_path / "o"), "--params", str(missing)])
+    assert res.exit_code == 2
+    assert [x for x in res.output.splitlines() if x.strip()] == [f"error: {missing}: params file not found"]
+    assert not (tmp_path / "o").exists()

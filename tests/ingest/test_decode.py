@@ -5,11 +5,11 @@ from __future__ import annotations
 import can
 import numpy as np
 import pytest
-from _drive import DBC
 
 from pipeline.decode import REASONS, compile_plan, decode_frames, load_dbc, screen_frames
 from pipeline.errors import DbcError
 from pipeline.readers.frames import concat, from_messages
+from tests.helpers.drive import DBC
 
 
 @pytest.fixture(scope="module")

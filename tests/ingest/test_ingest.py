@@ -10,10 +10,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from _drive import DBC, LAT0, LON0, PROFILE, QUANT, T0, make_drive, truth, write_log
 
 from pipeline.errors import LogFormatError, ProfileError
 from pipeline.ingest import IngestConfig, ingest_log, run_ingest
+from tests.helpers.drive import DBC, LAT0, LON0, PROFILE, QUANT, T0, make_drive, truth, write_log
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,11 @@ import copy
 
 import pytest
 import yaml
-from _drive import DBC, PROFILE
 
 from pipeline.decode import load_dbc
 from pipeline.errors import ProfileError
 from pipeline.profile import check_against_dbc, load_profile
+from tests.helpers.drive import DBC, PROFILE
 
 
 @pytest.fixture()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +23,7 @@ from pipeline.episodes import (
     train_pose_windows,
 )
 from pipeline.errors import ConfigError, InputError
-
-sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helper beside this file
-from _synthetic_logs import arc, make_logs, write_log  # noqa: E402
+from tests.helpers.ingested import arc, make_logs, write_log
 
 CFG = EpisodesConfig(
     seed=3,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +14,7 @@ from ddk import registry
 from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
-
-sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helper beside this file
-from _synthetic_logs import (  # noqa: E402
+from tests.helpers.ingested import (
     CtrvOracle,
     CtrvWithSubsystem,
     FiniteDifferenceOracle,

@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import json
-import sys
 import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _can_logs import Faults, write_files, write_log  # noqa: E402
 
 from ddk.baselines.constant import ConstantVelocity  # noqa: E402
 from pipeline.channels import DT, STATE  # noqa: E402
@@ -24,6 +20,7 @@ from pipeline.profile import load_profile  # noqa: E402
 from pipeline.readers.can_log import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, ReplaySettings, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
 from pipeline.stream import StreamConfig, StreamEvaluator, WindowScorer  # noqa: E402
+from tests.helpers.can_logs import Faults, write_files, write_log
 
 HORIZONS = (25, 75)
 STRIDE, FIRST = 60, 4
@@ -226,22 +223,41 @@ def test_real_time_mode_reports_latency(car, tmp_path: Path) -> None:
     s = replay_logs([log], dbc, prof, model, ReplaySettings(horizons=(25,), window_stride=STRIDE, speed=2.0))
     assert s["timing"]["mode"] == "real_time"
     lat, st = s["latency_ms"], s["timing"]["step_time_ms"]
-    # paced at 10 ms a step: the receiver keeps up, so mostly one step per chunk (loose: CI machines are shared)
-    assert lat["steps"] == st["steps"] > 140 and lat["chunks"] > 0.5 * lat["steps"]
+    # Every 20 ms step of the 3 s log is timed; how many chunks the receiver needed depends on the
+    # machine's load, so only that there were some (the pacing itself: test_paced_keeps_recorded_timing).
+    assert lat["steps"] == st["steps"] > 140 and 0 < lat["chunks"] <= lat["steps"]
     assert lat["p50"] >= st["p50"] > 0  # latency counts the whole chunk; processing time divides it
-    assert 2.9 / 2 <= s["timing"]["wall_s"] < 6.0  # 3 s of log at 2x real time
 
 
-def test_paced_keeps_recorded_timing() -> None:
-    import time
+class FakeClock:
+    """perf_counter/sleep for can.MessageSync: sleeping advances the clock exactly, no wall time passes."""
 
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def test_paced_keeps_recorded_timing(monkeypatch) -> None:
     import can
+    import can.io.player
 
+    clock = FakeClock()
+    monkeypatch.setattr(can.io.player, "time", clock)
     msgs = [can.Message(timestamp=100.0 + 0.02 * i, arbitration_id=1, data=b"\0") for i in range(11)]
-    t = time.perf_counter()
-    assert list(paced(msgs, speed=2.0)) == msgs
-    took = time.perf_counter() - t
-    assert 0.09 <= took < 0.2  # 0.2 s of log at 2x real time
+    out, at = [], []
+    for m in paced(msgs, speed=2.0):
+        out.append(m)
+        at.append(clock.now - 1000.0)
+    assert out == msgs  # the originals, in order
+    # 20 ms apart in the log, 10 ms apart at 2x real time
+    assert np.allclose(at, 0.01 * np.arange(11), atol=1e-9)
+    clock.now = 1000.0
+    assert list(paced(msgs, speed=0)) == msgs and clock.now == 1000.0  # 0: as fast as possible, never sleeps
 
 
 def test_stop_ends_cleanly_with_what_it_has(car, tmp_path: Path) -> None:

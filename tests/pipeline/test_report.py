@@ -6,7 +6,6 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +17,7 @@ from pipeline.episodes import EpisodesConfig, run_episodes
 from pipeline.errors import InputError
 from pipeline.evaluate import EvaluateConfig, run_evaluate
 from pipeline.report import automatic_reading, fmt_modulus, run_report, track_section
-
-sys.path.insert(0, str(Path(__file__).parent))  # the shared synthetic-log helpers beside this file
-from _synthetic_logs import CtrvOracle, CtrvWithSubsystem, make_logs  # noqa: E402
+from tests.helpers.ingested import CtrvOracle, CtrvWithSubsystem, make_logs
 
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
@@ -305,11 +302,10 @@ def test_eigenvalue_list_is_capped(inputs: dict[str, Path], tmp_path: Path) -> N
 @pytest.fixture(scope="module")
 def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Real CAN logs -> ingest -> episodes -> evaluate, and the same logs replayed on a virtual bus."""
-    from _can_logs import Faults, write_files, write_log
-
     from ddk.baselines.constant import ConstantVelocity
     from pipeline.ingest import run_ingest
     from pipeline.replay import ReplaySettings, replay_logs
+    from tests.helpers.can_logs import Faults, write_files, write_log
 
     root = tmp_path_factory.mktemp("can")
     dbc, prof = write_files(root / "car")

@@ -83,7 +83,7 @@ def write_episodes(folder: Path, seed: int = 0) -> Normalisation:
 PARAMS = """
 model: {K: 8, encoder_hidden: [8], decoder_hidden: [8]}
 train: {seed: 1, p: 20, batch_size: 16, epochs: 3, steps_per_epoch: 4, val_windows: 32, max_minutes: 0}
-other_stage: {ignored: true}
+evaluate: {split: val}  # another stage's section: train ignores it
 """
 
 

@@ -1,0 +1,117 @@
+"""Lean start-up: the commands that need no model never import torch; Ctrl-C during the imports is one line, exit 130."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def imported(code: str) -> set[str]:
+    """Top-level packages imported by `code`, run in a fresh interpreter (python -X importtime)."""
+    res = subprocess.run([sys.executable, "-X", "importtime", "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    names = set()
+    for line in res.stderr.splitlines():
+        if line.startswith("import time:") and "|" in line:
+            names.add(line.rsplit("|", 1)[1].strip().split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "from pipeline.cli import app",
+        "import pipeline.cli.ingest",
+        "import pipeline.cli.synth",
+        "import pipeline.cli.episodes",
+        "import pipeline.cli.train",
+    ],
+)
+def test_importing_a_command_module_imports_no_torch(code: str) -> None:
+    names = imported(code)
+    assert "typer" in names  # the probe sees imports at all
+    assert "torch" not in names and "numpy" not in names
+
+
+def test_help_lists_every_command_without_torch() -> None:
+    code = "import sys; sys.argv = ['ddk', '--help']\nfrom pipeline.cli import main\ntry:\n    main()\nexcept SystemExit:\n    pass"
+    names = imported(code)
+    assert "torch" not in names and "can" not in names and "pandas" not in names
+
+
+def test_ingest_episodes_synth_never_import_torch(tmp_path: Path) -> None:
+    """The stages run in-process up to their config check; what they imported by then includes their library, not torch."""
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"ingest": {"workers": 0}, "episodes": {"seed": "x"}, "synth": {"episodes": 0}}))
+    for argv in (["ingest", "--logs", str(tmp_path)], ["episodes", "--ingested", str(tmp_path), "--out", str(tmp_path / "e")], ["synth"]):
+        code = (
+            f"import sys; sys.argv = ['ddk', *{argv!r}, '--params', {str(params)!r}]\n"
+            "from pipeline.cli import main\ntry:\n    main()\nexcept SystemExit as e:\n    assert e.code == 2, e.code"
+        )
+        names = imported(code)
+        assert "pipeline" in names and "torch" not in names, argv
+
+
+def test_ctrl_c_during_startup_imports_is_one_line_exit_130() -> None:
+    # KeyboardInterrupt raised by an import inside `main` (as a Ctrl-C while typer loads would)
+    code = (
+        "import builtins\nreal = builtins.__import__\n"
+        "def imp(name, *a, **k):\n    if name == 'typer':\n        raise KeyboardInterrupt\n    return real(name, *a, **k)\n"
+        "builtins.__import__ = imp\nimport sys; sys.argv = ['ddk', 'ingest', '--help']\nfrom pipeline.cli import main\nmain()"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 130
+    assert res.stderr.splitlines() == ["interrupted"]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child")
+@pytest.mark.parametrize(
+    "moment",
+    [
+        "| pipeline.cli$",  # the entry point is imported: now the start-up imports (typer, rich, the commands)
+        "| pipeline.synth.stage$",  # the command's library is imported: now the config and the simulation
+        "| pipeline.synth.stage$+2s",  # deep in the simulation
+    ],
+)
+def test_real_sigint_at_any_moment_is_one_line_exit_130(tmp_path: Path, moment: str) -> None:
+    """A real SIGINT at several moments of `ddk synth`: one line, exit 130, never a traceback.
+
+    The moments are found from the child's own `-X importtime` lines, so they do not depend on the machine's speed.
+    (Before the interpreter has imported `site`, a Ctrl-C is Python's own business, not the CLI's.)
+    """
+    import re
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"synth": {"episodes": 2, "duration_s": 3000, "workers": 1}}))
+    proc = subprocess.Popen(
+        [sys.executable, "-X", "importtime", "-m", "pipeline", "synth", "--params", str(params), "--out", str(tmp_path / "s")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "DDK_PROGRESS": "off"},
+    )
+    assert proc.stderr is not None
+    marker, _, wait = moment.partition("+")
+    pattern = re.compile(re.escape(marker.rstrip("$")) + r"\s*$")
+    for line in proc.stderr:
+        if pattern.search(line):
+            break
+    else:
+        raise AssertionError(f"the child ended before {marker!r}")
+    if wait:
+        time.sleep(float(wait.rstrip("s")))
+    proc.send_signal(signal.SIGINT)
+    rest = proc.stderr.read()
+    proc.wait(timeout=120)
+    said = [x for x in rest.splitlines() if x.strip() and not x.startswith("import time:")]
+    assert proc.returncode == 130, rest[-2000:]
+    assert said == ["interrupted"], said
