@@ -181,7 +181,7 @@ def test_bad_config(arcs: Path, tmp_path: Path) -> None:
 def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> None:
     from pipeline.cli import app
 
-    registry.register("test_ctrv", "_synthetic_logs:load_oracle")
+    registry.register("test_ctrv", "tests.helpers.ingested:load_oracle")
     CtrvOracle(bias=np.full(6, 0.125)).save(tmp_path / "models" / "ctrv")
     params = tmp_path / "params.yaml"
     params.write_text("evaluate:\n  horizons: [10, 50]\n  plots: false\n")

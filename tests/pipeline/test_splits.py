@@ -8,7 +8,6 @@ what was dropped add up to the rows read.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +17,7 @@ import pytest
 from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.splits import SplitConfig, assign_logs, time_labels
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _synthetic_logs import arc, write_log  # noqa: E402
+from tests.helpers.ingested import arc, write_log
 
 BASE = dict(seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=25, history_rows=2)
 WINDOW_S = 50 * 0.02

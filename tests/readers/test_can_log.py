@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _reader_fixtures import T0, log_reader_batch, mixed_messages, write, write_in_tz
 
 from pipeline.errors import ConfigError, LogFormatError
 from pipeline.readers import classify_time_base, iter_can_log, read_can_log
 from pipeline.readers.frames import concat, frame_differences, from_messages
+from tests.helpers.reader_fixtures import T0, log_reader_batch, mixed_messages, write, write_in_tz
 
 FORMATS = ("blf", "asc", "log", "trc", "csv")
 

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from _reader_fixtures import mixed_messages
 
 from pipeline.readers.frames import FrameBatch, concat, frame_differences, from_messages, to_messages
+from tests.helpers.reader_fixtures import mixed_messages
 
 
 def _same_message(a, b) -> bool:
