@@ -1,9 +1,20 @@
 """The DDK network and its comparison variants, the predictor around it, save and load.
 
 Latent state z_k = [s_k; encoder(s_{k-c+1..k})] (DDK, DeepEDMD) or
-z_k = encoder(s_{k-c+1..k}) (WDDK, LRAN); z' = A z + B u; s = decoder(z).
+z_k = encoder(s_{k-c+1..k}) (WDDK, LRAN); z' = A z + B u; s = read-out(z).
 Which of the four the paper compares is one row of `VARIANTS`; nothing else
 branches on the variant's name.
+
+Read-outs (`ModelConfig.readout`; docs/tuning.md has the measurements):
+
+- ``paper``: s = decoder(z), eq. (13). Its reconstruction error at step 0
+  (where z_0 holds s_0 itself) is a floor under every horizon's error.
+- ``residual`` (variants with the state in z, c = 1): s = z[:m] + h(z) - h(pi(z)),
+  pi(z) = [z[:m]; encoder(z[:m])] the latent of the state part, h the decoder
+  network. The correction vanishes on the encoder's manifold, where z[:m] is the
+  state by construction: at step 0 z_0 = pi(z_0), so the prediction is s_0
+  exactly, for any weights. Off the manifold (the rolled-out z_k) h reads the
+  whole latent, as the paper's decoder does.
 
 Everything inside the network is in normalised units; `KoopmanPredictor` is
 the `ddk.predictor.Predictor` that takes and returns physical units.
@@ -36,14 +47,20 @@ CONFIG = "config.json"
 class Variant:
     concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
     operator: str  # key of OPERATORS
+    readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
 
 
-# The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods.
+READOUTS = ("paper", "residual")
+
+# The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
+# DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
+# no state part to read residually from: the weak variants keep the paper's decoder.
 VARIANTS: dict[str, Variant] = {
     "ddk": Variant(concat_state=True, operator="eigen"),
-    "wddk": Variant(concat_state=False, operator="eigen"),
+    "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper"),
+    "wddk": Variant(concat_state=False, operator="eigen", readout="paper"),
     "deepedmd": Variant(concat_state=True, operator="dense"),
-    "lran": Variant(concat_state=False, operator="dense"),
+    "lran": Variant(concat_state=False, operator="dense", readout="paper"),
 }
 
 ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
@@ -71,6 +88,9 @@ class ModelConfig:
     init_radius: tuple[float, float] = (0.9, 0.999)
     init_angle_max: float = 0.2  # [rad per step]
     init_b_std: float = 0.01
+    # The dataclass default is the paper's, so that model files written before read-outs existed
+    # (no `readout` key) load as what they are; params.yaml chooses residual.
+    readout: str = "paper"
 
     def __post_init__(self) -> None:
         for name in ("encoder_hidden", "decoder_hidden", "init_radius"):
@@ -83,6 +103,8 @@ class ModelConfig:
             raise ValueError(f"activation {self.activation!r} not one of {sorted(ACTIVATIONS)}")
         if len(self.init_radius) != 2:
             raise ValueError("init_radius must be [low, high]")
+        if self.readout not in READOUTS:
+            raise ValueError(f"readout {self.readout!r} not one of {list(READOUTS)}")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -120,7 +142,14 @@ class KoopmanNet(nn.Module):
         super().__init__()
         if kind not in VARIANTS:
             raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
-        self.cfg, self.kind, self.variant = cfg, kind, VARIANTS[kind]
+        variant = VARIANTS[kind]
+        if variant.readout is not None and cfg.readout != variant.readout:
+            cfg = dataclasses.replace(cfg, readout=variant.readout)  # the variant fixes it; config.json says so
+        if cfg.readout == "residual" and not variant.concat_state:
+            raise ValueError(f"{kind}: readout residual needs the state in the latent (a variant with concat_state)")
+        if cfg.readout == "residual" and cfg.c != 1:
+            raise ValueError(f"readout residual reads the state part of z, which holds one frame: it needs c = 1 (got c={cfg.c})")
+        self.cfg, self.kind, self.variant = cfg, kind, variant
         n_features = cfg.K - cfg.m if self.variant.concat_state else cfg.K
         if n_features < 1 and not self.variant.concat_state:
             raise ValueError("a variant without state concatenation needs K >= 1 encoder outputs")
@@ -133,11 +162,27 @@ class KoopmanNet(nn.Module):
     def lift(self, states: torch.Tensor, stride: int = 1) -> torch.Tensor:
         """Latent states of every stride-th step that has c frames: (B, T, m) -> (B, ceil((T - c + 1) / stride), K)."""
         c = self.cfg.c
-        hist = states.unfold(1, c, 1).transpose(-1, -2).flatten(-2)[:, ::stride]  # (B, ., c*m), oldest frame first
-        parts = [states[:, c - 1 :: stride]] if self.variant.concat_state else []
+        hist = states.unfold(1, c, 1).transpose(-1, -2)[:, ::stride]  # (B, ., c, m), oldest frame first
+        return self.lift_frames(hist)
+
+    def lift_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """Latents of (..., c, m) frame stacks (oldest first, the current state last) -> (..., K)."""
+        parts = [frames[..., -1, :]] if self.variant.concat_state else []
         if self.encoder is not None:
-            parts.append(self.encoder(hist))
+            parts.append(self.encoder(frames.flatten(-2)))
         return torch.cat(parts, dim=-1)
+
+    def project(self, z: torch.Tensor) -> torch.Tensor:
+        """pi(z) = [z[:m]; encoder(z[:m])]: the latent of z's own state part (c = 1, state concatenated)."""
+        return self.lift_frames(z[..., None, : self.cfg.m])
+
+    def read(self, z: torch.Tensor) -> torch.Tensor:
+        """The state read from latents (..., K) -> (..., m), by the configured read-out."""
+        if self.cfg.readout == "paper":
+            return self.decoder(z)
+        # residual: z[:m] + h(z) - h(pi(z)); one decoder call on both halves.
+        h = self.decoder(torch.cat([z, self.project(z)], dim=0))
+        return z[..., : self.cfg.m] + h[: z.shape[0]] - h[z.shape[0] :]
 
     def rollout(self, z0: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> torch.Tensor:
         """z_0 .. z_H from z0 (B, K) and normalised controls (B, H, n) -> (B, H + 1, K)."""
@@ -148,25 +193,34 @@ class KoopmanNet(nn.Module):
         """states (B, p + c, m), controls (B, p, n) -> the tensors the losses compare.
 
         z_enc (B, p+1, K): encoded states s_0..s_p; z_roll (B, p+1, K): K^i z_0;
-        s_rec: decoder(z_enc); s_pred: decoder(z_roll); s_true (B, p+1, m).
+        s_rec: read(z_enc); s_pred: read(z_roll); s_true (B, p+1, m).
         With stride s > 1 (p a multiple of s) only steps 0, s, 2s, .. p are encoded,
-        rolled out (exactly, `rollout_strided`) and decoded: (B, p/s + 1, .) each.
+        rolled out (exactly, `rollout_strided`) and read out: (B, p/s + 1, .) each.
+
+        states may instead be (B, p/s + 1, c, m): the c-frame stacks at the scored
+        steps only (`WindowSampler.sample_scored`), which is all the losses read;
+        that path also reads both halves with one decoder call. The (B, p + c, m)
+        path is the one training took before (benchmarks/train.py times both).
         """
-        z_enc = self.lift(states, stride)  # encoder on all scored states at once
+        scored = states.ndim == 4
+        frames = states if scored else states.unfold(1, self.cfg.c, 1).transpose(-1, -2)[:, ::stride]
+        z_enc = self.lift_frames(frames)  # encoder on all scored states at once
         # The two-level real-arithmetic closed form (exact for every stride, stride 1 included).
         z_roll = (
             self.operator.rollout_stepwise(z_enc[:, 0], controls @ self.B.T)[:, ::stride]
             if stepwise
             else self.operator.rollout_strided(z_enc[:, 0], controls, self.B, stride)
         )
-        return {
-            "stride": stride,
-            "s_true": states[:, self.cfg.c - 1 :: stride],
-            "z_enc": z_enc,
-            "z_roll": z_roll,
-            "s_rec": self.decoder(z_enc),
-            "s_pred": self.decoder(z_roll),
-        }
+        s_true = frames[..., -1, :]
+        if self.cfg.readout == "paper" and scored:
+            dec = self.decoder(torch.cat([z_enc, z_roll], dim=0))
+            s_rec, s_pred = dec[: z_enc.shape[0]], dec[z_enc.shape[0] :]
+        elif self.cfg.readout == "paper":
+            s_rec, s_pred = self.decoder(z_enc), self.decoder(z_roll)
+        else:
+            # residual: exact on encoded latents (read(z_enc) = s_true), so only the rollout is read
+            s_rec, s_pred = s_true, self.read(z_roll)
+        return {"stride": stride, "s_true": s_true, "z_enc": z_enc, "z_roll": z_roll, "s_rec": s_rec, "s_pred": s_pred}
 
     def subsystem(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(A_m, B_m): the leading m x m block of A and the first m rows of B (paper eq. (12))."""
@@ -220,7 +274,7 @@ class KoopmanPredictor:
         """(B, c, m) physical states, (B, H, n) physical controls -> (B, H + 1, m) physical."""
         sn, un = self._inputs(states, controls)
         z0 = self.net.lift(sn)[:, 0]
-        s = self.net.decoder(self.net.rollout(z0, un))
+        s = self.net.read(self.net.rollout(z0, un))
         return self.normalisation.denormalise_state(s.numpy())
 
     @torch.no_grad()
@@ -264,8 +318,8 @@ class KoopmanPredictor:
 
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
-        """Latent z (..., K) -> normalised states (..., m)."""
-        return self.net.decoder(torch.as_tensor(np.asarray(z, dtype=np.float64))).numpy()
+        """Latent z (..., K) -> normalised states (..., m), by the model's read-out."""
+        return self.net.read(torch.as_tensor(np.asarray(z, dtype=np.float64))).numpy()
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:

@@ -195,7 +195,7 @@ def _train(
         name: WindowSampler(eps, model_cfg.c, cfg.p, normalisation, cfg.offsets, cfg.vehicle_frame)
         for name, eps in (("train", train_episodes), ("val", val_episodes))
     }
-    val_batch = samplers["val"].fixed(cfg.val_windows, val_rng)
+    val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride)
     net = KoopmanNet(model_cfg, kind).to(device)  # same seed: every rank starts from the same weights
     forward = wrap(net, world, device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -217,7 +217,7 @@ def _train(
         for _ in range(cfg.steps_per_epoch):
             # Every rank draws the same full batch and trains on its slice: N ranks take the steps one
             # process takes on the whole batch, so the result does not depend on the world size.
-            full = samplers["train"].sample(cfg.batch_size, rng)
+            full = samplers["train"].sample_scored(cfg.batch_size, rng, cfg.loss_stride)
             states, controls = to_tensors(Batch(full.states[shard], full.controls[shard]), device)
             loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, forward=forward)
             loss, terms = world.mean(loss), {k: world.mean(v) for k, v in terms.items()}
@@ -241,6 +241,10 @@ def _train(
         row |= {f"train_{k}": sums[k] / n_steps for k in TERMS}
         row |= {f"val_{k}": v for k, v in val_terms.items()}
         row["seconds"] = time.monotonic() - t0
+        # What a plain progress line needs: where the run is and an upper bound on what is left
+        # (early stopping may end it sooner).
+        row["epochs"] = cfg.epochs
+        row["eta_s"] = row["seconds"] / epoch * (cfg.epochs - epoch)
         history.append(row)
         if progress is not None:
             progress(row)

@@ -26,7 +26,9 @@ class Offsets:
 
 @dataclass(frozen=True)
 class Batch:
-    states: np.ndarray  # (B, c + p, m) normalised, float32; row c - 1 is step 0
+    # (B, c + p, m) normalised, float32, row c - 1 is step 0 (`sample`, `fixed`); or, from
+    # `sample_scored` / `fixed_scored`, (B, p / stride + 1, c, m): the c-frame stack at every scored step
+    states: np.ndarray
     controls: np.ndarray  # (B, p, n) normalised u_0 .. u_{p-1}, float32
 
 
@@ -77,25 +79,48 @@ class WindowSampler:
         starts = self._starts[rng.integers(0, len(self._starts), size=batch)]
         return self.gather(starts, rng)
 
-    def gather(self, starts: np.ndarray, rng: np.random.Generator) -> Batch:
+    def sample_scored(self, batch: int, rng: np.random.Generator, stride: int) -> Batch:
+        """As `sample` (same draws from rng, same windows and frames), but only the state rows the
+        losses read at steps 0, stride, .. p: states (B, p / stride + 1, c, m)."""
+        starts = self._starts[rng.integers(0, len(self._starts), size=batch)]
+        return self.gather(starts, rng, stride)
+
+    def scored_rows(self, stride: int) -> np.ndarray:
+        """(p / stride + 1, c) window rows of the c-frame stack at each scored step, oldest first."""
+        if stride < 1 or self.p % stride:
+            raise ValueError(f"stride {stride} must be >= 1 and divide p={self.p}")
+        return stride * np.arange(self.p // stride + 1)[:, None] + np.arange(self.c)[None]
+
+    def gather(self, starts: np.ndarray, rng: np.random.Generator, stride: int | None = None) -> Batch:
+        """The windows starting at `starts`; with a stride only the scored rows (see `sample_scored`).
+
+        The frame change and normalisation are elementwise per row, so the scored rows are bit for
+        bit those of the full windows.
+        """
         idx = starts[:, None] + self._rows[None]  # (B, c + p)
-        s = self._states[idx]  # (B, c + p, m), episode frame
         u = self._controls[idx[:, self.c - 1 : self.c - 1 + self.p]]  # (B, p, n)
+        if stride is None:
+            s = self._states[idx]  # (B, c + p, m), episode frame
+            step0 = s[:, self.c - 1]
+        else:
+            s = self._states[starts[:, None, None] + self.scored_rows(stride)[None]]  # (B, p/s + 1, c, m)
+            step0 = s[:, 0, -1]
         if self.vehicle_frame:
             o = self.offsets
             off = rng.uniform(-1.0, 1.0, size=(len(starts), 3)) * np.array([o.dx, o.dy, o.dpsi])
-            origin = s[:, self.c - 1, :3] + off
-            s = to_vehicle_frame(s, origin)
+            origin = step0[:, :3] + off
+            s = to_vehicle_frame(s, origin if stride is None else origin[:, None])
         norm = self.normalisation
         return Batch(
             states=norm.normalise_state(s).astype(np.float32),
             controls=norm.normalise_control(u).astype(np.float32),
         )
 
-    def fixed(self, count: int, rng: np.random.Generator) -> Batch:
-        """`count` windows (all of them if fewer), drawn once: a validation set comparable across epochs."""
+    def fixed(self, count: int, rng: np.random.Generator, stride: int | None = None) -> Batch:
+        """`count` windows (all of them if fewer), drawn once: a validation set comparable across epochs.
+        With a stride, only the scored rows (as `sample_scored`)."""
         if count >= len(self._starts):
             starts = self._starts
         else:
             starts = np.sort(rng.choice(self._starts, size=count, replace=False))
-        return self.gather(starts, rng)
+        return self.gather(starts, rng, stride)
