@@ -1,35 +1,35 @@
-"""DDK-MPC solve time and accuracy at N_p = N_c = 30 (target: median < 0.5 ms, p99 < 2 ms).
+"""DDK-MPC QP time against the floor, and first-move accuracy, at N_p = N_c = N (one run, one QP).
 
-Closed loop on a DDK-shaped LTI model (K = 22 as in the paper, block-diagonal
-eigenvalues, m = 6 outputs, n = 2 controls), plant = the model, tracking a
-reference that at times asks for more than the actuator limits. Each step the
-same QP vectors go to:
+Closed loop on a DDK-shaped LTI model (or a trained one with --model), plant = the model, tracking
+a reference that at times asks for more than the actuator limits. Each step the same QP (same
+vectors q, l, u) goes to:
 
-  warm      ddk.mpc.MpcSolver: factored once, vectors updated, warm-started (the controller)
-  cold      the same factored OSQP workspace with warm starting off
-  qpsolvers a fresh `qpsolvers.solve_qp(..., solver="osqp")` call (setup + factor + solve)
-  tight     OSQP at eps 1e-10: the reference for the first-move error
+  floor     the unconstrained minimiser of the same condensed QP, -P^-1 q by a cached Cholesky
+            factor (what any solver of this QP costs at least: the vectors plus one solve)
+  osqp      ddk.mpc.MpcSolver(solver=osqp): factored once, vectors updated, warm-started
+  daqp      ddk.mpc.MpcSolver(solver=daqp): dense dual active set, warm from the last active set
+  daqp cold a fresh DAQP workspace every step (no active set carried over)
+  tight     OSQP at eps 1e-10 with polishing: the reference for the first-move error
 
-and a warm solver at OSQP's default tolerance 1e-3 (first-move error only), to
-show why that default is not used. With --model the QP is the trained DDK
-model's (its A, B; with --episodes also the least-squares read-out C_ls of
-track.output, fitted as the track stage does) and the weights and bounds are
-params.yaml's `track:` section; without it a synthetic DDK-shaped model. Run:
+Times include building the step's vectors (q from the state and reference, l and u from u_prev)
+for every line, the floor included, so the ratios compare like with like. Goal (issue 11):
+median <= 5x the floor and p99 <= 10x, first-move error <= 1e-6. With --model the QP is the
+trained DDK model's (its A, B; with --episodes the least-squares read-out C_ls, fitted as the
+track stage does), weights and bounds from params.yaml's `track:` section. Run:
 
-    python benchmarks/mpc.py            # synthetic model, 1500 steps
-    python benchmarks/mpc.py --model models/ddk --episodes data/episodes --horizon 30
-    python benchmarks/mpc.py --model models/ddk --episodes data/episodes --horizon 40 --steps 800
+    python benchmarks/mpc.py                 # synthetic model, N = 30 and 40
+    python benchmarks/mpc.py --model models/ddk --episodes data/episodes --horizon 30 --horizon 40
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import time
 
 import numpy as np
 import osqp
-import qpsolvers
-import scipy.sparse as sp
+import scipy.linalg
 
 from ddk.mpc import LatentModel, MpcConfig, MpcProblem, MpcSolver, block_diagonal_powers
 
@@ -88,9 +88,9 @@ def reference(model: LatentModel, steps: int, seed: int) -> np.ndarray:
     return np.array(ys)
 
 
-def percentile_ms(a: list[float]) -> str:
+def stats_ms(a: list[float]) -> tuple[float, float, float]:
     a = np.asarray(a) * 1e3
-    return f"median {np.median(a):7.3f}  p99 {np.percentile(a, 99):7.3f}  max {a.max():7.3f} ms"
+    return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
 
 
 def osqp_workspace(qp, **settings) -> osqp.OSQP:
@@ -99,89 +99,94 @@ def osqp_workspace(qp, **settings) -> osqp.OSQP:
     return s
 
 
+def run(model: LatentModel, settings: dict, N: int, steps: int, seed: int, eps: float) -> dict:
+    """One closed loop at horizon N; every solver on every step's QP. Returns times [s] and errors."""
+    cfgs = {name: MpcConfig(n_p=N, n_c=N, eps_abs=eps, eps_rel=eps, solver=name, **settings) for name in ("osqp", "daqp")}
+    solvers = {name: MpcSolver(MpcProblem(model, cfg)) for name, cfg in cfgs.items()}
+    cold = MpcSolver(MpcProblem(model, cfgs["daqp"]), warm_start=False)
+    problem = solvers["daqp"].problem
+    qp = solvers["daqp"].qp
+    tight = osqp_workspace(qp, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+    P_full, _ = qp.dense()
+    nu = qp.n_var - 1
+    # the floor's cached factor (the slack is 0 at the unconstrained minimum); LAPACK's potrs directly,
+    # so that the floor carries no Python-side checking the solvers do not pay either
+    L, info = scipy.linalg.lapack.dpotrf(P_full[:nu, :nu], lower=True)
+    assert info == 0, "P is not positive definite"
+    potrs = scipy.linalg.lapack.dpotrs
+
+    ref = reference(model, steps + N + 1, seed)
+    z = np.zeros(model.K)
+    u_prev = np.zeros(model.n)
+    times: dict[str, list[float]] = {k: [] for k in ("floor", "osqp", "daqp", "daqp cold")}
+    err: dict[str, list[float]] = {k: [] for k in ("osqp", "daqp", "daqp cold")}
+    active = 0
+    for k in range(steps):
+        y_ref = ref[k : k + N]
+        phi = np.concatenate([z, u_prev])
+        t0 = time.perf_counter()
+        q, l, u = qp.vectors(phi, u_prev, y_ref - problem.offset)
+        x_free, _ = potrs(L, -q[:nu], lower=True)
+        times["floor"].append(time.perf_counter() - t0)
+        plans = {}
+        for name, solver in (("osqp", solvers["osqp"]), ("daqp", solvers["daqp"]), ("daqp cold", cold)):
+            plan = solver.solve(z, u_prev, y_ref)
+            times[name].append(plan.solve_time_s)
+            plans[name] = plan
+        tight.update(q=q, l=l, u=u)
+        rt = tight.solve(raise_error=False)
+        u0_ref = u_prev + rt.x[: model.n]
+        for name, plan in plans.items():
+            err[name].append(float(np.abs(plan.first - u0_ref).max()))
+        active += bool(np.abs(x_free[: model.n] - rt.x[: model.n]).max() > 1e-9)
+        u_first = plans["daqp"].first
+        z = model.A @ z + model.B @ u_first
+        u_prev = u_first
+    return {
+        "N": N,
+        "n_var": qp.n_var,
+        "rows": qp.A.shape[0],
+        "times": times,
+        "err": err,
+        "constrained_steps": active,
+        "fallbacks": {k: dict(s.fallbacks) for k, s in (*solvers.items(), ("daqp cold", cold))},
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=1500)
-    ap.add_argument("--horizon", type=int, default=30)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--horizon", type=int, action="append", help="N_p = N_c; repeat for several (default 30 and 40)")
     ap.add_argument("--eps", type=float, default=MpcConfig.eps_abs, help="OSQP eps_abs = eps_rel of the controller")
-    ap.add_argument("--qpsolvers-every", type=int, default=5, help="time the fresh qpsolvers call every k-th step")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model", help="a trained DDK model directory (else a synthetic DDK-shaped model)")
     ap.add_argument("--episodes", help="episodes folder: fit the least-squares read-out as the track stage does")
     ap.add_argument("--params", default="params.yaml", help="its track: section gives weights and bounds with --model")
     args = ap.parse_args()
 
-    N = args.horizon
-    settings: dict = {}
-    if args.model:
-        model, settings, what = trained_model(args.model, args.episodes, args.params, N)
-    else:
-        model, what = ddk_like_model(22, 6, 2, N, args.seed), "synthetic DDK-shaped model K=22"
-    cfg = MpcConfig(n_p=N, n_c=N, eps_abs=args.eps, eps_rel=args.eps, **settings)
-    problem = MpcProblem(model, cfg)
-    warm = MpcSolver(problem)
-    qp = warm.qp
-    cold = osqp_workspace(qp, eps_abs=args.eps, eps_rel=args.eps, warm_starting=False)
-    tight = osqp_workspace(qp, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000)
-    loose = MpcSolver(MpcProblem(model, MpcConfig(n_p=N, n_c=N, eps_abs=1e-3, eps_rel=1e-3, **settings)))
-    P_full, A_dense = qp.dense()
-    P_full = sp.csc_matrix(P_full)
-
-    ref = reference(model, args.steps + N + 1, args.seed)
-    z = np.zeros(model.K)
-    u_prev = np.zeros(model.n)
-    t_warm, t_cold, t_qps, err, err_loose, err_cold, slack_steps = [], [], [], [], [], [], 0
-    it_warm, it_cold = [], []
-    for k in range(args.steps):
-        y_ref = ref[k : k + N]
-        plan = warm.solve(z, u_prev, y_ref)
-        t_warm.append(plan.solve_time_s)
-        it_warm.append(plan.iterations)
-        slack_steps += plan.eps > 1e-6
-
-        phi = np.concatenate([z, u_prev])
-        q, l, u = qp.vectors(phi, u_prev, y_ref - problem.offset)  # as MpcSolver.solve: y = C z + d
-        t0 = time.perf_counter()
-        cold.update(q=q, l=l, u=u)
-        rc = cold.solve(raise_error=False)
-        t_cold.append(time.perf_counter() - t0)
-        it_cold.append(rc.info.iter)
-
-        tight.update(q=q, l=l, u=u)
-        rt = tight.solve(raise_error=False)
-        u0_ref = u_prev + rt.x[: model.n]
-        err.append(np.abs(plan.first - u0_ref).max())
-        err_cold.append(np.abs(u_prev + rc.x[: model.n] - u0_ref).max())
-        err_loose.append(np.abs(loose.solve(z, u_prev, y_ref).first - u0_ref).max())
-
-        if k % args.qpsolvers_every == 0:
-            finite_u, finite_l = np.isfinite(u), np.isfinite(l)
-            G = sp.vstack([qp.A[finite_u], -qp.A[finite_l]], format="csc")
-            h = np.concatenate([u[finite_u], -l[finite_l]])
-            t0 = time.perf_counter()
-            x = qpsolvers.solve_qp(P_full, q, G, h, solver="osqp", eps_abs=args.eps, eps_rel=args.eps, verbose=False)
-            t_qps.append(time.perf_counter() - t0)
-            assert x is not None
-
-        z = model.A @ z + model.B @ plan.first
-        u_prev = plan.first
-
-    med = lambda a: float(np.median(a))  # noqa: E731
-    print(
-        f"DDK-MPC QP ({what}): K={model.K} m={model.m} n={model.n}, N_p=N_c={N}: {qp.n_var} variables, {qp.A.shape[0]} constraints, "
-        f"P nnz {qp.P.nnz}, A nnz {qp.A.nnz}; OSQP {osqp.__version__}, eps {args.eps:g}, {args.steps} steps"
-    )
-    print(f"  warm (controller)    {percentile_ms(t_warm)}   iters median {med(it_warm):.0f}")
-    print(f"  cold (no warm start) {percentile_ms(t_cold)}   iters median {med(it_cold):.0f}")
-    print(f"  fresh qpsolvers call {percentile_ms(t_qps)}   ({len(t_qps)} calls)")
-    print(f"  ratios (median): cold/warm {med(t_cold) / med(t_warm):.2f}x, qpsolvers/warm {med(t_qps) / med(t_warm):.1f}x")
-    print(f"  first-move error vs tight solve (eps 1e-10), normalised units (du bound {problem.du_max.max():g}):")
-    print(f"    warm eps {args.eps:g}: median {np.median(err):.2e}  max {np.max(err):.2e}")
-    print(f"    cold eps {args.eps:g}: median {np.median(err_cold):.2e}  max {np.max(err_cold):.2e}")
-    print(f"    warm eps 1e-3 (OSQP default): median {np.median(err_loose):.2e}  max {np.max(err_loose):.2e}")
-    print(f"  steps with positive slack: {slack_steps}; fallbacks: {dict(warm.fallbacks) or 0}")
-    ok = np.median(t_warm) < 0.5e-3 and np.percentile(t_warm, 99) < 2e-3
-    print(f"  target median < 0.5 ms and p99 < 2 ms: {'met' if ok else 'NOT met'}")
+    print(f"OSQP {osqp.__version__} (eps {args.eps:g}), DAQP {importlib.metadata.version('daqp')}, {args.steps} closed-loop steps per horizon")
+    for N in args.horizon or [30, 40]:
+        settings: dict = {}
+        if args.model:
+            model, settings, what = trained_model(args.model, args.episodes, args.params, N)
+        else:
+            model, what = ddk_like_model(22, 6, 2, N, args.seed), "synthetic DDK-shaped model K=22"
+        r = run(model, settings, N, args.steps, args.seed, args.eps)
+        floor = stats_ms(r["times"]["floor"])
+        print(
+            f"\nN_p = N_c = {N} ({what}): {r['n_var']} variables, {r['rows']} constraint rows; "
+            f"{r['constrained_steps']} of {args.steps} steps had the unconstrained minimiser infeasible"
+        )
+        print(f"  {'solver':10s} {'median':>8s} {'p99':>8s} {'max':>8s} ms   {'x floor (median / p99)':>24s}   first-move error median / max")
+        for name, t in r["times"].items():
+            med, p99, mx = stats_ms(t)
+            e = r["err"].get(name)
+            es = f"{np.median(e):.1e} / {np.max(e):.1e}" if e else "-"
+            print(f"  {name:10s} {med:8.3f} {p99:8.3f} {mx:8.3f}      {med / floor[0]:9.2f}x / {p99 / floor[1]:6.2f}x          {es}")
+        d = stats_ms(r["times"]["daqp"])
+        ok = d[0] <= 5 * floor[0] and d[1] <= 10 * floor[1] and max(r["err"]["daqp"]) <= 1e-6
+        print(f"  fallbacks: {r['fallbacks']}")
+        print(f"  goal (daqp median <= 5x floor, p99 <= 10x floor, first-move error <= 1e-6): {'met' if ok else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -1,60 +1,118 @@
-"""Training throughput: closed-form rollout vs the step-by-step loop, same model, same batches, same run.
+"""Training step time: the step before issue 11 against the current one, same batches, same run.
 
-Prints sequences per second (one sequence = one p-step training window, forward + backward + Adam step)
-for the default DDK config (K = 16, p = 80, batch 256) on the device torch picks.
+  before   full (B, p + 1, m) windows from `WindowSampler.sample`, the full-window forward (every
+           state row moved, normalised and copied; the decoder called twice), the paper's decoder
+  now      `WindowSampler.sample_scored` (only the p / loss_stride + 1 scored state rows are
+           gathered, moved and normalised), the scored-rows forward (one decoder call for both
+           halves), with the configured read-out (params.yaml model.readout)
 
-    python benchmarks/train.py [--steps 20] [--p 80] [--batch 256] [--device auto]
+Each line times sampling + forward + backward + Adam step, median over the steps, repeats
+interleaved so that load from other processes hits both alike. The projection multiplies the
+median by the default run's steps and adds its validation passes (measured too).
+
+    python benchmarks/train.py [--steps 20] [--episodes data/episodes] [--params params.yaml] [--threads 2]
+
+Without --episodes the windows come from a synthetic random walk of the right shape (timing only).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
+import yaml
 
 from ddk.model import KoopmanNet, ModelConfig
-from ddk.train import TrainConfig, pick_device, train_step
+from ddk.normalise import Normalisation
+from ddk.train import TrainConfig, evaluate, pick_device, to_tensors, train_step
+from ddk.windows import WindowSampler
 
 
-def throughput(stepwise: bool, steps: int, p: int, batch: int, device: torch.device, warmup: int = 3) -> float:
-    torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(), "ddk").to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-    g = torch.Generator().manual_seed(1)
-    states = torch.randn(batch, p + 1, 6, generator=g).to(device)
-    controls = torch.randn(batch, p, 2, generator=g).to(device)
-    w = TrainConfig().weights
-    for _ in range(warmup):
-        train_step(net, opt, states, controls, w, stepwise=stepwise)
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    t = time.perf_counter()
-    for _ in range(steps):
-        train_step(net, opt, states, controls, w, stepwise=stepwise)
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-    return steps * batch / (time.perf_counter() - t)
+def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
+    if path:
+        from pipeline.train import read_episodes, read_normalisation
+
+        norm = read_normalisation(Path(path))
+        return read_episodes(Path(path), "train", norm), norm
+    rng = np.random.default_rng(0)
+    eps = []
+    for _ in range(6):
+        T = 6000
+        v = 10 + np.cumsum(rng.normal(0, 0.05, T))
+        yaw = np.cumsum(rng.normal(0, 0.002, T))
+        x, y = np.cumsum(v * np.cos(yaw) * 0.02), np.cumsum(v * np.sin(yaw) * 0.02)
+        s = np.column_stack([x, y, yaw, v, rng.normal(0, 0.1, T), np.gradient(yaw) / 0.02])
+        eps.append((s, rng.uniform(-1, 1, (T, 2))))
+    norm = Normalisation(
+        ("x", "y", "yaw", "vx", "vy", "yaw_rate"), ("steer", "pedal"), np.zeros(6), np.array([23, 23, 1, 7, 1, 0.3]), np.zeros(2), np.ones(2)
+    )
+    return eps, norm
+
+
+def step_ms(how: str, model_cfg: ModelConfig, cfg: TrainConfig, sampler: WindowSampler, steps: int, device: torch.device) -> float:
+    torch.manual_seed(cfg.seed)
+    mc = dataclasses.replace(model_cfg, readout="paper") if how == "before" else model_cfg
+    net = KoopmanNet(mc, "ddk").to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    rng = np.random.default_rng(cfg.seed)
+    times = []
+    for i in range(steps + 2):  # two warm-up steps
+        t = time.perf_counter()
+        batch = sampler.sample(cfg.batch_size, rng) if how == "before" else sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride)
+        states, controls = to_tensors(batch, device)
+        train_step(net, opt, states, controls, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        if i >= 2:
+            times.append(time.perf_counter() - t)
+    return float(np.median(times)) * 1e3
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--p", type=int, default=80)
-    ap.add_argument("--batch", type=int, default=256)
-    ap.add_argument("--device", default="auto")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--episodes", help="episodes folder (train split); default: synthetic windows")
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: train.threads, else torch's default)")
+    ap.add_argument("--device", default="cpu")
     a = ap.parse_args()
+    P = yaml.safe_load(Path(a.params).read_text())
+    train_p = {k: v for k, v in P["train"].items() if k != "variants"}
+    cfg = TrainConfig(**train_p)
+    threads = a.threads or cfg.threads
+    if threads:
+        torch.set_num_threads(threads)
+    eps, norm = episodes_and_norm(a.episodes)
+    model_cfg = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
     device = pick_device(a.device)
-    # Interleaved repeats so that load from other processes hits both alike; best of each.
-    closed, step = [], []
-    for _ in range(3):
-        closed.append(throughput(False, a.steps, a.p, a.batch, device))
-        step.append(throughput(True, a.steps, a.p, a.batch, device))
-    c, s = max(closed), max(step)
-    print(f"device {device}, threads {torch.get_num_threads()}, K=16, p={a.p}, batch {a.batch}")
-    print(f"closed-form rollout : {c:9.0f} sequences/s")
-    print(f"step-by-step rollout: {s:9.0f} sequences/s")
-    print(f"ratio closed/stepwise: {c / s:.2f}x")
+    sampler = WindowSampler(eps, model_cfg.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
+    res: dict[str, list[float]] = {"before": [], "now": []}
+    for _ in range(a.repeats):
+        for how in res:
+            res[how].append(step_ms(how, model_cfg, cfg, sampler, a.steps, device))
+    before, now = min(res["before"]), min(res["now"])
+    # the validation pass of every epoch, as training runs it
+    val = sampler.fixed(cfg.val_windows, np.random.default_rng(1), cfg.loss_stride)
+    net = KoopmanNet(model_cfg, "ddk").to(device)
+    t = time.perf_counter()
+    evaluate(net, val, cfg.weights, device, stride=cfg.loss_stride)
+    val_s = time.perf_counter() - t
+    total_steps = cfg.epochs * cfg.steps_per_epoch
+    print(
+        f"device {device}, threads {torch.get_num_threads()}, K={model_cfg.K}, p={cfg.p}, loss_stride {cfg.loss_stride}, "
+        f"batch {cfg.batch_size}, read-out {model_cfg.readout}, {a.steps} steps x {a.repeats} repeats (best median)"
+    )
+    print(f"  before (full windows, paper decoder): {before:7.1f} ms/step")
+    print(f"  now    (scored rows, {model_cfg.readout:8s}):     {now:7.1f} ms/step   ratio before/now {before / now:.2f}x")
+    print(f"  validation pass ({cfg.val_windows} windows): {val_s * 1e3:.0f} ms per epoch")
+    for name, ms in (("before", before), ("now", now)):
+        proj = total_steps * ms / 1e3 + cfg.epochs * val_s
+        print(f"  default run ({cfg.epochs} epochs x {cfg.steps_per_epoch} steps) projected, {name}: {proj:6.0f} s = {proj / 60:.1f} min")
 
 
 if __name__ == "__main__":

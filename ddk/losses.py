@@ -4,7 +4,8 @@ L   = alpha_1 L_r + alpha_2 L_l + alpha_3 L_mr + alpha_4 l_2
 L_r  = mean_i ||s_i - dec(z_i)||^2               (reconstruction; i = 0..p, the paper's i = 1..p plus s_0,
                                                   which is what a prediction starts from)
 L_l  = 1/p sum_{i=1..p} ||z_i - K^i z_0||^2      (linearity of the latent dynamics)
-L_mr = sum_{i=1..p} ||s_i - dec(K^i z_0)||^2     (multi-step reconstruction: a sum, as in the paper)
+L_mr = sum_{i=1..p} ||s_i - dec(K^i z_0)||^2     (multi-step reconstruction: a sum, as in the paper;
+                                                  optionally weighted by horizon, LossWeights.horizon_gamma)
 l_2  = squared norm of every trainable tensor    (encoder, decoder, eigenvalue parameters or A, B)
 
 Squared norms are over the channel axis; every term is averaged over the batch.
@@ -28,6 +29,10 @@ class LossWeights:
     alpha_l: float = 1.0
     alpha_mr: float = 1.0
     alpha_l2: float = 1e-6
+    # L_mr horizon weighting (0 = the paper's plain sum): the scored step i of n gets weight
+    # proportional to i^-gamma, normalised to mean 1, so that near steps count as much as far ones
+    # relative to the error each horizon can reach (errors grow with the horizon)
+    horizon_gamma: float = 0.0
 
 
 TERMS = ("loss_r", "loss_l", "loss_mr", "l2")
@@ -40,7 +45,12 @@ def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -
     loss_r = (s - s_rec).pow(2).sum(-1).mean()
     loss_l = (z_enc[:, 1:] - z_roll[:, 1:]).pow(2).sum(-1).mean()
     # Scored at every stride-th step only: the sum over p steps is estimated as stride x the sum over those.
-    loss_mr = out.get("stride", 1) * (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1).sum(-1).mean()
+    per_step = (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1)  # (B, n)
+    if w.horizon_gamma:
+        i = torch.arange(1, per_step.shape[1] + 1, dtype=per_step.dtype, device=per_step.device)
+        hw = i.pow(-w.horizon_gamma)
+        per_step = per_step * (hw / hw.mean())
+    loss_mr = out.get("stride", 1) * per_step.sum(-1).mean()
     l2 = sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad)
     total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
     terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}

@@ -15,6 +15,9 @@ Read-outs (`ModelConfig.readout`; docs/tuning.md has the measurements):
   state by construction: at step 0 z_0 = pi(z_0), so the prediction is s_0
   exactly, for any weights. Off the manifold (the rolled-out z_k) h reads the
   whole latent, as the paper's decoder does.
+- ``modes``: residual plus a linear term, s = z[:m] + C (z - pi(z)) + h(z) - h(pi(z)),
+  C a trained (m, K) matrix (Koopman modes, as EDMD reads the state linearly), the
+  network a correction on top of it. Exact at step 0 like ``residual``.
 
 Everything inside the network is in normalised units; `KoopmanPredictor` is
 the `ddk.predictor.Predictor` that takes and returns physical units.
@@ -50,7 +53,7 @@ class Variant:
     readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
 
 
-READOUTS = ("paper", "residual")
+READOUTS = ("paper", "residual", "modes")
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
@@ -145,10 +148,10 @@ class KoopmanNet(nn.Module):
         variant = VARIANTS[kind]
         if variant.readout is not None and cfg.readout != variant.readout:
             cfg = dataclasses.replace(cfg, readout=variant.readout)  # the variant fixes it; config.json says so
-        if cfg.readout == "residual" and not variant.concat_state:
-            raise ValueError(f"{kind}: readout residual needs the state in the latent (a variant with concat_state)")
-        if cfg.readout == "residual" and cfg.c != 1:
-            raise ValueError(f"readout residual reads the state part of z, which holds one frame: it needs c = 1 (got c={cfg.c})")
+        if cfg.readout != "paper" and not variant.concat_state:
+            raise ValueError(f"{kind}: readout {cfg.readout} needs the state in the latent (a variant with concat_state)")
+        if cfg.readout != "paper" and cfg.c != 1:
+            raise ValueError(f"readout {cfg.readout} reads the state part of z, which holds one frame: it needs c = 1 (got c={cfg.c})")
         self.cfg, self.kind, self.variant = cfg, kind, variant
         n_features = cfg.K - cfg.m if self.variant.concat_state else cfg.K
         if n_features < 1 and not self.variant.concat_state:
@@ -158,6 +161,8 @@ class KoopmanNet(nn.Module):
         self.decoder = mlp([cfg.K, *cfg.decoder_hidden, cfg.m], cfg.activation)
         self.operator = OPERATORS[self.variant.operator](cfg)
         self.B = nn.Parameter(cfg.init_b_std * torch.randn(cfg.K, cfg.n))
+        if cfg.readout == "modes":  # starts as the plain residual read-out
+            self.modes = nn.Parameter(torch.zeros(cfg.m, cfg.K))
 
     def lift(self, states: torch.Tensor, stride: int = 1) -> torch.Tensor:
         """Latent states of every stride-th step that has c frames: (B, T, m) -> (B, ceil((T - c + 1) / stride), K)."""
@@ -181,8 +186,12 @@ class KoopmanNet(nn.Module):
         if self.cfg.readout == "paper":
             return self.decoder(z)
         # residual: z[:m] + h(z) - h(pi(z)); one decoder call on both halves.
-        h = self.decoder(torch.cat([z, self.project(z)], dim=0))
-        return z[..., : self.cfg.m] + h[: z.shape[0]] - h[z.shape[0] :]
+        zp = self.project(z)
+        h = self.decoder(torch.cat([z, zp], dim=0))
+        out = z[..., : self.cfg.m] + h[: z.shape[0]] - h[z.shape[0] :]
+        if self.cfg.readout == "modes":
+            out = out + (z - zp) @ self.modes.T
+        return out
 
     def rollout(self, z0: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> torch.Tensor:
         """z_0 .. z_H from z0 (B, K) and normalised controls (B, H, n) -> (B, H + 1, K)."""

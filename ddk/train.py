@@ -49,12 +49,15 @@ class TrainConfig:
     steps_per_epoch: int = 50
     val_windows: int = 1024
     patience: int = 10  # epochs without a better validation loss before stopping
+    min_delta: float = 0.0  # "better" means below the best by more than this fraction of it (0: any decrease)
+    threads: int = 0  # torch intra-op threads while training (0: leave torch's setting)
     max_minutes: float = 7.0  # wall-clock cap on the training loop (0 = none)
     grad_clip: float = 0.0  # max global gradient norm (0 = off)
     alpha_r: float = 1.0
     alpha_l: float = 1.0
     alpha_mr: float = 1.0
     alpha_l2: float = 1e-6
+    horizon_gamma: float = 0.0  # L_mr weight of scored step i ~ i^-gamma (0: the paper's plain sum)
     dx: float = 2.0  # [m] frame-origin offsets, uniform in [-d, d]
     dy: float = 2.0
     dpsi_deg: float = 20.0
@@ -71,6 +74,10 @@ class TrainConfig:
             raise ValueError(f"lr_schedule must be exponential or cosine, not {self.lr_schedule!r}")
         if not 0 < self.lr_final <= 1:
             raise ValueError(f"lr_final must lie in (0, 1], not {self.lr_final}")
+        if not 0 <= self.min_delta < 1:
+            raise ValueError(f"min_delta must lie in [0, 1), not {self.min_delta}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0, not {self.threads}")
         if not 0 < self.lr_decay <= 1:
             raise ValueError(f"lr_decay must lie in (0, 1], not {self.lr_decay}")
         if not self.lr > 0:
@@ -80,7 +87,7 @@ class TrainConfig:
 
     @property
     def weights(self) -> LossWeights:
-        return LossWeights(self.alpha_r, self.alpha_l, self.alpha_mr, self.alpha_l2)
+        return LossWeights(self.alpha_r, self.alpha_l, self.alpha_mr, self.alpha_l2, self.horizon_gamma)
 
     @property
     def offsets(self) -> Offsets:
@@ -149,6 +156,17 @@ def evaluate(
     return total, terms
 
 
+def _late_gain(history: list[dict[str, float]], fraction: float = 0.2) -> float | None:
+    """How much the best validation loss still fell over the last `fraction` of the epochs run, as a
+    fraction of it (a flat curve gives ~0; the issue-11 check that a run converged in its budget)."""
+    vals = [r["val_loss"] for r in history if math.isfinite(r["val_loss"])]
+    if len(vals) < 5:
+        return None
+    cut = max(1, int(round(len(vals) * (1 - fraction))))
+    before, end = min(vals[:cut]), min(vals)
+    return round((before - end) / before, 6) if before > 0 else None
+
+
 def train(
     model_cfg: ModelConfig,
     cfg: TrainConfig,
@@ -163,13 +181,17 @@ def train(
     `progress`, if given, is called after every epoch with that epoch's row.
     """
     previous_det = torch.are_deterministic_algorithms_enabled()
+    previous_threads = torch.get_num_threads()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
     device = local_device(pick_device(cfg.device))
     world = world_from_env(device)
     try:
         return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress, device, world)
     finally:
         torch.use_deterministic_algorithms(previous_det)
+        torch.set_num_threads(previous_threads)
         leave(world)
 
 
@@ -249,8 +271,11 @@ def _train(
         if progress is not None:
             progress(row)
         if math.isfinite(val_loss) and val_loss < best_val:
-            best_val, best_epoch, bad_epochs = val_loss, epoch, 0
+            # a new best is kept whatever its margin; only a real improvement resets the patience
+            significant = not math.isfinite(best_val) or val_loss < best_val * (1 - cfg.min_delta)
+            best_val, best_epoch = val_loss, epoch
             best_state = copy.deepcopy(net.state_dict())
+            bad_epochs = 0 if significant else bad_epochs + 1
         else:
             bad_epochs += 1
         if stopped_by != "epochs":
@@ -264,6 +289,7 @@ def _train(
 
     net.load_state_dict(best_state)
     summary = {
+        "late_gain": _late_gain(history),
         "kind": kind,
         "seed": cfg.seed,
         "epochs_run": len(history),

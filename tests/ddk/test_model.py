@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -195,3 +196,82 @@ def test_identical_models_write_identical_bytes(tmp_path):
         save(net, NORM, tmp_path / str(i))
         digests.add(hashlib.md5((tmp_path / str(i) / "weights.safetensors").read_bytes()).hexdigest())
     assert len(digests) == 1
+
+
+RESIDUAL = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16), readout="residual")
+
+
+@pytest.mark.parametrize("kind", ["ddk", "deepedmd"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_residual_readout_returns_the_initial_state_exactly(kind: str, seed: int) -> None:
+    """Step 0 of a prediction is s_0 itself, for any weights and any state: no reconstruction floor."""
+    pr = _predictor(kind, RESIDUAL, seed)
+    states, controls = _inputs(RESIDUAL, B=64, H=30, seed=seed + 10)
+    states = states * np.array([40.0, 40.0, 3.0, 1.0, 1.0, 1.0])  # far outside the normalised range too
+    out = pr.predict(states, controls)
+    np.testing.assert_allclose(out[:, 0], states[:, -1], rtol=1e-13, atol=1e-12)
+    assert np.abs(out[:, 1:] - out[:, :1]).max() > 1e-3  # and it does move afterwards
+    # The paper's decoder on the same network has the floor.
+    paper = _predictor(kind, dataclasses.replace(RESIDUAL, readout="paper"), seed)
+    assert np.abs(paper.predict(states, controls)[:, 0] - states[:, -1]).max() > 1e-2
+
+
+def test_residual_readout_is_state_part_plus_manifold_correction() -> None:
+    """read(z) = z[:m] + h(z) - h([z[:m]; enc(z[:m])]), h the decoder network, on arbitrary latents."""
+    torch.manual_seed(3)
+    net = KoopmanNet(RESIDUAL, "ddk").double()
+    z = torch.randn(7, RESIDUAL.K, dtype=torch.float64)
+    s = z[:, :6]
+    want = s + net.decoder(z) - net.decoder(torch.cat([s, net.encoder(s)], -1))
+    np.testing.assert_allclose(net.read(z).detach().numpy(), want.detach().numpy(), rtol=1e-12, atol=1e-12)
+
+
+def test_readout_choice_per_variant() -> None:
+    assert KoopmanNet(RESIDUAL, "ddk_paper").cfg.readout == "paper"  # the paper's decoder, scored beside ddk
+    assert KoopmanNet(RESIDUAL, "ddk").cfg.readout == "residual"
+    assert KoopmanNet(RESIDUAL, "wddk").cfg.readout == "paper"  # no state in z: the variant fixes it
+    with pytest.raises(ValueError, match="c = 1"):
+        KoopmanNet(dataclasses.replace(RESIDUAL, c=2), "ddk")
+    with pytest.raises(ValueError, match="readout"):
+        ModelConfig(readout="magic")
+
+
+def test_residual_model_round_trips_and_old_files_mean_paper(tmp_path: Path) -> None:
+    pr = _predictor("ddk", RESIDUAL, 4)
+    pr.save(tmp_path / "r")
+    back = load(tmp_path / "r")
+    assert back.config.readout == "residual"
+    states, controls = _inputs(RESIDUAL)
+    np.testing.assert_array_equal(back.predict(states, controls), load(tmp_path / "r").predict(states, controls))
+    np.testing.assert_allclose(back.predict(states, controls), pr.predict(states, controls), rtol=1e-6, atol=1e-6)
+    # A model file from before read-outs existed has no `readout` key: it is the paper's decoder.
+    _predictor("ddk").save(tmp_path / "old")
+    desc = json.loads((tmp_path / "old" / "config.json").read_text())
+    del desc["model"]["readout"]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(desc))
+    assert load(tmp_path / "old").config.readout == "paper"
+
+
+@pytest.mark.parametrize("readout", ["paper", "residual"])
+@pytest.mark.parametrize("kind", sorted(VARIANTS))
+def test_scored_rows_forward_equals_the_full_window_forward(kind: str, readout: str) -> None:
+    """The training path (states at the scored steps only, one decoder call) gives the losses and
+    gradients of the full-window path it replaced."""
+    from ddk.losses import LossWeights, koopman_loss
+
+    cfg = dataclasses.replace(SMALL, c=1 if readout == "residual" else 2, readout=readout)
+    if readout == "residual" and not VARIANTS[kind].concat_state:
+        pytest.skip("no state part")
+    torch.manual_seed(6)
+    net = KoopmanNet(cfg, kind).double()
+    states = torch.randn(3, 24 + cfg.c, cfg.m, dtype=torch.float64)
+    controls = torch.randn(3, 24, cfg.n, dtype=torch.float64)
+    rows = 6 * np.arange(5)[:, None] + np.arange(cfg.c)[None]  # WindowSampler.scored_rows(6)
+    scored = states[:, torch.from_numpy(rows)]  # (B, 5, c, m)
+    grads = []
+    for s in (states, scored):
+        loss, terms = koopman_loss(net(s, controls, stride=6), net, LossWeights(alpha_r=3.0))
+        grads.append((float(loss.detach()), torch.autograd.grad(loss, list(net.parameters()))))
+    assert grads[0][0] == pytest.approx(grads[1][0], rel=1e-12)
+    for a, b in zip(grads[0][1], grads[1][1]):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-9, atol=1e-12)

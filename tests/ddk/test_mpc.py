@@ -315,3 +315,69 @@ def test_anchor_removes_a_constant_readout_bias_exactly() -> None:
     u_bias, _ = DdkTracker(biased, norm, cfg).step(state, ref, u_prev)
     np.testing.assert_allclose(u_anch, u_true, atol=1e-6)
     assert np.abs(u_bias - u_true).max() > 1e-3
+
+
+def _qp_case(seed: int, wide: bool):
+    """A random DDK-shaped QP instance: (solver pair, q, l, u) with bounds far away (wide) or tight."""
+    model = random_model(K=10, m=4, seed=seed)
+    bound = 1e3 if wide else 0.3
+    cfg = dict(n_p=15, n_c=15, q=(5.0, 5.0, 1.0, 1.0), u_min=(-bound,) * 2, u_max=(bound,) * 2, du_min=(-bound / 3,) * 2, du_max=(bound / 3,) * 2)
+    rng = np.random.default_rng(seed + 100)
+    z0, u_prev, y_ref = rng.normal(size=10), rng.uniform(-0.2, 0.2, 2), rng.normal(0, 2.0, (15, 4))
+    return model, cfg, z0, u_prev, y_ref
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_daqp_equals_the_unconstrained_minimiser_and_osqp_when_no_bound_is_active(seed: int) -> None:
+    model, cfg, z0, u_prev, y_ref = _qp_case(seed, wide=True)
+    daqp_s = MpcSolver(MpcProblem(model, MpcConfig(solver="daqp", **cfg)))
+    osqp_s = MpcSolver(MpcProblem(model, MpcConfig(solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polish=True, **cfg)))
+    qp = daqp_s.qp
+    q, _, _ = qp.vectors(np.concatenate([z0, u_prev]), u_prev, y_ref)
+    P, _ = qp.dense()
+    x_free = np.linalg.solve(P[:-1, :-1], -q[:-1])  # the floor: slack 0, no bound active
+    plan = daqp_s.solve(z0, u_prev, y_ref)
+    assert plan.status == "solved" and not plan.fallback
+    np.testing.assert_allclose(plan.du.ravel(), x_free, rtol=1e-9, atol=1e-10)
+    assert plan.eps == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(osqp_s.solve(z0, u_prev, y_ref).du.ravel(), x_free, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_daqp_satisfies_kkt_on_constrained_qps_and_stays_exact_when_warm(seed: int) -> None:
+    """Stationarity, primal and dual feasibility, complementarity, over a closed loop whose active set moves."""
+    model, cfg, z0, u_prev, y_ref = _qp_case(seed, wide=False)
+    solver = MpcSolver(MpcProblem(model, MpcConfig(solver="daqp", **cfg)))
+    qp = solver.qp
+    P, A = qp.dense()
+    active_seen = 0
+    for k in range(12):
+        phi = np.concatenate([z0, u_prev])
+        q, l, u = qp.vectors(phi, u_prev, y_ref)
+        plan = solver.solve(z0, u_prev, y_ref)
+        assert plan.status == "solved"
+        x = np.concatenate([plan.du.ravel(), [plan.eps]])
+        Ax = A @ x
+        assert np.all(Ax >= l - 1e-9) and np.all(Ax <= u + 1e-9)
+        # multipliers of the active rows by non-negative least squares on the stationarity condition
+        lo, hi = np.isclose(Ax, l, atol=1e-8), np.isclose(Ax, u, atol=1e-8)
+        G = np.vstack([-A[lo], A[hi]])  # P x + q + G' lam = 0, lam >= 0
+        from scipy.optimize import nnls
+
+        lam, res = nnls(G.T, -(P @ x + q)) if len(G) else (np.zeros(0), np.linalg.norm(P @ x + q))
+        assert res < 1e-7 * max(1.0, np.linalg.norm(q))
+        active_seen += int(lo.sum() + hi.sum() > 1)
+        # move on: a new state and reference, as in closed loop
+        z0 = model.A @ z0 + model.B @ plan.first
+        u_prev = plan.first
+        y_ref = np.roll(y_ref, -1, axis=0)
+    assert active_seen >= 3  # the bounds did bind
+
+
+def test_daqp_and_osqp_solvers_plan_the_same_constrained_moves() -> None:
+    model, cfg, z0, u_prev, y_ref = _qp_case(5, wide=False)
+    a = MpcSolver(MpcProblem(model, MpcConfig(solver="daqp", **cfg))).solve(z0, u_prev, y_ref)
+    b = MpcSolver(MpcProblem(model, MpcConfig(solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polish=True, **cfg))).solve(z0, u_prev, y_ref)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-6)
+    with pytest.raises(MpcConfigError, match="solver"):
+        MpcConfig(solver="cplex")
