@@ -79,12 +79,13 @@ stages:
   evaluate:
     cmd: >-
       ddk evaluate --episodes data/episodes
-      --model models/ddk --model models/wddk --model models/deepedmd --model models/lran
+      --model models/ddk --model models/ddk_paper --model models/wddk --model models/deepedmd --model models/lran
       --model models/edmdc --model models/physics --model models/constant_velocity
       --out results/evaluate --params params.yaml
     deps:
       - data/episodes
       - models/ddk
+      - models/ddk_paper
       - models/wddk
       - models/deepedmd
       - models/lran
@@ -166,6 +167,7 @@ stages:
       - results/track/plots
       - data/ingested/report.json
       - models/ddk
+      - models/ddk_paper
       - models/wddk
       - models/deepedmd
       - models/lran

@@ -1,6 +1,6 @@
 # One section per stage; dvc.yaml reads the paths. Why each value: docs/tuning.md.
 models:
-  koopman: [ddk, wddk, deepedmd, lran]           # ddk train --variant NAME
+  koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
   baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME (settings: baselines.NAME)
 
 synth:
@@ -47,35 +47,39 @@ model:                      # m, n come from the data
   init_radius: [0.99, 0.9999]  # slow modes reach 10 s
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
+  readout: modes            # paper | residual | modes: exact at step 0 (docs/tuning.md, issue 11)
 
 train:
   seed: 0
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
-  batch_size: 256           # paper
+  batch_size: 128           # paper 256; half the cost, 1.5x the steps: better (docs/tuning.md)
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
   lr_final: 0.01            # cosine: fraction of lr at the end
   lr_decay: 1.0             # exponential only
-  epochs: 100               # a step budget, not a clock
+  epochs: 150               # a step budget, not a clock
   steps_per_epoch: 50
   max_minutes: 0            # wall-clock cap; 0 = none
   val_windows: 1024
   patience: 15              # epochs without improvement
-  grad_clip: 0.0            # 0 = off
+  min_delta: 0.0            # relative improvement that resets patience
+  grad_clip: 1.0            # 0 = off; without it lr 3e-3 blew up (docs/tuning.md)
+  threads: 2                # torch threads while training; 0 = torch's default
   alpha_r: 50.0             # paper 1: too weak at stride 20
   alpha_l: 1.0              # paper
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
+  horizon_gamma: 1.0        # L_mr weight of scored step i ~ i^-gamma; 0 = paper
   dx: 2.0                   # window origin offsets [m, m, deg] (paper)
   dy: 2.0
   dpsi_deg: 20.0
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
   variants:                 # overrides per variant
-    wddk: {epochs: 25}
-    deepedmd: {epochs: 25}
-    lran: {epochs: 25}
+    wddk: {epochs: 50}
+    deepedmd: {epochs: 50}
+    lran: {epochs: 50}
 
 evaluate:
   split: test               # val | test

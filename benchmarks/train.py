@@ -1,10 +1,12 @@
 """Training step time: the step before issue 11 against the current one, same batches, same run.
 
-  before   full (B, p + 1, m) windows from `WindowSampler.sample`, the full-window forward (every
-           state row moved, normalised and copied; the decoder called twice), the paper's decoder
-  now      `WindowSampler.sample_scored` (only the p / loss_stride + 1 scored state rows are
-           gathered, moved and normalised), the scored-rows forward (one decoder call for both
-           halves), with the configured read-out (params.yaml model.readout)
+  before   the default before issue 11: full (B, p + 1, m) windows from `WindowSampler.sample`, the
+           full-window forward (every state row moved, normalised and copied; the decoder called
+           twice), the paper's decoder, batch 256, 100 x 50 steps
+  paper    the current sampler and forward (`WindowSampler.sample_scored`: only the p / loss_stride
+           + 1 scored state rows gathered, moved and normalised; one decoder call for both halves)
+           with the paper's decoder at the current batch: what the data path alone gains
+  now      the current default (params.yaml): that path with the configured read-out and batch
 
 Each line times sampling + forward + backward + Adam step, median over the steps, repeats
 interleaved so that load from other processes hits both alike. The projection multiplies the
@@ -53,9 +55,14 @@ def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
     return eps, norm
 
 
+BEFORE = {"batch_size": 256, "epochs": 100, "steps_per_epoch": 50}  # the issue-3 default
+
+
 def step_ms(how: str, model_cfg: ModelConfig, cfg: TrainConfig, sampler: WindowSampler, steps: int, device: torch.device) -> float:
     torch.manual_seed(cfg.seed)
-    mc = dataclasses.replace(model_cfg, readout="paper") if how == "before" else model_cfg
+    mc = dataclasses.replace(model_cfg, readout="paper") if how in ("before", "paper") else model_cfg
+    if how == "before":
+        cfg = dataclasses.replace(cfg, **BEFORE)
     net = KoopmanNet(mc, "ddk").to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
@@ -91,28 +98,30 @@ def main() -> None:
     model_cfg = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
     device = pick_device(a.device)
     sampler = WindowSampler(eps, model_cfg.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
-    res: dict[str, list[float]] = {"before": [], "now": []}
+    res: dict[str, list[float]] = {"before": [], "paper": [], "now": []}
     for _ in range(a.repeats):
         for how in res:
             res[how].append(step_ms(how, model_cfg, cfg, sampler, a.steps, device))
-    before, now = min(res["before"]), min(res["now"])
+    before, paper, now = min(res["before"]), min(res["paper"]), min(res["now"])
     # the validation pass of every epoch, as training runs it
     val = sampler.fixed(cfg.val_windows, np.random.default_rng(1), cfg.loss_stride)
     net = KoopmanNet(model_cfg, "ddk").to(device)
     t = time.perf_counter()
     evaluate(net, val, cfg.weights, device, stride=cfg.loss_stride)
     val_s = time.perf_counter() - t
-    total_steps = cfg.epochs * cfg.steps_per_epoch
     print(
         f"device {device}, threads {torch.get_num_threads()}, K={model_cfg.K}, p={cfg.p}, loss_stride {cfg.loss_stride}, "
         f"batch {cfg.batch_size}, read-out {model_cfg.readout}, {a.steps} steps x {a.repeats} repeats (best median)"
     )
-    print(f"  before (full windows, paper decoder): {before:7.1f} ms/step")
-    print(f"  now    (scored rows, {model_cfg.readout:8s}):     {now:7.1f} ms/step   ratio before/now {before / now:.2f}x")
+    print(f"  before (full windows, paper decoder, batch 256): {before:7.1f} ms/step")
+    print(f"  paper  (scored rows, paper decoder, batch {cfg.batch_size}): {paper:7.1f} ms/step")
+    print(f"  now    (scored rows, {model_cfg.readout}, batch {cfg.batch_size}):  {now:7.1f} ms/step")
     print(f"  validation pass ({cfg.val_windows} windows): {val_s * 1e3:.0f} ms per epoch")
-    for name, ms in (("before", before), ("now", now)):
-        proj = total_steps * ms / 1e3 + cfg.epochs * val_s
-        print(f"  default run ({cfg.epochs} epochs x {cfg.steps_per_epoch} steps) projected, {name}: {proj:6.0f} s = {proj / 60:.1f} min")
+    runs = {"before": (before, BEFORE["epochs"], BEFORE["steps_per_epoch"]), "now": (now, cfg.epochs, cfg.steps_per_epoch)}
+    proj = {name: epochs * spe * ms / 1e3 + epochs * val_s for name, (ms, epochs, spe) in runs.items()}
+    for name, (ms, epochs, spe) in runs.items():
+        print(f"  default run {name:6s} ({epochs} epochs x {spe} steps) projected: {proj[name]:6.0f} s = {proj[name] / 60:.1f} min")
+    print(f"  ratio before/now (whole run): {proj['before'] / proj['now']:.2f}x; goal <= 5 min: {'met' if proj['now'] <= 300 else 'NOT met'}")
 
 
 if __name__ == "__main__":

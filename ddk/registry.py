@@ -44,6 +44,7 @@ def _import_builtin() -> None:
     """Built-in model kinds; each line names where a kind's loader lives."""
     for kind, loader in {
         "ddk": "ddk.model:load",
+        "ddk_paper": "ddk.model:load",
         "wddk": "ddk.model:load",
         "deepedmd": "ddk.model:load",
         "lran": "ddk.model:load",

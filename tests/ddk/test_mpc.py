@@ -351,7 +351,7 @@ def test_daqp_satisfies_kkt_on_constrained_qps_and_stays_exact_when_warm(seed: i
     qp = solver.qp
     P, A = qp.dense()
     active_seen = 0
-    for k in range(12):
+    for _ in range(12):
         phi = np.concatenate([z0, u_prev])
         q, l, u = qp.vectors(phi, u_prev, y_ref)
         plan = solver.solve(z0, u_prev, y_ref)

@@ -219,3 +219,50 @@ def test_same_seed_same_weights_with_strided_loss_and_cosine() -> None:
     a, b = _tiny_run(**over), _tiny_run(**over)
     sa, sb = a.predictor.net.state_dict(), b.predictor.net.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_scored_sampler_draws_exactly_the_scored_rows_of_the_full_windows() -> None:
+    """sample_scored = sample, same generator: the same windows and frames, bit for bit at the scored rows."""
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 3, 200, seed=7)
+    for c in (1, 3):
+        sampler = WindowSampler(eps, c, 40, UNIT, Offsets(2.0, 1.0, 0.3))
+        full = sampler.sample(50, np.random.default_rng(9))
+        scored = sampler.sample_scored(50, np.random.default_rng(9), 10)
+        assert scored.states.shape == (50, 5, c, 6)
+        rows = sampler.scored_rows(10)
+        np.testing.assert_array_equal(scored.states, full.states[:, rows])
+        np.testing.assert_array_equal(scored.controls, full.controls)
+        np.testing.assert_array_equal(
+            sampler.fixed(20, np.random.default_rng(2), 10).states, sampler.fixed(20, np.random.default_rng(2)).states[:, rows]
+        )
+    with pytest.raises(ValueError, match="divide"):
+        sampler.scored_rows(7)
+
+
+def test_residual_readout_trains_on_the_linear_oracle() -> None:
+    """On an exactly linear system the residual read-out (no features: z = s) is the subsystem itself."""
+    import dataclasses
+
+    A, B, mu = linear_system([0.995, 0.98, 0.96], [0.03, 0.08, 0.15])
+    eps = simulate(A, B, 12, 600, seed=1)
+    for readout in ("residual", "modes"):
+        res = train(dataclasses.replace(ORACLE_MODEL, readout=readout), dataclasses.replace(ORACLE_TRAIN, epochs=60), eps[:10], eps[10:], UNIT)
+        pr = res.predictor
+        np.testing.assert_allclose(np.sort_complex(pr.eigenvalues), np.sort_complex(mu), atol=3e-3)
+        s, u = eps[11]
+        np.testing.assert_allclose(pr.predict(s[None, :1], u[None, :500]), pr.predict_subsystem(s[None, :1], u[None, :500]), atol=1e-12)
+        assert np.abs(pr.predict(s[None, :1], u[None, :500])[0] - s[:501]).max() < 0.06 * np.abs(s[:501]).max()
+
+
+def test_min_delta_ends_a_creeping_run_and_rows_carry_progress() -> None:
+    rows: list[dict] = []
+    res = _tiny_run(epochs=60, patience=6, min_delta=0.5, lr=1e-3)  # only halving the loss counts
+    assert res.summary["stopped_by"] == "patience" and res.summary["epochs_run"] < 60
+    assert res.summary["late_gain"] is not None and res.summary["late_gain"] >= 0
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 4, 120, seed=4)
+    cfg = TrainConfig(seed=0, p=10, batch_size=16, epochs=3, steps_per_epoch=2, val_windows=16, max_minutes=0, threads=1)
+    train(TINY, cfg, eps[:3], eps[3:], UNIT, "ddk", progress=rows.append)
+    assert [r["epochs"] for r in rows] == [3, 3, 3] and rows[-1]["eta_s"] == 0.0
+    assert rows[0]["eta_s"] >= 0 and math.isfinite(rows[0]["val_loss"])
