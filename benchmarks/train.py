@@ -119,7 +119,7 @@ def main() -> None:
     print(f"  validation pass ({cfg.val_windows} windows): {val_s * 1e3:.0f} ms per epoch")
     runs = {"before": (before, BEFORE["epochs"], BEFORE["steps_per_epoch"]), "now": (now, cfg.epochs, cfg.steps_per_epoch)}
     proj = {name: epochs * spe * ms / 1e3 + epochs * val_s for name, (ms, epochs, spe) in runs.items()}
-    for name, (ms, epochs, spe) in runs.items():
+    for name, (_ms, epochs, spe) in runs.items():
         print(f"  default run {name:6s} ({epochs} epochs x {spe} steps) projected: {proj[name]:6.0f} s = {proj[name] / 60:.1f} min")
     print(f"  ratio before/now (whole run): {proj['before'] / proj['now']:.2f}x; goal <= 5 min: {'met' if proj['now'] <= 300 else 'NOT met'}")
 
