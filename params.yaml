@@ -98,7 +98,7 @@ track:
   compare_outputs: true     # also the other output (ddk_paper)
   readout_windows: 2000
   readout_ridge: 1.0e-8
-  readout_horizon: 20       # 0 = the MPC horizon
+  readout_horizon: 0        # 0 = the MPC horizon; 20 lost N=40 with the issue-11 model (docs/tuning.md)
   anchor: true              # offset-free read-out
   q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
   r: [3.0, 1.0]             # steer, pedal increments

@@ -216,7 +216,8 @@ class MpcConfig:
     eps_rel: float = 1e-5
     max_iter: int = 4000
     polish: bool = False
-    solver: str = "osqp"  # osqp | daqp (see the module docstring)
+    # daqp: exact and, warm, within ~2x the unconstrained floor (benchmarks/mpc.py); osqp: eps_* apply
+    solver: str = "daqp"
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:

@@ -132,7 +132,7 @@ def test_first_move_matches_an_interior_point_reference_solve() -> None:
 
 def test_failed_solve_takes_the_shifted_previous_plan_and_is_counted() -> None:
     model = random_model(K=8, m=3, seed=7)
-    good = MpcSolver(MpcProblem(model, MpcConfig(n_p=10, n_c=10, q=(1.0,) * 3)))
+    good = MpcSolver(MpcProblem(model, MpcConfig(n_p=10, n_c=10, q=(1.0,) * 3, solver="osqp")))
     rng = np.random.default_rng(8)
     z0, u_prev, ref = rng.normal(size=8), np.zeros(2), rng.normal(0, 2, (10, 3))
     first = good.solve(z0, u_prev, ref)
@@ -147,9 +147,10 @@ def test_failed_solve_takes_the_shifted_previous_plan_and_is_counted() -> None:
     np.testing.assert_allclose(plan.u[-1], np.clip(first.u[-1], -1, 1), atol=1e-12)
 
 
-def test_infeasible_solve_holds_the_clipped_control_and_is_counted() -> None:
+@pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
+def test_infeasible_solve_holds_the_clipped_control_and_is_counted(qp_solver: str) -> None:
     model = random_model(K=6, m=2, seed=9)
-    cfg = MpcConfig(n_p=8, n_c=8, q=(1.0, 1.0), eps_max=0.0)  # no slack allowed
+    cfg = MpcConfig(n_p=8, n_c=8, q=(1.0, 1.0), eps_max=0.0, solver=qp_solver)  # no slack allowed
     solver = MpcSolver(MpcProblem(model, cfg))
     # u_prev = 5 outside [-1, 1] and |du| <= 0.5 without slack: no feasible u_0
     plan = solver.solve(np.zeros(6), np.array([5.0, 0.0]), np.zeros((8, 2)))
