@@ -70,7 +70,7 @@ train:
   alpha_l: 1.0              # paper
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
-  horizon_gamma: 1.0        # L_mr weight of scored step i ~ i^-gamma; 0 = paper
+  horizon_gamma: 1.5        # L_mr weight of scored step i ~ i^-gamma; 0 = paper (docs/tuning.md)
   dx: 2.0                   # window origin offsets [m, m, deg] (paper)
   dy: 2.0
   dpsi_deg: 20.0
