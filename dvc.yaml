@@ -93,6 +93,7 @@ stages:
       - models/physics
       - models/constant_velocity
       - pipeline/evaluate.py
+      - pipeline/plots.py
     params:
       - evaluate
     outs:
@@ -120,7 +121,7 @@ stages:
       - ${ingest.logs}
       - data/episodes
       - models/ddk
-      - pipeline/replay.py
+      - pipeline/replay
       - pipeline/stream.py
       - pipeline/evaluate.py
       - pipeline/decode.py
@@ -138,7 +139,9 @@ stages:
     deps:
       - data/episodes
       - models/ddk
-      - pipeline/track.py
+      - pipeline/track
+      - pipeline/plots.py
+      - ddk/readout.py
       - ddk/mpc.py
       - ddk/ltv_mpc.py
       - ddk/pure_pursuit.py
@@ -174,6 +177,6 @@ stages:
       - models/edmdc
       - models/physics
       - models/constant_velocity
-      - pipeline/report.py
+      - pipeline/report
     outs:
       - results/report

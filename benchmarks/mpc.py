@@ -54,9 +54,10 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
 
     import yaml
 
+    from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
     from pipeline.synth.vehicle import VehicleParams
-    from pipeline.track import Setup, TrackConfig, fit_latent_readout, load_training_segments
+    from pipeline.track import Setup, TrackConfig, load_training_segments
 
     net = load_model(model_dir)
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}

@@ -1,4 +1,4 @@
-"""PNG figures of the evaluation: RMSE against horizon, predicted vs true windows, eigenvalues.
+"""PNG figures: RMSE against horizon, predicted vs true windows, eigenvalues, closed-loop tracking paths and errors.
 
 Figures are built as `matplotlib.figure.Figure` objects rendered by the Agg
 canvas, never through pyplot's global state, so they work headless and in
@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from pipeline.channels import STATE, UNITS
+from pipeline.channels import DT, STATE, UNITS
 
 LABELS: dict[str, str] = {
     "x": r"$x$",
@@ -154,4 +154,41 @@ def eigenvalues(eigs: Mapping[str, np.ndarray], path: Path) -> None:
             ins.grid(alpha=0.3)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower left")
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------- closed-loop tracking
+
+TRACK_ERRORS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+TrackRun = tuple[str, np.ndarray, Mapping[str, np.ndarray]]  # (label, states (T, 6), error series by name)
+
+
+def track_path(reference: np.ndarray, runs: Sequence[TrackRun], path: Path) -> None:
+    """The reference path (x-y, equal aspect) and every controller's driven path."""
+    fig = Figure(figsize=(7, 6))
+    ax = fig.subplots()
+    ax.plot(reference[:, 0], reference[:, 1], "k-", lw=2, label="reference")
+    ax.plot(reference[0, 0], reference[0, 1], "ko")
+    for label, states, _ in runs:
+        ax.plot(states[:, 0], states[:, 1], lw=1, label=label)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def track_errors(reference: np.ndarray, runs: Sequence[TrackRun], path: Path, dt: float = DT) -> None:
+    """Each tracking error over time (one panel per error), one line per controller and horizon."""
+    fig = Figure(figsize=(8, 12))
+    axes = fig.subplots(len(TRACK_ERRORS), 1, sharex=True)
+    for label, states, errs in runs:
+        t = np.arange(len(states)) * dt
+        for ax, name in zip(axes, TRACK_ERRORS):
+            ax.plot(t, errs[name], lw=0.8, label=label)
+            ax.set_ylabel(name)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
     _save(fig, path)

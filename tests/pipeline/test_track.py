@@ -11,6 +11,7 @@ import pytest
 
 from ddk.ltv_mpc import affine_latent_model, linearise
 from ddk.normalise import Normalisation
+from ddk.readout import fit_latent_readout
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.track import (
@@ -18,7 +19,6 @@ from pipeline.track import (
     Setup,
     TrackConfig,
     bicycle_from_vehicle,
-    fit_latent_readout,
     hand_made_course,
     lateral_errors,
     references_from_episodes,
@@ -120,7 +120,7 @@ def test_least_squares_readout_of_a_linear_latent_model_is_the_state_selection()
     np.testing.assert_allclose(C[:, 6], 0.0, atol=1e-6)  # the constant latent never varies: minimum-norm weight 0
     np.testing.assert_allclose(d, 0.0, atol=1e-6)
     assert max(report["rmse_normalised"]["least_squares"].values()) < 1e-6
-    with pytest.raises(ConfigError):
+    with pytest.raises(ValueError, match="no training segment"):
         fit_latent_readout(model, NORM, segs, horizon=16, windows=10, seed=1)  # no segment is long enough
 
 

@@ -1,0 +1,172 @@
+"""Markdown building blocks of the report: cell formatting, tables, horizon labels, the RMSE tables.
+
+Numbers are printed with 4 significant digits; the RMSE tables hold exactly the
+metrics.json values at that precision.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.channels import DT, STATE, UNITS
+from pipeline.errors import InputError
+
+SYMBOLS: dict[str, str] = {
+    "x": "x",
+    "y": "y",
+    "yaw": "ψ",
+    "vx": "v<sub>x</sub>",
+    "vy": "v<sub>y</sub>",
+    "yaw_rate": "ψ̇",
+}
+NAMES = {"constant_velocity": "constant velocity"}
+
+
+# ---------------------------------------------------------------- generic renderers
+
+
+def esc(s: Any) -> str:
+    """Text for a Markdown table cell: pipes escaped, one line."""
+    return str(s).replace("|", "\\|").replace("\n", " ")
+
+
+def fmt(v: Any) -> str:
+    """One table cell: numbers to 4 significant digits, None as n/a."""
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.4g}"
+    if isinstance(v, (list, tuple)):
+        if len(v) <= 6 and all(not isinstance(x, (dict, list)) for x in v):
+            return ", ".join(fmt(x) for x in v) or "–"
+        return f"[{len(v)} items]"
+    return esc(v)
+
+
+def fmt_count(n: Any) -> str:
+    """An integer with thousands separators (counts of frames, rows)."""
+    return f"{int(n):,}" if isinstance(n, (int, np.integer)) and not isinstance(n, bool) else fmt(n)
+
+
+def fmt_modulus(m: float) -> str:
+    """|mu| with 4 decimals, or as many as it takes to tell it from 1 (1.00004, not 1.0000)."""
+    m = float(m)
+    if abs(m - 1.0) < 1e-12:  # an exact unit eigenvalue (an integrator, e.g. of the bicycle model's pose)
+        return "1"
+    for digits in range(4, 13):
+        if round(m, digits) != 1.0:
+            return f"{m:.{digits}f}"
+    return f"{m:.12f}"
+
+
+def fmt_factor(r: float) -> str:
+    return f"{r:.1f}×" if round(r, 1) < 10 else f"{r:,.0f}×"
+
+
+def ordinal(n: int) -> str:
+    return f"{n}{'th' if 10 <= n % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(n % 10, 'th')}"
+
+
+def display_name(name: str) -> str:
+    return NAMES.get(name, name)
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A Markdown table; cells already strings are kept (so callers may bold them)."""
+    cells = [[c if isinstance(c, str) else fmt(c) for c in row] for row in rows]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in cells]
+    return "\n".join(lines) + "\n"
+
+
+def flatten(d: Mapping, prefix: str = "") -> dict[str, Any]:
+    """Nested mapping -> {'a.b.c': leaf}; lists of scalars stay leaves."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping) and v:
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def mapping_table(d: Mapping, key_header: str = "item", value_header: str = "value") -> str:
+    return markdown_table([key_header, value_header], [[esc(k), fmt(v)] for k, v in flatten(d).items()])
+
+
+def read_json(path: Path, what: str) -> Any:
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(path, f"{what} not found") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(path, f"{what} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+
+
+def num(v: Any) -> float | None:
+    """A finite float, else None (missing keys, null, NaN, strings)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        return None
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+# ---------------------------------------------------------------- RMSE tables
+
+
+def channel_header(ch: str) -> str:
+    return f"{SYMBOLS[ch]} [{UNITS[ch]}]"
+
+
+def horizon_seconds(key: str) -> float:
+    return float(str(key).rstrip("s"))
+
+
+def horizon_label(key: str) -> str:
+    """'2s' -> '100 (2 s)' (the steps at the 20 ms grid, as in the paper's Table VI)."""
+    secs = horizon_seconds(key)
+    return f"{round(secs / DT)} ({secs:g} s)"
+
+
+def short_horizon(key: str) -> str:
+    return f"{horizon_seconds(key):g} s"
+
+
+def sorted_horizons(keys: Any) -> list[str]:
+    return sorted(keys, key=horizon_seconds)
+
+
+def rmse_of(metrics: Mapping, name: str, h: str, ch: str) -> float | None:
+    try:
+        return num(metrics[name][h][ch]["rmse"])
+    except (KeyError, TypeError):
+        return None
+
+
+def horizon_table(model_metrics: Mapping[str, Mapping], stat: str = "rmse") -> str:
+    """Table VI layout: rows horizons, columns the six channels with units."""
+    rows = [[horizon_label(k), *(fmt(model_metrics[k][ch][stat]) for ch in STATE)] for k in sorted_horizons(model_metrics)]
+    return markdown_table(["steps (20 ms)", *(channel_header(ch) for ch in STATE)], rows)
+
+
+def comparison_table(metrics: Mapping[str, Mapping], horizon: str) -> str:
+    """Rows models, columns channels at one horizon; the lowest RMSE of each column in bold."""
+    names = [n for n in metrics if horizon in metrics[n]]
+    rows = [[esc(n)] for n in names]
+    for ch in STATE:
+        vals = [rmse_of(metrics, n, horizon, ch) for n in names]
+        finite = [v for v in vals if v is not None]
+        best = min(finite) if finite else None
+        for row, v in zip(rows, vals):
+            row.append(f"**{fmt(v)}**" if v is not None and v == best else fmt(v))
+    return markdown_table(["model", *(channel_header(ch) for ch in STATE)], rows)

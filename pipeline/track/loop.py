@@ -1,0 +1,185 @@
+"""The closed loop: the plant driven by a controller along a reference, the tracking errors, Table IX's rows."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddk.normalise import Normalisation
+from pipeline.channels import DT
+from pipeline.synth.vehicle import SuvPlant, VehicleParams
+from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
+from pipeline.track.references import Reference
+
+
+@dataclass
+class Trace:
+    states: np.ndarray  # (T, 6): s_0 .. s_{T-1}, s_0 = the reference's first state
+    controls: np.ndarray  # (T - 1, 2)
+    step_time_s: np.ndarray  # (T - 1,) controller wall time (frame change, encoding / linearisation, QP)
+    fallbacks: dict = field(default_factory=dict)
+    solve_time_s: np.ndarray | None = None  # (T - 1,) QP update + solve only (MPCs)
+
+
+def run_closed_loop(
+    plant: SuvPlant, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None
+) -> Trace:
+    ref = reference.states
+    T = len(ref)
+    s = plant.reset(*ref[0])
+    states, controls, times, solves = [s], [], [], []
+    u_prev = np.zeros(2)
+    # past the end: the reference's preview, then (if that is short) its last point held
+    pad = np.vstack([ref, reference.preview, np.repeat(ref[-1:], horizon, axis=0)])
+    for k in range(T - 1):
+        t0 = time.perf_counter()
+        u, t_qp = controller(s, pad[k + 1 : k + 1 + horizon], u_prev)
+        times.append(time.perf_counter() - t0)
+        u = np.asarray(u, dtype=np.float64)
+        solves.append(t_qp)
+        s = plant.step(float(u[0]), float(u[1]), DT)
+        if not np.all(np.isfinite(s)):
+            break
+        states.append(s)
+        controls.append(u)
+        u_prev = u
+    solve_s = np.array(solves[: len(controls)])
+    return Trace(
+        np.array(states),
+        np.array(controls),
+        np.array(times[: len(controls)]),
+        fallbacks() if fallbacks else {},
+        solve_s if np.all(np.isfinite(solve_s)) and len(solve_s) else None,
+    )
+
+
+def lateral_errors(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance of each point (N, 2) to the polyline `path` (M, 2)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(1), 1e-12)
+    out = np.empty(len(points))
+    for i in range(0, len(points), 256):  # chunks keep the (N, M) temporaries small
+        p = points[i : i + 256, None, :]
+        t = np.clip(((p - a) * ab).sum(-1) / L2, 0.0, 1.0)
+        d = np.hypot(*np.moveaxis(a + t[..., None] * ab - p, -1, 0))
+        out[i : i + 256] = d.min(1)
+    return out
+
+
+def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str, np.ndarray]]:
+    """(metrics, per-step error series) of one run."""
+    ref = reference.states[: len(trace.states)]
+    s = trace.states
+    yaw_err = np.angle(np.exp(1j * (s[:, 2] - ref[:, 2])))
+    errors = {
+        "p2p": np.hypot(s[:, 0] - ref[:, 0], s[:, 1] - ref[:, 1]),
+        "lateral": lateral_errors(s[:, :2], reference.states[:, :2]),
+        "yaw": np.abs(yaw_err),
+        "vx": np.abs(s[:, 3] - ref[:, 3]),
+        "vy": np.abs(s[:, 4] - ref[:, 4]),
+        "yaw_rate": np.abs(s[:, 5] - ref[:, 5]),
+    }
+
+    def stats(t: np.ndarray | None) -> dict:
+        if t is None or not len(t):
+            return {}
+        t = t * 1e3
+        return {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(t.max())}
+
+    return {
+        "mean": {k: float(v.mean()) for k, v in errors.items()},
+        "max": {k: float(v.max()) for k, v in errors.items()},
+        "step_ms": stats(trace.step_time_s),  # the whole controller call
+        "solve_ms": stats(trace.solve_time_s),  # QP update + solve only (MPCs)
+        "steps": int(len(trace.controls)),
+        "completed": bool(len(trace.states) == len(reference.states)),
+        "fallbacks": {str(k): int(v) for k, v in trace.fallbacks.items()},
+    }, errors
+
+
+def run_track(
+    references: list[Reference],
+    cfg: TrackConfig,
+    model: object | None = None,
+    normalisation: Normalisation | None = None,
+    vehicle: VehicleParams | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+    readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[dict, dict]:
+    """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference].
+
+    progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
+
+    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<other output>".
+    readout_data: training (states, controls) segments, physical, for the least-squares read-out.
+    """
+    setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model, readout_data)
+    metrics: dict = {}
+    traces: dict = {}
+    runs: list[tuple[str, Callable]] = []
+    for name in cfg.controllers:
+        build, uses_horizon = CONTROLLERS[name]
+        runs.append((name, build))
+        if name == "ddk" and cfg.compare_outputs:
+            other = next(o for o in OUTPUTS if o != cfg.output)
+            runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
+    plan = [(name, build, name not in CONTROLLERS or CONTROLLERS[name][1]) for name, build in runs]
+    total = sum(len(cfg.horizons) if uses else 1 for _, _, uses in plan) * len(references)
+    done = 0
+    for name, build, uses_horizon in plan:
+        for horizon in cfg.horizons if uses_horizon else (1,):
+            key_h = f"{horizon}|{horizon}" if uses_horizon else "-"
+            for ref in references:
+                if progress:
+                    progress(done, total, f"{name} {key_h} {ref.name}")
+                done += 1
+                ctl, fallbacks = build(setup, horizon, ref)
+                trace = run_closed_loop(SuvPlant(setup.vehicle, dt=cfg.dt_sim), ctl, ref, horizon, fallbacks)
+                m, errs = tracking_metrics(trace, ref)
+                metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
+                traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
+    metrics = dict(metrics)
+    # Non-mapping entries, so that readers iterating controller -> Np|Nc -> reference skip them.
+    metrics["aggregate"] = aggregate_rows(metrics)
+    if setup._readouts:
+        metrics["readout"] = [setup._readouts[h][2] for h in sorted(setup._readouts)]
+    return metrics, traces
+
+
+COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+
+
+def _runs(metrics: dict):
+    for name, by_h in metrics.items():
+        if isinstance(by_h, dict):
+            for h, by_ref in by_h.items():
+                yield name, h, list(by_ref.values())
+
+
+def aggregate_rows(metrics: dict) -> list[dict]:
+    """Per controller and Np|Nc over all references (paper Table IX): mean of the runs' means, max of their
+    maxes; times: median of the runs' medians, max of their p99 and max; fallbacks summed."""
+    out = []
+    for name, h, runs in _runs(metrics):
+        row = {
+            "controller": name,
+            "horizon": h,
+            "references": len(runs),
+            "completed": sum(bool(r["completed"]) for r in runs),
+            "mean": {c: float(np.mean([r["mean"][c] for r in runs])) for c in COLUMNS},
+            "max": {c: float(np.max([r["max"][c] for r in runs])) for c in COLUMNS},
+            "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in runs)),
+        }
+        for key in ("step_ms", "solve_ms"):
+            if all(r.get(key) for r in runs):
+                row[key] = {
+                    "median": float(np.median([r[key]["median"] for r in runs])),
+                    "p99": float(np.max([r[key]["p99"] for r in runs])),
+                    "max": float(np.max([r[key]["max"] for r in runs])),
+                }
+        out.append(row)
+    return out

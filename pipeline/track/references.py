@@ -1,0 +1,79 @@
+"""Tracking references: windows of the test split and a hand-made two-bend course driven on the plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from pipeline.channels import DT
+from pipeline.errors import ConfigError
+from pipeline.synth.vehicle import SuvPlant, VehicleParams
+
+STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+
+
+@dataclass(frozen=True)
+class Reference:
+    name: str
+    states: np.ndarray  # (T, 6) physical, one 20 ms step apart, in one fixed frame
+    # What follows the scored window (the same drive continued), shown to the controllers' horizon
+    # near the end but never scored. Without it the horizon past the end held the last point: a
+    # position that stops while its speed does not, which made every MPC brake over the last
+    # N_p steps and set the max errors of the test references (up to 0.7 m P2P, 2-4 m/s vx).
+    preview: np.ndarray = field(default_factory=lambda: np.empty((0, 6)))
+
+
+def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0) -> list[Reference]:
+    """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice), each with
+    up to `preview_steps` following rows of its episode as the unscored preview."""
+    steps = int(round(length_s / DT)) + 1
+    missing = [c for c in ("episode", *STATES) if c not in test.columns]
+    if missing:
+        raise ConfigError(f"test split lacks column(s) {missing}")
+    groups = [(e, g) for e, g in test.groupby("episode", sort=True) if len(g) >= steps]
+    if count and not groups:
+        raise ConfigError(f"no test episode is {length_s} s long; lower track.reference_s")
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(groups), size=min(count, len(groups)), replace=False) if count else []
+    out = []
+    for i in sorted(int(c) for c in chosen):
+        e, g = groups[i]
+        # leave room for the preview where the episode allows it
+        start = int(rng.integers(0, max(len(g) - steps - preview_steps, 0) + 1))
+        rows = g[list(STATES)].to_numpy(np.float64)
+        out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps], rows[start + steps : start + steps + preview_steps]))
+    return out
+
+
+def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002, preview_steps: int = 0) -> Reference:
+    """Straight at 20 m/s, a hard stop-and-turn into a tight left bend, a short straight, then a
+    tight right bend entered under full braking (the paper's demanding "second bend").
+    Driven open loop on the plant, so the reference is exactly what this vehicle can do."""
+    plant = SuvPlant(params, dt=dt_sim)
+    s = plant.reset(0.0, 0.0, 0.0, 20.0)
+    states = [s]
+    # (duration [s], steering wheel [rad] at the end of the segment, pedal): ramps between segments
+    script = [
+        (3.0, 0.0, 0.15),
+        (1.5, 0.0, -0.7),
+        (2.5, 4.0, 0.1),
+        (1.0, 0.0, 0.4),
+        (2.0, 0.0, 0.3),
+        (1.2, -1.0, -0.9),
+        (2.5, -5.0, 0.05),
+        (1.0, 0.0, 0.3),
+        (2.0, 0.0, 0.2),
+    ]
+    steer = 0.0
+    for dur, steer_end, pedal in script:
+        n = int(round(dur / DT))
+        for k in range(n):
+            sw = steer + (steer_end - steer) * min(1.0, (k + 1) / max(1, n // 2))
+            states.append(plant.step(sw, pedal, DT))
+        steer = steer_end
+    tail = []  # the preview: the last segment driven on
+    for _ in range(preview_steps):
+        tail.append(plant.step(steer, script[-1][2], DT))
+    return Reference("hand_made_two_bends", np.array(states), np.array(tail).reshape(-1, 6))
