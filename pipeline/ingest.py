@@ -31,9 +31,10 @@ from pipeline.errors import ConfigError, LogFormatError, PipelineError
 from pipeline.profile import ChannelSpec, VehicleProfile, check_against_dbc, load_profile
 from pipeline.readers import kind_of, read_can_log, read_csv_log
 from pipeline.resample import RESAMPLERS, finite_samples, grid_over, segment_starts_unwrapped, segments
-from pipeline.transforms import GEODETIC, TransformContext, apply
+from pipeline.transforms import GEODETIC, TRANSFORMS, TWO_PI, TransformContext, apply, unwrap
 
-CSV_GROUP = ""  # the one "message" of a CSV log: its columns are its signals
+# The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
+SUPPORTED_FEATURES: frozenset[str] = frozenset()
 MAX_LISTED_GAPS = 20
 
 
@@ -91,15 +92,11 @@ class LogReport:
 # --------------------------------------------------------------------------- channels
 
 
-def _source(spec: ChannelSpec, src: str) -> tuple[str, str]:
-    return (CSV_GROUP, src) if spec.from_csv else tuple(src.split(".", 1))  # type: ignore[return-value]
-
-
 def first_fix(profile: VehicleProfile, samples: Mapping[str, MessageSamples]) -> tuple[float, float] | None:
     """(lat, lon) of the first sample with both finite, of the sources of the first geodetic channel."""
     for spec in profile.channels.values():
         if spec.transform in GEODETIC:
-            (g0, s0), (g1, s1) = (_source(spec, s) for s in spec.sources)
+            (g0, s0), (g1, s1) = spec.pairs()
             a, b = samples[g0], samples[g1]
             if g0 != g1:  # different messages: first of each
                 la, lo = a.signals[s0][np.isfinite(a.signals[s0])], b.signals[s1][np.isfinite(b.signals[s1])]
@@ -119,7 +116,7 @@ def channel_on_grid(
     sources from different messages are each resampled, then transformed on the grid.
     """
     resample = RESAMPLERS[spec.kind]
-    srcs = [_source(spec, s) for s in spec.sources]
+    srcs = list(spec.pairs())
     groups = {g for g, _ in srcs}
     if len(groups) == 1:
         ms = samples[srcs[0][0]]
@@ -128,6 +125,11 @@ def channel_on_grid(
         if not ok.any():
             return np.full(len(tg), np.nan), np.zeros(len(tg), bool)
         v = apply(spec.transform, [x[ok] for x in inputs], spec.params, ctx, spec.scale, spec.offset)
+        period = TRANSFORMS[spec.transform].period
+        if period is not None and spec.scale != 0:
+            v = unwrap(v, period * abs(spec.scale))[0]
+        if spec.name == "yaw":  # contract: yaw unwrapped (a wrapped heading without an unwrap transform too)
+            v = unwrap(v, TWO_PI)[0]
         return resample(ms.t[ok], v, tg, spec.max_age, gap)
     vals, valid = [], np.ones(len(tg), bool)
     for g, s in srcs:
@@ -149,19 +151,10 @@ def channels_on_grid(
     return values, valid
 
 
-def _required_groups(profile: VehicleProfile) -> list[str]:
-    out: dict[str, None] = {}
-    for spec in profile.channels.values():
-        for s in spec.sources:
-            out[_source(spec, s)[0]] = None
-    return list(out)
-
-
 def _check_sources(log: Path, profile: VehicleProfile, samples: Mapping[str, MessageSamples]) -> None:
     """A channel whose source never has a value in this log is an error, not a zero-coverage log."""
     for spec in profile.channels.values():
-        for src in spec.sources:
-            g, s = _source(spec, src)
+        for src, (g, s) in zip(spec.inputs, spec.pairs()):
             ms = samples.get(g)
             if ms is None or not np.isfinite(ms.signals[s]).any():
                 what = f"column {s!r}" if spec.from_csv else f"signal {src}"
@@ -208,7 +201,7 @@ def _read(
     report.frames_decoded = int(keep.sum())
     rows = np.flatnonzero(keep)
     ms = MessageSamples(rows, table.t[keep], {c: table.columns[c][keep] for c in cols})
-    return {CSV_GROUP: ms}, ep
+    return {profile.sources_of("table")[0].name: ms}, ep
 
 
 def _restrict(samples: Mapping[str, MessageSamples], row_epoch: np.ndarray, epoch: int) -> dict[str, MessageSamples]:
@@ -228,7 +221,7 @@ def _gaps(samples: Mapping[str, MessageSamples], groups: Sequence[str], gap: flo
         for i in np.flatnonzero(d > gap + 1e-9):
             report.gaps += 1
             if len(report.gap_list) < MAX_LISTED_GAPS:
-                report.gap_list.append({"message": g or "csv", "start": float(t[i]), "duration": float(d[i])})
+                report.gap_list.append({"message": g, "start": float(t[i]), "duration": float(d[i])})
 
 
 def log_stem(log: Path) -> str:
@@ -247,6 +240,7 @@ def ingest_log(
     """Ingest one log: read, screen, decode, resample, write `<out_dir>/<stem>.parquet`; return its report."""
     log = Path(log)
     profile = load_profile(profile_path)
+    profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     plan = None
     if dbc is not None and not any(c.from_csv for c in profile.channels.values()):
         db = load_dbc(dbc)
@@ -257,7 +251,7 @@ def ingest_log(
     _check_sources(log, profile, samples)
     ctx = TransformContext(profile.reference or first_fix(profile, samples))
 
-    groups = _required_groups(profile)
+    groups = profile.required_groups()
     chans = profile.output_channels
     n_epochs = int(row_epoch.max()) + 1 if len(row_epoch) else 0
     report.epochs = n_epochs
@@ -393,6 +387,7 @@ def run_ingest(
     work. `executor`: any concurrent.futures executor (default from `cfg`).
     """
     profile = load_profile(profile_path)
+    profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     if dbc is not None and not any(c.from_csv for c in profile.channels.values()):
         check_against_dbc(profile, load_dbc(dbc))
     out_dir = Path(out_dir)

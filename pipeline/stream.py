@@ -47,6 +47,9 @@ from ddk.predictor import Predictor
 from pipeline.channels import DT
 from pipeline.evaluate import aggregate, score_windows, window_rmse
 
+# The v2 profile features streaming implements; a profile that uses another is refused.
+SUPPORTED_FEATURES: frozenset[str] = frozenset()
+
 # ---------------------------------------------------------------- latency
 
 
@@ -332,16 +335,15 @@ class GridStream:
     """
 
     def __init__(self, profile: Any, plan: Any, backjump: float = 1.0) -> None:
-        from pipeline.ingest import _required_groups, _source
-
+        profile.refuse_unsupported(SUPPORTED_FEATURES, "streaming (replay)")
         self.profile, self.plan, self.backjump = profile, plan, float(backjump)
         self.channels = profile.output_channels
-        self.groups = _required_groups(profile)
+        self.groups = profile.required_groups()
         # (channel, group, signals, max_age) for the finality test
         self._sources = []
         for name in self.channels:
             spec = profile.channels[name]
-            srcs = [_source(spec, s) for s in spec.sources]
+            srcs = list(spec.pairs())
             by_group: dict[str, list[str]] = {}
             for g, s in srcs:
                 by_group.setdefault(g, []).append(s)
