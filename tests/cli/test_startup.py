@@ -98,6 +98,9 @@ def test_real_sigint_at_any_moment_is_one_line_exit_130(tmp_path: Path, moment: 
         text=True,
         cwd=ROOT,
         env={**os.environ, "DDK_PROGRESS": "off"},
+        # A child inherits an ignored SIGINT (pytest started as a background job of a non-interactive shell,
+        # as `make test &` does) and would then never see the signal: give it the disposition a terminal gives.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert proc.stderr is not None
     marker, _, wait = moment.partition("+")
