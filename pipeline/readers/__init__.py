@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.errors import LogFormatError
+from pipeline.readers import fast as _fast  # noqa: F401  (registers the fast readers behind iter_can_log)
 from pipeline.readers.can_log import DEFAULT_CHUNK_FRAMES, TIME_BASES, ReadStats, can_suffixes, classify_time_base, iter_can_log, read_can_log
 from pipeline.readers.csv_log import CsvTable, is_python_can_csv, read_csv_log
 from pipeline.readers.frames import FrameBatch, concat, from_messages, to_messages

@@ -45,7 +45,7 @@ import gzip
 import math
 import struct
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -389,10 +389,38 @@ def iter_can_log(
         source = fast_reader(path, chunk_frames, stats, allow_truncated=allow_truncated, time_zone=time_zone)
     else:
         source = _python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone)
-    for batch in source:
+    for batch in rechunk(source, chunk_frames):
         stats.observe(batch)
         yield batch
     _finish_time_base(stats)
+    stats.notes = list(dict.fromkeys(stats.notes))
+
+
+def rechunk(batches: Iterable[FrameBatch], n: int) -> Iterator[FrameBatch]:
+    """The same frames in batches of exactly n (the last one shorter), whatever sizes come in (slices are views)."""
+    pending: list[FrameBatch] = []
+    have = 0
+    for b in batches:
+        pos = 0
+        if have:
+            need = n - have
+            if len(b) < need:
+                pending.append(b)
+                have += len(b)
+                continue
+            pending.append(b.take(slice(0, need)))
+            yield concat(pending)
+            pending, have, pos = [], 0, need
+        if pos == 0 and len(b) == n:
+            yield b
+            continue
+        while len(b) - pos >= n:
+            yield b.take(slice(pos, pos + n))
+            pos += n
+        if pos < len(b):
+            pending, have = [b.take(slice(pos, None))], len(b) - pos
+    if have:
+        yield concat(pending)
 
 
 def read_can_log(path: str | Path, allow_truncated: bool = False, time_zone: str | None = "UTC", fast: bool = True) -> tuple[FrameBatch, ReadStats]:

@@ -11,6 +11,8 @@ oracle of a fixture is python-can's LogReader on that same file.
 from __future__ import annotations
 
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import can
@@ -101,3 +103,81 @@ def log_reader_batch(path: Path, **kwargs):
 
     with can.LogReader(str(path), **kwargs) as r:
         return from_messages(list(r))
+
+
+# --------------------------------------------------------------------------- hand-built BLF files
+# python-can's BLF writer only writes CAN_MESSAGE, CAN_FD_MESSAGE, CAN_ERROR_EXT and GLOBAL_MARKER objects with
+# version-1 headers; these build the other objects a Vector tool writes, in the same container format, so that
+# python-can's reader (the oracle) reads them too.
+
+OBJ_BASE = struct.Struct("<4sHHLL")
+OBJ_V1 = struct.Struct("<LHHQ")
+OBJ_V2 = struct.Struct("<LBxHQ8x")
+
+
+def blf_object(obj_type: int, body: bytes, ticks: int = 0, version: int = 1, ten_us: bool = False, pad: bool = True) -> bytes:
+    """One BLF object: base header, v1 or v2 header, body, padding (size % 4 bytes, as python-can writes)."""
+    head = OBJ_V1.pack(1 if ten_us else 2, 0, 0, ticks) if version == 1 else OBJ_V2.pack(1 if ten_us else 2, 0, 0, ticks)
+    size = OBJ_BASE.size + len(head) + len(body)
+    return OBJ_BASE.pack(b"LOBJ", OBJ_BASE.size + len(head), version, size, obj_type) + head + body + (b"\0" * (size % 4) if pad else b"")
+
+
+def can_message(channel: int, arb: int, data: bytes, *, ext: bool = False, remote: bool = False, tx: bool = False, dlc: int | None = None) -> bytes:
+    flags = (0x80 if remote else 0) | (1 if tx else 0)
+    return struct.pack("<HBBL8s", channel, flags, len(data) if dlc is None else dlc, arb | (0x80000000 if ext else 0), data)
+
+
+def can_fd_message(channel: int, arb: int, data: bytes, dlc: int, *, ext=False, brs=False, esi=False, tx=False, remote=False) -> bytes:
+    fd = 1 | (2 if brs else 0) | (4 if esi else 0)
+    return struct.pack(
+        "<HBBLLBBB5x64s", channel, (0x80 if remote else 0) | (1 if tx else 0), dlc, arb | (0x80000000 if ext else 0), 0, 0, fd, len(data), data
+    )
+
+
+def can_fd_message_64(
+    channel: int,
+    arb: int,
+    data: bytes,
+    dlc: int,
+    *,
+    valid: int | None = None,
+    ext=False,
+    brs=False,
+    esi=False,
+    tx=False,
+    remote=False,
+    fd=True,
+    ext_off=0,
+) -> bytes:
+    flags = (0x10 if remote else 0) | (0x1000 if fd else 0) | (0x2000 if brs else 0) | (0x4000 if esi else 0)
+    valid = len(data) if valid is None else valid
+    return (
+        struct.pack("<BBBBLLLLLLLHBBL", channel, dlc, valid, 0, arb | (0x80000000 if ext else 0), 0, flags, 0, 0, 0, 0, 0, 1 if tx else 0, ext_off, 0)
+        + data
+    )
+
+
+def can_error_ext(channel: int, arb: int, data: bytes, dlc: int) -> bytes:
+    return struct.pack("<HHLBBBxLLH2x8s", channel, 0, 0, 0, 0, dlc, 0, arb, 0, data)
+
+
+def blf_file(
+    path: Path, objects: list[bytes], *, container: int = 128 * 1024, method: int = 2, start: float | None = T0, extra_top: bytes = b""
+) -> Path:
+    """A BLF of these objects (already serialised) in log containers of `container` uncompressed bytes."""
+    from can.io.blf import FILE_HEADER_SIZE, FILE_HEADER_STRUCT, LOG_CONTAINER_STRUCT, timestamp_to_systemtime
+
+    stream = b"".join(objects)
+    body = bytearray()
+    for a in range(0, len(stream), container):
+        raw = stream[a : a + container]
+        data = zlib.compress(raw) if method == 2 else raw
+        size = OBJ_BASE.size + LOG_CONTAINER_STRUCT.size + len(data)
+        body += OBJ_BASE.pack(b"LOBJ", OBJ_BASE.size, 1, size, 10) + LOG_CONTAINER_STRUCT.pack(method, len(raw)) + data + b"\0" * (size % 4)
+    body += extra_top
+    total = FILE_HEADER_SIZE + len(body)
+    header = [b"LOGG", FILE_HEADER_SIZE, 5, 0, 0, 0, 2, 6, 8, 1, total, len(stream), len(objects), 0]
+    header += [*timestamp_to_systemtime(start), *timestamp_to_systemtime(start)]
+    head = FILE_HEADER_STRUCT.pack(*header)
+    Path(path).write_bytes(head + b"\0" * (FILE_HEADER_SIZE - len(head)) + bytes(body))
+    return Path(path)
