@@ -14,7 +14,13 @@ import struct
 import can
 import numpy as np
 import pytest
-from _reader_fixtures import (
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pipeline.errors import LogFormatError
+from pipeline.readers import fast, read_can_log
+from pipeline.readers.frames import frame_differences
+from tests.helpers.reader_fixtures import (
     T0,
     blf_file,
     blf_object,
@@ -26,12 +32,6 @@ from _reader_fixtures import (
     mixed_messages,
     write,
 )
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from pipeline.errors import LogFormatError
-from pipeline.readers import fast, read_can_log
-from pipeline.readers.frames import frame_differences
 
 
 def outcome(path, **kw):
