@@ -1,142 +1,244 @@
-"""Ingest throughput against python-can + cantools, on the same log, in the same run.
+"""Reading and ingest throughput against python-can (+ cantools), on the same logs, in the same run.
 
-Prints frames/s of
-  1. python-can LogReader alone (iterating the file),
-  2. LogReader + cantools decode_message per frame (the usual loop),
-  3. our ingest end to end (read, screen, vectorised decode, resample, Parquet),
-and, separately, decoding alone: decode_message per frame vs our screen + decode
-on the same frames already in memory (the issue's >= 20x target is on this).
+For each log (by default a generated BLF and the same frames as a candump .log) it prints frames/s of
 
-Usage: python benchmarks/ingest.py [--log PATH --dbc PATH --profile PATH] [--frames 200000]
-Without --log it writes a BLF of --frames frames from the test fixture DBC.
+  1  python-can LogReader alone (iterating the file)                      <- the baseline of every ratio
+  2  LogReader + cantools decode_message per frame (the usual loop; frames outside the DBC skipped)
+  3  the fast reader (pipeline.readers, numpy over the file's bytes)
+  4  python-can's reader behind the same API (DDK_FAST_READERS=0: what ingest read with before)
+  5  ddk ingest end to end (read, screen, decode, resample, Parquet)
+  6  ddk ingest end to end with python-can's readers ("today's ingest", before the fast readers)
+
+and the ratios 3/1 (goal >= 10) and 5/6 (goal >= 5, issue 14). Each figure is the best of --repeat runs,
+the contenders alternating so that the shared machine's load hits them alike.
+
+With --production it also runs the production synthetic recording (two buses, tx frames, extended IDs,
+counters/checksums, boot clock; pipeline.synth, synth.recording: production) and prints ingest end to end
+against python-can LogReader + cantools decode_message of the profile's messages (goal >= 1.0x) and against
+LogReader alone (goal >= 0.7x), issue 9.
+
+Usage:
+  python benchmarks/ingest.py [--frames 300000] [--repeat 3]
+  python benchmarks/ingest.py --log PATH [--dbc PATH --profile PATH]     (any log python-can reads)
+  python benchmarks/ingest.py --production [--duration 120]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import sys
 import tempfile
 import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import fields
 from pathlib import Path
 
 import can
 import cantools
 import numpy as np
 
-from pipeline.decode import compile_plan, decode_frames, load_dbc, screen_frames
-from pipeline.ingest import ingest_log
-from pipeline.profile import load_profile
-from pipeline.readers.frames import from_messages
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.decode import load_dbc  # noqa: E402
+from pipeline.errors import PipelineError  # noqa: E402
+from pipeline.ingest import ingest_log  # noqa: E402
+from pipeline.readers import read_can_log  # noqa: E402
+
 FIX = ROOT / "tests" / "fixtures" / "ingest"
+NAMES = ["INS_Position", "INS_Heading", "INS_Velocity", "ESC_Dynamics", "SAS_Status", "Pedal_Status", "Brake_Status"]
 
 
-def make_log(path: Path, dbc: Path, n_frames: int, seed: int = 0) -> Path:
-    """A BLF of smooth signals at 100 Hz per message: all 7 messages the fixture profile uses."""
+def make_messages(dbc: Path, n_frames: int, seed: int = 0) -> list[can.Message]:
+    """Smooth signals at 100 Hz per message: all 7 messages the fixture profile uses, as python-can messages."""
     db = cantools.database.load_file(str(dbc))
-    names = ["INS_Position", "INS_Heading", "INS_Velocity", "ESC_Dynamics", "SAS_Status", "Pedal_Status", "Brake_Status"]
-    msgs = [db.get_message_by_name(n) for n in names]
+    msgs = [db.get_message_by_name(n) for n in NAMES]
     rng = np.random.default_rng(seed)
     t0 = 1_700_000_000.0
+    out = []
+    for k in range(n_frames // len(NAMES) + 1):
+        t = t0 + 0.01 * k
+        s = np.sin(0.1 * k * 0.01)
+        vals = {
+            "INS_Position": {"Latitude": 48.1 + 1e-4 * s, "Longitude": 11.5 + 1e-4 * np.cos(0.1 * k * 0.01)},
+            "INS_Heading": {"Heading": (k * 0.05) % 360, "Pitch": 0.0},
+            "INS_Velocity": {"VelForward": 10 + s, "VelLateral": 0.1 * s, "VelDown": 0.0},
+            "ESC_Dynamics": {"YawRate": 5 * s, "LatAccel": 0.1, "ESC_Counter": k % 16, "WheelSpeedFL": 36.0},
+            "SAS_Status": {"SteeringWheelAngle": 30 * s, "SteeringRate": 1},
+            "Pedal_Status": {"Throttle": 50 + 20 * s, "Gear": 3},
+            "Brake_Status": {"BrakePressure": 5 + 2 * s, "BrakeSwitch": 0},
+        }
+        for j, m in enumerate(msgs):
+            ts = t + 0.001 * j + float(rng.uniform(-2e-4, 2e-4))
+            out.append(can.Message(timestamp=ts, arbitration_id=m.frame_id, data=m.encode(vals[m.name]), is_extended_id=False, channel=0))
+    return out[:n_frames]
+
+
+def write_log(path: Path, messages: list[can.Message]) -> Path:
     with can.Logger(str(path)) as w:
-        for k in range(n_frames // len(names) + 1):
-            t = t0 + 0.01 * k
-            s = np.sin(0.1 * k * 0.01)
-            vals = {
-                "INS_Position": {"Latitude": 48.1 + 1e-4 * s, "Longitude": 11.5 + 1e-4 * np.cos(0.1 * k * 0.01)},
-                "INS_Heading": {"Heading": (k * 0.05) % 360, "Pitch": 0.0},
-                "INS_Velocity": {"VelForward": 10 + s, "VelLateral": 0.1 * s, "VelDown": 0.0},
-                "ESC_Dynamics": {"YawRate": 5 * s, "LatAccel": 0.1, "ESC_Counter": k % 16, "WheelSpeedFL": 36.0},
-                "SAS_Status": {"SteeringWheelAngle": 30 * s, "SteeringRate": 1},
-                "Pedal_Status": {"Throttle": 50 + 20 * s, "Gear": 3},
-                "Brake_Status": {"BrakePressure": 5 + 2 * s, "BrakeSwitch": 0},
-            }
-            for j, m in enumerate(msgs):
-                ts = t + 0.001 * j + float(rng.uniform(-2e-4, 2e-4))
-                w.on_message_received(can.Message(timestamp=ts, arbitration_id=m.frame_id, data=m.encode(vals[m.name]), is_extended_id=False))
+        for m in messages:
+            w.on_message_received(m)
     return path
 
 
-def rate(n: int, seconds: float) -> float:
-    return n / seconds if seconds > 0 else float("inf")
+@contextmanager
+def python_can_readers():
+    """Ingest as it read before the fast readers (the readers' own switch)."""
+    old = os.environ.get("DDK_FAST_READERS")
+    os.environ["DDK_FAST_READERS"] = "0"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("DDK_FAST_READERS", None)
+        else:
+            os.environ["DDK_FAST_READERS"] = old
+
+
+def best_of(contenders: dict[str, Callable[[], object]], repeat: int) -> tuple[dict[str, float], dict[str, object]]:
+    """Best wall time of each contender over `repeat` rounds, the contenders taking turns within a round."""
+    times: dict[str, list[float]] = {k: [] for k in contenders}
+    results: dict[str, object] = {}
+    for _ in range(repeat):
+        for name, fn in contenders.items():
+            t = time.perf_counter()
+            results[name] = fn()
+            times[name].append(time.perf_counter() - t)
+    return {k: min(v) for k, v in times.items()}, results
+
+
+def log_reader_count(log: Path) -> int:
+    n = 0
+    with can.LogReader(str(log)) as r:
+        for _ in r:
+            n += 1
+    return n
+
+
+def log_reader_decode(log: Path, db, only: set[tuple[int, bool]] | None = None) -> int:
+    """The usual loop: decode_message per frame; frames outside the DBC (or outside `only`) skipped, not a KeyError."""
+    n = 0
+    with can.LogReader(str(log)) as r:
+        for m in r:
+            n += 1
+            if only is not None and (m.arbitration_id, m.is_extended_id) not in only:
+                continue
+            try:
+                db.decode_message(m.arbitration_id, m.data, decode_choices=False)
+            except (KeyError, ValueError, cantools.database.DecodeError):
+                pass
+    return n
+
+
+def bench_log(log: Path, dbc: Path, profile: Path, repeat: int, out: Path) -> list[tuple]:
+    db = load_dbc(dbc)
+    n = log_reader_count(log)
+    contenders: dict[str, Callable[[], object]] = {
+        "reader": lambda: len(read_can_log(log)[0]),
+        "logreader": lambda: log_reader_count(log),
+        "python-can path": lambda: len(read_can_log(log, fast=False)[0]),
+        "decode": lambda: log_reader_decode(log, db),
+    }
+
+    def ingest(tag: str):
+        try:
+            return ingest_log(log, dbc, profile, out / tag)
+        except PipelineError as exc:  # a log the profile does not fit: reading is still measured
+            return exc
+
+    def ingest_today():
+        with python_can_readers():
+            return ingest("today")
+
+    contenders["ingest"] = lambda: ingest("now")
+    contenders["ingest today"] = ingest_today
+    t, res = best_of(contenders, repeat)
+    assert res["reader"] == res["python-can path"] == n, (res["reader"], res["python-can path"], n)
+    rate = {k: n / v for k, v in t.items()}
+    rows = [
+        ("1 python-can LogReader alone", rate["logreader"], 1.0),
+        ("2 LogReader + cantools decode_message per frame", rate["decode"], rate["decode"] / rate["logreader"]),
+        ("3 fast reader (pipeline.readers)", rate["reader"], rate["reader"] / rate["logreader"]),
+        ("4 python-can reader behind the same API", rate["python-can path"], rate["python-can path"] / rate["logreader"]),
+    ]
+    failed = isinstance(res["ingest"], PipelineError)
+    if failed:
+        rows.append((f"5 ingest: {res['ingest']}", float("nan"), float("nan")))
+    else:
+        rows.append(("5 ddk ingest end to end", rate["ingest"], rate["ingest"] / rate["logreader"]))
+        rows.append(("6 ddk ingest end to end, python-can readers (today's)", rate["ingest today"], rate["ingest today"] / rate["logreader"]))
+        rows.append(("  ingest now / today's", float("nan"), rate["ingest"] / rate["ingest today"]))
+    return [(log, n)] + rows
+
+
+def print_table(block: list[tuple]) -> None:
+    (log, n), rows = block[0], block[1:]
+    print(f"\nlog: {log.name} ({n:,} frames, {log.stat().st_size / 1e6:.1f} MB)")
+    print(f"  {'':60s} {'frames/s':>12s}  {'ratio':>8s}")
+    for name, r, ratio in rows:
+        fr = f"{r:12,.0f}" if np.isfinite(r) else f"{'':12s}"
+        print(f"  {name:60s} {fr}  {ratio:7.2f}x")
+
+
+def production(duration: float, repeat: int, tmp: Path) -> None:
+    from pipeline.synth.stage import SynthConfig, run_synth
+
+    if "recording" not in {f.name for f in fields(SynthConfig)}:
+        print("\nproduction recording: not available in this tree (SynthConfig has no `recording`)")
+        return
+    d = tmp / "production"
+    run_synth(SynthConfig(seed=3, episodes=1, duration_s=duration, recording="production", workers=1), d)
+    logs = sorted(p for p in (d / "logs").rglob("*") if p.suffix in (".blf", ".log", ".asc", ".trc"))
+    log = logs[0]
+    dbc, profile = d / "suv.dbc", d / "suv_profile.yaml"
+    from pipeline.profile import load_profile
+
+    db = load_dbc(dbc)
+    prof = load_profile(profile)
+    wanted = {(db.get_message_by_name(m).frame_id, db.get_message_by_name(m).is_extended_frame) for m in prof.can_signals()}
+    drive = log.parent if len(list(log.parent.iterdir())) > 1 else log
+    n = log_reader_count(log)
+
+    def ingest():
+        return ingest_log(drive, dbc, profile, tmp / "prod-out")
+
+    t, res = best_of({"logreader": lambda: log_reader_count(log), "decode": lambda: log_reader_decode(log, db, wanted), "ingest": ingest}, repeat)
+    rate = {k: n / v for k, v in t.items()}
+    print(f"\nproduction recording: {log.name} ({n:,} frames, {duration:.0f} s, {len(wanted)} profile messages)")
+    print(f"  {'1 python-can LogReader alone':60s} {rate['logreader']:12,.0f}")
+    print(f"  {'2 LogReader + cantools decode_message (profile messages)':60s} {rate['decode']:12,.0f}")
+    print(f"  {'3 ddk ingest end to end':60s} {rate['ingest']:12,.0f}")
+    print(f"  ingest / (LogReader + cantools): {rate['ingest'] / rate['decode']:.2f}x (goal >= 1.0)")
+    print(f"  ingest / LogReader alone:        {rate['ingest'] / rate['logreader']:.2f}x (goal >= 0.7)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--log", type=Path)
+    ap.add_argument("--log", type=Path, help="benchmark this log instead of the generated ones")
     ap.add_argument("--dbc", type=Path, default=FIX / "car.dbc")
     ap.add_argument("--profile", type=Path, default=FIX / "profile.yaml")
-    ap.add_argument("--frames", type=int, default=200_000)
-    ap.add_argument("--repeat", type=int, default=2, help="best of N for each timing")
+    ap.add_argument("--frames", type=int, default=300_000, help="frames of the generated logs")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for each timing")
+    ap.add_argument("--production", action="store_true", help="also the production synthetic recording")
+    ap.add_argument("--duration", type=float, default=120.0, help="seconds of the production recording")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="ddk-bench-"))
-    log = args.log or make_log(tmp / "bench.blf", args.dbc, args.frames)
-    db = load_dbc(args.dbc)
-    profile = load_profile(args.profile)
-
-    def best(fn):
-        out, times = None, []
-        for _ in range(args.repeat):
-            t = time.perf_counter()
-            out = fn()
-            times.append(time.perf_counter() - t)
-        return out, min(times)
-
-    def read_only():
-        n = 0
-        for _ in can.LogReader(str(log)):
-            n += 1
-        return n
-
-    def read_decode():
-        n = 0
-        for m in can.LogReader(str(log)):
-            try:
-                db.decode_message(m.arbitration_id, m.data, decode_choices=False)
-            except (KeyError, cantools.database.DecodeError):
-                pass
-            n += 1
-        return n
-
-    n, t_read = best(read_only)
-    _, t_read_dec = best(read_decode)
-    rep, t_ingest = best(lambda: ingest_log(log, args.dbc, args.profile, tmp / "out"))
-    assert rep.frames_read == n
-
-    msgs = list(can.LogReader(str(log)))
-    plan = compile_plan(db, profile.can_signals())  # the signals ingest needs
-    plan_all = compile_plan(db)  # every signal, as decode_message does
-
-    def per_frame():
-        for m in msgs:
-            db.decode_message(m.arbitration_id, m.data, decode_choices=False)
-
-    _, t_pf = best(per_frame)
-    frames = from_messages(msgs)
-    _, t_vec = best(lambda: decode_frames(frames, plan, screen_frames(frames, plan, 1.0).accepted))
-    _, t_vec_all = best(lambda: decode_frames(frames, plan_all, screen_frames(frames, plan_all, 1.0).accepted))
-    _, t_collect = best(lambda: from_messages(msgs))
-
-    print(f"log: {log} ({n} frames, {Path(log).suffix})")
-    print(f"{'pipeline':58s} {'frames/s':>12s}  {'vs 2':>7s}")
-    rows = [
-        ("1 python-can LogReader alone", rate(n, t_read)),
-        ("2 LogReader + cantools decode_message per frame", rate(n, t_read_dec)),
-        ("3 ddk ingest end to end (read+screen+decode+resample+parquet)", rate(n, t_ingest)),
-    ]
-    base = rate(n, t_read_dec)
-    for name, r in rows:
-        print(f"{name:58s} {r:12,.0f}  {r / base:6.2f}x")
-    print()
-    print("decoding only, frames already in memory:")
-    base = rate(n, t_pf)
-    for name, r in [
-        ("cantools decode_message per frame (all signals)", rate(n, t_pf)),
-        ("ddk screen + vectorised decode (all signals)", rate(n, t_vec_all)),
-        ("ddk screen + vectorised decode (profile's signals)", rate(n, t_vec)),
-        ("Message objects -> FrameBatch arrays (from_messages)", rate(n, t_collect)),
-    ]:
-        print(f"{name:58s} {r:12,.0f}  {r / base:6.2f}x")
+    try:
+        if args.log:
+            logs = [args.log]
+        else:
+            msgs = make_messages(args.dbc, args.frames)
+            logs = [write_log(tmp / "bench.blf", msgs), write_log(tmp / "bench.log", msgs)]
+        print(f"{os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f}; best of {args.repeat}; ratios against row 1 of each log")
+        for log in logs:
+            print_table(bench_log(log, args.dbc, args.profile, args.repeat, tmp / "out"))
+        if args.production:
+            production(args.duration, args.repeat, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import os
 import struct
 import zlib
 from collections.abc import Callable, Iterable, Iterator
@@ -367,7 +368,8 @@ def iter_can_log(
 
     The batches joined are exactly what `read_can_log` returns (the same frames as
     python-can's LogReader). `stats` (optional) is filled as reading goes and is
-    complete once the iterator is exhausted. `fast=False` forces python-can's readers.
+    complete once the iterator is exhausted. `fast=False` (or the environment variable
+    DDK_FAST_READERS=0, e.g. to compare or to rule the fast readers out) forces python-can's readers.
     """
     path = Path(path)
     if chunk_frames < 1:
@@ -380,7 +382,7 @@ def iter_can_log(
     zone(time_zone)  # an unknown zone fails before any reading
     stats = stats if stats is not None else ReadStats()
     stats.format = suffix
-    fast_reader = FAST_READERS.get(suffix) if fast else None
+    fast_reader = FAST_READERS.get(suffix) if fast and os.environ.get("DDK_FAST_READERS", "1") != "0" else None
     if fast_reader is not None and gz:
         stats.fallback = f"gzipped {suffix}: read by python-can (the fast reader reads plain files)"
         fast_reader = None

@@ -49,8 +49,8 @@ from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import FAST_READERS, ReadStats, _blf_header_stats, describe, python_can_fallback
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, concat, empty_batch, from_messages
 
-TEXT_BLOCK = 8 << 20  # bytes of a text log parsed at once
-BLF_BLOCK = 8 << 20  # bytes of decompressed BLF objects parsed at once
+TEXT_BLOCK = 16 << 20  # bytes of a text log parsed at once
+BLF_BLOCK = 16 << 20  # bytes of decompressed BLF objects parsed at once
 
 # byte classes
 _HEX = np.full(256, 255, np.uint8)
@@ -64,6 +64,12 @@ _DIGIT[48:58] = np.arange(10)
 _PRINT = np.zeros(256, bool)
 _PRINT[0x21:0x7F] = True
 _POW10 = 10.0 ** np.arange(23)
+# two hex digits as a little-endian 16-bit word (first digit in the low byte) -> their byte, or 0xFFFF
+_pair = np.arange(1 << 16)
+_HEX2 = np.where((_HEX[_pair & 255] < 16) & (_HEX[_pair >> 8] < 16), (_HEX[_pair & 255].astype(np.uint16) << 4) | _HEX[_pair >> 8], 0xFFFF).astype(
+    np.uint16
+)
+del _pair
 _TWO53 = 1 << 53
 
 
@@ -91,6 +97,13 @@ def _by_length(length: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
     lo, hi = int(length.min()), int(length.max())
     if lo == hi:
         yield lo, np.arange(len(length))
+        return
+    if lo >= 0 and hi < 4096:  # one stable counting sort instead of a pass per length
+        order = np.argsort(length.astype(np.uint16), kind="stable")
+        counts = np.bincount(length, minlength=hi + 1)
+        ends = np.cumsum(counts)
+        for L in np.flatnonzero(counts).tolist():
+            yield L, order[ends[L] - counts[L] : ends[L]]
         return
     for L in np.unique(length):
         yield int(L), np.flatnonzero(length == L)
@@ -122,6 +135,16 @@ def _dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     L, n = C.shape
     if L == 0 or n == 0:
         return np.zeros(n), np.zeros(n, bool)
+    dig = C - np.uint8(48)  # digits 0..9; anything else >= 10 (uint8 wraps)
+    dots0 = np.flatnonzero(C[:, 0] == 46)
+    if len(dots0) == 1 and 0 < dots0[0] and L - dots0[0] - 1 <= 18 and L - 1 <= 18:  # the usual: every dot in one column
+        dc = int(dots0[0])
+        cols = [j for j in range(L) if j != dc]
+        ok = (C[dc] == 46) & (np.max(dig[cols], axis=0) < 10)
+        if ok.all():
+            m = _digits_value(dig, cols)
+            if m.max() < _TWO53:  # else the general path below (Arrow's parser for the big ones)
+                return m / _POW10[L - 1 - dc], ok
     dig = _DIGIT[C]
     is_dot = C == 46
     n_dots = is_dot.sum(axis=0, dtype=np.int32)
@@ -163,11 +186,13 @@ def _hex(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if not 1 <= L <= 8:
         return np.zeros(n, np.uint64), np.zeros(n, bool)
     h = _HEX[C]
-    ok = np.all(h != 255, axis=0)
-    v = np.zeros(n, np.uint64)
-    for j in range(L):
-        v = (v << np.uint64(4)) | (h[j] & 15).astype(np.uint64)
-    return v, ok
+    v = h[0].astype(np.uint32)
+    bad = h[0].copy()
+    for j in range(1, L):
+        v <<= 4
+        v |= h[j]
+        bad |= h[j]
+    return v.astype(np.uint64), bad < 16
 
 
 def _uint(C: np.ndarray, max_digits: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -244,74 +269,124 @@ class _Parsed:
         return _Parsed(**{k: getattr(self, k)[ok] for k in self.__slots__})
 
 
-def _template(T: np.ndarray, lines: np.ndarray, sep_cols: np.ndarray, names: _ChannelNames) -> _Parsed | None:
-    """Lines of one layout (same length, separators in the same columns): T is (L, n), the lines' bytes."""
-    L, n = T.shape
-    kinds = T[sep_cols, 0]
-    ok = np.all(T[sep_cols] == kinds[:, None], axis=0)
-    k = len(sep_cols)
-    ks = kinds.tolist()
-    if k < 3 or k > 5 or ks[:3] != [32, 32, 35]:
-        return None
-    fd = k >= 4 and ks[3] == 35
-    direction = ks[-1] == 32 and k >= 4
-    if (k == 4 and not (fd or direction)) or (k == 5 and not (fd and direction)):
-        return None
-    s1, s2, h1 = (int(c) for c in sep_cols[:3])
-    if fd and int(sep_cols[3]) != h1 + 1:
-        return None
-    pay_start = h1 + 3 if fd else h1 + 1
-    pay_end = int(sep_cols[-1]) if direction else L
-    if s1 < 3 or s2 - s1 < 2 or not 1 <= h1 - s2 - 1 <= 8 or pay_end < pay_start:
-        return None
-    if direction and L != pay_end + 2:
-        return None
-    ok &= (T[0] == 40) & (T[s1 - 1] == 41)
+def _template(
+    T: np.ndarray, R: np.ndarray, buf: np.ndarray, st: np.ndarray, lens: np.ndarray, lines: np.ndarray, names: _ChannelNames
+) -> tuple[_Parsed | None, np.ndarray]:
+    """Lines whose start is laid out like the first one's: `(<ts>) <interface> <id>#` in the same columns.
+
+    T is (W, n): the lines' bytes, each padded with whatever follows it to W >= its length `lens`; R the
+    same bytes row by row (n, >= W), for the payload's hex pairs.
+    What follows the '#' (FD flags, payload, direction) may differ from line to line. The token checks
+    (digits, hex, printable) rule out whitespace anywhere but the separators, so python-can's split()
+    sees the same fields. Returns the parsed lines and which rows they were."""
+    W, n = T.shape
+    none = np.zeros(n, bool)
+    row0 = T[: int(lens[0]), 0]  # st: where each line starts in buf (per-line characters come from there, in order)
+    spaces = np.flatnonzero(row0 == 32)
+    if len(spaces) < 2:
+        return None, none
+    s1, s2 = int(spaces[0]), int(spaces[1])
+    hashes = np.flatnonzero(row0[s2:] == 35)
+    if not len(hashes):
+        return None, none
+    h1 = s2 + int(hashes[0])
+    if s1 < 3 or s2 - s1 < 2 or not 1 <= h1 - s2 - 1 <= 8:
+        return None, none
+    ok = (lens > h1) & (T[s1] == 32) & (T[s2] == 32) & (T[h1] == 35) & (T[0] == 40) & (T[s1 - 1] == 41)
     ts, ts_ok = _dec(T[1 : s1 - 1])
-    ok &= ts_ok & np.all(_PRINT[T[s1 + 1 : s2]], axis=0)
+    ok &= ts_ok
+    name_rows = T[s1 + 1 : s2]
+    same_name = np.all(name_rows == name_rows[:, :1], axis=0)  # the usual: one interface in the layout
+    if same_name.all():
+        ok &= bool(_PRINT[name_rows[:, 0]].all())
+    else:
+        ok &= np.all(_PRINT[name_rows], axis=0)
     cid, id_ok = _hex(T[s2 + 1 : h1])
     ok &= id_ok
-    flag = np.zeros(n, np.uint8)
-    if fd:
-        flag = _DIGIT[T[h1 + 2]]
-        ok &= flag != 255
+    # direction: python-can's rule, the stripped line ends in " r" or " t"
+    end = lens
+    nl = st + end  # each line's newline in buf
+    last = buf[nl - 1] | 32
+    has_dir = (lens >= h1 + 3) & (buf[nl - 2] == 32) & ((last == ord("r")) | (last == ord("t")))
+    rx = ~has_dir | (last == ord("r"))
+    pay_end = end - 2 * has_dir
+    fd = (pay_end > h1 + 1) & (T[min(h1 + 1, W - 1)] == 35)
+    if fd.any():
+        flag = np.where(fd, _DIGIT[T[min(h1 + 2, W - 1)]], 0).astype(np.uint8)
+        ok &= ~fd | ((flag != 255) & (pay_end >= h1 + 3))
+        pay_start = np.where(fd, h1 + 3, h1 + 1)
+    else:  # classic CAN only: one payload column for all
+        flag = np.zeros(n, np.uint8)
+        pay_start = np.full(n, h1 + 1)
     plen = pay_end - pay_start
-    remote = np.zeros(n, bool)
+    ok &= plen >= 0
+    first = (T[min(h1 + 1, W - 1)] if not fd.any() else buf[np.minimum(st + pay_start, nl - 1)]) | 32
+    remote = (plen >= 1) & (first == ord("r"))
     rdlc = np.zeros(n, np.int64)
-    if plen >= 1:
-        remote = (T[pay_start] | 32) == ord("r")
-        if remote.any():
-            rdlc, r_ok = _uint(T[pay_start + 1 : pay_end])
-            ok &= ~remote | r_ok
-    nb = 0 if plen % 2 or plen > 128 else plen // 2
-    data, h_ok = _hex_bytes(T[pay_start : pay_start + 2 * nb])
-    ok &= remote | ((plen % 2 == 0) & (plen <= 128) & h_ok)
-    if remote.any():  # a remote frame has no payload (its "R<dlc>" is not hex)
-        data = np.where(remote[:, None], np.uint8(0), data)
-    rx = np.ones(n, bool)
-    if direction:
-        d = T[L - 1] | 32
-        ok &= (d == ord("r")) | (d == ord("t"))
-        rx = d == ord("r")
+    nbytes = np.where(remote, 0, plen // 2)
+    ok &= remote | ((plen % 2 == 0) & (plen <= 128))
+    width = max(8, int(nbytes[ok].max()) if ok.any() else 8)
+    data = np.zeros((n, width), np.uint8)
+    # remote frames: the digits after the R, per length
+    if remote.any():
+        for L, idx in _by_length(np.where(remote & ok, plen, 0)):
+            if L >= 1:
+                ps_r = pay_start[idx]
+                for p0 in np.unique(ps_r).tolist():
+                    sel = idx[ps_r == p0]
+                    v, good = _uint(T[p0 + 1 : p0 + L][:, sel])
+                    rdlc[sel], ok[sel] = v, ok[sel] & good
+    # the payload, hex pairs as 16-bit words through one table; per payload start column (FD lines start later)
+    hexrows = ok & ~remote
+    starts_ = [h1 + 1, h1 + 3] if fd.any() else [h1 + 1]
+    for ps in starts_:
+        idx = np.flatnonzero(hexrows & (pay_start == ps)) if len(starts_) > 1 or not hexrows.all() else None
+        nb = nbytes if idx is None else nbytes[idx]
+        if not len(nb):
+            continue
+        k = int(nb.max())
+        if k == 0:
+            continue
+        pairs = (R[:, ps : ps + 2 * k] if idx is None else R[idx, ps : ps + 2 * k]).view("<u2")
+        value = _HEX2[pairs]
+        beyond = np.arange(k)[None, :] >= nb[:, None]
+        if (nb != k).any():
+            value[beyond] = 0
+        pad = -k % 4
+        words = np.pad(value, ((0, 0), (0, pad))) if pad else value
+        w64 = np.ascontiguousarray(words).view("<u8")
+        acc = w64[:, 0].copy()
+        for j in range(1, w64.shape[1]):
+            acc |= w64[:, j]
+        valid = (acc & np.uint64(0xFF00FF00FF00FF00)) == 0
+        if idx is None:
+            ok &= valid
+            data[:, :k] = value
+        else:
+            ok[idx] &= valid
+            data[idx, :k] = value
     good = np.flatnonzero(ok)
+    if not len(good):
+        return None, none
     if len(good) < n:
         T = T[:, good]
-        lines, ts, cid, flag, remote, rdlc, data, rx = (a[good] for a in (lines, ts, cid, flag, remote, rdlc, data, rx))
+        lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data = (a[good] for a in (lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data))
     m = len(lines)
-    return _Parsed(
+    parsed = _Parsed(
         line=lines,
         ts=ts,
         cid=cid,
         ext=np.full(m, h1 - s2 - 1 > 3),
-        chan=names.encode(T[s1 + 1 : s2]),
-        fd=np.full(m, fd),
+        chan=np.full(m, names.code(name_rows[:, 0].tobytes()), CHANNEL_DTYPE) if same_name.all() else names.encode(T[s1 + 1 : s2]),
+        fd=fd,
         flag=flag,
         remote=remote,
         rdlc=rdlc,
-        nbytes=np.where(remote, 0, nb),
+        nbytes=nbytes,
         data=data,
         rx=rx,
     )
+    return parsed, ok
 
 
 def _generic(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.ndarray, names: _ChannelNames) -> _Parsed:
@@ -412,12 +487,21 @@ def _assemble(parts: list[_Parsed], names: _ChannelNames) -> FrameBatch:
     if len(parts) == 1:
         p = parts[0]
         data = p.data if p.data.shape[1] == width else np.pad(p.data, ((0, 0), (0, width - p.data.shape[1])))
-    else:
-        cat = {k: np.concatenate([getattr(q, k) for q in parts]) for k in _Parsed.__slots__ if k != "data"}
-        data = np.concatenate([np.pad(q.data, ((0, 0), (0, width - q.data.shape[1]))) for q in parts])
-        order = np.argsort(cat["line"], kind="stable")
-        p = _Parsed(**{k: v[order] for k, v in cat.items()}, data=data[order])
-        data = p.data
+    else:  # scatter each part into line order (lines are disjoint; a line's rank among them is its place)
+        last = max(int(q.line.max()) for q in parts) + 1
+        has = np.zeros(last, bool)
+        for q in parts:
+            has[q.line] = True
+        rank = np.cumsum(has) - 1
+        total = int(has.sum())
+        cols = {k: np.empty(total, getattr(parts[0], k).dtype) for k in _Parsed.__slots__ if k != "data"}
+        data = np.zeros((total, width), np.uint8)
+        for q in parts:
+            at = rank[q.line]
+            for k, col in cols.items():
+                col[at] = getattr(q, k)
+            data[at, : q.data.shape[1]] = q.data
+        p = _Parsed(**cols, data=data)
     cid = p.cid
     err = ((cid & np.uint64(0x20000000)) != 0) & ((cid & np.uint64(0x80)) != 0)
     rem = p.remote & ~err
@@ -451,7 +535,8 @@ def _assemble(parts: list[_Parsed], names: _ChannelNames) -> FrameBatch:
     )
 
 
-MAX_TEMPLATES = 4  # layouts tried per line length before the token-by-token parse
+MAX_TEMPLATES = 8  # line layouts tried per length bucket before the token-by-token parse
+_BUCKETS = [8, 64, 200]  # line lengths: (8, 64] classic frames, (64, 200] CAN FD; shorter or longer: token by token
 
 
 def _candump_block(block: bytes, first_line: int, names: _ChannelNames, path: Path, stats: ReadStats) -> tuple[FrameBatch, int]:
@@ -467,26 +552,35 @@ def _candump_block(block: bytes, first_line: int, names: _ChannelNames, path: Pa
     lens = nl - starts
     parts: list[_Parsed] = []
     done = np.zeros(n_lines, bool)
-    for L, idx in _by_length(lens):
-        if L < 8 or L > 200:
+    padded = None
+    # lines in length buckets (classic frames, longer, CAN FD), each bucket one matrix of its widest line
+    lo_all, hi_all = int(lens.min()), int(lens.max())
+    if _BUCKETS[0] < lo_all and hi_all <= _BUCKETS[1]:  # the usual block: classic frames only
+        buckets: Iterator[tuple[int, np.ndarray]] = iter([(1, np.arange(n_lines))])
+    else:
+        buckets = _by_length(np.searchsorted(np.array(_BUCKETS), lens, side="left"))
+    for b, idx in buckets:
+        if b == 0 or b == len(_BUCKETS):  # too short to be a frame / too long: the token-by-token path
             continue
-        if len(idx) == n_lines:  # every line of the block has the same length: a reshape, no gather
-            T = _lines_T(buf[: n_lines * (L + 1)].reshape(n_lines, L + 1), L)
+        lo, hi = int(lens[idx].min()), int(lens[idx].max())
+        if lo == hi and len(idx) == n_lines:  # every line of the block has the same length: a reshape, no gather
+            R = buf[: n_lines * (hi + 1)].reshape(n_lines, hi + 1)
         else:
-            T = _lines_T(np.lib.stride_tricks.sliding_window_view(buf, L), L, starts[idx])
-        issep = (T == 32) | (T == 35)
+            if padded is None:
+                padded = np.concatenate([buf, np.zeros(_BUCKETS[-1] + 1, np.uint8)])
+            R = np.lib.stride_tricks.sliding_window_view(padded, hi)[starts[idx]]
+        T = _lines_T(R, hi)
         left = np.arange(len(idx))
-        for t in range(MAX_TEMPLATES):
+        for _ in range(MAX_TEMPLATES):  # peel off the layouts one by one (each takes at least its first line)
             if not len(left):
                 break
-            tmpl = issep[:, left[0]]
-            hit = np.all((issep if t == 0 else issep[:, left]) == tmpl[:, None], axis=0)
-            rows = left[hit]
-            left = left[~hit]
-            got = _template(T if len(rows) == len(idx) else T[:, rows], idx[rows], np.flatnonzero(tmpl), names)
-            if got is not None and len(got.line):
+            every = len(left) == len(idx)
+            got, ok = _template(T if every else T[:, left], R if every else R[left], buf, starts[idx[left]], lens[idx[left]], idx[left], names)
+            if got is not None:
                 parts.append(got)
                 done[got.line] = True
+            ok[0] = True  # a first line that does not parse goes to the token-by-token path below
+            left = left[~ok]
     rest = np.flatnonzero(~done & (lens > 0))
     if len(rest):
         got = _generic(buf, starts, nl, rest, names)
