@@ -10,7 +10,8 @@ For each log (by default a generated BLF and the same frames as a candump .log) 
   6  ddk ingest end to end with python-can's readers ("today's ingest", before the fast readers)
 
 and the ratios 3/1 (goal >= 10) and 5/6 (goal >= 5, issue 14). Each figure is the best of --repeat runs,
-the contenders alternating so that the shared machine's load hits them alike.
+the contenders alternating so that the shared machine's load hits them alike, in CPU seconds of this one
+process (every contender runs in it, single-threaded; --wall for wall seconds).
 
 With --production it also runs the production synthetic recording (two buses, tx frames, extended IDs,
 counters/checksums, boot clock; pipeline.synth, synth.recording: production) and prints ingest end to end
@@ -98,15 +99,19 @@ def python_can_readers():
             os.environ["DDK_FAST_READERS"] = old
 
 
+CLOCK = time.process_time  # CPU seconds of this process (all contenders run in it, one thread each): the
+# shared machine's load changes wall times by 2x from minute to minute, CPU time far less. --wall for wall time.
+
+
 def best_of(contenders: dict[str, Callable[[], object]], repeat: int) -> tuple[dict[str, float], dict[str, object]]:
-    """Best wall time of each contender over `repeat` rounds, the contenders taking turns within a round."""
+    """Best time of each contender over `repeat` rounds, the contenders taking turns within a round."""
     times: dict[str, list[float]] = {k: [] for k in contenders}
     results: dict[str, object] = {}
     for _ in range(repeat):
         for name, fn in contenders.items():
-            t = time.perf_counter()
+            t = CLOCK()
             results[name] = fn()
-            times[name].append(time.perf_counter() - t)
+            times[name].append(CLOCK() - t)
     return {k: min(v) for k, v in times.items()}, results
 
 
@@ -224,7 +229,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="best of N for each timing")
     ap.add_argument("--production", action="store_true", help="also the production synthetic recording")
     ap.add_argument("--duration", type=float, default=120.0, help="seconds of the production recording")
+    ap.add_argument("--wall", action="store_true", help="time in wall seconds instead of CPU seconds")
     args = ap.parse_args()
+    global CLOCK
+    if args.wall:
+        CLOCK = time.perf_counter
     tmp = Path(tempfile.mkdtemp(prefix="ddk-bench-"))
     try:
         if args.log:
@@ -232,7 +241,8 @@ def main() -> None:
         else:
             msgs = make_messages(args.dbc, args.frames)
             logs = [write_log(tmp / "bench.blf", msgs), write_log(tmp / "bench.log", msgs)]
-        print(f"{os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f}; best of {args.repeat}; ratios against row 1 of each log")
+        clock = "wall" if args.wall else "CPU"
+        print(f"{os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.1f}; {clock} time, best of {args.repeat}; ratios against row 1 of each log")
         for log in logs:
             print_table(bench_log(log, args.dbc, args.profile, args.repeat, tmp / "out"))
         if args.production:

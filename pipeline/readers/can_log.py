@@ -44,6 +44,7 @@ from __future__ import annotations
 import gzip
 import math
 import os
+import re
 import struct
 import zlib
 from collections.abc import Callable, Iterable, Iterator
@@ -152,6 +153,7 @@ _MONTHS = {
     "Okt": 10,
     "Dez": 12,
 }
+_SHORT_MS = re.compile(r"(\d{1,2}:\d{2}:\d{2})\.(\d{1,2})(?!\d)")
 _ASC_DATE_FORMATS = ("%m %d %I:%M:%S.%f %p %Y", "%m %d %I:%M:%S %p %Y", "%m %d %H:%M:%S.%f %Y", "%m %d %H:%M:%S %Y")
 
 
@@ -159,10 +161,13 @@ def asc_date_to_timestamp(text: str, tz: ZoneInfo) -> float:
     """An ASC `date`/`Begin Triggerblock` date (weekday already removed) as seconds since the epoch, read in `tz`.
 
     The same formats and (English and German) month names as python-can's ASCReader,
-    which reads them in the machine's local time zone instead.
+    which reads them in the machine's local time zone instead. A fraction of one to three
+    digits is milliseconds: Vector tools write three, python-can's ASCWriter writes the
+    milliseconds unpadded ("…:05.7" for 7 ms), which python-can's reader takes for 700 ms.
     """
     for name, number in _MONTHS.items():
         text = text.replace(name, f"{number:02d}")
+    text = _SHORT_MS.sub(lambda m: f"{m.group(1)}.{m.group(2).zfill(3)}", text)
     for fmt in _ASC_DATE_FORMATS:
         try:
             return datetime.strptime(text, fmt).replace(tzinfo=tz).timestamp()

@@ -181,3 +181,50 @@ def blf_file(
     head = FILE_HEADER_STRUCT.pack(*header)
     Path(path).write_bytes(head + b"\0" * (FILE_HEADER_SIZE - len(head)) + bytes(body))
     return Path(path)
+
+
+def write_same_clock(messages: list[can.Message], path: Path) -> Path:
+    """Write with python-can's writer, compensating what it loses of the clock (what pipeline.synth does):
+
+    - BLF: python-can writes no header start before 1990 (a boot clock would read back relative): the
+      header's start/stop are patched to the writer's own start (ms) after writing;
+    - ASC: python-can dates the trigger block with t0 truncated to the ms but counts event times from the
+      exact t0: an event at the truncated start, written first, makes the events count from there. Dates in UTC.
+    """
+    from can.io.blf import FILE_HEADER_STRUCT
+
+    path = Path(path)
+    t0 = messages[0].timestamp
+    if path.suffix == ".asc":
+        old = os.environ.get("TZ")
+        os.environ["TZ"] = "UTC"
+        import time
+
+        time.tzset()
+        try:
+            w = can.ASCWriter(str(path))
+            w.log_event("clock start", timestamp=int(t0 * 1000) / 1000)
+            for m in messages:
+                w.on_message_received(m)
+            w.stop()
+        finally:
+            if old is None:
+                os.environ.pop("TZ", None)
+            else:
+                os.environ["TZ"] = old
+            time.tzset()
+        return path
+    write(messages, path)
+    if path.suffix == ".blf":
+        from datetime import datetime, timezone
+
+        raw = bytearray(path.read_bytes())
+        header = list(FILE_HEADER_STRUCT.unpack_from(raw))
+        start = datetime.fromtimestamp(int(t0 * 1000) / 1000, timezone.utc)
+        st = [start.year, start.month, start.isoweekday() % 7, start.day, start.hour, start.minute, start.second, start.microsecond // 1000]
+        if header[14] == 0:  # python-can dropped it (before 1990)
+            header[14:22] = st
+            header[22:30] = st
+            raw[: FILE_HEADER_STRUCT.size] = FILE_HEADER_STRUCT.pack(*header)
+            path.write_bytes(bytes(raw))
+    return path
