@@ -8,7 +8,7 @@ not hours), then in a fresh process each:
   ingest   ingest_log(blf, ...) end to end (needs the chunked ingest; run under an address-space cap of
            --cap-gb so that a whole-file read fails fast instead of swapping the shared machine)
 
-and prints each one's peak RSS (ru_maxrss), its frames/s, and whether the frames equal what was written
+and prints each one's peak RSS (VmHWM of the child's address space; ru_maxrss would carry the parent's peak across exec), its frames/s, and whether the frames equal what was written
 (count, sum of IDs, first and last timestamp, sum of payload bytes).
 
 Usage: python benchmarks/memory.py [--gb 2] [--chunk 1000000] [--ingest] [--keep PATH]
@@ -123,6 +123,9 @@ def write_big_blf(path: Path, gigabytes: float) -> dict:
 
 CHILD_READER = """
 import json, resource, sys, time
+def hwm():  # peak RSS of this address space [bytes]
+    import re
+    return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 import numpy as np
 from pipeline.readers import ReadStats, iter_can_log
 path, chunk = sys.argv[1], int(sys.argv[2])
@@ -135,12 +138,15 @@ for b in iter_can_log(path, chunk_frames=chunk, stats=stats):
     out["byte_sum"] += int(b.data[:, :8].sum(dtype=np.int64))
     out["first"] = out["first"] if out["first"] is not None else float(b.timestamp[0])
     out["last"] = float(b.timestamp[-1])
-out.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, peak_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, reader=stats.reader)
+out.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, peak_rss=hwm(), reader=stats.reader)
 print(json.dumps(out))
 """
 
 CHILD_INGEST = """
 import json, resource, sys, time
+def hwm():  # peak RSS of this address space [bytes]
+    import re
+    return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 cap = int(float(sys.argv[3]) * 2**30)
 resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
 from pipeline.ingest import ingest_log
@@ -150,7 +156,7 @@ try:
     out = {"frames": rep.frames_read, "rows": rep.rows}
 except MemoryError:
     out = {"error": "MemoryError under the address-space cap"}
-out.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, peak_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+out.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, peak_rss=hwm())
 print(json.dumps(out))
 """
 

@@ -228,3 +228,97 @@ def write_same_clock(messages: list[can.Message], path: Path) -> Path:
             raw[: FILE_HEADER_STRUCT.size] = FILE_HEADER_STRUCT.pack(*header)
             path.write_bytes(bytes(raw))
     return path
+
+
+# --------------------------------------------------------------------------- large logs, written in bulk
+# For the memory tests: many frames quickly (numpy, no can.Message per frame), the oracle returned beside the file
+# as aggregates (count, sums, first/last timestamp), since a log large enough to measure memory on is too slow
+# to hold as python-can objects.
+
+_CAN_MESSAGE_V1 = np.dtype(
+    {
+        "names": ["sig", "hsize", "hver", "osize", "otype", "flags", "client", "ver", "ticks", "chan", "fl", "dlc", "id", "data"],
+        "formats": ["S4", "<u2", "<u2", "<u4", "<u4", "<u4", "<u2", "<u2", "<u8", "<u2", "u1", "u1", "<u4", ("u1", 8)],
+        "offsets": [0, 4, 6, 8, 12, 16, 20, 22, 24, 32, 34, 35, 36, 40],
+        "itemsize": 48,
+    }
+)
+
+
+def _bulk_frames(k: int, per: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Block k of a 1 kHz-ish classic-CAN recording: ns offsets, IDs (standard), channel (0/1), 8-byte payloads."""
+    j = np.arange(per, dtype=np.int64) + k * per
+    t_ns = j * 1_000_000 + rng.integers(0, 500_000, per)
+    ids = rng.integers(0, 0x800, per).astype(np.uint32)
+    chan = (j % 2).astype(np.uint16)
+    data = rng.integers(0, 256, (per, 8), dtype=np.uint8)
+    return t_ns, ids, chan, data
+
+
+def _oracle_add(oracle: dict, t: np.ndarray, ids: np.ndarray, data: np.ndarray) -> None:
+    oracle["frames"] += len(ids)
+    oracle["id_sum"] += int(ids.sum(dtype=np.int64))
+    oracle["byte_sum"] += int(data.sum(dtype=np.int64))
+    oracle["first"] = float(t[0]) if oracle["first"] is None else oracle["first"]
+    oracle["last"] = float(t[-1])
+
+
+def big_blf(path: Path, n_frames: int, seed: int = 0, container: int = 128 * 1024) -> dict:
+    """A BLF of n_frames CAN_MESSAGE objects in zlib containers, written block by block; returns the oracle."""
+    from can.io.blf import FILE_HEADER_SIZE, FILE_HEADER_STRUCT, LOG_CONTAINER_STRUCT, systemtime_to_timestamp, timestamp_to_systemtime
+
+    rng = np.random.default_rng(seed)
+    oracle: dict = {"frames": 0, "id_sum": 0, "byte_sum": 0, "first": None, "last": None}
+    per = 50_000
+    uncompressed = 0
+    start = systemtime_to_timestamp(timestamp_to_systemtime(T0))  # the header holds whole milliseconds
+    with open(path, "wb") as f:
+        f.write(b"\0" * FILE_HEADER_SIZE)
+        tail = b""
+        for k in range(-(-n_frames // per)):
+            n = min(per, n_frames - k * per)
+            t_ns, ids, chan, data = _bulk_frames(k, per, rng)
+            t_ns, ids, chan, data = t_ns[:n], ids[:n], chan[:n], data[:n]
+            rec = np.zeros(n, _CAN_MESSAGE_V1)
+            rec["sig"], rec["hsize"], rec["hver"], rec["osize"], rec["otype"], rec["flags"] = b"LOBJ", 32, 1, 48, 1, 2
+            rec["ticks"], rec["chan"], rec["dlc"], rec["id"], rec["data"] = t_ns, chan + 1, 8, ids, data
+            _oracle_add(oracle, start + t_ns / 1e9, ids, data)
+            raw = tail + rec.tobytes()
+            whole = len(raw) // container * container
+            if k == -(-n_frames // per) - 1:
+                whole = len(raw)
+            for a in range(0, whole, container):
+                piece = raw[a : a + container]
+                comp = zlib.compress(piece, 1)
+                size = OBJ_BASE.size + LOG_CONTAINER_STRUCT.size + len(comp)
+                f.write(OBJ_BASE.pack(b"LOBJ", OBJ_BASE.size, 1, size, 10) + LOG_CONTAINER_STRUCT.pack(2, len(piece)) + comp + b"\0" * (size % 4))
+                uncompressed += len(piece)
+            tail = raw[whole:]
+        total = f.tell()
+        header = [b"LOGG", FILE_HEADER_SIZE, 5, 0, 0, 0, 2, 6, 8, 1, total, uncompressed, n_frames, 0]
+        header += [*timestamp_to_systemtime(T0), *timestamp_to_systemtime(T0)]
+        f.seek(0)
+        f.write(FILE_HEADER_STRUCT.pack(*header))
+    oracle["file_bytes"] = total
+    return oracle
+
+
+def big_candump(path: Path, n_frames: int, seed: int = 0) -> dict:
+    """A candump -L log of n_frames classic frames on can0/can1, written block by block; returns the oracle."""
+    rng = np.random.default_rng(seed)
+    oracle: dict = {"frames": 0, "id_sum": 0, "byte_sum": 0, "first": None, "last": None}
+    per = 50_000
+    t0_us = int(round(T0 * 1e6))
+    with open(path, "w", encoding="ascii", newline="\n") as f:
+        for k in range(-(-n_frames // per)):
+            n = min(per, n_frames - k * per)
+            t_ns, ids, chan, data = (a[:n] for a in _bulk_frames(k, per, rng))
+            t_us = t0_us + t_ns // 1000
+            _oracle_add(oracle, t_us / 1e6, ids, data)
+            hexes = [row.tobytes().hex().upper() for row in data]
+            f.writelines(
+                f"({u // 1_000_000}.{u % 1_000_000:06d}) can{c} {i:03X}#{h}\n"
+                for u, c, i, h in zip(t_us.tolist(), chan.tolist(), ids.tolist(), hexes)
+            )
+    oracle["file_bytes"] = Path(path).stat().st_size
+    return oracle

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.errors import LogFormatError
-from pipeline.readers import fast, read_can_log
+from pipeline.readers import ReadStats, concat, fast, iter_can_log, read_can_log
 from pipeline.readers.frames import frame_differences
 from tests.helpers.reader_fixtures import (
     T0,
@@ -42,14 +42,38 @@ def outcome(path, **kw):
         return str(exc)
 
 
-def assert_same_as_python_can(path, expect_fast=True, **kw):
+def chunked_outcome(path, chunk_frames, **kw):
+    """(the chunks joined, stats) or the error message, reading in chunks of chunk_frames."""
+    stats = ReadStats()
+    try:
+        chunks = list(iter_can_log(path, chunk_frames=chunk_frames, stats=stats, **kw))
+    except LogFormatError as exc:
+        return str(exc)
+    assert all(len(c) == chunk_frames for c in chunks[:-1]) and all(0 < len(c) <= chunk_frames for c in chunks)
+    return (concat(chunks) if chunks else read_can_log(path, **kw)[0]), stats
+
+
+def assert_same_as_python_can(path, expect_fast=True, chunk_frames=7, **kw):
+    """The fast reader's outcome == python-can's behind the same wrapper (frames, counts, or the one-line error)
+    == can.LogReader's own frames where it reads the file == the fast reader's chunked read joined."""
     got, want = outcome(path, fast=True, **kw), outcome(path, fast=False, **kw)
+    chunked = chunked_outcome(path, chunk_frames, **kw)
     if isinstance(want, str) or isinstance(got, str):
         assert got == want
+        assert chunked == got  # the same error, raised while reading chunks
         return got
     assert frame_differences(got[0], want[0]) == [], frame_differences(got[0], want[0])
     assert got[1].lines_skipped == want[1].lines_skipped
     assert got[1].time_base == want[1].time_base
+    assert got[1].frames == want[1].frames == len(got[0]) and got[1].bad_timestamps == want[1].bad_timestamps
+    if not kw:  # can.LogReader itself (no allow_truncated / time zone of ours)
+        try:
+            direct = log_reader_batch(path)
+        except UnicodeDecodeError:  # ours reads text logs with errors="replace" (test_candump_invalid_utf8)
+            direct = None
+        assert direct is None or frame_differences(got[0], direct) == []
+    assert frame_differences(chunked[0], got[0]) == []
+    assert chunked[1].to_dict() == got[1].to_dict()
     if expect_fast:
         assert got[1].reader == "fast" and got[1].fallback is None, got[1]
     return got
@@ -415,6 +439,22 @@ def test_candump_mutated_valid_log(tmp_path, seed, flips):
     path = tmp_path / "mut.log"
     path.write_bytes(bytes(text))
     assert_same_as_python_can(path, expect_fast=False)
+
+
+def test_truncated_candump_same_error_or_same_frames(tmp_path):
+    """A log cut anywhere (a copy stopped mid-write): the same frames, or the same one-line error, as python-can."""
+    text = write(mixed_messages(400, seed=15, channels=(0, 1, 2)), tmp_path / "whole.log").read_bytes()
+    rng = np.random.default_rng(16)
+    cuts = sorted({int(c) for c in rng.integers(1, len(text), 40)} | {1, 2, 20, len(text) - 2, len(text) - 1})
+    outcomes = {"frames": 0, "error": 0}
+    for cut in cuts:
+        path = tmp_path / f"cut{cut}.log"
+        path.write_bytes(text[:cut])
+        got = assert_same_as_python_can(path, expect_fast=False)
+        outcomes["error" if isinstance(got, str) else "frames"] += 1
+        if not isinstance(got, str):
+            assert len(got[0]) <= text[:cut].count(b"\n") + 1
+    assert outcomes["frames"] and outcomes["error"]  # both kinds of cut were seen
 
 
 def test_candump_large_log_chunks(tmp_path):
