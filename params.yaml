@@ -48,6 +48,8 @@ model:                      # m, n come from the data
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
   readout: modes            # paper | residual | modes: exact at step 0 (docs/tuning.md, issue 11)
+  state_dynamics: diagonal  # diagonal: the paper's A | coupled: state block + feature coupling (docs/tuning.md)
+  canonical_frame: false    # true: predict in the current state's vehicle frame
 
 train:
   seed: 0
@@ -94,8 +96,12 @@ report: {}
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
-  output: least_squares     # least_squares | paper: C = [I 0]
-  compare_outputs: true     # also the other output (ddk_paper)
+  output: least_squares     # least_squares | linearised (model's read-out, per step) | paper: C = [I 0]
+  compare_outputs: true     # also the other outputs (ddk_paper, ddk_linearised)
+  readout_iterations: 1     # linearised: linearise-and-solve passes per step
+  readout_nominal: hold     # linearised: along u_prev held | plan (last plan shifted); plan diverged (docs/tuning.md)
+  error_profile: 0.0        # DDK-MPC: weight of the newest open-loop error profile (0 = off)
+  solver: daqp              # QP solver of DDK-MPC and LTV-MPC: daqp | osqp
   readout_windows: 2000
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon; 20 lost N=40 with the issue-11 model (docs/tuning.md)

@@ -6,7 +6,10 @@
   paper    the current sampler and forward (`WindowSampler.sample_scored`: only the p / loss_stride
            + 1 scored state rows gathered, moved and normalised; one decoder call for both halves)
            with the paper's decoder at the current batch: what the data path alone gains
-  now      the current default (params.yaml): that path with the configured read-out and batch
+  round1   the issue-11 round-1 default: the current path with the paper's block-diagonal A over
+           the whole latent (model.state_dynamics: diagonal) in the frame as given (canonical_frame
+           off); printed when params.yaml's model differs from it
+  now      the current default (params.yaml): that path with the configured read-out, operator and batch
 
 Each line times sampling + forward + backward + Adam step, median over the steps, repeats
 interleaved so that load from other processes hits both alike. The projection multiplies the
@@ -56,11 +59,14 @@ def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
 
 
 BEFORE = {"batch_size": 256, "epochs": 100, "steps_per_epoch": 50}  # the issue-3 default
+ROUND1_MODEL = {"state_dynamics": "diagonal", "canonical_frame": False}  # the paper's operator, the frame as given
 
 
 def step_ms(how: str, model_cfg: ModelConfig, cfg: TrainConfig, sampler: WindowSampler, steps: int, device: torch.device) -> float:
     torch.manual_seed(cfg.seed)
     mc = dataclasses.replace(model_cfg, readout="paper") if how in ("before", "paper") else model_cfg
+    if how in ("before", "paper", "round1"):
+        mc = dataclasses.replace(mc, **ROUND1_MODEL)
     if how == "before":
         cfg = dataclasses.replace(cfg, **BEFORE)
     net = KoopmanNet(mc, "ddk").to(device)
@@ -99,10 +105,13 @@ def main() -> None:
     device = pick_device(a.device)
     sampler = WindowSampler(eps, model_cfg.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
     res: dict[str, list[float]] = {"before": [], "paper": [], "now": []}
+    if any(getattr(model_cfg, k) != v for k, v in ROUND1_MODEL.items()):
+        res = {"before": [], "paper": [], "round1": [], "now": []}
     for _ in range(a.repeats):
         for how in res:
             res[how].append(step_ms(how, model_cfg, cfg, sampler, a.steps, device))
-    before, paper, now = min(res["before"]), min(res["paper"]), min(res["now"])
+    best = {how: min(v) for how, v in res.items()}
+    before, paper, now = best["before"], best["paper"], best["now"]
     # the validation pass of every epoch, as training runs it
     val = sampler.fixed(cfg.val_windows, np.random.default_rng(1), cfg.loss_stride)
     net = KoopmanNet(model_cfg, "ddk").to(device)
@@ -115,12 +124,19 @@ def main() -> None:
     )
     print(f"  before (full windows, paper decoder, batch 256): {before:7.1f} ms/step")
     print(f"  paper  (scored rows, paper decoder, batch {cfg.batch_size}): {paper:7.1f} ms/step")
-    print(f"  now    (scored rows, {model_cfg.readout}, batch {cfg.batch_size}):  {now:7.1f} ms/step")
+    if "round1" in best:
+        print(f"  round1 (scored rows, {model_cfg.readout}, diagonal A, batch {cfg.batch_size}):  {best['round1']:7.1f} ms/step")
+    dyn = f", {model_cfg.state_dynamics} A" + (", canonical frame" if model_cfg.canonical_frame else "")
+    print(f"  now    (scored rows, {model_cfg.readout}{dyn}, batch {cfg.batch_size}):  {now:7.1f} ms/step")
     print(f"  validation pass ({cfg.val_windows} windows): {val_s * 1e3:.0f} ms per epoch")
     runs = {"before": (before, BEFORE["epochs"], BEFORE["steps_per_epoch"]), "now": (now, cfg.epochs, cfg.steps_per_epoch)}
+    if "round1" in best:
+        runs = {"before": runs["before"], "round1": (best["round1"], cfg.epochs, cfg.steps_per_epoch), "now": runs["now"]}
     proj = {name: epochs * spe * ms / 1e3 + epochs * val_s for name, (ms, epochs, spe) in runs.items()}
     for name, (_ms, epochs, spe) in runs.items():
         print(f"  default run {name:6s} ({epochs} epochs x {spe} steps) projected: {proj[name]:6.0f} s = {proj[name] / 60:.1f} min")
+    if "round1" in proj:
+        print(f"  ratio now/round1 (whole run): {proj['now'] / proj['round1']:.2f}x")
     print(f"  ratio before/now (whole run): {proj['before'] / proj['now']:.2f}x; goal <= 5 min: {'met' if proj['now'] <= 300 else 'NOT met'}")
 
 

@@ -285,6 +285,72 @@ class DenseOperator(nn.Module):
         return rollout_stepwise(As, z0, G)
 
 
+def rollout_strided_dense(A: torch.Tensor, z0: torch.Tensor, controls: torch.Tensor, Bmat: torch.Tensor, stride: int) -> torch.Tensor:
+    """z_0, z_s, .. z_H of z' = A z + Bmat u for any square A: (B, K), (B, H, n), (K, n) -> (B, H / s + 1, K).
+
+    The forcing of each block of s steps, sum_j A^(s-1-j) Bmat u_(bs+j), is one matrix product with
+    the stacked (s n, K) weights [A^(s-1) Bmat; ..; Bmat]; only the H / s block steps
+    z <- A^s z + G_b run sequentially.
+    """
+    Bn, H, n = controls.shape
+    if stride < 1 or H % stride:
+        raise ValueError(f"horizon {H} is not a multiple of stride {stride}")
+    nb, K = H // stride, A.shape[0]
+    A = A.to(z0.dtype)
+    pw = [Bmat.to(z0.dtype)]  # A^j Bmat, j = 0..s-1
+    for _ in range(stride - 1):
+        pw.append(A @ pw[-1])
+    W = torch.stack(pw[::-1]).transpose(1, 2).reshape(stride * n, K)  # row block j: (A^(s-1-j) Bmat)^T
+    G = (controls.reshape(Bn * nb, stride * n) @ W).reshape(Bn, nb, K)
+    return rollout_stepwise(torch.linalg.matrix_power(A, stride), z0, G)
+
+
+class CoupledOperator(nn.Module):
+    """A for z = [s; g]: the features g (the encoder's K - m outputs) evolve by the paper's
+    block-diagonal eigenvalue operator, and the physical state s by a learned m x m block plus a
+    coupling from the features:
+
+        s' = (I + a D) s + a E g + B_s u,    g' = Lambda g + B_g u,
+
+    a = `rate` (a fixed scale: a per-step increment is small against the state, and Adam's step is
+    in parameter units). The state is then a linear observable of the eigenfunctions and of itself
+    (Koopman modes), so position can integrate a velocity-like feature; with the paper's
+    block-diagonal A the state entries are eigen-coordinates themselves, paired in rotations
+    ((x, y), (yaw, vx), (vy, yaw rate)), and position never integrates velocity (docs/tuning.md).
+    Block upper-triangular: the eigenvalues are Lambda's and those of I + a D. No closed form:
+    it rolls out like the dense operator (block-strided).
+    """
+
+    stable = False
+
+    def __init__(self, K: int, m: int, features: EigenOperator, rate: float = 0.01) -> None:
+        super().__init__()
+        if not 1 <= m < K or features.K != K - m:
+            raise ValueError(f"a coupled operator needs 1 <= m < K and K - m feature modes (K={K}, m={m}, features {features.K})")
+        self.K, self.m, self.rate = K, m, float(rate)
+        self.features = features
+        self.D = nn.Parameter(torch.zeros(m, m))
+        self.E = nn.Parameter(torch.zeros(m, K - m))
+
+    def matrix(self) -> torch.Tensor:
+        m = self.m
+        top = torch.cat([torch.eye(m, dtype=self.D.dtype, device=self.D.device) + self.rate * self.D, self.rate * self.E], dim=1)
+        low = torch.cat([torch.zeros(self.K - m, m, dtype=self.D.dtype, device=self.D.device), self.features.matrix().to(self.D.dtype)], dim=1)
+        return torch.cat([top, low], dim=0)
+
+    def eigenvalues(self) -> torch.Tensor:
+        return torch.linalg.eigvals(self.matrix().detach().double())
+
+    def rollout(self, z0: torch.Tensor, v: torch.Tensor, chunk: int = CHUNK) -> torch.Tensor:
+        return rollout_stepwise(self.matrix(), z0, v)
+
+    def rollout_stepwise(self, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return rollout_stepwise(self.matrix(), z0, v)
+
+    def rollout_strided(self, z0: torch.Tensor, controls: torch.Tensor, Bmat: torch.Tensor, stride: int) -> torch.Tensor:
+        return rollout_strided_dense(self.matrix(), z0, controls, Bmat, stride)
+
+
 def rollout_stepwise(A: torch.Tensor, z0: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """z_{k+1} = A z_k + v_k for k = 0..H-1; z0 (B, K), v (B, H, K) -> (B, H + 1, K)."""
     zs = [z0]

@@ -38,7 +38,8 @@ import torch
 from torch import nn
 
 from ddk.errors import ModelFileError
-from ddk.koopman import DenseOperator, EigenOperator, rollout_stepwise
+from ddk.frames import from_vehicle_frame, to_vehicle_frame
+from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
 from ddk.normalise import Normalisation
 
 FORMAT_VERSION = 1
@@ -54,6 +55,8 @@ class Variant:
 
 
 READOUTS = ("paper", "residual", "modes")
+POSE = ("x", "y", "yaw")  # the states canonical_frame moves
+STATE_DYNAMICS = ("diagonal", "coupled")
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
@@ -94,6 +97,15 @@ class ModelConfig:
     # The dataclass default is the paper's, so that model files written before read-outs existed
     # (no `readout` key) load as what they are; params.yaml chooses residual.
     readout: str = "paper"
+    # "diagonal": the paper's block-diagonal A over the whole latent (eq. (8)); "coupled": the
+    # features keep it, the state evolves by a learned block (koopman.CoupledOperator). The
+    # dataclass default is the paper's, so older model files load as what they are.
+    state_dynamics: str = "diagonal"
+    # True: the predictor moves each prediction into the vehicle frame of its current state (pose
+    # 0), predicts there and moves the result back (vehicle dynamics are invariant to where the car
+    # stands and which way it points), and training draws its windows in that frame (no offsets).
+    # DDK-MPC always asks in that frame (Alg. 2). False: the paper's, the frame as given.
+    canonical_frame: bool = False
 
     def __post_init__(self) -> None:
         for name in ("encoder_hidden", "decoder_hidden", "init_radius"):
@@ -108,6 +120,8 @@ class ModelConfig:
             raise ValueError("init_radius must be [low, high]")
         if self.readout not in READOUTS:
             raise ValueError(f"readout {self.readout!r} not one of {list(READOUTS)}")
+        if self.state_dynamics not in STATE_DYNAMICS:
+            raise ValueError(f"state_dynamics {self.state_dynamics!r} not one of {list(STATE_DYNAMICS)}")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -138,6 +152,53 @@ def _dense(cfg: ModelConfig) -> DenseOperator:
 OPERATORS: dict[str, Callable[[ModelConfig], nn.Module]] = {"eigen": _eigen, "dense": _dense}
 
 
+def mlp_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray, nn.Module | None]]:
+    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays."""
+    mods = list(seq)
+    out = []
+    for i, mod in enumerate(mods):
+        if isinstance(mod, nn.Linear):
+            act = mods[i + 1] if i + 1 < len(mods) and not isinstance(mods[i + 1], nn.Linear) else None
+            out.append((mod.weight.detach().double().numpy(), mod.bias.detach().double().numpy(), act))
+    return out
+
+
+def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sigma(a) and sigma'(a) for the activations of ACTIVATIONS."""
+    if isinstance(act, nn.ELU):
+        e = act.alpha * np.expm1(np.minimum(a, 0.0))
+        return np.where(a > 0, a, e), np.where(a > 0, 1.0, e + act.alpha)
+    if isinstance(act, nn.ReLU):
+        return np.maximum(a, 0.0), (a > 0).astype(a.dtype)
+    if isinstance(act, nn.Tanh):
+        t = np.tanh(a)
+        return t, 1.0 - t * t
+    if isinstance(act, nn.SiLU):
+        sg = 0.5 * (1.0 + np.tanh(0.5 * a))  # the logistic function, overflow-free
+        return a * sg, sg * (1.0 + a * (1.0 - sg))
+    if isinstance(act, nn.GELU) and act.approximate == "none":
+        from scipy.special import erf
+
+        cdf = 0.5 * (1.0 + erf(a / np.sqrt(2.0)))
+        return a * cdf, cdf + a * np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
+    raise ValueError(f"no Jacobian for activation {act!r}")
+
+
+def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in), forward mode."""
+    h = np.asarray(x, dtype=np.float64)
+    N, d_in = h.shape
+    # Tangents kept as (width, N d_in), so each layer is one BLAS product.
+    T = np.broadcast_to(np.eye(d_in)[:, None, :], (d_in, N, d_in)).reshape(d_in, N * d_in)
+    for W, b, act in layers:
+        h = h @ W.T + b
+        T = W @ T
+        if act is not None:
+            h, slope = _activation_and_slope(act, h)
+            T = (T.reshape(-1, N, d_in) * slope.T[:, :, None]).reshape(-1, N * d_in)
+    return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
+
+
 class KoopmanNet(nn.Module):
     """Encoder, linear latent operator (A, B), decoder. All tensors normalised."""
 
@@ -159,7 +220,14 @@ class KoopmanNet(nn.Module):
         # K == m with concatenation: no learned features (z is the state), used by linear oracles.
         self.encoder = mlp([cfg.m * cfg.c, *cfg.encoder_hidden, n_features], cfg.activation) if n_features > 0 else None
         self.decoder = mlp([cfg.K, *cfg.decoder_hidden, cfg.m], cfg.activation)
-        self.operator = OPERATORS[self.variant.operator](cfg)
+        if cfg.state_dynamics == "coupled":
+            if not (variant.concat_state and variant.operator == "eigen") or cfg.K <= cfg.m:
+                raise ValueError(f"{kind}: state_dynamics coupled needs the state in the latent, the eigenvalue operator and K > m")
+            self.operator = CoupledOperator(
+                cfg.K, cfg.m, EigenOperator(cfg.K - cfg.m, cfg.stable, cfg.max_radius, cfg.init_radius, cfg.init_angle_max)
+            )
+        else:
+            self.operator = OPERATORS[self.variant.operator](cfg)
         self.B = nn.Parameter(cfg.init_b_std * torch.randn(cfg.K, cfg.n))
         if cfg.readout == "modes":  # starts as the plain residual read-out
             self.modes = nn.Parameter(torch.zeros(cfg.m, cfg.K))
@@ -247,6 +315,8 @@ class KoopmanPredictor:
     def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None) -> None:
         if normalisation.m != net.cfg.m or normalisation.n != net.cfg.n:
             raise ValueError(f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}")
+        if net.cfg.canonical_frame and tuple(normalisation.state_names[:3]) != POSE:
+            raise ValueError(f"canonical_frame needs the pose {POSE} as the first states, got {tuple(normalisation.state_names[:3])}")
         self.net = net.double().eval()
         self.kind = net.kind
         self.config = net.cfg
@@ -278,23 +348,37 @@ class KoopmanPredictor:
         un = torch.from_numpy(self.normalisation.normalise_control(controls))
         return sn, un
 
+    def _frame(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """canonical_frame: the states in the vehicle frame of the current (last) state, and that origin."""
+        if not self.config.canonical_frame:
+            return states, None
+        states = np.asarray(states, dtype=np.float64)
+        origin = states[:, -1, :3].copy()
+        return to_vehicle_frame(states, origin), origin
+
+    @staticmethod
+    def _back(pred: np.ndarray, origin: np.ndarray | None) -> np.ndarray:
+        return pred if origin is None else from_vehicle_frame(pred, origin)
+
     @torch.no_grad()
     def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """(B, c, m) physical states, (B, H, n) physical controls -> (B, H + 1, m) physical."""
+        states, origin = self._frame(states)
         sn, un = self._inputs(states, controls)
         z0 = self.net.lift(sn)[:, 0]
         s = self.net.read(self.net.rollout(z0, un))
-        return self.normalisation.denormalise_state(s.numpy())
+        return self._back(self.normalisation.denormalise_state(s.numpy()), origin)
 
     @torch.no_grad()
     def predict_subsystem(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """The interpretable subsystem s' = A_m s + B_m u rolled out alone, physical units."""
         if not self.concat_state:
             raise ValueError(f"{self.kind}: latent state is not the physical state; no interpretable subsystem")
+        states, origin = self._frame(states)
         sn, un = self._inputs(states, controls)
         Am, Bm = self.net.subsystem()
         s = rollout_stepwise(Am, sn[:, -1], un @ Bm.T)
-        return self.normalisation.denormalise_state(s.numpy())
+        return self._back(self.normalisation.denormalise_state(s.numpy()), origin)
 
     # -- what the MPC needs -------------------------------------------------
     @property
@@ -329,6 +413,42 @@ class KoopmanPredictor:
     def decode(self, z: np.ndarray) -> np.ndarray:
         """Latent z (..., K) -> normalised states (..., m), by the model's read-out."""
         return self.net.read(torch.as_tensor(np.asarray(z, dtype=np.float64))).numpy()
+
+    def read_linearised(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The read-out at latents z (N, K) and its Jacobian: states (N, m) and d state / d z
+        (N, m, K), normalised units, float64 (what DDK-MPC's linearised output takes).
+
+        Forward-mode through the networks in numpy (`mlp_jacobian`), exact up to rounding;
+        about two orders of magnitude cheaper per control step than torch's autograd on a
+        batch this small. With pi(z) = [z[:m]; enc(z[:m])] and E = [I_m 0]:
+            paper:            J = J_h(z)
+            residual / modes: J = E + J_h(z) - J_h(pi(z)) J_pi + C (I - J_pi)   (C = 0 for residual)
+        """
+        z = np.asarray(z, dtype=np.float64)
+        cfg = self.config
+        if z.ndim != 2 or z.shape[1] != cfg.K:
+            raise ValueError(f"latents must be (N, {cfg.K}), got {z.shape}")
+        dec = mlp_layers(self.net.decoder)
+        h, Jh = mlp_jacobian(dec, z)
+        if cfg.readout == "paper":
+            return h, Jh
+        N, m, K = len(z), cfg.m, cfg.K
+        J_pi = np.zeros((N, K, K))
+        J_pi[:, np.arange(m), np.arange(m)] = 1.0
+        zp = z.copy()
+        if self.net.encoder is not None:
+            g, Jg = mlp_jacobian(mlp_layers(self.net.encoder), z[:, :m])
+            zp[:, m:] = g
+            J_pi[:, m:, :m] = Jg
+        hp, Jhp = mlp_jacobian(dec, zp)
+        s = z[:, :m] + h - hp
+        J = Jh - Jhp @ J_pi
+        J[:, np.arange(m), np.arange(m)] += 1.0
+        if cfg.readout == "modes":
+            C = self.net.modes.detach().double().numpy()
+            s = s + (z - zp) @ C.T
+            J = J + C[None] - C @ J_pi
+        return s, J
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:

@@ -83,6 +83,10 @@ class LatentModel:
     powers: Sequence[np.ndarray] | None = None
     C: np.ndarray | None = None  # (m, K) output matrix; None = [I_m 0]
     d: np.ndarray | None = None  # (m,) output offset; None = 0
+    # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) -> states (N, m) and
+    # d state / d z (N, m, K), normalised; what DdkTracker(linearised=True) linearises along its
+    # predicted latent trajectory each step.
+    linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
     def __post_init__(self) -> None:
         A = np.asarray(self.A, dtype=np.float64)
@@ -257,37 +261,47 @@ class MpcProblem:
             powers = matrix_powers(model.A, n_p + 1)
         elif len(powers) < n_p + 1 or any(np.shape(P) != (K, K) for P in powers[: n_p + 1]):
             raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
-        powers = [np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]]
-        self.Sx, self.Su = _condense(powers, model.B, model.C, n_p, n_c)
-        self.offset = model.d
+        self.powers = np.array([np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]])  # (N_p + 1, K, K)
+        self.G = np.cumsum(self.powers[:n_p] @ model.B, axis=0)  # (N_p, K, n): G_k = sum_{l<=k} A^l B
+        self.set_readout(model.C, model.d)
+
+    def set_readout(self, C: np.ndarray, d: np.ndarray) -> None:
+        """The outputs y_i = C_i z_i + d_i: C (m, K) and d (m,) for every step (LTI), or one per
+        prediction step, C (N_p, m, K) and d (N_p, m) (a read-out linearised along a trajectory).
+        The dynamics (A, B, their powers) stay; only the condensed output maps are rebuilt."""
+        n_p, m, K = self.n_p, self.m, self.K
+        C = np.asarray(C, dtype=np.float64)
+        d = np.asarray(d, dtype=np.float64)
+        if C.shape == (m, K) and d.shape == (m,):
+            C, d = np.broadcast_to(C, (n_p, m, K)), np.broadcast_to(d, (n_p, m))
+        if C.shape != (n_p, m, K) or d.shape != (n_p, m):
+            raise MpcConfigError(f"read-out needs C ({m}, {K}) and d ({m},), or C ({n_p}, {m}, {K}) and d ({n_p}, {m}); got {C.shape}, {d.shape}")
+        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(d))):
+            raise MpcConfigError("read-out C and d must be finite")
+        self.C, self.offset = C, d
+        self.Sx, self.Su = _condense(self.powers, self.G, C, n_p, self.n_c)
 
     def predict(self, phi: np.ndarray, du: np.ndarray) -> np.ndarray:
         """Outputs y_1 .. y_Np (N_p, m) for augmented state phi = [z; u_prev] and increments du (N_c, n)."""
         return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m) + self.offset
 
 
-def _condense(powers: list[np.ndarray], B: np.ndarray, C: np.ndarray, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offset d).
+def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offsets d_i).
 
-    With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]]:
-    y_i = C A^i z + C G_{i-1} u_prev + sum_{j<i, j<N_c} C G_{i-1-j} du_j.
+    With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]] and
+    C_i the output matrix of step i (C (N_p, m, K); constant for an LTI read-out):
+    y_i = C_i A^i z + C_i G_{i-1} u_prev + sum_{j<i, j<N_c} C_i G_{i-1-j} du_j.
     """
-    K, n = B.shape
-    m = C.shape[0]
-    CG = np.zeros((n_p, m, n))  # C G_k, k = 0 .. N_p-1
-    acc = np.zeros((K, n))
-    for k in range(n_p):
-        acc = acc + powers[k] @ B
-        CG[k] = C @ acc
-    Sx = np.zeros((n_p * m, K + n))
-    Su = np.zeros((n_p * m, n_c * n))
-    for i in range(1, n_p + 1):
-        rows = slice((i - 1) * m, i * m)
-        Sx[rows, :K] = C @ powers[i]
-        Sx[rows, K:] = CG[i - 1]
-        for j in range(min(i, n_c)):
-            Su[rows, j * n : (j + 1) * n] = CG[i - 1 - j]
-    return Sx, Su
+    K, n = G.shape[1:]
+    m = C.shape[1]
+    CA = np.einsum("imk,ikl->iml", C, powers[1 : n_p + 1])  # C_i A^i
+    CG = np.einsum("imk,lkn->ilmn", C, G)  # CG[i-1, l] = C_i G_l
+    steps = np.arange(n_p)
+    Sx = np.concatenate([CA, CG[steps, steps]], axis=2).reshape(n_p * m, K + n)
+    lag = steps[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
+    Su = CG[steps[:, None], lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, m, n)
+    return Sx, Su.transpose(0, 2, 1, 3).reshape(n_p * m, n_c * n)
 
 
 # ----------------------------------------------------------------------------- QP
@@ -521,6 +535,16 @@ class MpcSolver:
         if (model.K, model.n, model.m) != (old.K, old.n, old.m):
             raise MpcConfigError(f"update_model needs K, n, m = {old.K}, {old.n}, {old.m}; got {model.K}, {model.n}, {model.m}")
         self.problem = MpcProblem(model, old.config)
+        self._recost()
+
+    def set_readout(self, C: np.ndarray, d: np.ndarray) -> None:
+        """New outputs y_i = C_i z_i + d_i (`MpcProblem.set_readout`), same dynamics and constraints:
+        new Hessian and q maps, which the solver refactors on the next solve (a 61-variable dense
+        Cholesky for N_c = 30: microseconds)."""
+        self.problem.set_readout(C, d)
+        self._recost()
+
+    def _recost(self) -> None:
         P, q_phi, q_ref = _cost(self.problem)  # the constraints do not depend on the model: kept
         self.qp = dataclasses.replace(self.qp, P=P, q_phi=q_phi, q_ref=q_ref)
         self.backend.update_P(self.qp)
@@ -629,6 +653,15 @@ class DdkTracker:
     back to actuator units (steering wheel [rad], signed pedal) and clipped to
     the physical actuator range `u_phys_min .. u_phys_max`.
 
+    linearised: the outputs are the model's own read-out (`LatentModel.linearise`), linearised
+    each step along the latent trajectory the model predicts under the previous plan (shifted
+    by one step, its last control held; at the first step u_prev held):
+        y_i = J_i z_i + (read(zbar_i) - J_i zbar_i),  J_i = d read / d z at zbar_i,
+    one output matrix per prediction step. The dynamics stay the model's LTI A, B, so the
+    problem stays a QP, with a new Hessian each step. `iterations` > 1 re-linearises along the
+    trajectory of the plan just found and solves again (a real-time iteration scheme's loop).
+    Without it the read-out is one constant (C, d) for the whole horizon.
+
     anchor: offset-free tracking with a constant output disturbance (the
     standard output-disturbance model of offset-free MPC). Each step the read-out
     of the encoded current state, C z_0 + d, is compared with the measured state;
@@ -648,9 +681,26 @@ class DdkTracker:
         u_phys_max: Sequence[float] | None = None,
         warm_start: bool = True,
         anchor: bool = False,
+        linearised: bool = False,
+        iterations: int = 1,
+        nominal: str = "hold",
+        error_profile: float = 0.0,
     ) -> None:
         if model.encode is None:
             raise MpcConfigError("DdkTracker needs a model with an encoder")
+        if linearised and model.linearise is None:
+            raise MpcConfigError("DdkTracker(linearised=True) needs a model with a read-out to linearise (LatentModel.linearise)")
+        if int(iterations) < 1:
+            raise MpcConfigError(f"iterations must be >= 1, got {iterations}")
+        if nominal not in NOMINALS:
+            raise MpcConfigError(f"nominal must be one of {NOMINALS}, got {nominal!r}")
+        if not 0.0 <= error_profile <= 1.0:
+            raise MpcConfigError(f"error_profile must lie in [0, 1], got {error_profile}")
+        self.linearised, self.iterations, self.nominal = bool(linearised), int(iterations), nominal
+        self.error_profile = float(error_profile)
+        self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory
+        self._past: list[tuple[np.ndarray, np.ndarray]] = []  # (state, control applied after it), physical, oldest first
+        self._profile: np.ndarray | None = None  # smoothed error profile (N_p, m), normalised scale
         if normalisation.m != model.m or normalisation.n != model.n:
             raise MpcConfigError(f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}")
         self.model, self.norm, self.anchor = model, normalisation, bool(anchor)
@@ -669,8 +719,89 @@ class DdkTracker:
         s_n = self.norm.normalise_state(s_v)
         z0 = np.asarray(self.model.encode(s_n), dtype=np.float64)
         r_n = self.norm.normalise_state(r_v)
-        if self.anchor:  # output disturbance b = s_0 - y_0, held over the horizon
-            r_n = r_n - (s_n - (self.model.C @ z0 + self.model.d))
-        plan = self.solver.solve(z0, self.norm.normalise_control(u_prev), r_n)
+        u_prev_n = self.norm.normalise_control(np.asarray(u_prev, dtype=np.float64))
+        if self.error_profile > 0:
+            r_n = r_n - self._error_profile(np.asarray(state, dtype=np.float64), np.asarray(u_prev, dtype=np.float64))
+        if self.linearised:
+            plan = self._solve_linearised(z0, s_n, u_prev_n, r_n)
+        else:
+            if self.anchor:  # output disturbance b = s_0 - y_0, held over the horizon
+                r_n = r_n - (s_n - (self.model.C @ z0 + self.model.d))
+            plan = self.solver.solve(z0, u_prev_n, r_n)
+        self._plan_u = plan.u
         u = np.clip(self.norm.denormalise_control(plan.first), self.u_phys_min, self.u_phys_max)
         return u, plan
+
+    def nominal_controls(self, u_prev_n: np.ndarray) -> np.ndarray:
+        """(N_p, n) normalised controls to linearise along: the last plan shifted by one step, its
+        last control held; u_prev held when there is no plan yet."""
+        n_p = self.horizon
+        if self._plan_u is None or self.nominal == "hold":
+            return np.tile(u_prev_n, (n_p, 1))
+        return _held(self._plan_u[1:], n_p, self._plan_u[-1])
+
+    def _error_profile(self, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The model's own recent open-loop error at each horizon, (N_p, m) normalised (0 until N_p steps are known).
+
+        The model is rolled out from the state N_p steps ago under the controls actually applied
+        since, in that state's vehicle frame; E_i = s_i - s_hat_i is what an i-step prediction
+        missed, in the frame of its start, which is the frame the new prediction is made in. The
+        profile (smoothed over steps, weight `error_profile` for the newest) is added to this
+        step's prediction: an output-disturbance model whose disturbance grows with the horizon
+        as the model's error does. It assumes the next N_p steps resemble the last N_p.
+        """
+        n_p = self.horizon
+        if self._past:
+            self._past[-1] = (self._past[-1][0], u_prev)
+        self._past.append((state, np.zeros_like(u_prev)))
+        del self._past[: -(n_p + 1)]
+        if len(self._past) <= n_p:
+            return np.zeros((n_p, self.model.m))
+        S = np.array([p[0] for p in self._past])  # s_{k-N} .. s_k
+        U = np.array([p[1] for p in self._past[:-1]])
+        loc = to_vehicle_frame(S, S[0, :3])
+        loc[:, 2] = relative_yaw(S[:, 2], S[0, 2])
+        s_n = self.norm.normalise_state(loc)
+        Z = latent_rollout(self.model.A, self.model.B, self.model.encode(s_n[0]), self.norm.normalise_control(U))
+        read = self.model.linearise(Z[1:])[0] if self.model.linearise is not None else Z[1:] @ self.model.C.T + self.model.d
+        E = s_n[1:] - read
+        a = self.error_profile
+        self._profile = E if self._profile is None else a * E + (1 - a) * self._profile
+        return self._profile
+
+    def linearise_along(self, z0: np.ndarray, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The read-out linearised along the latent rollout from z0 under controls (N_p, n):
+        (C (N_p, m, K), d (N_p, m)) for y_1 .. y_Np, and read(z_0) (m,)."""
+        Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
+        S, J = self.model.linearise(Z)
+        S, J = np.asarray(S, dtype=np.float64), np.asarray(J, dtype=np.float64)
+        return J[1:], S[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]), S[0]
+
+    def _solve_linearised(self, z0: np.ndarray, s_n: np.ndarray, u_prev_n: np.ndarray, r_n: np.ndarray) -> Plan:
+        controls = self.nominal_controls(u_prev_n)
+        for _ in range(self.iterations):
+            C, d, s0 = self.linearise_along(z0, controls)
+            self.solver.set_readout(C, d)
+            # The model's read-out is exact at step 0 for DDK's residual read-outs (b = 0 to rounding);
+            # for a pure decoder b is its reconstruction error at the current state.
+            ref = r_n - (s_n - s0) if self.anchor else r_n
+            plan = self.solver.solve(z0, u_prev_n, ref)
+            controls = _held(plan.u, self.horizon, plan.u[-1])
+        return plan
+
+
+NOMINALS = ("hold", "plan")
+
+
+def _held(u: np.ndarray, n: int, last: np.ndarray) -> np.ndarray:
+    """The first n rows of u, padded with `last` held."""
+    u = np.asarray(u, dtype=np.float64)[:n]
+    return np.vstack([u, np.tile(last, (n - len(u), 1))]) if len(u) < n else u
+
+
+def latent_rollout(A: np.ndarray, B: np.ndarray, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    """z_0 .. z_H (H + 1, K) of z' = A z + B u from z0 (K,) under controls (H, n)."""
+    Z = [np.asarray(z0, dtype=np.float64)]
+    for u in np.asarray(controls, dtype=np.float64):
+        Z.append(A @ Z[-1] + B @ u)
+    return np.array(Z)

@@ -213,8 +213,12 @@ def _train(
     rng = np.random.default_rng(cfg.seed)
     val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
 
+    # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.
+    offsets = Offsets(0.0, 0.0, 0.0) if model_cfg.canonical_frame else cfg.offsets
+    if model_cfg.canonical_frame and not cfg.vehicle_frame:
+        raise ValueError("model.canonical_frame needs train.vehicle_frame: true")
     samplers = {
-        name: WindowSampler(eps, model_cfg.c, cfg.p, normalisation, cfg.offsets, cfg.vehicle_frame)
+        name: WindowSampler(eps, model_cfg.c, cfg.p, normalisation, offsets, cfg.vehicle_frame)
         for name, eps in (("train", train_episodes), ("val", val_episodes))
     }
     val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride)

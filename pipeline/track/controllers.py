@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from ddk.ltv_mpc import BicycleParams, LtvMpc
-from ddk.mpc import DdkTracker, LatentModel, MpcConfig
+from ddk.mpc import NOMINALS, SOLVERS, DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
 from ddk.readout import fit_latent_readout
@@ -41,13 +41,21 @@ class TrackConfig:
     du_max: tuple[float, ...] = (0.5, 0.5)
     eps_max: float = 100.0
     osqp_eps: float = 1e-5
+    solver: str = "daqp"  # QP solver of both MPCs (ddk.mpc.SOLVERS)
     # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
     # normalised units; "normalised": u_min/u_max as given, in normalised units (the paper's [-1, 1])
     control_bounds: str = "actuator"
     # DDK-MPC output matrix: "paper" = first m latent entries; "least_squares" = a read-out of
-    # the physical state from the whole latent, fitted on rolled-out training windows
+    # the physical state from the whole latent, fitted on rolled-out training windows;
+    # "linearised" = the model's own read-out linearised along the predicted latent trajectory
+    # each step (one output matrix per prediction step)
     output: str = "least_squares"
-    compare_outputs: bool = True  # also run DDK-MPC with the other output, as controller ddk_<output>
+    compare_outputs: bool = True  # also run DDK-MPC with each other output, as controller ddk_<output>
+    readout_iterations: int = 1  # linearised: linearise-and-solve passes per control step
+    readout_nominal: str = "hold"  # linearised: along u_prev held ("hold") or the last plan shifted ("plan")
+    # DDK-MPC: weight of the newest measured open-loop error profile in its running average (0 = off;
+    # ddk.mpc.DdkTracker): the model's recent i-step errors added to its i-step predictions
+    error_profile: float = 0.0
     readout_windows: int = 2000  # training windows for the least-squares read-out
     readout_ridge: float = 1e-8
     readout_horizon: int = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
@@ -78,6 +86,14 @@ class TrackConfig:
             raise ConfigError(f"track.control_bounds must be actuator or normalised, got {self.control_bounds!r}")
         if self.readout_windows < 1 or not self.readout_ridge >= 0:
             raise ConfigError("track.readout_windows must be >= 1 and track.readout_ridge >= 0")
+        if self.readout_nominal not in NOMINALS:
+            raise ConfigError(f"track.readout_nominal must be one of {list(NOMINALS)}, got {self.readout_nominal!r}")
+        if not 0.0 <= self.error_profile <= 1.0:
+            raise ConfigError(f"track.error_profile must lie in [0, 1], got {self.error_profile}")
+        if self.readout_iterations < 1:
+            raise ConfigError(f"track.readout_iterations must be >= 1, got {self.readout_iterations}")
+        if self.solver not in SOLVERS:
+            raise ConfigError(f"track.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
 
     def mpc(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
         """MPC settings; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
@@ -95,10 +111,11 @@ class TrackConfig:
             eps_max=self.eps_max,
             eps_abs=self.osqp_eps,
             eps_rel=self.osqp_eps,
+            solver=self.solver,
         )
 
 
-OUTPUTS = ("paper", "least_squares")
+OUTPUTS = ("paper", "least_squares", "linearised")
 
 
 class Controller(Protocol):
@@ -166,12 +183,27 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
     if c != 1:
         raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
     output = output or setup.cfg.output
-    C = d = None
+    C = d = linearise = None
     if output == "least_squares":
         C, d, _ = setup.readout(horizon)
-    latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d)
+    if output == "linearised":
+        linearise = getattr(model, "read_linearised", None)
+        if linearise is None:
+            raise ConfigError("track.output linearised needs a model whose read-out can be linearised (a Koopman model)")
+    latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
     lo, hi = setup.u_phys
-    tracker = DdkTracker(latent, norm, setup.mpc(horizon), u_phys_min=lo, u_phys_max=hi, anchor=setup.cfg.anchor)
+    tracker = DdkTracker(
+        latent,
+        norm,
+        setup.mpc(horizon),
+        u_phys_min=lo,
+        u_phys_max=hi,
+        anchor=setup.cfg.anchor,
+        linearised=output == "linearised",
+        iterations=setup.cfg.readout_iterations,
+        nominal=setup.cfg.readout_nominal,
+        error_profile=setup.cfg.error_profile,
+    )
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = tracker.step(s, ref, u)

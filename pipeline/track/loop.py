@@ -114,7 +114,7 @@ def run_track(
 
     progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
 
-    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<other output>".
+    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<output>" for each other output.
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
     """
     setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model, readout_data)
@@ -125,8 +125,8 @@ def run_track(
         build, uses_horizon = CONTROLLERS[name]
         runs.append((name, build))
         if name == "ddk" and cfg.compare_outputs:
-            other = next(o for o in OUTPUTS if o != cfg.output)
-            runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
+            for other in (o for o in OUTPUTS if o != cfg.output):
+                runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
     plan = [(name, build, name not in CONTROLLERS or CONTROLLERS[name][1]) for name, build in runs]
     total = sum(len(cfg.horizons) if uses else 1 for _, _, uses in plan) * len(references)
     done = 0

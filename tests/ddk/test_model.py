@@ -275,3 +275,77 @@ def test_scored_rows_forward_equals_the_full_window_forward(kind: str, readout: 
     assert grads[0][0] == pytest.approx(grads[1][0], rel=1e-12)
     for a, b in zip(grads[0][1], grads[1][1]):
         np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-9, atol=1e-12)
+
+
+C1 = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16))
+
+
+@pytest.mark.parametrize("activation", ["elu", "relu", "tanh", "silu", "gelu"])
+@pytest.mark.parametrize("readout", ["paper", "residual", "modes"])
+@pytest.mark.parametrize("state_dynamics", ["diagonal", "coupled"])
+def test_read_linearised_is_the_readout_and_its_finite_difference_jacobian(activation: str, readout: str, state_dynamics: str) -> None:
+    """The forward-mode Jacobian against central differences of the model's own read-out, on
+    random weights (the modes term made non-zero) and latents off the encoder's manifold."""
+    cfg = dataclasses.replace(C1, activation=activation, readout=readout, state_dynamics=state_dynamics)
+    pr = _predictor("ddk", cfg, seed=3)
+    if readout == "modes":
+        with torch.no_grad():
+            pr.net.modes.normal_(0.0, 0.5)
+    rng = np.random.default_rng(4)
+    z = pr.encode(rng.uniform(-1, 1, (7, 1, 6))) + rng.normal(0, 0.3, (7, cfg.K))
+    s, J = pr.read_linearised(z)
+    np.testing.assert_allclose(s, pr.decode(z), atol=1e-12)
+    h = 1e-6
+    fd = np.stack([(pr.decode(z + h * e) - pr.decode(z - h * e)) / (2 * h) for e in np.eye(cfg.K)], axis=-1)
+    np.testing.assert_allclose(J, fd, atol=1e-7)
+    # and torch's reverse mode, row by row
+    zt = torch.as_tensor(z).requires_grad_(True)
+    out = pr.net.read(zt)
+    rows = [torch.autograd.grad(out[:, i].sum(), zt, retain_graph=True)[0].numpy() for i in range(cfg.m)]
+    np.testing.assert_allclose(J, np.stack(rows, axis=1), atol=1e-12)
+
+
+def test_coupled_state_dynamics_is_block_triangular_and_rolls_out_exactly() -> None:
+    """s' = (I + aD) s + aE g + B_s u, g' = Lambda g + B_g u: the strided rollout equals the
+    step-by-step one, the feature block is the eigenvalue operator's, and the subsystem is the state block."""
+    cfg = dataclasses.replace(C1, readout="modes", state_dynamics="coupled")
+    torch.manual_seed(5)
+    net = KoopmanNet(cfg, "ddk").double()
+    with torch.no_grad():
+        net.operator.D.normal_(0.0, 0.3)
+        net.operator.E.normal_(0.0, 0.3)
+    A = net.operator.matrix()
+    m = cfg.m
+    assert torch.equal(A[m:, :m], torch.zeros(cfg.K - m, m))
+    torch.testing.assert_close(A[m:, m:], net.operator.features.matrix().double())
+    torch.testing.assert_close(A[:m, :m], torch.eye(m, dtype=A.dtype) + 0.01 * net.operator.D)
+    eig = np.sort_complex(net.operator.eigenvalues().numpy())
+    np.testing.assert_allclose(eig, np.sort_complex(np.linalg.eigvals(A.detach().numpy())), atol=1e-10)
+    z0, u = torch.randn(3, cfg.K, dtype=torch.float64), torch.randn(3, 40, cfg.n, dtype=torch.float64)
+    full = net.operator.rollout_stepwise(z0, u @ net.B.T)
+    torch.testing.assert_close(net.operator.rollout_strided(z0, u, net.B, 8), full[:, ::8], rtol=1e-10, atol=1e-10)
+    Am, Bm = net.subsystem()
+    torch.testing.assert_close(Am, A[:m, :m])
+    with pytest.raises(ValueError, match="coupled"):
+        KoopmanNet(cfg, "deepedmd")
+
+
+@pytest.mark.parametrize("readout", ["paper", "modes"])
+def test_canonical_frame_predictions_move_with_the_car(readout: str) -> None:
+    """canonical_frame: the prediction from a state placed anywhere, pointing anywhere, is the
+    prediction from the origin moved there (for any weights), and from a state at the origin it is
+    the plain prediction; without it the model sees the frame."""
+    from ddk.frames import from_vehicle_frame
+
+    cfg = dataclasses.replace(C1, readout=readout, canonical_frame=True)
+    pr = _predictor("ddk", cfg, seed=6)
+    plain = KoopmanPredictor(KoopmanNet(dataclasses.replace(cfg, canonical_frame=False), "ddk"), NORM)
+    plain.net.load_state_dict(pr.net.state_dict())
+    states, controls = _inputs(cfg, B=4, H=30, seed=7)
+    states[:, :, :3] = 0.0  # at the origin
+    origin = np.array([[12.0, -4.0, 2.5], [-3.0, 8.0, -1.0], [0.0, 0.0, 3.1], [100.0, 50.0, -2.9]])
+    moved = from_vehicle_frame(states, origin)
+    np.testing.assert_allclose(pr.predict(moved, controls), from_vehicle_frame(pr.predict(states, controls), origin), atol=1e-9)
+    np.testing.assert_allclose(pr.predict(states, controls), plain.predict(states, controls), atol=1e-12)
+    np.testing.assert_allclose(pr.predict_subsystem(moved, controls), from_vehicle_frame(pr.predict_subsystem(states, controls), origin), atol=1e-9)
+    assert np.abs(plain.predict(moved, controls) - from_vehicle_frame(plain.predict(states, controls), origin)).max() > 1e-3

@@ -382,3 +382,111 @@ def test_daqp_and_osqp_solvers_plan_the_same_constrained_moves() -> None:
     np.testing.assert_allclose(a.u, b.u, atol=1e-6)
     with pytest.raises(MpcConfigError, match="solver"):
         MpcConfig(solver="cplex")
+
+
+def test_condensed_prediction_with_a_readout_per_step_equals_rollout() -> None:
+    """y_i = C_i z_i + d_i with one (C_i, d_i) per prediction step, against a step-by-step rollout."""
+    base = random_model(K=9, m=4, seed=21)
+    rng = np.random.default_rng(22)
+    n_p, n_c = 14, 5
+    C, d = rng.normal(size=(n_p, 4, 9)), rng.normal(size=(n_p, 4))
+    pb = MpcProblem(base, MpcConfig(n_p=n_p, n_c=n_c, q=(1.0,) * 4))
+    pb.set_readout(C, d)
+    z0, u_prev, du = rng.normal(size=9), rng.normal(size=2), rng.normal(size=(n_c, 2))
+    Z = rollout(LatentModel(A=base.A, B=base.B, m=9), z0, u_prev, du, n_p)  # z_1 .. z_Np
+    expect = np.einsum("imk,ik->im", C, Z) + d
+    np.testing.assert_allclose(pb.predict(np.concatenate([z0, u_prev]), du), expect, atol=1e-12)
+    # a constant read-out given per step is the LTI problem
+    C0, d0 = rng.normal(size=(4, 9)), rng.normal(size=4)
+    lti = MpcProblem(LatentModel(A=base.A, B=base.B, m=4, C=C0, d=d0), MpcConfig(n_p=n_p, n_c=n_c, q=(1.0,) * 4))
+    pb.set_readout(np.tile(C0, (n_p, 1, 1)), np.tile(d0, (n_p, 1)))
+    np.testing.assert_allclose(pb.Sx, lti.Sx, atol=1e-14)
+    np.testing.assert_allclose(pb.Su, lti.Su, atol=1e-14)
+    with pytest.raises(MpcConfigError):
+        pb.set_readout(C[:3], d[:3])
+
+
+def _curved_readout(C: np.ndarray, d: np.ndarray):
+    """A smooth nonlinear read-out y = C z + d + 0.3 tanh(z[:m]) and its exact Jacobian."""
+    m = C.shape[0]
+
+    def read(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Z = np.atleast_2d(Z)
+        t = np.tanh(Z[:, :m])
+        J = np.tile(C, (len(Z), 1, 1))
+        J[:, np.arange(m), np.arange(m)] += 0.3 * (1 - t**2)
+        return Z @ C.T + d + 0.3 * t, J
+
+    return read
+
+
+def test_linearised_readout_predicts_the_nonlinear_readout_along_the_nominal_trajectory() -> None:
+    """At the controls it was linearised along, the condensed time-varying prediction is the
+    model's nonlinear read-out of the latent rollout, step by step."""
+    model, norm = kinematic_model()
+    rng = np.random.default_rng(23)
+    C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.1, 6)
+    read = _curved_readout(C, d)
+    lat = LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=read)
+    tr = DdkTracker(lat, norm, MpcConfig(n_p=12, n_c=12), linearised=True)
+    z0, u_prev = rng.normal(size=6), rng.normal(size=2)
+    controls = u_prev + np.cumsum(rng.normal(0, 0.1, (12, 2)), axis=0)
+    Ck, dk, s0 = tr.linearise_along(z0, controls)
+    np.testing.assert_allclose(s0, read(z0)[0][0], atol=1e-14)
+    pb = tr.solver.problem
+    pb.set_readout(Ck, dk)
+    du = np.diff(np.vstack([u_prev, controls]), axis=0)
+    Z, z = [], z0
+    for u in controls:
+        z = model.A @ z + model.B @ u
+        Z.append(z)
+    np.testing.assert_allclose(pb.predict(np.concatenate([z0, u_prev]), du), read(np.array(Z))[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("anchor", [False, True])
+def test_linearised_tracker_with_a_linear_readout_plans_as_the_constant_readout(anchor: bool) -> None:
+    """A read-out that is linear (y = C z + d) linearises to itself along any trajectory: the
+    linearised tracker must apply exactly the LTI tracker's controls, step after step."""
+    model, norm = kinematic_model()
+    rng = np.random.default_rng(24)
+    C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.05, 6)
+    linear = lambda Z: (np.atleast_2d(Z) @ C.T + d, np.tile(C, (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
+    cfg = MpcConfig(n_p=15, n_c=15)
+    lti = DdkTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, C=C, d=d), norm, cfg, anchor=anchor)
+    lin = DdkTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=linear), norm, cfg, anchor=anchor, linearised=True)
+    state, u_prev = np.array([1.0, -0.5, 0.1, 9.0, 0.1, 0.02]), np.array([0.3, 0.2])
+    ref_local = np.cumsum(np.tile([0.2, 0.01, 0.001, 0.0, 0.0, 0.0], (40, 1)), axis=0) + [0, 0, 0, 10.0, 0, 0.01]
+    ref = from_vehicle_frame(ref_local, state[:3])
+    for k in range(8):
+        u1, p1 = lti.step(state, ref[k : k + 15], u_prev)
+        u2, p2 = lin.step(state, ref[k : k + 15], u_prev)
+        np.testing.assert_allclose(u2, u1, atol=1e-9)
+        s_n = norm.normalise_state(np.zeros(6) + [0, 0, 0, *state[3:]])
+        state = from_vehicle_frame(norm.denormalise_state(model.A @ s_n + model.B @ norm.normalise_control(u1))[None], state[:3])[0]
+        u_prev = u1
+
+
+def test_error_profile_of_an_exact_model_is_zero_and_changes_nothing() -> None:
+    """With the plant equal to the model, every past i-step prediction was exact: the error
+    profile is 0 and the tracker with it plans as the one without. (The model keeps the pose, so
+    stepping it in each step's vehicle frame is stepping it in the frame N steps ago.)"""
+    kin, norm = kinematic_model()
+    A = kin.A.copy()
+    A[:3] = np.eye(6)[:3]
+    model = LatentModel(A=A, B=kin.B, m=6, encode=kin.encode)
+    cfg = MpcConfig(n_p=10, n_c=10)
+    plain = DdkTracker(model, norm, cfg)
+    fed = DdkTracker(model, norm, cfg, error_profile=1.0)
+    state, u_prev = np.array([2.0, 1.0, 0.3, 9.0, 0.1, 0.02]), np.array([0.3, 0.2])
+    ref_local = np.cumsum(np.tile([0.19, 0.02, 0.002, 0.0, 0.0, 0.0], (60, 1)), axis=0) + [0, 0, 0, 9.5, 0, 0.02]
+    ref = from_vehicle_frame(ref_local, state[:3])
+    for k in range(25):
+        u1, _ = plain.step(state, ref[k : k + 10], u_prev)
+        u2, _ = fed.step(state, ref[k : k + 10], u_prev)
+        np.testing.assert_allclose(u2, u1, atol=1e-9)
+        # the plant: the model itself, stepped in the current vehicle frame
+        s_n = norm.normalise_state(np.array([0, 0, 0, *state[3:]]))
+        local = norm.denormalise_state(model.A @ s_n + model.B @ norm.normalise_control(u1))
+        state = from_vehicle_frame(local[None], state[:3])[0]
+        u_prev = u1
+    assert fed._profile is not None and np.abs(fed._profile).max() < 1e-9

@@ -146,3 +146,32 @@ def test_cli_refuses_a_model_without_a_latent_linear_model(tmp_path) -> None:
     res = CliRunner().invoke(app, ["track", "--episodes", str(tmp_path), "--model", str(tmp_path / "cv"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2
     assert "no latent linear model" in res.output and str(tmp_path / "cv") in res.output
+
+
+def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() -> None:
+    """Oracle: a read-out that is linear, y = [I 0] z, linearises to itself along any trajectory, so DDK-MPC with
+    output linearised must fly the course exactly as with the paper's C = [I 0] (same runs, same controls)."""
+    model = linear_surrogate()
+    K = model.A.shape[0]
+    C = np.eye(6, K)
+    model.read_linearised = lambda Z: (np.asarray(Z) @ C.T, np.tile(C, (len(Z), 1, 1)))
+    ref = hand_made_course()
+    ref = type(ref)(ref.name, ref.states[:250])  # the first bend: enough to steer and brake
+    runs = {}
+    for output in ("paper", "linearised"):
+        cfg = TrackConfig(horizons=(15,), references=0, controllers=("ddk",), output=output, compare_outputs=False, anchor=False)
+        metrics, traces = run_track([ref], cfg, model=model, normalisation=NORM)
+        runs[output] = traces["ddk"]["15|15"][ref.name][0].controls
+    np.testing.assert_allclose(runs["linearised"], runs["paper"], atol=1e-8)
+    del model.read_linearised
+    with pytest.raises(ConfigError, match="linearised"):
+        run_track([ref], TrackConfig(horizons=(15,), references=0, controllers=("ddk",), output="linearised"), model=model, normalisation=NORM)
+
+
+def test_track_solver_key_reaches_both_mpcs() -> None:
+    for solver in ("daqp", "osqp"):
+        assert Setup(TrackConfig(solver=solver), VehicleParams(), NORM, None).mpc(10).solver == solver
+    with pytest.raises(ConfigError, match="solver"):
+        TrackConfig(solver="cplex")
+    with pytest.raises(ConfigError, match="readout_nominal"):
+        TrackConfig(readout_nominal="future")
