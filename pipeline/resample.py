@@ -7,10 +7,10 @@ a grid point is invalid for a channel when a sample it would use is older than
 `gap` apart): values are never interpolated across a gap. Invalid runs split
 segments.
 
-Every function is pure over sorted sample arrays, so a streaming caller can run
+Every function is pure over sorted sample arrays, so `pipeline.gridding` runs
 the same code on a growing buffer: a grid point's value and validity depend
-only on the samples at most `max(max_age, gap)` either side of it, and are
-final once `is_final` says so (see `final_until`).
+only on the samples next to it (at most `max(max_age, gap)` away), so they are
+final once those samples are in (`pipeline.gridding.Gridder` decides when).
 """
 
 from __future__ import annotations
@@ -29,27 +29,6 @@ def grid(t0: float, t1: float, dt: float = DT) -> np.ndarray:
     k0 = int(np.ceil(t0 / dt - 1e-6))
     k1 = int(np.floor(t1 / dt + 1e-6))
     return np.arange(k0, k1 + 1, dtype=np.float64) * dt
-
-
-def active_intervals(t: np.ndarray, gap: float) -> list[tuple[float, float]]:
-    """Maximal intervals of sorted times `t` whose consecutive times are at most `gap` apart.
-
-    Outside them every message is silent for longer than `gap`, so no grid point
-    there can be valid; building the grid only inside keeps a stray timestamp far
-    in the future from creating millions of empty grid points.
-    """
-    if len(t) == 0:
-        return []
-    breaks = np.flatnonzero(np.diff(t) > gap + _EPS)
-    starts = np.concatenate(([0], breaks + 1))
-    stops = np.concatenate((breaks, [len(t) - 1]))
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops)]
-
-
-def grid_over(t: np.ndarray, gap: float, dt: float = DT) -> np.ndarray:
-    """The grid restricted to the active intervals of `t`."""
-    parts = [grid(a, b, dt) for a, b in active_intervals(t, gap)]
-    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _neighbours(ts: np.ndarray, tg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -109,46 +88,3 @@ def finite_samples(ts: np.ndarray, vs: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """Drop samples whose value is not finite (a multiplexed signal absent from a frame, NaN floats)."""
     keep = np.isfinite(vs)
     return ts[keep], vs[keep]
-
-
-def final_until(t_last: float) -> float:
-    """Grid points at or before this time are final, given a channel's samples up to `t_last`.
-
-    Samples arrive in time order (screening rejects the rest), so once a sample at
-    or after a grid point tg is in the buffer, both neighbours of tg are fixed, and
-    so is the gap test of a held value. Points after `t_last` wait for the next
-    sample; a point more than `max_age` after `t_last` is invalid whatever comes.
-    """
-    return float(t_last)
-
-
-def segments(valid: np.ndarray, breaks: np.ndarray | None = None) -> np.ndarray:
-    """Segment id (0, 1, ...) of each valid grid point, -1 where invalid.
-
-    A new segment starts after every invalid run and at every index in `breaks`
-    (e.g. the first grid point of a new epoch or active interval).
-    """
-    valid = np.asarray(valid, bool)
-    n = len(valid)
-    start = valid.copy()
-    start[1:] &= ~valid[:-1]
-    if breaks is not None and len(breaks):
-        b = np.asarray(breaks, np.int64)
-        b = b[(b >= 0) & (b < n)]
-        start[b] = valid[b]
-    seg = np.cumsum(start) - 1
-    return np.where(valid, seg, -1).astype(np.int32)
-
-
-def segment_starts_unwrapped(yaw: np.ndarray, seg: np.ndarray) -> np.ndarray:
-    """Shift each segment's yaw by a multiple of 2*pi so that it starts in [-pi, pi).
-
-    The heading is unwrapped over the whole log; this makes each segment's level
-    independent of what happened before it (contract: unwrapped within a segment).
-    """
-    out = yaw.copy()
-    for s in np.unique(seg[seg >= 0]):
-        idx = np.flatnonzero(seg == s)
-        k = np.floor((yaw[idx[0]] + np.pi) / (2 * np.pi))
-        out[idx] = yaw[idx] - 2 * np.pi * k
-    return out

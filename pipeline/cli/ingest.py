@@ -19,7 +19,9 @@ if TYPE_CHECKING:
 @app.command()
 @stage
 def ingest(
-    logs: Annotated[Path | None, typer.Option(help="A log file or a folder of logs (default: params ingest.logs).")] = None,
+    logs: Annotated[
+        list[Path] | None, typer.Option(help="A log file or a folder of logs; give --logs several times for several (default: params ingest.logs).")
+    ] = None,
     dbc: Annotated[Path | None, typer.Option(help="The car's DBC (default: params ingest.dbc).")] = None,
     profile: Annotated[Path | None, typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder for <log>.parquet and report.json (default: params ingest.out).")] = None,
@@ -30,15 +32,14 @@ def ingest(
 
     Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
     """
-    from pipeline.ingest import IngestConfig, run_ingest
-    from pipeline.readers import find_logs
+    from pipeline.ingest import IngestConfig, find_all_logs, run_ingest
 
     path = params_file(params)
     section = load_params(path, "ingest")
-    overrides = {"logs": logs, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
+    overrides = {"logs": [str(p) for p in logs] if logs else None, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
     cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
-    paths = find_logs(cfg.logs)
+    paths = find_all_logs(cfg.log_paths)
     frames = [0]
     with StageProgress("ingest", total=len(paths), unit="logs", console=console) as bar:
 
@@ -83,6 +84,16 @@ def print_table(report: dict, out: str | Path) -> None:
         style="bold",
     )
     Console().print(table)
+    by_msg = tot.get("rejected_by_message", {})
+    if by_msg:
+        reasons = sorted({r for per in by_msg.values() for r in per})
+        detail = Table(title="rejected frames (and long_payload: decoded from the prefix) per message x reason")
+        detail.add_column("message")
+        for r in reasons:
+            detail.add_column(r, justify="right")
+        for m, per in sorted(by_msg.items(), key=lambda kv: -sum(kv[1].values()))[:30]:
+            detail.add_row(m, *(str(per.get(r, "")) for r in reasons))
+        Console().print(detail)
 
 
 __all__ = ["ingest"]

@@ -40,7 +40,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError, PipelineError
 from pipeline.readers.can_log import read_can_log
-from pipeline.readers.frames import FrameBatch
+from pipeline.readers.frames import FrameBatch, to_messages
 
 CLOCKS = ("log", "bus")
 
@@ -95,23 +95,8 @@ def open_bus(interface: str, channel: str | None, *, queue_size: int = 0, receiv
 
 
 def messages_from_batch(batch: FrameBatch) -> Iterator[can.Message]:
-    """python-can messages of a `FrameBatch`, in its order (the inverse of `from_messages`)."""
-    ts, ids, lens, data = batch.timestamp, batch.arbitration_id, batch.length, batch.data
-    ext, err, rtr = batch.is_extended, batch.is_error, batch.is_remote
-    for i in range(len(batch)):
-        n = int(lens[i])
-        remote = bool(rtr[i])
-        yield can.Message(
-            timestamp=float(ts[i]),
-            arbitration_id=int(ids[i]),
-            is_extended_id=bool(ext[i]),
-            is_error_frame=bool(err[i]),
-            is_remote_frame=remote,
-            is_fd=n > 8,
-            dlc=n,
-            data=b"" if remote else data[i, :n].tobytes(),
-            check=False,
-        )
+    """python-can messages of a `FrameBatch`, in its order, with their recorded channel and direction (`to_messages`)."""
+    return to_messages(batch)
 
 
 def paced(messages: Iterable[can.Message], speed: float, skip_s: float = 60.0) -> Iterator[can.Message]:
@@ -138,15 +123,22 @@ def paced(messages: Iterable[can.Message], speed: float, skip_s: float = 60.0) -
 
 
 class TimestampRestorer:
-    """Puts the recorded timestamp back on frames an interface re-stamped on receipt.
+    """Puts the recorded bus, direction (and timestamp) back on frames the interface changed on the way.
 
-    A bus keeps the order of frames from one sender, so the k-th received frame
-    with a given id and payload is the k-th sent one.
+    Every interface stamps the channel it sent on and marks a received frame rx;
+    python-can's virtual one keeps the sent timestamp, others (socketcan ...) stamp
+    frames on receipt. The stream must see what the log recorded (the profile's
+    bus and direction rules apply to it), so the sender records each frame's
+    channel, direction and time, and the receiver puts them back: a bus keeps the
+    order of frames from one sender, so the k-th received frame with a given id and
+    payload is the k-th sent one. `timestamps=False` keeps the interface's times
+    (the virtual interface already keeps the log's; clock "bus" wants the receive times).
     """
 
-    def __init__(self) -> None:
-        self._sent: dict[tuple, deque[float]] = defaultdict(deque)
+    def __init__(self, timestamps: bool = True) -> None:
+        self._sent: dict[tuple, deque[tuple[float, object, bool]]] = defaultdict(deque)
         self._lock = threading.Lock()
+        self.timestamps = timestamps
         self.unmatched = 0
 
     @staticmethod
@@ -155,7 +147,7 @@ class TimestampRestorer:
 
     def sent(self, msg: can.Message) -> None:
         with self._lock:
-            self._sent[self._key(msg)].append(msg.timestamp)
+            self._sent[self._key(msg)].append((msg.timestamp, msg.channel, msg.is_rx))
 
     def restore(self, msg: can.Message) -> bool:
         with self._lock:
@@ -163,7 +155,9 @@ class TimestampRestorer:
             if not q:
                 self.unmatched += 1  # a frame we did not send (another node on the bus)
                 return False
-            msg.timestamp = q.popleft()
+            t, msg.channel, msg.is_rx = q.popleft()
+            if self.timestamps:
+                msg.timestamp = t
             return True
 
 
@@ -223,7 +217,8 @@ class StreamListener:
         n = len(batch)
         self.largest_batch = max(self.largest_batch, n)
         if self.restorer is not None:
-            mine = [m for m in batch if self.restorer.restore(m)]
+            # clock "log" on a re-stamping interface: frames this replay did not send are not fed
+            mine = [m for m in batch if self.restorer.restore(m) or not self.restorer.timestamps]
             self.foreign += n - len(mine)
             batch = mine
         if batch:
@@ -311,6 +306,7 @@ def run_replay(
     stop: threading.Event | None = None,
     on_progress: Callable[[ReplayProgress], None] | None = None,
     progress_every_s: float = 0.1,
+    time_zone: str = "UTC",
 ) -> ReplayRun:
     """Replay `log` onto the configured bus and feed what arrives on it to `consumer`.
 
@@ -320,7 +316,7 @@ def run_replay(
     """
     stop = stop if stop is not None else threading.Event()
     with ctrl_c_sets(stop):
-        return _run_replay(Path(log), consumer, cfg, stop, on_progress, progress_every_s)
+        return _run_replay(Path(log), consumer, cfg, stop, on_progress, progress_every_s, time_zone)
 
 
 def _run_replay(
@@ -330,12 +326,14 @@ def _run_replay(
     stop: threading.Event,
     on_progress: Callable[[ReplayProgress], None] | None,
     progress_every_s: float,
+    time_zone: str = "UTC",
 ) -> ReplayRun:
-    batch, _ = read_can_log(log)
+    batch, _ = read_can_log(log, time_zone=time_zone)
     frames_read = len(batch)
     virtual = cfg.interface == "virtual"
     channel = cfg.channel if cfg.channel is not None or not virtual else f"ddk-replay-{uuid.uuid4().hex[:12]}"
-    restorer = TimestampRestorer() if (cfg.clock == "log" and not virtual) else None
+    # the recorded bus and direction always come back; the recorded time with clock "log" where the interface re-stamps
+    restorer = TimestampRestorer(timestamps=cfg.clock == "log" and not virtual)
 
     rx = open_bus(cfg.interface, channel, queue_size=cfg.queue_size)
     try:
@@ -361,6 +359,7 @@ def _run_replay(
                     continue
                 if restorer is not None:
                     restorer.sent(msg)
+                msg.channel = None  # sent on this bus (socketcan would route a named channel elsewhere); restored on receipt
                 if _send(tx, msg, cfg):
                     sent += 1
                 else:

@@ -151,7 +151,7 @@ def replay_logs(
     profile = load_profile(profile_path)
     db = load_dbc(dbc)
     check_against_dbc(profile, db)
-    plan = compile_plan(db, profile.can_signals())
+    plan = compile_plan(db, profile.can_signals(), profile)
     files = find_logs(logs)
     skipped: list[str] = []
     if episodes_dir is not None:
@@ -202,7 +202,7 @@ def replay_logs(
                 if on_progress is not None:
                     on_progress(str(_f), p.sent, p.total, p.received, _ev.snapshot, _ev.latency, profile.output_channels[6:])
 
-            run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress)
+            run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress, time_zone=profile.time_zone_name)
             s = ev.summary()
             per_log.append({**run.to_dict(), **s})
             latency.extend(ev.latency)
@@ -222,7 +222,7 @@ def replay_logs(
                     wcounts[name][k] += v
                 # window ids: the stored ones, or numbered on across logs
                 errors[name] += [(w.window if windows is not None else offset + w.window, w.errors) for w in sc.scored]
-            offset += max((sc._next_id for sc in scorers.values()), default=0)
+            offset += max((sc.next_id for sc in scorers.values()), default=0)
             if run.interrupted:
                 interrupted = True
                 break

@@ -25,7 +25,7 @@ def _random_frames(db, n: int, seed: int) -> list[can.Message]:
         data = bytearray(rng.integers(0, 256, m.length, dtype=np.uint8).tobytes())
         if m.name == "Mux_Diag":
             data[0] %= 2  # cantools refuses pages the DBC does not define
-        out.append(can.Message(timestamp=i * 1e-3, arbitration_id=m.frame_id, is_extended_id=m.is_extended_frame, data=data))
+        out.append(can.Message(timestamp=1000.0 + i * 1e-3, arbitration_id=m.frame_id, is_extended_id=m.is_extended_frame, data=data))
     return out
 
 
@@ -56,7 +56,7 @@ def test_decode_only_planned_signals(db):
 
 
 def _msg(t, fid, data, **kw):
-    return can.Message(timestamp=t, arbitration_id=fid, data=bytes(data), **kw)
+    return can.Message(timestamp=t, arbitration_id=fid, data=bytes(data), **{"is_extended_id": False, **kw})
 
 
 def test_screen_counts_every_reason(db):
@@ -68,7 +68,8 @@ def test_screen_counts_every_reason(db):
         _msg(10.01, 0x100, ok8),  # duplicate of the previous 0x100
         _msg(10.01, 0x100, [9] * 8),  # same time, other data: kept
         _msg(10.02, 0x7FF, ok8),  # unknown id
-        _msg(10.02, 0x201, ok8),  # SAS_Status is 4 bytes: wrong length
+        _msg(10.02, 0x201, ok8[:3]),  # SAS_Status is 4 bytes: wrong length
+        _msg(10.02, 0x201, ok8),  # longer than the DBC says: decoded from the prefix, counted as long_payload
         can.Message(timestamp=10.03, is_error_frame=True),
         _msg(10.03, 0x101, [], is_remote_frame=True, dlc=4),
         _msg(10.005, 0x102, ok8),  # 25 ms back: out of order
@@ -77,10 +78,17 @@ def test_screen_counts_every_reason(db):
         _msg(5.01, 0x102, ok8),
     ]
     s = screen_frames(from_messages(msgs), plan, backjump=1.0)
-    assert s.counts() == {"error_frame": 1, "remote_frame": 1, "unknown_id": 1, "wrong_length": 1, "out_of_order": 1, "duplicate": 1}
+    assert {k: v for k, v in s.counts().items() if v} == {
+        "error_frame": 1,
+        "remote_frame": 1,
+        "unknown_id": 1,
+        "wrong_length": 1,
+        "out_of_order": 1,
+        "duplicate": 1,
+    }
     assert int(s.accepted.sum()) + sum(s.counts().values()) == len(msgs)
-    assert list(s.epoch) == [0] * 10 + [1, 1]
-    assert list(np.flatnonzero(~s.accepted)) == [2, 4, 5, 6, 7, 8]
+    assert list(s.epoch) == [0] * 11 + [1, 1]
+    assert list(np.flatnonzero(~s.accepted)) == [2, 4, 5, 7, 8, 9] and list(np.flatnonzero(s.long_payload)) == [6]
 
 
 def test_screen_streaming_equals_batch(db):
@@ -119,4 +127,4 @@ def test_bad_dbc_is_one_line_error(tmp_path):
     assert str(bad) in str(e.value) and "\n" not in str(e.value)
     with pytest.raises(DbcError, match="not found"):
         load_dbc(tmp_path / "missing.dbc")
-    assert REASONS[0] == "error_frame"
+    assert REASONS[0] == "bad_timestamp" and REASONS[-2:] == ("bad_checksum", "counter_skip")

@@ -85,16 +85,25 @@ def test_partly_bad_log_counts_every_rejected_frame(tmp_path, drive, profile):
     for i, m in enumerate(msgs):
         out.append(m)
         if i % 97 == 5:
-            out.append(can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=bytes(m.data)[:-1] if len(m.data) > 1 else b"\0" * 9))
+            out.append(
+                can.Message(
+                    timestamp=m.timestamp,
+                    arbitration_id=m.arbitration_id,
+                    is_extended_id=False,
+                    data=bytes(m.data)[:-1] if len(m.data) > 1 else b"\0" * 9,
+                )
+            )
         if i % 89 == 7:
             out.append(can.Message(timestamp=m.timestamp, is_error_frame=True, data=b""))
         if i % 101 == 9:
-            out.append(can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, is_remote_frame=True, dlc=len(m.data)))
+            out.append(
+                can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, is_extended_id=False, is_remote_frame=True, dlc=len(m.data))
+            )
         if i % 83 == 11:
-            out.append(can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=m.data))  # duplicate
+            out.append(can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, is_extended_id=False, data=m.data))  # duplicate
         if i % 79 == 13 and i > 20:
             # a stale copy with other data, 15 ms late in the file: must be dropped, not interpolated
-            out.append(can.Message(timestamp=m.timestamp - 0.015, arbitration_id=m.arbitration_id, data=bytes(len(m.data))))
+            out.append(can.Message(timestamp=m.timestamp - 0.015, arbitration_id=m.arbitration_id, is_extended_id=False, data=bytes(len(m.data))))
     for m in bad:
         out.append(m)
     out.sort(key=lambda m: m.timestamp)  # stable: injected duplicates stay after their originals
@@ -110,7 +119,7 @@ def test_partly_bad_log_counts_every_rejected_frame(tmp_path, drive, profile):
         "duplicate": sum(1 for i in range(len(msgs)) if i % 83 == 11),
         "out_of_order": n_late,
     }
-    assert rep.rejected == expect
+    assert {k: v for k, v in rep.rejected.items() if v} == expect
     assert rep.frames_decoded == len(msgs)
     assert rep.frames_read == len(msgs) + sum(expect.values())
     _check_truth(pd.read_parquet(rep.output))
@@ -143,7 +152,11 @@ def test_gap_and_backwards_jump_split_segments(tmp_path, profile):
     d = make_drive(4.0, skip=((1.0, 1.5),))
     msgs = list(d.messages)
     # a clock reset: the last second is logged again 100 s earlier
-    tail = [can.Message(timestamp=m.timestamp - 100.0, arbitration_id=m.arbitration_id, data=m.data) for m in msgs if m.timestamp - T0 >= 3.0]
+    tail = [
+        can.Message(timestamp=m.timestamp - 100.0, arbitration_id=m.arbitration_id, is_extended_id=False, data=m.data)
+        for m in msgs
+        if m.timestamp - T0 >= 3.0
+    ]
     # python-can CSV keeps times as given (the BLF/candump writers clamp a jump back)
     log = write_log(tmp_path / "gap.csv", msgs + tail)
     rep = ingest_log(log, DBC, profile, tmp_path / "out")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.resample import final_until, grid, grid_over, resample_continuous, resample_hold, segment_starts_unwrapped, segments
+from pipeline.resample import grid, resample_continuous, resample_hold
 
 
 def test_grid_is_absolute_multiples_of_dt():
@@ -47,8 +47,6 @@ def test_never_interpolates_across_a_gap():
     assert not ok[inside].any() and ok[~inside].all()
     vh, okh = resample_hold(ts, vs, tg, max_age=1.0, gap=0.1)
     assert not okh[inside].any() and okh[~inside].all()
-    seg = segments(ok)
-    assert seg.max() == 1 and (seg[inside] == -1).all()
 
 
 def test_continuous_max_age_uses_either_neighbour():
@@ -58,29 +56,9 @@ def test_continuous_max_age_uses_either_neighbour():
     assert list(ok) == [True, False, True, False]  # 0.02: next is 0.05 away; 0.04: both within 0.04; 0.06: prev 0.06 old
 
 
-def test_grid_only_where_frames_are():
-    t = np.array([0.0, 0.01, 0.02, 1e6, 1e6 + 0.01])  # a stray timestamp far ahead
-    g = grid_over(t, gap=0.1)
-    assert len(g) < 10
-
-
-def test_segments_break_at_given_indices():
-    ok = np.array([1, 1, 0, 1, 1, 1, 1], bool)
-    assert list(segments(ok, np.array([5]))) == [0, 0, -1, 1, 1, 2, 2]
-
-
-def test_yaw_shift_per_segment_keeps_differences():
-    yaw = np.array([7.0, 7.1, 7.2, 20.0, 20.1])
-    seg = np.array([0, 0, 0, 1, 1])
-    out = segment_starts_unwrapped(yaw, seg)
-    assert -np.pi <= out[0] < np.pi and -np.pi <= out[3] < np.pi
-    assert np.allclose(np.diff(out)[[0, 1, 3]], np.diff(yaw)[[0, 1, 3]])
-    assert np.allclose((out - yaw) / (2 * np.pi), np.round((out - yaw) / (2 * np.pi)))
-
-
 @pytest.mark.parametrize("fn", [resample_continuous, resample_hold])
 def test_streaming_prefix_gives_batch_values(fn):
-    """What a streaming caller sees: grid points <= final_until(last sample) never change."""
+    """What a streaming caller sees: grid points at or before the last sample never change as samples arrive."""
     rng = np.random.default_rng(1)
     dt = rng.uniform(0.005, 0.03, 400)
     dt[[50, 200]] = 0.4  # two gaps
@@ -90,6 +68,6 @@ def test_streaming_prefix_gives_batch_values(fn):
     v_all, ok_all = fn(ts, vs, tg, 0.05, 0.1)
     for n in range(5, len(ts), 17):
         v, ok = fn(ts[:n], vs[:n], tg, 0.05, 0.1)
-        fin = tg <= final_until(ts[n - 1])
+        fin = tg <= ts[n - 1]
         assert np.array_equal(ok[fin], ok_all[fin])
         assert np.array_equal(v[fin], v_all[fin], equal_nan=True)

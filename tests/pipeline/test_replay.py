@@ -6,6 +6,7 @@ import json
 import threading
 from pathlib import Path
 
+import can
 import numpy as np
 import pandas as pd
 import pytest
@@ -54,7 +55,7 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
 
 def _stream(log: Path, dbc: Path, prof: Path, predictor, cfg: ReplayConfig = ReplayConfig()):
     profile = load_profile(prof)
-    plan = compile_plan(load_dbc(dbc), profile.can_signals())
+    plan = compile_plan(load_dbc(dbc), profile.can_signals(), profile)
     rows: list = []
     sc = WindowScorer(predictor, HORIZONS, 2, None, STRIDE, FIRST)
     ev = StreamEvaluator(profile, plan, {"m": sc}, on_row=lambda k, s, v: rows.append((k * DT, s, *v)))
@@ -339,3 +340,45 @@ def test_socketcan_vcan0_equals_batch(car, tmp_path: Path) -> None:
     run, ev, sc, stream = _stream(log, dbc, prof, ConstantVelocity(), ReplayConfig(interface="socketcan", channel="vcan0", speed=0.0))
     assert run.frames_received == run.frames_sent == run.frames_read
     _assert_same_rows(batch, stream)
+
+
+def test_two_buses_and_tx_frames_stream_equals_batch_exactly(car, tmp_path: Path) -> None:
+    """The recorded bus and direction survive the virtual bus: the profile's bus rules give the batch rows, bit for bit."""
+    d, dbc, prof = car
+    clean = read_can_log(write_log(tmp_path / "clean.log", duration_s=9.0, seed=21))[0]
+    msgs = []
+    for i, m in enumerate(messages_from_batch(clean)):
+        m.channel = "can0"
+        msgs.append(m)
+        if i % 3 == 0:  # a radar bus reusing the IDs with other payloads
+            msgs.append(
+                can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=bytes(len(m.data)), channel="can1", is_extended_id=False)
+            )
+        if i % 5 == 0:  # frames the logger's own node sent
+            msgs.append(
+                can.Message(
+                    timestamp=m.timestamp,
+                    arbitration_id=m.arbitration_id,
+                    data=bytes([7]) * len(m.data),
+                    channel="can0",
+                    is_rx=False,
+                    is_extended_id=False,
+                )
+            )
+    log = tmp_path / "multi.log"
+    with can.Logger(str(log)) as w:
+        for m in msgs:
+            w.on_message_received(m)
+    bus_prof = tmp_path / "bus.yaml"
+    bus_prof.write_text(prof.read_text() + "buses: {powertrain: can0, radar: can1}\ndefault_bus: powertrain\n")
+    rep = ingest_log(log, dbc, bus_prof, tmp_path / "ingested")
+    assert rep.rejected["other_bus"] > 0 and rep.rejected["transmitted"] > 0
+    batch = pd.read_parquet(rep.output)
+    assert batch.equals(pd.read_parquet(ingest_log(tmp_path / "clean.log", dbc, prof, tmp_path / "c").output))
+    run, ev, sc, stream = _stream(log, dbc, bus_prof, ConstantVelocity())
+    assert run.frames_received == run.frames_sent == len(msgs)
+    assert ev.summary()["frames"]["rejected"] == rep.rejected
+    assert len(stream) == len(batch)
+    np.testing.assert_array_equal(np.rint(stream["t"].to_numpy() / DT).astype(np.int64), np.rint(batch["t"].to_numpy() / DT).astype(np.int64))
+    for c in batch.columns.drop("t"):
+        np.testing.assert_array_equal(stream[c].to_numpy(), batch[c].to_numpy(), err_msg=c)  # bit for bit
