@@ -14,6 +14,7 @@ grid point can still depend on, and the rows.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -198,7 +199,7 @@ def ingest_log(
 ) -> LogReport:
     """Ingest one log: read, screen, decode, grid, write `<out_dir>/<stem>.parquet`; return its report."""
     log = Path(log)
-    profile = load_profile(profile_path)
+    profile = _profile(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     report = LogReport(log=str(log))
     report.kind = kind_of(log)
@@ -209,9 +210,7 @@ def ingest_log(
             )
         if dbc is None:
             raise LogFormatError(log, f"is a CAN log and profile {profile.path} maps DBC signals, but no DBC was given (--dbc)")
-        db = load_dbc(dbc)
-        check_against_dbc(profile, db)
-        plan = compile_plan(db, profile.can_signals(), profile)
+        plan = _plan(dbc, profile_path)
         rows, stats = _grid_can(log, profile, plan, backjump, allow_truncated, report)
     else:
         if not profile.sources_of("table"):
@@ -231,6 +230,39 @@ def ingest_log(
     _write_parquet(df, out, {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal})
     report.output = str(out)
     return report
+
+
+def _file_key(path: str | Path) -> tuple[str, int, int]:
+    """A file's identity for the caches below: its resolved path, mtime and size (an edited file is read again)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError:
+        return (str(p), -1, -1)  # the loader names the missing file
+    return (str(p.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _profile_cached(key: tuple[str, int, int], path: str) -> VehicleProfile:
+    return load_profile(path)
+
+
+@functools.lru_cache(maxsize=16)
+def _plan_cached(dbc_key: tuple[str, int, int], profile_key: tuple[str, int, int], dbc: str, profile_path: str):
+    profile = _profile_cached(profile_key, profile_path)
+    db = load_dbc(dbc)
+    check_against_dbc(profile, db)
+    return compile_plan(db, profile.can_signals(), profile)
+
+
+def _profile(path: str | Path) -> VehicleProfile:
+    """load_profile, once per process and file version (a map over 1,000 logs parses it once per worker)."""
+    return _profile_cached(_file_key(path), str(path))
+
+
+def _plan(dbc: str | Path, profile_path: str | Path):
+    """The checked decode plan of a DBC and profile, once per process and file versions (cantools' parse is slow)."""
+    return _plan_cached(_file_key(dbc), _file_key(profile_path), str(dbc), str(profile_path))
 
 
 def _write_parquet(df: pd.DataFrame, out: Path, meta: Mapping) -> None:
@@ -335,12 +367,12 @@ def run_ingest(
     The DBC and profile are checked once up front, so a bad one fails before any
     work. `executor`: any concurrent.futures executor (default from `cfg`).
     """
-    profile = load_profile(profile_path)
+    profile = _profile(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     if profile.uses_can:
         if dbc is None:
             raise ProfileError(profile_path, "maps DBC signals, so ingest needs a DBC (--dbc or params ingest.dbc)")
-        check_against_dbc(profile, load_dbc(dbc))
+        _plan(dbc, profile_path)  # checks the profile against the DBC; in-process logs reuse the plan
         use_dbc: str | None = str(dbc)
     else:
         use_dbc = None  # a table profile: the DBC (a params default) is not used

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import can
 import numpy as np
@@ -302,3 +303,21 @@ def test_dask_executor_gives_the_same_answer(tmp_path, profile):
     for a, b in zip(r1["logs"], r2["logs"]):
         assert pd.read_parquet(a["output"]).equals(pd.read_parquet(b["output"]))
     assert r1["total"] == r2["total"]
+
+
+def test_profile_and_plan_parsed_once_per_file_version(tmp_path, profile):
+    # The per-process caches (h/frames' fleet of small logs): one parse per file version, an edited file read again.
+    from pipeline import ingest as ing
+
+    dbc = tmp_path / "car.dbc"
+    dbc.write_bytes(Path(DBC).read_bytes())
+    p1, plan1 = ing._profile(profile), ing._plan(dbc, profile)
+    assert ing._profile(profile) is p1 and ing._plan(dbc, profile) is plan1
+    raw = yaml.safe_load(profile.read_text())
+    raw["name"] = "renamed_car"
+    profile.write_text(yaml.safe_dump(raw))
+    p2 = ing._profile(profile)
+    assert p2 is not p1 and p2.name == "renamed_car" and ing._plan(dbc, profile) is not plan1
+    plan2 = ing._plan(dbc, profile)
+    dbc.write_bytes(Path(DBC).read_bytes() + b"\n")  # a DBC edit (size changes) invalidates the plan, not the profile
+    assert ing._plan(dbc, profile) is not plan2 and ing._profile(profile) is p2
