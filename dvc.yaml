@@ -1,32 +1,64 @@
 # Every stage calls the `ddk` CLI; its paths live here (and in params.yaml where a user chooses them).
+# The pipeline follows the data: a stage under `foreach: ${pipeline.X}` runs once per entry of params.yaml's
+# pipeline.X and not at all for [] (`ddk init` writes that section for a dataset; synth, ingest and track
+# check it against the data, pipeline/plan.py). replay and track write inside results/evaluate/, so that the
+# report's one dependency on that folder covers whichever of them ran.
 stages:
   synth:
-    cmd: ddk synth --params params.yaml --out data/synth
-    deps:
-      - pipeline/synth
-    params:
-      - synth
-    outs:
-      - data/synth
+    foreach: ${pipeline.synth}          # [suv]: the logs are the synthetic SUV's
+    do:
+      cmd: ddk synth --params params.yaml --out data/synth
+      deps:
+        - pipeline/synth
+      params:
+        - synth
+        - pipeline
+      outs:
+        - data/synth
 
   ingest:
-    cmd: >-
-      ddk ingest --logs ${ingest.logs} --dbc ${ingest.dbc} --profile ${ingest.profile}
-      --out data/ingested --params params.yaml
-    deps:
-      - ${ingest.logs}
-      - ${ingest.dbc}
-      - ${ingest.profile}
-      - pipeline/ingest.py
-      - pipeline/decode.py
-      - pipeline/resample.py
-      - pipeline/profile.py
-      - pipeline/transforms.py
-      - pipeline/readers
-    params:
-      - ingest
-    outs:
-      - data/ingested
+    foreach: ${pipeline.can}            # [can]: CAN logs, decoded with ingest.dbc
+    do:
+      cmd: >-
+        ddk ingest --logs ${ingest.logs} --dbc ${ingest.dbc} --profile ${ingest.profile}
+        --out data/ingested --params params.yaml
+      deps:
+        - ${ingest.logs}
+        - ${ingest.dbc}
+        - ${ingest.profile}
+        - pipeline/ingest.py
+        - pipeline/decode.py
+        - pipeline/resample.py
+        - pipeline/profile.py
+        - pipeline/transforms.py
+        - pipeline/readers
+        - pipeline/plan.py
+      params:
+        - ingest
+        - pipeline
+      outs:
+        - data/ingested
+
+  ingest_csv:
+    foreach: ${pipeline.csv}            # [csv]: CSV logs, mapped by the profile's columns; no DBC (ingest.dbc: null)
+    do:
+      cmd: >-
+        ddk ingest --logs ${ingest.logs} --profile ${ingest.profile}
+        --out data/ingested --params params.yaml
+      deps:
+        - ${ingest.logs}
+        - ${ingest.profile}
+        - pipeline/ingest.py
+        - pipeline/resample.py
+        - pipeline/profile.py
+        - pipeline/transforms.py
+        - pipeline/readers
+        - pipeline/plan.py
+      params:
+        - ingest
+        - pipeline
+      outs:
+        - data/ingested
 
   episodes:
     cmd: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
@@ -66,9 +98,10 @@ stages:
   baseline:
     foreach: ${models.baselines}
     do:
-      cmd: ddk baseline ${item} --episodes data/episodes --out models/${item} --params params.yaml
+      cmd: ddk baseline ${item} --episodes data/episodes --out models/${item} --profile ${ingest.profile} --params params.yaml
       deps:
         - data/episodes
+        - ${ingest.profile}
         - ddk/baselines
         - pipeline/baselines.py
       params:
@@ -114,61 +147,66 @@ stages:
           cache: false
 
   replay:
-    cmd: >-
-      ddk replay ${ingest.logs} --dbc ${ingest.dbc} --profile ${ingest.profile} --model models/ddk
-      --episodes data/episodes --split test --no-live --out results/replay/summary.json --params params.yaml
-    deps:
-      - ${ingest.logs}
-      - data/episodes
-      - models/ddk
-      - pipeline/replay
-      - pipeline/stream.py
-      - pipeline/evaluate.py
-      - pipeline/decode.py
-      - pipeline/ingest.py
-      - pipeline/resample.py
-      - pipeline/readers
-    params:
-      - replay
-    metrics:
-      - results/replay/summary.json:
-          cache: false
+    foreach: ${pipeline.can}            # CAN logs only: replayed onto a bus, scored on the stream
+    do:
+      cmd: >-
+        ddk replay ${ingest.logs} --dbc ${ingest.dbc} --profile ${ingest.profile} --model models/ddk
+        --episodes data/episodes --split test --no-live --out results/evaluate/replay/summary.json --params params.yaml
+      deps:
+        - ${ingest.logs}
+        - data/episodes
+        - models/ddk
+        - pipeline/replay
+        - pipeline/stream.py
+        - pipeline/evaluate.py
+        - pipeline/decode.py
+        - pipeline/ingest.py
+        - pipeline/resample.py
+        - pipeline/readers
+      params:
+        - replay
+      metrics:
+        - results/evaluate/replay/summary.json:
+            cache: false
 
   track:
-    cmd: ddk track --episodes data/episodes --model models/ddk --out results/track --params params.yaml
-    deps:
-      - data/episodes
-      - models/ddk
-      - pipeline/track
-      - pipeline/plots.py
-      - ddk/readout.py
-      - ddk/mpc.py
-      - ddk/ltv_mpc.py
-      - ddk/pure_pursuit.py
-    params:
-      - track
-    outs:
-      - results/track/plots
-      - results/track/report.md
-    metrics:
-      - results/track/metrics.json:
-          cache: false
+    foreach: ${pipeline.track}          # the plant: suv (the synthetic SUV's own) | identified (the physics baseline, fitted to this car)
+    do:
+      cmd: >-
+        ddk track --plant ${item} --physics models/physics --profile ${ingest.profile}
+        --episodes data/episodes --model models/ddk --out results/evaluate/track --params params.yaml
+      deps:
+        - data/episodes
+        - models/ddk
+        - models/physics
+        - ${ingest.profile}
+        - pipeline/track
+        - pipeline/plots.py
+        - pipeline/car.py
+        - ddk/readout.py
+        - ddk/bicycle.py
+        - ddk/baselines/physics.py
+        - ddk/mpc.py
+        - ddk/ltv_mpc.py
+        - ddk/pure_pursuit.py
+      params:
+        - track
+      outs:
+        - results/evaluate/track/plots
+        - results/evaluate/track/report.md
+      metrics:
+        - results/evaluate/track/metrics.json:
+            cache: false
 
   report:
     cmd: >-
       ddk report --evaluate results/evaluate --ingest-report data/ingested/report.json --models models
-      --replay results/replay/summary.json --track results/track/metrics.json
+      --replay results/evaluate/replay/summary.json --track results/evaluate/track/metrics.json
       --params params.yaml --out results/report
     deps:
-      - results/evaluate/metrics.json
-      - results/evaluate/summary.json
-      - results/evaluate/eigenvalues.json
-      - results/evaluate/horizon_rmse.csv
-      - results/evaluate/plots
-      - results/replay/summary.json
-      - results/track/metrics.json
-      - results/track/plots
+      - results/evaluate
       - data/ingested/report.json
+      - data/episodes/report.json
       - models/ddk
       - models/ddk_paper
       - models/wddk
@@ -178,5 +216,8 @@ stages:
       - models/physics
       - models/constant_velocity
       - pipeline/report
+      - pipeline/plan.py
+    params:
+      - pipeline
     outs:
       - results/report

@@ -3,6 +3,13 @@ models:
   koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
   baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME (settings: baselines.NAME)
 
+# Which stages the data call for ([] = the stage does not run); `ddk init` writes it for a dataset (pipeline/plan.py).
+pipeline:
+  synth: [suv]              # [suv]: the logs are the synthetic SUV's
+  can: [can]                # [can]: CAN logs (decoded with ingest.dbc, replayed) | []
+  csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
+  track: [suv]              # plant: [suv] the SUV's own | [identified] fitted to this car | [] none
+
 synth:
   seed: 7
   episodes: 20
@@ -13,7 +20,7 @@ synth:
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
-  dbc: data/synth/suv.dbc
+  dbc: data/synth/suv.dbc   # null for CSV logs
   profile: data/synth/suv_profile.yaml
   out: data/ingested
   workers: 2                # 1 = in-process
@@ -137,10 +144,8 @@ baselines:                  # key = models/<key>
     frames_per_window: 2
     offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}
     window_seed: 13
-  physics:                  # dynamic bicycle, linear tyres
-    steering_ratio: 16.0    # or profile: <vehicle profile>
-    lf: 1.35                # [m] synthetic SUV; null + null: free fit
-    lr: 1.55
+  physics:                  # dynamic bicycle, linear tyres; the car (ratio, lf, lr, mass) from ingest.profile's vehicle block
+    geometry: true          # fit with the profile's lf, lr (false or none there: the free 6-coefficient form)
     v_min: 1.0              # below: quasi-static lateral state
     fit_min_speed: 3.0
     substeps: 4

@@ -3,8 +3,8 @@ about the current state and control at every step, with DDK-MPC's cost and const
 
 Each step, in the vehicle frame at the current pose (as DDK-MPC):
 
-  1. f(s, u): dynamic single-track model, tyre forces saturating (tanh of a linear
-     cornering stiffness), pedal -> longitudinal acceleration piecewise linear.
+  1. f(s, u): the car's single-track model (`ddk.bicycle`): tyre forces saturating
+     (tanh of a linear cornering stiffness, or linear), pedal -> acceleration piecewise linear.
   2. Jacobians of f at (s_0, u_prev) by central differences (one batched call),
      exact zero-order-hold discretisation of the affine model
      s' = Ad s + Bd u + w  (one matrix exponential).
@@ -20,76 +20,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
 
+from ddk.bicycle import BicycleParams, bicycle_derivative, bicycle_step
 from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolver, Plan, in_current_frame
 from ddk.normalise import Normalisation
-
-
-@dataclass(frozen=True)
-class BicycleParams:
-    """Dynamic single-track model of an SUV (SI). Controls: steering wheel angle [rad], signed pedal [-1, 1]."""
-
-    mass: float = 2100.0  # [kg]
-    iz: float = 3900.0  # yaw inertia [kg m^2]
-    lf: float = 1.35  # CoG to front axle [m]
-    lr: float = 1.55  # CoG to rear axle [m]
-    cf: float = 1.3e5  # front axle cornering stiffness [N/rad]
-    cr: float = 1.5e5  # rear axle cornering stiffness [N/rad]
-    mu: float = 1.0  # road friction: axle force saturates at mu Fz
-    steering_ratio: float = 16.0
-    a_throttle: float = 3.5  # [m/s^2] at pedal = +1
-    a_brake: float = 8.0  # [m/s^2] at pedal = -1
-    drag: float = 4e-4  # [1/m]: a_drag = drag vx |vx|
-    v_min: float = 1.0  # [m/s] slip angles use max(vx, v_min) (the model is singular at standstill)
-
-    def __post_init__(self) -> None:
-        for name in ("mass", "iz", "lf", "lr", "cf", "cr", "mu", "steering_ratio", "v_min"):
-            if not getattr(self, name) > 0:
-                raise MpcConfigError(f"bicycle parameter {name} must be positive, got {getattr(self, name)}")
-
-
-def bicycle_derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """ds/dt for states s (..., 6) = (x, y, yaw, vx, vy, yaw_rate) and controls u (..., 2)."""
-    x_, y_, yaw, vx, vy, r = np.moveaxis(s, -1, 0)
-    steer, pedal = np.moveaxis(u, -1, 0)
-    delta = steer / p.steering_ratio
-    ve = np.maximum(vx, p.v_min)
-    g = 9.81
-    L = p.lf + p.lr
-    fzf, fzr = p.mass * g * p.lr / L, p.mass * g * p.lf / L
-    alpha_f = delta - np.arctan2(vy + p.lf * r, ve)
-    alpha_r = -np.arctan2(vy - p.lr * r, ve)
-    fyf = p.mu * fzf * np.tanh(p.cf * alpha_f / (p.mu * fzf))
-    fyr = p.mu * fzr * np.tanh(p.cr * alpha_r / (p.mu * fzr))
-    ax = p.a_throttle * np.maximum(pedal, 0.0) + p.a_brake * np.minimum(pedal, 0.0) - p.drag * vx * np.abs(vx)
-    c, s_ = np.cos(yaw), np.sin(yaw)
-    return np.stack(
-        [
-            vx * c - vy * s_,
-            vx * s_ + vy * c,
-            r,
-            ax + r * vy - fyf * np.sin(delta) / p.mass,
-            (fyf * np.cos(delta) + fyr) / p.mass - r * vx,
-            (p.lf * fyf * np.cos(delta) - p.lr * fyr) / p.iz,
-        ],
-        axis=-1,
-    )
-
-
-def bicycle_step(p: BicycleParams, s: np.ndarray, u: np.ndarray, dt: float = 0.02, substeps: int = 10) -> np.ndarray:
-    """Integrate the nonlinear model over dt with u held (RK4): the model's own plant, for tests and checks."""
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = bicycle_derivative(p, s, u)
-        k2 = bicycle_derivative(p, s + h / 2 * k1, u)
-        k3 = bicycle_derivative(p, s + h / 2 * k2, u)
-        k4 = bicycle_derivative(p, s + h * k3, u)
-        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return s
 
 
 def linearise(p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -174,3 +111,6 @@ class LtvMpc:
         u = np.clip(u, self.u_phys_min, self.u_phys_max)
         self.last_step_time_s = time.perf_counter() - t0
         return u, plan
+
+
+__all__ = ["BicycleParams", "LtvMpc", "affine_latent_model", "bicycle_derivative", "bicycle_step", "linearise"]

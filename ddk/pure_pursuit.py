@@ -26,11 +26,12 @@ from ddk.mpc import MpcConfigError
 
 @dataclass(frozen=True)
 class PurePursuitConfig:
+    # the car (its vehicle profile: lf + lr, steering_ratio, steer_range); no defaults, no other car's values
+    wheelbase: float  # [m]
+    steering_ratio: float  # steer channel / road-wheel angle (1 when steer is the road-wheel angle)
+    max_steer_wheel: float  # [rad] largest |steer| command, in the steer channel's units
     k_d: float = 0.2  # preview gain [s] (paper: 0.2)
     l_min: float = 2.0  # [m] shortest look-ahead
-    wheelbase: float = 2.9  # [m]
-    steering_ratio: float = 16.0
-    max_steer_wheel: float = 8.0  # [rad] at the steering wheel
     kp: float = 0.5  # [1/(m/s)] pedal per speed error
     ki: float = 0.1  # [1/m]
     kd: float = 0.0  # [s/m]

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ddk.baselines import constant, edmdc, physics
 from ddk.frames import to_vehicle_frame
@@ -128,7 +127,7 @@ def _split_keys(mapping: dict, *classes: type) -> list[dict]:
     return [{k: v for k, v in mapping.items() if k in n} for n in names]
 
 
-def _fit_edmdc(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
+def _fit_edmdc(data: TrainEpisodes, params: dict, progress: Progress, profile: str | Path | None = None) -> Predictor:
     model_kw, window_kw = _split_keys(params, edmdc.EdmdcConfig, WindowConfig)
     cfg, wc = _build(edmdc.EdmdcConfig, model_kw), _build(WindowConfig, window_kw)
     progress("cutting training windows", 0.1)
@@ -139,47 +138,76 @@ def _fit_edmdc(data: TrainEpisodes, params: dict, progress: Progress) -> Predict
     return model
 
 
-def _physics_config(params: dict) -> physics.PhysicsConfig:
+CAR_KEYS = ("steering_ratio", "lf", "lr", "mass")  # the car's own parameters: from its vehicle profile
+
+
+def car_from_profile(path: str | Path) -> dict[str, float | None]:
+    """steering_ratio, lf, lr, mass of the car (the profile's vehicle block); a missing one is None."""
+    from pipeline.profile import load_profile
+
+    prof = load_profile(path)
+    vehicle = getattr(prof, "vehicle", None)
+    try:
+        ratio: float | None = float(prof.steering_ratio)
+    except InputError:  # steer_is: steering_wheel without a ratio: fitting needs it (said at the fit)
+        ratio = None
+    return {"steering_ratio": ratio, **{k: getattr(vehicle, k, None) for k in ("lf", "lr", "mass")}}
+
+
+def _physics_config(params: dict, profile: str | Path | None) -> physics.PhysicsConfig:
+    """The physics baseline's settings: the car from the vehicle profile, the fit's own knobs from params.
+
+    `geometry: false` fits the free 6-coefficient form even where the profile gives lf and lr.
+    """
     params = dict(params)
-    profile = params.pop("profile", None)
+    if "profile" in params:
+        raise ConfigError("profile: the vehicle profile is ingest.profile (ddk baseline --profile), not a baselines key")
+    geometry = params.pop("geometry", True)
+    if not isinstance(geometry, bool):
+        raise ConfigError(f"geometry must be true or false, not {geometry!r}")
     (kw,) = _split_keys(params, physics.PhysicsConfig)
-    if profile is not None and "steering_ratio" not in kw:
-        # The vehicle profile names the steering ratio and whether steer is the wheel or the road wheel.
-        try:
-            prof = yaml.safe_load(Path(profile).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise InputError(profile, f"vehicle profile unreadable ({str(exc).splitlines()[0]})") from None
-        if prof.get("steer_is", "steering_wheel") == "road_wheel":
-            kw["steering_ratio"] = 1.0
-        elif "steering_ratio" in prof:
-            kw["steering_ratio"] = float(prof["steering_ratio"])
-        else:
-            raise InputError(profile, "no steering_ratio for a steering_wheel profile")
+    if profile is not None:
+        given = [k for k in CAR_KEYS if k in kw]
+        if given:
+            raise ConfigError(
+                f"{', '.join(given)}: the car's parameters come from its vehicle profile ({profile}, vehicle: block), "
+                "not from params.yaml; give them in one place"
+            )
+        car = car_from_profile(profile)
+        kw.update({k: v for k, v in car.items() if v is not None})
+        if not geometry or car["lf"] is None or car["lr"] is None:
+            kw.pop("lf", None), kw.pop("lr", None)
     return _build(physics.PhysicsConfig, kw)
 
 
-def _fit_physics(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
-    cfg = _physics_config(params)
+def _fit_physics(data: TrainEpisodes, params: dict, progress: Progress, profile: str | Path | None = None) -> Predictor:
+    cfg = _physics_config(params, profile)
     progress(f"fitting the bicycle model on {len(data.episodes)} episodes", 0.2)
     model = physics.fit(data.episodes, cfg)
     model.summary["episodes"] = len(data.episodes)
+    model.summary["car"] = {"profile": None if profile is None else str(profile), **{k: getattr(cfg, k) for k in CAR_KEYS}}
     return model
 
 
-def _fit_constant(data: TrainEpisodes, params: dict, progress: Progress) -> Predictor:
+def _fit_constant(data: TrainEpisodes, params: dict, progress: Progress, profile: str | Path | None = None) -> Predictor:
     _split_keys(params)  # takes no parameters
     return constant.fit(DT)
 
 
-FITTERS: dict[str, Callable[[TrainEpisodes, dict, Progress], Predictor]] = {
+# (episodes, params entry, progress, vehicle profile or None) -> model
+FITTERS: dict[str, Callable[..., Predictor]] = {
     "edmdc": _fit_edmdc,
     "physics": _fit_physics,
     "constant_velocity": _fit_constant,
 }
 
 
-def run_baseline(name: str, episodes_dir: Path, out_dir: Path, cfg: dict, progress: Progress | None = None) -> Predictor:
-    """Fit baseline `name` with its params entry `cfg` (may hold `kind`), save it to `out_dir`, return it."""
+def run_baseline(
+    name: str, episodes_dir: Path, out_dir: Path, cfg: dict, progress: Progress | None = None, profile: str | Path | None = None
+) -> Predictor:
+    """Fit baseline `name` with its params entry `cfg` (may hold `kind`), save it to `out_dir`, return it.
+
+    profile: the car's vehicle profile, where the physics baseline reads the car's parameters."""
     progress = progress or (lambda what, frac: None)
     params = dict(cfg or {})
     kind = params.pop("kind", name)
@@ -189,7 +217,7 @@ def run_baseline(name: str, episodes_dir: Path, out_dir: Path, cfg: dict, progre
     data = read_train(Path(episodes_dir))
     t0 = time.perf_counter()
     try:
-        model = FITTERS[kind](data, params, progress)
+        model = FITTERS[kind](data, params, progress, profile)
     except ConfigError as exc:
         raise ConfigError(f"baselines.{name}: {exc}") from None
     except ValueError as exc:

@@ -25,7 +25,7 @@ T = TypeVar("T")
 DEFAULT_PARAMS = Path("params.yaml")
 
 # The sections params.yaml may hold; anything else is a typo the user should hear about.
-SECTIONS = ("models", "synth", "ingest", "episodes", "model", "train", "evaluate", "report", "track", "baselines", "replay")
+SECTIONS = ("pipeline", "models", "synth", "ingest", "episodes", "model", "train", "evaluate", "report", "track", "baselines", "replay")
 
 
 def resolve_params(path: Path | None) -> Path | None:

@@ -93,8 +93,13 @@ def test_every_stage_writes_its_contract(repo):
         assert set(metrics[name]["2s"]) == {"x", "y", "yaw", "vx", "vy", "yaw_rate"}
     report = (work / "results/report/report.md").read_text()
     assert "### ddk" in report and "| 500 (10 s) |" in report
-    assert json.loads((work / "results/replay/summary.json").read_text())
-    assert json.loads((work / "results/track/metrics.json").read_text())
+    assert json.loads((work / "results/evaluate/replay/summary.json").read_text())
+    track = json.loads((work / "results/evaluate/track/metrics.json").read_text())
+    assert track["plant"]["kind"] == "suv"
+    # the stages that follow the data: all of them for the synthetic SUV's CAN logs
+    lock = yaml.safe_load((work / "dvc.lock").read_text())["stages"]
+    assert {"synth@suv", "ingest@can", "replay@can", "track@suv", "report"} <= set(lock)
+    assert "ingest_csv@csv" not in lock
 
 
 def test_second_repro_changes_nothing(repo):

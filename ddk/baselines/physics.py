@@ -31,6 +31,13 @@ current vx and delta, which tends to the kinematic bicycle (r = vx delta / L)
 as vx -> 0. The lateral time constants there are far shorter than a step, so the
 dynamic state is already close to it when the switch happens. Forward driving
 only: vx is clipped at 0 (a braking car stops, it does not reverse).
+
+The car's own parameters (steering ratio, axle distances, mass) come from its
+vehicle profile (pipeline.baselines reads it); nothing defaults to another car.
+A fitted model is checked for plausibility (`plausibility`: positive cornering
+stiffnesses, an understeer gradient in a sane range, a stable lateral mode), and
+`BicyclePlant` drives it in closed loop: the *identified plant* of a car whose true
+plant is unknown.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, write_config
+from ddk.bicycle import BicycleParams
 from ddk.errors import ModelFileError
 
 KIND = "physics"
@@ -65,9 +73,10 @@ PARAMETER_NAMES: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    steering_ratio: float = 16.0  # steering wheel angle / road-wheel angle (1.0 if steer is road-wheel)
+    steering_ratio: float | None = None  # steer channel / road-wheel angle (1.0 if steer is road-wheel); from the profile
     lf: float | None = None  # [m] CoG to front axle; with lr: fit the 4 physical groups
     lr: float | None = None  # [m] CoG to rear axle
+    mass: float | None = None  # [kg] (plausibility in N/rad and the physical parameters; optional)
     v_min: float = 1.0  # [m/s] below this the lateral state is quasi-static (see module doc)
     fit_min_speed: float = 3.0  # [m/s] samples slower than this are left out of the fit (1/vx noise)
     substeps: int = 4  # RK4 substeps per 20 ms step
@@ -76,8 +85,10 @@ class PhysicsConfig:
     dt: float = 0.02
 
     def __post_init__(self) -> None:
-        if not self.steering_ratio > 0:
+        if self.steering_ratio is not None and not self.steering_ratio > 0:
             raise ValueError(f"steering_ratio must be positive, got {self.steering_ratio}")
+        if self.mass is not None and not self.mass > 0:
+            raise ValueError(f"mass must be positive, got {self.mass}")
         if (self.lf is None) != (self.lr is None):
             raise ValueError("give both lf and lr, or neither")
         if self.lf is not None and not (self.lf > 0 and self.lr > 0):
@@ -93,7 +104,10 @@ class PhysicsConfig:
 
 
 @dataclass(frozen=True)
-class BicycleParams:
+class BicycleCoefficients:
+    """The fitted model's coefficients (module doc); `to_params` turns them into the car's physical
+    parameters (ddk.bicycle.BicycleParams) given its mass and axle distances."""
+
     a_delta: float
     a_v: float
     a_r: float
@@ -108,7 +122,7 @@ class BicycleParams:
     @classmethod
     def from_physical(
         cls, cf_m: float, cr_m: float, lfcf_iz: float, lrcr_iz: float, lf: float, lr: float, k_pos: float, k_neg: float, c_d: float, c_r: float
-    ) -> BicycleParams:
+    ) -> BicycleCoefficients:
         """From the physical groups Cf/m, Cr/m, lf Cf/Iz, lr Cr/Iz and the axle distances."""
         return cls(
             a_delta=cf_m,
@@ -126,8 +140,26 @@ class BicycleParams:
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in dataclasses.asdict(self).items()}
 
+    def groups(self) -> dict[str, float]:
+        """Cf/m, Cr/m, lf Cf/Iz, lr Cr/Iz read back from the coefficients (exact for a 4-group fit; for the
+        free form they hold where the steering ratio is right)."""
+        cf_m = self.a_delta
+        return {"cf_m": cf_m, "cr_m": -self.a_v - cf_m, "lfcf_iz": self.b_delta, "lrcr_iz": self.b_v + self.b_delta}
 
-def _quasi_static(p: BicycleParams, vx: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def to_params(self, mass: float, lf: float, lr: float, steering_ratio: float, v_min: float = 1.0) -> BicycleParams:
+        """The car's physical parameters: Cf = m Cf/m, Cr = m Cr/m, Iz from the two yaw groups (their
+        geometric mean: lf Cf / (lf Cf/Iz) and lr Cr / (lr Cr/Iz) are equal for an exact fit); linear tyres."""
+        g = self.groups()
+        cf, cr = mass * g["cf_m"], mass * g["cr_m"]
+        iz_f, iz_r = lf * cf / g["lfcf_iz"], lr * cr / g["lrcr_iz"]
+        iz = float(np.sqrt(iz_f * iz_r)) if iz_f > 0 and iz_r > 0 else float("nan")
+        return BicycleParams(
+            mass=mass, iz=iz, lf=lf, lr=lr, cf=cf, cr=cr, steering_ratio=steering_ratio,
+            a_throttle=self.k_pos, a_brake=self.k_neg, drag=self.c_d, mu=None, rolling=self.c_r, v_min=v_min,
+        )  # fmt: skip
+
+
+def _quasi_static(p: BicycleCoefficients, vx: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(vy, r) with vy' = r' = 0 at speed vx and road-wheel angle delta (times vx: no 1/vx)."""
     m11, m12 = p.a_v, p.a_r - vx**2
     m21, m22 = p.b_v, p.b_r
@@ -140,7 +172,7 @@ def _quasi_static(p: BicycleParams, vx: np.ndarray, delta: np.ndarray) -> tuple[
     return vy, r
 
 
-def _derivative(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, v_min: float) -> np.ndarray:
+def _derivative(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, v_min: float) -> np.ndarray:
     """ds/dt, s (B, 6); lateral derivatives are zero where |vx| < v_min (held quasi-static there)."""
     psi, vx, vy, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
     slow = np.abs(vx) < v_min
@@ -160,7 +192,7 @@ def _derivative(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarr
     return d
 
 
-def _settle(p: BicycleParams, s: np.ndarray, delta: np.ndarray, v_min: float) -> None:
+def _settle(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, v_min: float) -> None:
     """In place: forward driving only; slow rows get their quasi-static lateral state."""
     s[:, 3] = np.maximum(s[:, 3], 0.0)
     slow = np.abs(s[:, 3]) < v_min
@@ -169,7 +201,7 @@ def _settle(p: BicycleParams, s: np.ndarray, delta: np.ndarray, v_min: float) ->
         s[slow, 4], s[slow, 5] = vy, r
 
 
-def _step(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cfg: PhysicsConfig) -> np.ndarray:
+def _step(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cfg: PhysicsConfig) -> np.ndarray:
     """One dt step (RK4, cfg.substeps substeps) with delta, u2 held; s (B, 6) -> (B, 6)."""
     h = cfg.dt / cfg.substeps
     s = s.copy()
@@ -187,7 +219,7 @@ def _step(p: BicycleParams, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cf
 class BicycleModel:
     kind: str = KIND
 
-    def __init__(self, params: BicycleParams, config: PhysicsConfig, vx_ref: float, summary: dict | None = None) -> None:
+    def __init__(self, params: BicycleCoefficients, config: PhysicsConfig, vx_ref: float, summary: dict | None = None) -> None:
         self.params = params
         self.config = config
         self.vx_ref = float(vx_ref)  # speed of the linearisation behind `eigenvalues`
@@ -241,8 +273,8 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _refine(
-    params: BicycleParams, physical: dict[str, float], d: dict[str, np.ndarray], config: PhysicsConfig
-) -> tuple[BicycleParams, dict[str, float], dict]:
+    params: BicycleCoefficients, physical: dict[str, float], d: dict[str, np.ndarray], config: PhysicsConfig
+) -> tuple[BicycleCoefficients, dict[str, float], dict]:
     """Minimise the one-step prediction error of (vx, vy, r) through the model's own RK4 step.
 
     The finite-difference fit carries an O(dt^2) bias (the difference quotient is
@@ -266,14 +298,14 @@ def _refine(
         names = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz") + lon
         x0 = np.array([physical[k] for k in names[:4]] + [getattr(params, k) for k in lon])
 
-        def build(x: np.ndarray) -> BicycleParams:
-            return BicycleParams.from_physical(*x[:4], config.lf, config.lr, *x[4:])
+        def build(x: np.ndarray) -> BicycleCoefficients:
+            return BicycleCoefficients.from_physical(*x[:4], config.lf, config.lr, *x[4:])
     else:
         names = PARAMETER_NAMES
         x0 = np.array([getattr(params, k) for k in names])
 
-        def build(x: np.ndarray) -> BicycleParams:
-            return BicycleParams(*x)
+        def build(x: np.ndarray) -> BicycleCoefficients:
+            return BicycleCoefficients(*x)
 
     def residual(x: np.ndarray) -> np.ndarray:
         return ((_step(build(x), s_now, delta, u2, config)[:, 3:] - target) * weight).ravel()
@@ -297,6 +329,8 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     do not matter: only velocities enter the fit.
     """
     t0 = time.perf_counter()
+    if config.steering_ratio is None:
+        raise ValueError("the steering ratio is unknown (the vehicle profile's vehicle.steering_ratio, or steer_is: road_wheel)")
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")}
     for states, controls in episodes:
         states, controls = np.asarray(states, float), np.asarray(controls, float)
@@ -342,19 +376,21 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         alpha_r = -(vy - config.lr * r) / vx
         (cf_m, cr_m), lat_rms = _lstsq(np.stack([alpha_f, alpha_r], axis=1), y_lat)
         (lfcf_iz, lrcr_iz), yaw_rms = _lstsq(np.stack([alpha_f, -alpha_r], axis=1), y_yaw)
-        params = BicycleParams.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr, k_pos, k_neg, c_d, c_r)
+        params = BicycleCoefficients.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr, k_pos, k_neg, c_d, c_r)
         physical = {"cf_m": float(cf_m), "cr_m": float(cr_m), "lfcf_iz": float(lfcf_iz), "lrcr_iz": float(lrcr_iz)}
     else:
         X = np.stack([delta, vy / vx, r / vx], axis=1)
         (a_d, a_v, a_r), lat_rms = _lstsq(X, y_lat)
         (b_d, b_v, b_r), yaw_rms = _lstsq(X, y_yaw)
-        params = BicycleParams(a_d, a_v, a_r, b_d, b_v, b_r, k_pos, k_neg, c_d, c_r)
+        params = BicycleCoefficients(a_d, a_v, a_r, b_d, b_v, b_r, k_pos, k_neg, c_d, c_r)
     if not all(np.isfinite(v) for v in params.as_dict().values()):
         raise ValueError("physics fit produced non-finite parameters (degenerate training data)")
     refined = None
     if config.refine:
         params, physical, refined = _refine(params, physical, d, config)
+    model = BicycleModel(params, config, vx_ref=float(np.median(vx)))
     summary = {
+        "plausibility": plausibility(model),
         "samples": n_fit,
         "samples_below_fit_min_speed": int((~keep).sum()),
         "residual_rms": {"vx_dot": lon_rms, "vy_dot": lat_rms, "yaw_rate_dot": yaw_rms},
@@ -362,7 +398,87 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         "refinement": refined,
         "fit_seconds": time.perf_counter() - t0,
     }
-    return BicycleModel(params, config, vx_ref=float(np.median(vx)), summary=summary)
+    model.summary = summary
+    return model
+
+
+# Understeer gradient K [s^2/m] (rad of road-wheel angle per m/s^2 of lateral acceleration): road cars
+# sit at about 0.001-0.006 (1-3.5 deg/g); this range also admits slight oversteer and race set-ups, and
+# flags a fit that is nonsense (a wrong steering ratio or geometry shows up here first).
+UNDERSTEER_RANGE: tuple[float, float] = (-0.002, 0.02)
+
+
+def plausibility(model: BicycleModel) -> dict:
+    """Is the fitted model a car? {ok, checks: [{name, value, expected, ok}], warnings: [one line each]}.
+
+    Positive cornering stiffnesses (per mass and per inertia), an understeer gradient in
+    UNDERSTEER_RANGE (with lf, lr known), the two yaw groups consistent with one yaw inertia
+    (within a factor 2), and a stable lateral mode at the median training speed.
+    """
+    p, cfg = model.params, model.config
+    g = p.groups()
+    checks = [
+        {"name": "front cornering stiffness Cf/m [1/s^2]", "value": g["cf_m"], "expected": "> 0"},
+        {"name": "rear cornering stiffness Cr/m [1/s^2]", "value": g["cr_m"], "expected": "> 0"},
+        {"name": "front yaw group lf Cf/Iz [1/s^2]", "value": g["lfcf_iz"], "expected": "> 0"},
+        {"name": "rear yaw group lr Cr/Iz [1/s^2]", "value": g["lrcr_iz"], "expected": "> 0"},
+    ]
+    for c in checks:
+        c["ok"] = bool(c["value"] > 0)
+    if cfg.lf is not None and cfg.lr is not None and g["cf_m"] > 0 and g["cr_m"] > 0:
+        k = (cfg.lr / g["cf_m"] - cfg.lf / g["cr_m"]) / (cfg.lf + cfg.lr)
+        lo, hi = UNDERSTEER_RANGE
+        checks.append({"name": "understeer gradient K [s^2/m]", "value": k, "expected": f"in [{lo}, {hi}]", "ok": bool(lo <= k <= hi)})
+        if g["lfcf_iz"] > 0 and g["lrcr_iz"] > 0:
+            ratio = (cfg.lf * g["cf_m"] / g["lfcf_iz"]) / (cfg.lr * g["cr_m"] / g["lrcr_iz"])
+            checks.append(
+                {"name": "yaw inertia from front / from rear group", "value": ratio, "expected": "in [0.5, 2]", "ok": bool(0.5 <= ratio <= 2)}
+            )
+    v = model.vx_ref
+    lat = np.array([[p.a_v / v, p.a_r / v - v], [p.b_v / v, p.b_r / v]])
+    re_max = float(np.linalg.eigvals(lat).real.max())
+    checks.append({"name": f"lateral mode at {v:.1f} m/s: largest real part [1/s]", "value": re_max, "expected": "< 0", "ok": bool(re_max < 0)})
+    for c in checks:
+        c["value"] = float(c["value"])
+    warnings = [f"physics fit implausible: {c['name']} = {c['value']:.4g}, expected {c['expected']}" for c in checks if not c["ok"]]
+    return {"ok": not warnings, "checks": checks, "warnings": warnings}
+
+
+class BicyclePlant:
+    """A fitted bicycle model as a closed-loop plant (the interface of pipeline.synth's SuvPlant):
+    `reset(x, y, yaw, vx, vy, yaw_rate) -> state`, `step(steer, pedal, duration) -> state`.
+
+    It is what a user's car is tracked against when its true plant is unknown: the
+    *identified plant*. The pedal is clipped to `pedal_range` (the car's actuator range).
+    """
+
+    def __init__(self, model: BicycleModel, pedal_range: tuple[float, float] = (-1.0, 1.0)) -> None:
+        if model.config.steering_ratio is None:
+            raise ValueError("the physics model has no steering ratio")
+        self.model = model
+        self.pedal_range = (float(pedal_range[0]), float(pedal_range[1]))
+        self._s = np.zeros((1, 6))
+
+    def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0, **_: float) -> np.ndarray:
+        self._s = np.array([[x, y, yaw, vx, vy, yaw_rate]], dtype=np.float64)
+        return self.state
+
+    def step(self, steer_cmd: float, pedal_cmd: float, duration: float = 0.02) -> np.ndarray:
+        cfg = self.model.config
+        n = int(round(duration / cfg.dt))
+        if n < 1 or abs(n * cfg.dt - duration) > 1e-9:
+            raise ValueError(f"duration {duration} s is not a positive multiple of the model's dt = {cfg.dt} s")
+        if not (np.isfinite(steer_cmd) and np.isfinite(pedal_cmd)):
+            raise ValueError("commands must be finite")
+        delta = np.array([float(steer_cmd) / cfg.steering_ratio])  # type: ignore[operator]
+        u2 = np.array([float(np.clip(pedal_cmd, *self.pedal_range))])
+        for _ in range(n):
+            self._s = _step(self.model.params, self._s, delta, u2, cfg)
+        return self.state
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._s[0].copy()
 
 
 def load(directory: Path) -> BicycleModel:
@@ -382,4 +498,4 @@ def load(directory: Path) -> BicycleModel:
             raise ValueError(f"vx_ref must be positive, got {vx_ref}")
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(where, f"bad physics model ({exc})") from None
-    return BicycleModel(BicycleParams(**values), config, vx_ref, cfg.get("training"))
+    return BicycleModel(BicycleCoefficients(**values), config, vx_ref, cfg.get("training"))

@@ -15,6 +15,9 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "replay": "replay",
     "track": "track",
+    "init": "init",
+    "profile": "profile",
+    "demo-car": "demo_car",
 }
 
 

@@ -18,6 +18,7 @@ def baseline(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (train.parquet, normalisation.json).")],
     out: Annotated[Path | None, typer.Option("--out", help="Model folder to write; default models/NAME.")] = None,
     params: ParamsOption = None,
+    profile: Annotated[Path | None, typer.Option("--profile", help="The car's vehicle profile (the physics baseline reads the car from it).")] = None,
 ) -> None:
     """Fit a baseline on the training split and write its model folder (config.json, weights).
 
@@ -30,7 +31,9 @@ def baseline(
     entry = load_params(params_file(params), "baselines").get(name) or {}
     out = out if out is not None else Path("models") / name
     with StageProgress(f"baseline {name}", total=100, unit="%", console=console) as bar:
-        model = run_baseline(name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(round(100 * frac), detail=what))
+        model = run_baseline(
+            name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(round(100 * frac), detail=what), profile=profile
+        )
     summary = getattr(model, "summary", {}) or {}
     seconds = summary.get("fit_seconds_total")
     console.print(f"{name} ({model.kind}): fitted" + (f" in {seconds:.2f} s" if seconds is not None else ""))
@@ -40,6 +43,8 @@ def baseline(
     for key in ("one_step_rmse_normalised", "residual_rms", "physical_groups"):
         if summary.get(key):
             console.print(f"  {key}: " + ", ".join(f"{k}={v:.4g}" for k, v in summary[key].items()))
+    for warning in (summary.get("plausibility") or {}).get("warnings", []):
+        console.print(f"[yellow]warning: {warning}[/]")
     eig = getattr(model, "eigenvalues", None)
     if eig is not None:
         console.print(f"  eigenvalue moduli: max {np.abs(eig).max():.6f}, min {np.abs(eig).min():.6f} ({len(eig)})")

@@ -40,6 +40,10 @@ def ingest(
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
     cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
     paths = find_all_logs(cfg.log_paths)
+    if path is not None:
+        from pipeline.plan import check_file
+
+        check_file(path, paths)  # the pipeline: section (which stages run) against these logs
     frames = [0]
     with StageProgress("ingest", total=len(paths), unit="logs", console=console) as bar:
 

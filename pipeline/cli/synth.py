@@ -30,6 +30,8 @@ def synth(
     if format is not None:
         mapping["format"] = format
     config = build_config(SynthConfig, mapping, f"{path or 'built-in defaults'}: synth")
+    if path is not None:
+        _check_logs_are_ours(path, out)
     start = time.perf_counter()
     # Two phases of one bar: simulating the episodes (0-50 %), writing the logs (50-100 %).
     with StageProgress("synth", total=100, unit="%", console=console) as bar:
@@ -46,3 +48,20 @@ def synth(
         f"synth: {len(manifest['episodes'])} episodes, {manifest['total_km']:.1f} km, "
         f"{manifest['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
     )
+
+
+def _check_logs_are_ours(params: Path, out: Path) -> None:
+    """Under dvc.yaml (a params file with a pipeline: section), synth runs only for the logs it writes."""
+    from pipeline.errors import ConfigError
+    from pipeline.plan import check_file
+
+    if check_file(params) is None:
+        return
+    logs = Path(str(load_params(params, "ingest").get("logs", "")))
+    try:
+        logs.resolve().relative_to(out.resolve())
+    except ValueError:
+        raise ConfigError(
+            f"{params}: pipeline.synth is [suv] but ingest.logs ({logs}) are not the synthetic SUV's (under {out}); "
+            "set pipeline.synth: [] (`ddk init` writes the pipeline section for a dataset)"
+        ) from None

@@ -19,15 +19,25 @@ def track(
     out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, plots.")],
     model: Annotated[Path | None, typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
     params: ParamsOption = None,
+    plant: Annotated[str, typer.Option("--plant", help="suv: the synthetic SUV's true plant | identified: the physics model fitted to this car.")] = "suv",
+    physics: Annotated[Path | None, typer.Option("--physics", help="The physics baseline's model directory (the identified plant).")] = None,
+    profile: Annotated[Path | None, typer.Option("--profile", help="The car's vehicle profile (mass, lf, lr, steering ratio, actuator ranges).")] = None,
 ) -> None:
-    """Track test-split references and a hand-made two-bend course with each controller and horizon.
+    """Track test-split references (and, on the synthetic SUV, a hand-made two-bend course) with each controller and horizon.
 
-    Example: ddk track --episodes data/episodes --model models/ddk --out results/track
+    Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
+    from pipeline.car import tracked_car
+    from pipeline.errors import ConfigError
+    from pipeline.plan import check_file
     from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
 
     path = params_file(params)
     cfg = build_config(TrackConfig, load_params(path, "track"), f"{path or 'built-in defaults'}: track")
+    declared = check_file(path) if path is not None else None
+    if declared is not None and declared.track != plant:
+        raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")
+    car = tracked_car(plant, physics, profile, cfg.dt_sim)
     net = None
     if "ddk" in cfg.controllers:
         if model is None:
@@ -40,8 +50,9 @@ def track(
     refs, norm = load_test_references(episodes, cfg)
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     segments = load_training_segments(episodes) if needs_readout else None
-    if cfg.hand_made:
+    if cfg.hand_made and car.kind == "suv":  # the course is driven open loop on the SUV itself
         refs.append(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons)))
+    console.print(f"track on the {car.name}: {len(refs)} reference(s)")
     with StageProgress("track", unit="runs (controller x horizon x reference)", console=console) as bar:
         metrics, traces = run_track(
             refs,
@@ -49,6 +60,7 @@ def track(
             model=net,
             normalisation=norm,
             readout_data=segments,
+            car=car,
             progress=lambda done, total, what: bar.update(done, total=total, detail=f"now {what}"),
         )
     write_outputs(out, metrics, traces, refs)

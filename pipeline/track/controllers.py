@@ -15,14 +15,14 @@ from typing import Protocol
 
 import numpy as np
 
-from ddk.ltv_mpc import BicycleParams, LtvMpc
+from ddk.ltv_mpc import LtvMpc
 from ddk.mpc import NOMINALS, SOLVERS, DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
 from ddk.readout import fit_latent_readout
+from pipeline.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
-from pipeline.synth.vehicle import VehicleParams
 from pipeline.track.references import Reference
 
 
@@ -129,7 +129,7 @@ class Setup:
     """What every controller builder may use."""
 
     cfg: TrackConfig
-    vehicle: VehicleParams
+    car: TrackedCar  # the plant and what the controllers know of the car
     normalisation: Normalisation | None
     model: object | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None  # (states, controls) segments for C_ls
@@ -137,8 +137,8 @@ class Setup:
 
     @property
     def u_phys(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        w = self.vehicle.max_steering_wheel
-        return (-w, -1.0), (w, 1.0)
+        (s_lo, s_hi), (p_lo, p_hi) = self.car.steer_range, self.car.pedal_range
+        return (s_lo, p_lo), (s_hi, p_hi)
 
     def mpc(self, horizon: int) -> MpcConfig:
         """The shared MPC settings; with control_bounds: actuator the u bounds are the actuator range,
@@ -216,7 +216,7 @@ def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
     if setup.normalisation is None:
         raise ConfigError("track: controller 'ltv' needs the normalisation (it shares DDK-MPC's units and weights)")
     lo, hi = setup.u_phys
-    mpc = LtvMpc(bicycle_from_vehicle(setup.vehicle), setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi)
+    mpc = LtvMpc(setup.car.bicycle, setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi)
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = mpc.step(s, ref, u)
@@ -226,15 +226,15 @@ def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
 
 
 def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
-    cfg, vp = setup.cfg, setup.vehicle
+    cfg, car = setup.cfg, setup.car
     pp = PurePursuit(
         reference.states,
         PurePursuitConfig(
             k_d=cfg.pp_k_d,
             l_min=cfg.pp_l_min,
-            wheelbase=vp.wheelbase,
-            steering_ratio=vp.steering_ratio,
-            max_steer_wheel=vp.max_steering_wheel,
+            wheelbase=car.wheelbase,
+            steering_ratio=car.steering_ratio,
+            max_steer_wheel=max(abs(car.steer_range[0]), abs(car.steer_range[1])),
             kp=cfg.pp_kp,
             ki=cfg.pp_ki,
         ),
@@ -249,24 +249,3 @@ CONTROLLERS: dict[str, tuple[Callable[[Setup, int, Reference], Built], bool]] = 
     "pure_pursuit": (pure_pursuit_controller, False),
 }
 
-
-def bicycle_from_vehicle(vp: VehicleParams) -> BicycleParams:
-    """The LTV-MPC's model from the plant's nominal parameters (what a designer would know)."""
-    cf, cr = vp.axle_cornering_stiffness()
-    v_ref = 15.0
-    wheel_force = min(vp.max_drive_torque, vp.max_power * vp.wheel_radius / v_ref) / vp.wheel_radius
-    brake_force = vp.max_brake_pressure * 2 * (vp.brake_gain_front + vp.brake_gain_rear) / vp.wheel_radius
-    return BicycleParams(
-        mass=vp.mass,
-        iz=vp.iz,
-        lf=vp.lf,
-        lr=vp.lr,
-        cf=cf,
-        cr=cr,
-        mu=vp.mu,
-        steering_ratio=vp.steering_ratio,
-        a_throttle=wheel_force / vp.mass,
-        a_brake=min(brake_force / vp.mass, vp.mu * 9.81),
-        drag=0.5 * vp.rho_air * vp.cd_a / vp.mass,
-        v_min=vp.v_slip_min,
-    )

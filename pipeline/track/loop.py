@@ -5,12 +5,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ddk.normalise import Normalisation
+from pipeline.car import TrackedCar, suv_car
 from pipeline.channels import DT
-from pipeline.synth.vehicle import SuvPlant, VehicleParams
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
 from pipeline.track.references import Reference
 
@@ -25,7 +26,7 @@ class Trace:
 
 
 def run_closed_loop(
-    plant: SuvPlant, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None
+    plant: Any, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None
 ) -> Trace:
     ref = reference.states
     T = len(ref)
@@ -106,7 +107,7 @@ def run_track(
     cfg: TrackConfig,
     model: object | None = None,
     normalisation: Normalisation | None = None,
-    vehicle: VehicleParams | None = None,
+    car: TrackedCar | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict, dict]:
@@ -117,7 +118,7 @@ def run_track(
     With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<output>" for each other output.
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
     """
-    setup = Setup(cfg, vehicle or VehicleParams(), normalisation, model, readout_data)
+    setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data)
     metrics: dict = {}
     traces: dict = {}
     runs: list[tuple[str, Callable]] = []
@@ -138,13 +139,14 @@ def run_track(
                     progress(done, total, f"{name} {key_h} {ref.name}")
                 done += 1
                 ctl, fallbacks = build(setup, horizon, ref)
-                trace = run_closed_loop(SuvPlant(setup.vehicle, dt=cfg.dt_sim), ctl, ref, horizon, fallbacks)
+                trace = run_closed_loop(setup.car.make_plant(), ctl, ref, horizon, fallbacks)
                 m, errs = tracking_metrics(trace, ref)
                 metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
                 traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
     metrics = dict(metrics)
     # Non-mapping entries, so that readers iterating controller -> Np|Nc -> reference skip them.
     metrics["aggregate"] = aggregate_rows(metrics)
+    metrics["plant"] = setup.car.describe()
     if setup._readouts:
         metrics["readout"] = [setup._readouts[h][2] for h in sorted(setup._readouts)]
     return metrics, traces

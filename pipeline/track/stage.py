@@ -93,7 +93,7 @@ def write_outputs(out: str | Path, metrics: dict, traces: dict, references: list
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     table = summary_table(metrics)
     (out / "report.md").write_text(
-        "# Closed-loop P2P tracking on the synthetic SUV\n\n"
+        f"# Closed-loop P2P tracking on the {(metrics.get('plant') or {}).get('name', 'synthetic SUV')}\n\n"
         f"References: {', '.join(r.name for r in references)}. Errors are absolute, "
         "mean and max over all references (mean of the runs' means, max of their maxes). T_s QP is the OSQP update + "
         "solve per 20 ms step (median of the runs' medians, max of their p99 / max); step is the whole controller "

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from ddk.ltv_mpc import BicycleParams, LtvMpc, affine_latent_model, bicycle_step, linearise
 from ddk.mpc import MpcConfig, MpcConfigError
 from ddk.normalise import Normalisation
+
+# A mid-size SUV as a test car (ddk.bicycle has no default car)
+CAR = BicycleParams(mass=2100.0, iz=3900.0, lf=1.35, lr=1.55, cf=1.3e5, cr=1.5e5, steering_ratio=16.0, a_throttle=3.5, a_brake=8.0, drag=4e-4)
 
 DT = 0.02
 
@@ -29,7 +34,7 @@ def norm() -> Normalisation:
 
 
 def test_linearisation_is_first_order_accurate() -> None:
-    p = BicycleParams()
+    p = CAR
     s0, u0 = np.array([0.0, 0.0, 0.0, 12.0, 0.3, 0.1]), np.array([0.8, 0.3])
     Ad, Bd, w = linearise(p, s0, u0, DT)
     # at the linearisation point the step is exact up to the motion within dt (O(dt^2) curvature)
@@ -46,7 +51,7 @@ def test_linearisation_is_first_order_accurate() -> None:
 
 
 def test_steady_cornering_matches_the_linear_understeer_formula() -> None:
-    p = BicycleParams(drag=0.0, a_throttle=0.0)
+    p = replace(CAR, drag=0.0, a_throttle=0.0)
     steer = 0.5  # small wheel angle: tyres linear
     s = np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0])
     for _ in range(250):
@@ -60,7 +65,7 @@ def test_steady_cornering_matches_the_linear_understeer_formula() -> None:
 
 
 def test_affine_latent_model_reproduces_the_affine_step_in_normalised_units() -> None:
-    p, nm = BicycleParams(), norm()
+    p, nm = CAR, norm()
     s0, u0 = np.array([0.0, 0.0, 0.0, 9.0, 0.1, 0.05]), np.array([1.0, 0.2])
     Ad, Bd, w = linearise(p, s0, u0, DT)
     lm = affine_latent_model(Ad, Bd, w, nm)
@@ -71,7 +76,7 @@ def test_affine_latent_model_reproduces_the_affine_step_in_normalised_units() ->
 
 
 def test_tracks_a_reference_driven_by_the_same_plant() -> None:
-    p, nm = BicycleParams(), norm()
+    p, nm = CAR, norm()
     T, N = 150, 20
     t = np.arange(T + N) * DT
     u_ref = np.stack([1.5 * np.sin(2 * np.pi * t / 3.0), 0.15 + 0.2 * np.sin(2 * np.pi * t / 2.0)], axis=1)
@@ -96,7 +101,7 @@ def test_tracks_a_reference_driven_by_the_same_plant() -> None:
 
 
 def test_rejects_bad_parameters() -> None:
+    with pytest.raises(ValueError, match="mass must be positive"):
+        replace(CAR, mass=0.0)
     with pytest.raises(MpcConfigError):
-        BicycleParams(mass=0.0)
-    with pytest.raises(MpcConfigError):
-        LtvMpc(BicycleParams(), norm(), MpcConfig(), dt=0.0)
+        LtvMpc(CAR, norm(), MpcConfig(), dt=0.0)

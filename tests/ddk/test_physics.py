@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ddk.baselines.physics import BicycleParams, PhysicsConfig, fit, load
+from ddk.baselines.physics import BicycleCoefficients, BicycleModel, PhysicsConfig, fit, load
 from ddk.errors import ModelFileError
 from ddk.predictor import Predictor
 from ddk.registry import load_model
@@ -89,7 +89,7 @@ def test_fit_with_geometry_recovers_physical_groups(episodes) -> None:
 
 def test_free_fit_recovers_identifiable_coefficients(episodes) -> None:
     model = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"]))
-    want = BicycleParams.from_physical(
+    want = BicycleCoefficients.from_physical(
         **_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"], k_pos=TRUE["k_pos"], k_neg=TRUE["k_neg"], c_d=TRUE["c_d"], c_r=TRUE["c_r"]
     )
     for key, value in want.as_dict().items():
@@ -113,7 +113,7 @@ def test_prediction_follows_the_true_system(episodes) -> None:
 
 
 def test_low_speed_is_finite_and_kinematic() -> None:
-    p = BicycleParams.from_physical(**_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"], k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15)
+    p = BicycleCoefficients.from_physical(**_physical_truth(), lf=TRUE["lf"], lr=TRUE["lr"], k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15)
     from ddk.baselines.physics import BicycleModel
 
     model = BicycleModel(p, PhysicsConfig(steering_ratio=16.0), vx_ref=10.0)
@@ -152,4 +152,49 @@ def test_save_load_round_trip_and_bad_files(tmp_path, episodes) -> None:
 
 def test_too_little_data_is_an_error() -> None:
     with pytest.raises(ValueError, match="fit_min_speed"):
-        fit([(np.zeros((30, 6)), np.zeros((30, 2)))], PhysicsConfig())
+        fit([(np.zeros((30, 6)), np.zeros((30, 2)))], PhysicsConfig(steering_ratio=16.0))
+
+
+def test_plausibility_of_the_true_car_and_of_a_wrong_steering_ratio(episodes) -> None:
+    good = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"]))
+    plaus = good.summary["plausibility"]
+    assert plaus["ok"] and not plaus["warnings"]
+    k_true = TRUE["m"] * (TRUE["lr"] / TRUE["Cf"] - TRUE["lf"] / TRUE["Cr"]) / (TRUE["lf"] + TRUE["lr"])
+    k = next(c for c in plaus["checks"] if c["name"].startswith("understeer"))
+    assert k["value"] == pytest.approx(k_true, rel=0.02)
+    # a car whose front stiffness is negative (what a wrong steering ratio fitted in issue 12) is flagged
+    bad = BicycleModel(
+        BicycleCoefficients.from_physical(-5.0, 40.0, 20.0, 30.0, TRUE["lf"], TRUE["lr"], 3.0, 8.0, 4e-4, 0.1),
+        PhysicsConfig(steering_ratio=1.0, lf=TRUE["lf"], lr=TRUE["lr"]),
+        vx_ref=15.0,
+    )
+    from ddk.baselines.physics import plausibility
+
+    p = plausibility(bad)
+    assert not p["ok"] and any("front cornering stiffness" in w for w in p["warnings"])
+
+
+def test_to_params_returns_the_physical_car(episodes) -> None:
+    model = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"]))
+    car = model.params.to_params(TRUE["m"], TRUE["lf"], TRUE["lr"], TRUE["ratio"])
+    assert car.cf == pytest.approx(TRUE["Cf"], rel=0.02) and car.cr == pytest.approx(TRUE["Cr"], rel=0.02)
+    assert car.iz == pytest.approx(TRUE["Iz"], rel=0.03)
+    assert car.a_throttle == pytest.approx(TRUE["k_pos"], rel=0.02) and car.mu is None
+
+
+def test_the_plant_steps_as_the_model_predicts(episodes) -> None:
+    from ddk.baselines.physics import BicyclePlant
+
+    model = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"]))
+    states, controls = episodes[0]
+    pred = model.predict(states[None, :1], controls[None, :200])[0]
+    plant = BicyclePlant(model)
+    s = [plant.reset(*states[0])]
+    for k in range(200):
+        s.append(plant.step(controls[k, 0], controls[k, 1], DT))
+    np.testing.assert_allclose(np.array(s), pred, atol=1e-9)
+
+
+def test_no_steering_ratio_is_an_error_not_a_default(episodes) -> None:
+    with pytest.raises(ValueError, match="steering ratio is unknown"):
+        fit(episodes, PhysicsConfig())

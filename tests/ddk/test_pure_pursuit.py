@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ddk.ltv_mpc import BicycleParams, bicycle_step
+from ddk.bicycle import BicycleParams, bicycle_step
 from ddk.mpc import MpcConfigError
 from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
+
+# A mid-size SUV as a test car (ddk.bicycle has no default car)
+CAR = BicycleParams(mass=2100.0, iz=3900.0, lf=1.35, lr=1.55, cf=1.3e5, cr=1.5e5, steering_ratio=16.0, a_throttle=3.5, a_brake=8.0, drag=4e-4)
 
 DT = 0.02
 
@@ -30,9 +33,9 @@ def test_on_a_circle_the_steering_is_the_geometric_atan_of_wheelbase_over_radius
 
 
 def test_tracks_a_circle_path_and_its_speed_on_a_bicycle_plant() -> None:
-    p = BicycleParams()
+    p = CAR
     ref = circle(30.0, 9.0)
-    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio))
+    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio, max_steer_wheel=8.0))
     s = np.array([0.0, -1.0, 0.0, 6.0, 0.0, 0.0])  # 1 m off the path, slower than the reference
     lat, speed = [], []
     for _ in range(800):
@@ -47,14 +50,14 @@ def test_tracks_a_circle_path_and_its_speed_on_a_bicycle_plant() -> None:
 
 def test_rejects_bad_input() -> None:
     with pytest.raises(MpcConfigError):
-        PurePursuit(np.zeros((1, 6)), PurePursuitConfig())
+        PurePursuit(np.zeros((1, 6)), PurePursuitConfig(wheelbase=2.9, steering_ratio=16.0, max_steer_wheel=8.0))
     with pytest.raises(MpcConfigError):
-        PurePursuitConfig(k_d=0.0)
+        PurePursuitConfig(wheelbase=2.9, steering_ratio=16.0, max_steer_wheel=8.0, k_d=0.0)
 
 
 def test_a_stop_with_jittering_positions_does_not_stall_the_vehicle() -> None:
     """A reference that stops for 4 s (positions jitter by sensor noise) and drives on: the vehicle drives on too."""
-    p = BicycleParams()
+    p = CAR
     rng = np.random.default_rng(0)
     v = np.concatenate([np.full(200, 8.0), np.linspace(8.0, 0.0, 150), np.zeros(200), np.linspace(0.0, 8.0, 200), np.full(300, 8.0)])
     x = np.cumsum(v) * DT
@@ -62,7 +65,7 @@ def test_a_stop_with_jittering_positions_does_not_stall_the_vehicle() -> None:
     ref[:, 0] = x + rng.normal(0.0, 0.02, len(v))  # 2 cm noise: 200 stopped samples add ~4 m of fake arc length
     ref[:, 1] = rng.normal(0.0, 0.02, len(v))
     ref[:, 3] = v
-    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio))
+    pp = PurePursuit(ref, PurePursuitConfig(wheelbase=p.lf + p.lr, steering_ratio=p.steering_ratio, max_steer_wheel=8.0))
     s = np.array([0.0, 0.0, 0.0, 8.0, 0.0, 0.0])
     for _ in range(len(v) + 200):
         s = bicycle_step(p, s, np.array(pp.step(s, DT)), DT, 5)

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from ddk.baselines.physics import BicycleModel, BicycleParams, PhysicsConfig
+from ddk.baselines.physics import BicycleCoefficients, BicycleModel, PhysicsConfig
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import fit_normalisation
 from ddk.registry import load_model
@@ -18,7 +18,7 @@ from pipeline.baselines import FITTERS, run_baseline
 from pipeline.channels import STATE
 from pipeline.errors import ConfigError, InputError
 
-TRUE = BicycleParams.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
+TRUE = BicycleCoefficients.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ def test_bad_names_params_and_inputs(episodes_dir, tmp_path) -> None:
     with pytest.raises(InputError, match="normalisation"):
         run_baseline("physics", tmp_path, tmp_path / "x", {})
     with pytest.raises(InputError, match="fit_min_speed"):
-        run_baseline("physics", episodes_dir, tmp_path / "x", {"fit_min_speed": 100.0})
+        run_baseline("physics", episodes_dir, tmp_path / "x", {"fit_min_speed": 100.0, "steering_ratio": 16.0})
 
 
 def test_cli(episodes_dir, tmp_path) -> None:

@@ -13,6 +13,7 @@ from ddk.ltv_mpc import affine_latent_model, linearise
 from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
 from pipeline.errors import ConfigError
+from pipeline.car import suv_car
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.track import (
     STATES,
@@ -126,11 +127,11 @@ def test_least_squares_readout_of_a_linear_latent_model_is_the_state_selection()
 
 def test_actuator_bounds_are_normalised_as_the_data_pipeline_normalised_controls() -> None:
     vp = VehicleParams()
-    setup = Setup(TrackConfig(control_bounds="actuator"), vp, NORM, None)
+    setup = Setup(TrackConfig(control_bounds="actuator"), suv_car(), NORM, None)
     mpc = setup.mpc(10)
     np.testing.assert_allclose(NORM.denormalise_control(np.array(mpc.u_min)), [-vp.max_steering_wheel, -1.0])
     np.testing.assert_allclose(NORM.denormalise_control(np.array(mpc.u_max)), [vp.max_steering_wheel, 1.0])
-    assert Setup(TrackConfig(control_bounds="normalised"), vp, NORM, None).mpc(10).u_min == (-1.0, -1.0)
+    assert Setup(TrackConfig(control_bounds="normalised"), suv_car(), NORM, None).mpc(10).u_min == (-1.0, -1.0)
     with pytest.raises(ConfigError):
         TrackConfig(output="decoder")
 
