@@ -12,8 +12,8 @@ import pytest
 from ddk.ltv_mpc import affine_latent_model, linearise
 from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
-from pipeline.errors import ConfigError
 from pipeline.car import suv_car
+from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.track import (
     STATES,
