@@ -76,7 +76,9 @@ def truth(params: VehicleParams = COMPACT) -> dict:
     }
 
 
-def write_logs(out: str | Path, names: Sequence[str] = ("lap_a", "lap_b"), duration_s: float = 300.0, seed: int = 5, rate_hz: float = 25.0) -> list[Path]:
+def write_logs(
+    out: str | Path, names: Sequence[str] = ("lap_a", "lap_b"), duration_s: float = 300.0, seed: int = 5, rate_hz: float = 25.0
+) -> list[Path]:
     """Simulate one drive per name and write `<out>/<name>.csv` and `<out>/truth.json`; returns the CSV paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
