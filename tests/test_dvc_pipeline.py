@@ -55,8 +55,11 @@ def _md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 
 
-def _tree_md5(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): _md5(p) for p in sorted(root.rglob("*")) if p.is_file()}
+def _tree_md5(root: Path, skip: tuple[str, ...] = ()) -> dict[str, str]:
+    """md5 of every file under root, except under the sub-folders `skip`."""
+    return {
+        str(p.relative_to(root)): _md5(p) for p in sorted(root.rglob("*")) if p.is_file() and not str(p.relative_to(root)).startswith(skip)
+    }
 
 
 @pytest.fixture(scope="module")
@@ -114,9 +117,11 @@ def test_second_repro_changes_nothing(repo):
 
 def test_forced_rerun_reproduces_data_and_weights(repo):
     work, env = repo
-    before = {d: _tree_md5(work / d) for d in ("data", "results/evaluate")}
+    # replay/ and track/ inside results/evaluate hold wall-clock latencies and solve times: not compared
+    skip = ("replay/", "track/")
+    before = {d: _tree_md5(work / d, skip) for d in ("data", "results/evaluate")}
     weights = {p.parent.name: _md5(p) for p in (work / "models").glob("*/weights.safetensors")}
     _run(["dvc", "repro", "--force"], work, env)
-    after = {d: _tree_md5(work / d) for d in ("data", "results/evaluate")}
+    after = {d: _tree_md5(work / d, skip) for d in ("data", "results/evaluate")}
     assert after == before
     assert {p.parent.name: _md5(p) for p in (work / "models").glob("*/weights.safetensors")} == weights

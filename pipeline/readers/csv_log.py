@@ -52,6 +52,8 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     if not rows:
         raise LogFormatError(path, "empty CSV (no header)")
     header = [h.strip() for h in rows[0]]
+    if header and header[0].startswith("#"):  # a commented header line ("# time_s,x_m,..."), as many loggers write
+        header[0] = header[0].lstrip("#").strip()
     need = [time_column, *dict.fromkeys(columns)]
     missing = [c for c in need if c not in header]
     if missing:
