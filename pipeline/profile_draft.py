@@ -164,7 +164,12 @@ def draft_from_dbc(path: str | Path, name: str | None = None) -> Draft:
 
     db = load_dbc(path)
     sources = [
-        Source(f"{m.name}.{s.name}", unit_of(s.name, s.unit), None if s.minimum is None else float(s.minimum), None if s.maximum is None else float(s.maximum))
+        Source(
+            f"{m.name}.{s.name}",
+            unit_of(s.name, s.unit),
+            None if s.minimum is None else float(s.minimum),
+            None if s.maximum is None else float(s.maximum),
+        )
         for m in db.messages
         for s in m.signals
     ]
@@ -202,11 +207,15 @@ def to_yaml(d: Draft, vehicle: dict[str, float] | None = None) -> str:
     lines += [
         "vehicle:                          # the car itself: every consumer (physics baseline, MPCs, track) reads it here",
         f"  mass: {_fmt(vehicle['mass']) if 'mass' in vehicle else 'null'}" + ("" if "mass" in vehicle else "                      # fill in [kg]"),
-        f"  lf: {_fmt(vehicle['lf']) if 'lf' in vehicle else 'null'}" + ("" if "lf" in vehicle else "                        # fill in [m] CG -> front axle"),
-        f"  lr: {_fmt(vehicle['lr']) if 'lr' in vehicle else 'null'}" + ("" if "lr" in vehicle else "                        # fill in [m] CG -> rear axle"),
+        f"  lf: {_fmt(vehicle['lf']) if 'lf' in vehicle else 'null'}"
+        + ("" if "lf" in vehicle else "                        # fill in [m] CG -> front axle"),
+        f"  lr: {_fmt(vehicle['lr']) if 'lr' in vehicle else 'null'}"
+        + ("" if "lr" in vehicle else "                        # fill in [m] CG -> rear axle"),
     ]
     if not road:
-        lines.append(f"  steering_ratio: {_fmt(vehicle['steering_ratio']) if 'steering_ratio' in vehicle else 'null'}          # fill in (steering wheel / road wheel)")
+        lines.append(
+            f"  steering_ratio: {_fmt(vehicle['steering_ratio']) if 'steering_ratio' in vehicle else 'null'}          # fill in (steering wheel / road wheel)"
+        )
     if "steer_range" in vehicle:
         lines.append(f"  steer_range: [{-abs(vehicle['steer_range']):.4f}, {abs(vehicle['steer_range']):.4f}]")
     elif srange is not None:
@@ -218,7 +227,9 @@ def to_yaml(d: Draft, vehicle: dict[str, float] | None = None) -> str:
     lines.append("reference: first_fix")
     if d.from_csv:
         tc = d.time_column or "null"
-        lines.append(f"csv: {{time: {{column: {tc}, scale: 1.0}}}}" + ("   # guess: the time column [s]" if d.time_column else "   # fill in the time column"))
+        lines.append(
+            f"csv: {{time: {{column: {tc}, scale: 1.0}}}}" + ("   # guess: the time column [s]" if d.time_column else "   # fill in the time column")
+        )
     lines.append("channels:")
     for ch in STATE + ("steer",):
         src = d.chosen.get(ch)

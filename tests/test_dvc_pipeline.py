@@ -57,9 +57,7 @@ def _md5(path: Path) -> str:
 
 def _tree_md5(root: Path, skip: tuple[str, ...] = ()) -> dict[str, str]:
     """md5 of every file under root, except under the sub-folders `skip`."""
-    return {
-        str(p.relative_to(root)): _md5(p) for p in sorted(root.rglob("*")) if p.is_file() and not str(p.relative_to(root)).startswith(skip)
-    }
+    return {str(p.relative_to(root)): _md5(p) for p in sorted(root.rglob("*")) if p.is_file() and not str(p.relative_to(root)).startswith(skip)}
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,8 @@ def init(
     out: Annotated[Path | None, typer.Option("--out", help="Where to write the draft (default: print it).")] = None,
     name: Annotated[str | None, typer.Option("--name", help="The profile's name (default: the file's stem).")] = None,
     vehicle: Annotated[
-        list[str] | None, typer.Option("--vehicle", help="KEY=VALUE of the vehicle block, repeatable: mass, lf, lr, steering_ratio, steer_range (|max| rad).")
+        list[str] | None,
+        typer.Option("--vehicle", help="KEY=VALUE of the vehicle block, repeatable: mass, lf, lr, steering_ratio, steer_range (|max| rad)."),
     ] = None,
 ) -> None:
     """Draft a profile: columns or signals with units, best-guess channel mappings marked `# guess`, every key present.

@@ -19,9 +19,13 @@ def track(
     out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, plots.")],
     model: Annotated[Path | None, typer.Option("--model", help="DDK model directory (needed for controller 'ddk').")] = None,
     params: ParamsOption = None,
-    plant: Annotated[str, typer.Option("--plant", help="suv: the synthetic SUV's true plant | identified: the physics model fitted to this car.")] = "suv",
+    plant: Annotated[
+        str, typer.Option("--plant", help="suv: the synthetic SUV's true plant | identified: the physics model fitted to this car.")
+    ] = "suv",
     physics: Annotated[Path | None, typer.Option("--physics", help="The physics baseline's model directory (the identified plant).")] = None,
-    profile: Annotated[Path | None, typer.Option("--profile", help="The car's vehicle profile (mass, lf, lr, steering ratio, actuator ranges).")] = None,
+    profile: Annotated[
+        Path | None, typer.Option("--profile", help="The car's vehicle profile (mass, lf, lr, steering ratio, actuator ranges).")
+    ] = None,
 ) -> None:
     """Track test-split references (and, on the synthetic SUV, a hand-made two-bend course) with each controller and horizon.
 
