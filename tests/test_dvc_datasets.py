@@ -1,0 +1,197 @@
+"""Each dataset kind through the real `dvc repro`, in a fresh git repo each: the pipeline follows the data.
+
+- a CSV folder with one log (split by time inside it), a car that is not the synthetic SUV;
+- the README's "Your own car": two CSV logs, pinned splits (train on one, test on the other),
+  its shell commands run as written (only the training budget shrunk, as for every CI run);
+- CAN logs of a car the pipeline does not know (the SUV's recording, moved out of data/synth:
+  to the pipeline it is a user's car, tracked against its identified plant).
+The synthetic default is tests/test_dvc_pipeline.py.
+
+Oracles: the stages DVC ran (dvc.lock) are exactly those the data call for; the track stage
+drove the identified plant, never the SUV; the report lists what ran and what did not.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+# The CI budget: the smallest training and tracking that still exercise every stage.
+SMALL = {
+    "train": {
+        "p": 20,
+        "batch_size": 32,
+        "epochs": 2,
+        "steps_per_epoch": 3,
+        "val_windows": 32,
+        "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}},
+    },
+    "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},
+    "evaluate": {"plot_windows": 1},
+    "episodes": {"window_steps": 250, "window_stride": 250, "min_length_s": 6.0},
+}
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base.get(k, {}), v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def _env() -> dict:
+    return {**os.environ, "DVC_NO_ANALYTICS": "1", "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+
+
+def _run(args: list[str] | str, cwd: Path, env: dict | None = None) -> str:
+    proc = subprocess.run(args, cwd=cwd, env=env or _env(), capture_output=True, text=True, timeout=1800, shell=isinstance(args, str))
+    cmd = args if isinstance(args, str) else " ".join(args)
+    assert proc.returncode == 0, f"{cmd} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc.stdout + proc.stderr
+
+
+def _fresh_repo(work: Path) -> Path:
+    for item in ("pipeline", "ddk", "dvc.yaml", "params.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore"):
+        src, dst = ROOT / item, work / item
+        if src.is_dir():
+            shutil.copytree(src, dst, ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+        else:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+    _run(["git", "init", "-q"], work)
+    return work
+
+
+def _commit(work: Path) -> None:
+    _run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "add", "-A"], work)
+    _run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "data"], work)
+
+
+def _shrink(work: Path) -> None:
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    (work / "params.yaml").write_text(yaml.safe_dump(_merge(params, SMALL), sort_keys=False))
+
+
+def _stages(work: Path) -> set[str]:
+    return set(yaml.safe_load((work / "dvc.lock").read_text())["stages"])
+
+
+def _assert_identified(work: Path) -> None:
+    track = json.loads((work / "results/evaluate/track/metrics.json").read_text())
+    assert track["plant"]["kind"] == "identified" and track["plant"]["name"].startswith("identified plant")
+    assert "aggregate" in track and track["aggregate"]
+
+
+def readme_commands() -> list[str]:
+    """The shell lines of the README's "Your own car" worked example (the ```sh blocks of that section)."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Your own car", 1)[1].split("\n## ", 1)[0]
+    lines = []
+    for block in re.findall(r"```sh\n(.*?)```", section, flags=re.S):
+        for line in block.splitlines():
+            line = line.split(" #", 1)[0].strip()
+            if line:
+                lines.append(line)
+    return lines
+
+
+def test_readme_your_own_car_two_csv_logs_pinned(tmp_path: Path) -> None:
+    work = _fresh_repo(tmp_path / "repo")
+    cmds = readme_commands()
+    assert any(c.startswith("ddk profile init --csv") for c in cmds) and cmds[-1] == "dvc repro"
+    for cmd in cmds[:-1]:
+        _run(cmd, work)
+    _shrink(work)  # the one departure from the README: CI's training budget
+    _commit(work)
+    _run(shlex.split(cmds[-1]), work)
+    stages = _stages(work)
+    assert {"ingest_csv@csv", "episodes", "evaluate", "track@identified", "report"} <= stages
+    assert not {s for s in stages if s.startswith(("synth", "replay", "ingest@"))}
+    ep = json.loads((work / "data/episodes/report.json").read_text())
+    assert ep["split"]["by"] == "pinned"
+    assert ep["splits"]["test"]["logs"] == ["lap_b"] and ep["splits"]["train"]["logs"] == ["lap_a"]
+    assert ep["dropped_samples"]["standstill"] > 0  # --min-speed trimmed the stops
+    _assert_identified(work)
+    physics = json.loads((work / "models/physics/config.json").read_text())
+    assert physics["config"]["steering_ratio"] == 1.0 and physics["config"]["lf"] == pytest.approx(1.02)
+    report = (work / "results/report/report.md").read_text()
+    assert "track" in report and "replay" in report
+
+
+def test_csv_folder_with_one_log(tmp_path: Path) -> None:
+    work = _fresh_repo(tmp_path / "repo")
+    _run(["ddk", "demo-car", "--out", "mycar", "--log", "only", "--duration", "150"], work)
+    _run(
+        "ddk profile init --csv mycar/only.csv --vehicle mass=1350 --vehicle lf=1.02 --vehicle lr=1.58 "
+        "--vehicle steer_range=0.6 --out mycar/profile.yaml",
+        work,
+    )
+    _run("sed -i 's/brake_full: [0-9.]*/brake_full: 9000.0/' mycar/profile.yaml", work)
+    _run(["ddk", "init", "--logs", "mycar", "--profile", "mycar/profile.yaml", "--split", "time", "--block-s", "20"], work)
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    assert params["ingest"]["dbc"] is None and params["pipeline"] == {"synth": [], "can": [], "csv": ["csv"], "track": ["identified"]}
+    _shrink(work)
+    _commit(work)
+    _run(["dvc", "repro"], work)
+    stages = _stages(work)
+    assert {"ingest_csv@csv", "track@identified", "report"} <= stages
+    assert not {s for s in stages if s.startswith(("synth", "replay", "ingest@"))}
+    ep = json.loads((work / "data/episodes/report.json").read_text())
+    assert ep["split"]["by"] == "time" and all(ep["splits"][s]["logs"] == ["only"] for s in ("train", "val", "test"))
+    _assert_identified(work)
+    # nothing runs twice
+    assert "Running stage" not in _run(["dvc", "repro"], work)
+
+
+def test_can_logs_of_a_car_the_pipeline_does_not_know(tmp_path: Path) -> None:
+    work = _fresh_repo(tmp_path / "repo")
+    (work / "synth.yaml").write_text(yaml.safe_dump({"synth": {"episodes": 4, "duration_s": 40, "workers": 1}}))
+    _run(["ddk", "synth", "--params", "synth.yaml", "--out", "car"], work)  # outside data/synth: a user's recording
+    profile = yaml.safe_load((work / "car/suv_profile.yaml").read_text())
+    profile.setdefault("vehicle", {}).update(
+        {"mass": 2100.0, "lf": 1.35, "lr": 1.55, "steer_range": [-8.32, 8.32], "longitudinal_range": [-1.0, 1.0]}
+    )
+    (work / "car/suv_profile.yaml").write_text(yaml.safe_dump(profile, sort_keys=False))
+    (work / "synth.yaml").unlink()
+    _run(["ddk", "init", "--logs", "car/logs", "--dbc", "car/suv.dbc", "--profile", "car/suv_profile.yaml"], work)
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    assert params["pipeline"] == {"synth": [], "can": ["can"], "csv": [], "track": ["identified"]}
+    _shrink(work)
+    _commit(work)
+    _run(["dvc", "repro"], work)
+    stages = _stages(work)
+    assert {"ingest@can", "replay@can", "track@identified", "report"} <= stages
+    assert not {s for s in stages if s.startswith(("synth", "ingest_csv"))}
+    assert json.loads((work / "results/evaluate/replay/summary.json").read_text())
+    _assert_identified(work)
+
+
+def test_a_pipeline_section_that_contradicts_the_data_is_one_line(tmp_path: Path) -> None:
+    work = _fresh_repo(tmp_path / "repo")
+    _run(["ddk", "demo-car", "--out", "mycar", "--log", "only", "--duration", "30"], work)
+    _run("ddk profile init --csv mycar/only.csv --out mycar/profile.yaml", work)
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    params["ingest"].update({"logs": "mycar", "profile": "mycar/profile.yaml"})  # the user forgot the pipeline section
+    params["pipeline"]["synth"] = []
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    proc = subprocess.run(
+        ["ddk", "ingest", "--logs", "mycar", "--dbc", "x.dbc", "--profile", "mycar/profile.yaml", "--out", "out", "--params", "params.yaml"],
+        cwd=work,
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert "ingest.logs are CSV tables but pipeline.can is [can]" in proc.stderr and "ddk init" in proc.stderr
