@@ -40,7 +40,6 @@ SMALL = {
     },
     "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},
     "evaluate": {"plot_windows": 1},
-    "episodes": {"window_steps": 250, "window_stride": 250, "min_length_s": 6.0},
 }
 
 
@@ -132,14 +131,14 @@ def test_readme_your_own_car_two_csv_logs_pinned(tmp_path: Path) -> None:
 
 def test_csv_folder_with_one_log(tmp_path: Path) -> None:
     work = _fresh_repo(tmp_path / "repo")
-    _run(["ddk", "demo-car", "--out", "mycar", "--log", "only", "--duration", "150"], work)
+    _run(["ddk", "demo-car", "--out", "mycar", "--log", "only", "--duration", "300"], work)
     _run(
         "ddk profile init --csv mycar/only.csv --vehicle mass=1350 --vehicle lf=1.02 --vehicle lr=1.58 "
         "--vehicle steer_range=0.6 --out mycar/profile.yaml",
         work,
     )
     _run("sed -i 's/brake_full: [0-9.]*/brake_full: 9000.0/' mycar/profile.yaml", work)
-    _run(["ddk", "init", "--logs", "mycar", "--profile", "mycar/profile.yaml", "--split", "time", "--block-s", "20"], work)
+    _run(["ddk", "init", "--logs", "mycar", "--profile", "mycar/profile.yaml", "--split", "time", "--block-s", "60"], work)
     params = yaml.safe_load((work / "params.yaml").read_text())
     assert params["ingest"]["dbc"] is None and params["pipeline"] == {"synth": [], "can": [], "csv": ["csv"], "track": ["identified"]}
     _shrink(work)

@@ -248,4 +248,3 @@ CONTROLLERS: dict[str, tuple[Callable[[Setup, int, Reference], Built], bool]] = 
     "ltv": (ltv_controller, True),
     "pure_pursuit": (pure_pursuit_controller, False),
 }
-

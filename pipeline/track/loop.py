@@ -25,9 +25,7 @@ class Trace:
     solve_time_s: np.ndarray | None = None  # (T - 1,) QP update + solve only (MPCs)
 
 
-def run_closed_loop(
-    plant: Any, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None
-) -> Trace:
+def run_closed_loop(plant: Any, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None) -> Trace:
     ref = reference.states
     T = len(ref)
     s = plant.reset(*ref[0])
