@@ -26,7 +26,16 @@ import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.slow
+
+
+def _profile_v2() -> bool:
+    """The vehicle profile schema v2 (a `vehicle:` block, unwrap transforms) that these cars need."""
+    import pipeline.profile
+
+    return hasattr(pipeline.profile, "VehicleParams")
+
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not _profile_v2(), reason="needs the vehicle profile schema v2 (h/drive: vehicle block, unwrap)")]
 
 # The CI budget: the smallest training and tracking that still exercise every stage.
 SMALL = {
