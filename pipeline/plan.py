@@ -99,14 +99,15 @@ def derive(kind: str, synthetic: bool, baselines: Sequence[str]) -> Pipeline:
 
 def check(params: Mapping[str, Any], log_files: Sequence[Path] | None = None, where: str = "params.yaml") -> Pipeline:
     """The declared section against the data: the logs' kind, the DBC, the plant's model."""
+    sec = params.get("pipeline")
+    if log_files and isinstance(sec, Mapping):  # the data's kind first: the most basic contradiction is the one to name
+        kind = log_kind(log_files)
+        if kind == "csv" and sec.get("can"):
+            raise ConfigError(f"{where}: ingest.logs are CSV tables but pipeline.can is [can]; set can: [], csv: [csv] {_FIX}")
+        if kind == "can" and sec.get("csv"):
+            raise ConfigError(f"{where}: ingest.logs are CAN logs but pipeline.csv is [csv]; set can: [can], csv: [] {_FIX}")
     p = declared(params, where)
     ingest = params.get("ingest") or {}
-    if log_files:
-        kind = log_kind(log_files)
-        if kind == "csv" and p.can:
-            raise ConfigError(f"{where}: ingest.logs are CSV tables but pipeline.can is [can]; set can: [], csv: [csv] {_FIX}")
-        if kind == "can" and p.csv:
-            raise ConfigError(f"{where}: ingest.logs are CAN logs but pipeline.csv is [csv]; set can: [can], csv: [] {_FIX}")
     if p.csv and ingest.get("dbc") is not None:
         raise ConfigError(f"{where}: pipeline.csv: CSV logs are mapped by column and read no DBC; set ingest.dbc: null")
     if p.can and ingest.get("dbc") is None:
