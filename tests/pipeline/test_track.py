@@ -171,7 +171,7 @@ def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() 
 
 def test_track_solver_key_reaches_both_mpcs() -> None:
     for solver in ("daqp", "osqp"):
-        assert Setup(TrackConfig(solver=solver), VehicleParams(), NORM, None).mpc(10).solver == solver
+        assert Setup(TrackConfig(solver=solver), suv_car(), NORM, None).mpc(10).solver == solver
     with pytest.raises(ConfigError, match="solver"):
         TrackConfig(solver="cplex")
     with pytest.raises(ConfigError, match="readout_nominal"):
