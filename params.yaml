@@ -17,6 +17,8 @@ synth:
   format: blf               # blf | asc | log | trc
   dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
   workers: 2                # 1 = in-process
+  recording: clean          # clean | production (docs/contracts.md "Synthetic recordings")
+  ins_rate_hz: 50           # production: rate of the INS export [Hz]
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file

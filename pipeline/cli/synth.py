@@ -18,10 +18,15 @@ def synth(
     params: ParamsOption = None,
     out: Annotated[Path, typer.Option(help="output folder (logs/, truth/, suv.dbc, suv_profile.yaml, manifest.json)")] = Path("data/synth"),
     format: Annotated[str | None, typer.Option("--format", help="log format: blf | asc | log | trc (overrides params)")] = None,
+    recording: Annotated[str | None, typer.Option("--recording", help="clean | production (overrides params)")] = None,
 ) -> None:
     """Simulate the synthetic electric SUV and write real CAN logs with its DBC and profile.
 
-    Example: ddk synth --params params.yaml --out data/synth --format blf
+    `production` writes what a real drive logs: two buses with colliding IDs, the ADAS computer's own
+    (transmitted) frames, checksums and counters with a few faults, a boot clock, and the INS as a
+    separate CSV on its own clock (docs/contracts.md, "Synthetic recordings").
+
+    Example: ddk synth --params params.yaml --out data/synth --format blf --recording production
     """
     from pipeline.synth.stage import SynthConfig, run_synth
 
@@ -29,6 +34,8 @@ def synth(
     mapping = dict(load_params(path, "synth"))
     if format is not None:
         mapping["format"] = format
+    if recording is not None:
+        mapping["recording"] = recording
     config = build_config(SynthConfig, mapping, f"{path or 'built-in defaults'}: synth")
     if path is not None:
         _check_logs_are_ours(path, out)
@@ -45,7 +52,7 @@ def synth(
     elapsed = time.perf_counter() - start
     frames = sum(manifest["frames"].values())
     console.print(
-        f"synth: {len(manifest['episodes'])} episodes, {manifest['total_km']:.1f} km, "
+        f"synth ({config.recording}): {len(manifest['episodes'])} episodes, {manifest['total_km']:.1f} km, "
         f"{manifest['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
     )
 

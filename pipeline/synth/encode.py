@@ -36,6 +36,18 @@ def crc8_j1850(data: np.ndarray) -> np.ndarray:
     return crc ^ np.uint8(0xFF)
 
 
+def additive_id_len(frame_id: int, data: np.ndarray) -> np.ndarray:
+    """The additive checksum several OEM DBCs use (opendbc's Toyota checksum) of each row of a (n, k)
+    uint8 array, the payload without its checksum byte: (sum of the ID's bytes + the frame's payload
+    length k + 1 + sum of the k bytes) mod 256. Leading zero bytes of the ID add nothing, so a
+    standard and an extended ID of the same number give the same sum."""
+    base = sum(frame_id.to_bytes(4, "big")) + data.shape[1] + 1
+    return ((base + data.astype(np.int64).sum(axis=1)) % 256).astype(np.uint8)
+
+
+CHECKSUMS = ("crc8_sae_j1850", "additive_id_len")
+
+
 def raw_values(signal, phys: np.ndarray) -> np.ndarray:
     """Physical values -> raw integers (rounded half-to-even as cantools does), saturated at the DBC range."""
     phys = np.asarray(phys, dtype=np.float64)
@@ -47,21 +59,24 @@ def raw_values(signal, phys: np.ndarray) -> np.ndarray:
     return np.clip(raw, rmin, rmax).astype(np.int64)
 
 
-def encode(message, values: dict[str, np.ndarray], n: int | None = None) -> np.ndarray:
+def encode(message, values: dict[str, np.ndarray], n: int | None = None, checksum: str = "crc8_sae_j1850") -> np.ndarray:
     """(n, message.length) uint8 payloads for `values` (signal name -> array or scalar).
 
     Signals missing from `values` encode as raw 0. A signal named like the message's
-    checksum (ending in `_Checksum`, one byte) is filled in last with CRC8 over the
-    payload's other bytes, so callers pass counters but never checksums.
+    checksum (ending in `_Checksum`, one byte) is filled in last over the payload's
+    other bytes, in order, with `checksum` (one of `CHECKSUMS`: CRC8 SAE J1850, or
+    the additive ID + length + payload sum), so callers pass counters but never checksums.
     """
+    if checksum not in CHECKSUMS:
+        raise ValueError(f"unknown checksum {checksum!r} (known: {', '.join(CHECKSUMS)})")
     if n is None:
         n = max((np.size(v) for v in values.values()), default=0)
     le = np.zeros(n, dtype=np.uint64)
     be = np.zeros(n, dtype=np.uint64)
-    checksum = None
+    checksum_signal = None
     for sig in message.signals:
         if sig.name.endswith("_Checksum"):
-            checksum = sig
+            checksum_signal = sig
             continue
         if sig.name not in values:
             continue
@@ -76,8 +91,11 @@ def encode(message, values: dict[str, np.ndarray], n: int | None = None) -> np.n
             be |= u << np.uint64(msb - sig.length + 1)
     data = le.astype("<u8").view(np.uint8).reshape(n, 8) | be.astype(">u8").view(np.uint8).reshape(n, 8)
     data = np.ascontiguousarray(data[:, : message.length])
-    if checksum is not None:
-        byte = checksum.start // 8
+    if checksum_signal is not None:
+        byte = checksum_signal.start // 8
         others = np.delete(data, byte, axis=1)
-        data[:, byte] = crc8_j1850(others)
+        if checksum == "crc8_sae_j1850":
+            data[:, byte] = crc8_j1850(others)
+        else:
+            data[:, byte] = additive_id_len(message.frame_id, others)
     return data

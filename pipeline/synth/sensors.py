@@ -37,6 +37,8 @@ class Frames:
     extended: np.ndarray  # (n,) bool
     data: np.ndarray  # (n, 8) uint8
     counts: dict[str, int]  # frames per message name (unknown IDs by hex id)
+    channel: np.ndarray | None = None  # (n,) int64 logger channel (python-can numbering, from 0); None: all 0
+    rx: np.ndarray | None = None  # (n,) bool, False where the logger itself transmitted; None: all received
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline.channels import DT
+from pipeline.synth import production
 from pipeline.synth.logs import WRITERS, write_log
 from pipeline.synth.sensors import Episode, bus_frames
 from pipeline.synth.simulate import simulate
@@ -24,6 +25,10 @@ from pipeline.synth.vehicle import VehicleParams
 PACKAGE_DIR = Path(__file__).parent
 DBC_PATH = PACKAGE_DIR / "suv.dbc"
 PROFILE_PATH = PACKAGE_DIR / "suv_profile.yaml"
+PRODUCTION_DBC_PATH = PACKAGE_DIR / "suv_production.dbc"
+PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
+RECORDINGS = ("clean", "production")
+PRODUCTION_ONLY = ("ins_rate_hz",)  # config keys a clean manifest leaves out (it stays as it was before them)
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
 TRUTH_COLUMNS = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steer", "pedal")
 
@@ -40,8 +45,15 @@ class SynthConfig:
     format: str = "blf"  # blf | asc | log | trc
     dt_sim: float = 0.002  # [s] RK4 step
     workers: int = 2  # processes writing logs (1 = in-process)
+    recording: str = "clean"  # clean | production (pipeline/synth/production.py)
+    ins_rate_hz: float = 50.0  # production: rate of the INS export
 
     def __post_init__(self) -> None:
+        if self.recording not in RECORDINGS:
+            raise ValueError(f"recording must be one of {', '.join(RECORDINGS)}, not {self.recording!r}")
+        step_ms = 1000.0 / self.ins_rate_hz if isinstance(self.ins_rate_hz, (int, float)) and self.ins_rate_hz > 0 else 0.0
+        if not (1.0 <= step_ms <= 1000.0 and abs(step_ms - round(step_ms)) < 1e-9):
+            raise ValueError(f"ins_rate_hz must be a rate whose period is a whole number of milliseconds (e.g. 50, 100), not {self.ins_rate_hz!r}")
         if self.format not in WRITERS:
             raise ValueError(f"format must be one of {', '.join(WRITERS)}, not {self.format!r}")
         if not (isinstance(self.episodes, int) and self.episodes >= 1):
@@ -65,16 +77,7 @@ def start_grid_index(seed: int, episode: int) -> int:
     return int(round(seconds / DT))
 
 
-def _write_episode(job: tuple) -> dict:
-    i, rec, cmd, seed, fmt, out_dir, params = job
-    name = episode_name(i)
-    k0 = start_grid_index(seed, i)
-    t0 = k0 * DT
-    db = cantools.database.load_file(str(DBC_PATH))
-    ep = Episode(rec, cmd, params)
-    frames = bus_frames(db, ep, t0, np.random.default_rng([seed, i, 1]))
-    log_path = Path(out_dir) / "logs" / f"{name}.{fmt}"
-    write_log(frames, log_path, fmt)
+def _truth_table(rec: np.ndarray, cmd: np.ndarray, k0: int, meta: dict) -> pa.Table:
     steps = cmd.shape[0]
     truth = {
         "t": (k0 + np.arange(steps, dtype=np.int64)) * DT,
@@ -88,9 +91,70 @@ def _write_episode(job: tuple) -> dict:
         "pedal": cmd[:, 1],
     }
     table = pa.table({k: pa.array(np.ascontiguousarray(v, dtype=np.float64)) for k, v in truth.items()})
+    return table.replace_schema_metadata({"ddk": json.dumps(meta)})
+
+
+def _write_production_episode(job: tuple) -> dict:
+    """One production drive: logs/<drive>/<drive>.<fmt> (both buses) + <drive>_ins.csv, truth on the CAN clock."""
+    _, i, rec, cmd, seed, fmt, out_dir, params, ins_rate_hz = job
+    name = episode_name(i)
+    out_dir = Path(out_dir)
+    rng = np.random.default_rng([seed, i, 2])
+    k0 = production.boot_start(rng)
+    t0 = k0 * DT
+    db = cantools.database.load_file(str(PRODUCTION_DBC_PATH))
+    ep = Episode(rec, cmd, params)
+    log = production.production_frames(db, ep, t0, rng)
+    drive = out_dir / "logs" / name
+    drive.mkdir(parents=True)
+    log_path = drive / f"{name}.{fmt}"
+    write_log(log.frames, log_path, fmt)
+    clock = production.ins_clock(EPOCH0 + (seed % 1000) * 86400 + i * 3600, rng)
+    text, ins = production.ins_export(ep, t0, clock, ins_rate_hz, rng)
+    ins_path = drive / f"{name}_ins.csv"
+    ins_path.write_text(text)
+    meta = {"episode": name, "drive": f"logs/{name}", "longitudinal": "pedal", "clock": "CAN boot clock", "kind": "ground truth (tests/oracles only)"}
+    table = _truth_table(rec, cmd, k0, meta)
+    pq.write_table(table, out_dir / "truth" / f"{name}.parquet")
+    x, y = table.column("x").to_numpy(), table.column("y").to_numpy()
+    return {
+        "name": name,
+        "drive": f"logs/{name}",
+        "log": log_path.relative_to(out_dir).as_posix(),
+        "ins": ins_path.relative_to(out_dir).as_posix(),
+        "truth": f"truth/{name}.parquet",
+        "t_start": t0,
+        "clock": "boot",  # CAN timestamps: seconds since the ECUs booted
+        "duration_s": (cmd.shape[0] - 1) * DT,
+        "km": round(float(np.sum(np.hypot(np.diff(x), np.diff(y)))) / 1000.0, 4),
+        "v_max": round(float(rec[:, 3].max()), 3),
+        "frames": log.frames.counts,
+        "frames_total": int(log.frames.t.size),
+        "streams": log.streams,
+        "faults": log.faults,
+        "rejects": log.rejects,
+        "ins_export": ins,
+        "ins_clock_offset_s": ins["clock_offset_s"],
+    }
+
+
+def _write_episode(job: tuple) -> dict:
+    if job[0] == "production":
+        return _write_production_episode(job)
+    _, i, rec, cmd, seed, fmt, out_dir, params = job
+    name = episode_name(i)
+    k0 = start_grid_index(seed, i)
+    t0 = k0 * DT
+    db = cantools.database.load_file(str(DBC_PATH))
+    ep = Episode(rec, cmd, params)
+    frames = bus_frames(db, ep, t0, np.random.default_rng([seed, i, 1]))
+    log_path = Path(out_dir) / "logs" / f"{name}.{fmt}"
+    write_log(frames, log_path, fmt)
+    steps = cmd.shape[0]
     meta = {"episode": name, "log": f"logs/{name}.{fmt}", "longitudinal": "pedal", "kind": "ground truth (tests/oracles only)"}
-    table = table.replace_schema_metadata({"ddk": json.dumps(meta)})
+    table = _truth_table(rec, cmd, k0, meta)
     pq.write_table(table, Path(out_dir) / "truth" / f"{name}.parquet")
+    truth = {c: table.column(c).to_numpy() for c in ("x", "y")}
     km = float(np.sum(np.hypot(np.diff(truth["x"]), np.diff(truth["y"])))) / 1000.0
     return {
         "name": name,
@@ -106,8 +170,10 @@ def _write_episode(job: tuple) -> dict:
 
 
 def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = None) -> dict:
-    """Simulate `config.episodes` drives and write, under `out_dir`:
-    logs/<episode>.<format>, suv.dbc, suv_profile.yaml, truth/<episode>.parquet, manifest.json.
+    """Simulate `config.episodes` drives and write, under `out_dir`: truth/<episode>.parquet, manifest.json and
+    - clean: logs/<episode>.<format>, suv.dbc, suv_profile.yaml;
+    - production: logs/<episode>/ (<episode>.<format>, <episode>_ins.csv), suv_production.dbc,
+      suv_production_profile.yaml.
     Returns the manifest. Same config -> byte-identical files."""
     out_dir = Path(out_dir)
     params = VehicleParams()
@@ -116,12 +182,16 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
         if d.exists():  # stale episodes of a larger earlier run must not survive
             shutil.rmtree(d)
         d.mkdir(parents=True)
-    shutil.copyfile(DBC_PATH, out_dir / "suv.dbc")
-    shutil.copyfile(PROFILE_PATH, out_dir / "suv_profile.yaml")
+    dbc, profile = (DBC_PATH, PROFILE_PATH) if config.recording == "clean" else (PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH)
+    for stale in {DBC_PATH.name, PROFILE_PATH.name, PRODUCTION_DBC_PATH.name, PRODUCTION_PROFILE_PATH.name} - {dbc.name, profile.name}:
+        (out_dir / stale).unlink(missing_ok=True)  # the other recording's, from an earlier run
+    shutil.copyfile(dbc, out_dir / dbc.name)
+    shutil.copyfile(profile, out_dir / profile.name)
 
     sim_progress = (lambda f: progress("simulate", f)) if progress else None
     sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress)
-    jobs = [(i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(out_dir), params) for i in range(config.episodes)]
+    extra = (float(config.ins_rate_hz),) if config.recording == "production" else ()
+    jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(out_dir), params, *extra) for i in range(config.episodes)]
     entries: list[dict] = []
     workers = min(config.workers, config.episodes, os.cpu_count() or 1)
     if workers <= 1:
@@ -143,10 +213,12 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
             totals[k] = totals.get(k, 0) + v
     manifest = {
         # `workers` is left out: it changes how fast, never what is written.
-        "config": {k: v for k, v in asdict(config).items() if k != "workers"},
+        "config": {
+            k: v for k, v in asdict(config).items() if k != "workers" and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
+        },
         "vehicle": asdict(params),
-        "dbc": "suv.dbc",
-        "profile": "suv_profile.yaml",
+        "dbc": dbc.name,
+        "profile": profile.name,
         "format": config.format,
         "seed": config.seed,
         "episodes": entries,

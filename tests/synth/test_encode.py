@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cantools
 import numpy as np
 import pytest
 import yaml
 
 from pipeline.synth import DBC_PATH, PROFILE_PATH
-from pipeline.synth.encode import crc8_j1850, encode
+from pipeline.synth.encode import additive_id_len, crc8_j1850, encode
 
 DB = cantools.database.load_file(str(DBC_PATH))
 
@@ -77,3 +79,33 @@ def test_values_saturate_at_dbc_range() -> None:
     data = encode(msg, {"SteeringWheelAngle": np.array([5000.0, -5000.0])})
     dec = [msg.decode(bytes(r))["SteeringWheelAngle"] for r in data]
     assert dec == [780.0, -780.0]
+
+
+PRODUCTION_DB = cantools.database.load_file(str(Path(DBC_PATH).with_name("suv_production.dbc")))
+ADDITIVE = {"Pedal_Status", "Brake_Status"}
+
+
+@pytest.mark.parametrize("msg", PRODUCTION_DB.messages, ids=lambda m: m.name)
+def test_production_encoder_matches_cantools_and_its_checksums(msg) -> None:
+    rng = np.random.default_rng(msg.frame_id + 7)
+    n = 100
+    vals = _random_values(msg, rng, n)
+    data = encode(msg, vals, checksum="additive_id_len" if msg.name in ADDITIVE else "crc8_sae_j1850")
+    checksum = next((s for s in msg.signals if s.name.endswith("_Checksum")), None)
+    for i in range(n):
+        v = {k: float(a[i]) for k, a in vals.items()}
+        if checksum is not None:
+            v[checksum.name] = int(data[i, 7])
+            if msg.name in ADDITIVE:  # opendbc's toyota_checksum: ID bytes + length + bytes 0..6
+                want = (msg.frame_id & 0xFF) + (msg.frame_id >> 8) + 8 + int(data[i, :7].sum())
+                assert data[i, 7] == want & 0xFF
+            else:
+                assert data[i, 7] == crc8_j1850(data[i : i + 1, :7])[0]
+        assert msg.encode(v, strict=False) == bytes(data[i]), (msg.name, i)
+
+
+def test_additive_checksum_of_an_extended_id_counts_its_four_bytes() -> None:
+    payload = np.array([[1, 2, 3, 4, 5, 6, 7]], dtype=np.uint8)
+    assert int(additive_id_len(0x18FEF100, payload)[0]) == (0x18 + 0xFE + 0xF1 + 0x00 + 8 + 28) & 0xFF
+    with pytest.raises(ValueError, match="unknown checksum"):
+        encode(PRODUCTION_DB.get_message_by_name("Pedal_Status"), {}, 1, checksum="xor")

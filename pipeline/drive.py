@@ -1,0 +1,435 @@
+"""Drives made of several sources: which files form one drive, and one time base for all of them.
+
+A drive is one recording, ingested into one Parquet file. With a profile of one
+source (v1, or a single CAN source) every log file is a drive. With several
+sources (say the CAN log and a GNSS/INS export) a drive is a folder
+(docs/contracts.md, "Drives"):
+
+- every folder under `ingest.logs` (itself included) that directly holds a
+  file of a source is one drive, named after the folder;
+- a table source's file is the one file in the folder whose name matches its
+  `match` glob (none or two: a one-line error naming the folder and the glob);
+- a CAN source's files are those matching its `match` (default: every CAN log
+  in the folder that no table source claims); several files (one per bus, or
+  a log split in parts) are one drive;
+- files no source claims are listed in the drive's report, never read.
+
+Each table source has its own clock: `clock_offset` seconds are added to its
+time column (times its `scale`) to put it on the reference clock, the CAN
+log's. `clock_offset: auto` estimates the offset by cross-correlating a column
+the table carries (the INS's speed) with a signal of the reference (the mean
+wheel speed): the normalised (Pearson) correlation over every lag at which the
+two overlap by at least `min_overlap_s`, by FFT on a 10 ms grid, then refined
+on the raw samples to a fraction of a millisecond. Clocks of different kinds
+are fine (a boot-clock CAN log against a UTC-epoch INS: a lag of 1.7e9 s). The
+estimate, its correlation and the overlap go into report.json; a weak peak or
+sources that do not overlap in time after their offsets are one-line errors
+naming the files.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from pipeline.errors import LogFormatError
+
+GRID_S = 0.01  # [s] step of the coarse correlation grid
+MAX_SAMPLE_GAP_S = 0.5  # [s] samples further apart are a hole in the signal, not interpolated across
+MIN_OVERLAP_S = 10.0  # [s] an offset is estimated only from lags with at least this much common signal
+MIN_CORRELATION = 0.9  # a weaker peak is no estimate (the signals do not match)
+SMOOTH_S = 0.2  # [s] box filter of the fine search (well above both sample periods, below the driving)
+
+
+def _smooth(v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
+    """Box-filtered values (NaN where the window holds less than half valid points)."""
+    k = max(int(round(SMOOTH_S / h)), 1)
+    kernel = np.ones(k)
+    num = np.convolve(v * w, kernel, mode="same")
+    den = np.convolve(w, kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den >= 0.5 * k, num / den, np.nan)
+
+
+# --------------------------------------------------------------------------- grouping files into drives
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The files of one recording: per source, the paths that feed it."""
+
+    name: str
+    folder: Path | None  # None: a single-file drive (one-source profile)
+    files: Mapping[str, tuple[Path, ...]]  # source name -> its files (a table source has exactly one)
+    ignored: tuple[Path, ...] = ()  # files in the folder no source claims
+
+    def of(self, source: str) -> tuple[Path, ...]:
+        return self.files.get(source, ())
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "folder": None if self.folder is None else str(self.folder),
+            "files": {s: [str(p) for p in ps] for s, ps in self.files.items()},
+            "ignored": [str(p) for p in self.ignored],
+        }
+
+
+def _kind(path: Path) -> str | None:
+    from pipeline.readers import kind_of
+
+    try:
+        return kind_of(path)
+    except LogFormatError:
+        return None
+
+
+def _is_table(path: Path) -> bool:
+    name = path.name.lower()
+    return name.endswith((".csv", ".csv.gz", ".parquet", ".pq"))
+
+
+def _drive_in(folder: Path, sources: Sequence, name: str) -> Drive | None:
+    """The drive a folder holds, or None when it holds no file of any source."""
+    entries = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    claimed: dict[Path, str] = {}
+    files: dict[str, tuple[Path, ...]] = {}
+    for src in sources:
+        if src.kind != "table":
+            continue
+        if src.match is None:
+            raise LogFormatError(folder, f"table source {src.name} needs a match: glob to find its file in a drive folder")
+        hits = [p for p in entries if fnmatch.fnmatch(p.name, src.match) and _is_table(p)]
+        if len(hits) > 1:
+            raise LogFormatError(
+                folder, f"{len(hits)} files match sources.{src.name}.match {src.match!r} ({', '.join(p.name for p in hits)}); a drive has one"
+            )
+        files[src.name] = tuple(hits)
+        claimed.update({p: src.name for p in hits})
+    for src in sources:
+        if src.kind != "can":
+            continue
+        hits = [p for p in entries if p not in claimed and _kind(p) == "can" and (src.match is None or fnmatch.fnmatch(p.name, src.match))]
+        files[src.name] = tuple(hits)
+        claimed.update({p: src.name for p in hits})
+    if not any(files.values()):
+        return None
+    for src in sources:
+        if not files.get(src.name):
+            what = f"match {src.match!r}" if src.match else "a CAN log"
+            raise LogFormatError(
+                folder, f"drive {name}: no file of source {src.name} ({what}); a drive folder holds one file per table source and its CAN logs"
+            )
+    ignored = tuple(p for p in entries if p not in claimed)
+    return Drive(name, folder, files, ignored)
+
+
+def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> list[Drive]:
+    """The drives under `logs` (a folder, a file, or several of either) for a profile's `sources`
+    (`pipeline.profile.SourceSpec`s: name, kind, match).
+
+    One source: every log file is a drive (its stem). Several: every folder holding a
+    source's file is a drive (see the module docs). Names must be unique (each is a Parquet file).
+    """
+    paths = [Path(p) for p in ([logs] if isinstance(logs, (str, Path)) else logs)]
+    sources = list(sources)
+    drives: list[Drive] = []
+    if len(sources) <= 1:
+        from pipeline.readers import find_logs
+
+        name = sources[0].name if sources else "can"
+        for p in paths:
+            for log in find_logs(p):
+                drives.append(Drive(_stem(log), None, {name: (log,)}))
+    else:
+        for p in paths:
+            if p.is_file():
+                raise LogFormatError(
+                    p, f"the profile has {len(sources)} sources ({', '.join(s.name for s in sources)}): give a drive folder, not one file"
+                )
+            if not p.is_dir():
+                raise LogFormatError(p, "no such log folder")
+            found = []
+            for folder in [p, *sorted(d for d in p.rglob("*") if d.is_dir() and not d.name.startswith("."))]:
+                drive = _drive_in(folder, sources, folder.name)
+                if drive is not None:
+                    found.append(drive)
+            if not found:
+                raise LogFormatError(p, f"no drive folder found: none holds a file of every source ({', '.join(_wanted(s) for s in sources)})")
+            drives.extend(found)
+    seen: dict[str, Drive] = {}
+    for d in drives:
+        if d.name in seen:
+            a, b = seen[d.name], d
+            where = (a.folder, b.folder) if a.folder is not None else (a.of(next(iter(a.files)))[0], b.of(next(iter(b.files)))[0])
+            raise LogFormatError(where[1], f"same drive name as {where[0]}: both would be written to {d.name}.parquet")
+        seen[d.name] = d
+    return drives
+
+
+def _wanted(src) -> str:
+    return f"{src.name}: {src.match}" if src.match else f"{src.name}: CAN logs"
+
+
+def _stem(log: Path) -> str:
+    return Path(log.stem).stem if log.suffix.lower() == ".gz" else log.stem
+
+
+# --------------------------------------------------------------------------- table sources
+
+
+@dataclass
+class TableSamples:
+    """One table source's samples, time-sorted, on its OWN clock (before its offset)."""
+
+    path: Path
+    t: np.ndarray  # [s] time column * scale
+    columns: dict[str, np.ndarray]  # NaN where a cell held no number
+    rows: int  # data rows in the file
+    rejected: dict[str, int] = field(default_factory=dict)  # rows dropped, by reason
+    bad_values: dict[str, int] = field(default_factory=dict)  # cells that were not numbers, per column
+
+
+TABLE_REASONS = ("garbage_line", "bad_timestamp", "out_of_order", "duplicate")
+
+
+def read_table(path: str | Path, time_column: str, time_scale: float, columns: Sequence[str]) -> TableSamples:
+    """A table source's file (CSV, or Parquet) -> its rows, screened: rows whose time is not a finite number
+    are `bad_timestamp` (CSV: unparseable lines `garbage_line`), rows earlier than the latest kept one
+    `out_of_order`, repeats of the previous row (same time, same values) `duplicate`."""
+    path = Path(path)
+    cols = list(dict.fromkeys(columns))
+    if path.name.lower().endswith((".parquet", ".pq")):
+        t, values, garbage, bad = _read_parquet(path, time_column, cols)
+    else:
+        from pipeline.readers import read_csv_log
+
+        table = read_csv_log(path, time_column, 1.0, cols)
+        t, values, garbage, bad = table.t, table.columns, table.garbage_lines, table.bad_values
+    t = np.asarray(t, np.float64) * float(time_scale)
+    finite = np.isfinite(t) & (np.abs(t) < 1e12)
+    rows = len(t) + garbage
+    t, values = t[finite], {c: v[finite] for c, v in values.items()}
+    keep_order = t >= np.maximum.accumulate(np.concatenate(([-np.inf], t)))[:-1]
+    dup = np.zeros(len(t), bool)
+    if len(t) > 1:
+        same = t[1:] == t[:-1]
+        for v in values.values():
+            same &= (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
+        dup[1:] = same
+    keep = keep_order & ~dup
+    rejected = {
+        "garbage_line": int(garbage),
+        "bad_timestamp": int((~finite).sum()),
+        "out_of_order": int((~keep_order).sum()),
+        "duplicate": int((dup & keep_order).sum()),
+    }
+    return TableSamples(path, t[keep], {c: v[keep] for c, v in values.items()}, rows, rejected, dict(bad))
+
+
+def _read_parquet(path: Path, time_column: str, cols: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray], int, dict[str, int]]:
+    import pyarrow.parquet as pq
+
+    if not path.is_file():
+        raise LogFormatError(path, "table file not found")
+    try:
+        schema = pq.read_schema(path)
+        missing = [c for c in [time_column, *cols] if c not in schema.names]
+        if missing:
+            raise LogFormatError(path, f"column(s) {', '.join(missing)} missing (the profile maps them)")
+        table = pq.read_table(path, columns=[time_column, *[c for c in cols if c != time_column]])
+    except LogFormatError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises several types on a damaged file
+        raise LogFormatError(path, f"not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
+    out: dict[str, np.ndarray] = {}
+    bad: dict[str, int] = {}
+    for c in [time_column, *cols]:
+        col = table.column(c)
+        try:
+            out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64)
+        except (TypeError, ValueError):
+            raise LogFormatError(path, f"column {c!r} is not numeric ({col.type})") from None
+        bad[c] = 0
+    t = out.pop(time_column)
+    bad.pop(time_column)
+    return t, out, 0, bad
+
+
+# --------------------------------------------------------------------------- clock offsets
+
+
+@dataclass(frozen=True)
+class OffsetEstimate:
+    offset_s: float  # add to the source's time to get the reference clock
+    correlation: float  # Pearson correlation of the two signals at that offset
+    overlap_s: float  # common time of the two signals at that offset
+    lags_tried: int
+
+
+def _uniform(t: np.ndarray, v: np.ndarray, h: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Samples (sorted, finite) -> (t0, values, valid) on a grid of step h over their span; holes longer
+    than MAX_SAMPLE_GAP_S are invalid."""
+    t0 = float(t[0])
+    n = int(np.floor((t[-1] - t0) / h)) + 1
+    tg = t0 + h * np.arange(n)
+    vals = np.interp(tg, t, v)
+    nxt = np.clip(np.searchsorted(t, tg, side="left"), 0, len(t) - 1)
+    prv = np.clip(nxt - 1, 0, len(t) - 1)
+    span = np.where(t[nxt] == tg, 0.0, t[nxt] - t[prv])
+    valid = span <= MAX_SAMPLE_GAP_S
+    return t0, np.where(valid, vals, 0.0), valid.astype(np.float64)
+
+
+def _xcorr(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """c[k] = sum_i x[i] y[i - L] for L = k - (len(y) - 1), every lag with some overlap."""
+    n = len(x) + len(y) - 1
+    size = 1 << (n - 1).bit_length()
+    return np.fft.irfft(np.fft.rfft(x, size) * np.fft.rfft(y[::-1], size), size)[:n]
+
+
+def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    t, v = np.asarray(t, np.float64), np.asarray(v, np.float64)
+    ok = np.isfinite(t) & np.isfinite(v)
+    t, v = t[ok], v[ok]
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    if len(t) < 10:
+        raise ValueError(f"{what} has {len(t)} finite samples; an offset needs a signal")
+    return t, v
+
+
+def estimate_offset(
+    ref_t: np.ndarray,
+    ref_v: np.ndarray,
+    src_t: np.ndarray,
+    src_v: np.ndarray,
+    *,
+    min_overlap_s: float = MIN_OVERLAP_S,
+    min_correlation: float = MIN_CORRELATION,
+    step_s: float = GRID_S,
+) -> OffsetEstimate:
+    """The offset d (src time + d = ref time) that best lines up two samplings of one quantity.
+
+    Coarse: the Pearson correlation at every lag of a `step_s` grid with at least `min_overlap_s`
+    of common signal (FFT, O(n log n) whatever the clocks' distance). Fine: the correlation of the
+    raw source samples against the linearly interpolated reference, maximised within one step of
+    the coarse peak. Raises ValueError (the caller names the files) when no lag overlaps enough or
+    the best correlation is below `min_correlation`.
+    """
+    rt, rv = _series(ref_t, ref_v, "the reference signal")
+    st, sv = _series(src_t, src_v, "the source's signal")
+    h = float(step_s)
+    mean = 0.5 * (rv.mean() + sv.mean())  # centring keeps the FFT sums well conditioned
+    ta, a, wa = _uniform(rt, rv - mean, h)
+    tb, b, wb = _uniform(st, sv - mean, h)
+    n_ = _xcorr(wa, wb)
+    sa, sb = _xcorr(a, wb), _xcorr(wa, b)
+    saa, sbb, sab = _xcorr(a * a, wb), _xcorr(wa, b * b), _xcorr(a, b)
+    n_ = np.rint(n_)
+    enough = n_ * h >= min_overlap_s
+    if not enough.any():
+        span_a, span_b = rt[-1] - rt[0], st[-1] - st[0]
+        raise ValueError(f"the signals never overlap by {min_overlap_s:g} s at any offset (spans {span_a:.1f} s and {span_b:.1f} s)")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = (n_ * saa - sa * sa) * (n_ * sbb - sb * sb)
+        r = np.where(enough & (var > 0), (n_ * sab - sa * sb) / np.sqrt(np.where(var > 0, var, 1.0)), -np.inf)
+    k = int(np.argmax(r))
+    coarse = (k - (len(b) - 1)) * h + ta - tb
+
+    # Fine: both signals low-passed (a box of SMOOTH_S) before the sub-step search. On raw samples the
+    # peak is biased towards lags that put one signal's samples midway between the other's, where
+    # linear interpolation averages the noise of two samples (measured: 3-5 ms on the 10 ms grid).
+    fa, fb = _smooth(a, wa, h), _smooth(b, wb, h)
+    ga = ta + h * np.arange(len(a))
+    gb = tb + h * np.arange(len(b))
+
+    def corr(d: float) -> tuple[float, float]:
+        lo, hi = max(ga[0], gb[0] + d), min(ga[-1], gb[-1] + d)
+        inside = (ga >= lo) & (ga <= hi) & np.isfinite(fa)
+        if inside.sum() < 10:
+            return -1.0, 0.0
+        x = fa[inside]
+        y = np.interp(ga[inside] - d, gb, fb)
+        ok = np.isfinite(y)
+        if ok.sum() < 10:
+            return -1.0, 0.0
+        c = np.corrcoef(x[ok], y[ok])[0, 1]
+        return (float(c) if np.isfinite(c) else -1.0), float(ok.sum() * h)
+
+    # searched as a step from the coarse offset: the bounded search's tolerance grows with |x| (~25 s at 1.7e9 s)
+    fine = minimize_scalar(lambda e: -corr(coarse + e)[0], bounds=(-1.5 * h, 1.5 * h), method="bounded", options={"xatol": 1e-6})
+    d = coarse + float(fine.x)
+    c, overlap = corr(d)
+    if c < min_correlation:
+        raise ValueError(f"best correlation {c:.3f} at offset {d:.3f} s is below {min_correlation:g}: the signals do not match")
+    return OffsetEstimate(d, c, overlap, int(enough.sum()))
+
+
+# --------------------------------------------------------------------------- one time base
+
+
+@dataclass(frozen=True)
+class SourceClock:
+    """How one source was put on the reference clock (a report.json entry)."""
+
+    source: str
+    files: tuple[str, ...]
+    offset_s: float
+    method: str  # given | estimated
+    reference: str | None = None  # what it was aligned with (estimated)
+    correlation: float | None = None
+    span: tuple[float, float] = (0.0, 0.0)  # [s] its samples' first and last time, on the reference clock
+    overlap: tuple[float, float] = (0.0, 0.0)  # [s] the part of it the reference covers
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def align_source(
+    source: str,
+    files: Sequence[str | Path],
+    t: np.ndarray,
+    offset: float | None,
+    reference_files: Sequence[str | Path],
+    reference_span: tuple[float, float],
+    *,
+    align: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+    reference_name: str | None = None,
+    min_overlap_s: float = MIN_OVERLAP_S,
+    min_correlation: float = MIN_CORRELATION,
+) -> SourceClock:
+    """Put one source on the reference clock: its given `offset` [s], or (None) the one `estimate_offset`
+    finds from `align` = (ref_t, ref_v, src_t, src_v). A one-line LogFormatError naming the files when the
+    estimate fails or when, after the offset, the source and the reference do not overlap in time."""
+    names = ", ".join(Path(f).name for f in files)
+    ref_names = ", ".join(Path(f).name for f in reference_files)
+    method, corr = "given", None
+    if offset is None:
+        if align is None:
+            raise LogFormatError(files[0], f"source {source}: clock_offset auto needs align (a column to cross-correlate with the reference)")
+        try:
+            est = estimate_offset(*align, min_overlap_s=min_overlap_s, min_correlation=min_correlation)
+        except ValueError as exc:
+            raise LogFormatError(files[0], f"cannot estimate the clock offset of source {source} ({names}) against {ref_names}: {exc}") from None
+        offset, method, corr = est.offset_s, "estimated", est.correlation
+    t = np.asarray(t, np.float64)
+    t = t[np.isfinite(t)]
+    if not len(t):
+        raise LogFormatError(files[0], f"source {source} has no sample with a valid time")
+    span = (float(t.min()) + offset, float(t.max()) + offset)
+    lo, hi = max(span[0], reference_span[0]), min(span[1], reference_span[1])
+    if not hi > lo:
+        raise LogFormatError(
+            files[0],
+            f"sources do not overlap in time: {names} spans [{span[0]:.3f}, {span[1]:.3f}] s after its clock offset {offset:.6f} s ({method}), "
+            f"{ref_names} spans [{reference_span[0]:.3f}, {reference_span[1]:.3f}] s",
+        )
+    return SourceClock(
+        source, tuple(str(f) for f in files), float(offset), method, reference_name if method == "estimated" else None, corr, span, (lo, hi)
+    )
