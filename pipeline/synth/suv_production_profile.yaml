@@ -17,7 +17,7 @@ vehicle:                     # the synthetic SUV (pipeline/synth/vehicle.py Vehi
 gap: 0.1
 reference: {lat: 43.8171, lon: 125.3235}   # the simulator's local origin: ingest x/y = simulator x/y
 time_zone: UTC               # ASC header dates
-buses: {powertrain: 0, radar: 1}
+buses: {powertrain: [0, can0], radar: [1, can1]}   # channel as BLF/ASC/TRC (0-based) and candump (interface) name it
 default_bus: powertrain      # the radar bus reuses IDs 304 and 500 with other content
 transmitted: false           # the ADAS computer's own frames (ADAS_Cmd, the pedal interceptor's Pedal_Status) are not the car's
 messages:

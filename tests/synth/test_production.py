@@ -231,7 +231,7 @@ def test_production_profile_names_the_dbc_and_the_car() -> None:
     for key in ("mass", "lf", "lr", "iz", "h_cg", "track", "steering_ratio"):
         assert car[key] == getattr(p, key), key
     assert car["steer_range"] == pytest.approx([-p.max_steering_wheel, p.max_steering_wheel])
-    assert profile["buses"] == {"powertrain": 0, "radar": 1} and profile["default_bus"] == "powertrain"
+    assert profile["buses"] == {"powertrain": [0, "can0"], "radar": [1, "can1"]} and profile["default_bus"] == "powertrain"
 
 
 # The clean recording is byte-identical to what it was before the production one existed (python-can 4.6.1).
