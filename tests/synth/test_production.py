@@ -279,3 +279,16 @@ def test_cli_writes_a_production_recording(tmp_path: Path) -> None:
     assert (tmp_path / "o/logs/suv_000/suv_000.trc").is_file() and (tmp_path / "o/logs/suv_000/suv_000_ins.csv").is_file()
     res = CliRunner().invoke(app, ["synth", "--params", str(params), "--out", str(tmp_path / "o"), "--recording", "raw"])
     assert res.exit_code == 2 and "recording" in res.output
+
+
+def test_production_profile_loads_and_checks_against_its_dbc() -> None:
+    from pipeline.decode import load_dbc
+    from pipeline.profile import check_against_dbc, load_profile
+
+    profile = load_profile(PRODUCTION_PROFILE_PATH)
+    check_against_dbc(profile, load_dbc(PRODUCTION_DBC_PATH))
+    assert {"buses", "checksum", "counter", "several_sources", "clock_offset"} <= profile.features()
+    ins = profile.sources["ins"]
+    assert ins.kind == "table" and ins.clock_offset is None and ins.align_channel.inputs == ("ESC_Dynamics.YawRate",)
+    assert profile.buses == {"powertrain": (0, "can0"), "radar": (1, "can1")} and profile.bus_of("ESC_Dynamics") == "powertrain"
+    assert profile.channels["x"].source == "ins" and profile.channels["steer"].transform == "sum"
