@@ -245,7 +245,7 @@ class ProductionLog:
     frames: Frames
     streams: list[dict]  # one entry per (bus, message or ID, direction): frames and identity
     faults: list[dict]
-    rejects: dict[str, dict[str, int]]  # the checks' oracle: DBC message -> reason -> frames
+    rejects: dict[str, dict[str, int]]  # the oracle of ingest's report: message (or hex ID) -> reason -> frames
 
 
 def production_frames(db, ep: Episode, t0: float, rng: np.random.Generator) -> ProductionLog:
@@ -279,24 +279,49 @@ def production_frames(db, ep: Episode, t0: float, rng: np.random.Generator) -> P
         rx=cat(lambda s: np.full(s.t.size, s.rx)),
     )
     faults = sorted((f for s in streams for f in s.faults), key=lambda f: f["t"])
-    rejects: dict[str, dict[str, int]] = {}
+    return ProductionLog(frames, [_info(s) for s in streams], faults, expected_rejects(db, streams, faults))
+
+
+def expected_rejects(db, streams: list[_Stream], faults: list[dict]) -> dict[str, dict[str, int]]:
+    """What the production profile's rules must reject, per message x reason, labelled as ingest's report does.
+
+    A frame counts under the first reason that applies (docs/contracts.md): `unknown_id` (no DBC message
+    has its ID and extended flag; labelled by its hex ID), `other_bus` (a DBC message's ID on the radar
+    bus), `transmitted` (direction tx), then the checks: each flipped bit one `bad_checksum`, each missed
+    cycle one `counter_skip` (the next frame's counter is two on).
+    """
+    by_key = {(m.frame_id, m.is_extended_frame): m.name for m in db.messages}
+    out: dict[str, dict[str, int]] = {}
+
+    def add(label: str, reason: str, n: int) -> None:
+        if n:
+            out.setdefault(label, {})
+            out[label][reason] = out[label].get(reason, 0) + n
+
+    for s in streams:
+        name = by_key.get((s.can_id, s.extended))
+        if name is None:
+            add(f"0x{s.can_id:08X} (extended)" if s.extended else f"0x{s.can_id:03X}", "unknown_id", s.t.size)
+        elif s.bus != "powertrain":
+            add(name, "other_bus", s.t.size)
+        elif not s.rx:
+            add(name, "transmitted", s.t.size)
     for f in faults:
-        reason = "bad_checksum" if f["kind"] == "bit_flip" else "counter_skip"
-        rejects.setdefault(f["message"], {"bad_checksum": 0, "counter_skip": 0})[reason] += 1
-    info = [
-        {
-            "key": s.key,
-            "bus": s.bus,
-            "channel": BUSES[s.bus],
-            "name": s.name,
-            "id": s.can_id,
-            "extended": s.extended,
-            "direction": "rx" if s.rx else "tx",
-            "frames": int(s.t.size),
-        }
-        for s in streams
-    ]
-    return ProductionLog(frames, info, faults, rejects)
+        add(f["message"], "bad_checksum" if f["kind"] == "bit_flip" else "counter_skip", 1)
+    return {k: dict(sorted(v.items())) for k, v in sorted(out.items())}
+
+
+def _info(s: _Stream) -> dict:
+    return {
+        "key": s.key,
+        "bus": s.bus,
+        "channel": BUSES[s.bus],
+        "name": s.name,
+        "id": s.can_id,
+        "extended": s.extended,
+        "direction": "rx" if s.rx else "tx",
+        "frames": int(s.t.size),
+    }
 
 
 def check_crc(data: np.ndarray) -> np.ndarray:

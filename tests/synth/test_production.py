@@ -146,7 +146,9 @@ def test_checksums_and_counters_fail_exactly_where_the_manifest_says(runs) -> No
             expected[name] = {"bad_checksum": sum(1 for f in flips if f[0] == name), "counter_skip": sum(1 for f in skips if f[0] == name)}
     assert bad == flips and jumps == skips
     assert len(flips) >= 4 and len(skips) >= 4  # every checked message has faults, each kind on some
-    assert ep["rejects"] == {k: v for k, v in expected.items() if k in ep["rejects"]} and set(ep["rejects"]) == set(FLIP_MESSAGES)
+    checks = {k: {r: n for r, n in v.items() if r in ("bad_checksum", "counter_skip")} for k, v in ep["rejects"].items()}
+    assert {k: v for k, v in checks.items() if v} == {k: {r: n for r, n in v.items() if n} for k, v in expected.items() if any(v.values())}
+    assert {k for k, v in checks.items() if v} == set(FLIP_MESSAGES)
     tx = by[("Pedal_Status", False)]
     rx = by[("Pedal_Status", True)]
     thr_tx = np.array([DB.get_message_by_name("Pedal_Status").decode(bytes(m.data))["Throttle"] for m in tx])
