@@ -3,7 +3,16 @@
 name: synthetic-suv
 longitudinal: pedal          # signed pedal in [-1, 1]: throttle + (Pedal_Status.Throttle), brake - (Brake_Status.BrakePressure)
 steer_is: steering_wheel
-steering_ratio: 16.0
+vehicle:                     # the synthetic SUV (pipeline/synth/vehicle.py VehicleParams; tests check they agree)
+  mass: 2100.0
+  lf: 1.35
+  lr: 1.55
+  iz: 3900.0
+  h_cg: 0.68
+  track: 1.62
+  steering_ratio: 16.0
+  steer_range: [-8.32, 8.32]         # [rad] steering wheel: ratio x the road wheel's 0.52 rad
+  longitudinal_range: [-1.0, 1.0]
 gap: 0.1
 reference: {lat: 43.8171, lon: 125.3235}   # the simulator's local origin: ingest x/y = simulator x/y
 channels:

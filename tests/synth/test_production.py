@@ -24,7 +24,7 @@ from pipeline.channels import DT
 from pipeline.geodesy import local_from_geodetic
 from pipeline.synth import SynthConfig, run_synth
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
-from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH
+from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH, PROFILE_PATH
 from pipeline.synth.vehicle import VehicleParams
 
 FORMATS = ("blf", "asc", "log", "trc")
@@ -229,10 +229,11 @@ def test_production_profile_names_the_dbc_and_the_car() -> None:
         assert rule["checksum"]["signal"] in sigs and rule["counter"]["signal"] in sigs
         assert rule["checksum"]["algorithm"] == {"crc": "crc8_sae_j1850", "add": "additive_id_len"}[CHECKED[name]]
     p = VehicleParams()
-    car = profile["vehicle"]
-    for key in ("mass", "lf", "lr", "iz", "h_cg", "track", "steering_ratio"):
-        assert car[key] == getattr(p, key), key
-    assert car["steer_range"] == pytest.approx([-p.max_steering_wheel, p.max_steering_wheel])
+    for car in (profile["vehicle"], yaml.safe_load(PROFILE_PATH.read_text())["vehicle"]):  # production and clean
+        for key in ("mass", "lf", "lr", "iz", "h_cg", "track", "steering_ratio"):
+            assert car[key] == getattr(p, key), key
+        assert car["steer_range"] == pytest.approx([-p.max_steering_wheel, p.max_steering_wheel])
+        assert car["longitudinal_range"] == [-1.0, 1.0]
     assert profile["buses"] == {"powertrain": [0, "can0"], "radar": [1, "can1"]} and profile["default_bus"] == "powertrain"
 
 
