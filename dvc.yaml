@@ -27,7 +27,10 @@ stages:
         - ${ingest.dbc}
         - ${ingest.profile}
         - pipeline/ingest.py
+        - pipeline/drive.py
         - pipeline/decode.py
+        - pipeline/checksums.py
+        - pipeline/gridding.py
         - pipeline/resample.py
         - pipeline/profile.py
         - pipeline/transforms.py
@@ -49,6 +52,9 @@ stages:
         - ${ingest.logs}
         - ${ingest.profile}
         - pipeline/ingest.py
+        - pipeline/drive.py
+        - pipeline/decode.py
+        - pipeline/gridding.py
         - pipeline/resample.py
         - pipeline/profile.py
         - pipeline/transforms.py
@@ -160,6 +166,10 @@ stages:
         - pipeline/stream.py
         - pipeline/evaluate.py
         - pipeline/decode.py
+        - pipeline/checksums.py
+        - pipeline/gridding.py
+        - pipeline/scoring.py
+        - pipeline/drive.py
         - pipeline/ingest.py
         - pipeline/resample.py
         - pipeline/readers

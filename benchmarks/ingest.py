@@ -198,24 +198,25 @@ def production(duration: float, repeat: int, tmp: Path) -> None:
     run_synth(SynthConfig(seed=3, episodes=1, duration_s=duration, recording="production", workers=1), d)
     logs = sorted(p for p in (d / "logs").rglob("*") if p.suffix in (".blf", ".log", ".asc", ".trc"))
     log = logs[0]
-    dbc, profile = d / "suv.dbc", d / "suv_profile.yaml"
+    dbc, profile = d / "suv_production.dbc", d / "suv_production_profile.yaml"
+    from pipeline.ingest import find_inputs, ingest_drive
     from pipeline.profile import load_profile
 
     db = load_dbc(dbc)
     prof = load_profile(profile)
     wanted = {(db.get_message_by_name(m).frame_id, db.get_message_by_name(m).is_extended_frame) for m in prof.can_signals()}
-    drive = log.parent if len(list(log.parent.iterdir())) > 1 else log
+    (drive,) = find_inputs([d / "logs"], profile)  # the drive folder: the CAN log and the INS export (estimated clock offset)
     n = log_reader_count(log)
 
     def ingest():
-        return ingest_log(drive, dbc, profile, tmp / "prod-out")
+        return ingest_drive(drive, dbc, profile, tmp / "prod-out")
 
     t, res = best_of({"logreader": lambda: log_reader_count(log), "decode": lambda: log_reader_decode(log, db, wanted), "ingest": ingest}, repeat)
     rate = {k: n / v for k, v in t.items()}
     print(f"\nproduction recording: {log.name} ({n:,} frames, {duration:.0f} s, {len(wanted)} profile messages)")
     print(f"  {'1 python-can LogReader alone':60s} {rate['logreader']:12,.0f}")
     print(f"  {'2 LogReader + cantools decode_message (profile messages)':60s} {rate['decode']:12,.0f}")
-    print(f"  {'3 ddk ingest end to end':60s} {rate['ingest']:12,.0f}")
+    print(f"  {'3 ddk ingest end to end (CAN log + INS CSV, offset estimated)':60s} {rate['ingest']:12,.0f}")
     print(f"  ingest / (LogReader + cantools): {rate['ingest'] / rate['decode']:.2f}x (goal >= 1.0)")
     print(f"  ingest / LogReader alone:        {rate['ingest'] / rate['logreader']:.2f}x (goal >= 0.7)")
 

@@ -48,7 +48,7 @@ _EPS = 1e-9  # [s] as in pipeline.resample
 RULE_FEATURES = frozenset({"buses", "transmitted", "checksum", "counter"})  # profile features the decode plan carries
 MAX_LISTED_GAPS = 20
 
-__all__ = ["BusConflict", "CanGridder", "GridRows", "Gridder", "candidates"]
+__all__ = ["BusConflict", "CanGridder", "GridRows", "Gridder", "TimeBaseError", "candidates", "channel_at_samples"]
 
 
 @dataclass(frozen=True)
@@ -407,14 +407,44 @@ class Gridder:
                 s.trim(horizon)
 
 
+class TimeBaseError(ValueError):
+    """A CAN log with several time bases in a drive with table sources: one clock offset cannot place the table on both."""
+
+
+class _TableFeed:
+    """Table sources' samples (already on the CAN clock, time-sorted), handed to the gridder up to a time."""
+
+    def __init__(self, tables: Mapping[str, MessageSamples]) -> None:
+        self.tables = dict(tables)
+        self.pos = {name: 0 for name in self.tables}
+
+    def upto(self, t: float) -> dict[str, MessageSamples]:
+        """The samples not handed on yet with time <= t (math.inf: all that are left)."""
+        out = {}
+        for name, ms in self.tables.items():
+            a = self.pos[name]
+            b = len(ms.t) if t == math.inf else int(np.searchsorted(ms.t, t, side="right"))
+            if b > a:
+                out[name] = MessageSamples(ms.rows[a:b], ms.t[a:b], {c: v[a:b] for c, v in ms.signals.items()})
+                self.pos[name] = b
+        return out
+
+
 class CanGridder:
     """CAN frames in (chunks in arrival order), final grid rows out: screen -> decode -> `Gridder`, per epoch.
 
     Counts what screening rejected, per reason and per message x reason, across chunks.
     Raises `BusConflict` for a message with no bus named seen on two channels.
+
+    `tables`: the samples of the drive's table sources (a GNSS/INS export), each
+    time-sorted and already on the CAN log's clock (its clock offset added). They
+    are gridded together with the frames: each push also hands on the table
+    samples up to the latest decoded frame time, `finish` the rest, so the rows are
+    those of all samples in time order, whatever the chunking (batch = stream).
+    A CAN log with a second time base (a big backwards jump) then raises `TimeBaseError`.
     """
 
-    def __init__(self, profile: VehicleProfile, plan: DecodePlan, backjump: float = 1.0) -> None:
+    def __init__(self, profile: VehicleProfile, plan: DecodePlan, backjump: float = 1.0, tables: Mapping[str, MessageSamples] | None = None) -> None:
         if plan.rules_from is None and profile.features() & RULE_FEATURES:
             raise ValueError("the decode plan lacks the profile's frame rules: compile_plan(db, profile.can_signals(), profile)")
         self.profile, self.plan, self.backjump = profile, plan, float(backjump)
@@ -425,7 +455,9 @@ class CanGridder:
         self.rejected: dict[str, int] = {}
         self.warnings: dict[str, int] = {}
         self.by_message: dict[str, dict[str, int]] = {}
+        self.span: tuple[float, float] | None = None  # [s] first and last accepted frame time
         self._epoch: int | None = None
+        self._tables = _TableFeed(tables) if tables else None
 
     @property
     def epochs(self) -> int:
@@ -450,20 +482,37 @@ class CanGridder:
         self.frames_decoded += int(acc.sum())
         if not acc.any():
             return GridRows.empty(n_ch)
+        t_acc = frames.timestamp[acc]
+        lo, hi = float(t_acc.min()), float(t_acc.max())
+        self.span = (lo, hi) if self.span is None else (min(self.span[0], lo), max(self.span[1], hi))
         decoded = decode_frames(frames, self.plan, acc, scr.code)
         out: list[GridRows] = []
         for e in np.unique(scr.epoch[acc]).tolist():
             if self._epoch is not None and e != self._epoch:
+                if self._tables is not None:
+                    raise TimeBaseError(
+                        f"the CAN log jumps back in time (time base {e + 1} starts after {self.state.running_max if self.state else 0:.3f} s): "
+                        "one clock offset cannot place the table sources on several time bases; split the log at the jump"
+                    )
                 out.append(self.grid.new_epoch())
             self._epoch = e
             part = {}
             for g, ms in decoded.items():
                 keep = scr.epoch[ms.rows] == e
                 part[g] = MessageSamples(ms.rows[keep], ms.t[keep], {s: v[keep] for s, v in ms.signals.items()}) if not keep.all() else ms
+            if self._tables is not None:
+                latest = max((float(ms.t[-1]) for ms in part.values() if len(ms.t)), default=None)
+                if latest is not None:
+                    part.update(self._tables.upto(latest))
             out.append(self.grid.push(part))
         return GridRows.concat(out, n_ch)
 
     def finish(self) -> GridRows:
+        if self._tables is not None:
+            rest = self._tables.upto(math.inf)
+            if rest:
+                parts = [self.grid.push(rest), self.grid.finish()]
+                return GridRows.concat(parts, len(self.grid.names))
         return self.grid.finish()
 
     def summary(self) -> dict[str, Any]:
@@ -474,3 +523,24 @@ class CanGridder:
             "warnings": dict(self.warnings),
             "rejected_by_message": {m: dict(v) for m, v in sorted(self.by_message.items())},
         }
+
+
+def channel_at_samples(
+    spec: ChannelSpec, samples: Mapping[str, MessageSamples], reference: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A channel of one message (or table source) evaluated at that group's sample times: (t, value), finite only.
+
+    The reference series of a clock-offset estimate (a source's `align.with`).
+    """
+    groups = spec.groups()
+    if len(groups) != 1:
+        raise ValueError(f"channel {spec.name} reads {len(groups)} messages ({', '.join(groups)}); an alignment signal must come from one")
+    ms = samples.get(groups[0])
+    if ms is None or not len(ms.t):
+        return np.zeros(0), np.zeros(0)
+    v = apply(spec.transform, [ms.signals[s] for _, s in spec.pairs()], spec.params, TransformContext(reference), spec.scale, spec.offset)
+    t = TRANSFORMS[spec.transform]
+    if t.period is not None and spec.scale != 0:
+        v, _, _ = unwrap(v, t.period * abs(spec.scale))
+    ok = np.isfinite(v)
+    return ms.t[ok], v[ok]

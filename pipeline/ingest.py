@@ -27,17 +27,28 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, compile_plan, load_dbc, order_screen
+from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, compile_plan, decode_frames, load_dbc, order_screen, screen_frames
+from pipeline.drive import Drive, SourceClock, TableSamples, align_source, find_drives, read_table
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
-from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats
-from pipeline.profile import VehicleProfile, check_against_dbc, load_profile
-from pipeline.readers import DEFAULT_CHUNK_FRAMES, FrameBatch, ReadStats, find_logs, iter_can_log, kind_of, read_csv_log
+from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError, channel_at_samples
+from pipeline.profile import SourceSpec, VehicleProfile, check_against_dbc, load_profile
+from pipeline.readers import (
+    DEFAULT_CHUNK_FRAMES,
+    FrameBatch,
+    ReadStats,
+    classify_time_base,
+    concat,
+    find_logs,
+    iter_can_log,
+    kind_of,
+    read_csv_log,
+)
 
 CHUNK_FRAMES = DEFAULT_CHUNK_FRAMES  # frames read, screened, decoded and gridded at a time
 
 
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
-SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "time_zone"})
+SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
 
 
 @dataclass(frozen=True)
@@ -96,6 +107,10 @@ class LogReport:
     coverage: dict[str, float] = field(default_factory=dict)  # channel -> valid fraction of grid points
     error: str | None = None  # on_bad_log: skip
     read: dict = field(default_factory=dict)  # the reader's ReadStats (which reader, fallbacks, skipped objects, time base)
+    drive: str | None = None  # the drive's name (= the output's stem)
+    files: dict[str, list[str]] = field(default_factory=dict)  # source -> the files read for it
+    ignored_files: list[str] = field(default_factory=list)  # files in the drive folder no source claims (not read)
+    sources: dict[str, dict] = field(default_factory=dict)  # source -> its time base, clock offset and rejected rows (tables)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -110,30 +125,6 @@ def log_stem(log: str | Path) -> str:
 
 
 # --------------------------------------------------------------------------- reading in chunks
-
-
-def _chunks(log: Path, allow_truncated: bool, time_zone: str, report: LogReport) -> Iterator[FrameBatch]:
-    """The log's frames in chunks of at most CHUNK_FRAMES (bounded memory), filling the report's read statistics at the end."""
-    stats = ReadStats()
-    yield from iter_can_log(log, CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)
-    report.lines_skipped, report.truncated = stats.lines_skipped, stats.truncated
-    report.read = stats.to_dict()
-
-
-def _grid_can(log: Path, profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, report: LogReport) -> tuple[GridRows, GridStats]:
-    cg = CanGridder(profile, plan, backjump)
-    parts: list[GridRows] = []
-    try:
-        for chunk in _chunks(log, allow_truncated, profile.time_zone_name, report):
-            parts.append(cg.push(chunk))
-        parts.append(cg.finish())
-    except BusConflict as exc:
-        raise LogFormatError(log, str(exc)) from None
-    s = cg.summary()
-    report.frames_read, report.frames_decoded = s["frames_read"], s["frames_decoded"]
-    report.rejected, report.warnings, report.rejected_by_message = s["rejected"], s["warnings"], s["rejected_by_message"]
-    report.epochs = cg.epochs
-    return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
 
 
 def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: LogReport) -> tuple[GridRows, GridStats]:
@@ -197,12 +188,33 @@ def ingest_log(
     backjump: float = 1.0,
     allow_truncated: bool = False,
 ) -> LogReport:
-    """Ingest one log: read, screen, decode, grid, write `<out_dir>/<stem>.parquet`; return its report."""
+    """Ingest one log (a profile of one source): read, screen, decode, grid, write `<out_dir>/<stem>.parquet`."""
+    profile = _profile(profile_path)
     log = Path(log)
+    source = next(iter(profile.sources), "can")
+    return ingest_drive(Drive(log_stem(log), None, {source: (log,)}), dbc, profile_path, out_dir, backjump, allow_truncated)
+
+
+def ingest_drive(
+    drive: Drive,
+    dbc: str | Path | None,
+    profile_path: str | Path,
+    out_dir: str | Path,
+    backjump: float = 1.0,
+    allow_truncated: bool = False,
+) -> LogReport:
+    """Ingest one drive (`pipeline.drive.find_drives`): its CAN logs and table sources on the CAN clock,
+    screened, decoded and gridded together; write `<out_dir>/<drive>.parquet`; return its report."""
     profile = _profile(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
-    report = LogReport(log=str(log))
-    report.kind = kind_of(log)
+    can_src, tables = _drive_sources(profile)
+    one_file = drive.folder is None and len(profile.sources) <= 1
+    log = Path(next(iter(drive.files.values()))[0]) if one_file or drive.folder is None else Path(drive.folder)
+    report = LogReport(log=str(log), drive=drive.name)
+    report.files = {s: [str(p) for p in ps] for s, ps in drive.files.items()}
+    report.ignored_files = [str(p) for p in drive.ignored]
+    can_files = [Path(p) for p in drive.of(can_src.name)] if can_src is not None else []
+    report.kind = kind_of(log) if one_file else "can"
     if report.kind == "can":
         if not profile.uses_can:
             raise LogFormatError(
@@ -210,8 +222,10 @@ def ingest_log(
             )
         if dbc is None:
             raise LogFormatError(log, f"is a CAN log and profile {profile.path} maps DBC signals, but no DBC was given (--dbc)")
+        if not can_files:  # a one-source profile given a CAN log under another source name
+            can_files = [log]
         plan = _plan(dbc, profile_path)
-        rows, stats = _grid_can(log, profile, plan, backjump, allow_truncated, report)
+        rows, stats = _grid_drive(log, can_files, profile, plan, tables, drive, backjump, allow_truncated, report)
     else:
         if not profile.sources_of("table"):
             raise LogFormatError(
@@ -226,10 +240,248 @@ def ingest_log(
     report.coverage = {c: (stats.valid[c] / stats.grid_points if stats.grid_points else 0.0) for c in chans}
     df = pd.DataFrame({"t": rows.t, "segment": rows.segment.astype(np.int32), **{c: rows.values[:, j] for j, c in enumerate(chans)}})
     report.rows = len(df)
-    out = Path(out_dir) / f"{log_stem(log)}.parquet"
-    _write_parquet(df, out, {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal})
+    out = Path(out_dir) / f"{drive.name}.parquet"
+    meta = {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}
+    _write_parquet(df, out, meta if one_file else {**meta, "drive": drive.name, "files": report.files})
     report.output = str(out)
     return report
+
+
+def _drive_sources(profile: VehicleProfile) -> tuple[SourceSpec | None, list[SourceSpec]]:
+    """The CAN source (the reference clock) and the table sources put on its clock; what ingest cannot do is a ProfileError."""
+    cans, tables = profile.sources_of("can"), profile.sources_of("table")
+    if len(profile.sources) <= 1:
+        return (cans[0] if cans else None), []
+    if len(cans) != 1:
+        raise ProfileError(
+            profile.path,
+            f"sources: ingest puts table sources on the clock of one CAN source; this profile has {len(cans)} "
+            "(several CAN logs of one drive, e.g. one per bus, are files of one CAN source)",
+        )
+    if cans[0].clock_offset != 0.0:
+        raise ProfileError(profile.path, f"sources.{cans[0].name}: the CAN source is the reference clock; its clock_offset must be 0")
+    for t in tables:
+        ch = t.align_channel
+        if t.clock_offset is None and ch is not None and (ch.from_table or len(ch.groups()) != 1):
+            what = "a table source's channel" if ch.from_table else f"{len(ch.groups())} messages"
+            raise ProfileError(
+                profile.path, f"sources.{t.name}.align.with: ingest aligns a table with signals of ONE message of the CAN source, not {what}"
+            )
+    return cans[0], tables
+
+
+def _time_base(t: np.ndarray) -> str:
+    ok = t[np.isfinite(t)]
+    return classify_time_base(float(ok[0]) if len(ok) else None)
+
+
+def _read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSpec]) -> dict[str, TableSamples]:
+    out: dict[str, TableSamples] = {}
+    for src in tables:
+        files = drive.of(src.name)
+        if len(files) != 1:
+            raise LogFormatError(drive.folder or Path(drive.name), f"source {src.name} needs one file, the drive has {len(files)}")
+        cols = sorted({c for spec in profile.channels.values() if spec.from_table and spec.source == src.name for c in spec.inputs})
+        if src.align_column is not None:
+            cols = sorted({*cols, src.align_column})
+        assert src.time_column is not None  # the profile requires time: of a table source
+        out[src.name] = read_table(files[0], src.time_column, src.time_scale, cols)
+    return out
+
+
+def table_feed(drive: Drive, profile: VehicleProfile | str | Path, offsets: Mapping[str, float]) -> dict[str, MessageSamples]:
+    """A drive's table sources read and screened as batch ingest reads them, each shifted by its clock offset
+    onto the CAN clock (`offsets`: source -> seconds, e.g. report.json's `sources.<name>.offset_s`): the
+    `tables` a stream (`pipeline.stream.GridStream`) grids with the frames of a replay."""
+    if not isinstance(profile, VehicleProfile):
+        profile = _profile(profile)
+    _, tables = _drive_sources(profile)
+    samples = _read_tables(drive, profile, tables)
+    missing = [s.name for s in tables if s.name not in offsets]
+    if missing:
+        raise ConfigError(f"no clock offset for source(s) {', '.join(missing)} of drive {drive.name} (ingest's report.json has them)")
+    return {s.name: _feed(samples[s.name], float(offsets[s.name])) for s in tables}
+
+
+def _feed(tbl: TableSamples, offset: float) -> MessageSamples:
+    return MessageSamples(np.arange(len(tbl.t)), tbl.t + offset, dict(tbl.columns))
+
+
+def _can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, reads: list[ReadStats]) -> Iterator[FrameBatch]:
+    """The CAN frames of a drive in chunks: one file read in chunks (bounded memory); several files (one per bus,
+    or parts) merged in time order, each file's own order kept (its out-of-order frames stay out of order)."""
+    if len(files) == 1:
+        stats = ReadStats()
+        reads.append(stats)
+        yield from iter_can_log(files[0], CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)
+        return
+    parts, keys = [], []
+    for f in files:
+        stats = ReadStats()
+        reads.append(stats)
+        batch = concat(list(iter_can_log(f, CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)))
+        t = np.where(np.isfinite(batch.timestamp), batch.timestamp, -np.inf)
+        parts.append(batch)
+        keys.append(np.maximum.accumulate(t) if len(t) else t)
+    merged = concat(parts)
+    order = np.argsort(np.concatenate(keys), kind="stable")  # running maxima: each file's order is kept
+    merged = merged.take(order)
+    for i in range(0, len(merged), CHUNK_FRAMES):
+        yield merged.take(slice(i, i + CHUNK_FRAMES))
+
+
+def _fill_read(report: LogReport, files: Sequence[Path], reads: Sequence[ReadStats]) -> None:
+    report.lines_skipped = sum(r.lines_skipped for r in reads)
+    report.truncated = any(r.truncated for r in reads)
+    report.read = reads[0].to_dict() if len(reads) == 1 else {"files": {str(f): r.to_dict() for f, r in zip(files, reads)}}
+
+
+def _align_series(
+    log: Path, files: Sequence[Path], profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, autos: Sequence[SourceSpec]
+):
+    """First pass over the CAN logs for `clock_offset: auto`: each alignment channel at its message's accepted
+    sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span."""
+    reads: list[ReadStats] = []
+    state = None
+    series: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {s.name: ([], []) for s in autos}
+    span: tuple[float, float] | None = None
+    try:
+        for chunk in _can_chunks(files, allow_truncated, profile.time_zone_name, reads):
+            scr = screen_frames(chunk, plan, backjump, state)
+            state = scr.state
+            acc = scr.accepted
+            if not acc.any():
+                continue
+            if (scr.epoch[acc] != 0).any():
+                raise TimeBaseError(
+                    "the CAN log jumps back in time (a second time base): one clock offset cannot place the table sources on both; split the log at the jump"
+                )
+            t = chunk.timestamp[acc]
+            span = (float(t.min()), float(t.max())) if span is None else (min(span[0], float(t.min())), max(span[1], float(t.max())))
+            decoded = decode_frames(chunk, plan, acc, scr.code)
+            for s in autos:
+                assert s.align_channel is not None
+                ts, vs = channel_at_samples(s.align_channel, decoded, profile.reference)
+                series[s.name][0].append(ts)
+                series[s.name][1].append(vs)
+    except (BusConflict, TimeBaseError) as exc:
+        raise LogFormatError(log, str(exc)) from None
+    if span is None:
+        raise LogFormatError(log, "no CAN frame passed screening: no reference clock for the table sources")
+    out = {n: (np.concatenate(ts) if ts else np.zeros(0), np.concatenate(vs) if vs else np.zeros(0)) for n, (ts, vs) in series.items()}
+    return out, span
+
+
+def _estimated_clocks(
+    log: Path,
+    can_files: Sequence[Path],
+    profile: VehicleProfile,
+    plan,
+    tables: Sequence[SourceSpec],
+    samples: Mapping[str, TableSamples],
+    backjump: float,
+    allow_truncated: bool,
+) -> dict[str, SourceClock]:
+    """The clocks of the tables with `clock_offset: auto`, estimated against their `align.with` signal (a first pass over the CAN logs)."""
+    clocks: dict[str, SourceClock] = {}
+    autos = [s for s in tables if s.clock_offset is None]
+    if not autos:
+        return clocks
+    ref, span = _align_series(log, can_files, profile, plan, backjump, allow_truncated, autos)
+    for s in autos:
+        tbl = samples[s.name]
+        assert s.align_column is not None and s.align_channel is not None
+        name = s.align_with if s.align_with and not s.align_with.startswith("align:") else " + ".join(s.align_channel.inputs)
+        clocks[s.name] = align_source(
+            s.name,
+            [tbl.path],
+            tbl.t,
+            None,
+            can_files,
+            span,
+            align=(ref[s.name][0], ref[s.name][1], tbl.t, tbl.columns[s.align_column]),
+            reference_name=name,
+        )
+    return clocks
+
+
+def drive_tables(
+    drive: Drive, dbc: str | Path, profile_path: str | Path, backjump: float = 1.0, allow_truncated: bool = False
+) -> tuple[dict[str, MessageSamples], dict[str, float]]:
+    """A drive's table sources on the CAN clock, each offset given or estimated exactly as batch ingest does
+    (the same first pass over the drive's CAN logs): the `tables` a replay streams with the frames, and the offsets."""
+    profile = _profile(profile_path)
+    can_src, tables = _drive_sources(profile)
+    if not tables or can_src is None:
+        return {}, {}
+    plan = _plan(dbc, profile_path)
+    can_files = [Path(p) for p in drive.of(can_src.name)]
+    log = Path(drive.folder) if drive.folder is not None else can_files[0]
+    samples = _read_tables(drive, profile, tables)
+    clocks = _estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
+    offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
+    return {s.name: _feed(samples[s.name], offsets[s.name]) for s in tables}, offsets
+
+
+def _grid_drive(
+    log: Path,
+    can_files: Sequence[Path],
+    profile: VehicleProfile,
+    plan,
+    tables: Sequence[SourceSpec],
+    drive: Drive,
+    backjump: float,
+    allow_truncated: bool,
+    report: LogReport,
+) -> tuple[GridRows, GridStats]:
+    """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
+    estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
+    samples = _read_tables(drive, profile, tables)
+    clocks = _estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
+    offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
+    feed = {s.name: _feed(samples[s.name], offsets[s.name]) for s in tables}
+    cg = CanGridder(profile, plan, backjump, tables=feed or None)
+    parts: list[GridRows] = []
+    reads: list[ReadStats] = []
+    try:
+        for chunk in _can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
+            parts.append(cg.push(chunk))
+        parts.append(cg.finish())
+    except (BusConflict, TimeBaseError) as exc:
+        raise LogFormatError(log, str(exc)) from None
+    _fill_read(report, can_files, reads)
+    s = cg.summary()
+    report.frames_read, report.frames_decoded = s["frames_read"], s["frames_decoded"]
+    report.rejected, report.warnings, report.rejected_by_message = s["rejected"], s["warnings"], s["rejected_by_message"]
+    report.epochs = cg.epochs
+    can_name = next((n for n, sp in profile.sources.items() if sp.kind == "can"), "can")
+    report.sources[can_name] = {
+        "kind": "can",
+        "files": [str(f) for f in can_files],
+        "time_base": reads[0].time_base if len(reads) == 1 else [r.time_base for r in reads],
+        "span": None if cg.span is None else list(cg.span),
+        "offset_s": 0.0,
+        "method": "reference",  # the clock every other source is put on
+    }
+    if tables:
+        if cg.span is None:
+            raise LogFormatError(log, "no CAN frame passed screening: no reference clock for the table sources")
+        for src in tables:
+            if src.name not in clocks:
+                tbl = samples[src.name]
+                clocks[src.name] = align_source(src.name, [tbl.path], tbl.t, offsets[src.name], can_files, cg.span)
+        for src in tables:
+            tbl = samples[src.name]
+            report.sources[src.name] = {
+                "kind": "table",
+                **clocks[src.name].to_dict(),
+                "time_base": _time_base(tbl.t),
+                "rows": tbl.rows,
+                "rows_kept": len(tbl.t),
+                "rejected": tbl.rejected,
+                "bad_values": tbl.bad_values,
+            }
+    return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
 
 
 def _file_key(path: str | Path) -> tuple[str, int, int]:
@@ -344,6 +596,24 @@ class _DaskExecutor(Executor):
         self._client.close()
 
 
+def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path) -> list[Drive]:
+    """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources)."""
+    if not isinstance(profile, VehicleProfile):
+        profile = _profile(profile)
+    sources = list(profile.sources.values())
+    if len(sources) <= 1:
+        files = find_all_logs(paths)
+        seen: dict[str, Path] = {}
+        for f in files:  # one message per clash, naming both files
+            stem = log_stem(f)
+            if stem in seen:
+                raise LogFormatError(f, f"same name as {seen[stem]}: both would be written to {stem}.parquet")
+            seen[stem] = f
+        name = sources[0].name if sources else "can"
+        return [Drive(log_stem(f), None, {name: (f,)}) for f in files]
+    return find_drives(list(paths), sources)
+
+
 def find_all_logs(paths: Sequence[str | Path]) -> list[Path]:
     """Every log under each path (a file, or a folder searched recursively), in order, each once."""
     out: dict[Path, None] = {}
@@ -354,7 +624,7 @@ def find_all_logs(paths: Sequence[str | Path]) -> list[Path]:
 
 
 def run_ingest(
-    logs: Sequence[str | Path],
+    logs: Sequence[str | Path | Drive],
     dbc: str | Path | None,
     profile_path: str | Path,
     out_dir: str | Path,
@@ -362,13 +632,16 @@ def run_ingest(
     executor: Executor | None = None,
     progress: Callable[[LogReport], None] | None = None,
 ) -> dict:
-    """Ingest every log; write report.json into out_dir and return it.
+    """Ingest every drive; write report.json into out_dir and return it.
 
-    The DBC and profile are checked once up front, so a bad one fails before any
-    work. `executor`: any concurrent.futures executor (default from `cfg`).
+    `logs`: drives (`find_inputs`), or paths they are found under (log files and
+    folders; drive folders for a profile of several sources). The DBC and profile
+    are checked once up front, so a bad one fails before any work. `executor`: any
+    concurrent.futures executor (default from `cfg`).
     """
     profile = _profile(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
+    _drive_sources(profile)
     if profile.uses_can:
         if dbc is None:
             raise ProfileError(profile_path, "maps DBC signals, so ingest needs a DBC (--dbc or params ingest.dbc)")
@@ -377,14 +650,11 @@ def run_ingest(
     else:
         use_dbc = None  # a table profile: the DBC (a params default) is not used
     out_dir = Path(out_dir)
-    seen: dict[str, str] = {}
-    for p in logs:
-        stem = log_stem(p)
-        if stem in seen:
-            raise LogFormatError(p, f"same name as {seen[stem]}: both would be written to {stem}.parquet")
-        seen[stem] = str(p)
+    drives = [d if isinstance(d, Drive) else None for d in logs]
+    if any(d is None for d in drives):
+        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + [d for d in drives if d is not None]
     out_dir.mkdir(parents=True, exist_ok=True)
-    jobs = [(str(p), use_dbc, str(profile_path), str(out_dir), cfg.backjump_s, cfg.allow_truncated) for p in logs]
+    jobs = [(d, use_dbc, str(profile_path), str(out_dir), cfg.backjump_s, cfg.allow_truncated) for d in drives]
     results: dict[int, LogReport] = {}
     own = executor is None
     ex = make_executor(cfg) if own else executor
@@ -395,7 +665,8 @@ def run_ingest(
         except PipelineError as exc:  # picklable (pipeline.errors), so it crosses process pools as itself
             if cfg.on_bad_log == "fail":
                 raise
-            rep = LogReport(log=jobs[i][0], error=str(exc))
+            d = jobs[i][0]
+            rep = LogReport(log=str(d.folder or d.files[next(iter(d.files))][0]), drive=d.name, error=str(exc))
         results[i] = rep
         if progress is not None:
             progress(rep)
@@ -403,9 +674,9 @@ def run_ingest(
     try:
         if ex is None:
             for i, job in enumerate(jobs):
-                done(i, lambda job=job: ingest_log(*job))
+                done(i, lambda job=job: ingest_drive(*job))
         else:
-            futures = {ex.submit(ingest_log, *job): i for i, job in enumerate(jobs)}
+            futures = {ex.submit(ingest_drive, *job): i for i, job in enumerate(jobs)}
             try:
                 for fut in as_completed(futures):
                     done(futures[fut], fut.result)

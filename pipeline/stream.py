@@ -31,14 +31,15 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import can
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.decode import DecodePlan
+from pipeline.decode import DecodePlan, MessageSamples
+from pipeline.errors import ProfileError
 from pipeline.gridding import CanGridder
 from pipeline.profile import VehicleProfile
 from pipeline.readers.frames import FrameBatch, from_messages
@@ -155,11 +156,24 @@ class StreamSnapshot:
 
 
 class GridStream(CanGridder):
-    """Frames in, final grid rows out: batch ingest's `CanGridder`, with the counts a replay summary shows."""
+    """Frames in, final grid rows out: batch ingest's `CanGridder`, with the counts a replay summary shows.
 
-    def __init__(self, profile: VehicleProfile, plan: DecodePlan, backjump: float = 1.0) -> None:
-        profile.refuse_unsupported(SUPPORTED_FEATURES, "streaming (replay)")
-        super().__init__(profile, plan, backjump)
+    A profile with table sources (an INS export beside the CAN log) streams with
+    `tables`: each source's samples already on the CAN clock (`pipeline.ingest.table_feed`
+    with the offsets batch ingest reported); they are gridded with the frames as batch
+    ingest grids them, so the stream's rows still equal the batch rows.
+    """
+
+    def __init__(self, profile: VehicleProfile, plan: DecodePlan, backjump: float = 1.0, tables: Mapping[str, MessageSamples] | None = None) -> None:
+        wanted = [s.name for s in profile.sources_of("table")] if len(profile.sources) > 1 else []
+        missing = [n for n in wanted if n not in (tables or {})]
+        if missing:
+            raise ProfileError(
+                profile.path,
+                f"has table sources ({', '.join(missing)}): a stream needs their samples on the CAN clock (tables=, see pipeline.ingest.table_feed)",
+            )
+        profile.refuse_unsupported(SUPPORTED_FEATURES | ({"several_sources", "clock_offset"} if wanted else set()), "streaming (replay)")
+        super().__init__(profile, plan, backjump, tables={n: tables[n] for n in wanted} if wanted and tables else None)
         self.channels = profile.output_channels
         # worst case until a row is final: the largest max_age (a hold channel waits for its next sample)
         self.delay_s = max(float(c.max_age) for c in profile.channels.values())
@@ -213,8 +227,9 @@ class StreamEvaluator:
         cfg: StreamConfig = StreamConfig(),
         backjump: float = 1.0,
         on_row: Callable[[int, int, np.ndarray], None] | None = None,
+        tables: Mapping[str, MessageSamples] | None = None,
     ) -> None:
-        self.grid = GridStream(profile, plan, backjump)
+        self.grid = GridStream(profile, plan, backjump, tables)
         self.on_row = on_row  # sees every final grid row (grid index, segment, values)
         self.scorers = scorers
         self.cfg = cfg

@@ -20,7 +20,11 @@ if TYPE_CHECKING:
 @stage
 def ingest(
     logs: Annotated[
-        list[Path] | None, typer.Option(help="A log file or a folder of logs; give --logs several times for several (default: params ingest.logs).")
+        list[Path] | None,
+        typer.Option(
+            help="A log file or a folder of logs (of drive folders, for a profile of several sources); give --logs several times for several "
+            "(default: params ingest.logs)."
+        ),
     ] = None,
     dbc: Annotated[Path | None, typer.Option(help="The car's DBC (default: params ingest.dbc).")] = None,
     profile: Annotated[Path | None, typer.Option(help="The vehicle profile YAML (default: params ingest.profile).")] = None,
@@ -32,26 +36,27 @@ def ingest(
 
     Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
     """
-    from pipeline.ingest import IngestConfig, find_all_logs, run_ingest
+    from pipeline.ingest import IngestConfig, find_inputs, run_ingest
 
     path = params_file(params)
     section = load_params(path, "ingest")
     overrides = {"logs": [str(p) for p in logs] if logs else None, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
     cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
-    paths = find_all_logs(cfg.log_paths)
     if path is not None:
+        from pipeline.ingest import find_all_logs
         from pipeline.plan import check_file
 
-        check_file(path, paths)  # the pipeline: section (which stages run) against these logs
+        check_file(path, find_all_logs(cfg.log_paths))  # the pipeline: section (which stages run) against these logs
+    drives = find_inputs(cfg.log_paths, cfg.profile)  # log files, or drive folders for a profile of several sources
     frames = [0]
-    with StageProgress("ingest", total=len(paths), unit="logs", console=console) as bar:
+    with StageProgress("ingest", total=len(drives), unit="drives", console=console) as bar:
 
         def step(rep: LogReport) -> None:
             frames[0] += int(rep.frames_read or 0)
-            bar.update(advance=1, detail=f"{frames[0]:,} frames read, last {Path(rep.log).name}")
+            bar.update(advance=1, detail=f"{frames[0]:,} frames read, last {rep.drive or Path(rep.log).name}")
 
-        report = run_ingest(paths, cfg.dbc, cfg.profile, cfg.out, cfg, progress=step)
+        report = run_ingest(drives, cfg.dbc, cfg.profile, cfg.out, cfg, progress=step)
     print_table(report, cfg.out)
 
 

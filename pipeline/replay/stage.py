@@ -17,9 +17,11 @@ import numpy as np
 from ddk.predictor import Predictor
 from pipeline.channels import DT
 from pipeline.decode import compile_plan, load_dbc
+from pipeline.drive import Drive
 from pipeline.episodes import read_split
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
+from pipeline.ingest import drive_tables, find_inputs
 from pipeline.profile import check_against_dbc, load_profile
 from pipeline.readers.can_log import can_suffixes
 from pipeline.replay.bus import ReplayConfig, ReplayProgress, ctrl_c_sets, run_replay
@@ -152,12 +154,23 @@ def replay_logs(
     db = load_dbc(dbc)
     check_against_dbc(profile, db)
     plan = compile_plan(db, profile.can_signals(), profile)
-    files = find_logs(logs)
+    names: dict[Path, str] = {}  # CAN log -> its drive (= the ingested table's stem)
+    tables_of: dict[Path, Drive] = {}  # CAN log -> its drive, for a profile with table sources (streamed beside the frames)
+    if len(profile.sources) > 1:
+        for d in find_inputs(list(logs), profile):
+            can_files = [f for s, fs in d.files.items() if profile.sources[s].kind == "can" for f in fs]
+            if len(can_files) != 1:
+                raise InputError(d.folder or d.name, f"replay streams one CAN log per drive; drive {d.name} has {len(can_files)}")
+            names[can_files[0]], tables_of[can_files[0]] = d.name, d
+        files = list(names)
+    else:
+        files = find_logs(logs)
+        names = {f: _stem(f) for f in files}
     skipped: list[str] = []
     if episodes_dir is not None:
         in_split = set(read_split(episodes_dir, split)["log"].astype(str))
-        skipped = [str(f) for f in files if _stem(f) not in in_split]
-        files = [f for f in files if _stem(f) in in_split]
+        skipped = [str(f) for f in files if names[f] not in in_split]
+        files = [f for f in files if names[f] in in_split]
         if not files:
             raise InputError(episodes_dir, f"none of the given logs is in the {split} split")
     bus_cfg = settings.bus()
@@ -189,14 +202,15 @@ def replay_logs(
             if stop.is_set():
                 interrupted = True
                 break
-            windows = windows_from_episodes(episodes_dir, split, _stem(f)) if episodes_dir is not None else None
+            windows = windows_from_episodes(episodes_dir, split, names[f]) if episodes_dir is not None else None
             scorers = {
                 name: WindowScorer(
                     p, settings.horizons, n_controls, windows, settings.window_stride, settings.first_row, subsystem=sub, min_start_row=min_start
                 )
                 for name, p, sub in scored_models
             }
-            ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s)
+            tables = drive_tables(tables_of[f], dbc, profile_path, settings.backjump_s)[0] if f in tables_of else None
+            ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s, tables=tables)
 
             def progress(p: ReplayProgress, _f: Path = f, _ev: StreamEvaluator = ev) -> None:
                 if on_progress is not None:
