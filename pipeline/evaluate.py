@@ -346,6 +346,9 @@ def _write_plots(plot_dir: Path, ws: WindowSet, errors: Mapping[str, np.ndarray]
     with np.errstate(over="ignore", invalid="ignore"):
         curves = {name: horizon_curve(err) for name, err in errors.items()}
     plots.rmse_vs_horizon(curves, DT, cfg.horizons, plot_dir / "rmse_vs_horizon.png")
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = {name: step_curve(err) for name, err in errors.items()}
+    plots.step_error(steps, DT, plot_dir / "step_error.png")
     n = len(ws.ids)
     picks = sorted(set(np.linspace(0, n - 1, min(cfg.plot_windows, n)).round().astype(int).tolist())) if cfg.plot_windows else []
     for i in picks:

@@ -1,4 +1,4 @@
-"""PNG figures: RMSE against horizon, predicted vs true windows, eigenvalues, closed-loop tracking paths and errors.
+"""PNG figures: RMSE against horizon, error per step from step 0, predicted vs true windows, eigenvalues, closed-loop tracking paths and errors.
 
 Figures are built as `matplotlib.figure.Figure` objects rendered by the Agg
 canvas, never through pyplot's global state, so they work headless and in
@@ -69,6 +69,35 @@ def rmse_vs_horizon(curves: Mapping[str, np.ndarray], dt: float, marks: Sequence
         ax.grid(alpha=0.3, which="both")
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6), fontsize=9)
     fig.suptitle("Open-loop prediction RMSE against horizon (log scale; dots at the reported horizons)")
+    _save(fig, path)
+
+
+def step_error(curves: Mapping[str, np.ndarray], dt: float, path: Path, seconds: float = 2.0) -> None:
+    """One panel per channel: the RMSE over windows at each prediction step k = 0, 1, .. (curves[name]:
+    (H_max + 1, 6), step 0 first) over the first `seconds`, so a read-out's floor at step 0 is seen at once.
+
+    Symmetric-log scale, linear below the smallest step-1 error: an exact step 0 (error 0) sits on the
+    axis' 0, a floor is a curve that starts above it.
+    """
+    fig = Figure(figsize=(12, 7), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
+    handles = []
+    k = int(round(seconds / dt)) + 1
+    for j, (ax, ch) in enumerate(zip(axes, STATE)):
+        firsts = [c[1, j] for c in curves.values() if len(c) > 1 and np.isfinite(c[1, j]) and c[1, j] > 0]
+        for name, curve in curves.items():
+            y = curve[:k, j]
+            (line,) = ax.plot(dt * np.arange(len(y)), y, label=name, **_style(name))
+            ax.plot([0.0], [y[0]], "o", color=line.get_color(), ms=4)
+            if j == 0:
+                handles.append(line)
+        ax.set_yscale("symlog", linthresh=min(firsts) if firsts else 1e-6)
+        ax.set_ylim(bottom=0.0)
+        ax.set_xlabel("prediction step [s]")
+        ax.set_ylabel(f"RMSE {channel_label(ch)}")
+        ax.grid(alpha=0.3, which="both")
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6), fontsize=9)
+    fig.suptitle(f"Open-loop error at each prediction step, from step 0 = the current state read back (first {seconds:g} s; dots at step 0)")
     _save(fig, path)
 
 

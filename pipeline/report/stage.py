@@ -17,11 +17,36 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pipeline.channels import STATE as STATE_NAMES
 from pipeline.errors import InputError
 from pipeline.report.findings import automatic_reading, model_roles
 from pipeline.report.markdown import comparison_table, fmt_count, horizon_label, horizon_table, mapping_table, read_json, sorted_horizons
 from pipeline.report.models import eigenvalue_section, model_dirs, model_info, models_table, parse_eigenvalues
 from pipeline.report.sections import ingest_section, provenance, replay_section, track_section
+
+
+def step_zero_table(curves_dir: Path) -> str:
+    """The error at step 0 (the current state, read back through each model) and step 1 of every model,
+    from evaluate's per-step curves (curves/<model>.csv): a read-out floor is a step-0 row above 0."""
+    files = sorted(curves_dir.glob("*.csv")) if curves_dir.is_dir() else []
+    if not files:
+        return ""
+    lines = [
+        "## Error from step 0\n",
+        "RMSE over windows at the first prediction steps; step 0 is the current state read back through the "
+        "model (exact = 0; a read-out floor shows here and in the per-step plot above):\n",
+        "| model | step | " + " | ".join(STATE_NAMES) + " |",
+        "|---|---|" + "---|" * len(STATE_NAMES),
+    ]
+    for f in files:
+        try:
+            rows = np.genfromtxt(f, delimiter=",", names=True, max_rows=2)
+            cells = [[float(rows[ch][k]) for ch in STATE_NAMES] for k in (0, 1)]
+        except (ValueError, IndexError, KeyError) as e:
+            raise InputError(f, f"not a per-step curve with step 0 and 1 rows and columns {list(STATE_NAMES)} ({e})") from None
+        for k, vals in enumerate(cells):
+            lines.append(f"| {f.stem if k == 0 else ''} | {k} | " + " | ".join(f"{v:.3g}" for v in vals) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _copy_pngs(src: Path, dst: Path) -> list[Path]:
@@ -111,8 +136,11 @@ def run_report(
     by_name = {p.name: p for p in pngs}
     if "rmse_vs_horizon.png" in by_name:
         md.append("![RMSE against horizon, all models](plots/rmse_vs_horizon.png)\n")
+    if "step_error.png" in by_name:
+        md.append("![Error at each prediction step from step 0, all models](plots/step_error.png)\n")
+    md.append(step_zero_table(evaluate_dir / "curves"))
     windows_png = [p for p in pngs if p.name.startswith("window")]
-    others = [p for p in pngs if p.name not in ("rmse_vs_horizon.png", "eigenvalues.png") and p not in windows_png]
+    others = [p for p in pngs if p.name not in ("rmse_vs_horizon.png", "step_error.png", "eigenvalues.png") and p not in windows_png]
     if windows_png or others:
         md.append("## Predicted against true (sample test windows, vehicle frame)\n")
         md += [f"![{p.stem}](plots/{p.name})\n" for p in [*windows_png, *others]]

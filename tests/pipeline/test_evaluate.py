@@ -145,7 +145,7 @@ def test_outputs_plots_and_eigenvalues(arcs: Path, tmp_path: Path) -> None:
     run_evaluate(arcs, {"a": CtrvOracle(eigenvalues=eig), "b": ZeroPredictor()}, tmp_path / "ev", CFG)
     out = tmp_path / "ev"
     pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
-    assert "rmse_vs_horizon.png" in pngs and "eigenvalues.png" in pngs
+    assert "rmse_vs_horizon.png" in pngs and "eigenvalues.png" in pngs and "step_error.png" in pngs
     assert sum(n.startswith("window_") for n in pngs) == 2
     assert all((out / "plots" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in pngs)
     stored = json.loads((out / "eigenvalues.json").read_text())

@@ -204,6 +204,20 @@ def test_plots_copied_and_linked(inputs: dict[str, Path], report: str) -> None:
     assert all((out / link).is_file() for link in links)
 
 
+def test_step_zero_table_is_each_models_floor(inputs: dict[str, Path], report: str) -> None:
+    """Oracle: the test models add a constant bias to every predicted step, step 0 included, so the
+    step-0 row of each model is |bias| per channel (drawn as in the fixture); the plot is linked."""
+    rng = np.random.default_rng(0)
+    bias = {"ddk": rng.uniform(0.01, 1, 6), "ddk-subsystem": rng.uniform(0.01, 1, 6), "edmdc": rng.uniform(0.01, 1, 6)}
+    rows = _table_after(report, "## Error from step 0")
+    assert rows[0] == ["model", "step", *STATE]
+    step0 = {r[0]: [_num(c) for c in r[2:]] for r in rows[1:] if r[1] == "0"}
+    assert set(step0) == set(bias)
+    for name, b in bias.items():
+        np.testing.assert_allclose(step0[name], np.abs(b), rtol=2e-3)
+    assert "![Error at each prediction step from step 0, all models](plots/step_error.png)" in report
+
+
 def test_deterministic(inputs: dict[str, Path], report: str, tmp_path: Path) -> None:
     again = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], tmp_path / "again")
     assert again.read_text() == report
