@@ -57,7 +57,7 @@ model:                      # m, n come from the data
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
   readout: modes            # paper | residual | modes: exact at step 0 (docs/tuning.md, issue 11)
-  state_dynamics: diagonal  # diagonal: the paper's A | coupled: state block + feature coupling (docs/tuning.md)
+  state_dynamics: coupled   # diagonal: the paper's A | coupled: state block + feature coupling (docs/tuning.md)
   canonical_frame: false    # true: predict in the current state's vehicle frame
 
 train:
@@ -114,7 +114,7 @@ track:
   readout_windows: 2000
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon; 20 lost N=40 with the issue-11 model (docs/tuning.md)
-  anchor: true              # offset-free read-out
+  anchor: false             # true: offset-free read-out; off tracks better with the coupled model (docs/tuning.md)
   q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
   r: [3.0, 1.0]             # steer, pedal increments
   rho: 10.0                 # slack (paper)

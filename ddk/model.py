@@ -52,6 +52,9 @@ class Variant:
     concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
     operator: str  # key of OPERATORS
     readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
+    # True: the paper's latent dynamics whatever ModelConfig says (state_dynamics diagonal, the frame
+    # as given): the comparison variants stay the paper's methods, only DDK takes our departures
+    paper_dynamics: bool = False
 
 
 READOUTS = ("paper", "residual", "modes")
@@ -60,13 +63,14 @@ STATE_DYNAMICS = ("diagonal", "coupled")
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
-# no state part to read residually from: the weak variants keep the paper's decoder.
+# no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
+# follows model.state_dynamics and model.canonical_frame; ddk_paper is the paper's DDK throughout.
 VARIANTS: dict[str, Variant] = {
     "ddk": Variant(concat_state=True, operator="eigen"),
-    "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper"),
-    "wddk": Variant(concat_state=False, operator="eigen", readout="paper"),
-    "deepedmd": Variant(concat_state=True, operator="dense"),
-    "lran": Variant(concat_state=False, operator="dense", readout="paper"),
+    "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
+    "wddk": Variant(concat_state=False, operator="eigen", readout="paper", paper_dynamics=True),
+    "deepedmd": Variant(concat_state=True, operator="dense", paper_dynamics=True),
+    "lran": Variant(concat_state=False, operator="dense", readout="paper", paper_dynamics=True),
 }
 
 ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
@@ -199,6 +203,19 @@ def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], 
     return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
 
 
+def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
+    """The model settings a variant trains with: its fixed read-out, and the paper's dynamics for the
+    comparison variants (`Variant.paper_dynamics`), whatever the model section says."""
+    if kind not in VARIANTS:
+        raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
+    variant = VARIANTS[kind]
+    if variant.readout is not None and cfg.readout != variant.readout:
+        cfg = dataclasses.replace(cfg, readout=variant.readout)
+    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame) != ("diagonal", False):
+        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False)
+    return cfg
+
+
 class KoopmanNet(nn.Module):
     """Encoder, linear latent operator (A, B), decoder. All tensors normalised."""
 
@@ -207,8 +224,7 @@ class KoopmanNet(nn.Module):
         if kind not in VARIANTS:
             raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
         variant = VARIANTS[kind]
-        if variant.readout is not None and cfg.readout != variant.readout:
-            cfg = dataclasses.replace(cfg, readout=variant.readout)  # the variant fixes it; config.json says so
+        cfg = variant_config(cfg, kind)  # the variant fixes what it fixes; config.json says so
         if cfg.readout != "paper" and not variant.concat_state:
             raise ValueError(f"{kind}: readout {cfg.readout} needs the state in the latent (a variant with concat_state)")
         if cfg.readout != "paper" and cfg.c != 1:

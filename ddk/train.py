@@ -26,7 +26,7 @@ import torch
 
 from ddk.distributed import World, leave, local_device, world_from_env, wrap
 from ddk.losses import TERMS, LossWeights, koopman_loss
-from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig
+from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.normalise import Normalisation
 from ddk.windows import Batch, Offsets, WindowSampler
 
@@ -213,6 +213,7 @@ def _train(
     rng = np.random.default_rng(cfg.seed)
     val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
 
+    model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
     # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.
     offsets = Offsets(0.0, 0.0, 0.0) if model_cfg.canonical_frame else cfg.offsets
     if model_cfg.canonical_frame and not cfg.vehicle_frame:

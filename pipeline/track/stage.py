@@ -73,8 +73,9 @@ def _readout_section(metrics: dict) -> str:
     names = list(fits[0]["rmse_normalised"]["paper"])
     lines = [
         "\n## DDK-MPC output matrix: paper C = [I 0] vs least-squares read-out C_ls\n",
-        "With A block-diagonal the first m latent entries evolve on their own (pairs (x, y), (yaw, vx), "
-        "(vy, yaw rate)), so under the paper's C predicted position never integrates velocity. C_ls reads "
+        "With the paper's block-diagonal A the first m latent entries evolve on their own (pairs (x, y), (yaw, vx), "
+        "(vy, yaw rate)), so under the paper's C predicted position never integrates velocity (model.state_dynamics: "
+        "coupled gives the state its own learned block and a coupling from the features). C_ls reads "
         "the state from every latent mode; it is fitted once per horizon on latents rolled out over "
         "training windows. RMSE (normalised units) of each read-out over those rolled-out windows:\n",
         "| N_p | read-out | " + " | ".join(names) + " |",

@@ -327,7 +327,7 @@ def test_coupled_state_dynamics_is_block_triangular_and_rolls_out_exactly() -> N
     Am, Bm = net.subsystem()
     torch.testing.assert_close(Am, A[:m, :m])
     with pytest.raises(ValueError, match="coupled"):
-        KoopmanNet(cfg, "deepedmd")
+        KoopmanNet(dataclasses.replace(cfg, K=cfg.m), "ddk")  # no features to couple
 
 
 @pytest.mark.parametrize("readout", ["paper", "modes"])
@@ -349,3 +349,22 @@ def test_canonical_frame_predictions_move_with_the_car(readout: str) -> None:
     np.testing.assert_allclose(pr.predict(states, controls), plain.predict(states, controls), atol=1e-12)
     np.testing.assert_allclose(pr.predict_subsystem(moved, controls), from_vehicle_frame(pr.predict_subsystem(states, controls), origin), atol=1e-9)
     assert np.abs(plain.predict(moved, controls) - from_vehicle_frame(plain.predict(states, controls), origin)).max() > 1e-3
+
+
+def test_only_ddk_takes_the_coupled_dynamics_and_canonical_frame() -> None:
+    """The comparison variants stay the paper's methods: with model.state_dynamics coupled and
+    canonical_frame on, ddk gets the coupled operator, ddk_paper the paper's eigenvalue operator, and
+    the weak and dense variants build (they cannot be coupled) with the frame as given."""
+    from ddk.koopman import CoupledOperator
+    from ddk.model import variant_config
+
+    cfg = dataclasses.replace(C1, readout="modes", state_dynamics="coupled", canonical_frame=True)
+    assert isinstance(KoopmanNet(cfg, "ddk").operator, CoupledOperator)
+    for kind in ("ddk_paper", "wddk", "deepedmd", "lran"):
+        net = KoopmanNet(cfg, kind)
+        assert (net.cfg.state_dynamics, net.cfg.canonical_frame) == ("diagonal", False)
+        assert not isinstance(net.operator, CoupledOperator)
+        assert variant_config(cfg, kind) == net.cfg
+    assert KoopmanNet(cfg, "ddk_paper").cfg.readout == "paper"
+    with pytest.raises(ValueError, match="unknown"):
+        variant_config(cfg, "nope")
