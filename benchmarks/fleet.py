@@ -1,29 +1,41 @@
-"""Fleet-scale ingest: the same map over many logs on the local process pool and on a local Dask cluster.
+"""Fleet-scale ingest: the same map over many logs on the local process pool and on Dask clusters.
 
 Generates --logs small BLF logs (real files, python-can's writer; the fixture DBC's seven messages at 100 Hz,
 each log its own drive: start time, seed, length), then runs `run_ingest` on them, unchanged but for
-`ingest.executor` / `ingest.workers`:
+`ingest.executor` / `ingest.workers` / `ingest.dask_address`:
 
-  local 1 (in process), local 2 (process pool), dask 1, dask 2 (dask.distributed LocalCluster, one thread a worker)
+  local:1    in process (ingest.workers: 1)
+  local:2    the process pool (ingest.workers: 2; forkserver start, so that a worker's RSS is its own)
+  dask:1     ingest.executor: dask, a local cluster (dask.distributed LocalCluster) of 1 worker, one thread each
+  dask:2     the same with 2 workers
+  cluster:2  ingest.executor: dask with ingest.dask_address: a scheduler and 2 workers started with the command
+             line (`dask scheduler`, `dask worker ADDRESS --nworkers 2 --nthreads 1`), as on a real cluster
 
-and prints for each: wall time (Dask: with and without starting the cluster), logs/s and frames/s, the speed-up
-against `local 1`, the peak resident memory of each worker process (sampled every 20 ms), and whether every
-Parquet file and report.json equal those of `local 1` (they must: the map is pure and ordered).
+and prints for each: wall time (with and without creating the executor / starting the local cluster), logs/s
+and frames/s, the speed-up against the first run, the peak resident memory of each process that ran ingest_log
+(sampled every 20 ms; the worker PIDs are asked from the executor), and whether every Parquet file and
+report.json (less its output paths) equal those of the first run (they must: the map is pure and ordered).
 
-Usage: python benchmarks/fleet.py [--logs 1000] [--seconds 3] [--repeat 1] [--keep DIR]
+Usage: python benchmarks/fleet.py [--logs 1000] [--seconds 3] [--keep DIR] [--runs local:1,local:2,dask:1,dask:2,cluster:2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import multiprocessing
 import os
 import shutil
+import socket
+import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +78,7 @@ class PeakRSS:
 
     def __init__(self, period: float = 0.02) -> None:
         self.period = period
-        self.peaks: dict[int, tuple[str, int]] = {}
+        self.peaks: dict[int, int] = {}
         self._stop = threading.Event()
         self._me = psutil.Process()
 
@@ -75,14 +87,12 @@ class PeakRSS:
             for p in [self._me, *self._me.children(recursive=True)]:
                 try:
                     rss = p.memory_info().rss
-                    name = " ".join(p.cmdline()[1:3])[-60:] if p.pid != self._me.pid else "main"
                 except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
                     continue
-                old = self.peaks.get(p.pid, (name, 0))
-                self.peaks[p.pid] = (old[0], max(old[1], rss))
+                self.peaks[p.pid] = max(self.peaks.get(p.pid, 0), rss)
             self._stop.wait(self.period)
 
-    def __enter__(self) -> PeakRSS:
+    def __enter__(self) -> PeakRSS:  # noqa: PYI034
         self._thread = threading.Thread(target=self._sample, daemon=True)
         self._thread.start()
         return self
@@ -91,14 +101,65 @@ class PeakRSS:
         self._stop.set()
         self._thread.join()
 
-    def workers(self, kind: str) -> list[int]:
-        """Peak RSS [bytes] of the processes that ran ingest_log."""
-        if kind == "local-1":
-            return [self.peaks[self._me.pid][1]]
-        if kind.startswith("local"):
-            return [rss for pid, (name, rss) in self.peaks.items() if pid != self._me.pid]
-        # dask: the worker processes (the nannies, also children, hold no data and are far smaller)
-        return [rss for pid, (name, rss) in self.peaks.items() if pid != self._me.pid and "nanny" not in name.lower()]
+    def of(self, pids: list[int]) -> list[int]:
+        """Peak RSS [bytes] of these processes (those that ran ingest_log)."""
+        return [self.peaks[p] for p in pids if p in self.peaks]
+
+
+def worker_pids(ex) -> list[int]:
+    """The PIDs of the processes that ran the executor's jobs (no executor: this process)."""
+    if ex is None:
+        return [os.getpid()]
+    if isinstance(ex, ProcessPoolExecutor):
+        return list(ex._processes or {})  # the pool keeps its live processes here
+    return sorted(ex._client.run(os.getpid).values())  # pipeline.ingest's Dask executor holds its Client
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def cli_cluster(n_workers: int, cwd: Path) -> Iterator[str]:
+    """A scheduler and n workers started with the `dask` command line, as on a real cluster; yields its address.
+
+    The workers run in `cwd` (not the repository): like a remote host's workers, they see the absolute paths only.
+    """
+    from dask.distributed import Client
+
+    dask = str(Path(sys.executable).with_name("dask"))
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    quiet = open(os.devnull, "w")  # noqa: SIM115 - closed in the finally
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], stdout=quiet, stderr=quiet)]
+    try:
+        worker = [dask, "worker", addr, "--nworkers", str(n_workers), "--nthreads", "1", "--no-dashboard"]
+        procs.append(subprocess.Popen(worker, stdout=quiet, stderr=quiet, cwd=cwd))
+        deadline = time.monotonic() + 300
+        while True:  # the scheduler takes a moment to listen, the workers to register
+            try:
+                with Client(addr, timeout=10) as c:
+                    c.wait_for_workers(n_workers, timeout=max(1.0, deadline - time.monotonic()))
+                break
+            except OSError:
+                if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
+                    raise
+                time.sleep(1)
+        yield addr
+        if any(p.poll() is not None for p in procs):  # ingest closed its client; a cluster it did not start lives on
+            raise RuntimeError("the command-line Dask cluster stopped when the ingest's client closed")
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        quiet.close()
 
 
 def outputs(out: Path) -> tuple[dict, dict[str, pd.DataFrame]]:
@@ -126,8 +187,10 @@ def main() -> None:
     ap.add_argument("--logs", type=int, default=1000)
     ap.add_argument("--seconds", type=float, default=3.0, help="length of the shortest generated log [s] (others 1.5x, 2x)")
     ap.add_argument("--keep", type=Path, help="generate the logs here and keep them (reused when present)")
-    ap.add_argument("--runs", default="local:1,local:2,dask:1,dask:2")
+    ap.add_argument("--runs", default="local:1,local:2,dask:1,dask:2,cluster:2")
     args = ap.parse_args()
+    logging.getLogger("distributed").setLevel(logging.ERROR)  # a local cluster's shutdown chatter
+    multiprocessing.set_start_method("forkserver")  # pool workers start fresh: their RSS is their own, not the parent's pages
     tmp = Path(tempfile.mkdtemp(prefix="ddk-fleet-"))
     logs_dir = args.keep or tmp / "logs"
     try:
@@ -138,40 +201,55 @@ def main() -> None:
         print(
             f"{len(logs)} BLF logs, {size / 1e6:.1f} MB, generated/found in {time.perf_counter() - t:.0f} s; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}"
         )
-        rows, base, base_out = [], None, None
+        rows: list[tuple] = []
+        base: float | None = None
+        base_out = None
+        frames = 0
         for spec in args.runs.split(","):
             kind, w = spec.split(":")
-            cfg = IngestConfig(logs=str(logs_dir), dbc=str(FIX / "car.dbc"), profile=str(FIX / "profile.yaml"), workers=int(w), executor=kind)
-            out = tmp / f"out-{kind}-{w}"
-            with PeakRSS() as mem:
-                t0 = time.perf_counter()
-                ex = make_executor(cfg)  # None for local 1: in process
-                t1 = time.perf_counter()
-                try:
-                    rep = run_ingest(logs, cfg.dbc, cfg.profile, out, cfg, executor=ex)
-                finally:
-                    t2 = time.perf_counter()
-                    if ex is not None:
-                        ex.shutdown(wait=True)
-            frames = rep["total"]["frames_read"]
             tag = f"{kind}-{w}"
+            out = tmp / f"out-{tag}"
+            with cli_cluster(int(w), cwd=tmp) if kind == "cluster" else nullcontext() as address:
+                executor = "dask" if kind == "cluster" else kind
+                cfg = IngestConfig(
+                    logs=str(logs_dir),
+                    dbc=str(FIX / "car.dbc"),
+                    profile=str(FIX / "profile.yaml"),
+                    workers=int(w),
+                    executor=executor,
+                    dask_address=address,
+                )
+                with PeakRSS() as mem:
+                    t0 = time.perf_counter()
+                    ex = make_executor(cfg)  # None for local 1: in process
+                    t1 = time.perf_counter()
+                    try:
+                        rep = run_ingest(logs, cfg.dbc, cfg.profile, out, cfg, executor=ex)
+                        t2 = time.perf_counter()
+                        pids = worker_pids(ex)
+                    finally:
+                        if ex is not None:
+                            ex.shutdown(wait=True)
+            frames = rep["total"]["frames_read"]
             res = outputs(out)
             if base is None:
                 base, base_out = t2 - t1, res
             diff = differences(base_out, res)
-            peaks = mem.workers(tag)
-            rows.append((tag, t2 - t0, t2 - t1, len(logs) / (t2 - t1), frames / (t2 - t1), base / (t2 - t1), peaks, diff))
+            rows.append((tag, t2 - t0, t2 - t1, len(logs) / (t2 - t1), frames / (t2 - t1), base / (t2 - t1), mem.of(pids), diff))
             shutil.rmtree(out, ignore_errors=True)  # compared (the first run's outputs are held in memory)
+            print(f"  {tag}: map {t2 - t1:.1f} s, {'identical' if not diff else 'DIFFERENT'}", flush=True)
         print(
-            f"\n{'executor':10s} {'wall s':>8s} {'map s':>8s} {'logs/s':>8s} {'frames/s':>11s} {'speed-up':>9s}  {'peak RSS per worker [MB]':28s} result vs local-1"
+            f"\n{'executor':10s} {'wall s':>8s} {'map s':>8s} {'logs/s':>8s} {'frames/s':>11s} {'speed-up':>9s}  {'peak RSS per worker [MiB]':28s} result vs {rows[0][0]}"
         )
         for tag, wall, mapped, lps, fps, up, peaks, diff in rows:
             mb = ", ".join(f"{p / 2**20:.0f}" for p in sorted(peaks)) or "-"
             print(
                 f"{tag:10s} {wall:8.1f} {mapped:8.1f} {lps:8.1f} {fps:11,.0f} {up:8.2f}x  {mb:28s} {'identical' if not diff else '; '.join(diff[:3])}"
             )
-        print("\nwall: from creating the executor (Dask: starting the local cluster) to the last result; map: the map alone.")
-        print(f"frames per run: {frames:,}; peak RSS of local-1 is the main process (it ran every log).")
+        print(
+            "\nwall: from creating the executor (dask: starting the local cluster; cluster: connecting to it) to the last result; map: the map alone."
+        )
+        print(f"frames per run: {frames:,}; local-1's peak RSS is the main process (it ran every log); load now {os.getloadavg()[0]:.1f}.")
         if np.any([r[7] for r in rows]):
             sys.exit(1)
     finally:
