@@ -862,16 +862,21 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
             "itemsize": 16,
         }
     )
-    base = _records(buf, offs, base_dt)
-    version, obj_size, otype = base["version"], base["size"].astype(np.int64), base["type"]
-    bad_version = (version != 1) & (version != 2)
-    if bad_version.any():
-        raise _Handover(f"object header version {int(version[np.argmax(bad_version)])}")
-    hlen = np.where(version == 1, 32, 40)
-    if ((obj_size < hlen) & (offs + hlen > len(buf))).any():
-        raise _Handover("an object shorter than its header at the end of a container")
+    base = np.ascontiguousarray(_records(buf, offs, base_dt))  # one pass over the objects; the checks run on 16 B records
+    version, obj_size, otype = base["version"], base["size"], base["type"]
     t0, v0 = int(otype[0]), int(version[0])
     uniform = bool((otype == t0).all() and (version == v0).all())
+    if uniform:
+        if v0 not in (1, 2):
+            raise _Handover(f"object header version {v0}")
+        hlen: int | np.ndarray = 32 if v0 == 1 else 40
+    else:
+        bad_version = (version != 1) & (version != 2)
+        if bad_version.any():
+            raise _Handover(f"object header version {int(version[np.argmax(bad_version)])}")
+        hlen = np.where(version == 1, 32, 40)
+    if ((obj_size < hlen) & (offs + hlen > len(buf))).any():
+        raise _Handover("an object shorter than its header at the end of a container")
     groups = [(t0, v0)] if uniform else sorted({(int(t), int(v)) for t, v in np.unique(np.stack([otype, version.astype(np.uint32)]), axis=1).T})
     n_all = len(offs)
     pieces = []  # (rows into offs, columns)
@@ -887,8 +892,12 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
         if (obj_size[rows] < h + size).any():
             raise _Handover(f"a {_CAN_TYPES[t]} object shorter than its structure")
         o = offs[rows]
-        rec = _records(buf, o, _record_dtype(fields, h, size))
-        pieces.append((rows, _columns(t, rec, buf, o + h, obj_size[rows], base["hdr_size"][rows].astype(np.int64))))
+        if t in (1, 86):  # base-header flags to the payload as one block of words: one pass over the objects
+            dtype = np.dtype({"names": ["w"], "formats": [("<u8", (h + 16 - 16) // 8)], "offsets": [16], "itemsize": h + size})
+        else:
+            dtype = _record_dtype(fields, h, size)
+        rec = _records(buf, o, dtype)
+        pieces.append((rows, _columns(t, rec, buf, o + h, obj_size[rows].astype(np.int64), base["hdr_size"][rows].astype(np.int64))))
     if not pieces:
         return empty_batch()
     if len(pieces) == 1 and isinstance(pieces[0][0], slice):
@@ -925,19 +934,22 @@ def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, ob
     """FrameBatch columns of n objects of CAN type t (python-can's Message fields, as from_messages collects them)."""
     n = len(rec)
     if t in (1, 86):
-        head = np.ascontiguousarray(rec["head"])
-        fields = {"chan": head & 0xFFFF, "fl": (head >> 16) & 0xFF, "code": (head >> 24) & 0xFF, "id": head >> 32}
-        fields["data"] = np.ascontiguousarray(rec["data"]).view(np.uint8).reshape(n, 8)
+        # words: flags (low half), ticks, [v2: 8 bytes], <HBBL> channel/flags/dlc/id, the 8 payload bytes (little-endian)
+        words = np.ascontiguousarray(rec["w"]).reshape(n, -1)
+        head = np.ascontiguousarray(words[:, -2]).view(_CAN_HEAD)
+        fields = {"chan": head["chan"], "fl": head["fl"], "code": head["code"], "id": head["id"], "data": words[:, -1]}
+        ticks, ten_us = words[:, 1], (words[:, 0] & 0xFFFFFFFF) == 1
     else:
         fields = {k: rec[k] for k in rec.dtype.names}
+        ticks, ten_us = rec["ticks"], rec["flags"] == 1
     code = fields["code"].astype(np.int32)
     raw_id = fields["id"]
     false = np.zeros(n, bool)
     out = {
-        "ticks": rec["ticks"],
-        "ten_us": rec["flags"] == 1,
-        "chan": fields["chan"].astype(np.int64),  # the file's channel; python-can's is one less
-        "arbitration_id": (raw_id & 0x1FFFFFFF).astype(np.uint32),
+        "ticks": ticks,
+        "ten_us": ten_us,
+        "chan": fields["chan"].astype(np.uint16),  # the file's channel (u2, u1 in CAN_FD_MESSAGE_64); python-can's is one less
+        "arbitration_id": (raw_id & 0x1FFFFFFF).astype(np.uint32, copy=False),
         "is_extended": (raw_id & 0x80000000) != 0,
         "is_error": false,
         "is_fd": false,
@@ -954,12 +966,12 @@ def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, ob
             dlc = _FD_DLC[code]
             stored = np.where(remote, 0, np.minimum(rec["valid"].astype(np.int32), 64))
             data = rec["data"]
+            data = _masked(data, stored)
         else:
             dlc = code
             stored = np.where(remote, 0, np.minimum(code, 8))
-            data = fields["data"]
+            data = (fields["data"] & _FIRST_BYTES[stored]).astype("<u8", copy=False).view(np.uint8).reshape(n, 8)
         length = np.where(remote, dlc, stored)
-        data = _masked(data, stored)
     elif t == 73:
         dlc = code
         length = np.minimum(code, 8)
@@ -988,6 +1000,10 @@ def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, ob
     return out
 
 
+_CAN_HEAD = np.dtype({"names": ["chan", "fl", "code", "id"], "formats": ["<u2", "u1", "u1", "<u4"], "offsets": [0, 2, 3, 4], "itemsize": 8})
+_FIRST_BYTES = np.array([(1 << (8 * k)) - 1 for k in range(9)], np.uint64)  # the low k bytes of a little-endian word
+
+
 def _masked(data: np.ndarray, count: np.ndarray) -> np.ndarray:
     """A copy of (n, W) payload bytes with everything from column count[i] on zeroed."""
     out = np.array(data, np.uint8)
@@ -998,7 +1014,7 @@ def _masked(data: np.ndarray, count: np.ndarray) -> np.ndarray:
 
 def _ticks_to_seconds(ticks: np.ndarray, ten_us: np.ndarray) -> np.ndarray:
     """float(Decimal(ticks) * 1e-5 or 1e-9), exactly: a correctly rounded quotient of an exactly represented integer."""
-    out = ticks.astype(np.float64) / np.where(ten_us, 1e5, 1e9)
+    out = ticks.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
     big = np.flatnonzero(ticks >= np.uint64(_TWO53))
     for k in big.tolist():  # beyond 2**53 ticks the float of the integer is inexact: Decimal, as python-can does
         out[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if ten_us[k] else Decimal("1e-9")))
