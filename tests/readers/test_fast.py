@@ -82,8 +82,8 @@ def assert_same_as_python_can(path, expect_fast=True, chunk_frames=7, **kw):
 @pytest.fixture
 def small_blocks(monkeypatch):
     """Parse blocks of a few hundred bytes, so every frame sits near a block boundary somewhere."""
-    monkeypatch.setattr(fast, "TEXT_BLOCK", 97)
-    monkeypatch.setattr(fast, "BLF_BLOCK", 301)
+    monkeypatch.setattr(fast.candump, "TEXT_BLOCK", 97)
+    monkeypatch.setattr(fast.blf, "BLF_BLOCK", 301)
 
 
 # --------------------------------------------------------------------------- files python-can writes

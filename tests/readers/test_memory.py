@@ -31,9 +31,10 @@ import numpy as np
 def hwm():  # this process's peak RSS [bytes] (VmHWM: per address space; ru_maxrss would carry the parent's across exec)
     return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 
-from pipeline.readers import ReadStats, fast, iter_can_log, read_can_log
+from pipeline.readers import ReadStats, iter_can_log, read_can_log
+from pipeline.readers.fast import blf, candump
 path, tiny, chunk, block, whole = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5] == "whole"
-fast.TEXT_BLOCK = fast.BLF_BLOCK = block
+candump.TEXT_BLOCK = blf.BLF_BLOCK = block
 read_can_log(tiny)  # warm-up: imports, tables, libdeflate
 base = hwm()
 out = {"frames": 0, "id_sum": 0, "byte_sum": 0, "first": None, "last": None, "chunks": 0, "max_chunk": 0}
@@ -102,11 +103,11 @@ def test_chunked_read_is_bounded_and_whole_is_not(big_log):
 
 
 def test_chunked_read_equals_whole_read_on_the_big_log(big_log, monkeypatch):
-    from pipeline.readers import fast
+    from pipeline.readers.fast import blf, candump
 
     path, _, want = big_log
-    monkeypatch.setattr(fast, "TEXT_BLOCK", BLOCK)
-    monkeypatch.setattr(fast, "BLF_BLOCK", BLOCK)
+    monkeypatch.setattr(candump, "TEXT_BLOCK", BLOCK)
+    monkeypatch.setattr(blf, "BLF_BLOCK", BLOCK)
     whole, stats = read_can_log(path)
     assert len(whole) == want["frames"] and stats.reader == "fast"
     chunks = list(iter_can_log(path, chunk_frames=CHUNK * 7 + 3))
