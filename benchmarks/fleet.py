@@ -12,7 +12,7 @@ each log its own drive: start time, seed, length), then runs `run_ingest` on the
              line (`dask scheduler`, `dask worker ADDRESS --nworkers 2 --nthreads 1`), as on a real cluster
 
 and prints for each: wall time (with and without creating the executor / starting the local cluster), logs/s
-and frames/s, the speed-up against the first run, the peak resident memory of each process that ran ingest_log
+and frames/s, the speed-up against the first run, the CPU time per log and the peak resident memory of each process that ran ingest_log
 (sampled every 20 ms; the worker PIDs are asked from the executor), and whether every Parquet file and
 report.json (less its output paths) equal those of the first run (they must: the map is pure and ordered).
 
@@ -79,6 +79,7 @@ class PeakRSS:
     def __init__(self, period: float = 0.02) -> None:
         self.period = period
         self.peaks: dict[int, int] = {}
+        self.cpu: dict[int, tuple[float, float]] = {}  # pid -> (CPU seconds when first seen, latest)
         self._stop = threading.Event()
         self._me = psutil.Process()
 
@@ -87,9 +88,12 @@ class PeakRSS:
             for p in [self._me, *self._me.children(recursive=True)]:
                 try:
                     rss = p.memory_info().rss
+                    ct = p.cpu_times()
                 except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
                     continue
                 self.peaks[p.pid] = max(self.peaks.get(p.pid, 0), rss)
+                cpu = ct.user + ct.system
+                self.cpu[p.pid] = (self.cpu.get(p.pid, (cpu, cpu))[0], cpu)
             self._stop.wait(self.period)
 
     def __enter__(self) -> PeakRSS:  # noqa: PYI034
@@ -100,6 +104,10 @@ class PeakRSS:
     def __exit__(self, *exc) -> None:
         self._stop.set()
         self._thread.join()
+
+    def cpu_of(self, pids: list[int]) -> float:
+        """CPU seconds these processes spent while sampled (a process's start-up before its first sample excluded)."""
+        return sum(self.cpu[p][1] - self.cpu[p][0] for p in pids if p in self.cpu)
 
     def of(self, pids: list[int]) -> list[int]:
         """Peak RSS [bytes] of these processes (those that ran ingest_log)."""
@@ -227,6 +235,7 @@ def main() -> None:
                         rep = run_ingest(logs, cfg.dbc, cfg.profile, out, cfg, executor=ex)
                         t2 = time.perf_counter()
                         pids = worker_pids(ex)
+                        time.sleep(3 * mem.period)  # a last sample of the workers' CPU times
                     finally:
                         if ex is not None:
                             ex.shutdown(wait=True)
@@ -235,22 +244,27 @@ def main() -> None:
             if base is None:
                 base, base_out = t2 - t1, res
             diff = differences(base_out, res)
-            rows.append((tag, t2 - t0, t2 - t1, len(logs) / (t2 - t1), frames / (t2 - t1), base / (t2 - t1), mem.of(pids), diff))
+            rows.append(
+                (tag, t2 - t0, t2 - t1, len(logs) / (t2 - t1), frames / (t2 - t1), base / (t2 - t1), mem.of(pids), mem.cpu_of(pids) / len(logs), diff)
+            )
             shutil.rmtree(out, ignore_errors=True)  # compared (the first run's outputs are held in memory)
             print(f"  {tag}: map {t2 - t1:.1f} s, {'identical' if not diff else 'DIFFERENT'}", flush=True)
         print(
-            f"\n{'executor':10s} {'wall s':>8s} {'map s':>8s} {'logs/s':>8s} {'frames/s':>11s} {'speed-up':>9s}  {'peak RSS per worker [MiB]':28s} result vs {rows[0][0]}"
+            f"\n{'executor':10s} {'wall s':>8s} {'map s':>8s} {'logs/s':>8s} {'frames/s':>11s} {'speed-up':>9s} {'CPU ms/log':>10s}  {'peak RSS per worker [MiB]':26s} result vs {rows[0][0]}"
         )
-        for tag, wall, mapped, lps, fps, up, peaks, diff in rows:
+        for tag, wall, mapped, lps, fps, up, peaks, cpu, diff in rows:
             mb = ", ".join(f"{p / 2**20:.0f}" for p in sorted(peaks)) or "-"
             print(
-                f"{tag:10s} {wall:8.1f} {mapped:8.1f} {lps:8.1f} {fps:11,.0f} {up:8.2f}x  {mb:28s} {'identical' if not diff else '; '.join(diff[:3])}"
+                f"{tag:10s} {wall:8.1f} {mapped:8.1f} {lps:8.1f} {fps:11,.0f} {up:8.2f}x {1000 * cpu:10.0f}  {mb:26s} {'identical' if not diff else '; '.join(diff[:3])}"
             )
         print(
             "\nwall: from creating the executor (dask: starting the local cluster; cluster: connecting to it) to the last result; map: the map alone."
         )
         print(f"frames per run: {frames:,}; local-1's peak RSS is the main process (it ran every log); load now {os.getloadavg()[0]:.1f}.")
-        if np.any([r[7] for r in rows]):
+        print(
+            "CPU ms/log: CPU time (user + system) of the processes that ran ingest_log, sampled every 20 ms, per log: the map's cost whatever the load."
+        )
+        if np.any([r[-1] for r in rows]):
             sys.exit(1)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
