@@ -31,6 +31,8 @@ stages:
         - pipeline/decode.py
         - pipeline/checksums.py
         - pipeline/gridding.py
+        - pipeline/gridpoints.py
+        - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
         - pipeline/transforms.py
@@ -55,6 +57,8 @@ stages:
         - pipeline/drive.py
         - pipeline/decode.py
         - pipeline/gridding.py
+        - pipeline/gridpoints.py
+        - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
         - pipeline/transforms.py
@@ -168,6 +172,8 @@ stages:
         - pipeline/decode.py
         - pipeline/checksums.py
         - pipeline/gridding.py
+        - pipeline/gridpoints.py
+        - pipeline/sources.py
         - pipeline/scoring.py
         - pipeline/drive.py
         - pipeline/ingest.py

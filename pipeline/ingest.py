@@ -1,23 +1,26 @@
-"""The ingest stage: logs + DBC + vehicle profile -> one Parquet per log on the 20 ms grid + report.json.
+"""The ingest stage: drives (logs) + DBC + vehicle profile -> one Parquet per drive on the 20 ms grid + report.json.
 
-`ingest_log` is a pure per-log function (paths in, a `LogReport` out, one
-Parquet file written), picklable and free of globals, so the stage is a map
-over logs on any `concurrent.futures.Executor`: a local process pool, or a
-Dask cluster's `Client.get_executor()` (params `executor: dask`).
+`ingest_drive` (and `ingest_log` for one file) is a pure per-drive function (paths
+in, a `LogReport` out, one Parquet file written), picklable and free of globals
+but the per-process caches of `pipeline.sources`, so the stage is a map over
+drives on any `concurrent.futures.Executor`: a local process pool, or a Dask
+cluster's `Client.get_executor()` (params `executor: dask`). A drive is a log
+file (a profile of one source) or a folder of a CAN log and its table sources
+(`pipeline.drive.find_drives`).
 
-Per log: the frames are read in chunks, and each chunk screened, decoded and
-gridded by `pipeline.gridding.CanGridder` (a table log by `Gridder`), the same
+Per drive: the frames are read in chunks (`pipeline.sources`), and each chunk
+screened, decoded and gridded by `pipeline.gridding.CanGridder` together with the
+table sources' samples on the CAN clock (a table log alone by `Gridder`), the same
 code a streaming listener runs on what it receives, so the rows equal those of
 reading the log whole and those of a replay. Memory: the chunk, the samples a
-grid point can still depend on, and the rows.
+grid point can still depend on, the table sources, and the rows.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,25 +30,15 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, compile_plan, decode_frames, load_dbc, order_screen, screen_frames
-from pipeline.drive import Drive, SourceClock, TableSamples, align_source, find_drives, read_table
+from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, order_screen
+from pipeline.drive import Drive, align_source, find_drives
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
-from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError, channel_at_samples
-from pipeline.profile import SourceSpec, VehicleProfile, check_against_dbc, load_profile
-from pipeline.readers import (
-    DEFAULT_CHUNK_FRAMES,
-    FrameBatch,
-    ReadStats,
-    classify_time_base,
-    concat,
-    find_logs,
-    iter_can_log,
-    kind_of,
-    read_csv_log,
-)
+from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
+from pipeline.profile import SourceSpec, VehicleProfile
+from pipeline.readers import ReadStats, find_logs, kind_of, read_csv_log
+from pipeline.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
 
-CHUNK_FRAMES = DEFAULT_CHUNK_FRAMES  # frames read, screened, decoded and gridded at a time
-
+_profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.sources), under their former names
 
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
 SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
@@ -189,7 +182,7 @@ def ingest_log(
     allow_truncated: bool = False,
 ) -> LogReport:
     """Ingest one log (a profile of one source): read, screen, decode, grid, write `<out_dir>/<stem>.parquet`."""
-    profile = _profile(profile_path)
+    profile = profile_of(profile_path)
     log = Path(log)
     source = next(iter(profile.sources), "can")
     return ingest_drive(Drive(log_stem(log), None, {source: (log,)}), dbc, profile_path, out_dir, backjump, allow_truncated)
@@ -205,9 +198,9 @@ def ingest_drive(
 ) -> LogReport:
     """Ingest one drive (`pipeline.drive.find_drives`): its CAN logs and table sources on the CAN clock,
     screened, decoded and gridded together; write `<out_dir>/<drive>.parquet`; return its report."""
-    profile = _profile(profile_path)
+    profile = profile_of(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
-    can_src, tables = _drive_sources(profile)
+    can_src, tables = drive_sources(profile)
     one_file = drive.folder is None and len(profile.sources) <= 1
     log = Path(next(iter(drive.files.values()))[0]) if one_file or drive.folder is None else Path(drive.folder)
     report = LogReport(log=str(log), drive=drive.name)
@@ -224,7 +217,7 @@ def ingest_drive(
             raise LogFormatError(log, f"is a CAN log and profile {profile.path} maps DBC signals, but no DBC was given (--dbc)")
         if not can_files:  # a one-source profile given a CAN log under another source name
             can_files = [log]
-        plan = _plan(dbc, profile_path)
+        plan = plan_of(dbc, profile_path)
         rows, stats = _grid_drive(log, can_files, profile, plan, tables, drive, backjump, allow_truncated, report)
     else:
         if not profile.sources_of("table"):
@@ -247,180 +240,10 @@ def ingest_drive(
     return report
 
 
-def _drive_sources(profile: VehicleProfile) -> tuple[SourceSpec | None, list[SourceSpec]]:
-    """The CAN source (the reference clock) and the table sources put on its clock; what ingest cannot do is a ProfileError."""
-    cans, tables = profile.sources_of("can"), profile.sources_of("table")
-    if len(profile.sources) <= 1:
-        return (cans[0] if cans else None), []
-    if len(cans) != 1:
-        raise ProfileError(
-            profile.path,
-            f"sources: ingest puts table sources on the clock of one CAN source; this profile has {len(cans)} "
-            "(several CAN logs of one drive, e.g. one per bus, are files of one CAN source)",
-        )
-    if cans[0].clock_offset != 0.0:
-        raise ProfileError(profile.path, f"sources.{cans[0].name}: the CAN source is the reference clock; its clock_offset must be 0")
-    for t in tables:
-        ch = t.align_channel
-        if t.clock_offset is None and ch is not None and (ch.from_table or len(ch.groups()) != 1):
-            what = "a table source's channel" if ch.from_table else f"{len(ch.groups())} messages"
-            raise ProfileError(
-                profile.path, f"sources.{t.name}.align.with: ingest aligns a table with signals of ONE message of the CAN source, not {what}"
-            )
-    return cans[0], tables
-
-
-def _time_base(t: np.ndarray) -> str:
-    ok = t[np.isfinite(t)]
-    return classify_time_base(float(ok[0]) if len(ok) else None)
-
-
-def _read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSpec]) -> dict[str, TableSamples]:
-    out: dict[str, TableSamples] = {}
-    for src in tables:
-        files = drive.of(src.name)
-        if len(files) != 1:
-            raise LogFormatError(drive.folder or Path(drive.name), f"source {src.name} needs one file, the drive has {len(files)}")
-        cols = sorted({c for spec in profile.channels.values() if spec.from_table and spec.source == src.name for c in spec.inputs})
-        if src.align_column is not None:
-            cols = sorted({*cols, src.align_column})
-        assert src.time_column is not None  # the profile requires time: of a table source
-        out[src.name] = read_table(files[0], src.time_column, src.time_scale, cols)
-    return out
-
-
-def table_feed(drive: Drive, profile: VehicleProfile | str | Path, offsets: Mapping[str, float]) -> dict[str, MessageSamples]:
-    """A drive's table sources read and screened as batch ingest reads them, each shifted by its clock offset
-    onto the CAN clock (`offsets`: source -> seconds, e.g. report.json's `sources.<name>.offset_s`): the
-    `tables` a stream (`pipeline.stream.GridStream`) grids with the frames of a replay."""
-    if not isinstance(profile, VehicleProfile):
-        profile = _profile(profile)
-    _, tables = _drive_sources(profile)
-    samples = _read_tables(drive, profile, tables)
-    missing = [s.name for s in tables if s.name not in offsets]
-    if missing:
-        raise ConfigError(f"no clock offset for source(s) {', '.join(missing)} of drive {drive.name} (ingest's report.json has them)")
-    return {s.name: _feed(samples[s.name], float(offsets[s.name])) for s in tables}
-
-
-def _feed(tbl: TableSamples, offset: float) -> MessageSamples:
-    return MessageSamples(np.arange(len(tbl.t)), tbl.t + offset, dict(tbl.columns))
-
-
-def _can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, reads: list[ReadStats]) -> Iterator[FrameBatch]:
-    """The CAN frames of a drive in chunks: one file read in chunks (bounded memory); several files (one per bus,
-    or parts) merged in time order, each file's own order kept (its out-of-order frames stay out of order)."""
-    if len(files) == 1:
-        stats = ReadStats()
-        reads.append(stats)
-        yield from iter_can_log(files[0], CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)
-        return
-    parts, keys = [], []
-    for f in files:
-        stats = ReadStats()
-        reads.append(stats)
-        batch = concat(list(iter_can_log(f, CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)))
-        t = np.where(np.isfinite(batch.timestamp), batch.timestamp, -np.inf)
-        parts.append(batch)
-        keys.append(np.maximum.accumulate(t) if len(t) else t)
-    merged = concat(parts)
-    order = np.argsort(np.concatenate(keys), kind="stable")  # running maxima: each file's order is kept
-    merged = merged.take(order)
-    for i in range(0, len(merged), CHUNK_FRAMES):
-        yield merged.take(slice(i, i + CHUNK_FRAMES))
-
-
 def _fill_read(report: LogReport, files: Sequence[Path], reads: Sequence[ReadStats]) -> None:
     report.lines_skipped = sum(r.lines_skipped for r in reads)
     report.truncated = any(r.truncated for r in reads)
     report.read = reads[0].to_dict() if len(reads) == 1 else {"files": {str(f): r.to_dict() for f, r in zip(files, reads)}}
-
-
-def _align_series(
-    log: Path, files: Sequence[Path], profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, autos: Sequence[SourceSpec]
-):
-    """First pass over the CAN logs for `clock_offset: auto`: each alignment channel at its message's accepted
-    sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span."""
-    reads: list[ReadStats] = []
-    state = None
-    series: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {s.name: ([], []) for s in autos}
-    span: tuple[float, float] | None = None
-    try:
-        for chunk in _can_chunks(files, allow_truncated, profile.time_zone_name, reads):
-            scr = screen_frames(chunk, plan, backjump, state)
-            state = scr.state
-            acc = scr.accepted
-            if not acc.any():
-                continue
-            if (scr.epoch[acc] != 0).any():
-                raise TimeBaseError(
-                    "the CAN log jumps back in time (a second time base): one clock offset cannot place the table sources on both; split the log at the jump"
-                )
-            t = chunk.timestamp[acc]
-            span = (float(t.min()), float(t.max())) if span is None else (min(span[0], float(t.min())), max(span[1], float(t.max())))
-            decoded = decode_frames(chunk, plan, acc, scr.code)
-            for s in autos:
-                assert s.align_channel is not None
-                ts, vs = channel_at_samples(s.align_channel, decoded, profile.reference)
-                series[s.name][0].append(ts)
-                series[s.name][1].append(vs)
-    except (BusConflict, TimeBaseError) as exc:
-        raise LogFormatError(log, str(exc)) from None
-    if span is None:
-        raise LogFormatError(log, "no CAN frame passed screening: no reference clock for the table sources")
-    out = {n: (np.concatenate(ts) if ts else np.zeros(0), np.concatenate(vs) if vs else np.zeros(0)) for n, (ts, vs) in series.items()}
-    return out, span
-
-
-def _estimated_clocks(
-    log: Path,
-    can_files: Sequence[Path],
-    profile: VehicleProfile,
-    plan,
-    tables: Sequence[SourceSpec],
-    samples: Mapping[str, TableSamples],
-    backjump: float,
-    allow_truncated: bool,
-) -> dict[str, SourceClock]:
-    """The clocks of the tables with `clock_offset: auto`, estimated against their `align.with` signal (a first pass over the CAN logs)."""
-    clocks: dict[str, SourceClock] = {}
-    autos = [s for s in tables if s.clock_offset is None]
-    if not autos:
-        return clocks
-    ref, span = _align_series(log, can_files, profile, plan, backjump, allow_truncated, autos)
-    for s in autos:
-        tbl = samples[s.name]
-        assert s.align_column is not None and s.align_channel is not None
-        name = s.align_with if s.align_with and not s.align_with.startswith("align:") else " + ".join(s.align_channel.inputs)
-        clocks[s.name] = align_source(
-            s.name,
-            [tbl.path],
-            tbl.t,
-            None,
-            can_files,
-            span,
-            align=(ref[s.name][0], ref[s.name][1], tbl.t, tbl.columns[s.align_column]),
-            reference_name=name,
-        )
-    return clocks
-
-
-def drive_tables(
-    drive: Drive, dbc: str | Path, profile_path: str | Path, backjump: float = 1.0, allow_truncated: bool = False
-) -> tuple[dict[str, MessageSamples], dict[str, float]]:
-    """A drive's table sources on the CAN clock, each offset given or estimated exactly as batch ingest does
-    (the same first pass over the drive's CAN logs): the `tables` a replay streams with the frames, and the offsets."""
-    profile = _profile(profile_path)
-    can_src, tables = _drive_sources(profile)
-    if not tables or can_src is None:
-        return {}, {}
-    plan = _plan(dbc, profile_path)
-    can_files = [Path(p) for p in drive.of(can_src.name)]
-    log = Path(drive.folder) if drive.folder is not None else can_files[0]
-    samples = _read_tables(drive, profile, tables)
-    clocks = _estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
-    offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
-    return {s.name: _feed(samples[s.name], offsets[s.name]) for s in tables}, offsets
 
 
 def _grid_drive(
@@ -436,15 +259,15 @@ def _grid_drive(
 ) -> tuple[GridRows, GridStats]:
     """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
     estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
-    samples = _read_tables(drive, profile, tables)
-    clocks = _estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
+    samples = read_tables(drive, profile, tables)
+    clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
     offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
-    feed = {s.name: _feed(samples[s.name], offsets[s.name]) for s in tables}
+    feed = {s.name: table_samples(samples[s.name], offsets[s.name]) for s in tables}
     cg = CanGridder(profile, plan, backjump, tables=feed or None)
     parts: list[GridRows] = []
     reads: list[ReadStats] = []
     try:
-        for chunk in _can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
+        for chunk in can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
             parts.append(cg.push(chunk))
         parts.append(cg.finish())
     except (BusConflict, TimeBaseError) as exc:
@@ -475,46 +298,13 @@ def _grid_drive(
             report.sources[src.name] = {
                 "kind": "table",
                 **clocks[src.name].to_dict(),
-                "time_base": _time_base(tbl.t),
+                "time_base": time_base_of(tbl.t),
                 "rows": tbl.rows,
                 "rows_kept": len(tbl.t),
                 "rejected": tbl.rejected,
                 "bad_values": tbl.bad_values,
             }
     return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
-
-
-def _file_key(path: str | Path) -> tuple[str, int, int]:
-    """A file's identity for the caches below: its resolved path, mtime and size (an edited file is read again)."""
-    p = Path(path)
-    try:
-        st = p.stat()
-    except OSError:
-        return (str(p), -1, -1)  # the loader names the missing file
-    return (str(p.resolve()), st.st_mtime_ns, st.st_size)
-
-
-@functools.lru_cache(maxsize=16)
-def _profile_cached(key: tuple[str, int, int], path: str) -> VehicleProfile:
-    return load_profile(path)
-
-
-@functools.lru_cache(maxsize=16)
-def _plan_cached(dbc_key: tuple[str, int, int], profile_key: tuple[str, int, int], dbc: str, profile_path: str):
-    profile = _profile_cached(profile_key, profile_path)
-    db = load_dbc(dbc)
-    check_against_dbc(profile, db)
-    return compile_plan(db, profile.can_signals(), profile)
-
-
-def _profile(path: str | Path) -> VehicleProfile:
-    """load_profile, once per process and file version (a map over 1,000 logs parses it once per worker)."""
-    return _profile_cached(_file_key(path), str(path))
-
-
-def _plan(dbc: str | Path, profile_path: str | Path):
-    """The checked decode plan of a DBC and profile, once per process and file versions (cantools' parse is slow)."""
-    return _plan_cached(_file_key(dbc), _file_key(profile_path), str(dbc), str(profile_path))
 
 
 def _write_parquet(df: pd.DataFrame, out: Path, meta: Mapping) -> None:
@@ -599,7 +389,7 @@ class _DaskExecutor(Executor):
 def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path) -> list[Drive]:
     """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources)."""
     if not isinstance(profile, VehicleProfile):
-        profile = _profile(profile)
+        profile = profile_of(profile)
     sources = list(profile.sources.values())
     if len(sources) <= 1:
         files = find_all_logs(paths)
@@ -639,13 +429,13 @@ def run_ingest(
     are checked once up front, so a bad one fails before any work. `executor`: any
     concurrent.futures executor (default from `cfg`).
     """
-    profile = _profile(profile_path)
+    profile = profile_of(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
-    _drive_sources(profile)
+    drive_sources(profile)
     if profile.uses_can:
         if dbc is None:
             raise ProfileError(profile_path, "maps DBC signals, so ingest needs a DBC (--dbc or params ingest.dbc)")
-        _plan(dbc, profile_path)  # checks the profile against the DBC; in-process logs reuse the plan
+        plan_of(dbc, profile_path)  # checks the profile against the DBC; in-process logs reuse the plan
         use_dbc: str | None = str(dbc)
     else:
         use_dbc = None  # a table profile: the DBC (a params default) is not used

@@ -21,10 +21,11 @@ from pipeline.drive import Drive
 from pipeline.episodes import read_split
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
-from pipeline.ingest import drive_tables, find_inputs
+from pipeline.ingest import find_inputs
 from pipeline.profile import check_against_dbc, load_profile
 from pipeline.readers.can_log import can_suffixes
 from pipeline.replay.bus import ReplayConfig, ReplayProgress, ctrl_c_sets, run_replay
+from pipeline.sources import drive_tables
 from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowScorer, windows_from_episodes
 
 

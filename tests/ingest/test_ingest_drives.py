@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from pipeline import ingest as ing
+from pipeline import sources
 from pipeline.errors import LogFormatError, ProfileError
 from pipeline.geodesy import geodetic_from_local
 from pipeline.ingest import IngestConfig, find_inputs, run_ingest
@@ -155,7 +156,7 @@ def test_given_offset_same_rows_and_chunking_and_split_files_change_nothing(tmp_
     split = run_ingest([tmp_path / "two"], DBC, prof, tmp_path / "o2")["logs"][0]
     assert len(split["files"]["can"]) == 2 and split["frames_read"] == ref["frames_read"]
     pd.testing.assert_frame_equal(pd.read_parquet(split["output"]), df)
-    monkeypatch.setattr(ing, "CHUNK_FRAMES", 997)
+    monkeypatch.setattr(sources, "CHUNK_FRAMES", 997)
     for root, out in ((tmp_path / "one", "c1"), (tmp_path / "two", "c2")):
         chunked = run_ingest([root], DBC, prof, tmp_path / out)["logs"][0]
         pd.testing.assert_frame_equal(pd.read_parquet(chunked["output"]), df)
@@ -210,7 +211,7 @@ def test_stream_with_the_table_source_equals_batch(tmp_path, frames):
     (r,) = run_ingest([tmp_path / "logs"], DBC, prof, tmp_path / "out")["logs"]
     batch = pd.read_parquet(r["output"])
     (drive,) = find_inputs([tmp_path / "logs"], prof)
-    tables = ing.table_feed(drive, prof, {"ins": r["sources"]["ins"]["offset_s"]})
+    tables = sources.table_feed(drive, prof, {"ins": r["sources"]["ins"]["offset_s"]})
     with pytest.raises(ProfileError, match="has table sources \\(ins\\): a stream needs their samples"):
         GridStream(ing._profile(prof), ing._plan(DBC, prof))
     stream = GridStream(ing._profile(prof), ing._plan(DBC, prof), tables=tables)
