@@ -35,6 +35,7 @@ stages:
         - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
+        - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
         - pipeline/plan.py
@@ -61,6 +62,7 @@ stages:
         - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
+        - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
         - pipeline/plan.py
@@ -75,6 +77,7 @@ stages:
     deps:
       - data/ingested
       - pipeline/episodes.py
+      - pipeline/artifacts
     params:
       - episodes
     outs:
@@ -94,6 +97,7 @@ stages:
         - ddk/train.py
         - ddk/windows.py
         - pipeline/train.py
+        - pipeline/artifacts
       params:
         - model
         - train
@@ -114,6 +118,7 @@ stages:
         - ${ingest.profile}
         - ddk/baselines
         - pipeline/baselines.py
+        - pipeline/artifacts
       params:
         - baselines.${item}
       outs:
@@ -137,6 +142,7 @@ stages:
       - models/constant_velocity
       - pipeline/evaluate.py
       - pipeline/plots.py
+      - pipeline/artifacts
     params:
       - evaluate
     outs:
@@ -144,6 +150,7 @@ stages:
       - results/evaluate/windows.csv
       - results/evaluate/summary.json
       - results/evaluate/eigenvalues.json
+      - results/evaluate/manifest.json
     metrics:
       - results/evaluate/metrics.json:
           cache: false
@@ -161,12 +168,13 @@ stages:
     do:
       cmd: >-
         ddk replay ${ingest.logs} --dbc ${ingest.dbc} --profile ${ingest.profile} --model models/ddk
-        --episodes data/episodes --split test --no-live --out results/evaluate/replay/summary.json --params params.yaml
+        --episodes data/episodes --split test --no-live --out results/evaluate/replay --params params.yaml
       deps:
         - ${ingest.logs}
         - data/episodes
         - models/ddk
         - pipeline/replay
+        - pipeline/artifacts
         - pipeline/stream.py
         - pipeline/evaluate.py
         - pipeline/decode.py
@@ -181,6 +189,8 @@ stages:
         - pipeline/readers
       params:
         - replay
+      outs:
+        - results/evaluate/replay/manifest.json
       metrics:
         - results/evaluate/replay/summary.json:
             cache: false
@@ -197,6 +207,7 @@ stages:
         - models/physics
         - ${ingest.profile}
         - pipeline/track
+        - pipeline/artifacts
         - pipeline/plots.py
         - pipeline/car.py
         - ddk/readout.py
@@ -210,18 +221,20 @@ stages:
       outs:
         - results/evaluate/track/plots
         - results/evaluate/track/report.md
+        - results/evaluate/track/manifest.json
       metrics:
         - results/evaluate/track/metrics.json:
             cache: false
 
   report:
     cmd: >-
-      ddk report --evaluate results/evaluate --ingest-report data/ingested/report.json --models models
-      --replay results/evaluate/replay/summary.json --track results/evaluate/track/metrics.json
+      ddk report --evaluate results/evaluate --ingest-report data/ingested --models models
+      --replay results/evaluate/replay --track results/evaluate/track
       --params params.yaml --out results/report
     deps:
       - results/evaluate
       - data/ingested/report.json
+      - data/ingested/manifest.json
       - data/episodes/report.json
       - models/ddk
       - models/ddk_paper
@@ -232,6 +245,7 @@ stages:
       - models/physics
       - models/constant_velocity
       - pipeline/report
+      - pipeline/artifacts
       - pipeline/plan.py
     params:
       - pipeline

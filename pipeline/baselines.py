@@ -26,8 +26,9 @@ from ddk.baselines import constant, edmdc, physics
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
-from pipeline.channels import DT, STATE
-from pipeline.episodes import control_columns, read_split
+from pipeline.artifacts import models
+from pipeline.artifacts.episodes import EpisodesFolder, split_file
+from pipeline.channels import DT
 from pipeline.errors import ConfigError, InputError
 
 Progress = Callable[[str, float], None]  # (what is happening, fraction done in [0, 1])
@@ -60,32 +61,13 @@ class WindowConfig:
 
 
 def read_train(episodes_dir: Path) -> TrainEpisodes:
-    """train.parquet and normalisation.json of an episodes folder, checked."""
-    episodes_dir = Path(episodes_dir)
-    df = read_split(episodes_dir, "train")
-    path = episodes_dir / "train.parquet"
-    ctrl = control_columns(df)
-    npath = episodes_dir / "normalisation.json"
-    if not npath.is_file():
-        raise InputError(npath, "normalisation file not found (run the episodes stage)")
-    try:
-        nz = Normalisation.load(npath)
-    except (ValueError, KeyError, TypeError) as exc:
-        raise InputError(npath, f"not a normalisation file ({exc})") from None
-    if nz.state_names != STATE or nz.control_names != ctrl:
-        raise InputError(npath, f"channels {nz.state_names + nz.control_names} do not match train.parquet's {STATE + ctrl}")
-    cols = list(STATE) + list(ctrl)
-    if not np.isfinite(df[cols].to_numpy(np.float64)).all():
-        raise InputError(path, "non-finite state or control values (episodes must be clean)")
-    episodes = []
-    for ep, g in df.groupby("episode", sort=False):
-        t = g["t"].to_numpy(np.float64)
-        if len(t) > 1 and np.abs(np.diff(t) - DT).max() > 1e-6:
-            raise InputError(path, f"episode {int(ep)} is not on the {DT} s grid or not time ordered")
-        episodes.append((g[list(STATE)].to_numpy(np.float64), g[list(ctrl)].to_numpy(np.float64)))
+    """The train split and normalisation of an episodes folder (checked by the artifacts layer)."""
+    ep = EpisodesFolder(episodes_dir)
+    episodes = [(e.states, e.controls) for e in ep.episodes("train")]
+    path = ep.path / split_file("train")
     if not episodes:
         raise InputError(path, "no training episodes")
-    return TrainEpisodes(episodes, ctrl, nz, path)
+    return TrainEpisodes(episodes, ep.controls("train"), ep.normalisation, path)
 
 
 def training_windows(episodes: list[tuple[np.ndarray, np.ndarray]], wc: WindowConfig) -> tuple[np.ndarray, np.ndarray, int]:
@@ -226,6 +208,6 @@ def run_baseline(
     if hasattr(model, "summary"):
         model.summary["fit_seconds_total"] = time.perf_counter() - t0
     progress("saving", 0.95)
-    model.save(Path(out_dir))
+    models.save_model(model, out_dir, "baseline")
     progress("done", 1.0)
     return model

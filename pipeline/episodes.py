@@ -35,7 +35,6 @@ window's first pose.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -44,31 +43,22 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation, fit_normalisation
-from pipeline.channels import DT, LONGITUDINAL, STATE, STEER, VELOCITY, controls_for
+from pipeline.artifacts.episodes import EVAL_SPLITS, WINDOW_COLUMNS, write_episodes
+from pipeline.artifacts.ingested import IngestedFolder
+from pipeline.channels import DT, STATE, VELOCITY, controls_for
 from pipeline.errors import ConfigError, InputError
 from pipeline.splits import GUARD, SPLITS, SplitConfig, assign_logs, split_logs, time_labels
 
-__all__ = ["SPLITS", "split_logs"]  # re-exported: the split itself lives in pipeline.splits
+__all__ = [
+    "EVAL_SPLITS",
+    "SPLITS",
+    "WINDOW_COLUMNS",
+    "split_logs",
+]  # re-exported: the split lives in pipeline.splits, the files in pipeline.artifacts
 
-EVAL_SPLITS: tuple[str, ...] = ("val", "test")
-WINDOW_COLUMNS: tuple[str, ...] = (
-    "split",
-    "window",
-    "episode",
-    "start",
-    "length",
-    "xo",
-    "yo",
-    "psio",
-    "dx",
-    "dy",
-    "dpsi",
-)
 # Grid times are multiples of 20 ms of absolute float64 timestamps; 1e-4 s is far
 # above their rounding error and far below a missing step.
 _DT_TOL = 1e-4
@@ -265,79 +255,6 @@ def draw_windows(episodes: Sequence[tuple[str, int, np.ndarray]], cfg: EpisodesC
     return df
 
 
-# ---------------------------------------------------------------- files
-
-
-def read_ingested(path: Path) -> tuple[pd.DataFrame, str]:
-    """One ingested log and its longitudinal control name; InputError on a bad file."""
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
-    names = set(table.column_names)
-    lon = [c for c in LONGITUDINAL if c in names]
-    if len(lon) != 1:
-        raise InputError(path, f"needs exactly one longitudinal control column of {LONGITUDINAL}, found {lon or 'none'}")
-    need = ["t", "segment", *STATE, STEER, lon[0]]
-    missing = [c for c in need if c not in names]
-    if missing:
-        raise InputError(path, f"missing column(s) {', '.join(missing)}")
-    meta = (table.schema.metadata or {}).get(b"ddk")
-    if meta is not None:
-        try:
-            declared = json.loads(meta).get("longitudinal", lon[0])
-        except (json.JSONDecodeError, AttributeError):
-            raise InputError(path, "Parquet metadata 'ddk' is not a JSON object") from None
-        if declared != lon[0]:
-            raise InputError(path, f"metadata says longitudinal {declared!r} but the column is {lon[0]!r}")
-    frame = table.select(need).to_pandas()
-    for c in need:
-        if not pd.api.types.is_numeric_dtype(frame[c]):
-            raise InputError(path, f"column {c!r} is not numeric ({frame[c].dtype})")
-    return frame, lon[0]
-
-
-def _write_parquet(df: pd.DataFrame, path: Path, meta: dict) -> None:
-    table = pa.Table.from_pandas(df, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(meta).encode()})
-    pq.write_table(table, path, row_group_size=65536)
-
-
-def _read_parquet(path: Path, what: str) -> pd.DataFrame:
-    """A Parquet file of the episodes stage; InputError naming it if missing or unreadable."""
-    if not path.is_file():
-        raise InputError(path, f"{what} not found (run the episodes stage)")
-    try:
-        return pq.read_table(path).to_pandas()
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
-
-
-def read_split(episodes_dir: str | Path, split: str) -> pd.DataFrame:
-    """One split's episode rows (episodes output contract); InputError if missing or malformed."""
-    path = Path(episodes_dir) / f"{split}.parquet"
-    df = _read_parquet(path, "episode split file")
-    lon = [c for c in LONGITUDINAL if c in df.columns]
-    missing = [c for c in ("episode", "log", "segment", "t", *STATE, STEER) if c not in df.columns]
-    if missing or len(lon) != 1:
-        raise InputError(path, f"not an episodes file (missing {', '.join(missing) or 'the longitudinal control'})")
-    return df
-
-
-def read_windows(episodes_dir: str | Path) -> pd.DataFrame:
-    path = Path(episodes_dir) / "windows.parquet"
-    df = _read_parquet(path, "evaluation windows file")
-    missing = [c for c in WINDOW_COLUMNS if c not in df.columns]
-    if missing:
-        raise InputError(path, f"missing column(s) {', '.join(missing)}")
-    return df
-
-
-def control_columns(df: pd.DataFrame) -> tuple[str, str]:
-    """(steer, pedal|accel) of an episodes frame."""
-    return controls_for(next(c for c in LONGITUDINAL if c in df.columns))
-
-
 def trim_standstill(run: Run, min_speed: float, min_rows: int) -> tuple[list[Run], int]:
     """Cut stretches of at least `min_rows` rows slower than `min_speed` out of a run; (pieces, rows dropped)."""
     if not min_speed > 0:
@@ -371,14 +288,11 @@ def run_episodes(
     cfg: EpisodesConfig,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """The episodes stage: read every `*.parquet` in `ingested_dir`, write `out_dir`; returns report.json's dict."""
-    ingested_dir, out_dir = Path(ingested_dir), Path(out_dir)
-    files = sorted(ingested_dir.glob("*.parquet")) if ingested_dir.is_dir() else []
-    if not files:
-        raise InputError(ingested_dir, "no ingested *.parquet logs found")
-    logs = [f.stem for f in files]
-    if len(set(logs)) != len(logs):
-        raise InputError(ingested_dir, "two logs share a file stem")
+    """The episodes stage: read every log the ingest folder's manifest lists, write `out_dir`; returns report.json's dict."""
+    ingested = IngestedFolder(ingested_dir)
+    logs = ingested.logs
+    if not logs:
+        raise InputError(ingested.path, "the ingest output holds no logs")
     split_cfg = cfg.split_config
     guard_s = split_cfg.guard(cfg.window_s)
 
@@ -391,14 +305,14 @@ def run_episodes(
     cuts = 0
     rows_read = 0
     still_rows = max(1, int(math.ceil(cfg.standstill_s / DT - 1e-9)))
-    for i, path in enumerate(files):
-        frame, lon = read_ingested(path)
+    for i, stem in enumerate(logs):
+        frame, lon = ingested.read_log(stem)
         if longitudinal is None:
             longitudinal = lon
         elif lon != longitudinal:
-            raise InputError(path, f"longitudinal control {lon!r} differs from the other logs' {longitudinal!r}")
+            raise InputError(ingested.path / f"{stem}.parquet", f"longitudinal control {lon!r} differs from the other logs' {longitudinal!r}")
         rows_read += len(frame)
-        runs, counts = split_runs(path.stem, frame)
+        runs, counts = split_runs(stem, frame)
         dropped["samples"]["non_finite"] += counts["non_finite_samples"]
         cuts += counts["cuts_inside_segment"]
         moving = []
@@ -406,9 +320,9 @@ def run_episodes(
             pieces, n = trim_standstill(run, cfg.min_speed, still_rows)
             dropped["samples"]["standstill"] += n
             moving += pieces
-        runs_of[path.stem] = moving
+        runs_of[stem] = moving
         if progress is not None:
-            progress(i + 1, len(files))
+            progress(i + 1, len(logs))
     assert longitudinal is not None
     controls = controls_for(longitudinal)
 
@@ -479,15 +393,8 @@ def run_episodes(
             f"after {cfg.history_rows} history rows; give them longer episodes (more logs, a longer block_s) or shorter windows"
         )
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    meta = {"longitudinal": longitudinal, "seed": cfg.seed}
-    for s in SPLITS:
-        _write_parquet(tables[s], out_dir / f"{s}.parquet", {**meta, "split": s})
-    _write_parquet(windows, out_dir / "windows.parquet", meta)
-    norm.save(out_dir / "normalisation.json")
-
     report = {
-        "logs_read": len(files),
+        "logs_read": len(logs),
         "rows_read": rows_read,
         "logs_without_usable_segment": sorted(set(logs) - set(usable)),
         "logs_not_in_any_split": unassigned,
@@ -517,5 +424,5 @@ def run_episodes(
         "window_steps": cfg.window_steps,
         "seed": cfg.seed,
     }
-    (out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_episodes(out_dir, tables, windows, norm, report, {"longitudinal": longitudinal, "seed": cfg.seed})
     return report

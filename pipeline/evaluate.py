@@ -28,7 +28,6 @@ model).
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -39,8 +38,9 @@ import numpy as np
 from ddk.frames import to_vehicle_frame
 from ddk.predictor import Predictor
 from pipeline import plots
+from pipeline.artifacts import evaluation
+from pipeline.artifacts.episodes import WINDOWS, EpisodesFolder
 from pipeline.channels import DT, STATE
-from pipeline.episodes import control_columns, read_split, read_windows
 from pipeline.errors import ConfigError, InputError
 
 SUBSYSTEM_SUFFIX = "-subsystem"
@@ -183,12 +183,13 @@ class WindowSet:
 def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_rows: int) -> WindowSet:
     """The stored `split` windows cut to `horizon` steps, with `history_rows` rows before each.
 
+    Read through the artifacts layer, so the episodes and windows pass the shared validity
+    rule (contiguous 20 ms rows, finite values, windows inside their episodes) first.
     Windows starting fewer than `history_rows` rows into their episode are skipped (counted).
     """
-    episodes_dir = Path(episodes_dir)
-    windows = read_windows(episodes_dir)
-    wpath = episodes_dir / "windows.parquet"
-    sel = windows[windows["split"] == split].sort_values("window")
+    ep = EpisodesFolder(episodes_dir)
+    sel = ep.windows(split)
+    wpath = ep.path / WINDOWS
     if sel.empty:
         raise InputError(wpath, f"no {split} windows stored")
     short = int((sel["length"] < horizon + 1).sum())
@@ -196,23 +197,21 @@ def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_row
         raise ConfigError(
             f"evaluate.horizons: {horizon} steps exceed the stored windows ({int(sel['length'].min()) - 1} steps); raise episodes.window_steps"
         )
-    df = read_split(episodes_dir, split)
-    ctrl = list(control_columns(df))
-    by_ep = {int(e): g for e, g in df.groupby("episode", sort=False)}
+    df = ep.split(split)
+    spans = ep.spans(split)
+    states = df[list(STATE)].to_numpy(np.float64)
+    ctrl = df[list(ep.controls(split))].to_numpy(np.float64)
     keep = sel["start"].to_numpy() >= history_rows
     sel_k = sel[keep]
     n = len(sel_k)
     true = np.empty((n, horizon + 1, 6))
-    u = np.empty((n, horizon, len(ctrl)))
+    u = np.empty((n, horizon, ctrl.shape[1]))
     hist = np.empty((n, history_rows, 6))
-    for i, (ep, start, wid) in enumerate(zip(sel_k["episode"], sel_k["start"], sel_k["window"])):
-        g = by_ep.get(int(ep))
-        if g is None or start + horizon + 1 > len(g) or start < 0:
-            raise InputError(wpath, f"window {int(wid)} does not fit episode {int(ep)} of {split}.parquet")
-        s = g[list(STATE)].to_numpy(np.float64)
-        true[i] = s[start : start + horizon + 1]
-        u[i] = g[ctrl].to_numpy(np.float64)[start : start + horizon]
-        hist[i] = s[start - history_rows : start]
+    for i, (e, start) in enumerate(zip(sel_k["episode"], sel_k["start"])):
+        a = spans[int(e)][0] + int(start)
+        true[i] = states[a : a + horizon + 1]
+        u[i] = ctrl[a : a + horizon]
+        hist[i] = states[a - history_rows : a]
     return WindowSet(
         ids=sel_k["window"].to_numpy(),
         episodes=sel_k["episode"].to_numpy(),
@@ -247,7 +246,6 @@ def run_evaluate(
     """Score every model on the stored windows; write metrics, curves, CSVs, plots. Returns metrics.json's dict."""
     if not models:
         raise ConfigError("evaluate: no models given")
-    out_dir = Path(out_dir)
     hmax = max(cfg.horizons)
     need = max(int(p.history) for p in models.values()) - 1
     ws = load_windows(episodes_dir, cfg.split, hmax, need)
@@ -271,19 +269,11 @@ def run_evaluate(
         errors[name] = np.concatenate(parts, axis=0)
 
     metrics = {name: aggregate(err, cfg.horizons) for name, err in errors.items()}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    _write_curves(out_dir, errors)
-    _write_horizon_rmse(out_dir, metrics, cfg.horizons)
-    _write_window_rmse(out_dir, ws, errors, cfg.horizons)
     eig = {
         name: np.asarray(p.eigenvalues, dtype=np.complex128).ravel()  # type: ignore[attr-defined]
         for name, p in models.items()
         if getattr(p, "eigenvalues", None) is not None
     }
-    (out_dir / "eigenvalues.json").write_text(
-        json.dumps({k: {"real": v.real.tolist(), "imag": v.imag.tolist()} for k, v in eig.items()}, indent=2) + "\n"
-    )
     summary = {
         "split": cfg.split,
         "horizons": {horizon_key(h): h for h in cfg.horizons},
@@ -302,9 +292,15 @@ def run_evaluate(
             for name, p, sub in scored
         },
     }
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if cfg.plots:
-        _write_plots(out_dir / "plots", ws, errors, eig, cfg)
+    with evaluation.writer(out_dir) as w:  # sealed and renamed into place when every file is written
+        w.write_json(evaluation.METRICS, metrics)
+        _write_curves(w.path, errors)
+        _write_horizon_rmse(w.path, metrics, cfg.horizons)
+        _write_window_rmse(w.path, ws, errors, cfg.horizons)
+        w.write_json(evaluation.EIGENVALUES, evaluation.eigenvalues_json(eig))
+        w.write_json(evaluation.SUMMARY, summary)
+        if cfg.plots:
+            _write_plots(w.path / evaluation.PLOTS, ws, errors, eig, cfg)
     return metrics
 
 

@@ -19,17 +19,15 @@ grid point can still depend on, the table sources, and the rows.
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
+from pipeline.artifacts import ingested
 from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, order_screen
 from pipeline.drive import Drive, align_source, find_drives
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
@@ -235,7 +233,8 @@ def ingest_drive(
     report.rows = len(df)
     out = Path(out_dir) / f"{drive.name}.parquet"
     meta = {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}
-    _write_parquet(df, out, meta if one_file else {**meta, "drive": drive.name, "files": report.files})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ingested.write_log(df, meta if one_file else {**meta, "drive": drive.name, "files": report.files}, out)
     report.output = str(out)
     return report
 
@@ -305,19 +304,6 @@ def _grid_drive(
                 "bad_values": tbl.bad_values,
             }
     return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
-
-
-def _write_parquet(df: pd.DataFrame, out: Path, meta: Mapping) -> None:
-    """Atomically: a temporary file in the same folder, then renamed over the output."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tbl = pa.Table.from_pandas(df, preserve_index=False)
-    tbl = tbl.replace_schema_metadata({**(tbl.schema.metadata or {}), b"ddk": json.dumps(dict(meta)).encode()})
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        pq.write_table(tbl, tmp)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------- the stage
@@ -443,7 +429,24 @@ def run_ingest(
     drives = [d if isinstance(d, Drive) else None for d in logs]
     if any(d is None for d in drives):
         drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + [d for d in drives if d is not None]
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with ingested.writer(out_dir) as w:  # a sealed folder of this run's logs only, renamed into place when done
+        report = _ingest_all(drives, use_dbc, profile_path, w.path, cfg, executor, progress)
+        for rec in report["logs"]:  # name the files where they will be, not in the temporary folder
+            if rec.get("output"):
+                rec["output"] = str(out_dir / Path(rec["output"]).name)
+        w.write_text("report.json", json.dumps(report, indent=2))
+    return report
+
+
+def _ingest_all(
+    drives: Sequence[Drive],
+    use_dbc: str | None,
+    profile_path: str | Path,
+    out_dir: Path,
+    cfg: IngestConfig,
+    executor: Executor | None,
+    progress: Callable[[LogReport], None] | None,
+) -> dict:
     jobs = [(d, use_dbc, str(profile_path), str(out_dir), cfg.backjump_s, cfg.allow_truncated) for d in drives]
     results: dict[int, LogReport] = {}
     own = executor is None
@@ -478,8 +481,4 @@ def run_ingest(
         if own and ex is not None:
             ex.shutdown(wait=True, cancel_futures=True)
     reports = [results[i] for i in range(len(jobs))]
-    report = {"total": _total(reports), "reasons": [*REASONS, *WARNINGS], "logs": [r.to_dict() for r in reports]}
-    tmp = out_dir / ".report.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2))
-    os.replace(tmp, out_dir / "report.json")
-    return report
+    return {"total": _total(reports), "reasons": [*REASONS, *WARNINGS], "logs": [r.to_dict() for r in reports]}

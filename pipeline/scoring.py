@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ddk.predictor import Predictor
+from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT
-from pipeline.episodes import read_split, read_windows
 from pipeline.evaluate import aggregate, score_windows, window_rmse
 
 # ---------------------------------------------------------------- windows
@@ -39,11 +39,12 @@ def grid_index(t: np.ndarray | float) -> np.ndarray:
 
 def windows_from_episodes(episodes_dir: str | Path, split: str, log: str) -> list[StreamWindow]:
     """The stored evaluation windows of `log` (a log stem) in `split`, as the evaluate stage scores them."""
-    windows = read_windows(episodes_dir)
-    df = read_split(episodes_dir, split)
+    episodes = EpisodesFolder(episodes_dir)  # checked: windows inside their episodes, contiguous finite rows
+    windows = episodes.windows(split)
+    df = episodes.split(split)
     mine = df[df["log"] == log]
     t_of = {int(e): g["t"].to_numpy(np.float64) for e, g in mine.groupby("episode", sort=False)}
-    sel = windows[(windows["split"] == split) & windows["episode"].isin(list(t_of))].sort_values("window")
+    sel = windows[windows["episode"].isin(list(t_of))].sort_values("window")
     out = []
     for wid, ep, start, xo, yo, psio in sel[["window", "episode", "start", "xo", "yo", "psio"]].itertuples(index=False):
         out.append(StreamWindow(int(wid), int(grid_index(t_of[int(ep)][int(start)])), int(start), np.array([xo, yo, psio], dtype=np.float64)))

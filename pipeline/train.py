@@ -1,7 +1,7 @@
 """The train stage: episodes (docs/contracts.md) -> a Koopman model directory and its training curve.
 
-Reads `train.parquet`, `val.parquet` and `normalisation.json` from the
-episodes folder, turns each episode into (states, controls) arrays in the
+Reads the train and val splits and the normalisation of the episodes folder
+(through `pipeline.artifacts.episodes`, which checks them), turns each episode into (states, controls) arrays in the
 ingested local frame (the window sampler moves them into vehicle frames), and
 hands them to `ddk.train.train`.
 """
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -18,53 +17,25 @@ from pathlib import Path
 import numpy as np
 
 from ddk.model import VARIANTS, ModelConfig
-from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, TrainResult, train
-from pipeline.channels import DT, STATE
-from pipeline.episodes import control_columns, read_split
+from pipeline.artifacts import models
+from pipeline.artifacts.episodes import EpisodesFolder
+from pipeline.artifacts.folder import AtomicFile
 from pipeline.errors import ConfigError, InputError
 
 CURVE_NAME = "training_curve.csv"
 
 
-def read_episodes(episodes_dir: Path, split: str, normalisation: Normalisation) -> list[tuple[np.ndarray, np.ndarray]]:
-    """One split as a list of (states (T, 6), controls (T, 2)) arrays, physical, episode order."""
-    df = read_split(episodes_dir, split)
-    path = Path(episodes_dir) / f"{split}.parquet"
-    controls = control_columns(df)
-    if tuple(normalisation.control_names) != tuple(controls) or tuple(normalisation.state_names) != STATE:
-        raise InputError(
-            path,
-            f"channels {STATE + controls} differ from normalisation.json's {tuple(normalisation.state_names) + tuple(normalisation.control_names)}",
-        )
-    out = []
-    for ep, g in df.groupby("episode", sort=True):
-        t = g["t"].to_numpy(np.float64)
-        if len(t) > 1 and not np.allclose(np.diff(t), DT, atol=1e-4):
-            raise InputError(path, f"episode {ep}: rows are not consecutive {DT * 1000:.0f} ms steps")
-        s, u = g[list(STATE)].to_numpy(np.float64), g[list(controls)].to_numpy(np.float64)
-        if not (np.isfinite(s).all() and np.isfinite(u).all()):
-            raise InputError(path, f"episode {ep}: non-finite values (the episodes stage writes none)")
-        out.append((s, u))
-    return out
-
-
-def read_normalisation(episodes_dir: Path) -> Normalisation:
-    path = Path(episodes_dir) / "normalisation.json"
-    try:
-        return Normalisation.load(path)
-    except FileNotFoundError:
-        raise InputError(path, "normalisation file not found (run the episodes stage)") from None
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(path, f"not a normalisation file ({exc})") from None
+def read_episodes(episodes: EpisodesFolder, split: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One split as a list of (states (T, 6), controls (T, 2)) arrays, physical, episode order (checked by the layer)."""
+    return [(e.states, e.controls) for e in episodes.episodes(split)]
 
 
 def write_curve(history: list[dict[str, float]], path: Path) -> None:
-    """The training curve for `dvc plots`: one row per epoch, epoch, train_loss, val_loss first."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """The training curve for `dvc plots`: one row per epoch, epoch, train_loss, val_loss first (written atomically)."""
     first = ["epoch", "train_loss", "val_loss"]
     cols = first + [k for k in (history[0] if history else {}) if k not in first]
-    with path.open("w", newline="") as f:
+    with AtomicFile(path) as tmp, tmp.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for row in history:
@@ -88,12 +59,13 @@ def run_train(
     if variant not in VARIANTS:
         raise ConfigError(f"unknown model variant {variant!r} (known: {', '.join(sorted(VARIANTS))})")
     episodes_dir, out_dir = Path(episodes_dir), Path(out_dir)
-    norm = read_normalisation(episodes_dir)
+    episodes = EpisodesFolder(episodes_dir)
+    norm = episodes.normalisation
     try:
         model_cfg = dataclasses.replace(model_cfg, m=norm.m, n=norm.n)  # the data fix m and n
     except ValueError as exc:
         raise ConfigError(f"model: {exc}") from None
-    splits = {s: read_episodes(episodes_dir, s, norm) for s in ("train", "val")}
+    splits = {s: read_episodes(episodes, s) for s in ("train", "val")}
     need = model_cfg.c + train_cfg.p
     for s, eps in splits.items():
         if not any(len(e[0]) >= need for e in eps):
@@ -105,6 +77,10 @@ def run_train(
     result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
     result.predictor.training = dict(result.summary)
     if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
-        result.predictor.save(out_dir)
-        write_curve(result.history, Path(curve_path) if curve_path is not None else out_dir / CURVE_NAME)
+        with models.writer(out_dir, "train") as w:  # a sealed model folder, renamed into place
+            result.predictor.save(w.path)
+            if curve_path is None:
+                write_curve(result.history, w.path / CURVE_NAME)
+        if curve_path is not None:
+            write_curve(result.history, Path(curve_path))
     return result

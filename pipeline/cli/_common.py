@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any, NoReturn, TypeVar
 import typer
 from rich.console import Console
 
-from pipeline.errors import ConfigError, DdkError
+from pipeline.errors import DdkError
 
 if TYPE_CHECKING:
     from ddk.predictor import Predictor
@@ -129,12 +129,7 @@ def build_config(cls: type, mapping: dict, where: str) -> Any:
 
 
 def load_models(dirs: list[Path], command: str) -> dict[str, Predictor]:
-    """Model directories -> {directory name: Predictor}; names must be unique (they key the metrics)."""
-    from ddk.registry import load_model
+    """Model directories -> {directory name: Predictor}, each a sealed, intact model folder (the artifacts layer)."""
+    from pipeline.artifacts.models import load_models as load
 
-    models: dict[str, Predictor] = {}
-    for d in dirs:
-        if d.name in models:
-            raise ConfigError(f"{command}: two model directories are named {d.name!r}")
-        models[d.name] = load_model(d)  # a ModelFileError names the file; `stage` prints it
-    return models
+    return load(dirs, command)  # a ModelFileError / InputError names the file; `stage` prints it

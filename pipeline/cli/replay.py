@@ -87,7 +87,10 @@ def replay(
     dbc: Annotated[Path, typer.Option("--dbc", help="The car's DBC.")],
     profile: Annotated[Path, typer.Option("--profile", help="The vehicle profile (YAML).")],
     model: Annotated[list[Path], typer.Option("--model", help="A model directory; repeat for several. Name = folder name.")],
-    out: Annotated[Path, typer.Option("--out", help="Summary JSON to write (also written on Ctrl-C).")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", help="Output folder (summary.json, manifest.json), or a .json file name for the summary alone; written on Ctrl-C too."),
+    ],
     episodes: Annotated[
         Path | None,
         typer.Option("--episodes", help="Episodes folder: score its stored windows of --split (logs not in the split are skipped)."),
@@ -102,7 +105,7 @@ def replay(
     """Replay logs onto a CAN bus with their recorded timing and evaluate the model(s) on the stream.
 
     Example: ddk replay data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml
-    --model models/ddk --episodes data/episodes --split test --speed 0 --out results/replay/summary.json
+    --model models/ddk --episodes data/episodes --split test --speed 0 --out results/replay
 
     Example (a real virtual CAN device, real time): ddk replay drive.blf --dbc car.dbc --profile car.yaml
     --model models/ddk --interface socketcan --channel vcan0 --speed 1 --out replay.json
@@ -154,10 +157,11 @@ def replay(
     else:
         with StageProgress("replay", unit="frames received", console=console) as bar:
             summary = run(lambda *a: on_plain(bar, *a))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+    from pipeline.artifacts.replay import write_summary
+
+    written = write_summary(out, summary, json.dumps(summary, indent=2, default=_json_default) + "\n")
     _print_summary(summary)
-    console.print(f"wrote {out}")
+    console.print(f"wrote {written}")
     if summary.get("interrupted"):
         interrupted(f"interrupted: {out} covers what was replayed until then")
 

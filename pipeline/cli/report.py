@@ -16,11 +16,13 @@ def report(
     evaluate: Annotated[Path, typer.Option("--evaluate", help="Output folder of `ddk evaluate`.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder; report.md and its plots go here.")],
     params: Annotated[Path, typer.Option("--params", help="params.yaml, quoted in the provenance.")] = Path("params.yaml"),
-    ingest_report: Annotated[Path | None, typer.Option("--ingest-report", help="The ingest stage's report.json.")] = None,
+    ingest_report: Annotated[Path | None, typer.Option("--ingest-report", help="The ingest stage's output folder (or its report.json).")] = None,
     models: Annotated[list[Path] | None, typer.Option("--models", help="A folder of model directories (or one model dir); repeatable.")] = None,
-    replay: Annotated[Path | None, typer.Option("--replay", help="Replay summary JSON; included when the file exists.")] = None,
+    replay: Annotated[
+        Path | None, typer.Option("--replay", help="The replay stage's output folder (or its summary.json); absent = the stage did not run.")
+    ] = None,
     track: Annotated[
-        Path | None, typer.Option("--track", help="The track stage's metrics.json (its plots/ beside it are linked); included when the file exists.")
+        Path | None, typer.Option("--track", help="The track stage's output folder (or its metrics.json); absent = the stage did not run.")
     ] = None,
 ) -> None:
     """Write a report a person reads from the evaluation outputs.

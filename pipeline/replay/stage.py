@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from ddk.predictor import Predictor
+from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT
 from pipeline.decode import compile_plan, load_dbc
 from pipeline.drive import Drive
-from pipeline.episodes import read_split
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
 from pipeline.ingest import find_inputs
@@ -169,7 +169,7 @@ def replay_logs(
         names = {f: _stem(f) for f in files}
     skipped: list[str] = []
     if episodes_dir is not None:
-        in_split = set(read_split(episodes_dir, split)["log"].astype(str))
+        in_split = set(EpisodesFolder(episodes_dir).split(split)["log"].astype(str))
         skipped = [str(f) for f in files if names[f] not in in_split]
         files = [f for f in files if names[f] in in_split]
         if not files:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.artifacts.evaluation import ModelInfo
+from pipeline.artifacts.results import Metrics
 from pipeline.channels import DT, STATE
 from pipeline.report.markdown import display_name, fmt_factor, fmt_modulus, horizon_seconds, ordinal, rmse_of, short_horizon, sorted_horizons
 
@@ -28,7 +30,7 @@ GROUPS: dict[str, tuple[str, ...]] = {"positions": ("x", "y"), "velocities": ("v
 PAPER_FRONT, PAPER_BACK = ("ddk", "deepedmd"), ("wddk", "lran")
 
 
-def group_score(metrics: Mapping, name: str, h: str, channels: Sequence[str]) -> float | None:
+def group_score(metrics: Metrics, name: str, h: str, channels: Sequence[str]) -> float | None:
     """Geometric mean of the channels' RMSE; None if any is missing or non-finite."""
     vals = [rmse_of(metrics, name, h, ch) for ch in channels]
     if any(v is None for v in vals):
@@ -36,7 +38,7 @@ def group_score(metrics: Mapping, name: str, h: str, channels: Sequence[str]) ->
     return float(np.prod(vals) ** (1.0 / len(vals)))
 
 
-def model_roles(metrics: Mapping, models: Mapping[str, Mapping] | None = None) -> dict[str, tuple[str, str | None]]:
+def model_roles(metrics: Metrics, models: Mapping[str, ModelInfo] | None = None) -> dict[str, tuple[str, str | None]]:
     """name -> (kind, parent name if it is a model's interpretable subsystem else None).
 
     From evaluate's summary.json `models` block where given; else the kind is the
@@ -45,15 +47,15 @@ def model_roles(metrics: Mapping, models: Mapping[str, Mapping] | None = None) -
     models = models or {}
     out: dict[str, tuple[str, str | None]] = {}
     for name in metrics:
-        info = models.get(name) if isinstance(models.get(name), Mapping) else {}
-        is_sub = bool(info.get("subsystem", name.endswith(SUBSYSTEM_SUFFIX)))
+        info = models.get(name)
+        is_sub = info.subsystem if info is not None else name.endswith(SUBSYSTEM_SUFFIX)
         parent = name[: -len(SUBSYSTEM_SUFFIX)] if is_sub and name.endswith(SUBSYSTEM_SUFFIX) else (name if is_sub else None)
-        kind = info.get("kind") or (parent if parent and parent != name else name)
+        kind = (info.kind if info is not None else None) or (parent if parent and parent != name else name)
         out[name] = (str(kind), parent)
     return out
 
 
-def ranked(metrics: Mapping, names: Sequence[str], h: str, channels: Sequence[str]) -> list[tuple[str, float]]:
+def ranked(metrics: Metrics, names: Sequence[str], h: str, channels: Sequence[str]) -> list[tuple[str, float]]:
     """(name, group score) of the models that have one, best first."""
     scored = [(n, group_score(metrics, n, h, channels)) for n in names]
     return sorted(((n, s) for n, s in scored if s is not None), key=lambda x: x[1])
@@ -67,13 +69,13 @@ def ratio(a: float, b: float) -> float:
 class Evaluation:
     """What every finding reads: the metrics, each model's role, the whole models and the horizons."""
 
-    metrics: Mapping[str, Mapping]
+    metrics: Metrics
     roles: Mapping[str, tuple[str, str | None]]
     full: list[str]  # rankings are among whole models, not subsystems
     horizons: list[str]
 
     @classmethod
-    def of(cls, metrics: Mapping[str, Mapping], models: Mapping[str, Mapping] | None = None) -> Evaluation:
+    def of(cls, metrics: Metrics, models: Mapping[str, ModelInfo] | None = None) -> Evaluation:
         roles = model_roles(metrics, models)
         full = [n for n in metrics if roles[n][1] is None]
         return cls(metrics, roles, full, sorted_horizons({h for n in metrics for h in metrics[n]}))
@@ -238,8 +240,8 @@ def non_finite(ev: Evaluation) -> list[str]:
 
 
 def automatic_reading(
-    metrics: Mapping[str, Mapping],
-    models: Mapping[str, Mapping] | None = None,
+    metrics: Metrics,
+    models: Mapping[str, ModelInfo] | None = None,
     eigenvalues: Mapping[str, np.ndarray] | None = None,
 ) -> list[str]:
     """Sentences (Markdown) read off the metrics: who wins where, by what factor, where DDK ranks,

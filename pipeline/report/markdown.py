@@ -6,15 +6,13 @@ metrics.json values at that precision.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pipeline.artifacts.results import Metrics, Stat, rmse
 from pipeline.channels import DT, STATE, UNITS
-from pipeline.errors import InputError
 
 SYMBOLS: dict[str, str] = {
     "x": "x",
@@ -104,23 +102,6 @@ def mapping_table(d: Mapping, key_header: str = "item", value_header: str = "val
     return markdown_table([key_header, value_header], [[esc(k), fmt(v)] for k, v in flatten(d).items()])
 
 
-def read_json(path: Path, what: str) -> Any:
-    try:
-        return json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise InputError(path, f"{what} not found") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(path, f"{what} is not valid JSON ({exc.msg}, line {exc.lineno})") from None
-
-
-def num(v: Any) -> float | None:
-    """A finite float, else None (missing keys, null, NaN, strings)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        return None
-    v = float(v)
-    return v if np.isfinite(v) else None
-
-
 # ---------------------------------------------------------------- RMSE tables
 
 
@@ -146,20 +127,17 @@ def sorted_horizons(keys: Any) -> list[str]:
     return sorted(keys, key=horizon_seconds)
 
 
-def rmse_of(metrics: Mapping, name: str, h: str, ch: str) -> float | None:
-    try:
-        return num(metrics[name][h][ch]["rmse"])
-    except (KeyError, TypeError):
-        return None
+def rmse_of(metrics: Metrics, name: str, h: str, ch: str) -> float | None:
+    return rmse(metrics, name, h, ch)
 
 
-def horizon_table(model_metrics: Mapping[str, Mapping], stat: str = "rmse") -> str:
+def horizon_table(model_metrics: Mapping[str, Mapping[str, Stat]], stat: str = "rmse") -> str:
     """Table VI layout: rows horizons, columns the six channels with units."""
-    rows = [[horizon_label(k), *(fmt(model_metrics[k][ch][stat]) for ch in STATE)] for k in sorted_horizons(model_metrics)]
+    rows = [[horizon_label(k), *(fmt(getattr(model_metrics[k][ch], stat)) for ch in STATE)] for k in sorted_horizons(model_metrics)]
     return markdown_table(["steps (20 ms)", *(channel_header(ch) for ch in STATE)], rows)
 
 
-def comparison_table(metrics: Mapping[str, Mapping], horizon: str) -> str:
+def comparison_table(metrics: Metrics, horizon: str) -> str:
     """Rows models, columns channels at one horizon; the lowest RMSE of each column in bold."""
     names = [n for n in metrics if horizon in metrics[n]]
     rows = [[esc(n)] for n in names]

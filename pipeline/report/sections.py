@@ -1,31 +1,24 @@
-"""The report's sections on the other stages: provenance, ingest quality, CAN replay, closed-loop tracking."""
+"""The report's sections on the other stages: provenance, ingest quality, CAN replay, closed-loop tracking.
+
+Each reads a typed result of the artifacts layer (validated where it was read), so
+no section guesses keys; Table IX is rendered here once, for the report and for
+the track stage's own report.md.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import subprocess
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
+from pipeline.artifacts.ingested import IngestReport, LogRecord
+from pipeline.artifacts.replay import ReplayResult
+from pipeline.artifacts.results import Metrics, rmse
+from pipeline.artifacts.tracking import COLUMNS, TableRow, TimeStats, Tracking
 from pipeline.channels import STATE
-from pipeline.report.markdown import (
-    channel_header,
-    esc,
-    fmt,
-    fmt_count,
-    horizon_label,
-    mapping_table,
-    markdown_table,
-    num,
-    rmse_of,
-    short_horizon,
-    sorted_horizons,
-)
+from pipeline.report.markdown import channel_header, esc, fmt, fmt_count, horizon_label, markdown_table, short_horizon, sorted_horizons
 
-TRACK_COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
 TRACK_HEADERS = ("P2P [m]", "Lat [m]", "ψ [rad]", "v<sub>x</sub> [m/s]", "v<sub>y</sub> [m/s]", "ψ̇ [rad/s]")
 CONTROLLER_NAMES = {"ddk": "DDK-MPC", "ltv": "LTV-MPC", "pure_pursuit": "pure pursuit"}
 
@@ -55,8 +48,8 @@ def provenance(params_path: Path) -> dict[str, str]:
 # ---------------------------------------------------------------- ingest quality
 
 
-def nonzero(d: Any) -> dict[str, int]:
-    return {str(k): int(v) for k, v in d.items() if num(v)} if isinstance(d, Mapping) else {}
+def nonzero(d: Mapping[str, int]) -> dict[str, int]:
+    return {str(k): int(v) for k, v in d.items() if v}
 
 
 REASON_NOTES = {"unknown_id": " (CAN ids not in the DBC)"}
@@ -67,14 +60,14 @@ def reasons(d: Mapping[str, int], notes: Mapping[str, str] | None = None) -> str
     return ", ".join(f"{k.replace('_', ' ')} {fmt_count(v)}{notes.get(k, '')}" for k, v in d.items()) or "none"
 
 
-def _coverage(cov: Any) -> str:
+def coverage_text(cov: Mapping[str, float]) -> str:
     """'100 % on every channel', or the channels below 100 % grouped by their (rounded) coverage."""
-    if not isinstance(cov, Mapping) or not cov:
+    if not cov:
         return "n/a"
     low: dict[str, list[str]] = {}
     for k, v in cov.items():
-        if num(v) is not None and float(v) < 1.0:
-            low.setdefault(f"{100 * float(v):.2f} %", []).append(str(k))
+        if v < 1.0:
+            low.setdefault(f"{100 * v:.2f} %", []).append(str(k))
     if not low:
         return "100 % on every channel"
     parts = [f"{pct} on {', '.join(chs)}" for pct, chs in sorted(low.items(), key=lambda x: float(x[0][:-2]))]
@@ -86,133 +79,93 @@ def _coverage(cov: Any) -> str:
 IGNORED_REASONS = ("unknown_id",)
 
 
-def _log_issues(rec: Mapping) -> list[str]:
+def log_issues(rec: LogRecord) -> list[str]:
     issues = []
-    rej = {k: v for k, v in nonzero(rec.get("rejected")).items() if k not in IGNORED_REASONS}
+    rej = {k: v for k, v in nonzero(rec.rejected).items() if k not in IGNORED_REASONS}
     if rej:
         issues.append("rejected " + reasons(rej))
-    for key, what in (("gaps", "gaps"), ("lines_skipped", "lines skipped")):
-        if num(rec.get(key)):
-            issues.append(f"{fmt_count(rec[key])} {what}")
-    if nonzero(rec.get("bad_values")):
-        issues.append("bad values " + reasons(nonzero(rec["bad_values"])))
-    if rec.get("truncated"):
+    for value, what in ((rec.gaps, "gaps"), (rec.lines_skipped, "lines skipped")):
+        if value:
+            issues.append(f"{fmt_count(value)} {what}")
+    if nonzero(rec.bad_values):
+        issues.append("bad values " + reasons(nonzero(rec.bad_values)))
+    if rec.truncated:
         issues.append("truncated")
-    if rec.get("error"):
-        issues.append(f"failed: {rec['error']}")
+    if rec.error:
+        issues.append(f"failed: {rec.error}")
     return issues
 
 
-def ingest_section(rep: Any) -> str:
+def ingest_section(rep: IngestReport) -> str:
     """Totals, rejected by reason, gaps, segments, coverage; per-log rows only for logs with problems."""
-    if not isinstance(rep, Mapping):
-        return "The ingest report is not a mapping.\n"
-    total = rep.get("total") if isinstance(rep.get("total"), Mapping) else {}
-    logs = rep.get("logs")
-    if isinstance(logs, Mapping):
-        recs = [(str(k), v) for k, v in logs.items() if isinstance(v, Mapping)]
-    elif isinstance(logs, list):
-        recs = [(Path(str(v.get("log", i))).name, v) for i, v in enumerate(logs) if isinstance(v, Mapping)]
-    else:
-        recs = []
-    parts = []
-    if total:
-        n_logs = total.get("logs", len(recs) or None)
-        rows = [["logs", f"{fmt_count(n_logs)}" + (f" ({fmt_count(total['logs_failed'])} failed)" if num(total.get("logs_failed")) else "")]]
-        for key, what in (("frames_read", "frames read"), ("frames_decoded", "frames decoded"), ("decoded", "frames decoded")):
-            if key in total:
-                rows.append([what, fmt_count(total[key])])
-        rej = nonzero(total.get("rejected"))
-        rows.append(["rejected", reasons(rej, REASON_NOTES)])
-        for key, what in (("lines_skipped", "lines skipped"), ("truncated_logs", "truncated logs")):
-            if num(total.get(key)):  # only when it happened
-                rows.append([what, fmt_count(total[key])])
-        for key, what in (("gaps", "gaps"), ("segments", "segments"), ("rows", "grid rows")):
-            if key in total:
-                rows.append([what, fmt_count(total[key])])
-        if "coverage" in total:
-            rows.append(["coverage", _coverage(total["coverage"])])
-        parts.append(markdown_table(["item", "value"], rows))
-    if recs:
-        bad = [(name, r, _log_issues(r)) for name, r in recs]
-        bad = [b for b in bad if b[2]]
-        if not bad:
-            unknown = sorted({int(nonzero(r.get("rejected")).get("unknown_id", 0)) for _, r in recs})
-            extra = ""
-            if unknown and unknown != [0]:
-                span = fmt_count(unknown[0]) if len(unknown) == 1 else f"{fmt_count(unknown[0])}–{fmt_count(unknown[-1])}"
-                extra = f" (besides {span} frames per log of CAN ids not in the DBC)"
-            parts.append(f"All {len(recs)} logs were clean: no gaps, nothing rejected{extra}.\n")
-        else:
-            parts.append(f"{len(bad)} of {len(recs)} logs had problems (the others were clean):\n")
-            parts.append(
-                markdown_table(
-                    ["log", "frames read", "segments", "coverage", "problems"],
-                    [
-                        [
-                            esc(n),
-                            fmt_count(r.get("frames_read")) if "frames_read" in r else "n/a",
-                            fmt_count(r.get("segments")) if "segments" in r else "n/a",
-                            esc(_coverage(r.get("coverage"))),
-                            esc("; ".join(i)),
-                        ]
-                        for n, r, i in bad
-                    ],
-                )
+    total = rep.total
+    recs = [(Path(r.log).name, r) for r in rep.logs]
+    rows = [["logs", fmt_count(total.logs) + (f" ({fmt_count(total.logs_failed)} failed)" if total.logs_failed else "")]]
+    rows.append(["frames read", fmt_count(total.frames_read)])
+    rows.append(["frames decoded", fmt_count(total.frames_decoded)])
+    rows.append(["rejected", reasons(nonzero(total.rejected), REASON_NOTES)])
+    for value, what in ((total.lines_skipped, "lines skipped"), (total.truncated_logs, "truncated logs")):
+        if value:  # only when it happened
+            rows.append([what, fmt_count(value)])
+    rows += [["gaps", fmt_count(total.gaps)], ["segments", fmt_count(total.segments)], ["grid rows", fmt_count(total.rows)]]
+    rows.append(["coverage", coverage_text(total.coverage)])
+    parts = [markdown_table(["item", "value"], rows)]
+    bad = [(name, r, i) for name, r in recs if (i := log_issues(r))]
+    if recs and not bad:
+        unknown = sorted({int(r.rejected.get("unknown_id", 0)) for _, r in recs})
+        extra = ""
+        if unknown and unknown != [0]:
+            span = fmt_count(unknown[0]) if len(unknown) == 1 else f"{fmt_count(unknown[0])}–{fmt_count(unknown[-1])}"
+            extra = f" (besides {span} frames per log of CAN ids not in the DBC)"
+        parts.append(f"All {len(recs)} logs were clean: no gaps, nothing rejected{extra}.\n")
+    elif bad:
+        parts.append(f"{len(bad)} of {len(recs)} logs had problems (the others were clean):\n")
+        parts.append(
+            markdown_table(
+                ["log", "frames read", "segments", "coverage", "problems"],
+                [[esc(n), fmt_count(r.frames_read), fmt_count(r.segments), esc(coverage_text(r.coverage)), esc("; ".join(i))] for n, r, i in bad],
             )
-    if not parts:
-        parts.append(mapping_table(rep))
+        )
     return "\n".join(parts)
 
 
 # ---------------------------------------------------------------- replay (streaming against batch)
 
 
-def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: Any = None) -> str:
-    """Streaming next to batch RMSE, timing percentiles, frames rejected/dropped by reason.
-
-    Tolerant of a summary missing parts: each table is skipped when its data is absent.
-    """
-    if not isinstance(summary, Mapping):
-        return "The replay summary is not a JSON object.\n"
-    parts = []
-    st = summary.get("settings") if isinstance(summary.get("settings"), Mapping) else {}
-    logs = summary.get("logs") if isinstance(summary.get("logs"), list) else []
-    speed = num(st.get("speed", (summary.get("timing") or {}).get("speed") if isinstance(summary.get("timing"), Mapping) else None))
-    pace = "as fast as possible" if speed == 0 else (f"at {speed:g}× real time" if speed is not None else "")
-    where = f"onto a python-can `{st['interface']}` bus" if st.get("interface") else "onto a CAN bus"
-    split = f" of the {st['split']} split" if st.get("split") else ""
+def replay_section(result: ReplayResult, batch: Metrics, batch_windows: int | None = None) -> str:
+    """Streaming next to batch RMSE, timing percentiles, frames rejected/dropped by reason."""
+    summary, metrics = result.summary, result.metrics
+    st, win = summary.settings, summary.windows
+    logs = summary.logs
+    speed = st.speed
+    pace = "as fast as possible" if speed == 0 else f"at {speed:g}× real time"
+    where = f"onto a python-can `{st.interface}` bus"
+    split = f" of the {st.split} split" if st.split else ""
     head = f"{len(logs) if logs else 'The'} log{'s' if len(logs) != 1 else ''}{split} replayed {where} {pace}".strip()
-    if st.get("clock"):
-        head += f" (timestamps: {st['clock']} clock)"
-    parts.append(
+    head += f" (timestamps: {st.clock} clock)"
+    parts = [
         head
         + "; the stream is decoded, resampled and scored frame by frame."
-        + (" **The replay was interrupted: partial results.**" if summary.get("interrupted") else "")
+        + (" **The replay was interrupted: partial results.**" if summary.interrupted else "")
         + "\n"
-    )
-
-    metrics = summary.get("metrics") if isinstance(summary.get("metrics"), Mapping) else {}
-    win = summary.get("windows") if isinstance(summary.get("windows"), Mapping) else {}
+    ]
     if metrics:
-        rows, worst = [], (0.0, None)
+        rows: list[list[str]] = []
+        worst: tuple[float, tuple[str, str] | None] = (0.0, None)
         for name, by_h in metrics.items():
-            if not isinstance(by_h, Mapping):
-                continue
             for h in sorted_horizons(by_h):
-                s = [rmse_of(metrics, name, h, ch) for ch in STATE]
-                b = [rmse_of(batch, name, h, ch) for ch in STATE]
+                s = [rmse(metrics, name, h, ch) for ch in STATE]
+                b = [rmse(batch, name, h, ch) for ch in STATE]
                 diffs = [abs(x - y) for x, y in zip(s, b) if x is not None and y is not None]
                 d = max(diffs) if diffs else None
                 if d is not None and d >= worst[0]:
                     worst = (d, (name, h))
                 rows.append([esc(name), horizon_label(h), "stream", *(fmt(v) for v in s), fmt(d) if d is not None else "n/a"])
                 rows.append(["", "", "batch", *(fmt(v) for v in b), ""])
-        n_stream = win.get("scored")
-        note = f"{fmt_count(n_stream)} windows scored on the stream" if n_stream is not None else "streaming windows"
+        note = f"{fmt_count(win.scored)} windows scored on the stream"
         if batch_windows is not None:
             note += f", {fmt_count(batch_windows)} in the batch evaluation"
-            if n_stream is not None and n_stream != batch_windows:
+            if win.scored != batch_windows:
                 note += " (**different window sets**: the stream replays only some logs, so the RMSE differ)"
         agree = (
             f"Largest |stream − batch| RMSE difference: {worst[0]:.3g} ({worst[1][0]}, {short_horizon(worst[1][1])})"
@@ -222,87 +175,43 @@ def replay_section(summary: Any, batch: Mapping[str, Mapping], batch_windows: An
         parts.append(f"RMSE per horizon, streaming against batch ({note}). {agree}.\n")
         parts.append(markdown_table(["model", "steps (20 ms)", "source", *(channel_header(ch) for ch in STATE), "max \\|Δ\\|"], rows))
 
-    timing = summary.get("timing") if isinstance(summary.get("timing"), Mapping) else {}
-    trows = []
-    for key, what in (("step_time_ms", "processing time per 20 ms step [ms]"),):
-        v = timing.get(key)
-        if isinstance(v, Mapping):
-            trows.append([what, *(fmt(num(v.get(p))) for p in ("p50", "p99", "max", "mean"))])
-    lat = summary.get("latency_ms")
-    if isinstance(lat, Mapping):
-        trows.append(["latency per 20 ms step [ms]", *(fmt(num(lat.get(p))) for p in ("p50", "p99", "max", "mean"))])
-    if trows:
-        extra = []
-        if num(timing.get("frames_per_s")) is not None:
-            extra.append(f"{fmt_count(int(round(timing['frames_per_s'])))} frames/s")
-        if num(timing.get("realtime_factor")) is not None:
-            extra.append(f"{timing['realtime_factor']:.3g}× real time")
-        if lat is None:
-            extra.append("latency not measured: frames queue when replaying as fast as possible, so only processing time is meaningful")
-        elif isinstance(lat, Mapping) and num(lat.get("merged_chunks")):
-            extra.append(f"**the receiver fell behind in {fmt_count(lat['merged_chunks'])} chunks**")
-        parts.append("Timing" + (f" ({'; '.join(extra)})" if extra else "") + ":\n")
-        parts.append(markdown_table(["", "p50", "p99", "max", "mean"], trows))
+    timing, lat = summary.timing, summary.latency_ms
+    percentiles = ("p50", "p99", "max", "mean")
+    trows = [["processing time per 20 ms step [ms]", *(fmt(getattr(timing.step_time_ms, p)) for p in percentiles)]]
+    if lat is not None:
+        trows.append(["latency per 20 ms step [ms]", *(fmt(getattr(lat, p)) for p in percentiles)])
+    extra = []
+    if timing.frames_per_s is not None:
+        extra.append(f"{fmt_count(int(round(timing.frames_per_s)))} frames/s")
+    if timing.realtime_factor is not None:
+        extra.append(f"{timing.realtime_factor:.3g}× real time")
+    if lat is None:
+        extra.append("latency not measured: frames queue when replaying as fast as possible, so only processing time is meaningful")
+    elif lat.merged_chunks:
+        extra.append(f"**the receiver fell behind in {fmt_count(lat.merged_chunks)} chunks**")
+    parts.append("Timing" + (f" ({'; '.join(extra)})" if extra else "") + ":\n")
+    parts.append(markdown_table(["", "p50", "p99", "max", "mean"], trows))
 
-    frames = summary.get("frames") if isinstance(summary.get("frames"), Mapping) else {}
-    if frames:
-        frows = [
-            [what, fmt_count(frames[k])]
-            for k, what in (("read", "read from the logs"), ("sent", "sent"), ("received", "received"), ("decoded", "decoded"))
-            if k in frames
-        ]
-        rej = nonzero(frames.get("rejected"))
-        frows.append(["rejected", reasons(rej)])
-        frows.append(["dropped", reasons(nonzero(frames.get("dropped")))])
-        for k, what in (
-            ("insufficient_history", "windows skipped: insufficient history"),
-            ("not_contiguous", "windows skipped: not contiguous on the stream"),
-            ("incomplete", "windows incomplete at the end"),
-        ):
-            if num(win.get(k)):
-                frows.append([what, fmt_count(win[k])])
-        parts.append("Frames:\n")
-        parts.append(markdown_table(["", "count"], frows))
+    frames = summary.frames
+    frows = [
+        [what, fmt_count(getattr(frames, k))]
+        for k, what in (("read", "read from the logs"), ("sent", "sent"), ("received", "received"), ("decoded", "decoded"))
+    ]
+    frows.append(["rejected", reasons(nonzero(frames.rejected))])
+    frows.append(["dropped", reasons(nonzero(frames.dropped))])
+    for value, what in (
+        (win.insufficient_history, "windows skipped: insufficient history"),
+        (win.not_contiguous, "windows skipped: not contiguous on the stream"),
+        (win.incomplete, "windows incomplete at the end"),
+    ):
+        if value:
+            frows.append([what, fmt_count(value)])
+    parts.append("Frames:\n")
+    parts.append(markdown_table(["", "count"], frows))
     return "\n".join(parts)
 
 
-# ---------------------------------------------------------------- closed-loop tracking
-
-
-def _aggregate(runs: list[Mapping]) -> dict:
-    """One Table IX row from a controller's runs (as pipeline.track.aggregate_rows): the mean of the runs'
-    means and the max of their maxes; times the median of the medians, the max of the p99 and max."""
-    row: dict = {
-        "references": len(runs),
-        "completed": sum(1 for r in runs if r.get("completed", True)),
-        "fallbacks": sum(int(v) for r in runs for v in (r.get("fallbacks") or {}).values() if num(v) is not None),
-    }
-    for stat, fn in (("mean", np.mean), ("max", np.max)):
-        row[stat] = {}
-        for c in TRACK_COLUMNS:
-            xs = [num((r.get(stat) or {}).get(c)) for r in runs]
-            row[stat][c] = float(fn(xs)) if xs and all(x is not None for x in xs) else None
-    for key in ("solve_ms", "step_ms"):
-        if runs and all(isinstance(r.get(key), Mapping) and r[key] for r in runs):
-            row[key] = {k: float(fn([r[key].get(k, np.nan) for r in runs])) for k, fn in (("median", np.median), ("p99", np.max), ("max", np.max))}
-    return row
-
-
-def track_rows(metrics: Mapping) -> list[dict]:
-    """Table IX rows: the track stage's `aggregate` list when present, else computed from the runs
-    (controller -> Np|Nc -> reference -> metrics; non-mapping entries such as `aggregate` are not runs)."""
-    agg = metrics.get("aggregate")
-    if isinstance(agg, list) and agg and all(isinstance(r, Mapping) and "controller" in r for r in agg):
-        return [dict(r) for r in agg]
-    out = []
-    for name, by_h in metrics.items():
-        if not isinstance(by_h, Mapping):
-            continue
-        for h, by_ref in by_h.items():
-            runs = [r for r in by_ref.values() if isinstance(r, Mapping)] if isinstance(by_ref, Mapping) else []
-            if runs:
-                out.append({"controller": name, "horizon": str(h), **_aggregate(runs)})
-    return out
+# ---------------------------------------------------------------- closed-loop tracking (Table IX)
 
 
 def controller_name(name: str) -> str:
@@ -313,54 +222,31 @@ def controller_name(name: str) -> str:
     return name
 
 
-def _times(t: Any) -> str:
-    if not isinstance(t, Mapping) or not t:
-        return "–"
-    return " / ".join(f"{v:.2f}" if (v := num(t.get(k))) is not None else "n/a" for k in ("median", "p99", "max"))
+def _times(t: TimeStats | None) -> str:
+    return "–" if t is None else f"{t.median:.2f} / {t.p99:.2f} / {t.max:.2f}"
 
 
-def track_section(metrics: Any) -> str:
+def table_ix(rows: Sequence[TableRow]) -> str:
     """The paper's Table IX: mean and max rows per controller and Np|Nc, lowest error per column in bold."""
-    if not isinstance(metrics, Mapping):
-        return "The tracking metrics are not a JSON object.\n"
-    rows = track_rows(metrics)
-    if not rows:
-        return "The tracking metrics hold no runs.\n"
-    refs = sorted(
-        {ref for by_h in metrics.values() if isinstance(by_h, Mapping) for by_ref in by_h.values() if isinstance(by_ref, Mapping) for ref in by_ref}
-    )
     table = []
     for stat in ("mean", "max"):
-        vals = [[num((r.get(stat) or {}).get(c)) for c in TRACK_COLUMNS] for r in rows]
-        best = [min((v for v in col if v is not None), default=None) for col in zip(*vals)]
+        vals = [[getattr(r, stat)[c] for c in COLUMNS] for r in rows]
+        best = [min(col) for col in zip(*vals)] if vals else []
         for r, vs in zip(rows, vals):
-            cells = [
-                f"**{v:.3f}**" if v is not None and v == b and len(rows) > 1 else (f"{v:.3f}" if v is not None else "n/a") for v, b in zip(vs, best)
-            ]
-            done, n = r.get("completed"), r.get("references")
-            completed = f"{done}/{n}" if done == n else f"**{done}/{n}**"
+            cells = [f"**{v:.3f}**" if v == b and len(rows) > 1 else f"{v:.3f}" for v, b in zip(vs, best)]
+            completed = f"{r.completed}/{r.references}" if r.completed == r.references else f"**{r.completed}/{r.references}**"
             table.append(
                 [
                     stat,
-                    esc(controller_name(str(r.get("controller")))),
-                    esc(r.get("horizon", "")),
+                    esc(controller_name(r.controller)),
+                    esc(r.horizon),
                     *cells,
-                    _times(r.get("solve_ms")),
-                    _times(r.get("step_ms")),
-                    fmt_count(r.get("fallbacks", 0)),
+                    _times(r.solve_ms),
+                    _times(r.step_ms),
+                    fmt_count(r.fallbacks),
                     completed,
                 ]
             )
-    failed = [f"{controller_name(str(r['controller']))} {r.get('horizon')}" for r in rows if r.get("completed") != r.get("references")]
-    text = (
-        f"Closed-loop P2P tracking on the synthetic SUV plant, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
-        f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "
-        "means and the max of the maxes over the references. T<sub>s</sub>: the MPC's QP update and solve per 20 ms "
-        "step, and the whole controller call (median of the runs' medians, max of their p99 and max). "
-        "Lowest error per column in bold."
-    )
-    if failed:
-        text += f" **Did not complete every reference: {', '.join(failed)}.**"
     headers = [
         "stat",
         "controller",
@@ -371,4 +257,25 @@ def track_section(metrics: Any) -> str:
         "fallbacks",
         "completed",
     ]
-    return text + "\n\n" + markdown_table(headers, table)
+    return markdown_table(headers, table)
+
+
+def track_section(tracking: Tracking) -> str:
+    """Table IX with what it measures: the plant, the references, how the rows aggregate the runs."""
+    rows = tracking.table_ix
+    if not rows:
+        return "The tracking metrics hold no runs.\n"
+    refs = tracking.references
+    failed = [f"{controller_name(r.controller)} {r.horizon}" for r in rows if r.completed != r.references]
+    plant = tracking.plant or {}
+    where = f"the identified plant {plant.get('name', '')}".rstrip() if plant.get("kind") == "identified" else "the synthetic SUV plant"
+    text = (
+        f"Closed-loop P2P tracking on {where}, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
+        f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "
+        "means and the max of the maxes over the references. T<sub>s</sub>: the MPC's QP update and solve per 20 ms "
+        "step, and the whole controller call (median of the runs' medians, max of their p99 and max). "
+        "Lowest error per column in bold."
+    )
+    if failed:
+        text += f" **Did not complete every reference: {', '.join(failed)}.**"
+    return text + "\n\n" + table_ix(rows)

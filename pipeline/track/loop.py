@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ddk.normalise import Normalisation
+from pipeline.artifacts import tracking
 from pipeline.car import TrackedCar, suv_car
 from pipeline.channels import DT
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
@@ -109,7 +110,9 @@ def run_track(
     progress: Callable[[int, int, str], None] | None = None,
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict, dict]:
-    """Every controller x horizon x reference. Returns (metrics, traces) keyed [controller][Np|Nc][reference].
+    """Every controller x horizon x reference. Returns (metrics, traces): metrics as metrics.json holds them
+    (`pipeline.artifacts.tracking.Tracking`: runs keyed [controller][Np|Nc][reference], Table IX, read-out fits),
+    traces keyed [controller][Np|Nc][reference].
 
     progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
 
@@ -141,45 +144,5 @@ def run_track(
                 m, errs = tracking_metrics(trace, ref)
                 metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
                 traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
-    metrics = dict(metrics)
-    # Non-mapping entries, so that readers iterating controller -> Np|Nc -> reference skip them.
-    metrics["aggregate"] = aggregate_rows(metrics)
-    metrics["plant"] = setup.car.describe()
-    if setup._readouts:
-        metrics["readout"] = [setup._readouts[h][2] for h in sorted(setup._readouts)]
-    return metrics, traces
-
-
-COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
-
-
-def _runs(metrics: dict):
-    for name, by_h in metrics.items():
-        if isinstance(by_h, dict):
-            for h, by_ref in by_h.items():
-                yield name, h, list(by_ref.values())
-
-
-def aggregate_rows(metrics: dict) -> list[dict]:
-    """Per controller and Np|Nc over all references (paper Table IX): mean of the runs' means, max of their
-    maxes; times: median of the runs' medians, max of their p99 and max; fallbacks summed."""
-    out = []
-    for name, h, runs in _runs(metrics):
-        row = {
-            "controller": name,
-            "horizon": h,
-            "references": len(runs),
-            "completed": sum(bool(r["completed"]) for r in runs),
-            "mean": {c: float(np.mean([r["mean"][c] for r in runs])) for c in COLUMNS},
-            "max": {c: float(np.max([r["max"][c] for r in runs])) for c in COLUMNS},
-            "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in runs)),
-        }
-        for key in ("step_ms", "solve_ms"):
-            if all(r.get(key) for r in runs):
-                row[key] = {
-                    "median": float(np.median([r[key]["median"] for r in runs])),
-                    "p99": float(np.max([r[key]["p99"] for r in runs])),
-                    "max": float(np.max([r[key]["max"] for r in runs])),
-                }
-        out.append(row)
-    return out
+    readout = [setup._readouts[h][2] for h in sorted(setup._readouts)]
+    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe()), traces

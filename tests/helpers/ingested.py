@@ -48,8 +48,9 @@ def arc(n: int, x0: float, y0: float, yaw0: float, vx: float, vy: float, r: floa
     )
 
 
-def write_log(path: Path, segments: list[pd.DataFrame], longitudinal: str = "pedal") -> Path:
-    """One ingested Parquet: segments numbered 0.., a time gap between them, `ddk` metadata."""
+def write_log(path: Path, segments: list[pd.DataFrame], longitudinal: str = "pedal", seal: bool = True) -> Path:
+    """One ingested Parquet: segments numbered 0.., a time gap between them, `ddk` metadata; its folder
+    sealed again as an ingest output (`seal_ingested`) unless `seal` is False."""
     parts, k0 = [], 0
     for i, seg in enumerate(segments):
         seg = seg.copy()
@@ -65,6 +66,8 @@ def write_log(path: Path, segments: list[pd.DataFrame], longitudinal: str = "ped
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(meta).encode()})
     path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(table, path)
+    if seal:
+        seal_ingested(path.parent)
     return path
 
 
@@ -86,8 +89,16 @@ def make_logs(folder: Path, n_logs: int = 6, rows: int = 240, seed: int = 0, str
                     r=0.0 if straight else rng.uniform(-0.3, 0.3),
                 )
             )
-        paths.append(write_log(folder / f"log{i:02d}.parquet", segs))
+        paths.append(write_log(folder / f"log{i:02d}.parquet", segs, seal=False))
+    seal_ingested(folder)
     return paths
+
+
+def seal_ingested(folder: Path) -> Path:
+    """Seal a folder of hand-written ingested logs as the ingest stage does (written anew, manifest last)."""
+    from tests.helpers.artifacts import seal
+
+    return seal(folder, "ingest")
 
 
 # ---------------------------------------------------------------- oracle predictors (ddk.predictor.Predictor)

@@ -17,6 +17,7 @@ from ddk.registry import load_model
 from pipeline.baselines import FITTERS, run_baseline
 from pipeline.channels import STATE
 from pipeline.errors import ConfigError, InputError
+from tests.helpers.artifacts import seal
 
 TRUE = BicycleCoefficients.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
 
@@ -62,7 +63,7 @@ def episodes_dir(tmp_path_factory):
     S, U = np.concatenate(all_s), np.concatenate(all_u)
     poses = np.concatenate([to_vehicle_frame(s[k : k + 81], s[k, :3])[:, :3] for s in all_s for k in range(0, 1400, 40)])
     fit_normalisation(STATE, ("steer", "pedal"), S[:, 3:], poses, U).save(out / "normalisation.json")
-    return out
+    return seal(out, "episodes")
 
 
 def test_physics_by_name_recovers_parameters(episodes_dir, tmp_path) -> None:
@@ -99,9 +100,11 @@ def test_bad_names_params_and_inputs(episodes_dir, tmp_path) -> None:
         run_baseline("edmdc", episodes_dir, tmp_path / "x", {"degree": 3})
     with pytest.raises(ConfigError, match="lift"):
         run_baseline("edmdc", episodes_dir, tmp_path / "x", {"lift": "fourier"})
-    (tmp_path / "train.parquet").write_bytes((episodes_dir / "train.parquet").read_bytes())  # no normalisation.json
-    with pytest.raises(InputError, match="normalisation"):
-        run_baseline("physics", tmp_path, tmp_path / "x", {})
+    (tmp_path / "ep").mkdir()
+    (tmp_path / "ep" / "train.parquet").write_bytes((episodes_dir / "train.parquet").read_bytes())  # no normalisation.json
+    seal(tmp_path / "ep", "episodes")
+    with pytest.raises(InputError, match="normalisation.json: not listed in manifest.json"):
+        run_baseline("physics", tmp_path / "ep", tmp_path / "x", {})
     with pytest.raises(InputError, match="fit_min_speed"):
         run_baseline("physics", episodes_dir, tmp_path / "x", {"fit_min_speed": 100.0, "steering_ratio": 16.0})
 

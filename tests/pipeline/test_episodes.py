@@ -13,17 +13,16 @@ from typer.testing import CliRunner
 
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
+from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.episodes import (
     EpisodesConfig,
     pose_window_bounds,
-    read_split,
-    read_windows,
     run_episodes,
     split_logs,
     train_pose_windows,
 )
 from pipeline.errors import ConfigError, InputError
-from tests.helpers.ingested import arc, make_logs, write_log
+from tests.helpers.ingested import arc, make_logs, seal_ingested, write_log
 
 CFG = EpisodesConfig(
     seed=3,
@@ -43,7 +42,7 @@ def ingested(tmp_path: Path) -> Path:
 
 
 def _all(out: Path) -> pd.DataFrame:
-    return pd.concat([read_split(out, s).assign(split=s) for s in ("train", "val", "test")], ignore_index=True)
+    return pd.concat([EpisodesFolder(out).split(s).assign(split=s) for s in ("train", "val", "test")], ignore_index=True)
 
 
 def test_split_is_by_log_and_every_split_has_one(ingested: Path, tmp_path: Path) -> None:
@@ -54,7 +53,7 @@ def test_split_is_by_log_and_every_split_has_one(ingested: Path, tmp_path: Path)
     assert sorted(df["log"].unique()) == [f"log{i:02d}" for i in range(7)]
     for s in ("train", "val", "test"):
         assert len(rep["splits"][s]["logs"]) >= 1
-        assert rep["splits"][s]["samples"] == len(read_split(tmp_path / "ep", s))
+        assert rep["splits"][s]["samples"] == len(EpisodesFolder(tmp_path / "ep").split(s))
     # episode ids are unique across splits and each episode is one log segment, 20 ms steps
     assert df.groupby("episode")["split"].nunique().max() == 1
     for _, g in df.groupby("episode"):
@@ -88,7 +87,7 @@ def test_seeded_determinism(ingested: Path, tmp_path: Path) -> None:
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
     other = EpisodesConfig(**{**CFG.__dict__, "seed": 4})
     run_episodes(ingested, tmp_path / "c", other)
-    assert not read_windows(tmp_path / "a")[["dx", "dy", "dpsi"]].equals(read_windows(tmp_path / "c")[["dx", "dy", "dpsi"]])
+    assert not EpisodesFolder(tmp_path / "a").windows()[["dx", "dy", "dpsi"]].equals(EpisodesFolder(tmp_path / "c").windows()[["dx", "dy", "dpsi"]])
 
 
 def test_normalisation_uses_train_only(ingested: Path, tmp_path: Path) -> None:
@@ -101,12 +100,13 @@ def test_normalisation_uses_train_only(ingested: Path, tmp_path: Path) -> None:
         df[["vx", "vy", "yaw_rate", "steer", "pedal"]] *= 10.0
         df["x"] *= 5.0
         pq.write_table(pa_table(df, table.schema.metadata), path)
+    seal_ingested(ingested)
     rep2 = run_episodes(ingested, tmp_path / "b", CFG)
     assert [rep2["splits"][s]["logs"] for s in ("train", "val", "test")] == [rep["splits"][s]["logs"] for s in ("train", "val", "test")]
     assert (tmp_path / "a" / "normalisation.json").read_text() == (tmp_path / "b" / "normalisation.json").read_text()
     # and they are the train min/max (velocities to [-2, 2], controls to [-1, 1])
     norm = Normalisation.load(tmp_path / "a" / "normalisation.json")
-    train = read_split(tmp_path / "a", "train")
+    train = EpisodesFolder(tmp_path / "a").split("train")
     v = norm.normalise_state(train[["x", "y", "yaw", "vx", "vy", "yaw_rate"]].to_numpy())[:, 3:]
     assert np.allclose(v.min(axis=0), -2) and np.allclose(v.max(axis=0), 2)
     u = norm.normalise_control(train[["steer", "pedal"]].to_numpy())
@@ -124,7 +124,7 @@ def pa_table(df: pd.DataFrame, metadata: dict | None):
 def test_pose_normalisation_bounds_every_offset_draw(ingested: Path, tmp_path: Path) -> None:
     run_episodes(ingested, tmp_path / "ep", CFG)
     norm = Normalisation.load(tmp_path / "ep" / "normalisation.json")
-    train = read_split(tmp_path / "ep", "train")
+    train = EpisodesFolder(tmp_path / "ep").split("train")
     rng = np.random.default_rng(0)
     worst = np.zeros(3)
     for _, g in train.groupby("episode"):
@@ -184,12 +184,12 @@ def test_short_and_non_finite_are_dropped_and_counted(tmp_path: Path) -> None:
 
 def test_window_origins_reproduce(ingested: Path, tmp_path: Path) -> None:
     rep = run_episodes(ingested, tmp_path / "ep", CFG)
-    win = read_windows(tmp_path / "ep")
+    win = EpisodesFolder(tmp_path / "ep").windows()
     assert set(win["split"]) == {"val", "test"}
     assert (win["length"] == CFG.window_steps + 1).all()
     assert win["window"].is_unique
     for split in ("val", "test"):
-        eps = {e: g.reset_index(drop=True) for e, g in read_split(tmp_path / "ep", split).groupby("episode")}
+        eps = {e: g.reset_index(drop=True) for e, g in EpisodesFolder(tmp_path / "ep").split(split).groupby("episode")}
         w = win[win["split"] == split]
         assert len(w) == rep["splits"][split]["windows"] > 0
         for r in w.itertuples():
@@ -207,14 +207,23 @@ def test_window_origins_reproduce(ingested: Path, tmp_path: Path) -> None:
 
 
 def test_bad_inputs_raise_one_line_errors(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="no ingested"):
+    with pytest.raises(InputError, match="nothing: not found; rerun the ingest stage"):
         run_episodes(tmp_path / "nothing", tmp_path / "ep", CFG)
     make_logs(tmp_path / "in", n_logs=3, rows=200)
     (tmp_path / "in" / "zz.parquet").write_bytes(b"not parquet")
+    assert run_episodes(tmp_path / "in", tmp_path / "ep", CFG)["logs_read"] == 3  # only the files the manifest lists
+    log00 = tmp_path / "in" / "log00.parquet"
+    original = log00.read_bytes()
+    log00.write_bytes(original[:-1] + bytes([original[-1] ^ 1]))
+    with pytest.raises(InputError, match="log00.parquet: content differs from its sha256"):  # edited after ingest sealed it
+        run_episodes(tmp_path / "in", tmp_path / "ep", CFG)
+    log00.write_bytes(original)
+    seal_ingested(tmp_path / "in")  # as if ingest itself had written it
     with pytest.raises(InputError, match="zz.parquet: not a readable Parquet"):
         run_episodes(tmp_path / "in", tmp_path / "ep", CFG)
     df = pq.read_table(tmp_path / "in" / "log00.parquet").to_pandas().drop(columns=["yaw_rate"])
     df.to_parquet(tmp_path / "in" / "zz.parquet")
+    seal_ingested(tmp_path / "in")
     with pytest.raises(InputError, match="missing column.*yaw_rate"):
         run_episodes(tmp_path / "in", tmp_path / "ep", CFG)
     with pytest.raises(ConfigError, match="sum to 1"):

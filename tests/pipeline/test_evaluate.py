@@ -11,7 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from ddk import registry
-from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
+from pipeline.artifacts.episodes import EpisodesFolder
+from pipeline.artifacts.models import save_model
+from pipeline.episodes import EpisodesConfig, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
 from tests.helpers.ingested import (
@@ -48,10 +50,10 @@ def arcs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _test_windows(ep: Path):
     """Independent reading of the stored test windows: (true abs (W, 51, 6), controls, origins, history)."""
-    df = read_split(ep, "test")
+    df = EpisodesFolder(ep).split("test")
     eps = {e: g.reset_index(drop=True) for e, g in df.groupby("episode")}
     out = []
-    for r in read_windows(ep).query("split == 'test'").sort_values("window").itertuples():
+    for r in EpisodesFolder(ep).windows().query("split == 'test'").sort_values("window").itertuples():
         g = eps[r.episode]
         s = g[list(STATE)].to_numpy()
         out.append(
@@ -111,7 +113,7 @@ def test_history_frames_and_skips(tmp_path: Path) -> None:
     for ch in STATE:
         assert m["fd"]["1s"][ch]["max_abs"] < 1e-8
     summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
-    win = read_windows(ep).query("split == 'test'")
+    win = EpisodesFolder(ep).windows().query("split == 'test'")
     assert summary["windows"]["skipped"]["insufficient_history"] == int((win["start"] < 2).sum()) > 0
     assert summary["windows"]["scored"] == int((win["start"] >= 2).sum())
 
@@ -152,7 +154,7 @@ def test_outputs_plots_and_eigenvalues(arcs: Path, tmp_path: Path) -> None:
     assert set(stored) == {"a"}
     assert np.allclose(np.array(stored["a"]["real"]) + 1j * np.array(stored["a"]["imag"]), eig)
     rows = list(csv.DictReader((out / "windows.csv").open()))
-    n_test = len(read_windows(arcs).query("split == 'test'"))
+    n_test = len(EpisodesFolder(arcs).windows().query("split == 'test'"))
     assert len(rows) == 2 * 3 * n_test
 
 
@@ -182,7 +184,7 @@ def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> No
     from pipeline.cli import app
 
     registry.register("test_ctrv", "tests.helpers.ingested:load_oracle")
-    CtrvOracle(bias=np.full(6, 0.125)).save(tmp_path / "models" / "ctrv")
+    save_model(CtrvOracle(bias=np.full(6, 0.125)), tmp_path / "models" / "ctrv", "baseline")
     params = tmp_path / "params.yaml"
     params.write_text("evaluate:\n  horizons: [10, 50]\n  plots: false\n")
     res = CliRunner().invoke(
@@ -195,4 +197,4 @@ def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> No
     res = CliRunner().invoke(
         app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "nomodel"), "--out", str(tmp_path / "ev"), "--params", str(params)]
     )
-    assert res.exit_code == 2 and "no config.json" in res.output
+    assert res.exit_code == 2 and "nomodel: not found; rerun the model stage" in res.output

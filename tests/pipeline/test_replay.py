@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from ddk.baselines.constant import ConstantVelocity  # noqa: E402
+from pipeline.artifacts.models import save_model  # noqa: E402
 from pipeline.channels import DT, STATE  # noqa: E402
 from pipeline.decode import compile_plan, load_dbc  # noqa: E402
 from pipeline.episodes import split_runs  # noqa: E402
@@ -22,6 +23,7 @@ from pipeline.readers.can_log import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, ReplaySettings, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
 from pipeline.stream import StreamConfig, StreamEvaluator, WindowScorer  # noqa: E402
 from tests.helpers.can_logs import Faults, write_files, write_log
+from tests.helpers.ingested import seal_ingested  # noqa: E402
 
 HORIZONS = (25, 75)
 STRIDE, FIRST = 60, 4
@@ -182,6 +184,7 @@ def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
         write_log(logs / f"drive{i}.log", duration_s=10.0, seed=20 + i, faults=Faults(silent=(5.0, 5.6)) if i % 2 else Faults())
     for f in sorted(logs.iterdir()):
         ingest_log(f, dbc, prof, tmp_path / "ingested")
+    seal_ingested(tmp_path / "ingested")
     ep = tmp_path / "episodes"
     # history_rows 0: a window may start at row 0, which Arc (history 2) cannot score: the evaluate
     # stage then skips it for every model, and so must the replay
@@ -286,7 +289,7 @@ def test_cli_writes_summary(car, tmp_path: Path) -> None:
     d, dbc, prof = car
     log = write_log(tmp_path / "cli.log", duration_s=9.0, seed=9)
     model = tmp_path / "models" / "cv"
-    ConstantVelocity().save(model)
+    save_model(ConstantVelocity(), model, "baseline")
     params = tmp_path / "params.yaml"
     params.write_text(f"replay:\n  horizons: [{HORIZONS[0]}, {HORIZONS[1]}]\n  window_stride: {STRIDE}\n")
     out = tmp_path / "summary.json"

@@ -13,10 +13,13 @@ import pytest
 from safetensors.numpy import save_file
 from typer.testing import CliRunner
 
+from pipeline.artifacts.replay import write_summary
+from pipeline.artifacts.results import parse_metrics
 from pipeline.episodes import EpisodesConfig, run_episodes
 from pipeline.errors import InputError
 from pipeline.evaluate import EvaluateConfig, run_evaluate
-from pipeline.report import automatic_reading, fmt_modulus, run_report, track_section
+from pipeline.report import automatic_reading, fmt_modulus, run_report
+from tests.helpers.artifacts import seal
 from tests.helpers.ingested import CtrvOracle, CtrvWithSubsystem, make_logs
 
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
@@ -61,14 +64,15 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     cfg = _ddk_config(12, 81.5, 0.0123)
     cfg["weights"] = {"file": "weights.safetensors", "sha256": hashlib.sha256((mdir / "weights.safetensors").read_bytes()).hexdigest()}
     (mdir / "config.json").write_text(json.dumps(cfg))
+    seal(mdir, "train")
     wdir = root / "models" / "wddk"
     wdir.mkdir()
     save_file({"A": np.zeros((2, 2))}, str(wdir / "weights.safetensors"))
-    (wdir / "config.json").write_text(
-        json.dumps({**_ddk_config(5, 20.0, 0.5, "wddk"), "weights": {"file": "weights.safetensors", "sha256": "0" * 64}})
-    )
-    ingest = root / "ingest_report.json"
-    ingest.write_text(
+    (wdir / "config.json").write_text(json.dumps(_ddk_config(5, 20.0, 0.5, "wddk")))
+    seal(wdir, "train")
+    ingest = root / "ingested"
+    ingest.mkdir()
+    (ingest / "report.json").write_text(
         json.dumps(
             {
                 "total": {
@@ -79,13 +83,14 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                     "gaps": 1,
                     "segments": 3,
                 },
-                "logs": {
-                    "a.blf": {"frames_read": 600, "gaps": 1, "segments": 2, "rejected": {"crc": 4, "unknown_id": 3}},
-                    "b.blf": {"frames_read": 400, "gaps": 0, "segments": 1, "rejected": {"unknown_id": 3}},
-                },
+                "logs": [
+                    {"log": "d/a.blf", "frames_read": 600, "gaps": 1, "segments": 2, "rejected": {"crc": 4, "unknown_id": 3}},
+                    {"log": "d/b.blf", "frames_read": 400, "gaps": 0, "segments": 1, "rejected": {"unknown_id": 3}},
+                ],
             }
         )
     )
+    seal(ingest, "ingest")
     params = root / "params.yaml"
     params.write_text("episodes:\n  seed: 1\nevaluate:\n  horizons: [10, 20, 50]\n")
     return {"root": root, "ev": root / "ev", "models": root / "models", "ingest": ingest, "params": params}
@@ -125,7 +130,7 @@ def _section(md: str, heading: str) -> str:
 @pytest.fixture(scope="module")
 def report(inputs: dict[str, Path]) -> str:
     path = run_report(
-        inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], inputs["root"] / "out", track=inputs["root"] / "absent.json"
+        inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], inputs["root"] / "out", track=inputs["root"] / "absent" / "metrics.json"
     )
     return path.read_text()
 
@@ -181,18 +186,20 @@ def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], r
     assert row["ddk"]["training time [s]"] == "81.5" and row["ddk"]["best val loss"] == "0.0123"
     assert row["ddk"]["kind"] == "ddk, 4 lifted" and row["ddk"]["stopped by"] == "epochs (best epoch 11)"
     assert row["ddk"]["max \\|μ\\|"] == "**1.0030**" and "unstable" in row["ddk"]["note"] and "sha256" not in row["ddk"]["note"]
-    assert "fewer epochs than ddk (5 vs 12)" in row["wddk"]["note"]
-    assert "weights differ from the sha256" in row["wddk"]["note"] and "not in this evaluation" in row["wddk"]["note"]
+    assert "fewer epochs than ddk (5 vs 12)" in row["wddk"]["note"] and "not in this evaluation" in row["wddk"]["note"]
 
     ingest = _tables_after(report, "## Ingest quality")
     totals = dict((r[0], r[1]) for r in ingest[0][1:])
     assert totals["frames read"] == "1,000" and totals["gaps"] == "1" and totals["segments"] == "3"
-    assert totals["rejected"] == "crc 4, unknown id 6 (CAN ids not in the DBC)" and "coverage" not in totals
+    assert totals["rejected"] == "crc 4, unknown id 6 (CAN ids not in the DBC)" and totals["coverage"] == "n/a"
     per_log = ingest[1]
     assert [r[0] for r in per_log[1:]] == ["a.blf"]  # b.blf only had frames of unknown ids: clean
     assert per_log[1][4] == "rejected crc 4; 1 gaps" and per_log[1][3] == "n/a"
     assert "1 of 2 logs had problems" in report
     assert "## CAN replay" not in report and "## Closed-loop tracking" not in report
+    ran = {r[0]: r for r in _table_after(report, "## Optional stages")[1:]}
+    assert ran["replay"][1] == "no" and "not part of this pipeline" in ran["replay"][2]
+    assert ran["track"][1] == "no" and "absent does not exist" in ran["track"][2]
     sha = hashlib.sha256(inputs["params"].read_bytes()).hexdigest()[:16]
     assert sha in report and "horizons: [10, 20, 50]" in report
 
@@ -219,7 +226,7 @@ def test_step_zero_table_is_each_models_floor(inputs: dict[str, Path], report: s
 
 
 def test_deterministic(inputs: dict[str, Path], report: str, tmp_path: Path) -> None:
-    again = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], tmp_path / "again")
+    again = run_report(inputs["ev"], inputs["ingest"], inputs["models"], inputs["params"], tmp_path / "again", track=inputs["root"] / "absent")
     assert again.read_text() == report
 
 
@@ -235,7 +242,7 @@ def _metrics(pos: dict[str, tuple[float, float]], vel: dict[str, tuple[float, fl
             x, y = pos[name]
             vx, vy, r = vel[name]
             chans = dict(x=x, y=y, yaw=0.1, vx=vx, vy=vy, yaw_rate=r)
-            out.setdefault(name, {})[h] = {c: {"rmse": v * grow, "max_abs": 3 * v * grow} for c, v in chans.items()}
+            out.setdefault(name, {})[h] = {c: {"rmse": v * grow, "rmse_pooled": v * grow, "max_abs": 3 * v * grow} for c, v in chans.items()}
     return out
 
 
@@ -245,7 +252,7 @@ VEL = {"ddk": (0.2, 0.2, 0.2), "deepedmd": (0.1, 0.1, 0.1), "wddk": (0.4, 0.4, 0
 
 def test_reading_names_winner_and_factor() -> None:
     m = _metrics(POS, VEL)
-    s = automatic_reading(m)
+    s = automatic_reading(parse_metrics(m, "test"))
     # positions: geometric means ddk 2, deepedmd 4, wddk 8, lran 16, cv 10 (m): ddk best, 2x deepedmd, 5x cv
     assert s[0].startswith(
         "At **2 s** — positions: **ddk** best (2 m), 2.0× lower than deepedmd and 5.0× lower than "
@@ -264,7 +271,7 @@ def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
     vel = {**VEL, "constant_velocity": (0.01, 0.01, 0.01)}
     m = _metrics(pos, vel)
     m["ddk"]["10s"]["x"]["rmse"] = None  # a non-finite channel: ddk is not ranked at 10 s
-    s = automatic_reading(m)
+    s = automatic_reading(parse_metrics(m, "test"))
     assert "positions: **lran** best (0.5 m), 4.0× lower than ddk and 20× lower than constant velocity" in s[0]
     assert "velocities: **constant velocity** best, 10× lower than deepedmd (no model beats the constant-velocity floor)" in s[0]
     assert "positions: **lran** best (5 m), 8.0× lower than deepedmd" in s[1]
@@ -281,12 +288,12 @@ def test_reading_flags_unstable_model_with_growth() -> None:
     for c in STATE:
         m["edmdc"]["10s"][c]["rmse"] = 300.0  # grows 300x, the others 10x
     eigs = {"edmdc": np.array([1.02, 0.5, 1.001 + 0.01j, 1.001 - 0.01j]), "physics": np.array([1.0, 0.9])}
-    s = automatic_reading(m, eigenvalues=eigs)
+    s = automatic_reading(parse_metrics(m, "test"), eigenvalues=eigs)
     text = next(x for x in s if "edmdc is unstable" in x)
     assert f"3 eigenvalues with |μ| > 1, max |μ| = 1.0200 (a mode grows ×{1.02**500:.3g} over the 500 steps of 10 s)" in text
     assert "its position error grows 300× from 2 s to 10 s (physics, the best other model: 10×) and at 10 s is 60× physics's" in text
     assert not any("physics is unstable" in x for x in s)
-    stable = automatic_reading(m, eigenvalues={"physics": np.array([1.0, 0.9])})
+    stable = automatic_reading(parse_metrics(m, "test"), eigenvalues={"physics": np.array([1.0, 0.9])})
     assert "No model has an eigenvalue outside the unit circle." in stable
 
 
@@ -299,9 +306,11 @@ def test_modulus_digits() -> None:
 def test_eigenvalue_list_is_capped(inputs: dict[str, Path], tmp_path: Path) -> None:
     ev = tmp_path / "ev"
     ev.mkdir()
-    (ev / "metrics.json").write_text((inputs["ev"] / "metrics.json").read_text())
+    for name in ("metrics.json", "summary.json"):
+        (ev / name).write_text((inputs["ev"] / name).read_text())
     mods = np.concatenate([[1.00004, 0.99999], np.linspace(0.9, 0.5, 18)])
     (ev / "eigenvalues.json").write_text(json.dumps({"ddk": {"real": list(mods), "imag": [0.0] * 20}}))
+    seal(ev, "evaluate")
     md = run_report(ev, None, None, inputs["params"], tmp_path / "out").read_text()
     line = next(x for x in md.splitlines() if x.startswith("- ddk:"))
     assert line.startswith("- ddk: **1.00004 (unstable)**, 0.99999, 0.9000, ")
@@ -348,11 +357,12 @@ def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     metrics = json.loads((root / "ev" / "metrics.json").read_text())
     metrics["cv"]["0.5s"]["vx"]["rmse"] += 0.125
     (root / "ev" / "metrics.json").write_text(json.dumps(metrics))
-    (root / "replay.json").write_text(json.dumps(summary))
+    seal(root / "ev", "evaluate")
+    write_summary(root / "replay", summary, json.dumps(summary))
     params = root / "params.yaml"
     params.write_text("replay:\n  speed: 0\n")
-    out = run_report(root / "ev", root / "ingested" / "report.json", None, params, root / "out", replay=root / "replay.json")
-    return {"root": root, "md": out, "summary": root / "replay.json", "ev": root / "ev"}
+    out = run_report(root / "ev", root / "ingested" / "report.json", None, params, root / "out", replay=root / "replay" / "summary.json")
+    return {"root": root, "md": out, "summary": root / "replay" / "summary.json", "ev": root / "ev"}
 
 
 def test_replay_stream_next_to_batch(can_run: dict[str, Path]) -> None:
@@ -384,16 +394,15 @@ def test_replay_stream_next_to_batch(can_run: dict[str, Path]) -> None:
     assert "latency not measured" in md  # as fast as possible
 
 
-def test_replay_summary_missing_parts_skips_tables(can_run: dict[str, Path], tmp_path: Path) -> None:
+def test_replay_summary_missing_parts_is_refused_in_one_line(can_run: dict[str, Path], tmp_path: Path) -> None:
     summary = json.loads(can_run["summary"].read_text())
-    for key in ("timing", "frames", "latency_ms", "settings"):
-        summary.pop(key)
-    (tmp_path / "s.json").write_text(json.dumps(summary))
-    md = run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o", replay=tmp_path / "s.json").read_text()
-    assert len(_tables_after(md, "## CAN replay: streaming against batch")) == 1
-    (tmp_path / "bad.json").write_text("[1, 2]")
-    md = run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o2", replay=tmp_path / "bad.json").read_text()
-    assert "The replay summary is not a JSON object." in md
+    summary.pop("timing")
+    write_summary(tmp_path / "r", summary, json.dumps(summary))
+    with pytest.raises(InputError, match=r"r/summary.json: timing: Field required"):
+        run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o", replay=tmp_path / "r")
+    write_summary(tmp_path / "bad", {}, "[1, 2]")
+    with pytest.raises(InputError, match="bad/summary.json: .*valid dictionary"):
+        run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o2", replay=tmp_path / "bad")
 
 
 def test_real_ingest_report_lists_only_faulty_logs(can_run: dict[str, Path]) -> None:
@@ -410,13 +419,15 @@ def test_real_ingest_report_lists_only_faulty_logs(can_run: dict[str, Path]) -> 
 
 
 def test_all_clean_logs_are_one_line(inputs: dict[str, Path], tmp_path: Path) -> None:
-    ing = tmp_path / "ingest.json"
+    ing = tmp_path / "ingested"
+    ing.mkdir()
     rec = {"frames_read": 10, "gaps": 0, "rejected": {"unknown_id": 2, "duplicate": 0}, "coverage": {"x": 1.0}, "error": None}
-    ing.write_text(
+    (ing / "report.json").write_text(
         json.dumps(
             {"total": {"logs": 3, "frames_read": 30, "rejected": {"unknown_id": 6}}, "logs": [{"log": f"d/l{i}.blf", **rec} for i in range(3)]}
         )
     )
+    seal(ing, "ingest")
     md = run_report(inputs["ev"], ing, None, inputs["params"], tmp_path / "out").read_text()
     sec = _section(md, "## Ingest quality")
     assert "All 3 logs were clean: no gaps, nothing rejected (besides 2 frames per log of CAN ids not in the DBC)." in sec
@@ -454,32 +465,44 @@ def _times(cell: str) -> list[float]:
     return [] if cell in ("-", "–") else [float(x) for x in cell.split(" / ")]
 
 
-@pytest.mark.parametrize("with_aggregate", [False, True])
-def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path, with_aggregate: bool) -> None:
+def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path) -> None:
     from matplotlib.figure import Figure
 
-    from pipeline.track import aggregate_rows, summary_table
+    from pipeline.artifacts import tracking
 
-    m = _track_metrics()
-    if with_aggregate:  # as the track stage writes it: the rows beside the runs
-        m["aggregate"] = aggregate_rows(m)
+    runs = _track_metrics()
     tdir = tmp_path / "track"
-    (tdir / "plots").mkdir(parents=True)
-    (tdir / "metrics.json").write_text(json.dumps(m))
-    Figure().savefig(tdir / "plots" / "r1_path.png")
+    with tracking.writer(tdir) as w:  # as the track stage writes it: runs, and Table IX aggregated from them once
+        w.write_json("metrics.json", tracking.tracking_dict(["r1", "r2"], runs, []))
+        (w.path / "plots").mkdir()
+        Figure().savefig(w.path / "plots" / "r1_path.png")
     md = run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", track=tdir / "metrics.json").read_text()
     rows = _table_after(md, "## Closed-loop tracking (paper Table IX layout)")
     assert rows[0][:3] == ["stat", "controller", "N<sub>p</sub>\\|N<sub>c</sub>"] and rows[0][-2:] == ["fallbacks", "completed"]
-    # the oracle: the track stage's own Table IX (same aggregation), cell by cell
-    theirs = [_cells(line.replace("10|10", "10/10").replace("20|20", "20/20")) for line in summary_table(m).splitlines()[2:]]
     ours = rows[1:]
-    assert len(ours) == len(theirs) == 8
-    for a, b in zip(ours, theirs):
-        assert a[0] == b[0] and a[2].replace("\\|", "/") == b[2]
-        assert [_num(x) for x in a[3:9]] == pytest.approx([float(x) for x in b[3:9]], abs=1e-3)
-        for i in (9, 10):  # QP solve and step times
-            assert _times(a[i]) == pytest.approx(_times(b[i]), abs=5e-3)
-        assert a[11] == b[11] and a[12].strip("*") == b[12]
+    assert len(ours) == 8
+    # the oracle: Table IX computed here from the runs (mean of the means, max of the maxes, median of the
+    # median times, max of the p99 and max times, fallbacks summed), cell by cell
+    names = {"ddk": "DDK-MPC", "ltv": "LTV-MPC", "pure_pursuit": "pure pursuit"}
+    keys = [(c, h) for c, by_h in runs.items() for h in by_h]
+    cols = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+    for stat, fn in (("mean", np.mean), ("max", np.max)):
+        mine = [r for r in ours if r[0] == stat]
+        assert [(r[1], r[2].replace("\\|", "|")) for r in mine] == [(names[c], h) for c, h in keys]
+        for r, (c, h) in zip(mine, keys):
+            rs = list(runs[c][h].values())
+            assert [_num(x) for x in r[3:9]] == pytest.approx([float(fn([x[stat][k] for x in rs])) for k in cols], abs=1e-3)
+            if all(x["solve_ms"] for x in rs):
+                want = [
+                    np.median([x["solve_ms"]["median"] for x in rs]),
+                    max(x["solve_ms"]["p99"] for x in rs),
+                    max(x["solve_ms"]["max"] for x in rs),
+                ]
+                assert _times(r[9]) == pytest.approx(want, abs=5e-3)
+            else:
+                assert r[9] == "–"
+            assert r[11] == str(sum(sum(x["fallbacks"].values()) for x in rs))
+            assert r[12].strip("*") == f"{sum(x['completed'] for x in rs)}/{len(rs)}"
     mean = {(r[1], r[2]): r for r in ours if r[0] == "mean"}
     assert mean[("DDK-MPC", "10\\|10")][3] == "2.000"  # mean of 1.0 and 3.0
     assert mean[("DDK-MPC", "20\\|20")][3] == "**0.600**"  # lowest mean P2P, bold
@@ -488,21 +511,24 @@ def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path, with_aggregate:
     assert mean[("DDK-MPC", "10\\|10")][11] == "2" and mean[("LTV-MPC", "10\\|10")][12] == "**1/2**"
     assert "Did not complete every reference: LTV-MPC 10|10." in md
     assert "![r1_path](plots/track/r1_path.png)" in md and (tmp_path / "out" / "plots" / "track" / "r1_path.png").is_file()
-    assert track_section({"ddk": {}}) == "The tracking metrics hold no runs.\n"
+    ran = {r[0]: r for r in _table_after(md, "## Optional stages")[1:]}
+    assert ran["track"][1:] == ["yes", "4 Table IX rows over 2 references"]
 
 
 # ---------------------------------------------------------------- errors and CLI
 
 
-def test_missing_metrics_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
-    with pytest.raises(InputError, match="metrics.json: evaluation metrics not found"):
-        run_report(tmp_path, None, None, inputs["params"], tmp_path / "out")
+def test_an_unsealed_evaluation_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
+    (tmp_path / "ev").mkdir()
+    (tmp_path / "ev" / "metrics.json").write_text((inputs["ev"] / "metrics.json").read_text())
+    with pytest.raises(InputError, match="ev: no manifest.json: .*rerun the evaluate stage"):
+        run_report(tmp_path / "ev", None, None, inputs["params"], tmp_path / "out")
 
 
 def test_bad_replay_json_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
-    (tmp_path / "r.json").write_text("{not json")
-    with pytest.raises(InputError, match="r.json: replay summary is not valid JSON"):
-        run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", replay=tmp_path / "r.json")
+    write_summary(tmp_path / "r", {}, "{not json")
+    with pytest.raises(InputError, match="r/summary.json: not valid JSON"):
+        run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", replay=tmp_path / "r")
 
 
 def test_cli(inputs: dict[str, Path], tmp_path: Path) -> None:
@@ -529,3 +555,4 @@ def test_cli(inputs: dict[str, Path], tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     md = (tmp_path / "r" / "report.md").read_text()
     assert "## Models" in md and "## CAN replay" not in md
+    assert "none.json does not exist" in _section(md, "## Optional stages")

@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.episodes import EpisodesConfig, read_split, read_windows, run_episodes
+from pipeline.artifacts.episodes import EpisodesFolder
+from pipeline.episodes import EpisodesConfig, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.splits import SplitConfig, assign_logs, time_labels
 from tests.helpers.ingested import arc, write_log
@@ -33,13 +34,13 @@ def _long_log(path: Path, rows: int, seed: int = 0) -> Path:
 
 
 def _splits(out: Path) -> dict[str, pd.DataFrame]:
-    return {s: read_split(out, s) for s in ("train", "val", "test")}
+    return {s: EpisodesFolder(out).split(s) for s in ("train", "val", "test")}
 
 
 def _min_distance_to_train(out: Path) -> float:
     """Smallest time distance between a training sample and a sample of any evaluation window (same log)."""
     sp = _splits(out)
-    win = read_windows(out)
+    win = EpisodesFolder(out).windows()
     best = np.inf
     for split in ("val", "test"):
         eps = {e: g.reset_index(drop=True) for e, g in sp[split].groupby("episode")}

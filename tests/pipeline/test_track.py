@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,6 +11,8 @@ import pytest
 from ddk.ltv_mpc import affine_latent_model, linearise
 from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
+from pipeline.artifacts.models import save_model
+from pipeline.artifacts.tracking import read_tracking
 from pipeline.car import suv_car
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import VehicleParams
@@ -70,24 +71,29 @@ def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
     assert ref.states[:, 3].max() - ref.states[:, 3].min() > 10.0  # strong braking is in it
     cfg = TrackConfig(horizons=(20,), references=0, output="paper", compare_outputs=False)
     metrics, traces = run_track([ref], cfg, model=linear_surrogate(), normalisation=NORM)
+    runs = metrics["runs"]
     for name, key in (("ddk", "20|20"), ("ltv", "20|20"), ("pure_pursuit", "-")):
-        m = metrics[name][key][ref.name]
+        m = runs[name][key][ref.name]
         assert m["completed"] and m["steps"] == len(ref.states) - 1
         trace, errs = traces[name][key][ref.name]
         assert np.all(errs["lateral"] <= errs["p2p"] + 1e-9)  # nearest point is never farther than the matched one
         assert np.all(np.abs(trace.controls[:, 1]) <= 1.0)
         assert np.all(np.abs(trace.controls[:, 0]) <= VehicleParams().max_steering_wheel + 1e-9)
         assert m["step_ms"]["median"] > 0
-    assert metrics["ltv"]["20|20"][ref.name]["mean"]["p2p"] < 0.5
-    assert metrics["ddk"]["20|20"][ref.name]["mean"]["p2p"] < 2.0  # a single linearisation: worse, but tracks
-    assert metrics["pure_pursuit"]["-"][ref.name]["mean"]["lateral"] < 0.3
-    files = write_outputs(tmp_path, metrics, traces, [ref])
-    assert json.loads((tmp_path / "metrics.json").read_text())["ltv"]["20|20"][ref.name]["completed"]
-    assert "| mean | ddk | 20|20 |" in (tmp_path / "report.md").read_text()
-    agg = {r["controller"]: r for r in json.loads((tmp_path / "metrics.json").read_text())["aggregate"]}
-    assert agg["ltv"]["mean"]["p2p"] == pytest.approx(metrics["ltv"]["20|20"][ref.name]["mean"]["p2p"])
-    assert "solve_ms" in agg["ddk"] and "solve_ms" not in agg["pure_pursuit"]
-    assert all((tmp_path / f).stat().st_size > 0 for f in files)
+    assert runs["ltv"]["20|20"][ref.name]["mean"]["p2p"] < 0.5
+    assert runs["ddk"]["20|20"][ref.name]["mean"]["p2p"] < 2.0  # a single linearisation: worse, but tracks
+    assert runs["pure_pursuit"]["-"][ref.name]["mean"]["lateral"] < 0.3
+    out = tmp_path / "track"
+    files = write_outputs(out, metrics, traces, [ref])
+    stored = read_tracking(out).tracking  # through the artifacts layer: sealed, checked, typed
+    assert stored.references == [ref.name] and stored.runs["ltv"]["20|20"][ref.name].completed
+    assert "| mean | DDK-MPC | 20\\|20 |" in (out / "report.md").read_text()
+    agg = {r.controller: r for r in stored.table_ix}
+    # one reference: Table IX's row is that run's own numbers
+    assert agg["ltv"].mean["p2p"] == pytest.approx(runs["ltv"]["20|20"][ref.name]["mean"]["p2p"], rel=1e-12)
+    assert agg["ltv"].max["vx"] == pytest.approx(runs["ltv"]["20|20"][ref.name]["max"]["vx"], rel=1e-12)
+    assert agg["ddk"].solve_ms is not None and agg["pure_pursuit"].solve_ms is None
+    assert all((out / f).stat().st_size > 0 for f in files) and (out / "manifest.json").is_file()
 
 
 def test_config_rejects_unknown_controller() -> None:
@@ -143,7 +149,7 @@ def test_cli_refuses_a_model_without_a_latent_linear_model(tmp_path) -> None:
     from ddk.baselines.constant import ConstantVelocity
     from pipeline.cli import app
 
-    ConstantVelocity(0.02).save(tmp_path / "cv")
+    save_model(ConstantVelocity(0.02), tmp_path / "cv", "baseline")
     res = CliRunner().invoke(app, ["track", "--episodes", str(tmp_path), "--model", str(tmp_path / "cv"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2
     assert "no latent linear model" in res.output and str(tmp_path / "cv") in res.output

@@ -14,10 +14,12 @@ from typer.testing import CliRunner
 
 from ddk.normalise import Normalisation
 from ddk.registry import load_model
+from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT, STATE
 from pipeline.cli import app
 from pipeline.errors import InputError
 from pipeline.train import read_episodes
+from tests.helpers.artifacts import seal
 
 
 @pytest.fixture(autouse=True)
@@ -77,6 +79,7 @@ def write_episodes(folder: Path, seed: int = 0) -> Normalisation:
         np.array([3.0, 1.0]),
     )
     norm.save(folder / "normalisation.json")
+    seal(folder, "episodes")
     return norm
 
 
@@ -106,7 +109,7 @@ def test_cli_trains_writes_model_and_curve(tmp_path: Path) -> None:
     assert list(rows[0])[:3] == ["epoch", "train_loss", "val_loss"] and "val_loss_mr" in rows[0]
     assert not (out / "training_curve.csv").exists()
     # The trained model predicts in physical units on an episode slice.
-    eps = read_episodes(tmp_path / "episodes", "test", norm)
+    eps = read_episodes(EpisodesFolder(tmp_path / "episodes"), "test")
     s, u = eps[0]
     pred = pr.predict(s[None, :1], u[None, :50])
     assert pred.shape == (1, 51, 6) and np.isfinite(pred).all()
@@ -142,18 +145,26 @@ def test_bad_params_one_line_error(tmp_path: Path, params: str, args: list[str],
 
 
 def test_bad_episode_files_refused(tmp_path: Path) -> None:
-    norm = write_episodes(tmp_path / "episodes")
-    (tmp_path / "episodes" / "normalisation.json").write_text("{}")
-    from pipeline.train import read_normalisation
-
+    write_episodes(tmp_path / "episodes")
+    ep = tmp_path / "episodes"
+    (ep / "normalisation.json").write_text("{}")
+    with pytest.raises(InputError, match="normalisation.json: content differs from its sha256"):  # edited after the stage
+        _ = EpisodesFolder(ep).normalisation
+    seal(ep, "episodes")
     with pytest.raises(InputError, match="normalisation"):
-        read_normalisation(tmp_path / "episodes")
-    df = pd.read_parquet(tmp_path / "episodes" / "train.parquet")
+        _ = EpisodesFolder(ep).normalisation
+    write_episodes(tmp_path / "e2")
+    ep = tmp_path / "e2"
+    df = pd.read_parquet(ep / "train.parquet")
     df.loc[10:20, "t"] += 0.5  # a gap inside an episode
-    df.to_parquet(tmp_path / "episodes" / "train.parquet", index=False)
-    with pytest.raises(InputError, match="consecutive"):
-        read_episodes(tmp_path / "episodes", "train", norm)
-    df = pd.read_parquet(tmp_path / "episodes" / "val.parquet").rename(columns={"pedal": "accel"})
-    df.to_parquet(tmp_path / "episodes" / "val.parquet", index=False)
+    df.to_parquet(ep / "train.parquet", index=False)
+    seal(ep, "episodes")
+    with pytest.raises(InputError, match="not one 20 ms step"):
+        read_episodes(EpisodesFolder(ep), "train")
+    write_episodes(tmp_path / "e3")
+    ep = tmp_path / "e3"
+    df = pd.read_parquet(ep / "val.parquet").rename(columns={"pedal": "accel"})
+    df.to_parquet(ep / "val.parquet", index=False)
+    seal(ep, "episodes")
     with pytest.raises(InputError, match="differ from normalisation"):
-        read_episodes(tmp_path / "episodes", "val", norm)
+        read_episodes(EpisodesFolder(ep), "val")

@@ -1,0 +1,109 @@
+"""The ingest stage's output: one Parquet per log on the 20 ms grid, and report.json.
+
+Folder (docs/contracts.md): `<log_stem>.parquet` per log (columns t, segment,
+the six states, steer, pedal|accel; schema metadata `ddk` =
+{"log", "profile", "longitudinal"}), `report.json`, `manifest.json`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+
+from pipeline.artifacts.folder import FolderWriter, StageFolder, parquet_metadata, rerun, write_parquet
+from pipeline.artifacts.results import Record, validate
+from pipeline.channels import LONGITUDINAL, STATE, STEER
+from pipeline.errors import InputError
+
+STAGE = "ingest"
+REPORT = "report.json"
+
+
+class LogRecord(Record):
+    """One log of report.json (`pipeline.ingest.LogReport`)."""
+
+    log: str
+    frames_read: int = 0
+    frames_decoded: int = 0
+    rejected: dict[str, int] = {}
+    lines_skipped: int = 0
+    bad_values: dict[str, int] = {}
+    truncated: bool = False
+    gaps: int = 0
+    segments: int = 0
+    rows: int = 0
+    coverage: dict[str, float] = {}
+    error: str | None = None
+
+
+class IngestTotals(Record):
+    logs: int
+    logs_failed: int = 0
+    frames_read: int = 0
+    frames_decoded: int = 0
+    rejected: dict[str, int] = {}
+    lines_skipped: int = 0
+    truncated_logs: int = 0
+    gaps: int = 0
+    segments: int = 0
+    rows: int = 0
+    coverage: dict[str, float] = {}
+
+
+class IngestReport(Record):
+    total: IngestTotals
+    logs: list[LogRecord]
+
+
+def writer(out_dir: str | Path) -> FolderWriter:
+    """The ingest output folder's writer: logs are written into its `path` (by worker processes too)."""
+    return FolderWriter(out_dir, STAGE)
+
+
+def write_log(frame: pd.DataFrame, metadata: Mapping[str, Any], path: Path) -> None:
+    """One ingested log as Parquet with page checksums (called inside the writer's temporary folder)."""
+    write_parquet(pa.Table.from_pandas(frame, preserve_index=False), Path(path), metadata)
+
+
+class IngestedFolder:
+    """A sealed ingest folder: its logs (only those its manifest lists) and report."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.folder = StageFolder(path, STAGE)
+        self.path = self.folder.path
+
+    @property
+    def logs(self) -> list[str]:
+        """Stems of the ingested logs, sorted."""
+        return [n[: -len(".parquet")] for n in self.folder.names(".parquet")]
+
+    def read_log(self, stem: str) -> tuple[pd.DataFrame, str]:
+        """One log's rows (t, segment, STATE, steer, pedal|accel) and its longitudinal control name."""
+        name = f"{stem}.parquet"
+        path = self.path / name
+        table = self.folder.read_parquet(name)
+        names = set(table.column_names)
+        lon = [c for c in LONGITUDINAL if c in names]
+        if len(lon) != 1:
+            raise InputError(path, f"needs exactly one longitudinal control column of {LONGITUDINAL}, found {lon or 'none'}; {rerun(STAGE)}")
+        need = ["t", "segment", *STATE, STEER, lon[0]]
+        missing = [c for c in need if c not in names]
+        if missing:
+            raise InputError(path, f"missing column(s) {', '.join(missing)}; {rerun(STAGE)}")
+        declared = parquet_metadata(table, path).get("longitudinal", lon[0])
+        if declared != lon[0]:
+            raise InputError(path, f"metadata says longitudinal {declared!r} but the column is {lon[0]!r}")
+        frame = table.select(need).to_pandas()
+        for c in need:
+            if not pd.api.types.is_numeric_dtype(frame[c]):
+                raise InputError(path, f"column {c!r} is not numeric ({frame[c].dtype})")
+        return frame, lon[0]
+
+    @cached_property
+    def report(self) -> IngestReport:
+        return validate(IngestReport, self.folder.read_json(REPORT), self.path / REPORT)

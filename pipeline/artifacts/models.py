@@ -1,0 +1,172 @@
+"""Model folders (`models/<name>/`): the ddk model files, sealed by the layer's manifest.
+
+The file format inside (config.json with kind, format_version, config,
+normalisation and a checksum over its own content and the weights;
+weights.safetensors) belongs to `ddk` (`ddk.modelfile`), which can load a model
+folder on its own. The layer adds the folder-level guarantees every pipeline
+consumer relies on: the folder is written atomically under a lock, its manifest
+lists every file with its sha256, and a model is loaded only from a sealed folder
+whose files all match.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ddk.predictor import Predictor
+from pipeline.artifacts.folder import FolderWriter, StageFolder
+from pipeline.artifacts.results import Record, validate
+from pipeline.errors import ConfigError, InputError
+
+STAGE = "model"  # a model folder is written by the train or the baseline stage
+CONFIG, WEIGHTS = "config.json", "weights.safetensors"
+
+
+def writer(out_dir: str | Path, stage: str) -> FolderWriter:
+    """A model folder's writer; `stage` is "train" or "baseline" (recorded in the manifest)."""
+    if stage not in ("train", "baseline"):
+        raise ValueError(f"a model folder is written by train or baseline, not {stage!r}")
+    return FolderWriter(out_dir, stage)
+
+
+def save_model(predictor: Any, out_dir: str | Path, stage: str) -> None:
+    """`predictor.save(dir)` into a sealed model folder."""
+    with writer(out_dir, stage) as w:
+        predictor.save(w.path)
+
+
+def open_model(directory: str | Path) -> StageFolder:
+    """A sealed model folder with every listed file checked against its sha256."""
+    folder = StageFolder(directory, STAGE)
+    for name in folder.names():
+        folder.read_bytes(name)
+    if not folder.has(CONFIG):
+        raise InputError(folder.path, f"no {CONFIG} in the model folder's manifest")
+    return folder
+
+
+def load_model(directory: str | Path) -> Predictor:
+    """A model from a sealed, intact folder (`ddk.registry.load_model` does the rest of the checks)."""
+    from ddk.registry import load_model as ddk_load
+
+    open_model(directory)
+    return ddk_load(Path(directory))
+
+
+def load_models(dirs: Sequence[str | Path], command: str) -> dict[str, Predictor]:
+    """Model folders -> {folder name: Predictor}; names must be unique (they key the metrics)."""
+    models: dict[str, Predictor] = {}
+    for d in map(Path, dirs):
+        if d.name in models:
+            raise ConfigError(f"{command}: two model directories are named {d.name!r}")
+        models[d.name] = load_model(d)
+    return models
+
+
+def model_dirs(models: str | Path | Iterable[str | Path] | None) -> dict[str, Path]:
+    """Model name (folder name) -> folder: one model folder, a folder of them, or a list.
+    Hidden entries (a writer's temporary folders, locks) are never models."""
+    if models is None:
+        return {}
+    paths = [Path(models)] if isinstance(models, (str, Path)) else [Path(p) for p in models]
+    out: dict[str, Path] = {}
+    for p in paths:
+        if (p / CONFIG).is_file() or (p / "manifest.json").is_file():
+            out[p.name] = p
+        elif p.is_dir():
+            out.update({c.name: c for c in sorted(p.iterdir()) if c.is_dir() and not c.name.startswith(".")})
+        else:
+            raise InputError(p, "not a model directory or a folder of them")
+    return out
+
+
+# ---------------------------------------------------------------- what the report shows of a model
+
+
+class Training(Record):
+    seconds: float | None = None  # Koopman training
+    fit_seconds_total: float | None = None  # baselines: the whole fit
+    epochs_run: int | None = None
+    steps: int | None = None
+    pairs: int | None = None  # EDMDc least-squares pairs
+    samples: int | None = None  # physics fit samples
+    stopped_by: str | None = None
+    best_epoch: int | None = None
+    best_val_loss: float | None = None
+
+
+class ModelFile(Record):
+    kind: str
+    format_version: int
+    model: dict[str, Any] | None = None  # Koopman ModelConfig
+    dictionary_size: int | None = None  # EDMDc
+    parameters: dict[str, Any] | None = None  # physics: fitted physical parameters
+    eigenvalues: dict[str, Any] | None = None
+    training: Training = Training()
+
+
+@dataclass(frozen=True)
+class ModelSummary:
+    """One model folder summarised for the report's Models table."""
+
+    name: str
+    kind: str
+    lifted: int | None  # latent / dictionary size
+    parameters: int | None  # trained numbers
+    seconds: float | None
+    epochs: int | None
+    steps: int | None
+    samples: int | None
+    stopped_by: str | None
+    best_epoch: int | None
+    best_val_loss: float | None
+    eigenvalues: np.ndarray | None
+
+
+def _count(v: Any) -> int:
+    if isinstance(v, Mapping):
+        return sum(_count(x) for x in v.values())
+    return int(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v))
+
+
+def model_summary(directory: str | Path) -> ModelSummary:
+    folder = open_model(directory)
+    where = folder.path / CONFIG
+    cfg = validate(ModelFile, folder.read_json(CONFIG), where)
+    params: int | None
+    if folder.has(WEIGHTS):
+        from safetensors import SafetensorError, safe_open
+
+        try:
+            with safe_open(str(folder.path / WEIGHTS), framework="numpy") as f:
+                params = int(sum(int(np.prod(f.get_slice(k).get_shape())) for k in f.keys()))
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise InputError(folder.path / WEIGHTS, f"not a safetensors file ({exc})") from None
+    elif cfg.parameters is not None:
+        params = _count(cfg.parameters)
+    else:
+        params = 0 if cfg.kind == "constant_velocity" else None
+    tr = cfg.training
+    mu = None
+    if cfg.eigenvalues is not None and "real" in cfg.eigenvalues:
+        mu = np.asarray(cfg.eigenvalues["real"], dtype=np.float64) + 1j * np.asarray(cfg.eigenvalues.get("imag", 0.0), dtype=np.float64)
+    lifted = (cfg.model or {}).get("K") or cfg.dictionary_size
+    return ModelSummary(
+        name=Path(directory).name,
+        kind=cfg.kind,
+        lifted=int(lifted) if lifted else None,
+        parameters=params,
+        seconds=tr.seconds if tr.seconds is not None else tr.fit_seconds_total,
+        epochs=tr.epochs_run,
+        steps=tr.steps,
+        samples=tr.pairs if tr.pairs is not None else tr.samples,
+        stopped_by=tr.stopped_by,
+        best_epoch=tr.best_epoch,
+        best_val_loss=tr.best_val_loss,
+        eigenvalues=mu,
+    )

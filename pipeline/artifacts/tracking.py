@@ -1,0 +1,127 @@
+"""The track stage's output: closed-loop runs, the paper's Table IX rows (aggregated once, here), plots.
+
+Folder (docs/contracts.md): `metrics.json` (`Tracking`: references, runs
+controller -> "Np|Nc" (or "-") -> reference -> `RunMetrics`, `table_ix` rows, the
+read-out fits), `report.md`, `plots/<reference>_{path,errors}.png`, `manifest.json`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.artifacts.folder import FolderWriter, StageFolder
+from pipeline.artifacts.results import Record, validate
+
+STAGE = "track"
+METRICS, REPORT, PLOTS = "metrics.json", "report.md", "plots"
+COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+
+
+class TimeStats(Record):
+    median: float
+    p99: float
+    max: float
+
+
+class RunMetrics(Record):
+    mean: dict[str, float]
+    max: dict[str, float]
+    step_ms: TimeStats | None = None  # the whole controller call
+    solve_ms: TimeStats | None = None  # QP update + solve only (MPCs)
+    steps: int
+    completed: bool
+    fallbacks: dict[str, int] = {}
+
+
+class TableRow(Record):
+    """One Table IX row: a controller at one Np|Nc over all references."""
+
+    controller: str
+    horizon: str
+    references: int
+    completed: int
+    mean: dict[str, float]  # mean of the runs' means
+    max: dict[str, float]  # max of the runs' maxes
+    fallbacks: int
+    step_ms: TimeStats | None = None  # median of the runs' medians, max of their p99 and max
+    solve_ms: TimeStats | None = None
+
+
+class Tracking(Record):
+    plant: dict[str, Any] | None = None  # what was driven: {kind: suv | identified, name, ...}; None: the synthetic SUV
+    references: list[str]
+    runs: dict[str, dict[str, dict[str, RunMetrics]]]
+    table_ix: list[TableRow]
+    readout: list[dict[str, Any]] = []
+
+
+def run_dict(m: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's metrics as stored: empty time stats (no QP) as null."""
+    return {**m, "step_ms": m.get("step_ms") or None, "solve_ms": m.get("solve_ms") or None}
+
+
+def table_ix(runs: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]) -> list[dict[str, Any]]:
+    """Per controller and Np|Nc over all references (paper Table IX): mean of the runs' means, max of their
+    maxes; times: median of the runs' medians, max of their p99 and max; fallbacks summed."""
+    out = []
+    for name, by_h in runs.items():
+        for h, by_ref in by_h.items():
+            rs = list(by_ref.values())
+            row: dict[str, Any] = {
+                "controller": name,
+                "horizon": h,
+                "references": len(rs),
+                "completed": sum(bool(r["completed"]) for r in rs),
+                "mean": {c: float(np.mean([r["mean"][c] for r in rs])) for c in COLUMNS},
+                "max": {c: float(np.max([r["max"][c] for r in rs])) for c in COLUMNS},
+                "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in rs)),
+            }
+            for key in ("step_ms", "solve_ms"):
+                if all(r.get(key) for r in rs):
+                    row[key] = {
+                        "median": float(np.median([r[key]["median"] for r in rs])),
+                        "p99": float(np.max([r[key]["p99"] for r in rs])),
+                        "max": float(np.max([r[key]["max"] for r in rs])),
+                    }
+                else:
+                    row[key] = None
+            out.append(row)
+    return out
+
+
+def tracking_dict(
+    references: list[str], runs: Mapping[str, Any], readout: list[dict[str, Any]], plant: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """metrics.json's content: the runs, and Table IX computed from them (once, here)."""
+    stored = {n: {h: {r: run_dict(m) for r, m in by_r.items()} for h, by_r in by_h.items()} for n, by_h in runs.items()}
+    out: dict[str, Any] = {"references": list(references), "runs": stored, "table_ix": table_ix(stored), "readout": list(readout)}
+    if plant is not None:
+        out["plant"] = dict(plant)
+    return out
+
+
+def writer(out_dir: str | Path) -> FolderWriter:
+    return FolderWriter(out_dir, STAGE)
+
+
+@dataclass(frozen=True)
+class TrackingFolder:
+    path: Path
+    tracking: Tracking
+    plots: list[str] = field(default_factory=list)  # PNG names under plots/
+    folder: StageFolder | None = None
+
+    def plot(self, name: str) -> Path:
+        assert self.folder is not None
+        return self.folder.verified_path(f"{PLOTS}/{name}")
+
+
+def read_tracking(path: str | Path) -> TrackingFolder:
+    folder = StageFolder(path, STAGE)
+    tracking = validate(Tracking, folder.read_json(METRICS), folder.path / METRICS)
+    return TrackingFolder(folder.path, tracking, [Path(n).name for n in folder.names(".png", under=PLOTS)], folder)
