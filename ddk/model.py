@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ddk import modelfile
 from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
@@ -499,7 +499,7 @@ def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, trainin
     save_file(tensors, str(directory / WEIGHTS), metadata={"ddk": f"{net.kind} format {FORMAT_VERSION}"})
     desc = _describe(net, normalisation, dict(training or {}))
     desc["weights"] = {"file": WEIGHTS, "sha256": _sha256(directory / WEIGHTS)}
-    (directory / CONFIG).write_text(json.dumps(desc, indent=2) + "\n")
+    modelfile.write_config(directory, desc)  # last: its checksum covers the config (normalisation included) and the weights
 
 
 def _sha256(path: Path) -> str:
@@ -513,14 +513,7 @@ def load(directory: str | Path) -> KoopmanPredictor:
 
     directory = Path(directory)
     cfg_path, w_path = directory / CONFIG, directory / WEIGHTS
-    if not cfg_path.is_file():
-        raise ModelFileError(directory, f"no {CONFIG}, not a model directory")
-    try:
-        desc = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(cfg_path, f"not valid JSON ({exc})") from None
-    if not isinstance(desc, dict):
-        raise ModelFileError(cfg_path, "not a model config")
+    desc = modelfile.read_config(directory)  # checksum over the config and the weights, or a one-line refusal
     if desc.get("format_version") != FORMAT_VERSION:
         raise ModelFileError(cfg_path, f"format_version {desc.get('format_version')!r}, this code reads {FORMAT_VERSION}")
     kind = desc.get("kind")

@@ -7,7 +7,6 @@ directory's config.json and dispatches on its "kind".
 from __future__ import annotations
 
 import importlib
-import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,14 +23,11 @@ def register(kind: str, loader: str) -> None:
 
 
 def load_model(directory: str | Path) -> Predictor:
+    from ddk.modelfile import read_config
+
     directory = Path(directory)
     cfg_path = directory / "config.json"
-    if not cfg_path.is_file():
-        raise ModelFileError(directory, "no config.json, not a model directory")
-    try:
-        kind = json.loads(cfg_path.read_text())["kind"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ModelFileError(cfg_path, f"not a model config ({exc})") from None
+    kind = read_config(directory).get("kind")  # every kind: the config's checksum (normalisation, weights) is checked first
     _import_builtin()
     if kind not in LOADERS:
         raise ModelFileError(cfg_path, f"unknown model kind {kind!r} (known: {sorted(LOADERS)})")

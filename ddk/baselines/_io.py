@@ -7,11 +7,11 @@ one-line `ModelFileError` naming the file and the problem.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ddk import modelfile
 from ddk.errors import ModelFileError
 from ddk.normalise import Normalisation
 
@@ -20,21 +20,15 @@ WEIGHTS = "weights.safetensors"
 
 
 def write_config(directory: Path, config: dict) -> None:
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
+    """config.json, written last (after the weights): `ddk.modelfile` seals it with a checksum over it and them."""
+    modelfile.write_config(directory, config)
 
 
 def read_config(directory: Path, kind: str, format_version: int) -> dict:
-    """config.json of `directory`, checked to be of `kind` and `format_version`."""
+    """config.json of `directory`, checksum-checked (`ddk.modelfile`), of `kind` and `format_version`."""
     path = Path(directory) / CONFIG
-    if not path.is_file():
-        raise ModelFileError(path, f"missing, {directory} is not a model directory")
-    try:
-        cfg = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(path, f"not valid JSON ({exc})") from None
-    if not isinstance(cfg, dict) or cfg.get("kind") != kind:
+    cfg = modelfile.read_config(directory)
+    if cfg.get("kind") != kind:
         got = cfg.get("kind") if isinstance(cfg, dict) else None
         raise ModelFileError(path, f"kind {got!r}, expected {kind!r}")
     if cfg.get("format_version") != format_version:
@@ -52,6 +46,7 @@ def read_normalisation(directory: Path, cfg: dict) -> Normalisation:
 def write_weights(directory: Path, arrays: dict[str, np.ndarray]) -> None:
     from safetensors.numpy import save_file
 
+    Path(directory).mkdir(parents=True, exist_ok=True)
     save_file({k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}, str(Path(directory) / WEIGHTS))
 
 

@@ -178,6 +178,7 @@ class Edmdc:
     def save(self, directory: Path) -> None:
         directory = Path(directory)
         eig = self.eigenvalues
+        write_weights(directory, {"A": self.A, "B": self.B, "powers": self.dictionary.powers, "centers": self.dictionary.centers})
         write_config(
             directory,
             {
@@ -192,7 +193,6 @@ class Edmdc:
                 "training": self.summary,
             },
         )
-        write_weights(directory, {"A": self.A, "B": self.B, "powers": self.dictionary.powers, "centers": self.dictionary.centers})
 
 
 def fit(states: np.ndarray, controls: np.ndarray, normalisation: Normalisation, config: EdmdcConfig) -> Edmdc:

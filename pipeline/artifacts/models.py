@@ -41,12 +41,16 @@ def save_model(predictor: Any, out_dir: str | Path, stage: str) -> None:
 
 
 def open_model(directory: str | Path) -> StageFolder:
-    """A sealed model folder with every listed file checked against its sha256."""
+    """A sealed model folder with every listed file checked against its sha256, and ddk's own checksum
+    (config.json's content, normalisation included, and the weights) checked too."""
+    from ddk.modelfile import read_config
+
     folder = StageFolder(directory, STAGE)
     for name in folder.names():
         folder.read_bytes(name)
     if not folder.has(CONFIG):
         raise InputError(folder.path, f"no {CONFIG} in the model folder's manifest")
+    read_config(folder.path)
     return folder
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from ddk.baselines.constant import ConstantVelocity, load
 from ddk.errors import ModelFileError
+from ddk.modelfile import write_config
 from ddk.predictor import Predictor
 from ddk.registry import load_model
 
@@ -53,7 +54,7 @@ def test_save_load_and_bad_files(tmp_path) -> None:
     np.testing.assert_array_equal(again.predict(s0, np.zeros((1, 7, 2))), model.predict(s0, np.zeros((1, 7, 2))))
     cfg = json.loads((tmp_path / "cv" / "config.json").read_text())
     cfg["format_version"] = 99
-    (tmp_path / "cv" / "config.json").write_text(json.dumps(cfg))
+    write_config(tmp_path / "cv", cfg)
     with pytest.raises(ModelFileError, match="format_version"):
         load(tmp_path / "cv")
     with pytest.raises(ValueError, match="states must have shape"):

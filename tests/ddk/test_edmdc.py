@@ -9,6 +9,7 @@ import pytest
 
 from ddk.baselines.edmdc import Dictionary, EdmdcConfig, fit, load, make_lifting
 from ddk.errors import ModelFileError
+from ddk.modelfile import write_config
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
 from ddk.registry import load_model
@@ -121,13 +122,13 @@ def test_save_load_round_trip_and_tampering(tmp_path) -> None:
     again = load_model(tmp_path / "m")
     np.testing.assert_array_equal(again.predict(s[:3, :1], u[:3]), model.predict(s[:3, :1], u[:3]))
     cfg["dictionary_size"] += 1
-    (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
+    write_config(tmp_path / "m", cfg)
     with pytest.raises(ModelFileError, match="dictionary_size"):
         load(tmp_path / "m")
     cfg["dictionary_size"] -= 1
     cfg["n_centers"] += 1
     cfg["dictionary_size"] += 1
-    (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
+    write_config(tmp_path / "m", cfg)
     with pytest.raises(ModelFileError, match="shape"):
         load(tmp_path / "m")
     (tmp_path / "m" / "weights.safetensors").write_bytes(b"not a tensor file")

@@ -12,6 +12,7 @@ import torch
 
 from ddk.errors import ModelFileError
 from ddk.model import VARIANTS, KoopmanNet, KoopmanPredictor, ModelConfig, load
+from ddk.modelfile import write_config
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
 from ddk.registry import load_model
@@ -134,7 +135,7 @@ def test_weights_of_another_model_refused(tmp_path: Path) -> None:
     cfg_b = json.loads((tmp_path / "b" / "config.json").read_text())
     # A config that claims K=12 with a's weights (and a's checksum, so only the shapes disagree).
     cfg_a["model"] = cfg_b["model"]
-    (tmp_path / "a" / "config.json").write_text(json.dumps(cfg_a))
+    write_config(tmp_path / "a", cfg_a)
     with pytest.raises(ModelFileError, match="shape|missing"):
         load(tmp_path / "a")
 
@@ -154,6 +155,9 @@ def test_mismatched_config_refused(tmp_path: Path, edit, message: str) -> None:
     d = json.loads(path.read_text())
     edit(d)
     path.write_text(json.dumps(d))
+    with pytest.raises(ModelFileError, match="content differs from its checksum"):  # an edit by hand
+        load(tmp_path)
+    write_config(tmp_path, d)  # the same content sealed anew: the checks behind the checksum
     with pytest.raises(ModelFileError, match=message):
         load(tmp_path)
 
@@ -248,7 +252,7 @@ def test_residual_model_round_trips_and_old_files_mean_paper(tmp_path: Path) -> 
     _predictor("ddk").save(tmp_path / "old")
     desc = json.loads((tmp_path / "old" / "config.json").read_text())
     del desc["model"]["readout"]
-    (tmp_path / "old" / "config.json").write_text(json.dumps(desc))
+    write_config(tmp_path / "old", desc)
     assert load(tmp_path / "old").config.readout == "paper"
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from ddk.baselines.physics import BicycleCoefficients, BicycleModel, PhysicsConfig, fit, load
 from ddk.errors import ModelFileError
+from ddk.modelfile import write_config
 from ddk.predictor import Predictor
 from ddk.registry import load_model
 
@@ -145,7 +146,7 @@ def test_save_load_round_trip_and_bad_files(tmp_path, episodes) -> None:
     assert eig.shape == (6,) and np.all(np.abs(eig) <= 1.0 + 1e-12)
     cfg = json.loads((tmp_path / "phys" / "config.json").read_text())
     del cfg["parameters"]["c_d"]
-    (tmp_path / "phys" / "config.json").write_text(json.dumps(cfg))
+    write_config(tmp_path / "phys", cfg)
     with pytest.raises(ModelFileError, match="parameters"):
         load(tmp_path / "phys")
 

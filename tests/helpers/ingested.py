@@ -141,8 +141,9 @@ class CtrvOracle:
         return ctrv_rollout(states[:, -1], controls.shape[1]) + self.bias
 
     def save(self, directory: Path) -> None:
-        directory.mkdir(parents=True, exist_ok=True)
-        (directory / "config.json").write_text(json.dumps({"kind": self.kind, "bias": self.bias.tolist()}))
+        from ddk.modelfile import write_config
+
+        write_config(directory, {"kind": self.kind, "bias": self.bias.tolist()})
 
 
 class CtrvWithSubsystem(CtrvOracle):

@@ -13,6 +13,7 @@ import pytest
 from safetensors.numpy import save_file
 from typer.testing import CliRunner
 
+from ddk.modelfile import write_config
 from pipeline.artifacts.replay import write_summary
 from pipeline.artifacts.results import parse_metrics
 from pipeline.episodes import EpisodesConfig, run_episodes
@@ -63,12 +64,12 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     save_file({"A": np.zeros((4, 4)), "B": np.zeros((4, 2)), "enc.w": np.zeros((3, 5))}, str(mdir / "weights.safetensors"))
     cfg = _ddk_config(12, 81.5, 0.0123)
     cfg["weights"] = {"file": "weights.safetensors", "sha256": hashlib.sha256((mdir / "weights.safetensors").read_bytes()).hexdigest()}
-    (mdir / "config.json").write_text(json.dumps(cfg))
+    write_config(mdir, cfg)
     seal(mdir, "train")
     wdir = root / "models" / "wddk"
     wdir.mkdir()
     save_file({"A": np.zeros((2, 2))}, str(wdir / "weights.safetensors"))
-    (wdir / "config.json").write_text(json.dumps(_ddk_config(5, 20.0, 0.5, "wddk")))
+    write_config(wdir, _ddk_config(5, 20.0, 0.5, "wddk"))
     seal(wdir, "train")
     ingest = root / "ingested"
     ingest.mkdir()

@@ -1,0 +1,110 @@
+"""Fault cases of issue 10 through the real CLI on real CAN logs: kill -9 mid-ingest then rerun, two
+concurrent runs into one folder, a stale folder from an earlier run, a flipped bit in an ingested Parquet.
+
+Oracles: the next stage refuses what a killed run left (one line naming the stage to rerun) and accepts the
+rerun; the second of two concurrent runs exits 2 while the first completes; an output folder holds exactly
+the logs of its last run; a flipped bit is refused naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from tests.helpers.can_logs import write_files, write_log
+
+ROOT = Path(__file__).resolve().parents[2]
+EPISODES_PARAMS = "episodes:\n  seed: 1\n  min_length_s: 2.0\n  pose_horizon: 20\n  window_steps: 50\n  window_stride: 25\n"
+
+
+@pytest.fixture(scope="module")
+def car(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("car")
+    dbc, prof = write_files(d / "car")
+    logs = d / "logs"
+    for i in range(8):
+        write_log(logs / f"drive{i}.log", duration_s=40.0, seed=40 + i)
+    (d / "params.yaml").write_text(EPISODES_PARAMS)
+    return {"dir": d, "dbc": dbc, "profile": prof, "logs": logs, "params": d / "params.yaml"}
+
+
+def _ingest_args(car: dict[str, Path], logs: Path, out: Path) -> list[str]:
+    return ["ingest", "--logs", str(logs), "--dbc", str(car["dbc"]), "--profile", str(car["profile"]), "--out", str(out), "--workers", "1"]
+
+
+def _spawn_ingest(car: dict[str, Path], logs: Path, out: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "pipeline", *_ingest_args(car, logs, out)], cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(pred, proc: subprocess.Popen, timeout: float = 300.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        assert proc.poll() is None, f"ingest ended first: {proc.stderr.read() if proc.stderr else ''}"
+        assert time.monotonic() - t0 < timeout, "timed out"
+        time.sleep(0.01)
+
+
+def _episodes(car: dict[str, Path], ingested: Path, out: Path):
+    return CliRunner().invoke(app, ["episodes", "--ingested", str(ingested), "--out", str(out), "--params", str(car["params"])])
+
+
+def test_kill_9_mid_ingest_leaves_nothing_episodes_accepts_and_a_rerun_recovers(car: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "ingested"
+    proc = _spawn_ingest(car, car["logs"], out)
+    _wait_for(lambda: any(tmp_path.glob(".ingested.tmp-*/*.parquet")), proc)  # mid-run: logs already written
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists()
+    res = _episodes(car, out, tmp_path / "ep")
+    assert res.exit_code == 2 and "ingested: not found; rerun the ingest stage (ddk ingest)" in res.output
+    assert [line for line in res.output.splitlines() if line.startswith("error:")] == [res.output.strip().splitlines()[-1]]  # one line
+    res = CliRunner().invoke(app, _ingest_args(car, car["logs"], out))
+    assert res.exit_code == 0, res.output
+    assert not list(tmp_path.glob(".ingested.tmp-*"))  # the killed run's leftovers are gone
+    res = _episodes(car, out, tmp_path / "ep")
+    assert res.exit_code == 0, res.output
+
+
+def test_two_concurrent_ingests_into_one_folder_the_second_fails_cleanly(car: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "ingested"
+    first = _spawn_ingest(car, car["logs"], out)
+    _wait_for(lambda: any(tmp_path.glob(".ingested.tmp-*")), first)  # it holds the lock
+    res = CliRunner().invoke(app, _ingest_args(car, car["logs"], out))
+    assert res.exit_code == 2 and "another ingest run is writing this folder" in res.output
+    assert first.wait(timeout=600) == 0
+    assert sorted(p.name for p in out.glob("*.parquet")) == [f"drive{i}.parquet" for i in range(8)]
+    assert _episodes(car, out, tmp_path / "ep").exit_code == 0
+
+
+def test_a_stale_output_is_replaced_wholesale(car: dict[str, Path], tmp_path: Path) -> None:
+    out, fewer = tmp_path / "ingested", tmp_path / "fewer"
+    fewer.mkdir()
+    for i in range(3):
+        (fewer / f"drive{i}.log").write_bytes((car["logs"] / f"drive{i}.log").read_bytes())
+    assert CliRunner().invoke(app, _ingest_args(car, car["logs"], out)).exit_code == 0
+    assert CliRunner().invoke(app, _ingest_args(car, fewer, out)).exit_code == 0
+    assert sorted(p.name for p in out.glob("*.parquet")) == ["drive0.parquet", "drive1.parquet", "drive2.parquet"]
+    res = _episodes(car, out, tmp_path / "ep")
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "ep" / "report.json").read_text())["logs_read"] == 3
+
+
+def test_a_flipped_bit_in_an_ingested_parquet_is_refused(car: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "ingested"
+    assert CliRunner().invoke(app, _ingest_args(car, car["logs"], out)).exit_code == 0
+    p = out / "drive3.parquet"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0x08
+    p.write_bytes(bytes(data))
+    res = _episodes(car, out, tmp_path / "ep")
+    assert res.exit_code == 2 and "drive3.parquet: content differs from its sha256 in manifest.json" in res.output
