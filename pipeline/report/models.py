@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -12,20 +11,6 @@ from pipeline.report.findings import CONSTANT_VELOCITY, UNSTABLE_TOL
 from pipeline.report.markdown import esc, fmt, fmt_count, fmt_modulus, markdown_table
 
 TOP_MODULI = 8  # eigenvalue moduli listed per model (the rest counted)
-
-
-def parse_eigenvalues(obj: Any) -> np.ndarray | None:
-    """Eigenvalues from {'real': [...], 'imag': [...]}, [[re, im], ...] or [re, ...]; None if absent."""
-    if obj is None:
-        return None
-    if isinstance(obj, Mapping) and "real" in obj:
-        return np.asarray(obj["real"], dtype=float) + 1j * np.asarray(obj.get("imag", np.zeros(len(obj["real"]))), dtype=float)
-    arr = np.asarray(obj, dtype=float)
-    if arr.ndim == 2 and arr.shape[1] == 2:
-        return arr[:, 0] + 1j * arr[:, 1]
-    if arr.ndim == 1:
-        return arr.astype(np.complex128)
-    return None
 
 
 def _moduli_list(mod: np.ndarray, top: int = TOP_MODULI) -> str:

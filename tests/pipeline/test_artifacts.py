@@ -219,3 +219,14 @@ def test_a_vcs_gitignore_in_the_output_is_carried_over_and_not_listed(tmp_path: 
     _write(out, {"b.json": "{}"}, stage="evaluate")
     assert (out / ".gitignore").read_text() == "/plots\n"
     assert StageFolder(out, "evaluate").names() == ["b.json"]
+
+
+def test_a_sealed_output_of_another_stage_nested_inside_is_kept(tmp_path: Path) -> None:
+    # results/evaluate/replay (the replay stage's sealed folder) survives a rewrite of results/evaluate
+    ev = tmp_path / "evaluate"
+    _write(ev, {"metrics.json": "{}"}, stage="evaluate")
+    _write(ev / "replay", {"summary.json": '{"a": 1}'}, stage="replay")
+    (ev / "stray").mkdir()  # not sealed: not another stage's output, dropped with the old folder
+    _write(ev, {"metrics.json": '{"b": 2}'}, stage="evaluate")
+    assert StageFolder(ev / "replay", "replay").read_json("summary.json") == {"a": 1}
+    assert StageFolder(ev, "evaluate").names() == ["metrics.json"] and not (ev / "stray").exists()
