@@ -99,7 +99,9 @@ def _stages(work: Path) -> set[str]:
 def _assert_identified(work: Path) -> None:
     track = json.loads((work / "results/evaluate/track/metrics.json").read_text())
     assert track["plant"]["kind"] == "identified" and track["plant"]["name"].startswith("identified plant")
-    assert "aggregate" in track and track["aggregate"]
+    assert track["table_ix"] and {r["controller"] for r in track["table_ix"]} <= set(track["runs"])
+    report = (work / "results/report/report.md").read_text()
+    assert "Closed-loop P2P tracking on the identified plant" in report and "The plant is the **identified plant" in report
 
 
 def readme_commands() -> list[str]:
@@ -135,7 +137,7 @@ def test_readme_your_own_car_two_csv_logs_pinned(tmp_path: Path) -> None:
     physics = json.loads((work / "models/physics/config.json").read_text())
     assert physics["config"]["steering_ratio"] == 1.0 and physics["config"]["lf"] == pytest.approx(1.02)
     report = (work / "results/report/report.md").read_text()
-    assert "track" in report and "replay" in report
+    assert "## Stages: what ran and why" in report and "CSV logs carry no CAN frames to replay" in report
 
 
 def test_csv_folder_with_one_log(tmp_path: Path) -> None:

@@ -92,6 +92,21 @@ def model_dirs(models: str | Path | Iterable[str | Path] | None) -> dict[str, Pa
 # ---------------------------------------------------------------- what the report shows of a model
 
 
+class Check(Record):
+    name: str
+    value: float | None = None
+    expected: str | None = None
+    ok: bool
+
+
+class Plausibility(Record):
+    """Is a fitted physical model a car (the physics baseline): its checks and one-line warnings."""
+
+    ok: bool
+    checks: list[Check] = []
+    warnings: list[str] = []
+
+
 class Training(Record):
     seconds: float | None = None  # Koopman training
     fit_seconds_total: float | None = None  # baselines: the whole fit
@@ -102,6 +117,7 @@ class Training(Record):
     stopped_by: str | None = None
     best_epoch: int | None = None
     best_val_loss: float | None = None
+    plausibility: Plausibility | None = None  # physics baseline
 
 
 class ModelFile(Record):
@@ -130,6 +146,7 @@ class ModelSummary:
     best_epoch: int | None
     best_val_loss: float | None
     eigenvalues: np.ndarray | None
+    plausibility: Plausibility | None = None
 
 
 def _count(v: Any) -> int:
@@ -173,4 +190,5 @@ def model_summary(directory: str | Path) -> ModelSummary:
         best_epoch=tr.best_epoch,
         best_val_loss=tr.best_val_loss,
         eigenvalues=mu,
+        plausibility=tr.plausibility,
     )

@@ -81,6 +81,8 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             notes.append("wall-clock cap (not bit-reproducible)")
         if mmax is not None and mmax > 1 + UNSTABLE_TOL:
             notes.append("**unstable (\\|μ\\| > 1)**")
+        if i.plausibility is not None and not i.plausibility.ok:
+            notes += [f"**{esc(w)}**" for w in i.plausibility.warnings] or ["**implausible fit**"]
         if name not in evaluated:
             notes.append("not in this evaluation")
         rows.append(

@@ -268,7 +268,7 @@ def track_section(tracking: Tracking) -> str:
     refs = tracking.references
     failed = [f"{controller_name(r.controller)} {r.horizon}" for r in rows if r.completed != r.references]
     plant = tracking.plant or {}
-    where = f"the identified plant {plant.get('name', '')}".rstrip() if plant.get("kind") == "identified" else "the synthetic SUV plant"
+    where = f"the {plant.get('name') or 'identified plant'}" if plant.get("kind") == "identified" else "the synthetic SUV plant"
     text = (
         f"Closed-loop P2P tracking on {where}, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
         f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "

@@ -11,9 +11,10 @@ No timestamps: the same inputs give the same report.
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -23,11 +24,13 @@ from pipeline.artifacts import tracking as tracking_artifact
 from pipeline.artifacts.evaluation import Evaluation, read_evaluation
 from pipeline.artifacts.folder import FolderWriter
 from pipeline.artifacts.ingested import IngestedFolder
-from pipeline.artifacts.models import model_dirs, model_summary
+from pipeline.artifacts.models import ModelSummary, model_dirs, model_summary
 from pipeline.artifacts.replay import ReplayResult, read_replay
+from pipeline.artifacts.results import Metrics
 from pipeline.artifacts.tracking import TrackingFolder, read_tracking
 from pipeline.channels import STATE
 from pipeline.errors import InputError
+from pipeline.plan import PLANT_MODEL, explain
 from pipeline.report.findings import automatic_reading, model_roles
 from pipeline.report.markdown import (
     comparison_table,
@@ -55,18 +58,41 @@ class Optional:
 
 
 def stage_folder(path: str | Path, file_name: str) -> Path:
-    """A stage's folder, given either the folder or a file inside it (e.g. results/replay/summary.json)."""
+    """A stage's folder, given either the folder or a file inside it (e.g. results/evaluate/replay/summary.json)."""
     p = Path(path)
     return p.parent if p.name == file_name else p
 
 
-def read_optional(stage: str, path: str | Path | None, file_name: str, reader: Callable[[Path], ReplayResult | TrackingFolder]) -> Optional:
-    if path is None:
+def plan_rows(params: object) -> dict[str, dict[str, Any]]:
+    """The pipeline plan (`pipeline.plan.explain`) by stage name, {} for params without a pipeline: section
+    (a report run outside a pipeline)."""
+    if not isinstance(params, Mapping) or "pipeline" not in params:
+        return {}
+    return {str(r["stage"]): r for r in explain(params)}
+
+
+def read_optional(
+    stage: str,
+    path: str | Path | None,
+    file_name: str,
+    reader: Callable[[Path], ReplayResult | TrackingFolder],
+    plan: Mapping[str, Any] | None = None,
+) -> Optional:
+    """An optional stage's output, judged against the pipeline plan's row for it (when there is one): a stage the
+    plan leaves out did not run, whatever an earlier pipeline left on disk; one it runs must have its output."""
+    folder = None if path is None else stage_folder(path, file_name)
+    if plan is not None and not plan["runs"]:
+        why = f"not part of this pipeline: {plan['why']}"
+        if folder is not None and folder.exists():
+            why += f" (the output at {folder} is from an earlier pipeline and is not used)"
+        return Optional(stage, None, why)
+    if folder is None:
         return Optional(stage, None, "not part of this pipeline (no output given to the report)")
-    folder = stage_folder(path, file_name)
     if not folder.exists():
+        if plan is not None:
+            return Optional(stage, None, f"**expected ({plan['why']}) but {folder} does not exist: rerun the {stage} stage**")
         return Optional(stage, None, f"did not run: {folder} does not exist (the stage is not part of this pipeline for this data)")
-    return Optional(stage, reader(folder))
+    return Optional(stage, reader(folder), "" if plan is None else plan["why"])
 
 
 def _copy_plots(names: Sequence[str], source: Callable[[str], Path], dst: Path) -> list[Path]:
@@ -94,18 +120,56 @@ def step_section(ev: Evaluation) -> str:
     )
 
 
-def stages_section(opts: Sequence[Optional]) -> str:
+def _what(o: Optional) -> str:
+    if isinstance(o.result, ReplayResult):
+        n = len(o.result.summary.logs)
+        return f"{n} log{'s' if n != 1 else ''} replayed" + (" (interrupted)" if o.result.summary.interrupted else "")
+    if isinstance(o.result, TrackingFolder):
+        n = len(o.result.tracking.references)
+        return f"{len(o.result.tracking.table_ix)} Table IX rows over {n} reference{'s' if n != 1 else ''}"
+    return ""
+
+
+def stages_section(opts: Sequence[Optional], plan: Mapping[str, Mapping[str, Any]] | None = None) -> str:
+    """Which stages ran and why: every stage of the pipeline plan when there is one (params.yaml's pipeline:
+    section), else the optional stages alone; an optional stage's row says what its output holds."""
+    by_stage = {o.stage: o for o in opts}
     rows = []
+    if plan:
+        for name, r in plan.items():
+            o = by_stage.get(name)
+            if o is None:
+                rows.append([esc(name), "yes" if r["runs"] else "no", esc(str(r["why"])), ""])
+            else:
+                rows.append([esc(name), "yes" if o.result is not None else "no", esc(o.why) if o.result is None else esc(str(r["why"])), _what(o)])
+        return markdown_table(["stage", "ran", "why", "output"], rows)
     for o in opts:
-        if o.result is None:
-            rows.append([o.stage, "no", esc(o.why)])
-        elif isinstance(o.result, ReplayResult):
-            n = len(o.result.summary.logs)
-            rows.append([o.stage, "yes", f"{n} log{'s' if n != 1 else ''} replayed" + (" (interrupted)" if o.result.summary.interrupted else "")])
-        else:
-            n = len(o.result.tracking.references)
-            rows.append([o.stage, "yes", f"{len(o.result.tracking.table_ix)} Table IX rows over {n} reference{'s' if n != 1 else ''}"])
-    return markdown_table(["optional stage", "ran", "what"], rows)
+        rows.append([o.stage, "no", esc(o.why), ""] if o.result is None else [o.stage, "yes", "", _what(o)])
+    return markdown_table(["optional stage", "ran", "why", "output"], rows)
+
+
+def plant_section(tr: TrackingFolder, metrics: Metrics, infos: Mapping[str, ModelSummary], split: str) -> str:
+    """For an identified plant: what it is, its own open-loop prediction error (the physics row of the
+    evaluation) and the plausibility of the fit, since tracking it says nothing about the real car beyond it."""
+    plant = tr.tracking.plant or {}
+    if plant.get("kind") != "identified":
+        return ""
+    model = Path(str(plant.get("model") or PLANT_MODEL)).name
+    out = [
+        f"The plant is the **{esc(str(plant.get('name', 'identified plant')))}**: the `{esc(model)}` model stepped in closed loop, "
+        "not the real car. Tracking errors below are against that model; how far it is from the car is its own prediction "
+        f"error on the {esc(split)} windows:\n"
+    ]
+    if model in metrics:
+        out.append(horizon_table(metrics[model]))
+    else:
+        out.append(f"**No evaluation of `{esc(model)}` in this report: the plant's own error is unknown.**\n")
+    plaus = plant.get("plausibility")
+    warnings = list(plaus.get("warnings") or []) if isinstance(plaus, Mapping) else []
+    if not warnings and model in infos and infos[model].plausibility is not None:
+        warnings = list(infos[model].plausibility.warnings)  # type: ignore[union-attr]
+    out += [f"- **{esc(w)}**" for w in warnings]
+    return "\n".join(out) + "\n"
 
 
 def run_report(
@@ -131,13 +195,14 @@ def run_report(
         raise InputError(params_path, "params file not found")
     params_text = params_path.read_text()
     try:
-        yaml.safe_load(params_text)
+        params = yaml.safe_load(params_text)
     except yaml.YAMLError:
         raise InputError(params_path, "not valid YAML") from None
     infos = {name: model_summary(d) for name, d in dirs.items()}
     ingest = IngestedFolder(stage_folder(ingest_report, "report.json")).report if ingest_report is not None else None
-    opt_replay = read_optional("replay", replay, replay_artifact.SUMMARY, read_replay)
-    opt_track = read_optional("track", track, tracking_artifact.METRICS, read_tracking)
+    plan = plan_rows(params)
+    opt_replay = read_optional("replay", replay, replay_artifact.SUMMARY, read_replay, plan.get("replay"))
+    opt_track = read_optional("track", track, tracking_artifact.METRICS, read_tracking, plan.get("track"))
 
     eigs: dict[str, np.ndarray] = {}
     for name in [*metrics, *(d for d in dirs if d not in metrics)]:
@@ -209,8 +274,8 @@ def run_report(
             order = [*(n for n in metrics if n in infos), *(n for n in infos if n not in metrics)]  # as the tables above
             md.append(models_table({name: infos[name] for name in order}, eigs, list(metrics)))
 
-        md.append("## Optional stages\n")
-        md.append(stages_section([opt_replay, opt_track]))
+        md.append("## Stages: what ran and why\n" if plan else "## Optional stages\n")
+        md.append(stages_section([opt_replay, opt_track], plan))
 
         if isinstance(opt_replay.result, ReplayResult):
             md.append("## CAN replay: streaming against batch\n")
@@ -220,6 +285,7 @@ def run_report(
             tr = opt_track.result
             md.append("## Closed-loop tracking (paper Table IX layout)\n")
             md.append(track_section(tr.tracking))
+            md.append(plant_section(tr, metrics, infos, summary.split))
             tpngs = _copy_plots(tr.plots, tr.plot, w.path / "plots" / "track")
             # per reference: the path first, then its errors over time
             for p in sorted(tpngs, key=lambda p: (p.stem.rsplit("_", 1)[0], not p.stem.endswith("_path"), p.name)):

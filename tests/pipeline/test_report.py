@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from safetensors.numpy import save_file
 from typer.testing import CliRunner
 
@@ -513,7 +514,64 @@ def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path) -> None:
     assert "Did not complete every reference: LTV-MPC 10|10." in md
     assert "![r1_path](plots/track/r1_path.png)" in md and (tmp_path / "out" / "plots" / "track" / "r1_path.png").is_file()
     ran = {r[0]: r for r in _table_after(md, "## Optional stages")[1:]}
-    assert ran["track"][1:] == ["yes", "4 Table IX rows over 2 references"]
+    assert ran["track"][1:] == ["yes", "", "4 Table IX rows over 2 references"]
+
+
+PLAN_CSV = """\
+pipeline: {synth: [], can: [], csv: [csv], track: [identified]}
+ingest: {logs: mycar, dbc: null, profile: mycar/profile.yaml}
+models: {koopman: [ddk], baselines: [physics, edmdc]}
+evaluate: {horizons: [10, 20, 50]}
+"""
+
+
+def test_the_report_says_which_stages_ran_and_why_from_the_plan(inputs: dict[str, Path], tmp_path: Path) -> None:
+    """Oracle: pipeline.plan.explain of the same params, row by row; an identified plant is named, with its own
+    prediction error (the model's rows of the evaluation's metrics.json) and its plausibility warnings beside it."""
+    from pipeline.artifacts import tracking
+    from pipeline.plan import explain
+
+    params = tmp_path / "params.yaml"
+    params.write_text(PLAN_CSV)
+    stale = tmp_path / "replay"
+    write_summary(stale, {}, "{}")  # left by an earlier CAN pipeline: never read (it would not even parse)
+    plant = {
+        "kind": "identified",
+        "name": "identified plant (the physics baseline fitted to this car's training split)",
+        "model": str(inputs["models"] / "edmdc"),
+        "plausibility": {"ok": False, "checks": [], "warnings": ["physics fit implausible: rear cornering stiffness Cr/m = -3, expected > 0"]},
+    }
+    tdir = tmp_path / "track"
+    with tracking.writer(tdir) as w:
+        w.write_json("metrics.json", tracking.tracking_dict(["r1", "r2"], _track_metrics(), [], plant))
+    md = run_report(inputs["ev"], None, None, params, tmp_path / "out", replay=stale, track=tdir).read_text()
+    rows = {r[0]: r for r in _table_after(md, "## Stages: what ran and why")[1:]}
+    plan = explain(yaml.safe_load(PLAN_CSV))
+    assert list(rows) == [r["stage"] for r in plan]
+    for r in plan:
+        if r["stage"] not in ("replay", "track"):
+            assert rows[r["stage"]][1:3] == ["yes" if r["runs"] else "no", r["why"].replace("|", "\\|")]
+    assert rows["replay"][1] == "no" and "CSV logs carry no CAN frames" in rows["replay"][2] and "earlier pipeline" in rows["replay"][2]
+    assert rows["track"][1:] == ["yes", next(r["why"] for r in plan if r["stage"] == "track"), "4 Table IX rows over 2 references"]
+    assert "## CAN replay" not in md
+    track = _section(md, "## Closed-loop tracking (paper Table IX layout)")
+    assert "Closed-loop P2P tracking on the identified plant (the physics baseline" in track
+    assert "**physics fit implausible: rear cornering stiffness Cr/m = -3, expected > 0**" in track
+    want = json.loads((inputs["ev"] / "metrics.json").read_text())["edmdc"]
+    own = next(t for t in _tables_after(md, "## Closed-loop tracking (paper Table IX layout)") if t[0][0] == "steps (20 ms)")
+    keys = sorted(want, key=lambda k: float(k.rstrip("s")))
+    assert [r[0] for r in own[1:]] == [f"{round(float(k.rstrip('s')) / 0.02)} ({float(k.rstrip('s')):g} s)" for k in keys]
+    for row, k in zip(own[1:], keys):
+        assert [_num(c) for c in row[1:]] == pytest.approx([want[k][ch]["rmse"] for ch in STATE], rel=1e-3)
+
+
+def test_a_stage_the_plan_runs_without_output_is_said_in_bold(inputs: dict[str, Path], tmp_path: Path) -> None:
+    params = tmp_path / "params.yaml"
+    params.write_text(PLAN_CSV.replace("can: [], csv: [csv]", "can: [can], csv: []").replace("dbc: null", "dbc: car.dbc"))
+    md = run_report(inputs["ev"], None, None, params, tmp_path / "out", replay=tmp_path / "none", track=tmp_path / "none2").read_text()
+    rows = {r[0]: r for r in _table_after(md, "## Stages: what ran and why")[1:]}
+    assert rows["replay"][1] == "no" and rows["replay"][2].startswith("**expected (CAN logs") and "rerun the replay stage**" in rows["replay"][2]
+    assert rows["synth"][1] == "no" and rows["ingest"][1] == "yes"
 
 
 # ---------------------------------------------------------------- errors and CLI
