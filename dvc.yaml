@@ -10,6 +10,7 @@ stages:
       cmd: ddk synth --params params.yaml --out data/synth
       deps:
         - pipeline/synth
+        - pipeline/workers.py
       params:
         - synth
         - pipeline
@@ -38,6 +39,7 @@ stages:
         - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
+        - pipeline/workers.py
         - pipeline/plan.py
       params:
         - ingest
@@ -65,6 +67,7 @@ stages:
         - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
+        - pipeline/workers.py
         - pipeline/plan.py
       params:
         - ingest

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,6 +35,7 @@ from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBase
 from pipeline.profile import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, read_csv_log
 from pipeline.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
+from pipeline.workers import process_pool
 
 _profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.sources), under their former names
 
@@ -354,7 +355,7 @@ def make_executor(cfg: IngestConfig) -> Executor | None:
             raise ConfigError("ingest.executor: dask needs dask.distributed installed (pip install 'dask[distributed]')") from None
         client = Client(cfg.dask_address) if cfg.dask_address else Client(n_workers=cfg.workers, threads_per_worker=1)
         return _DaskExecutor(client)
-    return ProcessPoolExecutor(cfg.workers) if cfg.workers > 1 else None
+    return process_pool(cfg.workers) if cfg.workers > 1 else None
 
 
 class _DaskExecutor(Executor):

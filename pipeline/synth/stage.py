@@ -6,7 +6,6 @@ import json
 import os
 import shutil
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from pipeline.synth.logs import WRITERS, write_log
 from pipeline.synth.sensors import Episode, bus_frames
 from pipeline.synth.simulate import simulate
 from pipeline.synth.vehicle import VehicleParams
+from pipeline.workers import process_pool
 
 PACKAGE_DIR = Path(__file__).parent
 DBC_PATH = PACKAGE_DIR / "suv.dbc"
@@ -197,7 +197,7 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
     if workers <= 1:
         results = map(_write_episode, jobs)
     else:
-        pool = ProcessPoolExecutor(max_workers=workers)
+        pool = process_pool(workers)
         results = pool.map(_write_episode, jobs)
     try:
         for entry in results:

@@ -37,13 +37,33 @@ def car(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"dir": d, "dbc": dbc, "profile": prof, "logs": logs, "params": d / "params.yaml"}
 
 
-def _ingest_args(car: dict[str, Path], logs: Path, out: Path) -> list[str]:
-    return ["ingest", "--logs", str(logs), "--dbc", str(car["dbc"]), "--profile", str(car["profile"]), "--out", str(out), "--workers", "1"]
+def _ingest_args(car: dict[str, Path], logs: Path, out: Path, workers: int = 1) -> list[str]:
+    return ["ingest", "--logs", str(logs), "--dbc", str(car["dbc"]), "--profile", str(car["profile"]), "--out", str(out), "--workers", str(workers)]
 
 
-def _spawn_ingest(car: dict[str, Path], logs: Path, out: Path) -> subprocess.Popen:
+def _spawn_ingest(car: dict[str, Path], logs: Path, out: Path, workers: int = 1) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "pipeline", *_ingest_args(car, logs, out)], cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "pipeline", *_ingest_args(car, logs, out, workers)]
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+
+
+def _children(pid: int) -> set[int]:
+    """The live child processes of `pid` (Linux /proc)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out |= {int(c) for c in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has ended (only its exit status is left for its parent)
 
 
 def _wait_for(pred, proc: subprocess.Popen, timeout: float = 300.0) -> None:
@@ -73,6 +93,35 @@ def test_kill_9_mid_ingest_leaves_nothing_episodes_accepts_and_a_rerun_recovers(
     assert not list(tmp_path.glob(".ingested.tmp-*"))  # the killed run's leftovers are gone
     res = _episodes(car, out, tmp_path / "ep")
     assert res.exit_code == 0, res.output
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to see the workers")
+def test_kill_9_of_the_parent_kills_its_pool_workers_and_a_rerun_works(car: dict[str, Path], tmp_path: Path) -> None:
+    """Oracle: the kernel's process table. Once the stage is killed no worker of its pool is left running (an
+    orphaned worker would block on its task queue for ever, or go on writing into the temporary folder)."""
+    out = tmp_path / "ingested"
+    proc = _spawn_ingest(car, car["logs"], out, workers=2)
+    workers: set[int] = set()
+
+    def busy() -> bool:
+        workers.update(_children(proc.pid))
+        return len(workers) >= 2 and any(tmp_path.glob(".ingested.tmp-*/*.parquet"))
+
+    _wait_for(busy, proc)  # two workers exist and logs are being written
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    t0 = time.monotonic()
+    while any(_alive(w) for w in workers) and time.monotonic() - t0 < 60:
+        time.sleep(0.05)
+    survivors = [w for w in workers if _alive(w)]
+    for w in survivors:
+        os.kill(w, signal.SIGKILL)  # never leave them running, even when the test fails
+    assert not survivors, f"pool workers {survivors} outlived the killed stage"
+    assert not out.exists()
+    res = CliRunner().invoke(app, _ingest_args(car, car["logs"], out, workers=2))
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.glob("*.parquet")) == [f"drive{i}.parquet" for i in range(8)]
+    assert _episodes(car, out, tmp_path / "ep").exit_code == 0
 
 
 def test_two_concurrent_ingests_into_one_folder_the_second_fails_cleanly(car: dict[str, Path], tmp_path: Path) -> None:
