@@ -146,23 +146,27 @@ def replay(
     def run(on_progress: Any) -> dict:
         return replay_logs(logs, dbc, profile, models, settings, episodes_dir=episodes, split=split, stop=stop, on_progress=on_progress)
 
-    summary: dict
-    if live:
-        try:
-            live_view = Live(console=console, refresh_per_second=10, transient=False)
-            live_view.start()
-            summary = run(on_live)
-        finally:
-            live_view.stop()
-    else:
-        with StageProgress("replay", unit="frames received", console=console) as bar:
-            summary = run(lambda *a: on_plain(bar, *a))
     from pipeline.artifacts.replay import write_summary
+    from pipeline.replay.bus import ctrl_c_sets
 
-    written = write_summary(out, summary, json.dumps(summary, indent=2, default=_json_default) + "\n")
+    summary: dict
+    # From here on (the models are loaded: the replay has started) a Ctrl-C only sets `stop`: the replay ends
+    # early and its summary of what was replayed until then is still written, whatever the moment.
+    with ctrl_c_sets(stop):
+        if live:
+            try:
+                live_view = Live(console=console, refresh_per_second=10, transient=False)
+                live_view.start()
+                summary = run(on_live)
+            finally:
+                live_view.stop()
+        else:
+            with StageProgress("replay", unit="frames received", console=console) as bar:
+                summary = run(lambda *a: on_plain(bar, *a))
+        written = write_summary(out, summary, json.dumps(summary, indent=2, default=_json_default) + "\n")
     _print_summary(summary)
     console.print(f"wrote {written}")
-    if summary.get("interrupted"):
+    if summary.get("interrupted") or stop.is_set():  # a Ctrl-C after the last frame: the summary is whole, the exit still 130
         interrupted(f"interrupted: {out} covers what was replayed until then")
 
 

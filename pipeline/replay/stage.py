@@ -26,7 +26,7 @@ from pipeline.profile import check_against_dbc, load_profile
 from pipeline.readers.can_log import can_suffixes
 from pipeline.replay.bus import ReplayConfig, ReplayProgress, ctrl_c_sets, run_replay
 from pipeline.sources import drive_tables
-from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowScorer, windows_from_episodes
+from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,8 @@ def replay_logs(
     totals = {"read": 0, "sent": 0, "received": 0, "decoded": 0}
     rejected: dict[str, int] = defaultdict(int)
     dropped: dict[str, int] = defaultdict(int)
-    wcounts: dict[str, dict[str, int]] = {name: defaultdict(int) for name, _, _ in scored_models}
+    # every count present from the start (0 where nothing was replayed: a Ctrl-C before the first log)
+    wcounts: dict[str, dict[str, int]] = {name: defaultdict(int, WindowCounts().to_dict()) for name, _, _ in scored_models}
     offset = 0
     stop = stop if stop is not None else threading.Event()
     with ctrl_c_sets(stop):  # one handler for all logs: a Ctrl-C between two logs also stops cleanly

@@ -157,3 +157,48 @@ def test_a_flipped_bit_in_an_ingested_parquet_is_refused(car: dict[str, Path], t
     p.write_bytes(bytes(data))
     res = _episodes(car, out, tmp_path / "ep")
     assert res.exit_code == 2 and "drive3.parquet: content differs from its sha256 in manifest.json" in res.output
+
+
+@pytest.fixture(scope="module")
+def cv_model(car: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("cv")
+    assert CliRunner().invoke(app, _ingest_args(car, car["logs"], d / "ingested")).exit_code == 0
+    assert _episodes(car, d / "ingested", d / "ep").exit_code == 0
+    res = CliRunner().invoke(app, ["baseline", "constant_velocity", "--episodes", str(d / "ep"), "--out", str(d / "cv")])
+    assert res.exit_code == 0, res.output
+    return d / "cv"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child")
+@pytest.mark.parametrize("wait_s", [0.0, 2.0])
+def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Path], cv_model: Path, tmp_path: Path, wait_s: float) -> None:
+    """A real SIGINT once the replay has started (its first progress line; then 2 s into real-time sending):
+    exit 130, the last line says so (after the summary's own lines), and a sealed summary of what was replayed until then, marked interrupted."""
+    from pipeline.artifacts.replay import read_replay
+
+    out = tmp_path / "replay"
+    log = car["logs"] / "drive0.log"
+    cmd = [sys.executable, "-m", "pipeline", "replay", str(log), "--dbc", str(car["dbc"]), "--profile", str(car["profile"])]
+    cmd += ["--model", str(cv_model), "--speed", "1", "--no-live", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if line.startswith("replay:"):
+                break
+        else:
+            raise AssertionError(f"replay ended before it started (exit {proc.wait()})")
+        time.sleep(wait_s)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=300) == 130, rest[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [x for x in rest.splitlines() if x.strip()]
+    assert "Traceback" not in rest and lines[-1] == f"interrupted: {out} covers what was replayed until then", rest[-2000:]
+    result = read_replay(out)  # sealed: manifest and sha256 checked
+    s = result.summary
+    assert s.interrupted and (not s.logs or s.frames.sent < s.frames.read)
+    assert s.frames.received <= s.frames.sent
