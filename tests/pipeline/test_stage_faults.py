@@ -169,6 +169,11 @@ def cv_model(car: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> 
     return d / "cv"
 
 
+def _default_sigint() -> None:
+    """SIGINT's default disposition in a child: a suite run as a background job ignores SIGINT, and children inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child")
 @pytest.mark.parametrize("wait_s", [0.0, 2.0])
 def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Path], cv_model: Path, tmp_path: Path, wait_s: float) -> None:
@@ -181,7 +186,7 @@ def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Pat
     cmd = [sys.executable, "-m", "pipeline", "replay", str(log), "--dbc", str(car["dbc"]), "--profile", str(car["profile"])]
     cmd += ["--model", str(cv_model), "--speed", "1", "--no-live", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
         assert proc.stderr is not None
         for line in proc.stderr:
