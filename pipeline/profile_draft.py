@@ -278,11 +278,12 @@ def check(profile_path: str | Path, log: str | Path, dbc: str | Path | None = No
 
     import pandas as pd
 
+    from pipeline.artifacts.ingested import read_log_file
     from pipeline.ingest import ingest_log
 
     with tempfile.TemporaryDirectory(prefix="ddk-profile-check-") as tmp:
         rep = ingest_log(log, dbc, profile_path, tmp)
-        df = pd.read_parquet(rep.output) if rep.output else pd.DataFrame()
+        df = read_log_file(rep.output) if rep.output else pd.DataFrame()
     jumps: list[tuple[float, float]] = []
     if len(df):
         t0 = float(df["t"].iloc[0])

@@ -70,6 +70,17 @@ def write_log(frame: pd.DataFrame, metadata: Mapping[str, Any], path: Path) -> N
     write_parquet(pa.Table.from_pandas(frame, preserve_index=False), Path(path), metadata)
 
 
+def read_log_file(path: str | Path) -> pd.DataFrame:
+    """One log `ingest_log` wrote on its own (outside a stage folder, e.g. `ddk profile check`'s scratch run),
+    read with its Parquet page checksums verified."""
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path, page_checksum_verification=True).to_pandas()
+    except (pa.ArrowException, OSError) as exc:
+        raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+
+
 class IngestedFolder:
     """A sealed ingest folder: its logs (only those its manifest lists) and report."""
 

@@ -15,15 +15,16 @@ from pathlib import Path
 import numpy as np
 
 from ddk.predictor import Predictor
+from pipeline import readers
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT
 from pipeline.decode import compile_plan, load_dbc
 from pipeline.drive import Drive
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
-from pipeline.ingest import find_inputs
+from pipeline.ingest import find_inputs, log_stem
 from pipeline.profile import check_against_dbc, load_profile
-from pipeline.readers.can_log import can_suffixes
+from pipeline.readers import kind_of
 from pipeline.replay.bus import ReplayConfig, ReplayProgress, ctrl_c_sets, run_replay
 from pipeline.sources import drive_tables
 from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
@@ -67,27 +68,22 @@ class ReplaySettings:
 
 
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
-    """Files as given; folders expand to the CAN logs python-can reads, sorted."""
+    """The CAN logs to replay: files as given, folders searched as ingest searches them (`pipeline.readers.find_logs`,
+    subfolders included), keeping the CAN logs (a drive folder's table sources stay off the bus)."""
     out: list[Path] = []
-    suffixes = set(can_suffixes())
-    for p in map(Path, paths):
-        if p.is_dir():
-            out += sorted(
-                f
-                for f in p.iterdir()
-                if f.is_file() and (f.suffix.lower() in suffixes or f.name.lower().endswith(tuple(s + ".gz" for s in suffixes)))
-            )
-        elif p.is_file():
+    given = [Path(p) for p in paths]
+    for p in given:
+        if p.is_file():
+            if kind_of(p) != "can":
+                raise InputError(p, "not a CAN log (replay puts CAN frames on a bus)")
             out.append(p)
+        elif p.is_dir():
+            out += [f for f in readers.find_logs(p) if kind_of(f) == "can"]
         else:
             raise InputError(p, "log file or folder not found")
     if not out:
-        raise InputError(", ".join(map(str, paths)), "no CAN logs found")
+        raise InputError(", ".join(map(str, given)), "no CAN logs found")
     return out
-
-
-def _stem(path: Path) -> str:
-    return path.name.split(".")[0] if path.suffix.lower() == ".gz" else path.stem
 
 
 def _clean(o: object) -> object:
@@ -166,7 +162,7 @@ def replay_logs(
         files = list(names)
     else:
         files = find_logs(logs)
-        names = {f: _stem(f) for f in files}
+        names = {f: log_stem(f) for f in files}
     skipped: list[str] = []
     if episodes_dir is not None:
         in_split = set(EpisodesFolder(episodes_dir).split(split)["log"].astype(str))

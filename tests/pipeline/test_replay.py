@@ -16,6 +16,7 @@ from pipeline.artifacts.models import save_model  # noqa: E402
 from pipeline.channels import DT, STATE  # noqa: E402
 from pipeline.decode import compile_plan, load_dbc  # noqa: E402
 from pipeline.episodes import split_runs  # noqa: E402
+from pipeline.errors import InputError
 from pipeline.evaluate import aggregate, score_windows  # noqa: E402
 from pipeline.ingest import ingest_log  # noqa: E402
 from pipeline.profile import load_profile  # noqa: E402
@@ -385,3 +386,21 @@ def test_two_buses_and_tx_frames_stream_equals_batch_exactly(car, tmp_path: Path
     np.testing.assert_array_equal(np.rint(stream["t"].to_numpy() / DT).astype(np.int64), np.rint(batch["t"].to_numpy() / DT).astype(np.int64))
     for c in batch.columns.drop("t"):
         np.testing.assert_array_equal(stream[c].to_numpy(), batch[c].to_numpy(), err_msg=c)  # bit for bit
+
+
+def test_replay_finds_and_names_logs_as_ingest_does(tmp_path: Path) -> None:
+    """Oracle: ingest's own search (pipeline.readers.find_logs, subfolders included) and naming (log_stem):
+    replay takes the same CAN logs, names them alike, and leaves a drive folder's table source off the bus."""
+    from pipeline import readers
+    from pipeline.ingest import log_stem
+    from pipeline.replay import find_logs
+    from pipeline.replay.stage import log_stem as replay_stem
+
+    write_log(tmp_path / "logs" / "d1" / "a.b.log", duration_s=1.0)
+    write_log(tmp_path / "logs" / "c.log", duration_s=1.0)
+    (tmp_path / "logs" / "d1" / "a.b_ins.csv").write_text("t,x\n0,1\n")
+    found = find_logs([tmp_path / "logs"])
+    assert found == [p for p in readers.find_logs(tmp_path / "logs") if p.suffix == ".log"] and len(found) == 2
+    assert replay_stem is log_stem and [log_stem(p) for p in found] == ["c", "a.b"]
+    with pytest.raises(InputError, match="a.b_ins.csv: not a CAN log"):
+        find_logs([tmp_path / "logs" / "d1" / "a.b_ins.csv"])
