@@ -102,7 +102,8 @@ def bicycle_from_vehicle(vp: Any) -> BicycleParams:
 
 def identified_car(physics_dir: str | Path, profile_path: str | Path) -> TrackedCar:
     """A user's car: the physics baseline as the plant, the car's parameters from its profile."""
-    from ddk.baselines.physics import BicycleModel, BicyclePlant, plausibility
+    from ddk.baselines.physics import BicycleModel, BicyclePlant
+    from ddk.baselines.plausibility import plausibility
     from pipeline.artifacts.models import load_model
     from pipeline.profile import load_profile
 

@@ -169,7 +169,7 @@ def test_plausibility_of_the_true_car_and_of_a_wrong_steering_ratio(episodes) ->
         PhysicsConfig(steering_ratio=1.0, lf=TRUE["lf"], lr=TRUE["lr"]),
         vx_ref=15.0,
     )
-    from ddk.baselines.physics import plausibility
+    from ddk.baselines.plausibility import plausibility
 
     p = plausibility(bad)
     assert not p["ok"] and any("front cornering stiffness" in w for w in p["warnings"])
