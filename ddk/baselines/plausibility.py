@@ -3,7 +3,7 @@ folder and the warnings the baseline CLI and the report show (see `ddk.baselines
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 UNDERSTEER_RANGE: tuple[float, float] = (-0.002, 0.02)
 
 
-def plausibility(model: BicycleModel) -> dict:
+def plausibility(model: BicycleModel) -> dict[str, Any]:
     """Is the fitted model a car? {ok, checks: [{name, value, expected, ok}], warnings: [one line each]}.
 
     Positive cornering stiffnesses (per mass and per inertia), an understeer gradient in
@@ -25,7 +25,7 @@ def plausibility(model: BicycleModel) -> dict:
     """
     p, cfg = model.params, model.config
     g = p.groups()
-    checks = [
+    checks: list[dict[str, Any]] = [
         {"name": "front cornering stiffness Cf/m [1/s^2]", "value": g["cf_m"], "expected": "> 0"},
         {"name": "rear cornering stiffness Cr/m [1/s^2]", "value": g["cr_m"], "expected": "> 0"},
         {"name": "front yaw group lf Cf/Iz [1/s^2]", "value": g["lfcf_iz"], "expected": "> 0"},

@@ -32,8 +32,9 @@ PAPER_FRONT, PAPER_BACK = ("ddk", "deepedmd"), ("wddk", "lran")
 
 def group_score(metrics: Metrics, name: str, h: str, channels: Sequence[str]) -> float | None:
     """Geometric mean of the channels' RMSE; None if any is missing or non-finite."""
-    vals = [rmse_of(metrics, name, h, ch) for ch in channels]
-    if any(v is None for v in vals):
+    got = [rmse_of(metrics, name, h, ch) for ch in channels]
+    vals = [v for v in got if v is not None]
+    if len(vals) < len(got):
         return None
     return float(np.prod(vals) ** (1.0 / len(vals)))
 
@@ -170,7 +171,8 @@ def paper_ordering(ev: Evaluation) -> list[str]:
     if not front or not back:
         missing = [k for k in (*PAPER_FRONT, *PAPER_BACK) if k not in {ev.roles[n][0] for n in ev.full}]
         return [f"{claim} cannot be checked: no {', '.join(missing)} model was evaluated."]
-    held, failed = [], []
+    held: list[tuple[str, tuple[str, float], tuple[str, float]]] = []
+    failed: list[tuple[str, tuple[str, float], tuple[str, float]]] = []
     for h in ev.horizons:
         f = [(n, s) for n in front if (s := ev.score(n, h)) is not None]
         b = [(n, s) for n in back if (s := ev.score(n, h)) is not None]
