@@ -17,13 +17,13 @@ synth:
   format: blf               # blf | asc | log | trc
   dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
   workers: 2                # 1 = in-process
-  recording: clean          # clean | production (docs/contracts.md "Synthetic recordings")
+  recording: production     # production (the default: what a real car logs) | clean (docs/contracts.md "Synthetic recordings")
   ins_rate_hz: 50           # production: rate of the INS export [Hz]
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
-  dbc: data/synth/suv.dbc   # null for CSV logs
-  profile: data/synth/suv_profile.yaml
+  dbc: data/synth/suv_production.dbc   # null for CSV logs
+  profile: data/synth/suv_production_profile.yaml
   out: data/ingested
   workers: 2                # 1 = in-process
   executor: local           # local | dask

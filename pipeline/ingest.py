@@ -48,8 +48,8 @@ class IngestConfig:
     """params.yaml `ingest:` section."""
 
     logs: str | list[str] = "data/synth/logs"  # a log, a folder of logs, or a list of them
-    dbc: str | None = "data/synth/suv.dbc"
-    profile: str = "data/synth/suv_profile.yaml"
+    dbc: str | None = "data/synth/suv_production.dbc"
+    profile: str = "data/synth/suv_production_profile.yaml"
     out: str = "data/ingested"
     workers: int = 1  # processes for the map over logs (1 = in-process)
     executor: str = "local"  # local | dask

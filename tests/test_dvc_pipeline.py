@@ -83,7 +83,7 @@ def repo(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_every_stage_writes_its_contract(repo):
     work, _ = repo
-    assert len(list((work / "data/synth/logs").glob("*.blf"))) == 5
+    assert len(list((work / "data/synth/logs").rglob("*.blf"))) == 5  # clean: logs/<episode>.blf; production: logs/<drive>/<drive>.blf
     assert len(list((work / "data/ingested").glob("*.parquet"))) == 5
     for split in ("train", "val", "test"):
         assert (work / f"data/episodes/{split}.parquet").is_file()
