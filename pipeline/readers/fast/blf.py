@@ -18,7 +18,7 @@ except ImportError:  # pragma: no cover - a declared dependency; the reader stay
 
 from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import ReadStats, _blf_header_stats, python_can_fallback
-from pipeline.readers.fast.text import _TWO53
+from pipeline.readers.fast.text import TWO53
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, empty_batch
 
 BLF_BLOCK = 16 << 20  # bytes of decompressed BLF objects parsed at once
@@ -393,7 +393,7 @@ def _masked(data: np.ndarray, count: np.ndarray) -> np.ndarray:
 def _ticks_to_seconds(ticks: np.ndarray, ten_us: np.ndarray) -> np.ndarray:
     """float(Decimal(ticks) * 1e-5 or 1e-9), exactly: a correctly rounded quotient of an exactly represented integer."""
     out = ticks.astype(np.float64) / (np.where(ten_us, 1e5, 1e9) if ten_us.any() else 1e9)
-    big = np.flatnonzero(ticks >= np.uint64(_TWO53))
+    big = np.flatnonzero(ticks >= np.uint64(TWO53))
     for k in big.tolist():  # beyond 2**53 ticks the float of the integer is inexact: Decimal, as python-can does
         out[k] = float(Decimal(int(ticks[k])) * (Decimal("1e-5") if ten_us[k] else Decimal("1e-9")))
     return out

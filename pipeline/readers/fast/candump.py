@@ -11,7 +11,7 @@ from can.io.canutils import CanutilsLogReader
 
 from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import ReadStats, describe
-from pipeline.readers.fast.text import _DIGIT, _HEX2, _PRINT, _by_length, _dec, _hex, _hex_bytes, _lines_T, _rows_T, _uint
+from pipeline.readers.fast.text import DIGIT, HEX2, PRINT, by_length, hex_bytes, lines_T, parse_dec, parse_hex, parse_uint, rows_T
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, concat, empty_batch, from_messages
 
 TEXT_BLOCK = 16 << 20  # bytes of a text log parsed at once
@@ -96,15 +96,15 @@ def _template(
     if s1 < 3 or s2 - s1 < 2 or not 1 <= h1 - s2 - 1 <= 8:
         return None, none
     ok = (lens > h1) & (T[s1] == 32) & (T[s2] == 32) & (T[h1] == 35) & (T[0] == 40) & (T[s1 - 1] == 41)
-    ts, ts_ok = _dec(T[1 : s1 - 1])
+    ts, ts_ok = parse_dec(T[1 : s1 - 1])
     ok &= ts_ok
     name_rows = T[s1 + 1 : s2]
     same_name = np.all(name_rows == name_rows[:, :1], axis=0)  # the usual: one interface in the layout
     if same_name.all():
-        ok &= bool(_PRINT[name_rows[:, 0]].all())
+        ok &= bool(PRINT[name_rows[:, 0]].all())
     else:
-        ok &= np.all(_PRINT[name_rows], axis=0)
-    cid, id_ok = _hex(T[s2 + 1 : h1])
+        ok &= np.all(PRINT[name_rows], axis=0)
+    cid, id_ok = parse_hex(T[s2 + 1 : h1])
     ok &= id_ok
     # direction: python-can's rule, the stripped line ends in " r" or " t"
     end = lens
@@ -115,7 +115,7 @@ def _template(
     pay_end = end - 2 * has_dir
     fd = (pay_end > h1 + 1) & (T[min(h1 + 1, W - 1)] == 35)
     if fd.any():
-        flag = np.where(fd, _DIGIT[T[min(h1 + 2, W - 1)]], 0).astype(np.uint8)
+        flag = np.where(fd, DIGIT[T[min(h1 + 2, W - 1)]], 0).astype(np.uint8)
         ok &= ~fd | ((flag != 255) & (pay_end >= h1 + 3))
         pay_start = np.where(fd, h1 + 3, h1 + 1)
     else:  # classic CAN only: one payload column for all
@@ -132,12 +132,12 @@ def _template(
     data = np.zeros((n, width), np.uint8)
     # remote frames: the digits after the R, per length
     if remote.any():
-        for L, idx in _by_length(np.where(remote & ok, plen, 0)):
+        for L, idx in by_length(np.where(remote & ok, plen, 0)):
             if L >= 1:
                 ps_r = pay_start[idx]
                 for p0 in np.unique(ps_r).tolist():
                     sel = idx[ps_r == p0]
-                    v, good = _uint(T[p0 + 1 : p0 + L][:, sel])
+                    v, good = parse_uint(T[p0 + 1 : p0 + L][:, sel])
                     rdlc[sel], ok[sel] = v, ok[sel] & good
     # the payload, hex pairs as 16-bit words through one table; per payload start column (FD lines start later)
     hexrows = ok & ~remote
@@ -151,7 +151,7 @@ def _template(
         if k == 0:
             continue
         pairs = (R[:, ps : ps + 2 * k] if idx is None else R[idx, ps : ps + 2 * k]).view("<u2")
-        value = _HEX2[pairs]
+        value = HEX2[pairs]
         beyond = np.arange(k)[None, :] >= nb[:, None]
         if (nb != k).any():
             value[beyond] = 0
@@ -203,10 +203,10 @@ def _generic(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.nd
     h2 = s1.copy()
     s3 = s1.copy()
     ok = np.zeros(n, bool)
-    for L, idx in _by_length(nl - st):
+    for L, idx in by_length(nl - st):
         if L < 8:
             continue
-        T = _rows_T(buf, st[idx], L)
+        T = rows_T(buf, st[idx], L)
         issep = (T == 32) | (T == 35)
         cnt = issep.sum(axis=0)
         for k in (3, 4, 5):
@@ -242,31 +242,31 @@ def _generic(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.nd
     ts = np.zeros(n)
     cid = np.zeros(n, np.uint64)
     chan = np.zeros(n, CHANNEL_DTYPE)
-    for L, idx in _by_length(s1 - st - 2):
-        v, good = _dec(_rows_T(buf, st[idx] + 1, L))
+    for L, idx in by_length(s1 - st - 2):
+        v, good = parse_dec(rows_T(buf, st[idx] + 1, L))
         ts[idx], ok[idx] = v, ok[idx] & good
-    for L, idx in _by_length(s2 - s1 - 1):
-        ok[idx] &= np.all(_PRINT[_rows_T(buf, s1[idx] + 1, L)], axis=0)
-    for L, idx in _by_length(h1 - s2 - 1):
-        v, good = _hex(_rows_T(buf, s2[idx] + 1, L))
+    for L, idx in by_length(s2 - s1 - 1):
+        ok[idx] &= np.all(PRINT[rows_T(buf, s1[idx] + 1, L)], axis=0)
+    for L, idx in by_length(h1 - s2 - 1):
+        v, good = parse_hex(rows_T(buf, s2[idx] + 1, L))
         cid[idx], ok[idx] = v, ok[idx] & good
-    flag = np.where(has_fd, _DIGIT[buf[np.maximum(h2 + 1, 0)]], 0).astype(np.uint8)
+    flag = np.where(has_fd, DIGIT[buf[np.maximum(h2 + 1, 0)]], 0).astype(np.uint8)
     ok &= ~has_fd | ((flag != 255) & (pay_start <= pay_end))
     plen = pay_end - pay_start
     remote = (plen >= 1) & ((buf[np.minimum(pay_start, len(buf) - 1)] | 32) == ord("r"))
     rdlc = np.zeros(n, np.int64)
-    for L, idx in _by_length(np.where(remote, plen - 1, 0)):
+    for L, idx in by_length(np.where(remote, plen - 1, 0)):
         sel = idx[remote[idx]]
         if len(sel):
-            v, good = _uint(_rows_T(buf, pay_start[sel] + 1, L))
+            v, good = parse_uint(rows_T(buf, pay_start[sel] + 1, L))
             rdlc[sel], ok[sel] = v, ok[sel] & good
     nbytes = np.where(remote, 0, plen // 2)
     ok &= remote | ((plen % 2 == 0) & (plen <= 128))
     width = max(8, int(nbytes[ok].max()) if ok.any() else 8)
     data = np.zeros((n, width), np.uint8)
-    for L, idx in _by_length(np.where(ok & ~remote, nbytes, 0)):
+    for L, idx in by_length(np.where(ok & ~remote, nbytes, 0)):
         if L:
-            b, good = _hex_bytes(_rows_T(buf, pay_start[idx], 2 * L))
+            b, good = hex_bytes(rows_T(buf, pay_start[idx], 2 * L))
             data[idx, :L], ok[idx] = b, ok[idx] & good
     d = buf[np.maximum(s3 + 1, 0)] | 32
     ok &= ~has_dir | (d == ord("r")) | (d == ord("t"))
@@ -276,8 +276,8 @@ def _generic(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.nd
     )
     p = p.take(np.flatnonzero(ok))
     s1, s2 = s1[ok], s2[ok]
-    for L, idx in _by_length(s2 - s1 - 1):  # channel names of valid lines only (they are interned for the file)
-        p.chan[idx] = names.encode(_rows_T(buf, s1[idx] + 1, L))
+    for L, idx in by_length(s2 - s1 - 1):  # channel names of valid lines only (they are interned for the file)
+        p.chan[idx] = names.encode(rows_T(buf, s1[idx] + 1, L))
     return p
 
 
@@ -361,7 +361,7 @@ def _candump_block(block: bytes, first_line: int, names: _ChannelNames, path: Pa
     if _BUCKETS[0] < lo_all and hi_all <= _BUCKETS[1]:  # the usual block: classic frames only
         buckets: Iterator[tuple[int, np.ndarray]] = iter([(1, np.arange(n_lines))])
     else:
-        buckets = _by_length(np.searchsorted(np.array(_BUCKETS), lens, side="left"))
+        buckets = by_length(np.searchsorted(np.array(_BUCKETS), lens, side="left"))
     for b, idx in buckets:
         if b == 0 or b == len(_BUCKETS):  # too short to be a frame / too long: the token-by-token path
             continue
@@ -372,7 +372,7 @@ def _candump_block(block: bytes, first_line: int, names: _ChannelNames, path: Pa
             if padded is None:
                 padded = np.concatenate([buf, np.zeros(_BUCKETS[-1] + 1, np.uint8)])
             R = np.lib.stride_tricks.sliding_window_view(padded, hi)[starts[idx]]
-        T = _lines_T(R, hi)
+        T = lines_T(R, hi)
         left = np.arange(len(idx))
         for _ in range(MAX_TEMPLATES):  # peel off the layouts one by one (each takes at least its first line)
             if not len(left):

@@ -15,26 +15,26 @@ for _i, _c in enumerate(b"0123456789"):
 for _i, _c in enumerate(b"abcdef"):
     _HEX[_c] = 10 + _i
     _HEX[_c - 32] = 10 + _i
-_DIGIT = np.full(256, 255, np.uint8)
-_DIGIT[48:58] = np.arange(10)
-_PRINT = np.zeros(256, bool)
-_PRINT[0x21:0x7F] = True
+DIGIT = np.full(256, 255, np.uint8)
+DIGIT[48:58] = np.arange(10)
+PRINT = np.zeros(256, bool)
+PRINT[0x21:0x7F] = True
 _POW10 = 10.0 ** np.arange(23)
 # two hex digits as a little-endian 16-bit word (first digit in the low byte) -> their byte, or 0xFFFF
 _pair = np.arange(1 << 16)
-_HEX2 = np.where((_HEX[_pair & 255] < 16) & (_HEX[_pair >> 8] < 16), (_HEX[_pair & 255].astype(np.uint16) << 4) | _HEX[_pair >> 8], 0xFFFF).astype(
+HEX2 = np.where((_HEX[_pair & 255] < 16) & (_HEX[_pair >> 8] < 16), (_HEX[_pair & 255].astype(np.uint16) << 4) | _HEX[_pair >> 8], 0xFFFF).astype(
     np.uint16
 )
 del _pair
-_TWO53 = 1 << 53  # integers below are exact in float64
+TWO53 = 1 << 53  # integers below are exact in float64
 
 
-def _rows_T(buf: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+def rows_T(buf: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
     """(width, n) bytes buf[start + j]: one row per character position (contiguous for fast column ops)."""
     return buf[start[None, :] + np.arange(width)[:, None]]
 
 
-def _lines_T(rows: np.ndarray, L: int, index: np.ndarray | None = None) -> np.ndarray:
+def lines_T(rows: np.ndarray, L: int, index: np.ndarray | None = None) -> np.ndarray:
     """(L, n) transposed copy of the first L columns of rows (or of rows[index]), in cache-sized blocks
     (a plain transposed copy of a large matrix is ten times slower)."""
     n = rows.shape[0] if index is None else len(index)
@@ -46,7 +46,7 @@ def _lines_T(rows: np.ndarray, L: int, index: np.ndarray | None = None) -> np.nd
     return out
 
 
-def _by_length(length: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+def by_length(length: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
     """(L, indices of the entries of length L) for each distinct length."""
     if len(length) == 0:
         return
@@ -83,7 +83,7 @@ def _digits_value(dig: np.ndarray, cols: list[int]) -> np.ndarray:
     return m
 
 
-def _dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def parse_dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Decimal numbers `digits[.digits]` -> (float64 exactly as Python's float() gives, valid)."""
     L, n = C.shape
     if L == 0 or n == 0:
@@ -96,9 +96,9 @@ def _dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ok = (C[dc] == 46) & (np.max(dig[cols], axis=0) < 10)
         if ok.all():
             m = _digits_value(dig, cols)
-            if m.max() < _TWO53:  # else the general path below (Arrow's parser for the big ones)
+            if m.max() < TWO53:  # else the general path below (Arrow's parser for the big ones)
                 return m / _POW10[L - 1 - dc], ok
-    dig = _DIGIT[C]
+    dig = DIGIT[C]
     is_dot = C == 46
     n_dots = is_dot.sum(axis=0, dtype=np.int32)
     ok = np.all((dig != 255) | is_dot, axis=0) & (n_dots <= 1) & (dig[0] != 255)
@@ -121,7 +121,7 @@ def _dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = dig if isinstance(rows, slice) else dig[:, rows]
         m = _digits_value(d, cols)
         out[rows] = m / _POW10[frac]
-        exact[rows] = m < _TWO53
+        exact[rows] = m < TWO53
     slow = np.flatnonzero(ok & ~exact)
     if len(slow):  # too many digits for int64 / 2**53: Arrow's correctly rounded parser, like Python's float()
         text = np.ascontiguousarray(C[:, slow].T)
@@ -133,7 +133,7 @@ def _dec(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, ok
 
 
-def _hex(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def parse_hex(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hex numbers of 1..8 digits -> (uint64, valid)."""
     L, n = C.shape
     if not 1 <= L <= 8:
@@ -148,19 +148,19 @@ def _hex(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v.astype(np.uint64), bad < 16
 
 
-def _uint(C: np.ndarray, max_digits: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def parse_uint(C: np.ndarray, max_digits: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Decimal integers of 0..max_digits digits (none = 0) -> (int64, valid)."""
     L, n = C.shape
     if L > max_digits:
         return np.zeros(n, np.int64), np.zeros(n, bool)
-    d = _DIGIT[C]
+    d = DIGIT[C]
     v = np.zeros(n, np.int64)
     for j in range(L):
         v = v * 10 + (d[j] % 10)
     return v, np.all(d != 255, axis=0)
 
 
-def _hex_bytes(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def hex_bytes(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """2L hex digits -> ((n, L) bytes, valid)."""
     h = _HEX[C]
     ok = np.all(h != 255, axis=0)
