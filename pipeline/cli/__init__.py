@@ -25,11 +25,27 @@ def main() -> None:
         app()
     except KeyboardInterrupt:  # during the start-up imports (inside a command, `stage` reports it)
         print("interrupted", file=sys.stderr)
-        sys.exit(EXIT_INTERRUPTED)
+        _exit_interrupted()
     except SystemExit as exc:  # typer turns a Ctrl-C while it parses the arguments into a silent exit 130
-        if exc.code == EXIT_INTERRUPTED and not _interrupt_reported():
-            print("interrupted", file=sys.stderr)
+        if exc.code == EXIT_INTERRUPTED:
+            if not _interrupt_reported():
+                print("interrupted", file=sys.stderr)
+            _exit_interrupted()
         raise
+
+
+def _exit_interrupted() -> None:
+    """Exit 130 without the interpreter's finalisation. A Ctrl-C can land inside a C extension's work (numba
+    compiling, say) whose finalisers would then print 'Exception ignored in ...' after our one line. Stage
+    outputs are atomic and pool workers die with their parent, so nothing is left that finalisation would tidy."""
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken stream: nothing more can be said on it
+            pass
+    os._exit(EXIT_INTERRUPTED)
 
 
 def _interrupt_reported() -> bool:
