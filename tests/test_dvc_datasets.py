@@ -205,3 +205,28 @@ def test_a_pipeline_section_that_contradicts_the_data_is_one_line(tmp_path: Path
     )
     assert proc.returncode == 2
     assert "ingest.logs are CSV tables but pipeline.can is [can]" in proc.stderr and "ddk init" in proc.stderr
+
+
+def test_default_pipeline_on_the_production_recording(tmp_path: Path) -> None:
+    # The default pipeline with the params change that puts it on the production recording (h/drive, issue 9):
+    # two buses, tx frames, checksums, a boot clock, and the INS as a CSV per drive folder on its own clock.
+    work = _fresh_repo(tmp_path / "repo")
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    prod = {
+        "synth": {"recording": "production", "episodes": 4, "duration_s": 40, "workers": 1},
+        "ingest": {"dbc": "data/synth/suv_production.dbc", "profile": "data/synth/suv_production_profile.yaml", "workers": 1},
+    }
+    (work / "params.yaml").write_text(yaml.safe_dump(_merge(_merge(params, prod), SMALL), sort_keys=False))
+    _commit(work)
+    _run(["dvc", "repro"], work)
+    assert {"synth@suv", "ingest@can", "replay@can", "track@suv", "report"} <= _stages(work)
+    report = json.loads((work / "data/ingested/report.json").read_text())
+    manifest = json.loads((work / "data/synth/manifest.json").read_text())
+    assert [r["drive"] for r in report["logs"]] == [e["name"] for e in manifest["episodes"]]
+    for r, ep in zip(report["logs"], manifest["episodes"]):
+        ins = r["sources"]["ins"]
+        assert ins["method"] == "estimated" and abs(ins["offset_s"] - ep["ins_clock_offset_s"]) < 0.002, (r["drive"], ins)
+        assert {k: {x: n for x, n in v.items() if n} for k, v in r["rejected_by_message"].items()} == ep["rejects"]
+    replay = json.loads((work / "results/evaluate/replay/summary.json").read_text())
+    assert replay["frames"]["received"] == replay["frames"]["read"] > 0 and replay["windows"]["scored"] > 0
+    assert "didn't change, skipping" in _run(["dvc", "repro"], work)
