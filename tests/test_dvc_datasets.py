@@ -25,6 +25,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.helpers.dvc_budget import CI_BUDGET, merge
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -37,26 +39,7 @@ def _profile_v2() -> bool:
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not _profile_v2(), reason="needs the vehicle profile schema v2 (h/drive: vehicle block, unwrap)")]
 
-# The CI budget: the smallest training and tracking that still exercise every stage.
-SMALL = {
-    "train": {
-        "p": 20,
-        "batch_size": 32,
-        "epochs": 2,
-        "steps_per_epoch": 3,
-        "val_windows": 32,
-        "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}},
-    },
-    "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},
-    "evaluate": {"plot_windows": 1},
-}
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(base.get(k, {}), v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-    return out
+SMALL = CI_BUDGET  # the smallest training and tracking that still exercise every stage
 
 
 def _env() -> dict:
@@ -89,7 +72,7 @@ def _commit(work: Path) -> None:
 
 def _shrink(work: Path) -> None:
     params = yaml.safe_load((work / "params.yaml").read_text())
-    (work / "params.yaml").write_text(yaml.safe_dump(_merge(params, SMALL), sort_keys=False))
+    (work / "params.yaml").write_text(yaml.safe_dump(merge(params, SMALL), sort_keys=False))
 
 
 def _stages(work: Path) -> set[str]:
@@ -216,7 +199,7 @@ def test_default_pipeline_on_the_production_recording(tmp_path: Path) -> None:
         "synth": {"recording": "production", "episodes": 4, "duration_s": 40, "workers": 1},
         "ingest": {"dbc": "data/synth/suv_production.dbc", "profile": "data/synth/suv_production_profile.yaml", "workers": 1},
     }
-    (work / "params.yaml").write_text(yaml.safe_dump(_merge(_merge(params, prod), SMALL), sort_keys=False))
+    (work / "params.yaml").write_text(yaml.safe_dump(merge(merge(params, prod), SMALL), sort_keys=False))
     _commit(work)
     _run(["dvc", "repro"], work)
     assert {"synth@suv", "ingest@can", "replay@can", "track@suv", "report"} <= _stages(work)

@@ -19,30 +19,12 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.helpers.dvc_budget import CI_BUDGET, merge
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
-SMALL = {
-    "synth": {"episodes": 5, "duration_s": 40, "workers": 1},
-    "ingest": {"workers": 1},
-    "train": {
-        "p": 20,
-        "batch_size": 32,
-        "epochs": 2,
-        "steps_per_epoch": 3,
-        "val_windows": 32,
-        "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}},
-    },
-    "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},
-    "evaluate": {"plot_windows": 1},
-}
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(base.get(k, {}), v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-    return out
+SMALL = merge(CI_BUDGET, {"synth": {"episodes": 5, "duration_s": 40, "workers": 1}, "ingest": {"workers": 1}})
 
 
 def _run(args: list[str], cwd: Path, env: dict) -> str:
@@ -71,7 +53,7 @@ def repo(tmp_path_factory) -> tuple[Path, dict]:
         else:
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dst)
-    params = _merge(yaml.safe_load((ROOT / "params.yaml").read_text()), SMALL)
+    params = merge(yaml.safe_load((ROOT / "params.yaml").read_text()), SMALL)
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     env = {**os.environ, "DVC_NO_ANALYTICS": "1", "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     _run(["git", "init", "-q"], work, env)
