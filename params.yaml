@@ -1,14 +1,14 @@
-# One section per stage; dvc.yaml reads the paths. Why each value: docs/tuning.md.
+# One section per stage; why: docs/tuning.md.
 models:
   koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
-  baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME (settings: baselines.NAME)
+  baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME
 
-# Which stages the data call for ([] = the stage does not run); `ddk init` writes it for a dataset (pipeline/plan.py).
+# Stages the data call for; `ddk init` writes it.
 pipeline:
   synth: [suv]              # [suv]: the logs are the synthetic SUV's
-  can: [can]                # [can]: CAN logs (decoded with ingest.dbc, replayed) | []
+  can: [can]                # [can] (CAN logs) | []
   csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
-  track: [suv]              # plant: [suv] the SUV's own | [identified] fitted to this car | [] none
+  track: [suv]              # [suv] | [identified] (fitted to this car) | []
 
 synth:
   seed: 7
@@ -17,7 +17,7 @@ synth:
   format: blf               # blf | asc | log | trc
   dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
   workers: 2                # 1 = in-process
-  recording: production     # production (the default: what a real car logs) | clean (docs/contracts.md "Synthetic recordings")
+  recording: production     # production (as a real car logs) | clean (docs/contracts.md)
   ins_rate_hz: 50           # production: rate of the INS export [Hz]
 
 ingest:
@@ -35,7 +35,7 @@ ingest:
 episodes:
   seed: 11
   split: {by: log, fractions: {train: 0.7, val: 0.15, test: 0.15}, block_s: 120.0, guard_s: null}  # log | time | pinned (pipeline/splits.py)
-  min_speed: 0.0            # [m/s] drop standstill slower than this for >= standstill_s (0 = off)
+  min_speed: 0.0            # [m/s] trim standstill (0 = off)
   standstill_s: 2.0
   min_length_s: 12.0        # shorter runs dropped (counted)
   pose_horizon: 80          # sets the x scale DDK was tuned with
@@ -56,15 +56,15 @@ model:                      # m, n come from the data
   init_radius: [0.99, 0.9999]  # slow modes reach 10 s
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
-  readout: modes            # paper | residual | modes: exact at step 0 (docs/tuning.md, issue 11)
-  state_dynamics: coupled   # diagonal: the paper's A | coupled: state block + feature coupling (docs/tuning.md)
-  canonical_frame: false    # true: predict in the current state's vehicle frame
+  readout: modes            # paper | residual | modes (exact at step 0)
+  state_dynamics: coupled   # diagonal (the paper's A) | coupled
+  canonical_frame: false    # predict in the state's own frame
 
 train:
   seed: 0
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
-  batch_size: 128           # paper 256; half the cost, 1.5x the steps: better (docs/tuning.md)
+  batch_size: 128           # paper 256 (docs/tuning.md)
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
   lr_final: 0.01            # cosine: fraction of lr at the end
@@ -75,13 +75,13 @@ train:
   val_windows: 1024
   patience: 15              # epochs without improvement
   min_delta: 0.0            # relative improvement that resets patience
-  grad_clip: 1.0            # 0 = off; without it lr 3e-3 blew up (docs/tuning.md)
-  threads: 2                # torch threads while training; 0 = torch's default
+  grad_clip: 1.0            # 0 = off (docs/tuning.md)
+  threads: 2                # torch threads; 0 = torch's default
   alpha_r: 50.0             # paper 1: too weak at stride 20
   alpha_l: 1.0              # paper
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
-  horizon_gamma: 1.5        # L_mr weight of scored step i ~ i^-gamma; 0 = paper (docs/tuning.md)
+  horizon_gamma: 1.5        # L_mr weight of step i ~ i^-gamma; 0 = paper
   dx: 2.0                   # window origin offsets [m, m, deg] (paper)
   dy: 2.0
   dpsi_deg: 20.0
@@ -105,16 +105,16 @@ report: {}
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
-  output: least_squares     # least_squares | linearised (model's read-out, per step) | paper: C = [I 0]
-  compare_outputs: true     # also the other outputs (ddk_paper, ddk_linearised)
-  readout_iterations: 1     # linearised: linearise-and-solve passes per step
-  readout_nominal: hold     # linearised: along u_prev held | plan (last plan shifted); plan diverged (docs/tuning.md)
-  error_profile: 0.0        # DDK-MPC: weight of the newest open-loop error profile (0 = off)
-  solver: daqp              # QP solver of DDK-MPC and LTV-MPC: daqp | osqp
+  output: least_squares     # least_squares | linearised | paper (C = [I 0])
+  compare_outputs: true     # also ddk_paper, ddk_linearised
+  readout_iterations: 1     # linearised: passes per step
+  readout_nominal: hold     # linearised: hold | plan
+  error_profile: 0.0        # open-loop error profile weight (0 = off)
+  solver: daqp              # daqp | osqp
   readout_windows: 2000
   readout_ridge: 1.0e-8
-  readout_horizon: 0        # 0 = the MPC horizon; 20 lost N=40 with the issue-11 model (docs/tuning.md)
-  anchor: false             # true: offset-free read-out; off tracks better with the coupled model (docs/tuning.md)
+  readout_horizon: 0        # 0 = the MPC horizon
+  anchor: false             # offset-free read-out (docs/tuning.md)
   q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
   r: [3.0, 1.0]             # steer, pedal increments
   rho: 10.0                 # slack (paper)
@@ -146,8 +146,8 @@ baselines:                  # key = models/<key>
     frames_per_window: 2
     offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}
     window_seed: 13
-  physics:                  # dynamic bicycle, linear tyres; the car (ratio, lf, lr, mass) from ingest.profile's vehicle block
-    geometry: true          # fit with the profile's lf, lr (false or none there: the free 6-coefficient form)
+  physics:                  # dynamic bicycle; car from the profile
+    geometry: true          # use the profile's lf, lr (else the free form)
     v_min: 1.0              # below: quasi-static lateral state
     fit_min_speed: 3.0
     substeps: 4
