@@ -53,6 +53,20 @@ FIX = ROOT / "tests" / "fixtures" / "ingest"
 NAMES = ["INS_Position", "INS_Heading", "INS_Velocity", "ESC_Dynamics", "SAS_Status", "Pedal_Status", "Brake_Status"]
 
 
+def signal_values(k: int) -> dict[str, dict[str, float]]:
+    """The benchmark drive's signal values at 10 ms cycle k, per message (also used by benchmarks/memory.py)."""
+    s = np.sin(0.001 * k)
+    return {
+        "INS_Position": {"Latitude": 48.1 + 1e-4 * s, "Longitude": 11.5 + 1e-4 * np.cos(0.001 * k)},
+        "INS_Heading": {"Heading": (k * 0.05) % 360, "Pitch": 0.0},
+        "INS_Velocity": {"VelForward": 10 + s, "VelLateral": 0.1 * s, "VelDown": 0.0},
+        "ESC_Dynamics": {"YawRate": 5 * s, "LatAccel": 0.1, "ESC_Counter": k % 16, "WheelSpeedFL": 36.0},
+        "SAS_Status": {"SteeringWheelAngle": 30 * s, "SteeringRate": 1},
+        "Pedal_Status": {"Throttle": 50 + 20 * s, "Gear": 3},
+        "Brake_Status": {"BrakePressure": 5 + 2 * s, "BrakeSwitch": 0},
+    }
+
+
 def make_messages(dbc: Path, n_frames: int, seed: int = 0) -> list[can.Message]:
     """Smooth signals at 100 Hz per message: all 7 messages the fixture profile uses, as python-can messages."""
     db = cantools.database.load_file(str(dbc))
@@ -62,16 +76,7 @@ def make_messages(dbc: Path, n_frames: int, seed: int = 0) -> list[can.Message]:
     out = []
     for k in range(n_frames // len(NAMES) + 1):
         t = t0 + 0.01 * k
-        s = np.sin(0.1 * k * 0.01)
-        vals = {
-            "INS_Position": {"Latitude": 48.1 + 1e-4 * s, "Longitude": 11.5 + 1e-4 * np.cos(0.1 * k * 0.01)},
-            "INS_Heading": {"Heading": (k * 0.05) % 360, "Pitch": 0.0},
-            "INS_Velocity": {"VelForward": 10 + s, "VelLateral": 0.1 * s, "VelDown": 0.0},
-            "ESC_Dynamics": {"YawRate": 5 * s, "LatAccel": 0.1, "ESC_Counter": k % 16, "WheelSpeedFL": 36.0},
-            "SAS_Status": {"SteeringWheelAngle": 30 * s, "SteeringRate": 1},
-            "Pedal_Status": {"Throttle": 50 + 20 * s, "Gear": 3},
-            "Brake_Status": {"BrakePressure": 5 + 2 * s, "BrakeSwitch": 0},
-        }
+        vals = signal_values(k)
         for j, m in enumerate(msgs):
             ts = t + 0.001 * j + float(rng.uniform(-2e-4, 2e-4))
             out.append(can.Message(timestamp=ts, arbitration_id=m.frame_id, data=m.encode(vals[m.name]), is_extended_id=False, channel=0))

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import cantools
 import numpy as np
+from ingest import signal_values  # (benchmarks/ingest.py; this folder is on sys.path when a benchmark runs)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = ROOT / "tests" / "fixtures" / "ingest"
@@ -52,16 +53,7 @@ def payload_table(n_cycles: int = 6000) -> tuple[np.ndarray, np.ndarray]:
     msgs = [db.get_message_by_name(n) for n in names]
     ids, data = [], []
     for k in range(n_cycles):
-        s = np.sin(0.1 * k * 0.01)
-        vals = {
-            "INS_Position": {"Latitude": 48.1 + 1e-4 * s, "Longitude": 11.5 + 1e-4 * np.cos(0.001 * k)},
-            "INS_Heading": {"Heading": (k * 0.05) % 360, "Pitch": 0.0},
-            "INS_Velocity": {"VelForward": 10 + s, "VelLateral": 0.1 * s, "VelDown": 0.0},
-            "ESC_Dynamics": {"YawRate": 5 * s, "LatAccel": 0.1, "ESC_Counter": k % 16, "WheelSpeedFL": 36.0},
-            "SAS_Status": {"SteeringWheelAngle": 30 * s, "SteeringRate": 1},
-            "Pedal_Status": {"Throttle": 50 + 20 * s, "Gear": 3},
-            "Brake_Status": {"BrakePressure": 5 + 2 * s, "BrakeSwitch": 0},
-        }
+        vals = signal_values(k)
         for m in msgs:
             ids.append(m.frame_id)
             data.append(m.encode(vals[m.name]).ljust(8, b"\0"))
@@ -127,6 +119,8 @@ def hwm():  # peak RSS of this address space [bytes]
     import re
     return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 import numpy as np
+
+from ingest import signal_values  # (benchmarks/ingest.py; this folder is on sys.path when a benchmark runs)
 from pipeline.readers import ReadStats, iter_can_log
 path, chunk = sys.argv[1], int(sys.argv[2])
 t = time.perf_counter(); c = time.process_time()
