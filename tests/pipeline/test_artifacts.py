@@ -9,6 +9,7 @@ is replaced wholesale.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import signal
@@ -23,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.artifacts.folder import MANIFEST, FolderWriter, StageFolder, lock_path, sha256_file, write_parquet
+from pipeline.artifacts.folder import MANIFEST, FolderWriter, StageFolder, lock_path, write_parquet
 from pipeline.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -80,7 +81,7 @@ def test_a_sealed_folder_round_trips_and_lists_sha256_and_rows(tmp_path: Path) -
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["stage"] == "episodes"
     assert manifest["files"]["train.parquet"]["rows"] == len(table)
-    assert manifest["files"]["train.parquet"]["sha256"] == sha256_file(out / "train.parquet")
+    assert manifest["files"]["train.parquet"]["sha256"] == hashlib.sha256((out / "train.parquet").read_bytes()).hexdigest()
     assert manifest["files"]["report.json"]["rows"] is None
     folder = StageFolder(out, "episodes")
     assert folder.read_parquet("train.parquet").equals(pq.read_table(out / "train.parquet"))
@@ -124,7 +125,7 @@ def test_a_flipped_bit_in_a_parquet_file_is_refused(tmp_path: Path) -> None:
     # The second line of defence: with the manifest rewritten to match the damaged file,
     # Parquet's own page checksums still refuse it.
     m = json.loads((out / MANIFEST).read_text())
-    m["files"]["train.parquet"]["sha256"] = sha256_file(path)
+    m["files"]["train.parquet"]["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
     (out / MANIFEST).write_text(json.dumps(m))
     with pytest.raises(InputError, match="not a readable Parquet file"):
         StageFolder(out, "episodes").read_parquet("train.parquet")
