@@ -14,11 +14,12 @@ changed with `replace` and saved with `asdict`; `replace` re-checks.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, TypeVar, cast, dataclass_transform, overload
 
-from pydantic import ConfigDict, Field, Strict, ValidationError
+from pydantic import AfterValidator, ConfigDict, Field, Strict, ValidationError
 from pydantic.dataclasses import dataclass as _pydantic_dataclass
 
 from ddk.errors import ConfigError
@@ -37,20 +38,54 @@ PositiveFloat = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 
-_CONFIG = ConfigDict(extra="forbid", arbitrary_types_allowed=False)
+_CONFIG = ConfigDict(extra="forbid")
 
 
-def config(cls: type[T]) -> type[T]:
-    """Declare a config: a frozen, checked dataclass that refuses unknown keys."""
-    return _pydantic_dataclass(frozen=True, config=_CONFIG)(cls)  # type: ignore[return-value]
+@overload
+def config(cls: type[T], /) -> type[T]: ...
+@overload
+def config(*, section: str | None = None) -> Callable[[type[T]], type[T]]: ...
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(Field, dataclasses.field))
+def config(cls: type[T] | None = None, /, *, section: str | None = None) -> type[T] | Callable[[type[T]], type[T]]:
+    """Declare a config: a frozen, checked dataclass that refuses unknown keys.
+
+    section: its name in params.yaml ("track", "track.mpc"), which every error message starts
+    with; constructing one (directly, via `dataclasses.replace` or `build`) raises ConfigError.
+    """
+
+    def wrap(c: type[T]) -> type[T]:
+        pd = _pydantic_dataclass(frozen=True, config=_CONFIG)(c)
+        checked = pd.__init__
+        where = section or ""
+
+        @functools.wraps(checked)
+        def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+            try:
+                checked(self, *args, **kwargs)
+            except ValidationError as exc:
+                raise ConfigError(_describe(exc, where)) from None
+
+        pd.__init__ = __init__  # type: ignore[method-assign]
+        pd.__ddk_section__ = where  # type: ignore[attr-defined]
+        return cast("type[T]", pd)
+
+    return wrap(cls) if cls is not None else wrap
 
 
 def vector(length: int, item: Any = Float) -> Any:
-    """A tuple of exactly `length` items (a YAML list in params)."""
-    return Annotated[tuple[item, ...], Field(min_length=length, max_length=length)]
+    """A tuple of exactly `length` items (a YAML list in params); the JSON Schema says so too."""
+
+    def check(v: tuple[Any, ...]) -> tuple[Any, ...]:
+        if len(v) != length:
+            raise ValueError(f"needs {length} entries, got {len(v)}")
+        return v
+
+    return Annotated[tuple[item, ...], AfterValidator(check), Field(json_schema_extra={"minItems": length, "maxItems": length})]
 
 
-@config
+@config(section="offsets")
 class FrameOffsets:
     """Uniform offsets of a window's vehicle-frame origin from its first pose (paper Sec. V-A): [-d, d] each."""
 
@@ -72,6 +107,8 @@ def _describe(exc: ValidationError, where: str) -> str:
         key = ".".join([where, *loc]) if where else ".".join(loc)
         msg = str(err.get("msg", "invalid"))
         msg = msg.removeprefix("Value error, ").removeprefix("Assertion failed, ")
+        if where and not loc and (msg.startswith(f"{where}.") or msg.startswith(f"{where}:")):
+            key = ""  # a cross-field check that names its keys itself
         kind = err.get("type", "")
         got = err.get("input")
         if kind == "unexpected_keyword_argument":
@@ -87,9 +124,11 @@ def _describe(exc: ValidationError, where: str) -> str:
 def build(cls: Callable[..., T], mapping: Mapping[str, Any] | None, where: str = "") -> T:
     """cls(**mapping), with every problem (unknown key, type, range, cross-field rule) as one ConfigError naming the key.
 
-    where: the section's name for messages, e.g. "params.yaml: track".
+    where: what the mapping is, for messages: "params.yaml: track" (a `@config` class with that
+    section names the keys itself, so then only the file is added).
     """
     mapping = dict(mapping or {})
+    section = getattr(cls, "__ddk_section__", None)
     if dataclasses.is_dataclass(cls):
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(str(k) for k in set(mapping) - known)
@@ -99,10 +138,13 @@ def build(cls: Callable[..., T], mapping: Mapping[str, Any] | None, where: str =
         return cls(**mapping)
     except ValidationError as exc:
         raise ConfigError(_describe(exc, where)) from None
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}" if where else str(exc)) from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where}: {exc}" if where else str(exc)) from None
+    except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
+        if not where:
+            raise ConfigError(str(exc)) from None
+        if section:  # the message starts with the section already: add only the file
+            file = where.rsplit(": ", 1)[0] if ": " in where else where
+            raise ConfigError(f"{file}: {exc}") from None
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 __all__ = [

@@ -13,19 +13,80 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
+from pydantic import Field
 
-from ddk.config import build
+from ddk.config import Str, build, config
 from pipeline.errors import ConfigError, InputError
 
 T = TypeVar("T")
 
 DEFAULT_PARAMS = Path("params.yaml")
 
-# The sections params.yaml may hold; anything else is a typo the user should hear about.
-SECTIONS = ("pipeline", "models", "synth", "ingest", "episodes", "model", "train", "evaluate", "report", "track", "baselines", "replay")
+# Section -> "module:class" of its config (imported only when needed: the schema, a test). Anything
+# else in params.yaml is a typo the user should hear about. `baselines` holds one entry per model,
+# checked by the baseline's kind when it is fitted; `report` takes no parameters.
+SECTION_CONFIGS: dict[str, str | None] = {
+    "pipeline": "pipeline.config:PipelineConfig",
+    "models": "pipeline.config:ModelsConfig",
+    "synth": "pipeline.synth.stage:SynthConfig",
+    "ingest": "pipeline.ingest:IngestConfig",
+    "episodes": "pipeline.episodes:EpisodesConfig",
+    "model": "ddk.model:ModelConfig",
+    "train": "ddk.train:TrainConfig",
+    "evaluate": "pipeline.evaluate:EvaluateConfig",
+    "report": None,
+    "track": "pipeline.track:TrackConfig",
+    "baselines": None,
+    "replay": "pipeline.replay:ReplaySettings",
+}
+SECTIONS = tuple(SECTION_CONFIGS)
+
+
+# A YAML list of at most one value ([] = the stage does not run)
+_Suv = Annotated[tuple[Literal["suv"], ...], Field(max_length=1)]
+_Can = Annotated[tuple[Literal["can"], ...], Field(max_length=1)]
+_Csv = Annotated[tuple[Literal["csv"], ...], Field(max_length=1)]
+_Plant = Annotated[tuple[Literal["suv", "identified"], ...], Field(max_length=1)]
+
+
+@config(section="pipeline")
+class PipelineConfig:
+    """The `pipeline:` section: which stages the data call for (dvc.yaml's foreach lists; pipeline/plan.py checks them against the data)."""
+
+    synth: _Suv = ("suv",)  # [suv]: the logs are the synthetic SUV's
+    can: _Can = ("can",)  # [can]: CAN logs (decoded with ingest.dbc, replayed)
+    csv: _Csv = ()  # [csv]: CSV logs (ingest.dbc: null)
+    track: _Plant = ("suv",)  # [suv] the SUV's own, [identified] fitted to this car: the closed loop's plant
+
+    def __post_init__(self) -> None:
+        from pipeline.plan import declared
+
+        try:  # the rules between the keys are plan's (one of can/csv, synth needs can, track suv needs synth)
+            declared({"pipeline": {k: list(getattr(self, k)) for k in ("synth", "can", "csv", "track")}}, where="<params>")
+        except ConfigError as exc:
+            raise ConfigError(str(exc).removeprefix("<params>: ")) from None
+
+
+@config(section="models")
+class ModelsConfig:
+    """The `models:` section: which models the pipeline trains and compares (dvc.yaml's foreach lists)."""
+
+    koopman: tuple[Str, ...] = ("ddk", "wddk", "deepedmd", "lran")  # ddk train --variant NAME
+    baselines: tuple[Str, ...] = ("edmdc", "physics", "constant_velocity")  # ddk baseline NAME
+
+
+def section_class(section: str) -> type | None:
+    """The config class of a params section (None: no single class)."""
+    import importlib
+
+    spec = SECTION_CONFIGS[section]
+    if spec is None:
+        return None
+    module, name = spec.split(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def resolve_params(path: Path | None) -> Path | None:
@@ -81,4 +142,78 @@ def build_section(
     return build(cls, values, f"{path or 'built-in defaults'}: {section}")
 
 
-__all__ = ["DEFAULT_PARAMS", "SECTIONS", "build_section", "read_params", "read_section", "resolve_params"]
+def params_json_schema() -> dict[str, Any]:
+    """JSON Schema of params.yaml, for editors (docs/params.schema.json is this, written out by `write_json_schema`).
+
+    Built from the section configs themselves, so it cannot drift from what the stages check.
+    """
+    import dataclasses
+
+    from pydantic import TypeAdapter
+
+    defs: dict[str, Any] = {}
+    properties: dict[str, Any] = {}
+    for section in SECTIONS:
+        cls = section_class(section)
+        if cls is None or not hasattr(cls, "__pydantic_validator__"):
+            properties[section] = {"type": "object", "description": _SECTION_NOTES.get(section, f"see {SECTION_CONFIGS[section]}")}
+            if section == "report":
+                properties[section]["additionalProperties"] = False
+            continue
+        schema = TypeAdapter(cls).json_schema(ref_template="#/$defs/{model}")
+        defs.update(schema.pop("$defs", {}))
+        if section == "train":  # per-variant overrides of the keys above: any subset of the section
+            overrides = {k: v for k, v in schema["properties"].items()}
+            schema["properties"]["variants"] = {
+                "type": "object",
+                "description": "per-variant overrides (ddk train --variant NAME): any keys of this section",
+                "additionalProperties": {"type": "object", "properties": overrides, "additionalProperties": False},
+            }
+        schema.setdefault("description", (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "")
+        assert dataclasses.is_dataclass(cls)
+        properties[section] = schema
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "ddk params.yaml",
+        "description": "One section per pipeline stage (dvc.yaml reads the paths; docs/tuning.md says why each value).",
+        "type": "object",
+        "properties": properties,
+        "additionalProperties": False,
+        "$defs": defs,
+    }
+
+
+_SECTION_NOTES = {
+    "baselines": "one entry per comparison model: the key names models/<key>, `kind` (default: the key) picks the fitter "
+    "(edmdc: ddk.baselines.edmdc.EdmdcConfig + pipeline.baselines.WindowConfig keys; physics: ddk.baselines.physics.PhysicsConfig "
+    "keys or `profile`; constant_velocity: none)",
+    "report": "no parameters; its inputs are dvc.yaml paths",
+}
+
+
+def write_json_schema(path: str | Path) -> None:
+    import json
+
+    Path(path).write_text(json.dumps(params_json_schema(), indent=2, sort_keys=True) + "\n")
+
+
+__all__ = [
+    "DEFAULT_PARAMS",
+    "SECTIONS",
+    "SECTION_CONFIGS",
+    "ModelsConfig",
+    "PipelineConfig",
+    "build_section",
+    "params_json_schema",
+    "read_params",
+    "read_section",
+    "resolve_params",
+    "section_class",
+    "write_json_schema",
+]
+
+
+if __name__ == "__main__":  # python -m pipeline.config docs/params.schema.json
+    import sys
+
+    write_json_schema(sys.argv[1] if len(sys.argv) > 1 else "docs/params.schema.json")

@@ -36,7 +36,7 @@ window's first pose.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ddk.config import FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation, fit_normalisation
 from pipeline.artifacts.episodes import EVAL_SPLITS, WINDOW_COLUMNS, write_episodes
@@ -66,41 +67,28 @@ _DT_TOL = 1e-4
 _STREAM_OFFSETS = 2  # (1 and 3: pipeline.splits)
 
 
-@dataclass(frozen=True)
+@config(section="episodes")
 class EpisodesConfig:
     """The `episodes:` section of params.yaml."""
 
-    seed: int = 11
-    # {by: log|time|pinned, fractions, block_s, guard_s, train/val/test: [logs]} (pipeline.splits); the
-    # original {train: f, val: f, test: f} is by log
-    split: Mapping[str, Any] = field(default_factory=lambda: {"train": 0.7, "val": 0.15, "test": 0.15})
-    min_length_s: float = 12.0  # shorter runs are dropped (counted)
-    min_speed: float = 0.0  # [m/s] standstill trim: stretches slower than this ...
-    standstill_s: float = 2.0  # [s] ... for at least this long are dropped (counted); min_speed 0 = off
-    pose_horizon: int = 80  # steps of the pose-normalisation windows (= train.p)
-    pose_stride: int | None = None  # rows between pose windows; None -> pose_horizon // 4
-    window_steps: int = 500  # evaluation windows: window_steps + 1 rows (10 s)
-    window_stride: int = 250
-    history_rows: int = 4  # rows before each window start, for models with history c > 1
-    offsets: Mapping[str, float] = field(default_factory=lambda: {"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0})
+    seed: NonNegativeInt = 11
+    # {by: log|time|pinned, fractions, block_s, guard_s, train/val/test: [logs]} (pipeline.splits, checked there);
+    # the original {train: f, val: f, test: f} is by log
+    split: dict[str, Any] = field(
+        default_factory=lambda: {"by": "log", "fractions": {"train": 0.7, "val": 0.15, "test": 0.15}, "block_s": 120.0, "guard_s": None}
+    )
+    min_length_s: NonNegativeFloat = 12.0  # shorter runs are dropped (counted)
+    min_speed: NonNegativeFloat = 0.0  # [m/s] standstill trim: stretches slower than this ...
+    standstill_s: NonNegativeFloat = 2.0  # [s] ... for at least this long are dropped (counted); min_speed 0 = off
+    pose_horizon: PositiveInt = 80  # steps of the pose-normalisation windows (= train.p)
+    pose_stride: PositiveInt | None = None  # rows between pose windows; None -> pose_horizon // 4
+    window_steps: PositiveInt = 500  # evaluation windows: window_steps + 1 rows (10 s)
+    window_stride: PositiveInt = 250
+    history_rows: NonNegativeInt = 4  # rows before each window start, for models with history c > 1
+    offsets: FrameOffsets = FrameOffsets()
 
     def __post_init__(self) -> None:
         self.split_config  # noqa: B018 (checks episodes.split)
-        if not (self.min_speed >= 0 and self.standstill_s >= 0):
-            raise ConfigError(f"episodes.min_speed and standstill_s must be >= 0, got {self.min_speed}, {self.standstill_s}")
-        if set(self.offsets) != {"dx", "dy", "dpsi_deg"}:
-            raise ConfigError(f"episodes.offsets: needs keys dx, dy, dpsi_deg, got {sorted(self.offsets)}")
-        if self.dx < 0 or self.dy < 0 or not (0 <= self.offsets["dpsi_deg"] < 90):
-            raise ConfigError("episodes.offsets: dx, dy must be >= 0 and 0 <= dpsi_deg < 90")
-        for name in ("pose_horizon", "window_steps", "window_stride"):
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"episodes.{name}: must be >= 1, got {getattr(self, name)}")
-        if self.history_rows < 0:
-            raise ConfigError(f"episodes.history_rows: must be >= 0, got {self.history_rows}")
-        if self.pose_stride is not None and self.pose_stride < 1:
-            raise ConfigError(f"episodes.pose_stride: must be >= 1, got {self.pose_stride}")
-        if not (self.min_length_s >= 0):
-            raise ConfigError(f"episodes.min_length_s: must be >= 0, got {self.min_length_s}")
 
     @property
     def window_s(self) -> float:
@@ -113,16 +101,16 @@ class EpisodesConfig:
 
     @property
     def dx(self) -> float:
-        return float(self.offsets["dx"])
+        return self.offsets.dx
 
     @property
     def dy(self) -> float:
-        return float(self.offsets["dy"])
+        return self.offsets.dy
 
     @property
     def dpsi(self) -> float:
         """Yaw offset bound [rad]."""
-        return math.radians(float(self.offsets["dpsi_deg"]))
+        return self.offsets.dpsi
 
     @property
     def stride_poses(self) -> int:

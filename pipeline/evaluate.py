@@ -32,9 +32,11 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
+from ddk.config import Bool, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
 from ddk.predictor import Predictor
 from pipeline import plots
@@ -47,26 +49,22 @@ SUBSYSTEM_SUFFIX = "-subsystem"
 STATS: tuple[str, ...] = ("rmse", "rmse_pooled", "max_abs")
 
 
-@dataclass(frozen=True)
+@config(section="evaluate")
 class EvaluateConfig:
     """The `evaluate:` section of params.yaml."""
 
-    split: str = "test"  # which stored windows to score (val | test)
-    horizons: tuple[int, ...] = (100, 200, 500)  # steps; 2 s, 4 s, 10 s at 20 ms
-    batch_size: int = 64  # windows per predict call
-    subsystem: bool = True  # also score predict_subsystem where a model has it
-    plot_windows: int = 3  # test windows drawn as predicted-vs-true figures
-    plots: bool = True
+    split: Literal["val", "test"] = "test"  # which stored windows to score
+    horizons: tuple[PositiveInt, ...] = (100, 200, 500)  # steps; 2 s, 4 s, 10 s at 20 ms
+    batch_size: PositiveInt = 64  # windows per predict call
+    subsystem: Bool = True  # also score predict_subsystem where a model has it
+    plot_windows: NonNegativeInt = 3  # test windows drawn as predicted-vs-true figures
+    plots: Bool = True
 
     def __post_init__(self) -> None:
-        if self.split not in ("val", "test"):
-            raise ConfigError(f"evaluate.split: must be val or test, got {self.split!r}")
-        hs = tuple(int(h) for h in self.horizons)
-        if not hs or any(h < 1 for h in hs) or len(set(hs)) != len(hs):
+        hs = tuple(sorted(self.horizons))
+        if not hs or len(set(hs)) != len(hs):
             raise ConfigError(f"evaluate.horizons: distinct step counts >= 1 needed, got {list(self.horizons)}")
-        object.__setattr__(self, "horizons", tuple(sorted(hs)))
-        if self.batch_size < 1 or self.plot_windows < 0:
-            raise ConfigError("evaluate.batch_size must be >= 1 and evaluate.plot_windows >= 0")
+        object.__setattr__(self, "horizons", hs)
 
 
 def horizon_key(steps: int) -> str:

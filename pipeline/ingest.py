@@ -23,10 +23,12 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pandas as pd
 
+from ddk.config import Bool, PositiveFloat, PositiveInt, Str, config
 from pipeline.artifacts import ingested
 from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, order_screen
 from pipeline.drive import Drive, align_source, find_drives
@@ -43,32 +45,24 @@ _profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.source
 SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
 
 
-@dataclass(frozen=True)
+@config(section="ingest")
 class IngestConfig:
     """params.yaml `ingest:` section."""
 
-    logs: str | list[str] = "data/synth/logs"  # a log, a folder of logs, or a list of them
-    dbc: str | None = "data/synth/suv_production.dbc"
-    profile: str = "data/synth/suv_production_profile.yaml"
-    out: str = "data/ingested"
-    workers: int = 1  # processes for the map over logs (1 = in-process)
-    executor: str = "local"  # local | dask
-    dask_address: str | None = None  # scheduler address for executor: dask (None: a local cluster)
-    backjump_s: float = 1.0  # a timestamp this much earlier than the latest starts a new segment
-    allow_truncated: bool = False  # truncated BLF: process the readable part (flagged) instead of failing
-    on_bad_log: str = "fail"  # fail | skip (skip: the log's error goes into the report)
+    logs: Str | list[Str] = "data/synth/logs"  # a log, a folder of logs, or a list of them
+    dbc: Str | None = "data/synth/suv_production.dbc"  # null for CSV logs
+    profile: Str = "data/synth/suv_production_profile.yaml"
+    out: Str = "data/ingested"
+    workers: PositiveInt = 2  # processes for the map over logs (1 = in-process)
+    executor: Literal["local", "dask"] = "local"
+    dask_address: Str | None = None  # scheduler address for executor: dask (None: a local cluster)
+    backjump_s: PositiveFloat = 1.0  # a timestamp this much earlier than the latest starts a new segment
+    allow_truncated: Bool = False  # truncated BLF: process the readable part (flagged) instead of failing
+    on_bad_log: Literal["fail", "skip"] = "fail"  # skip: the log's error goes into the report
 
     def __post_init__(self) -> None:
-        if not isinstance(self.workers, int) or self.workers < 1:
-            raise ValueError(f"workers must be an integer >= 1, not {self.workers!r}")
-        if self.executor not in ("local", "dask"):
-            raise ValueError(f"executor must be local or dask, not {self.executor!r}")
-        if self.on_bad_log not in ("fail", "skip"):
-            raise ValueError(f"on_bad_log must be fail or skip, not {self.on_bad_log!r}")
-        if not self.backjump_s > 0:
-            raise ValueError(f"backjump_s must be > 0, not {self.backjump_s!r}")
-        if isinstance(self.logs, list) and (not self.logs or not all(isinstance(p, str) and p for p in self.logs)):
-            raise ValueError(f"logs must be a path or a non-empty list of paths, not {self.logs!r}")
+        if isinstance(self.logs, list) and (not self.logs or not all(self.logs)):
+            raise ValueError(f"ingest.logs: a path or a non-empty list of paths, not {self.logs!r}")
 
     @property
     def log_paths(self) -> list[str]:

@@ -11,6 +11,7 @@ ends in one line and exit code 130.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 EXIT_INTERRUPTED = 130
 
@@ -53,7 +54,7 @@ def _interrupt_reported() -> bool:
     return bool(common is not None and getattr(common, "INTERRUPT_REPORTED", False))
 
 
-def __getattr__(name: str) -> object:
+def __getattr__(name: str) -> Any:
     if name == "app":  # `from pipeline.cli import app` (tests, typer's CliRunner): every command registered
         from pipeline.cli._commands import register
         from pipeline.cli._common import app

@@ -127,7 +127,8 @@ def replay(
     stop = threading.Event()
     live_view: Live | None = None
     last_draw = [0.0]
-    done_before = [0, ""]  # frames received in the logs before the current one, the current log
+    done_before: list[int] = [0]  # frames received in the logs before the current one
+    current: list[str] = [""]  # the log now replayed
 
     def on_live(log: str, sent: int, total: int, received: int, snap: StreamSnapshot, latency: LatencyRecorder, controls: tuple) -> None:
         now = time.perf_counter()
@@ -137,9 +138,9 @@ def replay(
         live_view.update(_display(snap, log, (sent, total, received), latency, controls, settings.speed))
 
     def on_plain(bar: StageProgress, log: str, sent: int, total: int, received: int, snap: StreamSnapshot, *_: Any) -> None:
-        if log != done_before[1]:
+        if log != current[0]:
             done_before[0] = int(bar.completed)
-            done_before[1] = log
+            current[0] = log
         pct = 100.0 * sent / total if total else 0.0
         bar.update(done_before[0] + received, detail=f"{Path(log).name} {pct:.0f}% sent, {snap.scored} windows scored")
 

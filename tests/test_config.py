@@ -1,0 +1,106 @@
+"""params.yaml and the configs: defaults in one place, every value checked with an error naming the key, a JSON Schema for editors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+import yaml
+
+from ddk.config import build
+from pipeline.config import SECTIONS, params_json_schema, read_params, resolve_params, section_class
+from pipeline.errors import ConfigError, InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / "params.yaml"
+
+
+def checked_sections() -> list[str]:
+    """The sections whose config is a checked (pydantic) config."""
+    return [s for s in SECTIONS if (c := section_class(s)) is not None and hasattr(c, "__pydantic_validator__")]
+
+
+def shipped(section: str) -> dict:
+    sec = dict(yaml.safe_load(PARAMS.read_text())[section] or {})
+    if section == "train":
+        sec.pop("variants", None)  # overrides, applied by `ddk train --variant`
+    return sec
+
+
+@pytest.mark.parametrize("section", checked_sections())
+def test_defaults_equal_the_shipped_params(section: str) -> None:
+    """One place for defaults: a config built from the shipped params.yaml equals the config's defaults."""
+    cls = section_class(section)
+    assert cls is not None
+    assert build(cls, shipped(section), f"params.yaml: {section}") == cls()
+
+
+def test_shipped_params_and_json_schema_agree() -> None:
+    schema = params_json_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.validate(yaml.safe_load(PARAMS.read_text()), schema)
+    bads: tuple[dict, ...] = ({"trian": {}}, {"evaluate": {"split": "tset"}}, {"evaluate": {"batch_size": 0}}, {"episodes": {"offsets": {"dx": -1}}})
+    for bad in bads:
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(bad, schema)
+
+
+def test_schema_file_is_current() -> None:
+    # docs/params.schema.json is what editors read: regenerate with `python -m pipeline.config docs/params.schema.json`
+    on_disk = json.loads((ROOT / "docs" / "params.schema.json").read_text())
+    assert on_disk == json.loads(json.dumps(params_json_schema()))
+
+
+@pytest.mark.parametrize(
+    "section, values, message",
+    [
+        ("evaluate", {"split": "tset"}, "evaluate.split: Input should be 'val' or 'test' (got 'tset')"),
+        ("evaluate", {"batch_size": 0}, "evaluate.batch_size: Input should be greater than or equal to 1 (got 0)"),
+        ("evaluate", {"batch_size": "8"}, "evaluate.batch_size: Input should be a valid integer (got '8')"),
+        ("evaluate", {"plots": "yes"}, "evaluate.plots: Input should be a valid boolean (got 'yes')"),
+        ("evaluate", {"horizons": [100, 100]}, "evaluate.horizons: distinct step counts >= 1 needed"),
+        ("evaluate", {"bogus": 1}, "evaluate: unknown parameter(s) bogus"),
+        ("episodes", {"offsets": {"dx": 2.0, "dy": 2.0, "dpsi_deg": 95}}, "episodes.offsets.dpsi_deg: Input should be less than 90 (got 95)"),
+        ("episodes", {"offsets": {"dz": 1.0}}, "episodes.offsets.dz: unknown parameter"),
+        ("episodes", {"pose_stride": 0}, "episodes.pose_stride: Input should be greater than or equal to 1 (got 0)"),
+        ("episodes", {"window_steps": True}, "episodes.window_steps: Input should be a valid integer (got True)"),
+    ],
+)
+def test_bad_values_name_file_and_key(section: str, values: dict, message: str) -> None:
+    cls = section_class(section)
+    assert cls is not None
+    with pytest.raises(ConfigError) as info:
+        build(cls, {**shipped(section), **values}, f"my.yaml: {section}")
+    assert str(info.value).startswith("my.yaml: ") and message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_direct_construction_and_replace_are_checked_too() -> None:
+    cls = section_class("evaluate")
+    assert cls is not None
+    with pytest.raises(ConfigError, match="evaluate.batch_size"):
+        cls(batch_size=-1)
+    with pytest.raises(ConfigError, match="evaluate.split"):
+        dataclasses.replace(cls(), split="train")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cls().split = "val"
+
+
+def test_the_params_rule(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert resolve_params(None) is None  # no ./params.yaml: the built-in defaults
+    with pytest.raises(InputError, match="params file not found"):
+        resolve_params(tmp_path / "missing.yaml")
+    (tmp_path / "params.yaml").write_text("evaluate: {}\n")
+    assert resolve_params(None) == Path("params.yaml")
+    (tmp_path / "typo.yaml").write_text("evalaute: {}\n")
+    with pytest.raises(ConfigError, match="unknown section.*evalaute"):
+        read_params(tmp_path / "typo.yaml")
+    (tmp_path / "list.yaml").write_text("- 1\n")
+    with pytest.raises(InputError, match="mapping of sections"):
+        read_params(tmp_path / "list.yaml")
+    (tmp_path / "bad.yaml").write_text("a: [\n")
+    with pytest.raises(InputError, match="not valid YAML"):
+        read_params(tmp_path / "bad.yaml")
