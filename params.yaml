@@ -82,9 +82,7 @@ train:
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
   horizon_gamma: 1.5        # L_mr weight of step i ~ i^-gamma; 0 = paper
-  dx: 2.0                   # window origin offsets [m, m, deg] (paper)
-  dy: 2.0
-  dpsi_deg: 20.0
+  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg] (paper)
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
   variants:                 # overrides per variant

@@ -44,15 +44,18 @@ _CONFIG = ConfigDict(extra="forbid")
 @overload
 def config(cls: type[T], /) -> type[T]: ...
 @overload
-def config(*, section: str | None = None) -> Callable[[type[T]], type[T]]: ...
+def config(*, section: str | None = None, error: type[ConfigError] = ConfigError) -> Callable[[type[T]], type[T]]: ...
 
 
 @dataclass_transform(frozen_default=True, field_specifiers=(Field, dataclasses.field))
-def config(cls: type[T] | None = None, /, *, section: str | None = None) -> type[T] | Callable[[type[T]], type[T]]:
+def config(
+    cls: type[T] | None = None, /, *, section: str | None = None, error: type[ConfigError] = ConfigError
+) -> type[T] | Callable[[type[T]], type[T]]:
     """Declare a config: a frozen, checked dataclass that refuses unknown keys.
 
     section: its name in params.yaml ("track", "track.mpc"), which every error message starts
-    with; constructing one (directly, via `dataclasses.replace` or `build`) raises ConfigError.
+    with; constructing one (directly, via `dataclasses.replace` or `build`) raises `error`
+    (a ConfigError subclass a module may have for its own configs).
     """
 
     def wrap(c: type[T]) -> type[T]:
@@ -65,7 +68,7 @@ def config(cls: type[T] | None = None, /, *, section: str | None = None) -> type
             try:
                 checked(self, *args, **kwargs)
             except ValidationError as exc:
-                raise ConfigError(_describe(exc, where)) from None
+                raise error(_describe(exc, where)) from None
 
         pd.__init__ = __init__  # type: ignore[method-assign]
         pd.__ddk_section__ = where  # type: ignore[attr-defined]

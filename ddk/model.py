@@ -30,14 +30,16 @@ import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 import torch
+from pydantic import Field, Strict
 from torch import nn
 
 from ddk import modelfile
-from ddk.errors import ModelFileError
+from ddk.config import Bool, NonNegativeFloat, PositiveInt, Str, config, vector
+from ddk.errors import ConfigError, ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
 from ddk.normalise import Normalisation
@@ -57,9 +59,11 @@ class Variant:
     paper_dynamics: bool = False
 
 
-READOUTS = ("paper", "residual", "modes")
+Readout = Literal["paper", "residual", "modes"]
+READOUTS: tuple[str, ...] = get_args(Readout)
 POSE = ("x", "y", "yaw")  # the states canonical_frame moves
-STATE_DYNAMICS = ("diagonal", "coupled")
+StateDynamics = Literal["diagonal", "coupled"]
+STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
@@ -82,50 +86,43 @@ ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
 }
 
 
-@dataclass(frozen=True)
+Radius = Annotated[float, Strict(), Field(gt=0, le=1)]  # (0, 1]
+
+
+@config(section="model")
 class ModelConfig:
     """The `model:` section of params.yaml (plus m, n, which the data fix)."""
 
-    K: int = 16  # latent size (paper: 16 for the real SUV)
-    c: int = 1  # past frames stacked as the encoder's input
-    m: int = 6
-    n: int = 2
-    encoder_hidden: tuple[int, ...] = (64, 128)  # paper: [mc, 64, 128, K - m]
-    decoder_hidden: tuple[int, ...] = (128, 64, 64)  # paper: [K, 128, 64, 64, m]
-    activation: str = "elu"
-    stable: bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
-    max_radius: float = 0.99999
-    init_radius: tuple[float, float] = (0.9, 0.999)
-    init_angle_max: float = 0.2  # [rad per step]
-    init_b_std: float = 0.01
-    # The dataclass default is the paper's, so that model files written before read-outs existed
-    # (no `readout` key) load as what they are; params.yaml chooses residual.
-    readout: str = "paper"
+    K: PositiveInt = 16  # latent size (paper: 16 for the real SUV)
+    c: PositiveInt = 1  # past frames stacked as the encoder's input
+    m: PositiveInt = 6
+    n: PositiveInt = 2
+    encoder_hidden: tuple[PositiveInt, ...] = (64, 128)  # paper: [mc, 64, 128, K - m]
+    decoder_hidden: tuple[PositiveInt, ...] = (128, 64, 64)  # paper: [K, 128, 64, 64, m]
+    activation: Str = "elu"  # a key of ACTIVATIONS
+    stable: Bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
+    max_radius: Radius = 0.99999
+    init_radius: vector(2, Radius) = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
+    init_angle_max: NonNegativeFloat = 0.02  # [rad per step]
+    init_b_std: NonNegativeFloat = 0.01
+    # A model file written before read-outs existed has no `readout` key: `load` reads it as "paper".
+    readout: Readout = "modes"
     # "diagonal": the paper's block-diagonal A over the whole latent (eq. (8)); "coupled": the
-    # features keep it, the state evolves by a learned block (koopman.CoupledOperator). The
-    # dataclass default is the paper's, so older model files load as what they are.
-    state_dynamics: str = "diagonal"
+    # features keep it, the state evolves by a learned block (koopman.CoupledOperator).
+    state_dynamics: StateDynamics = "diagonal"
     # True: the predictor moves each prediction into the vehicle frame of its current state (pose
     # 0), predicts there and moves the result back (vehicle dynamics are invariant to where the car
     # stands and which way it points), and training draws its windows in that frame (no offsets).
     # DDK-MPC always asks in that frame (Alg. 2). False: the paper's, the frame as given.
-    canonical_frame: bool = False
+    canonical_frame: Bool = False
 
     def __post_init__(self) -> None:
-        for name in ("encoder_hidden", "decoder_hidden", "init_radius"):
-            object.__setattr__(self, name, tuple(getattr(self, name)))
-        if self.m < 1 or self.n < 1 or self.c < 1:
-            raise ValueError(f"m, n, c must be >= 1 (got m={self.m}, n={self.n}, c={self.c})")
         if self.K < self.m:
-            raise ValueError(f"K={self.K} must be at least m={self.m}")
+            raise ConfigError(f"model.K: must be at least m={self.m}, got {self.K}")
         if self.activation not in ACTIVATIONS:
-            raise ValueError(f"activation {self.activation!r} not one of {sorted(ACTIVATIONS)}")
-        if len(self.init_radius) != 2:
-            raise ValueError("init_radius must be [low, high]")
-        if self.readout not in READOUTS:
-            raise ValueError(f"readout {self.readout!r} not one of {list(READOUTS)}")
-        if self.state_dynamics not in STATE_DYNAMICS:
-            raise ValueError(f"state_dynamics {self.state_dynamics!r} not one of {list(STATE_DYNAMICS)}")
+            raise ConfigError(f"model.activation: {self.activation!r} not one of {sorted(ACTIVATIONS)}")
+        if not self.init_radius[0] <= self.init_radius[1]:
+            raise ConfigError(f"model.init_radius: [low, high] needs low <= high, got {list(self.init_radius)}")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -521,6 +518,8 @@ def load(directory: str | Path) -> KoopmanPredictor:
         raise ModelFileError(cfg_path, f"kind {kind!r} is not a Koopman variant ({sorted(VARIANTS)})")
     try:
         mc = desc["model"]
+        if isinstance(mc, dict):
+            mc = {"readout": "paper", **mc}  # files from before read-outs: the paper's decoder
         names = {f.name for f in dataclasses.fields(ModelConfig)}
         if not isinstance(mc, dict) or set(mc) - names:
             raise ValueError(f"unknown model keys {sorted(set(mc) - names) if isinstance(mc, dict) else mc!r}")

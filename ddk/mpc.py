@@ -47,11 +47,13 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from ddk.config import Bool, FiniteFloat, NonNegativeFloat, PositiveFloat, PositiveInt, config
 from ddk.errors import ConfigError
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
@@ -197,38 +199,40 @@ def _vec(value: float | Sequence[float], size: int, name: str) -> np.ndarray:
     return v
 
 
-@dataclass(frozen=True)
-class MpcConfig:
-    """Horizons, weights and bounds (defaults: paper Table III, in normalised units).
+QpSolver = Literal["osqp", "daqp"]
+SOLVERS: tuple[str, ...] = get_args(QpSolver)
 
+
+@config(section="mpc", error=MpcConfigError)
+class MpcConfig:
+    """Horizons, weights and bounds (defaults: paper Table III, in normalised units; the track stage's are params.yaml's).
+
+    The vectors' lengths (q: m, the rest: n) depend on the model: `MpcProblem` checks them.
     eps_abs/eps_rel: OSQP tolerances. The default 1e-3 can move the first
     control by nearly the whole du bound on a QP of this size; benchmarks/mpc.py
     measures the first-move error against a tight solve for the chosen value.
     """
 
-    n_p: int = 30
-    n_c: int = 30
-    q: tuple[float, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
-    r: tuple[float, ...] = (1.0, 1.0)
-    rho: float = 10.0
-    u_min: tuple[float, ...] = (-1.0, -1.0)
-    u_max: tuple[float, ...] = (1.0, 1.0)
-    du_min: tuple[float, ...] = (-0.5, -0.5)
-    du_max: tuple[float, ...] = (0.5, 0.5)
-    eps_max: float = 100.0
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
-    max_iter: int = 4000
-    polish: bool = False
+    n_p: PositiveInt = 30
+    n_c: PositiveInt = 30
+    q: tuple[NonNegativeFloat, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
+    r: tuple[PositiveFloat, ...] = (1.0, 1.0)
+    rho: PositiveFloat = 10.0
+    u_min: tuple[FiniteFloat, ...] = (-1.0, -1.0)
+    u_max: tuple[FiniteFloat, ...] = (1.0, 1.0)
+    du_min: tuple[FiniteFloat, ...] = (-0.5, -0.5)
+    du_max: tuple[FiniteFloat, ...] = (0.5, 0.5)
+    eps_max: NonNegativeFloat = 100.0
+    eps_abs: PositiveFloat = 1e-5
+    eps_rel: PositiveFloat = 1e-5
+    max_iter: PositiveInt = 4000
+    polish: Bool = False
     # daqp: exact and, warm, within ~2x the unconstrained floor (benchmarks/mpc.py); osqp: eps_* apply
-    solver: str = "daqp"
+    solver: QpSolver = "daqp"
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
-            raise MpcConfigError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
-
-
-SOLVERS = ("osqp", "daqp")
+        if self.n_c > self.n_p:
+            raise MpcConfigError(f"mpc.n_c: horizons need N_c <= N_p, got N_p = {self.n_p}, N_c = {self.n_c}")
 
 
 class MpcProblem:

@@ -20,78 +20,62 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
+from pydantic import Field, Strict
 
+from ddk.config import Bool, FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, config
 from ddk.distributed import World, leave, local_device, world_from_env, wrap
+from ddk.errors import ConfigError
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.normalise import Normalisation
-from ddk.windows import Batch, Offsets, WindowSampler
+from ddk.windows import Batch, WindowSampler
 
 Episode = tuple[np.ndarray, np.ndarray]  # states (T, m) physical, controls (T, n) physical
 
 
-@dataclass(frozen=True)
-class TrainConfig:
-    """The `train:` section of params.yaml."""
+Fraction = Annotated[float, Strict(), Field(gt=0, le=1)]  # (0, 1]
 
-    seed: int = 0
-    p: int = 80  # steps of the multi-step losses (paper: 80 for the real SUV)
-    batch_size: int = 256
-    lr: float = 1e-3
-    lr_decay: float = 1.0  # exponential schedule: lr multiplied by this after every epoch (1 = constant)
-    lr_schedule: str = "exponential"  # exponential (per epoch, lr_decay) | cosine (per step, lr -> lr * lr_final)
-    lr_final: float = 0.01  # cosine: final lr as a fraction of lr
-    loss_stride: int = 1  # score the losses at every loss_stride-th step of p only (1 = every step, the paper)
-    epochs: int = 60
-    steps_per_epoch: int = 50
-    val_windows: int = 1024
-    patience: int = 10  # epochs without a better validation loss before stopping
-    min_delta: float = 0.0  # "better" means below the best by more than this fraction of it (0: any decrease)
-    threads: int = 0  # torch intra-op threads while training (0: leave torch's setting)
-    max_minutes: float = 7.0  # wall-clock cap on the training loop (0 = none)
-    grad_clip: float = 0.0  # max global gradient norm (0 = off)
-    alpha_r: float = 1.0
-    alpha_l: float = 1.0
-    alpha_mr: float = 1.0
-    alpha_l2: float = 1e-6
-    horizon_gamma: float = 0.0  # L_mr weight of scored step i ~ i^-gamma (0: the paper's plain sum)
-    dx: float = 2.0  # [m] frame-origin offsets, uniform in [-d, d]
-    dy: float = 2.0
-    dpsi_deg: float = 20.0
-    vehicle_frame: bool = True  # False: windows stay in the episodes' frame (systems without SE(2) symmetry)
-    device: str = "auto"  # auto | cpu | cuda
+
+@config(section="train")
+class TrainConfig:
+    """The `train:` section of params.yaml (defaults: the shipped params.yaml; the paper's values are noted)."""
+
+    seed: NonNegativeInt = 0
+    p: PositiveInt = 500  # steps of the multi-step losses (paper: 80 for the real SUV)
+    batch_size: PositiveInt = 128  # paper: 256
+    lr: PositiveFloat = 3e-3  # paper: 1e-4
+    lr_decay: Fraction = 1.0  # exponential schedule: lr multiplied by this after every epoch (1 = constant)
+    lr_schedule: Literal["exponential", "cosine"] = "cosine"  # exponential (per epoch, lr_decay) | cosine (per step, lr -> lr * lr_final)
+    lr_final: Fraction = 0.01  # cosine: final lr as a fraction of lr
+    loss_stride: PositiveInt = 20  # score the losses at every loss_stride-th step of p only (1 = every step, the paper)
+    epochs: PositiveInt = 150
+    steps_per_epoch: PositiveInt = 50
+    val_windows: PositiveInt = 1024
+    patience: PositiveInt = 15  # epochs without a better validation loss before stopping
+    min_delta: Annotated[float, Strict(), Field(ge=0, lt=1)] = 0.0  # "better": below the best by more than this fraction of it
+    threads: NonNegativeInt = 2  # torch intra-op threads while training (0: leave torch's setting)
+    max_minutes: NonNegativeFloat = 0.0  # wall-clock cap on the training loop (0 = none; a capped run is not reproducible)
+    grad_clip: NonNegativeFloat = 1.0  # max global gradient norm (0 = off)
+    alpha_r: NonNegativeFloat = 50.0  # paper: 1
+    alpha_l: NonNegativeFloat = 1.0
+    alpha_mr: NonNegativeFloat = 1.0
+    alpha_l2: NonNegativeFloat = 1e-6
+    horizon_gamma: NonNegativeFloat = 1.5  # L_mr weight of scored step i ~ i^-gamma (0: the paper's plain sum)
+    offsets: FrameOffsets = FrameOffsets()  # frame-origin offsets, uniform in [-d, d] (paper)
+    vehicle_frame: Bool = True  # False: windows stay in the episodes' frame (systems without SE(2) symmetry)
+    device: Literal["auto", "cpu", "cuda"] = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("p", "batch_size", "epochs", "steps_per_epoch", "val_windows", "patience"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, not {getattr(self, name)}")
-        if self.loss_stride < 1 or self.p % self.loss_stride:
-            raise ValueError(f"loss_stride must be >= 1 and divide p={self.p}, not {self.loss_stride}")
-        if self.lr_schedule not in ("exponential", "cosine"):
-            raise ValueError(f"lr_schedule must be exponential or cosine, not {self.lr_schedule!r}")
-        if not 0 < self.lr_final <= 1:
-            raise ValueError(f"lr_final must lie in (0, 1], not {self.lr_final}")
-        if not 0 <= self.min_delta < 1:
-            raise ValueError(f"min_delta must lie in [0, 1), not {self.min_delta}")
-        if self.threads < 0:
-            raise ValueError(f"threads must be >= 0, not {self.threads}")
-        if not 0 < self.lr_decay <= 1:
-            raise ValueError(f"lr_decay must lie in (0, 1], not {self.lr_decay}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be > 0, not {self.lr}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"device must be auto, cpu or cuda, not {self.device!r}")
+        if self.p % self.loss_stride:
+            raise ConfigError(f"train.loss_stride: must divide train.p={self.p}, got {self.loss_stride}")
 
     @property
     def weights(self) -> LossWeights:
         return LossWeights(self.alpha_r, self.alpha_l, self.alpha_mr, self.alpha_l2, self.horizon_gamma)
-
-    @property
-    def offsets(self) -> Offsets:
-        return Offsets(self.dx, self.dy, math.radians(self.dpsi_deg))
 
 
 @dataclass
@@ -207,7 +191,7 @@ def _train(
     world: World,
 ) -> TrainResult:
     if world.active and cfg.max_minutes > 0:
-        raise ValueError("train.max_minutes must be 0 under distributed training (ranks would stop at different steps)")
+        raise ConfigError("train.max_minutes must be 0 under distributed training (ranks would stop at different steps)")
     shard = world.shard(cfg.batch_size)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)

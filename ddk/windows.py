@@ -13,15 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ddk.config import FrameOffsets
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
-
-
-@dataclass(frozen=True)
-class Offsets:
-    dx: float = 2.0  # [m]
-    dy: float = 2.0  # [m]
-    dpsi: float = np.deg2rad(20.0)  # [rad]
 
 
 @dataclass(frozen=True)
@@ -41,7 +35,7 @@ class WindowSampler:
         history: int,
         horizon: int,
         normalisation: Normalisation,
-        offsets: Offsets = Offsets(),
+        offsets: FrameOffsets = FrameOffsets(),
         vehicle_frame: bool = True,
     ) -> None:
         self.c, self.p = history, horizon

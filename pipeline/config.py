@@ -74,7 +74,7 @@ class PipelineConfig:
 class ModelsConfig:
     """The `models:` section: which models the pipeline trains and compares (dvc.yaml's foreach lists)."""
 
-    koopman: tuple[Str, ...] = ("ddk", "wddk", "deepedmd", "lran")  # ddk train --variant NAME
+    koopman: tuple[Str, ...] = ("ddk", "ddk_paper", "wddk", "deepedmd", "lran")  # ddk train --variant NAME
     baselines: tuple[Str, ...] = ("edmdc", "physics", "constant_velocity")  # ddk baseline NAME
 
 

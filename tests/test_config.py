@@ -10,7 +10,7 @@ import jsonschema
 import pytest
 import yaml
 
-from ddk.config import build
+from ddk.config import FrameOffsets, build
 from pipeline.config import SECTIONS, params_json_schema, read_params, resolve_params, section_class
 from pipeline.errors import ConfigError, InputError
 
@@ -86,6 +86,14 @@ def test_direct_construction_and_replace_are_checked_too() -> None:
         dataclasses.replace(cls(), split="train")
     with pytest.raises(dataclasses.FrozenInstanceError):
         cls().split = "val"
+
+
+def test_one_spelling_of_the_frame_offsets() -> None:
+    """episodes, train and baselines.edmdc all spell the offsets {dx, dy, dpsi_deg} (ddk.config.FrameOffsets)."""
+    params = yaml.safe_load(PARAMS.read_text())
+    for where in (params["episodes"], params["train"], params["baselines"]["edmdc"]):
+        assert FrameOffsets(**where["offsets"]) == FrameOffsets()
+        assert not {"dx", "dy", "dpsi_deg", "dpsi"} & set(where)
 
 
 def test_the_params_rule(tmp_path: Path, monkeypatch) -> None:

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -76,16 +75,17 @@ def test_ctrl_c_during_startup_imports_is_one_line_exit_130() -> None:
 @pytest.mark.parametrize(
     "moment",
     [
-        "| pipeline.cli$",  # the entry point is imported: now the start-up imports (typer, rich, the commands)
-        "| pipeline.synth.stage$",  # the command's library is imported: now the config and the simulation
-        "| pipeline.synth.stage$+2s",  # deep in the simulation
+        r"\|\s+typer\s*$",  # an -X importtime line from inside `main`: the start-up imports go on (rich, the commands)
+        r"^synth: .*simulating",  # a plain progress line: deep in the simulation
     ],
 )
 def test_real_sigint_at_any_moment_is_one_line_exit_130(tmp_path: Path, moment: str) -> None:
-    """A real SIGINT at several moments of `ddk synth`: one line, exit 130, never a traceback.
+    """A real SIGINT at two moments of `ddk synth`: one line, exit 130, never a traceback.
 
-    The moments are found from the child's own `-X importtime` lines, so they do not depend on the machine's speed.
-    (Before the interpreter has imported `site`, a Ctrl-C is Python's own business, not the CLI's.)
+    The moments are found from the child's own output (`-X importtime` lines, plain progress lines),
+    so they do not depend on the machine's speed. Before `main` runs (the interpreter's start,
+    importing `pipeline` and `pipeline.cli`, two modules with nothing in them) a Ctrl-C is
+    Python's own: it ends with Python's traceback.
     """
     import re
 
@@ -97,24 +97,26 @@ def test_real_sigint_at_any_moment_is_one_line_exit_130(tmp_path: Path, moment: 
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
-        env={**os.environ, "DDK_PROGRESS": "off"},
+        env={**os.environ, "DDK_PROGRESS": "plain"},
         # A child inherits an ignored SIGINT (pytest started as a background job of a non-interactive shell,
         # as `make test &` does) and would then never see the signal: give it the disposition a terminal gives.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert proc.stderr is not None
-    marker, _, wait = moment.partition("+")
-    pattern = re.compile(re.escape(marker.rstrip("$")) + r"\s*$")
-    for line in proc.stderr:
-        if pattern.search(line):
-            break
-    else:
-        raise AssertionError(f"the child ended before {marker!r}")
-    if wait:
-        time.sleep(float(wait.rstrip("s")))
-    proc.send_signal(signal.SIGINT)
-    rest = proc.stderr.read()
-    proc.wait(timeout=120)
-    said = [x for x in rest.splitlines() if x.strip() and not x.startswith("import time:")]
+    pattern = re.compile(moment)
+    try:
+        for line in proc.stderr:
+            if pattern.search(line):
+                break
+        else:
+            raise AssertionError(f"the child ended before {moment!r}")
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    said = [x for x in rest.splitlines() if x.strip() and not x.startswith(("import time:", "synth: "))]
     assert proc.returncode == 130, rest[-2000:]
     assert said == ["interrupted"], said

@@ -25,7 +25,9 @@ NORM = Normalisation(
     control_center=np.array([0.0, 0.1]),
     control_scale=np.array([3.0, 0.9]),
 )
-SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16))
+# The initialisation and decoder these tests were written for (not the shipped params.yaml's).
+SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper")
+SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16), **SPREAD_INIT)
 
 
 def _predictor(kind: str, cfg: ModelConfig = SMALL, seed: int = 0) -> KoopmanPredictor:
@@ -130,7 +132,7 @@ def test_tampered_weights_refused(tmp_path: Path) -> None:
 
 def test_weights_of_another_model_refused(tmp_path: Path) -> None:
     _predictor("ddk").save(tmp_path / "a")
-    _predictor("ddk", ModelConfig(K=12, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16))).save(tmp_path / "b")
+    _predictor("ddk", ModelConfig(K=12, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16), **SPREAD_INIT)).save(tmp_path / "b")
     cfg_a = json.loads((tmp_path / "a" / "config.json").read_text())
     cfg_b = json.loads((tmp_path / "b" / "config.json").read_text())
     # A config that claims K=12 with a's weights (and a's checksum, so only the shapes disagree).
@@ -194,7 +196,7 @@ def test_identical_models_write_identical_bytes(tmp_path):
     from ddk.model import KoopmanNet, ModelConfig, save
 
     torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(K=8), "wddk")
+    net = KoopmanNet(ModelConfig(K=8, **SPREAD_INIT), "wddk")
     digests = set()
     for i in range(6):
         save(net, NORM, tmp_path / str(i))
@@ -202,7 +204,7 @@ def test_identical_models_write_identical_bytes(tmp_path):
     assert len(digests) == 1
 
 
-RESIDUAL = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16), readout="residual")
+RESIDUAL = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16), **{**SPREAD_INIT, "readout": "residual"})
 
 
 @pytest.mark.parametrize("kind", ["ddk", "deepedmd"])

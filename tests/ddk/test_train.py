@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
+from ddk.config import FrameOffsets
 from ddk.frames import from_vehicle_frame
 from ddk.koopman import block_matrix
 from ddk.model import ModelConfig
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
-from ddk.windows import Offsets, WindowSampler
+from ddk.windows import WindowSampler
 
 
 @pytest.fixture(autouse=True)
@@ -23,6 +24,34 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+# The loop and initialisation these tests were written for (every step scored, constant learning
+# rate, the paper's loss weights, spread-out initial eigenvalues, the paper's decoder), not the
+# shipped params.yaml defaults, which are tuned for the synthetic SUV's 10 s horizon.
+PAPER_LOOP = dict(
+    p=80,
+    batch_size=256,
+    lr=1e-3,
+    lr_schedule="exponential",
+    loss_stride=1,
+    epochs=60,
+    patience=10,
+    threads=0,
+    max_minutes=0,
+    grad_clip=0.0,
+    alpha_r=1.0,
+    horizon_gamma=0.0,
+)
+SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper")
+
+
+def train_config(**kw) -> TrainConfig:
+    return TrainConfig(**{**PAPER_LOOP, **kw})
+
+
+def model_config(**kw) -> ModelConfig:
+    return ModelConfig(**{**SPREAD_INIT, **kw})
 
 
 UNIT = Normalisation(tuple("abcdef"), ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
@@ -51,8 +80,8 @@ def simulate(A, B, n_eps: int, T: int, seed: int) -> list[tuple[np.ndarray, np.n
     return eps
 
 
-ORACLE_MODEL = ModelConfig(K=6, decoder_hidden=(32,), init_radius=(0.9, 0.99))
-ORACLE_TRAIN = TrainConfig(
+ORACLE_MODEL = model_config(K=6, decoder_hidden=(32,), init_radius=(0.9, 0.99))
+ORACLE_TRAIN = train_config(
     seed=0,
     p=30,
     batch_size=64,
@@ -87,16 +116,16 @@ def test_stable_parameterisation_stays_inside_unit_circle() -> None:
     """Data with modes on the unit circle (undamped rotations): the stable model stays |mu| < 1, the free one may not."""
     A, B, _ = linear_system([1.0, 1.0, 0.999], [0.02, 0.05, 0.1])
     eps = simulate(A, B, 6, 300, seed=2)
-    cfg = TrainConfig(
+    cfg = train_config(
         seed=0, p=30, batch_size=64, lr=3e-2, epochs=8, steps_per_epoch=25, val_windows=64, patience=100, max_minutes=0, vehicle_frame=False
     )
-    res = train(ModelConfig(K=6, decoder_hidden=(16,), init_radius=(0.95, 0.99)), cfg, eps[:5], eps[5:], UNIT, "ddk")
+    res = train(model_config(K=6, decoder_hidden=(16,), init_radius=(0.95, 0.99)), cfg, eps[:5], eps[5:], UNIT, "ddk")
     mod = np.abs(res.predictor.eigenvalues)
     assert np.all(mod < 1.0)
     assert mod.max() > 0.99  # it did learn the slow modes, right up against the bound
 
 
-TINY = ModelConfig(K=8, c=2, encoder_hidden=(8,), decoder_hidden=(8,))
+TINY = model_config(K=8, c=2, encoder_hidden=(8,), decoder_hidden=(8,))
 
 
 def _tiny_run(kind: str = "ddk", seed: int = 3, **over):
@@ -112,12 +141,10 @@ def _tiny_run(kind: str = "ddk", seed: int = 3, **over):
         val_windows=32,
         patience=100,
         max_minutes=0,
-        dx=1.0,
-        dy=1.0,
-        dpsi_deg=10.0,
+        offsets=FrameOffsets(dx=1.0, dy=1.0, dpsi_deg=10.0),
     )
     base.update(over)
-    return train(TINY, TrainConfig(**base), eps[:3], eps[3:], UNIT, kind)
+    return train(TINY, train_config(**base), eps[:3], eps[3:], UNIT, kind)
 
 
 @pytest.mark.parametrize("kind", ["ddk", "lran"])
@@ -143,7 +170,7 @@ def test_best_checkpoint_kept_and_patience_stops() -> None:
 
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)
-    cfg = TrainConfig(seed=3, p=10, val_windows=32, dx=1.0, dy=1.0, dpsi_deg=10.0)
+    cfg = train_config(seed=3, p=10, val_windows=32, offsets=FrameOffsets(dx=1.0, dy=1.0, dpsi_deg=10.0))
     val = WS(eps[3:], TINY.c, cfg.p, UNIT, cfg.offsets).fixed(32, np.random.default_rng([3, 1]))
     net = res.predictor.net.float()
     loss, _ = evaluate(net, val, cfg.weights, pick_device("cpu"))
@@ -154,7 +181,7 @@ def test_progress_called_each_epoch_with_curve_rows() -> None:
     rows: list[dict] = []
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)
-    cfg = TrainConfig(seed=0, p=10, batch_size=16, epochs=2, steps_per_epoch=2, val_windows=16, max_minutes=0)
+    cfg = train_config(seed=0, p=10, batch_size=16, epochs=2, steps_per_epoch=2, val_windows=16, max_minutes=0)
     train(TINY, cfg, eps[:3], eps[3:], UNIT, "wddk", progress=rows.append)
     assert [r["epoch"] for r in rows] == [1, 2]
     assert {"train_loss", "val_loss", "train_loss_mr", "val_loss_l"} <= set(rows[0])
@@ -167,7 +194,7 @@ def test_windows_frame_change_and_offsets() -> None:
         [np.linspace(100, 140, T), np.linspace(-20, 5, T), np.linspace(0.3, 1.2, T), np.full(T, 10.0), np.zeros(T), np.full(T, 0.1)]
     )
     controls = rng.normal(size=(T, 2))
-    off = Offsets(dx=2.0, dy=1.0, dpsi=0.2)
+    off = FrameOffsets(dx=2.0, dy=1.0, dpsi_deg=math.degrees(0.2))
     sampler = WindowSampler([(states, controls), (states[:5], controls[:5])], history=3, horizon=10, normalisation=UNIT, offsets=off)
     assert sampler.episodes_short == 1 and sampler.n_windows == T - 13 + 1
     b = sampler.sample(200, rng)
@@ -179,7 +206,7 @@ def test_windows_frame_change_and_offsets() -> None:
     assert np.abs(p0[:, 2]).max() > 0.1  # offsets are drawn, not zero
     # Velocities are untouched; every window is a rigid motion of a true piece of the episode.
     np.testing.assert_allclose(b.states[:, :, 3:], np.broadcast_to(states[0, 3:], (200, 13, 3)), atol=1e-6)
-    zero = WindowSampler([(states, controls)], 1, 10, UNIT, Offsets(0.0, 0.0, 0.0))
+    zero = WindowSampler([(states, controls)], 1, 10, UNIT, FrameOffsets(dx=0.0, dy=0.0, dpsi_deg=0.0))
     bz = zero.gather(np.array([7]), rng)
     np.testing.assert_allclose(bz.states[0, 0, :3], 0.0, atol=1e-6)
     back = from_vehicle_frame(bz.states[0].astype(float), states[7, :3])
@@ -197,7 +224,7 @@ def test_strided_loss_estimates_the_full_sum() -> None:
     sampler = WindowSampler(eps, 1, 100, UNIT, vehicle_frame=False)
     b = sampler.sample(32, np.random.default_rng(0))
     torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,)), "ddk")
+    net = KoopmanNet(model_config(K=8, encoder_hidden=(8,), decoder_hidden=(8,)), "ddk")
     s, u = torch.from_numpy(b.states), torch.from_numpy(b.controls)
     with torch.no_grad():
         _, full = koopman_loss(net(s, u), net, LossWeights())
@@ -205,7 +232,7 @@ def test_strided_loss_estimates_the_full_sum() -> None:
     assert strided["loss_mr"] == pytest.approx(full["loss_mr"], rel=0.1)
     assert strided["loss_r"] == pytest.approx(full["loss_r"], rel=0.1)
     with pytest.raises(ValueError, match="loss_stride"):
-        TrainConfig(p=80, loss_stride=7)
+        train_config(p=80, loss_stride=7)
 
 
 def test_cosine_schedule_ends_at_lr_final() -> None:
@@ -226,7 +253,7 @@ def test_scored_sampler_draws_exactly_the_scored_rows_of_the_full_windows() -> N
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 3, 200, seed=7)
     for c in (1, 3):
-        sampler = WindowSampler(eps, c, 40, UNIT, Offsets(2.0, 1.0, 0.3))
+        sampler = WindowSampler(eps, c, 40, UNIT, FrameOffsets(dx=2.0, dy=1.0, dpsi_deg=math.degrees(0.3)))
         full = sampler.sample(50, np.random.default_rng(9))
         scored = sampler.sample_scored(50, np.random.default_rng(9), 10)
         assert scored.states.shape == (50, 5, c, 6)
@@ -262,7 +289,7 @@ def test_min_delta_ends_a_creeping_run_and_rows_carry_progress() -> None:
     assert res.summary["late_gain"] is not None and res.summary["late_gain"] >= 0
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)
-    cfg = TrainConfig(seed=0, p=10, batch_size=16, epochs=3, steps_per_epoch=2, val_windows=16, max_minutes=0, threads=1)
+    cfg = train_config(seed=0, p=10, batch_size=16, epochs=3, steps_per_epoch=2, val_windows=16, max_minutes=0, threads=1)
     train(TINY, cfg, eps[:3], eps[3:], UNIT, "ddk", progress=rows.append)
     assert [r["epochs"] for r in rows] == [3, 3, 3] and rows[-1]["eta_s"] == 0.0
     assert rows[0]["eta_s"] >= 0 and math.isfinite(rows[0]["val_loss"])
