@@ -1,9 +1,11 @@
 import sys
 
-try:  # a Ctrl-C after `pipeline.cli` is imported but before `main` has installed its handling
+# A Ctrl-C while `pipeline.cli` is imported, or after that but before `main` has installed its own
+# handling, is one line and exit 130 too (`main` handles everything from its first line on).
+try:
     from pipeline.cli import main
+
+    main()
 except KeyboardInterrupt:
     print("interrupted", file=sys.stderr)
     sys.exit(130)
-
-main()

@@ -75,17 +75,19 @@ def test_ctrl_c_during_startup_imports_is_one_line_exit_130() -> None:
 @pytest.mark.parametrize(
     "moment",
     [
+        r"\|\s+pipeline\.cli\s*$",  # the entry point is imported; `main` may not have started yet (pipeline/__main__.py covers that gap)
         r"\|\s+typer\s*$",  # an -X importtime line from inside `main`: the start-up imports go on (rich, the commands)
         r"^synth: .*simulating",  # a plain progress line: deep in the simulation
     ],
 )
 def test_real_sigint_at_any_moment_is_one_line_exit_130(tmp_path: Path, moment: str) -> None:
-    """A real SIGINT at two moments of `ddk synth`: one line, exit 130, never a traceback.
+    """A real SIGINT at three moments of `python -m pipeline synth`: one line, exit 130, never a traceback.
 
     The moments are found from the child's own output (`-X importtime` lines, plain progress lines),
-    so they do not depend on the machine's speed. Before `main` runs (the interpreter's start,
-    importing `pipeline` and `pipeline.cli`, two modules with nothing in them) a Ctrl-C is
-    Python's own: it ends with Python's traceback.
+    so they do not depend on the machine's speed: the signal is sent only after the child has said
+    it got there, and every instant after `pipeline.cli` is imported is covered (pipeline/__main__.py
+    wraps both the import and the call of `main`). Before that (the interpreter's start, importing
+    `pipeline`, a module with nothing in it) a Ctrl-C is Python's own.
     """
     import re
 
