@@ -144,9 +144,9 @@ def build(cls: Callable[..., T], mapping: Mapping[str, Any] | None, where: str =
     except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
         if not where:
             raise ConfigError(str(exc)) from None
-        if section:  # the message starts with the section already: add only the file
-            file = where.rsplit(": ", 1)[0] if ": " in where else where
-            raise ConfigError(f"{file}: {exc}") from None
+        file, _, name = where.rpartition(": ")
+        if section or (name and str(exc).startswith((f"{name}.", f"{name}:"))):  # the message names the section already
+            raise ConfigError(f"{file or where}: {exc}") from None
         raise ConfigError(f"{where}: {exc}") from None
 
 

@@ -16,6 +16,7 @@ of it, or the chunk a streaming listener just received (pass the previous
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -144,13 +145,26 @@ def load_dbc(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise DbcError(path, "DBC file not found")
+    quiet = logging.getLogger("cantools")  # its "Overwriting message" warning: a duplicate ID is refused below
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except Exception as exc:  # noqa: BLE001 - cantools raises many unrelated types on a bad file
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise DbcError(path, f"does not parse as a DBC ({first[:200]})") from None
+    finally:
+        quiet.setLevel(level)
     if not db.messages:
         raise DbcError(path, "DBC defines no messages")
+    seen: dict[tuple[int, bool], str] = {}
+    for m in db.messages:  # cantools keeps the last of two (with a log warning): the frames would decode as either
+        # (the same number as a standard and as an extended ID is two messages: the plan keys on both)
+        key = (int(m.frame_id), bool(m.is_extended_frame))
+        if key in seen:
+            kind = "extended" if key[1] else "standard"
+            raise DbcError(path, f"frame ID 0x{key[0]:X} ({kind}) is defined twice, by {seen[key]} and {m.name}")
+        seen[key] = m.name
     return db
 
 

@@ -201,6 +201,8 @@ def ingest_drive(
     report.ignored_files = [str(p) for p in drive.ignored]
     can_files = [Path(p) for p in drive.of(can_src.name)] if can_src is not None else []
     report.kind = kind_of(log) if one_file else "can"
+    if one_file and log.is_file() and log.stat().st_size == 0:  # whatever the suffix: say so, not what the profile lacks
+        raise LogFormatError(log, "empty file (0 bytes): no data in it")
     if report.kind == "can":
         if not profile.uses_can:
             raise LogFormatError(

@@ -18,7 +18,7 @@ from pipeline.drive import Drive, SourceClock, TableSamples, align_source, read_
 from pipeline.errors import ConfigError, LogFormatError, ProfileError
 from pipeline.gridding import TimeBaseError, channel_at_samples
 from pipeline.profile import SourceSpec, VehicleProfile, check_against_dbc, load_profile
-from pipeline.readers import DEFAULT_CHUNK_FRAMES, FrameBatch, ReadStats, classify_time_base, concat, iter_can_log
+from pipeline.readers import DEFAULT_CHUNK_FRAMES, FrameBatch, ReadStats, classify_time_base, concat, empty_log_problem, iter_can_log
 
 CHUNK_FRAMES = DEFAULT_CHUNK_FRAMES  # frames read, screened, decoded and gridded at a time
 
@@ -90,12 +90,16 @@ def can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, rea
         stats = ReadStats()
         reads.append(stats)
         yield from iter_can_log(files[0], CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)
+        if not stats.frames:  # say so, rather than blame the first signal the profile needs
+            raise LogFormatError(files[0], empty_log_problem(files[0], stats))
         return
     parts, keys = [], []
     for f in files:
         stats = ReadStats()
         reads.append(stats)
         batch = concat(list(iter_can_log(f, CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)))
+        if not stats.frames:
+            raise LogFormatError(f, empty_log_problem(f, stats))
         t = np.where(np.isfinite(batch.timestamp), batch.timestamp, -np.inf)
         parts.append(batch)
         keys.append(np.maximum.accumulate(t) if len(t) else t)

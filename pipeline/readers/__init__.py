@@ -15,7 +15,16 @@ from pathlib import Path
 
 from pipeline.errors import LogFormatError
 from pipeline.readers import fast as _fast  # noqa: F401  (registers the fast readers behind iter_can_log)
-from pipeline.readers.can_log import DEFAULT_CHUNK_FRAMES, TIME_BASES, ReadStats, can_suffixes, classify_time_base, iter_can_log, read_can_log
+from pipeline.readers.can_log import (
+    DEFAULT_CHUNK_FRAMES,
+    TIME_BASES,
+    ReadStats,
+    can_suffixes,
+    classify_time_base,
+    empty_log_problem,
+    iter_can_log,
+    read_can_log,
+)
 from pipeline.readers.csv_log import CsvTable, is_python_can_csv, read_csv_log
 from pipeline.readers.frames import FrameBatch, concat, from_messages, to_messages
 
@@ -64,6 +73,7 @@ __all__ = [
     "ReadStats",
     "classify_time_base",
     "concat",
+    "empty_log_problem",
     "find_logs",
     "from_messages",
     "iter_can_log",

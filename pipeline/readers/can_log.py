@@ -384,6 +384,8 @@ def iter_can_log(
         raise LogFormatError(path, f"unknown log format {suffix!r} (python-can reads {', '.join(can_suffixes())})")
     if not path.is_file():
         raise LogFormatError(path, "log file not found")
+    if path.stat().st_size == 0:
+        raise LogFormatError(path, "empty file (0 bytes): no CAN frame in it")
     zone(time_zone)  # an unknown zone fails before any reading
     stats = stats if stats is not None else ReadStats()
     stats.format = suffix
@@ -428,6 +430,20 @@ def rechunk(batches: Iterable[FrameBatch], n: int) -> Iterator[FrameBatch]:
             pending, have = [b.take(slice(pos, None))], len(b) - pos
     if have:
         yield concat(pending)
+
+
+def empty_log_problem(path: str | Path, stats: ReadStats) -> str:
+    """What to say of a log that gave no CAN frame at all: empty, or not a log of its format."""
+    path = Path(path)
+    kind = (stats.format or real_suffix(path)[0]).lstrip(".").upper() or "CAN"
+    size = path.stat().st_size if path.is_file() else 0
+    if size == 0:
+        return "empty file (0 bytes): no CAN frame in it"
+    if stats.lines_skipped:
+        lines = f"{stats.lines_skipped} line" + ("s" if stats.lines_skipped != 1 else "")
+        return f"no CAN frame in it: none of its {lines} is a frame of the {kind} format (the file is not in that format, or has no frames)"
+    other = sum(stats.skipped_objects.values())
+    return f"no CAN frame in it ({size} bytes" + (f", {other} objects that are not CAN frames" if other else "") + ")"
 
 
 def read_can_log(path: str | Path, allow_truncated: bool = False, time_zone: str | None = "UTC", fast: bool = True) -> tuple[FrameBatch, ReadStats]:

@@ -24,7 +24,7 @@ PYTHON_CAN_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
 
 def is_python_can_csv(path: str | Path) -> bool:
     try:
-        with open(path, encoding="utf-8", errors="replace") as f:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:
             return f.readline().strip().replace(" ", "") == PYTHON_CAN_HEADER
     except OSError as exc:
         raise LogFormatError(path, f"cannot read ({exc.strerror})") from None
@@ -45,7 +45,7 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     if not path.is_file():
         raise LogFormatError(path, "log file not found")
     try:
-        with open(path, newline="", encoding="utf-8", errors="replace") as f:
+        with open(path, newline="", encoding="utf-8-sig", errors="replace") as f:  # -sig: a UTF-8 BOM (Excel's) is no part of the header
             rows = list(csv.reader(f))
     except (OSError, csv.Error) as exc:
         raise LogFormatError(path, f"not a readable CSV ({exc})") from None
@@ -60,6 +60,8 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
         raise LogFormatError(path, f"column(s) {', '.join(missing)} missing from the header (the profile maps them)")
     width = len(header)
     body = rows[1:]
+    if not any(body):
+        raise LogFormatError(path, "no data rows: the CSV has only its header")
     good = [i for i, r in enumerate(body) if len(r) == width]
     garbage = len(body) - len(good)
     idx = {c: header.index(c) for c in need}

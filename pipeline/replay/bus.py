@@ -38,8 +38,8 @@ from typing import Protocol
 import can
 import numpy as np
 
-from pipeline.errors import ConfigError, PipelineError
-from pipeline.readers.can_log import read_can_log
+from pipeline.errors import ConfigError, LogFormatError, PipelineError
+from pipeline.readers.can_log import empty_log_problem, read_can_log
 from pipeline.readers.frames import FrameBatch, to_messages
 
 CLOCKS = ("log", "bus")
@@ -328,7 +328,9 @@ def _run_replay(
     progress_every_s: float,
     time_zone: str = "UTC",
 ) -> ReplayRun:
-    batch, _ = read_can_log(log, time_zone=time_zone)
+    batch, stats = read_can_log(log, time_zone=time_zone)
+    if not len(batch):  # nothing would run: say why rather than write an empty summary
+        raise LogFormatError(log, empty_log_problem(log, stats))
     frames_read = len(batch)
     virtual = cfg.interface == "virtual"
     channel = cfg.channel if cfg.channel is not None or not virtual else f"ddk-replay-{uuid.uuid4().hex[:12]}"

@@ -94,6 +94,16 @@ class TrackConfig:
             raise ConfigError(f"track.readout_iterations must be >= 1, got {self.readout_iterations}")
         if self.solver not in SOLVERS:
             raise ConfigError(f"track.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
+        # the MPC's vectors: one weight per state (q) and one entry per control (the rest), checked here, not mid-run
+        for name, need in (("q", 6), ("r", 2), ("u_min", 2), ("u_max", 2), ("du_min", 2), ("du_max", 2)):
+            if len(getattr(self, name)) != need:
+                raise ConfigError(
+                    f"track.{name}: needs {need} entries (one per {'state' if name == 'q' else 'control'}), got {len(getattr(self, name))}"
+                )
+        try:
+            self.mpc(int(max(self.horizons)))
+        except ConfigError as exc:  # MpcConfig's ranges (weights >= 0, bounds ordered), named as track's keys
+            raise ConfigError(f"track.{str(exc).removeprefix('mpc.')}") from None
 
     def mpc(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
         """MPC settings; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""

@@ -4,4 +4,7 @@ drive      a known drive (smooth functions of time) encoded into real CAN logs w
 can_logs   a known kinematic drive as candump/BLF logs with its own DBC, and the faults real buses have
 ingested   ingested Parquet logs of exact constant-turn-rate arcs, with closed-form oracle predictors
 reader_fixtures  mixed frames (buses, directions, FD, extended IDs) written in every log format
+csv_drive  the `drive` as a CSV export and the profile that maps its columns
+models     tiny real (untrained) model folders of every Koopman variant
+cli        the real CLI in-process, and the two outcome classes of bad input (clean error, counted rejects)
 """

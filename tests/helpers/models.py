@@ -1,0 +1,22 @@
+"""Tiny real model folders (untrained, seeded) for tests that need a model file, not a good model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0) -> Path:
+    """An untrained Koopman model of variant `kind` (ddk, ddk_paper, wddk, deepedmd, lran) saved by ddk.model.save."""
+    import torch
+
+    from ddk.model import KoopmanNet, ModelConfig, save
+    from ddk.normalise import Normalisation
+    from pipeline.channels import STATE
+
+    torch.manual_seed(seed)
+    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,))
+    norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
+    save(KoopmanNet(cfg, kind=kind), norm, Path(directory))
+    return Path(directory)
