@@ -199,7 +199,7 @@ def _train(
 
     model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
     # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.
-    offsets = Offsets(0.0, 0.0, 0.0) if model_cfg.canonical_frame else cfg.offsets
+    offsets = FrameOffsets(dx=0.0, dy=0.0, dpsi_deg=0.0) if model_cfg.canonical_frame else cfg.offsets
     if model_cfg.canonical_frame and not cfg.vehicle_frame:
         raise ValueError("model.canonical_frame needs train.vehicle_frame: true")
     samplers = {
