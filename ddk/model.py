@@ -109,7 +109,7 @@ class ModelConfig:
     readout: Readout = "modes"
     # "diagonal": the paper's block-diagonal A over the whole latent (eq. (8)); "coupled": the
     # features keep it, the state evolves by a learned block (koopman.CoupledOperator).
-    state_dynamics: StateDynamics = "diagonal"
+    state_dynamics: StateDynamics = "coupled"  # a model file without the key is the paper's: `load` reads it as "diagonal"
     # True: the predictor moves each prediction into the vehicle frame of its current state (pose
     # 0), predicts there and moves the result back (vehicle dynamics are invariant to where the car
     # stands and which way it points), and training draws its windows in that frame (no offsets).
@@ -519,7 +519,8 @@ def load(directory: str | Path) -> KoopmanPredictor:
     try:
         mc = desc["model"]
         if isinstance(mc, dict):
-            mc = {"readout": "paper", **mc}  # files from before read-outs: the paper's decoder
+            # files from before read-outs: the paper's decoder; from before coupled dynamics: the paper's A
+            mc = {"readout": "paper", "state_dynamics": "diagonal", **mc}
         names = {f.name for f in dataclasses.fields(ModelConfig)}
         if not isinstance(mc, dict) or set(mc) - names:
             raise ValueError(f"unknown model keys {sorted(set(mc) - names) if isinstance(mc, dict) else mc!r}")
