@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from ddk.baselines.constant import ConstantVelocity
+from pipeline.artifacts.models import save_model
 from tests.helpers import can_logs
 from tests.helpers.cli import clean_error, ddk
 from tests.helpers.csv_drive import write_csv_drive, write_csv_profile
@@ -125,7 +126,7 @@ def test_replay_of_a_log_without_frames_is_a_clean_error(tmp_path: Path, car, co
     log = tmp_path / "empty.asc"
     log.write_bytes(content)
     cv = tmp_path / "cv"
-    ConstantVelocity().save(cv)
+    save_model(ConstantVelocity(), cv, "baseline")
     clean_error(replay(car, log, tmp_path / "s.json", cv), log, words)
     assert not (tmp_path / "s.json").exists()
 

@@ -1,4 +1,4 @@
-"""Tiny real model folders (untrained, seeded) for tests that need a model file, not a good model."""
+"""Tiny real model folders (untrained, seeded, sealed as the train stage seals them) for tests that need a model file, not a good model."""
 
 from __future__ import annotations
 
@@ -13,10 +13,12 @@ def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0) -> Path:
 
     from ddk.model import KoopmanNet, ModelConfig, save
     from ddk.normalise import Normalisation
+    from pipeline.artifacts.models import writer
     from pipeline.channels import STATE
 
     torch.manual_seed(seed)
     cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,))
     norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
-    save(KoopmanNet(cfg, kind=kind), norm, Path(directory))
+    with writer(Path(directory), "train") as w:
+        save(KoopmanNet(cfg, kind=kind), norm, w.path)
     return Path(directory)
