@@ -18,6 +18,7 @@ estimate of the paper's sum that keeps its scale.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
@@ -51,7 +52,7 @@ def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -
         hw = i.pow(-w.horizon_gamma)
         per_step = per_step * (hw / hw.mean())
     loss_mr = out.get("stride", 1) * per_step.sum(-1).mean()
-    l2 = sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad)
+    l2 = cast(torch.Tensor, sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad))  # a net has trainable parameters
     total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
     terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}
     return total, {k: float(v.detach()) for k, v in terms.items()}

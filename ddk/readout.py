@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from ddk.frames import to_vehicle_frame
@@ -9,8 +11,20 @@ from ddk.mpc import fit_readout, relative_yaw
 from ddk.normalise import Normalisation
 
 
+class LatentLinearModel(Protocol):
+    """What DDK-MPC needs of a Koopman model (ddk.model.KoopmanPredictor is one): z' = A z + B u, z_0 = encode(s), all normalised."""
+
+    @property
+    def A(self) -> np.ndarray: ...  # (K, K)
+
+    @property
+    def B(self) -> np.ndarray: ...  # (K, n)
+
+    def encode(self, states_norm: np.ndarray) -> np.ndarray: ...  # (W, c, m) -> (W, K)
+
+
 def fit_latent_readout(
-    model: object,
+    model: LatentLinearModel,
     norm: Normalisation,
     segments: list[tuple[np.ndarray, np.ndarray]],
     horizon: int,
@@ -51,8 +65,8 @@ def fit_latent_readout(
     for i in range(horizon):
         z = z @ A.T + Un[:, i] @ B.T
         Z.append(z)
-    Z = np.stack(Z, axis=1)  # (W, H+1, K)
-    Zf, Yf = Z.reshape(-1, Z.shape[-1]), Sn.reshape(-1, m)
+    Zs = np.stack(Z, axis=1)  # (W, H+1, K)
+    Zf, Yf = Zs.reshape(-1, Zs.shape[-1]), Sn.reshape(-1, m)
     C, d = fit_readout(Zf, Yf, ridge)
     rmse = lambda P: np.sqrt(((P - Yf) ** 2).mean(0))  # noqa: E731
     report = {

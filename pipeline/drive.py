@@ -166,7 +166,11 @@ def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> l
     for d in drives:
         if d.name in seen:
             a, b = seen[d.name], d
-            where = (a.folder, b.folder) if a.folder is not None else (a.of(next(iter(a.files)))[0], b.of(next(iter(b.files)))[0])
+            where = (
+                (a.folder, b.folder)
+                if a.folder is not None and b.folder is not None
+                else (a.of(next(iter(a.files)))[0], b.of(next(iter(b.files)))[0])
+            )
             raise LogFormatError(where[1], f"same drive name as {where[0]}: both would be written to {d.name}.parquet")
         seen[d.name] = d
     return drives

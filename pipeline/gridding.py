@@ -137,7 +137,7 @@ class Gridder:
         if self._t_last is not None and all_t[0] < self._t_last - _EPS:
             raise ValueError(f"samples at {all_t[0]} pushed after {self._t_last}: push in time order (a new time base is new_epoch)")
         first = self._t_last is None
-        times = all_t if first else np.concatenate(([self._t_last], all_t))
+        times = all_t if self._t_last is None else np.concatenate(([self._t_last], all_t))
         k = candidates(times, first, self.gap, self.reach)
         if self._k_done is not None:
             k = k[k > self._k_done]

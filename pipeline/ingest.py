@@ -18,6 +18,7 @@ grid point can still depend on, the table sources, and the rows.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, as_completed
@@ -116,6 +117,7 @@ def log_stem(log: str | Path) -> str:
 def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: LogReport) -> tuple[GridRows, GridStats]:
     source = profile.sources_of("table")[0]
     cols = sorted({c for spec in profile.channels.values() for c in spec.inputs})
+    assert source.time_column is not None  # the profile requires time: of a table source
     table = read_csv_log(log, source.time_column, source.time_scale, cols)
     n = len(table.t)
     ooo, ep, _, last_epoch = order_screen(table.t, backjump)
@@ -361,7 +363,7 @@ class _DaskExecutor(Executor):
         self._client = client
         self._executor = client.get_executor()
 
-    def submit(self, fn, /, *args, **kwargs):  # type: ignore[override]
+    def submit(self, fn, /, *args, **kwargs):
         return self._executor.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
@@ -423,9 +425,9 @@ def run_ingest(
     else:
         use_dbc = None  # a table profile: the DBC (a params default) is not used
     out_dir = Path(out_dir)
-    drives = [d if isinstance(d, Drive) else None for d in logs]
-    if any(d is None for d in drives):
-        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + [d for d in drives if d is not None]
+    drives = [d for d in logs if isinstance(d, Drive)]
+    if len(drives) < len(logs):  # paths among them: found as drives (given drives come after, as before)
+        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + drives
     with ingested.writer(out_dir) as w:  # a sealed folder of this run's logs only, renamed into place when done
         report = _ingest_all(drives, use_dbc, profile_path, w.path, cfg, executor, progress)
         for rec in report["logs"]:  # name the files where they will be, not in the temporary folder
@@ -464,7 +466,7 @@ def _ingest_all(
     try:
         if ex is None:
             for i, job in enumerate(jobs):
-                done(i, lambda job=job: ingest_drive(*job))
+                done(i, functools.partial(ingest_drive, *job))
         else:
             futures = {ex.submit(ingest_drive, *job): i for i, job in enumerate(jobs)}
             try:

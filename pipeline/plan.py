@@ -126,7 +126,7 @@ def explain(params: Mapping[str, Any]) -> list[dict[str, Any]]:
     models = params.get("models") or {}
     koopman, baselines = list(models.get("koopman") or []), list(models.get("baselines") or [])
     logs = ingest.get("logs")
-    rows = [
+    rows: list[dict[str, Any]] = [
         {
             "stage": "synth",
             "runs": p.synth,

@@ -178,7 +178,7 @@ def time_labels(t: np.ndarray, splits: tuple[str, ...], cfg: SplitConfig, guard_
         edges = t0 + duration * np.cumsum(np.array(fr) / sum(fr))[:-1]
         block_of_row = np.searchsorted(edges, t, side="right")
         block_split = idx
-        bounds = edges
+        bounds: np.ndarray = edges
     else:
         n_blocks = max(1, int(math.ceil(duration / cfg.block_s - 1e-9)))
         if n_blocks < len(splits):

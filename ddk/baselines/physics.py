@@ -92,7 +92,7 @@ class PhysicsConfig:
             raise ValueError(f"mass must be positive, got {self.mass}")
         if (self.lf is None) != (self.lr is None):
             raise ValueError("give both lf and lr, or neither")
-        if self.lf is not None and not (self.lf > 0 and self.lr > 0):
+        if self.lf is not None and self.lr is not None and not (self.lf > 0 and self.lr > 0):
             raise ValueError(f"lf and lr must be positive, got {self.lf}, {self.lr}")
         if not (self.v_min > 0 and self.fit_min_speed >= self.v_min):
             raise ValueError(f"need 0 < v_min <= fit_min_speed, got {self.v_min}, {self.fit_min_speed}")
@@ -295,12 +295,15 @@ def _refine(
     delta, u2 = d["delta"][idx], d["u2"][idx]
     weight = 1.0 / np.maximum((target - s_now[:, 3:]).std(axis=0), 1e-9)  # per-channel step-change scale
     lon = ("k_pos", "k_neg", "c_d", "c_r")
+    names: tuple[str, ...]
     if physical:
         names = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz") + lon
         x0 = np.array([physical[k] for k in names[:4]] + [getattr(params, k) for k in lon])
+        lf, lr = config.lf, config.lr
+        assert lf is not None and lr is not None, "physical groups are fitted only with lf and lr given"
 
         def build(x: np.ndarray) -> BicycleCoefficients:
-            return BicycleCoefficients.from_physical(*x[:4], config.lf, config.lr, *x[4:])
+            return BicycleCoefficients.from_physical(x[0], x[1], x[2], x[3], lf, lr, x[4], x[5], x[6], x[7])
     else:
         names = PARAMETER_NAMES
         x0 = np.array([getattr(params, k) for k in names])
@@ -372,7 +375,7 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     lon_rms = float(np.sqrt(np.mean(lon.fun**2)))
     y_lat, y_yaw = d["dvy"] + vx * r, d["dr"]
     physical: dict[str, float] = {}
-    if config.lf is not None:
+    if config.lf is not None and config.lr is not None:  # both or neither (PhysicsConfig checks)
         alpha_f = delta - (vy + config.lf * r) / vx
         alpha_r = -(vy - config.lr * r) / vx
         (cf_m, cr_m), lat_rms = _lstsq(np.stack([alpha_f, alpha_r], axis=1), y_lat)

@@ -160,7 +160,8 @@ def replay(
                 live_view.start()
                 summary = run(on_live)
             finally:
-                live_view.stop()
+                if live_view is not None:  # None: Live() itself failed
+                    live_view.stop()
         else:
             with StageProgress("replay", unit="frames received", console=console) as bar:
                 summary = run(lambda *a: on_plain(bar, *a))

@@ -248,7 +248,8 @@ def _open_python_can(path: Path, suffix: str, gz: bool, time_zone: str | None) -
         raw = gzip.open(path, "rt", encoding="utf-8", errors="replace") if gz else open(path, encoding="utf-8", errors="replace")
         counting = _CountingText(raw)
         return reader_cls(counting, **kwargs), counting
-    return reader_cls(gzip.open(path, "rb") if gz else path, **kwargs), None
+    # python-can types its reader table as type[MessageReader] (a path only), yet BLFReader/MF4Reader take a binary file
+    return reader_cls(gzip.open(path, "rb") if gz else path, **kwargs), None  # type: ignore[arg-type]
 
 
 def _python_can_chunks(
@@ -276,7 +277,7 @@ def _python_can_chunks(
                 yield _normalised(from_messages(buf), suffix)
             if isinstance(reader, ZonedASCReader):
                 _asc_header_stats(reader.header_start, time_zone, stats)
-            elif suffix == ".trc" and getattr(reader, "_start_time", 0):
+            elif suffix == ".trc" and getattr(reader, "_start_time", None):
                 stats.header_start = float(reader._start_time)
                 stats.time_origin = "TRC $STARTTIME + message offsets"
     except LogFormatError:

@@ -34,6 +34,13 @@ def _flags(n: int) -> np.ndarray:
     return np.zeros(n, bool)
 
 
+_UNSET = np.zeros(0, bool)  # an omitted column: FrameBatch.__post_init__ makes its default for N frames
+
+
+def _unset() -> np.ndarray:
+    return _UNSET
+
+
 @dataclass(frozen=True, eq=False)
 class FrameBatch:
     """N frames in file (arrival) order.
@@ -51,12 +58,12 @@ class FrameBatch:
     is_extended: np.ndarray  # (N,) bool
     is_error: np.ndarray  # (N,) bool
     is_remote: np.ndarray  # (N,) bool
-    channel: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) int16 code into `channels`
-    is_rx: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) bool, False = transmitted (tx)
-    is_fd: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) bool
-    bitrate_switch: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) bool (CAN FD BRS)
-    error_state_indicator: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) bool (CAN FD ESI)
-    dlc: np.ndarray = field(default=None)  # type: ignore[assignment]  # (N,) int32, python-can's Message.dlc
+    channel: np.ndarray = field(default_factory=_unset)  # (N,) int16 code into `channels`
+    is_rx: np.ndarray = field(default_factory=_unset)  # (N,) bool, False = transmitted (tx)
+    is_fd: np.ndarray = field(default_factory=_unset)  # (N,) bool
+    bitrate_switch: np.ndarray = field(default_factory=_unset)  # (N,) bool (CAN FD BRS)
+    error_state_indicator: np.ndarray = field(default_factory=_unset)  # (N,) bool (CAN FD ESI)
+    dlc: np.ndarray = field(default_factory=_unset)  # (N,) int32, python-can's Message.dlc
     channels: tuple = (None,)  # channel value of each code: int, str or None (no channel in the log)
 
     def __post_init__(self) -> None:
@@ -70,7 +77,8 @@ class FrameBatch:
             "dlc": lambda: np.asarray(self.length, np.int32).copy(),
         }
         for name, make in defaults.items():
-            if getattr(self, name) is None:
+            value = getattr(self, name)
+            if value is None or value is _UNSET:  # None: omitted too (as before the defaults were typed)
                 object.__setattr__(self, name, make())
         if not isinstance(self.channels, tuple):
             object.__setattr__(self, "channels", tuple(self.channels))

@@ -37,6 +37,7 @@ from typing import Protocol
 
 import can
 import numpy as np
+from can.typechecking import Channel
 
 from pipeline.errors import ConfigError, LogFormatError, PipelineError
 from pipeline.readers.can_log import empty_log_problem, read_can_log
@@ -136,7 +137,7 @@ class TimestampRestorer:
     """
 
     def __init__(self, timestamps: bool = True) -> None:
-        self._sent: dict[tuple, deque[tuple[float, object, bool]]] = defaultdict(deque)
+        self._sent: dict[tuple, deque[tuple[float, Channel | None, bool]]] = defaultdict(deque)
         self._lock = threading.Lock()
         self.timestamps = timestamps
         self.unmatched = 0

@@ -33,6 +33,7 @@ Deterministic for a seed; the clean recording's random streams are untouched
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -231,7 +232,9 @@ def _inject_faults(s: _Stream, counter_bits: tuple[int, int], rng: np.random.Gen
     assert byte * 8 + bit not in range(*counter_bits) and byte != 7
     data = s.data.copy()
     data[flips, byte] ^= np.uint8(1 << bit)
-    faults = [{"message": s.name, "bus": s.bus, "kind": "bit_flip", "t": float(s.t[i]), "byte": byte, "bit": bit} for i in flips]
+    faults: list[dict[str, Any]] = [
+        {"message": s.name, "bus": s.bus, "kind": "bit_flip", "t": float(s.t[i]), "byte": byte, "bit": bit} for i in flips
+    ]
     # a missed cycle: the frame is never sent; the next one's counter has moved on by two
     faults += [{"message": s.name, "bus": s.bus, "kind": "missed_cycle", "t": float(s.t[i + 1]), "missing_t": float(s.t[i])} for i in skips]
     keep = np.ones(n, bool)

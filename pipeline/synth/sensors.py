@@ -179,7 +179,10 @@ UNKNOWN: dict[int, tuple[float, bool]] = {0x7DF: (1.0, False), 0x18FEF100: (0.5,
 
 def bus_frames(db, ep: Episode, t_start: float, rng: np.random.Generator) -> Frames:
     """Every frame of one episode's log, sorted by timestamp (ties keep message order)."""
-    ts, ids, ext, datas = [], [], [], []
+    ts: list[np.ndarray] = []
+    ids: list[np.ndarray] = []
+    ext: list[np.ndarray] = []
+    datas: list[np.ndarray] = []
     counts: dict[str, int] = {}
     for name, (period, signals, counter) in MESSAGES.items():
         msg = db.get_message_by_name(name)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -194,6 +194,7 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
     jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(out_dir), params, *extra) for i in range(config.episodes)]
     entries: list[dict] = []
     workers = min(config.workers, config.episodes, os.cpu_count() or 1)
+    results: Iterator[dict]
     if workers <= 1:
         results = map(_write_episode, jobs)
     else:

@@ -36,7 +36,7 @@ def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, se
     if count and not groups:
         raise ConfigError(f"no test episode is {length_s} s long; lower track.reference_s")
     rng = np.random.default_rng(seed)
-    chosen = rng.choice(len(groups), size=min(count, len(groups)), replace=False) if count else []
+    chosen: np.ndarray | list[int] = rng.choice(len(groups), size=min(count, len(groups)), replace=False) if count else []
     out = []
     for i in sorted(int(c) for c in chosen):
         e, g = groups[i]

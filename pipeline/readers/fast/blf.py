@@ -13,8 +13,10 @@ from can.io.blf import FILE_HEADER_STRUCT, systemtime_to_timestamp
 
 try:  # libdeflate: whole-buffer inflate, about 3x zlib's; zlib (what python-can uses) whenever it cannot say the same
     import deflate as _libdeflate
+
+    _HAVE_LIBDEFLATE = True
 except ImportError:  # pragma: no cover - a declared dependency; the reader stays exact without it
-    _libdeflate = None
+    _HAVE_LIBDEFLATE = False
 
 from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import ReadStats, _blf_header_stats, python_can_fallback
@@ -50,7 +52,7 @@ class _Handover(Exception):
     """The fast BLF parse met something off the well-formed path: python-can takes over."""
 
 
-_DTYPES = {2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
+_DTYPES: dict[int, np.dtype] = {2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
 
 
 def _u(buf: np.ndarray, off: np.ndarray, nbytes: int) -> np.ndarray:
@@ -232,14 +234,8 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
     """The CAN frames of the complete objects at offs (the rest counted by type)."""
     if len(offs) == 0:
         return empty_batch()
-    base_dt = np.dtype(
-        {
-            "names": list(_BASE_FIELDS),
-            "formats": [f for f, _ in _BASE_FIELDS.values()],
-            "offsets": [o for _, o in _BASE_FIELDS.values()],
-            "itemsize": 16,
-        }
-    )
+    formats, offsets = zip(*_BASE_FIELDS.values())
+    base_dt = np.dtype({"names": list(_BASE_FIELDS), "formats": list(formats), "offsets": list(offsets), "itemsize": 16})
     base = np.ascontiguousarray(_records(buf, offs, base_dt))  # one pass over the objects; the checks run on 16 B records
     version, obj_size, otype = base["version"], base["size"], base["type"]
     t0, v0 = int(otype[0]), int(version[0])
@@ -260,7 +256,7 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
     pieces = []  # (rows into offs, columns)
     for t, v in groups:
         rows = slice(None) if uniform else np.flatnonzero((otype == t) & (version == v))
-        count = n_all if uniform else len(rows)
+        count = n_all if isinstance(rows, slice) else len(rows)  # a slice: every object (uniform)
         if t not in _STRUCTS:
             name = _OBJECT_NAMES.get(t, f"type {t}")
             stats.skipped_objects[name] = stats.skipped_objects.get(name, 0) + count
@@ -318,7 +314,7 @@ def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, ob
         fields = {"chan": head["chan"], "fl": head["fl"], "code": head["code"], "id": head["id"], "data": words[:, -1]}
         ticks, ten_us = words[:, 1], (words[:, 0] & 0xFFFFFFFF) == 1
     else:
-        fields = {k: rec[k] for k in rec.dtype.names}
+        fields = {k: rec[k] for k in rec.dtype.names or ()}  # rec is structured: names is never None
         ticks, ten_us = rec["ticks"], rec["flags"] == 1
     code = fields["code"].astype(np.int32)
     raw_id = fields["id"]
@@ -399,10 +395,10 @@ def _ticks_to_seconds(ticks: np.ndarray, ten_us: np.ndarray) -> np.ndarray:
     return out
 
 
-def _inflate(payload: bytes, declared: int) -> bytes:
+def _inflate(payload: bytes, declared: int) -> bytes | bytearray:
     """A container's objects: exactly what python-can's zlib.decompressobj().decompress gives (a cut-off stream: its
     readable part), through libdeflate when the stream is whole and as long as the container says."""
-    if _libdeflate is not None and declared:
+    if _HAVE_LIBDEFLATE and declared:
         try:
             out = _libdeflate.zlib_decompress(payload, declared)
             if len(out) == declared:
@@ -434,7 +430,7 @@ def blf_chunks(path: Path, chunk_frames: int, stats: ReadStats, allow_truncated:
         start = systemtime_to_timestamp(header[14:22])
         _blf_header_stats(path, start, header[10], stats, allow_truncated, False)
         f.read(header[1] - FILE_HEADER_STRUCT.size)
-        pending: list[bytes] = []
+        pending: list[bytes | bytearray] = []
         pending_size = 0
         tail = b""
 
@@ -472,7 +468,7 @@ def blf_chunks(path: Path, chunk_frames: int, stats: ReadStats, allow_truncated:
                 method, declared = _CONTAINER.unpack_from(body)
                 payload = body[_CONTAINER.size :]
                 if method == 0:
-                    chunk = payload
+                    chunk: bytes | bytearray = payload
                 elif method == 2:
                     chunk = _inflate(payload, declared)
                 else:

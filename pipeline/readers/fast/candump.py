@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Iterator
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -59,17 +60,28 @@ class _ChannelNames:
         return table[inv.ravel()]
 
 
+@dataclass(slots=True)
 class _Parsed:
     """Lines parsed in bulk: per line, what python-can's parser takes from it."""
 
-    __slots__ = ("line", "ts", "cid", "ext", "chan", "fd", "flag", "remote", "rdlc", "nbytes", "data", "rx")
-
-    def __init__(self, **kw: np.ndarray) -> None:
-        for k, v in kw.items():
-            setattr(self, k, v)
+    line: np.ndarray  # (n,) line numbers in the block
+    ts: np.ndarray
+    cid: np.ndarray
+    ext: np.ndarray
+    chan: np.ndarray  # codes into the file's _ChannelNames
+    fd: np.ndarray
+    flag: np.ndarray  # FD flags digit
+    remote: np.ndarray
+    rdlc: np.ndarray  # a remote frame's DLC
+    nbytes: np.ndarray
+    data: np.ndarray  # (n, W) uint8
+    rx: np.ndarray
 
     def take(self, ok: np.ndarray) -> _Parsed:
-        return _Parsed(**{k: getattr(self, k)[ok] for k in self.__slots__})
+        return _Parsed(**{k: getattr(self, k)[ok] for k in _PARSED_FIELDS})
+
+
+_PARSED_FIELDS = tuple(f.name for f in fields(_Parsed))
 
 
 def _template(
@@ -143,14 +155,14 @@ def _template(
     hexrows = ok & ~remote
     starts_ = [h1 + 1, h1 + 3] if fd.any() else [h1 + 1]
     for ps in starts_:
-        idx = np.flatnonzero(hexrows & (pay_start == ps)) if len(starts_) > 1 or not hexrows.all() else None
-        nb = nbytes if idx is None else nbytes[idx]
+        rows: np.ndarray | None = np.flatnonzero(hexrows & (pay_start == ps)) if len(starts_) > 1 or not hexrows.all() else None
+        nb = nbytes if rows is None else nbytes[rows]
         if not len(nb):
             continue
         k = int(nb.max())
         if k == 0:
             continue
-        pairs = (R[:, ps : ps + 2 * k] if idx is None else R[idx, ps : ps + 2 * k]).view("<u2")
+        pairs = (R[:, ps : ps + 2 * k] if rows is None else R[rows, ps : ps + 2 * k]).view("<u2")
         value = HEX2[pairs]
         beyond = np.arange(k)[None, :] >= nb[:, None]
         if (nb != k).any():
@@ -162,18 +174,19 @@ def _template(
         for j in range(1, w64.shape[1]):
             acc |= w64[:, j]
         valid = (acc & np.uint64(0xFF00FF00FF00FF00)) == 0
-        if idx is None:
+        if rows is None:
             ok &= valid
             data[:, :k] = value
         else:
-            ok[idx] &= valid
-            data[idx, :k] = value
+            ok[rows] &= valid
+            data[rows, :k] = value
     good = np.flatnonzero(ok)
     if not len(good):
         return None, none
     if len(good) < n:
         T = T[:, good]
-        lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data = (a[good] for a in (lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data))
+        kept: tuple[np.ndarray, ...] = (lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data)
+        lines, ts, cid, flag, remote, rdlc, rx, fd, nbytes, data = (a[good] for a in kept)
     m = len(lines)
     parsed = _Parsed(
         line=lines,
@@ -297,7 +310,7 @@ def _assemble(parts: list[_Parsed], names: _ChannelNames) -> FrameBatch:
             has[q.line] = True
         rank = np.cumsum(has) - 1
         total = int(has.sum())
-        cols = {k: np.empty(total, getattr(parts[0], k).dtype) for k in _Parsed.__slots__ if k != "data"}
+        cols = {k: np.empty(total, getattr(parts[0], k).dtype) for k in _PARSED_FIELDS if k != "data"}
         data = np.zeros((total, width), np.uint8)
         for q in parts:
             at = rank[q.line]
