@@ -108,29 +108,34 @@ track:
   readout_iterations: 1     # linearised: passes per step
   readout_nominal: hold     # linearised: hold | plan
   error_profile: 0.0        # open-loop error profile weight (0 = off)
-  solver: daqp              # daqp | osqp
   readout_windows: 2000
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon
   anchor: false             # offset-free read-out (docs/tuning.md)
-  q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
-  r: [3.0, 1.0]             # steer, pedal increments
-  rho: 10.0                 # slack (paper)
-  control_bounds: actuator  # actuator | normalised (u_min/u_max)
-  u_min: [-1.0, -1.0]
-  u_max: [1.0, 1.0]
-  du_min: [-0.5, -0.5]
-  du_max: [0.5, 0.5]
-  eps_max: 100.0
-  osqp_eps: 1.0e-5          # 1e-3 moves the first control
+  control_bounds: actuator  # actuator | normalised (mpc.u_*)
+  mpc:                      # both MPCs (normalised); N_p: horizons
+    q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
+    r: [3.0, 1.0]           # steer, pedal increments
+    rho: 10.0               # slack (paper)
+    u_min: [-1.0, -1.0]
+    u_max: [1.0, 1.0]
+    du_min: [-0.5, -0.5]
+    du_max: [0.5, 0.5]
+    eps_max: 100.0
+    eps_abs: 1.0e-5         # osqp; 1e-3 moves the first control
+    eps_rel: 1.0e-5
+    max_iter: 4000
+    polish: false
+    solver: daqp            # daqp | osqp
   references: 2             # windows of the test split
   reference_s: 30.0
   hand_made: true           # plus the two-bend course
   dt_sim: 0.002             # plant step [s]
-  pp_k_d: 0.2               # Pure Pursuit L_d = k_d vx (paper)
-  pp_l_min: 2.0
-  pp_kp: 0.5                # higher overshoots at stops
-  pp_ki: 0.1
+  pure_pursuit:
+    k_d: 0.2                # L_d = k_d vx (paper)
+    l_min: 2.0
+    kp: 0.5                 # higher overshoots at stops
+    ki: 0.1
   seed: 0
 
 baselines:                  # key = models/<key>

@@ -54,6 +54,7 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
 
     import yaml
 
+    from ddk.config import build
     from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
     from pipeline.synth.vehicle import VehicleParams
@@ -61,7 +62,7 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
 
     net = load_model(model_dir)
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}
-    cfg = TrackConfig(**{k: v for k, v in track.items() if k in TrackConfig.__dataclass_fields__})
+    cfg = build(TrackConfig, track, f"{params}: track")
     mpc = Setup(cfg, VehicleParams(), net.normalisation, net).mpc(horizon)
     settings = {k: getattr(mpc, k) for k in ("q", "r", "rho", "u_min", "u_max", "du_min", "du_max", "eps_max")}
     C = d = None

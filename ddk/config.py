@@ -19,8 +19,9 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Annotated, Any, TypeVar, cast, dataclass_transform, overload
 
-from pydantic import AfterValidator, ConfigDict, Field, Strict, ValidationError
+from pydantic import AfterValidator, ConfigDict, Field, GetCoreSchemaHandler, GetJsonSchemaHandler, Strict, ValidationError
 from pydantic.dataclasses import dataclass as _pydantic_dataclass
+from pydantic_core import core_schema
 
 from ddk.errors import ConfigError
 
@@ -75,6 +76,43 @@ def config(
         return cast("type[T]", pd)
 
     return wrap(cls) if cls is not None else wrap
+
+
+@dataclasses.dataclass(frozen=True)
+class Number:
+    """Field metadata, `Annotated[float, Number(ge=0)]`: a finite number kept as given (`260` stays an int, `260.0` a float).
+
+    For values a stage writes back out (a manifest, a summary), so that what it writes reads as the
+    params file said; a `Float` field would turn `260` into `260.0`. Strict: `true` and `"3"` are no numbers.
+    """
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+
+    def check(self, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"Input should be a number (got {v!r})")
+        if not math.isfinite(v):
+            raise ValueError(f"Input should be a finite number (got {v!r})")
+        for bound, ok, words in (
+            (self.ge, v >= (self.ge or 0), "greater than or equal to"),
+            (self.gt, v > (self.gt or 0), "greater than"),
+            (self.le, v <= (self.le or 0), "at most"),
+        ):
+            if bound is not None and not ok:
+                raise ValueError(f"Input should be {words} {bound} (got {v!r})")
+        return v
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        return core_schema.no_info_plain_validator_function(self.check)
+
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": "number"}
+        for key, bound in (("minimum", self.ge), ("exclusiveMinimum", self.gt), ("maximum", self.le)):
+            if bound is not None:
+                out[key] = bound
+        return out
 
 
 def vector(length: int, item: Any = Float) -> Any:
@@ -159,6 +197,7 @@ __all__ = [
     "Int",
     "NonNegativeFloat",
     "NonNegativeInt",
+    "Number",
     "PositiveFloat",
     "PositiveInt",
     "Str",

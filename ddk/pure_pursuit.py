@@ -21,38 +21,45 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ddk.config import NonNegativeFloat, PositiveFloat, PositiveInt, config
 from ddk.mpc import MpcConfigError
 
 
 @dataclass(frozen=True)
-class PurePursuitConfig:
-    # the car (its vehicle profile: lf + lr, steering_ratio, steer_range); no defaults, no other car's values
+class PurePursuitCar:
+    """What Pure Pursuit knows of the car (its vehicle profile: lf + lr, steering_ratio, steer_range); no defaults, no other car's values."""
+
     wheelbase: float  # [m]
     steering_ratio: float  # steer channel / road-wheel angle (1 when steer is the road-wheel angle)
     max_steer_wheel: float  # [rad] largest |steer| command, in the steer channel's units
-    k_d: float = 0.2  # preview gain [s] (paper: 0.2)
-    l_min: float = 2.0  # [m] shortest look-ahead
-    kp: float = 0.5  # [1/(m/s)] pedal per speed error
-    ki: float = 0.1  # [1/m]
-    kd: float = 0.0  # [s/m]
-    integral_limit: float = 10.0  # [m] clamp of the integrated speed error
-    cruise_speed: float | None = None  # [m/s] constant target speed; None = the reference's vx
-    search_window: int = 200  # reference points searched ahead of the last nearest one
-    min_spacing: float = 0.1  # [m] path points closer than this to the last kept one are dropped
 
     def __post_init__(self) -> None:
-        for name in ("k_d", "wheelbase", "steering_ratio", "max_steer_wheel"):
+        for name in ("wheelbase", "steering_ratio", "max_steer_wheel"):
             if not getattr(self, name) > 0:
                 raise MpcConfigError(f"pure pursuit {name} must be positive, got {getattr(self, name)}")
-        if self.l_min < 0 or self.kp < 0 or self.ki < 0 or self.kd < 0 or self.search_window < 1 or self.min_spacing < 0:
-            raise MpcConfigError("pure pursuit l_min, gains, min_spacing must be >= 0 and search_window >= 1")
+
+
+@config(section="pure_pursuit", error=MpcConfigError)
+class PurePursuitConfig:
+    """Pure Pursuit's gains (params.yaml `track.pure_pursuit`; defaults: the paper's where it gives one)."""
+
+    k_d: PositiveFloat = 0.2  # preview gain [s] (paper: 0.2)
+    l_min: NonNegativeFloat = 2.0  # [m] shortest look-ahead
+    kp: NonNegativeFloat = 0.5  # [1/(m/s)] pedal per speed error
+    ki: NonNegativeFloat = 0.1  # [1/m]
+    kd: NonNegativeFloat = 0.0  # [s/m]
+    integral_limit: NonNegativeFloat = 10.0  # [m] clamp of the integrated speed error
+    cruise_speed: NonNegativeFloat | None = None  # [m/s] constant target speed; None = the reference's vx
+    search_window: PositiveInt = 200  # reference points searched ahead of the last nearest one
+    min_spacing: NonNegativeFloat = 0.1  # [m] path points closer than this to the last kept one are dropped
 
 
 class PurePursuit:
     """Stateful controller over one reference path: `step(state, dt) -> (steer_wheel, pedal)`."""
 
-    def __init__(self, reference: np.ndarray, config: PurePursuitConfig) -> None:
-        """reference: (T, 6) states (x, y, yaw, vx, vy, yaw_rate) along the path, T >= 2."""
+    def __init__(self, reference: np.ndarray, car: PurePursuitCar, config: PurePursuitConfig | None = None) -> None:
+        """reference: (T, 6) states (x, y, yaw, vx, vy, yaw_rate) along the path, T >= 2; config None = the defaults."""
+        config = PurePursuitConfig() if config is None else config
         ref = np.asarray(reference, dtype=np.float64)
         if ref.ndim != 2 or ref.shape[0] < 2 or ref.shape[1] < 4 or not np.all(np.isfinite(ref[:, :4])):
             raise MpcConfigError(f"pure pursuit needs a finite (T >= 2, 6) reference, got shape {ref.shape}")
@@ -66,7 +73,7 @@ class PurePursuit:
         if len(keep) < 2:
             keep.append(len(ref) - 1)
         ref = ref[keep]
-        self.ref, self.cfg = ref, config
+        self.ref, self.cfg, self.car = ref, config, car
         seg = np.hypot(np.diff(ref[:, 0]), np.diff(ref[:, 1]))
         self.s = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each point
         self.nearest = 0
@@ -103,8 +110,8 @@ class PurePursuit:
         alpha = np.arctan2(dy, dx) - yaw
         alpha = (alpha + np.pi) % (2 * np.pi) - np.pi
         dist = max(np.hypot(dx, dy), 1e-6)
-        delta = np.arctan2(2.0 * cfg.wheelbase * np.sin(alpha), dist)
-        steer = float(np.clip(cfg.steering_ratio * delta, -cfg.max_steer_wheel, cfg.max_steer_wheel))
+        delta = np.arctan2(2.0 * self.car.wheelbase * np.sin(alpha), dist)
+        steer = float(np.clip(self.car.steering_ratio * delta, -self.car.max_steer_wheel, self.car.max_steer_wheel))
 
         v_ref = cfg.cruise_speed if cfg.cruise_speed is not None else float(np.interp(self.s[self.nearest] + ld, self.s, self.ref[:, 3]))
         err = v_ref - vx

@@ -40,7 +40,7 @@ SECTION_CONFIGS: dict[str, str | None] = {
     "report": None,
     "track": "pipeline.track:TrackConfig",
     "baselines": None,
-    "replay": "pipeline.replay:ReplaySettings",
+    "replay": "pipeline.replay:ReplayConfig",
 }
 SECTIONS = tuple(SECTION_CONFIGS)
 

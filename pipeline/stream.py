@@ -50,7 +50,6 @@ __all__ = [
     "GridStream",
     "LatencyRecorder",
     "ScoredWindow",
-    "StreamConfig",
     "StreamEvaluator",
     "StreamSnapshot",
     "StreamWindow",
@@ -129,14 +128,6 @@ class LatencyRecorder:
 
 
 # ---------------------------------------------------------------- the frame stream
-
-
-@dataclass(frozen=True)
-class StreamConfig:
-    """Streaming evaluation settings (params.yaml `replay:`)."""
-
-    chunk_frames: int = 512  # decode at the latest after this many frames even within one 20 ms step
-    backjump_reset_s: float = 1.0  # a frame this far before the chunk's end starts a chunk at once
 
 
 @dataclass
@@ -224,7 +215,7 @@ class StreamEvaluator:
         profile: VehicleProfile,
         plan: DecodePlan,
         scorers: dict[str, WindowScorer],
-        cfg: StreamConfig = StreamConfig(),
+        chunk_frames: int = 512,
         backjump: float = 1.0,
         on_row: Callable[[int, int, np.ndarray], None] | None = None,
         tables: Mapping[str, MessageSamples] | None = None,
@@ -232,7 +223,7 @@ class StreamEvaluator:
         self.grid = GridStream(profile, plan, backjump, tables)
         self.on_row = on_row  # sees every final grid row (grid index, segment, values)
         self.scorers = scorers
-        self.cfg = cfg
+        self.chunk_frames, self.backjump = chunk_frames, backjump  # a chunk closes after chunk_frames frames or at a jump back of backjump [s]
         self.latency = LatencyRecorder()
         self.snapshot = StreamSnapshot()
         self.rows = 0
@@ -248,7 +239,7 @@ class StreamEvaluator:
     def feed_batch(self, msgs: Sequence[can.Message]) -> None:
         """Frames in arrival order; every 20 ms step they close is processed, as one chunk."""
         buf, closed, steps, end = self._buf, self._closed, self._closed_steps, self._chunk_end
-        back, cap = self.cfg.backjump_reset_s, self.cfg.chunk_frames
+        back, cap = self.backjump, self.chunk_frames
         for m in msgs:
             ts = m.timestamp
             if len(buf) > closed and (ts >= end or ts < end - back):

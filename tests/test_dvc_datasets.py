@@ -150,7 +150,7 @@ def test_csv_folder_with_one_log(tmp_path: Path) -> None:
 
 def test_can_logs_of_a_car_the_pipeline_does_not_know(tmp_path: Path) -> None:
     work = _fresh_repo(tmp_path / "repo")
-    (work / "synth.yaml").write_text(yaml.safe_dump({"synth": {"episodes": 4, "duration_s": 40, "workers": 1}}))
+    (work / "synth.yaml").write_text(yaml.safe_dump({"synth": {"recording": "clean", "episodes": 4, "duration_s": 40, "workers": 1}}))
     _run(["ddk", "synth", "--params", "synth.yaml", "--out", "car"], work)  # outside data/synth: a user's recording
     profile = yaml.safe_load((work / "car/suv_profile.yaml").read_text())
     profile.setdefault("vehicle", {}).update(

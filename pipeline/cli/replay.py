@@ -112,16 +112,14 @@ def replay(
     """
     from rich.live import Live
 
-    from pipeline.replay import ReplaySettings, replay_logs
+    from pipeline.replay import ReplayConfig, replay_logs
 
     path = params_file(params)
     mapping = dict(load_params(path, "replay"))
-    if "horizons" in mapping and isinstance(mapping["horizons"], list):
-        mapping["horizons"] = tuple(mapping["horizons"])
     for key, value in (("interface", interface), ("channel", channel), ("speed", speed)):
         if value is not None:
             mapping[key] = value
-    settings = build_config(ReplaySettings, mapping, f"{path or 'built-in defaults'}: replay")
+    settings = build_config(ReplayConfig, mapping, f"{path or 'built-in defaults'}: replay")
     models = load_models(model, "replay")
 
     stop = threading.Event()

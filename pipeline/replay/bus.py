@@ -36,39 +36,12 @@ from pathlib import Path
 from typing import Protocol
 
 import can
-import numpy as np
 from can.typechecking import Channel
 
 from pipeline.errors import ConfigError, LogFormatError, PipelineError
 from pipeline.readers.can_log import empty_log_problem, read_can_log
 from pipeline.readers.frames import FrameBatch, to_messages
-
-CLOCKS = ("log", "bus")
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """params.yaml `replay:` bus and timing settings (the evaluation settings live in `StreamConfig`)."""
-
-    interface: str = "virtual"
-    channel: str | None = None  # None: a fresh private channel on the virtual interface
-    speed: float = 0.0  # multiple of real time; 0 = as fast as possible
-    clock: str = "log"  # log | bus (see module docstring)
-    queue_size: int = 65536  # receiver queue on the virtual bus (the sender blocks while full)
-    skip_s: float = 60.0  # MessageSync: idle stretches of the log longer than this are cut short
-    drain_timeout_s: float = 2.0  # after the last send, wait this long without progress for stragglers
-    send_timeout_s: float = 1.0  # per frame; a send that fails after retries is counted, not fatal
-    send_retries: int = 20
-
-    def __post_init__(self) -> None:
-        if not (self.speed >= 0 and np.isfinite(self.speed)):
-            raise ValueError(f"speed must be >= 0 (0 = as fast as possible), not {self.speed}")
-        if self.clock not in CLOCKS:
-            raise ValueError(f"clock must be one of {CLOCKS}, not {self.clock!r}")
-        if self.clock == "bus" and self.speed != 1.0:
-            raise ValueError("clock 'bus' uses receive times, so it needs speed 1 (real time)")
-        if self.queue_size < 0 or self.drain_timeout_s <= 0 or self.send_timeout_s <= 0 or self.send_retries < 0:
-            raise ValueError("queue_size >= 0, drain_timeout_s > 0, send_timeout_s > 0, send_retries >= 0")
+from pipeline.replay.config import ReplayConfig
 
 
 class FrameConsumer(Protocol):
@@ -82,7 +55,7 @@ class FrameConsumer(Protocol):
 # ---------------------------------------------------------------- bus and frames
 
 
-def open_bus(interface: str, channel: str | None, *, queue_size: int = 0, receive_own: bool = False) -> can.BusABC:
+def open_bus(interface: str, channel: str | int | None, *, queue_size: int = 0, receive_own: bool = False) -> can.BusABC:
     """A python-can bus handle; a bad interface or channel is a ConfigError, not a traceback."""
     kwargs: dict = {}
     if interface == "virtual":
@@ -270,7 +243,7 @@ class ReplayRun:
 
     log: str
     interface: str
-    channel: str | None
+    channel: str | int | None
     speed: float
     clock: str
     frames_read: int
@@ -395,7 +368,7 @@ def _run_replay(
         log=str(log),
         interface=cfg.interface,
         channel=None if virtual and cfg.channel is None else channel,
-        speed=cfg.speed,
+        speed=float(cfg.speed),
         clock=cfg.clock,
         frames_read=frames_read,
         frames_sent=sent,

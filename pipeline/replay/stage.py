@@ -9,7 +9,6 @@ from __future__ import annotations
 import threading
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,46 +24,10 @@ from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
 from pipeline.ingest import find_inputs, log_stem
 from pipeline.profile import check_against_dbc, load_profile
 from pipeline.readers import kind_of
-from pipeline.replay.bus import ReplayConfig, ReplayProgress, ctrl_c_sets, run_replay
+from pipeline.replay.bus import ReplayProgress, ctrl_c_sets, run_replay
+from pipeline.replay.config import ReplayConfig
 from pipeline.sources import drive_tables
-from pipeline.stream import LatencyRecorder, StreamConfig, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
-
-
-@dataclass(frozen=True)
-class ReplaySettings:
-    """The `replay:` section of params.yaml: bus, timing and streaming-evaluation settings."""
-
-    interface: str = "virtual"
-    channel: str | None = None
-    speed: float = 0.0  # 0 = as fast as possible, 1 = real time
-    clock: str = "log"
-    queue_size: int = 65536
-    horizons: tuple[int, ...] = (100, 200, 500)  # steps, as evaluate.horizons
-    window_stride: int = 250  # windows without --episodes: every stride rows of each run ...
-    first_row: int = 4  # ... from this row on (episodes.history_rows), origin = the window's first pose
-    chunk_frames: int = 512
-    backjump_s: float = 1.0  # as ingest.backjump_s
-    drain_timeout_s: float = 2.0
-    subsystem: bool = True  # as evaluate.subsystem: also score a model's interpretable subsystem (<name>-subsystem)
-
-    def __post_init__(self) -> None:
-        hs = tuple(sorted(int(h) for h in self.horizons))
-        if not hs or hs[0] < 1 or len(set(hs)) != len(hs):
-            raise ValueError(f"horizons: distinct step counts >= 1 needed, got {list(self.horizons)}")
-        object.__setattr__(self, "horizons", hs)
-        if self.window_stride < 1 or self.first_row < 0 or self.chunk_frames < 1 or not self.backjump_s > 0:
-            raise ValueError("window_stride >= 1, first_row >= 0, chunk_frames >= 1, backjump_s > 0 needed")
-        self.bus()  # checks the bus part
-
-    def bus(self) -> ReplayConfig:
-        return ReplayConfig(
-            interface=self.interface,
-            channel=self.channel,
-            speed=float(self.speed),
-            clock=self.clock,
-            queue_size=self.queue_size,
-            drain_timeout_s=self.drain_timeout_s,
-        )
+from pipeline.stream import LatencyRecorder, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
 
 
 def find_logs(paths: Iterable[str | Path]) -> list[Path]:
@@ -131,7 +94,7 @@ def replay_logs(
     dbc: str | Path,
     profile_path: str | Path,
     models: Mapping[str, Predictor],
-    settings: ReplaySettings,
+    settings: ReplayConfig,
     *,
     episodes_dir: str | Path | None = None,
     split: str = "test",
@@ -170,7 +133,6 @@ def replay_logs(
         files = [f for f in files if names[f] in in_split]
         if not files:
             raise InputError(episodes_dir, f"none of the given logs is in the {split} split")
-    bus_cfg = settings.bus()
     # as the evaluate stage: each model, then its interpretable subsystem where it has one,
     # and windows skipped by the longest history of all models (so all score the same windows)
     scored_models = []
@@ -181,7 +143,6 @@ def replay_logs(
     if len({n for n, _, _ in scored_models}) != len(scored_models):
         raise ConfigError(f"replay: model names collide ({', '.join(n for n, _, _ in scored_models)}); rename a model directory")
     min_start = max(int(p.history) for p in models.values()) - 1
-    scfg = StreamConfig(chunk_frames=settings.chunk_frames)
     n_controls = len(profile.output_channels) - 6
     per_log: list[dict] = []
     errors: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name, _, _ in scored_models}
@@ -208,13 +169,13 @@ def replay_logs(
                 for name, p, sub in scored_models
             }
             tables = drive_tables(tables_of[f], dbc, profile_path, settings.backjump_s)[0] if f in tables_of else None
-            ev = StreamEvaluator(profile, plan, scorers, scfg, settings.backjump_s, tables=tables)
+            ev = StreamEvaluator(profile, plan, scorers, settings.chunk_frames, settings.backjump_s, tables=tables)
 
             def progress(p: ReplayProgress, _f: Path = f, _ev: StreamEvaluator = ev) -> None:
                 if on_progress is not None:
                     on_progress(str(_f), p.sent, p.total, p.received, _ev.snapshot, _ev.latency, profile.output_channels[6:])
 
-            run = run_replay(f, ev, bus_cfg, stop=stop, on_progress=progress, time_zone=profile.time_zone_name)
+            run = run_replay(f, ev, settings, stop=stop, on_progress=progress, time_zone=profile.time_zone_name)
             s = ev.summary()
             per_log.append({**run.to_dict(), **s})
             latency.extend(ev.latency)

@@ -6,17 +6,20 @@ import json
 import os
 import shutil
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
+from typing import Annotated, Literal
 
 import cantools
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ddk.config import NonNegativeInt, Number, PositiveFloat, PositiveInt, config
 from pipeline.channels import DT
+from pipeline.errors import ConfigError
 from pipeline.synth import production
-from pipeline.synth.logs import WRITERS, write_log
+from pipeline.synth.logs import write_log
 from pipeline.synth.sensors import Episode, bus_frames
 from pipeline.synth.simulate import simulate
 from pipeline.synth.vehicle import VehicleParams
@@ -35,36 +38,28 @@ TRUTH_COLUMNS = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steer", "pedal")
 Progress = Callable[[str, float], None]
 
 
-@dataclass(frozen=True)
+@config(section="synth")
 class SynthConfig:
-    """`params.yaml` section `synth`."""
+    """`params.yaml` section `synth`: the synthetic SUV's drives and how they are recorded."""
 
-    seed: int = 7
-    episodes: int = 20
-    duration_s: float = 260.0  # per episode
-    format: str = "blf"  # blf | asc | log | trc
-    dt_sim: float = 0.002  # [s] RK4 step
-    workers: int = 2  # processes writing logs (1 = in-process)
-    recording: str = "clean"  # clean | production (pipeline/synth/production.py)
-    ins_rate_hz: float = 50.0  # production: rate of the INS export
+    seed: NonNegativeInt = 7
+    episodes: PositiveInt = 20
+    duration_s: Annotated[float, Number(ge=1.0, le=36000.0)] = 260.0  # [s] per episode; kept as given (260 stays 260 in the manifest)
+    format: Literal["blf", "asc", "log", "trc"] = "blf"  # pipeline.synth.logs.WRITERS
+    dt_sim: PositiveFloat = 0.002  # [s] RK4 step; splits 20 ms into an even number of steps
+    workers: PositiveInt = 2  # processes writing logs (1 = in-process)
+    recording: Literal["clean", "production"] = "production"  # production: as a real car logs | clean (pipeline/synth/production.py)
+    ins_rate_hz: Annotated[float, Number(gt=0)] = 50.0  # [Hz] production: rate of the INS export
 
     def __post_init__(self) -> None:
-        if self.recording not in RECORDINGS:
-            raise ValueError(f"recording must be one of {', '.join(RECORDINGS)}, not {self.recording!r}")
-        step_ms = 1000.0 / self.ins_rate_hz if isinstance(self.ins_rate_hz, (int, float)) and self.ins_rate_hz > 0 else 0.0
+        step_ms = 1000.0 / self.ins_rate_hz
         if not (1.0 <= step_ms <= 1000.0 and abs(step_ms - round(step_ms)) < 1e-9):
-            raise ValueError(f"ins_rate_hz must be a rate whose period is a whole number of milliseconds (e.g. 50, 100), not {self.ins_rate_hz!r}")
-        if self.format not in WRITERS:
-            raise ValueError(f"format must be one of {', '.join(WRITERS)}, not {self.format!r}")
-        if not (isinstance(self.episodes, int) and self.episodes >= 1):
-            raise ValueError(f"episodes must be a positive integer, not {self.episodes!r}")
-        if not (1.0 <= float(self.duration_s) <= 36000.0):
-            raise ValueError(f"duration_s must be in [1, 36000] s, not {self.duration_s!r}")
-        n_sub = DT / float(self.dt_sim) if self.dt_sim > 0 else 0.0
+            raise ConfigError(
+                f"synth.ins_rate_hz: a rate whose period is a whole number of milliseconds is needed (e.g. 50, 100), not {self.ins_rate_hz!r}"
+            )
+        n_sub = DT / float(self.dt_sim)
         if not (n_sub >= 2 and abs(n_sub - round(n_sub)) < 1e-9 and round(n_sub) % 2 == 0):
-            raise ValueError(f"dt_sim must split {DT} s into an even number of steps (e.g. 0.001, 0.002), not {self.dt_sim!r}")
-        if not (isinstance(self.workers, int) and self.workers >= 1):
-            raise ValueError(f"workers must be a positive integer, not {self.workers!r}")
+            raise ConfigError(f"synth.dt_sim: must split {DT} s into an even number of steps (e.g. 0.001, 0.002), not {self.dt_sim!r}")
 
 
 def episode_name(i: int) -> str:

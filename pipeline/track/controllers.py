@@ -9,123 +9,97 @@ Both MPCs share the cost, weights and bounds (normalised units, `TrackConfig`).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Annotated, Literal, Protocol
 
 import numpy as np
+from pydantic import Field, Strict, field_validator
 
+from ddk.config import Bool, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Str, config
 from ddk.ltv_mpc import LtvMpc
-from ddk.mpc import NOMINALS, SOLVERS, DdkTracker, LatentModel, MpcConfig
+from ddk.mpc import DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
-from ddk.pure_pursuit import PurePursuit, PurePursuitConfig
+from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 from ddk.readout import fit_latent_readout
 from pipeline.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
 from pipeline.track.references import Reference
 
+OUTPUTS = ("paper", "least_squares", "linearised")
+Output = Literal["paper", "least_squares", "linearised"]
 
-@dataclass(frozen=True)
+# the MPC weights params.yaml ships (docs/tuning.md); MpcConfig's own defaults are the paper's Table III
+TRACK_MPC = MpcConfig(q=(1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0), r=(3.0, 1.0))
+STATES, CONTROLS = 6, 2  # q: one weight per state (x, y, yaw, vx, vy, yaw_rate); r and the bounds: one per control (steer, pedal)
+
+
+@config(section="track")
 class TrackConfig:
-    """The `track:` section of params.yaml."""
+    """The `track:` section of params.yaml: the closed-loop runs, DDK-MPC's output, the shared MPC (`mpc`) and Pure Pursuit (`pure_pursuit`)."""
 
-    horizons: tuple[int, ...] = (30, 40)
-    controllers: tuple[str, ...] = ("ddk", "ltv", "pure_pursuit")
-    q: tuple[float, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
-    r: tuple[float, ...] = (1.0, 1.0)
-    rho: float = 10.0
-    u_min: tuple[float, ...] = (-1.0, -1.0)
-    u_max: tuple[float, ...] = (1.0, 1.0)
-    du_min: tuple[float, ...] = (-0.5, -0.5)
-    du_max: tuple[float, ...] = (0.5, 0.5)
-    eps_max: float = 100.0
-    osqp_eps: float = 1e-5
-    solver: str = "daqp"  # QP solver of both MPCs (ddk.mpc.SOLVERS)
-    # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
-    # normalised units; "normalised": u_min/u_max as given, in normalised units (the paper's [-1, 1])
-    control_bounds: str = "actuator"
+    horizons: Annotated[tuple[PositiveInt, ...], Field(min_length=1)] = (30, 40)  # N_p = N_c of each MPC run
+    controllers: tuple[Str, ...] = ("ddk", "ltv", "pure_pursuit")  # CONTROLLERS
     # DDK-MPC output matrix: "paper" = first m latent entries; "least_squares" = a read-out of
     # the physical state from the whole latent, fitted on rolled-out training windows;
     # "linearised" = the model's own read-out linearised along the predicted latent trajectory
     # each step (one output matrix per prediction step)
-    output: str = "least_squares"
-    compare_outputs: bool = True  # also run DDK-MPC with each other output, as controller ddk_<output>
-    readout_iterations: int = 1  # linearised: linearise-and-solve passes per control step
-    readout_nominal: str = "hold"  # linearised: along u_prev held ("hold") or the last plan shifted ("plan")
+    output: Output = "least_squares"
+    compare_outputs: Bool = True  # also run DDK-MPC with each other output, as controller ddk_<output>
+    readout_iterations: PositiveInt = 1  # linearised: linearise-and-solve passes per control step
+    readout_nominal: Literal["hold", "plan"] = "hold"  # linearised: along u_prev held ("hold") or the last plan shifted ("plan")
     # DDK-MPC: weight of the newest measured open-loop error profile in its running average (0 = off;
     # ddk.mpc.DdkTracker): the model's recent i-step errors added to its i-step predictions
-    error_profile: float = 0.0
-    readout_windows: int = 2000  # training windows for the least-squares read-out
-    readout_ridge: float = 1e-8
-    readout_horizon: int = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
-    anchor: bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
-    references: int = 2  # windows of the test split
-    reference_s: float = 30.0  # length of each [s]
-    hand_made: bool = True
-    dt_sim: float = 0.002
-    pp_k_d: float = 0.2
-    pp_l_min: float = 2.0
-    pp_kp: float = 0.5
-    pp_ki: float = 0.1
-    seed: int = 0
+    error_profile: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
+    readout_windows: PositiveInt = 2000  # training windows for the least-squares read-out
+    readout_ridge: NonNegativeFloat = 1e-8
+    readout_horizon: NonNegativeInt = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
+    anchor: Bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
+    # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
+    # normalised units; "normalised": mpc.u_min/u_max as given, in normalised units (the paper's [-1, 1])
+    control_bounds: Literal["actuator", "normalised"] = "actuator"
+    # both MPCs' cost, weights, bounds and QP solver, normalised units; N_p and N_c come from `horizons`
+    mpc: MpcConfig = TRACK_MPC
+    references: NonNegativeInt = 2  # windows of the test split
+    reference_s: PositiveFloat = 30.0  # length of each [s]
+    hand_made: Bool = True
+    dt_sim: PositiveFloat = 0.002
+    pure_pursuit: PurePursuitConfig = PurePursuitConfig()
+    seed: NonNegativeInt = 0
+
+    @field_validator("mpc", mode="before")
+    @classmethod
+    def _over_the_shipped_mpc(cls, value: object) -> object:
+        """A `track.mpc` mapping changes the keys it names; the others keep track's values (TRACK_MPC), not MpcConfig's paper defaults."""
+        if isinstance(value, Mapping):
+            given = sorted({"n_p", "n_c"} & set(value))
+            if given:
+                raise ValueError(f"{' and '.join(given)} {'is' if len(given) == 1 else 'are'} set by track.horizons (N_p = N_c = each horizon)")
+            return {**dataclasses.asdict(TRACK_MPC), **value}
+        return value
 
     def __post_init__(self) -> None:
-        for name in ("horizons", "controllers", "q", "r", "u_min", "u_max", "du_min", "du_max"):
-            object.__setattr__(self, name, tuple(getattr(self, name)))
         unknown = set(self.controllers) - set(CONTROLLERS)
         if unknown:
             raise ConfigError(f"track.controllers: unknown {sorted(unknown)} (known: {sorted(CONTROLLERS)})")
-        if not self.horizons or any(int(h) < 1 for h in self.horizons):
-            raise ConfigError(f"track.horizons must be positive integers, got {self.horizons}")
-        if self.reference_s <= 0 or self.references < 0:
-            raise ConfigError("track.reference_s must be positive and track.references >= 0")
-        if self.output not in OUTPUTS:
-            raise ConfigError(f"track.output must be one of {OUTPUTS}, got {self.output!r}")
-        if self.control_bounds not in ("actuator", "normalised"):
-            raise ConfigError(f"track.control_bounds must be actuator or normalised, got {self.control_bounds!r}")
-        if self.readout_windows < 1 or not self.readout_ridge >= 0:
-            raise ConfigError("track.readout_windows must be >= 1 and track.readout_ridge >= 0")
-        if self.readout_nominal not in NOMINALS:
-            raise ConfigError(f"track.readout_nominal must be one of {list(NOMINALS)}, got {self.readout_nominal!r}")
-        if not 0.0 <= self.error_profile <= 1.0:
-            raise ConfigError(f"track.error_profile must lie in [0, 1], got {self.error_profile}")
-        if self.readout_iterations < 1:
-            raise ConfigError(f"track.readout_iterations must be >= 1, got {self.readout_iterations}")
-        if self.solver not in SOLVERS:
-            raise ConfigError(f"track.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
         # the MPC's vectors: one weight per state (q) and one entry per control (the rest), checked here, not mid-run
-        for name, need in (("q", 6), ("r", 2), ("u_min", 2), ("u_max", 2), ("du_min", 2), ("du_max", 2)):
-            if len(getattr(self, name)) != need:
-                raise ConfigError(
-                    f"track.{name}: needs {need} entries (one per {'state' if name == 'q' else 'control'}), got {len(getattr(self, name))}"
-                )
-        try:
-            self.mpc(int(max(self.horizons)))
-        except ConfigError as exc:  # MpcConfig's ranges (weights >= 0, bounds ordered), named as track's keys
-            raise ConfigError(f"track.{str(exc).removeprefix('mpc.')}") from None
+        mpc = self.mpc
+        for name, need in (("q", STATES), ("r", CONTROLS), ("u_min", CONTROLS), ("u_max", CONTROLS), ("du_min", CONTROLS), ("du_max", CONTROLS)):
+            if len(getattr(mpc, name)) != need:
+                what = "state" if name == "q" else "control"
+                raise ConfigError(f"track.mpc.{name}: needs {need} entries (one per {what}), got {len(getattr(mpc, name))}")
+        for lo, hi in (("u_min", "u_max"), ("du_min", "du_max")):
+            if any(a > b for a, b in zip(getattr(mpc, lo), getattr(mpc, hi), strict=True)):
+                raise ConfigError(f"track.mpc.{lo}: exceeds track.mpc.{hi} ({list(getattr(mpc, lo))} > {list(getattr(mpc, hi))})")
 
-    def mpc(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
-        """MPC settings; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
-        lo, hi = (self.u_min, self.u_max) if u_bounds is None else (tuple(u_bounds[0]), tuple(u_bounds[1]))
-        return MpcConfig(
-            n_p=horizon,
-            n_c=horizon,
-            q=self.q,
-            r=self.r,
-            rho=self.rho,
-            u_min=lo,
-            u_max=hi,
-            du_min=self.du_min,
-            du_max=self.du_max,
-            eps_max=self.eps_max,
-            eps_abs=self.osqp_eps,
-            eps_rel=self.osqp_eps,
-            solver=self.solver,
-        )
-
-
-OUTPUTS = ("paper", "least_squares", "linearised")
+    def mpc_for(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
+        """The MPC settings of one run: N_p = N_c = horizon; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
+        mpc = dataclasses.replace(self.mpc, n_p=horizon, n_c=horizon)
+        if u_bounds is None:
+            return mpc
+        return dataclasses.replace(mpc, u_min=tuple(float(v) for v in u_bounds[0]), u_max=tuple(float(v) for v in u_bounds[1]))
 
 
 class Controller(Protocol):
@@ -154,9 +128,9 @@ class Setup:
         """The shared MPC settings; with control_bounds: actuator the u bounds are the actuator range,
         normalised exactly as the data pipeline normalised the controls."""
         if self.cfg.control_bounds == "normalised" or self.normalisation is None:
-            return self.cfg.mpc(horizon)
+            return self.cfg.mpc_for(horizon)
         lo, hi = self.u_phys
-        return self.cfg.mpc(horizon, (self.normalisation.normalise_control(np.array(lo)), self.normalisation.normalise_control(np.array(hi))))
+        return self.cfg.mpc_for(horizon, (self.normalisation.normalise_control(np.array(lo)), self.normalisation.normalise_control(np.array(hi))))
 
     def readout(self, horizon: int) -> tuple[np.ndarray, np.ndarray, dict]:
         """The least-squares read-out (C, d) for this horizon and its fit report (cached)."""
@@ -239,15 +213,12 @@ def pure_pursuit_controller(setup: Setup, horizon: int, reference: Reference) ->
     cfg, car = setup.cfg, setup.car
     pp = PurePursuit(
         reference.states,
-        PurePursuitConfig(
-            k_d=cfg.pp_k_d,
-            l_min=cfg.pp_l_min,
+        PurePursuitCar(
             wheelbase=car.wheelbase,
             steering_ratio=car.steering_ratio,
             max_steer_wheel=max(abs(car.steer_range[0]), abs(car.steer_range[1])),
-            kp=cfg.pp_kp,
-            ki=cfg.pp_ki,
         ),
+        cfg.pure_pursuit,
     )
     return (lambda s, ref, u: (np.array(pp.step(s, DT)), float("nan"))), dict
 

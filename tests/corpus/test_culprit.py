@@ -146,7 +146,11 @@ def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, 
 
 @pytest.mark.parametrize(
     "values, words",
-    [({"q": [1, 1, 1, 1, 1]}, "track.q: needs 6 entries"), ({"r": [1.0]}, "track.r: needs 2 entries"), ({"r": [1.0, -1.0]}, "track.r.1")],
+    [
+        ({"mpc": {"q": [1, 1, 1, 1, 1]}}, "track.mpc.q: needs 6 entries"),
+        ({"mpc": {"r": [1.0]}}, "track.mpc.r: needs 2 entries"),
+        ({"mpc": {"r": [1.0, -1.0]}}, "track.mpc.r.1"),
+    ],
 )
 def test_a_bad_mpc_vector_is_a_config_error_before_anything_runs(tmp_path: Path, values: dict, words: str) -> None:
     p = tmp_path / "params.yaml"

@@ -231,14 +231,14 @@ def test_stream_with_the_table_source_equals_batch(tmp_path, frames):
 def test_replay_of_a_two_source_drive_scores_as_batch(tmp_path, frames):
     # `ddk replay` on drive folders: each drive's CAN log onto the virtual bus, its INS samples on the CAN clock
     # (the offset estimated as batch ingest estimates it): the metrics of the batch rows, window for window.
-    from pipeline.replay import ReplaySettings, replay_logs
+    from pipeline.replay import ReplayConfig, replay_logs
     from tests.pipeline.test_replay import FIRST, HORIZONS, STRIDE, Arc, _assert_same_metrics, _batch_metrics
 
     _drive(tmp_path / "logs", "d0", frames)
     prof = _profile(tmp_path)
     (r,) = run_ingest([tmp_path / "logs"], DBC, prof, tmp_path / "out")["logs"]
     batch = pd.read_parquet(r["output"])
-    got = replay_logs([tmp_path / "logs"], DBC, prof, {"m": Arc()}, ReplaySettings(horizons=HORIZONS, window_stride=STRIDE, first_row=FIRST))
+    got = replay_logs([tmp_path / "logs"], DBC, prof, {"m": Arc()}, ReplayConfig(horizons=HORIZONS, window_stride=STRIDE, first_row=FIRST))
     want, n = _batch_metrics(batch, Arc())
     assert n >= 2 and got["windows"]["scored"] == n
     _assert_same_metrics(got["metrics"]["m"], want)

@@ -12,7 +12,7 @@ from pipeline.ingest import ingest_log  # noqa: E402
 
 
 def test_synth_log_ingests_onto_its_truth(tmp_path):
-    manifest = stage.run_synth(stage.SynthConfig(seed=3, episodes=1, duration_s=12.0, workers=1), tmp_path)
+    manifest = stage.run_synth(stage.SynthConfig(seed=3, episodes=1, duration_s=12.0, workers=1, recording="clean"), tmp_path)
     log = sorted((tmp_path / "logs").iterdir())[0]
     rep = ingest_log(log, tmp_path / "suv.dbc", tmp_path / "suv_profile.yaml", tmp_path / "out")
     assert rep.frames_read == sum(manifest["frames"].values())

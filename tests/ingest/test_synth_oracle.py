@@ -36,7 +36,7 @@ def synth(tmp_path_factory):
     out = {}
     for fmt in ("blf", "asc", "log", "trc"):
         d = tmp_path_factory.mktemp(fmt)
-        run_synth(SynthConfig(seed=5, episodes=1, duration_s=30.0, format=fmt, workers=1), d)
+        run_synth(SynthConfig(seed=5, episodes=1, duration_s=30.0, format=fmt, workers=1, recording="clean"), d)
         out[fmt] = d
     return out
 

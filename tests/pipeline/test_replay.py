@@ -21,8 +21,8 @@ from pipeline.evaluate import aggregate, score_windows  # noqa: E402
 from pipeline.ingest import ingest_log  # noqa: E402
 from pipeline.profile import load_profile  # noqa: E402
 from pipeline.readers.can_log import read_can_log  # noqa: E402
-from pipeline.replay import ReplayConfig, ReplaySettings, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
-from pipeline.stream import StreamConfig, StreamEvaluator, WindowScorer  # noqa: E402
+from pipeline.replay import ReplayConfig, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
+from pipeline.stream import StreamEvaluator, WindowScorer  # noqa: E402
 from tests.helpers.can_logs import Faults, write_files, write_log
 from tests.helpers.ingested import seal_ingested  # noqa: E402
 
@@ -150,10 +150,10 @@ def test_chunking_does_not_change_results(car, tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     cuts = np.sort(rng.choice(np.arange(1, len(msgs)), size=40, replace=False))
 
-    def run(feed, cfg: StreamConfig = StreamConfig()) -> tuple[np.ndarray, np.ndarray, StreamEvaluator]:
+    def run(feed, chunk_frames: int = 512) -> tuple[np.ndarray, np.ndarray, StreamEvaluator]:
         rows: list = []
         ev = StreamEvaluator(
-            profile, plan, {"m": WindowScorer(Arc(), HORIZONS, 2, None, STRIDE, FIRST)}, cfg, on_row=lambda k, s, v: rows.append((k, s, *v))
+            profile, plan, {"m": WindowScorer(Arc(), HORIZONS, 2, None, STRIDE, FIRST)}, chunk_frames, on_row=lambda k, s, v: rows.append((k, s, *v))
         )
         feed(ev)
         ev.finish()
@@ -163,7 +163,7 @@ def test_chunking_does_not_change_results(car, tmp_path: Path) -> None:
     whole = run(lambda ev: ev.feed_batch(msgs))
     ragged = run(lambda ev: [ev.feed_batch(part) for part in np.split(np.array(msgs, dtype=object), cuts)])
     # chunks of 3 frames cut steps anywhere: rows must wait until every source has passed them
-    tiny = run(lambda ev: [ev.feed(m) for m in msgs], StreamConfig(chunk_frames=3))
+    tiny = run(lambda ev: [ev.feed(m) for m in msgs], chunk_frames=3)
     assert one[2].latency.counts()["merged_chunks"] == 0  # frame by frame: every chunk one step
     assert whole[2].latency.counts()["chunks"] <= 2 and whole[2].latency.counts()["steps"] == one[2].latency.counts()["steps"]
     assert len(one[0]) > 400 and one[1].shape[0] >= 2
@@ -206,7 +206,7 @@ def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
     want = run_evaluate(ep, models, tmp_path / "eval", EvaluateConfig(split="test", horizons=HORIZONS, plots=False, batch_size=3))
     ev_summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
 
-    got = replay_logs([logs], dbc, prof, models, ReplaySettings(horizons=HORIZONS), episodes_dir=ep, split="test")
+    got = replay_logs([logs], dbc, prof, models, ReplayConfig(horizons=HORIZONS), episodes_dir=ep, split="test")
     assert set(got["metrics"]) == set(want) == {"arc", "arc-subsystem", "cv"}
     for name in want:
         _assert_same_metrics(got["metrics"][name], want[name])
@@ -225,7 +225,7 @@ def test_real_time_mode_reports_latency(car, tmp_path: Path) -> None:
     d, dbc, prof = car
     log = write_log(tmp_path / "rt.log", duration_s=3.0, seed=17)
     model = {"cv": ConstantVelocity()}
-    s = replay_logs([log], dbc, prof, model, ReplaySettings(horizons=(25,), window_stride=STRIDE, speed=2.0))
+    s = replay_logs([log], dbc, prof, model, ReplayConfig(horizons=(25,), window_stride=STRIDE, speed=2.0))
     assert s["timing"]["mode"] == "real_time"
     lat, st = s["latency_ms"], s["timing"]["step_time_ms"]
     # Every 20 ms step of the 3 s log is timed; how many chunks the receiver needed depends on the
@@ -325,8 +325,11 @@ def test_bad_speed_and_interface_are_config_errors(car, tmp_path: Path) -> None:
     from pipeline.errors import ConfigError
     from pipeline.replay import open_bus
 
-    with pytest.raises(ValueError):
-        ReplaySettings(speed=-1.0)
+    with pytest.raises(ConfigError, match=r"replay.speed: Input should be greater than or equal to 0 \(got -1.0\)"):
+        ReplayConfig(speed=-1.0)
+    with pytest.raises(ConfigError, match="replay.clock: 'bus' uses receive times"):
+        ReplayConfig(clock="bus", speed=0)
+    assert ReplayConfig(horizons=(500, 100)).horizons == (100, 500)
     with pytest.raises(ConfigError):
         open_bus("no_such_interface", "x")
 

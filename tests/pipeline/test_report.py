@@ -329,7 +329,7 @@ def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Real CAN logs -> ingest -> episodes -> evaluate, and the same logs replayed on a virtual bus."""
     from ddk.baselines.constant import ConstantVelocity
     from pipeline.ingest import run_ingest
-    from pipeline.replay import ReplaySettings, replay_logs
+    from pipeline.replay import ReplayConfig, replay_logs
     from tests.helpers.can_logs import Faults, write_files, write_log
 
     root = tmp_path_factory.mktemp("can")
@@ -354,7 +354,7 @@ def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     )
     models = {"cv": ConstantVelocity()}
     run_evaluate(root / "ep", models, root / "ev", EvaluateConfig(split="test", horizons=(25, 75), plots=False))
-    summary = replay_logs([logs], dbc, prof, models, ReplaySettings(horizons=(25, 75)), episodes_dir=root / "ep", split="test")
+    summary = replay_logs([logs], dbc, prof, models, ReplayConfig(horizons=(25, 75)), episodes_dir=root / "ep", split="test")
     # batch side of the comparison: make one number differ, so the difference column is exercised
     metrics = json.loads((root / "ev" / "metrics.json").read_text())
     metrics["cv"]["0.5s"]["vx"]["rmse"] += 0.125

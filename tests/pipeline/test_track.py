@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from ddk.config import build
 from ddk.ltv_mpc import affine_latent_model, linearise
 from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
@@ -175,10 +176,20 @@ def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() 
         run_track([ref], TrackConfig(horizons=(15,), references=0, controllers=("ddk",), output="linearised"), model=model, normalisation=NORM)
 
 
-def test_track_solver_key_reaches_both_mpcs() -> None:
+def test_track_mpc_section_reaches_both_mpcs() -> None:
     for solver in ("daqp", "osqp"):
-        assert Setup(TrackConfig(solver=solver), suv_car(), NORM, None).mpc(10).solver == solver
-    with pytest.raises(ConfigError, match="solver"):
-        TrackConfig(solver="cplex")
+        cfg = build(TrackConfig, {"mpc": {"solver": solver, "rho": 7.0}}, "p.yaml: track")
+        mpc = Setup(cfg, suv_car(), NORM, None).mpc(10)
+        assert (mpc.solver, mpc.rho, mpc.n_p, mpc.n_c) == (solver, 7.0, 10, 10)
+        assert mpc.q == TrackConfig().mpc.q  # the rest of track.mpc keeps the shipped values
+    with pytest.raises(ConfigError, match="track.mpc.solver"):
+        build(TrackConfig, {"mpc": {"solver": "cplex"}}, "p.yaml: track")
+    with pytest.raises(ConfigError, match="n_p is set by track.horizons"):
+        build(TrackConfig, {"mpc": {"n_p": 12}}, "p.yaml: track")
+    with pytest.raises(ConfigError, match=r"track.mpc.du_min: exceeds track.mpc.du_max"):
+        build(TrackConfig, {"mpc": {"du_min": [0.6, -0.5]}}, "p.yaml: track")
+    assert build(TrackConfig, {"pure_pursuit": {"kp": 1.0}}, "p.yaml: track").pure_pursuit.kp == 1.0
+    with pytest.raises(ConfigError, match="track.pure_pursuit.pp_kp: unknown parameter"):
+        build(TrackConfig, {"pure_pursuit": {"pp_kp": 1.0}}, "p.yaml: track")
     with pytest.raises(ConfigError, match="readout_nominal"):
         TrackConfig(readout_nominal="future")

@@ -239,7 +239,7 @@ def test_production_profile_names_the_dbc_and_the_car() -> None:
 
 # The clean recording is byte-identical to what it was before the production one existed (python-can 4.6.1).
 # Regenerate after a deliberate change: run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=F,
-# workers=1), d) and print hashlib.sha256 of each file.
+# workers=1, recording="clean"), d) and print hashlib.sha256 of each file.
 CLEAN_SHA256 = {
     "blf": ("04248c76f90021dbd2b13f7339134a95fcf56e4c41c8e8eb8b904c64ee65afe4", "640fd8ea8297e90bcd5a694cfcb21e4143b3248dc52f70b15ffb21d1185b3979"),
     "asc": ("72d694a11062d6992f6d8cbfbba08e3c8cb87b89ba860d460768c265eb91ae1f", "b538fca679efcacb6e1d70f25c2d0769ae143db1e90cde5af9f14632f82bb76d"),
@@ -250,7 +250,7 @@ CLEAN_SHA256 = {
 
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_clean_recording_is_unchanged(tmp_path: Path, fmt: str) -> None:
-    m = run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=fmt, workers=1), tmp_path)
+    m = run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=fmt, workers=1, recording="clean"), tmp_path)
     log_sha, manifest_sha = CLEAN_SHA256[fmt]
     assert hashlib.sha256((tmp_path / f"logs/suv_000.{fmt}").read_bytes()).hexdigest() == log_sha
     assert hashlib.sha256((tmp_path / "manifest.json").read_bytes()).hexdigest() == manifest_sha
@@ -258,7 +258,7 @@ def test_clean_recording_is_unchanged(tmp_path: Path, fmt: str) -> None:
 
 
 def test_a_production_run_replaces_a_clean_one(tmp_path: Path) -> None:
-    run_synth(SynthConfig(seed=1, episodes=1, duration_s=2.0, format="log", workers=1), tmp_path)
+    run_synth(SynthConfig(seed=1, episodes=1, duration_s=2.0, format="log", workers=1, recording="clean"), tmp_path)
     run_synth(SynthConfig(seed=1, episodes=1, duration_s=2.0, format="log", workers=1, recording="production"), tmp_path)
     assert not (tmp_path / "suv.dbc").exists() and not (tmp_path / "logs" / "suv_000.log").exists()
     assert (tmp_path / "logs" / "suv_000" / "suv_000.log").is_file()

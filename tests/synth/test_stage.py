@@ -19,7 +19,7 @@ from pipeline.synth.driver import make_route
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.simulate import simulate
 
-SMALL = dict(seed=3, episodes=2, duration_s=20.0, workers=1)
+SMALL = dict(seed=3, episodes=2, duration_s=20.0, workers=1, recording="clean")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def _read(path: Path) -> list[can.Message]:
 
 @pytest.mark.parametrize("fmt", ["blf", "asc", "log", "trc"])
 def test_logs_read_back_with_expected_counts(tmp_path: Path, fmt: str) -> None:
-    m = run_synth(SynthConfig(seed=1, episodes=1, duration_s=6.0, format=fmt, workers=1), tmp_path)
+    m = run_synth(SynthConfig(seed=1, episodes=1, duration_s=6.0, format=fmt, workers=1, recording="clean"), tmp_path)
     ep = m["episodes"][0]
     msgs = _read(tmp_path / ep["log"])
     db = cantools.database.load_file(str(tmp_path / "suv.dbc"))
@@ -122,7 +122,7 @@ def test_same_seed_gives_identical_bytes(blf_run, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("fmt", ["asc", "trc"])
 def test_text_formats_are_deterministic(tmp_path: Path, fmt: str) -> None:
-    cfg = SynthConfig(seed=2, episodes=1, duration_s=3.0, format=fmt, workers=1)
+    cfg = SynthConfig(seed=2, episodes=1, duration_s=3.0, format=fmt, workers=1, recording="clean")
     run_synth(cfg, tmp_path / "a")
     run_synth(cfg, tmp_path / "b")
     name = f"logs/suv_000.{fmt}"
@@ -165,7 +165,7 @@ def test_cli_runs_and_rejects_bad_params(tmp_path: Path) -> None:
     from pipeline.cli import app
 
     params = tmp_path / "params.yaml"
-    params.write_text("synth:\n  seed: 1\n  episodes: 1\n  duration_s: 2\n  workers: 1\n")
+    params.write_text("synth:\n  seed: 1\n  episodes: 1\n  duration_s: 2\n  workers: 1\n  recording: clean\n")
     res = CliRunner().invoke(app, ["synth", "--params", str(params), "--out", str(tmp_path / "o"), "--format", "log"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "o/logs/suv_000.log").is_file() and (tmp_path / "o/manifest.json").is_file()
