@@ -5,6 +5,10 @@ z_k = encoder(s_{k-c+1..k}) (WDDK, LRAN); z' = A z + B u; s = read-out(z).
 Which of the four the paper compares is one row of `VARIANTS`; nothing else
 branches on the variant's name.
 
+One concept a file: the settings and the variants (ModelConfig, VARIANTS, variant_config) are
+ddk.model_config, the MLPs and their numpy Jacobians ddk.mlp; both are re-exported here
+(`from ddk.model import ModelConfig` keeps working).
+
 Read-outs (`ModelConfig.readout`; docs/tuning.md has the measurements):
 
 - ``paper``: s = decoder(z), eq. (13). Its reconstruction error at step 0
@@ -26,115 +30,49 @@ the `ddk.predictor.Predictor` that takes and returns physical units.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 import torch
-from pydantic import Field, Strict
 from torch import nn
 
 from ddk import modelfile
-from ddk.config import Bool, NonNegativeFloat, PositiveInt, Str, config, vector
-from ddk.errors import ConfigError, ModelFileError
+from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
+from ddk.mlp import ACTIVATIONS, mlp, mlp_jacobian, mlp_layers
+from ddk.model_config import POSE, READOUTS, STATE_DYNAMICS, VARIANTS, ModelConfig, Radius, Readout, StateDynamics, Variant, variant_config
 from ddk.normalise import Normalisation
+
+__all__ = [
+    "ACTIVATIONS",
+    "CONFIG",
+    "FORMAT_VERSION",
+    "OPERATORS",
+    "POSE",
+    "READOUTS",
+    "STATE_DYNAMICS",
+    "VARIANTS",
+    "WEIGHTS",
+    "KoopmanNet",
+    "KoopmanPredictor",
+    "ModelConfig",
+    "Radius",
+    "Readout",
+    "StateDynamics",
+    "Variant",
+    "load",
+    "mlp",
+    "mlp_jacobian",
+    "mlp_layers",
+    "save",
+    "variant_config",
+]
 
 FORMAT_VERSION = 1
 WEIGHTS = "weights.safetensors"
 CONFIG = "config.json"
-
-
-@dataclass(frozen=True)
-class Variant:
-    concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
-    operator: str  # key of OPERATORS
-    readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
-    # True: the paper's latent dynamics whatever ModelConfig says (state_dynamics diagonal, the frame
-    # as given): the comparison variants stay the paper's methods, only DDK takes our departures
-    paper_dynamics: bool = False
-
-
-Readout = Literal["paper", "residual", "modes"]
-READOUTS: tuple[str, ...] = get_args(Readout)
-POSE = ("x", "y", "yaw")  # the states canonical_frame moves
-StateDynamics = Literal["diagonal", "coupled"]
-STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
-
-# The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
-# DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
-# no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
-# follows model.state_dynamics and model.canonical_frame; ddk_paper is the paper's DDK throughout.
-VARIANTS: dict[str, Variant] = {
-    "ddk": Variant(concat_state=True, operator="eigen"),
-    "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
-    "wddk": Variant(concat_state=False, operator="eigen", readout="paper", paper_dynamics=True),
-    "deepedmd": Variant(concat_state=True, operator="dense", paper_dynamics=True),
-    "lran": Variant(concat_state=False, operator="dense", readout="paper", paper_dynamics=True),
-}
-
-ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
-    "relu": nn.ReLU,
-    "elu": nn.ELU,
-    "tanh": nn.Tanh,
-    "gelu": nn.GELU,
-    "silu": nn.SiLU,
-}
-
-
-Radius = Annotated[float, Strict(), Field(gt=0, le=1)]  # (0, 1]
-
-
-@config(section="model")
-class ModelConfig:
-    """The `model:` section of params.yaml (plus m, n, which the data fix)."""
-
-    K: PositiveInt = 16  # latent size (paper: 16 for the real SUV)
-    c: PositiveInt = 1  # past frames stacked as the encoder's input
-    m: PositiveInt = 6
-    n: PositiveInt = 2
-    encoder_hidden: tuple[PositiveInt, ...] = (64, 128)  # paper: [mc, 64, 128, K - m]
-    decoder_hidden: tuple[PositiveInt, ...] = (128, 64, 64)  # paper: [K, 128, 64, 64, m]
-    activation: Str = "elu"  # a key of ACTIVATIONS
-    stable: Bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
-    max_radius: Radius = 0.99999
-    init_radius: vector(2, Radius) = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
-    init_angle_max: NonNegativeFloat = 0.02  # [rad per step]
-    init_b_std: NonNegativeFloat = 0.01
-    # A model file written before read-outs existed has no `readout` key: `load` reads it as "paper".
-    readout: Readout = "modes"
-    # "diagonal": the paper's block-diagonal A over the whole latent (eq. (8)); "coupled": the
-    # features keep it, the state evolves by a learned block (koopman.CoupledOperator).
-    state_dynamics: StateDynamics = "coupled"  # a model file without the key is the paper's: `load` reads it as "diagonal"
-    # True: the predictor moves each prediction into the vehicle frame of its current state (pose
-    # 0), predicts there and moves the result back (vehicle dynamics are invariant to where the car
-    # stands and which way it points), and training draws its windows in that frame (no offsets).
-    # DDK-MPC always asks in that frame (Alg. 2). False: the paper's, the frame as given.
-    canonical_frame: Bool = False
-
-    def __post_init__(self) -> None:
-        if self.K < self.m:
-            raise ConfigError(f"model.K: must be at least m={self.m}, got {self.K}")
-        if self.activation not in ACTIVATIONS:
-            raise ConfigError(f"model.activation: {self.activation!r} not one of {sorted(ACTIVATIONS)}")
-        if not self.init_radius[0] <= self.init_radius[1]:
-            raise ConfigError(f"model.init_radius: [low, high] needs low <= high, got {list(self.init_radius)}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
-
-
-def mlp(sizes: list[int], activation: str) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2:
-            layers.append(ACTIVATIONS[activation]())
-    return nn.Sequential(*layers)
 
 
 def _eigen(cfg: ModelConfig) -> EigenOperator:
@@ -151,66 +89,6 @@ def _dense(cfg: ModelConfig) -> DenseOperator:
 
 
 OPERATORS: dict[str, Callable[[ModelConfig], nn.Module]] = {"eigen": _eigen, "dense": _dense}
-
-
-def mlp_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray, nn.Module | None]]:
-    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays."""
-    mods = list(seq)
-    out = []
-    for i, mod in enumerate(mods):
-        if isinstance(mod, nn.Linear):
-            act = mods[i + 1] if i + 1 < len(mods) and not isinstance(mods[i + 1], nn.Linear) else None
-            out.append((mod.weight.detach().double().numpy(), mod.bias.detach().double().numpy(), act))
-    return out
-
-
-def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """sigma(a) and sigma'(a) for the activations of ACTIVATIONS."""
-    if isinstance(act, nn.ELU):
-        e = act.alpha * np.expm1(np.minimum(a, 0.0))
-        return np.where(a > 0, a, e), np.where(a > 0, 1.0, e + act.alpha)
-    if isinstance(act, nn.ReLU):
-        return np.maximum(a, 0.0), (a > 0).astype(a.dtype)
-    if isinstance(act, nn.Tanh):
-        t = np.tanh(a)
-        return t, 1.0 - t * t
-    if isinstance(act, nn.SiLU):
-        sg = 0.5 * (1.0 + np.tanh(0.5 * a))  # the logistic function, overflow-free
-        return a * sg, sg * (1.0 + a * (1.0 - sg))
-    if isinstance(act, nn.GELU) and act.approximate == "none":
-        from scipy.special import erf
-
-        cdf = 0.5 * (1.0 + erf(a / np.sqrt(2.0)))
-        return a * cdf, cdf + a * np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
-    raise ValueError(f"no Jacobian for activation {act!r}")
-
-
-def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in), forward mode."""
-    h = np.asarray(x, dtype=np.float64)
-    N, d_in = h.shape
-    # Tangents kept as (width, N d_in), so each layer is one BLAS product.
-    T = np.broadcast_to(np.eye(d_in)[:, None, :], (d_in, N, d_in)).reshape(d_in, N * d_in)
-    for W, b, act in layers:
-        h = h @ W.T + b
-        T = W @ T
-        if act is not None:
-            h, slope = _activation_and_slope(act, h)
-            T = (T.reshape(-1, N, d_in) * slope.T[:, :, None]).reshape(-1, N * d_in)
-    return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
-
-
-def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
-    """The model settings a variant trains with: its fixed read-out, and the paper's dynamics for the
-    comparison variants (`Variant.paper_dynamics`), whatever the model section says."""
-    if kind not in VARIANTS:
-        raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
-    variant = VARIANTS[kind]
-    if variant.readout is not None and cfg.readout != variant.readout:
-        cfg = dataclasses.replace(cfg, readout=variant.readout)
-    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame) != ("diagonal", False):
-        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False)
-    return cfg
 
 
 class KoopmanNet(nn.Module):
@@ -495,12 +373,8 @@ def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, trainin
     # file's bytes (and so DVC's hash of the model) differ between identical runs.
     save_file(tensors, str(directory / WEIGHTS), metadata={"ddk": f"{net.kind} format {FORMAT_VERSION}"})
     desc = _describe(net, normalisation, dict(training or {}))
-    desc["weights"] = {"file": WEIGHTS, "sha256": _sha256(directory / WEIGHTS)}
+    desc["weights"] = {"file": WEIGHTS, "sha256": modelfile.sha256_file(directory / WEIGHTS)}
     modelfile.write_config(directory, desc)  # last: its checksum covers the config (normalisation included) and the weights
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def load(directory: str | Path) -> KoopmanPredictor:
@@ -531,7 +405,7 @@ def load(directory: str | Path) -> KoopmanPredictor:
         raise ModelFileError(cfg_path, f"bad model config ({exc})") from None
     if not w_path.is_file():
         raise ModelFileError(directory, f"{WEIGHTS} missing")
-    if _sha256(w_path) != expected_sha:
+    if modelfile.sha256_file(w_path) != expected_sha:
         raise ModelFileError(w_path, f"checksum differs from {CONFIG} (file modified or from another model)")
     try:
         tensors = load_file(str(w_path))

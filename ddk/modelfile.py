@@ -23,7 +23,8 @@ CHECKSUM = "checksum"
 FILES = "files"
 
 
-def _sha256_file(path: Path) -> str:
+def sha256_file(path: Path) -> str:
+    """The sha256 (hex) of a file's bytes, read in 1 MiB blocks: the one file hash of ddk and the artifacts layer."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -41,7 +42,7 @@ def write_config(directory: str | Path, desc: dict[str, Any]) -> dict[str, Any]:
     """Write config.json last: the sha256 of every other file of `directory`, then the checksum over it all."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    files = {p.name: _sha256_file(p) for p in sorted(directory.iterdir()) if p.is_file() and p.name != CONFIG}
+    files = {p.name: sha256_file(p) for p in sorted(directory.iterdir()) if p.is_file() and p.name != CONFIG}
     sealed = {**{k: v for k, v in desc.items() if k not in (CHECKSUM, FILES)}, FILES: files}
     sealed[CHECKSUM] = content_checksum(sealed)
     (directory / CONFIG).write_text(json.dumps(sealed, indent=2) + "\n")
@@ -71,6 +72,6 @@ def read_config(directory: str | Path) -> dict[str, Any]:
         f = directory / str(name)
         if not f.is_file():
             raise ModelFileError(f, f"missing (recorded in {CONFIG})")
-        if _sha256_file(f) != sha:
+        if sha256_file(f) != sha:
             raise ModelFileError(f, f"checksum differs from {CONFIG} (file modified or from another model)")
     return desc

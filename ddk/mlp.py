@@ -1,0 +1,72 @@
+"""The networks' multilayer perceptrons (torch) and their outputs and Jacobians in numpy (forward mode)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from torch import nn
+
+ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "tanh": nn.Tanh,
+    "gelu": nn.GELU,
+    "silu": nn.SiLU,
+}
+
+
+def mlp(sizes: list[int], activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+def mlp_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray, nn.Module | None]]:
+    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays."""
+    mods = list(seq)
+    out = []
+    for i, mod in enumerate(mods):
+        if isinstance(mod, nn.Linear):
+            act = mods[i + 1] if i + 1 < len(mods) and not isinstance(mods[i + 1], nn.Linear) else None
+            out.append((mod.weight.detach().double().numpy(), mod.bias.detach().double().numpy(), act))
+    return out
+
+
+def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sigma(a) and sigma'(a) for the activations of ACTIVATIONS."""
+    if isinstance(act, nn.ELU):
+        e = act.alpha * np.expm1(np.minimum(a, 0.0))
+        return np.where(a > 0, a, e), np.where(a > 0, 1.0, e + act.alpha)
+    if isinstance(act, nn.ReLU):
+        return np.maximum(a, 0.0), (a > 0).astype(a.dtype)
+    if isinstance(act, nn.Tanh):
+        t = np.tanh(a)
+        return t, 1.0 - t * t
+    if isinstance(act, nn.SiLU):
+        sg = 0.5 * (1.0 + np.tanh(0.5 * a))  # the logistic function, overflow-free
+        return a * sg, sg * (1.0 + a * (1.0 - sg))
+    if isinstance(act, nn.GELU) and act.approximate == "none":
+        from scipy.special import erf
+
+        cdf = 0.5 * (1.0 + erf(a / np.sqrt(2.0)))
+        return a * cdf, cdf + a * np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
+    raise ValueError(f"no Jacobian for activation {act!r}")
+
+
+def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in), forward mode."""
+    h = np.asarray(x, dtype=np.float64)
+    N, d_in = h.shape
+    # Tangents kept as (width, N d_in), so each layer is one BLAS product.
+    T = np.broadcast_to(np.eye(d_in)[:, None, :], (d_in, N, d_in)).reshape(d_in, N * d_in)
+    for W, b, act in layers:
+        h = h @ W.T + b
+        T = W @ T
+        if act is not None:
+            h, slope = _activation_and_slope(act, h)
+            T = (T.reshape(-1, N, d_in) * slope.T[:, :, None]).reshape(-1, N * d_in)
+    return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)

@@ -1,0 +1,102 @@
+"""The Koopman models' settings: the `model:` section (ModelConfig) and the paper's variants (VARIANTS).
+
+Which of the four methods the paper compares is one row of `VARIANTS` (ddk.model builds the
+network from it); nothing else branches on the variant's name. `variant_config` is the
+settings a variant trains with.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal, get_args
+
+from pydantic import Field, Strict
+
+from ddk.config import Bool, NonNegativeFloat, PositiveInt, Str, config, vector
+from ddk.errors import ConfigError
+from ddk.mlp import ACTIVATIONS
+
+
+@dataclass(frozen=True)
+class Variant:
+    concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
+    operator: str  # key of OPERATORS
+    readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
+    # True: the paper's latent dynamics whatever ModelConfig says (state_dynamics diagonal, the frame
+    # as given): the comparison variants stay the paper's methods, only DDK takes our departures
+    paper_dynamics: bool = False
+
+
+Readout = Literal["paper", "residual", "modes"]
+READOUTS: tuple[str, ...] = get_args(Readout)
+POSE = ("x", "y", "yaw")  # the states canonical_frame moves
+StateDynamics = Literal["diagonal", "coupled"]
+STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
+
+# The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
+# DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
+# no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
+# follows model.state_dynamics and model.canonical_frame; ddk_paper is the paper's DDK throughout.
+VARIANTS: dict[str, Variant] = {
+    "ddk": Variant(concat_state=True, operator="eigen"),
+    "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
+    "wddk": Variant(concat_state=False, operator="eigen", readout="paper", paper_dynamics=True),
+    "deepedmd": Variant(concat_state=True, operator="dense", paper_dynamics=True),
+    "lran": Variant(concat_state=False, operator="dense", readout="paper", paper_dynamics=True),
+}
+
+
+Radius = Annotated[float, Strict(), Field(gt=0, le=1)]  # (0, 1]
+
+
+@config(section="model")
+class ModelConfig:
+    """The `model:` section of params.yaml (plus m, n, which the data fix)."""
+
+    K: PositiveInt = 16  # latent size (paper: 16 for the real SUV)
+    c: PositiveInt = 1  # past frames stacked as the encoder's input
+    m: PositiveInt = 6
+    n: PositiveInt = 2
+    encoder_hidden: tuple[PositiveInt, ...] = (64, 128)  # paper: [mc, 64, 128, K - m]
+    decoder_hidden: tuple[PositiveInt, ...] = (128, 64, 64)  # paper: [K, 128, 64, 64, m]
+    activation: Str = "elu"  # a key of ACTIVATIONS
+    stable: Bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
+    max_radius: Radius = 0.99999
+    init_radius: vector(2, Radius) = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
+    init_angle_max: NonNegativeFloat = 0.02  # [rad per step]
+    init_b_std: NonNegativeFloat = 0.01
+    # A model file written before read-outs existed has no `readout` key: `load` reads it as "paper".
+    readout: Readout = "modes"
+    # "diagonal": the paper's block-diagonal A over the whole latent (eq. (8)); "coupled": the
+    # features keep it, the state evolves by a learned block (koopman.CoupledOperator).
+    state_dynamics: StateDynamics = "coupled"  # a model file without the key is the paper's: `load` reads it as "diagonal"
+    # True: the predictor moves each prediction into the vehicle frame of its current state (pose
+    # 0), predicts there and moves the result back (vehicle dynamics are invariant to where the car
+    # stands and which way it points), and training draws its windows in that frame (no offsets).
+    # DDK-MPC always asks in that frame (Alg. 2). False: the paper's, the frame as given.
+    canonical_frame: Bool = False
+
+    def __post_init__(self) -> None:
+        if self.K < self.m:
+            raise ConfigError(f"model.K: must be at least m={self.m}, got {self.K}")
+        if self.activation not in ACTIVATIONS:
+            raise ConfigError(f"model.activation: {self.activation!r} not one of {sorted(ACTIVATIONS)}")
+        if not self.init_radius[0] <= self.init_radius[1]:
+            raise ConfigError(f"model.init_radius: [low, high] needs low <= high, got {list(self.init_radius)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+
+def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
+    """The model settings a variant trains with: its fixed read-out, and the paper's dynamics for the
+    comparison variants (`Variant.paper_dynamics`), whatever the model section says."""
+    if kind not in VARIANTS:
+        raise ValueError(f"unknown Koopman variant {kind!r} (known: {sorted(VARIANTS)})")
+    variant = VARIANTS[kind]
+    if variant.readout is not None and cfg.readout != variant.readout:
+        cfg = dataclasses.replace(cfg, readout=variant.readout)
+    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame) != ("diagonal", False):
+        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False)
+    return cfg
