@@ -30,12 +30,18 @@ stages:
         - pipeline/ingest.py
         - pipeline/drive.py
         - pipeline/decode.py
+        - pipeline/decode_plan.py
+        - pipeline/screening.py
+        - pipeline/signal_bits.py
         - pipeline/checksums.py
         - pipeline/gridding.py
         - pipeline/gridpoints.py
         - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
+        - pipeline/profile_schema.py
+        - pipeline/profile_resolved.py
+        - pipeline/profile_load.py
         - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
@@ -59,11 +65,17 @@ stages:
         - pipeline/ingest.py
         - pipeline/drive.py
         - pipeline/decode.py
+        - pipeline/decode_plan.py
+        - pipeline/screening.py
+        - pipeline/signal_bits.py
         - pipeline/gridding.py
         - pipeline/gridpoints.py
         - pipeline/sources.py
         - pipeline/resample.py
         - pipeline/profile.py
+        - pipeline/profile_schema.py
+        - pipeline/profile_resolved.py
+        - pipeline/profile_load.py
         - pipeline/artifacts
         - pipeline/transforms.py
         - pipeline/readers
@@ -95,6 +107,8 @@ stages:
       deps:
         - data/episodes
         - ddk/model.py
+        - ddk/model_config.py
+        - ddk/mlp.py
         - ddk/koopman.py
         - ddk/losses.py
         - ddk/train.py
@@ -181,6 +195,9 @@ stages:
         - pipeline/stream.py
         - pipeline/evaluate.py
         - pipeline/decode.py
+        - pipeline/decode_plan.py
+        - pipeline/screening.py
+        - pipeline/signal_bits.py
         - pipeline/checksums.py
         - pipeline/gridding.py
         - pipeline/gridpoints.py
@@ -217,6 +234,8 @@ stages:
         - ddk/bicycle.py
         - ddk/baselines/physics.py
         - ddk/mpc.py
+        - ddk/mpc_problem.py
+        - ddk/mpc_solver.py
         - ddk/ltv_mpc.py
         - ddk/pure_pursuit.py
       params:

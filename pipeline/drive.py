@@ -140,12 +140,12 @@ def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> l
     sources = list(sources)
     drives: list[Drive] = []
     if len(sources) <= 1:
-        from pipeline.readers import find_logs
+        from pipeline.readers import find_logs, log_stem
 
         name = sources[0].name if sources else "can"
         for p in paths:
             for log in find_logs(p):
-                drives.append(Drive(_stem(log), None, {name: (log,)}))
+                drives.append(Drive(log_stem(log), None, {name: (log,)}))
     else:
         for p in paths:
             if p.is_file():
@@ -178,10 +178,6 @@ def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> l
 
 def _wanted(src) -> str:
     return f"{src.name}: {src.match}" if src.match else f"{src.name}: CAN logs"
-
-
-def _stem(log: Path) -> str:
-    return Path(log.stem).stem if log.suffix.lower() == ".gz" else log.stem
 
 
 # --------------------------------------------------------------------------- table sources

@@ -36,7 +36,7 @@ from pipeline.drive import Drive, align_source, find_drives
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
 from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
 from pipeline.profile import SourceSpec, VehicleProfile
-from pipeline.readers import ReadStats, find_logs, kind_of, read_csv_log
+from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
 from pipeline.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
 from pipeline.workers import process_pool
 
@@ -101,14 +101,6 @@ class LogReport:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def log_stem(log: str | Path) -> str:
-    """Output name of a log: its name without the format suffix and a .gz (a.b.blf.gz -> a.b)."""
-    name = Path(log).name
-    if name.lower().endswith(".gz"):
-        name = name[:-3]
-    return Path(name).stem
 
 
 # --------------------------------------------------------------------------- reading in chunks

@@ -64,6 +64,14 @@ def find_logs(path: str | Path) -> list[Path]:
     return logs
 
 
+def log_stem(log: str | Path) -> str:
+    """Output name of a log: its name without the format suffix and a .gz (a.b.blf.gz -> a.b); the one rule of ingest, replay and drives."""
+    name = Path(log).name
+    if name.lower().endswith(".gz"):
+        name = name[:-3]
+    return Path(name).stem
+
+
 __all__ = [
     "DEFAULT_CHUNK_FRAMES",
     "READERS",
@@ -78,6 +86,7 @@ __all__ = [
     "from_messages",
     "iter_can_log",
     "kind_of",
+    "log_stem",
     "read_can_log",
     "read_csv_log",
     "to_messages",

@@ -7,6 +7,6 @@ config: its one config, params.yaml `replay:` (`ReplayConfig`).
 
 from pipeline.replay.bus import messages_from_batch, open_bus, paced, run_replay
 from pipeline.replay.config import ReplayConfig
-from pipeline.replay.stage import find_logs, replay_logs
+from pipeline.replay.stage import can_logs, replay_logs
 
-__all__ = ["ReplayConfig", "find_logs", "messages_from_batch", "open_bus", "paced", "replay_logs", "run_replay"]
+__all__ = ["ReplayConfig", "can_logs", "messages_from_batch", "open_bus", "paced", "replay_logs", "run_replay"]

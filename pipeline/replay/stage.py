@@ -21,16 +21,16 @@ from pipeline.decode import compile_plan, load_dbc
 from pipeline.drive import Drive
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
-from pipeline.ingest import find_inputs, log_stem
+from pipeline.ingest import find_inputs
 from pipeline.profile import check_against_dbc, load_profile
-from pipeline.readers import kind_of
+from pipeline.readers import kind_of, log_stem
 from pipeline.replay.bus import ReplayProgress, ctrl_c_sets, run_replay
 from pipeline.replay.config import ReplayConfig
 from pipeline.sources import drive_tables
 from pipeline.stream import LatencyRecorder, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
 
 
-def find_logs(paths: Iterable[str | Path]) -> list[Path]:
+def can_logs(paths: Iterable[str | Path]) -> list[Path]:
     """The CAN logs to replay: files as given, folders searched as ingest searches them (`pipeline.readers.find_logs`,
     subfolders included), keeping the CAN logs (a drive folder's table sources stay off the bus)."""
     out: list[Path] = []
@@ -124,7 +124,7 @@ def replay_logs(
             names[can_files[0]], tables_of[can_files[0]] = d.name, d
         files = list(names)
     else:
-        files = find_logs(logs)
+        files = can_logs(logs)
         names = {f: log_stem(f) for f in files}
     skipped: list[str] = []
     if episodes_dir is not None:

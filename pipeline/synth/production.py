@@ -109,17 +109,17 @@ def _coolant(ep: Episode, tau: np.ndarray, rng: np.random.Generator) -> dict[str
 
 # name -> (period [s], signals, counter signal or None, checksum algorithm or None)
 POWERTRAIN: dict[str, tuple[float, sensors.Signals, str | None, str | None]] = {
-    "GW_NM": (1.0, sensors._nm, None, None),  # phase 0, no jitter: opens every log on a whole grid step
+    "GW_NM": (1.0, sensors.MESSAGES["GW_NM"][1], None, None),  # phase 0, no jitter: opens every log on a whole grid step
     "SAS_Status": (0.01, _sas, "SAS_Counter", CRC8),
-    "ESC_Dynamics": (0.01, sensors._esc, "ESC_Counter", CRC8),
-    "ESC_WheelSpeeds": (0.02, sensors._wheels, None, None),
+    "ESC_Dynamics": (0.01, sensors.MESSAGES["ESC_Dynamics"][1], "ESC_Counter", CRC8),
+    "ESC_WheelSpeeds": (0.02, sensors.MESSAGES["ESC_WheelSpeeds"][1], None, None),
     "TMS_Coolant": (0.1, _coolant, None, None),
-    "Pedal_Status": (0.02, sensors._pedal, "Pedal_Counter", ADDITIVE),
-    "Brake_Status": (0.02, sensors._brake, "Brake_Counter", ADDITIVE),
-    "Motor_Status": (0.05, sensors._motor, None, None),
-    "BMS_Status": (0.1, sensors._bms, None, None),
-    "Body_Lights": (0.1, sensors._body, None, None),
-    "HU_Media": (0.2, sensors._media, None, None),
+    "Pedal_Status": (0.02, sensors.MESSAGES["Pedal_Status"][1], "Pedal_Counter", ADDITIVE),
+    "Brake_Status": (0.02, sensors.MESSAGES["Brake_Status"][1], "Brake_Counter", ADDITIVE),
+    "Motor_Status": (0.05, sensors.MESSAGES["Motor_Status"][1], None, None),
+    "BMS_Status": (0.1, sensors.MESSAGES["BMS_Status"][1], None, None),
+    "Body_Lights": (0.1, sensors.MESSAGES["Body_Lights"][1], None, None),
+    "HU_Media": (0.2, sensors.MESSAGES["HU_Media"][1], None, None),
 }
 # What the ADAS computer transmits on the powertrain bus: (DBC message whose layout it uses, period, signals, counter, checksum)
 ADAS_TX: dict[str, tuple[str, float, sensors.Signals, str, str]] = {

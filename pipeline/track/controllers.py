@@ -151,6 +151,10 @@ class Setup:
                 raise ConfigError(f"track: {exc}") from None
         return self._readouts[horizon]
 
+    def fitted_readouts(self) -> list[dict]:
+        """The fit report of every read-out fitted so far, by horizon (what the track metrics record)."""
+        return [self._readouts[h][2] for h in sorted(self._readouts)]
+
 
 Built = tuple[Controller, Callable[[], dict]]
 

@@ -144,5 +144,5 @@ def run_track(
                 m, errs = tracking_metrics(trace, ref)
                 metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
                 traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
-    readout = [setup._readouts[h][2] for h in sorted(setup._readouts)]
+    readout = setup.fitted_readouts()
     return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe()), traces

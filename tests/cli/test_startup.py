@@ -59,6 +59,33 @@ def test_ingest_episodes_synth_never_import_torch(tmp_path: Path) -> None:
         assert "pipeline" in names and "torch" not in names, argv
 
 
+@pytest.mark.slow
+def test_a_real_synth_ingest_episodes_run_never_imports_torch(tmp_path: Path) -> None:
+    """The three stages run to the end, in one interpreter, on the shipped params (shrunk to 4 drives x 30 s):
+    each exits 0 and its output exists; torch (and safetensors, which only model folders need) never entered
+    `sys.modules`. The oracle is the interpreter's own module table after the real work, not only after start-up."""
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params["synth"].update(episodes=4, duration_s=30, workers=1)
+    params["ingest"].update(workers=1)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    code = (
+        "import json, sys\nfrom pipeline.cli import main\n"
+        "def run(*argv):\n"
+        "    sys.argv = ['ddk', *argv]\n"
+        "    try:\n        main()\n    except SystemExit as e:\n        assert e.code in (0, None), (argv, e.code)\n"
+        "run('synth', '--params', 'params.yaml', '--out', 'data/synth')\n"
+        "run('ingest', '--params', 'params.yaml', '--out', 'data/ingested')\n"
+        "run('episodes', '--ingested', 'data/ingested', '--out', 'data/episodes', '--params', 'params.yaml')\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'safetensors'))))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for out in ("data/synth", "data/ingested", "data/episodes"):
+        assert (tmp_path / out / "manifest.json").is_file(), out
+    assert res.stdout.splitlines()[-1] == "[]"
+
+
 def test_ctrl_c_during_startup_imports_is_one_line_exit_130() -> None:
     # KeyboardInterrupt raised by an import inside `main` (as a Ctrl-C while typer loads would)
     code = (

@@ -396,14 +396,14 @@ def test_replay_finds_and_names_logs_as_ingest_does(tmp_path: Path) -> None:
     replay takes the same CAN logs, names them alike, and leaves a drive folder's table source off the bus."""
     from pipeline import readers
     from pipeline.ingest import log_stem
-    from pipeline.replay import find_logs
+    from pipeline.replay import can_logs
     from pipeline.replay.stage import log_stem as replay_stem
 
     write_log(tmp_path / "logs" / "d1" / "a.b.log", duration_s=1.0)
     write_log(tmp_path / "logs" / "c.log", duration_s=1.0)
     (tmp_path / "logs" / "d1" / "a.b_ins.csv").write_text("t,x\n0,1\n")
-    found = find_logs([tmp_path / "logs"])
+    found = can_logs([tmp_path / "logs"])
     assert found == [p for p in readers.find_logs(tmp_path / "logs") if p.suffix == ".log"] and len(found) == 2
     assert replay_stem is log_stem and [log_stem(p) for p in found] == ["c", "a.b"]
     with pytest.raises(InputError, match="a.b_ins.csv: not a CAN log"):
-        find_logs([tmp_path / "logs" / "d1" / "a.b_ins.csv"])
+        can_logs([tmp_path / "logs" / "d1" / "a.b_ins.csv"])
