@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -11,6 +11,7 @@ from ddk.mpc import fit_readout, relative_yaw
 from ddk.normalise import Normalisation
 
 
+@runtime_checkable  # isinstance(x, LatentLinearModel): x has A, B and encode
 class LatentLinearModel(Protocol):
     """What DDK-MPC needs of a Koopman model (ddk.model.KoopmanPredictor is one): z' = A z + B u, z_0 = encode(s), all normalised."""
 

@@ -31,6 +31,7 @@ def track(
 
     Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
+    from ddk.readout import LatentLinearModel
     from pipeline.car import tracked_car
     from pipeline.errors import ConfigError
     from pipeline.plan import check_file
@@ -42,15 +43,16 @@ def track(
     if declared is not None and declared.track != plant:
         raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")
     car = tracked_car(plant, physics, profile, cfg.dt_sim)
-    net = None
+    net: LatentLinearModel | None = None
     if "ddk" in cfg.controllers:
         if model is None:
             raise ModelFileError("--model", "controller 'ddk' needs a model directory")
-        net = load_models([model], "track")[model.name]
-        if not all(hasattr(net, a) for a in ("A", "B", "encode")):  # DDK-MPC needs a latent LTI model
-            raise ModelFileError(model, f"a {net.kind!r} model has no latent linear model (A, B, encoder) for DDK-MPC")
-        if cfg.output == "paper" and not getattr(net, "has_subsystem", False):
-            raise ModelFileError(model, f"track.output: paper needs the state inside the latent; {net.kind!r} has none")
+        loaded = load_models([model], "track")[model.name]
+        if not isinstance(loaded, LatentLinearModel):  # DDK-MPC needs a latent LTI model: A, B and encode
+            raise ModelFileError(model, f"a {loaded.kind!r} model has no latent linear model (A, B, encoder) for DDK-MPC")
+        if cfg.output == "paper" and not getattr(loaded, "has_subsystem", False):
+            raise ModelFileError(model, f"track.output: paper needs the state inside the latent; {loaded.kind!r} has none")
+        net = loaded
     refs, norm = load_test_references(episodes, cfg)
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     segments = load_training_segments(episodes) if needs_readout else None

@@ -22,7 +22,7 @@ from ddk.ltv_mpc import LtvMpc
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
-from ddk.readout import fit_latent_readout
+from ddk.readout import LatentLinearModel, fit_latent_readout
 from pipeline.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
@@ -105,7 +105,7 @@ class TrackConfig:
 class Controller(Protocol):
     """(state, reference horizon, u_prev) -> (control, QP solve time [s] or nan when there is no QP)."""
 
-    def __call__(self, state: np.ndarray, horizon_ref: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, float]: ...
+    def __call__(self, state: np.ndarray, horizon_ref: np.ndarray, u_prev: np.ndarray, /) -> tuple[np.ndarray, float]: ...  # positional
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ class Setup:
     cfg: TrackConfig
     car: TrackedCar  # the plant and what the controllers know of the car
     normalisation: Normalisation | None
-    model: object | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
+    model: LatentLinearModel | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None  # (states, controls) segments for C_ls
     _readouts: dict = field(default_factory=dict, compare=False)
 
@@ -137,6 +137,8 @@ class Setup:
         if horizon not in self._readouts:
             if not self.readout_data:
                 raise ConfigError("track.output least_squares needs training segments to fit the read-out")
+            if self.model is None or self.normalisation is None:
+                raise ConfigError("track.output least_squares needs a model and its normalisation")
             try:
                 self._readouts[horizon] = fit_latent_readout(
                     self.model,
@@ -159,7 +161,7 @@ class Setup:
 Built = tuple[Controller, Callable[[], dict]]
 
 
-def _encoder(model: object) -> Callable[[np.ndarray], np.ndarray]:
+def _encoder(model: LatentLinearModel) -> Callable[[np.ndarray], np.ndarray]:
     return lambda s: np.asarray(model.encode(np.asarray(s)[None, None, :]))[0]
 
 

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ddk.normalise import Normalisation
+from ddk.readout import LatentLinearModel
 from pipeline.artifacts import tracking
 from pipeline.car import TrackedCar, suv_car
 from pipeline.channels import DT
@@ -104,7 +105,7 @@ def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str
 def run_track(
     references: list[Reference],
     cfg: TrackConfig,
-    model: object | None = None,
+    model: LatentLinearModel | None = None,
     normalisation: Normalisation | None = None,
     car: TrackedCar | None = None,
     progress: Callable[[int, int, str], None] | None = None,
