@@ -392,6 +392,7 @@ class StageFolder:
             table = pq.read_table(pa.BufferReader(data), columns=columns, page_checksum_verification=True)
         except (pa.ArrowException, OSError) as exc:
             raise InputError(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+        table = without_pandas_metadata(table)
         rows = self.entry(name).rows
         if rows is not None and table.num_rows != rows:
             raise InputError(path, f"{table.num_rows} rows, {MANIFEST} lists {rows}; {rerun(self.stage)}")
@@ -399,6 +400,13 @@ class StageFolder:
 
     def csv_rows(self, name: str) -> Iterator[list[str]]:
         return csv.reader(io.StringIO(self.read_text(name), newline=""))
+
+
+def without_pandas_metadata(table: pa.Table) -> pa.Table:
+    """The table without pandas' schema metadata: stage outputs hold plain columns (no index), so `to_pandas` needs
+    none, and pandas follows that JSON blindly (a damaged footer there is a KeyError, or a silently renamed column)."""
+    meta = table.schema.metadata or {}
+    return table.replace_schema_metadata({k: v for k, v in meta.items() if k != b"pandas"}) if b"pandas" in meta else table
 
 
 def parquet_metadata(table: pa.Table, path: Path) -> dict[str, Any]:

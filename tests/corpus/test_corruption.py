@@ -74,8 +74,9 @@ def _local(got: pd.DataFrame, want: pd.DataFrame) -> None:
     assert int(differ.sum()) <= LOCAL_ROWS, (int(differ.sum()), len(both))
 
 
+@pytest.mark.corpus("bit flips and truncations of CAN logs (BLF, ASC, candump, TRC) -> ingest")
 @pytest.mark.parametrize("fmt, how, where", cases(), ids=lambda v: f"{v:.3f}" if isinstance(v, float) else str(v))
-def test_damaged_log_is_a_clean_error_or_keeps_what_is_good(tmp_path: Path, clean, fmt: str, how: str, where: float) -> None:
+def test_damaged_log_is_a_clean_error_or_keeps_what_is_good(tmp_path: Path, clean, outcome, fmt: str, how: str, where: float) -> None:
     data, want, params = clean[fmt]
     log = tmp_path / "logs" / f"drive.{fmt}"
     log.parent.mkdir()
@@ -83,7 +84,9 @@ def test_damaged_log_is_a_clean_error_or_keeps_what_is_good(tmp_path: Path, clea
     res = ddk("ingest", "--logs", log.parent, "--out", tmp_path / "out", "--params", params)
     if res.code != 0:
         clean_error(res, log)
+        outcome("clean error", res)
         return
     assert res.exception is None or isinstance(res.exception, SystemExit), res.describe()
     _accounted(json.loads((tmp_path / "out" / "report.json").read_text()))
     _local(pd.read_parquet(tmp_path / "out" / "drive.parquet"), want)
+    outcome("run, rejects counted", res)

@@ -33,31 +33,41 @@ def ingest(tmp_path: Path, params: Path, logs: Path, *extra: str | Path):
     return ddk("ingest", "--logs", logs, "--out", tmp_path / "out", "--params", params, *extra)
 
 
+@pytest.mark.corpus("misleading errors: the real culprit named")
 @pytest.mark.parametrize("fmt", [*CAN_FORMATS, "csv"])
-def test_an_empty_log_says_it_is_empty(tmp_path: Path, params: Path, fmt: str) -> None:
+def test_an_empty_log_says_it_is_empty(tmp_path: Path, params: Path, outcome, fmt: str) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
     log.parent.mkdir()
     log.write_bytes(b"")
-    clean_error(ingest(tmp_path, params, log.parent), log, "empty file (0 bytes)")
+    res = ingest(tmp_path, params, log.parent)
+    clean_error(res, log, "empty file (0 bytes)")
+    outcome("clean error", res)
 
 
+@pytest.mark.corpus("misleading errors: the real culprit named")
 @pytest.mark.parametrize("fmt, words", [("asc", ("no CAN frame in it", "ASC")), ("trc", ("line 2",))])
-def test_a_text_log_with_no_frame_says_so(tmp_path: Path, params: Path, fmt: str, words: tuple[str, ...]) -> None:
+def test_a_text_log_with_no_frame_says_so(tmp_path: Path, params: Path, outcome, fmt: str, words: tuple[str, ...]) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
     log.parent.mkdir()
     log.write_text("these are\nnot the lines\nof a CAN log\n")
-    clean_error(ingest(tmp_path, params, log.parent), log, *words)
+    res = ingest(tmp_path, params, log.parent)
+    clean_error(res, log, *words)
+    outcome("clean error", res)
 
 
+@pytest.mark.corpus("misleading errors: the real culprit named")
 @pytest.mark.parametrize("fmt, words", [("blf", ("corrupt BLF",)), ("log", ("line 1",))])
-def test_a_binary_garbage_log_is_corrupt_not_missing_a_signal(tmp_path: Path, params: Path, fmt: str, words: tuple[str, ...]) -> None:
+def test_a_binary_garbage_log_is_corrupt_not_missing_a_signal(tmp_path: Path, params: Path, outcome, fmt: str, words: tuple[str, ...]) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
     log.parent.mkdir()
     log.write_bytes(bytes(range(256)) * 8)
-    clean_error(ingest(tmp_path, params, log.parent), log, *words)
+    res = ingest(tmp_path, params, log.parent)
+    clean_error(res, log, *words)
+    outcome("clean error", res)
 
 
-def test_a_duplicate_frame_id_blames_the_dbc(tmp_path: Path, params: Path) -> None:
+@pytest.mark.corpus("misleading errors: the real culprit named")
+def test_a_duplicate_frame_id_blames_the_dbc(tmp_path: Path, params: Path, outcome) -> None:
     logs = tmp_path / "logs"
     write_log(logs / "a.blf", make_drive(1.0, seed=1).messages)
     dbc = tmp_path / "dup.dbc"
@@ -65,9 +75,11 @@ def test_a_duplicate_frame_id_blames_the_dbc(tmp_path: Path, params: Path) -> No
     out = ingest(tmp_path, params, logs, "--dbc", dbc)
     clean_error(out, dbc, "0x100", "defined twice", "INS_Position", "Dup_Msg")
     assert not any("Overwriting" in x for x in out.lines)  # cantools' own warning is not repeated
+    outcome("clean error", out)
 
 
-def test_the_same_number_as_standard_and_extended_is_two_messages(tmp_path: Path, params: Path) -> None:
+@pytest.mark.corpus("misleading errors: the real culprit named")
+def test_the_same_number_as_standard_and_extended_is_two_messages(tmp_path: Path, params: Path, outcome) -> None:
     """0x100 standard and 0x100 extended are no duplicate: the standard frames still decode as INS_Position (same rows)."""
     logs = tmp_path / "logs"
     write_log(logs / "a.blf", make_drive(1.0, seed=1).messages)
@@ -77,6 +89,7 @@ def test_the_same_number_as_standard_and_extended_is_two_messages(tmp_path: Path
         res = ddk("ingest", "--logs", logs, "--out", tmp_path / o, "--params", params, "--dbc", d)
         assert res.code == 0, res.describe()
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "o1" / "a.parquet"), pd.read_parquet(tmp_path / "o2" / "a.parquet"))
+    outcome("run, correct rows", res)
 
 
 def _csv_params(tmp_path: Path) -> Path:
@@ -85,7 +98,8 @@ def _csv_params(tmp_path: Path) -> Path:
     return p
 
 
-def test_a_utf8_bom_is_accepted_and_changes_nothing(tmp_path: Path) -> None:
+@pytest.mark.corpus("misleading errors: the real culprit named")
+def test_a_utf8_bom_is_accepted_and_changes_nothing(tmp_path: Path, outcome) -> None:
     params = _csv_params(tmp_path)
     plain = write_csv_drive(tmp_path / "plain" / "d.csv")
     bom = write_csv_drive(tmp_path / "bom" / "d.csv", bom=True)
@@ -96,13 +110,17 @@ def test_a_utf8_bom_is_accepted_and_changes_nothing(tmp_path: Path) -> None:
     a, b = pd.read_parquet(tmp_path / "o1" / "d.parquet"), pd.read_parquet(tmp_path / "o2" / "d.parquet")
     assert len(a) > 100
     pd.testing.assert_frame_equal(a, b)
+    outcome("run, correct rows", res)
 
 
-def test_a_header_only_csv_says_it_has_no_rows(tmp_path: Path) -> None:
+@pytest.mark.corpus("misleading errors: the real culprit named")
+def test_a_header_only_csv_says_it_has_no_rows(tmp_path: Path, outcome) -> None:
     params = _csv_params(tmp_path)
     log = write_csv_drive(tmp_path / "logs" / "d.csv")
     log.write_text(log.read_text().splitlines()[0] + "\n")
-    clean_error(ddk("ingest", "--logs", log.parent, "--out", tmp_path / "o", "--params", params), log, "only its header")
+    res = ddk("ingest", "--logs", log.parent, "--out", tmp_path / "o", "--params", params)
+    clean_error(res, log, "only its header")
+    outcome("clean error", res)
 
 
 @pytest.fixture()
@@ -121,17 +139,21 @@ def replay(car: tuple[Path, Path, Path], log: Path, out: Path, *models: Path):
     return ddk(*args)
 
 
+@pytest.mark.corpus("misleading errors: the real culprit named")
 @pytest.mark.parametrize("content, words", [(b"", "empty file"), (b"Begin Triggerblock\nnothing\nEnd TriggerBlock\n", "no CAN frame in it")])
-def test_replay_of_a_log_without_frames_is_a_clean_error(tmp_path: Path, car, content: bytes, words: str) -> None:
+def test_replay_of_a_log_without_frames_is_a_clean_error(tmp_path: Path, car, outcome, content: bytes, words: str) -> None:
     log = tmp_path / "empty.asc"
     log.write_bytes(content)
     cv = tmp_path / "cv"
     save_model(ConstantVelocity(), cv, "baseline")
-    clean_error(replay(car, log, tmp_path / "s.json", cv), log, words)
+    res = replay(car, log, tmp_path / "s.json", cv)
+    clean_error(res, log, words)
     assert not (tmp_path / "s.json").exists()
+    outcome("clean error", res)
 
 
-def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, car) -> None:
+@pytest.mark.corpus("replay --model lran (a model without a subsystem)")
+def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, car, outcome) -> None:
     """lran has no interpretable subsystem (evaluate skips it): replay skips it too, ddk's is scored."""
     import json
 
@@ -142,8 +164,10 @@ def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, 
     by_model = json.loads((tmp_path / "s.json").read_text())["windows"]["by_model"]
     assert set(by_model) == {"lran", "ddk", "ddk-subsystem"}
     assert all(v["scored"] >= 1 for v in by_model.values()), by_model
+    outcome("run, correct rows", res)
 
 
+@pytest.mark.corpus("config: a wrong-length or out-of-range track vector")
 @pytest.mark.parametrize(
     "values, words",
     [
@@ -152,7 +176,9 @@ def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, 
         ({"mpc": {"r": [1.0, -1.0]}}, "track.mpc.r.1"),
     ],
 )
-def test_a_bad_mpc_vector_is_a_config_error_before_anything_runs(tmp_path: Path, values: dict, words: str) -> None:
+def test_a_bad_mpc_vector_is_a_config_error_before_anything_runs(tmp_path: Path, outcome, values: dict, words: str) -> None:
     p = tmp_path / "params.yaml"
     p.write_text(yaml.safe_dump({"track": values}))
-    clean_error(ddk("track", "--episodes", tmp_path, "--out", tmp_path / "o", "--params", p), p, words)
+    res = ddk("track", "--episodes", tmp_path, "--out", tmp_path / "o", "--params", p)
+    clean_error(res, p, words)
+    outcome("clean error", res)

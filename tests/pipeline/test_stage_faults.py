@@ -207,3 +207,45 @@ def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Pat
     s = result.summary
     assert s.interrupted and (not s.logs or s.frames.sent < s.frames.read)
     assert s.frames.received <= s.frames.sent
+
+
+TRAIN_PARAMS = "model:\n  K: 8\n  encoder_hidden: [8]\n  decoder_hidden: [8]\ntrain:\n  epochs: {epochs}\n  max_minutes: 30.0\n"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child")
+def test_sigint_in_train_is_one_line_exit_130_and_leaves_the_previous_model_as_it_was(cv_model: Path, tmp_path: Path) -> None:
+    """A real SIGINT deep in `ddk train` (after its first epochs: a plain progress line that reports a train loss)
+    retraining into the folder of an earlier model. Oracle: exit 130, the last line `interrupted`, no traceback;
+    the earlier model folder byte for byte as it was and still loads (sealed, checksums intact); no temporary
+    folder left; the separate --curve file not written (nothing half-written anywhere)."""
+    from pipeline.artifacts.models import load_model
+
+    episodes, out, curve = cv_model.parent / "ep", tmp_path / "model", tmp_path / "curve.csv"
+    (tmp_path / "one.yaml").write_text(TRAIN_PARAMS.format(epochs=1))
+    (tmp_path / "long.yaml").write_text(TRAIN_PARAMS.format(epochs=100000))
+    res = CliRunner().invoke(app, ["train", "--episodes", str(episodes), "--out", str(out), "--params", str(tmp_path / "one.yaml")])
+    assert res.exit_code == 0, res.output
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    cmd = [sys.executable, "-m", "pipeline", "train", "--episodes", str(episodes), "--out", str(out), "--params", str(tmp_path / "long.yaml")]
+    cmd += ["--curve", str(curve)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if line.startswith("train ddk:") and "train loss" in line:
+                break
+        else:
+            raise AssertionError(f"train ended before its first epochs were reported (exit {proc.wait()})")
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=300) == 130, rest[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    lines = [x for x in rest.splitlines() if x.strip()]
+    assert "Traceback" not in rest and lines[-1] == "interrupted", rest[-2000:]
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    load_model(out)
+    assert not list(tmp_path.glob(".model.tmp-*")) and not curve.exists()
