@@ -63,6 +63,8 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     if not any(body):
         raise LogFormatError(path, "no data rows: the CSV has only its header")
     good = [i for i, r in enumerate(body) if len(r) == width]
+    if not good:
+        raise LogFormatError(path, f"no data row has the header's {width} fields (all {len(body)} rows after the header are garbage)")
     garbage = len(body) - len(good)
     idx = {c: header.index(c) for c in need}
     frame = pd.DataFrame({c: [body[i][idx[c]] for i in good] for c in need})
