@@ -19,6 +19,7 @@ row count, taken from the file-level count, an independent field of the footer, 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import struct
@@ -92,7 +93,16 @@ def cases() -> list[tuple[str, str, str, str, float]]:
     for folder, name in MODELS:
         for when in ("after", "before"):
             out += [(folder, name, when, "flip", float(rng.uniform(0.01, 0.99))) for _ in range(2)] + [(folder, name, when, "cut", 0.7)]
+            if name == "config.json" and folder != "cv":  # issue 10: an edited normalisation went unnoticed (vx RMSE 3.08 -> 11.02)
+                out += [(folder, name, when, "edit_normalisation", 0.0)]
     return out
+
+
+def edit_normalisation(data: bytes) -> bytes:
+    """config.json still valid JSON, only vx's normalisation scale doubled (a hand edit, not bit rot)."""
+    desc = json.loads(data)
+    desc["normalisation"]["state"]["vx"]["scale"] *= 2.0
+    return (json.dumps(desc, indent=2) + "\n").encode()
 
 
 def varint(n: int) -> bytes:
@@ -128,6 +138,8 @@ def flip_row_count(data: bytes) -> bytes:
 def damage(data: bytes, how: str, where: float) -> bytes:
     if how == "flip_rows":
         return flip_row_count(data)
+    if how == "edit_normalisation":
+        return edit_normalisation(data)
     if how == "cut":
         return data[: int(where * len(data))]
     lo, hi = footer_span(data) if how == "flip_footer" else (0, len(data))
@@ -163,7 +175,7 @@ def _id(v: object) -> str:
 
 
 def _class(name: str) -> str:
-    what = "Parquet (ingested, episodes)" if name.endswith(".parquet") else "model files (DDK, baselines)"
+    what = "Parquet (ingested, episodes)" if name.endswith(".parquet") else "model files (DDK, baselines; + normalisation edits)"
     return f"bit flips and truncations of {what} -> the stage reading them"
 
 
