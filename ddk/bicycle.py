@@ -17,11 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ddk.errors import ConfigError
+
 G = 9.81
 
 
-class BicycleParamsError(ValueError):
-    """A bicycle parameter out of range."""
+class BicycleParamsError(ConfigError):
+    """A bicycle parameter out of range (a ConfigError: the car a profile or a fit describes)."""
 
 
 @dataclass(frozen=True)

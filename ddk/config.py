@@ -4,8 +4,8 @@ Every config of the project (one per params.yaml section, and the ddk ones neste
 is declared with `@config`: a frozen dataclass whose fields pydantic checks on construction,
 types (strict scalars: `true` is not a number, `"3"` is not an integer), ranges and vector
 lengths, and which refuses unknown keys. Cross-field rules live in `__post_init__` and raise
-ValueError (or ConfigError); `build` turns whatever went wrong into one ConfigError that names
-the key (`params.yaml: track.mpc.q: needs 6 entries, got 5`).
+ConfigError (the one error a config raises; pydantic's own ValidationError is turned into one,
+naming the key); `build` adds the file: `params.yaml: track.mpc.q: needs 6 entries, got 5`.
 
 The dataclass API is kept (`dataclasses.replace`, `asdict`, `fields`), so a config can be
 changed with `replace` and saved with `asdict`; `replace` re-checks.
@@ -163,29 +163,27 @@ def _describe(exc: ValidationError, where: str) -> str:
 
 
 def build(cls: Callable[..., T], mapping: Mapping[str, Any] | None, where: str = "") -> T:
-    """cls(**mapping), with every problem (unknown key, type, range, cross-field rule) as one ConfigError naming the key.
+    """cls(**mapping) for a `@config` class, with every problem (unknown key, type, range, cross-field rule) as one
+    ConfigError naming the file and the key.
 
-    where: what the mapping is, for messages: "params.yaml: track" (a `@config` class with that
-    section names the keys itself, so then only the file is added).
+    where: what the mapping is, for messages: "params.yaml: track"; the class's own errors name the
+    section and the key already (`track.mpc.q: ...`), so only the file part of `where` is added.
+    The one way a config reports a problem: a ConfigError (pydantic's ValidationError and a
+    `__post_init__`'s ConfigError both arrive as one); nothing else is converted here.
     """
-    mapping = dict(mapping or {})
     section = getattr(cls, "__ddk_section__", None)
-    if dataclasses.is_dataclass(cls):
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(str(k) for k in set(mapping) - known)
-        if unknown:
-            raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    if section is None:
+        raise TypeError(f"build: {getattr(cls, '__name__', cls)!r} is not a @config class")
+    mapping = dict(mapping or {})
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(str(k) for k in set(mapping) - known)
+    if unknown:  # the keys it knows, for a typo
+        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    file = where.rpartition(": ")[0] or where
     try:
         return cls(**mapping)
-    except ValidationError as exc:
-        raise ConfigError(_describe(exc, where)) from None
-    except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
-        if not where:
-            raise ConfigError(str(exc)) from None
-        file, _, name = where.rpartition(": ")
-        if section or (name and str(exc).startswith((f"{name}.", f"{name}:"))):  # the message names the section already
-            raise ConfigError(f"{file or where}: {exc}") from None
-        raise ConfigError(f"{where}: {exc}") from None
+    except ConfigError as exc:
+        raise type(exc)(f"{file}: {exc}" if file else str(exc)) from None
 
 
 __all__ = [

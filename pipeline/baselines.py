@@ -55,9 +55,9 @@ class WindowConfig:
     def __post_init__(self) -> None:
         for name in ("window_steps", "window_stride", "frames_per_window"):
             if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be an integer >= 1, got {getattr(self, name)}")
         if set(self.offsets) != {"dx", "dy", "dpsi_deg"} or min(self.offsets.values()) < 0:
-            raise ValueError(f"offsets needs non-negative dx, dy, dpsi_deg, got {dict(self.offsets)}")
+            raise ConfigError(f"offsets needs non-negative dx, dy, dpsi_deg, got {dict(self.offsets)}")
 
 
 def read_train(episodes_dir: Path) -> TrainEpisodes:

@@ -63,7 +63,7 @@ class IngestConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.logs, list) and (not self.logs or not all(self.logs)):
-            raise ValueError(f"ingest.logs: a path or a non-empty list of paths, not {self.logs!r}")
+            raise ConfigError(f"ingest.logs: a path or a non-empty list of paths, not {self.logs!r}")
 
     @property
     def log_paths(self) -> list[str]:

@@ -112,3 +112,42 @@ def test_the_params_rule(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "bad.yaml").write_text("a: [\n")
     with pytest.raises(InputError, match="not valid YAML"):
         read_params(tmp_path / "bad.yaml")
+
+
+def test_one_error_base_and_configs_raise_config_errors() -> None:
+    """Every error class of ddk/ and pipeline/ that reaches a user is a DdkError (the one base the CLI catches), and a
+    config's own check raises ConfigError, never a bare ValueError for someone to convert."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import ddk
+    import pipeline
+    from ddk.baselines.edmdc import EdmdcConfig
+    from ddk.baselines.physics import PhysicsConfig
+    from ddk.bicycle import BicycleParams
+    from ddk.errors import DdkError
+    from pipeline.baselines import WindowConfig
+
+    internal = {"pipeline.readers.fast.blf._Handover", "pipeline.gridding.TimeBaseError", "pipeline.decode.BusConflict"}  # caught where raised
+    found = []
+    for pkg in (ddk, pipeline):
+        for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
+            if info.name.endswith("__main__"):
+                continue
+            mod = importlib.import_module(info.name)
+            for name, obj in vars(mod).items():
+                if inspect.isclass(obj) and issubclass(obj, BaseException) and obj.__module__ == info.name:
+                    found.append(f"{info.name}.{name}")
+                    assert issubclass(obj, DdkError) or f"{info.name}.{name}" in internal, f"{info.name}.{name} is no DdkError"
+    assert "ddk.bicycle.BicycleParamsError" in found and {"ddk.mpc.MpcConfigError", "ddk.mpc_problem.MpcConfigError"} & set(found)
+    for make in (
+        lambda: EdmdcConfig(lift="spline"),
+        lambda: PhysicsConfig(lf=1.0),
+        lambda: WindowConfig(window_steps=0),
+        lambda: BicycleParams(mass=-1.0, iz=1.0, lf=1.0, lr=1.0, cf=1.0, cr=1.0, steering_ratio=16.0, a_throttle=1.0, a_brake=1.0, drag=0.0),
+    ):
+        with pytest.raises(ConfigError):
+            make()
+    with pytest.raises(TypeError, match="not a @config class"):
+        build(WindowConfig, {}, "params.yaml: baselines.edmdc")

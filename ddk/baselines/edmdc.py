@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, read_normalisation, read_weights, write_config, write_weights
-from ddk.errors import ModelFileError
+from ddk.errors import ConfigError, ModelFileError
 from ddk.normalise import Normalisation
 
 KIND = "edmdc"
@@ -56,17 +56,17 @@ class EdmdcConfig:
 
     def __post_init__(self) -> None:
         if self.lift not in LIFTS:
-            raise ValueError(f"lift must be one of {LIFTS}, got {self.lift!r}")
+            raise ConfigError(f"lift must be one of {LIFTS}, got {self.lift!r}")
         if int(self.order) != self.order or self.order < 1:
-            raise ValueError(f"order must be an integer >= 1, got {self.order}")
+            raise ConfigError(f"order must be an integer >= 1, got {self.order}")
         if int(self.n_centers) != self.n_centers or self.n_centers < 1:
-            raise ValueError(f"n_centers must be an integer >= 1, got {self.n_centers}")
+            raise ConfigError(f"n_centers must be an integer >= 1, got {self.n_centers}")
         if self.rbf not in RBFS:
-            raise ValueError(f"rbf must be one of {sorted(RBFS)}, got {self.rbf!r}")
+            raise ConfigError(f"rbf must be one of {sorted(RBFS)}, got {self.rbf!r}")
         if not self.shape > 0:
-            raise ValueError(f"shape must be positive, got {self.shape}")
+            raise ConfigError(f"shape must be positive, got {self.shape}")
         if not self.alpha >= 0:
-            raise ValueError(f"alpha must be >= 0, got {self.alpha}")
+            raise ConfigError(f"alpha must be >= 0, got {self.alpha}")
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ import numpy as np
 from ddk.baselines._io import check_inputs, read_config, write_config
 from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
-from ddk.errors import ModelFileError
+from ddk.errors import ConfigError, ModelFileError
 
 KIND = "physics"
 FORMAT_VERSION = 1
@@ -87,21 +87,21 @@ class PhysicsConfig:
 
     def __post_init__(self) -> None:
         if self.steering_ratio is not None and not self.steering_ratio > 0:
-            raise ValueError(f"steering_ratio must be positive, got {self.steering_ratio}")
+            raise ConfigError(f"steering_ratio must be positive, got {self.steering_ratio}")
         if self.mass is not None and not self.mass > 0:
-            raise ValueError(f"mass must be positive, got {self.mass}")
+            raise ConfigError(f"mass must be positive, got {self.mass}")
         if (self.lf is None) != (self.lr is None):
-            raise ValueError("give both lf and lr, or neither")
+            raise ConfigError("give both lf and lr, or neither")
         if self.lf is not None and self.lr is not None and not (self.lf > 0 and self.lr > 0):
-            raise ValueError(f"lf and lr must be positive, got {self.lf}, {self.lr}")
+            raise ConfigError(f"lf and lr must be positive, got {self.lf}, {self.lr}")
         if not (self.v_min > 0 and self.fit_min_speed >= self.v_min):
-            raise ValueError(f"need 0 < v_min <= fit_min_speed, got {self.v_min}, {self.fit_min_speed}")
+            raise ConfigError(f"need 0 < v_min <= fit_min_speed, got {self.v_min}, {self.fit_min_speed}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+            raise ConfigError(f"substeps must be a positive integer, got {self.substeps}")
         if not self.dt > 0:
-            raise ValueError(f"dt must be positive, got {self.dt}")
+            raise ConfigError(f"dt must be positive, got {self.dt}")
         if int(self.refine_max_samples) != self.refine_max_samples or self.refine_max_samples < 100:
-            raise ValueError(f"refine_max_samples must be an integer >= 100, got {self.refine_max_samples}")
+            raise ConfigError(f"refine_max_samples must be an integer >= 100, got {self.refine_max_samples}")
 
 
 @dataclass(frozen=True)

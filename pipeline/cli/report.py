@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import app, console, stage
+from pipeline.cli._common import ParamsOption, app, console, params_file, stage
 
 
 @app.command()
@@ -15,7 +15,7 @@ from pipeline.cli._common import app, console, stage
 def report(
     evaluate: Annotated[Path, typer.Option("--evaluate", help="Output folder of `ddk evaluate`.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder; report.md and its plots go here.")],
-    params: Annotated[Path, typer.Option("--params", help="params.yaml, quoted in the provenance.")] = Path("params.yaml"),
+    params: ParamsOption = None,
     ingest_report: Annotated[Path | None, typer.Option("--ingest-report", help="The ingest stage's output folder (or its report.json).")] = None,
     models: Annotated[list[Path] | None, typer.Option("--models", help="A folder of model directories (or one model dir); repeatable.")] = None,
     replay: Annotated[
@@ -32,5 +32,5 @@ def report(
     """
     from pipeline.report import run_report
 
-    path = run_report(evaluate, ingest_report, models, params, out, replay=replay, track=track)
+    path = run_report(evaluate, ingest_report, models, params_file(params), out, replay=replay, track=track)
     console.print(f"wrote {path}")

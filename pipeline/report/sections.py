@@ -26,9 +26,9 @@ CONTROLLER_NAMES = {"ddk": "DDK-MPC", "ltv": "LTV-MPC", "pure_pursuit": "pure pu
 # ---------------------------------------------------------------- provenance
 
 
-def provenance(params_path: Path) -> dict[str, str]:
-    """Git revision of the checkout holding params.yaml, and the params file's hash."""
-    where = Path(params_path).resolve().parent
+def provenance(params_path: Path | None) -> dict[str, str]:
+    """Git revision of the checkout holding params.yaml, and the params file's hash (None: the built-in defaults, no file)."""
+    where = Path(params_path).resolve().parent if params_path is not None else Path.cwd()
 
     def git(*args: str) -> str | None:
         try:
@@ -41,7 +41,9 @@ def provenance(params_path: Path) -> dict[str, str]:
     dirty = git("status", "--porcelain", "--untracked-files=no")
     return {
         "git revision": (rev + (" (uncommitted changes)" if dirty else "")) if rev else "unknown (no git commit)",
-        "params.yaml sha256": hashlib.sha256(Path(params_path).read_bytes()).hexdigest()[:16],
+        "params.yaml sha256": hashlib.sha256(Path(params_path).read_bytes()).hexdigest()[:16]
+        if params_path is not None
+        else "none (the built-in defaults)",
     }
 
 

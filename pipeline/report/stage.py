@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from pipeline.artifacts import replay as replay_artifact
 from pipeline.artifacts import tracking as tracking_artifact
@@ -29,7 +28,7 @@ from pipeline.artifacts.replay import ReplayResult, read_replay
 from pipeline.artifacts.results import Metrics
 from pipeline.artifacts.tracking import TrackingFolder, read_tracking
 from pipeline.channels import STATE
-from pipeline.errors import InputError
+from pipeline.config import read_params
 from pipeline.plan import PLANT_MODEL, explain
 from pipeline.report.findings import automatic_reading, model_roles
 from pipeline.report.markdown import (
@@ -176,7 +175,7 @@ def run_report(
     evaluate_dir: str | Path,
     ingest_report: str | Path | None,
     models_dirs: Path | Sequence[Path] | None,
-    params_path: str | Path,
+    params_path: str | Path | None,
     out_dir: str | Path,
     replay: str | Path | None = None,
     track: str | Path | None = None,
@@ -187,17 +186,13 @@ def run_report(
     stages' folders (or their summary.json / metrics.json). An optional output that does not
     exist is a stage that did not run: the report says so.
     """
-    out_dir, params_path = Path(out_dir), Path(params_path)
+    out_dir = Path(out_dir)
+    params_path = None if params_path is None else Path(params_path)
+    params = read_params(params_path)  # the params rule's file (None: the built-in defaults), checked as every stage checks it
+    params_text = params_path.read_text(encoding="utf-8-sig") if params_path is not None else None
     ev = read_evaluation(evaluate_dir)
     metrics, summary = ev.metrics, ev.summary
     dirs = model_dirs(models_dirs)
-    if not params_path.is_file():
-        raise InputError(params_path, "params file not found")
-    params_text = params_path.read_text()
-    try:
-        params = yaml.safe_load(params_text)
-    except yaml.YAMLError:
-        raise InputError(params_path, "not valid YAML") from None
     infos = {name: model_summary(d) for name, d in dirs.items()}
     ingest = IngestedFolder(stage_folder(ingest_report, "report.json")).report if ingest_report is not None else None
     plan = plan_rows(params)
@@ -297,6 +292,7 @@ def run_report(
 
         md.append("## Provenance\n")
         md.append(mapping_table(provenance(params_path)))
-        md.append("\n<details><summary>params.yaml</summary>\n\n```yaml\n" + params_text.rstrip() + "\n```\n\n</details>\n")
+        if params_text is not None:
+            md.append("\n<details><summary>params.yaml</summary>\n\n```yaml\n" + params_text.rstrip() + "\n```\n\n</details>\n")
         w.write_text("report.md", "\n".join(md))
     return out_dir / "report.md"
