@@ -129,7 +129,7 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
     from ddk.errors import DdkError
     from pipeline.baselines import WindowConfig
 
-    internal = {"pipeline.readers.fast.blf._Handover", "pipeline.gridding.TimeBaseError", "pipeline.decode.BusConflict"}  # caught where raised
+    internal = {"_Handover", "TimeBaseError", "BusConflict"}  # caught inside pipeline/ and reported as an InputError (by name: modules move)
     found = []
     for pkg in (ddk, pipeline):
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
@@ -139,7 +139,7 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
             for name, obj in vars(mod).items():
                 if inspect.isclass(obj) and issubclass(obj, BaseException) and obj.__module__ == info.name:
                     found.append(f"{info.name}.{name}")
-                    assert issubclass(obj, DdkError) or f"{info.name}.{name}" in internal, f"{info.name}.{name} is no DdkError"
+                    assert issubclass(obj, DdkError) or name in internal, f"{info.name}.{name} is no DdkError"
     assert "ddk.bicycle.BicycleParamsError" in found and {"ddk.mpc.MpcConfigError", "ddk.mpc_problem.MpcConfigError"} & set(found)
     for make in (
         lambda: EdmdcConfig(lift="spline"),

@@ -334,7 +334,7 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     """
     t0 = time.perf_counter()
     if config.steering_ratio is None:
-        raise ValueError("the steering ratio is unknown (the vehicle profile's vehicle.steering_ratio, or steer_is: road_wheel)")
+        raise ConfigError("the steering ratio is unknown (the vehicle profile's vehicle.steering_ratio, or steer_is: road_wheel)")
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")}
     for states, controls in episodes:
         states, controls = np.asarray(states, float), np.asarray(controls, float)
