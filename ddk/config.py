@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Annotated, Any, TypeVar, cast, dataclass_transform, overload
 
-from pydantic import AfterValidator, ConfigDict, Field, GetCoreSchemaHandler, GetJsonSchemaHandler, Strict, ValidationError
+from pydantic import ConfigDict, Field, GetCoreSchemaHandler, GetJsonSchemaHandler, Strict, ValidationError
 from pydantic.dataclasses import dataclass as _pydantic_dataclass
 from pydantic_core import core_schema
 
@@ -115,15 +115,28 @@ class Number:
         return out
 
 
-def vector(length: int, item: Any = Float) -> Any:
-    """A tuple of exactly `length` items (a YAML list in params); the JSON Schema says so too."""
+@dataclasses.dataclass(frozen=True)
+class Length:
+    """Annotated metadata: a tuple of exactly `n` items, `Annotated[tuple[Float, ...], Length(2)]` (a YAML list of 2).
 
-    def check(v: tuple[Any, ...]) -> tuple[Any, ...]:
-        if len(v) != length:
-            raise ValueError(f"needs {length} entries, got {len(v)}")
-        return v
+    An error says `needs 2 entries, got 3`; the JSON Schema gets minItems = maxItems = n. (A class, not a
+    function returning the annotation, so that type checkers read the field as the tuple it is.)
+    """
 
-    return Annotated[tuple[item, ...], AfterValidator(check), Field(json_schema_extra={"minItems": length, "maxItems": length})]
+    n: int
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        def check(v: Any) -> Any:
+            if len(v) != self.n:
+                raise ValueError(f"needs {self.n} entries, got {len(v)}")
+            return v
+
+        return core_schema.no_info_after_validator_function(check, handler(source))
+
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler) -> dict[str, Any]:
+        out = dict(handler(schema))
+        out.update(minItems=self.n, maxItems=self.n)
+        return out
 
 
 @config(section="offsets")
@@ -193,6 +206,7 @@ __all__ = [
     "Float",
     "FrameOffsets",
     "Int",
+    "Length",
     "NonNegativeFloat",
     "NonNegativeInt",
     "Number",
@@ -201,5 +215,4 @@ __all__ = [
     "Str",
     "build",
     "config",
-    "vector",
 ]

@@ -75,20 +75,24 @@ WEIGHTS = "weights.safetensors"
 CONFIG = "config.json"
 
 
+def _radius_range(cfg: ModelConfig) -> tuple[float, float]:
+    return cfg.init_radius[0], cfg.init_radius[1]  # (low, high): the config holds exactly 2 (Length(2))
+
+
 def _eigen(cfg: ModelConfig) -> EigenOperator:
-    return EigenOperator(cfg.K, cfg.stable, cfg.max_radius, cfg.init_radius, cfg.init_angle_max)
+    return EigenOperator(cfg.K, cfg.stable, cfg.max_radius, _radius_range(cfg), cfg.init_angle_max)
 
 
 def _dense(cfg: ModelConfig) -> DenseOperator:
     # Start from the same ring of slow modes as the eigen-parameterised A, so the
     # variants differ in what they may learn, not in where they start.
-    init = EigenOperator(cfg.K, True, max(cfg.max_radius, cfg.init_radius[1] + 1e-6), cfg.init_radius, cfg.init_angle_max)
+    init = EigenOperator(cfg.K, True, max(cfg.max_radius, cfg.init_radius[1] + 1e-6), _radius_range(cfg), cfg.init_angle_max)
     with torch.no_grad():
         A0 = init.matrix()
     return DenseOperator(cfg.K, A0)
 
 
-OPERATORS: dict[str, Callable[[ModelConfig], nn.Module]] = {"eigen": _eigen, "dense": _dense}
+OPERATORS: dict[str, Callable[[ModelConfig], EigenOperator | DenseOperator]] = {"eigen": _eigen, "dense": _dense}
 
 
 class KoopmanNet(nn.Module):
@@ -111,11 +115,12 @@ class KoopmanNet(nn.Module):
         # K == m with concatenation: no learned features (z is the state), used by linear oracles.
         self.encoder = mlp([cfg.m * cfg.c, *cfg.encoder_hidden, n_features], cfg.activation) if n_features > 0 else None
         self.decoder = mlp([cfg.K, *cfg.decoder_hidden, cfg.m], cfg.activation)
+        self.operator: CoupledOperator | EigenOperator | DenseOperator
         if cfg.state_dynamics == "coupled":
             if not (variant.concat_state and variant.operator == "eigen") or cfg.K <= cfg.m:
                 raise ValueError(f"{kind}: state_dynamics coupled needs the state in the latent, the eigenvalue operator and K > m")
             self.operator = CoupledOperator(
-                cfg.K, cfg.m, EigenOperator(cfg.K - cfg.m, cfg.stable, cfg.max_radius, cfg.init_radius, cfg.init_angle_max)
+                cfg.K, cfg.m, EigenOperator(cfg.K - cfg.m, cfg.stable, cfg.max_radius, _radius_range(cfg), cfg.init_angle_max)
             )
         else:
             self.operator = OPERATORS[self.variant.operator](cfg)

@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import Field, Strict
 
-from ddk.config import Bool, NonNegativeFloat, PositiveInt, Str, config, vector
+from ddk.config import Bool, Length, NonNegativeFloat, PositiveInt, Str, config
 from ddk.errors import ConfigError
 from ddk.mlp import ACTIVATIONS
 
@@ -22,7 +22,7 @@ from ddk.mlp import ACTIVATIONS
 class Variant:
     concat_state: bool  # z = [s; encoder(.)] (the first m latent entries are the physical state)
     operator: str  # key of OPERATORS
-    readout: str | None = None  # a fixed read-out; None: ModelConfig.readout
+    readout: Readout | None = None  # a fixed read-out; None: ModelConfig.readout
     # True: the paper's latent dynamics whatever ModelConfig says (state_dynamics diagonal, the frame
     # as given): the comparison variants stay the paper's methods, only DDK takes our departures
     paper_dynamics: bool = False
@@ -63,7 +63,7 @@ class ModelConfig:
     activation: Str = "elu"  # a key of ACTIVATIONS
     stable: Bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
     max_radius: Radius = 0.99999
-    init_radius: vector(2, Radius) = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
+    init_radius: Annotated[tuple[Radius, ...], Length(2)] = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
     init_angle_max: NonNegativeFloat = 0.02  # [rad per step]
     init_b_std: NonNegativeFloat = 0.01
     # A model file written before read-outs existed has no `readout` key: `load` reads it as "paper".

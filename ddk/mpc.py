@@ -161,11 +161,17 @@ class DdkTracker:
     def horizon(self) -> int:
         return self.solver.problem.n_p
 
+    def _encode(self, s_n: np.ndarray) -> np.ndarray:
+        encode = self.model.encode
+        if encode is None:  # refused by __init__
+            raise MpcConfigError("DdkTracker needs a model with an encoder")
+        return encode(s_n)
+
     def step(self, state: np.ndarray, reference: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, Plan]:
         """state (6,) and reference s_{k+1}..s_{k+Np} (N_p, 6) physical in one fixed frame; u_prev (n,) physical."""
         s_v, r_v = in_current_frame(state, reference)
         s_n = self.norm.normalise_state(s_v)
-        z0 = np.asarray(self.model.encode(s_n), dtype=np.float64)
+        z0 = np.asarray(self._encode(s_n), dtype=np.float64)
         r_n = self.norm.normalise_state(r_v)
         u_prev_n = self.norm.normalise_control(np.asarray(u_prev, dtype=np.float64))
         if self.error_profile > 0:
@@ -174,7 +180,8 @@ class DdkTracker:
             plan = self._solve_linearised(z0, s_n, u_prev_n, r_n)
         else:
             if self.anchor:  # output disturbance b = s_0 - y_0, held over the horizon
-                r_n = r_n - (s_n - (self.model.C @ z0 + self.model.d))
+                C, d = self.model.output
+                r_n = r_n - (s_n - (C @ z0 + d))
             plan = self.solver.solve(z0, u_prev_n, r_n)
         self._plan_u = plan.u
         u = np.clip(self.norm.denormalise_control(plan.first), self.u_phys_min, self.u_phys_max)
@@ -210,8 +217,9 @@ class DdkTracker:
         loc = to_vehicle_frame(S, S[0, :3])
         loc[:, 2] = relative_yaw(S[:, 2], S[0, 2])
         s_n = self.norm.normalise_state(loc)
-        Z = latent_rollout(self.model.A, self.model.B, self.model.encode(s_n[0]), self.norm.normalise_control(U))
-        read = self.model.linearise(Z[1:])[0] if self.model.linearise is not None else Z[1:] @ self.model.C.T + self.model.d
+        Z = latent_rollout(self.model.A, self.model.B, self._encode(s_n[0]), self.norm.normalise_control(U))
+        linearise, (C, d) = self.model.linearise, self.model.output
+        read = linearise(Z[1:])[0] if linearise is not None else Z[1:] @ C.T + d
         E = s_n[1:] - read
         a = self.error_profile
         self._profile = E if self._profile is None else a * E + (1 - a) * self._profile
@@ -220,8 +228,11 @@ class DdkTracker:
     def linearise_along(self, z0: np.ndarray, controls: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The read-out linearised along the latent rollout from z0 under controls (N_p, n):
         (C (N_p, m, K), d (N_p, m)) for y_1 .. y_Np, and read(z_0) (m,)."""
+        linearise = self.model.linearise
+        if linearise is None:
+            raise MpcConfigError("linearise_along needs a model with a read-out to linearise (LatentModel.linearise)")
         Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
-        S, J = self.model.linearise(Z)
+        S, J = linearise(Z)
         S, J = np.asarray(S, dtype=np.float64), np.asarray(J, dtype=np.float64)
         return J[1:], S[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]), S[0]
 

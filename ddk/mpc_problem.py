@@ -97,6 +97,12 @@ class LatentModel:
         return self.A.shape[0]
 
     @property
+    def output(self) -> tuple[np.ndarray, np.ndarray]:
+        """(C, d) of y = C z + d as built: __post_init__ fills in [I_m 0] and 0, so neither is None here."""
+        assert self.C is not None and self.d is not None
+        return self.C, self.d
+
+    @property
     def n(self) -> int:
         return self.B.shape[1]
 
@@ -246,7 +252,7 @@ class MpcProblem:
             raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
         self.powers = np.array([np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]])  # (N_p + 1, K, K)
         self.G = np.cumsum(self.powers[:n_p] @ model.B, axis=0)  # (N_p, K, n): G_k = sum_{l<=k} A^l B
-        self.set_readout(model.C, model.d)
+        self.set_readout(*model.output)
 
     def set_readout(self, C: np.ndarray, d: np.ndarray) -> None:
         """The outputs y_i = C_i z_i + d_i: C (m, K) and d (m,) for every step (LTI), or one per

@@ -125,7 +125,7 @@ class _Daqp:
         return (np.asarray(x) if ok else None), status, int(info.get("iterations", 0))
 
 
-_BACKENDS = {"osqp": _Osqp, "daqp": _Daqp}
+_BACKENDS: dict[str, type[_Osqp] | type[_Daqp]] = {"osqp": _Osqp, "daqp": _Daqp}
 
 
 @dataclass
@@ -141,7 +141,7 @@ class MpcSolver:
 
     def __post_init__(self) -> None:
         self.qp = build_qp(self.problem)
-        self.backend = _BACKENDS[self.problem.config.solver](self.qp, self.problem.config, self.warm_start)
+        self.backend: _Osqp | _Daqp = _BACKENDS[self.problem.config.solver](self.qp, self.problem.config, self.warm_start)
 
     @property
     def _osqp(self) -> osqp.OSQP:

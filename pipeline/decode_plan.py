@@ -117,6 +117,8 @@ def load_dbc(path: str | Path) -> Any:
         raise DbcError(path, f"does not parse as a DBC ({first[:200]})") from None
     finally:
         quiet.setLevel(level)
+    if not isinstance(db, cantools.database.can.Database):  # what a DBC always gives (load_file's type also allows a CDD's)
+        raise DbcError(path, "does not parse as a CAN database")
     if not db.messages:
         raise DbcError(path, "DBC defines no messages")
     seen: dict[tuple[int, bool], str] = {}

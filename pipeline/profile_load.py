@@ -187,7 +187,7 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
         longitudinal=f.longitudinal,
         steer_is=f.steer_is,
         gap=f.gap,
-        reference=None if f.reference == "first_fix" else (f.reference.lat, f.reference.lon),  # type: ignore[union-attr]
+        reference=None if f.reference == "first_fix" else (f.reference.lat, f.reference.lon),
         channels=channels,
         vehicle=vehicle,
         sources=sources,

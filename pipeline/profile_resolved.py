@@ -138,9 +138,9 @@ class VehicleProfile:
                 for m, sig in src.align_channel.pairs():
                     out.setdefault(m, {})[sig] = None
         for m, rule in self.messages.items():
-            for sig in (rule.checksum_signal, rule.counter_signal):
-                if sig is not None:
-                    out.setdefault(m, {})[sig] = None
+            for rule_signal in (rule.checksum_signal, rule.counter_signal):
+                if rule_signal is not None:
+                    out.setdefault(m, {})[rule_signal] = None
         return {m: tuple(s) for m, s in out.items()}
 
     # -- sources

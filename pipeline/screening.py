@@ -57,7 +57,7 @@ class ScreenState:
     running_max: float = -np.inf  # latest accepted timestamp of the current epoch
     epoch: int = 0
     last_by_id: Mapping[int, tuple[float, bytes]] = field(default_factory=dict)  # message code -> last accepted (t, payload)
-    counters: Mapping[int, int] = field(default_factory=dict)  # message code -> last counter
+    counters: Mapping[int, int | None] = field(default_factory=dict)  # message code -> last counter
     channels_seen: Mapping[int, Any] = field(default_factory=dict)  # message code (no bus named) -> its channel
 
 
@@ -192,7 +192,7 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
         epoch = np.where(idx >= 0, epoch[np.maximum(idx, 0)], state.epoch).astype(np.int32)
 
     last = dict(state.last_by_id)
-    counters = dict(state.counters)
+    counters: dict[int, int | None] = dict(state.counters)
     cand = np.flatnonzero(reason == 0)
     if len(cand):
         # group by message code: numpy's stable sort is a radix sort for 8/16-bit ints
