@@ -23,10 +23,11 @@ repro: install
 test: install
 	$(BIN)/pytest -n 2
 
-# ruff (lint and format); CI runs it before the tests.
+# ruff (lint and format) and mypy (pyproject's [tool.mypy]: pipeline/ and ddk/); CI runs it before the tests.
 lint: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 bench: install
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
