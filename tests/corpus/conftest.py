@@ -2,18 +2,15 @@
 
 A case is a test marked `@pytest.mark.corpus("<class>")`; it calls the `outcome` fixture once with what happened
 (one of OUTCOMES) after asserting it, so the count is of asserted outcomes only. A case that records nothing fails
-(by construction: no case without a stated outcome). The terminal summary prints cases per class and outcome,
-failed ones included; with DDK_CORPUS_TABLE=<file> the same table is also written there as Markdown.
+(by construction: no case without a stated outcome). tests/conftest.py's terminal summary prints cases per class
+and outcome, failed ones included; with DDK_CORPUS_TABLE=<file> the same table is also written there as Markdown.
 
     nice -n 15 .venv/bin/pytest -q tests/corpus        # the table is printed at the end
 """
 
 from __future__ import annotations
 
-import os
-from collections import Counter
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import pytest
 
@@ -25,7 +22,7 @@ OUTCOMES = (
     "run, same data",  # exit 0 on a damage that changes nothing read: the stage's output equals the clean run's
     "run, correct rows",  # exit 0 on input that must be accepted: rows equal to the oracle's
 )
-CLASS, OUTCOME = "corpus_class", "corpus_outcome"
+CLASS, OUTCOME = "corpus_class", "corpus_outcome"  # user_properties keys; tests/conftest.py tables them
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -63,28 +60,3 @@ def outcome(request: pytest.FixtureRequest) -> Callable[[str, Outcome | None], N
         request.node.user_properties.append((OUTCOME, what))
 
     return record
-
-
-def table(reports: list[pytest.TestReport]) -> list[tuple[str, str, int]]:
-    count: Counter[tuple[str, str]] = Counter()
-    for rep in reports:
-        props = dict(rep.user_properties)
-        if CLASS in props:
-            count[(props[CLASS], props.get(OUTCOME, "FAILED") if rep.passed else "FAILED")] += 1
-    return [(c, o, n) for (c, o), n in sorted(count.items())]
-
-
-def pytest_terminal_summary(terminalreporter) -> None:  # noqa: ANN001 (pytest's TerminalReporter)
-    reports = [r for key in ("passed", "failed") for r in terminalreporter.stats.get(key, []) if getattr(r, "when", None) == "call"]
-    rows = table(reports)
-    if not rows:
-        return
-    terminalreporter.section("bad-input corpus: cases per class and outcome")
-    width = max(len(c) for c, _, _ in rows)
-    for c, o, n in rows:
-        terminalreporter.write_line(f"{c:<{width}}  {o:<22} {n:>4}")
-    terminalreporter.write_line(f"{'total':<{width}}  {'':<22} {sum(n for _, _, n in rows):>4}")
-    if path := os.environ.get("DDK_CORPUS_TABLE"):
-        lines = ["| class | outcome | cases |", "|---|---|---|", *(f"| {c} | {o} | {n} |" for c, o, n in rows)]
-        lines.append(f"| total | | {sum(n for _, _, n in rows)} |")
-        Path(path).write_text("\n".join(lines) + "\n")
