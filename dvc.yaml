@@ -3,6 +3,9 @@
 # pipeline.X and not at all for [] (`ddk init` writes that section for a dataset; synth, ingest and track
 # check it against the data, pipeline/plan.py). replay and track write inside results/evaluate/, so that the
 # report's one dependency on that folder covers whichever of them ran.
+# deps: every module a stage's real run imports (its CLI module, pipeline/cli/_common.py and the library),
+# measured from sys.modules after each command of the small default repro (/work/notes/arch.md); left out:
+# other commands' CLI modules, the command table, progress display, error classes, package docstrings.
 stages:
   synth:
     foreach: ${pipeline.synth}          # [suv]: the logs are the synthetic SUV's
@@ -11,6 +14,13 @@ stages:
       deps:
         - pipeline/synth
         - pipeline/workers.py
+        - ddk/config.py
+        - pipeline/channels.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/synth.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
+        - pipeline/plan.py
       params:
         - synth
         - pipeline
@@ -47,6 +57,13 @@ stages:
         - pipeline/readers
         - pipeline/workers.py
         - pipeline/plan.py
+        - ddk/config.py
+        - ddk/modelfile.py
+        - pipeline/channels.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/ingest.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
       params:
         - ingest
         - pipeline
@@ -81,6 +98,14 @@ stages:
         - pipeline/readers
         - pipeline/workers.py
         - pipeline/plan.py
+        - ddk/config.py
+        - ddk/modelfile.py
+        - pipeline/channels.py
+        - pipeline/checksums.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/ingest.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
       params:
         - ingest
         - pipeline
@@ -93,6 +118,15 @@ stages:
       - data/ingested
       - pipeline/episodes.py
       - pipeline/artifacts
+      - ddk/config.py
+      - ddk/frames.py
+      - ddk/modelfile.py
+      - ddk/normalise.py
+      - pipeline/channels.py
+      - pipeline/cli/_common.py
+      - pipeline/cli/episodes.py
+      - pipeline/config.py
+      - pipeline/splits.py
     params:
       - episodes
     outs:
@@ -115,6 +149,17 @@ stages:
         - ddk/windows.py
         - pipeline/train.py
         - pipeline/artifacts
+        - ddk/config.py
+        - ddk/distributed.py
+        - ddk/frames.py
+        - ddk/modelfile.py
+        - ddk/normalise.py
+        - ddk/predictor.py
+        - pipeline/channels.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/train.py
+        - pipeline/config.py
+        - pipeline/splits.py
       params:
         - model
         - train
@@ -136,6 +181,24 @@ stages:
         - ddk/baselines
         - pipeline/baselines.py
         - pipeline/artifacts
+        - ddk/bicycle.py
+        - ddk/config.py
+        - ddk/frames.py
+        - ddk/modelfile.py
+        - ddk/normalise.py
+        - ddk/predictor.py
+        - pipeline/channels.py
+        - pipeline/checksums.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/baselines.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
+        - pipeline/profile.py
+        - pipeline/profile_load.py
+        - pipeline/profile_resolved.py
+        - pipeline/profile_schema.py
+        - pipeline/splits.py
+        - pipeline/transforms.py
       params:
         - baselines.${item}
       outs:
@@ -160,6 +223,23 @@ stages:
       - pipeline/evaluate.py
       - pipeline/plots.py
       - pipeline/artifacts
+      - ddk/bicycle.py
+      - ddk/config.py
+      - ddk/frames.py
+      - ddk/koopman.py
+      - ddk/mlp.py
+      - ddk/model.py
+      - ddk/model_config.py
+      - ddk/modelfile.py
+      - ddk/normalise.py
+      - ddk/predictor.py
+      - ddk/registry.py
+      - pipeline/channels.py
+      - pipeline/cli/_common.py
+      - pipeline/cli/evaluate.py
+      - pipeline/config.py
+      - pipeline/splits.py
+      - ddk/baselines
     params:
       - evaluate
     outs:
@@ -207,6 +287,29 @@ stages:
         - pipeline/ingest.py
         - pipeline/resample.py
         - pipeline/readers
+        - ddk/config.py
+        - ddk/frames.py
+        - ddk/koopman.py
+        - ddk/mlp.py
+        - ddk/model.py
+        - ddk/model_config.py
+        - ddk/modelfile.py
+        - ddk/normalise.py
+        - ddk/predictor.py
+        - ddk/registry.py
+        - pipeline/channels.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/replay.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
+        - pipeline/plots.py
+        - pipeline/profile.py
+        - pipeline/profile_load.py
+        - pipeline/profile_resolved.py
+        - pipeline/profile_schema.py
+        - pipeline/splits.py
+        - pipeline/transforms.py
+        - pipeline/workers.py
       params:
         - replay
       outs:
@@ -238,6 +341,26 @@ stages:
         - ddk/mpc_solver.py
         - ddk/ltv_mpc.py
         - ddk/pure_pursuit.py
+        - ddk/config.py
+        - ddk/frames.py
+        - ddk/koopman.py
+        - ddk/mlp.py
+        - ddk/model.py
+        - ddk/model_config.py
+        - ddk/modelfile.py
+        - ddk/normalise.py
+        - ddk/predictor.py
+        - ddk/registry.py
+        - pipeline/channels.py
+        - pipeline/cli/_common.py
+        - pipeline/cli/track.py
+        - pipeline/config.py
+        - pipeline/geodesy.py
+        - pipeline/plan.py
+        - pipeline/splits.py
+        - pipeline/workers.py
+        - pipeline/synth
+        - pipeline/report
       params:
         - track
       outs:
@@ -269,6 +392,11 @@ stages:
       - pipeline/report
       - pipeline/artifacts
       - pipeline/plan.py
+      - ddk/modelfile.py
+      - ddk/predictor.py
+      - pipeline/channels.py
+      - pipeline/cli/_common.py
+      - pipeline/cli/report.py
     params:
       - pipeline
     outs:
