@@ -3,9 +3,9 @@
 # pipeline.X and not at all for [] (`ddk init` writes that section for a dataset; synth, ingest and track
 # check it against the data, pipeline/plan.py). replay and track write inside results/evaluate/, so that the
 # report's one dependency on that folder covers whichever of them ran.
-# deps: every module a stage's real run imports (its CLI module, pipeline/cli/_common.py and the library),
-# measured from sys.modules after each command of the small default repro (/work/notes/arch.md); left out:
-# other commands' CLI modules, the command table, progress display, error classes, package docstrings.
+# deps: every module a stage runs (its CLI module, pipeline/cli/_common.py, the library, the model loaders),
+# held by tests/test_dvc_stage_deps.py; left out: other commands' CLI modules, the command table, progress
+# display, error classes, package docstrings (none changes what a stage writes).
 stages:
   synth:
     foreach: ${pipeline.synth}          # [suv]: the logs are the synthetic SUV's
@@ -336,6 +336,9 @@ stages:
         - ddk/readout.py
         - ddk/bicycle.py
         - ddk/baselines/physics.py
+        - ddk/baselines/__init__.py
+        - ddk/baselines/_io.py
+        - ddk/baselines/plausibility.py
         - ddk/mpc.py
         - ddk/mpc_problem.py
         - ddk/mpc_solver.py
