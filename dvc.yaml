@@ -380,6 +380,8 @@ stages:
       --replay results/evaluate/replay --track results/evaluate/track
       --params params.yaml --out results/report
     deps:
+      - ddk/config.py
+      - pipeline/config.py
       - results/evaluate
       - data/ingested/report.json
       - data/ingested/manifest.json
