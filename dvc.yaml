@@ -24,6 +24,7 @@ stages:
       params:
         - synth
         - pipeline
+        - ingest.logs
       outs:
         - data/synth
 
@@ -380,6 +381,7 @@ stages:
       --replay results/evaluate/replay --track results/evaluate/track
       --params params.yaml --out results/report
     deps:
+      - params.yaml
       - ddk/config.py
       - pipeline/config.py
       - results/evaluate
