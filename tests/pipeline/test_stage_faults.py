@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -174,6 +175,29 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _sigint_once(cmd: list[str], cwd: Path, ready: Callable[[str], bool], what: str, wait_s: float = 0.0) -> str:
+    """Run `cmd` (python -m pipeline ...) with plain progress, send one real SIGINT `wait_s` after the first stderr
+    line that `ready` accepts, and return the rest of its stderr once it exited 130 (any other exit fails)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if ready(line):
+                break
+        else:
+            raise AssertionError(f"{what} (exit {proc.wait()})")
+        time.sleep(wait_s)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=300) == 130, rest[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return rest
+
+
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child")
 @pytest.mark.parametrize("wait_s", [0.0, 2.0])
 def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Path], cv_model: Path, tmp_path: Path, wait_s: float) -> None:
@@ -185,22 +209,7 @@ def test_sigint_in_replay_after_it_started_writes_its_summary(car: dict[str, Pat
     log = car["logs"] / "drive0.log"
     cmd = [sys.executable, "-m", "pipeline", "replay", str(log), "--dbc", str(car["dbc"]), "--profile", str(car["profile"])]
     cmd += ["--model", str(cv_model), "--speed", "1", "--no-live", "--out", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
-    try:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            if line.startswith("replay:"):
-                break
-        else:
-            raise AssertionError(f"replay ended before it started (exit {proc.wait()})")
-        time.sleep(wait_s)
-        proc.send_signal(signal.SIGINT)
-        rest = proc.stderr.read()
-        assert proc.wait(timeout=300) == 130, rest[-2000:]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    rest = _sigint_once(cmd, tmp_path, lambda line: line.startswith("replay:"), "replay ended before it started", wait_s)
     lines = [x for x in rest.splitlines() if x.strip()]
     assert "Traceback" not in rest and lines[-1] == f"interrupted: {out} covers what was replayed until then", rest[-2000:]
     result = read_replay(out)  # sealed: manifest and sha256 checked
@@ -228,22 +237,11 @@ def test_sigint_in_train_is_one_line_exit_130_and_leaves_the_previous_model_as_i
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     cmd = [sys.executable, "-m", "pipeline", "train", "--episodes", str(episodes), "--out", str(out), "--params", str(tmp_path / "long.yaml")]
     cmd += ["--curve", str(curve)]
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "DDK_PROGRESS": "plain"}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
-    try:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            if line.startswith("train ddk:") and "train loss" in line:
-                break
-        else:
-            raise AssertionError(f"train ended before its first epochs were reported (exit {proc.wait()})")
-        proc.send_signal(signal.SIGINT)
-        rest = proc.stderr.read()
-        assert proc.wait(timeout=300) == 130, rest[-2000:]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+
+    def trained_a_while(line: str) -> bool:
+        return line.startswith("train ddk:") and "train loss" in line
+
+    rest = _sigint_once(cmd, tmp_path, trained_a_while, "train ended before its first epochs were reported")
     lines = [x for x in rest.splitlines() if x.strip()]
     assert "Traceback" not in rest and lines[-1] == "interrupted", rest[-2000:]
     assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
