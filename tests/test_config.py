@@ -151,3 +151,20 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
             make()
     with pytest.raises(TypeError, match="not a @config class"):
         build(WindowConfig, {}, "params.yaml: baselines.edmdc")
+
+
+def test_the_schema_offers_no_key_the_stage_refuses() -> None:
+    """Oracle: the stage's own validator. Every key the schema offers under track.mpc is one TrackConfig takes; the
+    keys it refuses (N_p, N_c: set by track.horizons) are refused by the schema too, so an editor never suggests them."""
+    from pipeline.track.controllers import TRACK_MPC, TrackConfig
+
+    schema = params_json_schema()
+    mpc = schema["$defs"][schema["properties"]["track"]["properties"]["mpc"]["$ref"].rsplit("/", 1)[1]]
+    for key in mpc["properties"]:
+        value = getattr(TRACK_MPC, key)
+        build(TrackConfig, {"mpc": {key: list(value) if isinstance(value, tuple) else value}}, "params.yaml: track")
+    for key in ("n_p", "n_c"):
+        with pytest.raises(ConfigError, match=f"{key} is set by track.horizons"):
+            build(TrackConfig, {"mpc": {key: 30}}, "params.yaml: track")
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate({"track": {"mpc": {key: 30}}}, schema)

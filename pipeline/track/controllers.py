@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Annotated, Literal, Protocol
+from typing import Annotated, ClassVar, Literal, Protocol
 
 import numpy as np
 from pydantic import Field, Strict, field_validator
@@ -68,13 +68,15 @@ class TrackConfig:
     dt_sim: PositiveFloat = 0.002
     pure_pursuit: PurePursuitConfig = PurePursuitConfig()
     seed: NonNegativeInt = 0
+    # keys of a nested config that this section sets itself and refuses: the validator and the JSON Schema read this
+    REFUSED_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {"mpc": ("n_p", "n_c")}
 
     @field_validator("mpc", mode="before")
     @classmethod
     def _over_the_shipped_mpc(cls, value: object) -> object:
         """A `track.mpc` mapping changes the keys it names; the others keep track's values (TRACK_MPC), not MpcConfig's paper defaults."""
         if isinstance(value, Mapping):
-            given = sorted({"n_p", "n_c"} & set(value))
+            given = sorted(set(cls.REFUSED_KEYS["mpc"]) & set(value))
             if given:
                 raise ValueError(f"{' and '.join(given)} {'is' if len(given) == 1 else 'are'} set by track.horizons (N_p = N_c = each horizon)")
             return {**dataclasses.asdict(TRACK_MPC), **value}
