@@ -120,7 +120,8 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
         return v
 
     mass, lf, lr = float(need("mass")), float(need("lf")), float(need("lr"))
-    steer_range, pedal_range = tuple(map(float, need("steer_range"))), tuple(map(float, need("longitudinal_range")))
+    (s_lo, s_hi), (p_lo, p_hi) = need("steer_range"), need("longitudinal_range")  # pairs (the profile schema)
+    steer_range, pedal_range = (float(s_lo), float(s_hi)), (float(p_lo), float(p_hi))
     ratio = float(prof.steering_ratio)
     cfg = model.config
     if cfg.steering_ratio is None or abs(cfg.steering_ratio - ratio) > 1e-9:
@@ -133,12 +134,12 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
     return TrackedCar(
         kind="identified",
         name="identified plant (the physics baseline fitted to this car's training split)",
-        make_plant=lambda: BicyclePlant(model, pedal_range),  # type: ignore[arg-type]
+        make_plant=lambda: BicyclePlant(model, pedal_range),
         bicycle=bicycle,
         wheelbase=lf + lr,
         steering_ratio=ratio,
-        steer_range=steer_range,  # type: ignore[arg-type]
-        pedal_range=pedal_range,  # type: ignore[arg-type]
+        steer_range=steer_range,
+        pedal_range=pedal_range,
         notes={
             "model": str(physics_dir),
             "profile": str(profile_path),

@@ -44,7 +44,7 @@ class ChannelSpec:
         """(group, name) of each input: (message, signal) for CAN, (source, column) for a table source."""
         if self.from_table:
             return tuple((self.source, c) for c in self.inputs)
-        return tuple(tuple(s.split(".", 1)) for s in self.inputs)  # type: ignore[misc]
+        return tuple((group, name) for group, name in (s.split(".", 1) for s in self.inputs))  # 'message.signal' (the loader checks)
 
     def groups(self) -> tuple[str, ...]:
         """The sample groups (DBC messages, or the table source) this channel reads, in first-use order."""

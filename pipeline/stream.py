@@ -286,8 +286,12 @@ class StreamEvaluator:
             if sc.latest is None:
                 continue
             prev = old_latest.get(name)
-            same = prev is not None and prev[0] == sc.latest.window
-            snap.latest[name] = prev if same else (sc.latest.window, sc.latest.t_start, sc.latest_rmse())  # type: ignore[assignment]
+            if prev is not None and prev[0] == sc.latest.window:
+                snap.latest[name] = prev
+            else:
+                rmse = sc.latest_rmse()
+                assert rmse is not None  # None only without a latest window
+                snap.latest[name] = (sc.latest.window, sc.latest.t_start, rmse)
         snap.scored = next(iter(self.scorers.values())).counts.scored if self.scorers else 0
         self.snapshot = snap
 

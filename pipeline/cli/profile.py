@@ -46,7 +46,11 @@ def init(
             values[key] = float(val)
         except ValueError:
             raise ConfigError(f"--vehicle {item!r}: {val!r} is not a number") from None
-    draft = draft_from_csv(csv, name) if csv is not None else draft_from_dbc(dbc, name)  # type: ignore[arg-type]
+    if csv is not None:
+        draft = draft_from_csv(csv, name)
+    else:
+        assert dbc is not None  # exactly one of the two (checked above)
+        draft = draft_from_dbc(dbc, name)
     text = to_yaml(draft, values)
     if out is None:
         sys.stdout.write(text)

@@ -184,7 +184,7 @@ class ZonedASCReader(ASCReader):
         self._tz = zone(time_zone)
         self.header_start: float | None = None
 
-    def _datetime_to_timestamp(self, datetime_string: str) -> float:  # type: ignore[override]
+    def _datetime_to_timestamp(self, datetime_string: str) -> float:  # type: ignore[override]  # python-can's is a staticmethod; ours reads self._tz
         t = asc_date_to_timestamp(datetime_string, self._tz)
         self.header_start = t if self.header_start is None else self.header_start
         return t

@@ -165,8 +165,9 @@ def plant_section(tr: TrackingFolder, metrics: Metrics, infos: Mapping[str, Mode
         out.append(f"**No evaluation of `{esc(model)}` in this report: the plant's own error is unknown.**\n")
     plaus = plant.get("plausibility")
     warnings = list(plaus.get("warnings") or []) if isinstance(plaus, Mapping) else []
-    if not warnings and model in infos and infos[model].plausibility is not None:
-        warnings = list(infos[model].plausibility.warnings)  # type: ignore[union-attr]
+    fitted = infos[model].plausibility if model in infos else None
+    if not warnings and fitted is not None:
+        warnings = list(fitted.warnings)
     out += [f"- **{esc(w)}**" for w in warnings]
     return "\n".join(out) + "\n"
 
