@@ -59,6 +59,7 @@ model:                      # m, n come from the data
   readout: modes            # paper | residual | modes (exact at step 0)
   state_dynamics: coupled   # diagonal (the paper's A) | coupled
   canonical_frame: false    # predict in the state's own frame
+  pose: kinematic           # kinematic | latent (the paper's)
 
 train:
   seed: 0
@@ -95,6 +96,7 @@ evaluate:
   horizons: [100, 200, 500] # steps: 2, 4, 10 s
   batch_size: 64
   subsystem: true           # score <model>-subsystem too
+  latent_pose: true         # and <model>-latent_pose
   plot_windows: 3
   plots: true
 

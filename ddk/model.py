@@ -23,12 +23,19 @@ Read-outs (`ModelConfig.readout`; docs/tuning.md has the measurements):
   C a trained (m, K) matrix (Koopman modes, as EDMD reads the state linearly), the
   network a correction on top of it. Exact at step 0 like ``residual``.
 
+Pose (`ModelConfig.pose`): ``kinematic`` (DDK's default) reads only the velocities from the
+latent trajectory and integrates the pose from them (`ddk.kinematics.integrate_pose`, from the
+current pose): the rotation of body velocities into the frame is a product of states, which no
+linear latent model represents, while its integral is exact kinematics, not dynamics to learn.
+``latent`` is the paper's, the pose read from z like every state. The training is the same.
+
 Everything inside the network is in normalised units; `KoopmanPredictor` is
 the `ddk.predictor.Predictor` that takes and returns physical units.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
@@ -40,9 +47,24 @@ from torch import nn
 from ddk import modelfile
 from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
+from ddk.kinematics import integrate_pose
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
 from ddk.mlp import ACTIVATIONS, mlp, mlp_jacobian, mlp_layers
-from ddk.model_config import POSE, READOUTS, STATE_DYNAMICS, VARIANTS, ModelConfig, Radius, Readout, StateDynamics, Variant, variant_config
+from ddk.model_config import (
+    POSE,
+    POSES,
+    READOUTS,
+    STATE,
+    STATE_DYNAMICS,
+    VARIANTS,
+    ModelConfig,
+    Pose,
+    Radius,
+    Readout,
+    StateDynamics,
+    Variant,
+    variant_config,
+)
 from ddk.normalise import Normalisation
 
 __all__ = [
@@ -51,6 +73,7 @@ __all__ = [
     "FORMAT_VERSION",
     "OPERATORS",
     "POSE",
+    "POSES",
     "READOUTS",
     "STATE_DYNAMICS",
     "VARIANTS",
@@ -58,6 +81,7 @@ __all__ = [
     "KoopmanNet",
     "KoopmanPredictor",
     "ModelConfig",
+    "Pose",
     "Radius",
     "Readout",
     "StateDynamics",
@@ -213,6 +237,8 @@ class KoopmanPredictor:
             raise ValueError(f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}")
         if net.cfg.canonical_frame and tuple(normalisation.state_names[:3]) != POSE:
             raise ValueError(f"canonical_frame needs the pose {POSE} as the first states, got {tuple(normalisation.state_names[:3])}")
+        if net.cfg.pose == "kinematic" and tuple(normalisation.state_names) != STATE:
+            raise ValueError(f"pose kinematic needs the states {STATE}, got {tuple(normalisation.state_names)}")
         self.net = net.double().eval()
         self.kind = net.kind
         self.config = net.cfg
@@ -223,6 +249,19 @@ class KoopmanPredictor:
     @property
     def history(self) -> int:
         return self.config.c
+
+    @property
+    def pose(self) -> Pose:
+        return self.config.pose
+
+    def with_pose(self, pose: Pose) -> KoopmanPredictor:
+        """The same trained model with the other pose read-out (shares the network): what evaluate
+        scores beside a kinematic-pose model as its latent-pose view."""
+        if pose not in POSES:
+            raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
+        view = copy.copy(self)
+        view.config = dataclasses.replace(self.config, pose=pose)
+        return view
 
     @property
     def concat_state(self) -> bool:
@@ -262,8 +301,10 @@ class KoopmanPredictor:
         states, origin = self._frame(states)
         sn, un = self._inputs(states, controls)
         z0 = self.net.lift(sn)[:, 0]
-        s = self.net.read(self.net.rollout(z0, un))
-        return self._back(self.normalisation.denormalise_state(s.numpy()), origin)
+        s = self.normalisation.denormalise_state(self.net.read(self.net.rollout(z0, un)).numpy())
+        if self.config.pose == "kinematic":
+            s = integrate_pose(s)
+        return self._back(s, origin)
 
     @torch.no_grad()
     def predict_subsystem(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
@@ -399,7 +440,8 @@ def load(directory: str | Path) -> KoopmanPredictor:
         mc = desc["model"]
         if isinstance(mc, dict):
             # files from before read-outs: the paper's decoder; from before coupled dynamics: the paper's A
-            mc = {"readout": "paper", "state_dynamics": "diagonal", **mc}
+            # and from before kinematic poses: every state read from z
+            mc = {"readout": "paper", "state_dynamics": "diagonal", "pose": "latent", **mc}
         names = {f.name for f in dataclasses.fields(ModelConfig)}
         if not isinstance(mc, dict) or set(mc) - names:
             raise ValueError(f"unknown model keys {sorted(set(mc) - names) if isinstance(mc, dict) else mc!r}")

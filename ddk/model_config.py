@@ -33,11 +33,14 @@ READOUTS: tuple[str, ...] = get_args(Readout)
 POSE = ("x", "y", "yaw")  # the states canonical_frame moves
 StateDynamics = Literal["diagonal", "coupled"]
 STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
+Pose = Literal["latent", "kinematic"]
+POSES: tuple[str, ...] = get_args(Pose)
+STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")  # the states a kinematic pose reads, in DESIGN.md's order
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
 # no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
-# follows model.state_dynamics and model.canonical_frame; ddk_paper is the paper's DDK throughout.
+# follows model.state_dynamics, model.canonical_frame and model.pose; ddk_paper is the paper's DDK throughout.
 VARIANTS: dict[str, Variant] = {
     "ddk": Variant(concat_state=True, operator="eigen"),
     "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
@@ -76,6 +79,11 @@ class ModelConfig:
     # stands and which way it points), and training draws its windows in that frame (no offsets).
     # DDK-MPC always asks in that frame (Alg. 2). False: the paper's, the frame as given.
     canonical_frame: Bool = False
+    # "kinematic": a prediction's pose (x, y, yaw) is the planar kinematics of its own predicted
+    # velocities from the current pose (ddk.kinematics.integrate_pose), the velocities the latent
+    # model's read-out; "latent": the paper's, every state read from z. Training is the same for
+    # both (the latent pose is trained as before); a model file without the key is "latent".
+    pose: Pose = "kinematic"
 
     def __post_init__(self) -> None:
         if self.K < self.m:
@@ -97,6 +105,6 @@ def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
     variant = VARIANTS[kind]
     if variant.readout is not None and cfg.readout != variant.readout:
         cfg = dataclasses.replace(cfg, readout=variant.readout)
-    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame) != ("diagonal", False):
-        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False)
+    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose) != ("diagonal", False, "latent"):
+        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent")
     return cfg

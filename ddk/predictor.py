@@ -8,7 +8,7 @@ own normalisation and applies it inside.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -35,3 +35,14 @@ class Predictor(Protocol):
     def save(self, directory: Path) -> None:
         """Write config.json (with "kind") and weights (no pickle) into `directory`."""
         ...
+
+
+@runtime_checkable
+class PoseViews(Protocol):
+    """A model whose pose read-out can be switched (ddk.model.KoopmanPredictor): `pose` is
+    "kinematic" or "latent", and `with_pose` the same trained model with the other one."""
+
+    @property
+    def pose(self) -> str: ...
+
+    def with_pose(self, pose: Literal["latent", "kinematic"]) -> Predictor: ...

@@ -38,7 +38,7 @@ import numpy as np
 
 from ddk.config import Bool, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
-from ddk.predictor import Predictor
+from ddk.predictor import PoseViews, Predictor
 from pipeline import plots
 from pipeline.artifacts import evaluation
 from pipeline.artifacts.episodes import WINDOWS, EpisodesFolder
@@ -46,6 +46,7 @@ from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError, InputError
 
 SUBSYSTEM_SUFFIX = "-subsystem"
+LATENT_POSE_SUFFIX = "-latent_pose"  # a kinematic-pose model scored with the paper's pose read from z
 STATS: tuple[str, ...] = ("rmse", "rmse_pooled", "max_abs")
 
 
@@ -57,6 +58,7 @@ class EvaluateConfig:
     horizons: tuple[PositiveInt, ...] = (100, 200, 500)  # steps; 2 s, 4 s, 10 s at 20 ms
     batch_size: PositiveInt = 64  # windows per predict call
     subsystem: Bool = True  # also score predict_subsystem where a model has it
+    latent_pose: Bool = True  # also score a kinematic-pose model with the pose read from z (<name>-latent_pose)
     plot_windows: NonNegativeInt = 3  # test windows drawn as predicted-vs-true figures
     plots: Bool = True
 
@@ -222,10 +224,12 @@ def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_row
     )
 
 
-def _scored_models(models: Mapping[str, Predictor], subsystem: bool) -> list[tuple[str, Predictor, bool]]:
-    out = []
-    for name, p in models.items():  # each model followed by its interpretable subsystem
+def _scored_models(models: Mapping[str, Predictor], subsystem: bool, latent_pose: bool = False) -> list[tuple[str, Predictor, bool]]:
+    out: list[tuple[str, Predictor, bool]] = []
+    for name, p in models.items():  # each model, its latent-pose view, then its interpretable subsystem
         out.append((name, p, False))
+        if latent_pose and isinstance(p, PoseViews) and p.pose == "kinematic":
+            out.append((name + LATENT_POSE_SUFFIX, p.with_pose("latent"), False))
         if subsystem and hasattr(p, "predict_subsystem") and getattr(p, "has_subsystem", True):
             out.append((name + SUBSYSTEM_SUFFIX, p, True))
     names = [n for n, _, _ in out]
@@ -252,7 +256,7 @@ def run_evaluate(
             Path(episodes_dir) / "windows.parquet",
             f"all {ws.skipped_insufficient_history} {cfg.split} windows start before the {need} history rows a model needs",
         )
-    scored = _scored_models(models, cfg.subsystem)
+    scored = _scored_models(models, cfg.subsystem, cfg.latent_pose)
     n = len(ws.ids)
     batches = [(i, min(i + cfg.batch_size, n)) for i in range(0, n, cfg.batch_size)]
     total, done = len(batches) * len(scored), 0

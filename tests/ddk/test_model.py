@@ -26,7 +26,7 @@ NORM = Normalisation(
     control_scale=np.array([3.0, 0.9]),
 )
 # The initialisation and decoder these tests were written for (not the shipped params.yaml's).
-SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal")
+SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent")
 SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16), **SPREAD_INIT)
 
 
@@ -374,3 +374,46 @@ def test_only_ddk_takes_the_coupled_dynamics_and_canonical_frame() -> None:
     assert KoopmanNet(cfg, "ddk_paper").cfg.readout == "paper"
     with pytest.raises(ValueError, match="unknown"):
         variant_config(cfg, "nope")
+
+
+@pytest.mark.parametrize("readout", ["paper", "modes"])
+def test_kinematic_pose_is_the_integral_of_the_models_own_velocities(readout: str) -> None:
+    """pose kinematic: the velocities are the latent model's (identical to the latent-pose view's),
+    the pose their planar kinematics from the current pose; step 0 is the given state for the
+    exact read-outs. The view shares the trained network."""
+    from ddk.kinematics import integrate_pose
+
+    cfg = dataclasses.replace(C1, readout=readout, pose="kinematic")
+    pr = _predictor("ddk", cfg, seed=8)
+    latent = pr.with_pose("latent")
+    assert (pr.pose, latent.pose, latent.net is pr.net) == ("kinematic", "latent", True)
+    states, controls = _inputs(cfg, B=4, H=40, seed=9)
+    got, lat = pr.predict(states, controls), latent.predict(states, controls)
+    np.testing.assert_array_equal(got[..., 3:], lat[..., 3:])
+    np.testing.assert_allclose(got, integrate_pose(lat), atol=1e-12)
+    if readout == "modes":
+        np.testing.assert_allclose(got[:, 0], states[:, -1], atol=1e-12)
+    assert np.abs(got[:, 1:, :3] - lat[:, 1:, :3]).max() > 1e-3  # an untrained latent pose is not kinematic
+    with pytest.raises(ValueError, match="pose"):
+        pr.with_pose("gps")  # type: ignore[arg-type]
+
+
+def test_only_ddk_takes_the_kinematic_pose_and_old_files_read_latent(tmp_path: Path) -> None:
+    cfg = dataclasses.replace(C1, readout="modes", pose="kinematic")
+    assert KoopmanNet(cfg, "ddk").cfg.pose == "kinematic"
+    for kind in ("ddk_paper", "wddk", "deepedmd", "lran"):
+        assert KoopmanNet(cfg, kind).cfg.pose == "latent"
+    pr = _predictor("ddk", cfg, seed=2)
+    pr.save(tmp_path / "new")
+    assert load(tmp_path / "new").pose == "kinematic"
+    desc = json.loads((tmp_path / "new" / "config.json").read_text())
+    del desc["model"]["pose"]  # a model file from before kinematic poses
+    write_config(tmp_path / "new", desc)
+    assert load(tmp_path / "new").pose == "latent"
+
+
+def test_a_kinematic_pose_needs_the_designs_states() -> None:
+    other = dataclasses.replace(NORM, state_names=("x", "y", "yaw", "vy", "vx", "yaw_rate"))
+    with pytest.raises(ValueError, match="pose kinematic needs the states"):
+        KoopmanPredictor(KoopmanNet(dataclasses.replace(C1, pose="kinematic"), "ddk"), other)
+    KoopmanPredictor(KoopmanNet(dataclasses.replace(C1, pose="latent"), "ddk"), other)

@@ -198,3 +198,27 @@ def test_cli_loads_models_through_the_registry(arcs: Path, tmp_path: Path) -> No
         app, ["evaluate", "--episodes", str(arcs), "--model", str(tmp_path / "nomodel"), "--out", str(tmp_path / "ev"), "--params", str(params)]
     )
     assert res.exit_code == 2 and "nomodel: not found; rerun the model stage" in res.output
+
+
+def test_a_kinematic_pose_model_is_scored_with_its_latent_pose_beside_it(arcs: Path, tmp_path: Path) -> None:
+    """A DDK model with pose kinematic (the default) gets a `-latent_pose` row: the same network
+    with the paper's pose read from z. Its velocity errors are the model's own, to the bit; the
+    pose rows differ. evaluate.latent_pose false, or a latent-pose model, scores no such row."""
+    import dataclasses
+
+    from tests.helpers.models import tiny_koopman
+
+    pr = registry.load_model(tiny_koopman(tmp_path / "ddk"))
+    assert pr.pose == "kinematic"
+    m = run_evaluate(arcs, {"ddk": pr}, tmp_path / "ev", CFG)
+    assert list(m) == ["ddk", "ddk-latent_pose", "ddk-subsystem"]
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["models"]["ddk-latent_pose"]["kind"] == "ddk" and not summary["models"]["ddk-latent_pose"]["subsystem"]
+    for key in m["ddk"]:
+        for ch in ("vx", "vy", "yaw_rate"):
+            assert m["ddk-latent_pose"][key][ch] == m["ddk"][key][ch]
+        assert m["ddk-latent_pose"][key]["x"] != m["ddk"][key]["x"]
+    off = run_evaluate(arcs, {"ddk": pr}, tmp_path / "ev2", dataclasses.replace(CFG, latent_pose=False))
+    assert list(off) == ["ddk", "ddk-subsystem"]
+    paper = registry.load_model(tiny_koopman(tmp_path / "ddk_paper", kind="ddk_paper"))
+    assert list(run_evaluate(arcs, {"ddk_paper": paper}, tmp_path / "ev3", CFG)) == ["ddk_paper", "ddk_paper-subsystem"]
