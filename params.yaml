@@ -106,7 +106,8 @@ track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
   output: least_squares     # least_squares | linearised | paper (C = [I 0])
-  compare_outputs: true     # also ddk_paper, ddk_linearised
+  pose: kinematic           # kinematic | latent (least_squares only)
+  compare_outputs: true     # also ddk_latent_pose, ddk_paper, ddk_linearised
   readout_iterations: 1     # linearised: passes per step
   readout_nominal: hold     # linearised: hold | plan
   error_profile: 0.0        # open-loop error profile weight (0 = off)
@@ -114,6 +115,7 @@ track:
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon
   anchor: false             # offset-free read-out (docs/tuning.md)
+  observer: 0.03            # pose kinematic: velocity-drift gain
   control_bounds: actuator  # actuator | normalised (mpc.u_*)
   mpc:                      # both MPCs (normalised); N_p: horizons
     q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate

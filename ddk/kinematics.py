@@ -39,3 +39,35 @@ def integrate_pose(states: np.ndarray, dt: float = GRID_DT) -> np.ndarray:
     out[..., 1:, 0] = s[..., :1, 0] + np.cumsum(half * (xdot[..., 1:] + xdot[..., :-1]), axis=-1)
     out[..., 1:, 1] = s[..., :1, 1] + np.cumsum(half * (ydot[..., 1:] + ydot[..., :-1]), axis=-1)
     return out
+
+
+def trapezoid_weights(steps: int, dt: float = GRID_DT) -> np.ndarray:
+    """(T, T) W with (W f)_i = the trapezoidal integral of f_0 .. f_i over [0, i dt] (row 0 is zero)."""
+    W = np.tril(np.full((steps, steps), dt))
+    W[:, 0] = 0.5 * dt
+    W[np.arange(steps), np.arange(steps)] = 0.5 * dt
+    W[0] = 0.0
+    return W
+
+
+def linearise_pose(velocities: np.ndarray, dt: float = GRID_DT) -> tuple[np.ndarray, np.ndarray]:
+    """The pose `integrate_pose` drives to from pose 0 and its Jacobian in the velocities.
+
+    velocities (T, 3) as (vx, vy, yaw_rate) at steps 0 .. T-1 -> poses (T, 3) as (x, y, yaw) and
+    J (T, 3, T, 3) with J[i, a, j, b] = d pose_i[a] / d velocity_j[b]: what a linear MPC needs to
+    predict the pose of a velocity plan near this one to first order (DDK-MPC, pose kinematic).
+    """
+    v = np.asarray(velocities, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"velocities must be (T, 3), got {v.shape}")
+    T = len(v)
+    W = trapezoid_weights(T, dt)
+    yaw = W @ v[:, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    xdot, ydot = v[:, 0] * c - v[:, 1] * s, v[:, 0] * s + v[:, 1] * c
+    poses = np.stack([W @ xdot, W @ ydot, yaw], axis=1)
+    J = np.zeros((T, 3, T, 3))
+    J[:, 0, :, 0], J[:, 0, :, 1], J[:, 0, :, 2] = W * c, -W * s, -(W * ydot) @ W
+    J[:, 1, :, 0], J[:, 1, :, 1], J[:, 1, :, 2] = W * s, W * c, (W * xdot) @ W
+    J[:, 2, :, 2] = W
+    return poses, J

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ddk.frames import to_vehicle_frame
+from ddk.kinematics import GRID_DT, linearise_pose
 from ddk.mpc_problem import (
     QP,
     SOLVERS,
@@ -110,6 +111,22 @@ class DdkTracker:
     trajectory of the plan just found and solves again (a real-time iteration scheme's loop).
     Without it the read-out is one constant (C, d) for the whole horizon.
 
+    kinematic: the pose outputs are not read from the latent but integrated from the predicted
+    velocities (`ddk.kinematics`, as a model with pose kinematic predicts), linearised each step
+    along the velocities the model predicts under the nominal controls (`nominal`, as above):
+        pose_i ~= pose(vbar)_i + sum_j J_ij (v_j - vbar_j),  v_j = the read-out's velocity rows,
+    so every pose output is a linear function of the whole velocity plan; the velocities stay the
+    read-out's (C, d). The condensed outputs, and so the Hessian, change each step (as linearised);
+    `iterations` > 1 re-linearises along the plan just found. Needs the states (x, y, yaw, vx, vy,
+    yaw_rate) in that order.
+
+    observer (kinematic only; 0 = off): offset-free velocity prediction. The read-out's velocity
+    error at the current state is held over the horizon (as `anchor`), and a velocity drift per
+    step that the model misses, a, is estimated from what the last plan predicted for this step:
+        a <- a + observer (v_measured - v_predicted),   v_i += i a  (i = 1 .. N_p),
+    an integrating disturbance observer (a constant unmodelled acceleration, e.g. braking harder
+    than the model learned); the pose integrates the corrected velocities.
+
     anchor: offset-free tracking with a constant output disturbance (the
     standard output-disturbance model of offset-free MPC). Each step the read-out
     of the encoded current state, C z_0 + d, is compared with the measured state;
@@ -133,11 +150,22 @@ class DdkTracker:
         iterations: int = 1,
         nominal: str = "hold",
         error_profile: float = 0.0,
+        kinematic: bool = False,
+        dt: float = GRID_DT,
+        observer: float = 0.0,
     ) -> None:
         if model.encode is None:
             raise MpcConfigError("DdkTracker needs a model with an encoder")
         if linearised and model.linearise is None:
             raise MpcConfigError("DdkTracker(linearised=True) needs a model with a read-out to linearise (LatentModel.linearise)")
+        if linearised and kinematic:
+            raise MpcConfigError("DdkTracker: linearised and kinematic are two ways to output the pose; choose one")
+        if kinematic and tuple(normalisation.state_names) != KINEMATIC_STATES:
+            raise MpcConfigError(f"DdkTracker(kinematic=True) needs the states {KINEMATIC_STATES}, got {tuple(normalisation.state_names)}")
+        if not dt > 0:
+            raise MpcConfigError(f"dt must be positive, got {dt}")
+        if not 0.0 <= observer <= 1.0 or (observer > 0 and not kinematic):
+            raise MpcConfigError(f"observer must lie in [0, 1] and needs kinematic=True, got {observer} (kinematic={kinematic})")
         if int(iterations) < 1:
             raise MpcConfigError(f"iterations must be >= 1, got {iterations}")
         if nominal not in NOMINALS:
@@ -153,6 +181,12 @@ class DdkTracker:
             raise MpcConfigError(f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}")
         self.model, self.norm, self.anchor = model, normalisation, bool(anchor)
         self.solver = MpcSolver(MpcProblem(model, config), warm_start=warm_start)
+        self.kinematic, self.dt = bool(kinematic), float(dt)
+        self.observer = float(observer)
+        self._accel = np.zeros(3)  # estimated velocity drift per step the model misses (kinematic, observer > 0)
+        self._v_pred: np.ndarray | None = None  # last plan's prediction of the velocities at the next step, physical
+        pb = self.solver.problem
+        self._lti = (pb.Sx.copy(), pb.Su.copy(), pb.offset.copy())  # the read-out's own condensed outputs
         n = model.n
         self.u_phys_min = np.full(n, -np.inf) if u_phys_min is None else vector(u_phys_min, n, "u_phys_min")
         self.u_phys_max = np.full(n, np.inf) if u_phys_max is None else vector(u_phys_max, n, "u_phys_max")
@@ -178,6 +212,8 @@ class DdkTracker:
             r_n = r_n - self._error_profile(np.asarray(state, dtype=np.float64), np.asarray(u_prev, dtype=np.float64))
         if self.linearised:
             plan = self._solve_linearised(z0, s_n, u_prev_n, r_n)
+        elif self.kinematic:
+            plan = self._solve_kinematic(z0, s_v, s_n, u_prev_n, r_n)
         else:
             if self.anchor:  # output disturbance b = s_0 - y_0, held over the horizon
                 C, d = self.model.output
@@ -248,8 +284,59 @@ class DdkTracker:
             controls = _held(plan.u, self.horizon, plan.u[-1])
         return plan
 
+    def kinematic_outputs(
+        self, z0: np.ndarray, v0: np.ndarray, u_prev_n: np.ndarray, controls: np.ndarray, bias: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The condensed outputs (Sx, Su, offset) with the pose integrated from the velocities and
+        linearised along the nominal `controls` (N_p, n) (normalised), from latent z0, the measured
+        velocities v0 (3,) (physical) at step 0 and pose 0; `bias` (m,) is added to the read-out's
+        velocity outputs (the anchor)."""
+        pb = self.solver.problem
+        n_p, n_c, m = pb.n_p, pb.n_c, pb.m
+        Sx0, Su0, off = self._lti
+        off = off.copy()
+        if bias is not None:  # (m,) held, or (N_p, m) per step
+            off[:, 3:] += np.asarray(bias)[..., 3:]
+        phi = np.concatenate([z0, u_prev_n])
+        du = np.diff(np.vstack([u_prev_n, controls[:n_c]]), axis=0).ravel()
+        S, c = self.norm.state_scale, self.norm.state_center
+        Y = (Sx0 @ phi + Su0 @ du).reshape(n_p, m) + off  # nominal outputs, normalised
+        V = np.vstack([np.asarray(v0, dtype=np.float64), Y[:, 3:] * S[3:] + c[3:]])  # physical, steps 0 .. N_p
+        P, J = linearise_pose(V, self.dt)
+        J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
+        steps = np.arange(n_p)[:, None] * m
+        rows_p, rows_v = (steps + np.arange(3)).ravel(), (steps + np.arange(3, 6)).ravel()
+        Sv, Sp, cp = np.tile(S[3:], n_p), np.tile(S[:3], n_p), np.tile(c[:3], n_p)
+        v_const = (off[:, 3:] * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
+        Sx, Su = Sx0.copy(), Su0.copy()
+        Sx[rows_p] = (J @ (Sx0[rows_v] * Sv[:, None])) / Sp[:, None]
+        Su[rows_p] = (J @ (Su0[rows_v] * Sv[:, None])) / Sp[:, None]
+        off[:, :3] = ((P[1:].ravel() + J @ (v_const - V[1:].ravel()) - cp) / Sp).reshape(n_p, 3)
+        return Sx, Su, off
+
+    def _solve_kinematic(self, z0: np.ndarray, s_v: np.ndarray, s_n: np.ndarray, u_prev_n: np.ndarray, r_n: np.ndarray) -> Plan:
+        bias = np.zeros(self.model.m)
+        if self.anchor or self.observer > 0:  # the read-out's velocity error at step 0, held (the pose starts exact)
+            C, d = self.model.output
+            bias = s_n - (C @ z0 + d)
+        S = self.norm.state_scale
+        if self.observer > 0:
+            if self._v_pred is not None:
+                self._accel = self._accel + self.observer * (s_v[3:] - self._v_pred)
+            ramp = np.zeros((self.horizon, self.model.m))
+            ramp[:, 3:] = np.arange(1, self.horizon + 1)[:, None] * self._accel / S[3:]
+            bias = bias + ramp
+        controls = self.nominal_controls(u_prev_n)
+        for _ in range(self.iterations):
+            self.solver.set_condensed(*self.kinematic_outputs(z0, s_v[3:], u_prev_n, controls, bias))
+            plan = self.solver.solve(z0, u_prev_n, r_n)
+            controls = _held(plan.u, self.horizon, plan.u[-1])
+        self._v_pred = plan.y[0, 3:] * S[3:] + self.norm.state_center[3:]
+        return plan
+
 
 NOMINALS = ("hold", "plan")
+KINEMATIC_STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 
 def _held(u: np.ndarray, n: int, last: np.ndarray) -> np.ndarray:

@@ -270,6 +270,20 @@ class MpcProblem:
         self.C, self.offset = C, d
         self.Sx, self.Su = _condense(self.powers, self.G, C, n_p, self.n_c)
 
+    def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
+        """The condensed outputs themselves, Y = Sx phi + Su dU + offset: Sx (N_p m, K + n), Su (N_p m,
+        N_c n), offset (N_p, m). For outputs that are no function of one step's latent alone (a pose
+        integrated from the predicted velocities, linearised: DdkTracker with kinematic=True)."""
+        n_p, m, K, n = self.n_p, self.m, self.K, self.n
+        Sx, Su, offset = (np.asarray(a, dtype=np.float64) for a in (Sx, Su, offset))
+        if Sx.shape != (n_p * m, K + n) or Su.shape != (n_p * m, self.n_c * n) or offset.shape != (n_p, m):
+            raise MpcConfigError(
+                f"condensed outputs need Sx ({n_p * m}, {K + n}), Su ({n_p * m}, {self.n_c * n}), offset ({n_p}, {m}); got {Sx.shape}, {Su.shape}, {offset.shape}"
+            )
+        if not (np.all(np.isfinite(Sx)) and np.all(np.isfinite(Su)) and np.all(np.isfinite(offset))):
+            raise MpcConfigError("condensed outputs must be finite")
+        self.Sx, self.Su, self.offset = Sx, Su, offset
+
     def predict(self, phi: np.ndarray, du: np.ndarray) -> np.ndarray:
         """Outputs y_1 .. y_Np (N_p, m) for augmented state phi = [z; u_prev] and increments du (N_c, n)."""
         return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m) + self.offset

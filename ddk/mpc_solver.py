@@ -171,6 +171,12 @@ class MpcSolver:
         self.problem.set_readout(C, d)
         self._recost()
 
+    def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
+        """New condensed outputs (`MpcProblem.set_condensed`), same dynamics and constraints: a new
+        Hessian and q maps, as `set_readout`."""
+        self.problem.set_condensed(Sx, Su, offset)
+        self._recost()
+
     def _recost(self) -> None:
         P, q_phi, q_ref = qp_cost(self.problem)  # the constraints do not depend on the model: kept
         self.qp = dataclasses.replace(self.qp, P=P, q_phi=q_phi, q_ref=q_ref)

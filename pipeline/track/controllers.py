@@ -47,9 +47,15 @@ class TrackConfig:
     # "linearised" = the model's own read-out linearised along the predicted latent trajectory
     # each step (one output matrix per prediction step)
     output: Output = "least_squares"
-    compare_outputs: Bool = True  # also run DDK-MPC with each other output, as controller ddk_<output>
-    readout_iterations: PositiveInt = 1  # linearised: linearise-and-solve passes per control step
-    readout_nominal: Literal["hold", "plan"] = "hold"  # linearised: along u_prev held ("hold") or the last plan shifted ("plan")
+    # DDK-MPC's pose outputs with output least_squares: "kinematic" = integrated from the predicted
+    # velocities and linearised each step along the nominal plan (ddk.mpc.DdkTracker(kinematic=True),
+    # as a model with pose kinematic predicts); "latent" = read from z like the other states
+    pose: Literal["kinematic", "latent"] = "kinematic"
+    # also run DDK-MPC with each other output, as controller ddk_<output>, and with pose kinematic the
+    # latent pose as ddk_latent_pose
+    compare_outputs: Bool = True
+    readout_iterations: PositiveInt = 1  # linearised, kinematic: linearise-and-solve passes per control step
+    readout_nominal: Literal["hold", "plan"] = "hold"  # linearised, kinematic: along u_prev held ("hold") or the last plan shifted ("plan")
     # DDK-MPC: weight of the newest measured open-loop error profile in its running average (0 = off;
     # ddk.mpc.DdkTracker): the model's recent i-step errors added to its i-step predictions
     error_profile: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
@@ -57,6 +63,9 @@ class TrackConfig:
     readout_ridge: NonNegativeFloat = 1e-8
     readout_horizon: NonNegativeInt = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
     anchor: Bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
+    # DDK-MPC with pose kinematic: offset-free velocities, the gain of the velocity-drift observer
+    # (ddk.mpc.DdkTracker; 0 = off, then `anchor` as for the other outputs)
+    observer: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
     # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
     # normalised units; "normalised": mpc.u_min/u_max as given, in normalised units (the paper's [-1, 1])
     control_bounds: Literal["actuator", "normalised"] = "actuator"
@@ -167,7 +176,7 @@ def _encoder(model: LatentLinearModel) -> Callable[[np.ndarray], np.ndarray]:
     return lambda s: np.asarray(model.encode(np.asarray(s)[None, None, :]))[0]
 
 
-def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str | None = None) -> Built:
+def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str | None = None, pose: str | None = None) -> Built:
     model, norm = setup.model, setup.normalisation
     if model is None or norm is None:
         raise ConfigError("track: controller 'ddk' needs a model and its normalisation")
@@ -175,6 +184,7 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
     if c != 1:
         raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
     output = output or setup.cfg.output
+    kinematic = output == "least_squares" and (pose or setup.cfg.pose) == "kinematic"  # the other outputs read the pose from z
     C = d = linearise = None
     if output == "least_squares":
         C, d, _ = setup.readout(horizon)
@@ -195,6 +205,9 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
         iterations=setup.cfg.readout_iterations,
         nominal=setup.cfg.readout_nominal,
         error_profile=setup.cfg.error_profile,
+        kinematic=kinematic,
+        dt=DT,
+        observer=setup.cfg.observer if kinematic else 0.0,
     )
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:

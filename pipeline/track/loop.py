@@ -117,7 +117,8 @@ def run_track(
 
     progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
 
-    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_<output>" for each other output.
+    With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_latent_pose" (pose kinematic with
+    output least_squares: the same read-out, the pose read from z) and "ddk_<output>" for each other output.
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
     """
     setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data)
@@ -128,6 +129,8 @@ def run_track(
         build, uses_horizon = CONTROLLERS[name]
         runs.append((name, build))
         if name == "ddk" and cfg.compare_outputs:
+            if cfg.output == "least_squares" and cfg.pose == "kinematic":
+                runs.append(("ddk_latent_pose", lambda st, h, r: ddk_controller(st, h, r, "least_squares", "latent")))
             for other in (o for o in OUTPUTS if o != cfg.output):
                 runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
     plan = [(name, build, name not in CONTROLLERS or CONTROLLERS[name][1]) for name, build in runs]

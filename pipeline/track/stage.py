@@ -70,9 +70,9 @@ def write_outputs(out: str | Path, metrics: dict, traces: dict, references: list
             "mean and max over all references (mean of the runs' means, max of their maxes). T_s QP is the OSQP update + "
             "solve per 20 ms step (median of the runs' medians, max of their p99 / max); step is the whole controller "
             "call (frame change, encoding or linearisation and QP rebuild, solve). `ddk` is DDK-MPC with the configured "
-            "output matrix, `ddk_<other>` the same controller with the other one (track.output, track.compare_outputs).\n\n"
-            + table
-            + _readout_section(metrics),
+            "output matrix and pose (track.output, track.pose), `ddk_latent_pose` the same with the pose read from the latent "
+            "instead of integrated from the predicted velocities, `ddk_<other>` the same controller with another output "
+            "matrix (track.compare_outputs).\n\n" + table + _readout_section(metrics),
         )
         written = [tracking.METRICS, tracking.REPORT]
         written += _write_plots(w.path, traces, references)

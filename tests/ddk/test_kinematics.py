@@ -80,3 +80,24 @@ def test_bad_input_is_refused() -> None:
         integrate_pose(np.zeros((10, 5)))
     with pytest.raises(ValueError, match="dt"):
         integrate_pose(np.zeros((10, 6)), dt=0.0)
+
+
+def test_the_pose_linearisation_is_the_integral_and_its_jacobian() -> None:
+    """linearise_pose: the poses are integrate_pose's from pose 0, and J is their central difference
+    quotient in every velocity entry."""
+    from ddk.kinematics import linearise_pose
+
+    rng = np.random.default_rng(5)
+    v = np.column_stack([12 + rng.normal(size=41), 0.3 * rng.normal(size=41), 0.2 * rng.normal(size=41)])
+    poses, J = linearise_pose(v)
+    s = np.zeros((41, 6))
+    s[:, 3:] = v
+    np.testing.assert_allclose(poses, integrate_pose(s)[:, :3], atol=1e-12)
+    h = 1e-6
+    for j in (0, 1, 17, 40):
+        for b in range(3):
+            vp, vm = v.copy(), v.copy()
+            vp[j, b] += h
+            vm[j, b] -= h
+            fd = (linearise_pose(vp)[0] - linearise_pose(vm)[0]) / (2 * h)
+            np.testing.assert_allclose(J[:, :, j, b], fd, atol=1e-7)

@@ -490,3 +490,99 @@ def test_error_profile_of_an_exact_model_is_zero_and_changes_nothing() -> None:
         state = from_vehicle_frame(local[None], state[:3])[0]
         u_prev = u1
     assert fed._profile is not None and np.abs(fed._profile).max() < 1e-9
+
+
+def _kin_tracker(n_p: int = 12, **kw) -> tuple[DdkTracker, LatentModel, Normalisation]:
+    model, norm = kinematic_model()
+    return DdkTracker(model, norm, MpcConfig(n_p=n_p, n_c=n_p), kinematic=True, **kw), model, norm
+
+
+def _velocity_rollout(model: LatentModel, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    Z, z = [], z0
+    for u in controls:
+        z = model.A @ z + model.B @ u
+        Z.append(z)
+    return np.array(Z)
+
+
+def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_order_near_it() -> None:
+    """DDK-MPC with pose kinematic: at the controls it linearised along, the condensed prediction's
+    velocities are the read-out's and its pose is integrate_pose of them from pose 0 (exact); for
+    controls off the nominal the pose error is second order (half the offset, a quarter the error)."""
+    from ddk.kinematics import integrate_pose
+
+    tr, model, norm = _kin_tracker()
+    rng = np.random.default_rng(31)
+    s0 = np.array([0.0, 0.0, 0.0, 11.0, 0.3, 0.15])
+    z0, u_prev = norm.normalise_state(s0), rng.normal(0, 0.3, 2)
+    controls = u_prev + np.cumsum(rng.normal(0, 0.1, (12, 2)), axis=0)
+    pb = tr.solver.problem
+    pb.set_condensed(*tr.kinematic_outputs(z0, s0[3:], u_prev, controls))
+    phi = np.concatenate([z0, u_prev])
+
+    def truth(ctl: np.ndarray) -> np.ndarray:
+        s = np.vstack([s0, norm.denormalise_state(_velocity_rollout(model, z0, ctl))])
+        return integrate_pose(s)[1:]
+
+    def pred(ctl: np.ndarray) -> np.ndarray:
+        return norm.denormalise_state(pb.predict(phi, np.diff(np.vstack([u_prev, ctl]), axis=0)))
+
+    np.testing.assert_allclose(pred(controls), truth(controls), atol=1e-10)
+    off = rng.normal(0, 0.3, (12, 2))
+    e1, e2 = (np.abs(pred(controls + a * off)[:, :3] - truth(controls + a * off)[:, :3]).max() for a in (1.0, 0.5))
+    assert e1 > 1e-6 and 3.5 < e1 / e2 < 4.5
+    np.testing.assert_allclose(pred(controls + off)[:, 3:], truth(controls + off)[:, 3:], atol=1e-10)  # velocities stay linear
+
+
+def _kinematic_plant(model: LatentModel, norm: Normalisation, extra_accel: float = 0.0):
+    """The model's own velocity dynamics, the pose integrated exactly, plus an unmodelled constant
+    acceleration on vx [m/s^2]."""
+    from ddk.kinematics import integrate_pose
+
+    def step(state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        local = np.zeros(6)
+        local[3:] = state[3:]
+        nxt = norm.denormalise_state(model.A @ norm.normalise_state(local) + model.B @ norm.normalise_control(u))
+        nxt[3] += extra_accel * 0.02
+        two = integrate_pose(np.array([local, [0, 0, 0, *nxt[3:]]]))[1]
+        return from_vehicle_frame(two[None], state[:3])[0]
+
+    return step
+
+
+@pytest.mark.parametrize("extra_accel", [0.0, -1.5])
+def test_the_velocity_observer_learns_an_unmodelled_acceleration_and_nothing_else(extra_accel: float) -> None:
+    """With the plant equal to the model the observer's estimate stays 0 and the controls are those
+    without it; with a constant unmodelled braking it converges to that acceleration per step."""
+    obs, model, norm = _kin_tracker(15, observer=0.05)
+    plain, _, _ = _kin_tracker(15)
+    plant = _kinematic_plant(model, norm, extra_accel)
+    state, u_prev = np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]), np.array([0.0, 0.1])
+    ref = np.zeros((400, 6))
+    ref[:, 3] = 10.0
+    ref[:, 0] = 10.0 * 0.02 * np.arange(1, 401)
+    for k in range(300):
+        u, _ = obs.step(state, ref[k : k + 15], u_prev)
+        if extra_accel == 0.0:
+            np.testing.assert_allclose(u, plain.step(state, ref[k : k + 15], u_prev)[0], atol=1e-8)
+            np.testing.assert_allclose(obs._accel, 0.0, atol=1e-10)
+        state, u_prev = plant(state, u), u
+    np.testing.assert_allclose(obs._accel, [extra_accel * 0.02, 0.0, 0.0], atol=1e-6)
+
+
+def test_kinematic_tracking_is_refused_where_it_cannot_apply() -> None:
+    model, norm = kinematic_model()
+    cfg = MpcConfig(n_p=5, n_c=5)
+    with pytest.raises(MpcConfigError, match="choose one"):
+        DdkTracker(
+            LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=lambda z: (z, z)), norm, cfg, linearised=True, kinematic=True
+        )
+    other = Normalisation(
+        ("a", "b", "c", "d", "e", "f"), norm.control_names, norm.state_center, norm.state_scale, norm.control_center, norm.control_scale
+    )
+    with pytest.raises(MpcConfigError, match="needs the states"):
+        DdkTracker(model, other, cfg, kinematic=True)
+    with pytest.raises(MpcConfigError, match="observer"):
+        DdkTracker(model, norm, cfg, observer=0.1)
+    with pytest.raises(MpcConfigError, match="observer"):
+        DdkTracker(model, norm, cfg, kinematic=True, observer=1.5)

@@ -193,3 +193,24 @@ def test_track_mpc_section_reaches_both_mpcs() -> None:
         build(TrackConfig, {"pure_pursuit": {"pp_kp": 1.0}}, "p.yaml: track")
     with pytest.raises(ConfigError, match="readout_nominal"):
         TrackConfig(readout_nominal="future")
+
+
+def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_complete() -> None:
+    """pose kinematic (the default) with output least_squares: the run list holds ddk and, with
+    compare_outputs, ddk_latent_pose (same read-out, pose read from z) before the other outputs;
+    both fly the first bend of the course on the linear surrogate. The observer needs [0, 1]."""
+    model = linear_surrogate()
+    C = np.eye(6, model.A.shape[0])
+    model.read_linearised = lambda Z: (np.asarray(Z) @ C.T, np.tile(C, (len(Z), 1, 1)))
+    segs = surrogate_segments(model, count=60, steps=16)
+    ref = hand_made_course()
+    ref = type(ref)(ref.name, ref.states[:200])
+    cfg = TrackConfig(horizons=(15,), references=0, controllers=("ddk",), readout_horizon=15, readout_windows=200)
+    assert (cfg.pose, cfg.output, cfg.compare_outputs) == ("kinematic", "least_squares", True)
+    metrics, _ = run_track([ref], cfg, model=model, normalisation=NORM, readout_data=segs)
+    assert list(metrics["runs"]) == ["ddk", "ddk_latent_pose", "ddk_paper", "ddk_linearised"]
+    for name in ("ddk", "ddk_latent_pose"):
+        m = metrics["runs"][name]["15|15"][ref.name]
+        assert m["completed"] and m["mean"]["p2p"] < 2.0
+    with pytest.raises(ConfigError, match="observer"):
+        build(TrackConfig, {"observer": 1.5}, "params.yaml: track")
