@@ -11,6 +11,9 @@ vectors q, l, u) goes to:
   daqp cold a fresh DAQP workspace every step (no active set carried over)
   tight     OSQP at eps 1e-10 with polishing: the reference for the first-move error
 
+With 6 outputs (the DESIGN.md states) a second block times DDK-MPC with pose kinematic (the
+default controller, track.pose), whose QP has a new Hessian every step (`run_kinematic`).
+
 Times include building the step's vectors (q from the state and reference, l and u from u_prev)
 for every line, the floor included, so the ratios compare like with like. Goal (issue 11):
 median <= 5x the floor and p99 <= 10x, first-move error <= 1e-6. With --model the QP is the
@@ -32,6 +35,17 @@ import osqp
 import scipy.linalg
 
 from ddk.mpc import LatentModel, MpcConfig, MpcProblem, MpcSolver, block_diagonal_powers
+from ddk.normalise import Normalisation
+
+# the synthetic model's outputs read as the DESIGN.md states (for the pose-kinematic block)
+SYNTHETIC_NORM = Normalisation(
+    ("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+    ("steer", "pedal"),
+    np.array([0, 0, 0, 10.0, 0, 0]),
+    np.array([20.0, 10.0, 0.5, 5.0, 0.5, 0.3]),
+    np.zeros(2),
+    np.ones(2),
+)
 
 
 def ddk_like_model(K: int, m: int, n: int, horizon: int, seed: int) -> LatentModel:
@@ -57,13 +71,13 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     from ddk.config import build
     from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
-    from pipeline.synth.vehicle import VehicleParams
+    from pipeline.car import suv_car
     from pipeline.track import Setup, TrackConfig, load_training_segments
 
     net = load_model(model_dir)
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}
     cfg = build(TrackConfig, track, f"{params}: track")
-    mpc = Setup(cfg, VehicleParams(), net.normalisation, net).mpc(horizon)
+    mpc = Setup(cfg, suv_car(cfg.dt_sim), net.normalisation, net).mpc(horizon)
     settings = {k: getattr(mpc, k) for k in ("q", "r", "rho", "u_min", "u_max", "du_min", "du_max", "eps_max")}
     C = d = None
     what = f"trained {model_dir}, output paper"
@@ -155,6 +169,75 @@ def run(model: LatentModel, settings: dict, N: int, steps: int, seed: int, eps: 
     }
 
 
+def run_kinematic(model: LatentModel, norm: Normalisation, settings: dict, N: int, steps: int, seed: int, eps: float) -> dict:
+    """As `run`, for DDK-MPC with pose kinematic (the default controller): every step has its own
+    condensed outputs (the pose linearised along the nominal plan), so a new Hessian. Each line's
+    time then includes forming this step's QP (condensing and the cost, the same work for all):
+    the floor factors the new Hessian and solves the unconstrained minimiser, the solvers take the
+    new Hessian (`MpcSolver.set_condensed`) and solve; osqp and daqp warm-started as in `run`."""
+    from ddk.mpc import DdkTracker, qp_cost
+
+    cfgs = {name: MpcConfig(n_p=N, n_c=N, eps_abs=eps, eps_rel=eps, solver=name, **settings) for name in ("osqp", "daqp")}
+    trackers = {
+        name: DdkTracker(LatentModel(A=model.A, B=model.B, m=model.m, C=model.C, d=model.d, encode=lambda s: s), norm, cfg, kinematic=True)
+        for name, cfg in cfgs.items()
+    }
+    problem = trackers["daqp"].solver.problem
+    nu = N * model.n
+    potrf, potrs = scipy.linalg.lapack.dpotrf, scipy.linalg.lapack.dpotrs
+    ref = reference(model, steps + N + 1, seed)
+    z, u_prev = np.zeros(model.K), np.zeros(model.n)
+    C, d = model.output
+    times: dict[str, list[float]] = {k: [] for k in ("floor", "osqp", "daqp")}
+    err: dict[str, list[float]] = {k: [] for k in ("osqp", "daqp")}
+    for k in range(steps):
+        y_ref = ref[k : k + N]
+        phi = np.concatenate([z, u_prev])
+        v0 = norm.denormalise_state(C @ z + d)[3:]
+        cond = trackers["daqp"].kinematic_outputs(z, v0, u_prev, np.tile(u_prev, (N, 1)))
+        t0 = time.perf_counter()
+        problem.set_condensed(*cond)
+        P, q_phi, q_ref = qp_cost(problem)
+        qp = trackers["daqp"].solver.qp
+        q = q_phi @ phi - q_ref @ (y_ref - problem.offset).ravel()
+        Pd = P.toarray()
+        L, info = potrf(Pd[:nu, :nu], lower=True)
+        x_free, _ = potrs(L, -q, lower=True)
+        times["floor"].append(time.perf_counter() - t0)
+        assert info == 0, "P is not positive definite"
+        plans = {}
+        for name, tr in trackers.items():
+            t0 = time.perf_counter()
+            tr.solver.set_condensed(*cond)
+            plans[name] = tr.solver.solve(z, u_prev, y_ref)
+            times[name].append(time.perf_counter() - t0)
+        qp = trackers["daqp"].solver.qp
+        qv, lv, uv = qp.vectors(phi, u_prev, y_ref - problem.offset)
+        tight = osqp_workspace(qp, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+        tight.update(q=qv, l=lv, u=uv)
+        rt = tight.solve(raise_error=False)
+        for name, plan in plans.items():
+            err[name].append(float(np.abs(plan.first - (u_prev + rt.x[: model.n])).max()))
+        u_first = plans["daqp"].first
+        z = model.A @ z + model.B @ u_first
+        u_prev = u_first
+    return {"N": N, "n_var": nu + 1, "times": times, "err": err, "fallbacks": {k: dict(t.solver.fallbacks) for k, t in trackers.items()}}
+
+
+def report_kinematic(r: dict) -> None:
+    floor = stats_ms(r["times"]["floor"])
+    print(f"  pose kinematic (a new Hessian each step; every line includes forming it): {r['n_var']} variables")
+    for name, t in r["times"].items():
+        med, p99, mx = stats_ms(t)
+        e = r["err"].get(name)
+        es = f"{np.median(e):.1e} / {np.max(e):.1e}" if e else "-"
+        print(f"  {name:10s} {med:8.3f} {p99:8.3f} {mx:8.3f}      {med / floor[0]:9.2f}x / {p99 / floor[1]:6.2f}x          {es}")
+    d = stats_ms(r["times"]["daqp"])
+    ok = d[0] <= 5 * floor[0] and d[1] <= 10 * floor[1] and max(r["err"]["daqp"]) <= 1e-6
+    print(f"  fallbacks: {r['fallbacks']}")
+    print(f"  goal (daqp median <= 5x floor, p99 <= 10x floor, first-move error <= 1e-6): {'met' if ok else 'NOT met'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=1000)
@@ -169,8 +252,12 @@ def main() -> None:
     print(f"OSQP {osqp.__version__} (eps {args.eps:g}), DAQP {importlib.metadata.version('daqp')}, {args.steps} closed-loop steps per horizon")
     for N in args.horizon or [30, 40]:
         settings: dict = {}
+        norm = None
         if args.model:
             model, settings, what = trained_model(args.model, args.episodes, args.params, N)
+            from ddk.registry import load_model
+
+            norm = load_model(args.model).normalisation
         else:
             model, what = ddk_like_model(22, 6, 2, N, args.seed), "synthetic DDK-shaped model K=22"
         r = run(model, settings, N, args.steps, args.seed, args.eps)
@@ -189,6 +276,8 @@ def main() -> None:
         ok = d[0] <= 5 * floor[0] and d[1] <= 10 * floor[1] and max(r["err"]["daqp"]) <= 1e-6
         print(f"  fallbacks: {r['fallbacks']}")
         print(f"  goal (daqp median <= 5x floor, p99 <= 10x floor, first-move error <= 1e-6): {'met' if ok else 'NOT met'}")
+        if model.m == 6:
+            report_kinematic(run_kinematic(model, norm or SYNTHETIC_NORM, settings, N, args.steps, args.seed, args.eps))
 
 
 if __name__ == "__main__":
