@@ -142,6 +142,7 @@ stages:
       deps:
         - data/episodes
         - ddk/model.py
+        - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/mlp.py
         - ddk/koopman.py
@@ -230,6 +231,7 @@ stages:
       - ddk/koopman.py
       - ddk/mlp.py
       - ddk/model.py
+      - ddk/kinematics.py
       - ddk/model_config.py
       - ddk/modelfile.py
       - ddk/normalise.py
@@ -293,6 +295,7 @@ stages:
         - ddk/koopman.py
         - ddk/mlp.py
         - ddk/model.py
+        - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/modelfile.py
         - ddk/normalise.py
@@ -350,6 +353,7 @@ stages:
         - ddk/koopman.py
         - ddk/mlp.py
         - ddk/model.py
+        - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/modelfile.py
         - ddk/normalise.py

@@ -65,7 +65,7 @@ class TrackConfig:
     anchor: Bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
     # DDK-MPC with pose kinematic: offset-free velocities, the gain of the velocity-drift observer
     # (ddk.mpc.DdkTracker; 0 = off, then `anchor` as for the other outputs)
-    observer: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
+    observer: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.03
     # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
     # normalised units; "normalised": mpc.u_min/u_max as given, in normalised units (the paper's [-1, 1])
     control_bounds: Literal["actuator", "normalised"] = "actuator"
