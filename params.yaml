@@ -59,7 +59,7 @@ model:                      # m, n come from the data
   readout: modes            # paper | residual | modes (exact at step 0)
   state_dynamics: coupled   # diagonal (the paper's A) | coupled
   canonical_frame: false    # predict in the state's own frame
-  pose: kinematic           # kinematic | latent (the paper's)
+  pose: auto                # kinematic | latent (the paper's) | auto (val)
 
 train:
   seed: 0

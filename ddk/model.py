@@ -256,7 +256,8 @@ class KoopmanPredictor:
 
     def with_pose(self, pose: Pose) -> KoopmanPredictor:
         """The same trained model with the other pose read-out (shares the network): what evaluate
-        scores beside a kinematic-pose model as its latent-pose view."""
+        scores beside a kinematic-pose model as its latent-pose view. ("auto" is resolved by training,
+        an unresolved one predicts as "latent".)"""
         if pose not in POSES:
             raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
         view = copy.copy(self)

@@ -33,7 +33,7 @@ READOUTS: tuple[str, ...] = get_args(Readout)
 POSE = ("x", "y", "yaw")  # the states canonical_frame moves
 StateDynamics = Literal["diagonal", "coupled"]
 STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
-Pose = Literal["latent", "kinematic"]
+Pose = Literal["latent", "kinematic", "auto"]
 POSES: tuple[str, ...] = get_args(Pose)
 STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")  # the states a kinematic pose reads, in DESIGN.md's order
 
@@ -81,9 +81,11 @@ class ModelConfig:
     canonical_frame: Bool = False
     # "kinematic": a prediction's pose (x, y, yaw) is the planar kinematics of its own predicted
     # velocities from the current pose (ddk.kinematics.integrate_pose), the velocities the latent
-    # model's read-out; "latent": the paper's, every state read from z. Training is the same for
-    # both (the latent pose is trained as before); a model file without the key is "latent".
-    pose: Pose = "kinematic"
+    # model's read-out; "latent": the paper's, every state read from z; "auto": training picks the
+    # one with the lower position error on the validation windows (ddk.train.choose_pose) and the
+    # model file records the choice. Training is the same for all (the latent pose is trained as
+    # before); a model file without the key is "latent".
+    pose: Pose = "auto"
 
     def __post_init__(self) -> None:
         if self.K < self.m:

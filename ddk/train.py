@@ -16,11 +16,12 @@ run: that depends on the machine, and the summary says when it happened.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
@@ -29,8 +30,10 @@ from pydantic import Field, Strict
 from ddk.config import Bool, FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, config
 from ddk.distributed import World, leave, local_device, world_from_env, wrap
 from ddk.errors import ConfigError
+from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
+from ddk.model_config import STATE
 from ddk.normalise import Normalisation
 from ddk.windows import Batch, WindowSampler
 
@@ -179,6 +182,33 @@ def train(
         leave(world)
 
 
+def choose_pose(predictor: KoopmanPredictor, sampler: WindowSampler, count: int, rng: np.random.Generator, batch: int = 64) -> dict[str, Any]:
+    """model.pose auto: "kinematic" or "latent", whichever predicts the position (x, y) of `count`
+    windows of `sampler` (validation) better over the whole horizon (RMSE over windows, steps 1..p,
+    both coordinates); both errors are returned. A model whose states are not DESIGN.md's six gets
+    "latent" (there is no kinematics to integrate)."""
+    norm = predictor.normalisation
+    if tuple(norm.state_names) != STATE:
+        return {"chosen": "latent", "reason": f"states {list(norm.state_names)} are not {list(STATE)}"}
+    win = sampler.fixed(count, rng)
+    states = norm.denormalise_state(win.states.astype(np.float64))
+    controls = norm.denormalise_control(win.controls.astype(np.float64))
+    c = predictor.history
+    latent = predictor.with_pose("latent")
+    pred = np.concatenate([latent.predict(states[a : a + batch, :c], controls[a : a + batch]) for a in range(0, len(states), batch)])
+    return {**pick_pose(pred, states[:, c - 1 :]), "windows": len(states), "horizon_steps": sampler.p}
+
+
+def pick_pose(latent: np.ndarray, true: np.ndarray) -> dict[str, Any]:
+    """Predictions with the latent pose (W, H + 1, 6) and the truth (W, H + 1, 6), physical, in one
+    frame: the position RMSE (x, y together, steps 1..H) of the latent pose and of the kinematic one
+    (integrate_pose of the same predictions), and the lower of the two (kinematic on a tie)."""
+    rmse = {}
+    for pose, p in (("latent", latent), ("kinematic", integrate_pose(latent))):
+        rmse[pose] = float(np.sqrt(np.mean(np.sum((p[:, 1:, :2] - true[:, 1:, :2]) ** 2, axis=-1))))
+    return {"chosen": "kinematic" if rmse["kinematic"] <= rmse["latent"] else "latent", "position_rmse_m": rmse}
+
+
 def _train(
     model_cfg: ModelConfig,
     cfg: TrainConfig,
@@ -277,6 +307,12 @@ def _train(
             break
 
     net.load_state_dict(best_state)
+    pose_choice = None
+    if model_cfg.pose == "auto":  # drawn after training, from its own stream: the weights do not depend on it
+        pose_choice = choose_pose(
+            KoopmanPredictor(copy.deepcopy(net).cpu(), normalisation), samplers["val"], cfg.val_windows, np.random.default_rng([cfg.seed, 2])
+        )
+        net.cfg = dataclasses.replace(net.cfg, pose=pose_choice["chosen"])
     summary = {
         "late_gain": _late_gain(history),
         "kind": kind,
@@ -295,4 +331,6 @@ def _train(
         "episodes_too_short": {k: s.episodes_short for k, s in samplers.items()},
         "sequences_per_second": round(steps * cfg.batch_size / max(time.monotonic() - t0, 1e-9), 1),
     }
+    if pose_choice is not None:
+        summary["pose"] = pose_choice
     return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary), history, summary)

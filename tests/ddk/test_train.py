@@ -293,3 +293,60 @@ def test_min_delta_ends_a_creeping_run_and_rows_carry_progress() -> None:
     train(TINY, cfg, eps[:3], eps[3:], UNIT, "ddk", progress=rows.append)
     assert [r["epochs"] for r in rows] == [3, 3, 3] and rows[-1]["eta_s"] == 0.0
     assert rows[0]["eta_s"] >= 0 and math.isfinite(rows[0]["val_loss"])
+
+
+def _arc(T: int = 101) -> np.ndarray:
+    """Physically consistent states: speed and yaw rate vary, the pose is their trapezoidal integral."""
+    from ddk.kinematics import integrate_pose
+
+    t = np.arange(T) * 0.02
+    s = np.zeros((T, 6))
+    s[0, :3] = (1.0, -2.0, 0.3)
+    s[:, 3], s[:, 4], s[:, 5] = 12 + np.sin(t), 0.2 * np.cos(t), 0.3 * np.sin(0.5 * t)
+    return integrate_pose(s)
+
+
+def test_pick_pose_takes_the_read_out_that_predicts_the_position_better() -> None:
+    """Oracle: exact velocities with a pose 0.5 m off -> kinematic (RMSE 0 against 0.5); the exact
+    pose with velocities 10 % off -> latent (RMSE 0)."""
+    from ddk.train import pick_pose
+
+    true = np.stack([_arc(), _arc()])
+    off = true.copy()
+    off[:, 1:, 0] += 0.3
+    off[:, 1:, 1] += 0.4
+    got = pick_pose(off, true)
+    assert got["chosen"] == "kinematic"
+    assert got["position_rmse_m"]["latent"] == pytest.approx(0.5, rel=1e-12)
+    assert got["position_rmse_m"]["kinematic"] < 1e-12
+    slow = true.copy()
+    slow[:, 1:, 3] *= 0.9
+    got = pick_pose(slow, true)
+    assert got["chosen"] == "latent" and got["position_rmse_m"]["latent"] == 0.0 and got["position_rmse_m"]["kinematic"] > 0.1
+
+
+def test_pose_auto_is_resolved_by_training_and_recorded() -> None:
+    """model.pose auto: training scores both pose read-outs on validation windows drawn from their own
+    stream (the weights equal a latent-pose run's), saves the chosen one and records both errors;
+    the figures are those of the returned model's two views on the same windows."""
+    from ddk.train import choose_pose
+    from ddk.windows import WindowSampler
+
+    names = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+    norm = Normalisation(names, ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 4, 120, seed=4)
+    cfg = train_config(seed=3, p=10, batch_size=16, lr=1e-2, epochs=2, steps_per_epoch=5, val_windows=32, patience=100, max_minutes=0)
+    auto = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], norm, "ddk")
+    latent = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="latent"), cfg, eps[:3], eps[3:], norm, "ddk")
+    sa, sl = auto.predictor.net.state_dict(), latent.predictor.net.state_dict()
+    assert all(torch.equal(sa[k], sl[k]) for k in sa)
+    choice = auto.summary["pose"]
+    assert choice["chosen"] in ("latent", "kinematic") and auto.predictor.pose == choice["chosen"] == auto.predictor.net.cfg.pose
+    sampler = WindowSampler(eps[3:], 1, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
+    again = choose_pose(latent.predictor, sampler, cfg.val_windows, np.random.default_rng([cfg.seed, 2]))
+    assert again == choice
+    assert "pose" not in latent.summary and latent.predictor.pose == "latent"
+    # states that are not DESIGN.md's: nothing to integrate
+    other = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], UNIT, "ddk")
+    assert other.predictor.pose == "latent" and "are not" in other.summary["pose"]["reason"]

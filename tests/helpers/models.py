@@ -17,7 +17,7 @@ def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0) -> Path:
     from pipeline.channels import STATE
 
     torch.manual_seed(seed)
-    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,))
+    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic")
     norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     with writer(Path(directory), "train") as w:
         save(KoopmanNet(cfg, kind=kind), norm, w.path)
