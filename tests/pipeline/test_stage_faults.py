@@ -129,7 +129,14 @@ def test_two_concurrent_ingests_into_one_folder_the_second_fails_cleanly(car: di
     out = tmp_path / "ingested"
     first = _spawn_ingest(car, car["logs"], out)
     _wait_for(lambda: any(tmp_path.glob(".ingested.tmp-*")), first)  # it holds the lock
-    res = CliRunner().invoke(app, _ingest_args(car, car["logs"], out))
+    # Stopped, it keeps the lock for as long as the second run takes, however loaded the machine
+    # (it used to finish first now and then under load, and the second run then rightly succeeded).
+    first.send_signal(signal.SIGSTOP)
+    try:
+        assert first.poll() is None and any(tmp_path.glob(".ingested.tmp-*")), "the first ingest finished before it could be paused"
+        res = CliRunner().invoke(app, _ingest_args(car, car["logs"], out))
+    finally:
+        first.send_signal(signal.SIGCONT)
     assert res.exit_code == 2 and "another ingest run is writing this folder" in res.output
     assert first.wait(timeout=600) == 0
     assert sorted(p.name for p in out.glob("*.parquet")) == [f"drive{i}.parquet" for i in range(8)]
