@@ -107,6 +107,12 @@ class Plausibility(Record):
     warnings: list[str] = []
 
 
+class PoseChoice(Record):
+    chosen: str
+    position_rmse_m: dict[str, float] | None = None  # validation position RMSE of each pose read-out
+    reason: str | None = None  # when there was nothing to compare
+
+
 class Training(Record):
     seconds: float | None = None  # Koopman training
     fit_seconds_total: float | None = None  # baselines: the whole fit
@@ -118,6 +124,7 @@ class Training(Record):
     best_epoch: int | None = None
     best_val_loss: float | None = None
     plausibility: Plausibility | None = None  # physics baseline
+    pose: PoseChoice | None = None  # Koopman model.pose auto: what training chose, and why
 
 
 class ModelFile(Record):
@@ -147,6 +154,8 @@ class ModelSummary:
     best_val_loss: float | None
     eigenvalues: np.ndarray | None
     plausibility: Plausibility | None = None
+    pose: str | None = None  # a Koopman model's pose read-out (model.pose)
+    pose_choice: PoseChoice | None = None
 
 
 def _count(v: Any) -> int:
@@ -191,4 +200,6 @@ def model_summary(directory: str | Path) -> ModelSummary:
         best_val_loss=tr.best_val_loss,
         eigenvalues=mu,
         plausibility=tr.plausibility,
+        pose=(cfg.model or {}).get("pose"),
+        pose_choice=tr.pose,
     )

@@ -24,6 +24,7 @@ from pipeline.report.markdown import display_name, fmt_factor, fmt_modulus, hori
 
 UNSTABLE_TOL = 1e-9  # |mu| above 1 + this counts as unstable (rounding of a unit eigenvalue is not)
 SUBSYSTEM_SUFFIX = "-subsystem"  # as pipeline.evaluate names a model's interpretable subsystem
+LATENT_POSE_SUFFIX = "-latent_pose"  # as pipeline.evaluate names a kinematic-pose model scored with the pose read from z
 CONSTANT_VELOCITY = "constant_velocity"
 GROUPS: dict[str, tuple[str, ...]] = {"positions": ("x", "y"), "velocities": ("vx", "vy", "yaw_rate")}
 # The paper (Sec. IV, Table VI): DDK and DeepEDMD overwhelm WDDK and LRAN in position.

@@ -83,6 +83,15 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             notes.append("**unstable (\\|μ\\| > 1)**")
         if i.plausibility is not None and not i.plausibility.ok:
             notes += [f"**{esc(w)}**" for w in i.plausibility.warnings] or ["**implausible fit**"]
+        if i.pose == "kinematic":
+            pc = i.pose_choice
+            rmse = pc.position_rmse_m if pc is not None else None
+            chosen = f", chosen on the validation windows (position RMSE {rmse['kinematic']:.3g} m, latent {rmse['latent']:.3g} m)" if rmse else ""
+            notes.append(f"pose integrated from the predicted velocities{chosen}; `{name}-latent_pose`: the same model with the pose read from z")
+        elif i.pose_choice is not None and i.pose_choice.chosen == "latent":
+            rmse = i.pose_choice.position_rmse_m
+            why = f"position RMSE {rmse['latent']:.3g} m against kinematic {rmse['kinematic']:.3g} m" if rmse else (i.pose_choice.reason or "")
+            notes.append(f"pose read from z, chosen on the validation windows ({esc(why)})")
         if name not in evaluated:
             notes.append("not in this evaluation")
         rows.append(

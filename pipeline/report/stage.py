@@ -30,7 +30,7 @@ from pipeline.artifacts.tracking import TrackingFolder, read_tracking
 from pipeline.channels import STATE
 from pipeline.config import read_params
 from pipeline.plan import PLANT_MODEL, explain
-from pipeline.report.findings import automatic_reading, model_roles
+from pipeline.report.findings import LATENT_POSE_SUFFIX, automatic_reading, model_roles
 from pipeline.report.markdown import (
     comparison_table,
     esc,
@@ -213,9 +213,12 @@ def run_report(
         md: list[str] = ["# DDK vehicle model: evaluation report\n"]
         win = summary.windows
         n_sub = sum(1 for _, parent in model_roles(metrics, summary.models).values() if parent is not None)
+        n_pose = sum(1 for name in metrics if name.endswith(LATENT_POSE_SUFFIX))
+        parts = [f"{n_sub} interpretable subsystem{'s' if n_sub > 1 else ''}"] if n_sub else []
+        parts += [f"{n_pose} kinematic-pose model{'s' if n_pose > 1 else ''} with the pose read from z (`-latent_pose`)"] if n_pose else []
         md.append(
             f"Open-loop multi-step prediction of {len(metrics)} models"
-            + (f" (including {n_sub} interpretable subsystem{'s' if n_sub > 1 else ''})" if n_sub else "")
+            + (f" (including {' and '.join(parts)})" if parts else "")
             + f" on the stored **{summary.split}** windows "
             f"({fmt_count(win.scored)} scored"
             + "".join(f", {n} skipped: {k.replace('_', ' ')}" for k, n in win.skipped.items() if n)

@@ -64,6 +64,8 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     mdir.mkdir(parents=True)
     save_file({"A": np.zeros((4, 4)), "B": np.zeros((4, 2)), "enc.w": np.zeros((3, 5))}, str(mdir / "weights.safetensors"))
     cfg = _ddk_config(12, 81.5, 0.0123)
+    cfg["model"]["pose"] = "kinematic"  # chosen by model.pose auto, as ddk/train.py records it
+    cfg["training"]["pose"] = {"chosen": "kinematic", "position_rmse_m": {"latent": 1.5, "kinematic": 0.75}, "windows": 32, "horizon_steps": 50}
     cfg["weights"] = {"file": "weights.safetensors", "sha256": hashlib.sha256((mdir / "weights.safetensors").read_bytes()).hexdigest()}
     write_config(mdir, cfg)
     seal(mdir, "train")
@@ -189,6 +191,10 @@ def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], r
     assert row["ddk"]["kind"] == "ddk, 4 lifted" and row["ddk"]["stopped by"] == "epochs (best epoch 11)"
     assert row["ddk"]["max \\|μ\\|"] == "**1.0030**" and "unstable" in row["ddk"]["note"] and "sha256" not in row["ddk"]["note"]
     assert "fewer epochs than ddk (5 vs 12)" in row["wddk"]["note"] and "not in this evaluation" in row["wddk"]["note"]
+    assert (
+        "pose integrated from the predicted velocities, chosen on the validation windows (position RMSE 0.75 m, latent 1.5 m)" in row["ddk"]["note"]
+    )
+    assert "pose" not in row["wddk"]["note"]
 
     ingest = _tables_after(report, "## Ingest quality")
     totals = dict((r[0], r[1]) for r in ingest[0][1:])
@@ -615,3 +621,10 @@ def test_cli(inputs: dict[str, Path], tmp_path: Path) -> None:
     md = (tmp_path / "r" / "report.md").read_text()
     assert "## Models" in md and "## CAN replay" not in md
     assert "none.json does not exist" in _section(md, "## Optional stages")
+
+
+def test_the_report_names_the_latent_pose_rows_as_evaluate_does() -> None:
+    from pipeline import evaluate
+    from pipeline.report import findings
+
+    assert findings.LATENT_POSE_SUFFIX == evaluate.LATENT_POSE_SUFFIX and findings.SUBSYSTEM_SUFFIX == evaluate.SUBSYSTEM_SUFFIX
