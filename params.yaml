@@ -17,7 +17,7 @@ synth:
   format: blf               # blf | asc | log | trc
   dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
   workers: 2                # 1 = in-process
-  recording: production     # production (as a real car logs) | clean (docs/contracts.md)
+  recording: production     # production | clean (docs/contracts.md)
   ins_rate_hz: 50           # production: rate of the INS export [Hz]
 
 ingest:
@@ -34,7 +34,7 @@ ingest:
 
 episodes:
   seed: 11
-  split: {by: log, fractions: {train: 0.7, val: 0.15, test: 0.15}, block_s: 120.0, guard_s: null}  # log | time | pinned (pipeline/splits.py)
+  split: {by: log, fractions: {train: 0.7, val: 0.15, test: 0.15}, block_s: 120.0, guard_s: null}  # log | time | pinned
   min_speed: 0.0            # [m/s] trim standstill (0 = off)
   standstill_s: 2.0
   min_length_s: 12.0        # shorter runs dropped (counted)
@@ -56,10 +56,10 @@ model:                      # m, n come from the data
   init_radius: [0.99, 0.9999]  # slow modes reach 10 s
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
-  readout: modes            # paper | residual | modes (exact at step 0)
+  readout: modes            # paper | residual | modes
   state_dynamics: coupled   # diagonal (the paper's A) | coupled
   canonical_frame: false    # predict in the state's own frame
-  pose: auto                # kinematic | latent (the paper's) | auto (val)
+  pose: auto                # auto | kinematic | latent (paper)
 
 train:
   seed: 0
@@ -75,14 +75,14 @@ train:
   max_minutes: 0            # wall-clock cap; 0 = none
   val_windows: 1024
   patience: 15              # epochs without improvement
-  min_delta: 0.0            # relative improvement that resets patience
+  min_delta: 0.0            # relative gain that resets patience
   grad_clip: 1.0            # 0 = off (docs/tuning.md)
   threads: 2                # torch threads; 0 = torch's default
   alpha_r: 50.0             # paper 1: too weak at stride 20
   alpha_l: 1.0              # paper
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
-  horizon_gamma: 1.5        # L_mr weight of step i ~ i^-gamma; 0 = paper
+  horizon_gamma: 1.5        # L_mr step weight i^-gamma; 0 = paper
   offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg] (paper)
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
@@ -105,17 +105,17 @@ report: {}
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
-  output: least_squares     # least_squares | linearised | paper (C = [I 0])
-  pose: kinematic           # kinematic | latent (least_squares only)
-  compare_outputs: true     # also ddk_latent_pose, ddk_paper, ddk_linearised
+  output: least_squares     # least_squares | linearised | paper
+  pose: kinematic           # kinematic | latent
+  compare_outputs: true     # also the other outputs and pose
   readout_iterations: 1     # linearised: passes per step
   readout_nominal: hold     # linearised: hold | plan
-  error_profile: 0.0        # open-loop error profile weight (0 = off)
+  error_profile: 0.0        # error profile weight (0 = off)
   readout_windows: 2000
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon
   anchor: false             # offset-free read-out (docs/tuning.md)
-  observer: 0.03            # pose kinematic: velocity-drift gain
+  observer: 0.03            # velocity-drift gain (0 = off)
   control_bounds: actuator  # actuator | normalised (mpc.u_*)
   mpc:                      # both MPCs (normalised); N_p: horizons
     q: [1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0]  # x, y, yaw, vx, vy, yaw_rate
@@ -154,7 +154,7 @@ baselines:                  # key = models/<key>
     offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}
     window_seed: 13
   physics:                  # dynamic bicycle; car from the profile
-    geometry: true          # use the profile's lf, lr (else the free form)
+    geometry: true          # the profile's lf, lr (else free)
     v_min: 1.0              # below: quasi-static lateral state
     fit_min_speed: 3.0
     substeps: 4
