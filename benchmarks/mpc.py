@@ -224,9 +224,9 @@ def run_kinematic(model: LatentModel, norm: Normalisation, settings: dict, N: in
     return {"N": N, "n_var": nu + 1, "times": times, "err": err, "fallbacks": {k: dict(t.solver.fallbacks) for k, t in trackers.items()}}
 
 
-def report_kinematic(r: dict) -> None:
+def print_solvers(r: dict) -> None:
+    """Each line's times against the floor of the same run, the first-move errors, and the goal."""
     floor = stats_ms(r["times"]["floor"])
-    print(f"  pose kinematic (a new Hessian each step; every line includes forming it): {r['n_var']} variables")
     for name, t in r["times"].items():
         med, p99, mx = stats_ms(t)
         e = r["err"].get(name)
@@ -261,23 +261,16 @@ def main() -> None:
         else:
             model, what = ddk_like_model(22, 6, 2, N, args.seed), "synthetic DDK-shaped model K=22"
         r = run(model, settings, N, args.steps, args.seed, args.eps)
-        floor = stats_ms(r["times"]["floor"])
         print(
             f"\nN_p = N_c = {N} ({what}): {r['n_var']} variables, {r['rows']} constraint rows; "
             f"{r['constrained_steps']} of {args.steps} steps had the unconstrained minimiser infeasible"
         )
         print(f"  {'solver':10s} {'median':>8s} {'p99':>8s} {'max':>8s} ms   {'x floor (median / p99)':>24s}   first-move error median / max")
-        for name, t in r["times"].items():
-            med, p99, mx = stats_ms(t)
-            e = r["err"].get(name)
-            es = f"{np.median(e):.1e} / {np.max(e):.1e}" if e else "-"
-            print(f"  {name:10s} {med:8.3f} {p99:8.3f} {mx:8.3f}      {med / floor[0]:9.2f}x / {p99 / floor[1]:6.2f}x          {es}")
-        d = stats_ms(r["times"]["daqp"])
-        ok = d[0] <= 5 * floor[0] and d[1] <= 10 * floor[1] and max(r["err"]["daqp"]) <= 1e-6
-        print(f"  fallbacks: {r['fallbacks']}")
-        print(f"  goal (daqp median <= 5x floor, p99 <= 10x floor, first-move error <= 1e-6): {'met' if ok else 'NOT met'}")
+        print_solvers(r)
         if model.m == 6:
-            report_kinematic(run_kinematic(model, norm or SYNTHETIC_NORM, settings, N, args.steps, args.seed, args.eps))
+            rk = run_kinematic(model, norm or SYNTHETIC_NORM, settings, N, args.steps, args.seed, args.eps)
+            print(f"  pose kinematic (a new Hessian each step; every line includes forming it): {rk['n_var']} variables")
+            print_solvers(rk)
 
 
 if __name__ == "__main__":
