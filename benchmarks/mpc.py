@@ -62,8 +62,9 @@ def ddk_like_model(K: int, m: int, n: int, horizon: int, seed: int) -> LatentMod
     return LatentModel(A=A, B=B, m=m, powers=powers)
 
 
-def trained_model(model_dir: str, episodes: str | None, params: str, horizon: int) -> tuple[LatentModel, dict, str]:
-    """The trained model's LTI latent model (with C_ls when episodes are given) and the track section's settings."""
+def trained_model(model_dir: str, episodes: str | None, params: str, horizon: int) -> tuple[LatentModel, dict, str, Normalisation]:
+    """The trained model's LTI latent model (with C_ls when episodes are given), the track section's settings,
+    and the model's normalisation."""
     from pathlib import Path
 
     import yaml
@@ -86,7 +87,7 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
             net, net.normalisation, load_training_segments(episodes), cfg.readout_horizon or horizon, cfg.readout_windows, cfg.seed, cfg.readout_ridge
         )
         what = f"trained {model_dir}, output least_squares"
-    return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what
+    return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what, net.normalisation
 
 
 def reference(model: LatentModel, steps: int, seed: int) -> np.ndarray:
@@ -198,7 +199,6 @@ def run_kinematic(model: LatentModel, norm: Normalisation, settings: dict, N: in
         t0 = time.perf_counter()
         problem.set_condensed(*cond)
         P, q_phi, q_ref = qp_cost(problem)
-        qp = trackers["daqp"].solver.qp
         q = q_phi @ phi - q_ref @ (y_ref - problem.offset).ravel()
         Pd = P.toarray()
         L, info = potrf(Pd[:nu, :nu], lower=True)
@@ -252,12 +252,9 @@ def main() -> None:
     print(f"OSQP {osqp.__version__} (eps {args.eps:g}), DAQP {importlib.metadata.version('daqp')}, {args.steps} closed-loop steps per horizon")
     for N in args.horizon or [30, 40]:
         settings: dict = {}
-        norm = None
+        norm = SYNTHETIC_NORM
         if args.model:
-            model, settings, what = trained_model(args.model, args.episodes, args.params, N)
-            from ddk.registry import load_model
-
-            norm = load_model(args.model).normalisation
+            model, settings, what, norm = trained_model(args.model, args.episodes, args.params, N)
         else:
             model, what = ddk_like_model(22, 6, 2, N, args.seed), "synthetic DDK-shaped model K=22"
         r = run(model, settings, N, args.steps, args.seed, args.eps)
@@ -268,7 +265,7 @@ def main() -> None:
         print(f"  {'solver':10s} {'median':>8s} {'p99':>8s} {'max':>8s} ms   {'x floor (median / p99)':>24s}   first-move error median / max")
         print_solvers(r)
         if model.m == 6:
-            rk = run_kinematic(model, norm or SYNTHETIC_NORM, settings, N, args.steps, args.seed, args.eps)
+            rk = run_kinematic(model, norm, settings, N, args.steps, args.seed, args.eps)
             print(f"  pose kinematic (a new Hessian each step; every line includes forming it): {rk['n_var']} variables")
             print_solvers(rk)
 

@@ -17,6 +17,7 @@ from ddk.mpc import (
     MpcSolver,
     block_diagonal_powers,
     fit_readout,
+    latent_rollout,
     matrix_powers,
     pedal_to_throttle_brake,
     relative_yaw,
@@ -497,14 +498,6 @@ def _kin_tracker(n_p: int = 12, **kw) -> tuple[DdkTracker, LatentModel, Normalis
     return DdkTracker(model, norm, MpcConfig(n_p=n_p, n_c=n_p), kinematic=True, **kw), model, norm
 
 
-def _velocity_rollout(model: LatentModel, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
-    Z, z = [], z0
-    for u in controls:
-        z = model.A @ z + model.B @ u
-        Z.append(z)
-    return np.array(Z)
-
-
 def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_order_near_it() -> None:
     """DDK-MPC with pose kinematic: at the controls it linearised along, the condensed prediction's
     velocities are the read-out's and its pose is integrate_pose of them from pose 0 (exact); for
@@ -521,7 +514,7 @@ def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_ord
     phi = np.concatenate([z0, u_prev])
 
     def truth(ctl: np.ndarray) -> np.ndarray:
-        s = np.vstack([s0, norm.denormalise_state(_velocity_rollout(model, z0, ctl))])
+        s = np.vstack([s0, norm.denormalise_state(latent_rollout(model.A, model.B, z0, ctl)[1:])])
         return integrate_pose(s)[1:]
 
     def pred(ctl: np.ndarray) -> np.ndarray:
