@@ -3,9 +3,9 @@
 # pipeline.X and not at all for [] (`ddk init` writes that section for a dataset; synth, ingest and track
 # check it against the data, pipeline/plan.py). replay and track write inside results/evaluate/, so that the
 # report's one dependency on that folder covers whichever of them ran.
-# deps: every module a stage runs (its CLI module, pipeline/cli/_common.py, the library, the model loaders),
-# held by tests/test_dvc_stage_deps.py; left out: other commands' CLI modules, the command table, progress
-# display, error classes, package docstrings (none changes what a stage writes).
+# deps: the packages (and top-level modules) a stage runs: its CLI module, pipeline/cli/_common.py, the library
+# packages, the model loaders; held by tests/test_dvc_stage_deps.py; left out: other commands' CLI modules, the
+# command table, progress display, error classes, package docstrings (none changes what a stage writes).
 stages:
   synth:
     foreach: ${pipeline.synth}          # [suv]: the logs are the synthetic SUV's
@@ -19,7 +19,7 @@ stages:
         - pipeline/cli/_common.py
         - pipeline/cli/synth.py
         - pipeline/config.py
-        - pipeline/geodesy.py
+        - pipeline/profile
         - pipeline/plan.py
       params:
         - synth
@@ -38,23 +38,11 @@ stages:
         - ${ingest.logs}
         - ${ingest.dbc}
         - ${ingest.profile}
-        - pipeline/ingest.py
-        - pipeline/drive.py
-        - pipeline/decode.py
-        - pipeline/decode_plan.py
-        - pipeline/screening.py
-        - pipeline/signal_bits.py
-        - pipeline/checksums.py
-        - pipeline/gridding.py
-        - pipeline/gridpoints.py
-        - pipeline/sources.py
-        - pipeline/resample.py
-        - pipeline/profile.py
-        - pipeline/profile_schema.py
-        - pipeline/profile_resolved.py
-        - pipeline/profile_load.py
+        - pipeline/ingest
+        - pipeline/decode
+        - pipeline/grid
+        - pipeline/profile
         - pipeline/artifacts
-        - pipeline/transforms.py
         - pipeline/readers
         - pipeline/workers.py
         - pipeline/plan.py
@@ -64,7 +52,6 @@ stages:
         - pipeline/cli/_common.py
         - pipeline/cli/ingest.py
         - pipeline/config.py
-        - pipeline/geodesy.py
       params:
         - ingest
         - pipeline
@@ -80,33 +67,20 @@ stages:
       deps:
         - ${ingest.logs}
         - ${ingest.profile}
-        - pipeline/ingest.py
-        - pipeline/drive.py
-        - pipeline/decode.py
-        - pipeline/decode_plan.py
-        - pipeline/screening.py
-        - pipeline/signal_bits.py
-        - pipeline/gridding.py
-        - pipeline/gridpoints.py
-        - pipeline/sources.py
-        - pipeline/resample.py
-        - pipeline/profile.py
-        - pipeline/profile_schema.py
-        - pipeline/profile_resolved.py
-        - pipeline/profile_load.py
+        - pipeline/ingest
+        - pipeline/decode
+        - pipeline/grid
+        - pipeline/profile
         - pipeline/artifacts
-        - pipeline/transforms.py
         - pipeline/readers
         - pipeline/workers.py
         - pipeline/plan.py
         - ddk/config.py
         - ddk/modelfile.py
         - pipeline/channels.py
-        - pipeline/checksums.py
         - pipeline/cli/_common.py
         - pipeline/cli/ingest.py
         - pipeline/config.py
-        - pipeline/geodesy.py
       params:
         - ingest
         - pipeline
@@ -117,7 +91,7 @@ stages:
     cmd: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     deps:
       - data/ingested
-      - pipeline/episodes.py
+      - pipeline/episodes
       - pipeline/artifacts
       - ddk/config.py
       - ddk/frames.py
@@ -127,7 +101,6 @@ stages:
       - pipeline/cli/_common.py
       - pipeline/cli/episodes.py
       - pipeline/config.py
-      - pipeline/splits.py
     params:
       - episodes
     outs:
@@ -161,7 +134,7 @@ stages:
         - pipeline/cli/_common.py
         - pipeline/cli/train.py
         - pipeline/config.py
-        - pipeline/splits.py
+        - pipeline/episodes
       params:
         - model
         - train
@@ -190,17 +163,12 @@ stages:
         - ddk/normalise.py
         - ddk/predictor.py
         - pipeline/channels.py
-        - pipeline/checksums.py
+        - pipeline/decode
         - pipeline/cli/_common.py
         - pipeline/cli/baselines.py
         - pipeline/config.py
-        - pipeline/geodesy.py
-        - pipeline/profile.py
-        - pipeline/profile_load.py
-        - pipeline/profile_resolved.py
-        - pipeline/profile_schema.py
-        - pipeline/splits.py
-        - pipeline/transforms.py
+        - pipeline/profile
+        - pipeline/episodes
       params:
         - baselines.${item}
       outs:
@@ -241,7 +209,7 @@ stages:
       - pipeline/cli/_common.py
       - pipeline/cli/evaluate.py
       - pipeline/config.py
-      - pipeline/splits.py
+      - pipeline/episodes
       - ddk/baselines
     params:
       - evaluate
@@ -275,20 +243,10 @@ stages:
         - models/ddk
         - pipeline/replay
         - pipeline/artifacts
-        - pipeline/stream.py
         - pipeline/evaluate.py
-        - pipeline/decode.py
-        - pipeline/decode_plan.py
-        - pipeline/screening.py
-        - pipeline/signal_bits.py
-        - pipeline/checksums.py
-        - pipeline/gridding.py
-        - pipeline/gridpoints.py
-        - pipeline/sources.py
-        - pipeline/scoring.py
-        - pipeline/drive.py
-        - pipeline/ingest.py
-        - pipeline/resample.py
+        - pipeline/decode
+        - pipeline/grid
+        - pipeline/ingest
         - pipeline/readers
         - ddk/config.py
         - ddk/frames.py
@@ -305,14 +263,9 @@ stages:
         - pipeline/cli/_common.py
         - pipeline/cli/replay.py
         - pipeline/config.py
-        - pipeline/geodesy.py
+        - pipeline/profile
         - pipeline/plots.py
-        - pipeline/profile.py
-        - pipeline/profile_load.py
-        - pipeline/profile_resolved.py
-        - pipeline/profile_schema.py
-        - pipeline/splits.py
-        - pipeline/transforms.py
+        - pipeline/episodes
         - pipeline/workers.py
       params:
         - replay
@@ -336,13 +289,9 @@ stages:
         - pipeline/track
         - pipeline/artifacts
         - pipeline/plots.py
-        - pipeline/car.py
         - ddk/readout.py
         - ddk/bicycle.py
-        - ddk/baselines/physics.py
-        - ddk/baselines/__init__.py
-        - ddk/baselines/_io.py
-        - ddk/baselines/plausibility.py
+        - ddk/baselines
         - ddk/mpc.py
         - ddk/mpc_problem.py
         - ddk/mpc_solver.py
@@ -363,9 +312,9 @@ stages:
         - pipeline/cli/_common.py
         - pipeline/cli/track.py
         - pipeline/config.py
-        - pipeline/geodesy.py
+        - pipeline/profile
         - pipeline/plan.py
-        - pipeline/splits.py
+        - pipeline/episodes
         - pipeline/workers.py
         - pipeline/synth
         - pipeline/report

@@ -1,4 +1,4 @@
-"""Clock-offset estimation (pipeline/drive.py) on production recordings: accuracy and speed.
+"""Clock-offset estimation (pipeline/ingest/drive.py) on production recordings: accuracy and speed.
 
 Writes `--drives` production drives, decodes the ESC's yaw rate and wheel speeds
 with python-can + cantools (received frames on the powertrain bus with a valid
@@ -26,7 +26,7 @@ import cantools
 import numpy as np
 import pandas as pd
 
-from pipeline.drive import GRID_S, _uniform, estimate_offset
+from pipeline.ingest.drive import GRID_S, _uniform, estimate_offset
 from pipeline.synth import SynthConfig, run_synth
 
 

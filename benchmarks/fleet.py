@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from ingest import make_messages, write_log  # noqa: E402  (benchmarks/ingest.py)
 
-from pipeline.ingest import IngestConfig, make_executor, run_ingest  # noqa: E402
+from pipeline.ingest.stage import IngestConfig, make_executor, run_ingest  # noqa: E402
 
 FIX = ROOT / "tests" / "fixtures" / "ingest"
 
@@ -120,7 +120,7 @@ def worker_pids(ex) -> list[int]:
         return [os.getpid()]
     if isinstance(ex, ProcessPoolExecutor):
         return list(ex._processes or {})  # the pool keeps its live processes here
-    return sorted(ex._client.run(os.getpid).values())  # pipeline.ingest's Dask executor holds its Client
+    return sorted(ex._client.run(os.getpid).values())  # pipeline.ingest.stage's Dask executor holds its Client
 
 
 def _free_port() -> int:

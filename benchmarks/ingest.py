@@ -44,9 +44,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.decode import load_dbc  # noqa: E402
+from pipeline.decode.plan import load_dbc  # noqa: E402
 from pipeline.errors import PipelineError  # noqa: E402
-from pipeline.ingest import ingest_log  # noqa: E402
+from pipeline.ingest.stage import ingest_log  # noqa: E402
 from pipeline.readers import read_can_log  # noqa: E402
 
 FIX = ROOT / "tests" / "fixtures" / "ingest"
@@ -204,8 +204,8 @@ def production(duration: float, repeat: int, tmp: Path) -> None:
     logs = sorted(p for p in (d / "logs").rglob("*") if p.suffix in (".blf", ".log", ".asc", ".trc"))
     log = logs[0]
     dbc, profile = d / "suv_production.dbc", d / "suv_production_profile.yaml"
-    from pipeline.ingest import find_inputs, ingest_drive
-    from pipeline.profile import load_profile
+    from pipeline.ingest.stage import find_inputs, ingest_drive
+    from pipeline.profile.load import load_profile
 
     db = load_dbc(dbc)
     prof = load_profile(profile)

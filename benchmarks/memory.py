@@ -143,7 +143,7 @@ def hwm():  # peak RSS of this address space [bytes]
     return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 cap = int(float(sys.argv[3]) * 2**30)
 resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-from pipeline.ingest import ingest_log
+from pipeline.ingest.stage import ingest_log
 t = time.perf_counter(); c = time.process_time()
 try:
     rep = ingest_log(sys.argv[1], sys.argv[4], sys.argv[5], sys.argv[2])

@@ -72,8 +72,8 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     from ddk.config import build
     from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
-    from pipeline.car import suv_car
     from pipeline.track import Setup, TrackConfig, load_training_segments
+    from pipeline.track.car import suv_car
 
     net = load_model(model_dir)
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}

@@ -29,12 +29,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "pipeline
 
 from ddk.baselines.constant import ConstantVelocity  # noqa: E402
 from pipeline.channels import DT  # noqa: E402
-from pipeline.decode import compile_plan, load_dbc  # noqa: E402
-from pipeline.ingest import ingest_log  # noqa: E402
-from pipeline.profile import load_profile  # noqa: E402
+from pipeline.decode.plan import compile_plan, load_dbc  # noqa: E402
+from pipeline.ingest.stage import ingest_log  # noqa: E402
+from pipeline.profile.load import load_profile  # noqa: E402
 from pipeline.readers.can_log import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, messages_from_batch, run_replay  # noqa: E402
-from pipeline.stream import StreamEvaluator, WindowScorer  # noqa: E402
+from pipeline.replay.stream import StreamEvaluator, WindowScorer  # noqa: E402
 
 HORIZONS = (100, 200, 500)
 

@@ -125,7 +125,7 @@ CAR_KEYS = ("steering_ratio", "lf", "lr", "mass")  # the car's own parameters: f
 
 def car_from_profile(path: str | Path) -> dict[str, float | None]:
     """steering_ratio, lf, lr, mass of the car (the profile's vehicle block); a missing one is None."""
-    from pipeline.profile import load_profile
+    from pipeline.profile.load import load_profile
 
     prof = load_profile(path)
     vehicle = getattr(prof, "vehicle", None)

@@ -30,14 +30,7 @@ from tests.helpers.dvc_budget import CI_BUDGET, merge
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _profile_v2() -> bool:
-    """The vehicle profile schema v2 (a `vehicle:` block, unwrap transforms) that these cars need."""
-    import pipeline.profile
-
-    return hasattr(pipeline.profile, "VehicleParams")
-
-
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(not _profile_v2(), reason="needs the vehicle profile schema v2 (h/drive: vehicle block, unwrap)")]
+pytestmark = pytest.mark.slow
 
 SMALL = CI_BUDGET  # the smallest training and tracking that still exercise every stage
 

@@ -23,8 +23,8 @@ from ddk.normalise import Normalisation
 from pipeline.artifacts.folder import FolderWriter, StageFolder, rerun
 from pipeline.artifacts.validity import check_windows, episode_spans
 from pipeline.channels import LONGITUDINAL, STATE, STEER, controls_for
+from pipeline.episodes.splits import SPLITS
 from pipeline.errors import InputError
-from pipeline.splits import SPLITS
 
 STAGE = "episodes"
 EVAL_SPLITS: tuple[str, ...] = ("val", "test")

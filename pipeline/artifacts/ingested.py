@@ -25,7 +25,7 @@ REPORT = "report.json"
 
 
 class LogRecord(Record):
-    """One log of report.json (`pipeline.ingest.LogReport`)."""
+    """One log of report.json (`pipeline.ingest.stage.LogReport`)."""
 
     log: str
     frames_read: int = 0

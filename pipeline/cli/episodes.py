@@ -22,7 +22,7 @@ def episodes(
 
     Example: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     """
-    from pipeline.episodes import SPLITS, EpisodesConfig, run_episodes
+    from pipeline.episodes.stage import SPLITS, EpisodesConfig, run_episodes
 
     path = params_file(params)
     cfg = build_config(EpisodesConfig, load_params(path, "episodes"), f"{path or 'built-in defaults'}: episodes")

@@ -13,7 +13,7 @@ from pipeline.cli.progress import StageProgress
 if TYPE_CHECKING:
     from rich.table import Table
 
-    from pipeline.ingest import LogReport
+    from pipeline.ingest.stage import LogReport
 
 
 @app.command()
@@ -36,7 +36,7 @@ def ingest(
 
     Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
     """
-    from pipeline.ingest import IngestConfig, find_inputs, run_ingest
+    from pipeline.ingest.stage import IngestConfig, find_inputs, run_ingest
 
     path = params_file(params)
     section = load_params(path, "ingest")
@@ -44,7 +44,7 @@ def ingest(
     section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
     cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
     if path is not None:
-        from pipeline.ingest import find_all_logs
+        from pipeline.ingest.stage import find_all_logs
         from pipeline.plan import check_file
 
         check_file(path, find_all_logs(cfg.log_paths))  # the pipeline: section (which stages run) against these logs

@@ -34,7 +34,7 @@ def init(
     from pipeline.config_edit import set_keys, update_params
     from pipeline.errors import ConfigError
     from pipeline.plan import derive, explain, log_kind
-    from pipeline.profile import load_profile
+    from pipeline.profile.load import load_profile
     from pipeline.readers import find_logs
 
     synthetic = _inside(logs, synth_out)

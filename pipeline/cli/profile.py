@@ -33,7 +33,7 @@ def init(
     Example: ddk profile init --csv logs/lap_a.csv --vehicle mass=1350 --vehicle lf=1.02 --vehicle lr=1.58 --out car.yaml
     """
     from pipeline.errors import ConfigError
-    from pipeline.profile_draft import draft_from_csv, draft_from_dbc, to_yaml
+    from pipeline.profile.draft import draft_from_csv, draft_from_dbc, to_yaml
 
     if (csv is None) == (dbc is None):
         raise ConfigError("profile init: give exactly one of --csv FILE or --dbc FILE")
@@ -73,8 +73,8 @@ def check(
 
     Example: ddk profile check car.yaml logs/lap_a.csv
     """
-    from pipeline.profile_draft import YAW_JUMP
-    from pipeline.profile_draft import check as run_check
+    from pipeline.profile.draft import YAW_JUMP
+    from pipeline.profile.draft import check as run_check
 
     res = run_check(profile, log, dbc)
     print(f"{log}: {res.rows} rows on the 20 ms grid, {res.report['segments']} segment(s)")

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from rich.console import Group
     from rich.live import Live
 
-    from pipeline.stream import LatencyRecorder, StreamSnapshot
+    from pipeline.replay.stream import LatencyRecorder, StreamSnapshot
 
 
 def _ms(v: float) -> str:

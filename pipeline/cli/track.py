@@ -32,10 +32,10 @@ def track(
     Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
     from ddk.readout import LatentLinearModel
-    from pipeline.car import tracked_car
     from pipeline.errors import ConfigError
     from pipeline.plan import check_file
     from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
+    from pipeline.track.car import tracked_car
 
     path = params_file(params)
     cfg = build_config(TrackConfig, load_params(path, "track"), f"{path or 'built-in defaults'}: track")

@@ -6,7 +6,7 @@ Two halves that only meet on the bus:
   sees exactly the frames batch ingest sees) and sends them with their recorded timing
   (`can.MessageSync`), `speed` times real time, or as fast as possible (`speed = 0`);
 - the *receiver* (`StreamListener`) is a thread on a second bus handle that hands the
-  frames to a `FrameConsumer` (the streaming evaluation of `pipeline.stream`): each
+  frames to a `FrameConsumer` (the streaming evaluation of `pipeline.replay.stream`): each
   turn, every frame queued on the bus so far, in one call.
 
 Timestamps. The consumer works on the log's clock, so that the streaming grid is the
@@ -45,7 +45,7 @@ from pipeline.replay.config import ReplayConfig
 
 
 class FrameConsumer(Protocol):
-    """What the receiver feeds; `pipeline.stream.StreamEvaluator` is the real one."""
+    """What the receiver feeds; `pipeline.replay.stream.StreamEvaluator` is the real one."""
 
     def feed_batch(self, msgs: Sequence[can.Message]) -> None: ...
 

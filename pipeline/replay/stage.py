@@ -17,17 +17,18 @@ from ddk.predictor import Predictor
 from pipeline import readers
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT
-from pipeline.decode import compile_plan, load_dbc
-from pipeline.drive import Drive
+from pipeline.decode.plan import compile_plan, load_dbc
 from pipeline.errors import ConfigError, InputError
 from pipeline.evaluate import SUBSYSTEM_SUFFIX, aggregate
-from pipeline.ingest import find_inputs
-from pipeline.profile import check_against_dbc, load_profile
+from pipeline.ingest.drive import Drive
+from pipeline.ingest.sources import drive_tables
+from pipeline.ingest.stage import find_inputs
+from pipeline.profile.dbc import check_against_dbc
+from pipeline.profile.load import load_profile
 from pipeline.readers import kind_of, log_stem
 from pipeline.replay.bus import ReplayProgress, ctrl_c_sets, run_replay
 from pipeline.replay.config import ReplayConfig
-from pipeline.sources import drive_tables
-from pipeline.stream import LatencyRecorder, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
+from pipeline.replay.stream import LatencyRecorder, StreamEvaluator, WindowCounts, WindowScorer, windows_from_episodes
 
 
 def can_logs(paths: Iterable[str | Path]) -> list[Path]:

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import geodetic_from_local
 from pipeline.synth import sensors
 from pipeline.synth.encode import crc8_j1850, encode
 from pipeline.synth.sensors import JITTER_S, REFERENCE_LAT, REFERENCE_LON, Episode, Frames

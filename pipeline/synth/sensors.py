@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import geodetic_from_local
 from pipeline.synth.encode import encode
 from pipeline.synth.simulate import REC_DT
 from pipeline.synth.vehicle import OUTPUTS, VehicleParams

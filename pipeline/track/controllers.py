@@ -23,9 +23,9 @@ from ddk.mpc import DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 from ddk.readout import LatentLinearModel, fit_latent_readout
-from pipeline.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
+from pipeline.track.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.track.references import Reference
 
 OUTPUTS = ("paper", "least_squares", "linearised")

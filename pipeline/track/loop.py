@@ -12,8 +12,8 @@ import numpy as np
 from ddk.normalise import Normalisation
 from ddk.readout import LatentLinearModel
 from pipeline.artifacts import tracking
-from pipeline.car import TrackedCar, suv_car
 from pipeline.channels import DT
+from pipeline.track.car import TrackedCar, suv_car
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
 from pipeline.track.references import Reference
 

@@ -15,7 +15,7 @@ import can
 import cantools
 import numpy as np
 
-from pipeline.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import geodetic_from_local
 
 DBC = """VERSION ""
 

@@ -14,7 +14,7 @@ import can
 import cantools
 import numpy as np
 
-from pipeline.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import geodetic_from_local
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "ingest"
 DBC = FIXTURES / "car.dbc"

@@ -6,7 +6,9 @@ import can
 import numpy as np
 import pytest
 
-from pipeline.decode import REASONS, compile_plan, decode_frames, load_dbc, screen_frames
+from pipeline.decode.messages import decode_frames
+from pipeline.decode.plan import compile_plan, load_dbc
+from pipeline.decode.screening import REASONS, screen_frames
 from pipeline.errors import DbcError
 from pipeline.readers.frames import concat, from_messages
 from tests.helpers.drive import DBC

@@ -17,7 +17,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.decode import compile_plan, decode_frames, load_dbc
+from pipeline.decode.messages import decode_frames
+from pipeline.decode.plan import compile_plan, load_dbc
 from pipeline.readers.frames import from_messages
 
 FD_LENGTHS = (12, 16, 20, 24, 32, 48, 64)

@@ -1,4 +1,4 @@
-"""Drives of several sources (pipeline/drive.py): grouping files, table sources, clock offsets.
+"""Drives of several sources (pipeline/ingest/drive.py): grouping files, table sources, clock offsets.
 
 Oracles: the production recording's manifest (its drive folders and the INS
 clock offset it drew), frames read back with python-can + cantools, and the
@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.drive import align_source, estimate_offset, find_drives, read_table
 from pipeline.errors import LogFormatError
+from pipeline.ingest.drive import align_source, estimate_offset, find_drives, read_table
 from pipeline.synth import SynthConfig, run_synth
 
 OFFSET_TOL_S = 0.002  # stated tolerance of the estimated INS clock offset (measured 0.0-1.5 ms on 40-120 s drives)

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.decode import MessageSamples
-from pipeline.gridding import Gridder, GridRows, candidates
-from pipeline.profile import profile_from_dict
-from pipeline.resample import grid
+from pipeline.decode.messages import MessageSamples
+from pipeline.grid.gridding import Gridder, GridRows, candidates
+from pipeline.grid.resample import grid
+from pipeline.profile.load import profile_from_dict
 from tests.helpers.drive import PROFILE
 
 DT = 0.02
@@ -71,7 +71,7 @@ def test_chunked_equals_whole_bit_for_bit(seed):
 
 def test_rows_equal_the_resample_functions_on_the_whole_arrays():
     """Each channel's value at each written row is what the resample rule gives on all samples; rows are where all are valid."""
-    from pipeline.resample import resample_continuous
+    from pipeline.grid.resample import resample_continuous
 
     prof = _table_profile()
     t, cols = _drive(3)

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from pipeline.errors import LogFormatError, ProfileError
-from pipeline.ingest import IngestConfig, ingest_log, run_ingest
+from pipeline.ingest.stage import IngestConfig, ingest_log, run_ingest
 from tests.helpers.drive import DBC, LAT0, LON0, PROFILE, QUANT, T0, make_drive, truth, write_log
 
 
@@ -307,7 +307,7 @@ def test_dask_executor_gives_the_same_answer(tmp_path, profile):
 
 def test_profile_and_plan_parsed_once_per_file_version(tmp_path, profile):
     # The per-process caches (h/frames' fleet of small logs): one parse per file version, an edited file read again.
-    from pipeline import ingest as ing
+    from pipeline.ingest import stage as ing
 
     dbc = tmp_path / "car.dbc"
     dbc.write_bytes(Path(DBC).read_bytes())

@@ -17,11 +17,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from pipeline import ingest as ing
-from pipeline import sources
 from pipeline.errors import LogFormatError, ProfileError
-from pipeline.geodesy import geodetic_from_local
-from pipeline.ingest import IngestConfig, find_inputs, run_ingest
+from pipeline.ingest import sources
+from pipeline.ingest import stage as ing
+from pipeline.ingest.stage import IngestConfig, find_inputs, run_ingest
+from pipeline.profile.geodesy import geodetic_from_local
 from tests.helpers.drive import DBC, LAT0, LON0, QUANT, T0, make_drive, truth, write_log
 
 INS_CLOCK = 100.0  # the INS clock reads 100 s at the drive's T0: its offset onto the CAN clock is T0 - 100
@@ -204,7 +204,7 @@ def test_stream_with_the_table_source_equals_batch(tmp_path, frames):
     # The replay path of a two-source drive: the CAN frames streamed in uneven chunks, the INS samples put on
     # the CAN clock with the offset batch ingest estimated and reported: the same rows, bit for bit.
     from pipeline.readers import read_can_log
-    from pipeline.stream import GridStream
+    from pipeline.replay.stream import GridStream
 
     folder = _drive(tmp_path / "logs", "d0", frames)
     prof = _profile(tmp_path)

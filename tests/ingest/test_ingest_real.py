@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.errors import LogFormatError, ProfileError
-from pipeline.ingest import IngestConfig, ingest_log, log_stem, run_ingest
+from pipeline.ingest.stage import IngestConfig, ingest_log, log_stem, run_ingest
 from tests.helpers.drive import DBC, LAT0, LON0, PROFILE, T0, make_drive, truth, write_log
 
 

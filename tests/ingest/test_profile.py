@@ -11,9 +11,11 @@ import jsonschema
 import pytest
 import yaml
 
-from pipeline.decode import load_dbc
+from pipeline.decode.plan import load_dbc
 from pipeline.errors import ProfileError
-from pipeline.profile import check_against_dbc, load_profile, profile_from_dict, profile_json_schema
+from pipeline.profile.dbc import check_against_dbc
+from pipeline.profile.load import load_profile, profile_from_dict
+from pipeline.profile.schema import profile_json_schema
 from tests.helpers.drive import DBC, PROFILE
 
 
@@ -108,7 +110,7 @@ def _contracts_example() -> dict:
 
 
 def test_schema_file_is_current():
-    # docs/profile.schema.json is what editors read: regenerate with pipeline.profile.write_json_schema
+    # docs/profile.schema.json is what editors read: regenerate with pipeline.profile.dbc.write_json_schema
     on_disk = json.loads((ROOT / "docs" / "profile.schema.json").read_text())
     assert on_disk == json.loads(json.dumps(profile_json_schema()))
 

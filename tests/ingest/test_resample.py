@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.resample import grid, resample_continuous, resample_hold
+from pipeline.grid.resample import grid, resample_continuous, resample_hold
 
 
 def test_grid_is_absolute_multiples_of_dt():

@@ -16,9 +16,12 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.checksums import additive_id_len
-from pipeline.decode import REASONS, BusConflict, compile_plan, decode_frames, load_dbc, screen_frames
-from pipeline.profile import check_against_dbc, profile_from_dict
+from pipeline.decode.checksums import additive_id_len
+from pipeline.decode.messages import decode_frames
+from pipeline.decode.plan import compile_plan, load_dbc
+from pipeline.decode.screening import REASONS, BusConflict, screen_frames
+from pipeline.profile.dbc import check_against_dbc
+from pipeline.profile.load import profile_from_dict
 from pipeline.readers.frames import from_messages
 from pipeline.synth.encode import encode
 from tests.helpers.drive import DBC, PROFILE

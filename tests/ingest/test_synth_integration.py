@@ -8,7 +8,7 @@ import pytest
 
 stage = pytest.importorskip("pipeline.synth.stage")
 
-from pipeline.ingest import ingest_log  # noqa: E402
+from pipeline.ingest.stage import ingest_log  # noqa: E402
 
 
 def test_synth_log_ingests_onto_its_truth(tmp_path):

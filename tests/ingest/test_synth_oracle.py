@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.ingest import ingest_log
+from pipeline.ingest.stage import ingest_log
 from pipeline.synth.stage import SynthConfig, run_synth
 
 DEG = np.pi / 180

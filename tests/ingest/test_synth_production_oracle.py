@@ -19,8 +19,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.decode import decode_frames, screen_frames
-from pipeline.ingest import IngestConfig, _plan, _profile, run_ingest
+from pipeline.decode.messages import decode_frames
+from pipeline.decode.screening import screen_frames
+from pipeline.ingest.stage import IngestConfig, _plan, _profile, run_ingest
 from pipeline.readers import read_can_log
 from pipeline.synth.stage import SynthConfig, run_synth
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.checksums import CHECKSUMS, additive_id_len, counter_skips, crc8_sae_j1850
+from pipeline.decode.checksums import CHECKSUMS, additive_id_len, counter_skips, crc8_sae_j1850
+from pipeline.profile.transforms import TRANSFORMS, TransformContext, apply, check_params, unwrap
 from pipeline.synth.encode import crc8_j1850
-from pipeline.transforms import TRANSFORMS, TransformContext, apply, check_params, unwrap
 
 CTX = TransformContext()
 

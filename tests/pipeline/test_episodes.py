@@ -14,13 +14,7 @@ from typer.testing import CliRunner
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
 from pipeline.artifacts.episodes import EpisodesFolder
-from pipeline.episodes import (
-    EpisodesConfig,
-    pose_window_bounds,
-    run_episodes,
-    split_logs,
-    train_pose_windows,
-)
+from pipeline.episodes.stage import EpisodesConfig, pose_window_bounds, run_episodes, split_logs, train_pose_windows
 from pipeline.errors import ConfigError, InputError
 from tests.helpers.ingested import arc, make_logs, seal_ingested, write_log
 

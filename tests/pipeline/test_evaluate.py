@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from ddk import registry
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.artifacts.models import save_model
-from pipeline.episodes import EpisodesConfig, run_episodes
+from pipeline.episodes.stage import EpisodesConfig, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
 from tests.helpers.ingested import (

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pipeline.geodesy import geodetic_from_local, local_from_geodetic
+from pipeline.profile.geodesy import geodetic_from_local, local_from_geodetic
 
 
 def test_round_trip_over_kilometres():

@@ -14,15 +14,15 @@ import pytest
 from ddk.baselines.constant import ConstantVelocity  # noqa: E402
 from pipeline.artifacts.models import save_model  # noqa: E402
 from pipeline.channels import DT, STATE  # noqa: E402
-from pipeline.decode import compile_plan, load_dbc  # noqa: E402
-from pipeline.episodes import split_runs  # noqa: E402
+from pipeline.decode.plan import compile_plan, load_dbc  # noqa: E402
+from pipeline.episodes.stage import split_runs  # noqa: E402
 from pipeline.errors import InputError
 from pipeline.evaluate import aggregate, score_windows  # noqa: E402
-from pipeline.ingest import ingest_log  # noqa: E402
-from pipeline.profile import load_profile  # noqa: E402
+from pipeline.ingest.stage import ingest_log  # noqa: E402
+from pipeline.profile.load import load_profile  # noqa: E402
 from pipeline.readers.can_log import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
-from pipeline.stream import StreamEvaluator, WindowScorer  # noqa: E402
+from pipeline.replay.stream import StreamEvaluator, WindowScorer  # noqa: E402
 from tests.helpers.can_logs import Faults, write_files, write_log
 from tests.helpers.ingested import seal_ingested  # noqa: E402
 
@@ -176,7 +176,7 @@ def test_chunking_does_not_change_results(car, tmp_path: Path) -> None:
 
 def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
     """--episodes: the stored test windows scored on the stream == `run_evaluate` on the stored rows (same windows)."""
-    from pipeline.episodes import EpisodesConfig, run_episodes
+    from pipeline.episodes.stage import EpisodesConfig, run_episodes
     from pipeline.evaluate import EvaluateConfig, run_evaluate
 
     d, dbc, prof = car
@@ -395,7 +395,7 @@ def test_replay_finds_and_names_logs_as_ingest_does(tmp_path: Path) -> None:
     """Oracle: ingest's own search (pipeline.readers.find_logs, subfolders included) and naming (log_stem):
     replay takes the same CAN logs, names them alike, and leaves a drive folder's table source off the bus."""
     from pipeline import readers
-    from pipeline.ingest import log_stem
+    from pipeline.ingest.stage import log_stem
     from pipeline.replay import can_logs
     from pipeline.replay.stage import log_stem as replay_stem
 

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from ddk.modelfile import write_config
 from pipeline.artifacts.replay import write_summary
 from pipeline.artifacts.results import parse_metrics
-from pipeline.episodes import EpisodesConfig, run_episodes
+from pipeline.episodes.stage import EpisodesConfig, run_episodes
 from pipeline.errors import InputError
 from pipeline.evaluate import EvaluateConfig, run_evaluate
 from pipeline.report import automatic_reading, fmt_modulus, run_report
@@ -334,7 +334,7 @@ def test_eigenvalue_list_is_capped(inputs: dict[str, Path], tmp_path: Path) -> N
 def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Real CAN logs -> ingest -> episodes -> evaluate, and the same logs replayed on a virtual bus."""
     from ddk.baselines.constant import ConstantVelocity
-    from pipeline.ingest import run_ingest
+    from pipeline.ingest.stage import run_ingest
     from pipeline.replay import ReplayConfig, replay_logs
     from tests.helpers.can_logs import Faults, write_files, write_log
 

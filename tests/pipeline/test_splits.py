@@ -15,9 +15,9 @@ import pandas as pd
 import pytest
 
 from pipeline.artifacts.episodes import EpisodesFolder
-from pipeline.episodes import EpisodesConfig, run_episodes
+from pipeline.episodes.splits import SplitConfig, assign_logs, time_labels
+from pipeline.episodes.stage import EpisodesConfig, run_episodes
 from pipeline.errors import ConfigError
-from pipeline.splits import SplitConfig, assign_logs, time_labels
 from tests.helpers.ingested import arc, write_log
 
 BASE = dict(seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=25, history_rows=2)

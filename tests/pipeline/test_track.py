@@ -14,7 +14,6 @@ from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
 from pipeline.artifacts.models import save_model
 from pipeline.artifacts.tracking import read_tracking
-from pipeline.car import suv_car
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.track import (
@@ -28,6 +27,7 @@ from pipeline.track import (
     run_track,
     write_outputs,
 )
+from pipeline.track.car import suv_car
 
 NORM = Normalisation(
     state_names=STATES,

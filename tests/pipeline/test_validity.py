@@ -86,7 +86,7 @@ def _cli(args: list[str]) -> str:
 
 @pytest.mark.parametrize("how", ["hole", "nan", "window_episode", "nan_origin"])
 def test_every_consumer_of_the_test_split_refuses_it_with_the_same_line(base: dict[str, Path], tmp_path: Path, how: str) -> None:
-    from pipeline.stream import windows_from_episodes
+    from pipeline.replay.stream import windows_from_episodes
     from pipeline.track import TrackConfig, load_test_references
 
     ep, want = _broken(base, tmp_path, "test", how)

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from pipeline.channels import DT
-from pipeline.geodesy import local_from_geodetic
+from pipeline.profile.geodesy import local_from_geodetic
 from pipeline.synth import SynthConfig, run_synth
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH, PROFILE_PATH
@@ -285,8 +285,9 @@ def test_cli_writes_a_production_recording(tmp_path: Path) -> None:
 
 
 def test_production_profile_loads_and_checks_against_its_dbc() -> None:
-    from pipeline.decode import load_dbc
-    from pipeline.profile import check_against_dbc, load_profile
+    from pipeline.decode.plan import load_dbc
+    from pipeline.profile.dbc import check_against_dbc
+    from pipeline.profile.load import load_profile
 
     profile = load_profile(PRODUCTION_PROFILE_PATH)
     check_against_dbc(profile, load_dbc(PRODUCTION_DBC_PATH))

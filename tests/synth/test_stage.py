@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from pipeline.channels import DT
-from pipeline.geodesy import local_from_geodetic
+from pipeline.profile.geodesy import local_from_geodetic
 from pipeline.synth import SynthConfig, run_synth
 from pipeline.synth.driver import make_route
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON

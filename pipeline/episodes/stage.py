@@ -2,7 +2,7 @@
 
 The split is never by window, so no stretch of road is seen in training and
 scored in evaluation: by whole logs, by time blocks inside logs with guard gaps,
-or pinned by the user (`pipeline.splits`). An episode is one gap-free run of a log
+or pinned by the user (`pipeline.episodes.splits`). An episode is one gap-free run of a log
 (an ingest segment, cut again wherever the 20 ms grid is broken, a value is not
 finite, the car stands still longer than `standstill_s` below `min_speed`, or the
 split changes) that is long enough to use; what is dropped is counted by reason.
@@ -50,21 +50,21 @@ from ddk.normalise import Normalisation, fit_normalisation
 from pipeline.artifacts.episodes import EVAL_SPLITS, WINDOW_COLUMNS, write_episodes
 from pipeline.artifacts.ingested import IngestedFolder
 from pipeline.channels import DT, STATE, VELOCITY, controls_for
+from pipeline.episodes.splits import GUARD, SPLITS, SplitConfig, assign_logs, split_logs, time_labels
 from pipeline.errors import ConfigError, InputError
-from pipeline.splits import GUARD, SPLITS, SplitConfig, assign_logs, split_logs, time_labels
 
 __all__ = [
     "EVAL_SPLITS",
     "SPLITS",
     "WINDOW_COLUMNS",
     "split_logs",
-]  # re-exported: the split lives in pipeline.splits, the files in pipeline.artifacts
+]  # re-exported: the split lives in pipeline.episodes.splits, the files in pipeline.artifacts
 
 # Grid times are multiples of 20 ms of absolute float64 timestamps; 1e-4 s is far
 # above their rounding error and far below a missing step.
 _DT_TOL = 1e-4
 # Independent seeded streams, so changing the split does not change the offsets.
-_STREAM_OFFSETS = 2  # (1 and 3: pipeline.splits)
+_STREAM_OFFSETS = 2  # (1 and 3: pipeline.episodes.splits)
 
 
 @config(section="episodes")
@@ -72,7 +72,7 @@ class EpisodesConfig:
     """The `episodes:` section of params.yaml."""
 
     seed: NonNegativeInt = 11
-    # {by: log|time|pinned, fractions, block_s, guard_s, train/val/test: [logs]} (pipeline.splits, checked there);
+    # {by: log|time|pinned, fractions, block_s, guard_s, train/val/test: [logs]} (pipeline.episodes.splits, checked there);
     # the original {train: f, val: f, test: f} is by log
     split: dict[str, Any] = field(
         default_factory=lambda: {"by": "log", "fractions": {"train": 0.7, "val": 0.15, "test": 0.15}, "block_s": 120.0, "guard_s": None}

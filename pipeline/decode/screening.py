@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.checksums import CHECKSUMS, counter_skips
-from pipeline.decode_plan import DecodePlan
+from pipeline.decode.checksums import CHECKSUMS, counter_skips
+from pipeline.decode.plan import DecodePlan
+from pipeline.decode.signals import payload_words, raw_values, word_cache
 from pipeline.readers.frames import FrameBatch
-from pipeline.signal_bits import payload_words, raw_values, word_cache
 
 # Reasons a frame is not decoded, in the order they are checked (a frame counts under the first).
 REASONS: tuple[str, ...] = (

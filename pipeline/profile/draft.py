@@ -160,7 +160,7 @@ def draft_from_csv(path: str | Path, name: str | None = None) -> Draft:
 
 
 def draft_from_dbc(path: str | Path, name: str | None = None) -> Draft:
-    from pipeline.decode import load_dbc
+    from pipeline.decode.plan import load_dbc
 
     db = load_dbc(path)
     sources = [
@@ -279,7 +279,7 @@ def check(profile_path: str | Path, log: str | Path, dbc: str | Path | None = No
     import pandas as pd
 
     from pipeline.artifacts.ingested import read_log_file
-    from pipeline.ingest import ingest_log
+    from pipeline.ingest.stage import ingest_log
 
     with tempfile.TemporaryDirectory(prefix="ddk-profile-check-") as tmp:
         rep = ingest_log(log, dbc, profile_path, tmp)

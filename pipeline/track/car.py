@@ -105,7 +105,7 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
     from ddk.baselines.physics import BicycleModel, BicyclePlant
     from ddk.baselines.plausibility import plausibility
     from pipeline.artifacts.models import load_model
-    from pipeline.profile import load_profile
+    from pipeline.profile.load import load_profile
 
     model = load_model(Path(physics_dir))
     if not isinstance(model, BicycleModel):

@@ -2,7 +2,7 @@
 
 `Gridder` takes the samples of a log (or drive) in time order, in chunks of any
 size, and returns each grid row once it is final; `CanGridder` puts screening
-and decoding (`pipeline.decode`) in front of it for CAN frames. Batch ingest
+and decoding (`pipeline.decode.messages`) in front of it for CAN frames. Batch ingest
 feeds a whole log (or its chunks), a streaming listener feeds what it just
 received: the rows are the same whatever the chunking, because every value
 depends only on samples near its grid point, and what carries over from one
@@ -38,14 +38,16 @@ from typing import Any
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.decode import BusConflict, DecodePlan, MessageSamples, ScreenState, decode_frames, screen_frames
-from pipeline.gridpoints import GridRows, Series, candidates
-from pipeline.profile import ChannelSpec, VehicleProfile
+from pipeline.decode.messages import MessageSamples, decode_frames
+from pipeline.decode.plan import DecodePlan
+from pipeline.decode.screening import BusConflict, ScreenState, screen_frames
+from pipeline.grid.points import GridRows, Series, candidates
+from pipeline.grid.resample import RESAMPLERS
+from pipeline.profile.resolved import ChannelSpec, VehicleProfile
+from pipeline.profile.transforms import GEODETIC, TRANSFORMS, TWO_PI, TransformContext, UnwrapState, apply, unwrap
 from pipeline.readers.frames import FrameBatch
-from pipeline.resample import RESAMPLERS
-from pipeline.transforms import GEODETIC, TRANSFORMS, TWO_PI, TransformContext, UnwrapState, apply, unwrap
 
-_EPS = 1e-9  # [s] as in pipeline.resample
+_EPS = 1e-9  # [s] as in pipeline.grid.resample
 RULE_FEATURES = frozenset({"buses", "transmitted", "checksum", "counter"})  # profile features the decode plan carries
 MAX_LISTED_GAPS = 20
 

@@ -7,10 +7,10 @@ a grid point is invalid for a channel when a sample it would use is older than
 `gap` apart): values are never interpolated across a gap. Invalid runs split
 segments.
 
-Every function is pure over sorted sample arrays, so `pipeline.gridding` runs
+Every function is pure over sorted sample arrays, so `pipeline.grid.gridding` runs
 the same code on a growing buffer: a grid point's value and validity depend
 only on the samples next to it (at most `max(max_age, gap)` away), so they are
-final once those samples are in (`pipeline.gridding.Gridder` decides when).
+final once those samples are in (`pipeline.grid.gridding.Gridder` decides when).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A vehicle profile file as written (schema v2): the pydantic models, with types and ranges, and its JSON Schema.
 
-`ProfileFile` is the YAML exactly as written; pipeline.profile_load checks what spans keys
-and resolves it into a `VehicleProfile` (pipeline.profile_resolved). docs/profile.schema.json
+`ProfileFile` is the YAML exactly as written; pipeline.profile.load checks what spans keys
+and resolves it into a `VehicleProfile` (pipeline.profile.resolved). docs/profile.schema.json
 is `profile_json_schema()` written out.
 """
 
@@ -15,7 +15,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, field_validator, model_validator
 
 from pipeline.channels import LONGITUDINAL
-from pipeline.checksums import CHECKSUMS
+from pipeline.decode.checksums import CHECKSUMS
 
 SCHEMA_VERSION = 2
 KINDS = ("continuous", "discrete")

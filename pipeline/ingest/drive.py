@@ -131,7 +131,7 @@ def _drive_in(folder: Path, sources: Sequence, name: str) -> Drive | None:
 
 def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> list[Drive]:
     """The drives under `logs` (a folder, a file, or several of either) for a profile's `sources`
-    (`pipeline.profile.SourceSpec`s: name, kind, match).
+    (`pipeline.profile.dbc.SourceSpec`s: name, kind, match).
 
     One source: every log file is a drive (its stem). Several: every folder holding a
     source's file is a drive (see the module docs). Names must be unique (each is a Parquet file).

@@ -3,7 +3,7 @@
 Every grid row goes to a `WindowScorer`, which scores each evaluation window with
 `pipeline.evaluate.score_windows` once its last row (the truth at the full horizon)
 has arrived, and aggregates with `pipeline.evaluate.aggregate`, as the evaluate
-stage does. The rows come from `pipeline.gridding` (via `pipeline.stream`).
+stage does. The rows come from `pipeline.grid.gridding` (via `pipeline.replay.stream`).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class WindowScorer:
     Two sources of windows: a fixed list (`windows`, e.g. `windows_from_episodes`), or,
     with `windows=None`, every `stride` rows of each run from `first_row` on with the
     window's first pose as origin (zero offsets) — the same rule as
-    `pipeline.episodes.draw_windows` without the offsets.
+    `pipeline.episodes.stage.draw_windows` without the offsets.
 
     `push` takes the rows; a window whose last row arrived is cut out then and scored
     at the next `flush` (the evaluator flushes after every chunk), all windows due in

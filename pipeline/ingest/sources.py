@@ -2,7 +2,7 @@
 merged in time order), the table sources (an INS export) screened, each table's clock offset given or estimated
 against a CAN signal, and the per-process caches of the profile and of the DBC's decode plan.
 
-`pipeline.ingest` grids what this reads; `drive_tables` hands a replay the same table samples on the CAN clock.
+`pipeline.ingest.stage` grids what this reads; `drive_tables` hands a replay the same table samples on the CAN clock.
 """
 
 from __future__ import annotations
@@ -13,11 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.decode import BusConflict, MessageSamples, compile_plan, decode_frames, load_dbc, screen_frames
-from pipeline.drive import Drive, SourceClock, TableSamples, align_source, read_table
+from pipeline.decode.messages import MessageSamples, decode_frames
+from pipeline.decode.plan import compile_plan, load_dbc
+from pipeline.decode.screening import BusConflict, screen_frames
 from pipeline.errors import ConfigError, LogFormatError, ProfileError
-from pipeline.gridding import TimeBaseError, channel_at_samples
-from pipeline.profile import SourceSpec, VehicleProfile, check_against_dbc, load_profile
+from pipeline.grid.gridding import TimeBaseError, channel_at_samples
+from pipeline.ingest.drive import Drive, SourceClock, TableSamples, align_source, read_table
+from pipeline.profile.dbc import check_against_dbc
+from pipeline.profile.load import load_profile
+from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import DEFAULT_CHUNK_FRAMES, FrameBatch, ReadStats, classify_time_base, concat, empty_log_problem, iter_can_log
 
 CHUNK_FRAMES = DEFAULT_CHUNK_FRAMES  # frames read, screened, decoded and gridded at a time
@@ -68,7 +72,7 @@ def read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSp
 def table_feed(drive: Drive, profile: VehicleProfile | str | Path, offsets: Mapping[str, float]) -> dict[str, MessageSamples]:
     """A drive's table sources read and screened as batch ingest reads them, each shifted by its clock offset
     onto the CAN clock (`offsets`: source -> seconds, e.g. report.json's `sources.<name>.offset_s`): the
-    `tables` a stream (`pipeline.stream.GridStream`) grids with the frames of a replay."""
+    `tables` a stream (`pipeline.replay.stream.GridStream`) grids with the frames of a replay."""
     if not isinstance(profile, VehicleProfile):
         profile = profile_of(profile)
     _, tables = drive_sources(profile)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.geodesy import local_from_geodetic
+from pipeline.profile.geodesy import local_from_geodetic
 
 TWO_PI = 2.0 * math.pi
 

@@ -3,7 +3,7 @@
 Every signal's definition (start bit, length, byte order, sign, float, scale, offset,
 multiplexing) becomes a `SignalPlan`; each message a `MessagePlan` keyed on (frame ID,
 extended flag), carrying the profile's rules (bus, transmitted, checksum, counter).
-pipeline.screening classifies frames against it and pipeline.decode decodes them.
+pipeline.decode.screening classifies frames against it and pipeline.decode.messages decodes them.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class MessagePlan:
     bus: str | None = None  # the profile's bus name (None: any channel)
     channels: tuple[Any, ...] | None = None  # python-can channel values of that bus
     transmitted: bool = False  # direction tx frames count
-    checksum: str | None = None  # algorithm of pipeline.checksums
+    checksum: str | None = None  # algorithm of pipeline.decode.checksums
     checksum_byte: int = -1
     counter: SignalPlan | None = None
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.decode_plan import SignalPlan
+from pipeline.decode.plan import SignalPlan
 
 
 def payload_words(data: np.ndarray) -> np.ndarray:

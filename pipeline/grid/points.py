@@ -1,5 +1,5 @@
 """Grid points and rows: which 20 ms grid points consecutive sample times open (`candidates`), the final rows
-(`GridRows`), and the growing sample buffers (`Series`) of `pipeline.gridding`."""
+(`GridRows`), and the growing sample buffers (`Series`) of `pipeline.grid.gridding`."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 
 from pipeline.channels import DT
 
-_EPS = 1e-9  # [s] as in pipeline.resample
+_EPS = 1e-9  # [s] as in pipeline.grid.resample
 
 
 @dataclass(frozen=True)

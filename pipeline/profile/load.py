@@ -1,8 +1,8 @@
 """Loading a vehicle profile: the YAML read, checked against the schema (one line per problem) and resolved.
 
-`load_profile` / `profile_from_dict` validate the file as `ProfileFile` (pipeline.profile_schema),
+`load_profile` / `profile_from_dict` validate the file as `ProfileFile` (pipeline.profile.schema),
 turn pydantic's error into one line naming the key, then check what spans keys (sources used,
-buses named, offsets anchored) and resolve it into a `VehicleProfile` (pipeline.profile_resolved).
+buses named, offsets anchored) and resolve it into a `VehicleProfile` (pipeline.profile.resolved).
 All raise `ProfileError` naming the profile file.
 """
 
@@ -18,8 +18,8 @@ from pydantic import BaseModel, ValidationError
 
 from pipeline.channels import STATE, controls_for
 from pipeline.errors import ProfileError
-from pipeline.profile_resolved import ChannelSpec, MessageRules, SourceSpec, VehicleProfile
-from pipeline.profile_schema import (
+from pipeline.profile.resolved import ChannelSpec, MessageRules, SourceSpec, VehicleProfile
+from pipeline.profile.schema import (
     Align,
     AlignChannel,
     CanSource,
@@ -34,7 +34,7 @@ from pipeline.profile_schema import (
     TimeColumn,
     VehicleParams,
 )
-from pipeline.transforms import TRANSFORMS, check_params
+from pipeline.profile.transforms import TRANSFORMS, check_params
 
 
 def load_profile(path: str | Path) -> VehicleProfile:

@@ -1,6 +1,6 @@
 """The resolved vehicle profile: a frozen `VehicleProfile` in which every channel knows its source.
 
-What pipeline.profile_load makes of a checked `ProfileFile` (v1 spellings become v2 ones);
+What pipeline.profile.load makes of a checked `ProfileFile` (v1 spellings become v2 ones);
 ingest, gridding, decoding and streaming read only this.
 """
 
@@ -12,9 +12,7 @@ from typing import Any
 
 from pipeline.channels import STATE, controls_for
 from pipeline.errors import ProfileError
-from pipeline.profile_schema import (
-    VehicleParams,
-)
+from pipeline.profile.schema import VehicleParams
 
 
 @dataclass(frozen=True)
@@ -74,7 +72,7 @@ class SourceSpec:
 class MessageRules:
     bus: str | None = None
     transmitted: bool | None = None
-    checksum: str | None = None  # algorithm (pipeline.checksums.CHECKSUMS)
+    checksum: str | None = None  # algorithm (pipeline.decode.checksums.CHECKSUMS)
     checksum_signal: str | None = None
     counter_signal: str | None = None
 

@@ -2,12 +2,12 @@
 
 The batch code, applied incrementally:
 
-- `GridStream` is `pipeline.gridding.CanGridder`, the gridding batch ingest runs:
-  frames are screened and decoded with `pipeline.decode` (bus, direction, extended
+- `GridStream` is `pipeline.grid.gridding.CanGridder`, the gridding batch ingest runs:
+  frames are screened and decoded with `pipeline.decode.messages` (bus, direction, extended
   ID, checksum and counter rules of the profile; the `ScreenState` carries from one
-  chunk to the next) and gridded by `pipeline.gridding.Gridder`, which emits each
+  chunk to the next) and gridded by `pipeline.grid.gridding.Gridder`, which emits each
   row once it is final. Rows do not depend on the chunking, so a stream equals batch;
-- every grid row goes to the `WindowScorer`s (`pipeline.scoring`).
+- every grid row goes to the `WindowScorer`s (`pipeline.replay.scoring`).
 
 Chunks. Frames are cut into 20 ms steps of bus time; each `StreamEvaluator.feed_batch`
 processes the steps it completed as one chunk. A receiver that keeps up (real time)
@@ -38,12 +38,13 @@ import can
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.decode import DecodePlan, MessageSamples
+from pipeline.decode.messages import MessageSamples
+from pipeline.decode.plan import DecodePlan
 from pipeline.errors import ProfileError
-from pipeline.gridding import CanGridder
-from pipeline.profile import VehicleProfile
+from pipeline.grid.gridding import CanGridder
+from pipeline.profile.resolved import VehicleProfile
 from pipeline.readers.frames import FrameBatch, from_messages
-from pipeline.scoring import ScoredWindow, StreamWindow, WindowCounts, WindowScorer, grid_index, windows_from_episodes
+from pipeline.replay.scoring import ScoredWindow, StreamWindow, WindowCounts, WindowScorer, grid_index, windows_from_episodes
 
 __all__ = [
     "SUPPORTED_FEATURES",
@@ -150,7 +151,7 @@ class GridStream(CanGridder):
     """Frames in, final grid rows out: batch ingest's `CanGridder`, with the counts a replay summary shows.
 
     A profile with table sources (an INS export beside the CAN log) streams with
-    `tables`: each source's samples already on the CAN clock (`pipeline.ingest.table_feed`
+    `tables`: each source's samples already on the CAN clock (`pipeline.ingest.stage.table_feed`
     with the offsets batch ingest reported); they are gridded with the frames as batch
     ingest grids them, so the stream's rows still equal the batch rows.
     """
@@ -161,7 +162,7 @@ class GridStream(CanGridder):
         if missing:
             raise ProfileError(
                 profile.path,
-                f"has table sources ({', '.join(missing)}): a stream needs their samples on the CAN clock (tables=, see pipeline.ingest.table_feed)",
+                f"has table sources ({', '.join(missing)}): a stream needs their samples on the CAN clock (tables=, see pipeline.ingest.stage.table_feed)",
             )
         profile.refuse_unsupported(SUPPORTED_FEATURES | ({"several_sources", "clock_offset"} if wanted else set()), "streaming (replay)")
         super().__init__(profile, plan, backjump, tables={n: tables[n] for n in wanted} if wanted and tables else None)

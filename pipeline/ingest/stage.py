@@ -2,14 +2,14 @@
 
 `ingest_drive` (and `ingest_log` for one file) is a pure per-drive function (paths
 in, a `LogReport` out, one Parquet file written), picklable and free of globals
-but the per-process caches of `pipeline.sources`, so the stage is a map over
+but the per-process caches of `pipeline.ingest.sources`, so the stage is a map over
 drives on any `concurrent.futures.Executor`: a local process pool, or a Dask
 cluster's `Client.get_executor()` (params `executor: dask`). A drive is a log
 file (a profile of one source) or a folder of a CAN log and its table sources
-(`pipeline.drive.find_drives`).
+(`pipeline.ingest.drive.find_drives`).
 
-Per drive: the frames are read in chunks (`pipeline.sources`), and each chunk
-screened, decoded and gridded by `pipeline.gridding.CanGridder` together with the
+Per drive: the frames are read in chunks (`pipeline.ingest.sources`), and each chunk
+screened, decoded and gridded by `pipeline.grid.gridding.CanGridder` together with the
 table sources' samples on the CAN clock (a table log alone by `Gridder`), the same
 code a streaming listener runs on what it receives, so the rows equal those of
 reading the log whole and those of a replay. Memory: the chunk, the samples a
@@ -31,16 +31,17 @@ import pandas as pd
 
 from ddk.config import Bool, PositiveFloat, PositiveInt, Str, config
 from pipeline.artifacts import ingested
-from pipeline.decode import REASONS, WARNINGS, BusConflict, MessageSamples, order_screen
-from pipeline.drive import Drive, align_source, find_drives
+from pipeline.decode.messages import MessageSamples
+from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_screen
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
-from pipeline.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
-from pipeline.profile import SourceSpec, VehicleProfile
+from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
+from pipeline.ingest.drive import Drive, align_source, find_drives
+from pipeline.ingest.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
+from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
-from pipeline.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
 from pipeline.workers import process_pool
 
-_profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.sources), under their former names
+_profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.ingest.sources), under their former names
 
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
 SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
@@ -183,7 +184,7 @@ def ingest_drive(
     backjump: float = 1.0,
     allow_truncated: bool = False,
 ) -> LogReport:
-    """Ingest one drive (`pipeline.drive.find_drives`): its CAN logs and table sources on the CAN clock,
+    """Ingest one drive (`pipeline.ingest.drive.find_drives`): its CAN logs and table sources on the CAN clock,
     screened, decoded and gridded together; write `<out_dir>/<drive>.parquet`; return its report."""
     profile = profile_of(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")

@@ -1,22 +1,5 @@
-"""Vehicle profiles (schema v2): the car, its buses, its sources, and which signals feed each channel.
-
-Schema: docs/contracts.md ("Vehicle profile"); JSON Schema for editors:
-docs/profile.schema.json (`profile_json_schema()`). Every v1 profile is a v2
-profile with one source and no bus rules.
-
-Two layers: `ProfileFile` (pydantic) is the YAML exactly as written, with types
-and ranges; `load_profile` checks it and resolves it into a frozen
-`VehicleProfile` (every channel knows its source, v1 spellings become v2 ones)
-and checks what spans keys (sources used, buses named, offsets anchored).
-`check_against_dbc` checks every named message/signal exists. All raise
-`ProfileError` with one line naming the profile file and the problem.
-
-One concept a file, every name re-exported here (`from pipeline.profile import load_profile` keeps working):
-    pipeline.profile_schema     the file as written (pydantic models), its JSON Schema
-    pipeline.profile_resolved   the resolved VehicleProfile (ChannelSpec, SourceSpec, MessageRules)
-    pipeline.profile_load       loading, the one-line errors, the checks across keys, resolving
-    pipeline.profile            (here) the check against the DBC
-"""
+"""The check of a resolved vehicle profile against the DBC: every message and signal it names exists, and
+the checksum and counter signals have a shape the screening can read."""
 
 from __future__ import annotations
 
@@ -24,65 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import ProfileError
-from pipeline.profile_load import load_profile, profile_from_dict
-from pipeline.profile_resolved import FEATURES, ChannelSpec, MessageRules, SourceSpec, VehicleProfile
-from pipeline.profile_schema import (
-    KINDS,
-    SCHEMA_VERSION,
-    Align,
-    AlignChannel,
-    BusChannel,
-    CanSource,
-    ChannelFile,
-    ChecksumRule,
-    ClockOffset,
-    CounterRule,
-    CsvSection,
-    Finite,
-    LatLon,
-    MessageRule,
-    Name,
-    Positive,
-    ProfileFile,
-    TableSource,
-    TimeColumn,
-    VehicleParams,
-    profile_json_schema,
-    write_json_schema,
-)
-
-__all__ = [
-    "FEATURES",
-    "KINDS",
-    "SCHEMA_VERSION",
-    "Align",
-    "AlignChannel",
-    "BusChannel",
-    "CanSource",
-    "ChannelFile",
-    "ChannelSpec",
-    "ChecksumRule",
-    "ClockOffset",
-    "CounterRule",
-    "CsvSection",
-    "Finite",
-    "LatLon",
-    "MessageRule",
-    "MessageRules",
-    "Name",
-    "Positive",
-    "ProfileFile",
-    "SourceSpec",
-    "TableSource",
-    "TimeColumn",
-    "VehicleParams",
-    "VehicleProfile",
-    "check_against_dbc",
-    "load_profile",
-    "profile_from_dict",
-    "profile_json_schema",
-    "write_json_schema",
-]
+from pipeline.profile.resolved import VehicleProfile
 
 
 def check_against_dbc(profile: VehicleProfile, db: Any) -> None:

@@ -1,23 +1,8 @@
-"""Vectorised DBC decoding and frame screening, as pure functions over a `FrameBatch`.
+"""Decoding a batch: `decode_frames` -> `MessageSamples` per message, vectorised over a `FrameBatch`.
 
-The DBC is read with cantools and its signal definitions (start bit, length,
-byte order, sign, float, scale, offset, multiplexing) are compiled once into a
-`DecodePlan`, together with the profile's rules per message (bus, transmitted,
-checksum, counter). A message is keyed on (frame ID, extended flag): an
-extended frame never decodes as the standard message of the same number.
-Decoding groups frames by message and extracts every signal's bits for all
-frames of that message at once with numpy; the result equals cantools'
-`decode_message(..., decode_choices=False)` frame for frame (tests check this).
-
-Both `screen_frames` and `decode_frames` work on any batch: a whole log, a chunk
-of it, or the chunk a streaming listener just received (pass the previous
-`ScreenState` on); the answer does not depend on the chunking.
-
-One concept a file, every name re-exported here (`from pipeline.decode import screen_frames` keeps working):
-    pipeline.decode_plan   the DBC compiled into a DecodePlan (load_dbc, compile_plan)
-    pipeline.screening     frame screening (REASONS, screen_frames, order_screen, BusConflict)
-    pipeline.signal_bits   a signal's raw and physical values out of the payloads
-    pipeline.decode        (here) decoding a batch: decode_frames -> MessageSamples per message
+Decoding groups frames by message and extracts every signal's bits for all frames of that
+message at once with numpy; the result equals cantools' `decode_message(..., decode_choices=False)`
+frame for frame (tests check this).
 """
 
 from __future__ import annotations
@@ -27,43 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.decode_plan import DecodePlan, MessagePlan, SignalPlan, compile_plan, load_dbc
+from pipeline.decode.plan import DecodePlan
+from pipeline.decode.signals import physical_values, raw_values, word_cache
 from pipeline.readers.frames import FrameBatch
-from pipeline.screening import (
-    CODE,
-    MAX_TIMESTAMP,
-    OK,
-    REASONS,
-    WARNINGS,
-    BusConflict,
-    Screened,
-    ScreenState,
-    bad_timestamps,
-    order_screen,
-    screen_frames,
-)
-from pipeline.signal_bits import physical_values, raw_values, word_cache
-
-__all__ = [
-    "CODE",
-    "MAX_TIMESTAMP",
-    "OK",
-    "REASONS",
-    "WARNINGS",
-    "BusConflict",
-    "DecodePlan",
-    "MessagePlan",
-    "MessageSamples",
-    "ScreenState",
-    "Screened",
-    "SignalPlan",
-    "bad_timestamps",
-    "compile_plan",
-    "decode_frames",
-    "load_dbc",
-    "order_screen",
-    "screen_frames",
-]
 
 
 @dataclass(frozen=True)
