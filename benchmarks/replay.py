@@ -32,7 +32,7 @@ from pipeline.channels import DT  # noqa: E402
 from pipeline.decode.plan import compile_plan, load_dbc  # noqa: E402
 from pipeline.ingest.stage import ingest_log  # noqa: E402
 from pipeline.profile.load import load_profile  # noqa: E402
-from pipeline.readers.can_log import read_can_log  # noqa: E402
+from pipeline.readers.registry import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, messages_from_batch, run_replay  # noqa: E402
 from pipeline.replay.stream import StreamEvaluator, WindowScorer  # noqa: E402
 

@@ -1,6 +1,6 @@
 """CAN logs in every format python-can's LogReader reads (its suffix registry, `.gz` too).
 
-Two paths, one result:
+Two paths, one result (`pipeline.readers.registry.iter_can_log` picks one by the suffix's `Reader`):
 
 - the fast readers (`pipeline.readers.fast`: candump `.log`, BLF) parse the file's
   bytes with numpy into `FrameBatch` columns, no Python object per frame;
@@ -43,11 +43,10 @@ from __future__ import annotations
 
 import gzip
 import math
-import os
 import re
 import struct
 import zlib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -59,7 +58,7 @@ from can.io.generic import TextIOMessageReader
 from can.io.player import MESSAGE_READERS
 
 from pipeline.errors import ConfigError, LogFormatError
-from pipeline.readers.frames import FrameBatch, concat, from_messages
+from pipeline.readers.frames import FrameBatch, from_messages
 
 # Exceptions python-can's readers raise on malformed input (BLFParseError is a Exception subclass
 # with no common base, so it is caught by name below).
@@ -123,7 +122,7 @@ def classify_time_base(first: float | None) -> str:
     return "boot_clock" if 0 <= first < EPOCH_1990 else "unknown"
 
 
-def _finish_time_base(stats: ReadStats) -> None:
+def finish_time_base(stats: ReadStats) -> None:
     stats.time_base = classify_time_base(stats.time_start)
     if stats.time_origin:
         return
@@ -252,7 +251,7 @@ def _open_python_can(path: Path, suffix: str, gz: bool, time_zone: str | None) -
     return reader_cls(gzip.open(path, "rb") if gz else path, **kwargs), None  # type: ignore[arg-type]
 
 
-def _python_can_chunks(
+def python_can_chunks(
     path: Path, suffix: str, gz: bool, chunk_frames: int, stats: ReadStats, allow_truncated: bool, time_zone: str | None, skip: int = 0
 ) -> Iterator[FrameBatch]:
     """python-can's reader over the file, collected into batches of at most chunk_frames (after `skip` frames)."""
@@ -263,7 +262,7 @@ def _python_can_chunks(
         reader, counting = _open_python_can(path, suffix, gz, time_zone)
         with reader:
             if suffix == ".blf":
-                _blf_header_stats(path, reader.start_timestamp, getattr(reader, "file_size", 0), stats, allow_truncated, gz)
+                blf_header_stats(path, reader.start_timestamp, getattr(reader, "file_size", 0), stats, allow_truncated, gz)
             buf: list = []
             for m in reader:
                 n_yielded += 1
@@ -318,7 +317,7 @@ def describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}" + (f" ({msg})" if msg else "")
 
 
-def _blf_header_stats(path: Path, start: float, expected_size: int, stats: ReadStats, allow_truncated: bool, gz: bool) -> None:
+def blf_header_stats(path: Path, start: float, expected_size: int, stats: ReadStats, allow_truncated: bool, gz: bool) -> None:
     """BLF: the header's start time (its time base) and the size check."""
     stats.header_start = float(start) if start else None
     if start:
@@ -355,82 +354,7 @@ def _asc_header_stats(header_start: float | None, time_zone: str | None, stats: 
     )
 
 
-# --------------------------------------------------------------------------- the API
-
-# suffix -> fast chunk reader (filled by pipeline.readers.fast): (path, chunk_frames, stats, options) -> batches
-FastReader = Callable[..., Iterator[FrameBatch]]
-FAST_READERS: dict[str, FastReader] = {}
-
-
-def iter_can_log(
-    path: str | Path,
-    chunk_frames: int = DEFAULT_CHUNK_FRAMES,
-    allow_truncated: bool = False,
-    time_zone: str | None = "UTC",
-    stats: ReadStats | None = None,
-    fast: bool = True,
-) -> Iterator[FrameBatch]:
-    """The frames of a CAN log in file order, as batches of at most `chunk_frames` frames.
-
-    The batches joined are exactly what `read_can_log` returns (the same frames as
-    python-can's LogReader). `stats` (optional) is filled as reading goes and is
-    complete once the iterator is exhausted. `fast=False` (or the environment variable
-    DDK_FAST_READERS=0, e.g. to compare or to rule the fast readers out) forces python-can's readers.
-    """
-    path = Path(path)
-    if chunk_frames < 1:
-        raise ValueError(f"chunk_frames must be >= 1, not {chunk_frames}")
-    suffix, gz = real_suffix(path)
-    if suffix not in MESSAGE_READERS:
-        raise LogFormatError(path, f"unknown log format {suffix!r} (python-can reads {', '.join(can_suffixes())})")
-    if not path.is_file():
-        raise LogFormatError(path, "log file not found")
-    if path.stat().st_size == 0:
-        raise LogFormatError(path, "empty file (0 bytes): no CAN frame in it")
-    zone(time_zone)  # an unknown zone fails before any reading
-    stats = stats if stats is not None else ReadStats()
-    stats.format = suffix
-    fast_reader = FAST_READERS.get(suffix) if fast and os.environ.get("DDK_FAST_READERS", "1") != "0" else None
-    if fast_reader is not None and gz:
-        stats.fallback = f"gzipped {suffix}: read by python-can (the fast reader reads plain files)"
-        fast_reader = None
-    if fast_reader is not None:
-        stats.reader = "fast"
-        source = fast_reader(path, chunk_frames, stats, allow_truncated=allow_truncated, time_zone=time_zone)
-    else:
-        source = _python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone)
-    for batch in rechunk(source, chunk_frames):
-        stats.observe(batch)
-        yield batch
-    _finish_time_base(stats)
-    stats.notes = list(dict.fromkeys(stats.notes))
-
-
-def rechunk(batches: Iterable[FrameBatch], n: int) -> Iterator[FrameBatch]:
-    """The same frames in batches of exactly n (the last one shorter), whatever sizes come in (slices are views)."""
-    pending: list[FrameBatch] = []
-    have = 0
-    for b in batches:
-        pos = 0
-        if have:
-            need = n - have
-            if len(b) < need:
-                pending.append(b)
-                have += len(b)
-                continue
-            pending.append(b.take(slice(0, need)))
-            yield concat(pending)
-            pending, have, pos = [], 0, need
-        if pos == 0 and len(b) == n:
-            yield b
-            continue
-        while len(b) - pos >= n:
-            yield b.take(slice(pos, pos + n))
-            pos += n
-        if pos < len(b):
-            pending, have = [b.take(slice(pos, None))], len(b) - pos
-    if have:
-        yield concat(pending)
+# --------------------------------------------------------------------------- shared with the fast readers and the factory
 
 
 def empty_log_problem(path: str | Path, stats: ReadStats) -> str:
@@ -447,13 +371,6 @@ def empty_log_problem(path: str | Path, stats: ReadStats) -> str:
     return f"no CAN frame in it ({size} bytes" + (f", {other} objects that are not CAN frames" if other else "") + ")"
 
 
-def read_can_log(path: str | Path, allow_truncated: bool = False, time_zone: str | None = "UTC", fast: bool = True) -> tuple[FrameBatch, ReadStats]:
-    """All frames of a CAN log, in file order, and the read statistics."""
-    stats = ReadStats()
-    batches = list(iter_can_log(path, DEFAULT_CHUNK_FRAMES, allow_truncated, time_zone, stats, fast))
-    return concat(batches), stats
-
-
 def python_can_fallback(
     path: Path, chunk_frames: int, stats: ReadStats, why: str, skip: int = 0, allow_truncated: bool = False, time_zone: str | None = "UTC"
 ) -> Iterator[FrameBatch]:
@@ -464,4 +381,4 @@ def python_can_fallback(
     stats.fallback = why
     stats.notes.append(f"read by python-can from frame {skip}: {why}")
     stats.skipped_objects.clear()
-    yield from _python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone, skip=skip)
+    yield from python_can_chunks(path, suffix, gz, chunk_frames, stats, allow_truncated, time_zone, skip=skip)

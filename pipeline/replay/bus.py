@@ -39,8 +39,9 @@ import can
 from can.typechecking import Channel
 
 from pipeline.errors import ConfigError, LogFormatError, PipelineError
-from pipeline.readers.can_log import empty_log_problem, read_can_log
+from pipeline.readers.can_log import empty_log_problem
 from pipeline.readers.frames import FrameBatch, to_messages
+from pipeline.readers.registry import read_can_log
 from pipeline.replay.config import ReplayConfig
 
 

@@ -20,7 +20,7 @@ from pipeline.errors import InputError
 from pipeline.evaluate import aggregate, score_windows  # noqa: E402
 from pipeline.ingest.stage import ingest_log  # noqa: E402
 from pipeline.profile.load import load_profile  # noqa: E402
-from pipeline.readers.can_log import read_can_log  # noqa: E402
+from pipeline.readers.registry import read_can_log  # noqa: E402
 from pipeline.replay import ReplayConfig, messages_from_batch, paced, replay_logs, run_replay  # noqa: E402
 from pipeline.replay.stream import StreamEvaluator, WindowScorer  # noqa: E402
 from tests.helpers.can_logs import Faults, write_files, write_log

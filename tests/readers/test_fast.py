@@ -18,7 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.errors import LogFormatError
-from pipeline.readers import ReadStats, concat, fast, iter_can_log, read_can_log
+from pipeline.readers import ReadStats, concat, iter_can_log, read_can_log
+from pipeline.readers.fast import blf, candump
 from pipeline.readers.frames import frame_differences
 from tests.helpers.reader_fixtures import (
     T0,
@@ -82,8 +83,8 @@ def assert_same_as_python_can(path, expect_fast=True, chunk_frames=7, **kw):
 @pytest.fixture
 def small_blocks(monkeypatch):
     """Parse blocks of a few hundred bytes, so every frame sits near a block boundary somewhere."""
-    monkeypatch.setattr(fast.candump, "TEXT_BLOCK", 97)
-    monkeypatch.setattr(fast.blf, "BLF_BLOCK", 301)
+    monkeypatch.setattr(candump, "TEXT_BLOCK", 97)
+    monkeypatch.setattr(blf, "BLF_BLOCK", 301)
 
 
 # --------------------------------------------------------------------------- files python-can writes

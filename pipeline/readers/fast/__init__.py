@@ -24,18 +24,7 @@ it frame for frame on every fixture and on random bytes), and it never guesses:
 Timestamps are computed as python-can computes them, bit for bit (BLF: the
 object's 10 us or 1 ns ticks, exactly divided, plus the header's start).
 
-Modules: `text` (byte tables and column parsers over text), `candump` (the .log reader), `blf` (the BLF
-reader; its parse block is `blf.BLF_BLOCK`, candump's `candump.TEXT_BLOCK`). Importing this package registers both
-behind `iter_can_log`.
+Modules: `text` (byte tables and column parsers over text), `candump` (the .log reader, `candump_chunks`), `blf` (the
+BLF reader, `blf_chunks`); their parse blocks are `blf.BLF_BLOCK` and `candump.TEXT_BLOCK`. Each is registered for its
+suffix in `pipeline.readers.registry.READERS` (`Reader.fast`), where `iter_can_log` finds it.
 """
-
-from __future__ import annotations
-
-from pipeline.readers.can_log import FAST_READERS
-from pipeline.readers.fast.blf import blf_chunks
-from pipeline.readers.fast.candump import candump_chunks
-
-FAST_READERS[".log"] = candump_chunks
-FAST_READERS[".blf"] = blf_chunks
-
-__all__ = ["blf_chunks", "candump_chunks"]

@@ -19,7 +19,7 @@ except ImportError:  # pragma: no cover - a declared dependency; the reader stay
     _HAVE_LIBDEFLATE = False
 
 from pipeline.errors import LogFormatError
-from pipeline.readers.can_log import ReadStats, _blf_header_stats, python_can_fallback
+from pipeline.readers.can_log import ReadStats, blf_header_stats, python_can_fallback
 from pipeline.readers.fast.text import TWO53
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, empty_batch
 
@@ -428,7 +428,7 @@ def blf_chunks(path: Path, chunk_frames: int, stats: ReadStats, allow_truncated:
             yield from handover(f"BLF header size {header[1]}")
             return
         start = systemtime_to_timestamp(header[14:22])
-        _blf_header_stats(path, start, header[10], stats, allow_truncated, False)
+        blf_header_stats(path, start, header[10], stats, allow_truncated, False)
         f.read(header[1] - FILE_HEADER_STRUCT.size)
         pending: list[bytes | bytearray] = []
         pending_size = 0
