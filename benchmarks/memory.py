@@ -119,8 +119,6 @@ def hwm():  # peak RSS of this address space [bytes]
     import re
     return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
 import numpy as np
-
-from ingest import signal_values  # (benchmarks/ingest.py; this folder is on sys.path when a benchmark runs)
 from pipeline.readers import ReadStats, iter_can_log
 path, chunk = sys.argv[1], int(sys.argv[2])
 t = time.perf_counter(); c = time.process_time()
