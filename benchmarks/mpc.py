@@ -176,11 +176,12 @@ def run_kinematic(model: LatentModel, norm: Normalisation, settings: dict, N: in
     time then includes forming this step's QP (condensing and the cost, the same work for all):
     the floor factors the new Hessian and solves the unconstrained minimiser, the solvers take the
     new Hessian (`MpcSolver.set_condensed`) and solve; osqp and daqp warm-started as in `run`."""
-    from ddk.mpc import DdkTracker, qp_cost
+    from ddk.mpc import qp_cost
+    from ddk.mpc_linearised import KinematicTracker
 
     cfgs = {name: MpcConfig(n_p=N, n_c=N, eps_abs=eps, eps_rel=eps, solver=name, **settings) for name in ("osqp", "daqp")}
     trackers = {
-        name: DdkTracker(LatentModel(A=model.A, B=model.B, m=model.m, C=model.C, d=model.d, encode=lambda s: s), norm, cfg, kinematic=True)
+        name: KinematicTracker(LatentModel(A=model.A, B=model.B, m=model.m, C=model.C, d=model.d, encode=lambda s: s), norm, cfg)
         for name, cfg in cfgs.items()
     }
     problem = trackers["daqp"].solver.problem

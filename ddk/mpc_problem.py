@@ -64,7 +64,7 @@ class LatentModel:
     C: np.ndarray | None = None  # (m, K) output matrix; None = [I_m 0]
     d: np.ndarray | None = None  # (m,) output offset; None = 0
     # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) -> states (N, m) and
-    # d state / d z (N, m, K), normalised; what DdkTracker(linearised=True) linearises along its
+    # d state / d z (N, m, K), normalised; what ddk.mpc_linearised.LinearisedTracker linearises along its
     # predicted latent trajectory each step.
     linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
@@ -273,7 +273,7 @@ class MpcProblem:
     def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
         """The condensed outputs themselves, Y = Sx phi + Su dU + offset: Sx (N_p m, K + n), Su (N_p m,
         N_c n), offset (N_p, m). For outputs that are no function of one step's latent alone (a pose
-        integrated from the predicted velocities, linearised: DdkTracker with kinematic=True)."""
+        integrated from the predicted velocities, linearised: ddk.mpc_linearised.KinematicTracker)."""
         n_p, m, K, n = self.n_p, self.m, self.K, self.n
         Sx, Su, offset = (np.asarray(a, dtype=np.float64) for a in (Sx, Su, offset))
         if Sx.shape != (n_p * m, K + n) or Su.shape != (n_p * m, self.n_c * n) or offset.shape != (n_p, m):

@@ -1,6 +1,8 @@
 """The controllers of the tracking stage (registry `CONTROLLERS`) and the settings they share.
 
-  ddk           DDK-MPC on a trained Koopman model (ddk.mpc.DdkTracker)
+  ddk           DDK-MPC on a trained Koopman model: ddk.mpc.DdkTracker (output paper, or least_squares
+                with pose latent), ddk.mpc_linearised.KinematicTracker (least_squares, pose kinematic),
+                ddk.mpc_linearised.LinearisedTracker (linearised)
   ltv           LTV-MPC, a dynamic bicycle model linearised each step (ddk.ltv_mpc.LtvMpc)
   pure_pursuit  Pure Pursuit + speed PID; tracks the path, not the time schedule
 
@@ -20,6 +22,7 @@ from pydantic import Field, Strict, field_validator
 from ddk.config import Bool, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Str, config
 from ddk.ltv_mpc import LtvMpc
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig
+from ddk.mpc_linearised import KinematicTracker, LinearisedTracker, Nominal
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 from ddk.readout import LatentLinearModel, fit_latent_readout
@@ -48,7 +51,7 @@ class TrackConfig:
     # each step (one output matrix per prediction step)
     output: Output = "least_squares"
     # DDK-MPC's pose outputs with output least_squares: "kinematic" = integrated from the predicted
-    # velocities and linearised each step along the nominal plan (ddk.mpc.DdkTracker(kinematic=True),
+    # velocities and linearised each step along the nominal plan (ddk.mpc_linearised.KinematicTracker,
     # as a model with pose kinematic predicts); "latent" = read from z like the other states
     pose: Literal["kinematic", "latent"] = "kinematic"
     # also run DDK-MPC with each other output, as controller ddk_<output>, and with pose kinematic the
@@ -57,14 +60,14 @@ class TrackConfig:
     readout_iterations: PositiveInt = 1  # linearised, kinematic: linearise-and-solve passes per control step
     readout_nominal: Literal["hold", "plan"] = "hold"  # linearised, kinematic: along u_prev held ("hold") or the last plan shifted ("plan")
     # DDK-MPC: weight of the newest measured open-loop error profile in its running average (0 = off;
-    # ddk.mpc.DdkTracker): the model's recent i-step errors added to its i-step predictions
+    # ddk.mpc.ErrorProfile): the model's recent i-step errors added to its i-step predictions
     error_profile: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
     readout_windows: PositiveInt = 2000  # training windows for the least-squares read-out
     readout_ridge: NonNegativeFloat = 1e-8
     readout_horizon: NonNegativeInt = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
     anchor: Bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
     # DDK-MPC with pose kinematic: offset-free velocities, the gain of the velocity-drift observer
-    # (ddk.mpc.DdkTracker; 0 = off, then `anchor` as for the other outputs)
+    # (ddk.mpc_linearised.VelocityObserver; 0 = off, then `anchor` as for the other outputs)
     observer: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.03
     # "actuator": u bounds are the plant's actuator range (steering wheel, pedal -1..1) moved into
     # normalised units; "normalised": mpc.u_min/u_max as given, in normalised units (the paper's [-1, 1])
@@ -193,22 +196,17 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
         if linearise is None:
             raise ConfigError("track.output linearised needs a model whose read-out can be linearised (a Koopman model)")
     latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
-    lo, hi = setup.u_phys
-    tracker = DdkTracker(
-        latent,
-        norm,
-        setup.mpc(horizon),
-        u_phys_min=lo,
-        u_phys_max=hi,
-        anchor=setup.cfg.anchor,
-        linearised=output == "linearised",
-        iterations=setup.cfg.readout_iterations,
-        nominal=setup.cfg.readout_nominal,
-        error_profile=setup.cfg.error_profile,
-        kinematic=kinematic,
-        dt=DT,
-        observer=setup.cfg.observer if kinematic else 0.0,
-    )
+    cfg, (lo, hi), mpc = setup.cfg, setup.u_phys, setup.mpc(horizon)
+    nominal = Nominal(along=cfg.readout_nominal, iterations=cfg.readout_iterations)
+    tracker: DdkTracker
+    if output == "linearised":
+        tracker = LinearisedTracker(latent, norm, mpc, nominal, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
+    elif kinematic:
+        tracker = KinematicTracker(
+            latent, norm, mpc, nominal, observer=cfg.observer, dt=DT, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile
+        )
+    else:  # the paper's C, or C_ls with the pose read from z
+        tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = tracker.step(s, ref, u)

@@ -22,6 +22,7 @@ from ddk.mpc import (
     pedal_to_throttle_brake,
     relative_yaw,
 )
+from ddk.mpc_linearised import KinematicTracker, LinearisedTracker, Nominal
 from ddk.normalise import Normalisation
 
 
@@ -429,7 +430,7 @@ def test_linearised_readout_predicts_the_nonlinear_readout_along_the_nominal_tra
     C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.1, 6)
     read = _curved_readout(C, d)
     lat = LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=read)
-    tr = DdkTracker(lat, norm, MpcConfig(n_p=12, n_c=12), linearised=True)
+    tr = LinearisedTracker(lat, norm, MpcConfig(n_p=12, n_c=12))
     z0, u_prev = rng.normal(size=6), rng.normal(size=2)
     controls = u_prev + np.cumsum(rng.normal(0, 0.1, (12, 2)), axis=0)
     Ck, dk, s0 = tr.linearise_along(z0, controls)
@@ -454,7 +455,7 @@ def test_linearised_tracker_with_a_linear_readout_plans_as_the_constant_readout(
     linear = lambda Z: (np.atleast_2d(Z) @ C.T + d, np.tile(C, (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
     cfg = MpcConfig(n_p=15, n_c=15)
     lti = DdkTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, C=C, d=d), norm, cfg, anchor=anchor)
-    lin = DdkTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=linear), norm, cfg, anchor=anchor, linearised=True)
+    lin = LinearisedTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=linear), norm, cfg, anchor=anchor)
     state, u_prev = np.array([1.0, -0.5, 0.1, 9.0, 0.1, 0.02]), np.array([0.3, 0.2])
     ref_local = np.cumsum(np.tile([0.2, 0.01, 0.001, 0.0, 0.0, 0.0], (40, 1)), axis=0) + [0, 0, 0, 10.0, 0, 0.01]
     ref = from_vehicle_frame(ref_local, state[:3])
@@ -490,12 +491,13 @@ def test_error_profile_of_an_exact_model_is_zero_and_changes_nothing() -> None:
         local = norm.denormalise_state(model.A @ s_n + model.B @ norm.normalise_control(u1))
         state = from_vehicle_frame(local[None], state[:3])[0]
         u_prev = u1
-    assert fed._profile is not None and np.abs(fed._profile).max() < 1e-9
+    assert fed.error_profile is not None and fed.error_profile.profile is not None
+    assert np.abs(fed.error_profile.profile).max() < 1e-9
 
 
-def _kin_tracker(n_p: int = 12, **kw) -> tuple[DdkTracker, LatentModel, Normalisation]:
+def _kin_tracker(n_p: int = 12, **kw) -> tuple[KinematicTracker, LatentModel, Normalisation]:
     model, norm = kinematic_model()
-    return DdkTracker(model, norm, MpcConfig(n_p=n_p, n_c=n_p), kinematic=True, **kw), model, norm
+    return KinematicTracker(model, norm, MpcConfig(n_p=n_p, n_c=n_p), **kw), model, norm
 
 
 def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_order_near_it() -> None:
@@ -554,28 +556,33 @@ def test_the_velocity_observer_learns_an_unmodelled_acceleration_and_nothing_els
     ref = np.zeros((400, 6))
     ref[:, 3] = 10.0
     ref[:, 0] = 10.0 * 0.02 * np.arange(1, 401)
+    assert obs.observer is not None and plain.observer is None
     for k in range(300):
         u, _ = obs.step(state, ref[k : k + 15], u_prev)
         if extra_accel == 0.0:
             np.testing.assert_allclose(u, plain.step(state, ref[k : k + 15], u_prev)[0], atol=1e-8)
-            np.testing.assert_allclose(obs._accel, 0.0, atol=1e-10)
+            np.testing.assert_allclose(obs.observer.accel, 0.0, atol=1e-10)
         state, u_prev = plant(state, u), u
-    np.testing.assert_allclose(obs._accel, [extra_accel * 0.02, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(obs.observer.accel, [extra_accel * 0.02, 0.0, 0.0], atol=1e-6)
 
 
-def test_kinematic_tracking_is_refused_where_it_cannot_apply() -> None:
+def test_linearised_and_kinematic_tracking_are_refused_where_they_cannot_apply() -> None:
     model, norm = kinematic_model()
     cfg = MpcConfig(n_p=5, n_c=5)
-    with pytest.raises(MpcConfigError, match="choose one"):
-        DdkTracker(
-            LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=lambda z: (z, z)), norm, cfg, linearised=True, kinematic=True
-        )
+    with pytest.raises(MpcConfigError, match="read-out to linearise"):
+        LinearisedTracker(model, norm, cfg)  # no LatentModel.linearise
     other = Normalisation(
         ("a", "b", "c", "d", "e", "f"), norm.control_names, norm.state_center, norm.state_scale, norm.control_center, norm.control_scale
     )
     with pytest.raises(MpcConfigError, match="needs the states"):
-        DdkTracker(model, other, cfg, kinematic=True)
+        KinematicTracker(model, other, cfg)
     with pytest.raises(MpcConfigError, match="observer"):
-        DdkTracker(model, norm, cfg, observer=0.1)
-    with pytest.raises(MpcConfigError, match="observer"):
-        DdkTracker(model, norm, cfg, kinematic=True, observer=1.5)
+        KinematicTracker(model, norm, cfg, observer=1.5)
+    with pytest.raises(MpcConfigError, match="dt"):
+        KinematicTracker(model, norm, cfg, dt=0.0)
+    with pytest.raises(MpcConfigError, match="nominal"):
+        Nominal(along="future")
+    with pytest.raises(MpcConfigError, match="iterations"):
+        Nominal(iterations=0)
+    with pytest.raises(MpcConfigError, match="error_profile"):
+        DdkTracker(model, norm, cfg, error_profile=1.5)
