@@ -66,6 +66,7 @@ from ddk.model_config import (
     variant_config,
 )
 from ddk.normalise import Normalisation
+from ddk.predictor import LatentLinearModel, LinearisableReadout, PoseViews, Predictor, Spectral, Subsystem
 
 __all__ = [
     "ACTIVATIONS",
@@ -225,8 +226,9 @@ class KoopmanNet(nn.Module):
         return self.operator.matrix()[:m, :m], self.B[:m]
 
 
-class KoopmanPredictor:
-    """A trained Koopman model as a `ddk.predictor.Predictor`, in physical units.
+class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearModel, LinearisableReadout):
+    """A trained Koopman model as a `ddk.predictor.Predictor`, in physical units, with every capability
+    ddk.predictor names (a subsystem only where the variant holds the state in its latent: `has_subsystem`).
 
     Computes in float64 (weights are stored in float32) so that 10 s rollouts
     are not limited by rounding.

@@ -2,26 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
-
 import numpy as np
 
 from ddk.frames import to_vehicle_frame
 from ddk.mpc import fit_readout, relative_yaw
 from ddk.normalise import Normalisation
-
-
-@runtime_checkable  # isinstance(x, LatentLinearModel): x has A, B and encode
-class LatentLinearModel(Protocol):
-    """What DDK-MPC needs of a Koopman model (ddk.model.KoopmanPredictor is one): z' = A z + B u, z_0 = encode(s), all normalised."""
-
-    @property
-    def A(self) -> np.ndarray: ...  # (K, K)
-
-    @property
-    def B(self) -> np.ndarray: ...  # (K, n)
-
-    def encode(self, states_norm: np.ndarray) -> np.ndarray: ...  # (W, c, m) -> (W, K)
+from ddk.predictor import LatentLinearModel
 
 
 def fit_latent_readout(

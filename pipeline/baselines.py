@@ -25,7 +25,7 @@ import numpy as np
 from ddk.baselines import constant, edmdc, physics
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
-from ddk.predictor import Predictor
+from ddk.predictor import Predictor, Summarised
 from pipeline.artifacts import models
 from pipeline.artifacts.episodes import EpisodesFolder, split_file
 from pipeline.channels import DT
@@ -205,7 +205,7 @@ def run_baseline(
     except ValueError as exc:
         # Configs are checked above (ConfigError): what remains is training data the fit cannot use.
         raise InputError(data.source, f"cannot fit baseline {name!r}: {exc}") from None
-    if hasattr(model, "summary"):
+    if isinstance(model, Summarised):
         model.summary["fit_seconds_total"] = time.perf_counter() - t0
     progress("saving", 0.95)
     models.save_model(model, out_dir, "baseline")

@@ -38,7 +38,7 @@ import numpy as np
 
 from ddk.config import Bool, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
-from ddk.predictor import PoseViews, Predictor
+from ddk.predictor import PoseViews, Predictor, Spectral, subsystem_of
 from pipeline import plots
 from pipeline.artifacts import evaluation
 from pipeline.artifacts.episodes import WINDOWS, EpisodesFolder
@@ -106,7 +106,13 @@ def score_windows(
         inputs = np.concatenate([past, local_true[:, :1]], axis=1)  # (B, c, 6)
     else:
         inputs = local_true[:, :1]
-    fn = predictor.predict_subsystem if subsystem else predictor.predict  # type: ignore[attr-defined]
+    if subsystem:
+        sub = subsystem_of(predictor)
+        if sub is None:
+            raise ValueError(f"model {predictor.kind!r} has no interpretable subsystem to score")
+        fn = sub.predict_subsystem
+    else:
+        fn = predictor.predict
     pred = np.asarray(fn(inputs, np.asarray(controls, dtype=np.float64)), dtype=np.float64)
     if pred.shape != (b, h1, 6):
         raise InputError(f"model {predictor.kind!r}", f"predict returned shape {pred.shape}, expected {(b, h1, 6)}")
@@ -230,7 +236,7 @@ def _scored_models(models: Mapping[str, Predictor], subsystem: bool, latent_pose
         out.append((name, p, False))
         if latent_pose and isinstance(p, PoseViews) and p.pose == "kinematic":
             out.append((name + LATENT_POSE_SUFFIX, p.with_pose("latent"), False))
-        if subsystem and hasattr(p, "predict_subsystem") and getattr(p, "has_subsystem", True):
+        if subsystem and subsystem_of(p) is not None:
             out.append((name + SUBSYSTEM_SUFFIX, p, True))
     names = [n for n, _, _ in out]
     if len(set(names)) != len(names):
@@ -271,11 +277,7 @@ def run_evaluate(
         errors[name] = np.concatenate(parts, axis=0)
 
     metrics = {name: aggregate(err, cfg.horizons) for name, err in errors.items()}
-    eig = {
-        name: np.asarray(p.eigenvalues, dtype=np.complex128).ravel()  # type: ignore[attr-defined]
-        for name, p in models.items()
-        if getattr(p, "eigenvalues", None) is not None
-    }
+    eig = {name: np.asarray(p.eigenvalues, dtype=np.complex128).ravel() for name, p in models.items() if isinstance(p, Spectral)}
     summary = {
         "split": cfg.split,
         "horizons": {horizon_key(h): h for h in cfg.horizons},
@@ -286,7 +288,7 @@ def run_evaluate(
         },
         "models": {
             name: {
-                "kind": str(getattr(p, "kind", "?")),
+                "kind": str(p.kind),
                 "history": int(p.history),
                 "subsystem": sub,
                 "non_finite_windows": int((~np.isfinite(errors[name]).all(axis=(1, 2))).sum()),

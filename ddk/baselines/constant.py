@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, write_config
+from ddk.predictor import Predictor
 
 KIND = "constant_velocity"
 FORMAT_VERSION = 1
 
 
-class ConstantVelocity:
+class ConstantVelocity(Predictor):  # predicts, nothing more
     kind: str = KIND
 
     def __init__(self, dt: float = 0.02) -> None:

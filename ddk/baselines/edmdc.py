@@ -28,6 +28,7 @@ import numpy as np
 from ddk.baselines._io import check_inputs, read_config, read_normalisation, read_weights, write_config, write_weights
 from ddk.errors import ConfigError, ModelFileError
 from ddk.normalise import Normalisation
+from ddk.predictor import Predictor, Spectral, Summarised
 
 KIND = "edmdc"
 FORMAT_VERSION = 1
@@ -133,7 +134,7 @@ def dictionary_of(split, config: EdmdcConfig, m: int) -> Dictionary:
     return Dictionary(config.lift, m, powers, centers, config.rbf, float(config.shape), config.constant)
 
 
-class Edmdc:
+class Edmdc(Predictor, Spectral, Summarised):  # A, B but no encoder: not a LatentLinearModel
     kind: str = KIND
 
     def __init__(

@@ -54,6 +54,7 @@ from ddk.baselines._io import check_inputs, read_config, write_config
 from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
 from ddk.errors import ConfigError, ModelFileError
+from ddk.predictor import Predictor, Spectral, Summarised
 
 KIND = "physics"
 FORMAT_VERSION = 1
@@ -217,7 +218,7 @@ def _step(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarr
     return s
 
 
-class BicycleModel:
+class BicycleModel(Predictor, Spectral, Summarised):
     kind: str = KIND
 
     def __init__(self, params: BicycleCoefficients, config: PhysicsConfig, vx_ref: float, summary: dict | None = None) -> None:

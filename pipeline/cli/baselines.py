@@ -26,6 +26,8 @@ def baseline(
     """
     import numpy as np
 
+    from ddk.baselines.physics import BicycleModel
+    from ddk.predictor import Spectral, Summarised
     from pipeline.baselines import run_baseline
 
     entry = load_params(params_file(params), "baselines").get(name) or {}
@@ -34,18 +36,17 @@ def baseline(
         model = run_baseline(
             name, episodes, out, dict(entry), progress=lambda what, frac: bar.update(round(100 * frac), detail=what), profile=profile
         )
-    summary = getattr(model, "summary", {}) or {}
+    summary = model.summary if isinstance(model, Summarised) else {}
     seconds = summary.get("fit_seconds_total")
     console.print(f"{name} ({model.kind}): fitted" + (f" in {seconds:.2f} s" if seconds is not None else ""))
-    parameters = getattr(model, "params", None)
-    if parameters is not None:
-        console.print("  parameters: " + ", ".join(f"{k}={v:.5g}" for k, v in parameters.as_dict().items()))
+    if isinstance(model, BicycleModel):  # the one baseline with named physical parameters
+        console.print("  parameters: " + ", ".join(f"{k}={v:.5g}" for k, v in model.params.as_dict().items()))
     for key in ("one_step_rmse_normalised", "residual_rms", "physical_groups"):
         if summary.get(key):
             console.print(f"  {key}: " + ", ".join(f"{k}={v:.4g}" for k, v in summary[key].items()))
     for warning in (summary.get("plausibility") or {}).get("warnings", []):
         console.print(f"[yellow]warning: {warning}[/]")
-    eig = getattr(model, "eigenvalues", None)
-    if eig is not None:
+    if isinstance(model, Spectral):
+        eig = model.eigenvalues
         console.print(f"  eigenvalue moduli: max {np.abs(eig).max():.6f}, min {np.abs(eig).min():.6f} ({len(eig)})")
     console.print(f"wrote {out}")

@@ -31,7 +31,7 @@ def track(
 
     Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
-    from ddk.readout import LatentLinearModel
+    from ddk.predictor import LatentLinearModel, subsystem_of
     from pipeline.errors import ConfigError
     from pipeline.plan import check_file
     from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
@@ -50,7 +50,7 @@ def track(
         loaded = load_models([model], "track")[model.name]
         if not isinstance(loaded, LatentLinearModel):  # DDK-MPC needs a latent LTI model: A, B and encode
             raise ModelFileError(model, f"a {loaded.kind!r} model has no latent linear model (A, B, encoder) for DDK-MPC")
-        if cfg.output == "paper" and not getattr(loaded, "has_subsystem", False):
+        if cfg.output == "paper" and subsystem_of(loaded) is None:
             raise ModelFileError(model, f"track.output: paper needs the state inside the latent; {loaded.kind!r} has none")
         net = loaded
     refs, norm = load_test_references(episodes, cfg)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ddk.predictor import Predictor
+from ddk.predictor import Predictor, subsystem_of
 from pipeline import readers
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT
@@ -139,7 +139,7 @@ def replay_logs(
     scored_models = []
     for name, p in models.items():
         scored_models.append((name, p, False))
-        if settings.subsystem and hasattr(p, "predict_subsystem") and getattr(p, "has_subsystem", True):  # as evaluate: lran has none
+        if settings.subsystem and subsystem_of(p) is not None:  # as evaluate: lran has none
             scored_models.append((name + SUBSYSTEM_SUFFIX, p, True))
     if len({n for n, _, _ in scored_models}) != len(scored_models):
         raise ConfigError(f"replay: model names collide ({', '.join(n for n, _, _ in scored_models)}); rename a model directory")

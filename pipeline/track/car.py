@@ -109,7 +109,7 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
 
     model = load_model(Path(physics_dir))
     if not isinstance(model, BicycleModel):
-        raise InputError(physics_dir, f"an identified plant is built from a physics model, not {getattr(model, 'kind', '?')!r}")
+        raise InputError(physics_dir, f"an identified plant is built from a physics model, not {model.kind!r}")
     prof = load_profile(profile_path)
     vehicle = getattr(prof, "vehicle", None)
 

@@ -21,8 +21,9 @@ from ddk.config import Bool, NonNegativeFloat, NonNegativeInt, PositiveFloat, Po
 from ddk.ltv_mpc import LtvMpc
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
+from ddk.predictor import LatentLinearModel, LinearisableReadout
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
-from ddk.readout import LatentLinearModel, fit_latent_readout
+from ddk.readout import fit_latent_readout
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
 from pipeline.track.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
@@ -180,7 +181,7 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
     model, norm = setup.model, setup.normalisation
     if model is None or norm is None:
         raise ConfigError("track: controller 'ddk' needs a model and its normalisation")
-    c = int(getattr(getattr(model, "config", None), "c", 1))
+    c = int(model.history)
     if c != 1:
         raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
     output = output or setup.cfg.output
@@ -189,9 +190,9 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
     if output == "least_squares":
         C, d, _ = setup.readout(horizon)
     if output == "linearised":
-        linearise = getattr(model, "read_linearised", None)
-        if linearise is None:
+        if not isinstance(model, LinearisableReadout):
             raise ConfigError("track.output linearised needs a model whose read-out can be linearised (a Koopman model)")
+        linearise = model.read_linearised
     latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
     lo, hi = setup.u_phys
     tracker = DdkTracker(

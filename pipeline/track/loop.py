@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ddk.normalise import Normalisation
-from ddk.readout import LatentLinearModel
+from ddk.predictor import LatentLinearModel
 from pipeline.artifacts import tracking
 from pipeline.channels import DT
 from pipeline.track.car import TrackedCar, suv_car

@@ -147,6 +147,8 @@ class CtrvOracle:
 
 
 class CtrvWithSubsystem(CtrvOracle):
+    has_subsystem = True  # ddk.predictor.Subsystem
+
     def predict_subsystem(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         return ctrv_rollout(states[:, -1], controls.shape[1]) + self.sub_bias
 

@@ -222,3 +222,25 @@ def test_a_kinematic_pose_model_is_scored_with_its_latent_pose_beside_it(arcs: P
     assert list(off) == ["ddk", "ddk-subsystem"]
     paper = registry.load_model(tiny_koopman(tmp_path / "ddk_paper", kind="ddk_paper"))
     assert list(run_evaluate(arcs, {"ddk_paper": paper}, tmp_path / "ev3", CFG)) == ["ddk_paper", "ddk_paper-subsystem"]
+
+
+def test_scored_models_add_a_subsystem_only_where_the_model_has_one() -> None:
+    """DDK holds the state in its latent, LRAN does not (its predict_subsystem refuses), constant velocity has no latent."""
+    import torch
+
+    from ddk.baselines.constant import ConstantVelocity
+    from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig
+    from ddk.normalise import Normalisation
+    from pipeline.evaluate import _scored_models
+
+    norm = Normalisation(STATE, ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
+    cfg = ModelConfig(K=8, c=1, encoder_hidden=(4,), decoder_hidden=(4,), readout="paper", state_dynamics="diagonal", pose="latent")
+    torch.manual_seed(0)
+    models = {
+        "ddk": KoopmanPredictor(KoopmanNet(cfg, "ddk"), norm),
+        "lran": KoopmanPredictor(KoopmanNet(cfg, "lran"), norm),
+        "cv": ConstantVelocity(),
+    }
+    scored = _scored_models(models, subsystem=True)
+    assert [(n, sub) for n, _, sub in scored] == [("ddk", False), ("ddk-subsystem", True), ("lran", False), ("cv", False)]
+    assert [n for n, _, _ in _scored_models(models, subsystem=False)] == ["ddk", "lran", "cv"]

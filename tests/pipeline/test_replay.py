@@ -35,6 +35,7 @@ class Arc:
 
     kind = "test_arc"
     history = 2
+    has_subsystem = True  # ddk.predictor.Subsystem
 
     def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         s = states.copy()

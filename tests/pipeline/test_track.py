@@ -43,7 +43,7 @@ def linear_surrogate() -> SimpleNamespace:
     """A stand-in for a trained DDK model: the bicycle linearised once at 12 m/s, z = [s_n; 1] (LTI)."""
     Ad, Bd, w = linearise(bicycle_from_vehicle(VehicleParams()), np.array([0, 0, 0, 12.0, 0, 0]), np.array([0.0, 0.1]), 0.02)
     lm = affine_latent_model(Ad, Bd, w, NORM)
-    return SimpleNamespace(A=lm.A, B=lm.B, config=SimpleNamespace(c=1), encode=lambda s: np.concatenate([s[:, -1], np.ones((len(s), 1))], axis=1))
+    return SimpleNamespace(A=lm.A, B=lm.B, history=1, encode=lambda s: np.concatenate([s[:, -1], np.ones((len(s), 1))], axis=1))
 
 
 def test_lateral_error_is_the_distance_to_the_polyline() -> None:
