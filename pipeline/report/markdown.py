@@ -131,9 +131,9 @@ def rmse_of(metrics: Metrics, name: str, h: str, ch: str) -> float | None:
     return rmse(metrics, name, h, ch)
 
 
-def horizon_table(model_metrics: Mapping[str, Mapping[str, Stat]], stat: str = "rmse") -> str:
-    """Table VI layout: rows horizons, columns the six channels with units."""
-    rows = [[horizon_label(k), *(fmt(getattr(model_metrics[k][ch], stat)) for ch in STATE)] for k in sorted_horizons(model_metrics)]
+def horizon_table(by_horizon: Mapping[str, Mapping[str, Stat]], stat: str = "rmse") -> str:
+    """Table VI layout (one model's figures by horizon and channel): rows horizons, columns the six channels with units."""
+    rows = [[horizon_label(k), *(fmt(getattr(by_horizon[k][ch], stat)) for ch in STATE)] for k in sorted_horizons(by_horizon)]
     return markdown_table(["steps (20 ms)", *(channel_header(ch) for ch in STATE)], rows)
 
 
