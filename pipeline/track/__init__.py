@@ -4,7 +4,7 @@ The plant is the SUV simulator (`pipeline.synth.vehicle.SuvPlant`) at its fine
 integration step; every controller runs every 20 ms from the reference's
 initial state. Controllers (registry `CONTROLLERS`):
 
-  ddk           DDK-MPC on a trained Koopman model (ddk.mpc.DdkTracker)
+  ddk           DDK-MPC on a trained Koopman model (ddk.mpc.DdkTracker and the variants of ddk.mpc_linearised)
   ltv           LTV-MPC, a dynamic bicycle model linearised each step (ddk.ltv_mpc.LtvMpc)
   pure_pursuit  Pure Pursuit + speed PID; tracks the path, not the time schedule
 
@@ -13,7 +13,8 @@ References: windows of the test split (time-indexed states) plus a hand-made
 course driven open loop on the plant itself (so it is feasible for the plant):
 two tight bends entered under strong braking.
 
-Metrics per run (mean and max): point-to-point position error, lateral error
+The car (`car`): the plant and the geometry a controller drives, the synthetic SUV's own or the
+physics model identified for the user's car (`TrackedCar`, `tracked_car`). Metrics per run (mean and max): point-to-point position error, lateral error
 (distance to the nearest point of the reference polyline), |yaw|, |vx|, |vy|,
 |yaw_rate| errors; controller time per step (median, p99, max); fallbacks.
 """
