@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from pipeline.channels import DT
 from pipeline.errors import ConfigError, InputError
 
 Progress = Callable[[str, float], None]  # (what is happening, fraction done in [0, 1])
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,7 @@ def training_windows(episodes: list[tuple[np.ndarray, np.ndarray]], wc: WindowCo
     return np.concatenate(S), np.concatenate(U), short
 
 
-def _build(cls: type, kw: dict):
+def _build(cls: type[_T], kw: dict) -> _T:
     try:
         return cls(**kw)
     except (TypeError, ValueError) as exc:

@@ -22,12 +22,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, read_normalisation, read_weights, write_config, write_weights
 from ddk.errors import ConfigError, ModelFileError
 from ddk.normalise import Normalisation
+
+if TYPE_CHECKING:
+    import pykoop  # untyped: its classes are Any to mypy
 
 KIND = "edmdc"
 FORMAT_VERSION = 1
@@ -98,7 +102,7 @@ class Dictionary:
         return np.concatenate(parts, axis=-1)
 
 
-def make_lifting(config: EdmdcConfig):
+def make_lifting(config: EdmdcConfig) -> pykoop.SplitPipeline:
     """The pykoop lifting for `config`: state-only lifting functions, inputs passed through."""
     import pykoop
     import sklearn.cluster
@@ -114,7 +118,7 @@ def make_lifting(config: EdmdcConfig):
     return pykoop.SplitPipeline(lifting_functions_state=state_fns or None)
 
 
-def dictionary_of(split, config: EdmdcConfig, m: int) -> Dictionary:
+def dictionary_of(split: pykoop.SplitPipeline, config: EdmdcConfig, m: int) -> Dictionary:
     """Read the fitted pykoop lifting functions (a fitted SplitPipeline) back as arrays."""
     fitted = dict(split.lifting_functions_state_ or [])
     powers = np.zeros((0, m))

@@ -33,11 +33,15 @@ import fnmatch
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from pipeline.errors import LogFormatError
+
+if TYPE_CHECKING:
+    from pipeline.profile.resolved import SourceSpec
 
 GRID_S = 0.01  # [s] step of the coarse correlation grid
 MAX_SAMPLE_GAP_S = 0.5  # [s] samples further apart are a hole in the signal, not interpolated across
@@ -176,7 +180,7 @@ def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> l
     return drives
 
 
-def _wanted(src) -> str:
+def _wanted(src: SourceSpec) -> str:
     return f"{src.name}: {src.match}" if src.match else f"{src.name}: CAN logs"
 
 

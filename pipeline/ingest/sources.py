@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.decode.messages import MessageSamples, decode_frames
-from pipeline.decode.plan import compile_plan, load_dbc
+from pipeline.decode.plan import DecodePlan, compile_plan, load_dbc
 from pipeline.decode.screening import BusConflict, screen_frames
 from pipeline.errors import ConfigError, LogFormatError, ProfileError
 from pipeline.grid.gridding import TimeBaseError, channel_at_samples
@@ -115,8 +115,8 @@ def can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, rea
 
 
 def align_series(
-    log: Path, files: Sequence[Path], profile: VehicleProfile, plan, backjump: float, allow_truncated: bool, autos: Sequence[SourceSpec]
-):
+    log: Path, files: Sequence[Path], profile: VehicleProfile, plan: DecodePlan, backjump: float, allow_truncated: bool, autos: Sequence[SourceSpec]
+) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], tuple[float, float]]:
     """First pass over the CAN logs for `clock_offset: auto`: each alignment channel at its message's accepted
     sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span."""
     reads: list[ReadStats] = []
@@ -154,7 +154,7 @@ def estimated_clocks(
     log: Path,
     can_files: Sequence[Path],
     profile: VehicleProfile,
-    plan,
+    plan: DecodePlan,
     tables: Sequence[SourceSpec],
     samples: Mapping[str, TableSamples],
     backjump: float,
@@ -217,7 +217,7 @@ def _profile_cached(key: tuple[str, int, int], path: str) -> VehicleProfile:
 
 
 @functools.lru_cache(maxsize=16)
-def _plan_cached(dbc_key: tuple[str, int, int], profile_key: tuple[str, int, int], dbc: str, profile_path: str):
+def _plan_cached(dbc_key: tuple[str, int, int], profile_key: tuple[str, int, int], dbc: str, profile_path: str) -> DecodePlan:
     profile = _profile_cached(profile_key, profile_path)
     db = load_dbc(dbc)
     check_against_dbc(profile, db)
@@ -229,6 +229,6 @@ def profile_of(path: str | Path) -> VehicleProfile:
     return _profile_cached(file_key(path), str(path))
 
 
-def plan_of(dbc: str | Path, profile_path: str | Path):
+def plan_of(dbc: str | Path, profile_path: str | Path) -> DecodePlan:
     """The checked decode plan of a DBC and profile, once per process and file versions (cantools' parse is slow)."""
     return _plan_cached(file_key(dbc), file_key(profile_path), str(dbc), str(profile_path))

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, as_completed
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor, Future, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, ParamSpec, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -32,6 +32,7 @@ import pandas as pd
 from ddk.config import Bool, PositiveFloat, PositiveInt, Str, config
 from pipeline.artifacts import ingested
 from pipeline.decode.messages import MessageSamples
+from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_screen
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
 from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
@@ -40,6 +41,12 @@ from pipeline.ingest.sources import can_chunks, drive_sources, estimated_clocks,
 from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
 from pipeline.workers import process_pool
+
+if TYPE_CHECKING:
+    from dask.distributed import Client
+
+_P = ParamSpec("_P")
+_T = TypeVar("_T")
 
 _profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.ingest.sources), under their former names
 
@@ -241,7 +248,7 @@ def _grid_drive(
     log: Path,
     can_files: Sequence[Path],
     profile: VehicleProfile,
-    plan,
+    plan: DecodePlan,
     tables: Sequence[SourceSpec],
     drive: Drive,
     backjump: float,
@@ -304,7 +311,7 @@ def _grid_drive(
 def _total(reports: Sequence[LogReport]) -> dict:
     ok = [r for r in reports if r.error is None]
 
-    def add(dicts) -> dict:
+    def add(dicts: Iterable[Mapping[str, int]]) -> dict:
         out: dict[str, int] = {}
         for d in dicts:
             for k, v in d.items():
@@ -352,11 +359,11 @@ def make_executor(cfg: IngestConfig) -> Executor | None:
 class _DaskExecutor(Executor):
     """Dask's concurrent.futures executor that also closes its client (and a local cluster) on shutdown."""
 
-    def __init__(self, client) -> None:  # client: dask.distributed.Client
+    def __init__(self, client: Client) -> None:
         self._client = client
         self._executor = client.get_executor()
 
-    def submit(self, fn, /, *args, **kwargs):
+    def submit(self, fn: Callable[_P, _T], /, *args: _P.args, **kwargs: _P.kwargs) -> Future[_T]:
         return self._executor.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:

@@ -8,7 +8,7 @@ All raise `ProfileError` naming the profile file.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -200,7 +200,7 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
     )
 
 
-def _sources(f: ProfileFile, bad) -> dict[str, SourceSpec]:
+def _sources(f: ProfileFile, bad: Callable[[str], ProfileError]) -> dict[str, SourceSpec]:
     uses_can = any(ch.signals is not None for ch in f.channels.values())
     uses_table = any(ch.columns is not None for ch in f.channels.values())
     if f.sources is None:  # v1: one source, named by its kind
@@ -232,7 +232,9 @@ def _sources(f: ProfileFile, bad) -> dict[str, SourceSpec]:
     return out
 
 
-def _channel(name: str, ch: ChannelFile, sources: Mapping[str, SourceSpec], by_kind, bad) -> ChannelSpec:
+def _channel(
+    name: str, ch: ChannelFile, sources: Mapping[str, SourceSpec], by_kind: Mapping[str, list[SourceSpec]], bad: Callable[[str], ProfileError]
+) -> ChannelSpec:
     where = f"channel {name}"
     from_table = ch.columns is not None
     kind = "table" if from_table else "can"
@@ -282,7 +284,13 @@ def _channel(name: str, ch: ChannelFile, sources: Mapping[str, SourceSpec], by_k
     )
 
 
-def _check_offsets(f: ProfileFile, sources: dict[str, SourceSpec], channels: Mapping[str, ChannelSpec], by_kind, bad) -> dict[str, SourceSpec]:
+def _check_offsets(
+    f: ProfileFile,
+    sources: dict[str, SourceSpec],
+    channels: Mapping[str, ChannelSpec],
+    by_kind: Mapping[str, list[SourceSpec]],
+    bad: Callable[[str], ProfileError],
+) -> dict[str, SourceSpec]:
     """auto offsets need align with a signal of another source; the alignments form no cycle. Returns the sources with align_channel set."""
     target: dict[str, str] = {}
     out = dict(sources)

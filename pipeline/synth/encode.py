@@ -9,7 +9,12 @@ against `cantools` `encode_message` and `decode_message`.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from cantools.database.can import Message, Signal
 
 # CRC8 SAE J1850: poly 0x1D, init 0xFF, final XOR 0xFF.
 _CRC_POLY = 0x1D
@@ -48,7 +53,7 @@ def additive_id_len(frame_id: int, data: np.ndarray) -> np.ndarray:
 CHECKSUMS = ("crc8_sae_j1850", "additive_id_len")
 
 
-def raw_values(signal, phys: np.ndarray) -> np.ndarray:
+def raw_values(signal: Signal, phys: np.ndarray) -> np.ndarray:
     """Physical values -> raw integers (rounded half-to-even as cantools does), saturated at the DBC range."""
     phys = np.asarray(phys, dtype=np.float64)
     lo = signal.minimum if signal.minimum is not None else -np.inf
@@ -59,7 +64,7 @@ def raw_values(signal, phys: np.ndarray) -> np.ndarray:
     return np.clip(raw, rmin, rmax).astype(np.int64)
 
 
-def encode(message, values: dict[str, np.ndarray], n: int | None = None, checksum: str = "crc8_sae_j1850") -> np.ndarray:
+def encode(message: Message, values: dict[str, np.ndarray], n: int | None = None, checksum: str = "crc8_sae_j1850") -> np.ndarray:
     """(n, message.length) uint8 payloads for `values` (signal name -> array or scalar).
 
     Signals missing from `values` encode as raw 0. A signal named like the message's

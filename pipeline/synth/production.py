@@ -170,7 +170,21 @@ def _times(period: float, duration: float, rng: np.random.Generator, first: bool
     return tau, jitter
 
 
-def _dbc_stream(db, key, name, bus, rx, ep, t0, rng, period, signals, counter, checksum, first=False) -> _Stream:
+def _dbc_stream(
+    db: Any,  # a cantools Database (Any as in decode.plan: load_file's type also allows a CDD's)
+    key: str,
+    name: str,
+    bus: str,
+    rx: bool,
+    ep: Episode,
+    t0: float,
+    rng: np.random.Generator,
+    period: float,
+    signals: sensors.Signals,
+    counter: str | None,
+    checksum: str | None,
+    first: bool = False,
+) -> _Stream:
     msg = db.get_message_by_name(name)
     tau, jitter = _times(period, ep.duration, rng, first)
     values = signals(ep, tau, rng)
@@ -207,7 +221,7 @@ def _radar_payload(can_id: int, tau: np.ndarray, ep: Episode, rng: np.random.Gen
     return (words.astype(np.uint16).astype("<u2").view(np.uint8)).reshape(n, 8).copy()
 
 
-def _undescribed(bus, can_id, extended, period, rx, ep, t0, rng) -> _Stream:
+def _undescribed(bus: str, can_id: int, extended: bool, period: float, rx: bool, ep: Episode, t0: float, rng: np.random.Generator) -> _Stream:
     tau, jitter = _times(period, ep.duration, rng)
     if bus == "radar":
         data = _radar_payload(can_id, tau, ep, rng)
@@ -251,7 +265,7 @@ class ProductionLog:
     rejects: dict[str, dict[str, int]]  # the oracle of ingest's report: message (or hex ID) -> reason -> frames
 
 
-def production_frames(db, ep: Episode, t0: float, rng: np.random.Generator) -> ProductionLog:
+def production_frames(db: Any, ep: Episode, t0: float, rng: np.random.Generator) -> ProductionLog:
     """Every frame of one drive's CAN log (both buses, both directions), time-sorted, with its fault list."""
     streams: list[_Stream] = []
     for name, (period, signals, counter, checksum) in POWERTRAIN.items():
@@ -285,7 +299,7 @@ def production_frames(db, ep: Episode, t0: float, rng: np.random.Generator) -> P
     return ProductionLog(frames, [_info(s) for s in streams], faults, expected_rejects(db, streams, faults))
 
 
-def expected_rejects(db, streams: list[_Stream], faults: list[dict]) -> dict[str, dict[str, int]]:
+def expected_rejects(db: Any, streams: list[_Stream], faults: list[dict]) -> dict[str, dict[str, int]]:
     """What the production profile's rules must reject, per message x reason, labelled as ingest's report does.
 
     A frame counts under the first reason that applies (docs/contracts.md): `unknown_id` (no DBC message

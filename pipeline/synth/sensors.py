@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -177,7 +178,7 @@ MESSAGES: dict[str, tuple[float, Signals, str | None]] = {
 UNKNOWN: dict[int, tuple[float, bool]] = {0x7DF: (1.0, False), 0x18FEF100: (0.5, True)}
 
 
-def bus_frames(db, ep: Episode, t_start: float, rng: np.random.Generator) -> Frames:
+def bus_frames(db: Any, ep: Episode, t_start: float, rng: np.random.Generator) -> Frames:
     """Every frame of one episode's log, sorted by timestamp (ties keep message order)."""
     ts: list[np.ndarray] = []
     ids: list[np.ndarray] = []

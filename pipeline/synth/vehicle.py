@@ -141,7 +141,7 @@ P_CRR, P_CDA, P_RHO, P_VMIN, P_VSTICK = (_P[k] for k in ("c_rr", "cd_a", "rho_ai
 
 
 @numba.njit(cache=True, fastmath=False)
-def _deriv(s, sw, pedal, p, ds, out):
+def _deriv(s: np.ndarray, sw: float, pedal: float, p: np.ndarray, ds: np.ndarray, out: np.ndarray) -> None:
     """ds <- d(state)/dt; out <- (ax, ay, wheel long. speeds x4, wheel Fx x4, Fz x4)."""
     vx = s[3]
     vy = s[4]
@@ -248,7 +248,7 @@ def _deriv(s, sw, pedal, p, ds, out):
 
 
 @numba.njit(cache=True)
-def _record(s, sw, pedal, p, rec_row, ds, aux):
+def _record(s: np.ndarray, sw: float, pedal: float, p: np.ndarray, rec_row: np.ndarray, ds: np.ndarray, aux: np.ndarray) -> None:
     _deriv(s, sw, pedal, p, ds, aux)
     for j in range(6):
         rec_row[j] = s[j]
@@ -265,7 +265,9 @@ def _record(s, sw, pedal, p, rec_row, ds, aux):
 
 
 @numba.njit(cache=True)
-def simulate_interval(states, cmd0, cmd1, dt, n_sub, rec_every, p, rec, rec_start):
+def simulate_interval(
+    states: np.ndarray, cmd0: np.ndarray, cmd1: np.ndarray, dt: float, n_sub: int, rec_every: int, p: np.ndarray, rec: np.ndarray, rec_start: int
+) -> None:
     """Advance every episode's state by n_sub RK4 steps of dt, in place.
 
     Commands (columns: steering wheel [rad], pedal) ramp linearly from cmd0 at the
@@ -311,7 +313,7 @@ def simulate_interval(states, cmd0, cmd1, dt, n_sub, rec_every, p, rec, rec_star
 
 
 @numba.njit(cache=True)
-def record_now(states, cmd, p, rec, rec_index):
+def record_now(states: np.ndarray, cmd: np.ndarray, p: np.ndarray, rec: np.ndarray, rec_index: int) -> None:
     """Write the outputs of the current states (at commands `cmd`) to rec[:, rec_index]."""
     ds = np.empty(N_STATE)
     aux = np.empty(14)
