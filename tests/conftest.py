@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 from collections import Counter
 from pathlib import Path
+from typing import cast
 
 import pytest
 
@@ -16,7 +17,7 @@ CLASS, OUTCOME = "corpus_class", "corpus_outcome"  # user_properties keys of a c
 def table(reports: list[pytest.TestReport]) -> list[tuple[str, str, int]]:
     count: Counter[tuple[str, str]] = Counter()
     for rep in reports:
-        props = dict(rep.user_properties)
+        props = cast("dict[str, str]", dict(rep.user_properties))  # CLASS and OUTCOME are recorded as str
         if CLASS in props:
             count[(props[CLASS], props.get(OUTCOME, "FAILED") if rep.passed else "FAILED")] += 1
     return [(c, o, n) for (c, o), n in sorted(count.items())]

@@ -24,6 +24,7 @@ import os
 import shutil
 import struct
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -68,7 +69,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         ["baseline", "edmdc", "--episodes", w["episodes"], "--out", d / "edmdc", "--params", w["params"]],
         ["evaluate", "--episodes", w["episodes"], "--model", d / "cv", "--out", d / "evaluate", "--params", w["params"]],
     ):
-        res = ddk(*args)
+        res = ddk(*cast("list[str | Path]", args))
         assert res.code == 0, res.describe()
     w |= {"cv": d / "cv", "edmdc": d / "edmdc", "ddk": tiny_koopman(d / "ddk"), "evaluate": d / "evaluate"}
     return w

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import pytest
 import torch
@@ -39,7 +41,7 @@ def test_closed_form_gradients_match_stepwise() -> None:
     for fn in (op.rollout, op.rollout_stepwise):
         op.zero_grad()
         fn(z0, v).pow(2).sum().backward()
-        grads.append(torch.cat([p.grad.flatten() for p in op.parameters()]))
+        grads.append(torch.cat([cast(torch.Tensor, p.grad).flatten() for p in op.parameters()]))  # every grad is set by backward()
     np.testing.assert_allclose(grads[0].numpy(), grads[1].numpy(), rtol=1e-9, atol=1e-9)
 
 
@@ -129,7 +131,7 @@ def test_strided_rollout_gradients_match_stepwise() -> None:
         op.zero_grad()
         Bm.grad = None
         fn().pow(2).sum().backward()
-        grads.append(torch.cat([p.grad.flatten() for p in [*op.parameters(), Bm]]))
+        grads.append(torch.cat([cast(torch.Tensor, p.grad).flatten() for p in [*op.parameters(), Bm]]))  # every grad is set by backward()
     np.testing.assert_allclose(grads[0].numpy(), grads[1].numpy(), rtol=1e-9, atol=1e-9)
 
 

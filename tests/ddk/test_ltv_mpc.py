@@ -81,12 +81,12 @@ def test_tracks_a_reference_driven_by_the_same_plant() -> None:
     t = np.arange(T + N) * DT
     u_ref = np.stack([1.5 * np.sin(2 * np.pi * t / 3.0), 0.15 + 0.2 * np.sin(2 * np.pi * t / 2.0)], axis=1)
     s = np.array([3.0, -2.0, 0.4, 10.0, 0.0, 0.0])
-    ref = []
+    ref_rows = []
     sr = s.copy()
     for k in range(T + N):
         sr = integrate(p, sr, u_ref[k])
-        ref.append(sr)
-    ref = np.array(ref)
+        ref_rows.append(sr)
+    ref = np.array(ref_rows)
     cfg = MpcConfig(n_p=N, n_c=N, q=(50.0, 50.0, 20.0, 5.0, 1.0, 1.0), r=(0.1, 0.1))
     ctl = LtvMpc(p, nm, cfg, dt=DT, u_phys_min=(-8.0, -1.0), u_phys_max=(8.0, 1.0))
     u_prev, errs = np.zeros(2), []

@@ -5,13 +5,16 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 
 from ddk.errors import ModelFileError
+from ddk.koopman import CoupledOperator
 from ddk.model import VARIANTS, KoopmanNet, KoopmanPredictor, ModelConfig, load
+from ddk.model_config import Readout, StateDynamics
 from ddk.modelfile import write_config
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
@@ -26,7 +29,7 @@ NORM = Normalisation(
     control_scale=np.array([3.0, 0.9]),
 )
 # The initialisation and decoder these tests were written for (not the shipped params.yaml's).
-SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent")
+SPREAD_INIT: dict[str, Any] = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent")
 SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16), **SPREAD_INIT)
 
 
@@ -228,6 +231,7 @@ def test_residual_readout_is_state_part_plus_manifold_correction() -> None:
     net = KoopmanNet(RESIDUAL, "ddk").double()
     z = torch.randn(7, RESIDUAL.K, dtype=torch.float64)
     s = z[:, :6]
+    assert net.encoder is not None
     want = s + net.decoder(z) - net.decoder(torch.cat([s, net.encoder(s)], -1))
     np.testing.assert_allclose(net.read(z).detach().numpy(), want.detach().numpy(), rtol=1e-12, atol=1e-12)
 
@@ -239,7 +243,7 @@ def test_readout_choice_per_variant() -> None:
     with pytest.raises(ValueError, match="c = 1"):
         KoopmanNet(dataclasses.replace(RESIDUAL, c=2), "ddk")
     with pytest.raises(ValueError, match="readout"):
-        ModelConfig(readout="magic")
+        ModelConfig(readout="magic")  # type: ignore[arg-type]  # deliberately no read-out: the runtime check under test
 
 
 def test_residual_model_round_trips_and_old_files_mean_paper(tmp_path: Path) -> None:
@@ -260,7 +264,7 @@ def test_residual_model_round_trips_and_old_files_mean_paper(tmp_path: Path) -> 
 
 @pytest.mark.parametrize("readout", ["paper", "residual"])
 @pytest.mark.parametrize("kind", sorted(VARIANTS))
-def test_scored_rows_forward_equals_the_full_window_forward(kind: str, readout: str) -> None:
+def test_scored_rows_forward_equals_the_full_window_forward(kind: str, readout: Readout) -> None:
     """The training path (states at the scored steps only, one decoder call) gives the losses and
     gradients of the full-window path it replaced."""
     from ddk.losses import LossWeights, koopman_loss
@@ -289,7 +293,7 @@ C1 = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16))
 @pytest.mark.parametrize("activation", ["elu", "relu", "tanh", "silu", "gelu"])
 @pytest.mark.parametrize("readout", ["paper", "residual", "modes"])
 @pytest.mark.parametrize("state_dynamics", ["diagonal", "coupled"])
-def test_read_linearised_is_the_readout_and_its_finite_difference_jacobian(activation: str, readout: str, state_dynamics: str) -> None:
+def test_read_linearised_is_the_readout_and_its_finite_difference_jacobian(activation: str, readout: Readout, state_dynamics: StateDynamics) -> None:
     """The forward-mode Jacobian against central differences of the model's own read-out, on
     random weights (the modes term made non-zero) and latents off the encoder's manifold."""
     cfg = dataclasses.replace(C1, activation=activation, readout=readout, state_dynamics=state_dynamics)
@@ -317,6 +321,7 @@ def test_coupled_state_dynamics_is_block_triangular_and_rolls_out_exactly() -> N
     cfg = dataclasses.replace(C1, readout="modes", state_dynamics="coupled")
     torch.manual_seed(5)
     net = KoopmanNet(cfg, "ddk").double()
+    assert isinstance(net.operator, CoupledOperator)
     with torch.no_grad():
         net.operator.D.normal_(0.0, 0.3)
         net.operator.E.normal_(0.0, 0.3)
@@ -337,7 +342,7 @@ def test_coupled_state_dynamics_is_block_triangular_and_rolls_out_exactly() -> N
 
 
 @pytest.mark.parametrize("readout", ["paper", "modes"])
-def test_canonical_frame_predictions_move_with_the_car(readout: str) -> None:
+def test_canonical_frame_predictions_move_with_the_car(readout: Readout) -> None:
     """canonical_frame: the prediction from a state placed anywhere, pointing anywhere, is the
     prediction from the origin moved there (for any weights), and from a state at the origin it is
     the plain prediction; without it the model sees the frame."""
@@ -377,7 +382,7 @@ def test_only_ddk_takes_the_coupled_dynamics_and_canonical_frame() -> None:
 
 
 @pytest.mark.parametrize("readout", ["paper", "modes"])
-def test_kinematic_pose_is_the_integral_of_the_models_own_velocities(readout: str) -> None:
+def test_kinematic_pose_is_the_integral_of_the_models_own_velocities(readout: Readout) -> None:
     """pose kinematic: the velocities are the latent model's (identical to the latent-pose view's),
     the pose their planar kinematics from the current pose; step 0 is the given state for the
     exact read-outs. The view shares the trained network."""

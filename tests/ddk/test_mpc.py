@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 import pytest
 import qpsolvers
@@ -77,11 +79,11 @@ def test_tracks_a_feasible_reference_to_near_zero_error() -> None:
     t = np.arange(T + cfg.n_p)
     u_ref = 0.3 * np.stack([np.sin(t / 15.0), np.cos(t / 23.0)], axis=1)
     z = np.zeros(model.K)
-    ref, zr = [], np.zeros(model.K)
+    ref_rows, zr = [], np.zeros(model.K)
     for k in range(T + cfg.n_p):
         zr = model.A @ zr + model.B @ u_ref[k]
-        ref.append(zr[: model.m].copy())
-    ref = np.array(ref)
+        ref_rows.append(zr[: model.m].copy())
+    ref = np.array(ref_rows)
     u_prev = np.zeros(2)
     errs = []
     for k in range(T):
@@ -127,6 +129,7 @@ def test_first_move_matches_an_interior_point_reference_solve() -> None:
     x = qpsolvers.solve_qp(
         sp.csc_matrix(P), q, np.vstack([A[fu], -A[fl]]), np.concatenate([u[fu], -l[fl]]), solver="cvxopt", abstol=1e-12, reltol=1e-12, feastol=1e-12
     )
+    assert x is not None
     np.testing.assert_allclose(plan.first, u_prev + x[:2], atol=1e-4)
     np.testing.assert_allclose(plan.eps, x[-1], atol=1e-4)
 
@@ -149,7 +152,7 @@ def test_failed_solve_takes_the_shifted_previous_plan_and_is_counted() -> None:
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "daqp"])
-def test_infeasible_solve_holds_the_clipped_control_and_is_counted(qp_solver: str) -> None:
+def test_infeasible_solve_holds_the_clipped_control_and_is_counted(qp_solver: Literal["osqp", "daqp"]) -> None:
     model = random_model(K=6, m=2, seed=9)
     cfg = MpcConfig(n_p=8, n_c=8, q=(1.0, 1.0), eps_max=0.0, solver=qp_solver)  # no slack allowed
     solver = MpcSolver(MpcProblem(model, cfg))
@@ -286,11 +289,11 @@ def test_tracks_through_a_readout_to_near_zero_error() -> None:
     T = 100
     t = np.arange(T + cfg.n_p)
     u_ref = 0.3 * np.stack([np.sin(t / 15.0), np.cos(t / 23.0)], axis=1)
-    zr, ref = np.zeros(8), []
+    zr, ref_rows = np.zeros(8), []
     for k in range(T + cfg.n_p):
         zr = model.A @ zr + model.B @ u_ref[k]
-        ref.append(C @ zr + d)
-    ref = np.array(ref)
+        ref_rows.append(C @ zr + d)
+    ref = np.array(ref_rows)
     z, u_prev, errs = np.zeros(8), np.zeros(2), []
     for k in range(T):
         plan = solver.solve(z, u_prev, ref[k : k + cfg.n_p])
@@ -367,7 +370,7 @@ def test_daqp_satisfies_kkt_on_constrained_qps_and_stays_exact_when_warm(seed: i
         from scipy.optimize import nnls
 
         lam, res = nnls(G.T, -(P @ x + q)) if len(G) else (np.zeros(0), np.linalg.norm(P @ x + q))
-        assert res < 1e-7 * max(1.0, np.linalg.norm(q))
+        assert res < 1e-7 * max(1.0, float(np.linalg.norm(q)))
         active_seen += int(lo.sum() + hi.sum() > 1)
         # move on: a new state and reference, as in closed loop
         z0 = model.A @ z0 + model.B @ plan.first
@@ -382,7 +385,7 @@ def test_daqp_and_osqp_solvers_plan_the_same_constrained_moves() -> None:
     b = MpcSolver(MpcProblem(model, MpcConfig(solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polish=True, **cfg))).solve(z0, u_prev, y_ref)
     np.testing.assert_allclose(a.u, b.u, atol=1e-6)
     with pytest.raises(MpcConfigError, match="solver"):
-        MpcConfig(solver="cplex")
+        MpcConfig(solver="cplex")  # type: ignore[arg-type]  # deliberately not a solver: the runtime check under test
 
 
 def test_condensed_prediction_with_a_readout_per_step_equals_rollout() -> None:

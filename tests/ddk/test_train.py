@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -242,7 +243,7 @@ def test_cosine_schedule_ends_at_lr_final() -> None:
 
 
 def test_same_seed_same_weights_with_strided_loss_and_cosine() -> None:
-    over = dict(loss_stride=5, lr_schedule="cosine")
+    over: dict[str, Any] = dict(loss_stride=5, lr_schedule="cosine")
     a, b = _tiny_run(**over), _tiny_run(**over)
     sa, sb = a.predictor.net.state_dict(), b.predictor.net.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)

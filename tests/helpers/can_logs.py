@@ -118,6 +118,7 @@ def write_log(path: Path, duration_s: float = 30.0, seed: int = 0, faults: Fault
     """A candump .log of the drive; returns its path."""
     rng = np.random.default_rng(seed)
     db = cantools.database.load_string(DBC, database_format="dbc")
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_string's type also allows a CDD)
     frames: list[can.Message] = []
     for name, rate in RATES.items():
         msg = db.get_message_by_name(name)

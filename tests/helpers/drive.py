@@ -75,6 +75,7 @@ def make_drive(duration: float = 4.0, seed: int = 0, jitter: float = 0.0005, ski
     `skip` lists (start, stop) windows (relative seconds) with no frames at all.
     """
     db = cantools.database.load_file(str(DBC))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     rng = np.random.default_rng(seed)
     names = ["INS_Position", "INS_Heading", "INS_Velocity", "ESC_Dynamics", "SAS_Status", "Pedal_Status", "Brake_Status"]
     out: list[can.Message] = []

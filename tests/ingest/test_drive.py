@@ -11,6 +11,7 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -44,6 +45,7 @@ def prod(tmp_path_factory) -> tuple[Path, dict]:
 def _yaw_rates(root: Path, ep: dict) -> tuple[np.ndarray, np.ndarray]:
     """The ESC's yaw rate [deg/s] on the powertrain bus, received frames with a valid CRC, as a user would decode it."""
     db = cantools.database.load_file(str(root / "suv_production.dbc"))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     esc = db.get_message_by_name("ESC_Dynamics")
     t, v = [], []
     for msg in can.LogReader(str(root / ep["log"])):
@@ -55,7 +57,7 @@ def _yaw_rates(root: Path, ep: dict) -> tuple[np.ndarray, np.ndarray]:
                     crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
             if crc ^ 0xFF == msg.data[7]:
                 t.append(msg.timestamp)
-                v.append(esc.decode(bytes(msg.data))["YawRate"])
+                v.append(cast("dict[str, float]", esc.decode(bytes(msg.data)))["YawRate"])
     return np.array(t), np.array(v)
 
 

@@ -31,7 +31,7 @@ DURATION = 24.0
 INS_MESSAGES = ("INS_Position", "INS_Heading", "INS_Velocity")
 
 
-def _profile(tmp_path, clock_offset="auto", **extra) -> object:
+def _profile(tmp_path, clock_offset="auto", **extra) -> Path:
     raw = {
         "name": "two-source-car",
         "longitudinal": "pedal",

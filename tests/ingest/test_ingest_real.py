@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import tracemalloc
+from typing import Any
 
 import can
 import numpy as np
@@ -37,7 +38,7 @@ def _profile(tmp_path, name="profile.yaml", **extra):
 
 
 def _copy(m: can.Message, **kw) -> can.Message:
-    a = {
+    a: dict[str, Any] = {
         "timestamp": m.timestamp,
         "arbitration_id": m.arbitration_id,
         "is_extended_id": m.is_extended_id,

@@ -106,7 +106,9 @@ SUV_PROFILE = ROOT / "pipeline" / "synth" / "suv_profile.yaml"
 def _contracts_example() -> dict:
     text = (ROOT / "docs" / "contracts.md").read_text()
     part = text[text.index("## Vehicle profile") :]
-    return yaml.safe_load(re.search(r"```yaml\n(.*?)```", part, re.S).group(1))
+    found = re.search(r"```yaml\n(.*?)```", part, re.S)
+    assert found is not None
+    return yaml.safe_load(found.group(1))
 
 
 def test_schema_file_is_current():

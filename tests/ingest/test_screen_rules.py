@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -81,7 +82,7 @@ def test_bus_direction_and_extended_rules_frame_for_frame_against_cantools(db, s
         data = bytearray(rng.integers(0, 256, max(n, 0), dtype=np.uint8).tobytes())
         if m.name == "Mux_Diag" and data:
             data[0] %= 2  # cantools refuses pages the DBC does not define
-        ch = [0, 1, "can0", "can1", 2][int(rng.integers(5))]
+        ch = cast("int | str", [0, 1, "can0", "can1", 2][int(rng.integers(5))])
         msgs.append(
             can.Message(
                 timestamp=100.0 + i * 1e-3, arbitration_id=fid, is_extended_id=ext, data=bytes(data), channel=ch, is_rx=bool(rng.random() < 0.8)
@@ -194,6 +195,7 @@ def _suv_profile(**messages):
 
 def test_crc_and_counter_faults_each_cost_exactly_one_frame():
     db = cantools.database.load_file(str(SUV_DBC))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     prof = _suv_profile(SAS_Status={"checksum": {"algorithm": "crc8_sae_j1850", "signal": "SAS_Checksum"}, "counter": {"signal": "SAS_Counter"}})
     check_against_dbc(prof, db)
     plan = compile_plan(db, prof.can_signals(), prof)
@@ -212,6 +214,7 @@ def test_crc_and_counter_faults_each_cost_exactly_one_frame():
     reason = {id(m): (REASONS[r - 1] if r else None) for m, r in zip(msgs, whole.reason)}
     assert reason[id(flipped)] == "bad_checksum" and reason[id(skipper)] == "counter_skip" and reason[id(tx)] == "transmitted"
     # chunked with the carried state: the same answer
+    parts: list[np.ndarray]
     state, parts = None, []
     for a in range(0, len(msgs), 7):
         s = screen_frames(from_messages(msgs[a : a + 7]), plan, 1.0, state)
@@ -221,6 +224,7 @@ def test_crc_and_counter_faults_each_cost_exactly_one_frame():
 
 def test_additive_checksum_rule():
     db = cantools.database.load_file(str(SUV_DBC))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     prof = _suv_profile(Pedal_Status={"checksum": {"algorithm": "additive_id_len", "signal": "Pedal_Checksum"}})
     plan = compile_plan(db, prof.can_signals(), prof)
     msg = db.get_message_by_name("Pedal_Status")

@@ -13,6 +13,9 @@ message on which bus was corrupted) for which frames are accepted and what they 
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Literal, cast
+
 import can
 import cantools
 import numpy as np
@@ -26,7 +29,7 @@ from pipeline.readers import read_can_log
 from pipeline.synth.stage import SynthConfig, run_synth
 
 DEG = np.pi / 180
-FORMATS = ("blf", "asc", "log", "trc")
+FORMATS: tuple[Literal["blf", "asc", "log", "trc"], ...] = ("blf", "asc", "log", "trc")
 OFFSET_TOL_S = 0.002  # the estimated INS clock offset (measured 0.0-1.5 ms on 40-120 s drives: benchmarks/clock_offset.py)
 INS = ("x", "y", "yaw", "vx", "vy")  # channels from the INS export (50 Hz, no timestamp jitter)
 # channel: (noise sigma in SI, quantisation step in SI)
@@ -55,7 +58,7 @@ def _relative_blf(src, dst) -> None:
 
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory):
-    out = {}
+    out: dict[str, tuple[Path, dict, dict]] = {}
     for fmt in FORMATS:
         d = tmp_path_factory.mktemp(f"prod_{fmt}")
         manifest = run_synth(SynthConfig(seed=5, episodes=1, duration_s=40.0, format=fmt, workers=1, recording="production"), d)
@@ -151,6 +154,7 @@ def test_decoding_frame_for_frame_against_python_can_cantools_and_the_fault_list
     d, manifest, _ = ingested[fmt]
     ep = manifest["episodes"][0]
     db = cantools.database.load_file(str(d / "suv_production.dbc"))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     by_key = {(m.frame_id, m.is_extended_frame): m for m in db.messages}
     powertrain = BUS_CHANNEL[fmt][0]
     faults = {m: np.array([f["t"] for f in ep["faults"] if f["message"] == m and f["bus"] == "powertrain"]) for m in USED}
@@ -167,7 +171,7 @@ def test_decoding_frame_for_frame_against_python_can_cantools_and_the_fault_list
         t = msg.timestamp + shift
         if len(faults[dm.name]) and np.abs(faults[dm.name] - t).min() < 1e-4:
             continue  # the corrupted frame (a flipped bit) or the first after a missed cycle (a counter skip)
-        expect[dm.name].append((t, dm.decode(bytes(msg.data), decode_choices=False)))
+        expect[dm.name].append((t, cast(dict, dm.decode(bytes(msg.data), decode_choices=False))))
     prof = d / "suv_production_profile.yaml"
     plan = _plan(d / "suv_production.dbc", prof)
     frames, _ = read_can_log(d / ep["log"], time_zone=_profile(prof).time_zone_name)

@@ -40,6 +40,7 @@ def test_unwrap_equals_the_true_angle_and_chunks_equal_whole(deg):
     x = np.rad2deg(wrapped) if deg else wrapped
     name = "unwrap_deg" if deg else "unwrap_rad"
     t = TRANSFORMS[name]
+    assert t.period is not None
     rad = apply(name, [x], {}, CTX)
     whole, _, wraps = unwrap(rad, t.period)
     assert np.allclose(whole, true, atol=1e-9) and wraps == int((true[-1] + np.pi) // (2 * np.pi)) == 16

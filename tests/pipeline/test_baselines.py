@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -41,7 +42,8 @@ def episodes_dir(tmp_path_factory):
         )
         s0 = np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(-3, 3), rng.uniform(12, 18), 0, 0])
         s = sim.predict(s0[None, None], u[None, :-1])[0]
-        all_s.append(s), all_u.append(u)
+        all_s.append(s)
+        all_u.append(u)
         rows.append(
             pd.DataFrame(
                 {
@@ -68,11 +70,12 @@ def episodes_dir(tmp_path_factory):
 
 def test_physics_by_name_recovers_parameters(episodes_dir, tmp_path) -> None:
     model = run_baseline("physics", episodes_dir, tmp_path / "physics", {"steering_ratio": 16.0, "lf": 1.3, "lr": 1.6})
+    assert isinstance(model, BicycleModel)
     for key in ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz"):
         assert model.summary["physical_groups"][key] == pytest.approx({"cf_m": 42.0, "cr_m": 47.0, "lfcf_iz": 30.0, "lrcr_iz": 38.0}[key], rel=0.01)
     for key in ("k_pos", "k_neg", "c_d", "c_r"):
         assert getattr(model.params, key) == pytest.approx(getattr(TRUE, key), rel=0.01)
-    assert load_model(tmp_path / "physics").params == model.params
+    assert cast(BicycleModel, load_model(tmp_path / "physics")).params == model.params
 
 
 def test_edmdc_and_constant_by_name_round_trip(episodes_dir, tmp_path) -> None:

@@ -25,7 +25,7 @@ CFG = EpisodesConfig(
     window_steps=50,
     window_stride=25,
     history_rows=2,
-    offsets={"dx": 2.0, "dy": 1.0, "dpsi_deg": 20.0},
+    offsets={"dx": 2.0, "dy": 1.0, "dpsi_deg": 20.0},  # type: ignore[arg-type]  # the config validates a mapping into FrameOffsets
 )
 
 

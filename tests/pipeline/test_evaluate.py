@@ -32,7 +32,7 @@ EP_CFG = EpisodesConfig(
     window_steps=50,
     window_stride=20,
     history_rows=2,
-    offsets={"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0},
+    offsets={"dx": 2.0, "dy": 2.0, "dpsi_deg": 20.0},  # type: ignore[arg-type]  # the config validates a mapping into FrameOffsets
 )
 CFG = EvaluateConfig(horizons=(10, 20, 50), batch_size=4, plot_windows=2)
 
@@ -206,9 +206,11 @@ def test_a_kinematic_pose_model_is_scored_with_its_latent_pose_beside_it(arcs: P
     pose rows differ. evaluate.latent_pose false, or a latent-pose model, scores no such row."""
     import dataclasses
 
+    from ddk.model import KoopmanPredictor
     from tests.helpers.models import tiny_koopman
 
     pr = registry.load_model(tiny_koopman(tmp_path / "ddk"))
+    assert isinstance(pr, KoopmanPredictor)
     assert pr.pose == "kinematic"
     m = run_evaluate(arcs, {"ddk": pr}, tmp_path / "ev", CFG)
     assert list(m) == ["ddk", "ddk-latent_pose", "ddk-subsystem"]

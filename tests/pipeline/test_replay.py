@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from ddk.baselines.constant import ConstantVelocity  # noqa: E402
+from ddk.predictor import Predictor
 from pipeline.artifacts.models import save_model  # noqa: E402
 from pipeline.channels import DT, STATE  # noqa: E402
 from pipeline.decode.plan import compile_plan, load_dbc  # noqa: E402
@@ -202,7 +203,7 @@ def test_episodes_mode_equals_evaluate_stage(car, tmp_path: Path) -> None:
             history_rows=0,
         ),
     )
-    models = {"arc": Arc(), "cv": ConstantVelocity()}
+    models: dict[str, Predictor] = {"arc": Arc(), "cv": ConstantVelocity()}
     want = run_evaluate(ep, models, tmp_path / "eval", EvaluateConfig(split="test", horizons=HORIZONS, plots=False, batch_size=3))
     ev_summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
 

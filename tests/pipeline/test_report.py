@@ -168,7 +168,7 @@ def test_findings_in_the_report_come_from_its_metrics(inputs: dict[str, Path], r
     metrics = json.loads((inputs["ev"] / "metrics.json").read_text())
     full = ["ddk", "edmdc"]  # rankings are among whole models; ddk-subsystem is compared with ddk
     geo = {n: np.sqrt(metrics[n]["1s"]["x"]["rmse"] * metrics[n]["1s"]["y"]["rmse"]) for n in full}
-    best, other = sorted(full, key=geo.get)
+    best, other = sorted(full, key=geo.__getitem__)
     line = next(s for s in _section(report, "## Findings").splitlines() if s.startswith("- At **1 s**"))
     assert f"positions: **{best}** best ({geo[best]:.3g} m), {geo[other] / geo[best]:.1f}× lower than {other}" in line
     assert "**ddk is unstable**: 1 eigenvalue with |μ| > 1, max |μ| = 1.0030" in report

@@ -140,7 +140,7 @@ def test_actuator_bounds_are_normalised_as_the_data_pipeline_normalised_controls
     np.testing.assert_allclose(NORM.denormalise_control(np.array(mpc.u_max)), [vp.max_steering_wheel, 1.0])
     assert Setup(TrackConfig(control_bounds="normalised"), suv_car(), NORM, None).mpc(10).u_min == (-1.0, -1.0)
     with pytest.raises(ConfigError):
-        TrackConfig(output="decoder")
+        TrackConfig(output="decoder")  # type: ignore[arg-type]  # deliberately no output: the runtime check under test
 
 
 def test_cli_refuses_a_model_without_a_latent_linear_model(tmp_path) -> None:
@@ -192,7 +192,7 @@ def test_track_mpc_section_reaches_both_mpcs() -> None:
     with pytest.raises(ConfigError, match="track.pure_pursuit.pp_kp: unknown parameter"):
         build(TrackConfig, {"pure_pursuit": {"pp_kp": 1.0}}, "p.yaml: track")
     with pytest.raises(ConfigError, match="readout_nominal"):
-        TrackConfig(readout_nominal="future")
+        TrackConfig(readout_nominal="future")  # type: ignore[arg-type]  # deliberately invalid: the runtime check under test
 
 
 def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_complete() -> None:

@@ -12,6 +12,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from ddk.model import KoopmanPredictor
 from ddk.normalise import Normalisation
 from ddk.registry import load_model
 from pipeline.artifacts.episodes import EpisodesFolder
@@ -99,6 +100,7 @@ def test_cli_trains_writes_model_and_curve(tmp_path: Path) -> None:
     )
     assert res.exit_code == 0, res.output
     pr = load_model(out)
+    assert isinstance(pr, KoopmanPredictor)
     assert pr.kind == "ddk" and pr.config.K == 8 and pr.config.m == 6 and pr.config.n == 2
     assert pr.normalisation.to_dict() == norm.to_dict()
     cfg = json.loads((out / "config.json").read_text())

@@ -126,6 +126,7 @@ def test_gzipped_logs_go_to_python_can_and_say_so(tmp_path):
     gz = tmp_path / "m.log.gz"
     gz.write_bytes(gzip.compress(path.read_bytes()))
     frames, stats = read_can_log(gz)
+    assert stats.fallback is not None
     assert stats.reader == "python-can" and "gzip" in stats.fallback
     assert frame_differences(frames, read_can_log(path)[0]) == []
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import cantools
 import numpy as np
@@ -12,7 +13,7 @@ import yaml
 from pipeline.synth import DBC_PATH, PROFILE_PATH
 from pipeline.synth.encode import additive_id_len, crc8_j1850, encode
 
-DB = cantools.database.load_file(str(DBC_PATH))
+DB = cast(cantools.database.can.Database, cantools.database.load_file(str(DBC_PATH)))  # a DBC (load_file's type also allows a CDD)
 
 
 def _random_values(msg, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
@@ -77,11 +78,11 @@ def test_crc8_check_value_and_frames_verify() -> None:
 def test_values_saturate_at_dbc_range() -> None:
     msg = DB.get_message_by_name("SAS_Status")
     data = encode(msg, {"SteeringWheelAngle": np.array([5000.0, -5000.0])})
-    dec = [msg.decode(bytes(r))["SteeringWheelAngle"] for r in data]
+    dec = [cast("dict[str, float]", msg.decode(bytes(r)))["SteeringWheelAngle"] for r in data]
     assert dec == [780.0, -780.0]
 
 
-PRODUCTION_DB = cantools.database.load_file(str(Path(DBC_PATH).with_name("suv_production.dbc")))
+PRODUCTION_DB = cast(cantools.database.can.Database, cantools.database.load_file(str(Path(DBC_PATH).with_name("suv_production.dbc"))))  # a DBC
 ADDITIVE = {"Pedal_Status", "Brake_Status"}
 
 

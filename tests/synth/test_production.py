@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any, Literal, cast
 
 import can
 import cantools
@@ -27,15 +28,16 @@ from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH, PROFILE_PATH
 from pipeline.synth.vehicle import VehicleParams
 
-FORMATS = ("blf", "asc", "log", "trc")
-SMALL = dict(seed=4, episodes=1, duration_s=16.0, workers=1, recording="production")
+Format = Literal["blf", "asc", "log", "trc"]
+FORMATS: tuple[Format, ...] = ("blf", "asc", "log", "trc")
+SMALL: dict[str, Any] = dict(seed=4, episodes=1, duration_s=16.0, workers=1, recording="production")
 CHECKED = {"SAS_Status": "crc", "ESC_Dynamics": "crc", "Pedal_Status": "add", "Brake_Status": "add", "ADAS_Cmd": "crc"}
-DB = cantools.database.load_file(str(PRODUCTION_DBC_PATH))
+DB = cast(cantools.database.can.Database, cantools.database.load_file(str(PRODUCTION_DBC_PATH)))  # a DBC (load_file's type also allows a CDD)
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
-    out = {}
+    out: dict[str, tuple[Path, dict]] = {}
     for fmt in FORMATS:
         d = tmp_path_factory.mktemp(f"prod_{fmt}")
         out[fmt] = (d, run_synth(SynthConfig(**SMALL, format=fmt), d))
@@ -49,6 +51,7 @@ def _frames(path: Path) -> list[can.Message]:
         if isinstance(m.channel, str):
             m.channel = int(m.channel.removeprefix("can"))
         elif path.suffix == ".trc":
+            assert isinstance(m.channel, int)
             m.channel -= 1
     return msgs
 
@@ -102,6 +105,7 @@ def test_streams_buses_and_directions_match_the_manifest(runs) -> None:
     ep = m["episodes"][0]
     counts: dict[str, int] = {}
     for msg in _frames(d / ep["log"]):
+        assert isinstance(msg.channel, int)  # _frames gives every bus as an int
         bus = {0: "powertrain", 1: "radar"}[msg.channel]
         key = f"{bus}/{_name(msg)}" + ("" if msg.is_rx else "/tx")
         counts[key] = counts.get(key, 0) + 1
@@ -134,7 +138,7 @@ def test_checksums_and_counters_fail_exactly_where_the_manifest_says(runs) -> No
         for msg in msgs:
             data = bytes(msg.data)
             ok = data[7] == (_crc8(data[:7]) if CHECKED[name] == "crc" else _additive(msg.arbitration_id, data))
-            c = DB.get_message_by_name(name).decode(data, decode_choices=False)[counter_sig.name]
+            c = cast("dict[str, float]", DB.get_message_by_name(name).decode(data, decode_choices=False))[counter_sig.name]
             if rx and not ok:
                 bad.add((name, round(msg.timestamp, 6)))
             if rx and prev is not None and c != (prev + 1) % 16:
@@ -150,9 +154,9 @@ def test_checksums_and_counters_fail_exactly_where_the_manifest_says(runs) -> No
     assert {k: v for k, v in checks.items() if v} == {k: {r: n for r, n in v.items() if n} for k, v in expected.items() if any(v.values())}
     assert {k for k, v in checks.items() if v} == set(FLIP_MESSAGES)
     tx = by[("Pedal_Status", False)]
-    rx = by[("Pedal_Status", True)]
-    thr_tx = np.array([DB.get_message_by_name("Pedal_Status").decode(bytes(m.data))["Throttle"] for m in tx])
-    thr_rx = np.array([DB.get_message_by_name("Pedal_Status").decode(bytes(m.data))["Throttle"] for m in rx])
+    rx_msgs = by[("Pedal_Status", True)]
+    thr_tx = np.array([cast("dict[str, float]", DB.get_message_by_name("Pedal_Status").decode(bytes(m.data)))["Throttle"] for m in tx])
+    thr_rx = np.array([cast("dict[str, float]", DB.get_message_by_name("Pedal_Status").decode(bytes(m.data)))["Throttle"] for m in rx_msgs])
     assert abs(np.median(thr_tx) - np.median(thr_rx)) > 5.0  # counted as received, tx frames would corrupt `pedal`
 
 
@@ -164,12 +168,13 @@ def test_radar_frames_on_powertrain_ids_are_not_powertrain_data(runs) -> None:
     ep = m["episodes"][0]
     truth = pd.read_parquet(d / ep["truth"])
     esc = DB.get_message_by_name("ESC_Dynamics")
-    t = {0: [], 1: []}
-    yr = {0: [], 1: []}
+    t: dict[int, list[float]] = {0: [], 1: []}
+    yr: dict[int, list[float]] = {0: [], 1: []}
     for msg in _frames(d / ep["log"]):
         if msg.arbitration_id == esc.frame_id and not msg.is_extended_id and msg.is_rx:
+            assert isinstance(msg.channel, int)  # _frames gives every bus as an int
             t[msg.channel].append(msg.timestamp)
-            yr[msg.channel].append(np.deg2rad(esc.decode(bytes(msg.data), decode_choices=False)["YawRate"]))
+            yr[msg.channel].append(np.deg2rad(cast("dict[str, float]", esc.decode(bytes(msg.data), decode_choices=False))["YawRate"]))
     err = {ch: np.interp(t[ch], truth.t, truth.yaw_rate) - np.array(yr[ch]) for ch in (0, 1)}
     assert np.median(np.abs(err[0])) < 0.01  # the ESC's own frames: noise 0.1 deg/s (plus a few flipped frames)
     assert np.median(np.abs(err[1])) > 0.2  # the radar's frames, misread as ESC_Dynamics, are far off
@@ -249,7 +254,7 @@ CLEAN_SHA256 = {
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
-def test_clean_recording_is_unchanged(tmp_path: Path, fmt: str) -> None:
+def test_clean_recording_is_unchanged(tmp_path: Path, fmt: Format) -> None:
     m = run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=fmt, workers=1, recording="clean"), tmp_path)
     log_sha, manifest_sha = CLEAN_SHA256[fmt]
     assert hashlib.sha256((tmp_path / f"logs/suv_000.{fmt}").read_bytes()).hexdigest() == log_sha
@@ -293,6 +298,7 @@ def test_production_profile_loads_and_checks_against_its_dbc() -> None:
     check_against_dbc(profile, load_dbc(PRODUCTION_DBC_PATH))
     assert {"buses", "checksum", "counter", "several_sources", "clock_offset"} <= profile.features()
     ins = profile.sources["ins"]
+    assert ins.align_channel is not None
     assert ins.kind == "table" and ins.clock_offset is None and ins.align_channel.inputs == ("ESC_Dynamics.YawRate",)
     assert profile.buses == {"powertrain": (0, "can0"), "radar": (1, "can1")} and profile.bus_of("ESC_Dynamics") == "powertrain"
     assert profile.channels["x"].source == "ins" and profile.channels["steer"].transform == "sum"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any, Literal
 
 import can
 import cantools
@@ -19,7 +20,7 @@ from pipeline.synth.driver import make_route
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.simulate import simulate
 
-SMALL = dict(seed=3, episodes=2, duration_s=20.0, workers=1, recording="clean")
+SMALL: dict[str, Any] = dict(seed=3, episodes=2, duration_s=20.0, workers=1, recording="clean")
 
 
 @pytest.fixture(scope="module")
@@ -34,11 +35,12 @@ def _read(path: Path) -> list[can.Message]:
 
 
 @pytest.mark.parametrize("fmt", ["blf", "asc", "log", "trc"])
-def test_logs_read_back_with_expected_counts(tmp_path: Path, fmt: str) -> None:
+def test_logs_read_back_with_expected_counts(tmp_path: Path, fmt: Literal["blf", "asc", "log", "trc"]) -> None:
     m = run_synth(SynthConfig(seed=1, episodes=1, duration_s=6.0, format=fmt, workers=1, recording="clean"), tmp_path)
     ep = m["episodes"][0]
     msgs = _read(tmp_path / ep["log"])
     db = cantools.database.load_file(str(tmp_path / "suv.dbc"))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     counts: dict[str, int] = {}
     for msg in msgs:
         try:
@@ -58,6 +60,7 @@ def test_ins_and_sensors_decode_to_truth(blf_run) -> None:
     out, m = blf_run
     ep = m["episodes"][0]
     db = cantools.database.load_file(str(out / "suv.dbc"))
+    assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     truth = pd.read_parquet(out / ep["truth"])
     rows: dict[str, list] = {"INS_Position": [], "ESC_Dynamics": [], "SAS_Status": []}
     for msg in _read(out / ep["log"]):
@@ -66,7 +69,7 @@ def test_ins_and_sensors_decode_to_truth(blf_run) -> None:
         except KeyError:
             continue
         if dm.name in rows:
-            rows[dm.name].append((msg.timestamp, dm.decode(msg.data)))
+            rows[dm.name].append((msg.timestamp, dm.decode(bytes(msg.data))))
     t_ins = np.array([t for t, _ in rows["INS_Position"]])
     east, north = local_from_geodetic(
         np.array([d["Latitude"] for _, d in rows["INS_Position"]]),
@@ -121,7 +124,7 @@ def test_same_seed_gives_identical_bytes(blf_run, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", ["asc", "trc"])
-def test_text_formats_are_deterministic(tmp_path: Path, fmt: str) -> None:
+def test_text_formats_are_deterministic(tmp_path: Path, fmt: Literal["asc", "trc"]) -> None:
     cfg = SynthConfig(seed=2, episodes=1, duration_s=3.0, format=fmt, workers=1, recording="clean")
     run_synth(cfg, tmp_path / "a")
     run_synth(cfg, tmp_path / "b")
