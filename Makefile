@@ -23,7 +23,8 @@ repro: install
 test: install
 	$(BIN)/pytest -n 2
 
-# ruff (lint and format) and mypy (pyproject's [tool.mypy]: pipeline/ and ddk/); CI runs it before the tests.
+# ruff (lint and format) and mypy (pyproject's [tool.mypy]: pipeline/ and ddk/ with every def annotated,
+# tests/ and benchmarks/ checked without that); CI runs it before the tests.
 lint: install
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .

@@ -20,6 +20,7 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -40,7 +41,7 @@ def _crc_ok(data: bytes) -> bool:
 
 
 def _decode(root: Path, ep: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    db = cantools.database.load_file(str(root / "suv_production.dbc"))
+    db = cast(cantools.database.can.Database, cantools.database.load_file(str(root / "suv_production.dbc")))  # a DBC, not a CDD
     esc, ws = db.get_message_by_name("ESC_Dynamics"), db.get_message_by_name("ESC_WheelSpeeds")
     out: dict[str, tuple[list, list]] = {"yaw": ([], []), "wheels": ([], [])}
     for msg in can.LogReader(str(root / ep["log"])):
@@ -49,9 +50,9 @@ def _decode(root: Path, ep: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         data = bytes(msg.data)
         if msg.arbitration_id == esc.frame_id and _crc_ok(data):
             out["yaw"][0].append(msg.timestamp)
-            out["yaw"][1].append(-esc.decode(data)["YawRate"])  # the INS's is clockwise positive
+            out["yaw"][1].append(-cast("dict[str, float]", esc.decode(data))["YawRate"])  # the INS's is clockwise positive
         elif msg.arbitration_id == ws.frame_id:
-            d = ws.decode(data)
+            d = cast("dict[str, float]", ws.decode(data))
             out["wheels"][0].append(msg.timestamp)
             out["wheels"][1].append(np.mean([d[f"WheelSpeed{c}"] for c in ("FL", "FR", "RL", "RR")]) / 3.6)
     return {k: (np.array(t), np.array(v)) for k, (t, v) in out.items()}
@@ -104,8 +105,8 @@ def main() -> None:
                     t_direct += time.perf_counter() - start
                 errors[label].append(1e3 * (est.offset_s - truth))
         print(f"{args.drives} production drives of {args.duration:g} s (seed {args.seed}); estimated - true INS clock offset [ms]:")
-        for label, e in errors.items():
-            e = np.array(e)
+        for label, e_list in errors.items():
+            e = np.array(e_list)
             print(f"  {label:12s} mean {e.mean():+8.2f}  |max| {np.abs(e).max():7.2f}  per drive: {' '.join(f'{v:+.2f}' for v in e)}")
         print(
             f"estimate_offset (FFT, every lag, refined): {t_fft / args.drives * 1e3:.1f} ms per drive; "

@@ -37,6 +37,7 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
+from typing import Literal, cast
 
 import numpy as np
 import pandas as pd
@@ -211,14 +212,14 @@ def main() -> None:
         )
         rows: list[tuple] = []
         base: float | None = None
-        base_out = None
+        base_out: tuple[dict, dict[str, pd.DataFrame]] | None = None
         frames = 0
         for spec in args.runs.split(","):
             kind, w = spec.split(":")
             tag = f"{kind}-{w}"
             out = tmp / f"out-{tag}"
             with cli_cluster(int(w), cwd=tmp) if kind == "cluster" else nullcontext() as address:
-                executor = "dask" if kind == "cluster" else kind
+                executor = cast(Literal["local", "dask"], "dask" if kind == "cluster" else kind)  # IngestConfig checks it
                 cfg = IngestConfig(
                     logs=str(logs_dir),
                     dbc=str(FIX / "car.dbc"),
@@ -243,6 +244,7 @@ def main() -> None:
             res = outputs(out)
             if base is None:
                 base, base_out = t2 - t1, res
+            assert base_out is not None
             diff = differences(base_out, res)
             rows.append(
                 (tag, t2 - t0, t2 - t1, len(logs) / (t2 - t1), frames / (t2 - t1), base / (t2 - t1), mem.of(pids), mem.cpu_of(pids) / len(logs), diff)

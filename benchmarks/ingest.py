@@ -36,6 +36,7 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -69,7 +70,7 @@ def signal_values(k: int) -> dict[str, dict[str, float]]:
 
 def make_messages(dbc: Path, n_frames: int, seed: int = 0) -> list[can.Message]:
     """Smooth signals at 100 Hz per message: all 7 messages the fixture profile uses, as python-can messages."""
-    db = cantools.database.load_file(str(dbc))
+    db = cast(cantools.database.can.Database, cantools.database.load_file(str(dbc)))  # a DBC, not a CDD
     msgs = [db.get_message_by_name(n) for n in NAMES]
     rng = np.random.default_rng(seed)
     t0 = 1_700_000_000.0

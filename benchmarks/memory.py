@@ -26,6 +26,7 @@ import tempfile
 import time
 import zlib
 from pathlib import Path
+from typing import Any, cast
 
 import cantools
 import numpy as np
@@ -48,7 +49,7 @@ START = 1_700_000_000.0
 
 def payload_table(n_cycles: int = 6000) -> tuple[np.ndarray, np.ndarray]:
     """IDs and payloads of n_cycles 10 ms cycles of the seven fixture messages (a smooth drive, cantools-encoded)."""
-    db = cantools.database.load_file(str(FIX / "car.dbc"))
+    db = cast(cantools.database.can.Database, cantools.database.load_file(str(FIX / "car.dbc")))  # a DBC, not a CDD
     names = ["INS_Position", "INS_Heading", "INS_Velocity", "ESC_Dynamics", "SAS_Status", "Pedal_Status", "Brake_Status"]
     msgs = [db.get_message_by_name(n) for n in names]
     ids, data = [], []
@@ -67,7 +68,7 @@ def write_big_blf(path: Path, gigabytes: float) -> dict:
     ids, data = payload_table()
     per = len(ids)
     target = int(gigabytes * 1e9)
-    stats = {"frames": 0, "id_sum": 0, "byte_sum": 0, "first": None, "last": None}
+    stats: dict[str, Any] = {"frames": 0, "id_sum": 0, "byte_sum": 0, "first": None, "last": None}
     uncompressed = 0
     rng = np.random.default_rng(0)
     with open(path, "wb") as f:

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import time
+from typing import cast
 
 import numpy as np
 import osqp
@@ -70,12 +71,13 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     import yaml
 
     from ddk.config import build
+    from ddk.model import KoopmanPredictor
     from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
     from pipeline.track import Setup, TrackConfig, load_training_segments
     from pipeline.track.car import suv_car
 
-    net = load_model(model_dir)
+    net = cast(KoopmanPredictor, load_model(model_dir))  # --model is a trained DDK directory
     track = (yaml.safe_load(Path(params).read_text()) or {}).get("track", {}) if Path(params).is_file() else {}
     cfg = build(TrackConfig, track, f"{params}: track")
     mpc = Setup(cfg, suv_car(cfg.dt_sim), net.normalisation, net).mpc(horizon)
@@ -106,8 +108,8 @@ def reference(model: LatentModel, steps: int, seed: int) -> np.ndarray:
 
 
 def stats_ms(a: list[float]) -> tuple[float, float, float]:
-    a = np.asarray(a) * 1e3
-    return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
+    ms = np.asarray(a) * 1e3
+    return float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max())
 
 
 def osqp_workspace(qp, **settings) -> osqp.OSQP:

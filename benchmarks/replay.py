@@ -54,8 +54,8 @@ def main() -> None:
         models = {d.name: load_model(d) for d in a.model}
     else:
         models = {"cv": ConstantVelocity()}
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
         if a.log is None:
             from _can_logs import write_files, write_log
 

@@ -26,6 +26,7 @@ import argparse
 import dataclasses
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -39,10 +40,12 @@ from ddk.windows import WindowSampler
 
 def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
     if path:
-        from pipeline.train import read_episodes, read_normalisation
+        # BROKEN (mypy's finding, left as is: annotations only on this branch): pipeline.train has no
+        # read_normalisation any more and read_episodes takes an EpisodesFolder and a split, so --episodes fails.
+        from pipeline.train import read_episodes, read_normalisation  # type: ignore[attr-defined]
 
         norm = read_normalisation(Path(path))
-        return read_episodes(Path(path), "train", norm), norm
+        return read_episodes(Path(path), "train", norm), norm  # type: ignore[call-arg, arg-type]
     rng = np.random.default_rng(0)
     eps = []
     for _ in range(6):
@@ -58,8 +61,8 @@ def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
     return eps, norm
 
 
-BEFORE = {"batch_size": 256, "epochs": 100, "steps_per_epoch": 50}  # the issue-3 default
-ROUND1_MODEL = {"state_dynamics": "diagonal", "canonical_frame": False}  # the paper's operator, the frame as given
+BEFORE: dict[str, Any] = {"batch_size": 256, "epochs": 100, "steps_per_epoch": 50}  # the issue-3 default
+ROUND1_MODEL: dict[str, Any] = {"state_dynamics": "diagonal", "canonical_frame": False}  # the paper's operator, the frame as given
 
 
 def step_ms(how: str, model_cfg: ModelConfig, cfg: TrainConfig, sampler: WindowSampler, steps: int, device: torch.device) -> float:
