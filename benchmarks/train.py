@@ -40,12 +40,11 @@ from ddk.windows import WindowSampler
 
 def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
     if path:
-        # BROKEN (mypy's finding, left as is: annotations only on this branch): pipeline.train has no
-        # read_normalisation any more and read_episodes takes an EpisodesFolder and a split, so --episodes fails.
-        from pipeline.train import read_episodes, read_normalisation  # type: ignore[attr-defined]
+        from pipeline.artifacts.episodes import EpisodesFolder
+        from pipeline.train import read_episodes
 
-        norm = read_normalisation(Path(path))
-        return read_episodes(Path(path), "train", norm), norm  # type: ignore[call-arg, arg-type]
+        folder = EpisodesFolder(Path(path))
+        return read_episodes(folder, "train"), folder.normalisation
     rng = np.random.default_rng(0)
     eps = []
     for _ in range(6):
