@@ -34,12 +34,13 @@ import numpy as np
 import osqp
 import scipy.linalg
 
+from ddk.channels import STATE
 from ddk.mpc import LatentModel, MpcConfig, MpcProblem, MpcSolver, block_diagonal_powers
 from ddk.normalise import Normalisation
 
 # the synthetic model's outputs read as the DESIGN.md states (for the pose-kinematic block)
 SYNTHETIC_NORM = Normalisation(
-    ("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+    STATE,
     ("steer", "pedal"),
     np.array([0, 0, 0, 10.0, 0, 0]),
     np.array([20.0, 10.0, 0.5, 5.0, 0.5, 0.3]),

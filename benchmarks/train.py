@@ -31,6 +31,7 @@ import numpy as np
 import torch
 import yaml
 
+from ddk.channels import DT, STATE
 from ddk.model import KoopmanNet, ModelConfig
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, evaluate, pick_device, to_tensors, train_step
@@ -49,12 +50,10 @@ def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
         T = 6000
         v = 10 + np.cumsum(rng.normal(0, 0.05, T))
         yaw = np.cumsum(rng.normal(0, 0.002, T))
-        x, y = np.cumsum(v * np.cos(yaw) * 0.02), np.cumsum(v * np.sin(yaw) * 0.02)
-        s = np.column_stack([x, y, yaw, v, rng.normal(0, 0.1, T), np.gradient(yaw) / 0.02])
+        x, y = np.cumsum(v * np.cos(yaw) * DT), np.cumsum(v * np.sin(yaw) * DT)
+        s = np.column_stack([x, y, yaw, v, rng.normal(0, 0.1, T), np.gradient(yaw) / DT])
         eps.append((s, rng.uniform(-1, 1, (T, 2))))
-    norm = Normalisation(
-        ("x", "y", "yaw", "vx", "vy", "yaw_rate"), ("steer", "pedal"), np.zeros(6), np.array([23, 23, 1, 7, 1, 0.3]), np.zeros(2), np.ones(2)
-    )
+    norm = Normalisation(STATE, ("steer", "pedal"), np.zeros(6), np.array([23, 23, 1, 7, 1, 0.3]), np.zeros(2), np.ones(2))
     return eps, norm
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ddk.channels import DT
 from ddk.errors import ConfigError
 
 G = 9.81
@@ -91,7 +92,7 @@ def bicycle_derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.nda
     )
 
 
-def bicycle_step(p: BicycleParams, s: np.ndarray, u: np.ndarray, dt: float = 0.02, substeps: int = 10) -> np.ndarray:
+def bicycle_step(p: BicycleParams, s: np.ndarray, u: np.ndarray, dt: float = DT, substeps: int = 10) -> np.ndarray:
     """Integrate the nonlinear model over dt with u held (RK4): the model's own plant, for tests and checks."""
     h = dt / substeps
     for _ in range(substeps):

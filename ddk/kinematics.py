@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-GRID_DT = 0.02  # [s] the pipeline's grid (DESIGN.md; pipeline.channels.DT, a test holds them equal)
+from ddk.channels import DT
 
 
-def integrate_pose(states: np.ndarray, dt: float = GRID_DT) -> np.ndarray:
+def integrate_pose(states: np.ndarray, dt: float = DT) -> np.ndarray:
     """states (..., T, 6) as (x, y, yaw, vx, vy, yaw_rate) -> a copy whose pose at steps 1..T-1 is
     integrated from the pose at step 0 and the velocities at every step (trapezoidal rule).
 
@@ -41,7 +41,7 @@ def integrate_pose(states: np.ndarray, dt: float = GRID_DT) -> np.ndarray:
     return out
 
 
-def trapezoid_weights(steps: int, dt: float = GRID_DT) -> np.ndarray:
+def trapezoid_weights(steps: int, dt: float = DT) -> np.ndarray:
     """(T, T) W with (W f)_i = the trapezoidal integral of f_0 .. f_i over [0, i dt] (row 0 is zero)."""
     W = np.tril(np.full((steps, steps), dt))
     W[:, 0] = 0.5 * dt
@@ -50,7 +50,7 @@ def trapezoid_weights(steps: int, dt: float = GRID_DT) -> np.ndarray:
     return W
 
 
-def linearise_pose(velocities: np.ndarray, dt: float = GRID_DT) -> tuple[np.ndarray, np.ndarray]:
+def linearise_pose(velocities: np.ndarray, dt: float = DT) -> tuple[np.ndarray, np.ndarray]:
     """The pose `integrate_pose` drives to from pose 0 and its Jacobian in the velocities.
 
     velocities (T, 3) as (vx, vy, yaw_rate) at steps 0 .. T-1 -> poses (T, 3) as (x, y, yaw) and

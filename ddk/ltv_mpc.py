@@ -25,6 +25,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from ddk.bicycle import BicycleParams, bicycle_derivative, bicycle_step
+from ddk.channels import DT
 from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolver, Plan, in_current_frame
 from ddk.normalise import Normalisation
 
@@ -73,7 +74,7 @@ class LtvMpc:
         params: BicycleParams,
         normalisation: Normalisation | None,
         config: MpcConfig,
-        dt: float = 0.02,
+        dt: float = DT,
         u_phys_min: Sequence[float] | None = None,
         u_phys_max: Sequence[float] | None = None,
     ) -> None:

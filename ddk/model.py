@@ -45,16 +45,15 @@ import torch
 from torch import nn
 
 from ddk import modelfile
+from ddk.channels import POSE, STATE
 from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.kinematics import integrate_pose
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
 from ddk.mlp import ACTIVATIONS, mlp, mlp_jacobian, mlp_layers
 from ddk.model_config import (
-    POSE,
     POSES,
     READOUTS,
-    STATE,
     STATE_DYNAMICS,
     VARIANTS,
     ModelConfig,
@@ -72,7 +71,6 @@ __all__ = [
     "CONFIG",
     "FORMAT_VERSION",
     "OPERATORS",
-    "POSE",
     "POSES",
     "READOUTS",
     "STATE_DYNAMICS",

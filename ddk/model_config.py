@@ -30,12 +30,10 @@ class Variant:
 
 Readout = Literal["paper", "residual", "modes"]
 READOUTS: tuple[str, ...] = get_args(Readout)
-POSE = ("x", "y", "yaw")  # the states canonical_frame moves
 StateDynamics = Literal["diagonal", "coupled"]
 STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
 Pose = Literal["latent", "kinematic", "auto"]
 POSES: tuple[str, ...] = get_args(Pose)
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")  # the states a kinematic pose reads, in DESIGN.md's order
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is

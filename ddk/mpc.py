@@ -19,8 +19,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ddk.channels import DT, STATE
 from ddk.frames import to_vehicle_frame
-from ddk.kinematics import GRID_DT, linearise_pose
+from ddk.kinematics import linearise_pose
 from ddk.mpc_problem import (
     QP,
     SOLVERS,
@@ -151,7 +152,7 @@ class DdkTracker:
         nominal: str = "hold",
         error_profile: float = 0.0,
         kinematic: bool = False,
-        dt: float = GRID_DT,
+        dt: float = DT,
         observer: float = 0.0,
     ) -> None:
         if model.encode is None:
@@ -336,7 +337,7 @@ class DdkTracker:
 
 
 NOMINALS = ("hold", "plan")
-KINEMATIC_STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+KINEMATIC_STATES = STATE  # a kinematic pose integrates the velocities of the full state, in its order
 
 
 def _held(u: np.ndarray, n: int, last: np.ndarray) -> np.ndarray:

@@ -27,13 +27,13 @@ import numpy as np
 import torch
 from pydantic import Field, Strict
 
+from ddk.channels import STATE
 from ddk.config import Bool, FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, config
 from ddk.distributed import World, leave, local_device, world_from_env, wrap
 from ddk.errors import ConfigError
 from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
-from ddk.model_config import STATE
 from ddk.normalise import Normalisation
 from ddk.windows import Batch, WindowSampler
 

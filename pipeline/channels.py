@@ -1,10 +1,12 @@
-"""Channel names of the pipeline (DESIGN.md, 'Channels, units, frames'). All SI."""
+"""Channel names of the pipeline (DESIGN.md, 'Channels, units, frames'). All SI.
+
+The state (STATE, POSE, VELOCITY) and the grid step DT are ddk's (`ddk.channels`), re-exported here.
+"""
 
 from __future__ import annotations
 
-STATE: tuple[str, ...] = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
-POSE: tuple[str, ...] = ("x", "y", "yaw")
-VELOCITY: tuple[str, ...] = ("vx", "vy", "yaw_rate")
+from ddk.channels import DT, POSE, STATE, VELOCITY
+
 STEER = "steer"
 LONGITUDINAL = ("pedal", "accel")  # the vehicle profile says which one a car logs
 
@@ -20,11 +22,12 @@ UNITS: dict[str, str] = {
     "accel": "m/s^2",
 }
 
-DT = 0.02  # the pipeline's grid step [s]
-
 
 def controls_for(longitudinal: str) -> tuple[str, str]:
     """The two control channels for a profile whose longitudinal command is `longitudinal`."""
     if longitudinal not in LONGITUDINAL:
         raise ValueError(f"longitudinal command must be one of {LONGITUDINAL}, not {longitudinal!r}")
     return (STEER, longitudinal)
+
+
+__all__ = ["DT", "LONGITUDINAL", "POSE", "STATE", "STEER", "UNITS", "VELOCITY", "controls_for"]

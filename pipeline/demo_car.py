@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.channels import DT
 from pipeline.synth.simulate import REC_DT, simulate
 from pipeline.synth.vehicle import OUTPUTS, VehicleParams
 
@@ -93,7 +94,7 @@ def write_logs(
         def rec(channel: str, k: np.ndarray = k, e: int = e) -> np.ndarray:
             return np.interp(k, np.arange(sim.rec.shape[1]), sim.rec[e, :, col[channel]])
 
-        pedal_cmd = np.interp(t / 0.02, np.arange(sim.cmd.shape[1]), sim.cmd[e, :, 1])
+        pedal_cmd = np.interp(t / DT, np.arange(sim.cmd.shape[1]), sim.cmd[e, :, 1])
         x0, y0 = rec("x")[0], rec("y")[0]
         data = {
             "time_s": t + 1000.0,  # the logger's own clock, seconds since its boot

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, write_config
+from ddk.channels import DT
 
 KIND = "constant_velocity"
 FORMAT_VERSION = 1
@@ -25,7 +26,7 @@ FORMAT_VERSION = 1
 class ConstantVelocity:
     kind: str = KIND
 
-    def __init__(self, dt: float = 0.02) -> None:
+    def __init__(self, dt: float = DT) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt}")
         self.dt = float(dt)
@@ -54,7 +55,7 @@ class ConstantVelocity:
         write_config(Path(directory), {"kind": KIND, "format_version": FORMAT_VERSION, "config": {"dt": self.dt}})
 
 
-def fit(dt: float = 0.02) -> ConstantVelocity:
+def fit(dt: float = DT) -> ConstantVelocity:
     """Nothing to fit; kept so that every baseline has the same entry shape."""
     return ConstantVelocity(dt=dt)
 

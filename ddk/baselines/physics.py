@@ -53,6 +53,7 @@ import numpy as np
 from ddk.baselines._io import check_inputs, read_config, write_config
 from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
+from ddk.channels import DT
 from ddk.errors import ConfigError, ModelFileError
 
 KIND = "physics"
@@ -83,7 +84,7 @@ class PhysicsConfig:
     substeps: int = 4  # RK4 substeps per 20 ms step
     refine: bool = True  # polish the finite-difference fit by one-step prediction error (see fit)
     refine_max_samples: int = 50_000  # evenly thinned beyond this, to bound the refinement's cost
-    dt: float = 0.02
+    dt: float = DT
 
     def __post_init__(self) -> None:
         if self.steering_ratio is not None and not self.steering_ratio > 0:
@@ -425,7 +426,7 @@ class BicyclePlant:
         self._s = np.array([[x, y, yaw, vx, vy, yaw_rate]], dtype=np.float64)
         return self.state
 
-    def step(self, steer_cmd: float, pedal_cmd: float, duration: float = 0.02) -> np.ndarray:
+    def step(self, steer_cmd: float, pedal_cmd: float, duration: float = DT) -> np.ndarray:
         cfg = self.model.config
         n = int(round(duration / cfg.dt))
         if n < 1 or abs(n * cfg.dt - duration) > 1e-9:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.channels import DT
 from pipeline.synth.vehicle import G, VehicleParams
 
 DS = 0.5  # [m] route sampling step
@@ -153,7 +154,7 @@ class DriverState:
 class Driver:
     """A vectorised human-like driver for many episodes, each on its own `Route`."""
 
-    def __init__(self, routes: list[Route], params: VehicleParams, rng: np.random.Generator, dt: float = 0.02) -> None:
+    def __init__(self, routes: list[Route], params: VehicleParams, rng: np.random.Generator, dt: float = DT) -> None:
         self.p = params
         self.dt = dt
         n = len(routes)

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from pipeline.channels import DT
+
 N_STATE = 11
 # Outputs recorded by `simulate_interval`: the 6 states, then body accelerations,
 # the four wheel speeds [rad/s], drive torque, brake pressure and road-wheel angle.
@@ -369,7 +371,7 @@ class SuvPlant:
         self.t = 0.0
         return self.state
 
-    def step(self, steer_wheel_cmd: float, pedal_cmd: float, duration: float = 0.02) -> np.ndarray:
+    def step(self, steer_wheel_cmd: float, pedal_cmd: float, duration: float = DT) -> np.ndarray:
         """Apply (steering-wheel angle [rad], pedal in [-1, 1]) for `duration` s; the new 6-state."""
         n_sub = int(round(duration / self.dt))
         if n_sub < 1 or abs(n_sub * self.dt - duration) > 1e-9:

@@ -20,13 +20,12 @@ Metrics per run (mean and max): point-to-point position error, lateral error
 
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Setup, TrackConfig, bicycle_from_vehicle, ddk_controller
 from pipeline.track.loop import Trace, lateral_errors, run_closed_loop, run_track, tracking_metrics
-from pipeline.track.references import STATES, Reference, hand_made_course, references_from_episodes
+from pipeline.track.references import Reference, hand_made_course, references_from_episodes
 from pipeline.track.stage import load_test_references, load_training_segments, summary_table, write_outputs
 
 __all__ = [
     "CONTROLLERS",
     "OUTPUTS",
-    "STATES",
     "Reference",
     "Setup",
     "Trace",

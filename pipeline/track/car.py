@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ddk.bicycle import BicycleParams
+from pipeline.channels import DT
 from pipeline.errors import ConfigError, InputError
 
 PLANTS = ("suv", "identified")
@@ -32,7 +33,7 @@ PLANTS = ("suv", "identified")
 class Plant(Protocol):
     def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0) -> np.ndarray: ...
 
-    def step(self, steer: float, pedal: float, duration: float = 0.02) -> np.ndarray: ...
+    def step(self, steer: float, pedal: float, duration: float = DT) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from ddk.mpc import DdkTracker, LatentModel, MpcConfig
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 from ddk.readout import LatentLinearModel, fit_latent_readout
-from pipeline.channels import DT
+from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError
 from pipeline.track.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
 from pipeline.track.references import Reference
@@ -33,7 +33,7 @@ Output = Literal["paper", "least_squares", "linearised"]
 
 # the MPC weights params.yaml ships (docs/tuning.md); MpcConfig's own defaults are the paper's Table III
 TRACK_MPC = MpcConfig(q=(1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0), r=(3.0, 1.0))
-STATES, CONTROLS = 6, 2  # q: one weight per state (x, y, yaw, vx, vy, yaw_rate); r and the bounds: one per control (steer, pedal)
+STATES, CONTROLS = len(STATE), 2  # q: one weight per state (STATE); r and the bounds: one per control (steer, pedal)
 
 
 @config(section="track")

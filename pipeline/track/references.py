@@ -7,11 +7,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from pipeline.channels import DT
+from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import SuvPlant, VehicleParams
-
-STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 
 @dataclass(frozen=True)
@@ -29,7 +27,7 @@ def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, se
     """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice), each with
     up to `preview_steps` following rows of its episode as the unscored preview."""
     steps = int(round(length_s / DT)) + 1
-    missing = [c for c in ("episode", *STATES) if c not in test.columns]
+    missing = [c for c in ("episode", *STATE) if c not in test.columns]
     if missing:
         raise ConfigError(f"test split lacks column(s) {missing}")
     groups = [(e, g) for e, g in test.groupby("episode", sort=True) if len(g) >= steps]
@@ -42,7 +40,7 @@ def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, se
         e, g = groups[i]
         # leave room for the preview where the episode allows it
         start = int(rng.integers(0, max(len(g) - steps - preview_steps, 0) + 1))
-        rows = g[list(STATES)].to_numpy(np.float64)
+        rows = g[list(STATE)].to_numpy(np.float64)
         out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps], rows[start + steps : start + steps + preview_steps]))
     return out
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from ddk.baselines.edmdc import Dictionary, EdmdcConfig, fit, load, make_lifting
+from ddk.channels import STATE
 from ddk.errors import ModelFileError
 from ddk.modelfile import write_config
 from ddk.normalise import Normalisation
 from ddk.predictor import Predictor
 from ddk.registry import load_model
 
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 CONTROL = ("steer", "pedal")
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ddk.channels import DT
 from ddk.frames import to_vehicle_frame
-from ddk.kinematics import GRID_DT, integrate_pose
+from ddk.kinematics import integrate_pose
 
 
 def _circle(v: float, omega: float, psi0: float, T: float, dt: float) -> np.ndarray:
@@ -19,12 +20,6 @@ def _circle(v: float, omega: float, psi0: float, T: float, dt: float) -> np.ndar
     s[:, 1] = -v / omega * (np.cos(yaw) - np.cos(psi0))
     s[:, 2], s[:, 3], s[:, 5] = yaw, v, omega
     return s
-
-
-def test_the_grid_step_is_the_pipelines() -> None:
-    from pipeline.channels import DT
-
-    assert GRID_DT == DT
 
 
 def test_a_circle_is_followed_to_second_order() -> None:
@@ -49,7 +44,7 @@ def test_a_straight_line_with_side_slip_is_exact() -> None:
     s[0, :3] = (3.0, -2.0, 0.7)
     s[:, 3], s[:, 4] = 12.0, -0.8
     got = integrate_pose(s)
-    t = np.arange(T) * GRID_DT
+    t = np.arange(T) * DT
     c, sn = np.cos(0.7), np.sin(0.7)
     np.testing.assert_allclose(got[:, 0], 3.0 + t * (12.0 * c + 0.8 * sn), atol=1e-10)
     np.testing.assert_allclose(got[:, 1], -2.0 + t * (12.0 * sn - 0.8 * c), atol=1e-10)
@@ -58,7 +53,7 @@ def test_a_straight_line_with_side_slip_is_exact() -> None:
 
 def test_a_linearly_growing_yaw_rate_gives_the_exact_yaw() -> None:
     s = np.zeros((3, 201, 6))
-    t = np.arange(201) * GRID_DT
+    t = np.arange(201) * DT
     s[:, :, 5] = 0.05 + 0.3 * t
     s[:, 0, 2] = (-1.0, 0.0, 2.0)
     got = integrate_pose(s)

@@ -7,14 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from ddk.channels import DT, STATE
 from ddk.ltv_mpc import BicycleParams, LtvMpc, affine_latent_model, bicycle_step, linearise
 from ddk.mpc import MpcConfig, MpcConfigError
 from ddk.normalise import Normalisation
 
 # A mid-size SUV as a test car (ddk.bicycle has no default car)
 CAR = BicycleParams(mass=2100.0, iz=3900.0, lf=1.35, lr=1.55, cf=1.3e5, cr=1.5e5, steering_ratio=16.0, a_throttle=3.5, a_brake=8.0, drag=4e-4)
-
-DT = 0.02
 
 
 def integrate(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -24,7 +23,7 @@ def integrate(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 def norm() -> Normalisation:
     return Normalisation(
-        state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        state_names=STATE,
         control_names=("steer", "pedal"),
         state_center=np.array([0, 0, 0, 10.0, 0, 0]),
         state_scale=np.array([5.0, 2.0, 0.5, 5.0, 0.5, 0.3]),

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from ddk.channels import STATE
 from ddk.errors import ModelFileError
 from ddk.model import VARIANTS, KoopmanNet, KoopmanPredictor, ModelConfig, load
 from ddk.modelfile import write_config
@@ -18,7 +19,7 @@ from ddk.predictor import Predictor
 from ddk.registry import load_model
 
 NORM = Normalisation(
-    state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+    state_names=STATE,
     control_names=("steer", "pedal"),
     state_center=np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]),
     state_scale=np.array([5.0, 2.0, 0.3, 4.0, 0.5, 0.2]),

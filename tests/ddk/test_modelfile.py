@@ -16,6 +16,7 @@ import pytest
 from ddk.baselines.constant import ConstantVelocity
 from ddk.baselines.edmdc import EdmdcConfig
 from ddk.baselines.edmdc import fit as fit_edmdc
+from ddk.channels import STATE
 from ddk.errors import ModelFileError
 from ddk.model import ModelConfig
 from ddk.modelfile import content_checksum, read_config
@@ -23,7 +24,7 @@ from ddk.normalise import Normalisation
 from ddk.registry import load_model
 
 NORM = Normalisation(
-    state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+    state_names=STATE,
     control_names=("steer", "pedal"),
     state_center=np.array([0, 0, 0, 12.0, 0, 0]),
     state_scale=np.array([16.0, 4.0, 0.6, 8.0, 0.5, 0.4]),

@@ -7,6 +7,7 @@ import pytest
 import qpsolvers
 import scipy.sparse as sp
 
+from ddk.channels import STATE
 from ddk.frames import from_vehicle_frame
 from ddk.mpc import (
     DdkTracker,
@@ -196,7 +197,7 @@ def kinematic_model() -> tuple[LatentModel, Normalisation]:
     B[5, 0] = 0.02  # steer -> yaw rate
     B[4, 0] = 0.01
     norm = Normalisation(
-        state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        state_names=STATE,
         control_names=("steer", "pedal"),
         state_center=np.array([0, 0, 0, 10.0, 0, 0]),
         state_scale=np.array([5.0, 2.0, 0.5, 5.0, 0.5, 0.3]),

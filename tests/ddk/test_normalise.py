@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 
+from ddk.channels import STATE
 from ddk.normalise import Normalisation, fit_normalisation
-
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 
 def _fit(rng):

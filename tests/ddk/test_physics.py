@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from ddk.baselines.physics import BicycleCoefficients, BicycleModel, PhysicsConfig, fit, load
+from ddk.channels import DT
 from ddk.errors import ModelFileError
 from ddk.modelfile import write_config
 from ddk.predictor import Predictor
 from ddk.registry import load_model
 
-DT = 0.02
 TRUE = dict(m=2000.0, Iz=3600.0, lf=1.3, lr=1.6, Cf=80_000.0, Cr=95_000.0, k_pos=3.0, k_neg=8.0, c_d=4e-4, c_r=0.15, ratio=16.0)
 
 

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from ddk.bicycle import BicycleParams, bicycle_step
+from ddk.channels import DT
 from ddk.mpc import MpcConfigError
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 
 # A mid-size SUV as a test car (ddk.bicycle has no default car)
 CAR = BicycleParams(mass=2100.0, iz=3900.0, lf=1.35, lr=1.55, cf=1.3e5, cr=1.5e5, steering_ratio=16.0, a_throttle=3.5, a_brake=8.0, drag=4e-4)
-
-DT = 0.02
 
 
 def circle(radius: float, speed: float, n: int = 4000) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from ddk.channels import STATE
 from ddk.config import FrameOffsets
 from ddk.frames import from_vehicle_frame
 from ddk.koopman import block_matrix
@@ -332,7 +333,7 @@ def test_pose_auto_is_resolved_by_training_and_recorded() -> None:
     from ddk.train import choose_pose
     from ddk.windows import WindowSampler
 
-    names = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+    names = STATE
     norm = Normalisation(names, ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)

@@ -15,8 +15,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-DT = 0.02
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
+from pipeline.channels import DT
 
 
 def arc(n: int, x0: float, y0: float, yaw0: float, vx: float, vy: float, r: float, k0: int = 0) -> pd.DataFrame:

@@ -12,13 +12,12 @@ import numpy as np
 import pytest
 import yaml
 
+from pipeline.channels import DT
 from pipeline.decode.messages import MessageSamples
 from pipeline.grid.gridding import Gridder, GridRows, candidates
 from pipeline.grid.resample import grid
 from pipeline.profile.load import profile_from_dict
 from tests.helpers.drive import PROFILE
-
-DT = 0.02
 
 
 def _table_profile(**over):

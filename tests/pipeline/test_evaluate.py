@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from ddk import registry
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.artifacts.models import save_model
+from pipeline.channels import STATE
 from pipeline.episodes.stage import EpisodesConfig, run_episodes
 from pipeline.errors import ConfigError
 from pipeline.evaluate import EvaluateConfig, aggregate, horizon_key, run_evaluate, score_window
@@ -24,7 +25,6 @@ from tests.helpers.ingested import (
     make_logs,
 )
 
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 EP_CFG = EpisodesConfig(
     seed=3,
     min_length_s=2.0,

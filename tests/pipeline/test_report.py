@@ -17,14 +17,13 @@ from typer.testing import CliRunner
 from ddk.modelfile import write_config
 from pipeline.artifacts.replay import write_summary
 from pipeline.artifacts.results import parse_metrics
+from pipeline.channels import STATE
 from pipeline.episodes.stage import EpisodesConfig, run_episodes
 from pipeline.errors import InputError
 from pipeline.evaluate import EvaluateConfig, run_evaluate
 from pipeline.report import automatic_reading, fmt_modulus, run_report
 from tests.helpers.artifacts import seal
 from tests.helpers.ingested import CtrvOracle, CtrvWithSubsystem, make_logs
-
-STATE = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 
 def _ddk_config(epochs: int, seconds: float, loss: float, kind: str = "ddk") -> dict:

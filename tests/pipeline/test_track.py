@@ -14,10 +14,10 @@ from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
 from pipeline.artifacts.models import save_model
 from pipeline.artifacts.tracking import read_tracking
+from pipeline.channels import STATE
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.track import (
-    STATES,
     Setup,
     TrackConfig,
     bicycle_from_vehicle,
@@ -30,7 +30,7 @@ from pipeline.track import (
 from pipeline.track.car import suv_car
 
 NORM = Normalisation(
-    state_names=STATES,
+    state_names=STATE,
     control_names=("steer", "pedal"),
     state_center=np.array([0, 0, 0, 12.0, 0, 0]),
     state_scale=np.array([16.0, 4.0, 0.6, 8.0, 0.5, 0.4]),
@@ -54,7 +54,7 @@ def test_lateral_error_is_the_distance_to_the_polyline() -> None:
 
 def test_references_from_episodes_are_time_indexed_windows() -> None:
     n = 400
-    df = pd.DataFrame({"episode": np.repeat([1, 2], n), **{c: np.tile(np.arange(n, dtype=float), 2) for c in STATES}})
+    df = pd.DataFrame({"episode": np.repeat([1, 2], n), **{c: np.tile(np.arange(n, dtype=float), 2) for c in STATE}})
     refs = references_from_episodes(df, 2, 4.0, seed=3)
     assert len(refs) == 2 and all(r.states.shape == (201, 6) for r in refs)
     assert all(np.all(np.diff(r.states[:, 0]) == 1.0) for r in refs)  # contiguous rows
