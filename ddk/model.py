@@ -64,6 +64,7 @@ from ddk.model_config import (
     Variant,
     variant_config,
 )
+from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
 
 __all__ = [
@@ -93,8 +94,6 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
-WEIGHTS = "weights.safetensors"
-CONFIG = "config.json"
 
 
 def _radius_range(cfg: ModelConfig) -> tuple[float, float]:

@@ -18,7 +18,8 @@ from typing import Any
 
 from ddk.errors import ModelFileError
 
-CONFIG = "config.json"
+CONFIG = "config.json"  # the one file every model folder has: kind, format_version, config, normalisation, checksums
+WEIGHTS = "weights.safetensors"  # the arrays, for the kinds that have any (float32/float64, no pickle)
 CHECKSUM = "checksum"
 FILES = "files"
 

@@ -23,10 +23,10 @@ def register(kind: str, loader: str) -> None:
 
 
 def load_model(directory: str | Path) -> Predictor:
-    from ddk.modelfile import read_config
+    from ddk.modelfile import CONFIG, read_config
 
     directory = Path(directory)
-    cfg_path = directory / "config.json"
+    cfg_path = directory / CONFIG
     kind = read_config(directory).get("kind")  # every kind: the config's checksum (normalisation, weights) is checked first
     _import_builtin()
     if kind not in LOADERS:

@@ -13,10 +13,8 @@ import numpy as np
 
 from ddk import modelfile
 from ddk.errors import ModelFileError
+from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
-
-CONFIG = "config.json"
-WEIGHTS = "weights.safetensors"
 
 
 def write_config(directory: Path, config: dict) -> None:

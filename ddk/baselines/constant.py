@@ -66,5 +66,6 @@ def load(directory: Path) -> ConstantVelocity:
         return ConstantVelocity(dt=float(cfg["config"]["dt"]))
     except (KeyError, TypeError, ValueError) as exc:
         from ddk.errors import ModelFileError
+        from ddk.modelfile import CONFIG
 
-        raise ModelFileError(Path(directory) / "config.json", f"bad config ({exc})") from None
+        raise ModelFileError(Path(directory) / CONFIG, f"bad config ({exc})") from None

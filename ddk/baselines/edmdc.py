@@ -27,6 +27,7 @@ import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, read_normalisation, read_weights, write_config, write_weights
 from ddk.errors import ConfigError, ModelFileError
+from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
 
 KIND = "edmdc"
@@ -244,7 +245,7 @@ def fit(states: np.ndarray, controls: np.ndarray, normalisation: Normalisation, 
 def load(directory: Path) -> Edmdc:
     directory = Path(directory)
     cfg = read_config(directory, KIND, FORMAT_VERSION)
-    where = directory / "config.json"
+    where = directory / CONFIG
     nz = read_normalisation(directory, cfg)
     try:
         config = EdmdcConfig(**cfg["config"])
@@ -255,6 +256,6 @@ def load(directory: Path) -> Edmdc:
         raise ModelFileError(where, f"dictionary_size {K} does not match m + n_powers + n_centers + constant")
     w = read_weights(directory, {"A": (K, K), "B": (K, nz.n), "powers": (P, nz.m), "centers": (C, nz.m)})
     if np.any(w["powers"] != np.round(w["powers"])) or np.any(w["powers"] < 0):
-        raise ModelFileError(directory / "weights.safetensors", "monomial powers must be non-negative integers")
+        raise ModelFileError(directory / WEIGHTS, "monomial powers must be non-negative integers")
     dictionary = Dictionary(config.lift, nz.m, w["powers"], w["centers"], config.rbf, float(config.shape), config.constant)
     return Edmdc(w["A"], w["B"], dictionary, nz, config, cfg.get("training"))

@@ -55,6 +55,7 @@ from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
 from ddk.channels import DT
 from ddk.errors import ConfigError, ModelFileError
+from ddk.modelfile import CONFIG
 
 KIND = "physics"
 FORMAT_VERSION = 1
@@ -447,7 +448,7 @@ class BicyclePlant:
 def load(directory: Path) -> BicycleModel:
     directory = Path(directory)
     cfg = read_config(directory, KIND, FORMAT_VERSION)
-    where = directory / "config.json"
+    where = directory / CONFIG
     try:
         config = PhysicsConfig(**cfg["config"])
         raw = cfg["parameters"]

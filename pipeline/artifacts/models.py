@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.predictor import Predictor
 from pipeline.artifacts.folder import FolderWriter, StageFolder
 from pipeline.artifacts.results import Record, validate
 from pipeline.errors import ConfigError, InputError
 
 STAGE = "model"  # a model folder is written by the train or the baseline stage
-CONFIG, WEIGHTS = "config.json", "weights.safetensors"
 
 
 def writer(out_dir: str | Path, stage: str) -> FolderWriter:
