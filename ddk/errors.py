@@ -19,8 +19,8 @@ class ConfigError(DdkError, ValueError):
     """A parameter (params.yaml, the command line, a model's config) is missing, of the wrong type or out of range."""
 
 
-class ModelFileError(DdkError):
-    """A model directory is missing, tampered with, or of another version, kind or shape."""
+class FileProblem(DdkError):
+    """Base of the errors about one file: `path: problem`, with both kept (path, problem) and picklable."""
 
     def __init__(self, path: str | Path, problem: str) -> None:
         self.path = str(path)
@@ -29,3 +29,7 @@ class ModelFileError(DdkError):
 
     def __reduce__(self) -> tuple[type, tuple[str, str]]:  # picklable across process pools
         return (type(self), (self.path, self.problem))
+
+
+class ModelFileError(FileProblem):
+    """A model directory is missing, tampered with, or of another version, kind or shape."""

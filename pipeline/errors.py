@@ -6,25 +6,15 @@ turns them into a one-line message and a non-zero exit code.
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from ddk.errors import ConfigError, DdkError, ModelFileError
+from ddk.errors import ConfigError, DdkError, FileProblem, ModelFileError
 
 
 class PipelineError(DdkError):
     """Base of the pipeline's own errors (input files); `DdkError` is the base the CLI catches."""
 
 
-class InputError(PipelineError):
-    """A file the user gave is unreadable, malformed or inconsistent."""
-
-    def __init__(self, path: str | Path, problem: str) -> None:
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
-
-    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # picklable across process pools
-        return (type(self), (self.path, self.problem))
+class InputError(PipelineError, FileProblem):
+    """A file the user gave is unreadable, malformed or inconsistent (`path: problem`, as ddk's FileProblem)."""
 
 
 class ProfileError(InputError):
