@@ -26,6 +26,7 @@ Only the first block's bounds depend on the step (through u_prev).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, get_args
@@ -189,17 +190,17 @@ SOLVERS: tuple[str, ...] = get_args(QpSolver)
 
 
 @config(section="mpc", error=MpcConfigError)
-class MpcConfig:
-    """Horizons, weights and bounds (defaults: paper Table III, in normalised units; the track stage's are params.yaml's).
+class MpcSettings:
+    """Weights, bounds and QP solver: an MPC's configuration but its horizons (defaults: paper Table III, in normalised units).
 
-    The vectors' lengths (q: m, the rest: n) depend on the model: `MpcProblem` checks them.
+    What params.yaml's `track.mpc` holds (the track stage's own defaults); the horizons are the
+    run's (`track.horizons`), added by `with_horizon`. The vectors' lengths (q: m, the rest: n)
+    depend on the model: `MpcProblem` checks them.
     eps_abs/eps_rel: OSQP tolerances. The default 1e-3 can move the first
     control by nearly the whole du bound on a QP of this size; benchmarks/mpc.py
     measures the first-move error against a tight solve for the chosen value.
     """
 
-    n_p: PositiveInt = 30
-    n_c: PositiveInt = 30
     q: tuple[NonNegativeFloat, ...] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
     r: tuple[PositiveFloat, ...] = (1.0, 1.0)
     rho: PositiveFloat = 10.0
@@ -214,6 +215,19 @@ class MpcConfig:
     polish: Bool = False
     # daqp: exact and, warm, within ~2x the unconstrained floor (benchmarks/mpc.py); osqp: eps_* apply
     solver: QpSolver = "daqp"
+
+    def with_horizon(self, n_p: int, n_c: int | None = None) -> MpcConfig:
+        """These settings over a prediction horizon of n_p steps and a control horizon of n_c (default: n_p)."""
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(MpcSettings)}
+        return MpcConfig(**own, n_p=n_p, n_c=n_p if n_c is None else n_c)
+
+
+@config(section="mpc", error=MpcConfigError)
+class MpcConfig(MpcSettings):
+    """An MPC's settings with its horizons: N_p prediction steps, the control free for the first N_c (paper Table III: 30, 30)."""
+
+    n_p: PositiveInt = 30
+    n_c: PositiveInt = 30
 
     def __post_init__(self) -> None:
         if self.n_c > self.n_p:

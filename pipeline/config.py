@@ -148,7 +148,6 @@ def params_json_schema() -> dict[str, Any]:
     Built from the section configs themselves, so it cannot drift from what the stages check.
     """
     import dataclasses
-    import json
 
     from pydantic import TypeAdapter
 
@@ -170,12 +169,9 @@ def params_json_schema() -> dict[str, Any]:
                 "description": "per-variant overrides (ddk train --variant NAME): any keys of this section",
                 "additionalProperties": {"type": "object", "properties": overrides, "additionalProperties": False},
             }
-        _drop_refused_keys(schema, defs, cls, section)
         schema.setdefault("description", (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "")
         assert dataclasses.is_dataclass(cls)
         properties[section] = schema
-    used = json.dumps([properties, defs])  # a definition replaced by a section's own copy (above) is dropped
-    defs = {name: d for name, d in defs.items() if f'"#/$defs/{name}"' in used}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "ddk params.yaml",
@@ -185,26 +181,6 @@ def params_json_schema() -> dict[str, Any]:
         "additionalProperties": False,
         "$defs": defs,
     }
-
-
-def _drop_refused_keys(schema: dict[str, Any], defs: dict[str, Any], cls: type, section: str) -> None:
-    """A nested config whose keys the section refuses (its `REFUSED_KEYS`, e.g. track.mpc.n_p: set by track.horizons)
-    gets its own definition without them, so that an editor never offers a key the stage refuses."""
-    import copy
-
-    for name, keys in getattr(cls, "REFUSED_KEYS", {}).items():
-        prop = schema["properties"][name]
-        base = prop["$ref"].rsplit("/", 1)[1]
-        own = copy.deepcopy(defs[base])
-        for key in keys:
-            own["properties"].pop(key, None)
-            prop.get("default", {}).pop(key, None)
-        own["required"] = [k for k in own.get("required", []) if k not in keys]
-        if not own["required"]:
-            own.pop("required")
-        own["title"] = f"{base} ({section}.{name})"
-        defs[f"{base}_{section}_{name}"] = own
-        prop["$ref"] = f"#/$defs/{base}_{section}_{name}"
 
 
 _SECTION_NOTES = {

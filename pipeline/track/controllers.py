@@ -12,14 +12,14 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Annotated, ClassVar, Literal, Protocol
+from typing import Annotated, Literal, Protocol
 
 import numpy as np
 from pydantic import Field, Strict, field_validator
 
 from ddk.config import Bool, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Str, config
 from ddk.ltv_mpc import LtvMpc
-from ddk.mpc import DdkTracker, LatentModel, MpcConfig
+from ddk.mpc import DdkTracker, LatentModel, MpcConfig, MpcSettings
 from ddk.normalise import Normalisation
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
 from ddk.readout import LatentLinearModel, fit_latent_readout
@@ -31,8 +31,8 @@ from pipeline.track.references import Reference
 OUTPUTS = ("paper", "least_squares", "linearised")
 Output = Literal["paper", "least_squares", "linearised"]
 
-# the MPC weights params.yaml ships (docs/tuning.md); MpcConfig's own defaults are the paper's Table III
-TRACK_MPC = MpcConfig(q=(1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0), r=(3.0, 1.0))
+# the MPC weights params.yaml ships (docs/tuning.md); MpcSettings' own defaults are the paper's Table III
+TRACK_MPC = MpcSettings(q=(1000.0, 1000.0, 100.0, 10.0, 1.0, 1.0), r=(3.0, 1.0))
 STATES, CONTROLS = len(STATE), 2  # q: one weight per state (STATE); r and the bounds: one per control (steer, pedal)
 
 
@@ -70,22 +70,20 @@ class TrackConfig:
     # normalised units; "normalised": mpc.u_min/u_max as given, in normalised units (the paper's [-1, 1])
     control_bounds: Literal["actuator", "normalised"] = "actuator"
     # both MPCs' cost, weights, bounds and QP solver, normalised units; N_p and N_c come from `horizons`
-    mpc: MpcConfig = TRACK_MPC
+    mpc: MpcSettings = TRACK_MPC
     references: NonNegativeInt = 2  # windows of the test split
     reference_s: PositiveFloat = 30.0  # length of each [s]
     hand_made: Bool = True
     dt_sim: PositiveFloat = 0.002
     pure_pursuit: PurePursuitConfig = PurePursuitConfig()
     seed: NonNegativeInt = 0
-    # keys of a nested config that this section sets itself and refuses: the validator and the JSON Schema read this
-    REFUSED_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {"mpc": ("n_p", "n_c")}
 
     @field_validator("mpc", mode="before")
     @classmethod
     def _over_the_shipped_mpc(cls, value: object) -> object:
-        """A `track.mpc` mapping changes the keys it names; the others keep track's values (TRACK_MPC), not MpcConfig's paper defaults."""
+        """A `track.mpc` mapping changes the keys it names; the others keep track's values (TRACK_MPC), not MpcSettings' paper defaults."""
         if isinstance(value, Mapping):
-            given = sorted(set(cls.REFUSED_KEYS["mpc"]) & set(value))
+            given = sorted({"n_p", "n_c"} & set(value))  # MpcConfig's horizons: say where they come from, not just "unknown"
             if given:
                 raise ValueError(f"{' and '.join(given)} {'is' if len(given) == 1 else 'are'} set by track.horizons (N_p = N_c = each horizon)")
             return {**dataclasses.asdict(TRACK_MPC), **value}
@@ -107,7 +105,7 @@ class TrackConfig:
 
     def mpc_for(self, horizon: int, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> MpcConfig:
         """The MPC settings of one run: N_p = N_c = horizon; u_bounds (normalised) replace u_min/u_max when given (control_bounds: actuator)."""
-        mpc = dataclasses.replace(self.mpc, n_p=horizon, n_c=horizon)
+        mpc = self.mpc.with_horizon(horizon)
         if u_bounds is None:
             return mpc
         return dataclasses.replace(mpc, u_min=tuple(float(v) for v in u_bounds[0]), u_max=tuple(float(v) for v in u_bounds[1]))
