@@ -136,7 +136,9 @@ def read_section(path: Path | None, section: str) -> dict[str, Any]:
 def build_section(
     cls: Callable[..., T], path: Path | None, section: str, overrides: Mapping[str, Any] | None = None, mapping: Mapping[str, Any] | None = None
 ) -> T:
-    """The config of one section: params values, then `overrides` (command-line options; None values are left out)."""
+    """The config of one section, the one way every command builds its own: the params file's values (or `mapping`,
+    where the command has merged them itself: train, a variant's keys over the section's), then `overrides`
+    (command-line options; None values are left out)."""
     values = dict(read_section(path, section) if mapping is None else mapping)
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})
     return build(cls, values, f"{path or 'built-in defaults'}: {section}")

@@ -121,13 +121,6 @@ def load_params(path: Path | None, section: str) -> dict:
     return read_section(path, section)
 
 
-def build_config(cls: type, mapping: dict, where: str) -> Any:
-    """Build a config from a params mapping; unknown keys, wrong types and ranges are a ConfigError naming the key."""
-    from ddk.config import build
-
-    return build(cls, mapping, where)
-
-
 def load_models(dirs: list[Path], command: str) -> dict[str, Predictor]:
     """Model directories -> {directory name: Predictor}, each a sealed, intact model folder (the artifacts layer)."""
     from pipeline.artifacts.models import load_models as load

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 
@@ -22,10 +22,11 @@ def episodes(
 
     Example: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     """
+    from pipeline.config import build_section
     from pipeline.episodes.stage import SPLITS, EpisodesConfig, run_episodes
 
     path = params_file(params)
-    cfg = build_config(EpisodesConfig, load_params(path, "episodes"), f"{path or 'built-in defaults'}: episodes")
+    cfg = build_section(EpisodesConfig, path, "episodes")
     with StageProgress("episodes", unit="logs read", console=console) as bar:
         report = run_episodes(ingested, out, cfg, progress=lambda i, n: bar.update(i, total=n))
     for s in SPLITS:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_models, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, load_models, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 
@@ -23,10 +23,11 @@ def evaluate(
 
     Example: ddk evaluate --episodes data/episodes --model models/ddk --model models/edmdc --out results/evaluate
     """
+    from pipeline.config import build_section
     from pipeline.evaluate import EvaluateConfig, horizon_key, run_evaluate
 
     path = params_file(params)
-    cfg = build_config(EvaluateConfig, load_params(path, "evaluate"), f"{path or 'built-in defaults'}: evaluate")
+    cfg = build_section(EvaluateConfig, path, "evaluate")
     models = load_models(model, "evaluate")
     with StageProgress("evaluate", unit="windows scored", console=console) as bar:
         metrics = run_evaluate(episodes, models, out, cfg, progress=lambda i, n: bar.update(i, total=n))

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 if TYPE_CHECKING:
@@ -36,13 +36,12 @@ def ingest(
 
     Example: ddk ingest --logs data/synth/logs --dbc data/synth/suv.dbc --profile data/synth/suv_profile.yaml --out data/ingested --workers 2
     """
+    from pipeline.config import build_section
     from pipeline.ingest.stage import IngestConfig, find_inputs, run_ingest
 
     path = params_file(params)
-    section = load_params(path, "ingest")
     overrides = {"logs": [str(p) for p in logs] if logs else None, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
-    section = {**section, **{k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items() if v is not None}}
-    cfg: IngestConfig = build_config(IngestConfig, section, f"{path or 'built-in defaults'}: ingest")
+    cfg: IngestConfig = build_section(IngestConfig, path, "ingest", {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()})
     if path is not None:
         from pipeline.ingest.stage import find_all_logs
         from pipeline.plan import check_file

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, interrupted, load_models, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, interrupted, load_models, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 if TYPE_CHECKING:
@@ -112,14 +112,11 @@ def replay(
     """
     from rich.live import Live
 
+    from pipeline.config import build_section
     from pipeline.replay import ReplayConfig, replay_logs
 
     path = params_file(params)
-    mapping = dict(load_params(path, "replay"))
-    for key, value in (("interface", interface), ("channel", channel), ("speed", speed)):
-        if value is not None:
-            mapping[key] = value
-    settings = build_config(ReplayConfig, mapping, f"{path or 'built-in defaults'}: replay")
+    settings = build_section(ReplayConfig, path, "replay", {"interface": interface, "channel": channel, "speed": speed})
     models = load_models(model, "replay")
 
     stop = threading.Event()

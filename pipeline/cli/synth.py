@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, load_params, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 
@@ -28,15 +28,11 @@ def synth(
 
     Example: ddk synth --params params.yaml --out data/synth --format blf --recording production
     """
+    from pipeline.config import build_section
     from pipeline.synth.stage import SynthConfig, run_synth
 
     path = params_file(params)
-    mapping = dict(load_params(path, "synth"))
-    if format is not None:
-        mapping["format"] = format
-    if recording is not None:
-        mapping["recording"] = recording
-    config = build_config(SynthConfig, mapping, f"{path or 'built-in defaults'}: synth")
+    config = build_section(SynthConfig, path, "synth", {"format": format, "recording": recording})
     if path is not None:
         _check_logs_are_ours(path, out)
     start = time.perf_counter()

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_models, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, load_models, params_file, stage
 from pipeline.cli.progress import StageProgress
 from pipeline.errors import ModelFileError
 
@@ -32,13 +32,14 @@ def track(
     Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
     from ddk.readout import LatentLinearModel
+    from pipeline.config import build_section
     from pipeline.errors import ConfigError
     from pipeline.plan import check_file
     from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
     from pipeline.track.car import tracked_car
 
     path = params_file(params)
-    cfg = build_config(TrackConfig, load_params(path, "track"), f"{path or 'built-in defaults'}: track")
+    cfg = build_section(TrackConfig, path, "track")
     declared = check_file(path) if path is not None else None
     if declared is not None and declared.track != plant:
         raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")

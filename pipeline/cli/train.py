@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from pipeline.cli._common import ParamsOption, app, build_config, console, load_params, params_file, stage
+from pipeline.cli._common import ParamsOption, app, console, load_params, params_file, stage
 from pipeline.cli.progress import StageProgress
 
 
@@ -27,17 +27,14 @@ def train(
     """
     from ddk.model import ModelConfig
     from ddk.train import TrainConfig
+    from pipeline.config import build_section
     from pipeline.train import run_train
 
     path = params_file(params)
-    where = path or "built-in defaults"
-    model_cfg = build_config(ModelConfig, load_params(path, "model"), f"{where}: model")
-    train_params = dict(load_params(path, "train"))
-    overrides = (train_params.pop("variants", None) or {}).get(variant, {}) or {}
-    train_params.update(overrides)
-    if max_minutes is not None:
-        train_params = {**train_params, "max_minutes": max_minutes}
-    train_cfg = build_config(TrainConfig, train_params, f"{where}: train")
+    model_cfg = build_section(ModelConfig, path, "model")
+    train_params = load_params(path, "train")
+    variant_params = (train_params.pop("variants", None) or {}).get(variant, {}) or {}  # the variant's keys over the section's
+    train_cfg = build_section(TrainConfig, path, "train", {"max_minutes": max_minutes}, mapping={**train_params, **variant_params})
     with StageProgress(f"train {variant}", total=train_cfg.epochs, unit="epochs", console=console, left="upper") as bar:
 
         def epoch_done(row: dict[str, float]) -> None:
