@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.config import read_params
 from pipeline.errors import ConfigError
 
 KEYS: tuple[str, ...] = ("synth", "can", "csv", "track")
@@ -162,16 +163,12 @@ def _track_why(plant: str | None) -> str:
 
 def check_file(params_path: str | Path, log_files: Sequence[Path] | None = None) -> Pipeline | None:
     """`check` on a params file that has a pipeline: section (a stage run by dvc.yaml); None when it has none
-    (a command run on its own, outside the pipeline) or the file does not exist."""
-    import yaml
-
+    (a command run on its own, outside the pipeline) or the file does not exist. The file is read as every
+    stage reads it (`pipeline.config.read_params`): a broken one is that one-line error."""
     path = Path(params_path)
     if not path.is_file():
         return None
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError:
-        return None  # the stage's own params loading reports a broken file
-    if not isinstance(data, Mapping) or "pipeline" not in data:
+    data = read_params(path)
+    if "pipeline" not in data:
         return None
     return check(data, log_files, where=str(path))

@@ -112,6 +112,11 @@ def test_the_params_rule(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "bad.yaml").write_text("a: [\n")
     with pytest.raises(InputError, match="not valid YAML"):
         read_params(tmp_path / "bad.yaml")
+    from pipeline.plan import check_file
+
+    with pytest.raises(InputError, match="not valid YAML"):  # the pipeline: check reads the file as the stages do, not silently
+        check_file(tmp_path / "bad.yaml")
+    assert check_file(tmp_path / "params.yaml") is None  # no pipeline: section (a command run on its own)
 
 
 def test_one_error_base_and_configs_raise_config_errors() -> None:
