@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ddk.config import NonNegativeInt, Number, PositiveFloat, PositiveInt, config
-from pipeline.channels import DT
+from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError
 from pipeline.synth import production
 from pipeline.synth.logs import write_log
@@ -33,7 +33,7 @@ PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
 RECORDINGS = ("clean", "production")
 PRODUCTION_ONLY = ("ins_rate_hz",)  # config keys a clean manifest leaves out (it stays as it was before them)
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
-TRUTH_COLUMNS = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steer", "pedal")
+TRUTH_COLUMNS = ("t", *STATE, "steer", "pedal")
 
 Progress = Callable[[str, float], None]
 

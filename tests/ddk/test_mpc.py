@@ -7,7 +7,7 @@ import pytest
 import qpsolvers
 import scipy.sparse as sp
 
-from ddk.channels import STATE
+from ddk.channels import DT, STATE
 from ddk.frames import from_vehicle_frame
 from ddk.mpc import (
     DdkTracker,
@@ -185,7 +185,7 @@ def test_construction_rejects_inconsistent_input() -> None:
 
 def kinematic_model() -> tuple[LatentModel, Normalisation]:
     """A linear vehicle-like model in the vehicle frame (K = m = 6, identity encoder)."""
-    dt = 0.02
+    dt = DT  # the grid step, as the tracker's default dt
     A = np.eye(6)
     A[0, 3] = dt  # x += vx dt
     A[1, 4] = dt  # y += vy dt
