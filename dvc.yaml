@@ -15,6 +15,7 @@ stages:
         - pipeline/synth
         - pipeline/workers.py
         - ddk/config.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/synth.py
@@ -48,6 +49,7 @@ stages:
         - pipeline/plan.py
         - ddk/config.py
         - ddk/modelfile.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/ingest.py
@@ -77,6 +79,7 @@ stages:
         - pipeline/plan.py
         - ddk/config.py
         - ddk/modelfile.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/ingest.py
@@ -97,6 +100,7 @@ stages:
       - ddk/frames.py
       - ddk/modelfile.py
       - ddk/normalise.py
+      - ddk/channels.py
       - pipeline/channels.py
       - pipeline/cli/_common.py
       - pipeline/cli/episodes.py
@@ -130,6 +134,7 @@ stages:
         - ddk/modelfile.py
         - ddk/normalise.py
         - ddk/predictor.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/train.py
@@ -162,6 +167,7 @@ stages:
         - ddk/modelfile.py
         - ddk/normalise.py
         - ddk/predictor.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/decode
         - pipeline/cli/_common.py
@@ -205,6 +211,7 @@ stages:
       - ddk/normalise.py
       - ddk/predictor.py
       - ddk/registry.py
+      - ddk/channels.py
       - pipeline/channels.py
       - pipeline/cli/_common.py
       - pipeline/cli/evaluate.py
@@ -259,6 +266,7 @@ stages:
         - ddk/normalise.py
         - ddk/predictor.py
         - ddk/registry.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/replay.py
@@ -293,6 +301,7 @@ stages:
         - ddk/bicycle.py
         - ddk/baselines
         - ddk/mpc.py
+        - ddk/mpc_linearised.py
         - ddk/mpc_problem.py
         - ddk/mpc_solver.py
         - ddk/ltv_mpc.py
@@ -308,6 +317,7 @@ stages:
         - ddk/normalise.py
         - ddk/predictor.py
         - ddk/registry.py
+        - ddk/channels.py
         - pipeline/channels.py
         - pipeline/cli/_common.py
         - pipeline/cli/track.py
@@ -354,6 +364,7 @@ stages:
       - pipeline/plan.py
       - ddk/modelfile.py
       - ddk/predictor.py
+      - ddk/channels.py
       - pipeline/channels.py
       - pipeline/cli/_common.py
       - pipeline/cli/report.py

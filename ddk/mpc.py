@@ -29,6 +29,7 @@ from ddk.mpc_problem import (
     MpcConfig,
     MpcConfigError,
     MpcProblem,
+    MpcSettings,
     QpSolver,
     block_diagonal_powers,
     build_qp,
@@ -41,7 +42,6 @@ from ddk.mpc_solver import MpcSolver, Plan
 from ddk.normalise import Normalisation
 
 __all__ = [
-    "NOMINALS",
     "QP",
     "SOLVERS",
     "DdkTracker",
@@ -50,6 +50,7 @@ __all__ = [
     "MpcConfig",
     "MpcConfigError",
     "MpcProblem",
+    "MpcSettings",
     "MpcSolver",
     "Plan",
     "QpSolver",
@@ -219,10 +220,6 @@ def _encode(model: LatentModel, s_n: np.ndarray) -> np.ndarray:
     if encode is None:  # refused by DdkTracker
         raise MpcConfigError("DdkTracker needs a model with an encoder")
     return encode(s_n)
-
-
-NOMINALS = ("hold", "plan")
-KINEMATIC_STATES = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 
 
 def latent_rollout(A: np.ndarray, B: np.ndarray, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:

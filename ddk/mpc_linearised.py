@@ -19,13 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ddk.kinematics import GRID_DT, linearise_pose
-from ddk.mpc import KINEMATIC_STATES, NOMINALS, DdkTracker, latent_rollout
+from ddk.channels import DT, STATE
+from ddk.kinematics import linearise_pose
+from ddk.mpc import DdkTracker, latent_rollout
 from ddk.mpc_problem import LatentModel, MpcConfig, MpcConfigError
 from ddk.mpc_solver import Plan
 from ddk.normalise import Normalisation
 
 __all__ = ["KinematicTracker", "LinearisedTracker", "Nominal", "VelocityObserver"]
+
+
+NOMINALS = ("hold", "plan")  # the controls a step linearises along: u_prev held, or the last plan shifted
 
 
 @dataclass(frozen=True)
@@ -160,15 +164,15 @@ class KinematicTracker(DdkTracker):
         config: MpcConfig,
         nominal: Nominal | None = None,
         observer: float = 0.0,
-        dt: float = GRID_DT,
+        dt: float = DT,
         u_phys_min: Sequence[float] | None = None,
         u_phys_max: Sequence[float] | None = None,
         warm_start: bool = True,
         anchor: bool = False,
         error_profile: float = 0.0,
     ) -> None:
-        if tuple(normalisation.state_names) != KINEMATIC_STATES:
-            raise MpcConfigError(f"KinematicTracker needs the states {KINEMATIC_STATES}, got {tuple(normalisation.state_names)}")
+        if tuple(normalisation.state_names) != STATE:
+            raise MpcConfigError(f"KinematicTracker needs the states {STATE}, got {tuple(normalisation.state_names)}")
         if not dt > 0:
             raise MpcConfigError(f"dt must be positive, got {dt}")
         super().__init__(model, normalisation, config, u_phys_min, u_phys_max, warm_start, anchor, error_profile)

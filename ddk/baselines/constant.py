@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ddk.baselines._io import check_inputs, read_config, write_config
+from ddk.channels import DT
 from ddk.predictor import Predictor
 
 KIND = "constant_velocity"
@@ -26,7 +27,7 @@ FORMAT_VERSION = 1
 class ConstantVelocity(Predictor):  # predicts, nothing more
     kind: str = KIND
 
-    def __init__(self, dt: float = 0.02) -> None:
+    def __init__(self, dt: float = DT) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt}")
         self.dt = float(dt)
@@ -55,7 +56,7 @@ class ConstantVelocity(Predictor):  # predicts, nothing more
         write_config(Path(directory), {"kind": KIND, "format_version": FORMAT_VERSION, "config": {"dt": self.dt}})
 
 
-def fit(dt: float = 0.02) -> ConstantVelocity:
+def fit(dt: float = DT) -> ConstantVelocity:
     """Nothing to fit; kept so that every baseline has the same entry shape."""
     return ConstantVelocity(dt=dt)
 
@@ -66,5 +67,6 @@ def load(directory: Path) -> ConstantVelocity:
         return ConstantVelocity(dt=float(cfg["config"]["dt"]))
     except (KeyError, TypeError, ValueError) as exc:
         from ddk.errors import ModelFileError
+        from ddk.modelfile import CONFIG
 
-        raise ModelFileError(Path(directory) / "config.json", f"bad config ({exc})") from None
+        raise ModelFileError(Path(directory) / CONFIG, f"bad config ({exc})") from None

@@ -9,6 +9,7 @@ import pytest
 import qpsolvers
 import scipy.sparse as sp
 
+from ddk.channels import DT, STATE
 from ddk.frames import from_vehicle_frame
 from ddk.mpc import (
     DdkTracker,
@@ -188,7 +189,7 @@ def test_construction_rejects_inconsistent_input() -> None:
 
 def kinematic_model() -> tuple[LatentModel, Normalisation]:
     """A linear vehicle-like model in the vehicle frame (K = m = 6, identity encoder)."""
-    dt = 0.02
+    dt = DT  # the grid step, as the tracker's default dt
     A = np.eye(6)
     A[0, 3] = dt  # x += vx dt
     A[1, 4] = dt  # y += vy dt
@@ -200,7 +201,7 @@ def kinematic_model() -> tuple[LatentModel, Normalisation]:
     B[5, 0] = 0.02  # steer -> yaw rate
     B[4, 0] = 0.01
     norm = Normalisation(
-        state_names=("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        state_names=STATE,
         control_names=("steer", "pedal"),
         state_center=np.array([0, 0, 0, 10.0, 0, 0]),
         state_scale=np.array([5.0, 2.0, 0.5, 5.0, 0.5, 0.3]),
