@@ -2,7 +2,7 @@
 
 Writes `--drives` production drives, decodes the ESC's yaw rate and wheel speeds
 with python-can + cantools (received frames on the powertrain bus with a valid
-CRC), and estimates the INS clock offset against the manifest's:
+CRC), and estimates the INS clock offset against recording.json's:
 
 - accuracy per alignment signal: yaw rate (what the production profile uses)
   and the mean wheel speed against the INS's 2-D speed (biased by tyre slip);
@@ -16,7 +16,6 @@ CRC), and estimates the INS clock offset against the manifest's:
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import cantools
 import numpy as np
 import pandas as pd
 
+from pipeline.artifacts.synth import SynthEpisode, read_synth
 from pipeline.ingest.drive import GRID_S, _uniform, estimate_offset
 from pipeline.synth import SynthConfig, run_synth
 
@@ -39,11 +39,11 @@ def _crc_ok(data: bytes) -> bool:
     return crc ^ 0xFF == data[7]
 
 
-def _decode(root: Path, ep: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _decode(root: Path, ep: SynthEpisode) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     db = cantools.database.load_file(str(root / "suv_production.dbc"))
     esc, ws = db.get_message_by_name("ESC_Dynamics"), db.get_message_by_name("ESC_WheelSpeeds")
     out: dict[str, tuple[list, list]] = {"yaw": ([], []), "wheels": ([], [])}
-    for msg in can.LogReader(str(root / ep["log"])):
+    for msg in can.LogReader(str(root / ep.log)):
         if msg.channel != "can0" or not msg.is_rx or msg.is_extended_id:
             continue
         data = bytes(msg.data)
@@ -86,14 +86,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         run_synth(SynthConfig(seed=args.seed, episodes=args.drives, duration_s=args.duration, format="log", workers=1, recording="production"), root)
-        manifest = json.loads((root / "manifest.json").read_text())
+        recording = read_synth(root).recording
         errors: dict[str, list[float]] = {"yaw rate": [], "wheel speed": []}
         t_fft = t_direct = 0.0
-        for ep in manifest["episodes"]:
+        for ep in recording.episodes:
+            assert ep.ins is not None and ep.ins_clock_offset_s is not None  # a production recording's
             sig = _decode(root, ep)
-            ins = pd.read_csv(root / ep["ins"])
+            ins = pd.read_csv(root / ep.ins)
             ti = ins["Time (UTC s)"].to_numpy()
-            truth = ep["ins_clock_offset_s"]
+            truth = ep.ins_clock_offset_s
             for label, key, col in (("yaw rate", "yaw", "AngRateZ (deg/s)"), ("wheel speed", "wheels", "Speed2D (m/s)")):
                 start = time.perf_counter()
                 est = estimate_offset(*sig[key], ti, ins[col].to_numpy())

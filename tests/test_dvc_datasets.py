@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pipeline.artifacts.synth import read_synth
 from tests.helpers.dvc_budget import CI_BUDGET, merge
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -197,12 +198,13 @@ def test_default_pipeline_on_the_production_recording(tmp_path: Path) -> None:
     _run(["dvc", "repro"], work)
     assert {"synth@suv", "ingest@can", "replay@can", "track@suv", "report"} <= _stages(work)
     report = json.loads((work / "data/ingested/report.json").read_text())
-    manifest = json.loads((work / "data/synth/manifest.json").read_text())
-    assert [r["drive"] for r in report["logs"]] == [e["name"] for e in manifest["episodes"]]
-    for r, ep in zip(report["logs"], manifest["episodes"]):
+    recording = read_synth(work / "data/synth").recording
+    assert [r["drive"] for r in report["logs"]] == [e.name for e in recording.episodes]
+    for r, ep in zip(report["logs"], recording.episodes):
         ins = r["sources"]["ins"]
-        assert ins["method"] == "estimated" and abs(ins["offset_s"] - ep["ins_clock_offset_s"]) < 0.002, (r["drive"], ins)
-        assert {k: {x: n for x, n in v.items() if n} for k, v in r["rejected_by_message"].items()} == ep["rejects"]
+        assert ep.ins_clock_offset_s is not None
+        assert ins["method"] == "estimated" and abs(ins["offset_s"] - ep.ins_clock_offset_s) < 0.002, (r["drive"], ins)
+        assert {k: {x: n for x, n in v.items() if n} for k, v in r["rejected_by_message"].items()} == ep.rejects
     replay = json.loads((work / "results/evaluate/replay/summary.json").read_text())
     assert replay["frames"]["received"] == replay["frames"]["read"] > 0 and replay["windows"]["scored"] > 0
     assert "didn't change, skipping" in _run(["dvc", "repro"], work)

@@ -6,6 +6,7 @@ sealed by `manifest.json` (every file's sha256, size, rows) and renamed into pla
 
   folder      FolderWriter / StageFolder / AtomicFile: atomic writes, locks, manifests, checked reads
   validity    the one rule for episodes and windows (contiguous, finite, windows inside episodes)
+  synth       the synthetic SUV's logs, DBC, profile, truth and recording.json
   ingested    the ingest stage's logs and report
   episodes    splits, normalisation, evaluation windows
   models      model folders (the files inside are ddk's format) and what the report shows of them

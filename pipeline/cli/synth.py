@@ -16,7 +16,9 @@ from pipeline.cli.progress import StageProgress
 @stage
 def synth(
     params: ParamsOption = None,
-    out: Annotated[Path, typer.Option(help="output folder (logs/, truth/, suv.dbc, suv_profile.yaml, manifest.json)")] = Path("data/synth"),
+    out: Annotated[Path, typer.Option(help="output folder (logs/, truth/, suv.dbc, suv_profile.yaml, recording.json, manifest.json)")] = Path(
+        "data/synth"
+    ),
     format: Annotated[str | None, typer.Option("--format", help="log format: blf | asc | log | trc (overrides params)")] = None,
     recording: Annotated[str | None, typer.Option("--recording", help="clean | production (overrides params)")] = None,
 ) -> None:
@@ -48,12 +50,12 @@ def synth(
             base, text = phase[what]
             bar.update(round(base + 50 * fraction), detail=text)
 
-        manifest = run_synth(config, out, progress=step)
+        recording = run_synth(config, out, progress=step)
     elapsed = time.perf_counter() - start
-    frames = sum(manifest["frames"].values())
+    frames = sum(recording["frames"].values())
     console.print(
-        f"synth ({config.recording}): {len(manifest['episodes'])} episodes, {manifest['total_km']:.1f} km, "
-        f"{manifest['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
+        f"synth ({config.recording}): {len(recording['episodes'])} episodes, {recording['total_km']:.1f} km, "
+        f"{recording['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
     )
 
 

@@ -17,14 +17,14 @@ One drive is a folder (`logs/<drive>/`) holding
   Brake_Status) with a few corrupted frames (one bit flipped, never a counter
   or checksum bit: exactly one `bad_checksum` each) and missed cycles (an ECU
   skips one frame: the next one is exactly one `counter_skip`), all listed in
-  the manifest;
+  recording.json;
 - timestamps on a boot clock (seconds since the ECUs woke up, not epoch);
 - `<drive>_ins.csv`: the INS is not on CAN but exported as a GNSS/INS CSV
   (OxTS-style columns: lat/lon, heading clockwise from north wrapped to
   [-180, 180), VelLateral positive to the RIGHT, 2-D speed, AngRateZ about the
   down axis, i.e. clockwise positive) at its own rate on
   its own clock (UTC seconds), starting after and ending before the CAN log.
-  The manifest records its clock offset: t_can = t_ins + ins_clock_offset_s.
+  recording.json records its clock offset: t_can = t_ins + ins_clock_offset_s.
 
 Deterministic for a seed; the clean recording's random streams are untouched
 (this module draws from its own `[seed, episode, 2]` generator).

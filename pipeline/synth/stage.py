@@ -13,9 +13,9 @@ from typing import Annotated, Literal
 import cantools
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from ddk.config import NonNegativeInt, Number, PositiveFloat, PositiveInt, config
+from pipeline.artifacts import synth as artifact
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
 from pipeline.synth import production
@@ -31,9 +31,9 @@ PROFILE_PATH = PACKAGE_DIR / "suv_profile.yaml"
 PRODUCTION_DBC_PATH = PACKAGE_DIR / "suv_production.dbc"
 PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
 RECORDINGS = ("clean", "production")
-PRODUCTION_ONLY = ("ins_rate_hz",)  # config keys a clean manifest leaves out (it stays as it was before them)
+PRODUCTION_ONLY = ("ins_rate_hz",)  # config keys a clean recording.json leaves out (it stays as it was before them)
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
-TRUTH_COLUMNS = ("t", "x", "y", "yaw", "vx", "vy", "yaw_rate", "steer", "pedal")
+TRUTH_COLUMNS = artifact.TRUTH_COLUMNS
 
 Progress = Callable[[str, float], None]
 
@@ -44,7 +44,7 @@ class SynthConfig:
 
     seed: NonNegativeInt = 7
     episodes: PositiveInt = 20
-    duration_s: Annotated[float, Number(ge=1.0, le=36000.0)] = 260.0  # [s] per episode; kept as given (260 stays 260 in the manifest)
+    duration_s: Annotated[float, Number(ge=1.0, le=36000.0)] = 260.0  # [s] per episode; kept as given (260 stays 260 in recording.json)
     format: Literal["blf", "asc", "log", "trc"] = "blf"  # pipeline.synth.logs.WRITERS
     dt_sim: PositiveFloat = 0.002  # [s] RK4 step; splits 20 ms into an even number of steps
     workers: PositiveInt = 2  # processes writing logs (1 = in-process)
@@ -110,7 +110,7 @@ def _write_production_episode(job: tuple) -> dict:
     ins_path.write_text(text)
     meta = {"episode": name, "drive": f"logs/{name}", "longitudinal": "pedal", "clock": "CAN boot clock", "kind": "ground truth (tests/oracles only)"}
     table = _truth_table(rec, cmd, k0, meta)
-    pq.write_table(table, out_dir / "truth" / f"{name}.parquet")
+    artifact.write_truth(table, out_dir / "truth" / f"{name}.parquet")
     x, y = table.column("x").to_numpy(), table.column("y").to_numpy()
     return {
         "name": name,
@@ -148,7 +148,7 @@ def _write_episode(job: tuple) -> dict:
     steps = cmd.shape[0]
     meta = {"episode": name, "log": f"logs/{name}.{fmt}", "longitudinal": "pedal", "kind": "ground truth (tests/oracles only)"}
     table = _truth_table(rec, cmd, k0, meta)
-    pq.write_table(table, Path(out_dir) / "truth" / f"{name}.parquet")
+    artifact.write_truth(table, Path(out_dir) / "truth" / f"{name}.parquet")
     truth = {c: table.column(c).to_numpy() for c in ("x", "y")}
     km = float(np.sum(np.hypot(np.diff(truth["x"]), np.diff(truth["y"])))) / 1000.0
     return {
@@ -165,30 +165,34 @@ def _write_episode(job: tuple) -> dict:
 
 
 def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = None) -> dict:
-    """Simulate `config.episodes` drives and write, under `out_dir`: truth/<episode>.parquet, manifest.json and
+    """Simulate `config.episodes` drives and write `out_dir` as one sealed folder (pipeline/artifacts/synth.py):
+    truth/<episode>.parquet, recording.json and
     - clean: logs/<episode>.<format>, suv.dbc, suv_profile.yaml;
     - production: logs/<episode>/ (<episode>.<format>, <episode>_ins.csv), suv_production.dbc,
       suv_production_profile.yaml.
-    Returns the manifest. Same config -> byte-identical files."""
-    out_dir = Path(out_dir)
+    Returns the recording. Same config -> byte-identical files."""
     params = VehicleParams()
-    for sub in ("logs", "truth"):
-        d = out_dir / sub
-        if d.exists():  # stale episodes of a larger earlier run must not survive
-            shutil.rmtree(d)
-        d.mkdir(parents=True)
     dbc, profile = (DBC_PATH, PROFILE_PATH) if config.recording == "clean" else (PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH)
-    for stale in {DBC_PATH.name, PROFILE_PATH.name, PRODUCTION_DBC_PATH.name, PRODUCTION_PROFILE_PATH.name} - {dbc.name, profile.name}:
-        (out_dir / stale).unlink(missing_ok=True)  # the other recording's, from an earlier run
-    shutil.copyfile(dbc, out_dir / dbc.name)
-    shutil.copyfile(profile, out_dir / profile.name)
-
     sim_progress = (lambda f: progress("simulate", f)) if progress else None
     sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress)
-    extra = (float(config.ins_rate_hz),) if config.recording == "production" else ()
-    jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(out_dir), params, *extra) for i in range(config.episodes)]
+    # The folder is written whole, so nothing of an earlier run (more episodes, the other recording) survives.
+    with artifact.writer(out_dir) as w:
+        tmp = w.path
+        for sub in (artifact.LOGS, artifact.TRUTH):
+            (tmp / sub).mkdir()
+        shutil.copyfile(dbc, tmp / dbc.name)
+        shutil.copyfile(profile, tmp / profile.name)
+        extra = (float(config.ins_rate_hz),) if config.recording == "production" else ()
+        jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(tmp), params, *extra) for i in range(config.episodes)]
+        entries = _write_episodes(jobs, config.workers, progress)
+        recording = _recording(config, params, dbc, profile, entries)
+        artifact.write_recording(w, recording)
+    return recording
+
+
+def _write_episodes(jobs: list[tuple], workers: int, progress: Progress | None) -> list[dict]:
     entries: list[dict] = []
-    workers = min(config.workers, config.episodes, os.cpu_count() or 1)
+    workers = min(workers, len(jobs), os.cpu_count() or 1)
     results: Iterator[dict]
     if workers <= 1:
         results = map(_write_episode, jobs)
@@ -199,15 +203,19 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
         for entry in results:
             entries.append(entry)
             if progress:
-                progress("write", len(entries) / config.episodes)
+                progress("write", len(entries) / len(jobs))
     finally:
         if workers > 1:
             pool.shutdown()
+    return entries
+
+
+def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: Path, entries: list[dict]) -> dict:
     totals: dict[str, int] = {}
     for e in entries:
         for k, v in e["frames"].items():
             totals[k] = totals.get(k, 0) + v
-    manifest = {
+    return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {
             k: v for k, v in asdict(config).items() if k != "workers" and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
@@ -222,5 +230,3 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
         "total_duration_s": round(sum(e["duration_s"] for e in entries), 3),
         "frames": totals,
     }
-    (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
-    return manifest

@@ -1,13 +1,12 @@
 """Drives of several sources (pipeline/ingest/drive.py): grouping files, table sources, clock offsets.
 
-Oracles: the production recording's manifest (its drive folders and the INS
+Oracles: the production recording's recording.json (its drive folders and the INS
 clock offset it drew), frames read back with python-can + cantools, and the
 same table written as CSV and as Parquet.
 """
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pipeline.artifacts.synth import read_synth
 from pipeline.errors import LogFormatError
 from pipeline.ingest.drive import align_source, estimate_offset, find_drives, read_table
 from pipeline.synth import SynthConfig, run_synth
@@ -175,7 +175,9 @@ def test_align_source_reports_and_refuses(prod) -> None:
 
 def test_manifest_offset_is_what_the_files_hold(prod) -> None:
     root, m = prod
-    raw = json.loads((root / "manifest.json").read_text())
-    for ep in raw["episodes"]:
-        ins = pd.read_csv(root / ep["ins"])
-        assert ins["Time (UTC s)"].iloc[0] + ep["ins_clock_offset_s"] == pytest.approx(ep["ins_export"]["t_first_can"], abs=1e-6)
+    synth = read_synth(root)  # the recording as a consumer reads it: sealed, every file checked
+    assert len(synth.recording.episodes) == len(m["episodes"])
+    for ep in synth.recording.episodes:
+        assert ep.ins is not None and ep.ins_clock_offset_s is not None and ep.ins_export is not None
+        ins = pd.read_csv(synth.file(ep.ins))
+        assert ins["Time (UTC s)"].iloc[0] + ep.ins_clock_offset_s == pytest.approx(ep.ins_export["t_first_can"], abs=1e-6)

@@ -2,7 +2,7 @@
 
 Oracles: python-can's LogReader and cantools read the files back; checksums and
 counters are recomputed here from their definitions (not with the generator's
-code); the manifest's fault list, streams and clock offset must match what the
+code); recording.json's fault list, streams and clock offset must match what the
 files hold exactly; the INS export decodes onto the simulator's truth within its
 sensor noise.
 """
@@ -214,7 +214,7 @@ def test_production_is_deterministic_and_the_pool_changes_no_byte(runs, tmp_path
     assert files == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
     for rel in files:
         assert (d / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
-    assert {p.name for p in d.iterdir()} == {"logs", "truth", "manifest.json", "suv_production.dbc", "suv_production_profile.yaml"}
+    assert {p.name for p in d.iterdir()} == {"logs", "truth", "recording.json", "manifest.json", "suv_production.dbc", "suv_production_profile.yaml"}
     assert sorted(p.name for p in (d / "logs" / "suv_000").iterdir()) == ["suv_000.blf", "suv_000_ins.csv"]
 
 
@@ -251,10 +251,11 @@ CLEAN_SHA256 = {
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_clean_recording_is_unchanged(tmp_path: Path, fmt: str) -> None:
     m = run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=fmt, workers=1, recording="clean"), tmp_path)
-    log_sha, manifest_sha = CLEAN_SHA256[fmt]
+    log_sha, recording_sha = CLEAN_SHA256[fmt]
     assert hashlib.sha256((tmp_path / f"logs/suv_000.{fmt}").read_bytes()).hexdigest() == log_sha
-    assert hashlib.sha256((tmp_path / "manifest.json").read_bytes()).hexdigest() == manifest_sha
-    assert json.loads((tmp_path / "manifest.json").read_text()) == m and "recording" not in m["config"]
+    # recording.json holds, byte for byte, what manifest.json held before the folder was sealed by the layer
+    assert hashlib.sha256((tmp_path / "recording.json").read_bytes()).hexdigest() == recording_sha
+    assert json.loads((tmp_path / "recording.json").read_text()) == m and "recording" not in m["config"]
 
 
 def test_a_production_run_replaces_a_clean_one(tmp_path: Path) -> None:

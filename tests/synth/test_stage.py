@@ -1,4 +1,4 @@
-"""The synth stage end to end on short episodes: logs, truth, manifest, determinism, driver."""
+"""The synth stage end to end on short episodes: logs, truth, recording, the sealed folder, determinism, driver."""
 
 from __future__ import annotations
 
@@ -104,8 +104,8 @@ def test_truth_grid_and_kinematic_consistency(blf_run) -> None:
         assert truth.pedal.between(-1, 1).all()
         km = np.hypot(np.diff(truth.x), np.diff(truth.y)).sum() / 1000
         assert ep["km"] == pytest.approx(km, abs=1e-3)
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest == m and manifest["total_km"] == pytest.approx(sum(e["km"] for e in m["episodes"]), abs=1e-3)
+    recording = json.loads((out / "recording.json").read_text())
+    assert recording == m and recording["total_km"] == pytest.approx(sum(e["km"] for e in m["episodes"]), abs=1e-3)
 
 
 def test_same_seed_gives_identical_bytes(blf_run, tmp_path: Path) -> None:
@@ -168,7 +168,7 @@ def test_cli_runs_and_rejects_bad_params(tmp_path: Path) -> None:
     params.write_text("synth:\n  seed: 1\n  episodes: 1\n  duration_s: 2\n  workers: 1\n  recording: clean\n")
     res = CliRunner().invoke(app, ["synth", "--params", str(params), "--out", str(tmp_path / "o"), "--format", "log"])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "o/logs/suv_000.log").is_file() and (tmp_path / "o/manifest.json").is_file()
+    assert (tmp_path / "o/logs/suv_000.log").is_file() and (tmp_path / "o/recording.json").is_file()
     res = CliRunner().invoke(app, ["synth", "--params", str(params), "--out", str(tmp_path / "o"), "--format", "mp3"])
     assert res.exit_code == 2 and "format" in res.output
     params.write_text("synth:\n  episodes: 1\n  speed: 3\n")
