@@ -50,12 +50,12 @@ def synth(
             base, text = phase[what]
             bar.update(round(base + 50 * fraction), detail=text)
 
-        recording = run_synth(config, out, progress=step)
+        wrote = run_synth(config, out, progress=step)
     elapsed = time.perf_counter() - start
-    frames = sum(recording["frames"].values())
+    frames = sum(wrote["frames"].values())
     console.print(
-        f"synth ({config.recording}): {len(recording['episodes'])} episodes, {recording['total_km']:.1f} km, "
-        f"{recording['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
+        f"synth ({config.recording}): {len(wrote['episodes'])} episodes, {wrote['total_km']:.1f} km, "
+        f"{wrote['total_duration_s'] / 60:.1f} min driven, {frames:,} frames -> {out} ({elapsed:.1f} s)"
     )
 
 
