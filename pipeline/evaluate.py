@@ -27,7 +27,6 @@ model).
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -276,9 +275,10 @@ def run_evaluate(
         for name, p in models.items()
         if getattr(p, "eigenvalues", None) is not None
     }
+    horizons = {horizon_key(h): h for h in cfg.horizons}
     summary = {
         "split": cfg.split,
-        "horizons": {horizon_key(h): h for h in cfg.horizons},
+        "horizons": horizons,
         "dt": DT,
         "windows": {
             "scored": n,
@@ -296,47 +296,15 @@ def run_evaluate(
     }
     with evaluation.writer(out_dir) as w:  # sealed and renamed into place when every file is written
         w.write_json(evaluation.METRICS, metrics)
-        _write_curves(w.path, errors)
-        _write_horizon_rmse(w.path, metrics, cfg.horizons)
-        _write_window_rmse(w.path, ws, errors, cfg.horizons)
+        for name, err in errors.items():
+            evaluation.write_curve(w, name, step_curve(err))
+        evaluation.write_horizon_rmse(w, metrics, horizons)
+        evaluation.write_windows(w, ws.ids, ws.episodes, ws.starts, {n: {h: window_rmse(e, h) for h in cfg.horizons} for n, e in errors.items()})
         w.write_json(evaluation.EIGENVALUES, evaluation.eigenvalues_json(eig))
         w.write_json(evaluation.SUMMARY, summary)
         if cfg.plots:
             _write_plots(w.path / evaluation.PLOTS, ws, errors, eig, cfg)
     return metrics
-
-
-def _write_curves(out_dir: Path, errors: Mapping[str, np.ndarray]) -> None:
-    (out_dir / "curves").mkdir(exist_ok=True)
-    for name, err in errors.items():
-        curve = step_curve(err)
-        with (out_dir / "curves" / f"{name}.csv").open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["step", "t", *STATE])
-            for k, row in enumerate(curve):
-                w.writerow([k, f"{k * DT:.2f}", *(f"{v:.9g}" for v in row)])
-
-
-def _write_horizon_rmse(out_dir: Path, metrics: Mapping, horizons: Sequence[int]) -> None:
-    with (out_dir / "horizon_rmse.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["model", "horizon_s", "steps", "channel", "rmse"])
-        for name, m in metrics.items():
-            for h in horizons:
-                for ch in STATE:
-                    v = m[horizon_key(h)][ch]["rmse"]
-                    w.writerow([name, f"{h * DT:g}", h, ch, "" if v is None else f"{v:.9g}"])
-
-
-def _write_window_rmse(out_dir: Path, ws: WindowSet, errors: Mapping[str, np.ndarray], horizons: Sequence[int]) -> None:
-    with (out_dir / "windows.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["model", "window", "episode", "start", "horizon_s", *STATE])
-        for name, err in errors.items():
-            per_h = {h: window_rmse(err, h) for h in horizons}
-            for i in range(len(ws.ids)):
-                for h in horizons:
-                    w.writerow([name, int(ws.ids[i]), int(ws.episodes[i]), int(ws.starts[i]), f"{h * DT:g}", *(f"{v:.9g}" for v in per_h[h][i])])
 
 
 def _write_plots(plot_dir: Path, ws: WindowSet, errors: Mapping[str, np.ndarray], eig: Mapping[str, np.ndarray], cfg: EvaluateConfig) -> None:

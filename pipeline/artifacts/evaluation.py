@@ -9,6 +9,8 @@ each step k = 0 .. H_max, step 0 = the reconstruction), `plots/*.png`,
 
 from __future__ import annotations
 
+import csv
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,12 +19,16 @@ import numpy as np
 
 from pipeline.artifacts.folder import FolderWriter, StageFolder, rerun
 from pipeline.artifacts.results import Metrics, Record, parse_metrics, validate
-from pipeline.channels import STATE
+from pipeline.channels import DT, STATE
 from pipeline.errors import InputError
 
 STAGE = "evaluate"
 METRICS, SUMMARY, EIGENVALUES = "metrics.json", "summary.json", "eigenvalues.json"
 CURVES, PLOTS = "curves", "plots"
+HORIZON_RMSE, WINDOWS = "horizon_rmse.csv", "windows.csv"
+CURVE_HEADER = ["step", "t", *STATE]
+HORIZON_RMSE_HEADER = ["model", "horizon_s", "steps", "channel", "rmse"]
+WINDOWS_HEADER = ["model", "window", "episode", "start", "horizon_s", *STATE]
 
 
 class WindowCounts(Record):
@@ -47,6 +53,67 @@ class EvaluationSummary(Record):
 
 def writer(out_dir: str | Path) -> FolderWriter:
     return FolderWriter(out_dir, STAGE)
+
+
+# ---------------------------------------------------------------- writing the CSV files (each checked before it is written)
+
+
+def write_curve(w: FolderWriter, model: str, curve: np.ndarray) -> Path:
+    """curves/<model>.csv: (H_max + 1, 6) RMSE over windows at steps 0 .. H_max, as `read_curve` reads it."""
+    name = f"{CURVES}/{model}.csv"
+    curve = np.asarray(curve)
+    if curve.ndim != 2 or curve.shape[0] == 0 or curve.shape[1] != len(STATE):
+        raise InputError(w.path / name, f"a curve of (steps, {len(STATE)}) values expected, got shape {curve.shape}")
+    p = w.file(name)
+    with p.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(CURVE_HEADER)
+        for k, row in enumerate(curve):
+            out.writerow([k, f"{k * DT:.2f}", *(f"{v:.9g}" for v in row)])
+    return p
+
+
+def write_horizon_rmse(w: FolderWriter, metrics: Mapping[str, Any], horizons: Mapping[str, int]) -> Path:
+    """horizon_rmse.csv, long form of metrics.json's RMSE: one row per model, horizon (key -> steps, as in
+    summary.json) and channel; an empty cell where the RMSE is null. Every model must hold every horizon."""
+    where = w.path / HORIZON_RMSE
+    parse_metrics(metrics, where)  # every horizon it holds has every channel
+    for name, by_h in metrics.items():
+        missing = [k for k in horizons if k not in by_h]
+        if missing:
+            raise InputError(where, f"{name}: no metrics at horizon {', '.join(missing)}")
+    p = w.file(HORIZON_RMSE)
+    with p.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(HORIZON_RMSE_HEADER)
+        for name, m in metrics.items():
+            for key, h in horizons.items():
+                for ch in STATE:
+                    v = m[key][ch]["rmse"]
+                    out.writerow([name, f"{h * DT:g}", h, ch, "" if v is None else f"{v:.9g}"])
+    return p
+
+
+def write_windows(w: FolderWriter, ids: np.ndarray, episodes: np.ndarray, starts: np.ndarray, rmse: Mapping[str, Mapping[int, np.ndarray]]) -> Path:
+    """windows.csv: per model, window and horizon (steps) the window's RMSE per channel; `rmse[model][steps]` is
+    (W, 6), rows in window order, the window's id, episode and start row beside it."""
+    where = w.path / WINDOWS
+    n = len(ids)
+    if len(episodes) != n or len(starts) != n:
+        raise InputError(where, f"{n} window ids but {len(episodes)} episodes and {len(starts)} starts")
+    for name, per_h in rmse.items():
+        for h, arr in per_h.items():
+            if np.shape(arr) != (n, len(STATE)):
+                raise InputError(where, f"{name} at {h} steps: ({n}, {len(STATE)}) values expected, got shape {np.shape(arr)}")
+    p = w.file(WINDOWS)
+    with p.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(WINDOWS_HEADER)
+        for name, per_h in rmse.items():
+            for i in range(n):
+                for h, arr in per_h.items():
+                    out.writerow([name, int(ids[i]), int(episodes[i]), int(starts[i]), f"{h * DT:g}", *(f"{v:.9g}" for v in arr[i])])
+    return p
 
 
 @dataclass(frozen=True)
@@ -99,7 +166,7 @@ def read_curve(folder: StageFolder, name: str) -> np.ndarray:
     """curves/<model>.csv -> (H_max + 1, 6), rows step 0, 1, ... (checked consecutive)."""
     rows = list(folder.csv_rows(name))
     where = folder.path / name
-    if not rows or rows[0] != ["step", "t", *STATE]:
+    if not rows or rows[0] != CURVE_HEADER:
         raise InputError(where, f"header step, t, {', '.join(STATE)} expected")
     try:
         arr = np.array([[float(x) for x in r[2:]] for r in rows[1:]], dtype=np.float64).reshape(-1, len(STATE))
