@@ -7,12 +7,16 @@ an export outside the pipeline.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from pipeline.artifacts.folder import AtomicFile, FolderWriter, StageFolder
 from pipeline.artifacts.results import Metrics, Record, parse_metrics, validate
+from pipeline.errors import InputError
 
 STAGE = "replay"
 SUMMARY = "summary.json"
@@ -79,16 +83,35 @@ class ReplayResult:
     metrics: Metrics
 
 
-def write_summary(out: str | Path, summary: dict[str, Any], text: str) -> Path:
-    """`out` a folder: summary.json sealed in it; `out` ending in .json: that one file, atomically. Returns the summary's path."""
+def write_summary(out: str | Path, summary: dict[str, Any]) -> Path:
+    """`out` a folder: summary.json sealed in it; `out` ending in .json: that one file, atomically. Returns the summary's
+    path. The summary (numpy scalars and arrays as JSON numbers and lists) is refused unless it reads back as a
+    `ReplaySummary`, so what is written is what `read_replay` takes."""
     out = Path(out)
-    if out.suffix.lower() == ".json":
+    export = out.suffix.lower() == ".json"
+    where = out if export else out / SUMMARY
+    try:
+        text = json.dumps(summary, indent=2, default=_json_default) + "\n"
+    except (TypeError, ValueError) as exc:
+        raise InputError(where, f"summary not serialisable as JSON ({exc})") from None
+    validate(ReplaySummary, json.loads(text), where)
+    if export:
         with AtomicFile(out) as tmp:
             tmp.write_text(text)
         return out
     with FolderWriter(out, STAGE) as w:
         w.write_text(SUMMARY, text)
-    return out / SUMMARY
+    return where
+
+
+def _json_default(o: object) -> object:
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
 
 
 def read_replay(path: str | Path) -> ReplayResult:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -163,7 +162,7 @@ def replay(
         else:
             with StageProgress("replay", unit="frames received", console=console) as bar:
                 summary = run(lambda *a: on_plain(bar, *a))
-        written = write_summary(out, summary, json.dumps(summary, indent=2, default=_json_default) + "\n")
+        written = write_summary(out, summary)
     _print_summary(summary)
     console.print(f"wrote {written}")
     if summary.get("interrupted") or stop.is_set():  # a Ctrl-C after the last frame: the summary is whole, the exit still 130
@@ -197,15 +196,3 @@ def _print_summary(summary: dict) -> None:
         longest = max(m, key=lambda k: float(k.rstrip("s")))
         cells = "  ".join(f"{ch}={_f(v['rmse'], '.4g')}" for ch, v in m[longest].items())
         console.print(f"{name} @ {longest}: {cells}")
-
-
-def _json_default(o: object) -> object:
-    import numpy as np
-
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)

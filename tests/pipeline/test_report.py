@@ -100,6 +100,13 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"root": root, "ev": root / "ev", "models": root / "models", "ingest": ingest, "params": params}
 
 
+def _sealed_replay(folder: Path, text: str) -> None:
+    """A replay folder holding `text` as summary.json, sealed as the stage seals it (for summaries it would refuse)."""
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(text)
+    seal(folder, "replay")
+
+
 def _tables_after(md: str, heading: str) -> list[list[list[str]]]:
     """The Markdown tables (header, rows; no separator) after the line `heading`, up to the next heading."""
     lines = md.splitlines()
@@ -366,7 +373,7 @@ def can_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     metrics["cv"]["0.5s"]["vx"]["rmse"] += 0.125
     (root / "ev" / "metrics.json").write_text(json.dumps(metrics))
     seal(root / "ev", "evaluate")
-    write_summary(root / "replay", summary, json.dumps(summary))
+    write_summary(root / "replay", summary)
     params = root / "params.yaml"
     params.write_text("replay:\n  speed: 0\n")
     out = run_report(root / "ev", root / "ingested" / "report.json", None, params, root / "out", replay=root / "replay" / "summary.json")
@@ -405,10 +412,10 @@ def test_replay_stream_next_to_batch(can_run: dict[str, Path]) -> None:
 def test_replay_summary_missing_parts_is_refused_in_one_line(can_run: dict[str, Path], tmp_path: Path) -> None:
     summary = json.loads(can_run["summary"].read_text())
     summary.pop("timing")
-    write_summary(tmp_path / "r", summary, json.dumps(summary))
+    _sealed_replay(tmp_path / "r", json.dumps(summary))  # write_summary refuses it: sealed by hand
     with pytest.raises(InputError, match=r"r/summary.json: timing: Field required"):
         run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o", replay=tmp_path / "r")
-    write_summary(tmp_path / "bad", {}, "[1, 2]")
+    _sealed_replay(tmp_path / "bad", "[1, 2]")
     with pytest.raises(InputError, match="bad/summary.json: .*valid dictionary"):
         run_report(can_run["ev"], None, None, can_run["root"] / "params.yaml", tmp_path / "o2", replay=tmp_path / "bad")
 
@@ -540,7 +547,7 @@ def test_the_report_says_which_stages_ran_and_why_from_the_plan(inputs: dict[str
     params = tmp_path / "params.yaml"
     params.write_text(PLAN_CSV)
     stale = tmp_path / "replay"
-    write_summary(stale, {}, "{}")  # left by an earlier CAN pipeline: never read (it would not even parse)
+    _sealed_replay(stale, "{}")  # left by an earlier CAN pipeline: never read (it would not even parse)
     plant = {
         "kind": "identified",
         "name": "identified plant (the physics baseline fitted to this car's training split)",
@@ -591,7 +598,7 @@ def test_an_unsealed_evaluation_is_an_input_error(tmp_path: Path, inputs: dict[s
 
 
 def test_bad_replay_json_is_an_input_error(tmp_path: Path, inputs: dict[str, Path]) -> None:
-    write_summary(tmp_path / "r", {}, "{not json")
+    _sealed_replay(tmp_path / "r", "{not json")
     with pytest.raises(InputError, match="r/summary.json: not valid JSON"):
         run_report(inputs["ev"], None, None, inputs["params"], tmp_path / "out", replay=tmp_path / "r")
 
