@@ -7,6 +7,7 @@ the six states, steer, pedal|accel; schema metadata `ddk` =
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
@@ -63,6 +64,12 @@ class IngestReport(Record):
 def writer(out_dir: str | Path) -> FolderWriter:
     """The ingest output folder's writer: logs are written into its `path` (by worker processes too)."""
     return FolderWriter(out_dir, STAGE)
+
+
+def write_report(w: FolderWriter, report: Mapping[str, Any]) -> Path:
+    """report.json, written after the logs: refused unless it reads back as an `IngestReport`."""
+    validate(IngestReport, report, w.path / REPORT)
+    return w.write_text(REPORT, json.dumps(report, indent=2))
 
 
 def write_log(frame: pd.DataFrame, metadata: Mapping[str, Any], path: Path) -> None:

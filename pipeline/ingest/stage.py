@@ -19,7 +19,6 @@ grid point can still depend on, the table sources, and the rows.
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -426,7 +425,7 @@ def run_ingest(
         for rec in report["logs"]:  # name the files where they will be, not in the temporary folder
             if rec.get("output"):
                 rec["output"] = str(out_dir / Path(rec["output"]).name)
-        w.write_text("report.json", json.dumps(report, indent=2))
+        ingested.write_report(w, report)
     return report
 
 
