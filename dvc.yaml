@@ -13,6 +13,8 @@ stages:
       cmd: ddk synth --params params.yaml --out data/synth
       deps:
         - pipeline/synth
+        - pipeline/artifacts
+        - ddk/modelfile.py
         - pipeline/workers.py
         - ddk/config.py
         - ddk/channels.py
