@@ -47,8 +47,6 @@ if TYPE_CHECKING:
 _P = ParamSpec("_P")
 _T = TypeVar("_T")
 
-_profile, _plan = profile_of, plan_of  # the per-process caches (pipeline.ingest.sources), under their former names
-
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
 SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
 

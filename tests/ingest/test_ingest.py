@@ -307,17 +307,17 @@ def test_dask_executor_gives_the_same_answer(tmp_path, profile):
 
 def test_profile_and_plan_parsed_once_per_file_version(tmp_path, profile):
     # The per-process caches (h/frames' fleet of small logs): one parse per file version, an edited file read again.
-    from pipeline.ingest import stage as ing
+    from pipeline.ingest.sources import plan_of, profile_of
 
     dbc = tmp_path / "car.dbc"
     dbc.write_bytes(Path(DBC).read_bytes())
-    p1, plan1 = ing._profile(profile), ing._plan(dbc, profile)
-    assert ing._profile(profile) is p1 and ing._plan(dbc, profile) is plan1
+    p1, plan1 = profile_of(profile), plan_of(dbc, profile)
+    assert profile_of(profile) is p1 and plan_of(dbc, profile) is plan1
     raw = yaml.safe_load(profile.read_text())
     raw["name"] = "renamed_car"
     profile.write_text(yaml.safe_dump(raw))
-    p2 = ing._profile(profile)
-    assert p2 is not p1 and p2.name == "renamed_car" and ing._plan(dbc, profile) is not plan1
-    plan2 = ing._plan(dbc, profile)
+    p2 = profile_of(profile)
+    assert p2 is not p1 and p2.name == "renamed_car" and plan_of(dbc, profile) is not plan1
+    plan2 = plan_of(dbc, profile)
     dbc.write_bytes(Path(DBC).read_bytes() + b"\n")  # a DBC edit (size changes) invalidates the plan, not the profile
-    assert ing._plan(dbc, profile) is not plan2 and ing._profile(profile) is p2
+    assert plan_of(dbc, profile) is not plan2 and profile_of(profile) is p2

@@ -213,8 +213,8 @@ def test_stream_with_the_table_source_equals_batch(tmp_path, frames):
     (drive,) = find_inputs([tmp_path / "logs"], prof)
     tables = sources.table_feed(drive, prof, {"ins": r["sources"]["ins"]["offset_s"]})
     with pytest.raises(ProfileError, match="has table sources \\(ins\\): a stream needs their samples"):
-        GridStream(ing._profile(prof), ing._plan(DBC, prof))
-    stream = GridStream(ing._profile(prof), ing._plan(DBC, prof), tables=tables)
+        GridStream(sources.profile_of(prof), sources.plan_of(DBC, prof))
+    stream = GridStream(sources.profile_of(prof), sources.plan_of(DBC, prof), tables=tables)
     log, _ = read_can_log(folder / "d0.blf")
     rng = np.random.default_rng(0)
     rows, i = [], 0
