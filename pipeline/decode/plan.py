@@ -2,13 +2,17 @@
 
 Every signal's definition (start bit, length, byte order, sign, float, scale, offset,
 multiplexing) becomes a `SignalPlan`; each message a `MessagePlan` keyed on (frame ID,
-extended flag), carrying the profile's rules (bus, transmitted, checksum, counter).
+extended flag), carrying the profile's rules (bus, transmitted, checksum, counter). Each signal
+carries its plausibility: the DBC's [minimum|maximum] (cantools gives None for [0|0], the DBC's
+"no range") and the raw values its value table names not available (`NOT_AVAILABLE`), which a
+profile may replace or switch off per signal.
 pipeline.decode.screening classifies frames against it and pipeline.decode.messages decodes them.
 """
 
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +38,14 @@ class SignalPlan:
     offset: float
     mux_selector: str | None = None  # name of the multiplexer signal this one depends on
     mux_ids: tuple[int, ...] = ()
+    # plausibility (screening rejects a frame whose value breaks it: out_of_range, not_available)
+    minimum: float | None = None  # physical range: the DBC's [minimum|maximum] (or the profile's), None: unbounded
+    maximum: float | None = None
+    not_available: tuple[int, ...] = ()  # raw bit patterns (unsigned) the DBC's value table names not available / invalid
+
+    @property
+    def checked(self) -> bool:
+        return self.minimum is not None or self.maximum is not None or bool(self.not_available)
 
 
 @dataclass(frozen=True)
@@ -149,7 +161,30 @@ def _selectors_first(names: Sequence[str], sigs: Mapping[str, Any]) -> list[str]
     return order
 
 
-def _signal_plan(s: Any) -> SignalPlan:
+# A value-table entry naming one of these marks a raw value that carries no measurement (the ECU's
+# "signal not available": usually all ones). Whole words, case-insensitive: SNA, N/A, not available,
+# unavailable, invalid, error, fault, init(ial) -- never a name that merely contains them.
+NOT_AVAILABLE = re.compile(r"(?i)(?<![a-z])(sna|n/a|not[ _-]*avail(able)?|unavailable|invalid|error|fault|init|initial)(?![a-z])")
+
+
+def not_available_raws(s: Any) -> tuple[int, ...]:
+    """The raw values (as unsigned bit patterns) the signal's value table names not available / invalid."""
+    mask = (1 << int(s.length)) - 1
+    return tuple(sorted(int(k) & mask for k, v in (s.choices or {}).items() if NOT_AVAILABLE.search(str(v))))
+
+
+def _signal_plan(s: Any, rule: tuple[float, float] | bool = True) -> SignalPlan:
+    """`rule`: True, the DBC's range and value table; False, no plausibility check; (lo, hi): that range instead of the DBC's."""
+    lo = None if s.minimum is None else float(s.minimum)
+    hi = None if s.maximum is None else float(s.maximum)
+    if isinstance(rule, tuple):
+        lo, hi = float(rule[0]), float(rule[1])
+    if lo is not None and hi is not None and lo > hi:  # a DBC range written backwards checks nothing rather than everything
+        lo = hi = None
+    na = not_available_raws(s)
+    if rule is False:
+        lo = hi = None
+        na = ()
     return SignalPlan(
         name=s.name,
         little_endian=s.byte_order == "little_endian",
@@ -161,6 +196,9 @@ def _signal_plan(s: Any) -> SignalPlan:
         offset=float(s.offset),
         mux_selector=s.multiplexer_signal,
         mux_ids=tuple(int(i) for i in (s.multiplexer_ids or ())),
+        minimum=lo,
+        maximum=hi,
+        not_available=na,
     )
 
 
@@ -168,23 +206,26 @@ def compile_plan(db: Any, wanted: Mapping[str, Sequence[str]] | None = None, pro
     """Compile the cantools database `db`; decode only `wanted` message -> signals (None: all).
 
     `profile` (a `VehicleProfile`) adds its frame rules per message: the bus, whether
-    transmitted frames count, the checksum and the counter. Without one, every message
-    is taken from any channel, transmitted frames are rejected, nothing is verified.
+    transmitted frames count, the checksum and the counter, and its plausibility rules per
+    signal (`messages.<m>.signals.<s>`: another range, or none). Without one, every message
+    is taken from any channel, transmitted frames are rejected, no checksum or counter is
+    verified; every decoded signal is held to its DBC range and value table either way.
     """
     out = []
     for msg in db.messages:
         sigs = {s.name: s for s in msg.signals}
         names = list(sigs) if wanted is None else list(wanted.get(msg.name, ()))
-        plans = tuple(_signal_plan(sigs[n]) for n in _selectors_first(names, sigs))
+        rule = profile.messages.get(msg.name) if profile is not None else None
+        plausible = rule.plausible if rule is not None else {}
+        plans = tuple(_signal_plan(sigs[n], plausible.get(n, True)) for n in _selectors_first(names, sigs))
         kw: dict[str, Any] = {}
         if profile is not None:
             bus = profile.bus_of(msg.name)
-            rule = profile.messages.get(msg.name)
             kw = {"bus": bus, "channels": None if bus is None else tuple(profile.buses[bus]), "transmitted": profile.transmitted_counts(msg.name)}
             if rule is not None and rule.checksum is not None:
                 kw["checksum"], kw["checksum_byte"] = rule.checksum, int(sigs[rule.checksum_signal].start) // 8
             if rule is not None and rule.counter_signal is not None:
-                kw["counter"] = _signal_plan(sigs[rule.counter_signal])
+                kw["counter"] = _signal_plan(sigs[rule.counter_signal], False)
         out.append(MessagePlan(msg.name, int(msg.frame_id), int(msg.length), plans, bool(msg.is_extended_frame), **kw))
     out.sort(key=lambda m: m.key)
     return DecodePlan(tuple(out), None if profile is None else str(profile.path))

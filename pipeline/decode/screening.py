@@ -2,21 +2,39 @@
 
 The reasons (`REASONS`, in the order they are checked) are counted in the stage's report;
 `screen_frames` works on any batch (a whole log, a chunk, what a streaming listener just
-received) given the previous `ScreenState`, and its answer does not depend on the chunking.
+received) given the previous `ScreenState`; `FrameScreen` feeds it so that its answer does not
+depend on the chunking (it holds back the frames at the latest time, see below).
+
+One time, one value. Frames of one message at one time (in one time base) with one payload are
+one frame sent twice: the first is kept, the others are `duplicate`. With two or more payloads
+the log says two things at once and nothing tells which is true, so every frame of that message
+at that time is `conflicting_duplicate`: keeping the first or the last would be a guess.
+Whether a frame at the latest time has a twin is only known once a later time arrives, so
+`FrameScreen` holds those frames back until then (one frame period in a stream).
+
+Plausibility. A frame is decoded whole or not at all: one whose signal (one the profile reads)
+is named not available by the DBC's value table (`pipeline.decode.plan.NOT_AVAILABLE`, e.g.
+255 = "SNA") is `not_available`, one whose signal lies outside its DBC range (more than half a
+raw step) is `out_of_range`. The frame, not the signal, because the frame count must add up
+(frames_read == decoded + rejected) and because an ECU that sends one signal as not available
+or impossible is not to be trusted with the rest of that frame; the gridder bridges the lost
+sample as it bridges a bad checksum. The first signal that fails names the reason
+(`Screened.by_signal` counts per signal). A profile widens or drops a signal's check
+(`messages.<m>.signals.<s>: {range: [lo, hi]}` or `{check: false}`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from pipeline.decode.checksums import CHECKSUMS, counter_skips
-from pipeline.decode.plan import DecodePlan
-from pipeline.decode.signals import payload_words, raw_values, word_cache
-from pipeline.readers.frames import FrameBatch
+from pipeline.decode.plan import DecodePlan, MessagePlan
+from pipeline.decode.signals import payload_words, physical_values, raw_values, word_cache
+from pipeline.readers.frames import FrameBatch, concat, empty_batch
 
 # Reasons a frame is not decoded, in the order they are checked (a frame counts under the first).
 REASONS: tuple[str, ...] = (
@@ -28,9 +46,12 @@ REASONS: tuple[str, ...] = (
     "transmitted",  # direction tx, and the profile does not count transmitted frames of this message
     "wrong_length",  # shorter than the DBC length (a longer payload is decoded from its prefix: `long_payload`)
     "out_of_order",
-    "duplicate",
+    "duplicate",  # same message, time and payload as a frame kept
+    "conflicting_duplicate",  # same message and time as another frame, different payload: every frame of that time
     "bad_checksum",
     "counter_skip",
+    "not_available",  # a signal the profile reads holds a raw value its DBC value table names not available / invalid
+    "out_of_range",  # a signal the profile reads lies outside its DBC [minimum|maximum] (or the profile's range)
 )
 WARNINGS: tuple[str, ...] = ("long_payload",)  # counted, frame decoded
 MAX_TIMESTAMP = 4102444800.0  # [s] 2100-01-01 UTC: later is not a time a logger wrote
@@ -68,6 +89,7 @@ class Screened:
     state: ScreenState
     code: np.ndarray  # (N,) int32: message index in the plan, -1 unknown
     long_payload: np.ndarray  # (N,) bool: accepted frames longer than their DBC length (decoded from the prefix)
+    signal: np.ndarray | None = None  # (N,) int16: not_available / out_of_range frames: the failing signal's index in its message, else -1
 
     def counts(self) -> dict[str, int]:
         c = np.bincount(self.reason, minlength=len(REASONS) + 1)
@@ -79,6 +101,21 @@ class Screened:
     @property
     def accepted(self) -> np.ndarray:
         return self.reason == OK
+
+    def by_signal(self, plan: DecodePlan) -> dict[str, dict[str, int]]:
+        """Plausibility rejects per Message.Signal x reason (the signal that failed first)."""
+        out: dict[str, dict[str, int]] = {}
+        if self.signal is None:
+            return out
+        bad = np.flatnonzero(self.signal >= 0)
+        if not len(bad):
+            return out
+        key = np.stack([self.code[bad].astype(np.int64), self.signal[bad].astype(np.int64), self.reason[bad].astype(np.int64) - 1], axis=1)
+        uniq, counts = np.unique(key, axis=0, return_counts=True)
+        for (c, k, r), n in zip(uniq.tolist(), counts.tolist()):
+            mp = plan.messages[c]
+            out.setdefault(f"{mp.name}.{mp.signals[k].name}", {})[REASONS[r]] = n
+        return out
 
     def by_message(self, frames: FrameBatch, plan: DecodePlan) -> dict[str, dict[str, int]]:
         """Rejects (and warnings) per message x reason; frames of IDs the DBC lacks under their hex ID."""
@@ -149,15 +186,8 @@ def _channel_ok(plan: DecodePlan, code: np.ndarray, frames: FrameBatch) -> np.nd
     return allowed[np.maximum(code, 0), frames.channel]
 
 
-def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None) -> Screened:
-    """Classify every frame: accepted, or rejected for the first reason of `REASONS` that applies.
-
-    out_of_order: earlier than the latest accepted frame. A jump back of more than
-    `backjump` seconds is not an error but a new time base: it starts a new epoch
-    (and so a new segment), and the frame is accepted. Raises `BusConflict` for a
-    message with no bus named that arrives on two channels.
-    """
-    state = state or ScreenState()
+def _before_order(frames: FrameBatch, plan: DecodePlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The checks that need no state: (reason, message code, DBC length of each frame's message)."""
     n = len(frames)
     reason = np.zeros(n, np.int8)
     reason[bad_timestamps(frames.timestamp)] = CODE["bad_timestamp"]
@@ -166,17 +196,54 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
     code = plan.codes(frames.arbitration_id, frames.is_extended)
     reason[(reason == 0) & (code < 0)] = CODE["unknown_id"]
     pos = np.maximum(code, 0)
-    channels_seen = dict(state.channels_seen)
     if any(mp.channels is not None for mp in plan.messages):
         reason[(reason == 0) & ~_channel_ok(plan, code, frames)] = CODE["other_bus"]
-    _check_one_channel(plan, code, frames.channel, list(frames.channels), reason == 0, channels_seen)
     counts_tx = np.array([mp.transmitted for mp in plan.messages], bool)
-    rx = frames.is_rx
     if len(counts_tx):
-        reason[(reason == 0) & ~rx & ~counts_tx[pos]] = CODE["transmitted"]
+        reason[(reason == 0) & ~frames.is_rx & ~counts_tx[pos]] = CODE["transmitted"]
     lengths = plan.lengths()
     dbc_len = lengths[pos] if len(lengths) else np.zeros(n, np.int16)
     reason[(reason == 0) & (frames.length < dbc_len)] = CODE["wrong_length"]
+    return reason, code, dbc_len
+
+
+def final_prefix(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None) -> int:
+    """How many leading frames of `frames` screening can classify for good now.
+
+    The frames from the first one at the latest time (of the last time base) on may still get
+    a twin at that time in the next batch (`conflicting_duplicate` rejects both), so they wait;
+    a later time, or a new time base, settles them. Frames before it cannot: a frame of their
+    time arriving later is out of order.
+    """
+    state = state or ScreenState()
+    reason, _, _ = _before_order(frames, plan)
+    cand = np.flatnonzero(reason == 0)
+    if not len(cand):
+        return len(frames)
+    t = frames.timestamp[cand]
+    _, ep, run_max, last_epoch = order_screen(t, backjump, state.running_max, state.epoch)
+    at_latest = np.flatnonzero((ep == last_epoch) & (t == run_max))
+    return int(cand[at_latest[0]]) if len(at_latest) else len(frames)
+
+
+def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None) -> Screened:
+    """Classify every frame: accepted, or rejected for the first reason of `REASONS` that applies.
+
+    out_of_order: earlier than the latest accepted frame. A jump back of more than
+    `backjump` seconds is not an error but a new time base: it starts a new epoch
+    (and so a new segment), and the frame is accepted. Raises `BusConflict` for a
+    message with no bus named that arrives on two channels.
+
+    Frames of one message at one time are judged together only within one batch: a
+    twin in the next batch is rejected, but the frame kept here stays kept. `FrameScreen`
+    cuts batches so that never happens.
+    """
+    state = state or ScreenState()
+    n = len(frames)
+    reason, code, dbc_len = _before_order(frames, plan)
+    pos = np.maximum(code, 0)
+    channels_seen = dict(state.channels_seen)
+    _check_one_channel(plan, code, frames.channel, list(frames.channels), reason == 0, channels_seen)
 
     # ordering over the frames still in, epoch by epoch
     cand = np.flatnonzero(reason == 0)
@@ -193,32 +260,35 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
 
     last = dict(state.last_by_id)
     counters: dict[int, int | None] = dict(state.counters)
+    signal = np.full(n, -1, np.int16)
     cand = np.flatnonzero(reason == 0)
     if len(cand):
         # group by message code: numpy's stable sort is a radix sort for 8/16-bit ints
         ccode = pos[cand].astype(np.uint8 if len(plan.messages) <= 256 else np.uint16)
         order = cand[np.argsort(ccode, kind="stable")]
-        sid, st = pos[order], frames.timestamp[order]
-        # duplicates: same message, timestamp and payload as the previous accepted frame of that message
-        words = payload_words(frames.data)[order]  # payload as 64-bit words: one compare per 8 bytes
-        same_prev = np.zeros(len(order), bool)
-        same_prev[1:] = (sid[1:] == sid[:-1]) & (st[1:] == st[:-1]) & np.all(words[1:] == words[:-1], axis=1)
+        sid, st, sep = pos[order], frames.timestamp[order], epoch[order]
         first = np.ones(len(order), bool)
         first[1:] = sid[1:] != sid[:-1]
-        for k in np.flatnonzero(first):
-            prev = last.get(int(sid[k]))
-            if prev is not None and prev[0] == st[k] and prev[1] == frames.data[order[k]].tobytes():
-                same_prev[k] = True
-        reason[order[same_prev]] = CODE["duplicate"]
         lastk = np.ones(len(order), bool)
         lastk[:-1] = sid[1:] != sid[:-1]
-        for k in np.flatnonzero(lastk):  # a duplicate equals the frame before it: either is "last"
+        prev_last = {int(sid[k]): last.get(int(sid[k])) for k in np.flatnonzero(first)}
+        for k in np.flatnonzero(lastk):
             last[int(sid[k])] = (float(st[k]), frames.data[order[k]].tobytes())
-        # checksums and counters, per message with a rule, in arrival (= time) order
+        dup, conflict = _same_time(sid, st, sep, payload_words(frames.data)[order])
+        for k in np.flatnonzero(first):  # the last frame of the batch before (a caller that does not use FrameScreen)
+            prev = prev_last[int(sid[k])]
+            if prev is not None and prev[0] == st[k] and not conflict[k]:
+                if prev[1] == frames.data[order[k]].tobytes():
+                    dup[k] = True
+                else:
+                    conflict[k] = True
+        reason[order[dup]] = CODE["duplicate"]
+        reason[order[conflict]] = CODE["conflicting_duplicate"]
+        # checksums, counters and plausibility, per message, in arrival (= time) order
         bounds = np.flatnonzero(first).tolist() + [len(order)]
         for a, b in zip(bounds[:-1], bounds[1:]):
             mp = plan.messages[int(sid[a])]
-            if mp.checksum is None and mp.counter is None:
+            if mp.checksum is None and mp.counter is None and not any(sp.checked for sp in mp.signals):
                 continue
             rows = order[a:b][reason[order[a:b]] == 0]  # arrival order within the message (stable sort)
             if not len(rows):
@@ -234,8 +304,135 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
                 skip, counters[int(sid[a])] = counter_skips(cnt.astype(np.int64), mp.counter.length, counters.get(int(sid[a])))
                 reason[rows[skip & ~bad]] = CODE["counter_skip"]
             reason[rows[bad]] = CODE["bad_checksum"]
+            live = reason[rows] == 0
+            if live.any():
+                why, which = implausible(data[live], mp)
+                r = rows[live][why > 0]
+                reason[r], signal[r] = why[why > 0], which[why > 0]
     long_payload = (reason == OK) & (frames.length > dbc_len)
-    return Screened(reason, epoch, ScreenState(run_max, cur_epoch, last, counters, channels_seen), code, long_payload)
+    return Screened(reason, epoch, ScreenState(run_max, cur_epoch, last, counters, channels_seen), code, long_payload, signal)
+
+
+def _same_time(sid: np.ndarray, t: np.ndarray, ep: np.ndarray, words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frames sorted by message (arrival order within) -> (duplicate, conflicting_duplicate) masks.
+
+    A run of frames of one message at one time and epoch: one payload, all but the first are
+    duplicates; two or more payloads, all of them conflict.
+    """
+    m = len(sid)
+    dup = np.zeros(m, bool)
+    conflict = np.zeros(m, bool)
+    if m < 2:
+        return dup, conflict
+    same_time = (sid[1:] == sid[:-1]) & (t[1:] == t[:-1]) & (ep[1:] == ep[:-1])
+    if not same_time.any():
+        return dup, conflict
+    start = np.concatenate(([True], ~same_time))
+    run = np.cumsum(start) - 1  # run id of each frame
+    size = np.bincount(run)
+    in_run = size[run] > 1
+    if not in_run.any():
+        return dup, conflict
+    # a run conflicts if any frame's payload differs from its run's first frame
+    head = np.flatnonzero(start)[run]
+    differs = np.any(words != words[head], axis=1)
+    bad_run = np.bincount(run, weights=differs, minlength=len(size)) > 0
+    conflict = in_run & bad_run[run]
+    dup = in_run & ~bad_run[run] & ~start
+    return dup, conflict
+
+
+def implausible(data: np.ndarray, mp: MessagePlan) -> tuple[np.ndarray, np.ndarray]:
+    """Plausibility of frames of one message (payloads of its DBC length) -> (reason code or OK, failing signal index or -1).
+
+    Only the planned signals (those the profile reads) are checked, each where its multiplexer shows it.
+    A value within half a raw step of a bound is the bound rounded, not out of range.
+    """
+    n = len(data)
+    why = np.zeros(n, np.int8)
+    which = np.full(n, -1, np.int16)
+    if not n or not any(sp.checked for sp in mp.signals):
+        return why, which
+    if mp.length <= 8:
+        cache, padded = word_cache(data), None
+    else:
+        cache, padded = {}, np.pad(data, ((0, 0), (0, 8)))
+    raws: dict[str, np.ndarray] = {}
+    visible: dict[str, np.ndarray] = {}
+    for k, sp in enumerate(mp.signals):
+        raw = raw_values(padded, sp, cache)
+        raws[sp.name] = raw
+        vis = np.ones(n, bool)
+        if sp.mux_selector is not None:
+            vis = visible[sp.mux_selector] & np.isin(raws[sp.mux_selector], np.asarray(sp.mux_ids, np.uint64))
+        visible[sp.name] = vis
+        if not sp.checked:
+            continue
+        open_ = vis & (why == 0)
+        if sp.not_available:
+            na = open_ & np.isin(raw, np.asarray(sp.not_available, np.uint64))
+            why[na], which[na] = CODE["not_available"], k
+            open_ &= ~na
+        if sp.minimum is not None or sp.maximum is not None:
+            val = physical_values(raw, sp)
+            tol = 0.5 * abs(sp.scale) if not sp.is_float else 0.0
+            with np.errstate(invalid="ignore"):  # NaN (a float signal) is no range violation: the sample is dropped as non-finite later
+                out = np.zeros(n, bool)
+                if sp.minimum is not None:
+                    out |= val < sp.minimum - tol - 1e-9 * max(1.0, abs(sp.minimum))
+                if sp.maximum is not None:
+                    out |= val > sp.maximum + tol + 1e-9 * max(1.0, abs(sp.maximum))
+            oor = open_ & out
+            why[oor], which[oor] = CODE["out_of_range"], k
+    return why, which
+
+
+class FrameScreen:
+    """`screen_frames` over batches in arrival order, cut so that the answer does not depend on the cuts.
+
+    `push` returns the frames classified for good (held-back frames of the batch before first)
+    and their `Screened`; the frames at the latest time wait for a later one (`final_prefix`),
+    `finish` classifies what still waits. Raises `StuckClock` when more than `max_held`
+    frames wait at one time: a clock that does not advance (memory stays bounded).
+    """
+
+    def __init__(self, plan: DecodePlan, backjump: float, max_held: int = 100_000) -> None:
+        self.plan, self.backjump, self.max_held = plan, float(backjump), int(max_held)
+        self.state: ScreenState | None = None
+        self._held: FrameBatch | None = None
+
+    @property
+    def held(self) -> int:
+        return 0 if self._held is None else len(self._held)
+
+    def push(self, frames: FrameBatch) -> tuple[FrameBatch, Screened]:
+        batch = frames if self._held is None or not len(self._held) else concat([self._held, frames])
+        k = final_prefix(batch, self.plan, self.backjump, self.state)
+        if len(batch) - k > self.max_held:
+            t = float(batch.timestamp[k])
+            raise StuckClock(f"{len(batch) - k} frames in a row carry the same time {t:g} s: the log's timestamps do not advance")
+        self._held = batch.take(slice(k, len(batch)))
+        return self._screen(batch.take(slice(0, k)))
+
+    def finish(self) -> tuple[FrameBatch, Screened]:
+        batch = self._held if self._held is not None else empty_batch()
+        self._held = None
+        return self._screen(batch)
+
+    def run(self, batches: Iterable[FrameBatch]) -> Iterator[tuple[FrameBatch, Screened]]:
+        """Every batch pushed, then `finish`: each frame comes out once, classified for good."""
+        for b in batches:
+            yield self.push(b)
+        yield self.finish()
+
+    def _screen(self, batch: FrameBatch) -> tuple[FrameBatch, Screened]:
+        scr = screen_frames(batch, self.plan, self.backjump, self.state)
+        self.state = scr.state
+        return batch, scr
+
+
+class StuckClock(ValueError):
+    """Frames that never reach a later time (every timestamp equal): the log has no usable clock."""
 
 
 def _check_one_channel(plan: DecodePlan, code: np.ndarray, ch_code: np.ndarray, ch_values: list[Any], live: np.ndarray, seen: dict) -> None:

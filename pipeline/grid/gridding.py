@@ -40,7 +40,7 @@ import numpy as np
 from pipeline.channels import DT
 from pipeline.decode.messages import MessageSamples, decode_frames
 from pipeline.decode.plan import DecodePlan
-from pipeline.decode.screening import BusConflict, ScreenState, screen_frames
+from pipeline.decode.screening import BusConflict, FrameScreen, Screened, ScreenState, StuckClock
 from pipeline.grid.points import GridRows, Series, candidates
 from pipeline.grid.resample import RESAMPLERS
 from pipeline.profile.resolved import ChannelSpec, VehicleProfile
@@ -363,6 +363,8 @@ class CanGridder:
         self.rejected: dict[str, int] = {}
         self.warnings: dict[str, int] = {}
         self.by_message: dict[str, dict[str, int]] = {}
+        self.by_signal: dict[str, dict[str, int]] = {}  # Message.Signal -> not_available / out_of_range -> frames
+        self.screen = FrameScreen(plan, self.backjump)
         self.span: tuple[float, float] | None = None  # [s] first and last accepted frame time
         self._epoch: int | None = None
         self._tables = _TableFeed(tables) if tables else None
@@ -372,18 +374,41 @@ class CanGridder:
         return 0 if self.state is None or self.frames_read == 0 else self.state.epoch + 1
 
     def push(self, frames: FrameBatch) -> GridRows:
+        self.frames_read += len(frames)
+        if not len(frames):
+            return GridRows.empty(len(self.grid.names))
+        try:
+            batch, scr = self.screen.push(frames)
+        except StuckClock as exc:
+            raise TimeBaseError(str(exc)) from None
+        return self._grid(batch, scr)
+
+    def finish(self) -> GridRows:
+        batch, scr = self.screen.finish()
+        parts = [self._grid(batch, scr)]
+        if self._tables is not None:
+            rest = self._tables.upto(math.inf)
+            if rest:
+                parts.append(self.grid.push(rest))
+        parts.append(self.grid.finish())
+        return GridRows.concat(parts, len(self.grid.names))
+
+    def _grid(self, frames: FrameBatch, scr: Screened) -> GridRows:
+        """Count, decode and grid frames screened for good."""
         n_ch = len(self.grid.names)
+        self.state = scr.state
         if not len(frames):
             return GridRows.empty(n_ch)
-        self.frames_read += len(frames)
-        scr = screen_frames(frames, self.plan, self.backjump, self.state)
-        self.state = scr.state
         for r, n in scr.counts().items():
             self.rejected[r] = self.rejected.get(r, 0) + n
         for r, n in scr.warnings().items():
             self.warnings[r] = self.warnings.get(r, 0) + n
         for m, per in scr.by_message(frames, self.plan).items():
             mine = self.by_message.setdefault(m, {})
+            for r, n in per.items():
+                mine[r] = mine.get(r, 0) + n
+        for m, per in scr.by_signal(self.plan).items():
+            mine = self.by_signal.setdefault(m, {})
             for r, n in per.items():
                 mine[r] = mine.get(r, 0) + n
         acc = scr.accepted
@@ -415,14 +440,6 @@ class CanGridder:
             out.append(self.grid.push(part))
         return GridRows.concat(out, n_ch)
 
-    def finish(self) -> GridRows:
-        if self._tables is not None:
-            rest = self._tables.upto(math.inf)
-            if rest:
-                parts = [self.grid.push(rest), self.grid.finish()]
-                return GridRows.concat(parts, len(self.grid.names))
-        return self.grid.finish()
-
     def summary(self) -> dict[str, Any]:
         return {
             "frames_read": self.frames_read,
@@ -430,6 +447,7 @@ class CanGridder:
             "rejected": dict(self.rejected),
             "warnings": dict(self.warnings),
             "rejected_by_message": {m: dict(v) for m, v in sorted(self.by_message.items())},
+            "rejected_by_signal": {m: dict(v) for m, v in sorted(self.by_signal.items())},
         }
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.decode.messages import MessageSamples, decode_frames
 from pipeline.decode.plan import DecodePlan, compile_plan, load_dbc
-from pipeline.decode.screening import BusConflict, screen_frames
+from pipeline.decode.screening import BusConflict, FrameScreen, StuckClock, bad_timestamps
 from pipeline.errors import ConfigError, LogFormatError, ProfileError
 from pipeline.grid.gridding import TimeBaseError, channel_at_samples
 from pipeline.ingest.drive import Drive, SourceClock, TableSamples, align_source, read_table
@@ -87,15 +87,36 @@ def table_samples(tbl: TableSamples, offset: float) -> MessageSamples:
     return MessageSamples(np.arange(len(tbl.t)), tbl.t + offset, dict(tbl.columns))
 
 
+class _Clock:
+    """Whether a CAN file's (valid) timestamps ever advance: a log whose frames all carry one time has no clock."""
+
+    def __init__(self) -> None:
+        self.n, self.lo, self.hi = 0, np.inf, -np.inf
+
+    def see(self, t: np.ndarray) -> None:
+        ok = t[~bad_timestamps(t)]
+        if len(ok):
+            self.n += len(ok)
+            self.lo, self.hi = min(self.lo, float(ok.min())), max(self.hi, float(ok.max()))
+
+    def check(self, path: Path) -> None:
+        if self.n > 1 and self.lo == self.hi:
+            raise LogFormatError(path, f"timestamps do not advance: all {self.n} frames carry t = {self.lo:g} s (the logger wrote no clock)")
+
+
 def can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, reads: list[ReadStats]) -> Iterator[FrameBatch]:
     """The CAN frames of a drive in chunks: one file read in chunks (bounded memory); several files (one per bus,
     or parts) merged in time order, each file's own order kept (its out-of-order frames stay out of order)."""
     if len(files) == 1:
         stats = ReadStats()
         reads.append(stats)
-        yield from iter_can_log(files[0], CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)
+        clock = _Clock()
+        for chunk in iter_can_log(files[0], CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats):
+            clock.see(chunk.timestamp)
+            yield chunk
         if not stats.frames:  # say so, rather than blame the first signal the profile needs
             raise LogFormatError(files[0], empty_log_problem(files[0], stats))
+        clock.check(files[0])
         return
     parts, keys = [], []
     for f in files:
@@ -104,6 +125,9 @@ def can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, rea
         batch = concat(list(iter_can_log(f, CHUNK_FRAMES, allow_truncated=allow_truncated, time_zone=time_zone, stats=stats)))
         if not stats.frames:
             raise LogFormatError(f, empty_log_problem(f, stats))
+        clock = _Clock()
+        clock.see(batch.timestamp)
+        clock.check(f)
         t = np.where(np.isfinite(batch.timestamp), batch.timestamp, -np.inf)
         parts.append(batch)
         keys.append(np.maximum.accumulate(t) if len(t) else t)
@@ -120,13 +144,11 @@ def align_series(
     """First pass over the CAN logs for `clock_offset: auto`: each alignment channel at its message's accepted
     sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span."""
     reads: list[ReadStats] = []
-    state = None
+    screen = FrameScreen(plan, backjump)
     series: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {s.name: ([], []) for s in autos}
     span: tuple[float, float] | None = None
     try:
-        for chunk in can_chunks(files, allow_truncated, profile.time_zone_name, reads):
-            scr = screen_frames(chunk, plan, backjump, state)
-            state = scr.state
+        for chunk, scr in screen.run(can_chunks(files, allow_truncated, profile.time_zone_name, reads)):
             acc = scr.accepted
             if not acc.any():
                 continue
@@ -142,7 +164,7 @@ def align_series(
                 ts, vs = channel_at_samples(s.align_channel, decoded, profile.reference)
                 series[s.name][0].append(ts)
                 series[s.name][1].append(vs)
-    except (BusConflict, TimeBaseError) as exc:
+    except (BusConflict, TimeBaseError, StuckClock) as exc:
         raise LogFormatError(log, str(exc)) from None
     if span is None:
         raise LogFormatError(log, "no CAN frame passed screening: no reference clock for the table sources")

@@ -84,6 +84,7 @@ class LogReport:
     frames_decoded: int = 0  # passed every check (CSV: rows kept)
     rejected: dict[str, int] = field(default_factory=dict)
     rejected_by_message: dict[str, dict[str, int]] = field(default_factory=dict)  # message (or hex ID) -> reason -> frames
+    rejected_by_signal: dict[str, dict[str, int]] = field(default_factory=dict)  # Message.Signal -> not_available/out_of_range -> frames
     warnings: dict[str, int] = field(default_factory=dict)  # long_payload: decoded from the DBC-length prefix
     lines_skipped: int = 0  # text CAN formats: lines the python-can reader passed over
     bad_values: dict[str, int] = field(default_factory=dict)  # CSV: unparseable cells per column
@@ -271,6 +272,7 @@ def _grid_drive(
     s = cg.summary()
     report.frames_read, report.frames_decoded = s["frames_read"], s["frames_decoded"]
     report.rejected, report.warnings, report.rejected_by_message = s["rejected"], s["warnings"], s["rejected_by_message"]
+    report.rejected_by_signal = s["rejected_by_signal"]
     report.epochs = cg.epochs
     can_name = next((n for n, sp in profile.sources.items() if sp.kind == "can"), "can")
     report.sources[can_name] = {
@@ -316,9 +318,12 @@ def _total(reports: Sequence[LogReport]) -> dict:
         return out
 
     by_msg: dict[str, dict[str, int]] = {}
+    by_sig: dict[str, dict[str, int]] = {}
     for r in ok:
         for m, per in r.rejected_by_message.items():
             by_msg[m] = add([by_msg.get(m, {}), per])
+        for m, per in r.rejected_by_signal.items():
+            by_sig[m] = add([by_sig.get(m, {}), per])
     grid_points = sum(r.grid_points for r in ok)
     chans = sorted({c for r in ok for c in r.coverage})
     cov = {c: (sum(r.coverage.get(c, 0.0) * r.grid_points for r in ok) / grid_points if grid_points else 0.0) for c in chans}
@@ -329,6 +334,7 @@ def _total(reports: Sequence[LogReport]) -> dict:
         "frames_decoded": sum(r.frames_decoded for r in ok),
         "rejected": add(r.rejected for r in ok),
         "rejected_by_message": dict(sorted(by_msg.items())),
+        "rejected_by_signal": dict(sorted(by_sig.items())),
         "warnings": add(r.warnings for r in ok),
         "nonfinite": add(r.nonfinite for r in ok),
         "lines_skipped": sum(r.lines_skipped for r in ok),

@@ -30,6 +30,7 @@ from pipeline.profile.schema import (
     LatLon,
     MessageRule,
     ProfileFile,
+    SignalRule,
     TableSource,
     TimeColumn,
     VehicleParams,
@@ -61,6 +62,7 @@ _NESTED: dict[tuple[str, ...], type[BaseModel]] = {
     ("messages", "*"): MessageRule,
     ("messages", "*", "checksum"): ChecksumRule,
     ("messages", "*", "counter"): CounterRule,
+    ("messages", "*", "signals", "*"): SignalRule,
     ("sources", "*", "can"): CanSource,
     ("sources", "*", "table"): TableSource,
     ("sources", "*", "can", "align"): Align,
@@ -85,7 +87,7 @@ def _clean_loc(loc: tuple) -> tuple[tuple, tuple]:
         if p in ("can", "table") and len(shape) == 2 and shape[0] == "sources":
             shape.append(p)  # the discriminator tag, not a key the user wrote
             continue
-        is_key = len(shape) == 1 and shape[0] in ("channels", "messages", "sources", "buses")
+        is_key = (len(shape) == 1 and shape[0] in ("channels", "messages", "sources", "buses")) or shape[:1] + shape[2:] == ["messages", "signals"]
         shape.append("*" if is_key else p)
         shown.append(p)
     return tuple(shape), tuple(shown)
@@ -179,6 +181,7 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
             r.checksum.algorithm if r.checksum else None,
             r.checksum.signal if r.checksum else None,
             r.counter.signal if r.counter else None,
+            {n: (sr.range if sr.range is not None else sr.check) for n, sr in r.signals.items() if sr.range is not None or not sr.check},
         )
     if rules and not by_kind["can"]:
         raise bad("messages: rules for DBC messages, but no channel reads a CAN source")

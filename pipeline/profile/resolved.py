@@ -75,6 +75,8 @@ class MessageRules:
     checksum: str | None = None  # algorithm (pipeline.decode.checksums.CHECKSUMS)
     checksum_signal: str | None = None
     counter_signal: str | None = None
+    # signal -> plausibility: (low, high) instead of the DBC's range, False for no check (absent: the DBC's)
+    plausible: Mapping[str, tuple[float, float] | bool] = field(default_factory=dict)
 
 
 # Features of schema v2 a consumer may not implement yet: it must refuse a profile that uses one (`refuse_unsupported`).

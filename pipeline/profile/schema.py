@@ -111,11 +111,27 @@ class CounterRule(_Model):
     signal: Name = Field(description="the message's rolling counter signal (wraps at 2**bits)")
 
 
+class SignalRule(_Model):
+    """Plausibility of one decoded signal: by default its DBC [minimum|maximum] and the values its value table names not available."""
+
+    range: tuple[Finite, Finite] | None = Field(None, description="[low, high] accepted instead of the DBC's range (physical units)")
+    check: StrictBool = Field(True, description="false: no range and no not-available check for this signal")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SignalRule:
+        if self.range is not None and not self.range[0] <= self.range[1]:
+            raise ValueError(f"range must be [low, high] with low <= high, not {list(self.range)}")
+        if self.range is not None and not self.check:
+            raise ValueError("range: and check: false contradict each other (check: false checks no range)")
+        return self
+
+
 class MessageRule(_Model):
     bus: Name | None = Field(None, description="the bus (a name under buses:) this message is taken from")
     transmitted: StrictBool | None = Field(None, description="frames of this message sent by the logger's own node count too")
     checksum: ChecksumRule | None = None
     counter: CounterRule | None = None
+    signals: dict[Name, SignalRule] = Field(default_factory=dict, description="plausibility rules per signal (range, check)")
 
 
 class ChannelFile(_Model):

@@ -68,7 +68,8 @@ def test_screen_counts_every_reason(db):
         _msg(10.00, 0x100, ok8),
         _msg(10.01, 0x100, ok8),
         _msg(10.01, 0x100, ok8),  # duplicate of the previous 0x100
-        _msg(10.01, 0x100, [9] * 8),  # same time, other data: kept
+        _msg(10.015, 0x100, [9] * 8),  # one time, two payloads: both conflict
+        _msg(10.015, 0x100, [7] * 8),
         _msg(10.02, 0x7FF, ok8),  # unknown id
         _msg(10.02, 0x201, ok8[:3]),  # SAS_Status is 4 bytes: wrong length
         _msg(10.02, 0x201, ok8),  # longer than the DBC says: decoded from the prefix, counted as long_payload
@@ -87,10 +88,11 @@ def test_screen_counts_every_reason(db):
         "wrong_length": 1,
         "out_of_order": 1,
         "duplicate": 1,
+        "conflicting_duplicate": 2,
     }
     assert int(s.accepted.sum()) + sum(s.counts().values()) == len(msgs)
-    assert list(s.epoch) == [0] * 11 + [1, 1]
-    assert list(np.flatnonzero(~s.accepted)) == [2, 4, 5, 7, 8, 9] and list(np.flatnonzero(s.long_payload)) == [6]
+    assert list(s.epoch) == [0] * 12 + [1, 1]
+    assert list(np.flatnonzero(~s.accepted)) == [2, 3, 4, 5, 6, 8, 9, 10] and list(np.flatnonzero(s.long_payload)) == [7]
 
 
 def test_screen_streaming_equals_batch(db):
@@ -129,4 +131,4 @@ def test_bad_dbc_is_one_line_error(tmp_path):
     assert str(bad) in str(e.value) and "\n" not in str(e.value)
     with pytest.raises(DbcError, match="not found"):
         load_dbc(tmp_path / "missing.dbc")
-    assert REASONS[0] == "bad_timestamp" and REASONS[-2:] == ("bad_checksum", "counter_skip")
+    assert REASONS[0] == "bad_timestamp" and REASONS[-4:] == ("bad_checksum", "counter_skip", "not_available", "out_of_range")

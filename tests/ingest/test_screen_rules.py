@@ -60,6 +60,26 @@ def _expected_reason(m: can.Message, by_key: dict, prof) -> str | None:
         return "transmitted"
     if len(m.data) < msg.length:
         return "wrong_length"
+    return _implausible(msg, bytes(m.data[: msg.length]))
+
+
+NA_NAMES = ("sna", "not available", "invalid", "error")
+
+
+def _implausible(msg, data: bytes) -> str | None:
+    """The plausibility rule written out with cantools: the first signal (selectors first) whose raw value the
+    value table names not available, or whose physical value lies beyond its [minimum|maximum] by over half a step."""
+    phys = msg.decode(data, decode_choices=False, scaling=True)
+    raw = msg.decode(data, decode_choices=False, scaling=False)
+    sigs = {s.name: s for s in msg.signals}
+    order = sorted(phys, key=lambda n: (sigs[n].multiplexer_signal is not None, [s.name for s in msg.signals].index(n)))
+    for n in order:
+        s = sigs[n]
+        if any(str(v).lower() in NA_NAMES and int(k) == int(raw[n]) for k, v in (s.choices or {}).items()):
+            return "not_available"
+        tol = 0.5 * abs(s.scale) + 1e-9 * max(1.0, abs(s.minimum or 0), abs(s.maximum or 0))
+        if (s.minimum is not None and phys[n] < s.minimum - tol) or (s.maximum is not None and phys[n] > s.maximum + tol):
+            return "out_of_range"
     return None
 
 
