@@ -34,6 +34,9 @@ def check_against_dbc(profile: VehicleProfile, db: Any) -> None:
         if msg is None:
             raise ProfileError(path, f"messages.{mname}: not a message of the DBC")
         sigs = {s.name: s for s in msg.signals}
+        for sname in rule.plausible:
+            if sname not in sigs:
+                raise ProfileError(path, f"messages.{mname}.signals: signal {sname!r} is not in message {mname}")
         if rule.checksum_signal is not None:
             s = sigs.get(rule.checksum_signal)
             if s is None:
