@@ -9,9 +9,11 @@ streaming listener just received (pass the previous `ScreenState` on); the answe
 depend on the chunking.
 
 Modules and their public names:
-    plan        the DBC compiled into a plan: load_dbc, compile_plan, DecodePlan, MessagePlan, SignalPlan
-    screening   which frames are kept, and why not: screen_frames, order_screen, bad_timestamps,
-                Screened, ScreenState, BusConflict, REASONS, WARNINGS, CODE, OK, MAX_TIMESTAMP
+    plan        the DBC compiled into a plan: load_dbc, compile_plan, DecodePlan, MessagePlan, SignalPlan,
+                NOT_AVAILABLE (value-table names that mean no value)
+    screening   which frames are kept, and why not: screen_frames, FrameScreen (batches cut so a time's
+                frames are judged together), final_prefix, implausible, order_screen, bad_timestamps,
+                Screened, ScreenState, BusConflict, StuckClock, REASONS, WARNINGS, CODE, OK, MAX_TIMESTAMP
     signals     a signal's raw and physical values out of the payloads: raw_values, physical_values,
                 payload_words, word_cache
     checksums   the checksum algorithms a profile may name (CHECKSUMS) and counter_skips

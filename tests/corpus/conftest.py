@@ -10,7 +10,9 @@ and outcome, failed ones included; with DDK_CORPUS_TABLE=<file> the same table i
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Generator, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -38,6 +40,21 @@ def _corpus_case(request: pytest.FixtureRequest) -> Iterator[None]:
     failed = getattr(request.node, "_corpus_failed", False)
     recorded = [v for k, v in request.node.user_properties if k == OUTCOME]
     assert failed or len(recorded) == 1, f"a corpus case records exactly one outcome, this one recorded {recorded}"
+    tmp = request.node.funcargs.get("tmp_path") if hasattr(request.node, "funcargs") else None
+    if not failed and tmp is not None:
+        _every_frame_accounted(Path(tmp))
+
+
+def _every_frame_accounted(root: Path) -> None:
+    """Every ingest report.json a case left: frames_read == decoded + rejected, per log, per CAN source and in total (issue 20)."""
+    for path in sorted(root.rglob("report.json")):
+        rep = json.loads(path.read_text())
+        if not isinstance(rep, dict) or "logs" not in rep or "total" not in rep:
+            continue  # another stage's report
+        for log in [*rep["logs"], rep["total"]]:
+            if log.get("error") is not None or "frames_read" not in log:
+                continue
+            assert log["frames_read"] == log["frames_decoded"] + sum(log["rejected"].values()), (str(path), log.get("log"))
 
 
 @pytest.hookimpl(wrapper=True)
