@@ -24,7 +24,8 @@ import pytest
 
 from pipeline.decode.messages import decode_frames
 from pipeline.decode.screening import screen_frames
-from pipeline.ingest.stage import IngestConfig, _plan, _profile, run_ingest
+from pipeline.ingest.sources import plan_of, profile_of
+from pipeline.ingest.stage import IngestConfig, run_ingest
 from pipeline.readers import read_can_log
 from pipeline.synth.stage import SynthConfig, run_synth
 
@@ -173,8 +174,8 @@ def test_decoding_frame_for_frame_against_python_can_cantools_and_the_fault_list
             continue  # the corrupted frame (a flipped bit) or the first after a missed cycle (a counter skip)
         expect[dm.name].append((t, cast(dict, dm.decode(bytes(msg.data), decode_choices=False))))
     prof = d / "suv_production_profile.yaml"
-    plan = _plan(d / "suv_production.dbc", prof)
-    frames, _ = read_can_log(d / ep["log"], time_zone=_profile(prof).time_zone_name)
+    plan = plan_of(d / "suv_production.dbc", prof)
+    frames, _ = read_can_log(d / ep["log"], time_zone=profile_of(prof).time_zone_name)
     scr = screen_frames(frames, plan, 1.0)
     got = decode_frames(frames, plan, scr.accepted, scr.code)
     for name in USED:
