@@ -13,10 +13,16 @@ DVC decides which stages exist when it reads dvc.yaml, from params alone: a stag
 `check` compares the declared section with it and raises a one-line ConfigError naming
 the key and the value to set (called where the data are first seen: synth, ingest,
 track); `explain` gives every stage with whether it runs and why, for the report.
+
+The section describes what `dvc repro` runs, so it is checked only there: `check_stage` checks
+when DVC runs the command as a stage (DVC sets DVC_STAGE, e.g. `ingest@can`, in every stage
+command's environment) and never for a command a person types with explicit paths, which runs
+on those paths whatever the project's pipeline section says.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -172,3 +178,16 @@ def check_file(params_path: str | Path, log_files: Sequence[Path] | None = None)
     if "pipeline" not in data:
         return None
     return check(data, log_files, where=str(path))
+
+
+def dvc_stage() -> str | None:
+    """The dvc.yaml stage this command runs as (DVC >= 3.49 sets DVC_STAGE for every stage command); None when
+    a person ran it."""
+    return os.environ.get("DVC_STAGE") or None
+
+
+def check_stage(params_path: str | Path | None, log_files: Sequence[Path] | None = None) -> Pipeline | None:
+    """`check_file` when DVC runs this command as a stage; None for a command run by hand (no plan to keep)."""
+    if params_path is None or dvc_stage() is None:
+        return None
+    return check_file(params_path, log_files)

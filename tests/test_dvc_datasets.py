@@ -166,22 +166,22 @@ def test_can_logs_of_a_car_the_pipeline_does_not_know(tmp_path: Path) -> None:
 
 
 def test_a_pipeline_section_that_contradicts_the_data_is_one_line(tmp_path: Path) -> None:
+    # The plan is checked where DVC runs the stage (DVC_STAGE set); the same command typed by hand runs
+    # (tests/cli/test_by_hand.py).
     work = _fresh_repo(tmp_path / "repo")
     _run(["ddk", "demo-car", "--out", "mycar", "--log", "only", "--duration", "30"], work)
     _run("ddk profile init --csv mycar/only.csv --out mycar/profile.yaml", work)
+    (work / "mycar/car.dbc").write_text("")  # ingest@can's dependency (the plan's check comes before the DBC is read)
     params = yaml.safe_load((work / "params.yaml").read_text())
-    params["ingest"].update({"logs": "mycar", "profile": "mycar/profile.yaml"})  # the user forgot the pipeline section
+    params["ingest"].update({"logs": "mycar", "dbc": "mycar/car.dbc", "profile": "mycar/profile.yaml"})  # the user forgot the pipeline section
     params["pipeline"]["synth"] = []
     (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    proc = subprocess.run(
-        ["ddk", "ingest", "--logs", "mycar", "--dbc", "x.dbc", "--profile", "mycar/profile.yaml", "--out", "out", "--params", "params.yaml"],
-        cwd=work,
-        env=_env(),
-        capture_output=True,
-        text=True,
-    )
-    assert proc.returncode == 2
-    assert "ingest.logs are CSV tables but pipeline.can is [can]" in proc.stderr and "ddk init" in proc.stderr
+    _commit(work)
+    proc = subprocess.run(["dvc", "repro", "ingest@can"], cwd=work, env=_env(), capture_output=True, text=True)
+    assert proc.returncode != 0
+    err = proc.stdout + proc.stderr
+    assert "error: params.yaml: ingest.logs are CSV tables but pipeline.can is [can]" in err and "ddk init" in err
+    assert not (work / "data/ingested").exists()
 
 
 def test_default_pipeline_on_the_production_recording(tmp_path: Path) -> None:

@@ -42,11 +42,12 @@ def ingest(
     path = params_file(params)
     overrides = {"logs": [str(p) for p in logs] if logs else None, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
     cfg: IngestConfig = build_section(IngestConfig, path, "ingest", {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()})
-    if path is not None:
-        from pipeline.ingest.stage import find_all_logs
-        from pipeline.plan import check_file
+    from pipeline.plan import check_stage, dvc_stage
 
-        check_file(path, find_all_logs(cfg.log_paths))  # the pipeline: section (which stages run) against these logs
+    if dvc_stage() is not None:  # under `dvc repro`: the pipeline: section (which stages run) against these logs
+        from pipeline.ingest.stage import find_all_logs
+
+        check_stage(path, find_all_logs(cfg.log_paths))
     drives = find_inputs(cfg.log_paths, cfg.profile)  # log files, or drive folders for a profile of several sources
     frames = [0]
     with StageProgress("ingest", total=len(drives), unit="drives", console=console) as bar:

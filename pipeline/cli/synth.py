@@ -35,8 +35,7 @@ def synth(
 
     path = params_file(params)
     config = build_section(SynthConfig, path, "synth", {"format": format, "recording": recording})
-    if path is not None:
-        _check_logs_are_ours(path, out)
+    _check_logs_are_ours(path, out)
     start = time.perf_counter()
     # Two phases of one bar: simulating the episodes (0-50 %), writing the logs (50-100 %).
     with StageProgress("synth", total=100, unit="%", console=console) as bar:
@@ -55,12 +54,13 @@ def synth(
     )
 
 
-def _check_logs_are_ours(params: Path, out: Path) -> None:
-    """Under dvc.yaml (a params file with a pipeline: section), synth runs only for the logs it writes."""
+def _check_logs_are_ours(params: Path | None, out: Path) -> None:
+    """Under `dvc repro` (a params file with a pipeline: section), synth runs only for the logs it writes; by hand it
+    writes wherever --out says."""
     from pipeline.errors import ConfigError
-    from pipeline.plan import check_file
+    from pipeline.plan import check_stage
 
-    if check_file(params) is None:
+    if check_stage(params) is None:
         return
     logs = Path(str(load_params(params, "ingest").get("logs", "")))
     try:

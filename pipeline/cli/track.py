@@ -34,13 +34,13 @@ def track(
     from ddk.predictor import LatentLinearModel, subsystem_of
     from pipeline.config import build_section
     from pipeline.errors import ConfigError
-    from pipeline.plan import check_file
+    from pipeline.plan import check_stage
     from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
     from pipeline.track.car import tracked_car
 
     path = params_file(params)
     cfg = build_section(TrackConfig, path, "track")
-    declared = check_file(path) if path is not None else None
+    declared = check_stage(path)  # under `dvc repro`: the declared plant is the one driven
     if declared is not None and declared.track != plant:
         raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")
     car = tracked_car(plant, physics, profile, cfg.dt_sim)
