@@ -14,6 +14,8 @@ profile_app = typer.Typer(name="profile", help="Draft a vehicle profile (init) o
 app.add_typer(profile_app, name="profile")
 
 VEHICLE_KEYS = ("mass", "lf", "lr", "steering_ratio", "steer_range")
+# What a dropped table row's reason means to someone reading the check (ingest's report.json has the counts)
+_WHY = {"garbage_line": " (no number as its time, or not a row)", "bad_timestamp": " (time not a finite number)"}
 
 
 @profile_app.command("init")
@@ -66,24 +68,55 @@ def init(
 @stage
 def check(
     profile: Annotated[Path, typer.Argument(help="The vehicle profile YAML.")],
-    log: Annotated[Path, typer.Argument(help="One log (CSV, or CAN with --dbc).")],
-    dbc: Annotated[Path | None, typer.Option("--dbc", help="The DBC, for a CAN log.")] = None,
+    log: Annotated[
+        Path, typer.Argument(help="What `ddk ingest` takes: a log (CSV, or CAN with --dbc), a folder of logs, a drive folder, a folder of drives.")
+    ],
+    dbc: Annotated[Path | None, typer.Option("--dbc", help="The DBC, for CAN logs.")] = None,
 ) -> None:
-    """Validate a profile against a log: coverage per channel and every yaw jump over 0.5 rad in one 20 ms step.
+    """Validate a profile as ingest reads it: per drive, coverage per channel and per source, each table source's
+    clock offset, the rows dropped (bad times among them), and every yaw jump over 0.5 rad in one 20 ms step.
 
-    Example: ddk profile check car.yaml logs/lap_a.csv
+    Exit 1 when a yaw jumps (a wrapped heading the profile does not unwrap).
+
+    Example: ddk profile check car.yaml logs/lap_a.csv; ddk profile check car.yaml drives/ --dbc car.dbc
     """
     from pipeline.profile.draft import YAW_JUMP
     from pipeline.profile.draft import check as run_check
 
-    res = run_check(profile, log, dbc)
-    print(f"{log}: {res.rows} rows on the 20 ms grid, {res.report['segments']} segment(s)")
-    for ch, cov in res.coverage.items():
-        flag = "" if cov >= 0.99 else "   <- low"
-        print(f"  {ch:9s} coverage {cov:7.2%}{flag}")
-    if res.yaw_jumps:
-        print(f"  yaw: {len(res.yaw_jumps)} jump(s) over {YAW_JUMP} rad in one step (a wrapped heading? transform: unwrap_rad | unwrap_deg):")
-        for t, j in res.yaw_jumps[:10]:
-            print(f"    t = {t:9.2f} s  jump {j:+.3f} rad")
+    results = run_check(profile, log, dbc)
+    jumped = False
+    for res in results:
+        print(
+            f"{res.drive} ({res.log}): {res.rows} rows on the 20 ms grid, {res.report['segments']} segment(s), "
+            f"{res.time_covered:.1%} of its span ({res.span_points} grid points)"
+        )
+        for src in res.sources:
+            print(f"  source {src.name} ({src.kind}: {', '.join(Path(f).name for f in src.files)})")
+            if src.method == "reference":
+                print("    clock: the reference (every table source is put on it)")
+            elif src.offset_s is not None:
+                how = f"estimated against {src.reference}, correlation {src.correlation:.3f}" if src.method == "estimated" else src.method
+                covers = f"; covers {src.covers:.1%} of the reference's span" if src.covers is not None else ""
+                print(f"    clock offset {src.offset_s:+.6f} s ({how}){covers}")
+            if src.rows is not None:
+                print(f"    rows: {src.rows} in the file, {src.rows_kept} kept")
+            unit = "frames" if src.kind == "can" else "rows"
+            dropped = ", ".join(f"{n} {why}{_WHY.get(why, '')}" for why, n in src.dropped.items())
+            print(f"    {unit} dropped: {dropped or 'none'}")
+            for ch, cov in src.coverage.items():
+                flag = "" if cov >= 0.99 else "   <- low"
+                print(f"    {ch:9s} coverage {cov:7.2%}{flag}")
+        if res.yaw_jumps:
+            jumped = True
+            print(f"  yaw: {len(res.yaw_jumps)} jump(s) over {YAW_JUMP} rad in one step (a wrapped heading? transform: unwrap_rad | unwrap_deg):")
+            for t, j in res.yaw_jumps[:10]:
+                print(f"    t = {t:9.2f} s  jump {j:+.3f} rad")
+            if len(res.yaw_jumps) > 10:
+                print(f"    ... {len(res.yaw_jumps) - 10} more")
+        else:
+            print("  yaw: no jumps")
+    if len(results) > 1:
+        worst = {ch: min(r.coverage.get(ch, 0.0) for r in results) for ch in results[0].coverage}
+        print(f"{len(results)} drives; lowest coverage per channel: " + ", ".join(f"{c} {v:.2%}" for c, v in worst.items()))
+    if jumped:
         raise typer.Exit(1)
-    print("  yaw: no jumps")

@@ -7,9 +7,12 @@ unit scales, and write every key a profile needs; what cannot be guessed (the ca
 mass, axle distances) is written `null` with a `# fill in` note. The YAML is a draft: a
 person reads it, fixes the guesses, and runs `ddk profile check` on a log.
 
-`check` ingests one log with the profile into a scratch folder and reports coverage per
-channel and, for yaw, every jump of more than `YAW_JUMP` rad in one 20 ms step (a wrapped
-heading that was not unwrapped shows up here).
+`check` ingests whatever `ddk ingest` takes (a log, a folder of logs, a drive folder of several
+sources, a folder of drives) with the profile into a scratch folder, as ingest does, and reports
+per drive: coverage per channel and per source, each table source's clock offset (and, estimated,
+its correlation), the frames and rows dropped by reason (a time that is not a number among them),
+the share of the drive's span the rows cover, and every yaw jump of more than `YAW_JUMP` rad in
+one 20 ms step (a wrapped heading that was not unwrapped shows up here).
 """
 
 from __future__ import annotations
@@ -265,30 +268,113 @@ def to_yaml(d: Draft, vehicle: dict[str, float] | None = None) -> str:
 
 
 @dataclass
+class SourceCheck:
+    """One source of a checked drive: the channels it feeds, its clock, what was dropped from it."""
+
+    name: str
+    kind: str  # can | table
+    files: list[str]
+    coverage: dict[str, float]  # channel -> valid fraction of the drive's grid points (the channels this source feeds)
+    dropped: dict[str, int]  # frames (CAN) or rows (table) removed, by reason (a bad or out-of-order time among them)
+    offset_s: float | None = None  # table: added to its time to put it on the reference clock
+    method: str | None = None  # reference (the CAN clock) | given | estimated
+    reference: str | None = None  # estimated: what it was correlated with
+    correlation: float | None = None  # estimated: the Pearson correlation at the offset
+    covers: float | None = None  # table: fraction of the reference's span its samples overlap
+    rows: int | None = None  # table: data rows in the file
+    rows_kept: int | None = None
+
+
+@dataclass
 class CheckResult:
+    """One drive (a log file, or a drive folder of several sources) ingested with the profile."""
+
+    drive: str
+    log: str  # the file, or the drive's folder
     rows: int
-    coverage: dict[str, float]
-    yaw_jumps: list[tuple[float, float]]  # (time [s] from the log's start, jump [rad])
-    report: dict
+    segments: int
+    span_points: int  # 20 ms grid points from the first row to the last (rows / span_points: the time covered)
+    coverage: dict[str, float]  # channel -> valid fraction of the grid points inside the intervals with data
+    sources: list[SourceCheck]
+    yaw_jumps: list[tuple[float, float]]  # (time [s] from the drive's start, jump [rad])
+    report: dict  # the drive's ingest report (pipeline.ingest.stage.LogReport)
+
+    @property
+    def time_covered(self) -> float:
+        return self.rows / self.span_points if self.span_points else 0.0
 
 
-def check(profile_path: str | Path, log: str | Path, dbc: str | Path | None = None) -> CheckResult:
-    """Ingest `log` with the profile into a scratch folder: coverage per channel and yaw jumps."""
+def check(profile_path: str | Path, log: str | Path, dbc: str | Path | None = None) -> list[CheckResult]:
+    """Ingest everything `ddk ingest` takes at `log` (a log file, a folder of logs, a drive folder of several
+    sources, a folder of drives) with the profile into a scratch folder, as ingest would: per drive, coverage
+    per channel and per source, each table source's clock offset, the rows dropped, and the yaw jumps."""
     import tempfile
 
     import pandas as pd
 
+    from ddk.channels import DT
     from pipeline.artifacts.ingested import read_log_file
-    from pipeline.ingest.stage import ingest_log
+    from pipeline.ingest.sources import profile_of
+    from pipeline.ingest.stage import find_inputs, ingest_drive
 
+    profile = profile_of(profile_path)
+    drives = find_inputs([log], profile)
+    out: list[CheckResult] = []
     with tempfile.TemporaryDirectory(prefix="ddk-profile-check-") as tmp:
-        rep = ingest_log(log, dbc, profile_path, tmp)
-        df = read_log_file(rep.output) if rep.output else pd.DataFrame()
-    jumps: list[tuple[float, float]] = []
-    if len(df):
-        t0 = float(df["t"].iloc[0])
-        for _, g in df.groupby("segment", sort=True):
-            dy = np.diff(g["yaw"].to_numpy())
-            for i in np.flatnonzero(np.abs(dy) > YAW_JUMP):
-                jumps.append((float(g["t"].iloc[i + 1]) - t0, float(dy[i])))
-    return CheckResult(len(df), dict(rep.coverage), jumps, rep.to_dict())
+        for drive in drives:
+            rep = ingest_drive(drive, dbc, profile_path, tmp)
+            df = read_log_file(rep.output) if rep.output else pd.DataFrame()
+            jumps: list[tuple[float, float]] = []
+            span = 0
+            if len(df):
+                t0 = float(df["t"].iloc[0])
+                span = int(round((float(df["t"].iloc[-1]) - t0) / DT)) + 1
+                for _, g in df.groupby("segment", sort=True):
+                    dy = np.diff(g["yaw"].to_numpy())
+                    for i in np.flatnonzero(np.abs(dy) > YAW_JUMP):
+                        jumps.append((float(g["t"].iloc[i + 1]) - t0, float(dy[i])))
+            d = rep.to_dict()
+            out.append(CheckResult(drive.name, rep.log, len(df), rep.segments, span, dict(rep.coverage), _sources(profile, d), jumps, d))
+    return out
+
+
+def _sources(profile: Any, rep: dict) -> list[SourceCheck]:
+    """The report's sources with the channels each feeds (a one-source log: that source, its rows' rejects)."""
+    can_name = next((n for n, sp in profile.sources.items() if sp.kind == "can"), "can")
+    fed: dict[str, list[str]] = {}
+    for name, spec in profile.channels.items():
+        fed.setdefault(spec.source if spec.from_table else can_name, []).append(name)
+    cov = rep["coverage"]
+
+    def nonzero(counts: dict | None) -> dict[str, int]:
+        return {k: int(v) for k, v in (counts or {}).items() if v}
+
+    out = []
+    for name in sorted(fed, key=lambda n: list(profile.sources).index(n) if n in profile.sources else len(profile.sources)):
+        info = rep["sources"].get(name)
+        chans = {c: float(cov.get(c, 0.0)) for c in fed[name]}
+        files = rep["files"].get(name) or [rep["log"]]
+        if info is None or info.get("kind") == "can":  # the reference clock, or the only source of a one-file log
+            kind = "can" if name == can_name and profile.uses_can else "table"
+            out.append(SourceCheck(name, kind, files, chans, nonzero(rep["rejected"]), method="reference" if info else None))
+            continue
+        ref, ov = info.get("span") or (0.0, 0.0), info.get("overlap") or (0.0, 0.0)
+        can_span = rep["sources"].get(can_name, {}).get("span") or ref
+        width = float(can_span[1]) - float(can_span[0])
+        out.append(
+            SourceCheck(
+                name,
+                "table",
+                files,
+                chans,
+                nonzero(info.get("rejected")),
+                offset_s=float(info["offset_s"]),
+                method=str(info["method"]),
+                reference=info.get("reference"),
+                correlation=info.get("correlation"),
+                covers=(float(ov[1]) - float(ov[0])) / width if width > 0 else None,
+                rows=info.get("rows"),
+                rows_kept=info.get("rows_kept"),
+            )
+        )
+    return out
