@@ -54,7 +54,7 @@ def test_a_folder_of_production_drives(production: Path) -> None:
     assert sorted(blocks) == [e["name"] for e in rec["episodes"]]
     for ep in rec["episodes"]:
         lines = blocks[ep["name"]]
-        can, ins = lines.index("source can (can: %s)" % Path(ep["log"]).name), lines.index("source ins (table: %s)" % Path(ep["ins"]).name)
+        can, ins = lines.index(f"source can (can: {Path(ep['log']).name})"), lines.index(f"source ins (table: {Path(ep['ins']).name})")
         offset = next(x for x in lines if x.startswith("clock offset"))
         m = re.match(r"clock offset ([-+0-9.]+) s \(estimated against ESC_Dynamics\.YawRate, correlation ([0-9.]+)\); covers ([0-9.]+)%", offset)
         assert m, offset
@@ -81,7 +81,9 @@ def test_one_drive_folder_and_its_log_alone(production: Path) -> None:
     assert res.code == 0, res.describe()
     assert list(_blocks(res.lines)) == ["suv_000"]
     alone = ddk("profile", "check", profile, drive / "suv_000.blf", "--dbc", dbc)  # two sources: a file alone is not a drive
-    assert alone.code == 2 and alone.last == f"error: {drive / 'suv_000.blf'}: the profile has 2 sources (can, ins): give a drive folder, not one file"
+    assert (
+        alone.code == 2 and alone.last == f"error: {drive / 'suv_000.blf'}: the profile has 2 sources (can, ins): give a drive folder, not one file"
+    )
 
 
 def test_a_csv_whose_times_are_not_numbers(tmp_path: Path) -> None:
