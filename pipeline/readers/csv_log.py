@@ -52,10 +52,12 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     if not rows:
         raise LogFormatError(path, "empty CSV (no header)")
     header = [h.strip() for h in rows[0]]
-    if header and header[0].startswith("#"):  # a commented header line ("# time_s,x_m,..."), as many loggers write
+    commented = bool(header) and header[0].startswith("#")
+    if commented:  # a commented header line ("# time_s,x_m,..."), as many loggers write
         header[0] = header[0].lstrip("#").strip()
     need = [time_column, *dict.fromkeys(columns)]
-    missing = [c for c in need if c not in header]
+    found = {c: _column_index(header, commented, c) for c in need}
+    missing = [c for c, j in found.items() if j is None]
     if missing:
         raise LogFormatError(path, f"column(s) {', '.join(missing)} missing from the header (the profile maps them)")
     width = len(header)
@@ -66,7 +68,7 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     if not good:
         raise LogFormatError(path, f"no data row has the header's {width} fields (all {len(body)} rows after the header are garbage)")
     garbage = len(body) - len(good)
-    idx = {c: header.index(c) for c in need}
+    idx = {c: j for c, j in found.items() if j is not None}  # every one (missing ones were refused above)
     frame = pd.DataFrame({c: [body[i][idx[c]] for i in good] for c in need})
     t = pd.to_numeric(frame[time_column].str.strip(), errors="coerce").to_numpy(np.float64) * time_scale
     t_ok = np.isfinite(t)
@@ -82,3 +84,13 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
         cols[c] = v
     line = np.asarray(good, np.int64)[t_ok] + 2
     return CsvTable(line, t[t_ok], cols, garbage, bad)
+
+
+def _column_index(header: list[str], commented: bool, name: str) -> int | None:
+    """Where a profile's column is: by its name, or, for the first column of a commented header, by the name as
+    the header writes it (`# time(s)`: v1 profiles named it so before the reader dropped the `# `)."""
+    if name in header:
+        return header.index(name)
+    if commented and name.startswith("#") and name.lstrip("#").strip() == header[0]:
+        return 0
+    return None
