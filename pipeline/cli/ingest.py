@@ -16,6 +16,9 @@ if TYPE_CHECKING:
     from pipeline.ingest.stage import LogReport
 
 
+MESSAGE_ROWS = 30  # rows of the per-message reject table on the terminal (report.json has every message)
+
+
 @app.command()
 @stage
 def ingest(
@@ -100,9 +103,19 @@ def print_table(report: dict, out: str | Path) -> None:
         detail.add_column("message")
         for r in reasons:
             detail.add_column(r, justify="right")
-        for m, per in sorted(by_msg.items(), key=lambda kv: -sum(kv[1].values()))[:30]:
+        ranked = sorted(by_msg.items(), key=lambda kv: -sum(kv[1].values()))
+        for m, per in ranked[:MESSAGE_ROWS]:
             detail.add_row(m, *(str(per.get(r, "")) for r in reasons))
         Console().print(detail)
+        rest = ranked[MESSAGE_ROWS:]
+        if rest:  # a cut table says so, and where the whole of it is
+            frames = sum(sum(per.values()) for _, per in rest)
+            Console().print(
+                f"(the {MESSAGE_ROWS} of {len(ranked)} messages with the most rejects; {len(rest)} more, {frames:,} frames, "
+                f"in {Path(out) / 'report.json'} under total.rejected_by_message)",
+                soft_wrap=True,
+                highlight=False,
+            )
 
 
 __all__ = ["ingest"]

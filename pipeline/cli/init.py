@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -35,7 +36,7 @@ def init(
     from pipeline.errors import ConfigError
     from pipeline.plan import derive, explain, log_kind
     from pipeline.profile.load import load_profile
-    from pipeline.readers import find_logs
+    from pipeline.readers import find_logs, log_stem
 
     synthetic = _inside(logs, synth_out)
     if synthetic:
@@ -78,10 +79,31 @@ def init(
         if min_speed is not None:
             ep["min_speed"] = min_speed
 
+    _check_edit(params, edit, [log_stem(p) for p in find_logs(logs)], {"train": train, "val": val, "test": test})
     data = update_params(params, edit)
     console.print(f"wrote {params}: {'synthetic SUV' if synthetic else kind.upper()} logs at {logs}")
     for row in explain(data):
         console.print(f"  {'runs' if row['runs'] else 'skips':5s} {row['stage']:22s} {row['why']}")
+
+
+def _check_edit(params: Path, edit: Callable[[dict], None], logs: list[str], pinned: dict[str, list[str] | None]) -> None:
+    """The edited params checked before anything is written: the episodes section by the config the episodes
+    stage builds (a bad --split, --block-s or --min-speed is its one-line error), and each pinned log name or
+    pattern against the logs found (one that names no log would leave its split empty)."""
+    import copy
+    import fnmatch
+
+    from pipeline.config import build_section, read_params
+    from pipeline.episodes.stage import EpisodesConfig
+    from pipeline.errors import ConfigError
+
+    data = copy.deepcopy(read_params(params) if params.is_file() else {})
+    edit(data)
+    build_section(EpisodesConfig, params, "episodes", mapping=data.get("episodes") or {})
+    for split, names in pinned.items():
+        for name in names or []:
+            if not any(log == name or fnmatch.fnmatchcase(log, name) for log in logs):
+                raise ConfigError(f"--{split} {name}: names none of the logs found ({', '.join(sorted(logs)) or 'none'})")
 
 
 def _inside(path: Path, folder: Path) -> bool:

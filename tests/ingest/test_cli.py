@@ -72,3 +72,26 @@ def test_cli_missing_params_file_is_one_line_error(tmp_path, logs):
     assert res.exit_code == 2
     assert [x for x in res.output.splitlines() if x.strip()] == [f"error: {missing}: params file not found"]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_cut_reject_table_says_how_much_is_left_out_and_where(tmp_path):
+    """40 IDs the DBC does not know, message i sent i + 1 times: the terminal table shows the 30 with most rejects
+    and says the other 10 (1 + ... + 10 = 55 frames) are in report.json, which holds all 40."""
+    import can
+
+    drive = make_drive(1.0, seed=1).messages
+    t0 = drive[0].timestamp
+    extra = [
+        can.Message(timestamp=t0 + 0.001 * k, arbitration_id=0x600 + i, is_extended_id=False, data=b"\0" * 8) for i in range(40) for k in range(i + 1)
+    ]
+    write_log(tmp_path / "logs/a.blf", sorted(drive + extra, key=lambda m: m.timestamp))
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"ingest": {"workers": 1, "dbc": str(DBC), "profile": str(PROFILE)}}))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["ingest", "--logs", str(tmp_path / "logs"), "--out", str(out), "--params", str(params)])
+    assert res.exit_code == 0, res.output
+    by_msg = json.loads((out / "report.json").read_text())["total"]["rejected_by_message"]
+    assert len(by_msg) == 40 and sum(sum(v.values()) for v in by_msg.values()) == sum(range(1, 41))
+    line = f"(the 30 of 40 messages with the most rejects; 10 more, 55 frames, in {out / 'report.json'} under total.rejected_by_message)"
+    assert line in " ".join(res.output.split())
+    assert "0x627" in res.output and "0x609" not in res.output  # the most rejected shown, the least left out
