@@ -23,6 +23,9 @@ _WHY = {"garbage_line": " (no number as its time, or not a row)", "bad_timestamp
 def init(
     csv: Annotated[Path | None, typer.Option("--csv", help="A CSV export of the car: its header and columns are read.")] = None,
     dbc: Annotated[Path | None, typer.Option("--dbc", help="The car's DBC: its messages and signals are read.")] = None,
+    log: Annotated[
+        Path | None, typer.Option("--log", help="With --dbc: a CAN log of the car (its buses; a CSV export beside it is a second source).")
+    ] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Where to write the draft (default: print it).")] = None,
     name: Annotated[str | None, typer.Option("--name", help="The profile's name (default: the file's stem).")] = None,
     vehicle: Annotated[
@@ -39,6 +42,8 @@ def init(
 
     if (csv is None) == (dbc is None):
         raise ConfigError("profile init: give exactly one of --csv FILE or --dbc FILE")
+    if log is not None and dbc is None:
+        raise ConfigError("profile init: --log is a CAN log read with --dbc (a CSV export is drafted with --csv)")
     values: dict[str, float] = {}
     for item in vehicle or []:
         key, sep, val = item.partition("=")
@@ -52,7 +57,7 @@ def init(
         draft = draft_from_csv(csv, name)
     else:
         assert dbc is not None  # exactly one of the two (checked above)
-        draft = draft_from_dbc(dbc, name)
+        draft = draft_from_dbc(dbc, name, log)
     text = to_yaml(draft, values)
     if out is None:
         sys.stdout.write(text)

@@ -33,33 +33,54 @@ from pipeline.errors import InputError
 YAW_JUMP = 0.5  # [rad] per 20 ms step: no car turns that fast (25 rad/s)
 DEG = math.pi / 180.0
 
-# channel -> name patterns (regular expressions on a lower-cased, separator-normalised name), best first
+# channel -> name patterns (regular expressions on a lower-cased, separator-normalised name with its unit and
+# Greek letters spelled out: ψ -> psi, ψ̇ -> psi_dot), best first
 PATTERNS: dict[str, tuple[str, ...]] = {
     "time": (r"^(time|timestamp|t)(_s|_sec)?$", r"time", r"^t_"),
     "x": (r"east", r"^(pos_)?x(_m)?$", r"easting", r"pos.*x"),
     "y": (r"north", r"^(pos_)?y(_m)?$", r"northing", r"pos.*y"),
-    "yaw": (r"heading", r"^yaw(_rad|_deg)?$", r"^psi", r"course"),
-    "vx": (r"(speed|vel|v)_?(long|lon|x|fwd|forward)", r"^vx", r"^speed(_mps|_kph|_kmh)?$", r"forward"),
-    "vy": (r"(speed|vel|v)_?(lat|y|side)", r"^vy", r"lateral.*(speed|vel)"),
-    "yaw_rate": (r"yaw_?rate", r"gyro_?z", r"^r(_dps|_rps)?$", r"turn_?rate"),
+    "yaw": (r"heading", r"^yaw(_rad|_deg|_angle)?$", r"^(psi|phi)$", r"^psi", r"course"),
+    "vx": (
+        r"(speed|vel|v)_?(long|lon|x|fwd|forward)", r"vel(ocity)?_?(x|long|lon|fwd|forward)", r"^vx", r"^u$",
+        r"^speed(_mps|_kph|_kmh)?$", r"vehicle_?speed", r"veh_?spd", r"forward",
+    ),
+    "vy": (r"(speed|vel|v)_?(lat|y|side)", r"vel(ocity)?_?(y|lat|side)", r"^vy", r"^v$", r"lateral.*(speed|vel)"),
+    "yaw_rate": (
+        r"yaw_?rate", r"gyro_?z", r"^r(_dps|_rps)?$", r"^(psi|phi)_?dot$", r"^d_?(psi|phi)$", r"^omega(_z)?$", r"ang_?rate_?z",
+        r"turn_?rate", r"yaw_?vel",
+    ),
     "steer": (r"steer", r"road_?wheel", r"wheel_?angle", r"^delta"),
-    "throttle": (r"throttle", r"accel_?pedal", r"gas"),
+    "throttle": (r"throttle", r"accel_?pedal", r"gas", r"^tps$", r"^app$"),
     "brake": (r"brake", r"^bp"),
     "accel": (r"^ax$", r"accel_?cmd", r"long_?acc"),
-}
+}  # fmt: skip
+# A steering signal that is not the steering angle itself, or a second sensor of it: drafted only when no other is there.
+NOT_MAIN_STEER = r"request|req$|cmd|command|target|desired|setpoint|rate|speed|velocity|torque|trq|secondary|redundant|backup|aux|sensor_?2|_2$|2$|_b$|raw|checksum|counter|status|valid|qf|fraction|fine"
+GREEK = {"ψ": "psi", "φ": "phi", "ϕ": "phi", "ω": "omega", "δ": "delta", "β": "beta", "θ": "theta", "Ψ": "psi", "Φ": "phi", "Ω": "omega"}
+_UNIT_AT_END = re.compile(r"^(.*?)\s*[\(\[]\s*([^\)\]]*?)\s*[\)\]]\s*$")
+
+
+def split_unit(name: str) -> tuple[str, str | None]:
+    """'ψ̇ (rad/s)' -> ('ψ̇', 'rad/s'); 'Velocity X [m/s]' -> ('Velocity X', 'm/s'); 'speed_mps' -> ('speed_mps', None)."""
+    m = _UNIT_AT_END.match(name.strip())
+    return (m.group(1).strip(), m.group(2).strip()) if m and m.group(1).strip() else (name.strip(), None)
 
 
 def _norm(name: str) -> str:
-    s = re.sub(r"([a-z])([A-Z])", r"\1_\2", name)
+    name = split_unit(name)[0]
+    s = "".join(GREEK.get(c, c) for c in name).replace("\u0307", "_dot")  # ψ̇: psi + a combining dot above
+    s = re.sub(r"([a-z])([A-Z])", r"\1_\2", s)
     return re.sub(r"[^a-z0-9]+", "_", s.lower()).strip("_")
 
 
 def unit_of(name: str, unit: str | None = None) -> str | None:
     """A unit from an explicit unit string or the name's suffix: m, s, rad, deg, m/s, km/h, rad/s, deg/s, %, kPa, bar."""
-    u = (unit or "").strip().lower().replace(" ", "")
+    u = (unit or split_unit(name)[1] or "").strip().lower().replace(" ", "")
     table = {
         "m": "m", "s": "s", "rad": "rad", "deg": "deg", "°": "deg", "m/s": "m/s", "km/h": "km/h", "kph": "km/h",
         "rad/s": "rad/s", "deg/s": "deg/s", "°/s": "deg/s", "%": "%", "kpa": "kPa", "bar": "bar", "mpa": "MPa", "m/s^2": "m/s^2", "m/s2": "m/s^2",
+        "degree": "deg", "degrees": "deg", "rad/sec": "rad/s", "deg/sec": "deg/s", "degree/s": "deg/s", "kmh": "km/h", "km/hr": "km/h",
+        "pct": "%", "percent": "%", "mps": "m/s", "sec": "s",
     }  # fmt: skip
     if u in table:
         return table[u]
@@ -97,17 +118,37 @@ class Draft:
     time_column: str | None = None
     from_csv: bool = True
     vehicle: dict[str, Any] = field(default_factory=dict)
+    time_scale: float = 1.0  # the time column's unit in seconds (a column in ms: 0.001)
+    buses: dict[str, list[int | str]] = field(default_factory=dict)  # --log: bus name -> the channel it was seen on
+    default_bus: str | None = None
+    bus_note: str = ""
+    table: Draft | None = None  # --log: the table export beside the log (a second source of the drive)
+    table_match: str | None = None
+
+
+def _penalty(src: Source, channel: str) -> int:
+    """0 for a likely main source of the channel; more for a secondary sensor, a rate, a torque (steer only)."""
+    if channel != "steer":
+        return 0
+    full = _norm(src.name.replace(".", "_"))
+    return 2 * bool(re.search(NOT_MAIN_STEER, full)) + (src.unit not in (None, "deg", "rad")) + ("angle" not in full and "sas" not in full)
 
 
 def _guess(sources: Sequence[Source], channel: str, taken: set[str]) -> Source | None:
-    for pat in PATTERNS[channel]:
-        for src in sources:
-            if src.name in taken:
-                continue
-            short = _norm(src.name.split(".", 1)[-1])
-            if re.search(pat, short):
-                return src
-    return None
+    """The source whose name fits the channel best: the main one first (`_penalty`), then the earliest pattern."""
+    best: tuple[int, int, int] | None = None
+    pick = None
+    for k, src in enumerate(sources):
+        if src.name in taken:
+            continue
+        short = _norm(src.name.split(".", 1)[-1])
+        hit = next((i for i, pat in enumerate(PATTERNS[channel]) if re.search(pat, short)), None)
+        if hit is None:
+            continue
+        key = (_penalty(src, channel), hit, k)
+        if best is None or key < best:
+            best, pick = key, src
+    return pick
 
 
 def _assign(d: Draft) -> None:
@@ -122,7 +163,9 @@ def _assign(d: Draft) -> None:
             taken.add(src.name)
             d.notes[ch] = f"guess: name {src.name!r}" + (f", unit {src.unit}" if src.unit else ", no unit found")
     if d.from_csv and "time" in d.chosen:
-        d.time_column = d.chosen.pop("time").name
+        t = d.chosen.pop("time")
+        d.time_column = t.name
+        d.time_scale = {"ms": 1e-3, "us": 1e-6, "min": 60.0}.get((split_unit(t.name)[1] or "").strip().lower(), 1.0)
         d.notes.pop("time", None)
 
 
@@ -162,7 +205,9 @@ def draft_from_csv(path: str | Path, name: str | None = None) -> Draft:
     return d
 
 
-def draft_from_dbc(path: str | Path, name: str | None = None) -> Draft:
+def draft_from_dbc(path: str | Path, name: str | None = None, log: str | Path | None = None) -> Draft:
+    """A draft from a DBC's signals (ranges in its units); with `log`, the buses the log's frames show and a table
+    source for a CSV export beside it."""
     from pipeline.decode.plan import load_dbc
 
     db = load_dbc(path)
@@ -178,7 +223,79 @@ def draft_from_dbc(path: str | Path, name: str | None = None) -> Draft:
     ]
     d = Draft(name or Path(path).stem, sources, from_csv=False)
     _assign(d)
+    if log is not None:
+        _buses_of(d, db, Path(log))
+        _table_beside(d, Path(log))
     return d
+
+
+def _buses_of(d: Draft, db: Any, log: Path) -> None:
+    """The channels the log's frames are on: a bus per channel, the default the one carrying the drafted messages."""
+    from pipeline.readers import iter_can_log
+
+    ids = {(m.frame_id, bool(m.is_extended_frame)): m.name for m in db.messages}
+    wanted = {c.name.split(".", 1)[0] for c in d.chosen.values()}
+    per_channel: dict[Any, int] = {}
+    drafted: dict[Any, int] = {}
+    for batch in iter_can_log(log):
+        chans = [batch.channels[c] for c in batch.channel]
+        for ch, fid, ext in zip(chans, batch.arbitration_id.tolist(), batch.is_extended.tolist()):
+            per_channel[ch] = per_channel.get(ch, 0) + 1
+            if ids.get((fid, bool(ext))) in wanted:
+                drafted[ch] = drafted.get(ch, 0) + 1
+    seen = [c for c in per_channel if c is not None]
+    if len(seen) < 2:
+        return
+    d.buses = {f"bus{c}" if isinstance(c, int) else str(c): [c] for c in sorted(seen, key=str)}
+    main = max(seen, key=lambda c: drafted.get(c, 0))
+    d.default_bus = f"bus{main}" if isinstance(main, int) else str(main)
+    d.bus_note = f"{log.name} has frames on channels {', '.join(map(str, sorted(seen, key=str)))}; the drafted messages on {main} ({drafted.get(main, 0)} frames)"
+
+
+def _table_beside(d: Draft, log: Path) -> None:
+    """A CSV beside the log is the drive's second source (a GNSS/INS export): its columns drafted as a table source."""
+    tables = sorted(p for p in log.parent.iterdir() if p.is_file() and p.suffix.lower() == ".csv" and p != log)
+    if not tables:
+        return
+    t = draft_from_csv(tables[0], tables[0].stem)
+    stem = log.name.split(".", 1)[0]
+    d.table = t
+    d.table_match = "*" + tables[0].name[len(stem) :] if tables[0].name.startswith(stem) else tables[0].name
+
+
+def latlon(sources: Sequence[Source]) -> tuple[Source, Source] | None:
+    """The latitude and longitude [deg] of a GNSS/INS (x and y are then metres east and north of the reference)."""
+    lat = next((s for s in sources if re.search(r"(^|_)lat(itude)?(_deg)?$", _norm(s.name.split(".", 1)[-1]))), None)
+    lon = next((s for s in sources if re.search(r"(^|_)(lon|lng|long|longitude)(_deg)?$", _norm(s.name.split(".", 1)[-1]))), None)
+    return (lat, lon) if lat is not None and lon is not None else None
+
+
+def _geodetic_line(ch: str, ll: tuple[Source, Source], key: str, source: str | None) -> str:
+    where = f"source: {source}, " if source else ""
+    transform = "geodetic_east" if ch == "x" else "geodetic_north"
+    return f"  {ch}: {{{where}transform: {transform}, {key}: [{_q(ll[0].name)}, {_q(ll[1].name)}]}}   # guess: metres {'east' if ch == 'x' else 'north'} of the latitude/longitude [deg]"
+
+
+def _channel_line(ch: str, src: Source, key: str, note: str, source: str | None = None) -> str:
+    spec = [f"{key}: [{_q(src.name)}]"]
+    if source is not None:
+        spec.insert(0, f"source: {source}")
+    if ch == "yaw" and src.unit == "deg" and re.search(r"heading|course", _norm(src.name)):  # a navigation heading: clockwise from north
+        spec.insert(0, "transform: compass_heading_deg")
+        note += " (a heading: clockwise from north; a counter-clockwise yaw in deg is unwrap_deg)"
+    elif ch == "yaw":
+        spec.insert(0, "transform: unwrap_deg" if src.unit == "deg" else "transform: unwrap_rad")
+    elif SCALE.get(src.unit or "", 1.0) != 1.0:
+        spec.append(f"scale: {SCALE[src.unit or '']!r}")
+    unit = f" [{src.unit}]" if src.unit else ""
+    return f"  {ch}: {{{', '.join(spec)}}}   # {note}{unit}"
+
+
+def _q(name: str) -> str:
+    """A column or signal name as a YAML flow scalar: plain where it can be, else double-quoted ('vx (m/s)', '# time(s)')."""
+    import json
+
+    return name if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.]*", name) else json.dumps(name, ensure_ascii=False)
 
 
 def _fmt(v: float) -> str:
@@ -221,45 +338,80 @@ def to_yaml(d: Draft, vehicle: dict[str, float] | None = None) -> str:
         )
     if "steer_range" in vehicle:
         lines.append(f"  steer_range: [{-abs(vehicle['steer_range']):.4f}, {abs(vehicle['steer_range']):.4f}]")
-    elif srange is not None:
-        lines.append(f"  steer_range: [{srange[0]:.4f}, {srange[1]:.4f}]   # guess: the log's largest |steer| [rad]; the actuator may reach further")
+    elif srange is not None and steer is not None:
+        where = (
+            "the log's largest |steer|"
+            if d.from_csv
+            else f"the DBC's range of {steer.name}, {steer.low:g} .. {steer.high:g} {steer.unit or '(no unit)'}"
+        )
+        lines.append(f"  steer_range: [{srange[0]:.4f}, {srange[1]:.4f}]   # guess: {where}, in rad; the actuator may reach less or further")
     else:
         lines.append("  steer_range: null                # fill in [rad] of the steer channel")
     lines.append("  longitudinal_range: [-1.0, 1.0]" + ("" if lon == "pedal" else "   # fill in [m/s^2] of the accel channel"))
     lines.append("gap: 0.1                           # [s] a silence longer than this splits a segment")
     lines.append("reference: first_fix")
     if d.from_csv:
-        tc = d.time_column or "null"
+        tc = _q(d.time_column) if d.time_column else "null"
         lines.append(
-            f"csv: {{time: {{column: {tc}, scale: 1.0}}}}" + ("   # guess: the time column [s]" if d.time_column else "   # fill in the time column")
+            f"csv: {{time: {{column: {tc}, scale: {d.time_scale!r}}}}}"
+            + ("   # guess: the time column [s]" if d.time_column else "   # fill in the time column")
         )
+    if d.buses:
+        flow = ", ".join(f"{b}: [{', '.join(_q(str(c)) if isinstance(c, str) else str(c) for c in chans)}]" for b, chans in d.buses.items())
+        lines.append(f"buses: {{{flow}}}   # guess: {d.bus_note}")
+        lines.append(f"default_bus: {d.default_bus}   # guess: the bus of the drafted messages; a message on another bus: messages.<name>.bus")
+    table = d.table
+    if table is not None:
+        lines += [
+            "sources:                           # guess: the drive is the CAN log and the table export beside it (a drive folder each)",
+            "  can: {kind: can}",
+            "  table:",
+            "    kind: table",
+            f"    match: {_q(d.table_match or '*.csv')}   # the table's file in each drive folder",
+            f"    time: {{column: {_q(table.time_column) if table.time_column else 'null'}, scale: {table.time_scale!r}}}"
+            + ("" if table.time_column else "   # fill in the time column"),
+        ]
+        rate = table.chosen.get("yaw_rate")
+        if rate is not None and "yaw_rate" in d.chosen:
+            lines.append(
+                "    clock_offset: auto               # guess: its own clock, estimated against the CAN yaw rate (report.json says how well)"
+            )
+            lines.append(
+                f"    align: {{column: {_q(rate.name)}, with: yaw_rate}}   # a table yaw rate of the other sign: with: {{signals: [...], scale: -1.0}}"
+            )
+        else:
+            lines.append("    clock_offset: 0.0                # guess: the CAN log's clock; auto with align: {column, with} estimates it")
     lines.append("channels:")
     for ch in STATE + ("steer",):
         src = d.chosen.get(ch)
-        if src is None:
+        own_ll, table_ll = latlon(d.sources), latlon(table.sources) if table is not None else None
+        if src is not None:
+            lines.append(_channel_line(ch, src, key, d.notes[ch]))
+        elif ch in ("x", "y") and own_ll is not None:
+            lines.append(_geodetic_line(ch, own_ll, key, None))
+        elif ch in ("x", "y") and table_ll is not None and not (table is not None and ch in table.chosen):
+            lines.append(_geodetic_line(ch, table_ll, "columns", "table"))
+        elif table is not None and ch in table.chosen:
+            lines.append(_channel_line(ch, table.chosen[ch], "columns", table.notes[ch] + " (the table)", source="table"))
+        else:
             lines.append(f"  {ch}: {{{key}: [null]}}            # fill in: no {key[:-1]} looked like {ch}")
-            continue
-        spec = [f"{key}: [{src.name}]"]
-        if ch == "yaw":
-            spec.insert(0, "transform: unwrap_deg" if src.unit == "deg" else "transform: unwrap_rad")
-        elif ch != "yaw" and SCALE.get(src.unit or "", 1.0) != 1.0:
-            spec.append(f"scale: {SCALE[src.unit or '']!r}")
-        unit = f" [{src.unit}]" if src.unit else ""
-        lines.append(f"  {ch}: {{{', '.join(spec)}}}   # {d.notes[ch]}{unit}")
     if lon == "pedal":
         th, br = d.chosen.get("throttle"), d.chosen.get("brake")
         if th is not None and br is not None:
             th_full = 100.0 if th.unit == "%" else (th.high or 1.0)
-            br_full = br.high if br.high else 1.0
+            br_full = 100.0 if br.unit == "%" else (br.high if br.high else 1.0)
+            seen = "the DBC's largest" if not d.from_csv else "the largest seen"
+            th_why = "100 % (the unit)" if th.unit == "%" else f"{seen} ({th.unit or 'no unit'})"
+            br_why = "100 % (the unit)" if br.unit == "%" else f"{seen} ({br.unit or 'no unit'}): set the full-brake value"
             lines.append(
-                f"  pedal: {{transform: pedal_from_throttle_brake, {key}: [{th.name}, {br.name}], params: {{throttle_full: {th_full!r}, brake_full: {br_full!r}}}}}"
-                f"   # guess: throttle_full from the unit ({th.unit or '?'}), brake_full = the largest brake seen ({br.unit or '?'}): set the full-brake value"
+                f"  pedal: {{transform: pedal_from_throttle_brake, {key}: [{_q(th.name)}, {_q(br.name)}], params: {{throttle_full: {th_full!r}, brake_full: {br_full!r}}}}}"
+                f"   # guess: throttle_full {th_why}, brake_full {br_why}"
             )
         else:
             lines.append(f"  pedal: {{{key}: [null]}}            # fill in: a signed pedal, or throttle + brake with pedal_from_throttle_brake")
     else:
         a = d.chosen["accel"]
-        lines.append(f"  accel: {{{key}: [{a.name}]}}   # {d.notes['accel']}")
+        lines.append(f"  accel: {{{key}: [{_q(a.name)}]}}   # {d.notes['accel']}")
     if not d.from_csv:
         lines.append("# Messages and signals of the DBC (unit, range):")
         for s in d.sources:
