@@ -16,6 +16,9 @@ if TYPE_CHECKING:
     from pipeline.ingest.stage import LogReport
 
 
+MESSAGE_ROWS = 30  # rows of the per-message reject table on the terminal (report.json has every message)
+
+
 @app.command()
 @stage
 def ingest(
@@ -42,11 +45,12 @@ def ingest(
     path = params_file(params)
     overrides = {"logs": [str(p) for p in logs] if logs else None, "dbc": dbc, "profile": profile, "out": out, "workers": workers}
     cfg: IngestConfig = build_section(IngestConfig, path, "ingest", {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()})
-    if path is not None:
-        from pipeline.ingest.stage import find_all_logs
-        from pipeline.plan import check_file
+    from pipeline.plan import check_stage, dvc_stage
 
-        check_file(path, find_all_logs(cfg.log_paths))  # the pipeline: section (which stages run) against these logs
+    if dvc_stage() is not None:  # under `dvc repro`: the pipeline: section (which stages run) against these logs
+        from pipeline.ingest.stage import find_all_logs
+
+        check_stage(path, find_all_logs(cfg.log_paths))
     drives = find_inputs(cfg.log_paths, cfg.profile)  # log files, or drive folders for a profile of several sources
     frames = [0]
     with StageProgress("ingest", total=len(drives), unit="drives", console=console) as bar:
@@ -99,9 +103,19 @@ def print_table(report: dict, out: str | Path) -> None:
         detail.add_column("message")
         for r in reasons:
             detail.add_column(r, justify="right")
-        for m, per in sorted(by_msg.items(), key=lambda kv: -sum(kv[1].values()))[:30]:
+        ranked = sorted(by_msg.items(), key=lambda kv: -sum(kv[1].values()))
+        for m, per in ranked[:MESSAGE_ROWS]:
             detail.add_row(m, *(str(per.get(r, "")) for r in reasons))
         Console().print(detail)
+        rest = ranked[MESSAGE_ROWS:]
+        if rest:  # a cut table says so, and where the whole of it is
+            frames = sum(sum(per.values()) for _, per in rest)
+            Console().print(
+                f"(the {MESSAGE_ROWS} of {len(ranked)} messages with the most rejects; {len(rest)} more, {frames:,} frames, "
+                f"in {Path(out) / 'report.json'} under total.rejected_by_message)",
+                soft_wrap=True,
+                highlight=False,
+            )
 
 
 __all__ = ["ingest"]
