@@ -32,7 +32,9 @@ def setup():
     db = load_dbc(DBC)
     prof = profile_from_dict(yaml.safe_load(PROFILE.read_text()), "p.yaml")
     plan = compile_plan(db, prof.can_signals(), prof)
-    ranges = {(m.name, s.name): (s.minimum, s.maximum, abs(s.scale) / 2) for m in cantools.database.load_file(str(DBC)).messages for s in m.signals}
+    cdb = cantools.database.load_file(str(DBC))
+    assert isinstance(cdb, cantools.database.can.Database)
+    ranges = {(m.name, s.name): (s.minimum, s.maximum, abs(s.scale) / 2) for m in cdb.messages for s in m.signals}
     return prof, plan, ranges, make_drive(0.6, seed=2).messages
 
 

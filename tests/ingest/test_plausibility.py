@@ -22,7 +22,7 @@ from pipeline.decode.plan import compile_plan, load_dbc
 from pipeline.decode.screening import FrameScreen, screen_frames
 from pipeline.profile.load import profile_from_dict
 from pipeline.readers.frames import from_messages
-from tests.helpers.cli import clean_error, ddk
+from tests.helpers.cli import Outcome, clean_error, ddk
 from tests.helpers.drive import DBC, PROFILE, make_drive, write_log
 
 ONES = {"INS_Heading", "Pedal_Status", "Brake_Status"}  # messages whose all-ones payload lies outside the DBC range
@@ -40,7 +40,7 @@ def _params(tmp_path: Path, profile: Path = PROFILE) -> Path:
     return p
 
 
-def _ingest(tmp_path: Path, msgs: list[can.Message], profile: Path = PROFILE, name: str = "drive") -> tuple[object, dict | None, Path]:
+def _ingest(tmp_path: Path, msgs: list[can.Message], profile: Path = PROFILE, name: str = "drive") -> tuple[Outcome, dict | None, Path]:
     log = write_log(tmp_path / "logs" / f"{name}.blf", msgs)
     out = tmp_path / "out"
     res = ddk("ingest", "--logs", log.parent, "--out", out, "--params", _params(tmp_path, profile))
@@ -61,9 +61,11 @@ def _accounted(rep: dict) -> None:
 def _in_dbc_range(df: pd.DataFrame) -> None:
     """What a written row can hold if every sample came from a value inside its DBC range (cantools' ranges)."""
     db = cantools.database.load_file(str(DBC))
+    assert isinstance(db, cantools.database.can.Database)
     throttle = db.get_message_by_name("Pedal_Status").get_signal_by_name("Throttle")
     brake = db.get_message_by_name("Brake_Status").get_signal_by_name("BrakePressure")
     vx = db.get_message_by_name("INS_Velocity").get_signal_by_name("VelForward")
+    assert throttle.maximum is not None and brake.maximum is not None and vx.minimum is not None and vx.maximum is not None
     # pedal = throttle / throttle_full - brake / brake_full (profile params 100, 100)
     assert df["pedal"].max() <= throttle.maximum / 100.0 + 1e-9 and df["pedal"].min() >= -brake.maximum / 100.0 - 1e-9
     assert df["vx"].abs().max() <= max(abs(vx.minimum), abs(vx.maximum)) + 1e-9

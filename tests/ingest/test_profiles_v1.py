@@ -60,6 +60,7 @@ def test_a_v1_csv_profile_names_the_time_column_with_or_without_the_headers_mark
 def test_a_v1_can_profile_of_signals(tmp_path: Path) -> None:
     log = write_log(tmp_path / "drive.blf", make_drive(duration=3.0).messages)
     rep = ingest_log(log, DBC, V1 / "can_signals.yaml", tmp_path / "out")
+    assert rep.output is not None
     df = read_log_file(rep.output)
     assert len(df) > 100
     want = truth(df["t"].to_numpy())
