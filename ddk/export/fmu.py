@@ -127,8 +127,8 @@ def _mlp(name: str, seq: nn.Sequential) -> tuple[str, int, int]:
             code = _ACTIVATION_CODES[type(act)]
         else:
             raise FmuBuildError(f"activation {act!r} has no C counterpart in {TEMPLATE}")
-        parts += [_array(f"{name}_W{i}", W), _array(f"{name}_b{i}", b)]
-        rows.append(f"    {{{W.shape[1]}, {W.shape[0]}, &{name}_W{i}[0][0], {name}_b{i}, {code}}}")
+        parts += [_array(f"{name}_Wt{i}", W.T), _array(f"{name}_b{i}", b)]  # (in, out): templates/ddk_fmu.c sums columns
+        rows.append(f"    {{{W.shape[1]}, {W.shape[0]}, &{name}_Wt{i}[0][0], {name}_b{i}, {code}}}")
         widest = max(widest, *W.shape)
     table = f"static const ddk_layer {name}[] = {{\n" + ",\n".join(rows) + "\n};\n"
     return "".join(parts) + table, len(rows), widest
@@ -289,7 +289,7 @@ def compile_library(sources: Path, library: Path) -> None:
     cmd = [
         *_compiler(),
         "-std=c99",  # ISO C: no contraction into fused multiply-adds, so the rounding is the Python model's
-        "-O2",
+        "-O3",  # vectorises the layers' loops over outputs (no reassociation: that needs -ffast-math, never given)
         "-fPIC",
         "-shared",
         "-I",

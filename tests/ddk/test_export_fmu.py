@@ -160,7 +160,7 @@ def test_fmu_rebuilt_from_its_own_sources_predicts_the_same(tiny: tuple[Path, Pa
     library = unpacked / "binaries" / "linux64" / "ddk.so"
     library.unlink()
     # the command the header comment of sources/ddk_fmu.c gives
-    cmd = ["gcc", "-std=c99", "-O2", "-fPIC", "-shared", "-I", str(fmi2_headers()), "ddk_fmu.c", "-o", str(library), "-lm"]
+    cmd = ["gcc", "-std=c99", "-O3", "-fPIC", "-shared", "-I", str(fmi2_headers()), "ddk_fmu.c", "-o", str(library), "-lm"]
     subprocess.run(cmd, cwd=unpacked / "sources", check=True, capture_output=True)
     s0, u = windows(1, 200, seed=5)[0]
     np.testing.assert_allclose(simulate(unpacked, s0, u), reference(model, s0, u), rtol=1e-9, atol=1e-9)

@@ -8,7 +8,7 @@
  *
  * Rebuild (the FMI 2.0 headers fmi2Functions.h, fmi2FunctionTypes.h, fmi2TypesPlatform.h are
  * the standard's; fmpy ships them in fmpy/c-code):
- *     gcc -std=c99 -O2 -fPIC -shared -I<fmi2 headers> ddk_fmu.c -o <modelIdentifier>.so -lm
+ *     gcc -std=c99 -O3 -fPIC -shared -I<fmi2 headers> ddk_fmu.c -o <modelIdentifier>.so -lm
  * -std=c99 (ISO mode) keeps gcc from contracting a*b+c into fused multiply-adds, which would
  * change the rounding against the Python model.
  *
@@ -37,7 +37,7 @@
 
 typedef struct {
     int in, out;
-    const double *W; /* (out, in), row-major as torch's nn.Linear.weight */
+    const double *Wt; /* (in, out): torch's nn.Linear.weight transposed, so a layer is a sum of columns */
     const double *b; /* (out,) */
     int act;         /* the activation after the layer, DDK_ACT_NONE after the last */
 } ddk_layer;
@@ -90,12 +90,15 @@ static void mlp(const ddk_layer *layers, int n_layers, const double *x, double *
     memcpy(a, x, sizeof(double) * (size_t)width);
     for (l = 0; l < n_layers; l++) {
         const ddk_layer *L = &layers[l];
-        for (o = 0; o < L->out; o++) {
-            double acc = 0.0;
-            const double *w = L->W + (size_t)o * (size_t)L->in;
-            for (i = 0; i < L->in; i++) acc += w[i] * a[i];
-            b[o] = activate(L->act, acc + L->b[o]);
+        /* input-major: every output's sum still runs over the inputs in order (the same rounding as
+           a dot product per output), but the inner loop is over independent outputs, which the
+           compiler vectorises without reassociating anything */
+        for (o = 0; o < L->out; o++) b[o] = 0.0;
+        for (i = 0; i < L->in; i++) {
+            const double ai = a[i], *w = L->Wt + (size_t)i * (size_t)L->out;
+            for (o = 0; o < L->out; o++) b[o] += w[o] * ai;
         }
+        for (o = 0; o < L->out; o++) b[o] = activate(L->act, b[o] + L->b[o]);
         width = L->out;
         memcpy(a, b, sizeof(double) * (size_t)width);
     }
