@@ -314,7 +314,10 @@ def export_fmu(model_dir: Path, out: Path) -> Path:
     predictor = load(model_dir)  # refuses, in one line, a folder that is no intact Koopman model
     out = Path(out)
     folder, suffix = _platform()
-    src = fmu_sources(predictor, _identifier(out.stem))
+    try:
+        src = fmu_sources(predictor, _identifier(out.stem))
+    except FmuBuildError as exc:
+        raise FmuBuildError(f"{model_dir}: {exc}") from None  # the model folder the generator could not translate
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ddk-fmu-") as tmp:
         sources = Path(tmp) / "sources"

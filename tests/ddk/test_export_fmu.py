@@ -230,3 +230,17 @@ def test_no_compiler_is_refused_in_one_line_and_writes_nothing(tiny: tuple[Path,
     with pytest.raises(FmuBuildError, match="no C compiler 'no-such-compiler'"):
         export_fmu(model, tmp_path / "ddk.fmu")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_model_with_a_non_finite_weight_is_refused_naming_its_folder(tmp_path: Path) -> None:
+    import torch
+
+    model = tmp_path / "model"
+    torch.manual_seed(0)
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic"), kind="ddk")
+    with torch.no_grad():
+        net.B[0, 0] = float("nan")  # what a diverged training leaves
+    save(net, Normalisation(tuple(STATE), CONTROLS, np.zeros(6), np.ones(6), np.zeros(2), np.ones(2)), model)
+    with pytest.raises(FmuBuildError, match=f"{model}: the model holds a non-finite number"):
+        export_fmu(model, tmp_path / "ddk.fmu")
+    assert not (tmp_path / "ddk.fmu").exists()
