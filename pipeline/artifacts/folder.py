@@ -21,6 +21,7 @@ against its sha256 (and Parquet against its page checksums) before it is used.
 from __future__ import annotations
 
 import csv
+import errno
 import hashlib
 import io
 import json
@@ -28,6 +29,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -59,6 +61,8 @@ COMMANDS: dict[str, str] = {
     "report": "ddk report",
 }
 PARQUET_ROW_GROUP = 65536
+# errno values only a write gives: an OSError with one of them and no file name is a failed write into the output
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 
 
 def rerun(stage: str) -> str:
@@ -183,13 +187,20 @@ class FolderWriter:
             raise InputError(out.parent, "is not a folder, so the output cannot go under it") from None
         except OSError as exc:
             raise InputError(out.parent, f"cannot create the output's folder ({exc.strerror or exc})") from None
-        self._lock = FileLock(lock_path(out), timeout=0)
+        lock = lock_path(out)
+        # Created here, not by filelock: filelock reports a lock file it cannot create (a read-only or
+        # virtual folder such as /proc) as a lock held by someone else, which sends the user looking for a run.
+        try:
+            os.close(os.open(lock, os.O_RDWR | os.O_CREAT, 0o644))
+        except OSError as exc:
+            raise InputError(lock, f"cannot create the output's lock file ({exc.strerror or exc})") from None
+        self._lock = FileLock(lock, timeout=0)
         try:
             self._lock.acquire()
         except Timeout:
-            raise InputError(out, f"another {self.stage} run is writing this folder (lock {lock_path(out)}); wait for it to finish") from None
+            raise InputError(out, f"another {self.stage} run is writing this folder (lock {lock}); wait for it to finish") from None
         except OSError as exc:
-            raise InputError(out.parent, f"cannot write here ({exc.strerror or exc})") from None
+            raise InputError(lock, f"cannot lock the output ({exc.strerror or exc})") from None
         try:
             # Leftovers of killed writers (no live writer owns them: we hold the lock).
             for old in out.parent.glob(f".{out.name}.tmp-*"):
@@ -210,6 +221,9 @@ class FolderWriter:
                 shutil.rmtree(self.path, ignore_errors=True)
         finally:
             self._release()
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno in WRITE_ERRNOS:
+            # a writer that names no file (pyarrow, a plain write()): the output folder is the culprit the user can act on
+            raise InputError(self.out, f"cannot write the output ({exc.strerror or exc})") from None
 
     def _release(self) -> None:
         if self._lock is not None:
@@ -253,7 +267,8 @@ class FolderWriter:
 
     def write_text(self, rel: str, text: str) -> Path:
         p = self.file(rel)
-        p.write_text(text)
+        with written(p):
+            p.write_text(text)
         return p
 
     def write_json(self, rel: str, obj: Any, indent: int | None = 2, newline: bool = True) -> Path:
@@ -269,7 +284,26 @@ def write_parquet(table: pa.Table, path: Path, metadata: Mapping[str, Any] | Non
     """Parquet with page checksums; `metadata` goes under the schema metadata key `ddk` as JSON."""
     if metadata is not None:
         table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(dict(metadata)).encode()})
-    pq.write_table(table, path, row_group_size=PARQUET_ROW_GROUP, write_page_checksum=True)
+    with written(path):
+        pq.write_table(table, path, row_group_size=PARQUET_ROW_GROUP, write_page_checksum=True)
+
+
+@contextmanager
+def written(path: Path) -> Iterator[None]:
+    """An OSError while writing `path` (a full disk, a file-size limit) as a one-line error naming `path`:
+    write() and pyarrow raise it without a file name (`[Errno 28] No space left on device`)."""
+    try:
+        yield
+    except OSError as exc:
+        raise InputError(path, f"cannot write ({_reason(exc)})") from None
+
+
+def _reason(exc: OSError) -> str:
+    if exc.errno is not None and exc.strerror and "Detail:" not in exc.strerror:
+        return exc.strerror
+    text = str(exc)
+    # pyarrow: "[Errno 28] Error writing bytes to file. Detail: [errno 28] No space left on device"
+    return text.rsplit("Detail:", 1)[-1].split("]", 1)[-1].strip() if "Detail:" in text else text
 
 
 class AtomicFile:

@@ -47,7 +47,8 @@ def ingest(
         from pipeline.plan import check_file
 
         check_file(path, find_all_logs(cfg.log_paths))  # the pipeline: section (which stages run) against these logs
-    drives = find_inputs(cfg.log_paths, cfg.profile)  # log files, or drive folders for a profile of several sources
+    # log files, or drive folders for a profile of several sources (on_bad_log skip: a broken folder is one failed drive)
+    drives = find_inputs(cfg.log_paths, cfg.profile, cfg.on_bad_log == "skip")
     frames = [0]
     with StageProgress("ingest", total=len(drives), unit="drives", console=console) as bar:
 

@@ -71,6 +71,7 @@ class Drive:
     folder: Path | None  # None: a single-file drive (one-source profile)
     files: Mapping[str, tuple[Path, ...]]  # source name -> its files (a table source has exactly one)
     ignored: tuple[Path, ...] = ()  # files in the folder no source claims
+    problem: LogFormatError | None = None  # a folder that is no valid drive (find_drives(skip_broken=True)); ingesting it raises this
 
     def of(self, source: str) -> tuple[Path, ...]:
         return self.files.get(source, ())
@@ -81,6 +82,7 @@ class Drive:
             "folder": None if self.folder is None else str(self.folder),
             "files": {s: [str(p) for p in ps] for s, ps in self.files.items()},
             "ignored": [str(p) for p in self.ignored],
+            **({"problem": str(self.problem)} if self.problem is not None else {}),
         }
 
 
@@ -133,12 +135,15 @@ def _drive_in(folder: Path, sources: Sequence, name: str) -> Drive | None:
     return Drive(name, folder, files, ignored)
 
 
-def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> list[Drive]:
+def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence, skip_broken: bool = False) -> list[Drive]:
     """The drives under `logs` (a folder, a file, or several of either) for a profile's `sources`
     (`pipeline.profile.dbc.SourceSpec`s: name, kind, match).
 
     One source: every log file is a drive (its stem). Several: every folder holding a
     source's file is a drive (see the module docs). Names must be unique (each is a Parquet file).
+    A folder that is no valid drive (a source's file missing, two files for one table source) is an
+    error, or with `skip_broken` (`ingest.on_bad_log: skip`) a Drive carrying its `problem`, so that
+    the run records it and goes on with the others.
     """
     paths = [Path(p) for p in ([logs] if isinstance(logs, (str, Path)) else logs)]
     sources = list(sources)
@@ -160,7 +165,12 @@ def find_drives(logs: str | Path | Sequence[str | Path], sources: Sequence) -> l
                 raise LogFormatError(p, "no such log folder")
             found = []
             for folder in [p, *sorted(d for d in p.rglob("*") if d.is_dir() and not d.name.startswith("."))]:
-                drive = _drive_in(folder, sources, folder.name)
+                try:
+                    drive = _drive_in(folder, sources, folder.name)
+                except LogFormatError as exc:
+                    if not skip_broken:
+                        raise
+                    drive = Drive(folder.name, folder, {}, problem=exc)
                 if drive is not None:
                     found.append(drive)
             if not found:

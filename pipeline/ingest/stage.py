@@ -190,6 +190,8 @@ def ingest_drive(
 ) -> LogReport:
     """Ingest one drive (`pipeline.ingest.drive.find_drives`): its CAN logs and table sources on the CAN clock,
     screened, decoded and gridded together; write `<out_dir>/<drive>.parquet`; return its report."""
+    if drive.problem is not None:  # found by find_drives(skip_broken=True): fails here, as the one drive it is
+        raise drive.problem
     profile = profile_of(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     can_src, tables = drive_sources(profile)
@@ -368,8 +370,9 @@ class _DaskExecutor(Executor):
         self._client.close()
 
 
-def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path) -> list[Drive]:
-    """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources)."""
+def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path, skip_broken: bool = False) -> list[Drive]:
+    """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources);
+    `skip_broken`: a folder that is no valid drive comes back carrying its problem (`find_drives`)."""
     if not isinstance(profile, VehicleProfile):
         profile = profile_of(profile)
     sources = list(profile.sources.values())
@@ -383,7 +386,7 @@ def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Pat
             seen[stem] = f
         name = sources[0].name if sources else "can"
         return [Drive(log_stem(f), None, {name: (f,)}) for f in files]
-    return find_drives(list(paths), sources)
+    return find_drives(list(paths), sources, skip_broken)
 
 
 def find_all_logs(paths: Sequence[str | Path]) -> list[Path]:
@@ -424,7 +427,7 @@ def run_ingest(
     out_dir = Path(out_dir)
     drives = [d for d in logs if isinstance(d, Drive)]
     if len(drives) < len(logs):  # paths among them: found as drives (given drives come after, as before)
-        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + drives
+        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile, cfg.on_bad_log == "skip") + drives
     with ingested.writer(out_dir) as w:  # a sealed folder of this run's logs only, renamed into place when done
         report = _ingest_all(drives, use_dbc, profile_path, w.path, cfg, executor, progress)
         for rec in report["logs"]:  # name the files where they will be, not in the temporary folder
@@ -451,11 +454,12 @@ def _ingest_all(
     def done(i: int, fut_result: Callable[[], LogReport]) -> None:
         try:
             rep = fut_result()
-        except PipelineError as exc:  # picklable (pipeline.errors), so it crosses process pools as itself
+        except (PipelineError, OSError) as exc:  # picklable (pipeline.errors), so it crosses process pools as itself
             if cfg.on_bad_log == "fail":
                 raise
             d = jobs[i][0]
-            rep = LogReport(log=str(d.folder or d.files[next(iter(d.files))][0]), drive=d.name, error=str(exc))
+            what = str(exc) if isinstance(exc, PipelineError) else f"{exc.filename or d.folder}: {exc.strerror or exc}"
+            rep = LogReport(log=str(d.folder or d.files[next(iter(d.files))][0]), drive=d.name, error=what)
         results[i] = rep
         if progress is not None:
             progress(rep)
