@@ -34,6 +34,7 @@ class LogRecord(Record):
     rejected: dict[str, int] = {}
     lines_skipped: int = 0
     bad_values: dict[str, int] = {}
+    empty_values: dict[str, int] = {}
     truncated: bool = False
     gaps: int = 0
     segments: int = 0

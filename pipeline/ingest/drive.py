@@ -48,6 +48,12 @@ MAX_SAMPLE_GAP_S = 0.5  # [s] samples further apart are a hole in the signal, no
 MIN_OVERLAP_S = 10.0  # [s] an offset is estimated only from lags with at least this much common signal
 MIN_CORRELATION = 0.9  # a weaker peak is no estimate (the signals do not match)
 SMOOTH_S = 0.2  # [s] box filter of the fine search (well above both sample periods, below the driving)
+# The aligned signals must agree in every stretch of MIN_OVERLAP_S (the signal one estimate needs), as well as the
+# whole must: a stretch's RMS residual from the linear fit of the source on the reference, over the source's spread,
+# at most what MIN_CORRELATION allows the whole (sqrt(1 - 0.9^2) = 0.44). A clock that jumped, or a stretch of other
+# data, gives ~1 there while the whole still correlates at 0.97.
+MAX_RESIDUAL = float(np.sqrt(1.0 - MIN_CORRELATION**2))
+DRIFT_WARN_S = 0.02  # [s] the ingest grid step: offsets of a drive's two halves further apart misplace samples by a step
 
 
 def _smooth(v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
@@ -207,46 +213,87 @@ class TableSamples:
     rows: int  # data rows in the file
     rejected: dict[str, int] = field(default_factory=dict)  # rows dropped, by reason
     bad_values: dict[str, int] = field(default_factory=dict)  # cells that were not numbers, per column
+    empty_values: dict[str, int] = field(default_factory=dict)  # empty cells (Parquet: nulls), per column
 
 
-TABLE_REASONS = ("garbage_line", "bad_timestamp", "out_of_order", "duplicate")
+TABLE_REASONS = ("garbage_line", "bad_timestamp", "out_of_order", "duplicate", "conflicting_duplicate")
 
 
-def read_table(path: str | Path, time_column: str, time_scale: float, columns: Sequence[str]) -> TableSamples:
+def same_time_screen(t: np.ndarray, values: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (in time order) that share their time with another row -> (duplicate, conflicting), boolean masks.
+
+    One time, one value: when every row of a time holds the same values (NaN equal to NaN) the first is kept
+    and the others are `duplicate`; when any two differ (a number against a number, or against an empty
+    cell) nothing says which is right, so every row of that time is `conflicting_duplicate`."""
+    n = len(t)
+    if n < 2:
+        return np.zeros(n, bool), np.zeros(n, bool)
+    tied = np.concatenate(([False], t[1:] == t[:-1]))
+    same = tied.copy()
+    for v in values.values():
+        same[1:] &= (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
+    group = np.cumsum(~tied) - 1  # one id per distinct time
+    conflicting = (np.bincount(group, weights=(tied & ~same).astype(np.float64)) > 0)[group]
+    return tied & ~conflicting, conflicting
+
+
+def check_advances(path: Path, t: np.ndarray, time_column: str) -> None:
+    """A time column that never advances (every row at one time: a constant, or a column of the wrong unit)
+    is no recording of a signal over time: an error naming the file, not one row kept."""
+    if len(t) >= 2 and float(t.max()) == float(t.min()):
+        raise LogFormatError(path, f"time column {time_column!r} does not advance: all {len(t)} rows are at {float(t[0]):.3f} s")
+
+
+def read_table(path: str | Path, time_column: str, time_scale: float, columns: Sequence[str], backjump: float = 1.0) -> TableSamples:
     """A table source's file (CSV, or Parquet) -> its rows, screened: rows whose time is not a finite number
     are `bad_timestamp` (CSV: unparseable lines `garbage_line`), rows earlier than the latest kept one
-    `out_of_order`, repeats of the previous row (same time, same values) `duplicate`."""
+    `out_of_order`, rows at one time `duplicate` / `conflicting_duplicate` (`same_time_screen`).
+
+    A time column that does not advance, or that jumps back by more than `backjump` seconds (a clock reset:
+    a second time base), is an error naming the file and the line: one clock offset cannot put both parts
+    on the reference clock, and the part after the jump would be gridded at the wrong times."""
     path = Path(path)
     cols = list(dict.fromkeys(columns))
     if path.name.lower().endswith((".parquet", ".pq")):
-        t, values, garbage, bad = _read_parquet(path, time_column, cols)
+        t, values, garbage, bad, empty = _read_parquet(path, time_column, cols)
+        where, line = "row", np.arange(1, len(t) + 1)
     else:
         from pipeline.readers import read_csv_log
 
         table = read_csv_log(path, time_column, 1.0, cols)
-        t, values, garbage, bad = table.t, table.columns, table.garbage_lines, table.bad_values
+        t, values, garbage, bad, empty = table.t, table.columns, table.garbage_lines, table.bad_values, table.empty_values
+        where, line = "line", table.line
     t = np.asarray(t, np.float64) * float(time_scale)
     finite = np.isfinite(t) & (np.abs(t) < 1e12)
     rows = len(t) + garbage
-    t, values = t[finite], {c: v[finite] for c, v in values.items()}
-    keep_order = t >= np.maximum.accumulate(np.concatenate(([-np.inf], t)))[:-1]
-    dup = np.zeros(len(t), bool)
-    if len(t) > 1:
-        same = t[1:] == t[:-1]
-        for v in values.values():
-            same &= (v[1:] == v[:-1]) | (np.isnan(v[1:]) & np.isnan(v[:-1]))
-        dup[1:] = same
-    keep = keep_order & ~dup
+    t, values, line = t[finite], {c: v[finite] for c, v in values.items()}, np.asarray(line)[finite]
+    check_advances(path, t, time_column)
+    latest = np.maximum.accumulate(np.concatenate(([-np.inf], t)))[:-1]
+    keep_order = t >= latest
+    back = latest - t
+    if len(t) and np.nanmax(np.where(np.isfinite(back), back, 0.0)) > backjump:
+        i = int(np.argmax(np.where(np.isfinite(back), back, 0.0)))
+        raise LogFormatError(
+            path,
+            f"time column {time_column!r} jumps back {back[i]:.3f} s at {where} {int(line[i])} ({latest[i]:.3f} -> {t[i]:.3f} s): "
+            "a clock reset; one clock offset cannot put both parts on the reference clock (split the file at the jump)",
+        )
+    kept = np.flatnonzero(keep_order)
+    dup_k, conflict_k = same_time_screen(t[kept], {c: v[kept] for c, v in values.items()})
+    dup, conflict = np.zeros(len(t), bool), np.zeros(len(t), bool)
+    dup[kept[dup_k]], conflict[kept[conflict_k]] = True, True
+    keep = keep_order & ~dup & ~conflict
     rejected = {
         "garbage_line": int(garbage),
         "bad_timestamp": int((~finite).sum()),
         "out_of_order": int((~keep_order).sum()),
-        "duplicate": int((dup & keep_order).sum()),
+        "duplicate": int(dup.sum()),
+        "conflicting_duplicate": int(conflict.sum()),
     }
-    return TableSamples(path, t[keep], {c: v[keep] for c, v in values.items()}, rows, rejected, dict(bad))
+    return TableSamples(path, t[keep], {c: v[keep] for c, v in values.items()}, rows, rejected, dict(bad), dict(empty))
 
 
-def _read_parquet(path: Path, time_column: str, cols: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray], int, dict[str, int]]:
+def _read_parquet(path: Path, time_column: str, cols: list[str]) -> tuple[np.ndarray, dict[str, np.ndarray], int, dict[str, int], dict[str, int]]:
     import pyarrow.parquet as pq
 
     if not path.is_file():
@@ -263,16 +310,19 @@ def _read_parquet(path: Path, time_column: str, cols: list[str]) -> tuple[np.nda
         raise LogFormatError(path, f"not a readable Parquet file ({str(exc).splitlines()[0][:200]})") from None
     out: dict[str, np.ndarray] = {}
     bad: dict[str, int] = {}
+    empty: dict[str, int] = {}
     for c in [time_column, *cols]:
         col = table.column(c)
         try:
             out[c] = col.to_numpy(zero_copy_only=False).astype(np.float64)
         except (TypeError, ValueError):
             raise LogFormatError(path, f"column {c!r} is not numeric ({col.type})") from None
-        bad[c] = 0
+        empty[c] = int(col.null_count)  # a null is an empty cell; a stored NaN is a value that is not a number
+        bad[c] = int(np.isnan(out[c]).sum()) - empty[c]
     t = out.pop(time_column)
     bad.pop(time_column)
-    return t, out, 0, bad
+    empty.pop(time_column)
+    return t, out, 0, bad, empty
 
 
 # --------------------------------------------------------------------------- clock offsets
@@ -284,6 +334,14 @@ class OffsetEstimate:
     correlation: float  # Pearson correlation of the two signals at that offset
     overlap_s: float  # common time of the two signals at that offset
     lags_tried: int
+    residual: float = 0.0  # RMS residual of the source's signal from its linear fit on the reference, over the source's spread
+    worst_residual: float = 0.0  # the same in the worst stretch of min_overlap_s
+    worst_at: tuple[float, float] = (0.0, 0.0)  # [s] that stretch, on the reference clock
+    halves: tuple[float, float] | None = None  # offsets estimated on the first and the second half alone (None: too short)
+
+    @property
+    def drift_s(self) -> float | None:
+        return None if self.halves is None else self.halves[1] - self.halves[0]
 
 
 def _uniform(t: np.ndarray, v: np.ndarray, h: float) -> tuple[float, np.ndarray, np.ndarray]:
@@ -327,6 +385,7 @@ def estimate_offset(
     min_overlap_s: float = MIN_OVERLAP_S,
     min_correlation: float = MIN_CORRELATION,
     step_s: float = GRID_S,
+    halve: bool = True,
 ) -> OffsetEstimate:
     """The offset d (src time + d = ref time) that best lines up two samplings of one quantity.
 
@@ -334,7 +393,9 @@ def estimate_offset(
     of common signal (FFT, O(n log n) whatever the clocks' distance). Fine: the correlation of the
     raw source samples against the linearly interpolated reference, maximised within one step of
     the coarse peak. Raises ValueError (the caller names the files) when no lag overlaps enough or
-    the best correlation is below `min_correlation`.
+    the best correlation is below `min_correlation`. Also measured (`align_source` judges them): the
+    residual after alignment, as a whole and in its worst stretch, and (`halve`) the offsets of the
+    source's first and second half estimated alone, whose difference is the clocks' drift.
     """
     rt, rv = _series(ref_t, ref_v, "the reference signal")
     st, sv = _series(src_t, src_v, "the source's signal")
@@ -382,7 +443,43 @@ def estimate_offset(
     c, overlap = corr(d)
     if c < min_correlation:
         raise ValueError(f"best correlation {c:.3f} at offset {d:.3f} s is below {min_correlation:g}: the signals do not match")
-    return OffsetEstimate(d, c, overlap, int(enough.sum()))
+    residual, worst, worst_at = _residuals(ga, fa, gb, fb, d, min_overlap_s)
+    halves = None
+    if halve and st[-1] - st[0] >= 2 * min_overlap_s:
+        mid = 0.5 * (st[0] + st[-1])
+        parts = []
+        for part in (st <= mid, st > mid):
+            try:
+                parts.append(
+                    estimate_offset(rt, rv, st[part], sv[part], min_overlap_s=min_overlap_s, min_correlation=0.0, step_s=step_s, halve=False)
+                )
+            except ValueError:
+                break
+        if len(parts) == 2:
+            halves = (parts[0].offset_s, parts[1].offset_s)
+    return OffsetEstimate(d, c, overlap, int(enough.sum()), residual, worst, worst_at, halves)
+
+
+def _residuals(ga: np.ndarray, fa: np.ndarray, gb: np.ndarray, fb: np.ndarray, d: float, window_s: float) -> tuple[float, float, tuple[float, float]]:
+    """At offset d: the source's (low-passed) signal against its least-squares linear fit on the reference's (the two
+    may differ in unit and sign: deg/s against rad/s): the RMS residual over the source's spread, as a whole and in
+    the worst stretch of `window_s` (its span on the reference clock)."""
+    y = np.interp(ga - d, gb, fb, left=np.nan, right=np.nan)
+    ok = np.isfinite(fa) & np.isfinite(y)
+    x, y, tg = fa[ok], y[ok], ga[ok]
+    if len(x) < 10 or np.std(y) == 0:
+        return 0.0, 0.0, (0.0, 0.0)
+    gain, bias = np.polyfit(x, y, 1)
+    r2 = (y - (gain * x + bias)) ** 2
+    spread = float(np.std(y))
+    k = np.floor((tg - tg[0]) / window_s).astype(np.int64)
+    # the last, partial stretch joins the one before it (a stretch of a few samples says little)
+    if len(k) and k[-1] > 0 and tg[-1] - (tg[0] + k[-1] * window_s) < 0.5 * window_s:
+        k[k == k[-1]] = k[-1] - 1
+    per = np.sqrt(np.bincount(k, weights=r2) / np.maximum(np.bincount(k), 1)) / spread
+    w = int(np.argmax(per))
+    inside = tg[k == w]
+    return float(np.sqrt(r2.mean()) / spread), float(per[w]), (float(inside[0]), float(inside[-1]))
 
 
 # --------------------------------------------------------------------------- one time base
@@ -400,6 +497,10 @@ class SourceClock:
     correlation: float | None = None
     span: tuple[float, float] = (0.0, 0.0)  # [s] its samples' first and last time, on the reference clock
     overlap: tuple[float, float] = (0.0, 0.0)  # [s] the part of it the reference covers
+    residual: float | None = None  # estimated: RMS residual after alignment over the signal's spread (whole drive)
+    worst_residual: float | None = None  # ... in its worst stretch of min_overlap_s (refused above MAX_RESIDUAL)
+    halves: tuple[float, float] | None = None  # estimated: the offsets of the first and second half alone
+    warnings: tuple[str, ...] = ()  # e.g. the offset moved by more than a grid step between the halves
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -424,6 +525,8 @@ def align_source(
     names = ", ".join(Path(f).name for f in files)
     ref_names = ", ".join(Path(f).name for f in reference_files)
     method, corr = "given", None
+    warnings: list[str] = []
+    fit: dict = {}
     if offset is None:
         if align is None:
             raise LogFormatError(files[0], f"source {source}: clock_offset auto needs align (a column to cross-correlate with the reference)")
@@ -432,6 +535,21 @@ def align_source(
         except ValueError as exc:
             raise LogFormatError(files[0], f"cannot estimate the clock offset of source {source} ({names}) against {ref_names}: {exc}") from None
         offset, method, corr = est.offset_s, "estimated", est.correlation
+        if est.worst_residual > MAX_RESIDUAL:
+            a, b = est.worst_at
+            raise LogFormatError(
+                files[0],
+                f"source {source} ({names}) against {ref_names}: after the estimated clock offset {offset:.3f} s (correlation {corr:.3f}) "
+                f"the signals disagree in [{a:.1f}, {b:.1f}] s: residual {est.worst_residual:.2f} of the signal's spread, above {MAX_RESIDUAL:.2f} "
+                "(a clock that jumps or drifts, or other data there); give clock_offset or fix the file",
+            )
+        if est.halves is not None and abs(est.halves[1] - est.halves[0]) > DRIFT_WARN_S:
+            h0, h1 = est.halves
+            warnings.append(
+                f"clock offset moves by {(h1 - h0) * 1000:.0f} ms between the halves of the drive ({h0:.3f} -> {h1:.3f} s), "
+                f"more than the {DRIFT_WARN_S * 1000:.0f} ms grid step: the clocks drift"
+            )
+        fit = {"residual": est.residual, "worst_residual": est.worst_residual, "halves": est.halves}
     t = np.asarray(t, np.float64)
     t = t[np.isfinite(t)]
     if not len(t):
@@ -445,5 +563,14 @@ def align_source(
             f"{ref_names} spans [{reference_span[0]:.3f}, {reference_span[1]:.3f}] s",
         )
     return SourceClock(
-        source, tuple(str(f) for f in files), float(offset), method, reference_name if method == "estimated" else None, corr, span, (lo, hi)
+        source,
+        tuple(str(f) for f in files),
+        float(offset),
+        method,
+        reference_name if method == "estimated" else None,
+        corr,
+        span,
+        (lo, hi),
+        **fit,
+        warnings=tuple(warnings),
     )

@@ -55,7 +55,7 @@ def time_base_of(t: np.ndarray) -> str:
     return classify_time_base(float(ok[0]) if len(ok) else None)
 
 
-def read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSpec]) -> dict[str, TableSamples]:
+def read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSpec], backjump: float = 1.0) -> dict[str, TableSamples]:
     out: dict[str, TableSamples] = {}
     for src in tables:
         files = drive.of(src.name)
@@ -65,7 +65,7 @@ def read_tables(drive: Drive, profile: VehicleProfile, tables: Sequence[SourceSp
         if src.align_column is not None:
             cols = sorted({*cols, src.align_column})
         assert src.time_column is not None  # the profile requires time: of a table source
-        out[src.name] = read_table(files[0], src.time_column, src.time_scale, cols)
+        out[src.name] = read_table(files[0], src.time_column, src.time_scale, cols, backjump)
     return out
 
 
@@ -195,7 +195,7 @@ def drive_tables(
     plan = plan_of(dbc, profile_path)
     can_files = [Path(p) for p in drive.of(can_src.name)]
     log = Path(drive.folder) if drive.folder is not None else can_files[0]
-    samples = read_tables(drive, profile, tables)
+    samples = read_tables(drive, profile, tables, backjump)
     clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
     offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
     return {s.name: table_samples(samples[s.name], offsets[s.name]) for s in tables}, offsets

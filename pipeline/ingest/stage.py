@@ -35,7 +35,7 @@ from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_screen
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
 from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
-from pipeline.ingest.drive import Drive, align_source, find_drives
+from pipeline.ingest.drive import Drive, align_source, check_advances, find_drives, same_time_screen
 from pipeline.ingest.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
 from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
@@ -87,6 +87,7 @@ class LogReport:
     warnings: dict[str, int] = field(default_factory=dict)  # long_payload: decoded from the DBC-length prefix
     lines_skipped: int = 0  # text CAN formats: lines the python-can reader passed over
     bad_values: dict[str, int] = field(default_factory=dict)  # CSV: unparseable cells per column
+    empty_values: dict[str, int] = field(default_factory=dict)  # CSV: empty cells per column (no sample there)
     nonfinite: dict[str, int] = field(default_factory=dict)  # channel -> values not finite after its transform (invalid)
     yaw_wraps: int = 0  # 2 pi jumps removed from the yaw samples
     truncated: bool = False
@@ -117,18 +118,22 @@ def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: Log
     assert source.time_column is not None  # the profile requires time: of a table source
     table = read_csv_log(log, source.time_column, source.time_scale, cols)
     n = len(table.t)
+    check_advances(log, table.t, source.time_column)
     ooo, ep, _, last_epoch = order_screen(table.t, backjump)
-    dup = np.zeros(n, bool)
-    if n > 1:
-        same = table.t[1:] == table.t[:-1]
-        for c in cols:
-            a, b = table.columns[c][1:], table.columns[c][:-1]
-            same &= (a == b) | (np.isnan(a) & np.isnan(b))
-        dup[1:] = same & ~ooo[1:] & ~ooo[:-1]
-    keep = ~ooo & ~dup
+    kept = np.flatnonzero(~ooo)  # in order within each epoch, so rows of one time are neighbours
+    dup_k, conflict_k = same_time_screen(table.t[kept], {c: table.columns[c][kept] for c in cols})
+    dup, conflict = np.zeros(n, bool), np.zeros(n, bool)
+    dup[kept[dup_k]], conflict[kept[conflict_k]] = True, True
+    keep = ~ooo & ~dup & ~conflict
     report.frames_read = n + table.garbage_lines
-    report.rejected = {"garbage_line": table.garbage_lines, "out_of_order": int(ooo.sum()), "duplicate": int(dup.sum())}
+    report.rejected = {
+        "garbage_line": table.garbage_lines,
+        "out_of_order": int(ooo.sum()),
+        "duplicate": int(dup.sum()),
+        "conflicting_duplicate": int(conflict.sum()),
+    }
     report.bad_values = table.bad_values
+    report.empty_values = table.empty_values
     report.frames_decoded = int(keep.sum())
     report.epochs = last_epoch + 1 if n else 0
     grid = Gridder(profile)
@@ -256,7 +261,7 @@ def _grid_drive(
 ) -> tuple[GridRows, GridStats]:
     """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
     estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
-    samples = read_tables(drive, profile, tables)
+    samples = read_tables(drive, profile, tables, backjump)
     clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
     offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
     feed = {s.name: table_samples(samples[s.name], offsets[s.name]) for s in tables}
@@ -292,6 +297,8 @@ def _grid_drive(
                 clocks[src.name] = align_source(src.name, [tbl.path], tbl.t, offsets[src.name], can_files, cg.span)
         for src in tables:
             tbl = samples[src.name]
+            if clocks[src.name].warnings:  # counted where every run's warnings are (totals, the CLI's table)
+                report.warnings["clock_drift"] = report.warnings.get("clock_drift", 0) + len(clocks[src.name].warnings)
             report.sources[src.name] = {
                 "kind": "table",
                 **clocks[src.name].to_dict(),
@@ -300,6 +307,7 @@ def _grid_drive(
                 "rows_kept": len(tbl.t),
                 "rejected": tbl.rejected,
                 "bad_values": tbl.bad_values,
+                "empty_values": tbl.empty_values,
             }
     return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
 
@@ -333,6 +341,11 @@ def _total(reports: Sequence[LogReport]) -> dict:
         "rejected_by_message": dict(sorted(by_msg.items())),
         "warnings": add(r.warnings for r in ok),
         "nonfinite": add(r.nonfinite for r in ok),
+        # empty cells per column: of CSV logs, and of table sources as <source>.<column>
+        "empty_values": add(
+            [r.empty_values for r in ok]
+            + [{f"{n}.{c}": v for c, v in s.get("empty_values", {}).items()} for r in ok for n, s in r.sources.items() if s.get("kind") == "table"]
+        ),
         "lines_skipped": sum(r.lines_skipped for r in ok),
         "truncated_logs": sum(r.truncated for r in ok),
         "gaps": sum(r.gaps for r in ok),

@@ -2,8 +2,9 @@
 
 One row is one sample of every mapped column. Rows that do not parse (wrong
 number of fields, a time that is not a number) are counted as `garbage_line`;
-a cell that is not a number is a missing sample of that column, counted as
-`bad_value` per column. A python-can CSV (its own header) is a CAN log instead:
+a cell that is not a number (a literal `nan` included) is a missing sample of
+that column, counted as `bad_value` per column, and an empty cell (a sparse
+export's "no sample") as `empty_value` per column. A python-can CSV (its own header) is a CAN log instead:
 `is_python_can_csv` tells them apart.
 """
 
@@ -37,6 +38,7 @@ class CsvTable:
     columns: dict[str, np.ndarray]  # name -> (M,) float64, NaN where a cell did not parse
     garbage_lines: int = 0
     bad_values: dict[str, int] = field(default_factory=dict)
+    empty_values: dict[str, int] = field(default_factory=dict)  # empty cells per column (NaN in `columns`)
 
 
 def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns: Sequence[str]) -> CsvTable:
@@ -73,12 +75,14 @@ def read_csv_log(path: str | Path, time_column: str, time_scale: float, columns:
     garbage += int((~t_ok).sum())
     cols: dict[str, np.ndarray] = {}
     bad: dict[str, int] = {}
+    empty: dict[str, int] = {}
     for c in need[1:]:
         raw = frame[c].str.strip()
         v = pd.to_numeric(raw, errors="coerce").to_numpy(np.float64)[t_ok]
-        # an empty cell is "no sample" (sparse exports); text that is not a number is counted
+        # an empty cell is "no sample" (sparse exports), text that is not a number is damage: both counted, apart
         nonempty = (raw != "").to_numpy()[t_ok]
         bad[c] = int((~np.isfinite(v) & nonempty).sum())
+        empty[c] = int((~nonempty).sum())
         cols[c] = v
     line = np.asarray(good, np.int64)[t_ok] + 2
-    return CsvTable(line, t[t_ok], cols, garbage, bad)
+    return CsvTable(line, t[t_ok], cols, garbage, bad, empty)

@@ -127,7 +127,7 @@ def test_csv_and_parquet_tables_give_the_same_samples_and_count_bad_rows(prod, t
     with open(path, "a") as f:
         f.write("1,2\n")
     r = read_table(path, "Time (UTC s)", 0.001, cols)
-    assert r.rejected == {"garbage_line": 2, "bad_timestamp": 1, "out_of_order": 1, "duplicate": 1}  # the empty time: garbage
+    assert r.rejected == {"garbage_line": 2, "bad_timestamp": 1, "out_of_order": 1, "duplicate": 1, "conflicting_duplicate": 0}  # empty time: garbage
     assert r.rows == len(bad) + 1 and len(r.t) == 18 and np.all(np.diff(r.t) > 0)
     np.testing.assert_allclose(r.t, np.delete(df["Time (UTC s)"].to_numpy()[:20], [3, 4]), rtol=0, atol=1e-6)
 
