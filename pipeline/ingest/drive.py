@@ -22,9 +22,12 @@ wheel speed): the normalised (Pearson) correlation over every lag at which the
 two overlap by at least `min_overlap_s`, by FFT on a 10 ms grid, then refined
 on the raw samples to a fraction of a millisecond. Clocks of different kinds
 are fine (a boot-clock CAN log against a UTC-epoch INS: a lag of 1.7e9 s). The
-estimate, its correlation and the overlap go into report.json; a weak peak or
-sources that do not overlap in time after their offsets are one-line errors
-naming the files.
+estimate, its correlation, its residual (whole and worst stretch) and the
+offsets of the source's two halves go into report.json; a weak peak, a stretch
+where the aligned signals disagree (MAX_RESIDUAL), a table clock that jumps back
+(`read_table`) or sources that do not overlap in time after their offsets are
+one-line errors naming the files; halves whose offsets differ by more than the
+grid step are a warning.
 """
 
 from __future__ import annotations
