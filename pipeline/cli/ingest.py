@@ -51,7 +51,8 @@ def ingest(
         from pipeline.ingest.stage import find_all_logs
 
         check_stage(path, find_all_logs(cfg.log_paths))
-    drives = find_inputs(cfg.log_paths, cfg.profile)  # log files, or drive folders for a profile of several sources
+    # log files, or drive folders for a profile of several sources (on_bad_log skip: a broken folder is one failed drive)
+    drives = find_inputs(cfg.log_paths, cfg.profile, cfg.on_bad_log == "skip")
     frames = [0]
     with StageProgress("ingest", total=len(drives), unit="drives", console=console) as bar:
 

@@ -35,7 +35,7 @@ from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_screen
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
 from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
-from pipeline.ingest.drive import Drive, align_source, find_drives
+from pipeline.ingest.drive import Drive, align_source, check_advances, find_drives, same_time_screen
 from pipeline.ingest.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
 from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
@@ -88,6 +88,7 @@ class LogReport:
     warnings: dict[str, int] = field(default_factory=dict)  # long_payload: decoded from the DBC-length prefix
     lines_skipped: int = 0  # text CAN formats: lines the python-can reader passed over
     bad_values: dict[str, int] = field(default_factory=dict)  # CSV: unparseable cells per column
+    empty_values: dict[str, int] = field(default_factory=dict)  # CSV: empty cells per column (no sample there)
     nonfinite: dict[str, int] = field(default_factory=dict)  # channel -> values not finite after its transform (invalid)
     yaw_wraps: int = 0  # 2 pi jumps removed from the yaw samples
     truncated: bool = False
@@ -118,18 +119,22 @@ def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: Log
     assert source.time_column is not None  # the profile requires time: of a table source
     table = read_csv_log(log, source.time_column, source.time_scale, cols)
     n = len(table.t)
+    check_advances(log, table.t, source.time_column)
     ooo, ep, _, last_epoch = order_screen(table.t, backjump)
-    dup = np.zeros(n, bool)
-    if n > 1:
-        same = table.t[1:] == table.t[:-1]
-        for c in cols:
-            a, b = table.columns[c][1:], table.columns[c][:-1]
-            same &= (a == b) | (np.isnan(a) & np.isnan(b))
-        dup[1:] = same & ~ooo[1:] & ~ooo[:-1]
-    keep = ~ooo & ~dup
+    kept = np.flatnonzero(~ooo)  # in order within each epoch, so rows of one time are neighbours
+    dup_k, conflict_k = same_time_screen(table.t[kept], {c: table.columns[c][kept] for c in cols})
+    dup, conflict = np.zeros(n, bool), np.zeros(n, bool)
+    dup[kept[dup_k]], conflict[kept[conflict_k]] = True, True
+    keep = ~ooo & ~dup & ~conflict
     report.frames_read = n + table.garbage_lines
-    report.rejected = {"garbage_line": table.garbage_lines, "out_of_order": int(ooo.sum()), "duplicate": int(dup.sum())}
+    report.rejected = {
+        "garbage_line": table.garbage_lines,
+        "out_of_order": int(ooo.sum()),
+        "duplicate": int(dup.sum()),
+        "conflicting_duplicate": int(conflict.sum()),
+    }
     report.bad_values = table.bad_values
+    report.empty_values = table.empty_values
     report.frames_decoded = int(keep.sum())
     report.epochs = last_epoch + 1 if n else 0
     grid = Gridder(profile)
@@ -191,6 +196,8 @@ def ingest_drive(
 ) -> LogReport:
     """Ingest one drive (`pipeline.ingest.drive.find_drives`): its CAN logs and table sources on the CAN clock,
     screened, decoded and gridded together; write `<out_dir>/<drive>.parquet`; return its report."""
+    if drive.problem is not None:  # found by find_drives(skip_broken=True): fails here, as the one drive it is
+        raise drive.problem
     profile = profile_of(profile_path)
     profile.refuse_unsupported(SUPPORTED_FEATURES, "ingest")
     can_src, tables = drive_sources(profile)
@@ -255,7 +262,7 @@ def _grid_drive(
 ) -> tuple[GridRows, GridStats]:
     """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
     estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
-    samples = read_tables(drive, profile, tables)
+    samples = read_tables(drive, profile, tables, backjump)
     clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
     offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
     feed = {s.name: table_samples(samples[s.name], offsets[s.name]) for s in tables}
@@ -292,6 +299,8 @@ def _grid_drive(
                 clocks[src.name] = align_source(src.name, [tbl.path], tbl.t, offsets[src.name], can_files, cg.span)
         for src in tables:
             tbl = samples[src.name]
+            if clocks[src.name].warnings:  # counted where every run's warnings are (totals, the CLI's table)
+                report.warnings["clock_drift"] = report.warnings.get("clock_drift", 0) + len(clocks[src.name].warnings)
             report.sources[src.name] = {
                 "kind": "table",
                 **clocks[src.name].to_dict(),
@@ -300,6 +309,7 @@ def _grid_drive(
                 "rows_kept": len(tbl.t),
                 "rejected": tbl.rejected,
                 "bad_values": tbl.bad_values,
+                "empty_values": tbl.empty_values,
             }
     return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
 
@@ -337,6 +347,11 @@ def _total(reports: Sequence[LogReport]) -> dict:
         "rejected_by_signal": dict(sorted(by_sig.items())),
         "warnings": add(r.warnings for r in ok),
         "nonfinite": add(r.nonfinite for r in ok),
+        # empty cells per column: of CSV logs, and of table sources as <source>.<column>
+        "empty_values": add(
+            [r.empty_values for r in ok]
+            + [{f"{n}.{c}": v for c, v in s.get("empty_values", {}).items()} for r in ok for n, s in r.sources.items() if s.get("kind") == "table"]
+        ),
         "lines_skipped": sum(r.lines_skipped for r in ok),
         "truncated_logs": sum(r.truncated for r in ok),
         "gaps": sum(r.gaps for r in ok),
@@ -374,8 +389,9 @@ class _DaskExecutor(Executor):
         self._client.close()
 
 
-def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path) -> list[Drive]:
-    """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources)."""
+def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Path, skip_broken: bool = False) -> list[Drive]:
+    """The drives under `paths` for a profile: each log file (one source), or each drive folder (several sources);
+    `skip_broken`: a folder that is no valid drive comes back carrying its problem (`find_drives`)."""
     if not isinstance(profile, VehicleProfile):
         profile = profile_of(profile)
     sources = list(profile.sources.values())
@@ -389,7 +405,7 @@ def find_inputs(paths: Sequence[str | Path], profile: VehicleProfile | str | Pat
             seen[stem] = f
         name = sources[0].name if sources else "can"
         return [Drive(log_stem(f), None, {name: (f,)}) for f in files]
-    return find_drives(list(paths), sources)
+    return find_drives(list(paths), sources, skip_broken)
 
 
 def find_all_logs(paths: Sequence[str | Path]) -> list[Path]:
@@ -430,7 +446,7 @@ def run_ingest(
     out_dir = Path(out_dir)
     drives = [d for d in logs if isinstance(d, Drive)]
     if len(drives) < len(logs):  # paths among them: found as drives (given drives come after, as before)
-        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile) + drives
+        drives = find_inputs([p for p in logs if not isinstance(p, Drive)], profile, cfg.on_bad_log == "skip") + drives
     with ingested.writer(out_dir) as w:  # a sealed folder of this run's logs only, renamed into place when done
         report = _ingest_all(drives, use_dbc, profile_path, w.path, cfg, executor, progress)
         for rec in report["logs"]:  # name the files where they will be, not in the temporary folder
@@ -457,11 +473,12 @@ def _ingest_all(
     def done(i: int, fut_result: Callable[[], LogReport]) -> None:
         try:
             rep = fut_result()
-        except PipelineError as exc:  # picklable (pipeline.errors), so it crosses process pools as itself
+        except (PipelineError, OSError) as exc:  # picklable (pipeline.errors), so it crosses process pools as itself
             if cfg.on_bad_log == "fail":
                 raise
             d = jobs[i][0]
-            rep = LogReport(log=str(d.folder or d.files[next(iter(d.files))][0]), drive=d.name, error=str(exc))
+            what = str(exc) if isinstance(exc, PipelineError) else f"{exc.filename or d.folder}: {exc.strerror or exc}"
+            rep = LogReport(log=str(d.folder or d.files[next(iter(d.files))][0]), drive=d.name, error=what)
         results[i] = rep
         if progress is not None:
             progress(rep)
