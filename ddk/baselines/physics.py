@@ -16,14 +16,23 @@ m (vy' + vx r) = Cf alpha_f + Cr alpha_r and Iz r' = lf Cf alpha_f - lr Cr alpha
 so a_delta = Cf/m, a_v = -(Cf + Cr)/m, a_r = (lr Cr - lf Cf)/m,
 b_delta = lf Cf/Iz, b_v = (lr Cr - lf Cf)/Iz, b_r = -(lf^2 Cf + lr^2 Cr)/Iz.
 
-Fitting is linear least squares on finite-difference accelerations: the
-difference quotient (v[k+1] - v[k]) / dt is regressed on the right-hand side
-evaluated at the step's midpoint state with the step's (zero-order-held)
+Fitting is bounded linear least squares on finite-difference accelerations:
+the difference quotient (v[k+1] - v[k]) / dt is regressed on the right-hand
+side evaluated at the step's midpoint state with the step's (zero-order-held)
 control, which is second-order accurate in dt. Two lateral variants:
 - lf and lr given (config): the four physical groups Cf/m, Cr/m, lf Cf/Iz,
   lr Cr/Iz are fitted (the steering ratio then matters);
 - lf, lr unset: the six coefficients above are fitted freely (identifiable
-  groups; no geometry needed, the steering ratio is absorbed in a_delta, b_delta).
+  groups; no geometry needed, the steering ratio is absorbed in a_delta, b_delta),
+  through the same four groups plus a_r and b_r (a linear change of variables).
+The four groups are cornering stiffnesses over mass or inertia: each is bounded
+below by 0 (and b_r above by 0), so a fitted model is a car by construction
+(Cf, Cr, Iz positive). Where the unconstrained optimum is inside the bounds it is
+the answer unchanged; where a group ends on its bound of 0, the data (with this
+geometry) are best explained by a car without that axle's tyre force or with an
+infinite yaw inertia: they do not identify the car, and `summary["identification"]`
+says so (`identified: false`, which groups, why); `pipeline.track` then builds no
+identified plant from it.
 
 Low speed: the 1/vx terms blow up as vx -> 0. Below `v_min` the lateral state
 (vy, r) is set to its quasi-static value, the solution of vy' = r' = 0 for the
@@ -47,6 +56,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -271,21 +281,51 @@ class BicycleModel(Predictor, Spectral, Summarised):
         )
 
 
-def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    return coef, float(np.sqrt(np.mean((X @ coef - y) ** 2)))
+GROUPS: tuple[str, ...] = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz")  # stiffness groups, each >= 0 (module doc)
+_AT_BOUND = 1e-9  # a group within this fraction of the largest group's size of its bound of 0 is on it
+
+
+def _bounded_lstsq(X: np.ndarray, y: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """min |X c - y| with lower <= c <= upper (scipy's lsq_linear): (c, rms residual, active bound mask).
+
+    lsq_linear returns the unconstrained least-squares solution itself where it is inside the bounds."""
+    from scipy.optimize import lsq_linear
+
+    sol = lsq_linear(X, y, bounds=(lower, upper))
+    return sol.x, float(np.sqrt(np.mean(sol.fun**2))), np.asarray(sol.active_mask) != 0
+
+
+def _lateral_names(free: bool) -> tuple[str, ...]:
+    """The lateral parameters the fit and the refinement move: the four groups (+ a_r, b_r for the free form)."""
+    return GROUPS + (("a_r", "b_r") if free else ())
+
+
+def _lateral_bounds(free: bool) -> tuple[np.ndarray, np.ndarray]:
+    lower = np.array([0.0, 0.0, 0.0, 0.0] + ([-np.inf, -np.inf] if free else []))
+    upper = np.array([np.inf] * 4 + ([np.inf, 0.0] if free else []))  # b_r = -(lf^2 Cf + lr^2 Cr)/Iz <= 0
+    return lower, upper
+
+
+def _coefficients(lat: np.ndarray, lon: np.ndarray, config: PhysicsConfig) -> BicycleCoefficients:
+    """Coefficients from the lateral parameters (`_lateral_names`) and (k_pos, k_neg, c_d, c_r)."""
+    cf_m, cr_m, lfcf_iz, lrcr_iz = (float(v) for v in lat[:4])
+    if config.lf is not None and config.lr is not None:
+        return BicycleCoefficients.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr, *(float(v) for v in lon))
+    a_r, b_r = float(lat[4]), float(lat[5])
+    return BicycleCoefficients(cf_m, -(cf_m + cr_m), a_r, lfcf_iz, lrcr_iz - lfcf_iz, b_r, *(float(v) for v in lon))
 
 
 def _refine(
-    params: BicycleCoefficients, physical: dict[str, float], d: dict[str, np.ndarray], config: PhysicsConfig
-) -> tuple[BicycleCoefficients, dict[str, float], dict]:
+    lat: np.ndarray, lon: np.ndarray, d: dict[str, np.ndarray], config: PhysicsConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
     """Minimise the one-step prediction error of (vx, vy, r) through the model's own RK4 step.
 
     The finite-difference fit carries an O(dt^2) bias (the difference quotient is
     the step's mean acceleration, the regressors are midpoint values), which the
     near-collinear lateral regressors amplify; the one-step fit has none beyond
     the integrator's. Started from the linear fit, it converges in a few
-    iterations. Same parameterisation and bounds as the linear fit.
+    iterations. Same parameterisation and bounds as the linear fit. Returns the lateral and longitudinal
+    parameters, the lateral active-bound mask (None where the refinement was not used) and its record.
     """
     from scipy.optimize import least_squares
 
@@ -297,36 +337,38 @@ def _refine(
     target = d["s_next"][idx, 3:]
     delta, u2 = d["delta"][idx], d["u2"][idx]
     weight = 1.0 / np.maximum((target - s_now[:, 3:]).std(axis=0), 1e-9)  # per-channel step-change scale
-    lon = ("k_pos", "k_neg", "c_d", "c_r")
-    names: tuple[str, ...]
-    if physical:
-        names = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz") + lon
-        x0 = np.array([physical[k] for k in names[:4]] + [getattr(params, k) for k in lon])
-        lf, lr = config.lf, config.lr
-        assert lf is not None and lr is not None, "physical groups are fitted only with lf and lr given"
-
-        def build(x: np.ndarray) -> BicycleCoefficients:
-            return BicycleCoefficients.from_physical(x[0], x[1], x[2], x[3], lf, lr, x[4], x[5], x[6], x[7])
-    else:
-        names = PARAMETER_NAMES
-        x0 = np.array([getattr(params, k) for k in names])
-
-        def build(x: np.ndarray) -> BicycleCoefficients:
-            return BicycleCoefficients(*x)
+    n_lat = len(lat)
+    lat_lo, lat_hi = _lateral_bounds(n_lat > 4)
+    lower, upper = np.concatenate([lat_lo, np.zeros(4)]), np.concatenate([lat_hi, np.full(4, np.inf)])
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return ((_step(build(x), s_now, delta, u2, config)[:, 3:] - target) * weight).ravel()
+        return ((_step(_coefficients(x[:n_lat], x[n_lat:], config), s_now, delta, u2, config)[:, 3:] - target) * weight).ravel()
 
+    x0 = np.concatenate([lat, lon])
     r0 = float(np.sqrt(np.mean(residual(x0) ** 2)))
-    lower = np.full(len(x0), -np.inf)
-    lower[-4:] = 0.0  # the longitudinal parameters, as in the linear fit
-    x0 = np.maximum(x0, lower)
-    sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, np.inf), method="trf")
+    sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
-        return params, physical, {"used": False, "message": str(sol.message), "rms_before": r0}
-    new_physical = {k: float(v) for k, v in zip(names[:4], sol.x[:4])} if physical else {}
-    return build(sol.x), new_physical, {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1}
+        return lat, lon, None, {"used": False, "message": str(sol.message), "rms_before": r0}
+    record = {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1}
+    return sol.x[:n_lat], sol.x[n_lat:], np.asarray(sol.active_mask[:n_lat]) != 0, record
+
+
+def identification(lat: np.ndarray, at_bound: np.ndarray, geometry: bool) -> dict[str, Any]:
+    """Whether the fit identifies a car: no stiffness group on its bound of 0 (module doc).
+
+    {identified, at_bound: [group names], why: one line ("" when identified)}."""
+    scale = float(np.max(np.abs(lat[:4]))) if np.any(lat[:4]) else 1.0
+    names = [g for i, g in enumerate(GROUPS) if bool(at_bound[i]) or not lat[i] > _AT_BOUND * scale]
+    if not names:
+        return {"identified": True, "at_bound": [], "why": ""}
+    cause = "too little lateral excitation, or the profile's lf, lr are not this car's" if geometry else "too little lateral excitation"
+    return {
+        "identified": False,
+        "at_bound": names,
+        "why": f"the fitted {', '.join(names)} ended on the bound 0 (the data fit best a car without that tyre force or "
+        f"yaw inertia): the training data do not identify this car's plant ({cause})",
+    }
 
 
 def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig) -> BicycleModel:
@@ -373,28 +415,39 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     # the pedal would otherwise get negative drag (an unstable vx pole) from unconstrained least squares.
     from scipy.optimize import lsq_linear
 
-    lon = lsq_linear(lon_X, d["dvx"] - vy * r, bounds=(0.0, np.inf))
+    lon = lsq_linear(lon_X, d["dvx"] - vy * r, bounds=(0.0, np.inf))  # the unconstrained solution where it is feasible
     k_pos, k_neg, c_d, c_r = lon.x
     lon_rms = float(np.sqrt(np.mean(lon.fun**2)))
     y_lat, y_yaw = d["dvy"] + vx * r, d["dr"]
-    physical: dict[str, float] = {}
-    if config.lf is not None and config.lr is not None:  # both or neither (PhysicsConfig checks)
+    geometry = config.lf is not None and config.lr is not None  # both or neither (PhysicsConfig checks)
+    if geometry:
+        assert config.lf is not None and config.lr is not None
         alpha_f = delta - (vy + config.lf * r) / vx
         alpha_r = -(vy - config.lr * r) / vx
-        (cf_m, cr_m), lat_rms = _lstsq(np.stack([alpha_f, alpha_r], axis=1), y_lat)
-        (lfcf_iz, lrcr_iz), yaw_rms = _lstsq(np.stack([alpha_f, -alpha_r], axis=1), y_yaw)
-        params = BicycleCoefficients.from_physical(cf_m, cr_m, lfcf_iz, lrcr_iz, config.lf, config.lr, k_pos, k_neg, c_d, c_r)
-        physical = {"cf_m": float(cf_m), "cr_m": float(cr_m), "lfcf_iz": float(lfcf_iz), "lrcr_iz": float(lrcr_iz)}
+        X_lat, X_yaw = np.stack([alpha_f, alpha_r], axis=1), np.stack([alpha_f, -alpha_r], axis=1)
     else:
-        X = np.stack([delta, vy / vx, r / vx], axis=1)
-        (a_d, a_v, a_r), lat_rms = _lstsq(X, y_lat)
-        (b_d, b_v, b_r), yaw_rms = _lstsq(X, y_yaw)
-        params = BicycleCoefficients(a_d, a_v, a_r, b_d, b_v, b_r, k_pos, k_neg, c_d, c_r)
-    if not all(np.isfinite(v) for v in params.as_dict().values()):
+        slip = delta - vy / vx
+        X_lat = np.stack([slip, -vy / vx, r / vx], axis=1)  # cf_m, cr_m, a_r
+        X_yaw = np.stack([slip, vy / vx, r / vx], axis=1)  # lfcf_iz, lrcr_iz, b_r
+    lo, hi = _lateral_bounds(not geometry)
+    i_lat, i_yaw = [0, 1] + ([4] if not geometry else []), [2, 3] + ([5] if not geometry else [])
+    c_lat, lat_rms, act_lat = _bounded_lstsq(X_lat, y_lat, lo[i_lat], hi[i_lat])
+    c_yaw, yaw_rms, act_yaw = _bounded_lstsq(X_yaw, y_yaw, lo[i_yaw], hi[i_yaw])
+    lat = np.empty(len(lo))
+    lat[i_lat], lat[i_yaw] = c_lat, c_yaw
+    at_bound = np.zeros(len(lo), dtype=bool)
+    at_bound[i_lat], at_bound[i_yaw] = act_lat, act_yaw
+    lon_x = np.array([k_pos, k_neg, c_d, c_r])
+    if not np.all(np.isfinite(np.concatenate([lat, lon_x]))):
         raise ValueError("physics fit produced non-finite parameters (degenerate training data)")
+    linear_groups = {g: float(v) for g, v in zip(GROUPS, lat)}
     refined = None
     if config.refine:
-        params, physical, refined = _refine(params, physical, d, config)
+        lat, lon_x, refined_bound, refined = _refine(lat, lon_x, d, config)
+        if refined_bound is not None:
+            at_bound = at_bound | refined_bound
+    params = _coefficients(lat, lon_x, config)
+    physical = {g: float(v) for g, v in zip(GROUPS, lat)} if geometry else {}
     model = BicycleModel(params, config, vx_ref=float(np.median(vx)))
     summary = {
         "plausibility": plausibility(model),
@@ -402,6 +455,8 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         "samples_below_fit_min_speed": int((~keep).sum()),
         "residual_rms": {"vx_dot": lon_rms, "vy_dot": lat_rms, "yaw_rate_dot": yaw_rms},
         "physical_groups": physical,
+        "linear_fit_groups": linear_groups,
+        "identification": identification(lat, at_bound, geometry),
         "refinement": refined,
         "fit_seconds": time.perf_counter() - t0,
     }

@@ -199,3 +199,57 @@ def test_the_plant_steps_as_the_model_predicts(episodes) -> None:
 def test_no_steering_ratio_is_an_error_not_a_default(episodes) -> None:
     with pytest.raises(ValueError, match="steering ratio is unknown"):
         fit(episodes, PhysicsConfig())
+
+
+def _unconstrained_groups(episodes, lf: float, lr: float) -> np.ndarray:
+    """The 4-group fit as plain least squares, written out here (the oracle the bounded fit is held to)."""
+    X_lat, X_yaw, y_lat, y_yaw = [], [], [], []
+    for s, u in episodes:
+        mid, diff = (s[1:] + s[:-1]) / 2, np.diff(s, axis=0) / DT
+        keep = mid[:, 3] > 3.0
+        vx, vy, r, delta = mid[keep, 3], mid[keep, 4], mid[keep, 5], u[:-1][keep, 0] / TRUE["ratio"]
+        af, ar = delta - (vy + lf * r) / vx, -(vy - lr * r) / vx
+        X_lat.append(np.stack([af, ar], 1)), X_yaw.append(np.stack([af, -ar], 1))
+        y_lat.append(diff[keep, 4] + vx * r), y_yaw.append(diff[keep, 5])
+    lat = np.linalg.lstsq(np.concatenate(X_lat), np.concatenate(y_lat), rcond=None)[0]
+    yaw = np.linalg.lstsq(np.concatenate(X_yaw), np.concatenate(y_yaw), rcond=None)[0]
+    return np.concatenate([lat, yaw])
+
+
+def test_a_valid_unconstrained_fit_is_the_answer_unchanged(episodes) -> None:
+    model = fit(episodes, PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"], refine=False))
+    want = _unconstrained_groups(episodes, TRUE["lf"], TRUE["lr"])
+    assert np.all(want > 0)
+    got = [model.summary["physical_groups"][k] for k in ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz")]
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    assert model.summary["identification"] == {"identified": True, "at_bound": [], "why": ""}
+
+
+def _poorly_excited() -> list[tuple[np.ndarray, np.ndarray]]:
+    """10 s of nearly straight driving (steer 2 % of the fixture's) measured with noise: the lateral groups are noise."""
+    rng = np.random.default_rng(0)
+    return [(s + rng.normal(0, 1, s.shape) * np.array([0, 0, 0, 0.01, 0.01, 0.002]), u * np.array([0.02, 1.0])) for s, u in _episodes(n=1, T=500)]
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_too_little_excitation_gives_a_car_or_says_it_cannot(refine: bool) -> None:
+    # Plain least squares (issue 19: Cr/m = -75.6) gives negative stiffness groups on these data; the bounded
+    # fit keeps every group >= 0, and says the car is not identified, naming the groups on their bound.
+    eps = _poorly_excited()
+    assert _unconstrained_groups(eps, TRUE["lf"], TRUE["lr"]).min() < 0
+    model = fit(eps, PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"], refine=refine))
+    groups = model.params.groups()
+    assert min(groups.values()) >= 0
+    ident = model.summary["identification"]
+    assert ident["identified"] is False and set(ident["at_bound"]) <= set(groups) and ident["at_bound"]
+    assert "do not identify" in ident["why"] and "lf, lr" in ident["why"]
+    assert all(groups[g] <= 1e-6 * max(groups.values()) for g in ident["at_bound"] if not refine)
+
+
+def test_the_free_form_is_bounded_too() -> None:
+    # The free fit's groups stay >= 0 and b_r <= 0 whatever the data, and the verdict follows the bound.
+    model = fit(_poorly_excited(), PhysicsConfig(steering_ratio=TRUE["ratio"]))
+    g = model.params.groups()
+    assert min(g.values()) >= 0 and model.params.b_r <= 0
+    at_bound = [k for k, v in g.items() if v <= 1e-9 * max(g.values())]
+    assert model.summary["identification"]["identified"] is (not at_bound)
