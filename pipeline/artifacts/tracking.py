@@ -2,7 +2,9 @@
 
 Folder (docs/contracts.md): `metrics.json` (`Tracking`: references, runs
 controller -> "Np|Nc" (or "-") -> reference -> `RunMetrics`, `table_ix` rows, the
-read-out fits), `report.md`, `plots/<reference>_{path,errors}.png`, `manifest.json`.
+read-out fits), `report.md`, `plots/<reference>_{path,errors}.png`, `manifest.json`. A stage that could not
+drive its plant (an identified plant the data do not identify) writes the same folder with
+`skipped` saying why, no runs and an empty `plots/`, so the pipeline goes on to the report.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ class Tracking(Record):
     runs: dict[str, dict[str, dict[str, RunMetrics]]]
     table_ix: list[TableRow]
     readout: list[dict[str, Any]] = []
+    skipped: str | None = None  # why no closed loop ran (no identified plant: the data do not identify the car); runs are then empty
 
 
 def run_dict(m: Mapping[str, Any]) -> dict[str, Any]:

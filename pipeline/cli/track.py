@@ -35,15 +35,32 @@ def track(
     from pipeline.config import build_section
     from pipeline.errors import ConfigError
     from pipeline.plan import check_file
-    from pipeline.track import TrackConfig, hand_made_course, load_test_references, load_training_segments, run_track, summary_table, write_outputs
-    from pipeline.track.car import tracked_car
+    from pipeline.track import (
+        TrackConfig,
+        hand_made_course,
+        load_test_references,
+        load_training_segments,
+        run_track,
+        summary_table,
+        write_outputs,
+        write_skipped,
+    )
+    from pipeline.track.car import PlantNotIdentified, tracked_car
 
     path = params_file(params)
     cfg = build_section(TrackConfig, path, "track")
     declared = check_file(path) if path is not None else None
     if declared is not None and declared.track != plant:
         raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")
-    car = tracked_car(plant, physics, profile, cfg.dt_sim)
+    try:
+        car = tracked_car(plant, physics, profile, cfg.dt_sim)
+    except PlantNotIdentified as exc:
+        # The data do not identify the car: an outcome of the data, not a fault of the run. Recorded as the
+        # stage's output (the report says it), so `dvc repro` still reaches the report of what did run.
+        write_skipped(out, {"kind": plant, "name": "identified plant (not identified)", "model": str(physics)}, str(exc))
+        console.print(f"track skipped: {exc}")
+        console.print(f"wrote {out}")
+        return
     net: LatentLinearModel | None = None
     if "ddk" in cfg.controllers:
         if model is None:

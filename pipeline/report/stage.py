@@ -124,9 +124,18 @@ def _what(o: Optional) -> str:
         n = len(o.result.summary.logs)
         return f"{n} log{'s' if n != 1 else ''} replayed" + (" (interrupted)" if o.result.summary.interrupted else "")
     if isinstance(o.result, TrackingFolder):
+        if o.result.tracking.skipped:
+            return f"skipped: {o.result.tracking.skipped}"
         n = len(o.result.tracking.references)
         return f"{len(o.result.tracking.table_ix)} Table IX rows over {n} reference{'s' if n != 1 else ''}"
     return ""
+
+
+def _ran(o: Optional) -> str:
+    """yes | no | skipped (it ran and found nothing it could do: its output says why)."""
+    if isinstance(o.result, TrackingFolder) and o.result.tracking.skipped:
+        return "**skipped**"
+    return "yes" if o.result is not None else "no"
 
 
 def stages_section(opts: Sequence[Optional], plan: Mapping[str, Mapping[str, Any]] | None = None) -> str:
@@ -140,10 +149,10 @@ def stages_section(opts: Sequence[Optional], plan: Mapping[str, Mapping[str, Any
             if o is None:
                 rows.append([esc(name), "yes" if r["runs"] else "no", esc(str(r["why"])), ""])
             else:
-                rows.append([esc(name), "yes" if o.result is not None else "no", esc(o.why) if o.result is None else esc(str(r["why"])), _what(o)])
+                rows.append([esc(name), _ran(o), esc(o.why) if o.result is None else esc(str(r["why"])), esc(_what(o))])
         return markdown_table(["stage", "ran", "why", "output"], rows)
     for o in opts:
-        rows.append([o.stage, "no", esc(o.why), ""] if o.result is None else [o.stage, "yes", "", _what(o)])
+        rows.append([o.stage, "no", esc(o.why), ""] if o.result is None else [o.stage, _ran(o), "", esc(_what(o))])
     return markdown_table(["optional stage", "ran", "why", "output"], rows)
 
 
@@ -280,7 +289,15 @@ def run_report(
             md.append("## CAN replay: streaming against batch\n")
             md.append(replay_section(opt_replay.result, metrics, win.scored))
 
-        if isinstance(opt_track.result, TrackingFolder):
+        if isinstance(opt_track.result, TrackingFolder) and opt_track.result.tracking.skipped:
+            md.append("## Closed-loop tracking: skipped\n")
+            md.append(f"**The track stage ran no closed loop:** {esc(opt_track.result.tracking.skipped)}\n")
+            md.append(
+                "The tables above (open-loop prediction, models, ingest) are unaffected. With more varied driving in the "
+                "training split (steering both ways at speed) or the car's lf, lr checked in its profile, refit the physics "
+                "baseline and rerun `dvc repro`.\n"
+            )
+        elif isinstance(opt_track.result, TrackingFolder):
             tr = opt_track.result
             md.append("## Closed-loop tracking (paper Table IX layout)\n")
             md.append(track_section(tr.tracking))

@@ -22,7 +22,7 @@ physics model identified for the user's car (`TrackedCar`, `tracked_car`). Metri
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Setup, TrackConfig, bicycle_from_vehicle, ddk_controller
 from pipeline.track.loop import Trace, lateral_errors, run_closed_loop, run_track, tracking_metrics
 from pipeline.track.references import Reference, hand_made_course, references_from_episodes
-from pipeline.track.stage import load_test_references, load_training_segments, summary_table, write_outputs
+from pipeline.track.stage import load_test_references, load_training_segments, summary_table, write_outputs, write_skipped
 
 __all__ = [
     "CONTROLLERS",
@@ -43,4 +43,5 @@ __all__ = [
     "summary_table",
     "tracking_metrics",
     "write_outputs",
+    "write_skipped",
 ]

@@ -30,6 +30,11 @@ from pipeline.errors import ConfigError, InputError
 PLANTS = ("suv", "identified")
 
 
+class PlantNotIdentified(InputError):
+    """The physics model fitted to the car is not a plant to drive: the training data do not identify the
+    car (a stiffness group on its bound, `ddk.baselines.physics`). The track stage records it as skipped."""
+
+
 class Plant(Protocol):
     def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0) -> np.ndarray: ...
 
@@ -128,10 +133,15 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
     if cfg.steering_ratio is None or abs(cfg.steering_ratio - ratio) > 1e-9:
         raise ConfigError(f"{physics_dir}: the physics model was fitted with steering ratio {cfg.steering_ratio}, the profile says {ratio}")
     plaus = model.summary.get("plausibility") or plausibility(model)
+    ident = model.summary.get("identification") or {}
+    if ident.get("identified") is False:
+        raise PlantNotIdentified(physics_dir, f"no identified plant: {ident.get('why') or 'the fit did not identify the car'}")
     try:
         bicycle = model.params.to_params(mass, lf, lr, ratio, v_min=cfg.v_min)
-    except ValueError as exc:
-        raise InputError(physics_dir, f"the fitted physics model is not a car ({exc}); it cannot serve as the identified plant") from None
+    except ValueError as exc:  # a model fitted before the bounded fit (ddk.baselines.physics) may be one
+        raise PlantNotIdentified(
+            physics_dir, f"no identified plant: the fitted physics model is not a car ({exc}); refit it (ddk baseline physics)"
+        ) from None
     return TrackedCar(
         kind="identified",
         name="identified plant (the physics baseline fitted to this car's training split)",

@@ -79,6 +79,18 @@ def write_outputs(out: str | Path, metrics: dict, traces: dict, references: list
     return written
 
 
+def write_skipped(out: str | Path, plant: dict, why: str) -> list[str]:
+    """The track stage's folder when no closed loop could run (`Tracking.skipped`): metrics.json and report.md say
+    why, plots/ is empty; every output DVC expects is there, so the report still follows."""
+    metrics = tracking.tracking_dict([], {}, [], plant=plant) | {"skipped": why}
+    validate(Tracking, metrics, "track metrics")
+    with tracking.writer(out) as w:
+        w.write_json(tracking.METRICS, metrics)
+        w.write_text(tracking.REPORT, f"# Closed-loop P2P tracking: skipped\n\n{why}\n")
+        (w.path / tracking.PLOTS).mkdir()
+    return [tracking.METRICS, tracking.REPORT]
+
+
 def _write_plots(out: Path, traces: dict, references: list[Reference]) -> list[str]:
     written = []
     for ref in references:

@@ -634,3 +634,35 @@ def test_the_report_names_the_latent_pose_rows_as_evaluate_does() -> None:
     from pipeline.report import findings
 
     assert findings.LATENT_POSE_SUFFIX == evaluate.LATENT_POSE_SUFFIX and findings.SUBSYSTEM_SUFFIX == evaluate.SUBSYSTEM_SUFFIX
+
+
+def test_a_plant_the_data_do_not_identify_is_skipped_by_track_and_said_by_the_report(inputs: dict[str, Path], tmp_path: Path) -> None:
+    """`ddk track --plant identified` on a physics model fitted to data that do not identify the car (issue 19)
+    exits 0 with a skipped output (every file DVC expects), and the report says what was skipped and why."""
+    from ddk.baselines.physics import PhysicsConfig, fit
+    from pipeline.artifacts.models import save_model
+    from pipeline.artifacts.tracking import read_tracking
+    from tests.ddk.test_physics import TRUE, _poorly_excited
+    from tests.helpers.cli import ddk
+
+    profile = Path(__file__).resolve().parents[2] / "pipeline/synth/suv_profile.yaml"  # steering ratio 16, as TRUE's
+    model = fit(_poorly_excited(), PhysicsConfig(steering_ratio=TRUE["ratio"], lf=1.35, lr=1.55))
+    assert model.summary["identification"]["identified"] is False
+    save_model(model, tmp_path / "physics", "baseline")
+    tdir, params = tmp_path / "track", tmp_path / "params.yaml"
+    params.write_text(PLAN_CSV)
+    res = ddk(
+        "track", "--plant", "identified", "--physics", tmp_path / "physics", "--profile", profile,
+        "--episodes", tmp_path, "--out", tdir, "--params", params,
+    )  # fmt: skip
+    assert res.code == 0, res.describe()
+    said = " ".join(" ".join(res.lines).split())  # the console wraps long lines
+    assert said.startswith("track skipped:") and "do not identify" in said
+    tr = read_tracking(tdir)
+    assert tr.tracking.skipped and "do not identify" in tr.tracking.skipped and not tr.tracking.runs and not tr.plots
+    assert (tdir / "plots").is_dir() and (tdir / "report.md").is_file()
+    md = run_report(inputs["ev"], None, None, params, tmp_path / "out", track=tdir).read_text()
+    rows = {r[0]: r for r in _table_after(md, "## Stages: what ran and why")[1:]}
+    assert rows["track"][1] == "**skipped**" and "do not identify" in rows["track"][3]
+    assert "## Closed-loop tracking: skipped" in md and "## Closed-loop tracking (paper Table IX layout)" not in md
+    assert "## Comparison" in md  # the stages that worked are all there
