@@ -184,20 +184,11 @@ stages:
 
   evaluate:
     cmd: >-
-      ddk evaluate --episodes data/episodes
-      --model models/ddk --model models/ddk_paper --model models/wddk --model models/deepedmd --model models/lran
-      --model models/edmdc --model models/physics --model models/constant_velocity
+      ddk evaluate --episodes data/episodes --models models
       --out results/evaluate --params params.yaml
-    deps:
+    deps:                               # models: the folder; the command scores the models params.yaml lists
       - data/episodes
-      - models/ddk
-      - models/ddk_paper
-      - models/wddk
-      - models/deepedmd
-      - models/lran
-      - models/edmdc
-      - models/physics
-      - models/constant_velocity
+      - models
       - pipeline/evaluate.py
       - pipeline/plots.py
       - pipeline/artifacts
@@ -222,6 +213,7 @@ stages:
       - ddk/baselines
     params:
       - evaluate
+      - models
     outs:
       - results/evaluate/plots
       - results/evaluate/windows.csv
@@ -353,14 +345,7 @@ stages:
       - data/ingested/report.json
       - data/ingested/manifest.json
       - data/episodes/report.json
-      - models/ddk
-      - models/ddk_paper
-      - models/wddk
-      - models/deepedmd
-      - models/lran
-      - models/edmdc
-      - models/physics
-      - models/constant_velocity
+      - models                          # the folder; the report shows the models params.yaml lists
       - pipeline/report
       - pipeline/artifacts
       - pipeline/plan.py
@@ -372,5 +357,6 @@ stages:
       - pipeline/cli/report.py
     params:
       - pipeline
+      - models
     outs:
       - results/report

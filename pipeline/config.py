@@ -78,6 +78,13 @@ class ModelsConfig:
     baselines: tuple[Str, ...] = ("edmdc", "physics", "constant_velocity")  # ddk baseline NAME
 
 
+def model_names(path: Path | None) -> list[str]:
+    """The models the pipeline makes, in the order evaluate scores them: `models.koopman`, then `models.baselines`
+    (what evaluate and the report read instead of a list in dvc.yaml, so that the list is params.yaml's alone)."""
+    cfg = build_section(ModelsConfig, path, "models")
+    return [*cfg.koopman, *cfg.baselines]
+
+
 def section_class(section: str) -> type | None:
     """The config class of a params section (None: no single class)."""
     import importlib

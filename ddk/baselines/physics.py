@@ -444,8 +444,8 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     refined = None
     if config.refine:
         lat, lon_x, refined_bound, refined = _refine(lat, lon_x, d, config)
-        if refined_bound is not None:
-            at_bound = at_bound | refined_bound
+        if refined_bound is not None:  # the refinement's own optimum decides (it may leave the linear fit's bound)
+            at_bound = refined_bound
     params = _coefficients(lat, lon_x, config)
     physical = {g: float(v) for g, v in zip(GROUPS, lat)} if geometry else {}
     model = BicycleModel(params, config, vx_ref=float(np.median(vx)))

@@ -15,20 +15,28 @@ from pipeline.cli.progress import StageProgress
 @stage
 def evaluate(
     episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder (windows.parquet, <split>.parquet).")],
-    model: Annotated[list[Path], typer.Option("--model", help="A model directory; repeat for several. Name = folder name.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder for metrics, curves and plots.")],
+    model: Annotated[list[Path] | None, typer.Option("--model", help="A model directory; repeat for several. Name = folder name.")] = None,
+    models_dir: Annotated[
+        Path | None, typer.Option("--models", help="A folder of model directories: scores params.yaml's models: (koopman, then baselines) in it.")
+    ] = None,
     params: ParamsOption = None,
 ) -> None:
     """Score each model on the stored evaluation windows at 2 s / 4 s / 10 s.
 
     Example: ddk evaluate --episodes data/episodes --model models/ddk --model models/edmdc --out results/evaluate
+    (or --models models: the models params.yaml lists)
     """
-    from pipeline.config import build_section
+    from pipeline.config import build_section, model_names
+    from pipeline.errors import ConfigError
     from pipeline.evaluate import EvaluateConfig, horizon_key, run_evaluate
 
     path = params_file(params)
     cfg = build_section(EvaluateConfig, path, "evaluate")
-    models = load_models(model, "evaluate")
+    dirs = list(model or []) + ([models_dir / name for name in model_names(path)] if models_dir is not None else [])
+    if not dirs:
+        raise ConfigError("evaluate: no models (give --model DIR, or --models FOLDER with params.yaml's models: listing some)")
+    models = load_models(dirs, "evaluate")
     with StageProgress("evaluate", unit="windows scored", console=console) as bar:
         metrics = run_evaluate(episodes, models, out, cfg, progress=lambda i, n: bar.update(i, total=n))
     longest = horizon_key(max(cfg.horizons))

@@ -28,7 +28,7 @@ from pipeline.artifacts.replay import ReplayResult, read_replay
 from pipeline.artifacts.results import Metrics
 from pipeline.artifacts.tracking import TrackingFolder, read_tracking
 from pipeline.channels import STATE
-from pipeline.config import read_params
+from pipeline.config import model_names, read_params
 from pipeline.plan import PLANT_MODEL, explain
 from pipeline.report.findings import LATENT_POSE_SUFFIX, automatic_reading, model_roles
 from pipeline.report.markdown import (
@@ -203,6 +203,10 @@ def run_report(
     ev = read_evaluation(evaluate_dir)
     metrics, summary = ev.metrics, ev.summary
     dirs = model_dirs(models_dirs)
+    if isinstance(params, Mapping) and "models" in params:
+        # Only the models params.yaml lists: a folder an earlier model list left under models/ is not this pipeline's.
+        listed = set(model_names(params_path))
+        dirs = {name: d for name, d in dirs.items() if name in listed}
     infos = {name: model_summary(d) for name, d in dirs.items()}
     ingest = IngestedFolder(stage_folder(ingest_report, "report.json")).report if ingest_report is not None else None
     plan = plan_rows(params)
