@@ -208,3 +208,41 @@ def test_default_pipeline_on_the_production_recording(tmp_path: Path) -> None:
     replay = json.loads((work / "results/evaluate/replay/summary.json").read_text())
     assert replay["frames"]["received"] == replay["frames"]["read"] > 0 and replay["windows"]["scored"] > 0
     assert "didn't change, skipping" in _run(["dvc", "repro"], work)
+
+
+def test_readme_your_own_car_with_a_poor_physics_fit_and_a_short_model_list(tmp_path: Path) -> None:
+    # Issue 19: the README's flow as written, on data whose physics fit is poor (the profile's lf, lr swapped, the
+    # centre of gravity on the wrong axle: plain least squares gave Cr/m = -237 on these logs) and with the model
+    # list cut to one Koopman model and two baselines (once a missing-dependency failure). Oracles: dvc.lock (what
+    # ran), the physics model's own parameters (a car: every stiffness group >= 0), the track folder and report.
+    work = _fresh_repo(tmp_path / "repo")
+    cmds = readme_commands()
+    for cmd in cmds[:-1]:
+        cmd = cmd.replace("ddk demo-car --out mycar", "ddk demo-car --out mycar --duration 120")
+        cmd = cmd.replace("--vehicle lf=1.02 --vehicle lr=1.58", "--vehicle lf=1.58 --vehicle lr=1.02")
+        cmd = cmd.replace("ddk init ", "ddk init --block-s 20 ") if cmd.startswith("ddk init ") else cmd  # 2-minute logs
+        _run(cmd, work)
+    params = yaml.safe_load((work / "params.yaml").read_text())
+    short = {"models": {"koopman": ["ddk"], "baselines": ["physics", "constant_velocity"]}}
+    (work / "params.yaml").write_text(yaml.safe_dump(merge(merge(params, short), SMALL), sort_keys=False))
+    _commit(work)
+    _run(shlex.split(cmds[-1]), work)
+    stages = _stages(work)
+    assert {"train@ddk", "baseline@physics", "baseline@constant_velocity", "evaluate", "track@identified", "report"} <= stages
+    assert not {s for s in stages if s.startswith(("train@", "baseline@"))} - {"train@ddk", "baseline@physics", "baseline@constant_velocity"}
+    assert set(json.loads((work / "results/evaluate/metrics.json").read_text())) >= {"ddk", "physics", "constant_velocity"}
+    physics = json.loads((work / "models/physics/config.json").read_text())
+    groups = physics["training"]["physical_groups"]
+    assert physics["config"]["lf"] == pytest.approx(1.58) and min(groups.values()) >= 0
+    ident = physics["training"]["identification"]
+    track = json.loads((work / "results/evaluate/track/metrics.json").read_text())
+    report = (work / "results/report/report.md").read_text()
+    assert "## Comparison" in report and "### physics" in report
+    if ident["identified"]:  # a car with valid parameters, driven in closed loop
+        _assert_identified(work)
+    else:  # skipped, and said
+        assert track["skipped"] and "do not identify" in track["skipped"] and not track["runs"]
+        assert "## Closed-loop tracking: skipped" in report and "do not identify" in report
+        rows = [line for line in report.splitlines() if line.startswith("| track |")]
+        assert rows and "**skipped**" in rows[0]
+    assert "Running stage" not in _run(["dvc", "repro"], work)  # nothing reruns: the skipped output is a real output
