@@ -374,3 +374,45 @@ stages:
       - pipeline
     outs:
       - results/report
+
+  export:
+    foreach: ${export.formats}          # [] (the default) runs nothing; [onnx, fmu]: models/ddk for other tools
+    do:
+      cmd: ddk export ${item} --model models/ddk --out results/export/ddk.${item}
+      deps:
+        - models/ddk
+        - ddk/export
+        - pipeline/artifacts
+        - pipeline/cli/_common.py
+        - pipeline/cli/export.py      # its mpc command (not a stage item) builds track's tracker: hence track's code below
+        - ddk/bicycle.py
+        - ddk/channels.py
+        - ddk/config.py
+        - ddk/frames.py
+        - ddk/kinematics.py
+        - ddk/koopman.py
+        - ddk/ltv_mpc.py
+        - ddk/mlp.py
+        - ddk/model.py
+        - ddk/model_config.py
+        - ddk/modelfile.py
+        - ddk/mpc.py
+        - ddk/mpc_linearised.py
+        - ddk/mpc_problem.py
+        - ddk/mpc_solver.py
+        - ddk/normalise.py
+        - ddk/predictor.py
+        - ddk/pure_pursuit.py
+        - ddk/readout.py
+        - pipeline/channels.py
+        - pipeline/config.py
+        - pipeline/plan.py
+        - pipeline/plots.py
+        - pipeline/workers.py
+        - pipeline/episodes
+        - pipeline/profile
+        - pipeline/report
+        - pipeline/synth
+        - pipeline/track
+      outs:
+        - results/export/ddk.${item}

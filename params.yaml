@@ -102,6 +102,9 @@ evaluate:
 
 report: {}
 
+export:
+  formats: []              # [onnx, fmu]: models/ddk for other tools
+
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]

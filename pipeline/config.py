@@ -41,6 +41,7 @@ SECTION_CONFIGS: dict[str, str | None] = {
     "track": "pipeline.track:TrackConfig",
     "baselines": None,
     "replay": "pipeline.replay:ReplayConfig",
+    "export": "pipeline.config:ExportConfig",
 }
 SECTIONS = tuple(SECTION_CONFIGS)
 
@@ -76,6 +77,13 @@ class ModelsConfig:
 
     koopman: tuple[Str, ...] = ("ddk", "ddk_paper", "wddk", "deepedmd", "lran")  # ddk train --variant NAME
     baselines: tuple[Str, ...] = ("edmdc", "physics", "constant_velocity")  # ddk baseline NAME
+
+
+@config(section="export")
+class ExportConfig:
+    """The `export:` section: which exports of models/ddk the optional export stage writes (dvc.yaml's foreach list)."""
+
+    formats: tuple[Literal["onnx", "fmu"], ...] = ()  # [] = the stage does not run; results/export/ddk.<format>
 
 
 def section_class(section: str) -> type | None:

@@ -33,12 +33,13 @@ CLI = {
     "replay": "replay",
     "track": "track",
     "report": "report",
+    "export": "export",
 }
 # Modules a stage loads by name through ddk.registry (import_module of a loader's module, no import statement):
 # evaluate loads every kind it is given (all of the registry's loaders), replay the Koopman model, track the
 # Koopman model and the physics plant.
 LOADS_ALL_MODELS = {"evaluate"}
-LOADED_BY_NAME = {"replay": ["ddk.model"], "track": ["ddk.model", "ddk.baselines.physics"]}
+LOADED_BY_NAME = {"export": ["ddk.model"], "replay": ["ddk.model"], "track": ["ddk.model", "ddk.baselines.physics"]}
 EXEMPT = {
     "pipeline/__init__.py",
     "ddk/__init__.py",

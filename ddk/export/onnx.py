@@ -125,7 +125,7 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
     tmp = out.with_name(out.name + ".tmp")
     with torch.no_grad():
         program = torch.onnx.export(
-            step, example, input_names=list(INPUTS), output_names=list(OUTPUTS), dynamic_shapes=shapes, opset_version=OPSET, dynamo=True
+            step, example, input_names=list(INPUTS), output_names=list(OUTPUTS), dynamic_shapes=shapes, opset_version=OPSET, dynamo=True, verbose=False
         )
     assert program is not None
     proto = program.model_proto

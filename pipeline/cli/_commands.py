@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "init": "init",
     "profile": "profile",
     "demo-car": "demo_car",
+    "export": "export",
 }
 
 

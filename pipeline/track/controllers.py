@@ -179,6 +179,17 @@ def _encoder(model: LatentLinearModel) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str | None = None, pose: str | None = None) -> Built:
+    tracker = ddk_tracker(setup, horizon, output, pose)
+
+    def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
+        out, plan = tracker.step(s, ref, u)
+        return out, plan.solve_time_s
+
+    return ctl, (lambda: dict(tracker.solver.fallbacks))
+
+
+def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str | None = None) -> DdkTracker:
+    """The DDK-MPC tracker the track stage runs (output and pose default to track's): also what `ddk export mpc` exports."""
     model, norm = setup.model, setup.normalisation
     if model is None or norm is None:
         raise ConfigError("track: controller 'ddk' needs a model and its normalisation")
@@ -206,12 +217,7 @@ def ddk_controller(setup: Setup, horizon: int, reference: Reference, output: str
         )
     else:  # the paper's C, or C_ls with the pose read from z
         tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
-
-    def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
-        out, plan = tracker.step(s, ref, u)
-        return out, plan.solve_time_s
-
-    return ctl, (lambda: dict(tracker.solver.fallbacks))
+    return tracker
 
 
 def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
