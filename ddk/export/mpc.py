@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
+from ddk.mlp import mlp_layers
+from ddk.model import KoopmanPredictor
 from ddk.mpc import DdkTracker
 from ddk.mpc_linearised import KinematicTracker, LinearisedTracker
 from ddk.mpc_solver import _Daqp
-from ddk.mlp import mlp_layers
-from ddk.model import KoopmanPredictor
 
 MAGIC = b"DDKMPC1\0"
 NAME_BYTES = 32

@@ -42,6 +42,15 @@ OPSET = 18
 class OneStep(nn.Module):
     """The graph's computation in torch (float64), from a loaded `KoopmanPredictor`'s network."""
 
+    # buffers (register_buffer), typed for mypy
+    At: torch.Tensor
+    Bt: torch.Tensor
+    s_center: torch.Tensor
+    s_scale: torch.Tensor
+    u_center: torch.Tensor
+    u_scale: torch.Tensor
+    half_dt: torch.Tensor
+
     def __init__(self, model: KoopmanPredictor, dt: float = DT) -> None:
         super().__init__()
         self.net = model.net
@@ -125,7 +134,14 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
     tmp = out.with_name(out.name + ".tmp")
     with torch.no_grad():
         program = torch.onnx.export(
-            step, example, input_names=list(INPUTS), output_names=list(OUTPUTS), dynamic_shapes=shapes, opset_version=OPSET, dynamo=True, verbose=False
+            step,
+            example,
+            input_names=list(INPUTS),
+            output_names=list(OUTPUTS),
+            dynamic_shapes=shapes,
+            opset_version=OPSET,
+            dynamo=True,
+            verbose=False,
         )
     assert program is not None
     proto = program.model_proto

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from pipeline.cli._common import ParamsOption, app, console, load_models, params_file, stage
+
+if TYPE_CHECKING:  # the model module imports torch: not at CLI start-up (tests/cli/test_startup.py)
+    from ddk.model import KoopmanPredictor
 
 export_app = typer.Typer(name="export", help="Export a trained DDK: ONNX graph, FMI co-simulation FMU, DDK-MPC's QP for C.", no_args_is_help=True)
 app.add_typer(export_app, name="export")
@@ -15,7 +18,7 @@ app.add_typer(export_app, name="export")
 ModelOption = Annotated[Path, typer.Option("--model", help="The trained Koopman model directory (e.g. models/ddk).")]
 
 
-def _koopman(model: Path, command: str):  # -> ddk.model.KoopmanPredictor (imported lazily: tests/cli/test_startup.py)
+def _koopman(model: Path, command: str) -> KoopmanPredictor:
     from ddk.model import KoopmanPredictor
     from pipeline.errors import ModelFileError
 
@@ -64,7 +67,9 @@ def fmu(
 @stage
 def mpc(
     model: ModelOption,
-    episodes: Annotated[Path, typer.Option("--episodes", help="Episodes folder: the normalisation and the training segments the read-out is fitted on.")],
+    episodes: Annotated[
+        Path, typer.Option("--episodes", help="Episodes folder: the normalisation and the training segments the read-out is fitted on.")
+    ],
     out: Annotated[Path, typer.Option("--out", help="The DDK-MPC file to write (docs/contracts.md).")],
     params: ParamsOption = None,
     horizon: Annotated[int | None, typer.Option("--horizon", help="N_p = N_c; default the first of track.horizons.")] = None,
@@ -91,7 +96,9 @@ def mpc(
         raise ConfigError("track.output linearised re-linearises the read-out every step: no fixed QP to export (use least_squares or paper)")
     net = _koopman(model, "export mpc")
     _, norm = load_test_references(episodes, cfg)
-    setup = Setup(cfg, tracked_car(plant, physics, profile, cfg.dt_sim), norm, net, load_training_segments(episodes) if cfg.output == "least_squares" else None)
+    setup = Setup(
+        cfg, tracked_car(plant, physics, profile, cfg.dt_sim), norm, net, load_training_segments(episodes) if cfg.output == "least_squares" else None
+    )
     n_p = horizon if horizon is not None else cfg.horizons[0]
     pose = "latent" if cfg.output == "least_squares" else None
     if cfg.output == "least_squares" and cfg.pose == "kinematic":

@@ -281,3 +281,17 @@ def track_section(tracking: Tracking) -> str:
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
     return text + "\n\n" + table_ix(rows)
+
+
+def exports_section(model_dir: str = "models/ddk") -> str:
+    """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export)."""
+    rows = [
+        ["ONNX one-step map", f"`ddk export onnx --model {model_dir} --out ddk.onnx`", "onnxruntime, any ONNX runtime; SI in and out"],
+        ["FMU (FMI co-simulation, 20 ms)", f"`ddk export fmu --model {model_dir} --out ddk.fmu`", "Simulink, CarMaker, Dymola, OpenModelica, fmpy"],
+        ["DDK-MPC QP for C", f"`ddk export mpc --model {model_dir} --episodes data/episodes --out ddk_mpc.bin`", "ddk/export/c/mpc_step.c with DAQP"],
+    ]
+    return (
+        "## Use the model elsewhere\n\n"
+        + markdown_table(["export", "command", "runs in"], rows)
+        + "\n(params.yaml `export.formats: [onnx, fmu]` makes `dvc repro` write the first two to results/export.)\n"
+    )

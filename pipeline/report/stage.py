@@ -41,7 +41,7 @@ from pipeline.report.markdown import (
     markdown_table,
 )
 from pipeline.report.models import eigenvalue_section, models_table
-from pipeline.report.sections import ingest_section, provenance, replay_section, track_section
+from pipeline.report.sections import exports_section, ingest_section, provenance, replay_section, track_section
 
 STAGE = "report"
 STEP_PLOT = "step_error.png"  # evaluate's per-step plot
@@ -247,6 +247,8 @@ def run_report(
         if STEP_PLOT in by_name:
             md.append("![Error at each prediction step from step 0, all models](plots/step_error.png)\n")
         md.append(step_section(ev))
+        if "ddk" in summary.models:  # the trained DDK of this run can leave Python (ddk export)
+            md.append(exports_section())
         windows_png = [p for p in pngs if p.name.startswith("window")]
         others = [p for p in pngs if p.name not in ("rmse_vs_horizon.png", STEP_PLOT, "eigenvalues.png") and p not in windows_png]
         if windows_png or others:

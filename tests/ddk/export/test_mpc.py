@@ -37,7 +37,9 @@ def _tracker(model, anchor: bool, least_squares: bool) -> DdkTracker:
         C, d = fit_readout(model.encode(S[:, None, :]), S + 0.1 * rng.normal(size=S.shape))
     latent = LatentModel(A=model.A, B=model.B, m=6, encode=encode, C=C, d=d)
     # weights small enough that the untrained model's moves stay inside the bounds on most steps (bounds active on some)
-    cfg = MpcSettings(q=(1.0, 1.0, 1.0, 0.1, 0.1, 0.1), r=(30.0, 30.0), u_min=(-3.0, -1.0), u_max=(3.0, 1.0), du_min=(-0.2, -0.2), du_max=(0.2, 0.2)).with_horizon(N_P)
+    cfg = MpcSettings(
+        q=(1.0, 1.0, 1.0, 0.1, 0.1, 0.1), r=(30.0, 30.0), u_min=(-3.0, -1.0), u_max=(3.0, 1.0), du_min=(-0.2, -0.2), du_max=(0.2, 0.2)
+    ).with_horizon(N_P)
     return DdkTracker(latent, model.normalisation, cfg, u_phys_min=U_PHYS[0], u_phys_max=U_PHYS[1], anchor=anchor)
 
 
@@ -47,7 +49,9 @@ def _recorded(tracker: DdkTracker, steps: int = 40) -> tuple[np.ndarray, np.ndar
     rng = np.random.default_rng(9)
     t = np.arange(steps + N_P + 1) * 0.02
     R, v = 30.0, 10.0
-    path = np.column_stack([R * np.sin(v * t / R), R * (1 - np.cos(v * t / R)), v * t / R + 3.0, np.full_like(t, v), np.zeros_like(t), np.full_like(t, v / R)])
+    path = np.column_stack(
+        [R * np.sin(v * t / R), R * (1 - np.cos(v * t / R)), v * t / R + 3.0, np.full_like(t, v), np.zeros_like(t), np.full_like(t, v / R)]
+    )
     lines, moves, u = [], [], np.zeros(2)
     for k in range(steps):
         state = path[k] + rng.normal(0, [0.3, 0.3, 0.05, 0.5, 0.1, 0.02])

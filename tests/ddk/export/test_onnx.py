@@ -46,7 +46,12 @@ def _canonical_paper(directory: Path) -> KoopmanPredictor:
     torch.manual_seed(5)
     cfg = ModelConfig(K=9, c=2, encoder_hidden=(8,), decoder_hidden=(8,), readout="paper", canonical_frame=True, pose="latent")
     norm = Normalisation(
-        ("x", "y", "yaw", "vx", "vy", "yaw_rate"), ("steer", "pedal"), np.zeros(6), np.array([20, 20, 1, 10, 1, 0.5]), np.zeros(2), np.array([2.0, 1.0])
+        ("x", "y", "yaw", "vx", "vy", "yaw_rate"),
+        ("steer", "pedal"),
+        np.zeros(6),
+        np.array([20, 20, 1, 10, 1, 0.5]),
+        np.zeros(2),
+        np.array([2.0, 1.0]),
     )
     save(KoopmanNet(cfg, kind="ddk_paper"), norm, directory)
     return load(directory)
