@@ -41,6 +41,7 @@ SECTION_CONFIGS: dict[str, str | None] = {
     "track": "pipeline.track:TrackConfig",
     "baselines": None,
     "replay": "pipeline.replay:ReplayConfig",
+    "export": "pipeline.config:ExportConfig",
 }
 SECTIONS = tuple(SECTION_CONFIGS)
 
@@ -83,6 +84,13 @@ def model_names(path: Path | None) -> list[str]:
     (what evaluate and the report read instead of a list in dvc.yaml, so that the list is params.yaml's alone)."""
     cfg = build_section(ModelsConfig, path, "models")
     return [*cfg.koopman, *cfg.baselines]
+
+
+@config(section="export")
+class ExportConfig:
+    """The `export:` section: which exports of models/ddk the optional export stage writes (dvc.yaml's foreach list)."""
+
+    formats: tuple[Literal["onnx", "fmu"], ...] = ()  # [] = the stage does not run; results/export/ddk.<format>
 
 
 def section_class(section: str) -> type | None:
