@@ -8,7 +8,6 @@ hands them to `ddk.train.train`.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import os
 from collections.abc import Callable
@@ -20,26 +19,12 @@ from ddk.model import VARIANTS, ModelConfig
 from ddk.train import TrainConfig, TrainResult, train
 from pipeline.artifacts import models
 from pipeline.artifacts.episodes import EpisodesFolder
-from pipeline.artifacts.folder import AtomicFile
 from pipeline.errors import ConfigError, InputError
-
-CURVE_NAME = "training_curve.csv"
 
 
 def read_episodes(episodes: EpisodesFolder, split: str) -> list[tuple[np.ndarray, np.ndarray]]:
     """One split as a list of (states (T, 6), controls (T, 2)) arrays, physical, episode order (checked by the layer)."""
     return [(e.states, e.controls) for e in episodes.episodes(split)]
-
-
-def write_curve(history: list[dict[str, float]], path: Path) -> None:
-    """The training curve for `dvc plots`: one row per epoch, epoch, train_loss, val_loss first (written atomically)."""
-    first = ["epoch", "train_loss", "val_loss"]
-    cols = first + [k for k in (history[0] if history else {}) if k not in first]
-    with AtomicFile(path) as tmp, tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        for row in history:
-            w.writerow({k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in row.items()})
 
 
 def run_train(
@@ -80,7 +65,7 @@ def run_train(
         with models.writer(out_dir, "train") as w:  # a sealed model folder, renamed into place
             result.predictor.save(w.path)
             if curve_path is None:
-                write_curve(result.history, w.path / CURVE_NAME)
+                models.write_training_curve(result.history, w.path / models.TRAINING_CURVE)
         if curve_path is not None:
-            write_curve(result.history, Path(curve_path))
+            models.write_training_curve(result.history, Path(curve_path))
     return result

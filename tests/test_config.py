@@ -134,7 +134,12 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
     from ddk.errors import DdkError
     from pipeline.baselines import WindowConfig
 
-    internal = {"_Handover", "TimeBaseError", "BusConflict", "StuckClock"}  # caught inside pipeline/ and reported as an InputError (by name: modules move)
+    internal = {
+        "_Handover",
+        "TimeBaseError",
+        "BusConflict",
+        "StuckClock",
+    }  # caught inside pipeline/ and reported as an InputError (by name: modules move)
     found = []
     for pkg in (ddk, pipeline):
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):

@@ -11,6 +11,7 @@ whose files all match.
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,11 +21,13 @@ import numpy as np
 
 from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.predictor import Predictor
-from pipeline.artifacts.folder import FolderWriter, StageFolder
+from pipeline.artifacts.folder import AtomicFile, FolderWriter, StageFolder
 from pipeline.artifacts.results import Record, validate
 from pipeline.errors import ConfigError, InputError
 
 STAGE = "model"  # a model folder is written by the train or the baseline stage
+TRAINING_CURVE = "training_curve.csv"  # inside the model folder when the train stage is given no --curve
+CURVE_FIRST = ("epoch", "train_loss", "val_loss")  # the columns `dvc plots` reads, first in every row
 
 
 def writer(out_dir: str | Path, stage: str) -> FolderWriter:
@@ -203,3 +206,21 @@ def model_summary(directory: str | Path) -> ModelSummary:
         pose=(cfg.model or {}).get("pose"),
         pose_choice=tr.pose,
     )
+
+
+def write_training_curve(history: Sequence[Mapping[str, float]], path: Path) -> None:
+    """The training curve for `dvc plots`: one row per epoch, epoch, train_loss, val_loss first, then what else the
+    loop recorded (written atomically). Refused: a row without the first three, or an epoch column that does not count
+    1, 2, ... (a curve whose plot would lie about the training); a NaN loss is written as recorded."""
+    for i, row in enumerate(history):
+        missing = [k for k in CURVE_FIRST if k not in row]
+        if missing:
+            raise InputError(path, f"epoch row {i + 1} lacks {', '.join(missing)}")
+        if row["epoch"] != i + 1:
+            raise InputError(path, f"row {i + 1} is epoch {row['epoch']}: the epochs must count 1, 2, ...")
+    cols = list(CURVE_FIRST) + [k for k in (history[0] if history else {}) if k not in CURVE_FIRST]
+    with AtomicFile(path) as tmp, tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for row in history:
+            w.writerow({k: (f"{v:.8g}" if isinstance(v, float) else v) for k, v in row.items()})

@@ -177,3 +177,19 @@ def test_truth_with_other_columns_is_refused_naming_the_file(tmp_path: Path) -> 
         with synth.writer(tmp_path / "s") as w:
             synth.write_truth(ints, w.file("truth/e.parquet"))
     assert not (tmp_path / "s").exists()
+
+
+def test_the_training_curve_round_trips_and_refuses_a_curve_that_would_plot_wrong(tmp_path: Path) -> None:
+    from pipeline.artifacts.models import write_training_curve
+
+    rows = [{"epoch": 1, "train_loss": 2.5, "val_loss": 3.0, "lr": 0.003}, {"epoch": 2, "train_loss": 1.25, "val_loss": float("nan"), "lr": 0.001}]
+    path = tmp_path / "curve.csv"
+    write_training_curve(rows, path)
+    with path.open() as f:
+        back = list(csv.DictReader(f))
+    assert [list(r) for r in back] == [["epoch", "train_loss", "val_loss", "lr"]] * 2
+    assert [float(r["train_loss"]) for r in back] == [2.5, 1.25] and back[1]["val_loss"] == "nan"
+    with pytest.raises(InputError, match="curve.csv: epoch row 1 lacks val_loss"):
+        write_training_curve([{"epoch": 1, "train_loss": 1.0}], tmp_path / "curve.csv")
+    with pytest.raises(InputError, match="row 2 is epoch 3"):
+        write_training_curve([rows[0], {**rows[1], "epoch": 3}], tmp_path / "curve.csv")
