@@ -56,8 +56,9 @@ def fmu(
     """
     from ddk.export.fmu import export_fmu
 
+    _koopman(model, "export fmu")  # a sealed folder of a Koopman model, checked as every stage checks it
     path = export_fmu(model, out)
-    console.print(f"wrote {path}")
+    console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
 
 @export_app.command("mpc")

@@ -1,0 +1,57 @@
+"""`ddk export onnx|fmu` as a user types them: a sealed model folder in, a file that its own runtime runs out; a
+folder that is no Koopman model, or not sealed, is a one-line error naming it and writes nothing."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+from tests.helpers.cli import clean_error, ddk
+from tests.helpers.models import tiny_koopman
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tiny_koopman(tmp_path_factory.mktemp("m") / "ddk")
+
+
+def test_export_onnx_writes_a_graph_onnxruntime_runs(model: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ddk.onnx"
+    res = ddk("export", "onnx", "--model", model, "--out", out)
+    assert res.code == 0, res.describe()
+    assert "wrote" in " ".join(res.lines) and out.is_file()
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    names = {i.name for i in sess.get_inputs()}
+    assert {"history", "state", "control"} <= names
+    # oracle: the untrained model's normalisation is the identity and step 0 of DDK is the state itself
+    s0 = np.array([[1.0, -2.0, 0.3, 12.0, 0.1, 0.02]])
+    feeds = {i.name: np.zeros([d if isinstance(d, int) else 1 for d in i.shape]) for i in sess.get_inputs()}
+    feeds["history"] = np.repeat(s0[:, None], feeds["history"].shape[1], axis=1)
+    feeds["state"] = s0
+    outs = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, feeds), strict=True))
+    np.testing.assert_allclose(outs["state_0"], s0, atol=1e-9)
+
+
+def test_export_fmu_writes_an_fmu_with_its_sources(model: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ddk.fmu"
+    res = ddk("export", "fmu", "--model", model, "--out", out)
+    assert res.code == 0, res.describe()
+    with zipfile.ZipFile(out) as z:
+        names = set(z.namelist())
+    assert "modelDescription.xml" in names and any(n.startswith("sources/") for n in names) and any(n.startswith("binaries/") for n in names)
+
+
+@pytest.mark.parametrize("command", ["onnx", "fmu"])
+def test_a_folder_that_is_not_a_sealed_koopman_model_is_one_line_naming_it(tmp_path: Path, command: str) -> None:
+    folder = tmp_path / "physics"
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps({"kind": "physics"}))
+    out = tmp_path / f"m.{command}"
+    res = ddk("export", command, "--model", folder, "--out", out)
+    clean_error(res, folder)
+    assert not out.exists()
