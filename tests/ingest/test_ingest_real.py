@@ -84,9 +84,11 @@ def test_two_buses_tx_and_extended_twins_give_the_clean_rows(tmp_path, drive, su
     # without buses: the radar frames would be merged; ingest refuses instead, naming the message and both channels
     with pytest.raises(LogFormatError, match=r"message \w+ is on channels .*: name its bus in the profile"):
         ingest_log(log, DBC, _profile(tmp_path, "nobus.yaml"), tmp_path / "c")
-    # counting transmitted frames (the ADAS zeros) changes the data: the rule is what keeps them out
-    tx = ingest_log(log, DBC, _profile(tmp_path, "tx.yaml", buses=buses, default_bus="powertrain", transmitted=True), tmp_path / "d")
-    assert tx.rejected["transmitted"] == 0 and not pd.read_parquet(tx.output).equals(pd.read_parquet(clean.output))
+    # counting transmitted frames (the ADAS zeros, each at the time of a received INS_Position with other data): two
+    # payloads of one message at one time, so every INS_Position frame is a conflicting_duplicate and x has no value:
+    # the transmitted rule is what keeps them out
+    with pytest.raises(LogFormatError, match=r"signal INS_Position\.\w+ has no value .*\d+ conflicting_duplicate"):
+        ingest_log(log, DBC, _profile(tmp_path, "tx.yaml", buses=buses, default_bus="powertrain", transmitted=True), tmp_path / "d")
 
 
 def test_all_frames_on_another_bus_names_the_real_culprit(tmp_path, drive):
