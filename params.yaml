@@ -83,7 +83,7 @@ train:
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
   horizon_gamma: 1.5        # L_mr step weight i^-gamma; 0 = paper
-  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg] (paper)
+  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg]
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
   variants:                 # overrides per variant
@@ -103,7 +103,7 @@ evaluate:
 report: {}
 
 export:
-  formats: []              # [onnx, fmu]: models/ddk for other tools
+  formats: []              # [onnx, fmu] of models/ddk
 
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
