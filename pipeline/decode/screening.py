@@ -186,7 +186,10 @@ def _channel_ok(plan: DecodePlan, code: np.ndarray, frames: FrameBatch) -> np.nd
     return allowed[np.maximum(code, 0), frames.channel]
 
 
-def _before_order(frames: FrameBatch, plan: DecodePlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+Before = tuple[np.ndarray, np.ndarray, np.ndarray]  # (reason, message code, DBC length) of each frame: `_before_order`
+
+
+def _before_order(frames: FrameBatch, plan: DecodePlan) -> Before:
     """The checks that need no state: (reason, message code, DBC length of each frame's message)."""
     n = len(frames)
     reason = np.zeros(n, np.int8)
@@ -207,16 +210,16 @@ def _before_order(frames: FrameBatch, plan: DecodePlan) -> tuple[np.ndarray, np.
     return reason, code, dbc_len
 
 
-def final_prefix(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None) -> int:
+def final_prefix(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None, pre: Before | None = None) -> int:
     """How many leading frames of `frames` screening can classify for good now.
 
     The frames from the first one at the latest time (of the last time base) on may still get
     a twin at that time in the next batch (`conflicting_duplicate` rejects both), so they wait;
     a later time, or a new time base, settles them. Frames before it cannot: a frame of their
-    time arriving later is out of order.
+    time arriving later is out of order. `pre`: `_before_order` of `frames`, when the caller has it.
     """
     state = state or ScreenState()
-    reason, _, _ = _before_order(frames, plan)
+    reason, _, _ = pre if pre is not None else _before_order(frames, plan)
     cand = np.flatnonzero(reason == 0)
     if not len(cand):
         return len(frames)
@@ -226,7 +229,7 @@ def final_prefix(frames: FrameBatch, plan: DecodePlan, backjump: float, state: S
     return int(cand[at_latest[0]]) if len(at_latest) else len(frames)
 
 
-def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None) -> Screened:
+def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: ScreenState | None = None, pre: Before | None = None) -> Screened:
     """Classify every frame: accepted, or rejected for the first reason of `REASONS` that applies.
 
     out_of_order: earlier than the latest accepted frame. A jump back of more than
@@ -240,7 +243,7 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
     """
     state = state or ScreenState()
     n = len(frames)
-    reason, code, dbc_len = _before_order(frames, plan)
+    reason, code, dbc_len = (a.copy() for a in pre) if pre is not None else _before_order(frames, plan)
     pos = np.maximum(code, 0)
     channels_seen = dict(state.channels_seen)
     _check_one_channel(plan, code, frames.channel, list(frames.channels), reason == 0, channels_seen)
@@ -407,12 +410,13 @@ class FrameScreen:
 
     def push(self, frames: FrameBatch) -> tuple[FrameBatch, Screened]:
         batch = frames if self._held is None or not len(self._held) else concat([self._held, frames])
-        k = final_prefix(batch, self.plan, self.backjump, self.state)
+        pre = _before_order(batch, self.plan)  # stateless per frame: computed once, the prefix's part reused below
+        k = final_prefix(batch, self.plan, self.backjump, self.state, pre)
         if len(batch) - k > self.max_held:
             t = float(batch.timestamp[k])
             raise StuckClock(f"{len(batch) - k} frames in a row carry the same time {t:g} s: the log's timestamps do not advance")
         self._held = batch.take(slice(k, len(batch)))
-        return self._screen(batch.take(slice(0, k)))
+        return self._screen(batch.take(slice(0, k)), (pre[0][:k], pre[1][:k], pre[2][:k]))
 
     def finish(self) -> tuple[FrameBatch, Screened]:
         batch = self._held if self._held is not None else empty_batch()
@@ -425,8 +429,8 @@ class FrameScreen:
             yield self.push(b)
         yield self.finish()
 
-    def _screen(self, batch: FrameBatch) -> tuple[FrameBatch, Screened]:
-        scr = screen_frames(batch, self.plan, self.backjump, self.state)
+    def _screen(self, batch: FrameBatch, pre: Before | None = None) -> tuple[FrameBatch, Screened]:
+        scr = screen_frames(batch, self.plan, self.backjump, self.state, pre)
         self.state = scr.state
         return batch, scr
 
