@@ -33,7 +33,7 @@ def ingest(tmp_path: Path, params: Path, logs: Path, *extra: str | Path):
     return ddk("ingest", "--logs", logs, "--out", tmp_path / "out", "--params", params, *extra)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 @pytest.mark.parametrize("fmt", [*CAN_FORMATS, "csv"])
 def test_an_empty_log_says_it_is_empty(tmp_path: Path, params: Path, outcome, fmt: str) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
@@ -44,7 +44,7 @@ def test_an_empty_log_says_it_is_empty(tmp_path: Path, params: Path, outcome, fm
     outcome("clean error", res)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 @pytest.mark.parametrize("fmt, words", [("asc", ("no CAN frame in it", "ASC")), ("trc", ("line 2",))])
 def test_a_text_log_with_no_frame_says_so(tmp_path: Path, params: Path, outcome, fmt: str, words: tuple[str, ...]) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
@@ -55,7 +55,7 @@ def test_a_text_log_with_no_frame_says_so(tmp_path: Path, params: Path, outcome,
     outcome("clean error", res)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 @pytest.mark.parametrize("fmt, words", [("blf", ("corrupt BLF",)), ("log", ("line 1",))])
 def test_a_binary_garbage_log_is_corrupt_not_missing_a_signal(tmp_path: Path, params: Path, outcome, fmt: str, words: tuple[str, ...]) -> None:
     log = tmp_path / "logs" / f"a.{fmt}"
@@ -66,7 +66,7 @@ def test_a_binary_garbage_log_is_corrupt_not_missing_a_signal(tmp_path: Path, pa
     outcome("clean error", res)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 def test_a_duplicate_frame_id_blames_the_dbc(tmp_path: Path, params: Path, outcome) -> None:
     logs = tmp_path / "logs"
     write_log(logs / "a.blf", make_drive(1.0, seed=1).messages)
@@ -78,7 +78,7 @@ def test_a_duplicate_frame_id_blames_the_dbc(tmp_path: Path, params: Path, outco
     outcome("clean error", out)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: input that must be accepted (a BOM, one number standard and extended)", "run, correct rows")
 def test_the_same_number_as_standard_and_extended_is_two_messages(tmp_path: Path, params: Path, outcome) -> None:
     """0x100 standard and 0x100 extended are no duplicate: the standard frames still decode as INS_Position (same rows)."""
     logs = tmp_path / "logs"
@@ -98,7 +98,7 @@ def _csv_params(tmp_path: Path) -> Path:
     return p
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: input that must be accepted (a BOM, one number standard and extended)", "run, correct rows")
 def test_a_utf8_bom_is_accepted_and_changes_nothing(tmp_path: Path, outcome) -> None:
     params = _csv_params(tmp_path)
     plain = write_csv_drive(tmp_path / "plain" / "d.csv")
@@ -113,7 +113,7 @@ def test_a_utf8_bom_is_accepted_and_changes_nothing(tmp_path: Path, outcome) -> 
     outcome("run, correct rows", res)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 def test_a_header_only_csv_says_it_has_no_rows(tmp_path: Path, outcome) -> None:
     params = _csv_params(tmp_path)
     log = write_csv_drive(tmp_path / "logs" / "d.csv")
@@ -139,7 +139,7 @@ def replay(car: tuple[Path, Path, Path], log: Path, out: Path, *models: Path):
     return ddk(*args)
 
 
-@pytest.mark.corpus("misleading errors: the real culprit named")
+@pytest.mark.corpus("misleading errors: the real culprit named", "clean error")
 @pytest.mark.parametrize("content, words", [(b"", "empty file"), (b"Begin Triggerblock\nnothing\nEnd TriggerBlock\n", "no CAN frame in it")])
 def test_replay_of_a_log_without_frames_is_a_clean_error(tmp_path: Path, car, outcome, content: bytes, words: str) -> None:
     log = tmp_path / "empty.asc"
@@ -152,7 +152,7 @@ def test_replay_of_a_log_without_frames_is_a_clean_error(tmp_path: Path, car, ou
     outcome("clean error", res)
 
 
-@pytest.mark.corpus("replay --model lran (a model without a subsystem)")
+@pytest.mark.corpus("replay --model lran (a model without a subsystem)", "run, correct rows")
 def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, car, outcome) -> None:
     """lran has no interpretable subsystem (evaluate skips it): replay skips it too, ddk's is scored."""
     import json
@@ -167,7 +167,7 @@ def test_replay_scores_a_subsystem_only_where_the_model_has_one(tmp_path: Path, 
     outcome("run, correct rows", res)
 
 
-@pytest.mark.corpus("config: a wrong-length or out-of-range track vector")
+@pytest.mark.corpus("config: a wrong-length or out-of-range track vector", "clean error")
 @pytest.mark.parametrize(
     "values, words",
     [

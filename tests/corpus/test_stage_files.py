@@ -1,20 +1,22 @@
 """Flipped bits and truncations of stage outputs: Parquet (an ingested log, the episodes' splits and windows) and
 model files (a DDK model's config.json and weights, the EDMDc and constant-velocity baselines' files), each through
-the real CLI of the stage that reads it (issue 10, the corpus).
+the real CLI of the stage that reads it (issue 10, the corpus; issue 20: one outcome per kind of damage).
 
 Two moments of damage:
 - `after`: the folder was sealed, then its file changed on disk (bit rot, a bad copy, an edit). The manifest's
-  sha256 must refuse it: a clean error naming the file.
+  sha256 must refuse it: a clean error naming the file and `sha256`, wherever the damage lies.
 - `before`: the file was damaged before its folder was sealed (the writer's temporary folder; a file copied in by
   hand and sealed again). The manifest then agrees with the damaged bytes, so the second line of defence must
-  hold: Parquet page checksums, the row count the writer recorded, the Parquet structure itself, and for models
-  ddk's own checksum over config.json and the files beside it. The outcome is a clean error naming the file, or,
-  for Parquet only, a damage that changes nothing read (a statistic, a version string): then the data the stage
-  reads equals the clean file's, and the stage runs.
-Never a traceback, never a run on different data. The positions are seeded (every run tries the same cases);
-`before` flips aim at the data pages, at random footer bytes, and at a row group's row count (the footer holds the
-schema and row counts, which no page checksum covers: that flip reads back as a shorter table, and the manifest's
-row count, taken from the file-level count, an independent field of the footer, refuses it).
+  hold, and what it is depends on where the damage lies, so each kind is placed where it does one thing:
+  - a flip in a data page's values: the page checksum (every Parquet is written with them): clean error;
+  - a cut: no footer where one must be: clean error;
+  - a flip in a row group's row count in the footer (no page checksum covers the footer; it reads back as a
+    shorter table): the manifest's row count, from the file-level count, an independent footer field: clean error;
+  - a flip in the writer's name in the footer (`created_by`), which no reader uses: the data read equals the clean
+    file's and the stage runs, its output equal to the clean run's;
+  - for models, any flip, cut or normalisation edit: ddk's own checksum over config.json and the files beside it:
+    clean error.
+Never a traceback, never a run on different data. The positions are seeded: every run tries the same cases.
 """
 
 from __future__ import annotations
@@ -81,21 +83,30 @@ def footer_span(data: bytes) -> tuple[int, int]:
     return len(data) - 8 - n, len(data) - 8
 
 
-def cases() -> list[tuple[str, str, str, str, float]]:
-    """(folder, file, when, how, where): `where` is a fraction of the file (of its footer for 'flip_footer')."""
+P_AFTER = "Parquet (ingested, episodes) sealed, then a bit flipped or the file cut -> the stage reading it"
+P_BEFORE = "Parquet damaged before sealing: a flip in a page, a cut, a row group's row count -> the stage reading it"
+P_UNREAD = "Parquet damaged before sealing: a flip in the footer's writer name (created_by) -> the stage reading it"
+M_AFTER = "model files (DDK, baselines) sealed, then a flip, a cut or a normalisation edit -> the stage reading them"
+M_BEFORE = "model files (DDK, baselines) damaged before sealing: a flip, a cut, a normalisation edit -> the stage reading them"
+OUTCOME = {P_AFTER: "clean error", P_BEFORE: "clean error", P_UNREAD: "run, same data", M_AFTER: "clean error", M_BEFORE: "clean error"}
+
+
+def cases() -> list[tuple[str, str, str, str, float, str]]:
+    """(folder, file, when, how, where, class): `where` is a fraction of the file (of a column chunk for 'flip_page')."""
     rng = np.random.default_rng(20261217)
     out = []
     for folder, name in PARQUET:
-        out += [(folder, name, "after", "flip", float(rng.uniform(0.01, 0.99))) for _ in range(2)] + [(folder, name, "after", "cut", 0.5)]
-        out += [(folder, name, "before", "flip", float(rng.uniform(0.01, 0.9))) for _ in range(2)]
-        out += [(folder, name, "before", "flip_footer", float(rng.uniform(0.0, 1.0))) for _ in range(3)]
-        out += [(folder, name, "before", "cut", c) for c in (0.1, 0.999)]
-        out += [(folder, name, "before", "flip_rows", 0.0)]
+        out += [(folder, name, "after", "flip", float(rng.uniform(0.01, 0.99)), P_AFTER) for _ in range(2)] + [
+            (folder, name, "after", "cut", 0.5, P_AFTER)
+        ]
+        out += [(folder, name, "before", "flip_page", float(rng.uniform(0.0, 1.0)), P_BEFORE) for _ in range(3)]
+        out += [(folder, name, "before", "cut", c, P_BEFORE) for c in (0.1, 0.999)]
+        out += [(folder, name, "before", "flip_rows", 0.0, P_BEFORE), (folder, name, "before", "flip_created_by", 0.0, P_UNREAD)]
     for folder, name in MODELS:
-        for when in ("after", "before"):
-            out += [(folder, name, when, "flip", float(rng.uniform(0.01, 0.99))) for _ in range(2)] + [(folder, name, when, "cut", 0.7)]
+        for when, cls in (("after", M_AFTER), ("before", M_BEFORE)):
+            out += [(folder, name, when, "flip", float(rng.uniform(0.01, 0.99)), cls) for _ in range(2)] + [(folder, name, when, "cut", 0.7, cls)]
             if name == "config.json" and folder != "cv":  # issue 10: an edited normalisation went unnoticed (vx RMSE 3.08 -> 11.02)
-                out += [(folder, name, when, "edit_normalisation", 0.0)]
+                out += [(folder, name, when, "edit_normalisation", 0.0, cls)]
     return out
 
 
@@ -136,15 +147,42 @@ def flip_row_count(data: bytes) -> bytes:
     raise AssertionError("no row count found in the footer")
 
 
+def flip_page(data: bytes, where: float) -> bytes:
+    """A bit of one of the last 8 bytes of a column chunk, chosen by `where`: its last data page's values, which the page
+    checksum covers (not the page header before them, Thrift that no checksum covers: a small chunk's header can lie in
+    its second half)."""
+    meta = pq.read_metadata(pa.BufferReader(data))
+    chunks = [meta.row_group(g).column(c) for g in range(meta.num_row_groups) for c in range(meta.num_columns)]
+    col = chunks[min(int(where * len(chunks)), len(chunks) - 1)]
+    start = col.dictionary_page_offset if col.has_dictionary_page else col.data_page_offset
+    pos = start + col.total_compressed_size - 1 - int((where * 1e3) % 1 * 8)
+    b = bytearray(data)
+    b[pos] ^= 1 << (int(where * 1e6) % 8)
+    return bytes(b)
+
+
+def flip_created_by(data: bytes) -> bytes:
+    """A letter of the footer's writer name (`parquet-cpp-arrow version ...`) in the other case: nothing reads it."""
+    lo, hi = footer_span(data)
+    at = data.find(b"parquet-cpp-arrow", lo, hi)
+    assert at >= 0, "no created_by in the footer"
+    b = bytearray(data)
+    b[at] ^= 0x20  # 'p' -> 'P'
+    return bytes(b)
+
+
 def damage(data: bytes, how: str, where: float) -> bytes:
     if how == "flip_rows":
         return flip_row_count(data)
+    if how == "flip_page":
+        return flip_page(data, where)
+    if how == "flip_created_by":
+        return flip_created_by(data)
     if how == "edit_normalisation":
         return edit_normalisation(data)
     if how == "cut":
         return data[: int(where * len(data))]
-    lo, hi = footer_span(data) if how == "flip_footer" else (0, len(data))
-    pos = lo + min(int(where * (hi - lo)), hi - lo - 1)
+    pos = min(int(where * len(data)), len(data) - 1)
     b = bytearray(data)
     b[pos] ^= 1 << (int(where * 1e6) % 8)
     return bytes(b)
@@ -175,17 +213,12 @@ def _id(v: object) -> str:
     return f"{v:.3f}" if isinstance(v, float) else str(v)
 
 
-def _class(name: str) -> str:
-    what = "Parquet (ingested, episodes)" if name.endswith(".parquet") else "model files (DDK, baselines; + normalisation edits)"
-    return f"bit flips and truncations of {what} -> the stage reading them"
-
-
 @pytest.mark.parametrize(
     "folder, name, when, how, where",
-    [pytest.param(*c, marks=pytest.mark.corpus(_class(c[1])), id="-".join(map(_id, c))) for c in cases()],
+    [pytest.param(*c[:5], marks=pytest.mark.corpus(c[5], OUTCOME[c[5]]), id="-".join(map(_id, c[:5]))) for c in cases()],
 )
-def test_a_damaged_stage_file_is_a_clean_error_never_a_silent_run(
-    world, tmp_path: Path, outcome, folder: str, name: str, when: str, how: str, where: float
+def test_a_damaged_stage_file_has_the_one_outcome_its_damage_calls_for(
+    world, tmp_path: Path, outcome, declared: str, folder: str, name: str, when: str, how: str, where: float
 ) -> None:
     copy = tmp_path / folder
     shutil.copytree(world[folder], copy)
@@ -197,17 +230,16 @@ def test_a_damaged_stage_file_is_a_clean_error_never_a_silent_run(
     if when == "before":
         seal(copy, STAGE[folder])  # the manifest agrees with the damaged bytes
     res = consumer(world, copy, name, tmp_path / "out")
-    if res.code != 0:
+    if declared == "clean error":
         clean_error(res, target, *(("sha256",) if when == "after" else ()))
-        outcome("clean error", res)
-        return
-    # Only a damage that changes nothing read may run: the data the stage read is the clean file's.
-    assert when == "before" and name.endswith(".parquet"), res.describe()
+        return outcome("clean error", res)
+    # A damage that changes nothing read runs: the data the stage read is the clean file's, and so is its output.
+    assert res.code == 0, res.describe()
     assert res.exception is None or isinstance(res.exception, SystemExit), res.describe()
     pd.testing.assert_frame_equal(read_back(copy, name), read_back(world[folder], name))
     assert pq.read_table(pa.BufferReader(bad)).equals(pq.read_table(pa.BufferReader(clean)))
     same_output(world, folder, name, tmp_path / "out")
-    outcome("run, same data", res)
+    return outcome("run, same data", res)
 
 
 def same_output(w: dict[str, Path], folder: str, name: str, out: Path) -> None:
