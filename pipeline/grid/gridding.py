@@ -22,7 +22,11 @@ Rules (docs/contracts.md):
 - a value that is not finite after its transform is invalid;
 - a row is written where every channel is valid; consecutive rows (k, k+1) form a
   segment; yaw is unwrapped on its samples and each segment shifted by whole
-  turns to start in [-pi, pi).
+  turns to start in [-pi, pi);
+- a compass heading (`compass_heading_deg`, clockwise from true north) with x/y
+  from latitude/longitude becomes map yaw on the grid: the meridian convergence
+  at the row's x/y is added (`pipeline.profile.geodesy`), since the heading's and
+  the position's messages need not share sample times.
 
 Samples pushed later must not be earlier than any pushed before (screening
 rejects out-of-order frames; a new time base is a new epoch: `new_epoch`).
@@ -43,6 +47,7 @@ from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import BusConflict, FrameScreen, Screened, ScreenState, StuckClock
 from pipeline.grid.points import GridRows, Series, candidates
 from pipeline.grid.resample import RESAMPLERS
+from pipeline.profile.geodesy import convergence_at_local
 from pipeline.profile.resolved import ChannelSpec, VehicleProfile
 from pipeline.profile.transforms import GEODETIC, TRANSFORMS, TWO_PI, TransformContext, UnwrapState, apply, unwrap
 from pipeline.readers.frames import FrameBatch
@@ -95,6 +100,7 @@ class Gridder:
         self._geo = next((profile.channels[c] for c in self.names if profile.channels[c].transform in GEODETIC), None)
         self._fix: dict[tuple[str, str], float] = {}
         self._iyaw = self.names.index("yaw")
+        self._true_north = _true_north_yaw(profile, self.names)
         self._epoch_open = False
         self._segments = 0
         self._reset()
@@ -257,6 +263,8 @@ class Gridder:
             values[:, j] = v
             ok &= valid
             self.stats.valid[ch.spec.name] += int(valid.sum())
+        if self._true_north is not None and ok.any():
+            self._to_grid_north(values, ok)
         self.stats.grid_points += len(k)
         self._k_done = int(k[-1])
         self._trim(k)
@@ -284,6 +292,14 @@ class Gridder:
                 self.stats.nonfinite[spec.name] += int(bad.sum())
         valid = valid & np.isfinite(v)
         return np.where(valid, v, np.nan), valid
+
+    def _to_grid_north(self, values: np.ndarray, ok: np.ndarray) -> None:
+        """Yaw from true north -> from grid north, in place on the valid rows: + the convergence at their x/y."""
+        assert self._true_north is not None and self.reference is not None  # x/y valid: there is a reference
+        (ix, x_spec), (iy, y_spec) = self._true_north
+        east = (values[ok, ix] - x_spec.offset) / x_spec.scale
+        north = (values[ok, iy] - y_spec.offset) / y_spec.scale
+        values[ok, self._iyaw] += convergence_at_local(east, north, *self.reference)
 
     def _rows(self, k: np.ndarray, values: np.ndarray) -> GridRows:
         """Segments and the per-segment yaw shift of the valid rows (carried across calls)."""
@@ -313,6 +329,16 @@ class Gridder:
         for ch in self._chans:
             for s in ch.series:
                 s.trim(horizon)
+
+
+def _true_north_yaw(profile: VehicleProfile, names: tuple[str, ...]) -> tuple[tuple[int, ChannelSpec], tuple[int, ChannelSpec]] | None:
+    """(index, spec) of x and y when yaw is a compass heading and x/y come from latitude/longitude, else None."""
+    ch = profile.channels
+    if ch["yaw"].transform != "compass_heading_deg" or ch["x"].transform != "geodetic_east" or ch["y"].transform != "geodetic_north":
+        return None
+    if ch["x"].scale == 0 or ch["y"].scale == 0:
+        return None
+    return (names.index("x"), ch["x"]), (names.index("y"), ch["y"])
 
 
 class TimeBaseError(ValueError):

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.profile.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import geodetic_from_local, heading_from_yaw
 from pipeline.synth import sensors
 from pipeline.synth.encode import crc8_j1850, encode
 from pipeline.synth.sensors import JITTER_S, REFERENCE_LAT, REFERENCE_LON, Episode, Frames
@@ -373,7 +373,7 @@ def ins_export(ep: Episode, t0: float, clock_us: int, rate_hz: float, rng: np.ra
     north = ep.out("y", tau) + rng.normal(0.0, 0.02, n)
     lat, lon = geodetic_from_local(east, north, REFERENCE_LAT, REFERENCE_LON)
     yaw = ep.out("yaw", tau) + np.deg2rad(rng.normal(0.0, 0.05, n))
-    heading = np.round(np.mod(90.0 - np.rad2deg(yaw) + 180.0, 360.0) - 180.0, 3)
+    heading = np.round(np.mod(np.rad2deg(heading_from_yaw(yaw, sensors.convergence_at(ep, tau))) + 180.0, 360.0) - 180.0, 3)  # from true north
     heading = np.where(heading >= 180.0, heading - 360.0, heading)  # [-180, 180) after rounding
     vx, vy = ep.out("vx", tau) + rng.normal(0.0, 0.02, n), ep.out("vy", tau) + rng.normal(0.0, 0.02, n)
     cols = [

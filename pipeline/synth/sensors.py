@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.profile.geodesy import geodetic_from_local
+from pipeline.profile.geodesy import convergence_at_local, geodetic_from_local, heading_from_yaw
 from pipeline.synth.encode import encode
 from pipeline.synth.simulate import REC_DT
 from pipeline.synth.vehicle import OUTPUTS, VehicleParams
@@ -110,9 +110,14 @@ def _ins_position(ep: Episode, tau: np.ndarray, rng: np.random.Generator) -> dic
     return {"Latitude": lat, "Longitude": lon}
 
 
+def convergence_at(ep: Episode, tau: np.ndarray) -> np.ndarray:
+    """[rad] the meridian convergence at the car's true position: map yaw -> true heading."""
+    return convergence_at_local(ep.out("x", tau), ep.out("y", tau), REFERENCE_LAT, REFERENCE_LON)
+
+
 def _ins_heading(ep: Episode, tau: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
     yaw = ep.out("yaw", tau) + np.deg2rad(rng.normal(0.0, 0.05, tau.size))
-    heading = np.mod(90.0 - np.rad2deg(yaw), 360.0)
+    heading = np.mod(np.rad2deg(heading_from_yaw(yaw, convergence_at(ep, tau))), 360.0)  # from true north, as an INS writes it
     heading = np.where(heading >= 359.995, heading - 360.0, heading)  # stays in [0, 360) after 0.01 deg rounding
     return {
         "Heading": heading,

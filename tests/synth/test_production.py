@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from pipeline.channels import DT
-from pipeline.profile.geodesy import local_from_geodetic
+from pipeline.profile.geodesy import convergence, local_from_geodetic, yaw_from_heading
 from pipeline.synth import SynthConfig, run_synth
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH, PROFILE_PATH
@@ -196,7 +196,8 @@ def test_ins_export_is_a_gnss_ins_csv_on_its_own_clock(runs) -> None:
     for got, col, sigma in ((east, "x", 0.02), (north, "y", 0.02), (ins["VelForward (m/s)"], "vx", 0.02), (-ins["VelLateral (m/s)"], "vy", 0.02)):
         err = (np.asarray(got) - np.interp(t, truth.t, truth[col]))[inner]
         assert np.abs(err).max() < 6 * sigma + 0.001 + 0.005 and np.sqrt(np.mean(err**2)) < 1.3 * sigma + 0.001, col
-    yaw = np.deg2rad(90.0 - ins["Heading (deg)"].to_numpy())
+    gamma = convergence(ins["Latitude (deg)"].to_numpy(), ins["Longitude (deg)"].to_numpy(), REFERENCE_LAT, REFERENCE_LON)
+    yaw = yaw_from_heading(np.deg2rad(ins["Heading (deg)"].to_numpy()), gamma)  # a true heading
     dyaw = np.angle(np.exp(1j * (yaw - np.interp(t, truth.t, truth.yaw))))[inner]
     assert np.abs(dyaw).max() < np.deg2rad(6 * 0.05 + 0.001) + 0.002
     rate = -np.deg2rad(ins["AngRateZ (deg/s)"].to_numpy()) - np.interp(t, truth.t, truth.yaw_rate)
@@ -242,14 +243,15 @@ def test_production_profile_names_the_dbc_and_the_car() -> None:
     assert profile["buses"] == {"powertrain": [0, "can0"], "radar": [1, "can1"]} and profile["default_bus"] == "powertrain"
 
 
-# The clean recording is byte-identical to what it was before the production one existed (python-can 4.6.1).
+# The clean recording is byte-identical to what it was before the production one existed (python-can 4.6.1),
+# but for INS_Position and INS_Heading since positions are projected by pyproj and headings are true (issue 20).
 # Regenerate after a deliberate change: run_synth(SynthConfig(seed=5, episodes=1, duration_s=4.0, format=F,
 # workers=1, recording="clean"), d) and print hashlib.sha256 of each file.
 CLEAN_SHA256 = {
-    "blf": ("04248c76f90021dbd2b13f7339134a95fcf56e4c41c8e8eb8b904c64ee65afe4", "640fd8ea8297e90bcd5a694cfcb21e4143b3248dc52f70b15ffb21d1185b3979"),
-    "asc": ("72d694a11062d6992f6d8cbfbba08e3c8cb87b89ba860d460768c265eb91ae1f", "b538fca679efcacb6e1d70f25c2d0769ae143db1e90cde5af9f14632f82bb76d"),
-    "log": ("96b7dde2deae66cac473db249bb2efcacb40f3a31d86975f502d6a72b29fdf87", "22631ff0f4e1721d526b33f9f41136cab0d85b4bd569b020ad71f2ea372c1280"),
-    "trc": ("9cbdf789b97047da7c1e750349a80537a6a01afc9c07344fb26c30f8c4e874d7", "1fe254fe6901f80065b400178c1ecf6ce59d9729f0dd9809c8583fa52aa38d7e"),
+    "blf": ("905885eb743d188f89fbf4bcc98ed11fd069a0fb314a4ce39b49ff11d651bd9c", "640fd8ea8297e90bcd5a694cfcb21e4143b3248dc52f70b15ffb21d1185b3979"),
+    "asc": ("8d33625d7d4499f3e642952e332f2b245ba438e3cadfd14a9134bc3136fb41c6", "b538fca679efcacb6e1d70f25c2d0769ae143db1e90cde5af9f14632f82bb76d"),
+    "log": ("76d07b95f4d015e655e11224ea224f54d6bbb53ddb6bb0da7d709ced6756b428", "22631ff0f4e1721d526b33f9f41136cab0d85b4bd569b020ad71f2ea372c1280"),
+    "trc": ("39678bfe1c6228319ca3b008648a4a56da0593dff301b8e5a58dfecfd8b8c939", "1fe254fe6901f80065b400178c1ecf6ce59d9729f0dd9809c8583fa52aa38d7e"),
 }
 
 
