@@ -67,7 +67,7 @@ def convergence(lat_deg: np.ndarray, lon_deg: np.ndarray, lat0_deg: float, lon0_
     a direction's grid bearing is its true bearing minus it.
     """
     factors = _projection(float(lat0_deg), float(lon0_deg)).get_factors(_f(lon_deg), _f(lat_deg))
-    return np.deg2rad(_f(factors.meridian_convergence))
+    return np.deg2rad(np.asarray(factors.meridian_convergence, dtype=np.float64))
 
 
 def convergence_at_local(east: np.ndarray, north: np.ndarray, lat0_deg: float, lon0_deg: float) -> np.ndarray:

@@ -105,7 +105,9 @@ def _geodetic_north(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> n
 
 
 def _compass_heading_deg(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> np.ndarray:
-    # clockwise-from-north degrees -> counter-clockwise-from-east radians (unwrapped by `unwrap`)
+    # clockwise-from-true-north degrees -> counter-clockwise-from-east radians (unwrapped by `unwrap`). The
+    # meridian convergence needs the position, which another message may carry at other times: the
+    # gridder adds it on the grid, at each row's x/y (pipeline.grid.gridding, geodesy.yaw_from_heading).
     return np.pi / 2.0 - np.deg2rad(_f(x[0]))
 
 
@@ -137,12 +139,12 @@ TRANSFORMS: dict[str, Transform] = {
     "unwrap_deg": Transform(
         _deg_to_rad, 1, "an angle [deg] wrapped to any 360 deg range -> the angle unwrapped, in [rad]", needs_samples=True, period=TWO_PI
     ),
-    "geodetic_east": Transform(_geodetic_east, 2, "latitude, longitude [deg] -> metres east of the profile's reference (local tangent plane)"),
-    "geodetic_north": Transform(_geodetic_north, 2, "latitude, longitude [deg] -> metres north of the profile's reference (local tangent plane)"),
+    "geodetic_east": Transform(_geodetic_east, 2, "latitude, longitude [deg] -> map metres east of the reference (transverse Mercator at it)"),
+    "geodetic_north": Transform(_geodetic_north, 2, "latitude, longitude [deg] -> map metres north of the reference (transverse Mercator at it)"),
     "compass_heading_deg": Transform(
         _compass_heading_deg,
         1,
-        "heading clockwise from north [deg] -> yaw counter-clockwise from east [rad], unwrapped",
+        "heading clockwise from true north [deg] -> yaw counter-clockwise from east [rad], unwrapped (with geodetic x/y, turned to grid north on the grid)",
         needs_samples=True,
         period=TWO_PI,
     ),

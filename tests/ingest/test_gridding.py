@@ -146,3 +146,45 @@ def test_pushing_back_in_time_is_refused():
     g.push({"table": MessageSamples(np.arange(3), np.array([10.0, 10.01, 10.02]), cols)})
     with pytest.raises(ValueError, match="push in time order"):
         g.push({"table": MessageSamples(np.arange(3), np.array([9.0, 9.01, 9.02]), cols)})
+
+
+def test_a_true_heading_far_from_the_reference_is_the_direction_of_travel_on_the_grid():
+    """30 km east of the reference (48 deg N) grid north is 0.3 deg off true north; the INS heading is true.
+
+    Oracle: the ellipsoid's geodesic (pyproj.Geod) gives the drive and its true heading; the
+    direction of travel is that of the gridded x/y. Heading and position come in different
+    messages, 3 ms apart, as on a CAN bus.
+    """
+    from pyproj import Geod
+
+    raw = yaml.safe_load(PROFILE.read_text())
+    raw["reference"] = {"lat": 48.137, "lon": 11.575}
+    prof = profile_from_dict(raw, "profile.yaml")
+    geod = Geod(ellps="WGS84")
+    lon_a, lat_a, _ = geod.fwd(11.575, 48.137, 90.0, 30_000.0)
+    t = 100.0 + 0.01 * np.arange(2000)  # 20 s at 20 m/s along the geodesic at azimuth 20 deg from A
+    samples = {}
+    for name, dt in (("INS_Position", 0.0), ("INS_Heading", 0.003)):
+        lon, lat, back = geod.fwd(np.full(t.size, lon_a), np.full(t.size, lat_a), np.full(t.size, 20.0), 20.0 * (t + dt - t[0]))
+        sig = {"Latitude": lat, "Longitude": lon} if name == "INS_Position" else {"Heading": (np.asarray(back) + 180.0) % 360.0}
+        samples[name] = MessageSamples(np.arange(t.size), t + dt, sig)
+    const = {
+        "INS_Velocity": {"VelForward": 20.0, "VelLateral": 0.0},
+        "ESC_Dynamics": {"YawRate": 0.0},
+        "SAS_Status": {"SteeringWheelAngle": 0.0},
+        "Pedal_Status": {"Throttle": 20.0},
+        "Brake_Status": {"BrakePressure": 0.0},
+    }
+    for name, sig in const.items():
+        samples[name] = MessageSamples(np.arange(t.size), t + 0.005, {s: np.full(t.size, v) for s, v in sig.items()})
+    g = Gridder(prof)
+    rows = GridRows.concat([g.push(samples), g.finish()], len(prof.output_channels))
+    names = prof.output_channels
+    x, y, yaw = (rows.values[:, names.index(c)] for c in ("x", "y", "yaw"))
+    assert len(x) > 990 and x.min() > 29_000.0 and rows.segment.max() == 0  # 20 s on the 20 ms grid
+    travel = np.arctan2(np.diff(y), np.diff(x))
+    err = np.angle(np.exp(1j * (0.5 * (yaw[1:] + yaw[:-1]) - travel)))
+    assert np.abs(err).max() < 1e-4
+    # the heading taken as grid north is off by the convergence there, 0.3 deg
+    naive = np.pi / 2 - np.deg2rad(samples["INS_Heading"].signals["Heading"])
+    assert np.abs(np.angle(np.exp(1j * (np.interp(rows.t[1:], t + 0.003, naive) - travel)))).min() > 4e-3
