@@ -14,6 +14,6 @@ Modules and their public names:
     load        load_profile, profile_from_dict: loading, the one-line errors, the checks across keys
     dbc         check_against_dbc: every message and signal the profile names is in the DBC
     transforms  the per-channel transforms a profile may name (TRANSFORMS, apply, unwrap, GEODETIC)
-    geodesy     latitude/longitude <-> local metres (local_from_geodetic, geodetic_from_local)
+    geodesy     latitude/longitude <-> local map metres (transverse Mercator) and the meridian convergence of headings
     draft       `ddk profile init` (draft_from_csv, draft_from_dbc, to_yaml) and `ddk profile check` (check)
 """

@@ -20,7 +20,7 @@ One drive is a folder (`logs/<drive>/`) holding
   recording.json;
 - timestamps on a boot clock (seconds since the ECUs woke up, not epoch);
 - `<drive>_ins.csv`: the INS is not on CAN but exported as a GNSS/INS CSV
-  (OxTS-style columns: lat/lon, heading clockwise from north wrapped to
+  (OxTS-style columns: lat/lon, heading clockwise from true north wrapped to
   [-180, 180), VelLateral positive to the RIGHT, 2-D speed, AngRateZ about the
   down axis, i.e. clockwise positive) at its own rate on
   its own clock (UTC seconds), starting after and ending before the CAN log.
