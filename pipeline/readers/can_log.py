@@ -16,6 +16,9 @@ naming the file and where it broke. What a reader passes over is counted, not lo
 - BLF: objects that are not CAN frames (`skipped_objects`, by type); a file shorter
   than its header says is truncated (python-can would stop silently at the last
   complete object): an error, or with `allow_truncated` the readable part, flagged.
+  A damaged log container is an error, where python-can skips it and loses its frames
+  (see `blf_container_problem`: a container-shaped top-level object whose type is not
+  a container's, or a container of a compression method the format does not define).
 
 The channel (bus) of each frame, as each format names it (FrameBatch.channel/channels):
 
@@ -263,6 +266,7 @@ def python_can_chunks(
         with reader:
             if suffix == ".blf":
                 blf_header_stats(path, reader.start_timestamp, getattr(reader, "file_size", 0), stats, allow_truncated, gz)
+                check_blf_containers(path, gz)
             buf: list = []
             for m in reader:
                 n_yielded += 1
@@ -315,6 +319,77 @@ def describe(exc: BaseException) -> str:
     """An exception as `Type (first line of its message)`."""
     msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     return f"{type(exc).__name__}" + (f" ({msg})" if msg else "")
+
+
+BLF_CONTAINER = 10  # LOG_CONTAINER's object type
+BLF_BASE_HEADER = 16  # bytes of ObjectHeaderBase: a log container's whole object header
+BLF_METHODS = {0: "none", 2: "zlib"}  # the compression methods BLF defines (python-can and vector_blf know these two)
+
+
+def blf_container_problem(at: int, header_size: int, obj_type: int, method: int | None) -> str | None:
+    """What is wrong with a top-level BLF object that must be a damaged log container, or None.
+
+    python-can skips a top-level object that is not a log container (type 10), and a log
+    container whose compression method it does not know; whatever frames were inside are lost
+    and nothing counts them. Foreign top-level objects are legitimate (a marker, an event a
+    tool writes outside the containers) and stay skipped and counted; a damaged container is
+    told from them by the format's own layout:
+
+    - the header size: a log container's object header is ObjectHeaderBase alone (16 bytes,
+      python-can's and vector_blf's writers); every other object carries ObjectHeader (v1, 32)
+      or ObjectHeader2 (v2, 40). A top-level object with a 16-byte header is a container, so a
+      type other than 10 there is a damaged type field (a flipped bit of 10 is 11, LIN_MESSAGE,
+      a real type: the type alone cannot tell);
+    - the compression method: BLF defines 0 (none) and 2 (zlib). Any other value cannot be told
+      from a damaged field (2 with a bit flipped is 3) and its frames can be neither read nor
+      counted, so it is an error too.
+
+    `at` is the object's byte offset in the file; `method` the container's compression field
+    (None where the object is too short to hold one: the readers report that themselves).
+    """
+    if header_size == BLF_BASE_HEADER and obj_type != BLF_CONTAINER:
+        return (
+            f"corrupt BLF: damaged log container at byte {at}: object type {obj_type} with a container's "
+            f"{BLF_BASE_HEADER}-byte header (a container is type {BLF_CONTAINER}; other objects' headers are 32 or 40 bytes)"
+        )
+    if obj_type == BLF_CONTAINER and method is not None and method not in BLF_METHODS:
+        return f"corrupt BLF: damaged log container at byte {at}: compression method {method} (BLF defines 0, none, and 2, zlib): its frames cannot be read"
+    return None
+
+
+def check_blf_containers(path: Path, gz: bool) -> None:
+    """Walk a BLF's top-level objects as python-can's BLFReader does (header, body, padding) and raise
+    LogFormatError for the first damaged log container (`blf_container_problem`). The python-can path's
+    check (python-can itself skips them); the walk stops quietly where python-can's would break (bad
+    signature, cut-off object): the reader reports that itself."""
+    from can.io.blf import FILE_HEADER_STRUCT
+
+    try:
+        with gzip.open(path, "rb") if gz else open(path, "rb") as f:
+            head = f.read(FILE_HEADER_STRUCT.size)
+            if len(head) < FILE_HEADER_STRUCT.size or head[:4] != b"LOGG":
+                return
+            (header_size,) = struct.unpack_from("<L", head, 4)
+            if header_size < FILE_HEADER_STRUCT.size:  # python-can then reads the whole file as its header: no objects
+                return
+            at = header_size
+            f.seek(at)
+            while True:
+                obj = f.read(18)  # the base header and a container's compression field
+                if len(obj) < 16 or obj[:4] != b"LOBJ":
+                    return
+                _, hdr, _, size, obj_type = struct.unpack_from("<4sHHLL", obj)
+                whole = len(obj) == 18 and size >= BLF_BASE_HEADER + 16  # room for the container header python-can unpacks
+                method = struct.unpack_from("<H", obj, 16)[0] if whole else None
+                problem = blf_container_problem(at, hdr, obj_type, method)
+                if problem is not None:
+                    raise LogFormatError(path, problem)
+                if size < 16:
+                    return
+                at += size + size % 4
+                f.seek(at)
+    except (OSError, EOFError, zlib.error):  # an unreadable file (or gzip stream): the reader says what
+        return
 
 
 def blf_header_stats(path: Path, start: float, expected_size: int, stats: ReadStats, allow_truncated: bool, gz: bool) -> None:

@@ -9,9 +9,10 @@ file and what broke; a file that is partly bad runs, every dropped frame counted
 - BLF bit flip inside a container's compressed bytes: zlib's check fails, nothing of the container can be trusted:
   clean error `corrupt BLF`.
 - BLF bit flip in a container header field the reader needs (signature, object type, compression method) of a middle
-  container: the object walk breaks: clean error `corrupt BLF`. The same flip in the LAST container leaves no broken
-  walk behind: the reader skips the container as an unknown object and its frames are lost, counted nowhere but
-  `read.skipped_objects`: a known bug, pinned to the clean error it must be (xfail).
+  container: clean error `corrupt BLF`. A flipped type or compression method, in a middle container or the LAST one
+  (which python-can would skip as an unknown object, its frames lost): `corrupt BLF: damaged log container at byte N`
+  naming that container (the rule in `pipeline.readers.can_log.blf_container_problem`: a 16-byte container header with
+  another type, or a compression method BLF does not define).
 - BLF bit flip in a container header field nothing reads (object version, declared uncompressed size): same frames,
   same rows, nothing rejected.
 - Text log (ASC, candump, TRC) cut inside a frame's payload: the frames before are read, the cut frame holds fewer
@@ -121,14 +122,8 @@ def cases() -> list[pytest.ParameterSet]:
         pytest.param("blf", f"flip_middle:{f}", float(b), marks=pytest.mark.corpus(FLIP_HEADER, "clean error"))
         for f, b in (("signature", 1), ("object type", 0), ("object type", 3), ("compression method", 0))
     ]
-    last = pytest.mark.xfail(
-        strict=True,
-        reason="issue 20: a last BLF container whose type or compression flips is skipped as an unknown object; "
-        "its frames are lost, counted only in read.skipped_objects, exit 0 (python-can's skip, which the fast reader copies)",
-    )
     out += [
-        pytest.param("blf", f"flip_last:{f}", 0.0, marks=[pytest.mark.corpus(FLIP_LAST, "clean error"), last])
-        for f in ("object type", "compression method")
+        pytest.param("blf", f"flip_last:{f}", 0.0, marks=pytest.mark.corpus(FLIP_LAST, "clean error")) for f in ("object type", "compression method")
     ]
     out += [
         pytest.param("blf", f"flip_middle:{f}", float(b), marks=pytest.mark.corpus(FLIP_UNUSED, "run, same data"))
@@ -230,6 +225,9 @@ def test_a_damaged_log_has_the_one_outcome_its_damage_calls_for(
     res = ddk("ingest", "--logs", log.parent, "--out", out, "--params", params)
     if declared == "clean error":
         words = {"cut": ("truncated BLF", f"file has {len(bad)}"), "flip_hex": (f"line {line}:",)}.get(how, ("corrupt BLF",))
+        if how in ("flip_last:object type", "flip_last:compression method", "flip_middle:object type", "flip_middle:compression method"):
+            at = containers(data)
+            words = (f"corrupt BLF: damaged log container at byte {at[-1] if how.startswith('flip_last') else at[len(at) // 2]}: ",)
         clean_error(res, log, *words)
         return outcome("clean error", res)
     _ran(res)

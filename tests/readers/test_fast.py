@@ -203,17 +203,74 @@ def test_blf_huge_tick_counts_use_exact_decimal(tmp_path):
     assert len(frames) == 4
 
 
+def top_level_objects(path):
+    """(offset, header size, type) of a BLF's top-level objects, walked from the file header's size (the test's
+    own walk, as the format lays them out: size, then size % 4 bytes of padding)."""
+    data = path.read_bytes()
+    (at,) = struct.unpack_from("<I", data, 4)
+    out = []
+    while at + 16 <= len(data):
+        _, hdr, _, size, kind = struct.unpack_from("<4sHHLL", data, at)
+        out.append((at, hdr, kind))
+        at += size + size % 4
+    return out
+
+
 def test_blf_uncompressed_and_unknown_compression_containers(tmp_path):
     objs = [blf_object(1, can_message(1, i, b"\2" * 8), 10 * i) for i in range(50)]
     assert_same_as_python_can(blf_file(tmp_path / "u.blf", objs, method=0, container=200))
-    frames, stats = assert_same_as_python_can(blf_file(tmp_path / "x.blf", objs, method=7, container=200))
-    assert len(frames) == 0 and stats.skipped_objects["LOG_CONTAINER (unknown compression)"] > 0
+    path = blf_file(tmp_path / "x.blf", objs, method=7, container=200)
+    # python-can skips every container (no frame, exit 0); BLF defines methods 0 and 2 only: the frames cannot be read
+    assert len(log_reader_batch(path)) == 0
+    msg = assert_same_as_python_can(path)
+    first = top_level_objects(path)[0][0]
+    assert (
+        msg
+        == f"{path}: corrupt BLF: damaged log container at byte {first}: compression method 7 (BLF defines 0, none, and 2, zlib): its frames cannot be read"
+    )
 
 
 def test_blf_top_level_objects_that_are_not_containers_are_counted(tmp_path):
     objs = [blf_object(1, can_message(1, i, b"\3" * 8), 10 * i) for i in range(20)]
     frames, stats = assert_same_as_python_can(blf_file(tmp_path / "t.blf", objs, extra_top=blf_object(96, b"\0" * 24)))
     assert len(frames) == 20 and stats.skipped_objects == {"top-level GLOBAL_MARKER": 1}
+
+
+@pytest.mark.parametrize("kind, version", [(96, 2), (999, 1), (11, 1)])
+def test_blf_foreign_top_level_objects_between_containers_are_skipped(tmp_path, kind, version):
+    """A foreign object (its own 32/40-byte header) after any container, the last one included: skipped and counted;
+    the frames are python-can's LogReader's (the oracle), every one of them. Type 11 (LIN_MESSAGE) is what a flipped
+    bit makes of a container's 10: with its own header it is a legitimate object, not a damaged container."""
+    objs = [blf_object(1, can_message(1, i, b"\6" * 8), 10 * i) for i in range(60)]
+    path = blf_file(tmp_path / "f.blf", objs, container=400, extra_top=blf_object(kind, b"\1" * 20, 7, version))
+    frames, stats = assert_same_as_python_can(path)
+    assert len(frames) == len(log_reader_batch(path)) == 60
+    assert sum(stats.skipped_objects.values()) == 1 and top_level_objects(path)[-1][1:] == (32 if version == 1 else 40, kind)
+
+
+@pytest.mark.parametrize("gz", [False, True])
+@pytest.mark.parametrize("field, bit", [("type", 0), ("type", 3), ("method", 0), ("method", 2)])
+def test_blf_a_damaged_last_container_is_an_error(tmp_path, field, bit, gz):
+    """The last container's type or compression with one bit flipped: python-can skips it (its frames lost, exit 0);
+    both readers raise the one line naming the file and the container's byte offset."""
+    objs = [blf_object(1, can_message(1, i, b"\7" * 8), 10 * i) for i in range(60)]
+    path = blf_file(tmp_path / "d.blf", objs, container=400)
+    tops = top_level_objects(path)
+    assert len(tops) > 3 and all(t[1:] == (16, 10) for t in tops)  # python-can's writer's layout: containers only
+    last = tops[-1][0]
+    data = bytearray(path.read_bytes())
+    data[last + (12 if field == "type" else 16)] ^= 1 << bit
+    path.write_bytes(bytes(data))
+    lost = len(objs) - len(log_reader_batch(path))
+    assert lost > 0  # the oracle: python-can drops the last container's frames without a word
+    value = (10 if field == "type" else 2) ^ (1 << bit)
+    if gz:
+        gz_path = tmp_path / "d.blf.gz"
+        gz_path.write_bytes(gzip.compress(bytes(data)))
+        path = gz_path
+    msg = assert_same_as_python_can(path, expect_fast=False) if gz else assert_same_as_python_can(path)
+    want = f"object type {value} with a container's 16-byte header" if field == "type" else f"compression method {value} (BLF defines"
+    assert isinstance(msg, str) and msg.startswith(f"{path}: corrupt BLF: damaged log container at byte {last}: ") and want in msg, msg
 
 
 def test_blf_unknown_header_version_is_handed_to_python_can(tmp_path):

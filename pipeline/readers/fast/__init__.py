@@ -14,8 +14,13 @@ it frame for frame on every fixture and on random bytes), and it never guesses:
   CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64 and CAN_ERROR_EXT (every CAN
   object python-can reads). Objects of other types (LIN, Ethernet, markers,
   statistics...) are not frames for python-can either: they are counted in
-  `ReadStats.skipped_objects`. Anything off the well-formed path (a broken object
-  chain, an object too small for its type, an unknown header version, a file
+  `ReadStats.skipped_objects`, and so are foreign top-level objects between the
+  containers. A damaged log container (a 16-byte container header with a type other
+  than 10, or a compression method other than 0 and 2) is a `LogFormatError` on both
+  paths, where python-can skips it and loses its frames
+  (`pipeline.readers.can_log.blf_container_problem`). Anything off the
+  well-formed path (a broken object chain, an object too small for its type,
+  an unknown header version, a file
   header python-can would reject) hands the file over to python-can from the
   frame reached (`ReadStats.fallback` says why), so the error, or the frames,
   are python-can's. One difference: an object of size 0 inside a container makes

@@ -19,7 +19,7 @@ except ImportError:  # pragma: no cover - a declared dependency; the reader stay
     _HAVE_LIBDEFLATE = False
 
 from pipeline.errors import LogFormatError
-from pipeline.readers.can_log import ReadStats, blf_header_stats, python_can_fallback
+from pipeline.readers.can_log import ReadStats, blf_container_problem, blf_header_stats, python_can_fallback
 from pipeline.readers.fast.text import TWO53
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, empty_batch
 
@@ -448,18 +448,25 @@ def blf_chunks(path: Path, chunk_frames: int, stats: ReadStats, allow_truncated:
             return batch, rest
 
         try:
+            at = header[1]  # the file offset of the object read next (for the error message)
             while True:
                 obj = f.read(16)
                 if not obj:
                     break
                 if len(obj) < 16:
                     raise _Handover("an object header cut off")
-                sig, _, _, obj_size, obj_type = _OBJ_BASE.unpack(obj)
+                sig, hdr_size, _, obj_size, obj_type = _OBJ_BASE.unpack(obj)
                 if sig != b"LOBJ" or obj_size < 16:
                     raise _Handover(f"object signature {sig!r} / size {obj_size}")
                 body = f.read(obj_size - 16)
                 f.read(obj_size % 4)
-                if obj_type != _LOG_CONTAINER:
+                # a damaged container, which python-can would skip with its frames (the same rule on its path)
+                whole = len(body) >= 2 and obj_size >= 16 + _CONTAINER.size
+                problem = blf_container_problem(at, hdr_size, obj_type, int.from_bytes(body[:2], "little") if whole else None)
+                if problem is not None:
+                    raise LogFormatError("", problem)
+                at += obj_size + obj_size % 4
+                if obj_type != _LOG_CONTAINER:  # a foreign top-level object (a marker, an event): not frames
                     name = "top-level " + _OBJECT_NAMES.get(obj_type, f"type {obj_type}")
                     stats.skipped_objects[name] = stats.skipped_objects.get(name, 0) + 1
                     continue
@@ -467,16 +474,7 @@ def blf_chunks(path: Path, chunk_frames: int, stats: ReadStats, allow_truncated:
                     raise _Handover("a log container header cut off")
                 method, declared = _CONTAINER.unpack_from(body)
                 payload = body[_CONTAINER.size :]
-                if method == 0:
-                    chunk: bytes | bytearray = payload
-                elif method == 2:
-                    chunk = _inflate(payload, declared)
-                else:
-                    stats.notes.append(f"BLF: log container with unknown compression method {method} skipped (as python-can does)")
-                    stats.skipped_objects["LOG_CONTAINER (unknown compression)"] = (
-                        stats.skipped_objects.get("LOG_CONTAINER (unknown compression)", 0) + 1
-                    )
-                    continue
+                chunk: bytes | bytearray = payload if method == 0 else _inflate(payload, declared)  # 0 or 2: the rule above
                 pending.append(chunk)
                 pending_size += len(chunk)
                 if pending_size >= BLF_BLOCK:
