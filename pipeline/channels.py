@@ -9,6 +9,9 @@ from ddk.channels import DT, POSE, STATE, VELOCITY
 
 STEER = "steer"
 LONGITUDINAL = ("pedal", "accel")  # the vehicle profile says which one a car logs
+# The channel groups models are ranked on (a group's score: the geometric mean of its channels' RMSE),
+# shared by evaluate (their paired ratio intervals) and the report (its findings).
+GROUPS: dict[str, tuple[str, ...]] = {"positions": ("x", "y"), "velocities": ("vx", "vy", "yaw_rate")}
 
 UNITS: dict[str, str] = {
     "x": "m",

@@ -15,6 +15,10 @@ frame of the window's stored origin (xo, yo, psio)):
     max_abs     = max over windows and steps 1..H of |err|
   A value is null when a model produced a non-finite prediction in any window
   (counted in summary.json), never a number over a subset.
+- rmse_lo, rmse_hi: the percentile bootstrap interval of `rmse` over the windows (`bootstrap_intervals`);
+  ratios.json: the paired interval of every ratio of two models' RMSE, per channel and channel group.
+- rmse_seed_mean, rmse_seed_std, rmse_seed_min, rmse_seed_max: `rmse` over the models of every seed
+  (train.seeds; models/<name>/seeds/<seed>), only where a model has more than one.
 - per-step curve (curves/<model>.csv): sqrt(mean over windows of err[w, k, j]^2), k = 0 .. H_max.
 - horizon curve (plot): mean over windows of rmse[w, H, j] for H = 1 .. H_max;
   it passes through the metrics' `rmse` at the reported horizons.
@@ -31,9 +35,10 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from pydantic import Field, Strict
 
 from ddk.config import Bool, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
@@ -41,12 +46,21 @@ from ddk.predictor import PoseViews, Predictor, Spectral, subsystem_of
 from pipeline import plots
 from pipeline.artifacts import evaluation
 from pipeline.artifacts.episodes import WINDOWS, EpisodesFolder
-from pipeline.channels import DT, STATE
+from pipeline.channels import DT, GROUPS, STATE
 from pipeline.errors import ConfigError, InputError
 
 SUBSYSTEM_SUFFIX = "-subsystem"
 LATENT_POSE_SUFFIX = "-latent_pose"  # a kinematic-pose model scored with the paper's pose read from z
 STATS: tuple[str, ...] = ("rmse", "rmse_pooled", "max_abs")
+
+
+@config
+class BootstrapSettings:
+    """`evaluate.bootstrap`: the percentile bootstrap over the scored windows (`bootstrap_intervals`)."""
+
+    resamples: NonNegativeInt = 2000  # 0: no intervals
+    level: Annotated[float, Strict(), Field(gt=0, lt=1)] = 0.95
+    seed: NonNegativeInt = 0
 
 
 @config(section="evaluate")
@@ -60,6 +74,7 @@ class EvaluateConfig:
     latent_pose: Bool = True  # also score a kinematic-pose model with the pose read from z (<name>-latent_pose)
     plot_windows: NonNegativeInt = 3  # test windows drawn as predicted-vs-true figures
     plots: Bool = True
+    bootstrap: BootstrapSettings = BootstrapSettings()
 
     def __post_init__(self) -> None:
         hs = tuple(sorted(self.horizons))
@@ -168,6 +183,120 @@ def aggregate(errors: np.ndarray, horizons: Sequence[int]) -> dict[str, dict[str
     return out
 
 
+# ---------------------------------------------------------------- the spread over windows
+
+
+def resample_counts(windows: int, resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """(B, W): how often each of `windows` windows is drawn in each of `resamples` resamples of W draws with replacement."""
+    return counts_of(rng.integers(0, windows, size=(resamples, windows)), windows)
+
+
+def counts_of(indices: np.ndarray, windows: int) -> np.ndarray:
+    """(B, W) window indices of B resamples -> (B, W) draw counts (a resample as a weight per window)."""
+    b = indices.shape[0]
+    flat = (np.asarray(indices) + windows * np.arange(b)[:, None]).ravel()
+    return np.bincount(flat, minlength=b * windows).reshape(b, windows)
+
+
+def resampled_means(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """values (W, ...) per window, counts (B, W) -> (B, ...) the mean over each resample's windows."""
+    w = values.shape[0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.tensordot(counts.astype(np.float64), values, axes=(1, 0)) / w
+
+
+def percentile_interval(replicates: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """(B, ...) bootstrap replicates -> the (lo, hi) quantiles at (1 -+ level) / 2 (numpy's linear interpolation);
+    NaN where any replicate is not finite (a model that diverged in a window has no interval, as it has no RMSE)."""
+    reps = np.where(np.isfinite(replicates).all(axis=0), replicates, np.nan)
+    lo, hi = np.quantile(reps, [(1 - level) / 2, (1 + level) / 2], axis=0)
+    return lo, hi
+
+
+def _scores(per_window_means: np.ndarray) -> np.ndarray:
+    """(..., 6) mean per-window RMSE per channel -> (..., 6 + groups): the channels, then each GROUPS score
+    (the geometric mean of its channels, as the report ranks models)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logs = np.log(per_window_means)
+        groups = [np.exp(logs[..., [STATE.index(c) for c in chs]].mean(axis=-1)) for chs in GROUPS.values()]
+    return np.concatenate([per_window_means, np.stack(groups, axis=-1)], axis=-1)
+
+
+SCORES: tuple[str, ...] = (*STATE, *GROUPS)  # ratios.json's score keys: the channels, then the groups
+
+
+def bootstrap_intervals(
+    per_window: Mapping[str, Mapping[int, np.ndarray]], counts: np.ndarray, level: float
+) -> tuple[dict[str, dict[int, tuple[np.ndarray, np.ndarray]]], dict[int, np.ndarray]]:
+    """The spread of the RMSE over the windows, by a percentile bootstrap (Efron & Tibshirani 1993, ch. 13).
+
+    per_window: model -> horizon steps -> (W, 6) per-window RMSE (`window_rmse`); counts: (B, W) the resamples
+    (`resample_counts`). Each resample draws W windows with replacement and recomputes the reported statistic,
+    the mean over windows of the per-window RMSE (so the interval is that of the number in the table, not of
+    the pooled RMSE). Every model is resampled with the same windows (paired), so a ratio of two models'
+    RMSE is recomputed per resample and its interval carries the correlation of their errors: two models
+    that fail on the same hard windows are compared on the windows, not on the luck of the draw.
+
+    Why a percentile bootstrap over windows: the per-window RMSE is skewed (a few hard windows) and a ratio
+    has no closed-form variance, while resampling needs no distribution; B = 2000 puts the 2.5 % quantile
+    between the 50th and 51st replicate, and every statistic of every model is one (B, W) @ (W, K) product.
+    What it does not cover: windows are taken as exchangeable, but the 10 s windows overlap by half
+    (stride 250 of 500 steps) and windows of one drive share its conditions, so the interval is a lower
+    bound on the spread over new drives; the spread over training seeds is separate (rmse_seed_*).
+
+    Returns (cells, ratios): cells[model][steps] = (lo, hi) each (6,); ratios[steps] = (point, lo, hi) each
+    (M, M, len(SCORES)), [a, b] the ratio of model a's score to model b's, models in `per_window`'s order.
+    """
+    names = list(per_window)
+    steps = list(next(iter(per_window.values()))) if names else []
+    cells: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {n: {} for n in names}
+    ratios: dict[int, np.ndarray] = {}
+    for h in steps:
+        x = np.stack([np.asarray(per_window[n][h], dtype=np.float64) for n in names], axis=1)  # (W, M, 6)
+        reps = resampled_means(x, counts)  # (B, M, 6)
+        lo, hi = percentile_interval(reps, level)
+        for i, n in enumerate(names):
+            cells[n][h] = (lo[i], hi[i])
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            point = _scores(x.mean(axis=0))  # (M, S)
+            rep_s = _scores(reps)  # (B, M, S)
+            r_point = point[:, None] / point[None, :]  # (M, M, S)
+            r_lo, r_hi = percentile_interval(rep_s[:, :, None] / rep_s[:, None, :], level)
+        ratios[h] = np.stack([r_point, r_lo, r_hi])  # (3, M, M, S)
+    return cells, ratios
+
+
+def ratios_json(names: Sequence[str], ratios: Mapping[int, np.ndarray], cfg: BootstrapSettings, windows: int) -> dict[str, Any]:
+    """ratios.json: the bootstrap's settings, and horizon key -> score -> model a -> model b -> {ratio, lo, hi}
+    (a's RMSE over b's; null where either is not finite)."""
+    out: dict[str, Any] = {"resamples": cfg.resamples, "level": cfg.level, "seed": cfg.seed, "windows": windows, "unit": "window"}
+    table: dict[str, Any] = {}
+    for h, arr in ratios.items():
+        table[horizon_key(h)] = {
+            score: {
+                a: {b: dict(zip(("ratio", "lo", "hi"), (_num(arr[k, i, j, s]) for k in range(3)))) for j, b in enumerate(names) if j != i}
+                for i, a in enumerate(names)
+            }
+            for s, score in enumerate(SCORES)
+        }
+    out["ratios"] = table
+    return out
+
+
+def seed_spread(values: Sequence[float | None]) -> dict[str, float | None]:
+    """`rmse` of one cell over the seeds' models -> mean, std (ddof 1: the spread a new seed would show), min, max;
+    all null if any seed's model has no RMSE there."""
+    if any(v is None for v in values):
+        return dict.fromkeys(("rmse_seed_mean", "rmse_seed_std", "rmse_seed_min", "rmse_seed_max"))
+    a = np.asarray(values, dtype=np.float64)
+    return {
+        "rmse_seed_mean": _num(a.mean()),
+        "rmse_seed_std": _num(a.std(ddof=1)),
+        "rmse_seed_min": _num(a.min()),
+        "rmse_seed_max": _num(a.max()),
+    }
+
+
 # ---------------------------------------------------------------- the stage
 
 
@@ -249,8 +378,13 @@ def run_evaluate(
     out_dir: str | Path,
     cfg: EvaluateConfig,
     progress: Callable[[int, int], None] | None = None,
+    seeds: Mapping[str, Mapping[int, Predictor]] | None = None,
 ) -> dict:
-    """Score every model on the stored windows; write metrics, curves, CSVs, plots. Returns metrics.json's dict."""
+    """Score every model on the stored windows; write metrics, curves, CSVs, plots. Returns metrics.json's dict.
+
+    seeds: model name -> {seed: the model trained with that seed} for a model's other seeds (train.seeds
+    after the first); their RMSE gives each cell's rmse_seed_* (module docstring), nothing else.
+    """
     if not models:
         raise ConfigError("evaluate: no models given")
     hmax = max(cfg.horizons)
@@ -262,20 +396,47 @@ def run_evaluate(
             f"all {ws.skipped_insufficient_history} {cfg.split} windows start before the {need} history rows a model needs",
         )
     scored = _scored_models(models, cfg.subsystem, cfg.latent_pose)
+    seeds = {name: dict(by_seed) for name, by_seed in (seeds or {}).items() if by_seed}
+    unknown = sorted(set(seeds) - set(models))
+    if unknown:
+        raise ConfigError(f"evaluate: seed models of {', '.join(unknown)}, which is not evaluated")
+    seed_scored = [_scored_models({name: p}, cfg.subsystem, cfg.latent_pose) for name, by_seed in seeds.items() for p in by_seed.values()]
     n = len(ws.ids)
     batches = [(i, min(i + cfg.batch_size, n)) for i in range(0, n, cfg.batch_size)]
-    total, done = len(batches) * len(scored), 0
-    errors: dict[str, np.ndarray] = {}
-    for name, pred, sub in scored:
+    total, done = len(batches) * (len(scored) + sum(map(len, seed_scored))), 0
+
+    def score_all(pred: Predictor, sub: bool) -> np.ndarray:
+        nonlocal done
         parts = []
         for a, b in batches:
             parts.append(score_windows(ws.true_states[a:b], ws.controls[a:b], ws.origins[a:b], pred, ws.history[a:b], sub))
             done += 1
             if progress is not None:
                 progress(done, total)
-        errors[name] = np.concatenate(parts, axis=0)
+        return np.concatenate(parts, axis=0)
+
+    errors = {name: score_all(pred, sub) for name, pred, sub in scored}
+    seed_rmse: dict[str, list[dict[str, dict[str, dict[str, float | None]]]]] = {}  # scored name -> the other seeds' metrics
+    for views in seed_scored:
+        for name, pred, sub in views:
+            seed_rmse.setdefault(name, []).append(aggregate(score_all(pred, sub), cfg.horizons))
 
     metrics = {name: aggregate(err, cfg.horizons) for name, err in errors.items()}
+    per_window = {name: {h: window_rmse(e, h) for h in cfg.horizons} for name, e in errors.items()}
+    boot = cfg.bootstrap
+    ratios: dict[int, np.ndarray] = {}
+    if boot.resamples:
+        counts = resample_counts(n, boot.resamples, np.random.default_rng(boot.seed))
+        cells, ratios = bootstrap_intervals(per_window, counts, boot.level)
+        for name, by_h in cells.items():
+            for h, (lo, hi) in by_h.items():
+                for j, ch in enumerate(STATE):
+                    metrics[name][horizon_key(h)][ch] |= {"rmse_lo": _num(lo[j]), "rmse_hi": _num(hi[j])}
+    for name, others in seed_rmse.items():
+        for key in metrics[name]:
+            for ch in STATE:
+                cell = metrics[name][key][ch]
+                cell |= seed_spread([cell["rmse"], *(o[key][ch]["rmse"] for o in others)])
     eig = {name: np.asarray(p.eigenvalues, dtype=np.complex128).ravel() for name, p in models.items() if isinstance(p, Spectral)}
     horizons = {horizon_key(h): h for h in cfg.horizons}
     summary = {
@@ -293,15 +454,20 @@ def run_evaluate(
                 "subsystem": sub,
                 "non_finite_windows": int((~np.isfinite(errors[name]).all(axis=(1, 2))).sum()),
             }
+            | ({"seed_models": 1 + len(seed_rmse[name])} if name in seed_rmse else {})
             for name, p, sub in scored
         },
     }
+    if boot.resamples:
+        summary["bootstrap"] = {"resamples": boot.resamples, "level": boot.level, "seed": boot.seed, "unit": "window"}
     with evaluation.writer(out_dir) as w:  # sealed and renamed into place when every file is written
         w.write_json(evaluation.METRICS, metrics)
         for name, err in errors.items():
             evaluation.write_curve(w, name, step_curve(err))
         evaluation.write_horizon_rmse(w, metrics, horizons)
-        evaluation.write_windows(w, ws.ids, ws.episodes, ws.starts, {n: {h: window_rmse(e, h) for h in cfg.horizons} for n, e in errors.items()})
+        evaluation.write_windows(w, ws.ids, ws.episodes, ws.starts, per_window)
+        if ratios:
+            w.write_json(evaluation.RATIOS, ratios_json(list(errors), ratios, boot, n), indent=None)
         w.write_json(evaluation.EIGENVALUES, evaluation.eigenvalues_json(eig))
         w.write_json(evaluation.SUMMARY, summary)
         if cfg.plots:

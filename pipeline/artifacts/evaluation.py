@@ -1,7 +1,8 @@
 """The evaluate stage's output: metrics, summary, eigenvalues, per-step curves, per-window RMSE, plots.
 
 Folder (docs/contracts.md): `metrics.json` (`Metrics`), `summary.json`
-(`EvaluationSummary`), `eigenvalues.json` (name -> {real, imag}),
+(`EvaluationSummary`), `eigenvalues.json` (name -> {real, imag}), `ratios.json` (`Ratios`: the
+paired bootstrap intervals of every ratio of two models' RMSE; absent with `evaluate.bootstrap.resamples: 0`),
 `horizon_rmse.csv`, `windows.csv`, `curves/<model>.csv` (RMSE over windows at
 each step k = 0 .. H_max, step 0 = the reconstruction), `plots/*.png`,
 `manifest.json`.
@@ -18,12 +19,12 @@ from typing import Any
 import numpy as np
 
 from pipeline.artifacts.folder import FolderWriter, StageFolder, rerun
-from pipeline.artifacts.results import Metrics, Record, parse_metrics, validate
+from pipeline.artifacts.results import Metrics, Ratios, Record, parse_metrics, parse_ratios, validate
 from pipeline.channels import DT, STATE
 from pipeline.errors import InputError
 
 STAGE = "evaluate"
-METRICS, SUMMARY, EIGENVALUES = "metrics.json", "summary.json", "eigenvalues.json"
+METRICS, SUMMARY, EIGENVALUES, RATIOS = "metrics.json", "summary.json", "eigenvalues.json", "ratios.json"
 CURVES, PLOTS = "curves", "plots"
 HORIZON_RMSE, WINDOWS = "horizon_rmse.csv", "windows.csv"
 CURVE_HEADER = ["step", "t", *STATE]
@@ -41,6 +42,7 @@ class ModelInfo(Record):
     history: int = 1
     subsystem: bool = False
     non_finite_windows: int = 0
+    seed_models: int = 1  # models of different seeds behind the rmse_seed_* spread (1: no spread)
 
 
 class EvaluationSummary(Record):
@@ -127,6 +129,7 @@ class Evaluation:
     curves: dict[str, np.ndarray]  # model -> (H_max + 1, 6) RMSE over windows at steps 0 .. H_max
     plots: list[str] = field(default_factory=list)  # PNG names under plots/
     folder: StageFolder | None = None
+    ratios: Ratios | None = None  # the paired ratio intervals; None where evaluate computed none
 
     @property
     def horizons(self) -> list[str]:
@@ -159,7 +162,8 @@ def read_evaluation(path: str | Path) -> Evaluation:
         model = Path(name).stem
         curves[model] = read_curve(folder, name)
     plots = [Path(n).name for n in folder.names(".png", under=PLOTS)]
-    return Evaluation(where, metrics, summary, eigs, curves, plots, folder)
+    ratios = parse_ratios(folder.read_json(RATIOS), where / RATIOS) if folder.has(RATIOS) else None
+    return Evaluation(where, metrics, summary, eigs, curves, plots, folder, ratios)
 
 
 def read_curve(folder: StageFolder, name: str) -> np.ndarray:

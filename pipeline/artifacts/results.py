@@ -42,14 +42,41 @@ def validate(cls: type[Record], obj: Any, where: str | Path) -> Any:
 @dataclass(frozen=True)
 class Stat:
     """One channel at one horizon: the paper's RMSE (mean of per-window RMSE), the pooled RMSE, the max |error|.
-    None where a model's prediction was not finite in some window (never a number over a subset)."""
+    None where a model's prediction was not finite in some window (never a number over a subset).
+
+    Where evaluate computed them (pipeline.evaluate's docstring): rmse_lo, rmse_hi, the bootstrap interval of
+    `rmse` over the windows, and the spread of `rmse` over the seeds' models (seed_mean, seed_std, seed_min,
+    seed_max; None with one seed)."""
 
     rmse: float | None
     rmse_pooled: float | None
     max_abs: float | None
+    rmse_lo: float | None = None
+    rmse_hi: float | None = None
+    seed_mean: float | None = None
+    seed_std: float | None = None
+    seed_min: float | None = None
+    seed_max: float | None = None
 
     def to_dict(self) -> dict[str, float | None]:
-        return {"rmse": self.rmse, "rmse_pooled": self.rmse_pooled, "max_abs": self.max_abs}
+        out = {"rmse": self.rmse, "rmse_pooled": self.rmse_pooled, "max_abs": self.max_abs}
+        for key, v in zip(OPTIONAL_KEYS, self.optional):
+            if v is not None:
+                out[key] = v
+        return out
+
+    @property
+    def optional(self) -> tuple[float | None, ...]:
+        return (self.rmse_lo, self.rmse_hi, self.seed_mean, self.seed_std, self.seed_min, self.seed_max)
+
+    @property
+    def interval(self) -> tuple[float, float] | None:
+        """(lo, hi) of the RMSE over the windows, or None where none was computed."""
+        return (self.rmse_lo, self.rmse_hi) if self.rmse_lo is not None and self.rmse_hi is not None else None
+
+
+STAT_KEYS = ("rmse", "rmse_pooled", "max_abs")
+OPTIONAL_KEYS = ("rmse_lo", "rmse_hi", "rmse_seed_mean", "rmse_seed_std", "rmse_seed_min", "rmse_seed_max")  # Stat's optional fields, as keys
 
 
 Metrics = dict[str, dict[str, dict[str, Stat]]]  # model -> horizon key -> channel -> Stat
@@ -69,7 +96,8 @@ def _stat_value(v: Any, where: str | Path, key: str) -> float | None:
 
 
 def parse_metrics(obj: Any, where: str | Path) -> Metrics:
-    """metrics.json's dict -> `Metrics`; every horizon holds every state channel with rmse, rmse_pooled, max_abs."""
+    """metrics.json's dict -> `Metrics`; every horizon holds every state channel with rmse, rmse_pooled, max_abs
+    (and the optional keys where evaluate wrote them)."""
     if not isinstance(obj, Mapping):
         raise InputError(where, "metrics: a JSON object of models expected")
     out: Metrics = {}
@@ -90,7 +118,7 @@ def parse_metrics(obj: Any, where: str | Path) -> Metrics:
                 s = by_ch[ch]
                 if not isinstance(s, Mapping):
                     raise InputError(where, f"{name}.{h}.{ch}: an object expected")
-                vals = [_stat_value(s.get(k), where, f"{name}.{h}.{ch}.{k}") for k in ("rmse", "rmse_pooled", "max_abs")]
+                vals = [_stat_value(s.get(k), where, f"{name}.{h}.{ch}.{k}") for k in (*STAT_KEYS, *OPTIONAL_KEYS)]
                 out[str(name)][str(h)][ch] = Stat(*vals)
     return out
 
@@ -103,3 +131,61 @@ def rmse(metrics: Metrics, name: str, h: str, ch: str) -> float | None:
     """The RMSE of one model, horizon and channel; None when absent or not finite."""
     s = metrics.get(name, {}).get(h, {}).get(ch)
     return s.rmse if s is not None else None
+
+
+# ---------------------------------------------------------------- ratios (evaluate's ratios.json)
+
+
+@dataclass(frozen=True)
+class Ratio:
+    """Model a's RMSE (or group score) over model b's, with its paired bootstrap interval over the windows."""
+
+    ratio: float | None
+    lo: float | None
+    hi: float | None
+
+    @property
+    def known(self) -> bool:
+        return self.ratio is not None and self.lo is not None and self.hi is not None
+
+    @property
+    def distinguishable(self) -> bool:
+        """The interval excludes 1: the order of the two models is supported by the windows."""
+        return self.known and (self.hi < 1.0 or self.lo > 1.0)  # type: ignore[operator]
+
+
+@dataclass(frozen=True)
+class Ratios:
+    """ratios.json: horizon key -> score (a channel or a group) -> model a -> model b -> Ratio."""
+
+    level: float
+    resamples: int
+    table: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Ratio]]]]
+
+    def get(self, h: str, score: str, a: str, b: str) -> Ratio | None:
+        return self.table.get(h, {}).get(score, {}).get(a, {}).get(b)
+
+
+def parse_ratios(obj: Any, where: str | Path) -> Ratios:
+    """ratios.json's dict -> `Ratios` (every leaf checked to be {ratio, lo, hi} numbers or null)."""
+    if not isinstance(obj, Mapping) or not isinstance(obj.get("ratios"), Mapping):
+        raise InputError(where, "a JSON object with `ratios` expected")
+    level, resamples = obj.get("level"), obj.get("resamples")
+    if not isinstance(level, float) or not 0 < level < 1 or not isinstance(resamples, int) or isinstance(resamples, bool):
+        raise InputError(where, f"level in (0, 1) and an integer resamples expected, got {level!r}, {resamples!r}")
+    table: dict[str, dict[str, dict[str, dict[str, Ratio]]]] = {}
+    for h, by_score in obj["ratios"].items():
+        for score, by_a in _mapping(by_score, where, h).items():
+            for a, by_b in _mapping(by_a, where, f"{h}.{score}").items():
+                for b, r in _mapping(by_b, where, f"{h}.{score}.{a}").items():
+                    key = f"{h}.{score}.{a}.{b}"
+                    r = _mapping(r, where, key)
+                    vals = [_stat_value(r.get(k), where, f"{key}.{k}") for k in ("ratio", "lo", "hi")]
+                    table.setdefault(h, {}).setdefault(score, {}).setdefault(a, {})[b] = Ratio(*vals)
+    return Ratios(level, resamples, table)
+
+
+def _mapping(v: Any, where: str | Path, key: str) -> Mapping[str, Any]:
+    if not isinstance(v, Mapping):
+        raise InputError(where, f"{key}: an object expected")
+    return v
