@@ -8,6 +8,12 @@ unstable models, and the models with non-finite errors.
 A channel group's score is the geometric mean of its channels' RMSE: unit-free
 for ranking (the ratio of two scores is the geometric mean of the per-channel
 ratios), and for positions it stays in metres.
+
+Where evaluate wrote ratios.json, every factor carries its paired interval over
+the windows, and no sentence claims an order the interval does not support: a
+ratio whose interval contains 1 is "not distinguishable", a rank counts only the
+models whose lower error the interval supports, and the paper's ordering holds,
+fails or is undecided on every pair's interval.
 """
 
 from __future__ import annotations
@@ -18,15 +24,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.artifacts.evaluation import ModelInfo
-from pipeline.artifacts.results import Metrics
-from pipeline.channels import DT, STATE
-from pipeline.report.markdown import display_name, fmt_factor, fmt_modulus, horizon_seconds, ordinal, rmse_of, short_horizon, sorted_horizons
+from pipeline.artifacts.results import Metrics, Ratio, Ratios
+from pipeline.channels import DT, GROUPS, STATE
+from pipeline.report.markdown import (
+    display_name,
+    fmt_factor,
+    fmt_modulus,
+    fmt_ratio,
+    horizon_seconds,
+    ordinal,
+    rmse_of,
+    short_horizon,
+    sorted_horizons,
+)
 
 UNSTABLE_TOL = 1e-9  # |mu| above 1 + this counts as unstable (rounding of a unit eigenvalue is not)
 SUBSYSTEM_SUFFIX = "-subsystem"  # as pipeline.evaluate names a model's interpretable subsystem
 LATENT_POSE_SUFFIX = "-latent_pose"  # as pipeline.evaluate names a kinematic-pose model scored with the pose read from z
 CONSTANT_VELOCITY = "constant_velocity"
-GROUPS: dict[str, tuple[str, ...]] = {"positions": ("x", "y"), "velocities": ("vx", "vy", "yaw_rate")}
 # The paper (Sec. IV, Table VI): DDK and DeepEDMD overwhelm WDDK and LRAN in position.
 PAPER_FRONT, PAPER_BACK = ("ddk", "deepedmd"), ("wddk", "lran")
 
@@ -75,12 +90,37 @@ class Evaluation:
     roles: Mapping[str, tuple[str, str | None]]
     full: list[str]  # rankings are among whole models, not subsystems
     horizons: list[str]
+    ratios: Ratios | None = None
 
     @classmethod
-    def of(cls, metrics: Metrics, models: Mapping[str, ModelInfo] | None = None) -> Evaluation:
+    def of(cls, metrics: Metrics, models: Mapping[str, ModelInfo] | None = None, ratios: Ratios | None = None) -> Evaluation:
         roles = model_roles(metrics, models)
         full = [n for n in metrics if roles[n][1] is None]
-        return cls(metrics, roles, full, sorted_horizons({h for n in metrics for h in metrics[n]}))
+        return cls(metrics, roles, full, sorted_horizons({h for n in metrics for h in metrics[n]}), ratios)
+
+    def ratio(self, h: str, group: str, a: str, b: str) -> Ratio | None:
+        """a's score over b's with its interval over the windows; None where evaluate computed none."""
+        r = self.ratios.get(h, group, a, b) if self.ratios is not None else None
+        return r if r is not None and r.known else None
+
+    def factor(self, h: str, group: str, a: str, b: str) -> str:
+        """'1.8× [1.40, 2.17]': a's score over b's, with its interval where known."""
+        sa, sb = self.score(a, h, group), self.score(b, h, group)
+        value = ratio(sa, sb) if sa is not None and sb is not None else float("nan")
+        return fmt_ratio(value, self.ratio(h, group, a, b))
+
+    def tied(self, h: str, group: str, a: str, b: str) -> bool:
+        """The interval of a's score over b's contains 1: the windows do not order the two."""
+        r = self.ratio(h, group, a, b)
+        return r is not None and not r.distinguishable
+
+    def better(self, h: str, group: str, a: str, b: str) -> bool:
+        """a's lower score than b's is supported (by the interval where known, else by the numbers)."""
+        r = self.ratio(h, group, a, b)
+        if r is not None:
+            return r.hi is not None and r.hi < 1.0
+        sa, sb = self.score(a, h, group), self.score(b, h, group)
+        return sa is not None and sb is not None and sa < sb
 
     @property
     def constant_velocity(self) -> str | None:
@@ -111,13 +151,21 @@ def winners(ev: Evaluation) -> list[str]:
                 parts.append(f"{group}: only **{best}** scored{value}")
                 continue
             nxt, s1 = rk[1]
-            txt = f"{group}: **{display_name(best)}** best{value}, {fmt_factor(ratio(s1, s0))} lower than {display_name(nxt)}"
+            if ev.tied(h, group, nxt, best):
+                txt = (
+                    f"{group}: **{display_name(best)}** lowest{value} but **not distinguishable** from {display_name(nxt)} "
+                    f"({ev.factor(h, group, nxt, best)})"
+                )
+            else:
+                txt = f"{group}: **{display_name(best)}** best{value}, {ev.factor(h, group, nxt, best)} lower than {display_name(nxt)}"
             if cv is not None and best == cv:
                 txt += " (no model beats the constant-velocity floor)"
             elif cv is not None and cv != nxt:
-                s_cv = ev.score(cv, h, group)
-                if s_cv is not None:
-                    txt += f" and {fmt_factor(ratio(s_cv, s0))} lower than constant velocity"
+                if ev.score(cv, h, group) is not None:
+                    if ev.tied(h, group, cv, best):
+                        txt += f", not distinguishable from constant velocity ({ev.factor(h, group, cv, best)})"
+                    else:
+                        txt += f" and {ev.factor(h, group, cv, best)} lower than constant velocity"
             elif cv is not None and cv == nxt:
                 txt += " (the next best)"
             parts.append(txt)
@@ -136,17 +184,26 @@ def ddk_ranks(ev: Evaluation) -> list[str]:
             rs = []
             for h in horizons:
                 names = [n for n, _ in ev.ranked(h, group)]
-                rs.append(ordinal(names.index(name) + 1) if name in names else "n/a")
+                # a rank counts the models whose lower error is supported, so a tie shares the better rank
+                rs.append(ordinal(1 + sum(ev.better(h, group, o, name) for o in names if o != name)) if name in names else "n/a")
             ranks[group] = "/".join(rs)
         txt = (
             f"**{name}** ranks {ranks['positions']} on positions and {ranks['velocities']} on velocities "
-            f"of {len(full)} models ({' / '.join(short_horizon(h) for h in horizons)})"
+            f"of {len(full)} models ({' / '.join(short_horizon(h) for h in horizons)}"
+            + ("; models the window intervals do not tell apart share a rank)" if ev.ratios is not None else ")")
         )
         h_last = horizons[-1]
         rk = ev.ranked(h_last, "positions")
         mine = ev.score(name, h_last)
         if rk and mine is not None and rk[0][0] != name:
-            txt += f"; at {short_horizon(h_last)} its position error is {fmt_factor(ratio(mine, rk[0][1]))} the best's ({display_name(rk[0][0])})"
+            best = rk[0][0]
+            if ev.tied(h_last, "positions", name, best):
+                txt += (
+                    f"; at {short_horizon(h_last)} its position error is **not distinguishable** from the best's "
+                    f"({display_name(best)}, {ev.factor(h_last, 'positions', name, best)})"
+                )
+            else:
+                txt += f"; at {short_horizon(h_last)} its position error is {ev.factor(h_last, 'positions', name, best)} the best's ({display_name(best)})"
         out.append(txt + ".")
     return out
 
@@ -174,13 +231,34 @@ def paper_ordering(ev: Evaluation) -> list[str]:
         return [f"{claim} cannot be checked: no {', '.join(missing)} model was evaluated."]
     held: list[tuple[str, tuple[str, float], tuple[str, float]]] = []
     failed: list[tuple[str, tuple[str, float], tuple[str, float]]] = []
+    undecided: list[tuple[str, tuple[str, float], tuple[str, float]]] = []
     for h in ev.horizons:
         f = [(n, s) for n in front if (s := ev.score(n, h)) is not None]
         b = [(n, s) for n in back if (s := ev.score(n, h)) is not None]
         if not f or not b:
             continue
         worst_f, best_b = max(f, key=lambda x: x[1]), min(b, key=lambda x: x[1])
-        (held if worst_f[1] < best_b[1] else failed).append((h, worst_f, best_b))
+        if ev.ratios is None:
+            (held if worst_f[1] < best_b[1] else failed).append((h, worst_f, best_b))
+            continue
+        # Every front model must be supported ahead of every back one; one supported the other way round fails it.
+        pairs = [(fa, ba) for fa in f for ba in b]
+        reversed_ = [(fa, ba) for fa, ba in pairs if ev.better(h, "positions", ba[0], fa[0])]
+        open_ = [(fa, ba) for fa, ba in pairs if not ev.better(h, "positions", fa[0], ba[0])]
+        if reversed_:
+            failed.append((h, *max(reversed_, key=lambda p: p[0][1] / p[1][1])))
+        elif open_:
+            undecided.append((h, *max(open_, key=lambda p: p[0][1] / p[1][1])))
+        else:
+            held.append((h, worst_f, best_b))
+    if undecided and not failed:
+        h, wf, bb = undecided[-1]
+        where = f"holds at {', '.join(short_horizon(x[0]) for x in held)} but " if held else ""
+        return [
+            f"{claim} {where}is **not distinguishable** at {', '.join(short_horizon(x[0]) for x in undecided)} "
+            f"(at {short_horizon(h)}: {bb[0]} {bb[1]:.4g} m against {wf[0]} {wf[1]:.4g} m, "
+            f"{ev.factor(h, 'positions', bb[0], wf[0])})."
+        ]
     if not held and not failed:
         return [f"{claim} cannot be checked: no finite position errors."]
     if not failed:
@@ -225,7 +303,10 @@ def unstable(ev: Evaluation, eigenvalues: Mapping[str, np.ndarray] | None) -> li
                     b0 = ev.score(best[0], h0)
                     if b0:
                         txt += f" ({display_name(best[0])}, the best other model: {fmt_factor(ratio(best[1], b0))})"
-                    txt += f" and at {short_horizon(h1)} is {fmt_factor(ratio(b, best[1]))} {display_name(best[0])}'s"
+                    if ev.tied(h1, "positions", name, best[0]):
+                        txt += f" and at {short_horizon(h1)} is not distinguishable from {display_name(best[0])}'s ({ev.factor(h1, 'positions', name, best[0])})"
+                    else:
+                        txt += f" and at {short_horizon(h1)} is {ev.factor(h1, 'positions', name, best[0])} {display_name(best[0])}'s"
         out.append(txt + ".")
     if eigenvalues and not found:
         out.append("No model has an eigenvalue outside the unit circle.")
@@ -246,12 +327,14 @@ def automatic_reading(
     metrics: Metrics,
     models: Mapping[str, ModelInfo] | None = None,
     eigenvalues: Mapping[str, np.ndarray] | None = None,
+    ratios: Ratios | None = None,
 ) -> list[str]:
     """Sentences (Markdown) read off the metrics: who wins where, by what factor, where DDK ranks,
     whether the paper's ordering holds, and what the unstable models do.
 
     metrics: evaluate's metrics.json (model -> '2s' -> channel -> {'rmse', ...});
-    models: evaluate's summary.json `models` (kinds, subsystem flags); eigenvalues: name -> mu.
+    models: evaluate's summary.json `models` (kinds, subsystem flags); eigenvalues: name -> mu;
+    ratios: evaluate's ratios.json (the paired intervals; None: the factors stand alone, as before it).
     """
-    ev = Evaluation.of(metrics, models)
+    ev = Evaluation.of(metrics, models, ratios)
     return [*winners(ev), *ddk_ranks(ev), *subsystems(ev), *paper_ordering(ev), *unstable(ev, eigenvalues), *non_finite(ev)]

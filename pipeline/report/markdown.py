@@ -1,7 +1,9 @@
 """Markdown building blocks of the report: cell formatting, tables, horizon labels, the RMSE tables.
 
 Numbers are printed with 4 significant digits; the RMSE tables hold exactly the
-metrics.json values at that precision.
+metrics.json values at that precision, each with its interval over the windows
+(`0.5878 [0.504, 0.685]`, bounds to 3 digits) where evaluate computed one, and
+with the spread over seeds (`mean ± std`) where there were several.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.artifacts.results import Metrics, Stat, rmse
+from pipeline.artifacts.results import Metrics, Ratio, Ratios, Stat, rmse
 from pipeline.channels import DT, STATE, UNITS
 
 SYMBOLS: dict[str, str] = {
@@ -68,6 +70,23 @@ def fmt_modulus(m: float) -> str:
 
 def fmt_factor(r: float) -> str:
     return f"{r:.1f}×" if round(r, 1) < 10 else f"{r:,.0f}×"
+
+
+def fmt_ratio(value: float, r: Ratio | None) -> str:
+    """A factor with its paired interval over the windows, '1.8× [1.40, 2.17]'; the factor alone without one."""
+    if r is None or not r.known:
+        return fmt_factor(value)
+    return f"{fmt_factor(value)} [{r.lo:.3g}, {r.hi:.3g}]"
+
+
+def fmt_stat(s: Stat) -> str:
+    """An RMSE cell: the value, its interval over the windows, the mean ± std over seeds (min–max) where known."""
+    out = fmt(s.rmse)
+    if s.rmse is not None and s.interval is not None:
+        out += f" [{s.interval[0]:.3g}, {s.interval[1]:.3g}]"
+    if s.seed_mean is not None and s.seed_std is not None and s.seed_min is not None and s.seed_max is not None:
+        out += f"; seeds {s.seed_mean:.3g} ± {s.seed_std:.2g} ({s.seed_min:.3g}–{s.seed_max:.3g})"
+    return out
 
 
 def ordinal(n: int) -> str:
@@ -132,19 +151,30 @@ def rmse_of(metrics: Metrics, name: str, h: str, ch: str) -> float | None:
 
 
 def horizon_table(by_horizon: Mapping[str, Mapping[str, Stat]], stat: str = "rmse") -> str:
-    """Table VI layout (one model's figures by horizon and channel): rows horizons, columns the six channels with units."""
-    rows = [[horizon_label(k), *(fmt(getattr(by_horizon[k][ch], stat)) for ch in STATE)] for k in sorted_horizons(by_horizon)]
+    """Table VI layout (one model's figures by horizon and channel): rows horizons, columns the six channels with units;
+    the RMSE with its interval over the windows (and the spread over seeds) where known."""
+    cell = fmt_stat if stat == "rmse" else (lambda s: fmt(getattr(s, stat)))
+    rows = [[horizon_label(k), *(cell(by_horizon[k][ch]) for ch in STATE)] for k in sorted_horizons(by_horizon)]
     return markdown_table(["steps (20 ms)", *(channel_header(ch) for ch in STATE)], rows)
 
 
-def comparison_table(metrics: Metrics, horizon: str) -> str:
-    """Rows models, columns channels at one horizon; the lowest RMSE of each column in bold."""
+def comparison_table(metrics: Metrics, horizon: str, ratios: Ratios | None = None) -> str:
+    """Rows models, columns channels at one horizon, each RMSE with its interval over the windows. In bold: the
+    lowest RMSE of each column and, given `ratios`, every model whose paired ratio to it has an interval
+    containing 1 (the windows do not tell them apart)."""
     names = [n for n in metrics if horizon in metrics[n]]
     rows = [[esc(n)] for n in names]
     for ch in STATE:
         vals = [rmse_of(metrics, n, horizon, ch) for n in names]
         finite = [v for v in vals if v is not None]
-        best = min(finite) if finite else None
-        for row, v in zip(rows, vals):
-            row.append(f"**{fmt(v)}**" if v is not None and v == best else fmt(v))
+        low = min(finite) if finite else None
+        best = next((n for n, v in zip(names, vals) if v is not None and v == low), None)
+        for row, n, v in zip(rows, names, vals):
+            tied = best is not None and ratios is not None and _tied(ratios.get(horizon, ch, n, best))
+            text = fmt_stat(metrics[n][horizon][ch])
+            row.append(f"**{text}**" if v is not None and (v == low or tied) else text)
     return markdown_table(["model", *(channel_header(ch) for ch in STATE)], rows)
+
+
+def _tied(r: Ratio | None) -> bool:
+    return r is not None and r.known and not r.distinguishable

@@ -245,13 +245,21 @@ def run_report(
             "error is the geometric mean of its channels' RMSE (in metres for positions), so a factor is the geometric "
             "mean of the per-channel ratios.\n"
         )
-        md.append("\n".join(f"- {s}" for s in automatic_reading(metrics, summary.models, eigs)) + "\n")
+        md.append("\n".join(f"- {s}" for s in automatic_reading(metrics, summary.models, eigs, ev.ratios)) + "\n")
 
         if len(metrics) > 1:
-            md.append("## Comparison (best per column in bold)\n")
+            if ev.ratios is not None:
+                md.append("## Comparison (best per column in bold, and every model the windows do not tell from it)\n")
+                md.append(
+                    f"Each RMSE with its {ev.ratios.level:.0%} interval over the {fmt_count(win.scored)} windows (percentile bootstrap, "
+                    f"{fmt_count(ev.ratios.resamples)} resamples, every model on the same resampled windows); a model is bold with "
+                    "the best when the interval of its ratio to the best's RMSE contains 1.\n"
+                )
+            else:
+                md.append("## Comparison (best per column in bold)\n")
             for k in horizons:
                 md.append(f"### {horizon_label(k)}\n")
-                md.append(comparison_table(metrics, k))
+                md.append(comparison_table(metrics, k, ev.ratios))
 
         pngs = _copy_plots(ev.plots, ev.plot, w.path / "plots")
         by_name = {p.name: p for p in pngs}

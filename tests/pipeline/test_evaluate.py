@@ -134,7 +134,8 @@ def test_streaming_scorer_gives_identical_numbers(arcs: Path, tmp_path: Path) ->
     batch = run_evaluate(arcs, {"m": model}, tmp_path / "ev", cfg1)
     # per window, as a replay would: the same numbers bit for bit
     errs = np.stack([score_window(t, u, o, model, h) for t, u, o, h in _test_windows(arcs)])
-    assert aggregate(errs, (10, 20, 50)) == batch["m"]
+    stats = ("rmse", "rmse_pooled", "max_abs")  # the scorer's numbers; the intervals are the batch's alone
+    assert aggregate(errs, (10, 20, 50)) == {h: {ch: {k: v[k] for k in stats} for ch, v in by.items()} for h, by in batch["m"].items()}
     # and batching changes nothing beyond rounding
     big = run_evaluate(arcs, {"m": model}, tmp_path / "ev2", EvaluateConfig(horizons=(10, 20, 50), batch_size=5, plots=False))
     for k in big["m"]:

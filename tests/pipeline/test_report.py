@@ -129,7 +129,13 @@ def _table_after(md: str, heading: str, skip: int = 0) -> list[list[str]]:
 
 
 def _num(cell: str) -> float:
-    return float(cell.strip("*").replace(",", ""))
+    return float(cell.strip("*").split(" [")[0].replace(",", ""))
+
+
+def _interval(cell: str) -> tuple[float, float]:
+    """'0.5878 [0.504, 0.685]' -> (0.504, 0.685)."""
+    lo, hi = cell.strip("*").split(" [")[1].rstrip("]").split(", ")
+    return float(lo), float(hi)
 
 
 def _section(md: str, heading: str) -> str:
@@ -155,6 +161,7 @@ def test_rmse_tables_equal_metrics(inputs: dict[str, Path], report: str) -> None
         for r, key in zip(rows[1:], ("0.2s", "0.4s", "1s")):
             for cell, ch in zip(r[1:], STATE):
                 assert _num(cell) == pytest.approx(m[key][ch]["rmse"], rel=5e-4)
+                assert _interval(cell) == pytest.approx((m[key][ch]["rmse_lo"], m[key][ch]["rmse_hi"]), rel=5e-3)
         maxes = _table_after(report, f"### {name}", skip=1)
         assert _num(maxes[3][1]) == pytest.approx(m["1s"]["x"]["max_abs"], rel=5e-4)
 
@@ -176,7 +183,9 @@ def test_findings_in_the_report_come_from_its_metrics(inputs: dict[str, Path], r
     geo = {n: np.sqrt(metrics[n]["1s"]["x"]["rmse"] * metrics[n]["1s"]["y"]["rmse"]) for n in full}
     best, other = sorted(full, key=geo.__getitem__)
     line = next(s for s in _section(report, "## Findings").splitlines() if s.startswith("- At **1 s**"))
-    assert f"positions: **{best}** best ({geo[best]:.3g} m), {geo[other] / geo[best]:.1f}× lower than {other}" in line
+    r = json.loads((inputs["ev"] / "ratios.json").read_text())["ratios"]["1s"]["positions"][other][best]
+    assert r["ratio"] == pytest.approx(geo[other] / geo[best]) and r["lo"] > 1  # the order is supported: no "not distinguishable"
+    assert f"positions: **{best}** best ({geo[best]:.3g} m), {geo[other] / geo[best]:.1f}× [{r['lo']:.3g}, {r['hi']:.3g}] lower than {other}" in line
     assert "**ddk is unstable**: 1 eigenvalue with |μ| > 1, max |μ| = 1.0030" in report
     assert "cannot be checked: no ddk, deepedmd, wddk, lran model was evaluated" in report  # kinds: test_ctrv
 
