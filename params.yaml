@@ -5,7 +5,7 @@ models:
 
 # Stages the data call for; `ddk init` writes it.
 pipeline:
-  synth: [suv]              # [suv]: the logs are the synthetic SUV's
+  synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
   csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
   track: [suv]              # [suv] | [identified] (fitted to this car) | []
@@ -38,7 +38,7 @@ episodes:
   min_speed: 0.0            # [m/s] trim standstill (0 = off)
   standstill_s: 2.0
   min_length_s: 12.0        # shorter runs dropped (counted)
-  pose_horizon: 80          # sets the x scale DDK was tuned with
+  pose_horizon: 80          # x scale DDK was tuned with
   pose_stride: null         # null = pose_horizon // 4
   window_steps: 500         # evaluation windows of 10 s
   window_stride: 250
@@ -52,7 +52,7 @@ model:                      # m, n come from the data
   decoder_hidden: [128, 64, 64]  # paper
   activation: elu
   stable: true              # false: the paper's free C, P, R
-  max_radius: 0.99999       # 0.99999^500 = 0.995: never growing
+  max_radius: 0.99999       # 0.99999^500 = 0.995
   init_radius: [0.99, 0.9999]  # slow modes reach 10 s
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
@@ -62,7 +62,7 @@ model:                      # m, n come from the data
   pose: auto                # auto | kinematic | latent (paper)
 
 train:
-  seed: 0
+  seeds: [0]                # first: models/<name>; others: its seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
   batch_size: 128           # paper 256 (docs/tuning.md)
@@ -70,7 +70,7 @@ train:
   lr_schedule: cosine       # exponential | cosine
   lr_final: 0.01            # cosine: fraction of lr at the end
   lr_decay: 1.0             # exponential only
-  epochs: 150               # a step budget, not a clock
+  epochs: 150               # a step budget
   steps_per_epoch: 50
   max_minutes: 0            # wall-clock cap; 0 = none
   val_windows: 1024
@@ -78,7 +78,7 @@ train:
   min_delta: 0.0            # relative gain that resets patience
   grad_clip: 1.0            # 0 = off (docs/tuning.md)
   threads: 2                # torch threads; 0 = torch's default
-  alpha_r: 50.0             # paper 1: too weak at stride 20
+  alpha_r: 50.0             # paper 1; weak at stride 20
   alpha_l: 1.0              # paper
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
@@ -99,6 +99,7 @@ evaluate:
   latent_pose: true         # and <model>-latent_pose
   plot_windows: 3
   plots: true
+  bootstrap: {resamples: 2000, level: 0.95, seed: 0}  # intervals over windows
 
 report: {}
 
@@ -110,7 +111,7 @@ track:
   controllers: [ddk, ltv, pure_pursuit]
   output: least_squares     # least_squares | linearised | paper
   pose: kinematic           # kinematic | latent
-  compare_outputs: true     # also the other outputs and pose
+  compare_outputs: true     # also other outputs, pose
   readout_iterations: 1     # linearised: passes per step
   readout_nominal: hold     # linearised: hold | plan
   error_profile: 0.0        # error profile weight (0 = off)
@@ -129,7 +130,7 @@ track:
     du_min: [-0.5, -0.5]
     du_max: [0.5, 0.5]
     eps_max: 100.0
-    eps_abs: 1.0e-5         # osqp; 1e-3 moves the first control
+    eps_abs: 1.0e-5         # osqp; 1e-3 moves u_0
     eps_rel: 1.0e-5
     max_iter: 4000
     polish: false

@@ -47,7 +47,8 @@ Fraction = Annotated[float, Strict(), Field(gt=0, le=1)]  # (0, 1]
 class TrainConfig:
     """The `train:` section of params.yaml (defaults: the shipped params.yaml; the paper's values are noted)."""
 
-    seed: NonNegativeInt = 0
+    seed: NonNegativeInt = 0  # the seed of one run (the train stage runs each of `seeds`)
+    seeds: tuple[NonNegativeInt, ...] = (0,)  # the train stage: one model per seed (pipeline.train.run_seeds)
     p: PositiveInt = 500  # steps of the multi-step losses (paper: 80 for the real SUV)
     batch_size: PositiveInt = 128  # paper: 256
     lr: PositiveFloat = 3e-3  # paper: 1e-4
@@ -73,6 +74,8 @@ class TrainConfig:
     device: Literal["auto", "cpu", "cuda"] = "auto"
 
     def __post_init__(self) -> None:
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"train.seeds: one or more distinct seeds needed, got {list(self.seeds)}")
         if self.p % self.loss_stride:
             raise ConfigError(f"train.loss_stride: must divide train.p={self.p}, got {self.loss_stride}")
 

@@ -27,6 +27,24 @@ def read_episodes(episodes: EpisodesFolder, split: str) -> list[tuple[np.ndarray
     return [(e.states, e.controls) for e in episodes.episodes(split)]
 
 
+SEEDS = "seeds"  # a model folder's other seeds: <model>/seeds/<seed>/, each a sealed model folder
+
+
+def run_seeds(cfg: TrainConfig) -> tuple[int, ...]:
+    """The seeds the stage trains: train.seeds; a params file that sets only the older train.seed (not 0)
+    trains that one seed, and one that sets both must agree on the first."""
+    if cfg.seed and cfg.seeds == (0,):
+        return (cfg.seed,)
+    if cfg.seed and cfg.seed != cfg.seeds[0]:
+        raise ConfigError(f"train.seed {cfg.seed} and train.seeds {list(cfg.seeds)} disagree: give train.seeds only")
+    return cfg.seeds
+
+
+def seed_dir(out_dir: Path, seed: int) -> Path:
+    """Where the model of a seed after the first goes: inside the first's folder, so `dvc repro` tracks it with it."""
+    return Path(out_dir) / SEEDS / str(seed)
+
+
 def run_train(
     episodes_dir: Path,
     out_dir: Path,
@@ -36,10 +54,12 @@ def run_train(
     progress: Callable[[dict[str, float]], None] | None = None,
     curve_path: Path | None = None,
 ) -> TrainResult:
-    """Train `variant` on the episodes in `episodes_dir`; write the model to `out_dir`.
+    """Train `variant` on the episodes in `episodes_dir`, once per seed of `run_seeds`; write the first seed's
+    model to `out_dir` (as with one seed) and each other seed's to `seed_dir(out_dir, seed)`. Returns the first's.
 
     The curve goes to `curve_path`, or into the model directory when none is given
-    (dvc.yaml names it separately, as a plot, so that it does not overlap the model output).
+    (dvc.yaml names it separately, as a plot, so that it does not overlap the model output); the other seeds'
+    curves go into their own folders.
     """
     if variant not in VARIANTS:
         raise ConfigError(f"unknown model variant {variant!r} (known: {', '.join(sorted(VARIANTS))})")
@@ -55,17 +75,24 @@ def run_train(
     for s, eps in splits.items():
         if not any(len(e[0]) >= need for e in eps):
             raise InputError(episodes_dir / f"{s}.parquet", f"no episode has the {need} steps one training window needs (c + p)")
-    try:
-        result = train(model_cfg, train_cfg, splits["train"], splits["val"], norm, variant, progress)
-    except ValueError as exc:
-        raise ConfigError(f"train: {exc}") from None
-    result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
-    result.predictor.training = dict(result.summary)
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
-        with models.writer(out_dir, "train") as w:  # a sealed model folder, renamed into place
-            result.predictor.save(w.path)
-            if curve_path is None:
-                models.write_training_curve(result.history, w.path / models.TRAINING_CURVE)
-        if curve_path is not None:
-            models.write_training_curve(result.history, Path(curve_path))
-    return result
+    seeds = run_seeds(train_cfg)
+    first: TrainResult | None = None
+    for k, seed in enumerate(seeds):
+        try:
+            result = train(model_cfg, dataclasses.replace(train_cfg, seed=seed), splits["train"], splits["val"], norm, variant, progress)
+        except ValueError as exc:
+            raise ConfigError(f"train: {exc}") from None
+        result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
+        result.predictor.training = dict(result.summary)
+        if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
+            # the first seed's folder is rewritten first: that drops any older run's seeds/ inside it
+            where, curve = (out_dir, curve_path) if k == 0 else (seed_dir(out_dir, seed), None)
+            with models.writer(where, "train") as w:  # a sealed model folder, renamed into place
+                result.predictor.save(w.path)
+                if curve is None:
+                    models.write_training_curve(result.history, w.path / models.TRAINING_CURVE)
+            if curve is not None:
+                models.write_training_curve(result.history, Path(curve))
+        first = first or result
+    assert first is not None  # TrainConfig holds at least one seed
+    return first

@@ -75,6 +75,14 @@ def load_models(dirs: Sequence[str | Path], command: str) -> dict[str, Predictor
     return models
 
 
+def seed_dirs(directory: str | Path) -> dict[int, Path]:
+    """A model folder's other seeds (train.seeds after the first): seed -> its sealed folder <directory>/seeds/<seed>."""
+    root = Path(directory) / "seeds"
+    if not root.is_dir():
+        return {}
+    return {int(c.name): c for c in sorted(root.iterdir(), key=lambda c: c.name) if c.is_dir() and c.name.isdigit() and (c / "manifest.json").is_file()}
+
+
 def model_dirs(models: str | Path | Iterable[str | Path] | None) -> dict[str, Path]:
     """Model name (folder name) -> folder: one model folder, a folder of them, or a list.
     Hidden entries (a writer's temporary folders, locks) are never models."""

@@ -36,9 +36,12 @@ def evaluate(
     dirs = list(model or []) + ([models_dir / name for name in model_names(path)] if models_dir is not None else [])
     if not dirs:
         raise ConfigError("evaluate: no models (give --model DIR, or --models FOLDER with params.yaml's models: listing some)")
+    from pipeline.artifacts.models import load_model, seed_dirs
+
     models = load_models(dirs, "evaluate")
+    seeds = {d.name: {k: load_model(p) for k, p in seed_dirs(d).items()} for d in dirs if seed_dirs(d)}  # train.seeds after the first
     with StageProgress("evaluate", unit="windows scored", console=console) as bar:
-        metrics = run_evaluate(episodes, models, out, cfg, progress=lambda i, n: bar.update(i, total=n))
+        metrics = run_evaluate(episodes, models, out, cfg, progress=lambda i, n: bar.update(i, total=n), seeds=seeds)
     longest = horizon_key(max(cfg.horizons))
     for name, m in metrics.items():
         cells = "  ".join(f"{ch}={v['rmse']:.4g}" if v["rmse"] is not None else f"{ch}=n/a" for ch, v in m[longest].items())

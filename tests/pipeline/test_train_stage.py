@@ -170,3 +170,42 @@ def test_bad_episode_files_refused(tmp_path: Path) -> None:
     seal(ep, "episodes")
     with pytest.raises(InputError, match="differ from normalisation"):
         read_episodes(EpisodesFolder(ep), "val")
+
+
+
+def _train_cli(tmp_path: Path, out: Path, seeds: str) -> None:
+    params = tmp_path / f"params-{out.name}.yaml"
+    params.write_text(PARAMS.replace("train: {seed: 1, ", "train: {seeds: " + seeds + ", ").replace("epochs: 3, steps_per_epoch: 4", "epochs: 2, steps_per_epoch: 2"))
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(params)])
+    assert res.exit_code == 0, res.output
+
+
+def test_seeds_deterministic_weights_and_layout(tmp_path: Path) -> None:
+    """Determinism on one machine, through the real stage: one seed, byte-identical weight files; another seed,
+    other weights (so the comparison can fail). train.seeds [3, 4]: <name>/ is seed 3's model, the weights a
+    one-seed run writes, and seed 4's is the sealed folder <name>/seeds/4 that evaluate finds; a rerun with one
+    seed leaves no older seed behind."""
+    from pipeline.artifacts.models import seed_dirs
+
+    write_episodes(tmp_path / "episodes")
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    _train_cli(tmp_path, a, "[3]")
+    _train_cli(tmp_path, b, "[3, 4]")
+    _train_cli(tmp_path, c, "[4]")
+    w = "weights.safetensors"
+    assert (b / w).read_bytes() == (a / w).read_bytes()
+    assert (b / "seeds" / "4" / w).read_bytes() == (c / w).read_bytes()
+    assert (a / w).read_bytes() != (c / w).read_bytes()
+    assert json.loads((b / "seeds" / "4" / "config.json").read_text())["training"]["seed"] == 4
+    assert (b / "seeds" / "4" / "training_curve.csv").is_file()
+    assert seed_dirs(b) == {4: b / "seeds" / "4"} and seed_dirs(a) == {}
+    _train_cli(tmp_path, b, "[3]")
+    assert seed_dirs(b) == {} and (b / w).read_bytes() == (a / w).read_bytes()
+
+
+def test_seed_and_seeds_that_disagree_are_refused(tmp_path: Path) -> None:
+    write_episodes(tmp_path / "episodes")
+    params = tmp_path / "params.yaml"
+    params.write_text(PARAMS.replace("train: {seed: 1, ", "train: {seed: 1, seeds: [2, 3], "))
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "m"), "--params", str(params)])
+    assert res.exit_code == 2 and "train.seed 1 and train.seeds [2, 3] disagree" in res.output and not (tmp_path / "m").exists()
