@@ -219,6 +219,7 @@ stages:
       - results/evaluate/windows.csv
       - results/evaluate/summary.json
       - results/evaluate/eigenvalues.json
+      - results/evaluate/ratios.json
       - results/evaluate/manifest.json
     metrics:
       - results/evaluate/metrics.json:

@@ -247,3 +247,25 @@ def test_scored_models_add_a_subsystem_only_where_the_model_has_one() -> None:
     scored = _scored_models(models, subsystem=True)
     assert [(n, sub) for n, _, sub in scored] == [("ddk", False), ("ddk-subsystem", True), ("lran", False), ("cv", False)]
     assert [n for n, _, _ in _scored_models(models, subsystem=False)] == ["ddk", "lran", "cv"]
+
+
+def test_intervals_and_seed_spread_in_metrics_and_ratios(arcs: Path, tmp_path: Path) -> None:
+    """A constant bias b gives every window RMSE |b|: the interval over windows is [b, b], the paired ratio of two
+    biases is their quotient exactly, and the seeds' models (biases 0.3, 0.5, 0.7) spread as those numbers do."""
+    x = lambda b: CtrvOracle(bias=np.array([b, 0.0, 0.0, 0.0, 0.0, 0.0]))  # noqa: E731
+    cfg = EvaluateConfig(horizons=(10, 50), batch_size=8, plots=False, subsystem=False)
+    m = run_evaluate(arcs, {"m": x(0.3), "z": x(0.6)}, tmp_path / "ev", cfg, seeds={"m": {1: x(0.5), 2: x(0.7)}})
+    cell = m["m"]["1s"]["x"]
+    assert cell["rmse_lo"] == pytest.approx(0.3) and cell["rmse_hi"] == pytest.approx(0.3)
+    assert cell["rmse_seed_mean"] == pytest.approx(0.5) and cell["rmse_seed_std"] == pytest.approx(0.2)
+    assert (cell["rmse_seed_min"], cell["rmse_seed_max"]) == pytest.approx((0.3, 0.7))
+    assert "rmse_seed_mean" not in m["z"]["1s"]["x"]  # one seed: no spread
+    on_disk = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert on_disk["m"]["1s"]["x"] == cell and list(on_disk["z"]["1s"]["x"])[:3] == ["rmse", "rmse_pooled", "max_abs"]
+    ratios = json.loads((tmp_path / "ev" / "ratios.json").read_text())
+    assert ratios["resamples"] == 2000 and ratios["level"] == 0.95
+    r = ratios["ratios"]["1s"]["x"]["z"]["m"]
+    assert (r["ratio"], r["lo"], r["hi"]) == pytest.approx((2.0, 2.0, 2.0))
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["models"]["m"]["seed_models"] == 3 and "seed_models" not in summary["models"]["z"]
+    assert summary["bootstrap"] == {"resamples": 2000, "level": 0.95, "seed": 0, "unit": "window"}
