@@ -80,7 +80,9 @@ def seed_dirs(directory: str | Path) -> dict[int, Path]:
     root = Path(directory) / "seeds"
     if not root.is_dir():
         return {}
-    return {int(c.name): c for c in sorted(root.iterdir(), key=lambda c: c.name) if c.is_dir() and c.name.isdigit() and (c / "manifest.json").is_file()}
+    return {
+        int(c.name): c for c in sorted(root.iterdir(), key=lambda c: c.name) if c.is_dir() and c.name.isdigit() and (c / "manifest.json").is_file()
+    }
 
 
 def model_dirs(models: str | Path | Iterable[str | Path] | None) -> dict[str, Path]:

@@ -76,7 +76,9 @@ def test_interval_agrees_with_scipy_bootstrap() -> None:
 def test_a_diverged_window_leaves_no_interval() -> None:
     x = np.ones(10)
     x[3] = np.inf
-    cells, ratios = bootstrap_intervals({"a": _per_window(x), "b": _per_window(np.ones(10))}, resample_counts(10, 200, np.random.default_rng(0)), 0.95)
+    cells, ratios = bootstrap_intervals(
+        {"a": _per_window(x), "b": _per_window(np.ones(10))}, resample_counts(10, 200, np.random.default_rng(0)), 0.95
+    )
     assert np.isnan(cells["a"][10][0]).all() and np.isnan(ratios[10][1, 0, 1]).all()
 
 
@@ -97,7 +99,9 @@ def _ratios(pairs: dict[tuple[str, str], tuple[float, float, float]]) -> Ratios:
 
 def test_findings_say_not_distinguishable_where_the_interval_contains_one() -> None:
     m = parse_metrics(_metrics({"ddk": 0.50, "physics": 0.55, "constant_velocity": 2.0}), "test")
-    r = _ratios({("physics", "ddk"): (1.1, 0.92, 1.31), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (3.6, 2.9, 4.5)})
+    r = _ratios(
+        {("physics", "ddk"): (1.1, 0.92, 1.31), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (3.6, 2.9, 4.5)}
+    )
     line = next(s for s in automatic_reading(m, ratios=r) if s.startswith("At **10 s**"))
     assert "positions: **ddk** lowest (0.5 m) but **not distinguishable** from physics (1.1× [0.92, 1.31])" in line
     assert "4.0× [3.1, 5.2] lower than constant velocity" in line
@@ -108,10 +112,14 @@ def test_findings_say_not_distinguishable_where_the_interval_contains_one() -> N
 
 def test_findings_claim_the_order_where_the_interval_supports_it() -> None:
     m = parse_metrics(_metrics({"ddk": 0.50, "physics": 0.90, "constant_velocity": 2.0}), "test")
-    r = _ratios({("physics", "ddk"): (1.8, 1.4, 2.2), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (2.2, 1.6, 2.9)})
+    r = _ratios(
+        {("physics", "ddk"): (1.8, 1.4, 2.2), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (2.2, 1.6, 2.9)}
+    )
     line = next(s for s in automatic_reading(m, ratios=r) if s.startswith("At **10 s**"))
     assert "positions: **ddk** best (0.5 m), 1.8× [1.4, 2.2] lower than physics" in line and "not distinguishable" not in line
     # a tie with the better model shares its rank: physics is 2nd only where its gap to ddk is supported
-    tied = _ratios({("physics", "ddk"): (1.8, 0.9, 2.2), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (2.2, 1.6, 2.9)})
+    tied = _ratios(
+        {("physics", "ddk"): (1.8, 0.9, 2.2), ("constant_velocity", "ddk"): (4.0, 3.1, 5.2), ("constant_velocity", "physics"): (2.2, 1.6, 2.9)}
+    )
     line = next(s for s in automatic_reading(m, ratios=tied) if s.startswith("At **10 s**"))
     assert "not distinguishable" in line

@@ -172,10 +172,13 @@ def test_bad_episode_files_refused(tmp_path: Path) -> None:
         read_episodes(EpisodesFolder(ep), "val")
 
 
-
 def _train_cli(tmp_path: Path, out: Path, seeds: str) -> None:
     params = tmp_path / f"params-{out.name}.yaml"
-    params.write_text(PARAMS.replace("train: {seed: 1, ", "train: {seeds: " + seeds + ", ").replace("epochs: 3, steps_per_epoch: 4", "epochs: 2, steps_per_epoch: 2"))
+    params.write_text(
+        PARAMS.replace("train: {seed: 1, ", "train: {seeds: " + seeds + ", ").replace(
+            "epochs: 3, steps_per_epoch: 4", "epochs: 2, steps_per_epoch: 2"
+        )
+    )
     res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(params)])
     assert res.exit_code == 0, res.output
 
