@@ -22,6 +22,8 @@ from pipeline.artifacts.results import Record, validate
 STAGE = "track"
 METRICS, REPORT, PLOTS = "metrics.json", "report.md", "plots"
 COLUMNS = ("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate")
+# pipeline.track.smoothness.METRICS: per control (steer, pedal) the rate RMS [unit/s] and the share of power above 2 Hz
+SMOOTHNESS = ("steer_rate_rms", "steer_hf", "pedal_rate_rms", "pedal_hf")
 
 
 class TimeStats(Record):
@@ -35,6 +37,7 @@ class RunMetrics(Record):
     max: dict[str, float]
     step_ms: TimeStats | None = None  # the whole controller call
     solve_ms: TimeStats | None = None  # QP update + solve only (MPCs)
+    smoothness: dict[str, float] = {}  # SMOOTHNESS of the run's controls ({} in metrics written before it)
     steps: int
     completed: bool
     fallbacks: dict[str, int] = {}
@@ -50,6 +53,8 @@ class TableRow(Record):
     mean: dict[str, float]  # mean of the runs' means
     max: dict[str, float]  # max of the runs' maxes
     fallbacks: int
+    # SMOOTHNESS: "mean" and "max" over the runs ({} when a run lacks them)
+    smoothness: dict[str, dict[str, float]] = {}
     step_ms: TimeStats | None = None  # median of the runs' medians, max of their p99 and max
     solve_ms: TimeStats | None = None
 
@@ -83,7 +88,13 @@ def table_ix(runs: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]) 
                 "mean": {c: float(np.mean([r["mean"][c] for r in rs])) for c in COLUMNS},
                 "max": {c: float(np.max([r["max"][c] for r in rs])) for c in COLUMNS},
                 "fallbacks": int(sum(sum(r["fallbacks"].values()) for r in rs)),
+                "smoothness": {},
             }
+            if all(set(SMOOTHNESS) <= set(r.get("smoothness") or {}) for r in rs):
+                row["smoothness"] = {
+                    "mean": {c: float(np.mean([r["smoothness"][c] for r in rs])) for c in SMOOTHNESS},
+                    "max": {c: float(np.max([r["smoothness"][c] for r in rs])) for c in SMOOTHNESS},
+                }
             for key in ("step_ms", "solve_ms"):
                 if all(r.get(key) for r in rs):
                     row[key] = {

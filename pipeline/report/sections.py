@@ -15,11 +15,13 @@ from pathlib import Path
 from pipeline.artifacts.ingested import IngestReport, LogRecord
 from pipeline.artifacts.replay import ReplayResult
 from pipeline.artifacts.results import Metrics, rmse
-from pipeline.artifacts.tracking import COLUMNS, TableRow, TimeStats, Tracking
+from pipeline.artifacts.tracking import COLUMNS, SMOOTHNESS, TableRow, TimeStats, Tracking
 from pipeline.channels import STATE
 from pipeline.report.markdown import channel_header, esc, fmt, fmt_count, horizon_label, markdown_table, short_horizon, sorted_horizons
 
 TRACK_HEADERS = ("P2P [m]", "Lat [m]", "ψ [rad]", "v<sub>x</sub> [m/s]", "v<sub>y</sub> [m/s]", "ψ̇ [rad/s]")
+# SMOOTHNESS's columns: each control's rate RMS and its share of power above 2 Hz (pipeline.track.smoothness)
+SMOOTHNESS_HEADERS = ("δ̇ RMS [rad/s]", "δ >2 Hz", "pedal rate RMS [1/s]", "pedal >2 Hz")
 CONTROLLER_NAMES = {"ddk": "DDK-MPC", "ltv": "LTV-MPC", "pure_pursuit": "pure pursuit"}
 
 
@@ -236,6 +238,8 @@ def table_ix(rows: Sequence[TableRow]) -> str:
         best = [min(col) for col in zip(*vals)] if vals else []
         for r, vs in zip(rows, vals):
             cells = [f"**{v:.3f}**" if v == b and len(rows) > 1 else f"{v:.3f}" for v, b in zip(vs, best)]
+            smooth = r.smoothness.get(stat)
+            smooth_cells = [f"{smooth[c]:.3f}" if smooth else "–" for c in SMOOTHNESS]
             completed = f"{r.completed}/{r.references}" if r.completed == r.references else f"**{r.completed}/{r.references}**"
             table.append(
                 [
@@ -243,6 +247,7 @@ def table_ix(rows: Sequence[TableRow]) -> str:
                     esc(controller_name(r.controller)),
                     esc(r.horizon),
                     *cells,
+                    *smooth_cells,
                     _times(r.solve_ms),
                     _times(r.step_ms),
                     fmt_count(r.fallbacks),
@@ -254,6 +259,7 @@ def table_ix(rows: Sequence[TableRow]) -> str:
         "controller",
         "N<sub>p</sub>\\|N<sub>c</sub>",
         *TRACK_HEADERS,
+        *SMOOTHNESS_HEADERS,
         "T<sub>s</sub> QP median / p99 / max [ms]",
         "step median / p99 / max [ms]",
         "fallbacks",
@@ -276,7 +282,8 @@ def track_section(tracking: Tracking) -> str:
         f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "
         "means and the max of the maxes over the references. T<sub>s</sub>: the MPC's QP update and solve per 20 ms "
         "step, and the whole controller call (median of the runs' medians, max of their p99 and max). "
-        "Lowest error per column in bold."
+        "Lowest error per column in bold. Smoothness (δ: steering wheel; pedal: signed): per run the control's rate "
+        "RMS and the share of its detrended power above 2 Hz (chatter), then their mean and max over the references."
     )
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"

@@ -16,6 +16,7 @@ from pipeline.channels import DT
 from pipeline.track.car import TrackedCar, suv_car
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
 from pipeline.track.references import Reference
+from pipeline.track.smoothness import smoothness
 
 
 @dataclass
@@ -96,6 +97,7 @@ def tracking_metrics(trace: Trace, reference: Reference) -> tuple[dict, dict[str
         "max": {k: float(v.max()) for k, v in errors.items()},
         "step_ms": stats(trace.step_time_s),  # the whole controller call
         "solve_ms": stats(trace.solve_time_s),  # QP update + solve only (MPCs)
+        "smoothness": smoothness(trace.controls, DT),  # steering and pedal: rate RMS, share of power above 2 Hz
         "steps": int(len(trace.controls)),
         "completed": bool(len(trace.states) == len(reference.states)),
         "fallbacks": {str(k): int(v) for k, v in trace.fallbacks.items()},

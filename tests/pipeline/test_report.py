@@ -459,6 +459,7 @@ def _track_metrics() -> dict:
             "max": {k: 4 * v * scale for k, v in base.items()},
             "step_ms": {"median": 1.5 * (ms or 0.1), "p99": 3 * (ms or 0.1), "max": 4.5 * (ms or 0.1)},
             "solve_ms": {"median": ms, "p99": 2 * ms, "max": 3 * ms} if ms else {},
+            "smoothness": {"steer_rate_rms": 2.0 * scale, "steer_hf": 0.1 * scale, "pedal_rate_rms": 0.5 * scale, "pedal_hf": 0.01 * scale},
             "steps": 100,
             "completed": done,
             "fallbacks": {"infeasible": fallbacks} if fallbacks else {},
@@ -495,6 +496,10 @@ def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path) -> None:
     assert rows[0][:3] == ["stat", "controller", "N<sub>p</sub>\\|N<sub>c</sub>"] and rows[0][-2:] == ["fallbacks", "completed"]
     ours = rows[1:]
     assert len(ours) == 8
+    head = rows[0]
+    qp, fb, done = head.index("T<sub>s</sub> QP median / p99 / max [ms]"), head.index("fallbacks"), head.index("completed")
+    smooth = head.index("δ̇ RMS [rad/s]")
+    assert head[smooth : smooth + 4] == ["δ̇ RMS [rad/s]", "δ >2 Hz", "pedal rate RMS [1/s]", "pedal >2 Hz"]
     # the oracle: Table IX computed here from the runs (mean of the means, max of the maxes, median of the
     # median times, max of the p99 and max times, fallbacks summed), cell by cell
     names = {"ddk": "DDK-MPC", "ltv": "LTV-MPC", "pure_pursuit": "pure pursuit"}
@@ -506,23 +511,27 @@ def test_track_table_ix(inputs: dict[str, Path], tmp_path: Path) -> None:
         for r, (c, h) in zip(mine, keys):
             rs = list(runs[c][h].values())
             assert [_num(x) for x in r[3:9]] == pytest.approx([float(fn([x[stat][k] for x in rs])) for k in cols], abs=1e-3)
+            smooth_keys = ("steer_rate_rms", "steer_hf", "pedal_rate_rms", "pedal_hf")
+            want_smooth = [float(fn([x["smoothness"][k] for x in rs])) for k in smooth_keys]
+            assert [float(x) for x in r[smooth : smooth + 4]] == pytest.approx(want_smooth, abs=1e-3)
             if all(x["solve_ms"] for x in rs):
                 want = [
                     np.median([x["solve_ms"]["median"] for x in rs]),
                     max(x["solve_ms"]["p99"] for x in rs),
                     max(x["solve_ms"]["max"] for x in rs),
                 ]
-                assert _times(r[9]) == pytest.approx(want, abs=5e-3)
+                assert _times(r[qp]) == pytest.approx(want, abs=5e-3)
             else:
-                assert r[9] == "–"
-            assert r[11] == str(sum(sum(x["fallbacks"].values()) for x in rs))
-            assert r[12].strip("*") == f"{sum(x['completed'] for x in rs)}/{len(rs)}"
+                assert r[qp] == "–"
+            assert r[fb] == str(sum(sum(x["fallbacks"].values()) for x in rs))
+            assert r[done].strip("*") == f"{sum(x['completed'] for x in rs)}/{len(rs)}"
     mean = {(r[1], r[2]): r for r in ours if r[0] == "mean"}
     assert mean[("DDK-MPC", "10\\|10")][3] == "2.000"  # mean of 1.0 and 3.0
     assert mean[("DDK-MPC", "20\\|20")][3] == "**0.600**"  # lowest mean P2P, bold
-    assert mean[("DDK-MPC", "10\\|10")][9] == "3.00 / 8.00 / 12.00"  # median of medians, max of p99, max of max
-    assert mean[("pure pursuit", "-")][9] == "–"  # no QP
-    assert mean[("DDK-MPC", "10\\|10")][11] == "2" and mean[("LTV-MPC", "10\\|10")][12] == "**1/2**"
+    assert mean[("DDK-MPC", "10\\|10")][qp] == "3.00 / 8.00 / 12.00"  # median of medians, max of p99, max of max
+    assert mean[("pure pursuit", "-")][qp] == "–"  # no QP
+    assert mean[("DDK-MPC", "10\\|10")][fb] == "2" and mean[("LTV-MPC", "10\\|10")][done] == "**1/2**"
+    assert mean[("DDK-MPC", "10\\|10")][smooth] == "4.000"  # steering rate RMS: mean of 2.0 and 6.0
     assert "Did not complete every reference: LTV-MPC 10|10." in md
     assert "![r1_path](plots/track/r1_path.png)" in md and (tmp_path / "out" / "plots" / "track" / "r1_path.png").is_file()
     ran = {r[0]: r for r in _table_after(md, "## Optional stages")[1:]}
