@@ -61,7 +61,14 @@ def test_table_ix_rows_hold_the_mean_and_max_smoothness_over_the_references() ->
 
     def run(s: float) -> dict:
         err = dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.1)
-        return {"mean": err, "max": err, "steps": 10, "completed": True, "fallbacks": {}, "smoothness": {k: s * (i + 1) for i, k in enumerate(METRICS)}}
+        return {
+            "mean": err,
+            "max": err,
+            "steps": 10,
+            "completed": True,
+            "fallbacks": {},
+            "smoothness": {k: s * (i + 1) for i, k in enumerate(METRICS)},
+        }
 
     row = tracking_dict(["a", "b"], {"ddk": {"30|30": {"a": run(1.0), "b": run(3.0)}}}, [])["table_ix"][0]
     assert row["smoothness"]["mean"] == {"steer_rate_rms": 2.0, "steer_hf": 4.0, "pedal_rate_rms": 6.0, "pedal_hf": 8.0}
