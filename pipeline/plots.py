@@ -1,4 +1,4 @@
-"""PNG figures: RMSE against horizon, error per step from step 0, predicted vs true windows, eigenvalues, closed-loop tracking paths and errors.
+"""PNG figures: RMSE against horizon, error per step from step 0, predicted vs true windows, eigenvalues, closed-loop tracking paths, errors and controls.
 
 Figures are built as `matplotlib.figure.Figure` objects rendered by the Agg
 canvas, never through pyplot's global state, so they work headless and in
@@ -208,15 +208,64 @@ def track_path(reference: np.ndarray, runs: Sequence[TrackRun], path: Path) -> N
     _save(fig, path)
 
 
+# A run whose P2P error passes this has left the reference (the paper's DDK-MPC peaks at 0.37 m): the
+# errors panel marks where, and draws it only up to there, so its hundreds of metres do not flatten the rest.
+DIVERGED_P2P_M = 2.0
+
+
+def diverged_at(errs: Mapping[str, np.ndarray], threshold: float = DIVERGED_P2P_M) -> int | None:
+    """The first step whose P2P error exceeds `threshold` [m], None where the run stays bounded."""
+    over = np.flatnonzero(np.asarray(errs["p2p"]) > threshold)
+    return int(over[0]) if over.size else None
+
+
 def track_errors(reference: np.ndarray, runs: Sequence[TrackRun], path: Path, dt: float = DT) -> None:
-    """Each tracking error over time (one panel per error), one line per controller and horizon."""
+    """Each tracking error over time (one panel per error), one line per controller and horizon; the axes
+    are scaled to the runs that stay bounded, a diverged run is drawn up to its divergence and marked there."""
     fig = Figure(figsize=(8, 12))
     axes = fig.subplots(len(TRACK_ERRORS), 1, sharex=True)
+    gone = []
     for label, states, errs in runs:
         t = np.arange(len(states)) * dt
+        k = diverged_at(errs)
+        end = len(t) if k is None else k + 1
         for ax, name in zip(axes, TRACK_ERRORS):
-            ax.plot(t, errs[name], lw=0.8, label=label)
+            (line,) = ax.plot(t[:end], errs[name][:end], lw=0.8, label=label if k is None else f"{label}: diverged at t = {t[k]:.1f} s")
+            if k is not None:
+                ax.axvline(t[k], color=line.get_color(), ls="--", lw=0.8)
             ax.set_ylabel(name)
+        if k is not None:
+            gone.append(label)
+    bounded = [errs for _, _, errs in runs if diverged_at(errs) is None]
+    for ax, name in zip(axes, TRACK_ERRORS):
+        if bounded:  # the bounded runs set the scale; a diverged one leaves the panel at its mark
+            top = max(float(np.max(e[name])) for e in bounded)
+            ax.set_ylim(0.0, 1.05 * top if top > 0 else 1.0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    if gone:
+        axes[0].set_title(f"diverged (P2P > {DIVERGED_P2P_M:g} m), drawn up to there: {', '.join(gone)}", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+TrackControls = tuple[str, np.ndarray, int | None]  # (label, controls (T - 1, 2), step it diverged at or None)
+
+
+def track_controls(reference_controls: np.ndarray, runs: Sequence[TrackControls], path: Path, dt: float = DT) -> None:
+    """Steering wheel and pedal over time: every controller's against the reference's own logged controls
+    (black); a diverged run is drawn up to its divergence, so the panel keeps the bounded runs' scale."""
+    fig = Figure(figsize=(8, 6))
+    axes = fig.subplots(2, 1, sharex=True)
+    for i, (ax, name) in enumerate(zip(axes, ("steering wheel [rad]", "pedal [1]"))):
+        if len(reference_controls):
+            ax.plot(np.arange(len(reference_controls)) * dt, reference_controls[:, i], "k-", lw=1.6, label="reference (logged)")
+        for label, u, k in runs:
+            end = len(u) if k is None else min(k + 1, len(u))
+            ax.plot(np.arange(end) * dt, u[:end, i], lw=0.8, label=label if k is None else f"{label} (to divergence)")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()

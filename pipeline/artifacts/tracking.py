@@ -2,7 +2,7 @@
 
 Folder (docs/contracts.md): `metrics.json` (`Tracking`: references, runs
 controller -> "Np|Nc" (or "-") -> reference -> `RunMetrics`, `table_ix` rows, the
-read-out fits), `report.md`, `plots/<reference>_{path,errors}.png`, `manifest.json`. A stage that could not
+read-out fits), `report.md`, `plots/<reference>_{path,errors,controls}.png`, `manifest.json`. A stage that could not
 drive its plant (an identified plant the data do not identify) writes the same folder with
 `skipped` saying why, no runs and an empty `plots/`, so the pipeline goes on to the report.
 """

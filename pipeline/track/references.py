@@ -21,13 +21,19 @@ class Reference:
     # position that stops while its speed does not, which made every MPC brake over the last
     # N_p steps and set the max errors of the test references (up to 0.7 m P2P, 2-4 m/s vx).
     preview: np.ndarray = field(default_factory=lambda: np.empty((0, 6)))
+    # The controls logged (or scripted) between the states, (T - 1, 2) steering wheel [rad], pedal: what the
+    # controls plot draws each controller's against; (0, 2) where the reference has none.
+    controls: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
 
 
-def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0) -> list[Reference]:
+def references_from_episodes(
+    test: pd.DataFrame, count: int, length_s: float, seed: int, preview_steps: int = 0, controls: tuple[str, ...] = ()
+) -> list[Reference]:
     """`count` windows of `length_s` from distinct, long enough test episodes (seeded choice), each with
-    up to `preview_steps` following rows of its episode as the unscored preview."""
+    up to `preview_steps` following rows of its episode as the unscored preview, and the logged `controls`
+    columns (when named) between its states."""
     steps = int(round(length_s / DT)) + 1
-    missing = [c for c in ("episode", *STATE) if c not in test.columns]
+    missing = [c for c in ("episode", *STATE, *controls) if c not in test.columns]
     if missing:
         raise ConfigError(f"test split lacks column(s) {missing}")
     groups = [(e, g) for e, g in test.groupby("episode", sort=True) if len(g) >= steps]
@@ -41,7 +47,9 @@ def references_from_episodes(test: pd.DataFrame, count: int, length_s: float, se
         # leave room for the preview where the episode allows it
         start = int(rng.integers(0, max(len(g) - steps - preview_steps, 0) + 1))
         rows = g[list(STATE)].to_numpy(np.float64)
-        out.append(Reference(f"test_ep{int(e)}_{start}", rows[start : start + steps], rows[start + steps : start + steps + preview_steps]))
+        logged = g[list(controls)].to_numpy(np.float64)[start : start + steps - 1] if controls else np.empty((0, 2))
+        name = f"test_ep{int(e)}_{start}"
+        out.append(Reference(name, rows[start : start + steps], rows[start + steps : start + steps + preview_steps], logged))
     return out
 
 
@@ -51,7 +59,7 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002,
     Driven open loop on the plant, so the reference is exactly what this vehicle can do."""
     plant = SuvPlant(params, dt=dt_sim)
     s = plant.reset(0.0, 0.0, 0.0, 20.0)
-    states = [s]
+    states, controls = [s], []
     # (duration [s], steering wheel [rad] at the end of the segment, pedal): ramps between segments
     script = [
         (3.0, 0.0, 0.15),
@@ -70,8 +78,9 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002,
         for k in range(n):
             sw = steer + (steer_end - steer) * min(1.0, (k + 1) / max(1, n // 2))
             states.append(plant.step(sw, pedal, DT))
+            controls.append((sw, pedal))
         steer = steer_end
     tail = []  # the preview: the last segment driven on
     for _ in range(preview_steps):
         tail.append(plant.step(steer, script[-1][2], DT))
-    return Reference("hand_made_two_bends", np.array(states), np.array(tail).reshape(-1, 6))
+    return Reference("hand_made_two_bends", np.array(states), np.array(tail).reshape(-1, 6), np.array(controls))

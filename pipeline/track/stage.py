@@ -28,7 +28,9 @@ def load_test_references(episodes_dir: str | Path, cfg: TrackConfig) -> tuple[li
     norm = ep.normalisation
     refs: list[Reference] = []
     if cfg.references:
-        refs = references_from_episodes(ep.split("test"), cfg.references, cfg.reference_s, cfg.seed, preview_steps=max(cfg.horizons))
+        test = ep.split("test")
+        logged = tuple(norm.control_names) if set(norm.control_names) <= set(test.columns) else ()
+        refs = references_from_episodes(test, cfg.references, cfg.reference_s, cfg.seed, preview_steps=max(cfg.horizons), controls=logged)
     return refs, norm
 
 
@@ -94,14 +96,19 @@ def write_skipped(out: str | Path, plant: dict, why: str) -> list[str]:
 def _write_plots(out: Path, traces: dict, references: list[Reference]) -> list[str]:
     written = []
     for ref in references:
-        runs = []
+        runs, controls = [], []
         for ctl, by_h in traces.items():
             for h, by_ref in by_h.items():
                 if ref.name in by_ref:
                     trace, errs = by_ref[ref.name]
-                    runs.append((f"{ctl} {h}" if h != "-" else ctl, trace.states, errs))
+                    label = f"{ctl} {h}" if h != "-" else ctl
+                    runs.append((label, trace.states, errs))
+                    controls.append((label, trace.controls, plots.diverged_at(errs)))
         for suffix, draw in (("path", plots.track_path), ("errors", plots.track_errors)):
             name = f"plots/{ref.name}_{suffix}.png"
             draw(ref.states, runs, out / name)
             written.append(name)
+        name = f"plots/{ref.name}_controls.png"
+        plots.track_controls(ref.controls, controls, out / name)
+        written.append(name)
     return written
