@@ -1,0 +1,4 @@
+import numpy as np, harness as H
+H.quick('ridge=1e-3', dict(readout_ridge=1e-3))
+H.quick('ridge=1e-1', dict(readout_ridge=1e-1))
+H.quick('r_steer=300', dict(mpc=dict(r=(300.0,1.0))))
