@@ -57,6 +57,34 @@ def test_condensed_prediction_equals_rollout(n_p: int, n_c: int) -> None:
     np.testing.assert_allclose(pb.predict(np.concatenate([z0, u_prev]), du), rollout(model, z0, u_prev, du, n_p), atol=1e-12)
 
 
+def test_latent_rollout_is_the_exact_motion_of_known_linear_systems() -> None:
+    """Oracles in closed form, not a loop like latent_rollout's: a ZOH double integrator under a constant
+    acceleration a is exact, p_k = p_0 + v_0 k dt + a (k dt)^2 / 2 and v_k = v_0 + a k dt; a rotation by
+    theta with no input turns z_0 by k theta at step k; and with both, z_k = A^k z_0 + sum_j A^(k-1-j) B u_j."""
+    dt, a, p0, v0, H = 0.1, 1.5, 2.0, -3.0, 40
+    A = np.array([[1.0, dt], [0.0, 1.0]])
+    B = np.array([[dt**2 / 2], [dt]])
+    Z = latent_rollout(A, B, np.array([p0, v0]), np.full((H, 1), a))
+    t = dt * np.arange(H + 1)
+    assert Z.shape == (H + 1, 2)
+    np.testing.assert_allclose(Z[:, 0], p0 + v0 * t + a * t**2 / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Z[:, 1], v0 + a * t, rtol=0, atol=1e-12)
+
+    th = 0.3
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    Z = latent_rollout(R, np.zeros((2, 1)), np.array([1.0, 0.0]), np.zeros((25, 1)))
+    k = np.arange(26)
+    np.testing.assert_allclose(Z, np.stack([np.cos(k * th), np.sin(k * th)], axis=1), atol=1e-12)
+
+    model = random_model(K=6, m=3, n=2, seed=5)
+    rng = np.random.default_rng(6)
+    z0, U = rng.normal(size=6), rng.normal(size=(9, 2))
+    P = [np.linalg.matrix_power(model.A, i) for i in range(10)]
+    want = [P[i] @ z0 + sum((P[i - 1 - j] @ model.B @ U[j] for j in range(i)), np.zeros(6)) for i in range(10)]
+    np.testing.assert_allclose(latent_rollout(model.A, model.B, z0, U), np.array(want), atol=1e-12)
+    np.testing.assert_array_equal(latent_rollout(model.A, model.B, z0, U[:0]), z0[None])  # no controls: z_0 alone
+
+
 def test_closed_form_powers_match_repeated_products_and_stay_bounded() -> None:
     rng = np.random.default_rng(2)
     C, P = rng.uniform(-0.7, 0.7, 5), rng.uniform(-0.7, 0.7, 5)
@@ -520,7 +548,12 @@ def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_ord
     phi = np.concatenate([z0, u_prev])
 
     def truth(ctl: np.ndarray) -> np.ndarray:
-        s = np.vstack([s0, norm.denormalise_state(latent_rollout(model.A, model.B, z0, ctl)[1:])])
+        # the oracle's own rollout, z_{k+1} = A z_k + B u_k step by step (not latent_rollout, which the tracker uses)
+        z, zs = z0, []
+        for u in ctl:
+            z = model.A @ z + model.B @ u
+            zs.append(z)
+        s = np.vstack([s0, norm.denormalise_state(np.array(zs))])
         return integrate_pose(s)[1:]
 
     def pred(ctl: np.ndarray) -> np.ndarray:

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from safetensors.numpy import save_file
 from typer.testing import CliRunner
 
@@ -538,10 +537,10 @@ evaluate: {horizons: [10, 20, 50]}
 
 
 def test_the_report_says_which_stages_ran_and_why_from_the_plan(inputs: dict[str, Path], tmp_path: Path) -> None:
-    """Oracle: pipeline.plan.explain of the same params, row by row; an identified plant is named, with its own
-    prediction error (the model's rows of the evaluation's metrics.json) and its plausibility warnings beside it."""
+    """Oracle: the stage table written out by hand for PLAN_CSV (a CSV car, two baselines, an identified
+    plant), row by row; an identified plant is named, with its own prediction error (the model's rows of
+    the evaluation's metrics.json) and its plausibility warnings beside it."""
     from pipeline.artifacts import tracking
-    from pipeline.plan import explain
 
     params = tmp_path / "params.yaml"
     params.write_text(PLAN_CSV)
@@ -557,14 +556,21 @@ def test_the_report_says_which_stages_ran_and_why_from_the_plan(inputs: dict[str
     with tracking.writer(tdir) as w:
         w.write_json("metrics.json", tracking.tracking_dict(["r1", "r2"], _track_metrics(), [], plant))
     md = run_report(inputs["ev"], None, None, params, tmp_path / "out", replay=stale, track=tdir).read_text()
-    rows = {r[0]: r for r in _table_after(md, "## Stages: what ran and why")[1:]}
-    plan = explain(yaml.safe_load(PLAN_CSV))
-    assert list(rows) == [r["stage"] for r in plan]
-    for r in plan:
-        if r["stage"] not in ("replay", "track"):
-            assert rows[r["stage"]][1:3] == ["yes" if r["runs"] else "no", r["why"].replace("|", "\\|")]
+    table = _table_after(md, "## Stages: what ran and why")
+    rows = {r[0]: r for r in table[1:]}
+    # every stage of dvc.yaml in pipeline order, one train@/baseline@ row per model PLAN_CSV names: no synth
+    # (the user's logs), CSV ingest (no DBC), no replay (CSV has no frames), track on the identified plant
+    assert [r[0] for r in table[1:]] == [
+        "synth", "ingest", "episodes", "train@ddk", "baseline@physics", "baseline@edmdc", "evaluate", "replay", "track", "report",
+    ]  # fmt: skip
+    assert rows["synth"][1:3] == ["no", "the logs (mycar) are the user's, not simulated"]
+    assert rows["ingest"][1:3] == ["yes", "CSV logs mapped by the profile's columns (no DBC)"]
+    assert rows["episodes"][1:3] == rows["evaluate"][1:3] == rows["report"][1:3] == ["yes", "always"]
+    assert rows["train@ddk"][1:3] == ["yes", "models.koopman"]
+    assert rows["baseline@physics"][1:3] == rows["baseline@edmdc"][1:3] == ["yes", "models.baselines"]
     assert rows["replay"][1] == "no" and "CSV logs carry no CAN frames" in rows["replay"][2] and "earlier pipeline" in rows["replay"][2]
-    assert rows["track"][1:] == ["yes", next(r["why"] for r in plan if r["stage"] == "track"), "4 Table IX rows over 2 references"]
+    track_why = "closed loop on an identified plant: the physics baseline fitted to this car's training split (not the real car)"
+    assert rows["track"][1:] == ["yes", track_why, "4 Table IX rows over 2 references"]
     assert "## CAN replay" not in md
     track = _section(md, "## Closed-loop tracking (paper Table IX layout)")
     assert "Closed-loop P2P tracking on the identified plant (the physics baseline" in track
