@@ -226,15 +226,43 @@ def test_residual_readout_returns_the_initial_state_exactly(kind: str, seed: int
     assert np.abs(paper.predict(states, controls)[:, 0] - states[:, -1]).max() > 1e-2
 
 
-def test_residual_readout_is_state_part_plus_manifold_correction() -> None:
-    """read(z) = z[:m] + h(z) - h([z[:m]; enc(z[:m])]), h the decoder network, on arbitrary latents."""
+def test_residual_readout_of_hand_set_linear_networks_is_known_in_closed_form() -> None:
+    """Oracle: weights set by hand. The encoder outputs the constants (1, 2) whatever the state; the
+    decoder is linear, reads only the two features (3 f_0 into x, -0.5 f_1 into y) and has a bias.
+    The residual read-out moves the state part by the decoder's change between z and the latent of z's
+    own state, [s; 1; 2]: dx = 3 (f_0 - 1), dy = -0.5 (f_1 - 2); the bias cancels."""
+    cfg = ModelConfig(K=8, c=1, encoder_hidden=(), decoder_hidden=(), **{**SPREAD_INIT, "readout": "residual"})
+    net = KoopmanNet(cfg, "ddk").double()
+    enc, dec = net.encoder[0], net.decoder[0]  # type: ignore[index]  # one Linear each (no hidden layers)
+    with torch.no_grad():
+        enc.weight.zero_()
+        enc.bias.copy_(torch.tensor([1.0, 2.0]))
+        dec.weight.zero_()
+        dec.weight[0, 6], dec.weight[1, 7] = 3.0, -0.5
+        dec.bias.copy_(torch.arange(6.0) + 10.0)
+    s = [0.5, -1.0, 0.2, 12.0, 0.1, -0.3]
+    z = torch.tensor([[*s, 2.0, 7.0], [*s, 1.0, 2.0], [*s, 0.0, 0.0]], dtype=torch.float64)
+    want = np.array(
+        [
+            [0.5 + 3.0, -1.0 - 2.5, 0.2, 12.0, 0.1, -0.3],  # f = (2, 7): dx = 3 (2 - 1) = 3, dy = -0.5 (7 - 2) = -2.5
+            s,  # f = (1, 2): z is on the manifold, the state part itself
+            [0.5 - 3.0, -1.0 + 1.0, 0.2, 12.0, 0.1, -0.3],  # f = (0, 0): dx = 3 (0 - 1) = -3, dy = -0.5 (0 - 2) = 1
+        ]
+    )
+    np.testing.assert_allclose(net.read(z).detach().numpy(), want, rtol=0, atol=1e-12)
+
+
+def test_residual_readout_ignores_what_the_decoder_ignores() -> None:
+    """Property of any correct residual read-out, with the hidden layers of RESIDUAL: a decoder blind to the
+    features (first layer's feature columns zero) decodes z and its projection alike, so the read-out is the
+    state part exactly, on or off the manifold; a decoder that sees them moves it."""
     torch.manual_seed(3)
     net = KoopmanNet(RESIDUAL, "ddk").double()
-    z = torch.randn(7, RESIDUAL.K, dtype=torch.float64)
-    s = z[:, :6]
-    assert net.encoder is not None
-    want = s + net.decoder(z) - net.decoder(torch.cat([s, net.encoder(s)], -1))
-    np.testing.assert_allclose(net.read(z).detach().numpy(), want.detach().numpy(), rtol=1e-12, atol=1e-12)
+    z = torch.randn(7, RESIDUAL.K, dtype=torch.float64) * 3.0
+    assert np.abs(net.read(z).detach().numpy() - z[:, :6].numpy()).max() > 1e-3
+    with torch.no_grad():
+        net.decoder[0].weight[:, 6:] = 0.0  # type: ignore[index]  # the first Linear
+    np.testing.assert_allclose(net.read(z).detach().numpy(), z[:, :6].numpy(), rtol=0, atol=1e-12)
 
 
 def test_readout_choice_per_variant() -> None:

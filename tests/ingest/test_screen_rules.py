@@ -2,7 +2,8 @@
 
 Oracles: cantools decodes every accepted frame (looked up by (ID, extended) in the
 DBC, independently of the plan); the reason of every frame is computed here from
-the rules written out in Python; CRCs from pipeline.synth.encode (the synth's encoder).
+the rules written out in Python; CRCs from pipeline.synth.encode (the synth's encoder), the
+ingest side's CRC against the published CRC-8/SAE-J1850 check values, additive checksums computed by hand.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.decode.checksums import additive_id_len
+from pipeline.decode.checksums import CHECKSUMS, additive_id_len
 from pipeline.decode.messages import decode_frames
 from pipeline.decode.plan import compile_plan, load_dbc
 from pipeline.decode.screening import REASONS, BusConflict, screen_frames
@@ -242,18 +243,67 @@ def test_crc_and_counter_faults_each_cost_exactly_one_frame():
     assert np.array_equal(np.concatenate(parts), whole.reason)
 
 
+def test_ingest_crc8_is_sae_j1850_by_its_published_check_values():
+    """The ingest side's CRC against the catalogue, not against synth's copy: CRC-8/SAE-J1850 (poly 0x1D,
+    init 0xFF, xor-out 0xFF; the variant the code names) has check value 0x4B for ASCII "123456789"
+    (Greg Cook's CRC catalogue), and AUTOSAR's CRC library specification (SWS_CRCLibrary, 8-bit SAE J1850)
+    lists the results of its test vectors. The checksum's own byte is left out wherever it sits."""
+    vectors = {
+        b"123456789": 0x4B,
+        bytes.fromhex("00000000"): 0x59,
+        bytes.fromhex("F20183"): 0x37,
+        bytes.fromhex("0FAA0055"): 0x79,
+        bytes.fromhex("00FF5511"): 0xB8,
+        bytes.fromhex("3322 55AA BBCC DDEE FF"): 0xCB,
+        bytes.fromhex("926B55"): 0x8C,
+        bytes.fromhex("FFFFFFFF"): 0x74,
+    }
+    for payload, want in vectors.items():
+        body = np.frombuffer(payload, np.uint8)
+        for byte in (len(body), 0):  # the checksum byte after the data, then before it
+            data = np.insert(body, byte, 0xAA)[None]
+            got = CHECKSUMS["crc8_sae_j1850"].fn(data, np.zeros(1, np.uint32), np.zeros(1, bool), byte)
+            assert int(got[0]) == want, (payload.hex(), byte)
+
+
+# Pedal_Status (ID 0x1F0, 8 bytes) with its additive checksum in byte 7, written out by hand:
+# (0x01 + 0xF0 (the ID's bytes) + 8 (the length) + payload bytes 0-6) mod 256. This is Toyota's scheme
+# (opendbc's toyota_checksum: length + the address's bytes + every byte but the checksum).
+PEDAL_BY_HAND = [
+    "00 00 00 00 00 00 00 F9",  # 1 + 240 + 8 = 249 = 0xF9
+    "E8 03 00 00 00 00 01 E5",  # 249 + 0xE8 (232) + 0x03 + 0x01 = 485; 485 - 256 = 229 = 0xE5
+    "2C 01 01 00 00 00 02 29",  # 249 + 0x2C (44) + 0x01 + 0x01 + 0x02 = 297; 297 - 256 = 41 = 0x29
+    "E8 03 01 FF FF FF 03 E5",  # 249 + 232 + 3 + 1 + 3 * 255 + 3 = 1253; 1253 - 4 * 256 = 229 = 0xE5 (wraps 4 times)
+]
+
+
+def test_additive_checksum_of_hand_computed_frames():
+    byte = 7
+    frames = np.array([list(bytes.fromhex(f)) for f in PEDAL_BY_HAND], np.uint8)
+    got = additive_id_len(frames, np.full(len(frames), 0x1F0, np.uint32), np.zeros(len(frames), bool), byte)
+    assert [int(g) for g in got] == [int(f[byte]) for f in frames]
+    # an extended ID sums its four bytes: 0x18FEF100 -> 0x18 + 0xFE + 0xF1 + 0x00 = 24 + 254 + 241 = 519;
+    # + 8 + 0x10 (16) = 543; 543 - 512 = 31 = 0x1F
+    ext = np.array([[0x10, 0, 0, 0, 0, 0, 0, 0]], np.uint8)
+    assert int(additive_id_len(ext, np.array([0x18FEF100], np.uint32), np.array([True]), 7)[0]) == 0x1F
+
+
 def test_additive_checksum_rule():
+    """Screening against the hand-computed frames: each passes; a flipped payload bit, a checksum one off
+    and a checksum that leaves out the ID and length (the plain byte sum) are each one bad_checksum."""
     db = cantools.database.load_file(str(SUV_DBC))
     assert isinstance(db, cantools.database.can.Database)  # a DBC (load_file's type also allows a CDD)
     prof = _suv_profile(Pedal_Status={"checksum": {"algorithm": "additive_id_len", "signal": "Pedal_Checksum"}})
     plan = compile_plan(db, prof.can_signals(), prof)
     msg = db.get_message_by_name("Pedal_Status")
-    data = encode(msg, {"Throttle": np.linspace(0, 90, 40)}, 40)
-    byte = msg.get_signal_by_name("Pedal_Checksum").start // 8
-    data[:, byte] = additive_id_len(data, np.full(40, msg.frame_id, np.uint32), np.zeros(40, bool), byte)
-    # by hand for one frame: ID bytes + length + the other payload bytes, mod 256
-    assert data[3, byte] == ((msg.frame_id >> 8) + (msg.frame_id & 0xFF) + msg.length + int(np.delete(data[3], byte).sum())) % 256
-    data[17, 0] ^= 0x01
-    msgs = [can.Message(timestamp=1.0 + 0.02 * i, arbitration_id=msg.frame_id, is_extended_id=False, data=bytes(data[i])) for i in range(40)]
+    assert (msg.frame_id, msg.length, msg.get_signal_by_name("Pedal_Checksum").start // 8) == (0x1F0, 8, 7)
+    good = [bytes.fromhex(f) for f in PEDAL_BY_HAND]
+    bad = [
+        bytes([good[1][0] ^ 0x01]) + good[1][1:],  # a payload bit flipped: E9 .. E5, the sum would be E6
+        good[2][:7] + bytes([0x2A]),  # the checksum one off (0x29 is right)
+        good[2][:7] + bytes([0x2C + 0x01 + 0x01 + 0x02]),  # 0x30: the payload's sum alone, no ID or length
+    ]
+    payloads = [*good, *bad]
+    msgs = [can.Message(timestamp=1.0 + 0.02 * i, arbitration_id=0x1F0, is_extended_id=False, data=d) for i, d in enumerate(payloads)]
     scr = screen_frames(from_messages(msgs), plan, 1.0)
-    assert scr.counts()["bad_checksum"] == 1 and REASONS[scr.reason[17] - 1] == "bad_checksum"
+    assert [REASONS[r - 1] if r else None for r in scr.reason] == [None] * len(good) + ["bad_checksum"] * len(bad)
