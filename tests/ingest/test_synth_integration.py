@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-import pytest
 
-stage = pytest.importorskip("pipeline.synth.stage")
-
-from pipeline.ingest.stage import ingest_log  # noqa: E402
+from pipeline.ingest.stage import ingest_log
+from pipeline.synth import stage
 
 
 def test_synth_log_ingests_onto_its_truth(tmp_path):

@@ -46,6 +46,11 @@ def linear_surrogate() -> SimpleNamespace:
     return SimpleNamespace(A=lm.A, B=lm.B, history=1, encode=lambda s: np.concatenate([s[:, -1], np.ones((len(s), 1))], axis=1))
 
 
+def _mean_step_m(states: np.ndarray) -> float:
+    """The mean distance a reference moves in one grid step [m]: its speed times 20 ms."""
+    return float(np.mean(np.hypot(*np.diff(states[:, :2], axis=0).T)))
+
+
 def test_lateral_error_is_the_distance_to_the_polyline() -> None:
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     pts = np.array([[5.0, 2.0], [12.0, 5.0], [-3.0, 4.0], [11.0, 11.0]])
@@ -82,7 +87,12 @@ def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
         assert np.all(np.abs(trace.controls[:, 0]) <= VehicleParams().max_steering_wheel + 1e-9)
         assert m["step_ms"]["median"] > 0
     assert runs["ltv"]["20|20"][ref.name]["mean"]["p2p"] < 0.5
-    assert runs["ddk"]["20|20"][ref.name]["mean"]["p2p"] < 2.0  # a single linearisation: worse, but tracks
+    # A bound from the reference, not from the controller: half the distance the reference moves in one 20 ms
+    # step at the speed it drives (mean 0.225 m a step: 0.113 m). P2P compares the car with the reference point of
+    # the same time, so a car half a step behind its reference in time already misses it; a controller that
+    # steers nothing or holds its pedal leaves the course by metres in the bends. (Measured: DDK-MPC 0.083 m
+    # with this single linearisation at 12 m/s, LTV-MPC 0.028 m.)
+    assert runs["ddk"]["20|20"][ref.name]["mean"]["p2p"] < 0.5 * _mean_step_m(ref.states)
     assert runs["pure_pursuit"]["-"][ref.name]["mean"]["lateral"] < 0.3
     out = tmp_path / "track"
     files = write_outputs(out, metrics, traces, [ref])
@@ -211,6 +221,6 @@ def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_comp
     assert list(metrics["runs"]) == ["ddk", "ddk_latent_pose", "ddk_paper", "ddk_linearised"]
     for name in ("ddk", "ddk_latent_pose"):
         m = metrics["runs"][name]["15|15"][ref.name]
-        assert m["completed"] and m["mean"]["p2p"] < 2.0
+        assert m["completed"] and m["mean"]["p2p"] < 0.5 * _mean_step_m(ref.states)  # as on the whole course (0.18 m here)
     with pytest.raises(ConfigError, match="observer"):
         build(TrackConfig, {"observer": 1.5}, "params.yaml: track")
