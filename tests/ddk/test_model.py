@@ -233,7 +233,9 @@ def test_residual_readout_of_hand_set_linear_networks_is_known_in_closed_form() 
     own state, [s; 1; 2]: dx = 3 (f_0 - 1), dy = -0.5 (f_1 - 2); the bias cancels."""
     cfg = ModelConfig(K=8, c=1, encoder_hidden=(), decoder_hidden=(), **{**SPREAD_INIT, "readout": "residual"})
     net = KoopmanNet(cfg, "ddk").double()
-    enc, dec = net.encoder[0], net.decoder[0]  # type: ignore[index]  # one Linear each (no hidden layers)
+    assert net.encoder is not None
+    enc, dec = net.encoder[0], net.decoder[0]  # one Linear each (no hidden layers)
+    assert isinstance(enc, torch.nn.Linear) and isinstance(dec, torch.nn.Linear)
     with torch.no_grad():
         enc.weight.zero_()
         enc.bias.copy_(torch.tensor([1.0, 2.0]))
@@ -260,8 +262,10 @@ def test_residual_readout_ignores_what_the_decoder_ignores() -> None:
     net = KoopmanNet(RESIDUAL, "ddk").double()
     z = torch.randn(7, RESIDUAL.K, dtype=torch.float64) * 3.0
     assert np.abs(net.read(z).detach().numpy() - z[:, :6].numpy()).max() > 1e-3
+    first = net.decoder[0]
+    assert isinstance(first, torch.nn.Linear)
     with torch.no_grad():
-        net.decoder[0].weight[:, 6:] = 0.0  # type: ignore[index]  # the first Linear
+        first.weight[:, 6:] = 0.0
     np.testing.assert_allclose(net.read(z).detach().numpy(), z[:, :6].numpy(), rtol=0, atol=1e-12)
 
 

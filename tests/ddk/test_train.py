@@ -330,9 +330,11 @@ def test_pick_pose_takes_the_read_out_that_predicts_the_position_better() -> Non
 def _held_model(A: np.ndarray, B: np.ndarray):
     """A real KoopmanPredictor whose latent is the state itself (deepedmd, K = m, residual read-out: read(z) = z)
     with the dense operator set by hand: z' = A z + B u, unit normalisation."""
+    from ddk.koopman import DenseOperator
     from ddk.model import KoopmanNet, KoopmanPredictor
 
     net = KoopmanNet(model_config(K=6, c=1, encoder_hidden=(), decoder_hidden=(4,), readout="residual"), "deepedmd")
+    assert isinstance(net.operator, DenseOperator)
     with torch.no_grad():
         net.operator.A.copy_(torch.as_tensor(A))
         net.B.copy_(torch.as_tensor(B))
