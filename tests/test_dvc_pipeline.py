@@ -175,9 +175,10 @@ def _assert_replay_equals_batch(replay: dict, batch: dict, models: list[str]) ->
 
 
 @pytest.mark.xfail(
-    strict=True,
-    reason="found for issue 23: on this small run the replayed ddk (pose kinematic) differs from evaluate's "
-    "(x at 2 s 1.055 against 0.101 m) while ddk-subsystem is equal; the default run (/tmp/r22) has them equal",
+    strict=False,
+    reason="found for issue 23: replay's ddk (pose kinematic) depends on how the receiver chunked the stream: on one "
+    "run (29 chunks) x at 2 s was 1.055 m against batch's 0.101 m, on another (21 chunks, same weights and data) equal; "
+    "ddk-subsystem is always equal. Not strict until that is fixed: it passes or fails with the machine's load",
 )
 def test_replay_equals_batch_for_every_replayed_model(repo):
     work, _ = repo
