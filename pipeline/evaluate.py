@@ -17,6 +17,8 @@ frame of the window's stored origin (xo, yo, psio)):
   (counted in summary.json), never a number over a subset.
 - rmse_lo, rmse_hi: the percentile bootstrap interval of `rmse` over the windows (`bootstrap_intervals`);
   ratios.json: the paired interval of every ratio of two models' RMSE, per channel and channel group.
+- envelope.json: the train and scored split's ranges, the share of scored windows outside the training
+  envelope (pipeline.episodes.envelope), and `rmse` (with its interval) over the windows inside and outside it.
 - rmse_seed_mean, rmse_seed_std, rmse_seed_min, rmse_seed_max: `rmse` over the models of every seed
   (train.seeds; models/<name>/seeds/<seed>), only where a model has more than one.
 - per-step curve (curves/<model>.csv): sqrt(mean over windows of err[w, k, j]^2), k = 0 .. H_max.
@@ -47,6 +49,7 @@ from pipeline import plots
 from pipeline.artifacts import evaluation
 from pipeline.artifacts.episodes import WINDOWS, EpisodesFolder
 from pipeline.channels import DT, GROUPS, STATE
+from pipeline.episodes import envelope
 from pipeline.errors import ConfigError, InputError
 
 SUBSYSTEM_SUFFIX = "-subsystem"
@@ -297,6 +300,72 @@ def seed_spread(values: Sequence[float | None]) -> dict[str, float | None]:
     }
 
 
+# ---------------------------------------------------------------- inside and outside the training envelope
+
+MIN_WINDOWS_FOR_INTERVAL = 5  # fewer windows: a mean, but no bootstrap interval (five draws of a handful say nothing)
+
+
+def subset_rmse(
+    per_window: Mapping[str, Mapping[int, np.ndarray]], mask: np.ndarray, boot: BootstrapSettings, stream: int
+) -> dict[str, Any]:
+    """The metrics' `rmse` (mean over windows of the per-window RMSE) over the windows `mask` selects, per model,
+    horizon key and channel, with its bootstrap interval over those windows where there are at least
+    MIN_WINDOWS_FOR_INTERVAL of them (resampled within the subset; `stream` keeps the subsets' draws apart).
+    Null where a model's prediction was not finite in a selected window, as in metrics.json."""
+    n = int(mask.sum())
+    out: dict[str, Any] = {"windows": n, "models": {}}
+    if n == 0:
+        return out
+    sub = {name: {h: np.asarray(v)[mask] for h, v in by_h.items()} for name, by_h in per_window.items()}
+    cells: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    if boot.resamples and n >= MIN_WINDOWS_FOR_INTERVAL:
+        counts = resample_counts(n, boot.resamples, np.random.default_rng([boot.seed, stream]))
+        cells, _ = bootstrap_intervals(sub, counts, boot.level)
+    for name, by_h in sub.items():
+        model: dict[str, dict[str, dict[str, float | None]]] = {}
+        for h, v in by_h.items():
+            with np.errstate(over="ignore", invalid="ignore"):
+                mean = v.mean(axis=0)
+            lo_hi = cells.get(name, {}).get(h)
+            model[horizon_key(h)] = {
+                ch: {"rmse": _num(mean[j])} | ({"rmse_lo": _num(lo_hi[0][j]), "rmse_hi": _num(lo_hi[1][j])} if lo_hi is not None else {})
+                for j, ch in enumerate(STATE)
+            }
+        out["models"][name] = model
+    return out
+
+
+def envelope_json(ep: EpisodesFolder, split: str, ws: WindowSet, rows: int, per_window: Mapping[str, Mapping[int, np.ndarray]], boot: BootstrapSettings) -> dict[str, Any]:
+    """envelope.json (pipeline.episodes.envelope): the train and scored split's ranges, the training box, each
+    scored window's share of rows outside it (its rows: steps 0 .. H_max), and every model's RMSE on the windows
+    inside and outside the envelope."""
+    tables = {s: ep.split(s) for s in dict.fromkeys(("train", split))}
+    lon = envelope.longitudinal_of(tables["train"])
+    names = envelope.quantity_names(lon)
+    split_ranges = envelope.split_ranges(tables)
+    box = envelope.Box.of_training(names, split_ranges["train"])
+    got = envelope.windows_outside(box, envelope.quantities(tables[split]), ws.first_rows, rows)
+    outside = got.outside
+    n = len(outside)
+    return {
+        "split": split,
+        "quantities": envelope.quantity_info(lon),
+        "ranges": {s: envelope.ranges_json(names, r) for s, r in split_ranges.items()},
+        "box": {"split": "train", "low_percentile": envelope.LOW_PERCENTILE, "high_percentile": envelope.HIGH_PERCENTILE},
+        "max_outside_share": envelope.MAX_OUTSIDE_SHARE,
+        "min_windows_for_interval": MIN_WINDOWS_FOR_INTERVAL,
+        "windows": {
+            "scored": n,
+            "outside": int(outside.sum()),
+            "share_outside": float(outside.mean()),
+            # windows that one quantity alone takes outside the envelope: which condition the test exceeds
+            "outside_by_quantity": {q: int((got.share_by_quantity[:, i] > envelope.MAX_OUTSIDE_SHARE).sum()) for i, q in enumerate(names)},
+        },
+        "window_share_outside": {str(int(i)): float(v) for i, v in zip(ws.ids, got.share)},
+        "rmse": {"inside": subset_rmse(per_window, ~outside, boot, 1), "outside": subset_rmse(per_window, outside, boot, 2)},
+    }
+
+
 # ---------------------------------------------------------------- the stage
 
 
@@ -312,16 +381,17 @@ class WindowSet:
     origins: np.ndarray  # (W, 3)
     history: np.ndarray  # (W, P, 6) the P rows before each start
     skipped_insufficient_history: int
+    first_rows: np.ndarray  # (W,) the row of each window's step 0 in the split's frame
 
 
-def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_rows: int) -> WindowSet:
+def load_windows(episodes_dir: str | Path | EpisodesFolder, split: str, horizon: int, history_rows: int) -> WindowSet:
     """The stored `split` windows cut to `horizon` steps, with `history_rows` rows before each.
 
     Read through the artifacts layer, so the episodes and windows pass the shared validity
     rule (contiguous 20 ms rows, finite values, windows inside their episodes) first.
     Windows starting fewer than `history_rows` rows into their episode are skipped (counted).
     """
-    ep = EpisodesFolder(episodes_dir)
+    ep = episodes_dir if isinstance(episodes_dir, EpisodesFolder) else EpisodesFolder(episodes_dir)
     sel = ep.windows(split)
     wpath = ep.path / WINDOWS
     if sel.empty:
@@ -341,8 +411,9 @@ def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_row
     true = np.empty((n, horizon + 1, 6))
     u = np.empty((n, horizon, ctrl.shape[1]))
     hist = np.empty((n, history_rows, 6))
+    first = np.empty(n, dtype=np.int64)
     for i, (e, start) in enumerate(zip(sel_k["episode"], sel_k["start"])):
-        a = spans[int(e)][0] + int(start)
+        a = first[i] = spans[int(e)][0] + int(start)
         true[i] = states[a : a + horizon + 1]
         u[i] = ctrl[a : a + horizon]
         hist[i] = states[a - history_rows : a]
@@ -355,6 +426,7 @@ def load_windows(episodes_dir: str | Path, split: str, horizon: int, history_row
         origins=sel_k[["xo", "yo", "psio"]].to_numpy(np.float64),
         history=hist,
         skipped_insufficient_history=int((~keep).sum()),
+        first_rows=first,
     )
 
 
@@ -389,7 +461,8 @@ def run_evaluate(
         raise ConfigError("evaluate: no models given")
     hmax = max(cfg.horizons)
     need = max(int(p.history) for p in models.values()) - 1
-    ws = load_windows(episodes_dir, cfg.split, hmax, need)
+    ep = EpisodesFolder(episodes_dir)
+    ws = load_windows(ep, cfg.split, hmax, need)
     if len(ws.ids) == 0:
         raise InputError(
             Path(episodes_dir) / "windows.parquet",
@@ -437,6 +510,7 @@ def run_evaluate(
             for ch in STATE:
                 cell = metrics[name][key][ch]
                 cell |= seed_spread([cell["rmse"], *(o[key][ch]["rmse"] for o in others)])
+    env = envelope_json(ep, cfg.split, ws, hmax + 1, per_window, boot)
     eig = {name: np.asarray(p.eigenvalues, dtype=np.complex128).ravel() for name, p in models.items() if isinstance(p, Spectral)}
     horizons = {horizon_key(h): h for h in cfg.horizons}
     summary = {
@@ -468,6 +542,7 @@ def run_evaluate(
         evaluation.write_windows(w, ws.ids, ws.episodes, ws.starts, per_window)
         if ratios:
             w.write_json(evaluation.RATIOS, ratios_json(list(errors), ratios, boot, n), indent=None)
+        evaluation.write_envelope(w, env)
         w.write_json(evaluation.EIGENVALUES, evaluation.eigenvalues_json(eig))
         w.write_json(evaluation.SUMMARY, summary)
         if cfg.plots:

@@ -3,6 +3,7 @@
 Folder (docs/contracts.md): `metrics.json` (`Metrics`), `summary.json`
 (`EvaluationSummary`), `eigenvalues.json` (name -> {real, imag}), `ratios.json` (`Ratios`: the
 paired bootstrap intervals of every ratio of two models' RMSE; absent with `evaluate.bootstrap.resamples: 0`),
+`envelope.json` (`Envelope`: the splits' ranges and the RMSE inside and outside the training envelope),
 `horizon_rmse.csv`, `windows.csv`, `curves/<model>.csv` (RMSE over windows at
 each step k = 0 .. H_max, step 0 = the reconstruction), `plots/*.png`,
 `manifest.json`.
@@ -19,12 +20,13 @@ from typing import Any
 import numpy as np
 
 from pipeline.artifacts.folder import FolderWriter, StageFolder, rerun
-from pipeline.artifacts.results import Metrics, Ratios, Record, parse_metrics, parse_ratios, validate
+from pipeline.artifacts.results import Envelope, Metrics, Ratios, Record, parse_metrics, parse_ratios, validate
 from pipeline.channels import DT, STATE
 from pipeline.errors import InputError
 
 STAGE = "evaluate"
 METRICS, SUMMARY, EIGENVALUES, RATIOS = "metrics.json", "summary.json", "eigenvalues.json", "ratios.json"
+ENVELOPE = "envelope.json"
 CURVES, PLOTS = "curves", "plots"
 HORIZON_RMSE, WINDOWS = "horizon_rmse.csv", "windows.csv"
 CURVE_HEADER = ["step", "t", *STATE]
@@ -96,6 +98,12 @@ def write_horizon_rmse(w: FolderWriter, metrics: Mapping[str, Any], horizons: Ma
     return p
 
 
+def write_envelope(w: FolderWriter, envelope: Mapping[str, Any]) -> Path:
+    """envelope.json, checked as `read_evaluation` checks it before it is written."""
+    validate(Envelope, envelope, w.path / ENVELOPE)
+    return w.write_json(ENVELOPE, envelope)
+
+
 def write_windows(w: FolderWriter, ids: np.ndarray, episodes: np.ndarray, starts: np.ndarray, rmse: Mapping[str, Mapping[int, np.ndarray]]) -> Path:
     """windows.csv: per model, window and horizon (steps) the window's RMSE per channel; `rmse[model][steps]` is
     (W, 6), rows in window order, the window's id, episode and start row beside it."""
@@ -130,6 +138,7 @@ class Evaluation:
     plots: list[str] = field(default_factory=list)  # PNG names under plots/
     folder: StageFolder | None = None
     ratios: Ratios | None = None  # the paired ratio intervals; None where evaluate computed none
+    envelope: Envelope | None = None  # the training envelope; None in a folder written before evaluate had it
 
     @property
     def horizons(self) -> list[str]:
@@ -163,7 +172,8 @@ def read_evaluation(path: str | Path) -> Evaluation:
         curves[model] = read_curve(folder, name)
     plots = [Path(n).name for n in folder.names(".png", under=PLOTS)]
     ratios = parse_ratios(folder.read_json(RATIOS), where / RATIOS) if folder.has(RATIOS) else None
-    return Evaluation(where, metrics, summary, eigs, curves, plots, folder, ratios)
+    envelope = validate(Envelope, folder.read_json(ENVELOPE), where / ENVELOPE) if folder.has(ENVELOPE) else None
+    return Evaluation(where, metrics, summary, eigs, curves, plots, folder, ratios, envelope)
 
 
 def read_curve(folder: StageFolder, name: str) -> np.ndarray:

@@ -12,9 +12,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from pipeline.channels import STATE
 from pipeline.errors import InputError
@@ -189,3 +189,101 @@ def _mapping(v: Any, where: str | Path, key: str) -> Mapping[str, Any]:
     if not isinstance(v, Mapping):
         raise InputError(where, f"{key}: an object expected")
     return v
+
+
+# ---------------------------------------------------------------- the training envelope (evaluate's envelope.json)
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Share = Annotated[float, Field(ge=0, le=1)]
+
+
+class QuantityRange(Record):
+    """One quantity over one split's rows: min, 1st percentile, 99th percentile, max."""
+
+    min: Finite
+    p1: Finite
+    p99: Finite
+    max: Finite
+
+    @model_validator(mode="after")
+    def _ordered(self) -> QuantityRange:
+        if not self.min <= self.p1 <= self.p99 <= self.max:
+            raise ValueError(f"min <= p1 <= p99 <= max expected, got {self.min}, {self.p1}, {self.p99}, {self.max}")
+        return self
+
+
+class QuantityInfo(Record):
+    unit: str
+    source: str  # the channel, or how it is computed (lat_accel: vx * yaw_rate)
+
+
+class EnvelopeBox(Record):
+    split: str
+    low_percentile: Finite
+    high_percentile: Finite
+
+
+class EnvelopeWindows(Record):
+    scored: Annotated[int, Field(ge=0)]
+    outside: Annotated[int, Field(ge=0)]
+    share_outside: Share
+    outside_by_quantity: dict[str, Annotated[int, Field(ge=0)]]
+
+
+class SubsetCell(Record):
+    """The mean per-window RMSE over a subset of windows, with its bootstrap interval where it has one."""
+
+    rmse: float | None
+    rmse_lo: float | None = None
+    rmse_hi: float | None = None
+
+    @property
+    def interval(self) -> tuple[float, float] | None:
+        return (self.rmse_lo, self.rmse_hi) if self.rmse_lo is not None and self.rmse_hi is not None else None
+
+
+class SubsetRmse(Record):
+    windows: Annotated[int, Field(ge=0)]
+    models: dict[str, dict[str, dict[str, SubsetCell]]]  # model -> horizon key -> channel -> cell
+
+    @model_validator(mode="after")
+    def _channels(self) -> SubsetRmse:
+        for name, by_h in self.models.items():
+            for h, by_ch in by_h.items():
+                if set(by_ch) != set(STATE):
+                    raise ValueError(f"{name}.{h}: the channels {list(STATE)} expected, got {sorted(by_ch)}")
+        return self
+
+
+class Envelope(Record):
+    """envelope.json: the splits' ranges, the training box, the scored windows outside it, RMSE inside and outside."""
+
+    split: str
+    quantities: dict[str, QuantityInfo]
+    ranges: dict[str, dict[str, QuantityRange]]  # split -> quantity -> range
+    box: EnvelopeBox
+    max_outside_share: Share
+    min_windows_for_interval: Annotated[int, Field(ge=1)]
+    windows: EnvelopeWindows
+    window_share_outside: dict[str, Share]  # window id -> share of its rows outside the box
+    rmse: dict[Literal["inside", "outside"], SubsetRmse]
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Envelope:
+        for s in (self.box.split, self.split):
+            if s not in self.ranges:
+                raise ValueError(f"ranges: no {s!r} split")
+        for s, by_q in self.ranges.items():
+            if set(by_q) != set(self.quantities):
+                raise ValueError(f"ranges.{s}: the quantities {list(self.quantities)} expected, got {sorted(by_q)}")
+        w = self.windows
+        if w.outside > w.scored or len(self.window_share_outside) != w.scored:
+            raise ValueError(f"windows: {w.outside} outside of {w.scored} scored, {len(self.window_share_outside)} window shares")
+        if set(self.rmse) != {"inside", "outside"} or self.rmse["outside"].windows != w.outside or self.rmse["inside"].windows != w.scored - w.outside:
+            raise ValueError("rmse: inside and outside expected, their windows adding up to windows.scored and windows.outside")
+        return self
+
+    @property
+    def majority_outside(self) -> bool:
+        """More than half of the scored windows lie outside the training envelope."""
+        return self.windows.share_outside > 0.5

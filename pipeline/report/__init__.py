@@ -1,7 +1,7 @@
 """The report a person reads: Markdown with the findings, RMSE tables, plots, data quality and provenance.
 
-markdown (cells, tables), findings (the automatic reading), models (eigenvalues,
-the Models table), sections (ingest, replay, tracking, provenance), stage (run_report).
+markdown (cells, tables), findings (the automatic reading), envelope (the training envelope
+and its finding), models (eigenvalues, the Models table), sections (ingest, replay, tracking, provenance), stage (run_report).
 """
 
 from pipeline.report.findings import automatic_reading

@@ -30,6 +30,7 @@ from pipeline.artifacts.tracking import TrackingFolder, read_tracking
 from pipeline.channels import STATE
 from pipeline.config import model_names, read_params
 from pipeline.plan import PLANT_MODEL, explain
+from pipeline.report.envelope import envelope_findings, envelope_section
 from pipeline.report.findings import LATENT_POSE_SUFFIX, automatic_reading, model_roles
 from pipeline.report.markdown import (
     comparison_table,
@@ -245,7 +246,8 @@ def run_report(
             "error is the geometric mean of its channels' RMSE (in metres for positions), so a factor is the geometric "
             "mean of the per-channel ratios.\n"
         )
-        md.append("\n".join(f"- {s}" for s in automatic_reading(metrics, summary.models, eigs, ev.ratios)) + "\n")
+        findings = envelope_findings(ev.envelope) + automatic_reading(metrics, summary.models, eigs, ev.ratios)  # the envelope qualifies the rest
+        md.append("\n".join(f"- {s}" for s in findings) + "\n")
 
         if len(metrics) > 1:
             if ev.ratios is not None:
@@ -260,6 +262,9 @@ def run_report(
             for k in horizons:
                 md.append(f"### {horizon_label(k)}\n")
                 md.append(comparison_table(metrics, k, ev.ratios))
+
+        if ev.envelope is not None:
+            md.append(envelope_section(ev.envelope, list(metrics), horizons))
 
         pngs = _copy_plots(ev.plots, ev.plot, w.path / "plots")
         by_name = {p.name: p for p in pngs}
