@@ -220,6 +220,7 @@ stages:
       - results/evaluate/summary.json
       - results/evaluate/eigenvalues.json
       - results/evaluate/ratios.json
+      - results/evaluate/envelope.json
       - results/evaluate/manifest.json
     metrics:
       - results/evaluate/metrics.json:

@@ -305,9 +305,7 @@ def seed_spread(values: Sequence[float | None]) -> dict[str, float | None]:
 MIN_WINDOWS_FOR_INTERVAL = 5  # fewer windows: a mean, but no bootstrap interval (five draws of a handful say nothing)
 
 
-def subset_rmse(
-    per_window: Mapping[str, Mapping[int, np.ndarray]], mask: np.ndarray, boot: BootstrapSettings, stream: int
-) -> dict[str, Any]:
+def subset_rmse(per_window: Mapping[str, Mapping[int, np.ndarray]], mask: np.ndarray, boot: BootstrapSettings, stream: int) -> dict[str, Any]:
     """The metrics' `rmse` (mean over windows of the per-window RMSE) over the windows `mask` selects, per model,
     horizon key and channel, with its bootstrap interval over those windows where there are at least
     MIN_WINDOWS_FOR_INTERVAL of them (resampled within the subset; `stream` keeps the subsets' draws apart).
@@ -335,7 +333,9 @@ def subset_rmse(
     return out
 
 
-def envelope_json(ep: EpisodesFolder, split: str, ws: WindowSet, rows: int, per_window: Mapping[str, Mapping[int, np.ndarray]], boot: BootstrapSettings) -> dict[str, Any]:
+def envelope_json(
+    ep: EpisodesFolder, split: str, ws: WindowSet, rows: int, per_window: Mapping[str, Mapping[int, np.ndarray]], boot: BootstrapSettings
+) -> dict[str, Any]:
     """envelope.json (pipeline.episodes.envelope): the train and scored split's ranges, the training box, each
     scored window's share of rows outside it (its rows: steps 0 .. H_max), and every model's RMSE on the windows
     inside and outside the envelope."""
@@ -343,21 +343,33 @@ def envelope_json(ep: EpisodesFolder, split: str, ws: WindowSet, rows: int, per_
     lon = envelope.longitudinal_of(tables["train"])
     names = envelope.quantity_names(lon)
     split_ranges = envelope.split_ranges(tables)
-    box = envelope.Box.of_training(names, split_ranges["train"])
+    train = envelope.quantities(tables["train"])
+    box = envelope.Box.of_training(names, train)
     got = envelope.windows_outside(box, envelope.quantities(tables[split]), ws.first_rows, rows)
     outside = got.outside
     n = len(outside)
+    stretches = envelope.stretch_starts(ep.spans("train"), rows)
+    train_share = float(envelope.windows_outside(box, train, stretches, rows).outside.mean()) if len(stretches) else None
     return {
         "split": split,
         "quantities": envelope.quantity_info(lon),
         "ranges": {s: envelope.ranges_json(names, r) for s, r in split_ranges.items()},
-        "box": {"split": "train", "low_percentile": envelope.LOW_PERCENTILE, "high_percentile": envelope.HIGH_PERCENTILE},
+        "box": {
+            "split": "train",
+            "low_percentile": envelope.LOW_PERCENTILE,
+            "high_percentile": envelope.HIGH_PERCENTILE,
+            "lo": dict(zip(names, box.lo.tolist())),
+            "hi": dict(zip(names, box.hi.tolist())),
+        },
         "max_outside_share": envelope.MAX_OUTSIDE_SHARE,
         "min_windows_for_interval": MIN_WINDOWS_FOR_INTERVAL,
         "windows": {
             "scored": n,
             "outside": int(outside.sum()),
             "share_outside": float(outside.mean()),
+            # the same rule on the training split's own stretches of as many rows: what 'outside' means for seen data
+            "train_stretches": int(len(stretches)),
+            "train_share_outside": train_share,
             # windows that one quantity alone takes outside the envelope: which condition the test exceeds
             "outside_by_quantity": {q: int((got.share_by_quantity[:, i] > envelope.MAX_OUTSIDE_SHARE).sum()) for i, q in enumerate(names)},
         },

@@ -221,12 +221,16 @@ class EnvelopeBox(Record):
     split: str
     low_percentile: Finite
     high_percentile: Finite
+    lo: dict[str, Finite]  # quantity -> the box's lower bound
+    hi: dict[str, Finite]
 
 
 class EnvelopeWindows(Record):
     scored: Annotated[int, Field(ge=0)]
     outside: Annotated[int, Field(ge=0)]
     share_outside: Share
+    train_stretches: Annotated[int, Field(ge=0)] = 0
+    train_share_outside: Share | None = None  # the rule on the training split's own stretches of the same length
     outside_by_quantity: dict[str, Annotated[int, Field(ge=0)]]
 
 
@@ -273,13 +277,18 @@ class Envelope(Record):
         for s in (self.box.split, self.split):
             if s not in self.ranges:
                 raise ValueError(f"ranges: no {s!r} split")
-        for s, by_q in self.ranges.items():
+        keyed: list[tuple[str, Mapping[str, object]]] = [(f"ranges.{k}", v) for k, v in self.ranges.items()]
+        for s, by_q in [*keyed, ("box.lo", self.box.lo), ("box.hi", self.box.hi)]:
             if set(by_q) != set(self.quantities):
-                raise ValueError(f"ranges.{s}: the quantities {list(self.quantities)} expected, got {sorted(by_q)}")
+                raise ValueError(f"{s}: the quantities {list(self.quantities)} expected, got {sorted(by_q)}")
         w = self.windows
         if w.outside > w.scored or len(self.window_share_outside) != w.scored:
             raise ValueError(f"windows: {w.outside} outside of {w.scored} scored, {len(self.window_share_outside)} window shares")
-        if set(self.rmse) != {"inside", "outside"} or self.rmse["outside"].windows != w.outside or self.rmse["inside"].windows != w.scored - w.outside:
+        if (
+            set(self.rmse) != {"inside", "outside"}
+            or self.rmse["outside"].windows != w.outside
+            or self.rmse["inside"].windows != w.scored - w.outside
+        ):
             raise ValueError("rmse: inside and outside expected, their windows adding up to windows.scored and windows.outside")
         return self
 

@@ -9,16 +9,15 @@ it would amplify.
 
 Ranges per split: min, the 1st and 99th percentile, max of each quantity over the split's rows.
 
-The envelope is the training split's [1st, 99th] percentile box per quantity. Percentiles rather than
-min/max because one spike in the training logs (a sensor glitch, one kerb strike) would otherwise widen the
-box to conditions the model saw for 20 ms; the 1 % tails are the conditions it saw too rarely to learn.
-A row lies outside the box when any quantity lies outside its interval (the bounds belong to the box).
-
-A window lies outside the envelope when more than `MAX_OUTSIDE_SHARE` (5 %) of its rows lie outside the
-box. The training split itself has up to 2 % of its rows beyond the two tails of each quantity, so a
-window drawn from the training's conditions sits near that; 5 % of a 10 s window is 0.5 s, a sustained
-excursion (a corner taken faster than any in training) rather than the tails every split has. A single
-threshold over all quantities keeps the rule one number a reader can check against the ranges table.
+The envelope is the training split's [0.1th, 99.9th] percentile box per quantity; a row lies outside it when
+any quantity lies outside its interval (the bounds belong to the box). A window lies outside the envelope
+when more than `MAX_OUTSIDE_SHARE` (5 %, 0.5 s of a 10 s window: a sustained excursion, not a spike) of its
+rows lie outside the box. Percentiles rather than min/max, so that one glitch in the training logs does not
+widen the box to conditions seen for 20 ms. Not the 1st/99th: the tails are clustered in time (a hard
+braking, one fast corner fill a whole window), so with five quantities the [1, 99] box called 32 % of the
+default run's own training stretches (10 s, stride 5 s) "outside" and the [0.1, 99.9] box 5.9 % (test
+windows: 23 % and 1.5 %). `train_share_outside` states that rate for every run, so a reader judges the
+test's share against what the same rule says of the training data.
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ import pandas as pd
 
 from pipeline.channels import LONGITUDINAL, STEER, UNITS
 
-LOW_PERCENTILE, HIGH_PERCENTILE = 1.0, 99.0
+LOW_PERCENTILE, HIGH_PERCENTILE = 0.1, 99.9  # the box (module docstring)
 MAX_OUTSIDE_SHARE = 0.05  # a window is outside the envelope when more than this share of its rows leave the box
 LAT_ACCEL = "lat_accel"
 LAT_ACCEL_SOURCE = "vx * yaw_rate"  # no lateral acceleration channel in the episodes (module docstring)
@@ -65,21 +64,22 @@ def ranges(values: np.ndarray) -> np.ndarray:
     """(N, Q) -> (Q, 4): min, 1st percentile, 99th percentile, max of each quantity (numpy's linear rule)."""
     if len(values) == 0:
         raise ValueError("no rows to take ranges of")
-    p = np.percentile(values, [LOW_PERCENTILE, HIGH_PERCENTILE], axis=0)
+    p = np.percentile(values, [1.0, 99.0], axis=0)
     return np.column_stack([values.min(axis=0), p[0], p[1], values.max(axis=0)])
 
 
 @dataclass(frozen=True)
 class Box:
-    """The training envelope: per quantity the training split's [1st, 99th] percentile interval."""
+    """The training envelope: per quantity the training split's [LOW_PERCENTILE, HIGH_PERCENTILE] interval."""
 
     names: tuple[str, ...]
     lo: np.ndarray  # (Q,)
     hi: np.ndarray  # (Q,)
 
     @classmethod
-    def of_training(cls, names: Sequence[str], train_ranges: np.ndarray) -> Box:
-        return cls(tuple(names), train_ranges[:, 1].copy(), train_ranges[:, 2].copy())
+    def of_training(cls, names: Sequence[str], train_values: np.ndarray) -> Box:
+        lo, hi = np.percentile(train_values, [LOW_PERCENTILE, HIGH_PERCENTILE], axis=0)
+        return cls(tuple(names), lo, hi)
 
     def outside(self, values: np.ndarray) -> np.ndarray:
         """(N, Q) -> (N, Q) True where a quantity lies outside its interval."""
@@ -106,6 +106,13 @@ def windows_outside(box: Box, values: np.ndarray, first_rows: np.ndarray, rows: 
     idx = np.asarray(first_rows, dtype=np.int64)[:, None] + np.arange(rows)[None, :]  # (W, rows)
     per_q = out[idx]  # (W, rows, Q)
     return WindowsOutside(per_q.any(axis=2).mean(axis=1), per_q.mean(axis=1))
+
+
+def stretch_starts(spans: Mapping[int, tuple[int, int]], rows: int) -> np.ndarray:
+    """First rows of every stretch of `rows` rows at stride rows // 2 inside the episodes (row spans): the training
+    split cut as the evaluation windows are (10 s windows overlap by half), for the rule's rate on training data."""
+    step = max(1, rows // 2)
+    return np.array([a + s for a, b in spans.values() for s in range(0, b - a - rows + 1, step)], dtype=np.int64)
 
 
 def ranges_json(names: Sequence[str], r: np.ndarray) -> dict[str, dict[str, float]]:

@@ -11,10 +11,24 @@ from collections.abc import Sequence
 
 from pipeline.artifacts.results import Envelope, QuantityRange, SubsetCell
 from pipeline.channels import STATE
-from pipeline.report.markdown import channel_header, esc, fmt, fmt_count, horizon_label, markdown_table, ordinal, sorted_horizons
+from pipeline.report.markdown import channel_header, esc, fmt, fmt_count, horizon_label, markdown_table, sorted_horizons
 
-NAMES = {"vx": "speed v<sub>x</sub>", "yaw_rate": "yaw rate ψ̇", "lat_accel": "lateral acceleration", "steer": "steering", "pedal": "pedal", "accel": "acceleration command"}
-PLAIN = {"vx": "speed", "yaw_rate": "yaw rate", "lat_accel": "lateral acceleration", "steer": "steering", "pedal": "pedal", "accel": "acceleration command"}
+NAMES = {
+    "vx": "speed v<sub>x</sub>",
+    "yaw_rate": "yaw rate ψ̇",
+    "lat_accel": "lateral acceleration",
+    "steer": "steering",
+    "pedal": "pedal",
+    "accel": "acceleration command",
+}
+PLAIN = {
+    "vx": "speed",
+    "yaw_rate": "yaw rate",
+    "lat_accel": "lateral acceleration",
+    "steer": "steering",
+    "pedal": "pedal",
+    "accel": "acceleration command",
+}
 
 
 def _quantity(env: Envelope, q: str, names: dict[str, str] = NAMES) -> str:
@@ -34,13 +48,14 @@ def _cell(c: SubsetCell | None) -> str:
 
 
 def ranges_table(env: Envelope) -> str:
-    """Rows quantity and split: min, 1st and 99th percentile, max; the training box is the train rows' p1 .. p99."""
+    """Rows quantity and split: min, 1st and 99th percentile, max; the training envelope's bounds on the train row."""
     rows = []
     for q in env.quantities:
         for i, s in enumerate(env.ranges):
             r: QuantityRange = env.ranges[s][q]
-            rows.append([_quantity(env, q) if i == 0 else "", esc(s), fmt(r.min), fmt(r.p1), fmt(r.p99), fmt(r.max)])
-    return markdown_table(["quantity", "split", "min", "1st pct", "99th pct", "max"], rows)
+            box = [fmt(env.box.lo[q]), fmt(env.box.hi[q])] if s == env.box.split else ["", ""]
+            rows.append([_quantity(env, q) if i == 0 else "", esc(s), fmt(r.min), fmt(r.p1), fmt(r.p99), fmt(r.max), *box])
+    return markdown_table(["quantity", "split", "min", "1st pct", "99th pct", "max", "envelope from", "envelope to"], rows)
 
 
 def rmse_tables(env: Envelope, models: Sequence[str], horizons: Sequence[str]) -> str:
@@ -74,7 +89,7 @@ def envelope_section(env: Envelope, models: Sequence[str], horizons: Sequence[st
     parts = [
         "## Training envelope\n",
         f"What the model saw in training and what it is scored on: each quantity over the rows of the {env.box.split} and "
-        f"{esc(env.split)} splits. The training envelope is the {env.box.split} split's {ordinal(round(lo))}–{ordinal(round(hi))} percentile interval "
+        f"{esc(env.split)} splits. The training envelope is the {env.box.split} split's {lo:g}th–{hi:g}th percentile interval "
         f"of every quantity; a {esc(env.split)} window lies outside it when more than {_pct(env.max_outside_share)} of its rows "
         "leave that box on any quantity.\n",
         ranges_table(env),
@@ -84,7 +99,14 @@ def envelope_section(env: Envelope, models: Sequence[str], horizons: Sequence[st
     parts.append(
         f"{fmt_count(w.outside)} of {fmt_count(w.scored)} {esc(env.split)} windows ({share}) lie outside the training envelope"
         + (f" (windows that one quantity alone takes outside: {', '.join(by_q)})" if by_q else "")
-        + ".\n"
+        + "."
+        + (
+            f" By the same rule {_pct(w.train_share_outside)} of the {env.box.split} split's own {fmt_count(w.train_stretches)} "
+            "stretches of a window's length lie outside: the share its rare conditions alone give."
+            if w.train_share_outside is not None
+            else ""
+        )
+        + "\n"
     )
     tables = rmse_tables(env, models, horizons)
     if tables:
@@ -97,16 +119,16 @@ def envelope_section(env: Envelope, models: Sequence[str], horizons: Sequence[st
 
 
 def _exceeds(env: Envelope) -> list[str]:
-    """'speed up to 32 (training 1st–99th percentile 3.1–20.8)' for each quantity the scored split leaves the box on."""
-    train, scored = env.ranges[env.box.split], env.ranges[env.split]
+    """'speed up to 32 m/s (training envelope 3.1 to 20.8)' for each quantity the scored split leaves the box on."""
+    scored = env.ranges[env.split]
     out = []
     for q, n in env.windows.outside_by_quantity.items():
         if not n:
             continue
-        t, s = train[q], scored[q]
-        ends = [f"up to {s.max:.3g}"] if s.max > t.p99 else []
-        ends += [f"down to {s.min:.3g}"] if s.min < t.p1 else []
-        out.append(f"{PLAIN.get(q, q)} {' and '.join(ends) or 'beyond'} {env.quantities[q].unit} (training {t.p1:.3g} to {t.p99:.3g})")
+        lo, hi, s = env.box.lo[q], env.box.hi[q], scored[q]
+        ends = [f"up to {s.max:.3g}"] if s.max > hi else []
+        ends += [f"down to {s.min:.3g}"] if s.min < lo else []
+        out.append(f"{PLAIN.get(q, q)} {' and '.join(ends) or 'beyond'} {env.quantities[q].unit} (training envelope {lo:.3g} to {hi:.3g})")
     return out
 
 
