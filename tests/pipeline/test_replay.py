@@ -409,3 +409,78 @@ def test_replay_finds_and_names_logs_as_ingest_does(tmp_path: Path) -> None:
     assert replay_stem is log_stem and [log_stem(p) for p in found] == ["c", "a.b"]
     with pytest.raises(InputError, match="a.b_ins.csv: not a CAN log"):
         can_logs([tmp_path / "logs" / "d1" / "a.b_ins.csv"])
+
+
+def test_pose_kinematic_ddk_equals_batch_for_every_chunking(car, tmp_path: Path) -> None:
+    """Issue 23 item 5: a Koopman model with pose kinematic (and its subsystem) scored on the stream equals the
+    batch scorer on the batch-ingested rows (the oracle) whatever the chunking: frame by frame, one chunk,
+    fixed sizes 1..200 frames, cuts at every frame boundary of one 20 ms step, seeded random cuts, and the
+    threaded virtual-bus receiver (whose chunks follow the machine's load)."""
+    from ddk.model import load as load_koopman
+    from tests.helpers.models import tiny_koopman
+
+    d, dbc, prof = car
+    log = write_log(tmp_path / "kin.log", duration_s=7.0, seed=29, faults=Faults(silent=(3.0, 3.4), out_of_order=3))
+    batch = pd.read_parquet(ingest_log(log, dbc, prof, tmp_path / "ingested").output)
+    ddk = load_koopman(tiny_koopman(tmp_path / "ddk", seed=3))
+    assert ddk.pose == "kinematic" and ddk.has_subsystem
+    want, n_windows = _batch_metrics(batch, ddk)
+    sub = _SubsystemView(ddk)
+    want_sub, _ = _batch_metrics(batch, sub)
+    assert n_windows >= 3
+    profile = load_profile(prof)
+    plan = compile_plan(load_dbc(dbc), profile.can_signals(), profile)
+    msgs = list(messages_from_batch(read_can_log(log)[0]))
+    step = np.floor(np.array([m.timestamp for m in msgs]) / DT + 1e-9)
+    one_step = np.flatnonzero(step == step[len(step) // 2])  # the frames of one 20 ms step
+    assert len(one_step) > 3
+
+    def scorers() -> dict[str, WindowScorer]:
+        return {
+            "ddk": WindowScorer(ddk, HORIZONS, 2, None, STRIDE, FIRST),
+            "sub": WindowScorer(ddk, HORIZONS, 2, None, STRIDE, FIRST, subsystem=True),
+        }
+
+    def check(scs: dict[str, WindowScorer], what: str) -> None:
+        for name, w in (("ddk", want), ("sub", want_sub)):
+            assert scs[name].counts.scored == n_windows, (what, name)
+            m = scs[name].metrics()
+            assert m is not None
+            try:
+                _assert_same_metrics(m, w)
+            except AssertionError as exc:
+                raise AssertionError(f"{what}, {name}: {exc}") from None
+
+    def fed(cuts: np.ndarray | list[int], what: str) -> None:
+        scs = scorers()
+        ev = StreamEvaluator(profile, plan, scs)
+        for part in np.split(np.array(msgs, dtype=object), np.asarray(cuts, dtype=np.int64)):
+            ev.feed_batch(list(part))
+        ev.finish()
+        check(scs, what)
+
+    rng = np.random.default_rng(23)
+    n = len(msgs)
+    fed([], "one chunk")
+    for size in (1, 3, 19, 200):
+        fed(list(range(size, n, size)), f"chunks of {size}")
+    for i in one_step[1:7]:  # a cut inside one step, at each of its frame boundaries, with random cuts elsewhere
+        fed(sorted({int(i), *rng.choice(np.arange(1, n), 30, replace=False).tolist()}), f"cut at frame {i}")
+    for trial in range(4):
+        fed(np.sort(rng.choice(np.arange(1, n), int(rng.integers(5, 400)), replace=False)), f"random cuts {trial}")
+    for trial in range(2):
+        scs = scorers()
+        ev = StreamEvaluator(profile, plan, scs)
+        run = run_replay(log, ev, ReplayConfig(horizons=HORIZONS))
+        assert run.frames_received == run.frames_read
+        check(scs, f"virtual bus {trial} ({ev.latency.counts()})")
+
+
+class _SubsystemView:
+    """A predictor whose predict is another's subsystem rollout: `_batch_metrics` scores `<name>-subsystem` with it."""
+
+    def __init__(self, p) -> None:
+        self.p, self.kind, self.history = p, p.kind + "-subsystem", p.history
+
+    def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        return self.p.predict_subsystem(states, controls)
