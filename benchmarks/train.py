@@ -1,144 +1,228 @@
-"""Training step time: the step before issue 11 against the current one, same batches, same run.
+"""The default DDK's training: its step cost against a baseline commit's, its time, its test RMSE.
 
-  before   the default before issue 11: full (B, p + 1, m) windows from `WindowSampler.sample`, the
-           full-window forward (every state row moved, normalised and copied; the decoder called
-           twice), the paper's decoder, batch 256, 100 x 50 steps
-  paper    the current sampler and forward (`WindowSampler.sample_scored`: only the p / loss_stride
-           + 1 scored state rows gathered, moved and normalised; one decoder call for both halves)
-           with the paper's decoder at the current batch: what the data path alone gains
-  round1   the issue-11 round-1 default: the current path with the paper's block-diagonal A over
-           the whole latent (model.state_dynamics: diagonal) in the frame as given (canonical_frame
-           off); printed when params.yaml's model differs from it
-  now      the current default (params.yaml): that path with the configured read-out, operator and batch
+1. Step ratio. One process per tree (this one and `--baseline`, a commit exported with `git
+   archive`), each holding the default DDK, its optimiser, schedule and window sampler on the
+   default data's real batch shapes; the parent asks them for `--steps` training steps in turn,
+   `--repeats` times, so that load from other processes hits both alike. Each step is what
+   `ddk.train` runs in its loop: sample_scored, to_tensors, train_step, the lr schedule's step.
+   Printed: each side's median ms/step and the ratio new / baseline (the median of the repeats'
+   ratios; absolute times on a shared machine are noise, the ratio is the figure), and the
+   losses of the first steps from the same seed on both sides (equal up to float rounding when
+   the step's maths is unchanged).
+2. Training (unless --no-train). `ddk.train.train` of the default DDK on the train/val splits,
+   wall time and why it stopped, then its test RMSE (the evaluate stage's scorer on the stored
+   test windows, at evaluate.horizons) against today's cells from `--today` (a metrics.json of
+   a finished default run), each cell's ratio new / today. `--epochs N` trains a reduced budget
+   (the cosine schedule then spans N epochs: a different run, for a quick look only).
 
-Each line times sampling + forward + backward + Adam step, median over the steps, repeats
-interleaved so that load from other processes hits both alike. The projection multiplies the
-median by the default run's steps and adds its validation passes (measured too).
+    python benchmarks/train.py [--episodes data/episodes] [--today results/evaluate/metrics.json]
+        [--baseline 14b54ac] [--steps 20] [--repeats 5] [--threads 0] [--no-train] [--epochs N]
 
-    python benchmarks/train.py [--steps 20] [--episodes data/episodes] [--params params.yaml] [--threads 2]
-
-Without --episodes the windows come from a synthetic random walk of the right shape (timing only).
+`--threads 0` runs both at train.threads (the training's setting); 1 is steadier on a busy machine.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
-import numpy as np
-import torch
 import yaml
 
-from ddk.channels import DT, STATE
+ROOT = Path(__file__).resolve().parents[1]
+BASELINE = "14b54ac"  # the last commit before issue 24's training work (6:00 alone, 150/150 epochs)
+
+# The step loop both trees run (their own ddk, imported from the tree given as PYTHONPATH): only
+# names both commits have, the optimiser from `ddk.train.adam` where the tree has one.
+CHILD = r"""
+import json, math, sys, time
+from pathlib import Path
+import numpy as np, torch, yaml
+import ddk.train as T
 from ddk.model import KoopmanNet, ModelConfig
-from ddk.normalise import Normalisation
-from ddk.train import TrainConfig, evaluate, pick_device, to_tensors, train_step
 from ddk.windows import WindowSampler
+from pipeline.artifacts.episodes import EpisodesFolder
+from pipeline.train import read_episodes
 
+params, episodes, threads = sys.argv[1], sys.argv[2], int(sys.argv[3])
+P = yaml.safe_load(Path(params).read_text())
+cfg = T.TrainConfig(**{k: v for k, v in P["train"].items() if k != "variants"})
+torch.use_deterministic_algorithms(True, warn_only=True)
+torch.set_num_threads(threads or cfg.threads or torch.get_num_threads())
+folder = EpisodesFolder(Path(episodes))
+norm = folder.normalisation
+mc = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
+sampler = WindowSampler(read_episodes(folder, "train"), mc.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
+torch.manual_seed(cfg.seed)
+rng = np.random.default_rng(cfg.seed)
+net = KoopmanNet(mc, "ddk")
+opt = T.adam(net.parameters(), cfg.lr) if hasattr(T, "adam") else torch.optim.Adam(net.parameters(), lr=cfg.lr)
+total = cfg.epochs * cfg.steps_per_epoch
+sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * min(k, total) / total)))
+dev = torch.device("cpu")
 
-def episodes_and_norm(path: str | None) -> tuple[list, Normalisation]:
-    if path:
-        from pipeline.artifacts.episodes import EpisodesFolder
-        from pipeline.train import read_episodes
+def step():
+    b = sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride)
+    s, u = T.to_tensors(b, dev)
+    loss, _ = T.train_step(net, opt, s, u, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride)
+    sched.step()
+    return loss
 
-        folder = EpisodesFolder(Path(path))
-        return read_episodes(folder, "train"), folder.normalisation
-    rng = np.random.default_rng(0)
-    eps = []
-    for _ in range(6):
-        T = 6000
-        v = 10 + np.cumsum(rng.normal(0, 0.05, T))
-        yaw = np.cumsum(rng.normal(0, 0.002, T))
-        x, y = np.cumsum(v * np.cos(yaw) * DT), np.cumsum(v * np.sin(yaw) * DT)
-        s = np.column_stack([x, y, yaw, v, rng.normal(0, 0.1, T), np.gradient(yaw) / DT])
-        eps.append((s, rng.uniform(-1, 1, (T, 2))))
-    norm = Normalisation(STATE, ("steer", "pedal"), np.zeros(6), np.array([23, 23, 1, 7, 1, 0.3]), np.zeros(2), np.ones(2))
-    return eps, norm
-
-
-BEFORE: dict[str, Any] = {"batch_size": 256, "epochs": 100, "steps_per_epoch": 50}  # the issue-3 default
-ROUND1_MODEL: dict[str, Any] = {"state_dynamics": "diagonal", "canonical_frame": False}  # the paper's operator, the frame as given
-
-
-def step_ms(how: str, model_cfg: ModelConfig, cfg: TrainConfig, sampler: WindowSampler, steps: int, device: torch.device) -> float:
-    torch.manual_seed(cfg.seed)
-    mc = dataclasses.replace(model_cfg, readout="paper") if how in ("before", "paper") else model_cfg
-    if how in ("before", "paper", "round1"):
-        mc = dataclasses.replace(mc, **ROUND1_MODEL)
-    if how == "before":
-        cfg = dataclasses.replace(cfg, **BEFORE)
-    net = KoopmanNet(mc, "ddk").to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    rng = np.random.default_rng(cfg.seed)
+first = [step() for _ in range(5)]  # from the seed: the same batches and weights on both sides
+print(json.dumps({"first_losses": first, "threads": torch.get_num_threads()}), flush=True)
+while line := sys.stdin.readline():
     times = []
-    for i in range(steps + 2):  # two warm-up steps
+    for _ in range(int(line)):
         t = time.perf_counter()
-        batch = sampler.sample(cfg.batch_size, rng) if how == "before" else sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride)
-        states, controls = to_tensors(batch, device)
-        train_step(net, opt, states, controls, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride)
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        if i >= 2:
-            times.append(time.perf_counter() - t)
-    return float(np.median(times)) * 1e3
+        step()
+        times.append(time.perf_counter() - t)
+    print(json.dumps(times), flush=True)
+"""
+
+
+def export_tree(ref: str, into: Path) -> Path:
+    """The repository at `ref` as plain files under `into` (git archive; the work tree is not touched)."""
+    data = subprocess.run(["git", "-C", str(ROOT), "archive", ref], check=True, capture_output=True).stdout
+    with tarfile.open(fileobj=__import__("io").BytesIO(data)) as tar:
+        tar.extractall(into, filter="data")
+    return into
+
+
+def start_child(tree: Path, params: Path, episodes: Path, threads: int) -> tuple[subprocess.Popen[str], dict[str, Any]]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(params), str(episodes), str(threads)],
+        cwd=tree,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    return proc, json.loads(_line(proc.stdout))
+
+
+def _line(stream: IO[str] | None) -> str:
+    assert stream is not None
+    line = stream.readline()
+    if not line:
+        raise RuntimeError("a step process ended early (its error is above)")
+    return line
+
+
+def run_steps(proc: subprocess.Popen[str], n: int) -> list[float]:
+    assert proc.stdin is not None
+    proc.stdin.write(f"{n}\n")
+    proc.stdin.flush()
+    return [float(t) for t in json.loads(_line(proc.stdout))]
+
+
+def step_ratio(a: argparse.Namespace, params: Path, episodes: Path) -> None:
+    with tempfile.TemporaryDirectory(prefix="ddk-baseline-") as tmp:
+        base_tree = export_tree(a.baseline, Path(tmp))
+        # The baseline runs with this tree's params (same shapes and settings on both sides).
+        procs = {}
+        for name, tree in (("baseline", base_tree), ("new", ROOT)):
+            procs[name] = start_child(tree, params, episodes, a.threads)
+        try:
+            meds: dict[str, list[float]] = {"baseline": [], "new": []}
+            for _ in range(a.repeats):
+                for name, (proc, _) in procs.items():
+                    meds[name].append(statistics.median(run_steps(proc, a.steps)) * 1e3)
+        finally:
+            for proc, _ in procs.values():
+                assert proc.stdin is not None
+                proc.stdin.close()
+                proc.wait()
+    ratios = [n / b for n, b in zip(meds["new"], meds["baseline"])]
+    threads = procs["new"][1]["threads"]
+    print(f"step: {a.steps} steps x {a.repeats} repeats, interleaved, torch threads {threads}, default batch shapes from {episodes}")
+    for name in meds:
+        print(f"  {name:8s} ({a.baseline if name == 'baseline' else 'this tree'}): median {statistics.median(meds[name]):7.1f} ms/step")
+    print(f"  ratio new / baseline: {statistics.median(ratios):.3f} (repeats: {', '.join(f'{r:.3f}' for r in ratios)})")
+    fb, fn = procs["baseline"][1]["first_losses"], procs["new"][1]["first_losses"]
+    rel = max(abs(x - y) / abs(x) for x, y in zip(fb, fn))
+    print(f"  first 5 losses, seed 0: baseline {[round(x, 4) for x in fb]}, new {[round(x, 4) for x in fn]}; max relative difference {rel:.1e}")
+
+
+def train_and_score(a: argparse.Namespace, P: dict[str, Any], episodes: Path) -> None:
+    from ddk.model import ModelConfig
+    from ddk.train import TrainConfig, train
+    from pipeline.artifacts.episodes import EpisodesFolder
+    from pipeline.evaluate import aggregate, horizon_key, load_windows, score_windows
+    from pipeline.train import read_episodes
+
+    cfg = TrainConfig(**{k: v for k, v in P["train"].items() if k != "variants"})
+    if a.epochs:
+        cfg = dataclasses.replace(cfg, epochs=a.epochs)
+    folder = EpisodesFolder(episodes)
+    norm = folder.normalisation
+    mc = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
+    splits = {s: read_episodes(folder, s) for s in ("train", "val")}
+    t = time.monotonic()
+    res = train(mc, cfg, splits["train"], splits["val"], norm, "ddk")
+    wall = time.monotonic() - t
+    s = res.summary
+    print(
+        f"train ddk: {s['epochs_run']}/{cfg.epochs} epochs, stopped by {s['stopped_by']}, best epoch {s['best_epoch']}, "
+        f"{wall:.0f} s = {int(wall // 60)}:{int(wall % 60):02d} (goal <= 5:00 alone; this machine's load counts in it)"
+    )
+    horizons = [int(h) for h in P["evaluate"]["horizons"]]
+    ws = load_windows(episodes, P["evaluate"].get("split", "test"), max(horizons), mc.c - 1)
+    errs = []
+    for i in range(0, len(ws.ids), 64):
+        sl = slice(i, i + 64)
+        errs.append(score_windows(ws.true_states[sl], ws.controls[sl], ws.origins[sl], res.predictor, ws.history[sl]))
+    import numpy as np
+
+    new = aggregate(np.concatenate(errs), horizons)
+    today = json.loads(Path(a.today).read_text())["ddk"] if a.today and Path(a.today).is_file() else None
+    print(f"test RMSE (mean over {len(ws.ids)} windows of the per-window RMSE), new" + (f" against today's ({a.today})" if today else " (no --today file)"))
+    worst = 0.0
+    for h in horizons:
+        key = horizon_key(h)
+        cells = []
+        for ch, v in new[key].items():
+            r = v["rmse"]
+            if today is None or r is None:
+                cells.append(f"{ch} {r:.4g}" if r is not None else f"{ch} null")
+                continue
+            old = today[key][ch]["rmse"]
+            worst = max(worst, r / old if math.isfinite(r) else math.inf)
+            cells.append(f"{ch} {r:.4g}/{old:.4g} ({r / old:.2f})")
+        print(f"  {key}: " + ", ".join(cells))
+    if today is not None:
+        print(f"  worst cell new / today: {worst:.2f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--episodes", help="episodes folder (train split); default: synthetic windows")
+    ap.add_argument("--episodes", default="data/episodes", help="episodes folder (the default run's)")
+    ap.add_argument("--today", default="results/evaluate/metrics.json", help="metrics.json of today's default run (its ddk cells)")
     ap.add_argument("--params", default="params.yaml")
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: train.threads, else torch's default)")
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--baseline", default=BASELINE, help="commit whose step is the baseline")
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: train.threads)")
+    ap.add_argument("--no-train", action="store_true", help="the step ratio only")
+    ap.add_argument("--no-steps", action="store_true", help="the training only")
+    ap.add_argument("--epochs", type=int, default=0, help="train this many epochs instead of train.epochs (a reduced budget)")
     a = ap.parse_args()
-    P = yaml.safe_load(Path(a.params).read_text())
-    train_p = {k: v for k, v in P["train"].items() if k != "variants"}
-    cfg = TrainConfig(**train_p)
-    threads = a.threads or cfg.threads
-    if threads:
-        torch.set_num_threads(threads)
-    eps, norm = episodes_and_norm(a.episodes)
-    model_cfg = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
-    device = pick_device(a.device)
-    sampler = WindowSampler(eps, model_cfg.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
-    res: dict[str, list[float]] = {"before": [], "paper": [], "now": []}
-    if any(getattr(model_cfg, k) != v for k, v in ROUND1_MODEL.items()):
-        res = {"before": [], "paper": [], "round1": [], "now": []}
-    for _ in range(a.repeats):
-        for how in res:
-            res[how].append(step_ms(how, model_cfg, cfg, sampler, a.steps, device))
-    best = {how: min(v) for how, v in res.items()}
-    before, paper, now = best["before"], best["paper"], best["now"]
-    # the validation pass of every epoch, as training runs it
-    val = sampler.fixed(cfg.val_windows, np.random.default_rng(1), cfg.loss_stride)
-    net = KoopmanNet(model_cfg, "ddk").to(device)
-    t = time.perf_counter()
-    evaluate(net, val, cfg.weights, device, stride=cfg.loss_stride)
-    val_s = time.perf_counter() - t
-    print(
-        f"device {device}, threads {torch.get_num_threads()}, K={model_cfg.K}, p={cfg.p}, loss_stride {cfg.loss_stride}, "
-        f"batch {cfg.batch_size}, read-out {model_cfg.readout}, {a.steps} steps x {a.repeats} repeats (best median)"
-    )
-    print(f"  before (full windows, paper decoder, batch 256): {before:7.1f} ms/step")
-    print(f"  paper  (scored rows, paper decoder, batch {cfg.batch_size}): {paper:7.1f} ms/step")
-    if "round1" in best:
-        print(f"  round1 (scored rows, {model_cfg.readout}, diagonal A, batch {cfg.batch_size}):  {best['round1']:7.1f} ms/step")
-    dyn = f", {model_cfg.state_dynamics} A" + (", canonical frame" if model_cfg.canonical_frame else "")
-    print(f"  now    (scored rows, {model_cfg.readout}{dyn}, batch {cfg.batch_size}):  {now:7.1f} ms/step")
-    print(f"  validation pass ({cfg.val_windows} windows): {val_s * 1e3:.0f} ms per epoch")
-    runs = {"before": (before, BEFORE["epochs"], BEFORE["steps_per_epoch"]), "now": (now, cfg.epochs, cfg.steps_per_epoch)}
-    if "round1" in best:
-        runs = {"before": runs["before"], "round1": (best["round1"], cfg.epochs, cfg.steps_per_epoch), "now": runs["now"]}
-    proj = {name: epochs * spe * ms / 1e3 + epochs * val_s for name, (ms, epochs, spe) in runs.items()}
-    for name, (_ms, epochs, spe) in runs.items():
-        print(f"  default run {name:6s} ({epochs} epochs x {spe} steps) projected: {proj[name]:6.0f} s = {proj[name] / 60:.1f} min")
-    if "round1" in proj:
-        print(f"  ratio now/round1 (whole run): {proj['now'] / proj['round1']:.2f}x")
-    print(f"  ratio before/now (whole run): {proj['before'] / proj['now']:.2f}x; goal <= 5 min: {'met' if proj['now'] <= 300 else 'NOT met'}")
+    params, episodes = Path(a.params).resolve(), Path(a.episodes).resolve()
+    P = yaml.safe_load(params.read_text())
+    if not a.no_steps:
+        step_ratio(a, params, episodes)
+    if not a.no_train:
+        train_and_score(a, P, episodes)
 
 
 if __name__ == "__main__":

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 from torch import nn
 
 ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
     "relu": nn.ReLU,
-    "elu": nn.ELU,
+    # In place after its Linear (whose output nothing else reads): autograd then keeps ELU's output
+    # and takes the slope from it (out + 1 for x <= 0) instead of recomputing expm1 of the input,
+    # ~3x cheaper backward; the forward is the same kernel, bit for bit.
+    "elu": partial(nn.ELU, inplace=True),
     "tanh": nn.Tanh,
     "gelu": nn.GELU,
     "silu": nn.SiLU,

@@ -117,6 +117,13 @@ def _dense(cfg: ModelConfig) -> DenseOperator:
 OPERATORS: dict[str, Callable[[ModelConfig], EigenOperator | DenseOperator]] = {"eigen": _eigen, "dense": _dense}
 
 
+def _rows(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """An MLP on x (..., d) as one (N, d) matrix: each Linear's output is then a fresh tensor, not a
+    view of one, so the in-place ELU after it (ddk.mlp) stays in place under autograd (on a view it
+    costs a copy of the whole activation per layer)."""
+    return net(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
+
+
 class KoopmanNet(nn.Module):
     """Encoder, linear latent operator (A, B), decoder. All tensors normalised."""
 
@@ -160,7 +167,7 @@ class KoopmanNet(nn.Module):
         """Latents of (..., c, m) frame stacks (oldest first, the current state last) -> (..., K)."""
         parts = [frames[..., -1, :]] if self.variant.concat_state else []
         if self.encoder is not None:
-            parts.append(self.encoder(frames.flatten(-2)))
+            parts.append(_rows(self.encoder, frames.flatten(-2)))
         return torch.cat(parts, dim=-1)
 
     def project(self, z: torch.Tensor) -> torch.Tensor:
@@ -170,10 +177,10 @@ class KoopmanNet(nn.Module):
     def read(self, z: torch.Tensor) -> torch.Tensor:
         """The state read from latents (..., K) -> (..., m), by the configured read-out."""
         if self.cfg.readout == "paper":
-            return self.decoder(z)
+            return _rows(self.decoder, z)
         # residual: z[:m] + h(z) - h(pi(z)); one decoder call on both halves.
         zp = self.project(z)
-        h = self.decoder(torch.cat([z, zp], dim=0))
+        h = _rows(self.decoder, torch.cat([z, zp], dim=0))
         out = z[..., : self.cfg.m] + h[: z.shape[0]] - h[z.shape[0] :]
         if self.cfg.readout == "modes":
             out = out + (z - zp) @ self.modes.T
@@ -208,13 +215,15 @@ class KoopmanNet(nn.Module):
         )
         s_true = frames[..., -1, :]
         if self.cfg.readout == "paper" and scored:
-            dec = self.decoder(torch.cat([z_enc, z_roll], dim=0))
+            dec = _rows(self.decoder, torch.cat([z_enc, z_roll], dim=0))
             s_rec, s_pred = dec[: z_enc.shape[0]], dec[z_enc.shape[0] :]
         elif self.cfg.readout == "paper":
-            s_rec, s_pred = self.decoder(z_enc), self.decoder(z_roll)
+            s_rec, s_pred = _rows(self.decoder, z_enc), _rows(self.decoder, z_roll)
         else:
-            # residual: exact on encoded latents (read(z_enc) = s_true), so only the rollout is read
-            s_rec, s_pred = s_true, self.read(z_roll)
+            # residual: exact on encoded latents (read(z_enc) = s_true), so only the rollout is read,
+            # and only from step 1: z_roll[:, 0] is z_enc[:, 0], read exactly as s_true[:, 0] (which no
+            # loss scores either): 1 / (p/s + 1) of the read-out's networks saved
+            s_rec, s_pred = s_true, torch.cat([s_true[:, :1], self.read(z_roll[:, 1:])], dim=1)
         return {"stride": stride, "s_true": s_true, "z_enc": z_enc, "z_roll": z_roll, "s_rec": s_rec, "s_pred": s_pred}
 
     def subsystem(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -19,7 +19,7 @@ import copy
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -96,6 +96,12 @@ def pick_device(name: str) -> torch.device:
 
 def to_tensors(batch: Batch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.from_numpy(batch.states).to(device), torch.from_numpy(batch.controls).to(device)
+
+
+def adam(params: Iterable[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    """The training's optimiser: Adam with its fused kernel (one pass over every parameter tensor
+    instead of a dozen small ops per tensor; the same update up to float rounding, deterministic)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
 def train_step(
@@ -239,7 +245,7 @@ def _train(
     val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride)
     net = KoopmanNet(model_cfg, kind).to(device)  # same seed: every rank starts from the same weights
     forward = wrap(net, world, device)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    opt = adam(net.parameters(), cfg.lr)
     if cfg.lr_schedule == "cosine":
         total = cfg.epochs * cfg.steps_per_epoch
         lam = lambda k: cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * min(k, total) / total))  # noqa: E731

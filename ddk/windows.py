@@ -61,7 +61,9 @@ class WindowSampler:
         if not starts:
             raise ValueError(f"no episode holds a window of {self.length} steps")
         self._states = np.concatenate(states)
-        self._controls = np.concatenate(controls)
+        # Controls are not moved by the frame change: normalised and cast once here instead of per
+        # batch (elementwise, so each row is bit for bit what normalising the gathered rows gives).
+        self._controls_norm = normalisation.normalise_control(np.concatenate(controls)).astype(np.float32)
         self._starts = np.concatenate(starts)
         self._rows = np.arange(self.length)
 
@@ -92,7 +94,7 @@ class WindowSampler:
         bit those of the full windows.
         """
         idx = starts[:, None] + self._rows[None]  # (B, c + p)
-        u = self._controls[idx[:, self.c - 1 : self.c - 1 + self.p]]  # (B, p, n)
+        u = self._controls_norm[idx[:, self.c - 1 : self.c - 1 + self.p]]  # (B, p, n), normalised float32
         if stride is None:
             s = self._states[idx]  # (B, c + p, m), episode frame
             step0 = s[:, self.c - 1]
@@ -107,7 +109,7 @@ class WindowSampler:
         norm = self.normalisation
         return Batch(
             states=norm.normalise_state(s).astype(np.float32),
-            controls=norm.normalise_control(u).astype(np.float32),
+            controls=u,
         )
 
     def fixed(self, count: int, rng: np.random.Generator, stride: int | None = None) -> Batch:
