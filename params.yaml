@@ -74,7 +74,7 @@ train:
   steps_per_epoch: 50
   max_minutes: 0            # wall-clock cap; 0 = none
   val_windows: 1024
-  patience: 15              # epochs without improvement
+  patience: 30              # epochs without improvement
   min_delta: 0.0            # relative gain that resets patience
   grad_clip: 1.0            # 0 = off (docs/tuning.md)
   threads: 2                # torch threads; 0 = torch's default

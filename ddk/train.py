@@ -58,7 +58,7 @@ class TrainConfig:
     epochs: PositiveInt = 150
     steps_per_epoch: PositiveInt = 50
     val_windows: PositiveInt = 1024
-    patience: PositiveInt = 15  # epochs without a better validation loss before stopping
+    patience: PositiveInt = 30  # epochs without a better validation loss before stopping (2x the default curve's longest wait, docs/tuning.md)
     min_delta: Annotated[float, Strict(), Field(ge=0, lt=1)] = 0.0  # "better": below the best by more than this fraction of it
     threads: NonNegativeInt = 2  # torch intra-op threads while training (0: leave torch's setting)
     max_minutes: NonNegativeFloat = 0.0  # wall-clock cap on the training loop (0 = none; a capped run is not reproducible)
