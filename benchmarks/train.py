@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import math
 import os
@@ -37,6 +38,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,19 +83,19 @@ def step():
 first = [step() for _ in range(5)]  # from the seed: the same batches and weights on both sides
 print(json.dumps({"first_losses": first, "threads": torch.get_num_threads()}), flush=True)
 while line := sys.stdin.readline():
-    times = []
+    times, losses = [], []
     for _ in range(int(line)):
         t = time.perf_counter()
-        step()
+        losses.append(step())
         times.append(time.perf_counter() - t)
-    print(json.dumps(times), flush=True)
+    print(json.dumps({"times": times, "losses": losses}), flush=True)
 """
 
 
 def export_tree(ref: str, into: Path) -> Path:
     """The repository at `ref` as plain files under `into` (git archive; the work tree is not touched)."""
     data = subprocess.run(["git", "-C", str(ROOT), "archive", ref], check=True, capture_output=True).stdout
-    with tarfile.open(fileobj=__import__("io").BytesIO(data)) as tar:
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
         tar.extractall(into, filter="data")
     return into
 
@@ -119,11 +121,13 @@ def _line(stream: IO[str] | None) -> str:
     return line
 
 
-def run_steps(proc: subprocess.Popen[str], n: int) -> list[float]:
+def run_steps(proc: subprocess.Popen[str], n: int) -> tuple[list[float], list[float]]:
+    """n more training steps: their times and losses."""
     assert proc.stdin is not None
     proc.stdin.write(f"{n}\n")
     proc.stdin.flush()
-    return [float(t) for t in json.loads(_line(proc.stdout))]
+    got = json.loads(_line(proc.stdout))
+    return [float(t) for t in got["times"]], [float(x) for x in got["losses"]]
 
 
 def step_ratio(a: argparse.Namespace, params: Path, episodes: Path) -> None:
@@ -135,9 +139,12 @@ def step_ratio(a: argparse.Namespace, params: Path, episodes: Path) -> None:
             procs[name] = start_child(tree, params, episodes, a.threads)
         try:
             meds: dict[str, list[float]] = {"baseline": [], "new": []}
+            losses: dict[str, list[float]] = {"baseline": [], "new": []}
             for _ in range(a.repeats):
                 for name, (proc, _) in procs.items():
-                    meds[name].append(statistics.median(run_steps(proc, a.steps)) * 1e3)
+                    times, ls = run_steps(proc, a.steps)
+                    meds[name].append(statistics.median(times) * 1e3)
+                    losses[name] += ls
         finally:
             for proc, _ in procs.values():
                 assert proc.stdin is not None
@@ -151,6 +158,11 @@ def step_ratio(a: argparse.Namespace, params: Path, episodes: Path) -> None:
     print(f"  ratio new / baseline: {statistics.median(ratios):.3f} (repeats: {', '.join(f'{r:.3f}' for r in ratios)})")
     fb, fn = procs["baseline"][1]["first_losses"], procs["new"][1]["first_losses"]
     rel = max(abs(x - y) / abs(x) for x, y in zip(fb, fn))
+    # Both sides train on the same batches from the same seed: float rounding (the fused optimiser,
+    # the ELU slope from its output) lets the trajectories drift apart, but not their level.
+    tail = max(1, len(losses["new"]) // 4)
+    lb, ln = statistics.mean(losses["baseline"][-tail:]), statistics.mean(losses["new"][-tail:])
+    print(f"  mean loss of the last {tail} of {len(losses['new']) + 5} steps: baseline {lb:.4g}, new {ln:.4g} (ratio {ln / lb:.3f})")
     print(f"  first 5 losses, seed 0: baseline {[round(x, 4) for x in fb]}, new {[round(x, 4) for x in fn]}; max relative difference {rel:.1e}")
 
 
@@ -182,11 +194,12 @@ def train_and_score(a: argparse.Namespace, P: dict[str, Any], episodes: Path) ->
     for i in range(0, len(ws.ids), 64):
         sl = slice(i, i + 64)
         errs.append(score_windows(ws.true_states[sl], ws.controls[sl], ws.origins[sl], res.predictor, ws.history[sl]))
-    import numpy as np
-
     new = aggregate(np.concatenate(errs), horizons)
     today = json.loads(Path(a.today).read_text())["ddk"] if a.today and Path(a.today).is_file() else None
-    print(f"test RMSE (mean over {len(ws.ids)} windows of the per-window RMSE), new" + (f" against today's ({a.today})" if today else " (no --today file)"))
+    print(
+        f"test RMSE (mean over {len(ws.ids)} windows of the per-window RMSE), new"
+        + (f" against today's ({a.today})" if today else " (no --today file)")
+    )
     worst = 0.0
     for h in horizons:
         key = horizon_key(h)

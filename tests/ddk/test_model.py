@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 from pathlib import Path
@@ -423,3 +424,54 @@ def test_a_kinematic_pose_needs_the_designs_states() -> None:
     with pytest.raises(ValueError, match="pose kinematic needs the states"):
         KoopmanPredictor(KoopmanNet(dataclasses.replace(C1, pose="kinematic"), "ddk"), other)
     KoopmanPredictor(KoopmanNet(dataclasses.replace(C1, pose="latent"), "ddk"), other)
+
+
+@pytest.mark.parametrize("readout", ["residual", "modes"])
+@pytest.mark.parametrize("state_dynamics", ["diagonal", "coupled"])
+def test_training_forward_predicts_each_scored_step_from_a_plain_step_by_step_rollout(readout: Readout, state_dynamics: StateDynamics) -> None:
+    """The training forward (which reads the rollout from step 1 on) against a loop over the horizon:
+    z_(k+1) = A z_k + B u_k one step at a time from the encoded s_0, each scored step read on its own;
+    step 0 is s_0 itself, which is what the read-out gives there for any weights."""
+    cfg = dataclasses.replace(RESIDUAL, readout=readout, state_dynamics=state_dynamics)
+    torch.manual_seed(11)
+    net = KoopmanNet(cfg, "ddk").double()
+    if readout == "modes":
+        with torch.no_grad():
+            net.modes.normal_()  # a non-zero C, so its term is exercised too
+    frames = torch.randn(3, 5, 1, cfg.m, dtype=torch.float64)  # the scored steps 0, 6, .., 24 (c = 1)
+    controls = torch.randn(3, 24, cfg.n, dtype=torch.float64)
+    with torch.no_grad():
+        out = net(frames, controls, stride=6)
+        A, B = net.operator.matrix(), net.B
+        z = net.lift_frames(frames[:, 0])
+        want = [frames[:, 0, -1]]
+        for k in range(24):
+            z = z @ A.T + controls[:, k] @ B.T
+            if (k + 1) % 6 == 0:
+                want.append(net.read(z))
+    np.testing.assert_allclose(out["s_pred"].numpy(), torch.stack(want, 1).numpy(), rtol=1e-10, atol=1e-12)
+    assert float((out["s_pred"][:, 1:] - out["s_true"][:, 1:]).abs().max()) > 1e-3  # untrained: the steps are predictions
+
+
+def test_in_place_elu_gives_the_out_of_place_gradients() -> None:
+    """ELU runs in place (autograd takes its slope from the output): the loss and gradients are those
+    of torch's out-of-place ELU, whose backward recomputes the slope from the input."""
+    from ddk.losses import LossWeights, koopman_loss
+
+    cfg = dataclasses.replace(RESIDUAL, readout="modes", state_dynamics="coupled", activation="elu")
+    torch.manual_seed(12)
+    net = KoopmanNet(cfg, "ddk").double()
+    plain = copy.deepcopy(net)
+    elus = [m for m in plain.modules() if isinstance(m, torch.nn.ELU)]
+    assert elus and all(m.inplace for m in elus)
+    for m in elus:
+        m.inplace = False
+    frames = torch.randn(4, 5, 1, cfg.m, dtype=torch.float64)
+    controls = torch.randn(4, 24, cfg.n, dtype=torch.float64)
+    got = []
+    for n in (net, plain):
+        loss, _ = koopman_loss(n(frames, controls, stride=6), n, LossWeights(alpha_r=3.0, horizon_gamma=1.5))
+        got.append((float(loss.detach()), torch.autograd.grad(loss, list(n.parameters()))))
+    assert got[0][0] == got[1][0]  # the forward is the same kernel
+    for a, b in zip(got[0][1], got[1][1]):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-12, atol=1e-14)

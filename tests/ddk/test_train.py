@@ -352,3 +352,21 @@ def test_pose_auto_is_resolved_by_training_and_recorded() -> None:
     # states that are not DESIGN.md's: nothing to integrate
     other = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], UNIT, "ddk")
     assert other.predictor.pose == "latent" and "are not" in other.summary["pose"]["reason"]
+
+
+def test_sampled_controls_are_the_episode_rows_normalised() -> None:
+    """The sampler normalises the controls once up front: each window's controls are still its own
+    rows u_0 .. u_(p-1) of the episode (from the current state's row on), normalised, as float32."""
+    rng = np.random.default_rng(4)
+    eps = [(rng.normal(0, 3, (120, 6)), rng.normal(0.5, 2, (120, 2))) for _ in range(2)]
+    norm = Normalisation(STATE, ("steer", "pedal"), np.zeros(6), np.ones(6), np.array([0.2, -0.3]), np.array([1.5, 0.7]))
+    for c in (1, 3):
+        sampler = WindowSampler(eps, c, 40, norm)
+        starts = np.array([0, 17, 120 + 5, 120 + 120 - 40 - c])  # row indices: episode 1 begins at row 120
+        batch = sampler.gather(starts, np.random.default_rng(0), 10)
+        for w, start in enumerate(starts):
+            e, row = divmod(int(start), 120)
+            u = eps[e][1][row + c - 1 : row + c - 1 + 40]
+            want = ((u - np.array([0.2, -0.3])) / np.array([1.5, 0.7])).astype(np.float32)
+            np.testing.assert_array_equal(batch.controls[w], want)
+        assert batch.controls.dtype == np.float32
