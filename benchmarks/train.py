@@ -47,7 +47,7 @@ BASELINE = "14b54ac"  # the last commit before issue 24's training work (6:00 al
 # The step loop both trees run (their own ddk, imported from the tree given as PYTHONPATH): only
 # names both commits have, the optimiser from `ddk.train.adam` where the tree has one.
 CHILD = r"""
-import json, math, sys, time
+import dataclasses, json, math, sys, time
 from pathlib import Path
 import numpy as np, torch, yaml
 import ddk.train as T
@@ -58,12 +58,17 @@ from pipeline.train import read_episodes
 
 params, episodes, threads = sys.argv[1], sys.argv[2], int(sys.argv[3])
 P = yaml.safe_load(Path(params).read_text())
-cfg = T.TrainConfig(**{k: v for k, v in P["train"].items() if k != "variants"})
+# Keys the tree's config does not know (a setting added after it) are left out, and named.
+known = {f.name for f in dataclasses.fields(T.TrainConfig)}
+cfg = T.TrainConfig(**{k: v for k, v in P["train"].items() if k in known})
+dropped = sorted(set(P["train"]) - known - {"variants"})
 torch.use_deterministic_algorithms(True, warn_only=True)
 torch.set_num_threads(threads or cfg.threads or torch.get_num_threads())
 folder = EpisodesFolder(Path(episodes))
 norm = folder.normalisation
-mc = ModelConfig(**{**P["model"], "m": norm.m, "n": norm.n})
+mknown = {f.name for f in dataclasses.fields(ModelConfig)}
+mc = ModelConfig(**{**{k: v for k, v in P["model"].items() if k in mknown}, "m": norm.m, "n": norm.n})
+dropped += [f"model.{k}" for k in sorted(set(P["model"]) - mknown)]
 sampler = WindowSampler(read_episodes(folder, "train"), mc.c, cfg.p, norm, cfg.offsets, cfg.vehicle_frame)
 torch.manual_seed(cfg.seed)
 rng = np.random.default_rng(cfg.seed)
@@ -81,7 +86,7 @@ def step():
     return loss
 
 first = [step() for _ in range(5)]  # from the seed: the same batches and weights on both sides
-print(json.dumps({"first_losses": first, "threads": torch.get_num_threads()}), flush=True)
+print(json.dumps({"first_losses": first, "threads": torch.get_num_threads(), "dropped": dropped}), flush=True)
 while line := sys.stdin.readline():
     times, losses = [], []
     for _ in range(int(line)):
@@ -151,6 +156,9 @@ def step_ratio(a: argparse.Namespace, params: Path, episodes: Path) -> None:
                 proc.stdin.close()
                 proc.wait()
     ratios = [n / b for n, b in zip(meds["new"], meds["baseline"])]
+    for name, (_, info) in procs.items():
+        if info["dropped"]:
+            print(f"  {name}: settings its config does not have, left out: {', '.join(info['dropped'])}")
     threads = procs["new"][1]["threads"]
     print(f"step: {a.steps} steps x {a.repeats} repeats, interleaved, torch threads {threads}, default batch shapes from {episodes}")
     for name in meds:
