@@ -202,7 +202,7 @@ class KoopmanNet(nn.Module):
         states may instead be (B, p/s + 1, c, m): the c-frame stacks at the scored
         steps only (`WindowSampler.sample_scored`), which is all the losses read;
         that path also reads both halves with one decoder call. The (B, p + c, m)
-        path is the one training took before (benchmarks/train.py times both).
+        path is the one training took before.
         """
         scored = states.ndim == 4
         frames = states if scored else states.unfold(1, self.cfg.c, 1).transpose(-1, -2)[:, ::stride]
