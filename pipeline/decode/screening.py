@@ -54,6 +54,7 @@ REASONS: tuple[str, ...] = (
     "out_of_range",  # a signal the profile reads lies outside its DBC [minimum|maximum] (or the profile's range)
 )
 WARNINGS: tuple[str, ...] = ("long_payload",)  # counted, frame decoded
+assert len(REASONS) + len(WARNINGS) <= 64  # Screened.by_message packs a reason into 6 bits
 MAX_TIMESTAMP = 4102444800.0  # [s] 2100-01-01 UTC: later is not a time a logger wrote
 _DENSE = 2048  # standard 11-bit IDs
 _EXT = np.uint64(1 << 32)  # key = id | extended << 32
@@ -130,8 +131,12 @@ class Screened:
         kind = np.where(err, 2, np.where(code >= 0, 0, 1))  # 0: a DBC message, 1: an unknown ID, 2: an error frame
         ident = np.where(kind == 0, code, np.where(kind == 1, frames.arbitration_id[bad].astype(np.int64), 0))
         ext = np.where(kind == 1, frames.is_extended[bad], False).astype(np.int64)
-        uniq, counts = np.unique(np.stack([kind, ident, ext, reason], axis=1), axis=0, return_counts=True)
-        for (kd, i, e, r), n in zip(uniq.tolist(), counts.tolist()):
+        # one int64 per (kind, ident, ext, reason), ordered as the tuples are (kind < 4, ident < 2^32, ext < 2, reason < 64):
+        # a sort of one column, not np.unique(axis=0)'s of rows (10x the time for the 40% of a production drive rejected)
+        key = ((kind << 32 | ident) << 1 | ext) << 6 | reason
+        uniq, counts = np.unique(key, return_counts=True)
+        rows = np.stack([uniq >> 39, (uniq >> 7) & 0xFFFFFFFF, (uniq >> 6) & 1, uniq & 63], axis=1)
+        for (kd, i, e, r), n in zip(rows.tolist(), counts.tolist()):
             if kd == 0:
                 label = plan.messages[i].name
             elif kd == 1:

@@ -352,7 +352,14 @@ class CanGridder:
     A CAN log with a second time base (a big backwards jump) then raises `TimeBaseError`.
     """
 
-    def __init__(self, profile: VehicleProfile, plan: DecodePlan, backjump: float = 1.0, tables: Mapping[str, MessageSamples] | None = None) -> None:
+    def __init__(
+        self,
+        profile: VehicleProfile,
+        plan: DecodePlan,
+        backjump: float = 1.0,
+        tables: Mapping[str, MessageSamples] | None = None,
+        screen: FrameScreen | None = None,
+    ) -> None:
         if plan.rules_from is None and profile.features() & RULE_FEATURES:
             raise ValueError("the decode plan lacks the profile's frame rules: compile_plan(db, profile.can_signals(), profile)")
         self.profile, self.plan, self.backjump = profile, plan, float(backjump)
@@ -364,7 +371,7 @@ class CanGridder:
         self.warnings: dict[str, int] = {}
         self.by_message: dict[str, dict[str, int]] = {}
         self.by_signal: dict[str, dict[str, int]] = {}  # Message.Signal -> not_available / out_of_range -> frames
-        self.screen = FrameScreen(plan, self.backjump)
+        self.screen = screen if screen is not None else FrameScreen(plan, self.backjump)  # given: one that already screened these frames
         self.span: tuple[float, float] | None = None  # [s] first and last accepted frame time
         self._epoch: int | None = None
         self._tables = _TableFeed(tables) if tables else None

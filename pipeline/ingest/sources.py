@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.decode.messages import MessageSamples, decode_frames
 from pipeline.decode.plan import DecodePlan, compile_plan, load_dbc
-from pipeline.decode.screening import BusConflict, FrameScreen, StuckClock, bad_timestamps
+from pipeline.decode.screening import BusConflict, FrameScreen, Screened, StuckClock, bad_timestamps
 from pipeline.errors import ConfigError, LogFormatError, ProfileError
 from pipeline.grid.gridding import TimeBaseError, channel_at_samples
 from pipeline.ingest.drive import Drive, SourceClock, TableSamples, align_source, read_table
@@ -138,17 +139,72 @@ def can_chunks(files: Sequence[Path], allow_truncated: bool, time_zone: str, rea
         yield merged.take(slice(i, i + CHUNK_FRAMES))
 
 
+@dataclass
+class FirstPass:
+    """A drive's CAN frames as the first pass read and screened them, kept when they were one chunk (memory: that
+    chunk): ingest grids them from here instead of reading and screening the logs again."""
+
+    chunk: FrameBatch  # the one chunk the logs gave
+    reads: list[ReadStats]  # what reading them found
+    screened: list[tuple[FrameBatch, Screened]]  # FrameScreen's push(chunk), then its finish()
+
+    def screen(self) -> _Screened:
+        return _Screened(self)
+
+
+class _Screened(FrameScreen):
+    """A FrameScreen that hands out the first pass's answers for its one chunk (the same frames, screened once)."""
+
+    def __init__(self, first: FirstPass) -> None:
+        self._answers = list(first.screened)
+        self._chunk = first.chunk
+
+    def push(self, frames: FrameBatch) -> tuple[FrameBatch, Screened]:
+        assert frames is self._chunk and len(self._answers) == 2, "a FirstPass screens the one chunk it kept"
+        return self._answers.pop(0)
+
+    def finish(self) -> tuple[FrameBatch, Screened]:
+        return self._answers.pop(0)
+
+
 def align_series(
-    log: Path, files: Sequence[Path], profile: VehicleProfile, plan: DecodePlan, backjump: float, allow_truncated: bool, autos: Sequence[SourceSpec]
+    log: Path,
+    files: Sequence[Path],
+    profile: VehicleProfile,
+    plan: DecodePlan,
+    backjump: float,
+    allow_truncated: bool,
+    autos: Sequence[SourceSpec],
+    keep: list[FirstPass] | None = None,
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], tuple[float, float]]:
     """First pass over the CAN logs for `clock_offset: auto`: each alignment channel at its message's accepted
-    sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span."""
+    sample times (after bus, direction, checksum and counter screening), and the accepted frames' time span.
+    `keep`: gets the frames and their screening (a `FirstPass`) when the logs were one chunk."""
     reads: list[ReadStats] = []
     screen = FrameScreen(plan, backjump)
     series: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {s.name: ([], []) for s in autos}
     span: tuple[float, float] | None = None
+    first: list[FrameBatch] = []  # the chunk read and its screening, while there is one chunk
+    screened: list[tuple[FrameBatch, Screened]] = []
+    n_chunks = 0
+
+    def read() -> Iterator[FrameBatch]:
+        nonlocal n_chunks
+        for chunk in can_chunks(files, allow_truncated, profile.time_zone_name, reads):
+            n_chunks += 1
+            if n_chunks == 1 and keep is not None:
+                first.append(chunk)
+            else:  # more than a chunk: ingest reads the logs again (memory bounded by the chunk)
+                first.clear()
+                screened.clear()
+            yield chunk
+
+    groups = {g for s in autos if s.align_channel is not None for g in s.align_channel.groups()}
+    align_codes = np.array([k for k, mp in enumerate(plan.messages) if mp.name in groups], np.int64)
     try:
-        for chunk, scr in screen.run(can_chunks(files, allow_truncated, profile.time_zone_name, reads)):
+        for chunk, scr in screen.run(read()):
+            if first:
+                screened.append((chunk, scr))
             acc = scr.accepted
             if not acc.any():
                 continue
@@ -158,7 +214,7 @@ def align_series(
                 )
             t = chunk.timestamp[acc]
             span = (float(t.min()), float(t.max())) if span is None else (min(span[0], float(t.min())), max(span[1], float(t.max())))
-            decoded = decode_frames(chunk, plan, acc, scr.code)
+            decoded = decode_frames(chunk, plan, acc & np.isin(scr.code, align_codes), scr.code)  # the alignment messages only
             for s in autos:
                 assert s.align_channel is not None
                 ts, vs = channel_at_samples(s.align_channel, decoded, profile.reference)
@@ -169,6 +225,8 @@ def align_series(
     if span is None:
         raise LogFormatError(log, "no CAN frame passed screening: no reference clock for the table sources")
     out = {n: (np.concatenate(ts) if ts else np.zeros(0), np.concatenate(vs) if vs else np.zeros(0)) for n, (ts, vs) in series.items()}
+    if keep is not None and n_chunks == 1 and first and len(first[0]) and len(screened) == 2:
+        keep.append(FirstPass(first[0], reads, screened))
     return out, span
 
 
@@ -181,13 +239,15 @@ def estimated_clocks(
     samples: Mapping[str, TableSamples],
     backjump: float,
     allow_truncated: bool,
+    keep: list[FirstPass] | None = None,
 ) -> dict[str, SourceClock]:
-    """The clocks of the tables with `clock_offset: auto`, estimated against their `align.with` signal (a first pass over the CAN logs)."""
+    """The clocks of the tables with `clock_offset: auto`, estimated against their `align.with` signal (a first pass over
+    the CAN logs; `keep`: gets that pass's frames and screening when the logs were one chunk, `align_series`)."""
     clocks: dict[str, SourceClock] = {}
     autos = [s for s in tables if s.clock_offset is None]
     if not autos:
         return clocks
-    ref, span = align_series(log, can_files, profile, plan, backjump, allow_truncated, autos)
+    ref, span = align_series(log, can_files, profile, plan, backjump, allow_truncated, autos, keep)
     for s in autos:
         tbl = samples[s.name]
         assert s.align_column is not None and s.align_channel is not None

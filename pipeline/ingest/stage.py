@@ -36,7 +36,17 @@ from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_scre
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
 from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
 from pipeline.ingest.drive import Drive, align_source, check_advances, find_drives, same_time_screen
-from pipeline.ingest.sources import can_chunks, drive_sources, estimated_clocks, plan_of, profile_of, read_tables, table_samples, time_base_of
+from pipeline.ingest.sources import (
+    FirstPass,
+    can_chunks,
+    drive_sources,
+    estimated_clocks,
+    plan_of,
+    profile_of,
+    read_tables,
+    table_samples,
+    time_base_of,
+)
 from pipeline.profile.resolved import SourceSpec, VehicleProfile
 from pipeline.readers import ReadStats, find_logs, kind_of, log_stem, read_csv_log
 from pipeline.workers import process_pool
@@ -263,14 +273,17 @@ def _grid_drive(
     """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
     estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
     samples = read_tables(drive, profile, tables, backjump)
-    clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated)
+    kept: list[FirstPass] = []
+    clocks = estimated_clocks(log, can_files, profile, plan, tables, samples, backjump, allow_truncated, kept)
     offsets = {s.name: (clocks[s.name].offset_s if s.name in clocks else float(s.clock_offset or 0.0)) for s in tables}
     feed = {s.name: table_samples(samples[s.name], offsets[s.name]) for s in tables}
-    cg = CanGridder(profile, plan, backjump, tables=feed or None)
+    # a drive of one chunk is read and screened once: the offset's pass kept both
+    first = kept[0] if kept else None
+    cg = CanGridder(profile, plan, backjump, tables=feed or None, screen=first.screen() if first else None)
     parts: list[GridRows] = []
-    reads: list[ReadStats] = []
+    reads: list[ReadStats] = first.reads if first else []
     try:
-        for chunk in can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
+        for chunk in [first.chunk] if first else can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
             parts.append(cg.push(chunk))
         parts.append(cg.finish())
     except (BusConflict, TimeBaseError) as exc:
