@@ -361,13 +361,6 @@ def _uniform(t: np.ndarray, v: np.ndarray, h: float) -> tuple[float, np.ndarray,
     return t0, np.where(valid, vals, 0.0), valid.astype(np.float64)
 
 
-def _xcorr(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """c[k] = sum_i x[i] y[i - L] for L = k - (len(y) - 1), every lag with some overlap."""
-    n = len(x) + len(y) - 1
-    size = 1 << (n - 1).bit_length()
-    return np.fft.irfft(np.fft.rfft(x, size) * np.fft.rfft(y[::-1], size), size)[:n]
-
-
 def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
     t, v = np.asarray(t, np.float64), np.asarray(v, np.float64)
     ok = np.isfinite(t) & np.isfinite(v)
@@ -406,9 +399,19 @@ def estimate_offset(
     mean = 0.5 * (rv.mean() + sv.mean())  # centring keeps the FFT sums well conditioned
     ta, a, wa = _uniform(rt, rv - mean, h)
     tb, b, wb = _uniform(st, sv - mean, h)
-    n_ = _xcorr(wa, wb)
-    sa, sb = _xcorr(a, wb), _xcorr(wa, b)
-    saa, sbb, sab = _xcorr(a * a, wb), _xcorr(wa, b * b), _xcorr(a, b)
+    # Six cross-correlations c[k] = sum_i x[i] y[i - L], L = k - (len(y) - 1) (every lag with some overlap), by FFT;
+    # they share six transforms, each taken once
+    n = len(a) + len(b) - 1
+    size = 1 << (n - 1).bit_length()
+    fa_w, fa_1, fa_2 = (np.fft.rfft(x, size) for x in (wa, a, a * a))
+    fb_w, fb_1, fb_2 = (np.fft.rfft(y[::-1], size) for y in (wb, b, b * b))
+
+    def xc(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        return np.fft.irfft(fx * fy, size)[:n]
+
+    n_ = xc(fa_w, fb_w)
+    sa, sb = xc(fa_1, fb_w), xc(fa_w, fb_1)
+    saa, sbb, sab = xc(fa_2, fb_w), xc(fa_w, fb_2), xc(fa_1, fb_1)
     n_ = np.rint(n_)
     enough = n_ * h >= min_overlap_s
     if not enough.any():
