@@ -14,14 +14,17 @@ the contenders alternating so that the shared machine's load hits them alike, in
 process (every contender runs in it, single-threaded; --wall for wall seconds).
 
 With --production it also runs the production synthetic recording (two buses, tx frames, extended IDs,
-counters/checksums, boot clock; pipeline.synth, synth.recording: production) and prints ingest end to end
-against python-can LogReader + cantools decode_message of the profile's messages (goal >= 1.0x) and against
-LogReader alone (goal >= 0.7x), issue 9.
+counters/checksums, boot clock, the INS as a CSV on its own clock; pipeline.synth, synth.recording: production),
+with --clean the clean one (one bus, every channel on CAN), and prints ingest end to end against python-can
+LogReader + cantools decode_message of the profile's messages and against LogReader alone (goals >= 5x
+production, >= 8x clean, issue 24), the CPU share of each step of one ingest (cProfile), and the CPU seconds a
+fresh `ddk ingest` spends on imports before its first frame (not in the ratio: a map over drives pays it once
+per worker).
 
 Usage:
   python benchmarks/ingest.py [--frames 300000] [--repeat 3]
   python benchmarks/ingest.py --log PATH [--dbc PATH --profile PATH]     (any log python-can reads)
-  python benchmarks/ingest.py --production [--duration 120]
+  python benchmarks/ingest.py --production [--clean] [--duration 120]
 """
 
 from __future__ import annotations
@@ -194,37 +197,98 @@ def print_table(block: list[tuple]) -> None:
         print(f"  {name:60s} {fr}  {ratio:7.2f}x")
 
 
-def production(duration: float, repeat: int, tmp: Path) -> None:
+def steps_of_ingest() -> dict[str, list[Callable]]:
+    """The steps of ingest_drive, each the functions whose time (cumulative, every call) it is; the rest is `other`."""
+    from pipeline.artifacts import ingested
+    from pipeline.decode.messages import decode_frames
+    from pipeline.decode.screening import FrameScreen, Screened
+    from pipeline.grid.gridding import Gridder
+    from pipeline.ingest import drive, sources
+    from pipeline.readers import iter_can_log
+
+    return {
+        "read the CAN log (fast reader; every pass)": [iter_can_log],
+        "screen frames (FrameScreen)": [FrameScreen.push, FrameScreen.finish],
+        "count rejects per message/signal": [Screened.by_message, Screened.by_signal, Screened.counts],
+        "decode signals (decode_frames)": [decode_frames],
+        "grid (Gridder: resample, transforms)": [Gridder.push, Gridder.finish, Gridder.new_epoch],
+        "table sources (read_tables: INS CSV + screening)": [sources.read_tables],
+        "clock offset: cross-correlation (align_source)": [drive.align_source],
+        "write Parquet (artifacts.ingested.write_log)": [ingested.write_log],
+    }
+
+
+def step_shares(fn: Callable[[], object], steps: dict[str, list[Callable]]) -> tuple[float, dict[str, float]]:
+    """CPU seconds of one call of fn and of each step in it (cProfile on the process clock; the steps do not nest)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile(time.process_time)
+    prof.enable()
+    fn()
+    prof.disable()
+    stats = cast(dict, pstats.Stats(prof).stats)  # type: ignore[attr-defined]  # (file, line, name) -> (cc, nc, tt, ct, callers)
+    total = sum(v[2] for v in stats.values())
+    out: dict[str, float] = {}
+    for label, fns in steps.items():
+        keys = {(f.__code__.co_filename, f.__code__.co_firstlineno, f.__code__.co_name) for f in fns}
+        out[label] = sum(v[3] for k, v in stats.items() if k in keys)
+    out["other (drive bookkeeping, first-pass loop, ...)"] = max(total - sum(out.values()), 0.0)
+    return total, out
+
+
+def import_seconds() -> float:
+    """CPU seconds a fresh `ddk ingest` process spends importing what ingest runs, before its first frame."""
+    code = "import time; t = time.process_time(); import pipeline.cli.ingest, pipeline.ingest.stage; print(time.process_time() - t)"
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)
+    return float(res.stdout.strip().splitlines()[-1])
+
+
+GOALS = {"production": 5.0, "clean": 8.0}  # ingest end to end / LogReader alone (issue 24)
+
+
+def recording(kind: str, duration: float, repeat: int, tmp: Path) -> None:
+    """The synthetic recording `kind` (production: two buses, tx frames, INS CSV with an estimated clock offset;
+    clean: one bus, every signal on CAN): ingest end to end against python-can, and the share of each step."""
     from pipeline.synth.stage import SynthConfig, run_synth
 
     if "recording" not in {f.name for f in fields(SynthConfig)}:
-        print("\nproduction recording: not available in this tree (SynthConfig has no `recording`)")
+        print(f"\n{kind} recording: not available in this tree (SynthConfig has no `recording`)")
         return
-    d = tmp / "production"
-    run_synth(SynthConfig(seed=3, episodes=1, duration_s=duration, recording="production", workers=1), d)
+    d = tmp / kind
+    run_synth(SynthConfig(seed=3, episodes=1, duration_s=duration, recording=kind, workers=1), d)  # type: ignore[arg-type]
     logs = sorted(p for p in (d / "logs").rglob("*") if p.suffix in (".blf", ".log", ".asc", ".trc"))
     log = logs[0]
-    dbc, profile = d / "suv_production.dbc", d / "suv_production_profile.yaml"
+    stem = "suv_production" if kind == "production" else "suv"
+    dbc, profile = d / f"{stem}.dbc", d / f"{stem}_profile.yaml"
     from pipeline.ingest.stage import find_inputs, ingest_drive
     from pipeline.profile.load import load_profile
 
     db = load_dbc(dbc)
     prof = load_profile(profile)
     wanted = {(db.get_message_by_name(m).frame_id, db.get_message_by_name(m).is_extended_frame) for m in prof.can_signals()}
-    (drive,) = find_inputs([d / "logs"], profile)  # the drive folder: the CAN log and the INS export (estimated clock offset)
+    (drive,) = find_inputs([d / "logs"], profile)  # production: the drive folder (the CAN log and the INS export, estimated clock offset)
     n = log_reader_count(log)
 
     def ingest():
-        return ingest_drive(drive, dbc, profile, tmp / "prod-out")
+        return ingest_drive(drive, dbc, profile, tmp / f"{kind}-out")
 
     t, res = best_of({"logreader": lambda: log_reader_count(log), "decode": lambda: log_reader_decode(log, db, wanted), "ingest": ingest}, repeat)
     rate = {k: n / v for k, v in t.items()}
-    print(f"\nproduction recording: {log.name} ({n:,} frames, {duration:.0f} s, {len(wanted)} profile messages)")
+    what = "CAN log + INS CSV, offset estimated" if kind == "production" else "CAN log"
+    print(f"\n{kind} recording: {log.name} ({n:,} frames, {duration:.0f} s, {len(wanted)} profile messages)")
     print(f"  {'1 python-can LogReader alone':60s} {rate['logreader']:12,.0f}")
     print(f"  {'2 LogReader + cantools decode_message (profile messages)':60s} {rate['decode']:12,.0f}")
-    print(f"  {'3 ddk ingest end to end (CAN log + INS CSV, offset estimated)':60s} {rate['ingest']:12,.0f}")
-    print(f"  ingest / (LogReader + cantools): {rate['ingest'] / rate['decode']:.2f}x (goal >= 1.0)")
-    print(f"  ingest / LogReader alone:        {rate['ingest'] / rate['logreader']:.2f}x (goal >= 0.7)")
+    print(f"  {f'3 ddk ingest end to end ({what})':60s} {rate['ingest']:12,.0f}")
+    print(f"  ingest / (LogReader + cantools): {rate['ingest'] / rate['decode']:.2f}x")
+    print(f"  ingest / LogReader alone:        {rate['ingest'] / rate['logreader']:.2f}x (goal >= {GOALS[kind]:g}, issue 24)")
+    total, shares = step_shares(ingest, steps_of_ingest())
+    print(f"  steps of one ingest ({total:.3f} s CPU under cProfile):")
+    for label, sec in shares.items():
+        print(f"    {label:58s} {sec:7.3f} s  {100 * sec / total:5.1f} %")
+    print(f"  (not in the ratio) imports of a fresh `ddk ingest` before its first frame: {import_seconds():.2f} s CPU")
 
 
 def main() -> None:
@@ -235,6 +299,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300_000, help="frames of the generated logs")
     ap.add_argument("--repeat", type=int, default=3, help="best of N for each timing")
     ap.add_argument("--production", action="store_true", help="also the production synthetic recording")
+    ap.add_argument("--clean", action="store_true", help="also the clean synthetic recording")
     ap.add_argument("--duration", type=float, default=120.0, help="seconds of the production recording")
     ap.add_argument("--wall", action="store_true", help="time in wall seconds instead of CPU seconds")
     args = ap.parse_args()
@@ -253,7 +318,9 @@ def main() -> None:
         for log in logs:
             print_table(bench_log(log, args.dbc, args.profile, args.repeat, tmp / "out"))
         if args.production:
-            production(args.duration, args.repeat, tmp)
+            recording("production", args.duration, args.repeat, tmp)
+        if args.clean:
+            recording("clean", args.duration, args.repeat, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -365,8 +365,9 @@ def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.nda
     t, v = np.asarray(t, np.float64), np.asarray(v, np.float64)
     ok = np.isfinite(t) & np.isfinite(v)
     t, v = t[ok], v[ok]
-    order = np.argsort(t, kind="stable")
-    t, v = t[order], v[order]
+    if np.any(t[1:] < t[:-1]):  # in time order already (the usual case), a stable sort would move nothing
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
     if len(t) < 10:
         raise ValueError(f"{what} has {len(t)} finite samples; an offset needs a signal")
     return t, v
@@ -430,13 +431,16 @@ def estimate_offset(
     ga = ta + h * np.arange(len(a))
     gb = tb + h * np.arange(len(b))
 
+    finite_a = np.isfinite(fa)
+
     def corr(d: float) -> tuple[float, float]:
         lo, hi = max(ga[0], gb[0] + d), min(ga[-1], gb[-1] + d)
-        inside = (ga >= lo) & (ga <= hi) & np.isfinite(fa)
+        i, j = int(np.searchsorted(ga, lo, "left")), int(np.searchsorted(ga, hi, "right"))  # ga increases: [lo, hi] is a slice
+        inside = finite_a[i:j]
         if inside.sum() < 10:
             return -1.0, 0.0
-        x = fa[inside]
-        y = np.interp(ga[inside] - d, gb, fb)
+        x = fa[i:j][inside]
+        y = np.interp(ga[i:j][inside] - d, gb, fb)
         ok = np.isfinite(y)
         if ok.sum() < 10:
             return -1.0, 0.0
