@@ -5,11 +5,13 @@ containers like python-can's writer makes, but written in bulk with numpy so tha
 not hours), then in a fresh process each:
 
   reader   for batch in iter_can_log(blf, chunk_frames=--chunk): count the frames and fold them into checksums
-  ingest   ingest_log(blf, ...) end to end (needs the chunked ingest; run under an address-space cap of
-           --cap-gb so that a whole-file read fails fast instead of swapping the shared machine)
+  ingest   (--ingest) `ddk ingest --logs blf --workers 1` end to end, reading, screening, decoding and gridding
+           --chunk frames at a time and writing its rows a Parquet row group at a time, under an address-space
+           cap of --cap-gb so that a whole-file read fails fast instead of swapping the shared machine
 
-and prints each one's peak RSS (VmHWM of the child's address space; ru_maxrss would carry the parent's peak across exec), its frames/s, and whether the frames equal what was written
-(count, sum of IDs, first and last timestamp, sum of payload bytes).
+and prints each one's peak RSS (VmHWM of the child's address space; ru_maxrss would carry the parent's peak across exec),
+its frames/s, and whether the frames equal what was written (count, sum of IDs, first and last timestamp, sum of
+payload bytes). Run it at two sizes (--gb 0.1, --gb 0.3): a peak bounded by the chunk does not grow with the file.
 
 Usage: python benchmarks/memory.py [--gb 2] [--chunk 1000000] [--ingest] [--keep PATH]
 """
@@ -30,7 +32,7 @@ from typing import Any, cast
 
 import cantools
 import numpy as np
-from ingest import signal_values  # (benchmarks/ingest.py; this folder is on sys.path when a benchmark runs)
+from ingest import signal_values  # (benchmarks/ingest.py: `python benchmarks/memory.py` puts benchmarks/ first on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIX = ROOT / "tests" / "fixtures" / "ingest"
@@ -140,26 +142,39 @@ import json, resource, sys, time
 def hwm():  # peak RSS of this address space [bytes]
     import re
     return int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1)) * 1024
-cap = int(float(sys.argv[3]) * 2**30)
+blf, out, cap_gb, dbc, profile, chunk = sys.argv[1:7]
+cap = int(float(cap_gb) * 2**30)
 resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-from pipeline.ingest.stage import ingest_log
+import pipeline.ingest.sources as sources
+sources.CHUNK_FRAMES = int(chunk)  # the chunk ingest reads, screens, decodes and grids at a time
+from pipeline.cli import main
+sys.argv = ["ddk", "ingest", "--logs", blf, "--dbc", dbc, "--profile", profile, "--out", out, "--workers", "1"]
 t = time.perf_counter(); c = time.process_time()
+code = 0
 try:
-    rep = ingest_log(sys.argv[1], sys.argv[4], sys.argv[5], sys.argv[2])
-    out = {"frames": rep.frames_read, "rows": rep.rows}
+    main()
+except SystemExit as exc:
+    code = exc.code if isinstance(exc.code, int) else 1
 except MemoryError:
-    out = {"error": "MemoryError under the address-space cap"}
-out.update(wall=time.perf_counter() - t, cpu=time.process_time() - c, peak_rss=hwm())
-print(json.dumps(out))
+    code = "MemoryError under the address-space cap"
+out_ = {"exit": code, "wall": time.perf_counter() - t, "cpu": time.process_time() - c, "peak_rss": hwm()}
+if code == 0:
+    total = json.load(open(out + "/report.json"))["total"]
+    out_.update(frames=total["frames_read"], rows=total["rows"])
+print(json.dumps(out_))
 """
 
 
-def run_child(code: str, *args: str) -> dict:
+def run_child(code: str, *args: str, cwd: Path = ROOT) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, cwd=ROOT)
-    if res.returncode != 0:
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, cwd=cwd)
+    try:
+        out = json.loads(res.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
         return {"error": (res.stderr.strip().splitlines() or ["?"])[-1]}
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    if res.returncode != 0 or out.get("exit", 0) != 0:
+        return {"error": f"exit {out.get('exit', res.returncode)}: " + (res.stderr.strip().splitlines() or ["?"])[-1]}
+    return out
 
 
 def main() -> None:
@@ -196,13 +211,19 @@ def main() -> None:
             f"frames {'equal what was written' if same else 'DIFFER from what was written'} (count, ID sum, byte sum, first/last time); reader {got['reader']}"
         )
         if args.ingest:
-            res = run_child(CHILD_INGEST, str(blf), str(tmp / "out"), str(args.cap_gb), str(FIX / "car.dbc"), str(FIX / "profile.yaml"))
+            out = tmp / "out"
+            # in the temporary folder: no ./params.yaml, the built-in defaults and the paths given
+            res = run_child(
+                CHILD_INGEST, str(blf), str(out), str(args.cap_gb), str(FIX / "car.dbc"), str(FIX / "profile.yaml"), str(args.chunk), cwd=tmp
+            )
             if "error" in res:
                 print(f"ingest: {res['error']}")
-            else:
-                print(
-                    f"ingest  end to end: peak RSS {res['peak_rss'] / 2**20:,.0f} MiB; {res['frames'] / res['wall']:,.0f} frames/s (wall); {res['rows']:,} rows"
-                )
+                sys.exit(1)
+            print(
+                f"ingest  `ddk ingest` end to end, chunks of {args.chunk:,}: peak RSS {res['peak_rss'] / 2**20:,.0f} MiB for a "
+                f"{want['file_bytes'] / 2**30:.2f} GiB file; {res['frames'] / res['cpu']:,.0f} frames/s (CPU), {res['frames'] / res['wall']:,.0f} (wall); "
+                f"{res['rows']:,} rows; frames read {'equal' if res['frames'] == want['frames'] else 'DIFFER from'} the frames written"
+            )
         if not same:
             sys.exit(1)
     finally:

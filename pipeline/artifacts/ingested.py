@@ -11,12 +11,15 @@ import json
 from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
-from pipeline.artifacts.folder import FolderWriter, StageFolder, parquet_metadata, rerun, write_parquet
+from pipeline.artifacts.folder import PARQUET_ROW_GROUP, FolderWriter, StageFolder, parquet_metadata, rerun, write_parquet, written
 from pipeline.artifacts.results import Record, validate
 from pipeline.channels import LONGITUDINAL, STATE, STEER
 from pipeline.errors import InputError
@@ -76,6 +79,76 @@ def write_report(w: FolderWriter, report: Mapping[str, Any]) -> Path:
 def write_log(frame: pd.DataFrame, metadata: Mapping[str, Any], path: Path) -> None:
     """One ingested log as Parquet with page checksums (called inside the writer's temporary folder)."""
     write_parquet(pa.Table.from_pandas(frame, preserve_index=False), Path(path), metadata)
+
+
+class LogWriter:
+    """One ingested log written as its rows come (`write`, columns in a fixed order), so that a drive's rows are
+    never all in memory: each full row group of PARQUET_ROW_GROUP rows goes to the file when it is complete, the
+    groups `write_log` cuts one table into, so the file is the same byte for byte; a log of less than one group
+    is `write_log` of its rows. `with LogWriter(...) as w:` removes the file when the block raises (a drive that
+    fails leaves nothing in the stage folder)."""
+
+    def __init__(self, path: str | Path, metadata: Mapping[str, Any]) -> None:
+        self.path, self.metadata = Path(path), dict(metadata)
+        self.rows = 0
+        self._buffer: list[Mapping[str, np.ndarray]] = []
+        self._buffered = 0
+        self._writer: pq.ParquetWriter | None = None
+
+    def write(self, columns: Mapping[str, np.ndarray]) -> None:
+        n = len(next(iter(columns.values()))) if columns else 0
+        if not n and self._buffer:  # (the first part is kept even empty: a log of no rows still has typed columns)
+            return
+        self._buffer.append(columns)
+        self._buffered += n
+        self.rows += n
+        if self._buffered >= PARQUET_ROW_GROUP:
+            whole = self._take()
+            cut = (self._buffered // PARQUET_ROW_GROUP) * PARQUET_ROW_GROUP
+            self._write_groups({c: v[:cut] for c, v in whole.items()})
+            rest = {c: v[cut:] for c, v in whole.items()}
+            self._buffer, self._buffered = ([rest] if cut < len(next(iter(whole.values()))) else []), self._buffered - cut
+
+    def close(self) -> None:
+        whole = self._take()
+        if self._writer is None:  # less than a row group in all: one table, as write_log writes it
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            write_log(pd.DataFrame(whole), self.metadata, self.path)
+            return
+        with written(self.path):
+            if whole and len(next(iter(whole.values()))):
+                self._writer.write_table(self._table(whole), row_group_size=PARQUET_ROW_GROUP)
+            self._writer.close()
+        self._writer = None
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        if self._writer is not None:
+            self._writer.close()
+        self.path.unlink(missing_ok=True)
+
+    def _take(self) -> dict[str, np.ndarray]:
+        if not self._buffer:
+            return {}
+        names = list(self._buffer[0])
+        return {c: np.concatenate([b[c] for b in self._buffer]) if len(self._buffer) > 1 else self._buffer[0][c] for c in names}
+
+    def _table(self, columns: Mapping[str, np.ndarray]) -> pa.Table:
+        table = pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)
+        return table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(self.metadata).encode()})
+
+    def _write_groups(self, columns: Mapping[str, np.ndarray]) -> None:
+        table = self._table(columns)
+        with written(self.path):
+            if self._writer is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = pq.ParquetWriter(self.path, table.schema, write_page_checksum=True)
+            self._writer.write_table(table, row_group_size=PARQUET_ROW_GROUP)
 
 
 def read_log_file(path: str | Path) -> pd.DataFrame:

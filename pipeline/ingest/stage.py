@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal, ParamSpec, TypeVar
 
 import numpy as np
-import pandas as pd
 
 from ddk.config import Bool, PositiveFloat, PositiveInt, Str, config
 from pipeline.artifacts import ingested
@@ -123,7 +122,7 @@ class LogReport:
 # --------------------------------------------------------------------------- reading in chunks
 
 
-def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: LogReport) -> tuple[GridRows, GridStats]:
+def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: LogReport, emit: Callable[[GridRows], None]) -> GridStats:
     source = profile.sources_of("table")[0]
     cols = sorted({c for spec in profile.channels.values() for c in spec.inputs})
     assert source.time_column is not None  # the profile requires time: of a table source
@@ -148,14 +147,13 @@ def _grid_table(log: Path, profile: VehicleProfile, backjump: float, report: Log
     report.frames_decoded = int(keep.sum())
     report.epochs = last_epoch + 1 if n else 0
     grid = Gridder(profile)
-    parts: list[GridRows] = []
     for e in range(report.epochs):
         rows = np.flatnonzero(keep & (ep == e))
         if e:
-            parts.append(grid.new_epoch())
-        parts.append(grid.push({source.name: MessageSamples(rows, table.t[rows], {c: table.columns[c][rows] for c in cols})}))
-    parts.append(grid.finish())
-    return GridRows.concat(parts, len(profile.output_channels)), grid.stats
+            emit(grid.new_epoch())
+        emit(grid.push({source.name: MessageSamples(rows, table.t[rows], {c: table.columns[c][rows] for c in cols})}))
+    emit(grid.finish())
+    return grid.stats
 
 
 def _check_sources(log: Path, profile: VehicleProfile, stats: GridStats, report: LogReport) -> None:
@@ -230,25 +228,28 @@ def ingest_drive(
         if not can_files:  # a one-source profile given a CAN log under another source name
             can_files = [log]
         plan = plan_of(dbc, profile_path)
-        rows, stats = _grid_drive(log, can_files, profile, plan, tables, drive, backjump, allow_truncated, report)
-    else:
-        if not profile.sources_of("table"):
-            raise LogFormatError(
-                log, f"is a table (CSV) log, but profile {profile.path} maps DBC signals (a CSV needs a profile with columns and csv:)"
-            )
-        rows, stats = _grid_table(log, profile, backjump, report)
-    _check_sources(log, profile, stats, report)
-
+    elif not profile.sources_of("table"):
+        raise LogFormatError(log, f"is a table (CSV) log, but profile {profile.path} maps DBC signals (a CSV needs a profile with columns and csv:)")
     chans = profile.output_channels
+    out = Path(out_dir) / f"{drive.name}.parquet"
+    meta = {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}
+    # the rows go to the file as they come, a row group at a time (memory: the chunk, not the drive); a drive that
+    # fails leaves no file
+    with ingested.LogWriter(out, meta if one_file else {**meta, "drive": drive.name, "files": report.files}) as sink:
+
+        def emit(rows: GridRows) -> None:
+            sink.write({"t": rows.t, "segment": rows.segment.astype(np.int32), **{c: rows.values[:, j] for j, c in enumerate(chans)}})
+
+        if report.kind == "can":
+            stats = _grid_drive(log, can_files, profile, plan, tables, drive, backjump, allow_truncated, report, emit)
+        else:
+            stats = _grid_table(log, profile, backjump, report, emit)
+        _check_sources(log, profile, stats, report)
+
     report.gaps, report.gap_list, report.segments = stats.gaps, stats.gap_list, stats.segments
     report.grid_points, report.nonfinite, report.yaw_wraps = stats.grid_points, dict(stats.nonfinite), stats.yaw_wraps
     report.coverage = {c: (stats.valid[c] / stats.grid_points if stats.grid_points else 0.0) for c in chans}
-    df = pd.DataFrame({"t": rows.t, "segment": rows.segment.astype(np.int32), **{c: rows.values[:, j] for j, c in enumerate(chans)}})
-    report.rows = len(df)
-    out = Path(out_dir) / f"{drive.name}.parquet"
-    meta = {"log": str(log), "profile": profile.name, "longitudinal": profile.longitudinal}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    ingested.write_log(df, meta if one_file else {**meta, "drive": drive.name, "files": report.files}, out)
+    report.rows = sink.rows
     report.output = str(out)
     return report
 
@@ -269,7 +270,8 @@ def _grid_drive(
     backjump: float,
     allow_truncated: bool,
     report: LogReport,
-) -> tuple[GridRows, GridStats]:
+    emit: Callable[[GridRows], None],
+) -> GridStats:
     """The CAN logs (the reference clock) and the table sources, each table shifted by its clock offset (given, or
     estimated against its `align.with` signal in a first pass over the CAN logs), gridded together."""
     samples = read_tables(drive, profile, tables, backjump)
@@ -280,12 +282,11 @@ def _grid_drive(
     # a drive of one chunk is read and screened once: the offset's pass kept both
     first = kept[0] if kept else None
     cg = CanGridder(profile, plan, backjump, tables=feed or None, screen=first.screen() if first else None)
-    parts: list[GridRows] = []
     reads: list[ReadStats] = first.reads if first else []
     try:
         for chunk in [first.chunk] if first else can_chunks(can_files, allow_truncated, profile.time_zone_name, reads):
-            parts.append(cg.push(chunk))
-        parts.append(cg.finish())
+            emit(cg.push(chunk))
+        emit(cg.finish())
     except (BusConflict, TimeBaseError) as exc:
         raise LogFormatError(log, str(exc)) from None
     _fill_read(report, can_files, reads)
@@ -324,7 +325,7 @@ def _grid_drive(
                 "bad_values": tbl.bad_values,
                 "empty_values": tbl.empty_values,
             }
-    return GridRows.concat(parts, len(profile.output_channels)), cg.grid.stats
+    return cg.grid.stats
 
 
 # --------------------------------------------------------------------------- the stage
