@@ -164,6 +164,27 @@ def test_given_offset_same_rows_and_chunking_and_split_files_change_nothing(tmp_
     assert auto["rows"] == ref["rows"]
 
 
+def test_estimated_offset_drive_of_one_chunk_is_read_once_with_the_rows_of_reading_it_twice(tmp_path, frames, monkeypatch):
+    """Oracle: the same drive in chunks smaller than it (the offset's pass and ingest each read and screen it)."""
+    _drive(tmp_path / "logs", "d0", frames)
+    reads: list[Path] = []
+    real = sources.iter_can_log
+
+    def counted(path, *args, **kwargs):
+        reads.append(Path(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(sources, "iter_can_log", counted)
+    one = IngestConfig(workers=1)  # in this process: the reads are counted here
+    once = run_ingest([tmp_path / "logs"], DBC, _profile(tmp_path), tmp_path / "o1", one)["logs"][0]
+    assert len(reads) == 1  # the offset's pass kept the chunk and its screening
+    monkeypatch.setattr(sources, "CHUNK_FRAMES", 997)
+    twice = run_ingest([tmp_path / "logs"], DBC, _profile(tmp_path), tmp_path / "o2", one)["logs"][0]
+    assert len(reads) == 3
+    pd.testing.assert_frame_equal(pd.read_parquet(once["output"]), pd.read_parquet(twice["output"]))
+    assert {k: v for k, v in once.items() if k != "output"} == {k: v for k, v in twice.items() if k != "output"}
+
+
 def test_sources_that_do_not_overlap_are_an_error_naming_both_files(tmp_path, frames):
     _drive(tmp_path / "logs", "d0", frames)
     with pytest.raises(LogFormatError, match=r"d0_ins\.csv.*do not overlap in time.*d0\.blf spans"):

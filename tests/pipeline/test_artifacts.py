@@ -231,3 +231,32 @@ def test_a_sealed_output_of_another_stage_nested_inside_is_kept(tmp_path: Path) 
     _write(ev, {"metrics.json": '{"b": 2}'}, stage="evaluate")
     assert StageFolder(ev / "replay", "replay").read_json("summary.json") == {"a": 1}
     assert StageFolder(ev, "evaluate").names() == ["metrics.json"] and not (ev / "stray").exists()
+
+
+def test_log_writer_in_pieces_writes_the_file_write_log_writes_and_nothing_when_it_fails(tmp_path) -> None:
+    """Oracle: write_log of the whole table (pyarrow's write_table), byte for byte; pieces that straddle row groups."""
+    import pandas as pd
+
+    from pipeline.artifacts.folder import PARQUET_ROW_GROUP
+    from pipeline.artifacts.ingested import LogWriter, write_log
+
+    n = 2 * PARQUET_ROW_GROUP + 1234
+    rng = np.random.default_rng(0)
+    cols = {"t": np.arange(n) * 0.02, "segment": (np.arange(n) // 7000).astype(np.int32), "x": rng.normal(size=n), "y": rng.normal(size=n)}
+    meta = {"log": "a.blf", "profile": "p", "longitudinal": "pedal"}
+    write_log(pd.DataFrame(cols), meta, tmp_path / "whole.parquet")
+    for cuts, name in (([0, 1, 50_000, 70_000, 140_000, n], "pieces"), ([0, n], "one"), ([0, 1000, 1000, 3000], "short")):
+        with LogWriter(tmp_path / f"{name}.parquet", meta) as w:
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                w.write({c: v[a:b] for c, v in cols.items()})
+        assert w.rows == cuts[-1]
+        if name == "short":  # under one row group: the table write_log writes of those rows
+            write_log(pd.DataFrame({c: v[:3000] for c, v in cols.items()}), meta, tmp_path / "short_whole.parquet")
+            assert (tmp_path / "short.parquet").read_bytes() == (tmp_path / "short_whole.parquet").read_bytes()
+        else:
+            assert (tmp_path / f"{name}.parquet").read_bytes() == (tmp_path / "whole.parquet").read_bytes(), name
+    with pytest.raises(RuntimeError, match="drive failed"):
+        with LogWriter(tmp_path / "failed.parquet", meta) as w:
+            w.write({c: v[: PARQUET_ROW_GROUP + 5] for c, v in cols.items()})  # one group already in the file
+            raise RuntimeError("drive failed")
+    assert not (tmp_path / "failed.parquet").exists()
