@@ -7,6 +7,7 @@ the six states, steer, pedal|accel; schema metadata `ddk` =
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping
 from functools import cached_property
@@ -113,7 +114,7 @@ class LogWriter:
         whole = self._take()
         if self._writer is None:  # less than a row group in all: one table, as write_log writes it
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            write_log(pd.DataFrame(whole), self.metadata, self.path)
+            write_parquet(_pandas_table(whole), self.path, self.metadata)
             return
         with written(self.path):
             if whole and len(next(iter(whole.values()))):
@@ -139,7 +140,7 @@ class LogWriter:
         return {c: np.concatenate([b[c] for b in self._buffer]) if len(self._buffer) > 1 else self._buffer[0][c] for c in names}
 
     def _table(self, columns: Mapping[str, np.ndarray]) -> pa.Table:
-        table = pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)
+        table = _pandas_table(columns)
         return table.replace_schema_metadata({**(table.schema.metadata or {}), b"ddk": json.dumps(self.metadata).encode()})
 
     def _write_groups(self, columns: Mapping[str, np.ndarray]) -> None:
@@ -149,6 +150,19 @@ class LogWriter:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._writer = pq.ParquetWriter(self.path, table.schema, write_page_checksum=True)
             self._writer.write_table(table, row_group_size=PARQUET_ROW_GROUP)
+
+
+def _pandas_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
+    """`pa.Table.from_pandas(pd.DataFrame(columns), preserve_index=False)`, schema and its pandas metadata included,
+    without building the DataFrame (a third of writing a drive's rows): numeric columns, whose schema does not
+    depend on the rows."""
+    schema = _pandas_schema(tuple((c, v.dtype.str) for c, v in columns.items()))
+    return pa.Table.from_arrays([pa.array(np.ascontiguousarray(v)) for v in columns.values()], schema=schema)
+
+
+@functools.lru_cache(maxsize=16)
+def _pandas_schema(columns: tuple[tuple[str, str], ...]) -> pa.Schema:
+    return pa.Table.from_pandas(pd.DataFrame({c: np.zeros(0, np.dtype(d)) for c, d in columns}), preserve_index=False).schema
 
 
 def read_log_file(path: str | Path) -> pd.DataFrame:
