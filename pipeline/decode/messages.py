@@ -43,6 +43,8 @@ def decode_frames(
     if not len(rows_all):
         return empty
     mcode = (code if code is not None else plan.codes(frames.arbitration_id, frames.is_extended))[rows_all]
+    if len(plan.messages) < 255:  # as 8-bit keys (unknown -1 last), numpy's stable sort is a radix sort: the same order, faster
+        mcode = np.where(mcode < 0, 255, mcode).astype(np.uint8)
     order = np.argsort(mcode, kind="stable")
     sorted_codes = mcode[order]
     for k, mp in enumerate(plan.messages):

@@ -449,7 +449,7 @@ def _check_one_channel(plan: DecodePlan, code: np.ndarray, ch_code: np.ndarray, 
     nv = len(ch_values)
     if not live.any():
         return
-    key = np.unique(code[live].astype(np.int64) * nv + ch_code[live])
+    key = np.flatnonzero(np.bincount(code[live].astype(np.int64) * nv + ch_code[live]))  # the sorted distinct keys (small ints)
     for x in key.tolist():
         k, c = divmod(x, nv)
         if plan.messages[k].channels is not None:

@@ -427,7 +427,8 @@ class CanGridder:
         self.span = (lo, hi) if self.span is None else (min(self.span[0], lo), max(self.span[1], hi))
         decoded = decode_frames(frames, self.plan, acc, scr.code)
         out: list[GridRows] = []
-        for e in np.unique(scr.epoch[acc]).tolist():
+        ep = scr.epoch[acc]
+        for e in [int(ep[0])] if ep[0] == ep[-1] and (ep == ep[0]).all() else np.unique(ep).tolist():  # one time base: no sort
             if self._epoch is not None and e != self._epoch:
                 if self._tables is not None:
                     raise TimeBaseError(
