@@ -214,7 +214,11 @@ def steps_of_ingest() -> dict[str, list[Callable]]:
         "grid (Gridder: resample, transforms)": [Gridder.push, Gridder.finish, Gridder.new_epoch],
         "table sources (read_tables: INS CSV + screening)": [sources.read_tables],
         "clock offset: cross-correlation (align_source)": [drive.align_source],
-        "write Parquet (artifacts.ingested.write_log)": [ingested.write_log],
+        # (LogWriter: the rows a row group at a time; trees before it wrote them with write_log)
+        "write Parquet (artifacts.ingested)": [
+            ingested.write_log,
+            *[getattr(ingested.LogWriter, m) for m in ("write", "close") if hasattr(ingested, "LogWriter")],
+        ],
     }
 
 
