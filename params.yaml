@@ -118,6 +118,7 @@ track:
   readout_windows: 2000
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon
+  input_gain: learned
   anchor: false             # offset-free read-out (docs/tuning.md)
   observer: 0.03            # velocity-drift gain (0 = off)
   control_bounds: actuator  # actuator | normalised (mpc.u_*)

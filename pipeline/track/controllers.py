@@ -26,7 +26,7 @@ from ddk.mpc_linearised import KinematicTracker, LinearisedTracker, Nominal
 from ddk.normalise import Normalisation
 from ddk.predictor import LatentLinearModel, LinearisableReadout
 from ddk.pure_pursuit import PurePursuit, PurePursuitCar, PurePursuitConfig
-from ddk.readout import fit_latent_readout
+from ddk.readout import fit_latent_readout, refit_input_gain
 from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError
 from pipeline.track.car import TrackedCar, bicycle_from_vehicle  # noqa: F401 (bicycle_from_vehicle: re-exported)
@@ -66,6 +66,11 @@ class TrackConfig:
     readout_windows: PositiveInt = 2000  # training windows for the least-squares read-out
     readout_ridge: NonNegativeFloat = 1e-8
     readout_horizon: NonNegativeInt = 0  # steps each read-out window is rolled out over; 0 = the MPC horizon
+    # DDK-MPC's input matrix with output least_squares: "learned" = the model's B; "column_gains" / "least_squares" =
+    # one factor per control column / all of B refitted on the read-out's windows with A and C_ls held
+    # (ddk.readout.fit_input_gain; the model file is kept). The data give the learned gain back
+    # (docs/2026-12-23-mpc-chatter.md), so learned is the default
+    input_gain: Literal["learned", "column_gains", "least_squares"] = "learned"
     anchor: Bool = False  # DDK-MPC: offset-free output-disturbance correction (ddk.mpc.DdkTracker)
     # DDK-MPC with pose kinematic: offset-free velocities, the gain of the velocity-drift observer
     # (ddk.mpc_linearised.VelocityObserver; 0 = off, then `anchor` as for the other outputs)
@@ -131,6 +136,7 @@ class Setup:
     model: LatentLinearModel | None  # a trained Koopman model: A, B, encode((B, c, m) normalised) -> (B, K)
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None  # (states, controls) segments for C_ls
     _readouts: dict = field(default_factory=dict, compare=False)
+    _input_gains: dict = field(default_factory=dict, compare=False)
 
     @property
     def u_phys(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -166,9 +172,30 @@ class Setup:
                 raise ConfigError(f"track: {exc}") from None
         return self._readouts[horizon]
 
+    def input_matrix(self, horizon: int) -> np.ndarray:
+        """DDK-MPC's B for this horizon: the model's, or with track.input_gain refitted with A and C_ls held (cached)."""
+        if self.model is None or self.normalisation is None:
+            raise ConfigError("track: DDK-MPC needs a model and its normalisation")
+        if self.cfg.input_gain == "learned":
+            return np.asarray(self.model.B)
+        if horizon not in self._input_gains:
+            C, d, _ = self.readout(horizon)
+            self._input_gains[horizon] = refit_input_gain(
+                self.model,
+                self.normalisation,
+                self.readout_data or [],
+                self.cfg.readout_horizon or horizon,
+                self.cfg.readout_windows,
+                self.cfg.seed,
+                C,
+                d,
+                self.cfg.input_gain,
+            )
+        return self._input_gains[horizon][0]
+
     def fitted_readouts(self) -> list[dict]:
-        """The fit report of every read-out fitted so far, by horizon (what the track metrics record)."""
-        return [self._readouts[h][2] for h in sorted(self._readouts)]
+        """The fit report of every read-out fitted so far, by horizon (what the track metrics record), with its input-gain refit when there is one."""
+        return [{**self._readouts[h][2], **({"input_gain": self._input_gains[h][1]} if h in self._input_gains else {})} for h in sorted(self._readouts)]
 
 
 Built = tuple[Controller, Callable[[], dict]]
@@ -199,13 +226,15 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
     output = output or setup.cfg.output
     kinematic = output == "least_squares" and (pose or setup.cfg.pose) == "kinematic"  # the other outputs read the pose from z
     C = d = linearise = None
+    B = np.asarray(model.B)
     if output == "least_squares":
         C, d, _ = setup.readout(horizon)
+        B = setup.input_matrix(horizon)  # the refit needs C_ls: with the other outputs B stays the model's
     if output == "linearised":
         if not isinstance(model, LinearisableReadout):
             raise ConfigError("track.output linearised needs a model whose read-out can be linearised (a Koopman model)")
         linearise = model.read_linearised
-    latent = LatentModel(A=np.asarray(model.A), B=np.asarray(model.B), m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
+    latent = LatentModel(A=np.asarray(model.A), B=B, m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
     cfg, (lo, hi), mpc = setup.cfg, setup.u_phys, setup.mpc(horizon)
     nominal = Nominal(along=cfg.readout_nominal, iterations=cfg.readout_iterations)
     tracker: DdkTracker
