@@ -76,7 +76,6 @@ def fit_latent_readout(
     return C, d, report
 
 
-
 def fit_input_gain(
     A: np.ndarray, B: np.ndarray, C: np.ndarray, d: np.ndarray, z0: np.ndarray, Un: np.ndarray, Sn: np.ndarray, how: str
 ) -> tuple[np.ndarray, dict]:

@@ -14,7 +14,12 @@ a = np.abs(U[:, 0])
 rate = np.abs(np.diff(np.concatenate([u[:, 0] for _, u in segs]))) / 0.02
 print("train |steer| [rad] p50/p90/p99/max:", np.percentile(a, [50, 90, 99, 100]).round(3))
 print("train |steer rate| [rad/s] p50/p90/p99:", np.percentile(rate, [50, 90, 99]).round(3))
-print("train |yaw rate| p50/p90/p99:", np.percentile(np.abs(S[:, 5]), [50, 90, 99]).round(3), " vx p10/50/90:", np.percentile(S[:, 3], [10, 50, 90]).round(2))
+print(
+    "train |yaw rate| p50/p90/p99:",
+    np.percentile(np.abs(S[:, 5]), [50, 90, 99]).round(3),
+    " vx p10/50/90:",
+    np.percentile(S[:, 3], [10, 50, 90]).round(2),
+)
 f = np.fft.rfftfreq(len(U), 0.02)
 P = np.abs(np.fft.rfft(U[:, 0] - U[:, 0].mean())) ** 2
 print("train steer power above 0.5/1/2 Hz:", [round(float(P[f > x].sum() / P[1:].sum()), 4) for x in (0.5, 1, 2)])

@@ -195,7 +195,9 @@ class Setup:
 
     def fitted_readouts(self) -> list[dict]:
         """The fit report of every read-out fitted so far, by horizon (what the track metrics record), with its input-gain refit when there is one."""
-        return [{**self._readouts[h][2], **({"input_gain": self._input_gains[h][1]} if h in self._input_gains else {})} for h in sorted(self._readouts)]
+        return [
+            {**self._readouts[h][2], **({"input_gain": self._input_gains[h][1]} if h in self._input_gains else {})} for h in sorted(self._readouts)
+        ]
 
 
 Built = tuple[Controller, Callable[[], dict]]
