@@ -22,6 +22,10 @@ track stage does), weights and bounds from params.yaml's `track:` section. Run:
 
     python benchmarks/mpc.py                 # synthetic model, N = 30 and 40
     python benchmarks/mpc.py --model models/ddk --episodes data/episodes --horizon 30 --horizon 40
+
+With --model and --episodes it also times DDK-MPC's whole control step as the track stage runs it
+(encoding, frame change, kinematic linearisation, QP) and prints its median as a ratio to the
+QP update + solve of the same steps.
 """
 
 from __future__ import annotations
@@ -91,6 +95,33 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
         )
         what = f"trained {model_dir}, output least_squares"
     return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what, net.normalisation
+
+
+def control_step(model_dir: str, episodes: str, params: str, N: int, steps: int) -> dict:
+    """DDK-MPC's whole control step (frame change, encoding, read-out linearisation, QP) against its QP
+    update + solve alone, as the track stage runs it: the track section's controller on the synthetic SUV,
+    the first `steps` steps of the first test reference (issue 21 item 4: the step must stay cheap)."""
+    from pathlib import Path
+
+    from ddk.model import KoopmanPredictor
+    from pipeline.artifacts.models import load_models
+    from pipeline.config import build_section
+    from pipeline.track import TrackConfig, load_test_references, load_training_segments
+    from pipeline.track.car import suv_car
+    from pipeline.track.controllers import Setup, ddk_controller
+    from pipeline.track.loop import run_closed_loop
+    from pipeline.track.references import Reference
+
+    cfg = build_section(TrackConfig, Path(params), "track")
+    net = cast(KoopmanPredictor, load_models([Path(model_dir)], "track")[Path(model_dir).name])  # --model is a trained DDK directory
+    refs, norm = load_test_references(episodes, cfg)
+    full = np.vstack([refs[0].states, refs[0].preview])
+    ref = Reference(refs[0].name, full[:steps], full[steps : steps + N])
+    car = suv_car(cfg.dt_sim)
+    ctl, fallbacks = ddk_controller(Setup(cfg, car, norm, net, load_training_segments(episodes)), N, ref)
+    tr = run_closed_loop(car.make_plant(), ctl, ref, N, fallbacks)
+    step, solve = float(np.median(tr.step_time_s)), float(np.nanmedian(np.asarray(tr.solve_time_s)))
+    return {"N": N, "reference": ref.name, "steps": len(tr.step_time_s), "step_ms": step * 1e3, "solve_ms": solve * 1e3}
 
 
 def reference(model: LatentModel, steps: int, seed: int) -> np.ndarray:
@@ -251,6 +282,7 @@ def main() -> None:
     ap.add_argument("--model", help="a trained DDK model directory (else a synthetic DDK-shaped model)")
     ap.add_argument("--episodes", help="episodes folder: fit the least-squares read-out as the track stage does")
     ap.add_argument("--params", default="params.yaml", help="its track: section gives weights and bounds with --model")
+    ap.add_argument("--control-steps", type=int, default=300, help="with --model and --episodes: closed-loop steps of the whole-control-step timing")
     args = ap.parse_args()
 
     print(f"OSQP {osqp.__version__} (eps {args.eps:g}), DAQP {importlib.metadata.version('daqp')}, {args.steps} closed-loop steps per horizon")
@@ -272,6 +304,12 @@ def main() -> None:
             rk = run_kinematic(model, norm, settings, N, args.steps, args.seed, args.eps)
             print(f"  pose kinematic (a new Hessian each step; every line includes forming it): {rk['n_var']} variables")
             print_solvers(rk)
+        if args.model and args.episodes:
+            c = control_step(args.model, args.episodes, args.params, N, args.control_steps)
+            print(
+                f"  DDK-MPC control step as the track stage runs it ({c['reference']}, {c['steps']} steps): median "
+                f"{c['step_ms']:.3f} ms = {c['step_ms'] / c['solve_ms']:.1f}x its QP update + solve ({c['solve_ms']:.3f} ms)"
+            )
 
 
 if __name__ == "__main__":
