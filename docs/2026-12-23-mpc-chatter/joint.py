@@ -30,7 +30,14 @@ Un = norm.normalise_control(np.array(U))
 X = np.hstack([Zn, Un])
 theta = np.linalg.lstsq(X, Z1n, rcond=None)[0].T
 A1, B1 = theta[:, : Zn.shape[1]], theta[:, Zn.shape[1] :]
-print("pairs", len(X), "one-step rmse learned", np.sqrt(((Zn @ A0.T + Un @ B0.T - Z1n) ** 2).mean()), "refit", np.sqrt(((X @ theta.T - Z1n) ** 2).mean()))
+print(
+    "pairs",
+    len(X),
+    "one-step rmse learned",
+    np.sqrt(((Zn @ A0.T + Un @ B0.T - Z1n) ** 2).mean()),
+    "refit",
+    np.sqrt(((X @ theta.T - Z1n) ** 2).mean()),
+)
 print("max |eig| learned", np.abs(np.linalg.eigvals(A0)).max(), "refit", np.abs(np.linalg.eigvals(A1)).max())
 
 
