@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.fft import next_fast_len
 from scipy.optimize import minimize_scalar
 
 from pipeline.errors import LogFormatError
@@ -350,15 +351,34 @@ class OffsetEstimate:
 def _uniform(t: np.ndarray, v: np.ndarray, h: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Samples (sorted, finite) -> (t0, values, valid) on a grid of step h over their span; holes longer
     than MAX_SAMPLE_GAP_S are invalid."""
-    t0 = float(t[0])
-    n = int(np.floor((t[-1] - t0) / h)) + 1
-    tg = t0 + h * np.arange(n)
-    vals = np.interp(tg, t, v)
-    nxt = np.clip(np.searchsorted(t, tg, side="left"), 0, len(t) - 1)
-    prv = np.clip(nxt - 1, 0, len(t) - 1)
-    span = np.where(t[nxt] == tg, 0.0, t[nxt] - t[prv])
-    valid = span <= MAX_SAMPLE_GAP_S
-    return t0, np.where(valid, vals, 0.0), valid.astype(np.float64)
+    grid = _Grid.of(t, h)
+    return grid.t0, grid.values(v), grid.valid
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """The step-h grid over sorted sample times and which of its points lie in a hole: what `_uniform` needs
+    of the times alone, so that one signal's values with another centring reuse it."""
+
+    t: np.ndarray
+    t0: float
+    tg: np.ndarray
+    ok: np.ndarray  # bool: grid points within MAX_SAMPLE_GAP_S samples
+    valid: np.ndarray  # ok as 0/1 floats (the FFT weights)
+
+    @classmethod
+    def of(cls, t: np.ndarray, h: float) -> _Grid:
+        t0 = float(t[0])
+        n = int(np.floor((t[-1] - t0) / h)) + 1
+        tg = t0 + h * np.arange(n)
+        nxt = np.clip(np.searchsorted(t, tg, side="left"), 0, len(t) - 1)
+        prv = np.clip(nxt - 1, 0, len(t) - 1)
+        span = np.where(t[nxt] == tg, 0.0, t[nxt] - t[prv])
+        ok = span <= MAX_SAMPLE_GAP_S
+        return cls(t, t0, tg, ok, ok.astype(np.float64))
+
+    def values(self, v: np.ndarray) -> np.ndarray:
+        return np.where(self.ok, np.interp(self.tg, self.t, v), 0.0)
 
 
 def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -371,6 +391,105 @@ def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.nda
     if len(t) < 10:
         raise ValueError(f"{what} has {len(t)} finite samples; an offset needs a signal")
     return t, v
+
+
+def _pearson(x: np.ndarray, y: np.ndarray) -> float:
+    """np.corrcoef(x, y)[0, 1], the same operations in the same order (so the same bits) without its generality,
+    which costs more than the arithmetic on the fine search's few thousand points."""
+    m = np.stack((x, y))
+    m -= m.mean(axis=1)[:, None]
+    c = np.dot(m, m.T.conj())
+    c *= np.true_divide(1, m.shape[1] - 1)
+    s = np.sqrt(np.diag(c))
+    c /= s[:, None]
+    c /= s[None, :]
+    return float(np.clip(c[0, 1], -1, 1))
+
+
+def _prefix(x: np.ndarray) -> np.ndarray:
+    return np.concatenate(([0.0], np.cumsum(x)))
+
+
+def _sliding(c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """sum(x[lo[k] : hi[k]]) for every k, from x's prefix sums c = _prefix(x) (lo <= hi)."""
+    return c[hi] - c[lo]
+
+
+class _Reference:
+    """The reference signal of `estimate_offset`, shared by the whole source and its two halves: its grid, and its
+    transforms for the coarse search (by FFT size; the Pearson correlation does not depend on either signal's
+    centring, so the halves' coarse search uses the whole's)."""
+
+    def __init__(self, rt: np.ndarray, rv: np.ndarray, h: float) -> None:
+        self.rt, self.rv, self.grid = rt, rv, _Grid.of(rt, h)
+        self.a: np.ndarray | None = None  # the values as the whole drive's estimate centred them
+        self.size = 0  # the whole drive's FFT size
+        self._fft: dict[tuple[str, int], np.ndarray] = {}
+        self._prefix: dict[str, np.ndarray] = {}
+
+    def transform(self, what: str, size: int) -> np.ndarray:
+        """rfft at `size` of the valid weights (w), the values (1) or their squares (2) (the values of the first
+        estimate), each taken once and only where a sum needs it."""
+        if (what, size) not in self._fft:
+            assert self.a is not None
+            x = {"w": self.grid.valid, "1": self.a, "2": self.a * self.a}[what]
+            self._fft[what, size] = np.fft.rfft(x, size)
+        return self._fft[what, size]
+
+    def prefix(self, what: str) -> np.ndarray:
+        """_prefix of the valid weights (w), the values (1) or their squares (2), as `transform`."""
+        if what not in self._prefix:
+            assert self.a is not None
+            self._prefix[what] = _prefix({"w": self.grid.valid, "1": self.a, "2": self.a * self.a}[what])
+        return self._prefix[what]
+
+
+def _coarse(ref: _Reference, a: np.ndarray, b: np.ndarray, wb: np.ndarray, h: float, min_overlap_s: float) -> tuple[int, int]:
+    """(k, lags with enough overlap): the lag index of the largest Pearson correlation of a (the reference's values)
+    and b over every lag with min_overlap_s of common signal. The six sums c[k] = sum_i x[i] y[i - L],
+    L = k - (len(b) - 1), each over the common valid points: by FFT where both signals weigh in (sum a b, and any
+    sum against a signal with holes), as a prefix-sum difference over the overlap where the other side has none
+    (the usual case, no holes: five of the six)."""
+    na, nb = len(a), len(b)
+    n = na + nb - 1
+    if ref.a is None:  # the first (whole drive's) estimate: its values, and a transform size the halves' fit in
+        ref.a, ref.size = a, next_fast_len(n, real=True)
+    size = ref.size if ref.size >= n else next_fast_len(n, real=True)
+    full_a, full_b = bool(ref.grid.ok.all()), bool(wb.all())
+    fb: dict[str, np.ndarray] = {}
+
+    def fft_b(name: str, y: np.ndarray) -> np.ndarray:
+        if name not in fb:
+            fb[name] = np.fft.rfft(y[::-1], size)
+        return fb[name]
+
+    def xc(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        return np.fft.irfft(fx * fy, size)[:n]
+
+    lag = np.arange(n) - (nb - 1)
+    lo_a, hi_a = np.maximum(lag, 0), np.minimum(na, nb + lag)  # the overlap [lo, hi) in a's indices
+    lo_b, hi_b = lo_a - lag, hi_a - lag  # ... and in b's
+    n_ = (
+        (hi_a - lo_a).astype(np.float64)
+        if full_a and full_b
+        else _sliding(ref.prefix("w"), lo_a, hi_a)
+        if full_b
+        else _sliding(_prefix(wb), lo_b, hi_b)
+        if full_a
+        else np.rint(xc(ref.transform("w", size), fft_b("w", wb)))
+    )
+    sa = _sliding(ref.prefix("1"), lo_a, hi_a) if full_b else xc(ref.transform("1", size), fft_b("w", wb))
+    saa = _sliding(ref.prefix("2"), lo_a, hi_a) if full_b else xc(ref.transform("2", size), fft_b("w", wb))
+    sb = _sliding(_prefix(b), lo_b, hi_b) if full_a else xc(ref.transform("w", size), fft_b("1", b))
+    sbb = _sliding(_prefix(b * b), lo_b, hi_b) if full_a else xc(ref.transform("w", size), fft_b("2", b * b))
+    sab = xc(ref.transform("1", size), fft_b("1", b))
+    enough = n_ * h >= min_overlap_s
+    if not enough.any():
+        return -1, 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = (n_ * saa - sa * sa) * (n_ * sbb - sb * sb)
+        r = np.where(enough & (var > 0), (n_ * sab - sa * sb) / np.sqrt(np.where(var > 0, var, 1.0)), -np.inf)
+    return int(np.argmax(r)), int(enough.sum())
 
 
 def estimate_offset(
@@ -396,39 +515,25 @@ def estimate_offset(
     """
     rt, rv = _series(ref_t, ref_v, "the reference signal")
     st, sv = _series(src_t, src_v, "the source's signal")
-    h = float(step_s)
+    return _estimate(_Reference(rt, rv, float(step_s)), st, sv, min_overlap_s, min_correlation, float(step_s), halve)
+
+
+def _estimate(ref: _Reference, st: np.ndarray, sv: np.ndarray, min_overlap_s: float, min_correlation: float, h: float, halve: bool) -> OffsetEstimate:
+    rt, rv = ref.rt, ref.rv
     mean = 0.5 * (rv.mean() + sv.mean())  # centring keeps the FFT sums well conditioned
-    ta, a, wa = _uniform(rt, rv - mean, h)
+    ta, a, wa = ref.grid.t0, ref.grid.values(rv - mean), ref.grid.valid
     tb, b, wb = _uniform(st, sv - mean, h)
-    # Six cross-correlations c[k] = sum_i x[i] y[i - L], L = k - (len(y) - 1) (every lag with some overlap), by FFT;
-    # they share six transforms, each taken once
-    n = len(a) + len(b) - 1
-    size = 1 << (n - 1).bit_length()
-    fa_w, fa_1, fa_2 = (np.fft.rfft(x, size) for x in (wa, a, a * a))
-    fb_w, fb_1, fb_2 = (np.fft.rfft(y[::-1], size) for y in (wb, b, b * b))
-
-    def xc(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
-        return np.fft.irfft(fx * fy, size)[:n]
-
-    n_ = xc(fa_w, fb_w)
-    sa, sb = xc(fa_1, fb_w), xc(fa_w, fb_1)
-    saa, sbb, sab = xc(fa_2, fb_w), xc(fa_w, fb_2), xc(fa_1, fb_1)
-    n_ = np.rint(n_)
-    enough = n_ * h >= min_overlap_s
-    if not enough.any():
+    k, lags_tried = _coarse(ref, a, b, wb, h, min_overlap_s)
+    if k < 0:
         span_a, span_b = rt[-1] - rt[0], st[-1] - st[0]
         raise ValueError(f"the signals never overlap by {min_overlap_s:g} s at any offset (spans {span_a:.1f} s and {span_b:.1f} s)")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = (n_ * saa - sa * sa) * (n_ * sbb - sb * sb)
-        r = np.where(enough & (var > 0), (n_ * sab - sa * sb) / np.sqrt(np.where(var > 0, var, 1.0)), -np.inf)
-    k = int(np.argmax(r))
     coarse = (k - (len(b) - 1)) * h + ta - tb
 
     # Fine: both signals low-passed (a box of SMOOTH_S) before the sub-step search. On raw samples the
     # peak is biased towards lags that put one signal's samples midway between the other's, where
     # linear interpolation averages the noise of two samples (measured: 3-5 ms on the 10 ms grid).
     fa, fb = _smooth(a, wa, h), _smooth(b, wb, h)
-    ga = ta + h * np.arange(len(a))
+    ga = ref.grid.tg
     gb = tb + h * np.arange(len(b))
 
     finite_a = np.isfinite(fa)
@@ -444,7 +549,7 @@ def estimate_offset(
         ok = np.isfinite(y)
         if ok.sum() < 10:
             return -1.0, 0.0
-        c = np.corrcoef(x[ok], y[ok])[0, 1]
+        c = _pearson(x[ok], y[ok])
         return (float(c) if np.isfinite(c) else -1.0), float(ok.sum() * h)
 
     # searched as a step from the coarse offset: the bounded search's tolerance grows with |x| (~25 s at 1.7e9 s)
@@ -453,21 +558,23 @@ def estimate_offset(
     c, overlap = corr(d)
     if c < min_correlation:
         raise ValueError(f"best correlation {c:.3f} at offset {d:.3f} s is below {min_correlation:g}: the signals do not match")
+    if not halve:  # a half's estimate: only its offset is kept
+        return OffsetEstimate(d, c, overlap, lags_tried)
     residual, worst, worst_at = _residuals(ga, fa, gb, fb, d, min_overlap_s)
     halves = None
-    if halve and st[-1] - st[0] >= 2 * min_overlap_s:
+    if st[-1] - st[0] >= 2 * min_overlap_s:
         mid = 0.5 * (st[0] + st[-1])
         parts = []
         for part in (st <= mid, st > mid):
             try:
-                parts.append(
-                    estimate_offset(rt, rv, st[part], sv[part], min_overlap_s=min_overlap_s, min_correlation=0.0, step_s=step_s, halve=False)
-                )
+                if part.sum() < 10:  # as _series would refuse it
+                    raise ValueError("too few samples")
+                parts.append(_estimate(ref, st[part], sv[part], min_overlap_s, 0.0, h, False))
             except ValueError:
                 break
         if len(parts) == 2:
             halves = (parts[0].offset_s, parts[1].offset_s)
-    return OffsetEstimate(d, c, overlap, int(enough.sum()), residual, worst, worst_at, halves)
+    return OffsetEstimate(d, c, overlap, lags_tried, residual, worst, worst_at, halves)
 
 
 def _residuals(ga: np.ndarray, fa: np.ndarray, gb: np.ndarray, fb: np.ndarray, d: float, window_s: float) -> tuple[float, float, tuple[float, float]]:
