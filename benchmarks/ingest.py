@@ -242,8 +242,9 @@ def step_shares(fn: Callable[[], object], steps: dict[str, list[Callable]]) -> t
 
 
 def import_seconds() -> float:
-    """CPU seconds a fresh `ddk ingest` process spends importing what ingest runs, before its first frame."""
-    code = "import time; t = time.process_time(); import pipeline.cli.ingest, pipeline.ingest.stage; print(time.process_time() - t)"
+    """CPU seconds a fresh `ddk ingest` process spends importing what ingest runs, before its first frame (cantools
+    included: a DBC's ingest loads it, and python-can with it, on reading the DBC)."""
+    code = "import time; t = time.process_time(); import pipeline.cli.ingest, pipeline.ingest.stage, cantools; print(time.process_time() - t)"
     import subprocess
 
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)

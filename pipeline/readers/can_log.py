@@ -44,6 +44,7 @@ NaN, infinite or absurd are passed through unchanged: screening rejects them.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import math
 import re
@@ -53,15 +54,17 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
-
-from can.io.asc import ASCReader
-from can.io.generic import TextIOMessageReader
-from can.io.player import MESSAGE_READERS
 
 from pipeline.errors import ConfigError, LogFormatError
 from pipeline.readers.frames import FrameBatch, from_messages
+
+if TYPE_CHECKING:
+    from can.io.asc import ASCReader
+
+# python-can is imported where a file is read through it, not here: `import can` loads asammdf and sympy (for its MF4
+# reader, ~2.5 s), which the fast BLF and candump readers never need.
 
 # Exceptions python-can's readers raise on malformed input (BLFParseError is a Exception subclass
 # with no common base, so it is caught by name below).
@@ -178,18 +181,24 @@ def asc_date_to_timestamp(text: str, tz: ZoneInfo) -> float:
     raise ValueError(f"Incompatible datetime string {text}")
 
 
-class ZonedASCReader(ASCReader):
-    """python-can's ASCReader with its header dates read in a named time zone and the last one kept."""
+@functools.cache
+def zoned_asc_reader() -> type[ASCReader]:
+    """python-can's ASCReader with its header dates read in a named time zone and the last one kept (a class made on
+    first use, so that importing this module does not import python-can)."""
+    from can.io.asc import ASCReader
 
-    def __init__(self, file: Any, time_zone: str | None = None, **kwargs: Any) -> None:
-        super().__init__(file, **kwargs)
-        self._tz = zone(time_zone)
-        self.header_start: float | None = None
+    class ZonedASCReader(ASCReader):
+        def __init__(self, file: Any, time_zone: str | None = None, **kwargs: Any) -> None:
+            super().__init__(file, **kwargs)
+            self._tz = zone(time_zone)
+            self.header_start: float | None = None
 
-    def _datetime_to_timestamp(self, datetime_string: str) -> float:  # type: ignore[override]  # python-can's is a staticmethod; ours reads self._tz
-        t = asc_date_to_timestamp(datetime_string, self._tz)
-        self.header_start = t if self.header_start is None else self.header_start
-        return t
+        def _datetime_to_timestamp(self, datetime_string: str) -> float:  # type: ignore[override]  # python-can's is a staticmethod; ours reads self._tz
+            t = asc_date_to_timestamp(datetime_string, self._tz)
+            self.header_start = t if self.header_start is None else self.header_start
+            return t
+
+    return ZonedASCReader
 
 
 # --------------------------------------------------------------------------- the python-can path
@@ -228,6 +237,8 @@ class _CountingText:
 
 def can_suffixes() -> tuple[str, ...]:
     """Suffixes python-can reads (plugins included), lower case with the dot."""
+    from can.io.player import MESSAGE_READERS
+
     return tuple(sorted(MESSAGE_READERS))
 
 
@@ -242,10 +253,14 @@ def real_suffix(path: Path) -> tuple[str, bool]:
 
 
 def _open_python_can(path: Path, suffix: str, gz: bool, time_zone: str | None) -> tuple[Any, _CountingText | None]:
+    from can.io.asc import ASCReader
+    from can.io.generic import TextIOMessageReader
+    from can.io.player import MESSAGE_READERS
+
     reader_cls = MESSAGE_READERS[suffix]
     if reader_cls is ASCReader:
-        reader_cls = ZonedASCReader
-    kwargs: dict[str, Any] = {"relative_timestamp": False, "time_zone": time_zone} if reader_cls is ZonedASCReader else {}
+        reader_cls = zoned_asc_reader()
+    kwargs: dict[str, Any] = {"relative_timestamp": False, "time_zone": time_zone} if reader_cls is zoned_asc_reader() else {}
     if issubclass(reader_cls, TextIOMessageReader):
         raw = gzip.open(path, "rt", encoding="utf-8", errors="replace") if gz else open(path, encoding="utf-8", errors="replace")
         counting = _CountingText(raw)
@@ -278,8 +293,8 @@ def python_can_chunks(
                     buf = []
             if buf:
                 yield _normalised(from_messages(buf), suffix)
-            if isinstance(reader, ZonedASCReader):
-                _asc_header_stats(reader.header_start, time_zone, stats)
+            if isinstance(reader, zoned_asc_reader()):
+                _asc_header_stats(cast(Any, reader).header_start, time_zone, stats)  # a ZonedASCReader (made on first use)
             elif suffix == ".trc" and getattr(reader, "_start_time", None):
                 stats.header_start = float(reader._start_time)
                 stats.time_origin = "TRC $STARTTIME + message offsets"

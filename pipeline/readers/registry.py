@@ -5,18 +5,22 @@ Every format python-can's LogReader reads is registered under its suffix with py
 `can.io.player.MESSAGE_READERS` entry, plugins included); the fast readers of `pipeline.readers.fast` are named
 here, by hand, for their suffixes. `.csv` is a table (`csv_log`) unless its header is python-can's own, then a
 CAN log: `kind_of` reads the header.
+
+The table is built on first use, and without importing python-can: `import can` loads asammdf and sympy (for its
+MF4 reader, ~2.5 s), which listing logs and the fast BLF and candump readers never need. The suffixes are python-can's
+built-in readers' (named here; tests/readers/test_registry.py holds them equal to python-can's) and its
+`can.io.message_reader` plugins' entry points, which python-can's own table adds; `Reader.python_can` imports the
+class where a file is read through it.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, MutableMapping
 from dataclasses import dataclass
+from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Literal, Protocol
-
-from can.io.generic import MessageReader
-from can.io.player import MESSAGE_READERS
+from typing import TYPE_CHECKING, Literal, Protocol
 
 from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import DEFAULT_CHUNK_FRAMES, ReadStats, can_suffixes, finish_time_base, python_can_chunks, real_suffix, zone
@@ -24,6 +28,9 @@ from pipeline.readers.csv_log import CsvTable, is_python_can_csv, read_csv_log
 from pipeline.readers.fast.blf import blf_chunks
 from pipeline.readers.fast.candump import candump_chunks
 from pipeline.readers.frames import FrameBatch, concat
+
+if TYPE_CHECKING:
+    from can.io.generic import MessageReader
 
 
 class FastReader(Protocol):
@@ -41,18 +48,64 @@ class Reader:
     """How files of one suffix are read."""
 
     kind: Literal["can", "table"]  # a CAN log (frames) or a table whose columns a profile maps
-    python_can: type[MessageReader] | None  # python-can's reader class (None: python-can does not read the suffix)
+    python_can_suffix: str | None  # the suffix python-can reads it under (None: python-can does not read it)
     fast: FastReader | None = None  # the numpy reader used in its place (plain files; python-can where it hands over)
     table: TableReader | None = None  # the table reader (kind "table")
 
+    @property
+    def python_can(self) -> type[MessageReader] | None:
+        """python-can's reader class (its MESSAGE_READERS entry; importing python-can on first use)."""
+        if self.python_can_suffix is None:
+            return None
+        from can.io.player import MESSAGE_READERS
 
-READERS: dict[str, Reader] = {
-    **{suffix: Reader("can", cls) for suffix, cls in MESSAGE_READERS.items()},
-    ".log": Reader("can", MESSAGE_READERS[".log"], fast=candump_chunks),
-    ".blf": Reader("can", MESSAGE_READERS[".blf"], fast=blf_chunks),
-    # a table, unless its header is python-can's own (then python-can's CSVReader reads it as a CAN log: kind_of)
-    ".csv": Reader("table", MESSAGE_READERS[".csv"], table=read_csv_log),
-}
+        return MESSAGE_READERS[self.python_can_suffix]
+
+
+# python-can's built-in readers, by suffix: the keys of can.io.player.MESSAGE_READERS before its plugins
+PYTHON_CAN_BUILTIN = (".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc")
+
+
+def _build() -> dict[str, Reader]:
+    plugins = [ep.name for ep in entry_points(group="can.io.message_reader")]  # as python-can's MESSAGE_READERS adds them
+    return {
+        **{suffix: Reader("can", suffix) for suffix in (*PYTHON_CAN_BUILTIN, *plugins)},
+        ".log": Reader("can", ".log", fast=candump_chunks),
+        ".blf": Reader("can", ".blf", fast=blf_chunks),
+        # a table, unless its header is python-can's own (then python-can's CSVReader reads it as a CAN log: kind_of)
+        ".csv": Reader("table", ".csv", table=read_csv_log),
+    }
+
+
+class _Registry(MutableMapping[str, Reader]):
+    """The reader table, built on first use (`_build`)."""
+
+    def __init__(self) -> None:
+        self._table: dict[str, Reader] | None = None
+
+    @property
+    def table(self) -> dict[str, Reader]:
+        if self._table is None:
+            self._table = _build()
+        return self._table
+
+    def __getitem__(self, suffix: str) -> Reader:
+        return self.table[suffix]
+
+    def __setitem__(self, suffix: str, reader: Reader) -> None:
+        self.table[suffix] = reader
+
+    def __delitem__(self, suffix: str) -> None:
+        del self.table[suffix]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.table)
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+
+READERS: MutableMapping[str, Reader] = _Registry()
 
 
 def _suffix(path: Path) -> str:
@@ -115,7 +168,7 @@ def iter_can_log(
         raise ValueError(f"chunk_frames must be >= 1, not {chunk_frames}")
     suffix, gz = real_suffix(path)
     reader = READERS.get(suffix)
-    if reader is None or reader.python_can is None:
+    if reader is None or reader.python_can_suffix is None:
         raise LogFormatError(path, f"unknown log format {suffix!r} (python-can reads {', '.join(can_suffixes())})")
     if not path.is_file():
         raise LogFormatError(path, "log file not found")

@@ -537,3 +537,18 @@ def test_log_reader_messages_equal(tmp_path):
             if not m.is_remote_frame:
                 assert frames.data[i, : frames.length[i]].tobytes() == bytes(m.data)
     assert T0 < frames.timestamp[0] < T0 + 1
+
+
+def test_blf_header_struct_and_start_time_are_python_cans():
+    """The fast reader restates python-can's BLF file header and SYSTEMTIME conversion (so as not to import python-can)."""
+    from can.io import blf as pc_blf
+
+    assert blf.FILE_HEADER_STRUCT.format == pc_blf.FILE_HEADER_STRUCT.format
+    for st_ in [
+        (2024, 3, 0, 9, 10, 47, 21, 123),
+        (1970, 1, 4, 1, 0, 0, 0, 0),
+        (2024, 2, 4, 30, 0, 0, 0, 0),
+        (0, 0, 0, 0, 0, 0, 0, 0),
+        (2024, 1, 1, 1, 0, 0, 0, 1000),
+    ]:
+        assert blf.systemtime_to_timestamp(st_) == pc_blf.systemtime_to_timestamp(st_), st_

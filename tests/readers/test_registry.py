@@ -80,3 +80,22 @@ def test_kind_of_and_find_logs_follow_the_registry(tmp_path):
     assert kind_of(tmp_path / "c.csv") == "can"
     with pytest.raises(LogFormatError, match=r"unknown log format '\.txt' \(known: " + ", ".join(sorted(READERS)).replace(".", r"\.")):
         kind_of(tmp_path / "b.txt")
+
+
+def test_listing_and_fast_reading_blf_and_candump_do_not_import_python_can(tmp_path):
+    """`import can` loads asammdf and sympy (~2.5 s): the registry and the fast readers must not need it (a fresh process)."""
+    import subprocess
+    import sys
+
+    msgs = mixed_messages(50)
+    paths = [write(msgs, tmp_path / "a.blf"), write(msgs, tmp_path / "a.log")]
+    code = (
+        "import sys\n"
+        "from pipeline.readers import find_logs, kind_of, read_can_log\n"
+        f"logs = find_logs({str(tmp_path)!r})\n"
+        "assert {kind_of(p) for p in logs} == {'can'}, logs\n"
+        "print([(len(read_can_log(p)[0]), read_can_log(p)[1].reader) for p in logs])\n"
+        "print(sorted(m for m in ('can', 'asammdf', 'sympy') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert out == [str([(len(msgs), "fast")] * len(paths)), "[]"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import struct
 import zlib
 from collections.abc import Iterator
@@ -9,7 +10,6 @@ from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
-from can.io.blf import FILE_HEADER_STRUCT, systemtime_to_timestamp
 
 try:  # libdeflate: whole-buffer inflate, about 3x zlib's; zlib (what python-can uses) whenever it cannot say the same
     import deflate as _libdeflate
@@ -24,6 +24,22 @@ from pipeline.readers.fast.text import TWO53
 from pipeline.readers.frames import CHANNEL_DTYPE, FrameBatch, empty_batch
 
 BLF_BLOCK = 16 << 20  # bytes of decompressed BLF objects parsed at once
+
+# python-can's BLF file header (can.io.blf.FILE_HEADER_STRUCT) and its SYSTEMTIME -> epoch seconds, restated so that
+# the fast reader does not import python-can (`import can` loads asammdf and sympy, ~2.5 s); tests/readers/test_fast.py
+# holds both equal to python-can's
+FILE_HEADER_STRUCT = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
+
+
+def systemtime_to_timestamp(systemtime: tuple[int, ...]) -> float:
+    """A BLF SYSTEMTIME (year, month, weekday, day, hour, minute, second, ms) as UTC epoch seconds; 0 where it is no date."""
+    try:
+        year, month, _, day, hour, minute, second, ms = systemtime
+        t = datetime.datetime(year, month, day, hour, minute, second, ms * 1000, tzinfo=datetime.timezone.utc)
+    except ValueError:
+        return 0
+    return t.timestamp()
+
 
 # --------------------------------------------------------------------------- BLF
 

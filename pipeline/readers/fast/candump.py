@@ -8,7 +8,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-from can.io.canutils import CanutilsLogReader
 
 from pipeline.errors import LogFormatError
 from pipeline.readers.can_log import ReadStats, describe
@@ -407,6 +406,8 @@ def _candump_block(block: bytes, first_line: int, names: _ChannelNames, path: Pa
     odd = np.flatnonzero(~done & (lens > 0))
     if len(odd) == 0:
         return batch, n_lines
+    from can.io.canutils import CanutilsLogReader  # here, not at the top: `import can` costs ~2.5 s (asammdf, sympy)
+
     stats.lines_by_python_can += len(odd)
     msgs, msg_lines = [], []
     for i in odd.tolist():
