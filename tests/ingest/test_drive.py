@@ -143,6 +143,28 @@ def test_the_ins_clock_offset_is_estimated_within_tolerance(prod) -> None:
         assert est.correlation > 0.99 and est.overlap_s > 0.9 * ep["ins_export"]["rows"] / 50.0
 
 
+@pytest.mark.parametrize("holes", ["reference", "source", "both"])
+def test_the_ins_clock_offset_through_holes_in_either_signal(prod, holes: str) -> None:
+    """Holes (gaps above MAX_SAMPLE_GAP_S: the coarse search's sums by FFT of the weights instead of by prefix sums)
+    in the yaw rate, the INS's or both: the offset and both halves' still within tolerance of the drawn one."""
+    root, m = prod
+    ep = m["episodes"][0]
+    t, yaw_rate = _yaw_rates(root, ep)
+    ins = pd.read_csv(root / ep["ins"])
+    ti, vi = ins["Time (UTC s)"].to_numpy(), ins["AngRateZ (deg/s)"].to_numpy()
+
+    def cut(x: np.ndarray) -> np.ndarray:  # keep all but three 1.5 s stretches
+        rel = x - x[0]
+        return ~(((rel > 5) & (rel < 6.5)) | ((rel > 17) & (rel < 18.5)) | ((rel > 31) & (rel < 32.5)))
+
+    kr = cut(t) if holes in ("reference", "both") else np.ones(len(t), bool)
+    ks = cut(ti) if holes in ("source", "both") else np.ones(len(ti), bool)
+    est = estimate_offset(t[kr], -yaw_rate[kr], ti[ks], vi[ks])
+    truth = ep["ins_clock_offset_s"]
+    assert abs(est.offset_s - truth) < OFFSET_TOL_S, (holes, est, truth)
+    assert est.halves is not None and all(abs(h - truth) < OFFSET_TOL_S for h in est.halves), (holes, est.halves, truth)
+
+
 def test_align_source_reports_and_refuses(prod) -> None:
     root, m = prod
     ep = m["episodes"][0]
