@@ -537,20 +537,36 @@ def _estimate(ref: _Reference, st: np.ndarray, sv: np.ndarray, min_overlap_s: fl
     gb = tb + h * np.arange(len(b))
 
     finite_a = np.isfinite(fa)
+    gaps_a = np.concatenate(([0], np.cumsum(~finite_a)))  # non-finite points of fa before each index
+    finite_b = bool(np.isfinite(fb).all())
+    seen: dict[float, tuple[float, float]] = {}  # the search's last point is its best, asked for again below
 
     def corr(d: float) -> tuple[float, float]:
+        d = float(d)
+        if d not in seen:
+            seen[d] = corr_at(d)
+        return seen[d]
+
+    def corr_at(d: float) -> tuple[float, float]:
         lo, hi = max(ga[0], gb[0] + d), min(ga[-1], gb[-1] + d)
         i, j = int(np.searchsorted(ga, lo, "left")), int(np.searchsorted(ga, hi, "right"))  # ga increases: [lo, hi] is a slice
-        inside = finite_a[i:j]
-        if inside.sum() < 10:
-            return -1.0, 0.0
-        x = fa[i:j][inside]
-        y = np.interp(ga[i:j][inside] - d, gb, fb)
-        ok = np.isfinite(y)
-        if ok.sum() < 10:
-            return -1.0, 0.0
-        c = _pearson(x[ok], y[ok])
-        return (float(c) if np.isfinite(c) else -1.0), float(ok.sum() * h)
+        if gaps_a[j] == gaps_a[i]:  # all finite (the usual case): the slice itself, the same values as picked out
+            if j - i < 10:
+                return -1.0, 0.0
+            x, y = fa[i:j], np.interp(ga[i:j] - d, gb, fb)
+        else:
+            inside = finite_a[i:j]
+            if inside.sum() < 10:
+                return -1.0, 0.0
+            x = fa[i:j][inside]
+            y = np.interp(ga[i:j][inside] - d, gb, fb)
+        if not finite_b:
+            ok = np.isfinite(y)
+            if ok.sum() < 10:
+                return -1.0, 0.0
+            x, y = x[ok], y[ok]
+        c = _pearson(x, y)
+        return (float(c) if np.isfinite(c) else -1.0), float(len(y) * h)
 
     # searched as a step from the coarse offset: the bounded search's tolerance grows with |x| (~25 s at 1.7e9 s)
     fine = minimize_scalar(lambda e: -corr(coarse + e)[0], bounds=(-1.5 * h, 1.5 * h), method="bounded", options={"xatol": 1e-6})
