@@ -133,6 +133,11 @@ class Evaluation:
         return ranked(self.metrics, self.full, h, GROUPS[group])
 
 
+def _family(name: str) -> str:
+    """The model a scored name belongs to: `<name>-latent_pose` is a view of `<name>`."""
+    return name.removesuffix(LATENT_POSE_SUFFIX)
+
+
 def winners(ev: Evaluation) -> list[str]:
     """1. The winner per horizon and channel group, by what factor, against the constant-velocity floor."""
     out: list[str] = []
@@ -150,7 +155,13 @@ def winners(ev: Evaluation) -> list[str]:
             if len(rk) == 1:
                 parts.append(f"{group}: only **{best}** scored{value}")
                 continue
-            nxt, s1 = rk[1]
+            # the runner-up is another model, not a view of the winner (a kinematic-pose model's latent-pose
+            # view shares its velocities, so the two always tie there)
+            rivals = [(n, s) for n, s in rk[1:] if _family(n) != _family(best)]
+            if not rivals:
+                parts.append(f"{group}: only **{display_name(best)}** and its own views scored{value}")
+                continue
+            nxt, s1 = rivals[0]
             if ev.tied(h, group, nxt, best):
                 txt = (
                     f"{group}: **{display_name(best)}** lowest{value} but **not distinguishable** from {display_name(nxt)} "

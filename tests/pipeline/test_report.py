@@ -288,6 +288,17 @@ def test_reading_names_winner_and_factor() -> None:
     )
 
 
+def test_reading_compares_the_winner_with_another_model_not_its_latent_pose_view() -> None:
+    # ddk-latent_pose is ddk's network with the pose read from z: the same velocities, so ranking it second on
+    # velocities would compare ddk with itself; the runner-up is the next other model (deepedmd: 1.5x on velocities,
+    # geometric means 6 m against 2 m on positions), on positions too, where the view is 2x behind ddk
+    pos = {**POS, "ddk-latent_pose": (2.0, 8.0), "deepedmd": (3.0, 12.0)}
+    vel = {**VEL, "ddk": (0.1, 0.1, 0.1), "ddk-latent_pose": (0.1, 0.1, 0.1), "deepedmd": (0.15, 0.15, 0.15)}
+    s = automatic_reading(parse_metrics(_metrics(pos, vel), "test"))
+    assert "velocities: **ddk** best, 1.5× lower than deepedmd and 5.0× lower than constant velocity." in s[0]
+    assert "positions: **ddk** best (2 m), 3.0× lower than deepedmd and 5.0× lower than constant velocity" in s[0]
+
+
 def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
     pos = {**POS, "lran": (0.5, 0.5)}  # lran 0.5 m beats everything, constant velocity included
     vel = {**VEL, "constant_velocity": (0.01, 0.01, 0.01)}
