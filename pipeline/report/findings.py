@@ -132,10 +132,16 @@ class Evaluation:
     def ranked(self, h: str, group: str) -> list[tuple[str, float]]:
         return ranked(self.metrics, self.full, h, GROUPS[group])
 
+    @staticmethod
+    def family(name: str) -> str:
+        """The model a scored name belongs to: `<name>-latent_pose` is a view of `<name>` (the same network and
+        velocities, another pose read-out), so rankings set a model against the others, not against its views."""
+        return name.removesuffix(LATENT_POSE_SUFFIX)
 
-def _family(name: str) -> str:
-    """The model a scored name belongs to: `<name>-latent_pose` is a view of `<name>`."""
-    return name.removesuffix(LATENT_POSE_SUFFIX)
+    @property
+    def models(self) -> int:
+        """How many models the rankings count: whole models, each with its views once."""
+        return len({self.family(n) for n in self.full})
 
 
 def winners(ev: Evaluation) -> list[str]:
@@ -157,7 +163,7 @@ def winners(ev: Evaluation) -> list[str]:
                 continue
             # the runner-up is another model, not a view of the winner (a kinematic-pose model's latent-pose
             # view shares its velocities, so the two always tie there)
-            rivals = [(n, s) for n, s in rk[1:] if _family(n) != _family(best)]
+            rivals = [(n, s) for n, s in rk[1:] if ev.family(n) != ev.family(best)]
             if not rivals:
                 parts.append(f"{group}: only **{display_name(best)}** and its own views scored{value}")
                 continue
@@ -196,11 +202,12 @@ def ddk_ranks(ev: Evaluation) -> list[str]:
             for h in horizons:
                 names = [n for n, _ in ev.ranked(h, group)]
                 # a rank counts the models whose lower error is supported, so a tie shares the better rank
-                rs.append(ordinal(1 + sum(ev.better(h, group, o, name) for o in names if o != name)) if name in names else "n/a")
+                others = [o for o in names if ev.family(o) != ev.family(name)]
+                rs.append(ordinal(1 + sum(ev.better(h, group, o, name) for o in others)) if name in names else "n/a")
             ranks[group] = "/".join(rs)
         txt = (
             f"**{name}** ranks {ranks['positions']} on positions and {ranks['velocities']} on velocities "
-            f"of {len(full)} models ({' / '.join(short_horizon(h) for h in horizons)}"
+            f"of {ev.models} models ({' / '.join(short_horizon(h) for h in horizons)}"
             + ("; models the window intervals do not tell apart share a rank)" if ev.ratios is not None else ")")
         )
         h_last = horizons[-1]

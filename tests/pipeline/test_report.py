@@ -297,6 +297,8 @@ def test_reading_compares_the_winner_with_another_model_not_its_latent_pose_view
     s = automatic_reading(parse_metrics(_metrics(pos, vel), "test"))
     assert "velocities: **ddk** best, 1.5× lower than deepedmd and 5.0× lower than constant velocity." in s[0]
     assert "positions: **ddk** best (2 m), 3.0× lower than deepedmd and 5.0× lower than constant velocity" in s[0]
+    # the rankings count models, the view not as one of its own: 5 models (ddk, deepedmd, wddk, lran, cv)
+    assert "**ddk** ranks 1st/1st on positions and 1st/1st on velocities of 5 models (2 s / 10 s)." in s
 
 
 def test_reading_when_the_ordering_fails_and_cv_wins() -> None:
