@@ -28,6 +28,8 @@ latent trajectory and integrates the pose from them (`ddk.kinematics.integrate_p
 current pose): the rotation of body velocities into the frame is a product of states, which no
 linear latent model represents, while its integral is exact kinematics, not dynamics to learn.
 ``latent`` is the paper's, the pose read from z like every state. The training is the same.
+``auto`` with the per-step weights training fitted (`ddk.pose_readout`, recorded in the model
+file as ``pose_readout``) blends the two per horizon step; ``auto`` without them reads as ``latent``.
 
 Everything inside the network is in normalised units; `KoopmanPredictor` is
 the `ddk.predictor.Predictor` that takes and returns physical units.
@@ -39,6 +41,7 @@ import copy
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -66,6 +69,7 @@ from ddk.model_config import (
 )
 from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
+from ddk.pose_readout import exported_pose, read_pose
 from ddk.predictor import LatentLinearModel, LinearisableReadout, PoseViews, Predictor, Spectral, Subsystem
 
 __all__ = [
@@ -95,6 +99,7 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
+POSE_READOUT = "pose_readout"  # config.json key of the per-step pose weights (pose auto)
 
 
 def _radius_range(cfg: ModelConfig) -> tuple[float, float]:
@@ -240,13 +245,21 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     are not limited by rounding.
     """
 
-    def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None) -> None:
+    def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None, pose_weights: np.ndarray | None = None) -> None:
         if normalisation.m != net.cfg.m or normalisation.n != net.cfg.n:
             raise ValueError(f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}")
         if net.cfg.canonical_frame and tuple(normalisation.state_names[:3]) != POSE:
             raise ValueError(f"canonical_frame needs the pose {POSE} as the first states, got {tuple(normalisation.state_names[:3])}")
         if net.cfg.pose == "kinematic" and tuple(normalisation.state_names) != STATE:
             raise ValueError(f"pose kinematic needs the states {STATE}, got {tuple(normalisation.state_names)}")
+        if pose_weights is not None:
+            pose_weights = np.asarray(pose_weights, dtype=np.float64)
+            if net.cfg.pose != "auto" or tuple(normalisation.state_names) != STATE:
+                raise ValueError(f"per-step pose weights need pose auto and the states {STATE} (pose {net.cfg.pose!r})")
+            if pose_weights.ndim != 1 or len(pose_weights) < 2 or not np.all((pose_weights >= 0) & (pose_weights <= 1)):
+                raise ValueError(f"pose weights must be a vector of at least 2 values in [0, 1], got shape {pose_weights.shape}")
+        # the kinematic pose's weight at each step 0..H (ddk.pose_readout): the read-out of pose "auto"
+        self.pose_weights = pose_weights
         self.net = net.double().eval()
         self.kind = net.kind
         self.config = net.cfg
@@ -262,10 +275,20 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     def pose(self) -> Pose:
         return self.config.pose
 
+    @property
+    def step_pose(self) -> Literal["kinematic", "latent"]:
+        """The one pose read-out a one-step map of this model carries (ddk.export): its own, or for
+        per-step weights `ddk.pose_readout.exported_pose`; "auto" without weights reads "latent"."""
+        if self.config.pose == "kinematic":
+            return "kinematic"
+        if self.config.pose == "auto" and self.pose_weights is not None:
+            return exported_pose(self.pose_weights)
+        return "latent"
+
     def with_pose(self, pose: Pose) -> KoopmanPredictor:
         """The same trained model with the other pose read-out (shares the network): what evaluate
-        scores beside a kinematic-pose model as its latent-pose view. ("auto" is resolved by training,
-        an unresolved one predicts as "latent".)"""
+        scores beside a kinematic-pose model as its latent-pose view. ("auto" reads with the per-step
+        weights training fitted, `pose_weights`; without them it predicts as "latent".)"""
         if pose not in POSES:
             raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
         view = copy.copy(self)
@@ -313,6 +336,8 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         s = self.normalisation.denormalise_state(self.net.read(self.net.rollout(z0, un)).numpy())
         if self.config.pose == "kinematic":
             s = integrate_pose(s)
+        elif self.config.pose == "auto" and self.pose_weights is not None:
+            s = read_pose(s, self.pose_weights)
         return self._back(s, origin)
 
     @torch.no_grad()
@@ -398,7 +423,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:
-        save(self.net, self.normalisation, Path(directory), self.training)
+        save(self.net, self.normalisation, Path(directory), self.training, self.pose_weights)
 
 
 def _describe(net: KoopmanNet, normalisation: Normalisation, training: dict) -> dict:
@@ -418,8 +443,11 @@ def _describe(net: KoopmanNet, normalisation: Normalisation, training: dict) -> 
     return out
 
 
-def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, training: dict | None = None) -> None:
-    """Write weights.safetensors (float32, no pickle) and config.json (with the weights' sha256)."""
+def save(
+    net: KoopmanNet, normalisation: Normalisation, directory: Path, training: dict | None = None, pose_weights: np.ndarray | None = None
+) -> None:
+    """Write weights.safetensors (float32, no pickle) and config.json (with the weights' sha256 and, for
+    pose auto, the per-step kinematic weights of the pose read-out)."""
     from safetensors.torch import save_file
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -428,6 +456,8 @@ def save(net: KoopmanNet, normalisation: Normalisation, directory: Path, trainin
     # file's bytes (and so DVC's hash of the model) differ between identical runs.
     save_file(tensors, str(directory / WEIGHTS), metadata={"ddk": f"{net.kind} format {FORMAT_VERSION}"})
     desc = _describe(net, normalisation, dict(training or {}))
+    if pose_weights is not None:
+        desc[POSE_READOUT] = {"kinematic_weight": [float(w) for w in pose_weights]}
     desc["weights"] = {"file": WEIGHTS, "sha256": modelfile.sha256_file(directory / WEIGHTS)}
     modelfile.write_config(directory, desc)  # last: its checksum covers the config (normalisation included) and the weights
 
@@ -457,6 +487,9 @@ def load(directory: str | Path) -> KoopmanPredictor:
         cfg = ModelConfig(**mc)
         normalisation = Normalisation.from_dict(desc["normalisation"])
         expected_sha = desc["weights"]["sha256"]
+        # files from before per-step poses have none: their pose is the one choice in `model.pose`
+        readout = desc.get(POSE_READOUT)
+        pose_weights = None if readout is None else np.asarray(readout["kinematic_weight"], dtype=np.float64)
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(cfg_path, f"bad model config ({exc})") from None
     if not w_path.is_file():
@@ -480,6 +513,6 @@ def load(directory: str | Path) -> KoopmanPredictor:
             raise ModelFileError(w_path, f"tensor {k} has shape {tuple(tensors[k].shape)}, config implies {tuple(v.shape)}")
     net.load_state_dict(tensors)
     try:
-        return KoopmanPredictor(net, normalisation, desc.get("training"))
+        return KoopmanPredictor(net, normalisation, desc.get("training"), pose_weights)
     except ValueError as exc:
         raise ModelFileError(cfg_path, f"{exc}") from None

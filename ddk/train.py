@@ -35,6 +35,7 @@ from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.normalise import Normalisation
+from ddk.pose_readout import POSE_RULE, Rule, fit_weights, read_pose, switches
 from ddk.windows import Batch, WindowSampler
 
 Episode = tuple[np.ndarray, np.ndarray]  # states (T, m) physical, controls (T, n) physical
@@ -191,31 +192,45 @@ def train(
         leave(world)
 
 
-def choose_pose(predictor: KoopmanPredictor, sampler: WindowSampler, count: int, rng: np.random.Generator, batch: int = 64) -> dict[str, Any]:
-    """model.pose auto: "kinematic" or "latent", whichever predicts the position (x, y) of `count`
-    windows of `sampler` (validation) better over the whole horizon (RMSE over windows, steps 1..p,
-    both coordinates); both errors are returned. A model whose states are not DESIGN.md's six gets
-    "latent" (there is no kinematics to integrate)."""
+def validation_predictions(
+    predictor: KoopmanPredictor, sampler: WindowSampler, count: int, rng: np.random.Generator, batch: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
+    """`count` windows of `sampler` (validation): the predictions with the latent pose (W, p + 1, m) and
+    the truth (W, p + 1, m), physical, in the windows' frame."""
     norm = predictor.normalisation
-    if tuple(norm.state_names) != STATE:
-        return {"chosen": "latent", "reason": f"states {list(norm.state_names)} are not {list(STATE)}"}
     win = sampler.fixed(count, rng)
     states = norm.denormalise_state(win.states.astype(np.float64))
     controls = norm.denormalise_control(win.controls.astype(np.float64))
     c = predictor.history
     latent = predictor.with_pose("latent")
     pred = np.concatenate([latent.predict(states[a : a + batch, :c], controls[a : a + batch]) for a in range(0, len(states), batch)])
-    return {**pick_pose(pred, states[:, c - 1 :]), "windows": len(states), "horizon_steps": sampler.p}
+    return pred, states[:, c - 1 :]
 
 
-def pick_pose(latent: np.ndarray, true: np.ndarray) -> dict[str, Any]:
+def choose_pose(
+    predictor: KoopmanPredictor, sampler: WindowSampler, count: int, rng: np.random.Generator, batch: int = 64, rule: Rule = POSE_RULE
+) -> dict[str, Any]:
+    """model.pose auto: the kinematic pose's weight at each horizon step (`ddk.pose_readout.fit_weights`
+    by `rule`) on `count` windows of `sampler` (validation), and the position RMSE (x, y together,
+    steps 1..p) of the kinematic, the latent and the per-step read-out. A model whose states are not
+    DESIGN.md's six gets "latent" (there is no kinematics to integrate)."""
+    norm = predictor.normalisation
+    if tuple(norm.state_names) != STATE:
+        return {"chosen": "latent", "reason": f"states {list(norm.state_names)} are not {list(STATE)}"}
+    pred, true = validation_predictions(predictor, sampler, count, rng, batch)
+    return {**pick_pose(pred, true, rule), "windows": len(pred), "horizon_steps": sampler.p}
+
+
+def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE) -> dict[str, Any]:
     """Predictions with the latent pose (W, H + 1, 6) and the truth (W, H + 1, 6), physical, in one
-    frame: the position RMSE (x, y together, steps 1..H) of the latent pose and of the kinematic one
-    (integrate_pose of the same predictions), and the lower of the two (kinematic on a tie)."""
+    frame: the per-step kinematic weights fitted on them ("chosen": "per_step", the weights under
+    "kinematic_weight"), and the position RMSE (x, y together, steps 1..H) of the latent pose, the
+    kinematic one (integrate_pose of the same predictions) and the per-step read-out."""
+    weights = fit_weights(latent, true, rule)
     rmse = {}
-    for pose, p in (("latent", latent), ("kinematic", integrate_pose(latent))):
+    for pose, p in (("latent", latent), ("kinematic", integrate_pose(latent)), ("per_step", read_pose(latent, weights))):
         rmse[pose] = float(np.sqrt(np.mean(np.sum((p[:, 1:, :2] - true[:, 1:, :2]) ** 2, axis=-1))))
-    return {"chosen": "kinematic" if rmse["kinematic"] <= rmse["latent"] else "latent", "position_rmse_m": rmse}
+    return {"chosen": "per_step", "rule": rule, "position_rmse_m": rmse, "kinematic_weight": weights.tolist(), "switch_steps": switches(weights)}
 
 
 def _train(
@@ -316,12 +331,14 @@ def _train(
             break
 
     net.load_state_dict(best_state)
-    pose_choice = None
+    pose_choice, pose_weights = None, None
     if model_cfg.pose == "auto":  # drawn after training, from its own stream: the weights do not depend on it
         pose_choice = choose_pose(
             KoopmanPredictor(copy.deepcopy(net).cpu(), normalisation), samplers["val"], cfg.val_windows, np.random.default_rng([cfg.seed, 2])
         )
-        net.cfg = dataclasses.replace(net.cfg, pose=pose_choice["chosen"])
+        pose_weights = pose_choice.pop("kinematic_weight", None)  # into the model file's pose_readout, not the summary
+        if pose_weights is None:
+            net.cfg = dataclasses.replace(net.cfg, pose=pose_choice["chosen"])
     summary = {
         "late_gain": _late_gain(history),
         "kind": kind,
@@ -342,4 +359,4 @@ def _train(
     }
     if pose_choice is not None:
         summary["pose"] = pose_choice
-    return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary), history, summary)
+    return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary, pose_weights), history, summary)

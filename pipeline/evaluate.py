@@ -446,7 +446,7 @@ def _scored_models(models: Mapping[str, Predictor], subsystem: bool, latent_pose
     out: list[tuple[str, Predictor, bool]] = []
     for name, p in models.items():  # each model, its latent-pose view, then its interpretable subsystem
         out.append((name, p, False))
-        if latent_pose and isinstance(p, PoseViews) and p.pose == "kinematic":
+        if latent_pose and isinstance(p, PoseViews) and p.pose != "latent":  # kinematic, or chosen per step (auto)
             out.append((name + LATENT_POSE_SUFFIX, p.with_pose("latent"), False))
         if subsystem and subsystem_of(p) is not None:
             out.append((name + SUBSYSTEM_SUFFIX, p, True))

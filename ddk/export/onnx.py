@@ -16,6 +16,10 @@ precision `KoopmanPredictor` computes in):
              state_next  (B, 6)  s_{k+1}: the read-out of z_{k+1}; with pose kinematic its velocities,
                                  the pose integrated from s_k (trapezoidal, ddk.kinematics)
 
+A model whose pose read-out is chosen per horizon step (model.pose auto, ddk.pose_readout) is exported
+with one read-out, `ddk.pose_readout.exported_pose` (metadata ddk.pose names it): a step map feeds its
+own pose back and cannot carry the per-step blend.
+
 A rollout: one call for (latent_0, state_0), then H calls feeding (latent_next, state_next) back
 with the same history (with canonical_frame the latent lives in the frame of history's last
 pose; without, history only feeds latent_0 and state_0). States are (x, y, yaw, vx, vy,
@@ -55,7 +59,7 @@ class OneStep(nn.Module):
         super().__init__()
         self.net = model.net
         cfg, norm = model.config, model.normalisation
-        self.canonical, self.kinematic = bool(cfg.canonical_frame), cfg.pose == "kinematic"
+        self.canonical, self.kinematic = bool(cfg.canonical_frame), model.step_pose == "kinematic"
         # a float64 tensor, not a Python float: the exporter writes Python scalars as float32 constants
         # (0.01 in float32 moved the pose by 5e-10 a step)
         self.register_buffer("half_dt", torch.tensor(0.5 * dt, dtype=torch.float64))
@@ -153,7 +157,7 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
         "ddk.dt": repr(float(dt)),
         "ddk.history": str(cfg.c),
         "ddk.latent": str(cfg.K),
-        "ddk.pose": cfg.pose,
+        "ddk.pose": model.step_pose,
         "ddk.canonical_frame": json.dumps(bool(cfg.canonical_frame)),
     }
     for k, v in meta.items():

@@ -121,9 +121,16 @@ class Plausibility(Record):
 
 
 class PoseChoice(Record):
-    chosen: str
+    chosen: str  # kinematic | latent (one read-out for every step) | per_step (pose_readout's weights)
     position_rmse_m: dict[str, float] | None = None  # validation position RMSE of each pose read-out
     reason: str | None = None  # when there was nothing to compare
+    rule: str | None = None  # per_step: how the weights were fitted (ddk.pose_readout)
+
+
+class PoseReadout(Record):
+    """A Koopman model file's per-step pose read-out (model.pose auto): the kinematic pose's weight at steps 0..H."""
+
+    kinematic_weight: list[float]
 
 
 class Training(Record):
@@ -148,6 +155,7 @@ class ModelFile(Record):
     parameters: dict[str, Any] | None = None  # physics: fitted physical parameters
     eigenvalues: dict[str, Any] | None = None
     training: Training = Training()
+    pose_readout: PoseReadout | None = None
 
 
 @dataclass(frozen=True)
@@ -169,6 +177,7 @@ class ModelSummary:
     plausibility: Plausibility | None = None
     pose: str | None = None  # a Koopman model's pose read-out (model.pose)
     pose_choice: PoseChoice | None = None
+    pose_weights: tuple[float, ...] | None = None  # pose auto: the kinematic weight at steps 0..H (ddk.pose_readout)
 
 
 def _count(v: Any) -> int:
@@ -215,6 +224,7 @@ def model_summary(directory: str | Path) -> ModelSummary:
         plausibility=tr.plausibility,
         pose=(cfg.model or {}).get("pose"),
         pose_choice=tr.pose,
+        pose_weights=tuple(cfg.pose_readout.kinematic_weight) if cfg.pose_readout is not None else None,
     )
 
 

@@ -40,7 +40,10 @@ def onnx(
     """
     from ddk.export.onnx import export_onnx
 
-    path = export_onnx(_koopman(model, "export onnx"), out)
+    loaded = _koopman(model, "export onnx")
+    if loaded.pose_weights is not None:
+        console.print(f"the model's pose read-out is chosen per horizon step; the one-step map carries one: the {loaded.step_pose} pose")
+    path = export_onnx(loaded, out)
     console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
 
@@ -56,7 +59,9 @@ def fmu(
     """
     from ddk.export.fmu import export_fmu
 
-    _koopman(model, "export fmu")  # a sealed folder of a Koopman model, checked as every stage checks it
+    loaded = _koopman(model, "export fmu")  # a sealed folder of a Koopman model, checked as every stage checks it
+    if loaded.pose_weights is not None:
+        console.print(f"the model's pose read-out is chosen per horizon step; the FMU's step carries one: the {loaded.step_pose} pose")
     path = export_fmu(model, out)
     console.print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 

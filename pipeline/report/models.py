@@ -1,4 +1,5 @@
-"""The report's model sections: eigenvalues of the linear latent models and the Models table."""
+"""The report's model sections: eigenvalues of the linear latent models, the Models table and the
+pose read-out each model used at each horizon."""
 
 from __future__ import annotations
 
@@ -88,6 +89,14 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             rmse = pc.position_rmse_m if pc is not None else None
             chosen = f", chosen on the validation windows (position RMSE {rmse['kinematic']:.3g} m, latent {rmse['latent']:.3g} m)" if rmse else ""
             notes.append(f"pose integrated from the predicted velocities{chosen}; `{name}-latent_pose`: the same model with the pose read from z")
+        elif i.pose_weights is not None:
+            rmse = i.pose_choice.position_rmse_m if i.pose_choice is not None else None
+            val = (
+                f" (validation position RMSE {rmse['per_step']:.3g} m, kinematic {rmse['kinematic']:.3g} m, latent {rmse['latent']:.3g} m)"
+                if rmse and "per_step" in rmse
+                else ""
+            )
+            notes.append(f"pose read-out chosen per horizon step{val}: see Pose read-out per horizon; `{name}-latent_pose`: the pose read from z")
         elif i.pose_choice is not None and i.pose_choice.chosen == "latent":
             rmse = i.pose_choice.position_rmse_m
             why = f"position RMSE {rmse['latent']:.3g} m against kinematic {rmse['kinematic']:.3g} m" if rmse else (i.pose_choice.reason or "")
@@ -109,3 +118,60 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
         )
     headers = ["model", "kind", "parameters", "training time [s]", "steps / epochs", "stopped by", "best val loss", "max \\|μ\\|", "note"]
     return markdown_table(headers, rows)
+
+
+# ---------------------------------------------------------------- pose read-out per horizon
+
+DT = 0.02  # s per step (DESIGN.md's grid), for the steps a switch happens at
+# How the baselines get their pose: none has a read-out to choose (issue 26 item 5: the comparison says so)
+BASELINE_POSE = {
+    "physics": "kinematic: its own predicted velocities integrated (the bicycle's x' = vx cos(yaw) - vy sin(yaw), ...)",
+    "constant_velocity": "kinematic: the arc its constant velocities drive",
+    "edmdc": "direct: read linearly from the lifted state like every state",
+}
+
+
+def _weight_cell(w: float) -> str:
+    return "kinematic" if w == 1.0 else "latent" if w == 0.0 else f"blend, kinematic weight {w:.2f}"
+
+
+def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
+    """A model's read-out at each horizon's last step, and where its per-step choice switches."""
+    if i.pose_weights is not None:
+        w = np.asarray(i.pose_weights, dtype=np.float64)
+        cells = [_weight_cell(float(w[min(h, len(w) - 1)])) for h in steps]
+        hard = bool(np.all((w == 0.0) | (w == 1.0)))
+        if hard:
+            at = [k for k in range(2, len(w)) if w[k] != w[k - 1]]
+            where = ", ".join(f"{k * DT:g} s to {_weight_cell(float(w[k]))}" for k in at[:6]) + (f" … {len(at) - 6} more" if len(at) > 6 else "")
+            return (
+                cells,
+                f"chosen per step on the validation windows; switches at {where}" if at else "chosen per step on the validation windows; no switch",
+            )
+        inner = w[1:]
+        return cells, f"blended per step, weights fitted on the validation windows (kinematic weight {inner.min():.2f} to {inner.max():.2f})"
+    if i.pose in ("kinematic", "latent"):
+        how = "chosen on the validation windows for every step" if i.pose_choice is not None else "fixed by model.pose"
+        return [i.pose] * len(steps), how
+    if i.pose == "auto":  # a file without weights predicts with the latent pose (ddk.model.KoopmanPredictor)
+        return ["latent"] * len(steps), "model.pose auto without fitted weights: read from z"
+    if i.kind in BASELINE_POSE:
+        kind, how = BASELINE_POSE[i.kind].split(": ", 1)
+        return [kind] * len(steps), how
+    return ["–"] * len(steps), "–"
+
+
+def pose_section(infos: Mapping[str, ModelSummary], horizons: Mapping[str, int]) -> str:
+    """Which pose read-out each model used at each horizon (at its last step) and, for a per-step read-out, where it
+    switches: a model scored on x and y beside another reads its pose from somewhere, and the comparison says where."""
+    keys, steps = list(horizons), list(horizons.values())
+    rows = []
+    for name, i in infos.items():
+        cells, how = _pose_cells(i, steps)
+        rows.append([esc(name), *cells, esc(how)])
+    intro = (
+        "A Koopman model's pose at step i is the kinematic one (its predicted velocities integrated from the current pose), "
+        "the latent one (read from z), or a blend with a weight per step fitted on the validation windows (model.pose auto); "
+        "`<model>-latent_pose` is always the latent one. The baselines have no choice. Each cell is the read-out at the horizon's last step.\n"
+    )
+    return intro + "\n" + markdown_table(["model", *keys, "how"], rows)

@@ -41,7 +41,7 @@ from pipeline.report.markdown import (
     mapping_table,
     markdown_table,
 )
-from pipeline.report.models import eigenvalue_section, models_table
+from pipeline.report.models import eigenvalue_section, models_table, pose_section
 from pipeline.report.sections import exports_section, ingest_section, provenance, replay_section, track_section
 
 STAGE = "report"
@@ -300,6 +300,8 @@ def run_report(
             md.append("## Models\n")
             order = [*(n for n in metrics if n in infos), *(n for n in infos if n not in metrics)]  # as the tables above
             md.append(models_table({name: infos[name] for name in order}, eigs, list(metrics)))
+            md.append("## Pose read-out per horizon\n")
+            md.append(pose_section({name: infos[name] for name in order}, summary.horizons))
 
         md.append("## Stages: what ran and why\n" if plan else "## Optional stages\n")
         md.append(stages_section([opt_replay, opt_track], plan))

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 
-def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0) -> Path:
-    """An untrained Koopman model of variant `kind` (ddk, ddk_paper, wddk, deepedmd, lran) saved by ddk.model.save."""
+def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0, pose_weights: np.ndarray | None = None) -> Path:
+    """An untrained Koopman model of variant `kind` (ddk, ddk_paper, wddk, deepedmd, lran) saved by ddk.model.save;
+    pose kinematic, or with `pose_weights` pose auto with that per-step read-out (ddk.pose_readout)."""
     import torch
 
     from ddk.model import KoopmanNet, ModelConfig, save
@@ -17,8 +18,8 @@ def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0) -> Path:
     from pipeline.channels import STATE
 
     torch.manual_seed(seed)
-    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic")
+    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic" if pose_weights is None else "auto")
     norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     with writer(Path(directory), "train") as w:
-        save(KoopmanNet(cfg, kind=kind), norm, w.path)
+        save(KoopmanNet(cfg, kind=kind), norm, w.path, pose_weights=pose_weights)
     return Path(directory)

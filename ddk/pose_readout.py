@@ -1,0 +1,92 @@
+"""The pose read-out per horizon step: the kinematic pose, the latent one, or a blend of the two.
+
+A Koopman model's latent trajectory gives two poses for every step i: the latent pose (x, y, yaw
+read from z_i like every state) and the kinematic one (`ddk.kinematics.integrate_pose` of the
+predicted velocities from the current pose). Where the logged velocities integrate exactly to the
+logged pose, the kinematic pose is the better one at every horizon; where they do not (a GNSS
+antenna away from the reference point, a lateral velocity from an estimator, a biased yaw rate)
+the integral drifts, and the latent pose, trained on the logged pose itself, may be better at long
+steps while the kinematic stays better at short ones. So the read-out is a weight per step,
+
+    pose_i = w_i * kinematic_i + (1 - w_i) * latent_i,    w_i in [0, 1],
+
+fitted on validation windows (`fit_weights`): ``choose`` takes w_i in {0, 1}, whichever read-out
+has the lower position error at step i; ``blend`` the least-squares weight of step i (clipped to
+[0, 1]). Both poses equal the current pose at step 0, so step 0 is what it was whatever the
+weight. Steps past the fitted ones take the last weight. A convex blend of two poses in one
+frame is the same blend in any other (rigid motions are affine), so the weights do not depend on
+the frame they were fitted in.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from ddk.kinematics import integrate_pose
+
+Rule = Literal["choose", "blend"]
+RULES: tuple[Rule, ...] = ("choose", "blend")
+POSE_RULE: Rule = "choose"  # what model.pose auto fits (docs/2026-12-23-pose-readout.md measured both)
+
+
+def read_pose(latent: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Predictions with the latent pose (..., T, 6), physical -> the same with pose_i = w_i * kinematic_i
+    + (1 - w_i) * latent_i (weights (H + 1,) for steps 0..H; steps past H take w_H)."""
+    latent = np.asarray(latent, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1 or len(w) == 0:
+        raise ValueError(f"pose weights must be a non-empty vector, got shape {w.shape}")
+    steps = latent.shape[-2]
+    w = w[:steps] if len(w) >= steps else np.concatenate([w, np.full(steps - len(w), w[-1])])
+    kin = integrate_pose(latent)
+    out = latent.copy()
+    out[..., :3] = w[:, None] * kin[..., :3] + (1.0 - w[:, None]) * latent[..., :3]
+    return out
+
+
+def fit_weights(latent: np.ndarray, true: np.ndarray, rule: Rule) -> np.ndarray:
+    """Predictions with the latent pose (W, H + 1, 6) and the truth (W, H + 1, 6), physical, one frame
+    -> the kinematic weight of each step 0..H (w_0 = 1: both poses are the current pose there).
+
+    choose: 1 where the kinematic position (x, y) has the lower RMSE over the windows at that step
+    (kinematic on a tie), else 0. blend: the w minimising sum over windows and x, y of
+    (w k + (1 - w) l - t)^2, i.e. <k - l, t - l> / |k - l|^2, clipped to [0, 1] (1 where k = l)."""
+    if rule not in RULES:
+        raise ValueError(f"pose rule must be one of {RULES}, got {rule!r}")
+    latent, true = np.asarray(latent, dtype=np.float64), np.asarray(true, dtype=np.float64)
+    if latent.shape != true.shape or latent.ndim != 3:
+        raise ValueError(f"predictions {latent.shape} and truth {true.shape} must both be (W, H + 1, 6)")
+    kin = integrate_pose(latent)[..., :2]
+    lat, t = latent[..., :2], true[..., :2]
+    if rule == "choose":
+        err_k = np.sum((kin - t) ** 2, axis=(0, 2))
+        err_l = np.sum((lat - t) ** 2, axis=(0, 2))
+        w = (err_k <= err_l).astype(np.float64)
+    else:
+        d = kin - lat
+        den = np.sum(d**2, axis=(0, 2))
+        num = np.sum(d * (t - lat), axis=(0, 2))
+        w = np.clip(np.divide(num, den, out=np.ones_like(num), where=den > 0), 0.0, 1.0)
+    w[0] = 1.0
+    return w
+
+
+def exported_pose(weights: np.ndarray) -> Literal["kinematic", "latent"]:
+    """The one read-out a one-step map (ddk.export: ONNX, FMU) carries for a per-step model: a step map
+    feeds its own pose back, so it cannot blend an integral kept beside it. The kinematic pose where the
+    weights lean kinematic over steps 1..H (mean >= 0.5), else the latent one."""
+    return "kinematic" if float(np.mean(np.asarray(weights, dtype=np.float64)[1:])) >= 0.5 else "latent"
+
+
+def readout_at(weights: np.ndarray, step: int) -> str:
+    """What a step's weight reads: "kinematic" (1), "latent" (0) or "blend <w>" between."""
+    w = float(np.asarray(weights)[min(step, len(weights) - 1)])
+    return "kinematic" if w == 1.0 else "latent" if w == 0.0 else f"blend {w:.2f}"
+
+
+def switches(weights: np.ndarray) -> list[int]:
+    """The steps (>= 2) whose read-out differs from the step before: where a hard choice switches."""
+    w = np.asarray(weights, dtype=np.float64)
+    return [int(i) for i in np.flatnonzero(w[2:] != w[1:-1]) + 2]
