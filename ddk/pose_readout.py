@@ -28,7 +28,9 @@ from ddk.kinematics import integrate_pose
 
 Rule = Literal["choose", "blend"]
 RULES: tuple[Rule, ...] = ("choose", "blend")
-POSE_RULE: Rule = "choose"  # what model.pose auto fits (docs/2026-12-23-pose-readout.md measured both)
+# what model.pose auto fits: on the default run's model the blend's test position RMSE was below the
+# choice's at 2, 4 and 10 s (docs/2026-12-23-pose-readout.md measured both)
+POSE_RULE: Rule = "blend"
 
 
 def read_pose(latent: np.ndarray, weights: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pipeline.artifacts.models import ModelSummary
-from pipeline.report.findings import CONSTANT_VELOCITY, UNSTABLE_TOL
+from pipeline.report.findings import CONSTANT_VELOCITY, PAPER_BACK, PAPER_FRONT, UNSTABLE_TOL
 from pipeline.report.markdown import esc, fmt, fmt_count, fmt_modulus, markdown_table
 
 TOP_MODULI = 8  # eigenvalue moduli listed per model (the rest counted)
@@ -149,12 +149,21 @@ def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
                 f"chosen per step on the validation windows; switches at {where}" if at else "chosen per step on the validation windows; no switch",
             )
         inner = w[1:]
-        return cells, f"blended per step, weights fitted on the validation windows (kinematic weight {inner.min():.2f} to {inner.max():.2f})"
+        lean = np.flatnonzero(inner >= 0.5)  # a blend's switch: where the weight last leans kinematic
+        if not len(lean):
+            tilt = "latent-leaning (w < 0.5) at every step"
+        elif lean[-1] == len(inner) - 1:
+            tilt = "kinematic-leaning (w >= 0.5) at every step"
+        else:
+            tilt = f"leans latent (w < 0.5) from {(lean[-1] + 2) * DT:g} s on"
+        return cells, f"blended per step, weights fitted on the validation windows: kinematic weight {inner.min():.2f} to {inner.max():.2f}, {tilt}"
     if i.pose in ("kinematic", "latent"):
         how = "chosen on the validation windows for every step" if i.pose_choice is not None else "fixed by model.pose"
         return [i.pose] * len(steps), how
     if i.pose == "auto":  # a file without weights predicts with the latent pose (ddk.model.KoopmanPredictor)
         return ["latent"] * len(steps), "model.pose auto without fitted weights: read from z"
+    if i.pose is None and i.kind in (*PAPER_FRONT, *PAPER_BACK, "ddk_paper"):  # as ddk.model.load reads such a file
+        return ["latent"] * len(steps), "a model file from before pose read-outs: read from z"
     if i.kind in BASELINE_POSE:
         kind, how = BASELINE_POSE[i.kind].split(": ", 1)
         return [kind] * len(steps), how

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,7 @@ from ddk.channels import DT, STATE
 from ddk.config import FrameOffsets
 from ddk.frames import from_vehicle_frame
 from ddk.koopman import block_matrix
-from ddk.model import ModelConfig
+from ddk.model import ModelConfig, load
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
 from ddk.windows import WindowSampler
@@ -318,13 +319,14 @@ def test_pick_pose_takes_the_read_out_that_predicts_the_position_better() -> Non
     off[:, 1:, 0] += 0.3
     off[:, 1:, 1] += 0.4
     got = pick_pose(off, true)
-    assert got["chosen"] == "kinematic"
+    assert got["chosen"] == "per_step" and got["kinematic_weight"] == [1.0] * 101 and got["switch_steps"] == []
     assert got["position_rmse_m"]["latent"] == pytest.approx(0.5, rel=1e-12)
-    assert got["position_rmse_m"]["kinematic"] < 1e-12
+    assert got["position_rmse_m"]["kinematic"] < 1e-12 and got["position_rmse_m"]["per_step"] < 1e-12
     slow = true.copy()
     slow[:, 1:, 3] *= 0.9
     got = pick_pose(slow, true)
-    assert got["chosen"] == "latent" and got["position_rmse_m"]["latent"] == 0.0 and got["position_rmse_m"]["kinematic"] > 0.1
+    assert got["kinematic_weight"] == [1.0] + [0.0] * 100  # step 0: both poses are the current one
+    assert got["position_rmse_m"]["latent"] == got["position_rmse_m"]["per_step"] == 0.0 and got["position_rmse_m"]["kinematic"] > 0.1
 
 
 def _held_model(A: np.ndarray, B: np.ndarray):
@@ -348,7 +350,8 @@ def test_choose_pose_picks_the_read_out_better_by_construction() -> None:
     at step k; its velocities are exact, so the integrated pose is the circle (trapezoidal error < 1 mm).
     (2) On a straight line at 10 m/s, a model whose pose moves exactly 0.2 m a step (x += u, u = 0.2) and
     whose speed is wrong (5 m/s): the latent pose is exact; the kinematic one integrates the wrong speed,
-    an error of dt (5 k - 2.5) m at step k (the trapezoid's first step averages 10 and 5)."""
+    an error of dt (5 k - 2.5) m at step k (the trapezoid's first step averages 10 and 5).
+    The rule "choose" takes the better read-out at every step; "blend" (the default) weighs it ~1."""
     from ddk.train import choose_pose
     from ddk.windows import WindowSampler
 
@@ -358,9 +361,9 @@ def test_choose_pose_picks_the_read_out_better_by_construction() -> None:
     R, t = v / r, np.arange(T) * dt
     circle = np.stack([R * np.sin(r * t), R * (1 - np.cos(r * t)), r * t, np.full(T, v), np.zeros(T), np.full(T, r)], axis=1)
     sampler = WindowSampler([(circle, np.zeros((T, 2)))], 1, p, _held_model(np.eye(6), np.zeros((6, 2))).normalisation, still, False)
-    got = choose_pose(_held_model(np.eye(6), np.zeros((6, 2))), sampler, 20, np.random.default_rng(0))
+    got = choose_pose(_held_model(np.eye(6), np.zeros((6, 2))), sampler, 20, np.random.default_rng(0), rule="choose")
     k = np.arange(1, p + 1)
-    assert got["chosen"] == "kinematic"
+    assert got["kinematic_weight"][1:] == [1.0] * p
     assert got["position_rmse_m"]["latent"] == pytest.approx(np.sqrt(np.mean((2 * R * np.sin(k * r * dt / 2)) ** 2)), rel=1e-6)  # windows are float32
     assert got["position_rmse_m"]["kinematic"] < 1e-3
 
@@ -372,15 +375,18 @@ def test_choose_pose_picks_the_read_out_better_by_construction() -> None:
     B[0, 0], B[3, 0] = 1.0, 25.0  # ... x += u (0.2 m, exact), vx = 25 u = 5 m/s (half the truth)
     controls = np.tile([10.0 * dt, 0.0], (T, 1))
     sampler = WindowSampler([(line, controls)], 1, p, _held_model(A, B).normalisation, still, False)
-    got = choose_pose(_held_model(A, B), sampler, 20, np.random.default_rng(0))
-    assert got["chosen"] == "latent" and got["position_rmse_m"]["latent"] < 1e-5
+    got = choose_pose(_held_model(A, B), sampler, 20, np.random.default_rng(0), rule="choose")
+    # the kinematic error dt (5 k - 2.5) m reaches the latent's rounding (float32 windows) only at step 0
+    assert got["kinematic_weight"][1:] == [0.0] * p and got["position_rmse_m"]["latent"] < 1e-5
     assert got["position_rmse_m"]["kinematic"] == pytest.approx(np.sqrt(np.mean((dt * (5 * k - 2.5)) ** 2)), rel=1e-6)
+    blend = choose_pose(_held_model(A, B), sampler, 20, np.random.default_rng(0))
+    assert blend["rule"] == "blend" and max(blend["kinematic_weight"][1:]) < 1e-3
 
 
-def test_pose_auto_is_resolved_by_training_and_recorded() -> None:
-    """model.pose auto: training scores both pose read-outs on validation windows drawn from their own
-    stream (the weights equal a latent-pose run's), saves the chosen one and records both errors;
-    the figures are those of the returned model's two views on the same windows."""
+def test_pose_auto_is_resolved_by_training_and_recorded(tmp_path: Path) -> None:
+    """model.pose auto: training fits the per-step pose read-out on validation windows drawn from their own
+    stream (the network's weights equal a latent-pose run's), keeps pose auto with the fitted weights (one
+    per step 0..p) and records the three errors; the weights survive the model file."""
 
     names = STATE
     norm = Normalisation(names, ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
@@ -392,8 +398,13 @@ def test_pose_auto_is_resolved_by_training_and_recorded() -> None:
     sa, sl = auto.predictor.net.state_dict(), latent.predictor.net.state_dict()
     assert all(torch.equal(sa[k], sl[k]) for k in sa)
     choice = auto.summary["pose"]
-    assert choice["chosen"] in ("latent", "kinematic") and auto.predictor.pose == choice["chosen"] == auto.predictor.net.cfg.pose
-    assert set(choice["position_rmse_m"]) == {"latent", "kinematic"} and choice["windows"] == cfg.val_windows
+    assert choice["chosen"] == "per_step" and auto.predictor.pose == "auto" == auto.predictor.net.cfg.pose
+    w = auto.predictor.pose_weights
+    assert w is not None and len(w) == cfg.p + 1 and np.all((w >= 0) & (w <= 1)) and w[0] == 1.0 and "kinematic_weight" not in choice
+    assert set(choice["position_rmse_m"]) == {"latent", "kinematic", "per_step"} and choice["windows"] == cfg.val_windows
+    assert choice["position_rmse_m"]["per_step"] <= min(choice["position_rmse_m"]["latent"], choice["position_rmse_m"]["kinematic"]) + 1e-12
+    auto.predictor.save(tmp_path / "auto")
+    np.testing.assert_array_equal(load(tmp_path / "auto").pose_weights, w)
     assert "pose" not in latent.summary and latent.predictor.pose == "latent"
     # states that are not DESIGN.md's: nothing to integrate
     other = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], UNIT, "ddk")

@@ -484,3 +484,32 @@ class _SubsystemView:
 
     def predict(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         return self.p.predict_subsystem(states, controls)
+
+
+def test_a_per_step_pose_model_equals_batch_on_the_stream(car, tmp_path: Path) -> None:
+    """Issue 26 item 2: a Koopman model whose pose read-out is chosen per horizon step (kinematic to step 9, a blend,
+    then latent) scored on the stream equals the batch scorer on the batch-ingested rows, in one chunk and frame by frame."""
+    from ddk.model import load as load_koopman
+    from tests.helpers.models import tiny_koopman
+
+    d, dbc, prof = car
+    log = write_log(tmp_path / "mix.log", duration_s=5.0, seed=31)
+    batch = pd.read_parquet(ingest_log(log, dbc, prof, tmp_path / "ingested").output)
+    weights = np.r_[np.ones(10), np.linspace(1, 0, 11), np.zeros(10)]
+    ddk = load_koopman(tiny_koopman(tmp_path / "ddk", seed=3, pose_weights=weights))
+    assert ddk.pose == "auto" and ddk.pose_weights is not None
+    want, n_windows = _batch_metrics(batch, ddk)
+    kin, _ = _batch_metrics(batch, ddk.with_pose("kinematic"))
+    assert n_windows >= 2 and kin != want  # the read-out matters here, so equality below is not trivial
+    profile = load_profile(prof)
+    plan = compile_plan(load_dbc(dbc), profile.can_signals(), profile)
+    msgs = list(messages_from_batch(read_can_log(log)[0]))
+    for cuts, what in (([], "one chunk"), (list(range(1, len(msgs))), "frame by frame")):
+        sc = WindowScorer(ddk, HORIZONS, 2, None, STRIDE, FIRST)
+        ev = StreamEvaluator(profile, plan, {"ddk": sc})
+        for part in np.split(np.array(msgs, dtype=object), np.asarray(cuts, dtype=np.int64)):
+            ev.feed_batch(list(part))
+        ev.finish()
+        m = sc.metrics()
+        assert sc.counts.scored == n_windows and m is not None, what
+        _assert_same_metrics(m, want)

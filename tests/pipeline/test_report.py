@@ -3,6 +3,7 @@ the findings name the right winner and factor; replay stream next to batch; trac
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import re
@@ -70,7 +71,11 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     wdir = root / "models" / "wddk"
     wdir.mkdir()
     save_file({"A": np.zeros((2, 2))}, str(wdir / "weights.safetensors"))
-    write_config(wdir, _ddk_config(5, 20.0, 0.5, "wddk"))
+    wcfg = _ddk_config(5, 20.0, 0.5, "wddk")
+    wcfg["model"]["pose"] = "auto"  # chosen per step: kinematic to step 14, latent from step 15 (0.3 s)
+    wcfg["pose_readout"] = {"kinematic_weight": [1.0] * 15 + [0.0] * 16}
+    wcfg["training"]["pose"] = {"chosen": "per_step", "rule": "choose", "position_rmse_m": {"latent": 1.5, "kinematic": 1.25, "per_step": 1.0}}
+    write_config(wdir, wcfg)
     seal(wdir, "train")
     ingest = root / "ingested"
     ingest.mkdir()
@@ -208,7 +213,14 @@ def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], r
     assert (
         "pose integrated from the predicted velocities, chosen on the validation windows (position RMSE 0.75 m, latent 1.5 m)" in row["ddk"]["note"]
     )
-    assert "pose" not in row["wddk"]["note"]
+    assert "pose read-out chosen per horizon step (validation position RMSE 1 m, kinematic 1.25 m, latent 1.5 m)" in row["wddk"]["note"]
+
+    pose = _table_after(report, "## Pose read-out per horizon")
+    assert pose[0] == ["model", "0.2s", "0.4s", "1s", "how"]
+    by = {r[0]: r for r in pose[1:]}
+    assert by["ddk"][1:4] == ["kinematic"] * 3 and "for every step" in by["ddk"][4]
+    # wddk's horizons end at steps 10, 20, 50: kinematic, then latent (50 is past its 31 weights: the last one)
+    assert by["wddk"][1:4] == ["kinematic", "latent", "latent"] and "switches at 0.3 s to latent" in by["wddk"][4]
 
     ingest = _tables_after(report, "## Ingest quality")
     totals = dict((r[0], r[1]) for r in ingest[0][1:])
@@ -703,3 +715,30 @@ def test_a_plant_the_data_do_not_identify_is_skipped_by_track_and_said_by_the_re
     assert rows["track"][1] == "**skipped**" and "do not identify" in rows["track"][3]
     assert "## Closed-loop tracking: skipped" in md and "## Closed-loop tracking (paper Table IX layout)" not in md
     assert "## Comparison" in md  # the stages that worked are all there
+
+
+def test_the_pose_table_says_each_models_read_out_per_horizon() -> None:
+    """Issue 26 item 5: every model's pose source at each horizon: a blend with its weight at the horizon's last
+    step and where it starts to lean latent, the fixed read-outs, and the baselines (no choice: kinematic or direct)."""
+    from pipeline.artifacts.models import ModelSummary
+    from pipeline.report.models import pose_section
+
+    base = ModelSummary("m", "ddk", 16, 10, 1.0, 1, 1, None, "epochs", 1, 0.1, None)
+    w = [1.0, *np.linspace(0.9, 0.1, 500)]  # leans latent (< 0.5) from step 251 (5.02 s) on
+    infos = {
+        "ddk": dataclasses.replace(base, pose="auto", pose_weights=tuple(w)),
+        "ddk_paper": dataclasses.replace(base, kind="ddk_paper", pose="latent"),
+        "physics": dataclasses.replace(base, kind="physics"),
+        "edmdc": dataclasses.replace(base, kind="edmdc"),
+        "constant_velocity": dataclasses.replace(base, kind="constant_velocity"),
+    }
+    md = pose_section(infos, {"2s": 100, "4s": 200, "10s": 500})
+    table = [ln.strip("|").split("|") for ln in md.splitlines() if ln.startswith("|")]
+    rows = {c[0].strip(): [x.strip() for x in c] for c in table[2:]}
+    assert [x.strip() for x in table[0]] == ["model", "2s", "4s", "10s", "how"]
+    assert rows["ddk"][1:4] == [f"blend, kinematic weight {w[h]:.2f}" for h in (100, 200, 500)]
+    assert "leans latent (w < 0.5) from 5.02 s on" in rows["ddk"][4]
+    assert rows["ddk_paper"][1:4] == ["latent"] * 3 and rows["ddk_paper"][4] == "fixed by model.pose"
+    assert rows["physics"][1:4] == ["kinematic"] * 3 and "integrated" in rows["physics"][4]
+    assert rows["constant_velocity"][1:4] == ["kinematic"] * 3
+    assert rows["edmdc"][1:4] == ["direct"] * 3 and "lifted state" in rows["edmdc"][4]

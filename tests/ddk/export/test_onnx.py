@@ -93,3 +93,20 @@ def test_the_graph_names_its_inputs_outputs_and_channels(tmp_path: Path) -> None
     assert meta["ddk.states"] == '["x", "y", "yaw", "vx", "vy", "yaw_rate"]' and meta["ddk.pose"] == "kinematic"
     # float64 end to end, as KoopmanPredictor computes
     assert {i.type.tensor_type.elem_type for i in proto.graph.input} == {onnx.TensorProto.DOUBLE}
+
+
+@pytest.mark.parametrize("lean", ["kinematic", "latent"])
+def test_a_per_step_pose_model_exports_the_read_out_its_weights_lean_to(tmp_path: Path, lean: str) -> None:
+    """A step map cannot carry a per-step blend: it carries one read-out, named in its metadata, and rolls out as the
+    model's fixed view with that read-out (the oracle: `with_pose`), not as the per-step model."""
+    import onnx
+
+    w = np.r_[1.0, np.full(500, 0.8 if lean == "kinematic" else 0.2)]
+    model = load(tiny_koopman(tmp_path / "m", pose_weights=w))
+    path = export_onnx(model, tmp_path / "ddk.onnx")
+    assert {p.key: p.value for p in onnx.load(str(path)).metadata_props}["ddk.pose"] == lean
+    hist, controls = _windows(model.history)
+    want = model.with_pose(lean).predict(hist, controls[:, :50])  # type: ignore[arg-type]
+    got = _onnx_rollout(path, hist, controls[:, :50], model.config.K)
+    scale = np.abs(want).max(axis=1, keepdims=True)
+    assert np.all(np.abs(got - want) <= 1e-6 * scale)
