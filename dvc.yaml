@@ -135,6 +135,7 @@ stages:
         - ddk/frames.py
         - ddk/modelfile.py
         - ddk/normalise.py
+        - ddk/pose_readout.py
         - ddk/predictor.py
         - ddk/channels.py
         - pipeline/channels.py
@@ -202,6 +203,7 @@ stages:
       - ddk/model_config.py
       - ddk/modelfile.py
       - ddk/normalise.py
+      - ddk/pose_readout.py
       - ddk/predictor.py
       - ddk/registry.py
       - ddk/channels.py
@@ -260,6 +262,7 @@ stages:
         - ddk/model_config.py
         - ddk/modelfile.py
         - ddk/normalise.py
+        - ddk/pose_readout.py
         - ddk/predictor.py
         - ddk/registry.py
         - ddk/channels.py
@@ -311,6 +314,7 @@ stages:
         - ddk/model_config.py
         - ddk/modelfile.py
         - ddk/normalise.py
+        - ddk/pose_readout.py
         - ddk/predictor.py
         - ddk/registry.py
         - ddk/channels.py
@@ -389,6 +393,7 @@ stages:
         - ddk/mpc_problem.py
         - ddk/mpc_solver.py
         - ddk/normalise.py
+        - ddk/pose_readout.py
         - ddk/predictor.py
         - ddk/pure_pursuit.py
         - ddk/readout.py

@@ -23,7 +23,7 @@ from ddk.pose_readout import RULES, fit_weights, readout_at, switches
 from ddk.train import TrainConfig, validation_predictions
 from ddk.windows import WindowSampler
 from pipeline.artifacts.episodes import EpisodesFolder
-from pipeline.evaluate import load_windows, score_windows
+from pipeline.evaluate import load_windows, resample_counts, resampled_means, score_windows
 from pipeline.train import read_episodes
 
 
@@ -50,6 +50,7 @@ def main() -> None:
     hmax = max(args.horizons)
     ws = load_windows(ep, "test", hmax, base.history - 1)
     out: dict[str, dict[str, dict[str, float]]] = {}
+    pos: dict[str, dict[int, np.ndarray]] = {}  # per-window position RMSE (x, y together) at each horizon
     for name, p in views.items():
         err = np.concatenate(
             [
@@ -62,13 +63,25 @@ def main() -> None:
             f"{h * 0.02:g}s": {ch: float(np.mean(np.sqrt(np.mean(err[:, 1 : h + 1, j] ** 2, axis=1)))) for j, ch in enumerate(("x", "y", "yaw"))}
             for h in args.horizons
         }
+        pos[name] = {h: np.sqrt(np.mean(np.sum(err[:, 1 : h + 1, :2] ** 2, axis=-1), axis=1)) for h in args.horizons}
     print(f"test windows {len(ws.ids)}; validation windows {len(pred)}")
     print("| read-out | " + " | ".join(f"{h * 0.02:g} s x / y / yaw" for h in args.horizons) + " |")
     for name, by_h in out.items():
         print(f"| {name} | " + " | ".join(f"{c['x']:.4g} / {c['y']:.4g} / {c['yaw']:.4g}" for c in by_h.values()) + " |")
     for rule, w in fitted.items():
         at = ", ".join(f"{h * 0.02:g} s {readout_at(w, h)}" for h in args.horizons)
-        print(f"{rule}: {at}; switches at steps {switches(w)[:20]}; mean weight {w[1:].mean():.3f}")
+        sw = f"switches at steps {switches(w)}" if rule == "choose" else f"weight {w[1:].min():.3f} to {w[1:].max():.3f}"
+        print(f"{rule}: {at}; {sw}")
+    # the per-step read-outs against the kinematic one on the same windows: ratio of mean position RMSE, 95 %
+    # interval over 2000 window resamples (as the evaluate stage's intervals, unit = window)
+    counts = resample_counts(len(ws.ids), 2000, np.random.default_rng(0))
+    for name in (n for n in views if n.startswith("per_step")):
+        cells = []
+        for h in args.horizons:
+            ratio = resampled_means(pos[name][h], counts) / resampled_means(pos["kinematic"][h], counts)
+            lo, hi = np.percentile(ratio, [2.5, 97.5])
+            cells.append(f"{h * 0.02:g} s {pos[name][h].mean() / pos['kinematic'][h].mean():.4f} [{lo:.4f}, {hi:.4f}]")
+        print(f"{name} / kinematic, position RMSE: " + ", ".join(cells))
 
 
 if __name__ == "__main__":

@@ -79,10 +79,11 @@ class ModelConfig:
     canonical_frame: Bool = False
     # "kinematic": a prediction's pose (x, y, yaw) is the planar kinematics of its own predicted
     # velocities from the current pose (ddk.kinematics.integrate_pose), the velocities the latent
-    # model's read-out; "latent": the paper's, every state read from z; "auto": training picks the
-    # one with the lower position error on the validation windows (ddk.train.choose_pose) and the
-    # model file records the choice. Training is the same for all (the latent pose is trained as
-    # before); a model file without the key is "latent".
+    # model's read-out; "latent": the paper's, every state read from z; "auto": per prediction step a
+    # blend of the two whose weight is fitted on the validation windows (ddk.train.choose_pose,
+    # ddk.pose_readout), which the model file records (pose_readout): the kinematic pose where the
+    # velocities integrate to the logged pose, the latent where they do not. Training is the same for
+    # all (the latent pose is trained as before); a model file without the key is "latent".
     pose: Pose = "auto"
 
     def __post_init__(self) -> None:

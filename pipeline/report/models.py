@@ -158,7 +158,9 @@ def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
             tilt = f"leans latent (w < 0.5) from {(lean[-1] + 2) * DT:g} s on"
         return cells, f"blended per step, weights fitted on the validation windows: kinematic weight {inner.min():.2f} to {inner.max():.2f}, {tilt}"
     if i.pose in ("kinematic", "latent"):
-        how = "chosen on the validation windows for every step" if i.pose_choice is not None else "fixed by model.pose"
+        # the comparison variants keep the paper's pose whatever model.pose says (ddk.model_config.variant_config)
+        fixed = "fixed by model.pose" if i.kind == "ddk" else "the paper's, fixed by the variant"
+        how = "chosen on the validation windows for every step" if i.pose_choice is not None else fixed
         return [i.pose] * len(steps), how
     if i.pose == "auto":  # a file without weights predicts with the latent pose (ddk.model.KoopmanPredictor)
         return ["latent"] * len(steps), "model.pose auto without fitted weights: read from z"

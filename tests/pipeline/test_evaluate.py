@@ -225,6 +225,11 @@ def test_a_kinematic_pose_model_is_scored_with_its_latent_pose_beside_it(arcs: P
     assert list(off) == ["ddk", "ddk-subsystem"]
     paper = registry.load_model(tiny_koopman(tmp_path / "ddk_paper", kind="ddk_paper"))
     assert list(run_evaluate(arcs, {"ddk_paper": paper}, tmp_path / "ev3", CFG)) == ["ddk_paper", "ddk_paper-subsystem"]
+    # a pose read-out chosen per step (model.pose auto) gets the latent row too; at weight 0 everywhere it is that row
+    w = np.r_[1.0, np.zeros(600)]
+    per_step = registry.load_model(tiny_koopman(tmp_path / "ddk_auto", pose_weights=w))
+    auto = run_evaluate(arcs, {"ddk": per_step}, tmp_path / "ev4", CFG)
+    assert list(auto) == ["ddk", "ddk-latent_pose", "ddk-subsystem"] and auto["ddk"] == auto["ddk-latent_pose"]
 
 
 def test_scored_models_add_a_subsystem_only_where_the_model_has_one() -> None:

@@ -738,7 +738,7 @@ def test_the_pose_table_says_each_models_read_out_per_horizon() -> None:
     assert [x.strip() for x in table[0]] == ["model", "2s", "4s", "10s", "how"]
     assert rows["ddk"][1:4] == [f"blend, kinematic weight {w[h]:.2f}" for h in (100, 200, 500)]
     assert "leans latent (w < 0.5) from 5.02 s on" in rows["ddk"][4]
-    assert rows["ddk_paper"][1:4] == ["latent"] * 3 and rows["ddk_paper"][4] == "fixed by model.pose"
+    assert rows["ddk_paper"][1:4] == ["latent"] * 3 and rows["ddk_paper"][4] == "the paper's, fixed by the variant"
     assert rows["physics"][1:4] == ["kinematic"] * 3 and "integrated" in rows["physics"][4]
     assert rows["constant_velocity"][1:4] == ["kinematic"] * 3
     assert rows["edmdc"][1:4] == ["direct"] * 3 and "lifted state" in rows["edmdc"][4]
