@@ -229,7 +229,9 @@ def run_report(
         n_sub = sum(1 for _, parent in model_roles(metrics, summary.models).values() if parent is not None)
         n_pose = sum(1 for name in metrics if name.endswith(LATENT_POSE_SUFFIX))
         parts = [f"{n_sub} interpretable subsystem{'s' if n_sub > 1 else ''}"] if n_sub else []
-        parts += [f"{n_pose} kinematic- or per-step-pose model{'s' if n_pose > 1 else ''} with the pose read from z (`-latent_pose`)"] if n_pose else []
+        parts += (
+            [f"{n_pose} kinematic- or per-step-pose model{'s' if n_pose > 1 else ''} with the pose read from z (`-latent_pose`)"] if n_pose else []
+        )
         md.append(
             f"Open-loop multi-step prediction of {len(metrics)} models"
             + (f" (including {' and '.join(parts)})" if parts else "")
