@@ -151,3 +151,13 @@ def test_weights_need_pose_auto() -> None:
     net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"))
     with pytest.raises(ValueError, match=r"in \[0, 1\]"):
         KoopmanPredictor(net, norm, None, np.array([1.0, 1.5]))
+
+
+@pytest.mark.parametrize(("level", "flag"), [(0.8, 1), (0.2, 0)])
+def test_the_fmu_carries_the_read_out_the_weights_lean_to(tmp_path: Path, level: float, flag: int) -> None:
+    """The FMU's C step is a one-step map like the ONNX graph: it integrates the pose (DDK_POSE_KINEMATIC 1) for
+    weights that lean kinematic and reads it from z for weights that lean latent."""
+    from ddk.export.fmu import model_header
+
+    m = _view(tmp_path / "m", np.r_[1.0, np.full(50, level)])
+    assert f"#define DDK_POSE_KINEMATIC {flag}\n" in model_header(m, "guid")
