@@ -230,7 +230,9 @@ def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE) -> d
     rmse = {}
     for pose, p in (("latent", latent), ("kinematic", integrate_pose(latent)), ("per_step", read_pose(latent, weights))):
         rmse[pose] = float(np.sqrt(np.mean(np.sum((p[:, 1:, :2] - true[:, 1:, :2]) ** 2, axis=-1))))
-    return {"chosen": "per_step", "rule": rule, "position_rmse_m": rmse, "kinematic_weight": weights.tolist(), "switch_steps": switches(weights)}
+    out = {"chosen": "per_step", "rule": rule, "position_rmse_m": rmse, "kinematic_weight": weights.tolist()}
+    # a hard choice's switches are few; a blend's weight moves at every step, so it has none to list
+    return out | ({"switch_steps": switches(weights)} if rule == "choose" else {})
 
 
 def _train(

@@ -319,7 +319,8 @@ def test_pick_pose_takes_the_read_out_that_predicts_the_position_better() -> Non
     off[:, 1:, 0] += 0.3
     off[:, 1:, 1] += 0.4
     got = pick_pose(off, true)
-    assert got["chosen"] == "per_step" and got["kinematic_weight"] == [1.0] * 101 and got["switch_steps"] == []
+    assert got["chosen"] == "per_step" and got["kinematic_weight"] == [1.0] * 101 and "switch_steps" not in got
+    assert pick_pose(off, true, "choose")["switch_steps"] == []
     assert got["position_rmse_m"]["latent"] == pytest.approx(0.5, rel=1e-12)
     assert got["position_rmse_m"]["kinematic"] < 1e-12 and got["position_rmse_m"]["per_step"] < 1e-12
     slow = true.copy()
