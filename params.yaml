@@ -8,17 +8,21 @@ pipeline:
   synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
   csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
-  track: [suv]              # [suv] | [identified] (fitted to this car) | []
+  track: [suv]              # [suv] | [identified] (fitted) | []
 
 synth:
   seed: 7
   episodes: 20
   duration_s: 260           # per episode; ~60 km in all
   format: blf               # blf | asc | log | trc
-  dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
+  dt_sim: 0.002             # [s] RK4; splits 20 ms evenly
   workers: 2                # 1 = in-process
-  recording: production     # production | clean (docs/contracts.md)
-  ins_rate_hz: 50           # production: rate of the INS export [Hz]
+  recording: production     # production | clean
+  ins_rate_hz: 50           # [Hz] INS export rate
+  ins_lever_arm: [-1.4, 0.3]  # [m] INS fwd/left
+  vy_estimator: true        # vy lagged, biased
+  vx_scale_error: 0.01      # tyre radius
+  yaw_rate_bias: 0.003      # [rad/s] gyro bias
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
@@ -29,8 +33,8 @@ ingest:
   executor: local           # local | dask
   dask_address: null        # null = a local cluster
   backjump_s: 1.0           # a jump back this large starts a segment
-  allow_truncated: false    # truncated BLF: keep the readable part
-  on_bad_log: fail          # fail | skip (recorded in report.json)
+  allow_truncated: false    # truncated BLF: keep what reads
+  on_bad_log: fail          # fail | skip (in report.json)
 
 episodes:
   seed: 11

@@ -51,6 +51,7 @@ class SynthEpisode(Record):
     rejects: dict[str, dict[str, int]] | None = None
     ins_export: dict[str, Any] | None = None
     ins_clock_offset_s: float | None = None
+    sensor_errors: dict[str, Any] | None = None  # production: the drive's drawn sensor errors (pipeline/synth/sensor_errors.py)
 
 
 class SynthRecording(Record):

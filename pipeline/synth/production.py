@@ -41,6 +41,7 @@ from pipeline.channels import DT
 from pipeline.profile.geodesy import geodetic_from_local, heading_from_yaw
 from pipeline.synth import sensors
 from pipeline.synth.encode import crc8_j1850, encode
+from pipeline.synth.sensor_errors import SensorErrors, antenna_position, lagged
 from pipeline.synth.sensors import JITTER_S, REFERENCE_LAT, REFERENCE_LON, Episode, Frames
 
 BUSES = {"powertrain": 0, "radar": 1}  # bus name -> logger channel (python-can numbering)
@@ -265,10 +266,29 @@ class ProductionLog:
     rejects: dict[str, dict[str, int]]  # the oracle of ingest's report: message (or hex ID) -> reason -> frames
 
 
-def production_frames(db: Any, ep: Episode, t0: float, rng: np.random.Generator) -> ProductionLog:
+def _with_errors(name: str, signals: sensors.Signals, errors: SensorErrors) -> sensors.Signals:
+    """A message's signals with the drive's sensor errors: the ESC's yaw-rate bias, the tyre radius on its wheel speeds."""
+    bias_deg = float(np.rad2deg(errors.yaw_rate_bias))
+
+    def biased(ep: Episode, tau: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        values = signals(ep, tau, rng)
+        return {**values, "YawRate": values["YawRate"] + bias_deg}
+
+    def scaled(ep: Episode, tau: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        return {k: errors.vx_scale * v for k, v in signals(ep, tau, rng).items()}
+
+    if name == "ESC_Dynamics" and errors.yaw_rate_bias:
+        return biased
+    if name == "ESC_WheelSpeeds" and errors.vx_scale != 1.0:
+        return scaled
+    return signals
+
+
+def production_frames(db: Any, ep: Episode, t0: float, rng: np.random.Generator, errors: SensorErrors = SensorErrors()) -> ProductionLog:
     """Every frame of one drive's CAN log (both buses, both directions), time-sorted, with its fault list."""
     streams: list[_Stream] = []
     for name, (period, signals, counter, checksum) in POWERTRAIN.items():
+        signals = _with_errors(name, signals, errors)
         s = _dbc_stream(
             db, stream_key("powertrain", name, True), name, "powertrain", True, ep, t0, rng, period, signals, counter, checksum, name == "GW_NM"
         )
@@ -359,8 +379,17 @@ def boot_start(rng: np.random.Generator) -> int:
     return int(rng.integers(int(round(BOOT_MIN_S / DT)), int(round(BOOT_MAX_S / DT))))
 
 
-def ins_export(ep: Episode, t0: float, clock_us: int, rate_hz: float, rng: np.random.Generator) -> tuple[str, dict]:
-    """The GNSS/INS CSV of one drive and its facts (rows, time range on both clocks)."""
+def ins_export(
+    ep: Episode,
+    t0: float,
+    clock_us: int,
+    rate_hz: float,
+    rng: np.random.Generator,
+    errors: SensorErrors = SensorErrors(),
+    errors_rng: np.random.Generator | None = None,
+) -> tuple[str, dict]:
+    """The GNSS/INS CSV of one drive and its facts (rows, time range on both clocks), with the drive's sensor
+    errors (the lever arm, the vy estimator, the scale on VelForward; the estimator's noise from `errors_rng`)."""
     step_ms = int(round(1000.0 / rate_hz))
     lead = rng.uniform(*INS_LEAD_S, 2) * min(1.0, ep.duration / 12.0)  # a short drive keeps most of its INS
     t0_us = int(round(t0 * 1e6))
@@ -369,13 +398,19 @@ def ins_export(ep: Episode, t0: float, clock_us: int, rate_hz: float, rng: np.ra
     ms = np.arange(first_ms, last_ms + 1, step_ms, dtype=np.int64)
     tau = (ms * 1000 - clock_us - t0_us) / 1e6  # [s] since the CAN log's first frame
     n = tau.size
-    east = ep.out("x", tau) + rng.normal(0.0, 0.02, n)
-    north = ep.out("y", tau) + rng.normal(0.0, 0.02, n)
+    east, north = antenna_position(ep.out("x", tau), ep.out("y", tau), ep.out("yaw", tau), errors.lever_arm)
+    east = east + rng.normal(0.0, 0.02, n)
+    north = north + rng.normal(0.0, 0.02, n)
     lat, lon = geodetic_from_local(east, north, REFERENCE_LAT, REFERENCE_LON)
     yaw = ep.out("yaw", tau) + np.deg2rad(rng.normal(0.0, 0.05, n))
     heading = np.round(np.mod(np.rad2deg(heading_from_yaw(yaw, sensors.convergence_at(ep, tau))) + 180.0, 360.0) - 180.0, 3)  # from true north
     heading = np.where(heading >= 180.0, heading - 360.0, heading)  # [-180, 180) after rounding
-    vx, vy = ep.out("vx", tau) + rng.normal(0.0, 0.02, n), ep.out("vy", tau) + rng.normal(0.0, 0.02, n)
+    vx, vy = ep.out("vx", tau) + rng.normal(0.0, 0.02, n), lagged(ep, "vy", tau, errors.vy_lag_s) + rng.normal(0.0, 0.02, n)
+    vx = errors.vx_scale * vx
+    if errors.vy_lag_s > 0.0:
+        if errors_rng is None:
+            raise ValueError("ins_export: a vy estimator needs errors_rng for its noise")
+        vy = errors.vy_scale * vy + errors.vy_bias + errors_rng.normal(0.0, errors.vy_noise, n)
     cols = [
         [f"{m // 1000}.{m % 1000:03d}" for m in ms.tolist()],
         [f"{v:.9f}" for v in lat.tolist()],

@@ -14,11 +14,11 @@ import cantools
 import numpy as np
 import pyarrow as pa
 
-from ddk.config import NonNegativeInt, Number, PositiveFloat, PositiveInt, config
+from ddk.config import Bool, FiniteFloat, Length, NonNegativeInt, Number, PositiveFloat, PositiveInt, config
 from pipeline.artifacts import synth as artifact
 from pipeline.channels import DT
 from pipeline.errors import ConfigError
-from pipeline.synth import production
+from pipeline.synth import production, sensor_errors
 from pipeline.synth.logs import write_log
 from pipeline.synth.sensors import Episode, bus_frames
 from pipeline.synth.simulate import simulate
@@ -31,7 +31,7 @@ PROFILE_PATH = PACKAGE_DIR / "suv_profile.yaml"
 PRODUCTION_DBC_PATH = PACKAGE_DIR / "suv_production.dbc"
 PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
 RECORDINGS = ("clean", "production")
-PRODUCTION_ONLY = ("ins_rate_hz",)  # config keys a clean recording.json leaves out (it stays as it was before them)
+PRODUCTION_ONLY = ("ins_rate_hz", "ins_lever_arm", "vy_estimator", "vx_scale_error", "yaw_rate_bias")  # config keys a clean recording.json leaves out (it stays as it was before them)
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
 TRUTH_COLUMNS = artifact.TRUTH_COLUMNS
 
@@ -50,6 +50,12 @@ class SynthConfig:
     workers: PositiveInt = 2  # processes writing logs (1 = in-process)
     recording: Literal["clean", "production"] = "production"  # production: as a real car logs | clean (pipeline/synth/production.py)
     ins_rate_hz: Annotated[float, Number(gt=0)] = 50.0  # [Hz] production: rate of the INS export
+    # production: the sensors that disagree (pipeline/synth/sensor_errors.py); each switched off by its zero / false
+    # The INS on the boot floor, just ahead of the rear axle (lr = 1.55 m) and off the centre line, as test cars carry it.
+    ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (-1.4, 0.3)  # [m] body frame: forward, left
+    vy_estimator: Bool = True  # vy from an estimator: lagged, scaled, biased, noisy
+    vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.01  # tyre radius: wheel speeds and vx read 1 + this times the truth
+    yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.003  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
 
     def __post_init__(self) -> None:
         step_ms = 1000.0 / self.ins_rate_hz
@@ -91,21 +97,23 @@ def _truth_table(rec: np.ndarray, cmd: np.ndarray, k0: int, meta: dict) -> pa.Ta
 
 def _write_production_episode(job: tuple) -> dict:
     """One production drive: logs/<drive>/<drive>.<fmt> (both buses) + <drive>_ins.csv, truth on the CAN clock."""
-    _, i, rec, cmd, seed, fmt, out_dir, params, ins_rate_hz = job
+    _, i, rec, cmd, seed, fmt, out_dir, params, ins_rate_hz, effects = job
     name = episode_name(i)
     out_dir = Path(out_dir)
     rng = np.random.default_rng([seed, i, 2])
+    errors_rng = np.random.default_rng([seed, i, 3])  # its own stream: the recording's others stay as they were
+    errors = sensor_errors.draw(*effects, errors_rng)
     k0 = production.boot_start(rng)
     t0 = k0 * DT
     db = cantools.database.load_file(str(PRODUCTION_DBC_PATH))
     ep = Episode(rec, cmd, params)
-    log = production.production_frames(db, ep, t0, rng)
+    log = production.production_frames(db, ep, t0, rng, errors)
     drive = out_dir / "logs" / name
     drive.mkdir(parents=True)
     log_path = drive / f"{name}.{fmt}"
     write_log(log.frames, log_path, fmt)
     clock = production.ins_clock(EPOCH0 + (seed % 1000) * 86400 + i * 3600, rng)
-    text, ins = production.ins_export(ep, t0, clock, ins_rate_hz, rng)
+    text, ins = production.ins_export(ep, t0, clock, ins_rate_hz, rng, errors, errors_rng)
     ins_path = drive / f"{name}_ins.csv"
     ins_path.write_text(text)
     meta = {"episode": name, "drive": f"logs/{name}", "longitudinal": "pedal", "clock": "CAN boot clock", "kind": "ground truth (tests/oracles only)"}
@@ -130,6 +138,7 @@ def _write_production_episode(job: tuple) -> dict:
         "rejects": log.rejects,
         "ins_export": ins,
         "ins_clock_offset_s": ins["clock_offset_s"],
+        "sensor_errors": errors.as_dict(),
     }
 
 
@@ -182,7 +191,8 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
             (tmp / sub).mkdir()
         shutil.copyfile(dbc, tmp / dbc.name)
         shutil.copyfile(profile, tmp / profile.name)
-        extra = (float(config.ins_rate_hz),) if config.recording == "production" else ()
+        effects = (config.ins_lever_arm, config.vy_estimator, float(config.vx_scale_error), float(config.yaw_rate_bias))
+        extra = (float(config.ins_rate_hz), effects) if config.recording == "production" else ()
         jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(tmp), params, *extra) for i in range(config.episodes)]
         entries = _write_episodes(jobs, config.workers, progress)
         recording = _recording(config, params, dbc, profile, entries)
