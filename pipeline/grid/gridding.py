@@ -26,7 +26,10 @@ Rules (docs/contracts.md):
 - a compass heading (`compass_heading_deg`, clockwise from true north) with x/y
   from latitude/longitude becomes map yaw on the grid: the meridian convergence
   at the row's x/y is added (`pipeline.profile.geodesy`), since the heading's and
-  the position's messages need not share sample times.
+  the position's messages need not share sample times;
+- where the profile declares `position_lever_arm` (x/y measured at a point
+  away from the reference point, an INS or GNSS antenna), that arm turned by
+  the row's yaw is taken off x/y, on the grid for the same reason.
 
 Samples pushed later must not be earlier than any pushed before (screening
 rejects out-of-order frames; a new time base is a new epoch: `new_epoch`).
@@ -265,6 +268,8 @@ class Gridder:
             self.stats.valid[ch.spec.name] += int(valid.sum())
         if self._true_north is not None and ok.any():
             self._to_grid_north(values, ok)
+        if self.profile.position_lever_arm is not None and ok.any():
+            self._to_reference_point(values, ok, self.profile.position_lever_arm)
         self.stats.grid_points += len(k)
         self._k_done = int(k[-1])
         self._trim(k)
@@ -300,6 +305,17 @@ class Gridder:
         east = (values[ok, ix] - x_spec.offset) / x_spec.scale
         north = (values[ok, iy] - y_spec.offset) / y_spec.scale
         values[ok, self._iyaw] += convergence_at_local(east, north, *self.reference)
+
+    def _to_reference_point(self, values: np.ndarray, ok: np.ndarray, arm: tuple[float, float]) -> None:
+        """x/y measured at the lever arm -> the reference point's, in place on the valid rows: - the arm turned by yaw.
+
+        After the yaw is the map's (grid north): x/y are map east/north, so the arm turns with the map yaw."""
+        ix, iy = self.names.index("x"), self.names.index("y")
+        fwd, left = arm
+        yaw = values[ok, self._iyaw]
+        c, s = np.cos(yaw), np.sin(yaw)
+        values[ok, ix] -= c * fwd - s * left
+        values[ok, iy] -= s * fwd + c * left
 
     def _rows(self, k: np.ndarray, values: np.ndarray) -> GridRows:
         """Segments and the per-segment yaw shift of the valid rows (carried across calls)."""

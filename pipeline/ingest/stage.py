@@ -57,7 +57,9 @@ _P = ParamSpec("_P")
 _T = TypeVar("_T")
 
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
-SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone"})
+SUPPORTED_FEATURES: frozenset[str] = frozenset(
+    {"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm"}
+)
 
 
 @config(section="ingest")

@@ -199,6 +199,7 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
         transmitted=f.transmitted,
         messages=rules,
         time_zone=f.time_zone,
+        position_lever_arm=None if f.position_lever_arm is None else (f.position_lever_arm.forward, f.position_lever_arm.left),
         path=str(path),
     )
 

@@ -80,7 +80,7 @@ class MessageRules:
 
 
 # Features of schema v2 a consumer may not implement yet: it must refuse a profile that uses one (`refuse_unsupported`).
-FEATURES = ("buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone")
+FEATURES = ("buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm")
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,7 @@ class VehicleProfile:
     transmitted: bool = False
     messages: Mapping[str, MessageRules] = field(default_factory=dict)
     time_zone: str | None = None  # as written; None: UTC
+    position_lever_arm: tuple[float, float] | None = None  # [m] (forward, left) of the point x/y are measured at; None: as logged
     path: str = ""
 
     # -- the car
@@ -192,6 +193,8 @@ class VehicleProfile:
             out.add("clock_offset")
         if self.time_zone is not None:
             out.add("time_zone")
+        if self.position_lever_arm is not None:
+            out.add("position_lever_arm")
         return out
 
     def refuse_unsupported(self, supported: set[str] | frozenset[str], consumer: str) -> None:

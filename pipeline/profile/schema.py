@@ -55,6 +55,13 @@ class VehicleParams(_Model):
         return None if self.lf is None or self.lr is None else self.lf + self.lr
 
 
+class LeverArm(_Model):
+    """Where the position (x, y) is measured: a point on the car, in the body frame from its reference point."""
+
+    forward: Finite = Field(description="[m] ahead of the reference point")
+    left: Finite = Field(description="[m] left of the reference point")
+
+
 class LatLon(_Model):
     lat: Annotated[Finite, Field(ge=-90, le=90)]
     lon: Annotated[Finite, Field(ge=-180, le=180)]
@@ -160,6 +167,9 @@ class ProfileFile(_Model):
     vehicle: VehicleParams | None = None
     gap: Positive = Field(0.1, description="[s] a required message silent for longer splits a segment")
     reference: Literal["first_fix"] | LatLon = "first_fix"
+    position_lever_arm: LeverArm | None = Field(
+        None, description="where x/y are measured (a GNSS antenna, an INS); ingest moves them to the reference point. Default: as logged"
+    )
     time_zone: Name | None = Field(None, description="IANA zone of ASC header dates (default UTC, never the machine's)")
     buses: dict[Name, BusChannel | list[BusChannel]] | None = Field(None, description="bus name -> channel(s) as python-can reports them")
     default_bus: Name | None = None

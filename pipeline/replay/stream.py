@@ -61,7 +61,8 @@ __all__ = [
 ]
 
 # The v2 profile features streaming implements; a profile that uses another is refused.
-SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "time_zone"})
+# (position_lever_arm: the Gridder, shared with batch ingest, applies it.)
+SUPPORTED_FEATURES: frozenset[str] = frozenset({"buses", "transmitted", "checksum", "counter", "time_zone", "position_lever_arm"})
 
 # ---------------------------------------------------------------- latency
 

@@ -26,6 +26,7 @@ drive's values (`sensor_errors`).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter
@@ -34,6 +35,8 @@ from pipeline.synth.sensors import Episode
 from pipeline.synth.simulate import REC_DT
 from pipeline.synth.vehicle import OUTPUTS
 
+# The `synth` keys that switch every effect off: the production recording as it was before them, byte for byte.
+SWITCHED_OFF: dict[str, Any] = {"ins_lever_arm": (0.0, 0.0), "vy_estimator": False, "vx_scale_error": 0.0, "yaw_rate_bias": 0.0}
 VY_LAG_S = 0.15  # [s] the estimator's time constant: a vehicle-state observer's lag of tens to a few hundred ms
 VY_NOISE = 0.04  # [m/s] white noise the estimator adds to the INS's own 0.02 m/s
 VY_SCALE = (0.93, 0.97)  # the estimator's gain, drawn per drive: a tyre model a little too stiff under-reads slip
@@ -93,4 +96,3 @@ def lagged(ep: Episode, name: str, tau: np.ndarray, lag_s: float) -> np.ndarray:
     b = [(1.0 - a) / 2.0, (1.0 - a) / 2.0]
     y, _ = lfilter(b, [1.0, -a], u, zi=[(b[1] + a) * u[0]])  # the settled state: y = u = u[0]
     return np.interp(tau / REC_DT, np.arange(u.size), y)
-

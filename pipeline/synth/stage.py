@@ -31,7 +31,8 @@ PROFILE_PATH = PACKAGE_DIR / "suv_profile.yaml"
 PRODUCTION_DBC_PATH = PACKAGE_DIR / "suv_production.dbc"
 PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
 RECORDINGS = ("clean", "production")
-PRODUCTION_ONLY = ("ins_rate_hz", "ins_lever_arm", "vy_estimator", "vx_scale_error", "yaw_rate_bias")  # config keys a clean recording.json leaves out (it stays as it was before them)
+# config keys a clean recording.json leaves out (it stays as it was before them)
+PRODUCTION_ONLY = ("ins_rate_hz", "ins_lever_arm", "vy_estimator", "vx_scale_error", "yaw_rate_bias")
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
 TRUTH_COLUMNS = artifact.TRUTH_COLUMNS
 
@@ -102,7 +103,8 @@ def _write_production_episode(job: tuple) -> dict:
     out_dir = Path(out_dir)
     rng = np.random.default_rng([seed, i, 2])
     errors_rng = np.random.default_rng([seed, i, 3])  # its own stream: the recording's others stay as they were
-    errors = sensor_errors.draw(*effects, errors_rng)
+    lever_arm, vy_estimator, vx_scale_error, yaw_rate_bias = effects
+    errors = sensor_errors.draw(lever_arm, vy_estimator, vx_scale_error, yaw_rate_bias, errors_rng)
     k0 = production.boot_start(rng)
     t0 = k0 * DT
     db = cantools.database.load_file(str(PRODUCTION_DBC_PATH))

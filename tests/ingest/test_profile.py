@@ -160,7 +160,8 @@ def test_contracts_example_resolves():
     assert prof.bus_of("ESC_Dynamics") == "powertrain" and prof.bus_of("SAS_Status") == "powertrain"
     assert prof.messages["ESC_Dynamics"].checksum == "crc8_sae_j1850"
     assert prof.can_signals()["ESC_Dynamics"] == ("YawRate", "ESC_Checksum", "ESC_Counter")
-    assert prof.features() == {"buses", "checksum", "counter", "several_sources", "clock_offset", "time_zone"}
+    assert prof.features() == {"buses", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm"}
+    assert prof.position_lever_arm == (-1.4, 0.3)
     assert prof.vehicle.wheelbase == pytest.approx(2.9) and prof.need("mass", "test") == 2100.0
     assert prof.required_groups()[:2] == ["ins", "ESC_WheelSpeeds"] or "ins" in prof.required_groups()
 

@@ -27,6 +27,7 @@ from pipeline.decode.screening import screen_frames
 from pipeline.ingest.sources import plan_of, profile_of
 from pipeline.ingest.stage import IngestConfig, run_ingest
 from pipeline.readers import read_can_log
+from pipeline.synth.sensor_errors import SWITCHED_OFF
 from pipeline.synth.stage import SynthConfig, run_synth
 
 DEG = np.pi / 180
@@ -62,7 +63,9 @@ def ingested(tmp_path_factory):
     out: dict[str, tuple[Path, dict, dict]] = {}
     for fmt in FORMATS:
         d = tmp_path_factory.mktemp(f"prod_{fmt}")
-        manifest = run_synth(SynthConfig(seed=5, episodes=1, duration_s=40.0, format=fmt, workers=1, recording="production"), d)
+        # the sensors that disagree switched off: the truth within the noise (tests/ingest/test_synth_sensor_errors.py has them on)
+        cfg = SynthConfig(seed=5, episodes=1, duration_s=40.0, format=fmt, workers=1, recording="production", **SWITCHED_OFF)
+        manifest = run_synth(cfg, d)
         report = run_ingest([d / "logs"], d / "suv_production.dbc", d / "suv_production_profile.yaml", d / "out", IngestConfig(workers=1))
         out[fmt] = (d, manifest, report)
         if fmt == "blf":

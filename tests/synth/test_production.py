@@ -24,13 +24,15 @@ import yaml
 from pipeline.channels import DT
 from pipeline.profile.geodesy import convergence, local_from_geodetic, yaw_from_heading
 from pipeline.synth import SynthConfig, run_synth
+from pipeline.synth.sensor_errors import SWITCHED_OFF
 from pipeline.synth.sensors import REFERENCE_LAT, REFERENCE_LON
 from pipeline.synth.stage import PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH, PROFILE_PATH
 from pipeline.synth.vehicle import VehicleParams
 
 Format = Literal["blf", "asc", "log", "trc"]
 FORMATS: tuple[Format, ...] = ("blf", "asc", "log", "trc")
-SMALL: dict[str, Any] = dict(seed=4, episodes=1, duration_s=16.0, workers=1, recording="production")
+# the sensors that disagree switched off: the INS export on the truth within its noise (tests/ingest/test_synth_sensor_errors.py has them on)
+SMALL: dict[str, Any] = dict(seed=4, episodes=1, duration_s=16.0, workers=1, recording="production", **SWITCHED_OFF)
 CHECKED = {"SAS_Status": "crc", "ESC_Dynamics": "crc", "Pedal_Status": "add", "Brake_Status": "add", "ADAS_Cmd": "crc"}
 DB = cast(cantools.database.can.Database, cantools.database.load_file(str(PRODUCTION_DBC_PATH)))  # a DBC (load_file's type also allows a CDD)
 
@@ -272,7 +274,18 @@ def test_a_production_run_replaces_a_clean_one(tmp_path: Path) -> None:
     assert (tmp_path / "logs" / "suv_000" / "suv_000.log").is_file()
 
 
-@pytest.mark.parametrize("bad", [{"recording": "dirty"}, {"ins_rate_hz": 33.0}, {"ins_rate_hz": 0}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"recording": "dirty"},
+        {"ins_rate_hz": 33.0},
+        {"ins_rate_hz": 0},
+        {"ins_lever_arm": (1.0, 0.0, 0.5)},
+        {"vy_estimator": "yes"},
+        {"vx_scale_error": 0.5},
+        {"yaw_rate_bias": -0.001},
+    ],
+)
 def test_config_rejects(bad: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(bad))):
         SynthConfig(**bad)
