@@ -5,7 +5,7 @@ recording's sensors that disagree (pipeline/synth/sensor_errors.py). For each se
 effect on, and each effect alone) it writes the production recording through the synth stage, ingests it through
 the ingest stage, and in windows of every segment (one starting every `--stride-s`) integrates the logged vx, vy
 and yaw rate from the window's first logged pose (`ddk.kinematics.integrate_pose`, as the kinematic read-out does)
-and compares with the logged pose at 2 s and 10 s: RMS over the windows of the position error (|dp|), of its
+and compares with the logged pose at 2 s and 10 s: RMS over the windows of the position error (dp), of its
 along- and across-track parts (in the window's first heading) and of the yaw error. The `truth` row does the same
 on the simulator's own states (the integration's floor).
 
@@ -94,7 +94,7 @@ def main() -> None:
                 truth = [synth.truth(e).to_pandas() for e in synth.recording.episodes]
                 rows["truth"] = drift(truth, stride)
     print(f"{args.episodes} x {args.duration:g} s, seed {args.seed}, windows every {args.stride_s:g} s; RMS of integrated - logged pose")
-    head = " | ".join(f"{h:g} s |p| / along / across [m] / yaw [mrad]" for h in HORIZONS_S)
+    head = " | ".join(f"{h:g} s: dp / along / across [m], yaw [mrad]" for h in HORIZONS_S)
     print(f"| setting | {head} |\n|---|" + "---|" * len(HORIZONS_S))
     for name in ("truth", *SETTINGS):
         r = rows[name]
