@@ -7,6 +7,12 @@ plus understeer feed-forward and a speed controller with feed-forward of the
 resistances, updating its commands every 20 ms, with a reaction lag, rate
 limits and band-limited dither on both commands so that the data excite the
 dynamics enough for identification.
+
+Some drives also carry steering excitation, as vehicle-dynamics test drives record it: an
+amplitude-modulated random step sequence (APRBS: steps held 0.3-2.5 s, ISO 7401-style step
+steers among them) added to the driver's steering. The driver still steers the route around
+it, but the excitation does not answer the state, so the data identify the steering's own
+effect and not only the driver's closed loop (docs/2026-12-23-excitation.md).
 """
 
 from __future__ import annotations
@@ -20,6 +26,13 @@ from pipeline.synth.vehicle import G, VehicleParams
 
 DS = 0.5  # [m] route sampling step
 _SMOOTH_M = 6.0  # [m] curvature smoothing window: clothoid-like transitions
+# Excitation: the lateral acceleration the excitation and the route may ask for together stays
+# inside the tyres' linear range (peak mu 0.9, about 8.8 m/s^2; linear to about 0.4 g).
+EXCITE_LINEAR_ACCEL = 4.0  # [m/s^2]
+EXCITE_MAX_WHEEL = 1.5  # [rad] steering wheel: bounds the step at low speed, well inside the 8.3 rad rack
+EXCITE_HOLD_S = (0.3, 2.5)  # [s] step hold times: 0.06-1.7 Hz, around the yaw mode
+EXCITE_V_ON = (4.0, 6.0)  # [m/s] faded in over this speed band: no excitation when manoeuvring slowly
+EXCITE_ZERO_SHARE = 0.3  # share of holds at zero: steps out of straight-ahead as well as between levels
 
 
 @dataclass(frozen=True)
@@ -137,6 +150,30 @@ def make_route(rng: np.random.Generator, length_m: float, x0: float, y0: float, 
     return Route(x, y, heading, k, v_limit, v_plan, np.array(stop_at, dtype=np.int64), np.array(dwell), tuple(labels))
 
 
+def excitation_schedule(rng: np.random.Generator, steps: int, dt: float = DT) -> np.ndarray:
+    """(steps,) excitation levels in [-1, 1], one per driver update: piecewise constant, held
+    EXCITE_HOLD_S, a share EXCITE_ZERO_SHARE at zero, the others uniform (an APRBS)."""
+    out = np.empty(steps)
+    k = 0
+    while k < steps:
+        n = max(int(round(rng.uniform(*EXCITE_HOLD_S) / dt)), 1)
+        level = 0.0 if rng.random() < EXCITE_ZERO_SHARE else float(rng.uniform(-1.0, 1.0))
+        out[k : k + n] = level
+        k += n
+    return out
+
+
+def excitation_wheel(level: np.ndarray, accel: float, v: np.ndarray, route_accel: np.ndarray, params: VehicleParams) -> np.ndarray:
+    """Steering-wheel offset [rad] of an excitation `level` in [-1, 1] sized to `accel` [m/s^2] of steady-state
+    lateral acceleration at speed v (the linear bicycle: a_y = v^2 delta / (L + K v^2)), less what the route
+    already asks (route_accel), faded in over EXCITE_V_ON and bounded by EXCITE_MAX_WHEEL."""
+    room = np.clip(EXCITE_LINEAR_ACCEL - route_accel, 0.0, accel)
+    vv = np.maximum(v, 1.0)
+    wheel = params.steering_ratio * room * (params.wheelbase + params.understeer_gradient() * vv**2) / vv**2
+    fade = np.clip((v - EXCITE_V_ON[0]) / (EXCITE_V_ON[1] - EXCITE_V_ON[0]), 0.0, 1.0)
+    return level * fade * np.minimum(wheel, EXCITE_MAX_WHEEL)
+
+
 @dataclass
 class DriverState:
     """What the vectorised driver carries from one 20 ms update to the next (arrays over episodes)."""
@@ -154,7 +191,17 @@ class DriverState:
 class Driver:
     """A vectorised human-like driver for many episodes, each on its own `Route`."""
 
-    def __init__(self, routes: list[Route], params: VehicleParams, rng: np.random.Generator, dt: float = DT) -> None:
+    def __init__(
+        self,
+        routes: list[Route],
+        params: VehicleParams,
+        rng: np.random.Generator,
+        dt: float = DT,
+        excitation: np.ndarray | None = None,
+        excitation_accel: float = 0.0,
+    ) -> None:
+        """`excitation`: (episodes, steps) levels in [-1, 1] (`excitation_schedule`, zeros for a drive without),
+        sized to `excitation_accel` [m/s^2]; None or 0 = none."""
         self.p = params
         self.dt = dt
         n = len(routes)
@@ -168,7 +215,10 @@ class Driver:
                 out[i, a.size :] = a[-1]
             return out
 
-        self.px, self.py, self.pv = pad("x"), pad("y"), pad("v_plan")
+        self.px, self.py, self.pv, self.pk = pad("x"), pad("y"), pad("v_plan"), pad("curvature")
+        self.excitation = excitation if excitation is not None and excitation_accel > 0.0 else None
+        self.excitation_accel = excitation_accel
+        self._k = 0  # driver updates so far: the excitation's index
         self.length = np.array([r.x.size for r in routes])
         n_stops = max(r.stops.size for r in routes)
         self.stops = np.full((n, n_stops + 1), 10**9, dtype=np.int64)
@@ -212,6 +262,10 @@ class Driver:
         t = st.t + dt
         dith = np.sum(self._amp * np.sin(2 * np.pi * self._f * t + self._ph), axis=2)  # (N, 2)
         sw = sw + dith[:, 0] * np.clip(v / 5.0, 0.0, 1.0) * p.steering_ratio * 0.1
+        if self.excitation is not None:
+            level = self.excitation[:, min(self._k, self.excitation.shape[1] - 1)]
+            sw = sw + excitation_wheel(level, self.excitation_accel, v, v**2 * np.abs(self.pk[rows, st.idx]), p)
+        self._k += 1
         sw_max = p.max_steering_wheel * 0.98
         sw = st.sw + 0.5 * (sw - st.sw)  # smooth hands (first order, tau ~ 20 ms)
         rate = 12.0 * dt  # [rad/s] hand speed limit (~700 deg/s)

@@ -8,10 +8,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.synth.driver import Driver, Route, make_route
+from pipeline.synth.driver import Driver, Route, excitation_schedule, make_route
 from pipeline.synth.vehicle import N_OUT, N_STATE, VehicleParams, record_now, simulate_interval
 
 REC_DT = 0.01  # [s] output recording step: every sensor period is a multiple of it
+# Every third drive (1, 4, 7, ...) is an excitation drive, as a test campaign mixes test-track sessions
+# into normal driving. The others are byte-identical to a run without excitation (its own seeded
+# stream), and with the default split (episodes.seed 11) the test logs suv_002, suv_006, suv_017 are
+# none of them: the tracking references and the test cells stay normal driving.
+EXCITE_EVERY, EXCITE_FIRST = 3, 1
+
+
+def excited(episode: int) -> bool:
+    """Whether drive `episode` carries steering excitation (when synth.excitation > 0)."""
+    return episode % EXCITE_EVERY == EXCITE_FIRST
 
 
 @dataclass(frozen=True)
@@ -30,8 +40,10 @@ def simulate(
     dt_sim: float = 0.002,
     params: VehicleParams | None = None,
     progress: Callable[[float], None] | None = None,
+    excitation: float = 0.0,
 ) -> Simulation:
-    """Drive `n_episodes` seeded routes for `duration_s` each; all episodes step together."""
+    """Drive `n_episodes` seeded routes for `duration_s` each; all episodes step together. `excitation` [m/s^2]
+    sizes the steering excitation of the `excited` drives (0 = none)."""
     p = params or VehicleParams()
     n_sub = int(round(DT / dt_sim))
     if n_sub < 2 or abs(n_sub * dt_sim - DT) > 1e-12 or n_sub % 2:
@@ -46,7 +58,11 @@ def simulate(
         h0 = rng.uniform(-np.pi + 0.1, np.pi / 2 - 0.1)
         routes.append(make_route(rng, 28.0 * duration_s + 200.0, x0, y0, h0))
         starts[e, :3] = (x0, y0, h0)
-    driver = Driver(routes, p, np.random.default_rng([seed, 10**6]))
+    schedule = np.zeros((n_episodes, steps))
+    for e in range(n_episodes):
+        if excitation > 0.0 and excited(e):
+            schedule[e] = excitation_schedule(np.random.default_rng([seed, e, 3]), steps)
+    driver = Driver(routes, p, np.random.default_rng([seed, 10**6]), excitation=schedule, excitation_accel=excitation)
     pa = p.as_array()
     rec = np.empty((n_episodes, 2 * steps + 1, N_OUT))
     cmd = np.zeros((n_episodes, steps + 1, 2))

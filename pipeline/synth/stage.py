@@ -21,7 +21,7 @@ from pipeline.errors import ConfigError
 from pipeline.synth import production
 from pipeline.synth.logs import write_log
 from pipeline.synth.sensors import Episode, bus_frames
-from pipeline.synth.simulate import simulate
+from pipeline.synth.simulate import excited, simulate
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.workers import process_pool
 
@@ -50,6 +50,7 @@ class SynthConfig:
     workers: PositiveInt = 2  # processes writing logs (1 = in-process)
     recording: Literal["clean", "production"] = "production"  # production: as a real car logs | clean (pipeline/synth/production.py)
     ins_rate_hz: Annotated[float, Number(gt=0)] = 50.0  # [Hz] production: rate of the INS export
+    excitation: Annotated[float, Number(ge=0.0, le=4.0)] = 0.0  # [m/s^2] steering excitation of every third drive (0 = off)
 
     def __post_init__(self) -> None:
         step_ms = 1000.0 / self.ins_rate_hz
@@ -174,7 +175,7 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
     params = VehicleParams()
     dbc, profile = (DBC_PATH, PROFILE_PATH) if config.recording == "clean" else (PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH)
     sim_progress = (lambda f: progress("simulate", f)) if progress else None
-    sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress)
+    sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress, float(config.excitation))
     # The folder is written whole, so nothing of an earlier run (more episodes, the other recording) survives.
     with artifact.writer(out_dir) as w:
         tmp = w.path
@@ -215,10 +216,13 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
     for e in entries:
         for k, v in e["frames"].items():
             totals[k] = totals.get(k, 0) + v
+    excited_drives = [e["name"] for i, e in enumerate(entries) if config.excitation > 0.0 and excited(i)]
+    # With no drive excited the drives are what they were before excitation existed, and so is recording.json.
+    left_out = ("workers",) if excited_drives else ("workers", "excitation")
     return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {
-            k: v for k, v in asdict(config).items() if k != "workers" and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
+            k: v for k, v in asdict(config).items() if k not in left_out and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
         },
         "vehicle": asdict(params),
         "dbc": dbc.name,
@@ -226,6 +230,7 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
         "format": config.format,
         "seed": config.seed,
         "episodes": entries,
+        **({"excited_drives": excited_drives} if excited_drives else {}),  # steering excitation (pipeline/synth/simulate.py)
         "total_km": round(sum(e["km"] for e in entries), 3),
         "total_duration_s": round(sum(e["duration_s"] for e in entries), 3),
         "frames": totals,
