@@ -19,6 +19,7 @@ synth:
   workers: 2                # 1 = in-process
   recording: production     # production | clean (docs/contracts.md)
   ins_rate_hz: 50           # production: rate of the INS export [Hz]
+  excitation: 2.0           # [m/s^2] steering steps, every 3rd drive; 0 = off
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file

@@ -222,7 +222,9 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
     return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {
-            k: v for k, v in asdict(config).items() if k not in left_out and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
+            k: v
+            for k, v in asdict(config).items()
+            if k not in left_out and not (config.recording == "clean" and k in ("recording", *PRODUCTION_ONLY))
         },
         "vehicle": asdict(params),
         "dbc": dbc.name,

@@ -33,7 +33,11 @@ def _steering(folder: Path, episode: str) -> tuple[np.ndarray, np.ndarray]:
     db = cantools.database.load_file(str(folder / "suv.dbc"))
     assert isinstance(db, cantools.database.can.Database)
     sas = db.get_message_by_name("SAS_Status")
-    rows = [(m.timestamp, sas.decode(bytes(m.data))["SteeringWheelAngle"]) for m in can.LogReader(str(folder / "logs" / f"{episode}.blf")) if m.arbitration_id == sas.frame_id]
+    rows = [
+        (m.timestamp, sas.decode(bytes(m.data))["SteeringWheelAngle"])
+        for m in can.LogReader(str(folder / "logs" / f"{episode}.blf"))
+        if m.arbitration_id == sas.frame_id
+    ]
     t, deg = np.array(rows).T
     return t, np.deg2rad(deg)
 
