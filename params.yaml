@@ -1,14 +1,14 @@
-# One section per stage; why: docs/tuning.md.
+# A section per stage; why: docs/tuning.md.
 models:
   koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
   baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME
 
-# Stages the data call for; `ddk init` writes it.
+# Stages for the data; `ddk init` writes it.
 pipeline:
   synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
   csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
-  track: [suv]              # [suv] | [identified] (fitted to this car) | []
+  track: [suv]              # [suv] | [identified] (fitted) | []
 
 synth:
   seed: 7
@@ -19,7 +19,7 @@ synth:
   workers: 2                # 1 = in-process
   recording: production     # production | clean (docs/contracts.md)
   ins_rate_hz: 50           # production: rate of the INS export [Hz]
-  excitation: 2.0           # [m/s^2] steering steps, every 3rd drive; 0 = off
+  excitation: 0.0           # [m/s^2] steer steps, 3rd drives
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
@@ -29,7 +29,7 @@ ingest:
   workers: 2                # 1 = in-process
   executor: local           # local | dask
   dask_address: null        # null = a local cluster
-  backjump_s: 1.0           # a jump back this large starts a segment
+  backjump_s: 1.0           # a jump back this big starts a segment
   allow_truncated: false    # truncated BLF: keep the readable part
   on_bad_log: fail          # fail | skip (recorded in report.json)
 
@@ -63,7 +63,7 @@ model:                      # m, n come from the data
   pose: auto                # auto | kinematic | latent (paper)
 
 train:
-  seeds: [0]                # first: models/<name>; others: its seeds/<k>
+  seeds: [0]                # first: models/<name>; others: seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
   batch_size: 128           # paper 256 (docs/tuning.md)

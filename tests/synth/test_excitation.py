@@ -33,11 +33,14 @@ def _steering(folder: Path, episode: str) -> tuple[np.ndarray, np.ndarray]:
     db = cantools.database.load_file(str(folder / "suv.dbc"))
     assert isinstance(db, cantools.database.can.Database)
     sas = db.get_message_by_name("SAS_Status")
-    rows = [
-        (m.timestamp, sas.decode(bytes(m.data))["SteeringWheelAngle"])
-        for m in can.LogReader(str(folder / "logs" / f"{episode}.blf"))
-        if m.arbitration_id == sas.frame_id
-    ]
+    rows = []
+    for m in can.LogReader(str(folder / "logs" / f"{episode}.blf")):
+        if m.arbitration_id == sas.frame_id:
+            signals = sas.decode(bytes(m.data))
+            assert isinstance(signals, dict)  # decoded signals (decode's type also allows raw containers)
+            angle = signals["SteeringWheelAngle"]
+            assert isinstance(angle, int | float)  # a scaled number, not a named value
+            rows.append((m.timestamp, float(angle)))
     t, deg = np.array(rows).T
     return t, np.deg2rad(deg)
 
