@@ -1,9 +1,9 @@
-# One section per stage; why: docs/tuning.md.
+# A section per stage; why: docs/tuning.md.
 models:
   koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
   baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME
 
-# Stages the data call for; `ddk init` writes it.
+# Stages for the data; `ddk init` writes it.
 pipeline:
   synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
@@ -23,6 +23,7 @@ synth:
   vy_estimator: true        # vy lagged, biased
   vx_scale_error: 0.01      # tyre radius
   yaw_rate_bias: 0.003      # [rad/s] gyro bias
+  excitation: 0.0           # [m/s^2] steer steps
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
@@ -66,7 +67,7 @@ model:                      # m, n come from the data
   pose: auto                # auto | kinematic | latent (paper)
 
 train:
-  seeds: [0]                # first: models/<name>; others: its seeds/<k>
+  seeds: [0]                # first: models/<name>; others: seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
   batch_size: 128           # paper 256 (docs/tuning.md)
