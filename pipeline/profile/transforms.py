@@ -26,9 +26,15 @@ TWO_PI = 2.0 * math.pi
 
 @dataclass(frozen=True)
 class TransformContext:
-    """What a transform may need beyond its inputs: the origin of the local x/y frame."""
+    """What a transform may need beyond its inputs: the origin of the local x/y frame.
+
+    One context serves the channels of one batch of samples: x (geodetic_east) and y (geodetic_north) of one
+    latitude/longitude pair are one projection, made once (`_projected`) and kept here for the other."""
 
     reference: tuple[float, float] | None = None  # (lat0, lon0) [deg]
+    _projections: list[tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]] = field(
+        default_factory=list, compare=False, repr=False
+    )
 
 
 @dataclass(frozen=True)
@@ -94,14 +100,29 @@ def _need_reference(ctx: TransformContext) -> tuple[float, float]:
     return ctx.reference
 
 
-def _geodetic_east(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> np.ndarray:
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _projected(x: list[np.ndarray], ctx: TransformContext) -> tuple[np.ndarray, np.ndarray]:
+    """(east, north) of latitude x[0], longitude x[1]: one PROJ call for both channels of a batch (the x and the y
+    channel pass the same samples, as equal arrays, not the same objects), matched bit for bit."""
     lat0, lon0 = _need_reference(ctx)
-    return local_from_geodetic(x[0], x[1], lat0, lon0)[0]
+    lat, lon = _f(x[0]), _f(x[1])
+    for a, b, out in ctx._projections:
+        if _same_bits(a, lat) and _same_bits(b, lon):
+            return out
+    out = local_from_geodetic(lat, lon, lat0, lon0)
+    ctx._projections[:] = [(lat, lon, out)]  # the last one only: x and y are asked for one after the other
+    return out
+
+
+def _geodetic_east(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> np.ndarray:
+    return _projected(x, ctx)[0]
 
 
 def _geodetic_north(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> np.ndarray:
-    lat0, lon0 = _need_reference(ctx)
-    return local_from_geodetic(x[0], x[1], lat0, lon0)[1]
+    return _projected(x, ctx)[1]
 
 
 def _compass_heading_deg(x: list[np.ndarray], p: Mapping, ctx: TransformContext) -> np.ndarray:

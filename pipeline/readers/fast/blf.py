@@ -252,7 +252,9 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
         return empty_batch()
     formats, offsets = zip(*_BASE_FIELDS.values())
     base_dt = np.dtype({"names": list(_BASE_FIELDS), "formats": list(formats), "offsets": list(offsets), "itemsize": 16})
-    base = np.ascontiguousarray(_records(buf, offs, base_dt))  # one pass over the objects; the checks run on 16 B records
+    # strided views into buf when the objects are evenly spaced (the usual case): each column below is one pass over
+    # them, where a contiguous copy of the records first was one pass more over the whole buffer
+    base = _records(buf, offs, base_dt)
     version, obj_size, otype = base["version"], base["size"], base["type"]
     t0, v0 = int(otype[0]), int(version[0])
     uniform = bool((otype == t0).all() and (version == v0).all())
@@ -325,8 +327,8 @@ def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, ob
     n = len(rec)
     if t in (1, 86):
         # words: flags (low half), ticks, [v2: 8 bytes], <HBBL> channel/flags/dlc/id, the 8 payload bytes (little-endian)
-        words = np.ascontiguousarray(rec["w"]).reshape(n, -1)
-        head = np.ascontiguousarray(words[:, -2]).view(_CAN_HEAD)
+        words = rec["w"].reshape(n, -1)  # (a view: the records' words, strided when rec is)
+        head = words[:, -2].view(_CAN_HEAD)  # (same item size: a view at any stride)
         fields = {"chan": head["chan"], "fl": head["fl"], "code": head["code"], "id": head["id"], "data": words[:, -1]}
         ticks, ten_us = words[:, 1], (words[:, 0] & 0xFFFFFFFF) == 1
     else:
