@@ -46,7 +46,7 @@ from pipeline.decode.messages import MessageSamples, decode_frames
 from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import BusConflict, FrameScreen, Screened, ScreenState, StuckClock
 from pipeline.grid.points import GridRows, Series, candidates
-from pipeline.grid.resample import RESAMPLERS
+from pipeline.grid.resample import RESAMPLERS, Neighbours
 from pipeline.profile.geodesy import convergence_at_local
 from pipeline.profile.resolved import ChannelSpec, VehicleProfile
 from pipeline.profile.transforms import GEODETIC, TRANSFORMS, TWO_PI, TransformContext, UnwrapState, apply, unwrap
@@ -141,7 +141,7 @@ class Gridder:
         ctx = TransformContext(self.reference)
         for ch in self._chans:
             self._add_samples(ch, samples, ctx)
-        all_t = np.sort(np.concatenate([samples[g].t for g in present]))
+        all_t = np.sort(np.concatenate([samples[g].t for g in present]), kind="stable")  # sorted runs: merged, not sorted anew
         if self._t_last is not None and all_t[0] < self._t_last - _EPS:
             raise ValueError(f"samples at {all_t[0]} pushed after {self._t_last}: push in time order (a new time base is new_epoch)")
         first = self._t_last is None
@@ -258,8 +258,9 @@ class Gridder:
         values = np.empty((len(k), len(self.names)))
         ok = np.ones(len(k), bool)
         ctx = TransformContext(self.reference)
+        near = Neighbours(tg)
         for j, ch in enumerate(self._chans):
-            v, valid = self._on_grid(ch, tg, ctx)
+            v, valid = self._on_grid(ch, tg, ctx, near)
             values[:, j] = v
             ok &= valid
             self.stats.valid[ch.spec.name] += int(valid.sum())
@@ -270,17 +271,17 @@ class Gridder:
         self._trim(k)
         return self._rows(k[ok], values[ok])
 
-    def _on_grid(self, ch: _Channel, tg: np.ndarray, ctx: TransformContext) -> tuple[np.ndarray, np.ndarray]:
+    def _on_grid(self, ch: _Channel, tg: np.ndarray, ctx: TransformContext, near: Neighbours) -> tuple[np.ndarray, np.ndarray]:
         spec = ch.spec
         resample = RESAMPLERS[spec.kind]
         with np.errstate(invalid="ignore", over="ignore"):
             if ch.on_samples:
                 s = ch.series[0]
-                v, valid = resample(s.t, s.v, tg, spec.max_age, self.gap)
+                v, valid = resample(s.t, s.v, tg, spec.max_age, self.gap, near)
             else:
                 vals, valid = [], np.ones(len(tg), bool)
                 for s in ch.series:
-                    x, ok = resample(s.t, s.v, tg, spec.max_age, self.gap)
+                    x, ok = resample(s.t, s.v, tg, spec.max_age, self.gap, near)
                     vals.append(np.where(ok, x, 0.0))
                     valid &= ok
                 if spec.transform in GEODETIC and ctx.reference is None:

@@ -76,8 +76,20 @@ def candidates(times: np.ndarray, first: bool, gap: float, reach: float, dt: flo
         return np.zeros(0, np.int64)
     lo_a, hi_a = np.concatenate(lo).astype(np.int64), np.concatenate(hi).astype(np.int64)
     n = np.maximum(hi_a - lo_a + 1, 0)
-    if not n.sum():
+    total = int(n.sum())
+    if not total:
         return np.zeros(0, np.int64)
+    some = n > 0
+    lo_a, hi_a = lo_a[some], hi_a[some]
+    k0, k1 = int(lo_a.min()), int(hi_a.max())
+    if k1 - k0 <= 4 * total + 1024:
+        # the union of the intervals [lo, hi] as a coverage count over k0..k1 (+1 where one opens, -1 after it
+        # closes): linear in the points, where sorting every interval's points (np.unique) was most of gridding's
+        # time; a chunk that spans a long hole (points few, range long) takes the sort below instead
+        width = k1 - k0 + 2
+        cover = np.cumsum(np.bincount(lo_a - k0, minlength=width) - np.bincount(hi_a + 1 - k0, minlength=width))
+        return np.flatnonzero(cover[:-1] > 0) + k0
+    n = n[some]
     start = np.repeat(lo_a, n)
     offs = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
     return np.unique(start + offs)

@@ -38,16 +38,38 @@ def _neighbours(ts: np.ndarray, tg: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return prev, nxt
 
 
-def resample_continuous(ts: np.ndarray, vs: np.ndarray, tg: np.ndarray, max_age: float, gap: float) -> tuple[np.ndarray, np.ndarray]:
+class Neighbours:
+    """`_neighbours` of several sample series at one set of grid times, each distinct series searched once: the
+    channels of one message resample samples at the same times (equal arrays, not the same objects)."""
+
+    def __init__(self, tg: np.ndarray) -> None:
+        self.tg = tg
+        self._seen: dict[tuple[int, float, float], list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]]] = {}
+
+    def of(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = (len(ts), float(ts[0]), float(ts[-1])) if len(ts) else (0, 0.0, 0.0)
+        same = self._seen.setdefault(key, [])
+        for t, nb in same:
+            if t is ts or np.array_equal(t, ts):  # equal times (finite): the same search results
+                return nb
+        nb = _neighbours(ts, self.tg)
+        same.append((ts, nb))
+        return nb
+
+
+def resample_continuous(
+    ts: np.ndarray, vs: np.ndarray, tg: np.ndarray, max_age: float, gap: float, near: Neighbours | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation of samples (ts, vs) at grid times tg -> (values, valid).
 
     ts must be non-decreasing and vs finite (drop NaN samples first: `finite_samples`).
+    `near`: the searches of the samples' neighbours, shared with other series at the times tg.
     """
     n = len(ts)
     values = np.full(len(tg), np.nan)
     if n == 0 or len(tg) == 0:
         return values, np.zeros(len(tg), bool)
-    prev, nxt = _neighbours(ts, tg)
+    prev, nxt = near.of(ts) if near is not None else _neighbours(ts, tg)
     ok = (prev >= 0) & (nxt < n)
     p, q = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
     tp, tq = ts[p], ts[q]
@@ -62,13 +84,15 @@ def resample_continuous(ts: np.ndarray, vs: np.ndarray, tg: np.ndarray, max_age:
     return values, ok
 
 
-def resample_hold(ts: np.ndarray, vs: np.ndarray, tg: np.ndarray, max_age: float, gap: float) -> tuple[np.ndarray, np.ndarray]:
+def resample_hold(
+    ts: np.ndarray, vs: np.ndarray, tg: np.ndarray, max_age: float, gap: float, near: Neighbours | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Sample-and-hold of (ts, vs) at grid times tg -> (values, valid)."""
     n = len(ts)
     values = np.full(len(tg), np.nan)
     if n == 0 or len(tg) == 0:
         return values, np.zeros(len(tg), bool)
-    prev = np.searchsorted(ts, tg + _EPS, side="right") - 1
+    prev = near.of(ts)[0] if near is not None else np.searchsorted(ts, tg + _EPS, side="right") - 1
     ok = prev >= 0
     p = np.clip(prev, 0, n - 1)
     tp = ts[p]

@@ -126,6 +126,40 @@ def test_grid_covers_only_where_data_is_whatever_the_gap():
     assert g.stats.grid_points < 320 and len(rows) > 250 and rows.segment.max() == 1
 
 
+def _candidates_by_rule(t: np.ndarray, first: bool, gap: float, reach: float) -> np.ndarray:
+    """candidates' rule point by point: a pair at most gap apart opens the k in [a, b] within reach of an end,
+    a pair further apart only b's own point; the first time its own point."""
+    tol = 1e-6
+    out: set[int] = set()
+
+    def own(x: float) -> None:
+        out.update(range(int(np.ceil(x / DT - tol)), int(np.floor(x / DT + tol)) + 1))
+
+    if first and len(t):
+        own(t[0])
+    for a, b in zip(t[:-1], t[1:]):
+        if b - a > gap + 1e-9:
+            own(b)
+            continue
+        for k in range(int(np.ceil(a / DT - tol)), int(np.floor(b / DT + tol)) + 1):
+            if b - a <= 2 * reach + 1e-9 or k <= np.floor((a + reach) / DT + tol) or k >= np.ceil((b - reach) / DT - tol):
+                out.add(k)
+    return np.array(sorted(out), np.int64)
+
+
+@pytest.mark.parametrize("hole", [0.0, 3.0, 1e5])  # none, one the range covers, one too long for it (the sort)
+def test_candidates_follow_the_rule_point_by_point(hole):
+    rng = np.random.default_rng(11)
+    for first in (True, False):
+        for gap, reach in ((0.1, 0.05), (0.5, 0.1), (0.03, 0.3)):
+            t = 20.0 + np.cumsum(rng.uniform(0.0, 0.08, 300))
+            t[150:] += hole
+            t[40:43] = t[40]  # equal times
+            k = candidates(t, first, gap, reach)
+            assert k.dtype == np.int64
+            assert np.array_equal(k, _candidates_by_rule(t, first, gap, reach)), (first, gap, reach)
+
+
 def test_candidates_equal_the_grid_of_each_run_when_samples_are_dense():
     rng = np.random.default_rng(7)
     t = 50.0 + np.cumsum(rng.uniform(0.001, 0.03, 2000))

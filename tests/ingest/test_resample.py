@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.grid.resample import grid, resample_continuous, resample_hold
+from pipeline.grid.resample import Neighbours, grid, resample_continuous, resample_hold
 
 
 def test_grid_is_absolute_multiples_of_dt():
@@ -71,3 +71,18 @@ def test_streaming_prefix_gives_batch_values(fn):
         fin = tg <= ts[n - 1]
         assert np.array_equal(ok[fin], ok_all[fin])
         assert np.array_equal(v[fin], v_all[fin], equal_nan=True)
+
+
+def test_shared_neighbour_searches_give_each_series_its_own_answer():
+    """Series at equal times (other arrays) share one search; a series with the same length and ends but other
+    times in between is searched on its own: every result equals the unshared one."""
+    tg = grid(0.0, 2.0)
+    ts = np.linspace(0.0, 2.0, 57)
+    other = ts.copy()
+    other[10:20] += 0.013  # same length, first and last time
+    near = Neighbours(tg)
+    for times, vs, fn in ((ts, np.sin(ts), resample_continuous), (ts.copy(), np.cos(ts), resample_hold), (other, other**2, resample_continuous)):
+        v, ok = fn(times, vs, tg, 0.1, 0.2, near)
+        v0, ok0 = fn(times, vs, tg, 0.1, 0.2)
+        assert np.array_equal(ok, ok0) and np.array_equal(v, v0, equal_nan=True)
+    assert len(near._seen) == 1 and len(next(iter(near._seen.values()))) == 2  # ts searched once, other once

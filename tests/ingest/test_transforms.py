@@ -92,3 +92,21 @@ def test_counter_continuity_carried_across_chunks():
     a, la = counter_skips(c[:4], 4, None)
     b, _ = counter_skips(c[4:], 4, la)
     assert np.concatenate([a, b]).tolist() == skip.tolist()
+
+
+def test_geodetic_east_and_north_of_one_context_are_pyprojs_for_each_batch():
+    """x and y of one batch share one projection; a context asked about other positions projects those (oracle:
+    pyproj's transverse Mercator at the reference, called directly)."""
+    from pyproj import Proj
+
+    lat0, lon0 = 48.1, 11.5
+    proj = Proj(proj="tmerc", lat_0=lat0, lon_0=lon0, k_0=1.0, x_0=0.0, y_0=0.0, ellps="WGS84", units="m")
+    ctx = TransformContext((lat0, lon0))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        lat, lon = lat0 + rng.uniform(-0.01, 0.01, 50), lon0 + rng.uniform(-0.01, 0.01, 50)
+        east, north = proj(lon, lat)
+        assert np.array_equal(apply("geodetic_east", [lat.copy(), lon.copy()], {}, ctx), east)
+        assert np.array_equal(apply("geodetic_north", [lat.copy(), lon.copy()], {}, ctx), north)
+    lat[0] += 1e-9  # one bit of difference is another position
+    assert apply("geodetic_north", [lat, lon], {}, ctx)[0] == proj(lon[:1], lat[:1])[1][0]
