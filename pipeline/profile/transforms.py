@@ -32,9 +32,7 @@ class TransformContext:
     latitude/longitude pair are one projection, made once (`_projected`) and kept here for the other."""
 
     reference: tuple[float, float] | None = None  # (lat0, lon0) [deg]
-    _projections: list[tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]] = field(
-        default_factory=list, compare=False, repr=False
-    )
+    _projections: list[tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]] = field(default_factory=list, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
