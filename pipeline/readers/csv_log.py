@@ -88,10 +88,12 @@ def _read_columnar(path: Path, width: int, need: list[str], idx: dict[str, int],
     names = [f"c{j}" for j in range(width)]
     wanted = sorted(set(idx.values()))
     try:
+        raw = path.read_bytes()
         table = pacsv.read_csv(
-            str(path),
+            pa.py_buffer(raw),
             read_options=pacsv.ReadOptions(column_names=names, skip_rows=1, use_threads=False),
-            parse_options=pacsv.ParseOptions(ignore_empty_lines=False, newlines_in_values=True),
+            # a file without quotes has no newline inside a value: the parser's quicker path (a fifth of the read)
+            parse_options=pacsv.ParseOptions(ignore_empty_lines=False, newlines_in_values=b'"' in raw),
             convert_options=pacsv.ConvertOptions(
                 column_types={names[j]: pa.float64() for j in wanted},
                 include_columns=[names[j] for j in wanted],
