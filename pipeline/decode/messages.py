@@ -16,6 +16,8 @@ from pipeline.decode.plan import DecodePlan
 from pipeline.decode.signals import physical_values, raw_values, word_cache
 from pipeline.readers.frames import FrameBatch
 
+FEW_MESSAGES = 16  # up to this many messages decoded: their frames picked out message by message, not by one sort
+
 
 @dataclass(frozen=True)
 class MessageSamples:
@@ -42,19 +44,24 @@ def decode_frames(
     }
     if not len(rows_all):
         return empty
-    mcode = (code if code is not None else plan.codes(frames.arbitration_id, frames.is_extended))[rows_all]
-    if len(plan.messages) < 255:  # as 8-bit keys (unknown -1 last), numpy's stable sort is a radix sort: the same order, faster
-        mcode = np.where(mcode < 0, 255, mcode).astype(np.uint8)
-    order = np.argsort(mcode, kind="stable")
-    sorted_codes = mcode[order]
-    for k, mp in enumerate(plan.messages):
-        if not mp.signals:
-            continue
-        a, b = np.searchsorted(sorted_codes, [k, k + 1])
-        if a == b:
+    codes = code if code is not None else plan.codes(frames.arbitration_id, frames.is_extended)
+    wanted = [k for k, mp in enumerate(plan.messages) if mp.signals]
+    if len(wanted) <= FEW_MESSAGES:  # one pass over the frames per message beats sorting them all (and keeps arrival order)
+        ok = accepted if accepted is not None else np.ones(n, bool)
+        groups = {k: np.flatnonzero(ok & (codes == k)) for k in wanted}
+    else:
+        mcode = codes[rows_all]
+        if len(plan.messages) < 255:  # as 8-bit keys (unknown -1 last), numpy's stable sort is a radix sort: the same order, faster
+            mcode = np.where(mcode < 0, 255, mcode).astype(np.uint8)
+        order = np.argsort(mcode, kind="stable")
+        bounds = np.searchsorted(mcode[order], np.arange(len(plan.messages) + 1))
+        groups = {k: rows_all[order[bounds[k] : bounds[k + 1]]] for k in wanted}  # in arrival order (stable sort)
+    for k in wanted:
+        mp = plan.messages[k]
+        rows = groups[k]
+        if not len(rows):
             out[mp.name] = empty[mp.name]
             continue
-        rows = rows_all[order[a:b]]  # in arrival order (stable sort)
         if mp.length <= 8:
             # classic CAN: the payload is one 64-bit word; every signal is a shift and a mask
             cache = word_cache(frames.data[rows])

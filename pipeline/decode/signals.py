@@ -87,5 +87,6 @@ def physical_values(raw: np.ndarray, s: SignalPlan) -> np.ndarray:
             val = np.where(iv & sign, iv - (sign << 1), iv).astype(np.float64)
     else:
         val = raw.astype(np.float64)
-    with np.errstate(over="ignore", invalid="ignore"):
-        return val * s.scale + s.offset
+    with np.errstate(over="ignore", invalid="ignore"):  # in place (val is a new array): the same operations, no temporaries
+        np.multiply(val, s.scale, out=val)
+        return np.add(val, s.offset, out=val)

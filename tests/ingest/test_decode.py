@@ -31,8 +31,10 @@ def _random_frames(db, n: int, seed: int) -> list[can.Message]:
     return out
 
 
+@pytest.mark.parametrize("few", [16, 0])  # frames picked out message by message, or grouped by one sort
 @pytest.mark.parametrize("seed", [0, 1])
-def test_decode_matches_cantools_frame_for_frame(db, seed):
+def test_decode_matches_cantools_frame_for_frame(db, seed, few, monkeypatch):
+    monkeypatch.setattr("pipeline.decode.messages.FEW_MESSAGES", few)
     msgs = _random_frames(db, 3000, seed)
     plan = compile_plan(db)  # every signal: Intel/Motorola, signed, float, multiplexed, extended ID
     frames = from_messages(msgs)
