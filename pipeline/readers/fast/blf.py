@@ -313,13 +313,17 @@ def _blf_frames(buf: np.ndarray, offs: np.ndarray, start: float, stats: ReadStat
                     out[at] = c[name]
             cols[name] = out
     chan = cols.pop("chan")
-    present = np.zeros(1 << 16, bool)  # channel + 1 is a u16 (u8 for CAN_FD_MESSAGE_64)
-    present[chan] = True
-    values = np.flatnonzero(present)
-    lut = np.zeros(1 << 16, CHANNEL_DTYPE)
-    lut[values] = np.arange(len(values))
+    if len(chan) and (chan == chan[0]).all():  # one bus (the usual log): every frame's code is 0
+        values, code = chan[:1], np.zeros(len(chan), CHANNEL_DTYPE)
+    else:
+        present = np.zeros(1 << 16, bool)  # channel + 1 is a u16 (u8 for CAN_FD_MESSAGE_64)
+        present[chan] = True
+        values = np.flatnonzero(present)
+        lut = np.zeros(1 << 16, CHANNEL_DTYPE)
+        lut[values] = np.arange(len(values))
+        code = lut[chan]
     ts = _ticks_to_seconds(cols.pop("ticks"), cols.pop("ten_us")) + start
-    return FrameBatch(ts, **cols, channel=lut[chan], channels=tuple(int(v) - 1 for v in values))
+    return FrameBatch(ts, **cols, channel=code, channels=tuple(int(v) - 1 for v in values))
 
 
 def _columns(t: int, rec: np.ndarray, buf: np.ndarray, struct_at: np.ndarray, obj_size: np.ndarray, hdr_size: np.ndarray) -> dict[str, np.ndarray]:
