@@ -366,30 +366,35 @@ def implausible(data: np.ndarray, mp: MessagePlan) -> tuple[np.ndarray, np.ndarr
     else:
         cache, padded = {}, np.pad(data, ((0, 0), (0, 8)))
     raws: dict[str, np.ndarray] = {}
-    visible: dict[str, np.ndarray] = {}
+    visible: dict[str, np.ndarray | None] = {}  # None: in every frame (no multiplexer)
     for k, sp in enumerate(mp.signals):
         raw = raw_values(padded, sp, cache)
         raws[sp.name] = raw
-        vis = np.ones(n, bool)
+        vis: np.ndarray | None = None
         if sp.mux_selector is not None:
-            vis = visible[sp.mux_selector] & np.isin(raws[sp.mux_selector], np.asarray(sp.mux_ids, np.uint64))
+            shown = np.isin(raws[sp.mux_selector], np.asarray(sp.mux_ids, np.uint64))
+            sel = visible[sp.mux_selector]
+            vis = shown if sel is None else sel & shown
         visible[sp.name] = vis
         if not sp.checked:
             continue
-        open_ = vis & (why == 0)
-        if sp.not_available:
-            na = open_ & np.isin(raw, np.asarray(sp.not_available, np.uint64))
-            why[na], which[na] = CODE["not_available"], k
-            open_ &= ~na
+        na = np.isin(raw, np.asarray(sp.not_available, np.uint64)) if sp.not_available else None
+        out = None
         if sp.minimum is not None or sp.maximum is not None:
             val = physical_values(raw, sp)
             tol = 0.5 * abs(sp.scale) if not sp.is_float else 0.0
             with np.errstate(invalid="ignore"):  # NaN (a float signal) is no range violation: the sample is dropped as non-finite later
-                out = np.zeros(n, bool)
-                if sp.minimum is not None:
-                    out |= val < sp.minimum - tol - 1e-9 * max(1.0, abs(sp.minimum))
-                if sp.maximum is not None:
-                    out |= val > sp.maximum + tol + 1e-9 * max(1.0, abs(sp.maximum))
+                lo = val < sp.minimum - tol - 1e-9 * max(1.0, abs(sp.minimum)) if sp.minimum is not None else None
+                hi = val > sp.maximum + tol + 1e-9 * max(1.0, abs(sp.maximum)) if sp.maximum is not None else None
+            out = lo if hi is None else hi if lo is None else lo | hi
+        if (na is None or not na.any()) and (out is None or not out.any()):
+            continue  # every value of the signal plausible (the usual case): nothing to mark
+        open_ = (why == 0) if vis is None else vis & (why == 0)
+        if na is not None:
+            na &= open_
+            why[na], which[na] = CODE["not_available"], k
+            open_ &= ~na
+        if out is not None:
             oor = open_ & out
             why[oor], which[oor] = CODE["out_of_range"], k
     return why, which
