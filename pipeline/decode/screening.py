@@ -258,9 +258,10 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
     ooo, cand_epoch, run_max, cur_epoch = order_screen(frames.timestamp[cand], backjump, state.running_max, state.epoch)
     reason[cand[ooo]] = CODE["out_of_order"]
     epoch = np.full(n, state.epoch, np.int32)
-    epoch[cand] = cand_epoch
-    # frames rejected before ordering take the epoch of the frame before them
-    if n:
+    # frames rejected before ordering take the epoch of the frame before them (epochs only grow: when the last
+    # candidate is still in the batch's first time base, so is every frame)
+    if n and len(cand) and cand_epoch[-1] != state.epoch:
+        epoch[cand] = cand_epoch
         idx = np.full(n, -1, np.int64)
         idx[cand] = cand
         np.maximum.accumulate(idx, out=idx)
