@@ -15,6 +15,8 @@ final once those samples are in (`pipeline.grid.gridding.Gridder` decides when).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from pipeline.channels import DT
@@ -39,22 +41,62 @@ def _neighbours(ts: np.ndarray, tg: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 class Neighbours:
-    """`_neighbours` of several sample series at one set of grid times, each distinct series searched once: the
-    channels of one message resample samples at the same times (equal arrays, not the same objects)."""
+    """What resampling at one set of grid times needs of a sample series' times alone (`_neighbours`, and the
+    interpolation's weights and validity), worked out once per distinct series: the channels of one message
+    resample samples at the same times (equal arrays, not the same objects)."""
 
     def __init__(self, tg: np.ndarray) -> None:
         self.tg = tg
-        self._seen: dict[tuple[int, float, float], list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]]] = {}
+        self._seen: dict[tuple[int, float, float], list[tuple[np.ndarray, dict]]] = {}
 
-    def of(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _entry(self, ts: np.ndarray) -> dict:
         key = (len(ts), float(ts[0]), float(ts[-1])) if len(ts) else (0, 0.0, 0.0)
         same = self._seen.setdefault(key, [])
-        for t, nb in same:
-            if t is ts or np.array_equal(t, ts):  # equal times (finite): the same search results
-                return nb
-        nb = _neighbours(ts, self.tg)
-        same.append((ts, nb))
-        return nb
+        for t, entry in same:
+            if t is ts or np.array_equal(t, ts):  # equal times (finite): the same answers
+                return entry
+        entry = {}
+        same.append((ts, entry))
+        return entry
+
+    def of(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        entry = self._entry(ts)
+        if "near" not in entry:
+            entry["near"] = _neighbours(ts, self.tg)
+        return entry["near"]
+
+    def linear(self, ts: np.ndarray, max_age: float, gap: float) -> _Linear:
+        entry = self._entry(ts)
+        if (max_age, gap) not in entry:
+            entry[max_age, gap] = _Linear.of(ts, self.tg, max_age, gap, self.of(ts))
+        return entry[max_age, gap]
+
+
+@dataclass(frozen=True)
+class _Linear:
+    """Linear interpolation of samples at times ts on the grid tg, all but the values: the neighbours p, q, the
+    weight w of q, where the sample at p is taken as it is (`hit`), and which grid points are valid."""
+
+    p: np.ndarray
+    q: np.ndarray
+    w: np.ndarray
+    hit: np.ndarray
+    ok: np.ndarray
+
+    @classmethod
+    def of(cls, ts: np.ndarray, tg: np.ndarray, max_age: float, gap: float, near: tuple[np.ndarray, np.ndarray]) -> _Linear:
+        n = len(ts)
+        prev, nxt = near
+        ok = (prev >= 0) & (nxt < n)
+        p, q = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
+        tp, tq = ts[p], ts[q]
+        exact = ok & (q <= p)  # a sample sits on the grid point
+        ok &= (tg - tp <= max_age + _EPS) & (tq - tg <= max_age + _EPS)
+        ok &= exact | (tq - tp <= gap + _EPS)
+        den = tq - tp
+        w = np.divide(tg - tp, den, out=np.zeros(len(tg)), where=den > 0)
+        # on an exact hit use that sample (the last of equal times)
+        return cls(p, q, w, exact | (den <= 0), ok)
 
 
 def resample_continuous(
@@ -63,25 +105,17 @@ def resample_continuous(
     """Linear interpolation of samples (ts, vs) at grid times tg -> (values, valid).
 
     ts must be non-decreasing and vs finite (drop NaN samples first: `finite_samples`).
-    `near`: the searches of the samples' neighbours, shared with other series at the times tg.
+    `near`: what the samples' times give on the grid, shared with other series at the times tg.
     """
     n = len(ts)
     values = np.full(len(tg), np.nan)
     if n == 0 or len(tg) == 0:
         return values, np.zeros(len(tg), bool)
-    prev, nxt = near.of(ts) if near is not None else _neighbours(ts, tg)
-    ok = (prev >= 0) & (nxt < n)
-    p, q = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
-    tp, tq = ts[p], ts[q]
-    exact = ok & (q <= p)  # a sample sits on the grid point
-    ok &= (tg - tp <= max_age + _EPS) & (tq - tg <= max_age + _EPS)
-    ok &= exact | (tq - tp <= gap + _EPS)
-    den = tq - tp
-    w = np.divide(tg - tp, den, out=np.zeros(len(tg)), where=den > 0)
-    # on an exact hit use that sample (the last of equal times)
-    v = np.where(exact | (den <= 0), vs[p], vs[p] + w * (vs[q] - vs[p]))
-    values[ok] = v[ok]
-    return values, ok
+    lin = near.linear(ts, max_age, gap) if near is not None else _Linear.of(ts, tg, max_age, gap, _neighbours(ts, tg))
+    vp = vs[lin.p]
+    v = np.where(lin.hit, vp, vp + lin.w * (vs[lin.q] - vp))
+    values[lin.ok] = v[lin.ok]
+    return values, lin.ok.copy()  # (a copy: the shared mask stays as it is whatever the caller does with it)
 
 
 def resample_hold(

@@ -81,8 +81,15 @@ def test_shared_neighbour_searches_give_each_series_its_own_answer():
     other = ts.copy()
     other[10:20] += 0.013  # same length, first and last time
     near = Neighbours(tg)
-    for times, vs, fn in ((ts, np.sin(ts), resample_continuous), (ts.copy(), np.cos(ts), resample_hold), (other, other**2, resample_continuous)):
-        v, ok = fn(times, vs, tg, 0.1, 0.2, near)
-        v0, ok0 = fn(times, vs, tg, 0.1, 0.2)
+    cases = [
+        (ts, np.sin(ts), resample_continuous, 0.1),
+        (ts.copy(), np.cos(ts), resample_hold, 0.1),
+        (ts.copy(), np.cos(ts), resample_continuous, 0.1),
+        (ts.copy(), np.cos(ts), resample_continuous, 0.02),  # another max_age: other validity, same searches
+        (other, other**2, resample_continuous, 0.1),
+    ]
+    for times, vs, fn, max_age in cases:
+        v, ok = fn(times, vs, tg, max_age, 0.2, near)
+        v0, ok0 = fn(times, vs, tg, max_age, 0.2)
         assert np.array_equal(ok, ok0) and np.array_equal(v, v0, equal_nan=True)
     assert len(near._seen) == 1 and len(next(iter(near._seen.values()))) == 2  # ts searched once, other once
