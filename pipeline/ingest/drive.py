@@ -65,9 +65,17 @@ def _smooth(v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
     k = max(int(round(SMOOTH_S / h)), 1)
     kernel = np.ones(k)
     num = np.convolve(v * w, kernel, mode="same")
-    den = np.convolve(w, kernel, mode="same")
+    # a signal without holes (the usual case): the window's count of points is known, a convolution fewer
+    den = _window_counts(len(w), k) if len(w) >= k and w.all() else np.convolve(w, kernel, mode="same")
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den >= 0.5 * k, num / den, np.nan)
+
+
+def _window_counts(n: int, k: int) -> np.ndarray:
+    """np.convolve(np.ones(n), np.ones(k), mode="same") for n >= k, exactly (whole numbers): how many of the n
+    points the window of k centred at each lies over."""
+    i = np.arange((k - 1) // 2, (k - 1) // 2 + n)
+    return np.minimum(np.minimum(i + 1, k), n + k - 1 - i).astype(np.float64)
 
 
 # --------------------------------------------------------------------------- grouping files into drives

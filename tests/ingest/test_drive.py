@@ -205,3 +205,13 @@ def test_manifest_offset_is_what_the_files_hold(prod) -> None:
         assert ep.ins is not None and ep.ins_clock_offset_s is not None and ep.ins_export is not None
         ins = pd.read_csv(synth.file(ep.ins))
         assert ins["Time (UTC s)"].iloc[0] + ep.ins_clock_offset_s == pytest.approx(ep.ins_export["t_first_can"], abs=1e-6)
+
+
+@pytest.mark.parametrize("k", [1, 2, 7, 20, 21])
+def test_the_smoothing_windows_count_of_points_is_numpys(k: int) -> None:
+    """The offset search's box filter counts the window's points of a signal without holes by formula; numpy's
+    convolution of ones is the oracle (bit for bit: the estimate's offsets in report.json depend on it)."""
+    from pipeline.ingest.drive import _window_counts
+
+    for n in [k, k + 1, 2 * k + 3, 1000, 11995]:
+        assert _window_counts(n, k).tobytes() == np.convolve(np.ones(n), np.ones(k), mode="same").tobytes(), n
