@@ -134,7 +134,14 @@ class Screened:
         # one int64 per (kind, ident, ext, reason), ordered as the tuples are (kind < 4, ident < 2^32, ext < 2, reason < 64):
         # a sort of one column, not np.unique(axis=0)'s of rows (10x the time for the 40% of a production drive rejected)
         key = ((kind << 32 | ident) << 1 | ext) << 6 | reason
-        uniq, counts = np.unique(key, return_counts=True)
+        # the DBC's messages (kind 0, the usual rejects: other bus, transmitted) counted into a dense table by
+        # (code, reason), only the unknown IDs and error frames sorted: the same keys in the same order
+        known = kind == 0
+        dense = np.bincount(key[known], minlength=len(plan.messages) << 7)
+        uniq_known = np.flatnonzero(dense)
+        uniq_rest, counts_rest = np.unique(key[~known], return_counts=True)
+        uniq = np.concatenate((uniq_known, uniq_rest))
+        counts = np.concatenate((dense[uniq_known], counts_rest))
         rows = np.stack([uniq >> 39, (uniq >> 7) & 0xFFFFFFFF, (uniq >> 6) & 1, uniq & 63], axis=1)
         for (kd, i, e, r), n in zip(rows.tolist(), counts.tolist()):
             if kd == 0:
