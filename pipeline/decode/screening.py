@@ -134,7 +134,14 @@ class Screened:
         # one int64 per (kind, ident, ext, reason), ordered as the tuples are (kind < 4, ident < 2^32, ext < 2, reason < 64):
         # a sort of one column, not np.unique(axis=0)'s of rows (10x the time for the 40% of a production drive rejected)
         key = ((kind << 32 | ident) << 1 | ext) << 6 | reason
-        uniq, counts = np.unique(key, return_counts=True)
+        # the DBC's messages (kind 0, the usual rejects: other bus, transmitted) counted into a dense table by
+        # (code, reason), only the unknown IDs and error frames sorted: the same keys in the same order
+        known = kind == 0
+        dense = np.bincount(key[known], minlength=len(plan.messages) << 7)
+        uniq_known = np.flatnonzero(dense)
+        uniq_rest, counts_rest = np.unique(key[~known], return_counts=True)
+        uniq = np.concatenate((uniq_known, uniq_rest))
+        counts = np.concatenate((dense[uniq_known], counts_rest))
         rows = np.stack([uniq >> 39, (uniq >> 7) & 0xFFFFFFFF, (uniq >> 6) & 1, uniq & 63], axis=1)
         for (kd, i, e, r), n in zip(rows.tolist(), counts.tolist()):
             if kd == 0:
@@ -188,7 +195,7 @@ def _channel_ok(plan: DecodePlan, code: np.ndarray, frames: FrameBatch) -> np.nd
     for k, mp in enumerate(plan.messages):
         if mp.channels is not None:
             allowed[k] = [any(_same(v, c) for c in mp.channels) for v in values]
-    return allowed[np.maximum(code, 0), frames.channel]
+    return allowed.ravel()[np.maximum(code, 0) * len(values) + frames.channel]  # (one gather: a third of 2-D indexing's time)
 
 
 Before = tuple[np.ndarray, np.ndarray, np.ndarray]  # (reason, message code, DBC length) of each frame: `_before_order`
@@ -258,9 +265,10 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
     ooo, cand_epoch, run_max, cur_epoch = order_screen(frames.timestamp[cand], backjump, state.running_max, state.epoch)
     reason[cand[ooo]] = CODE["out_of_order"]
     epoch = np.full(n, state.epoch, np.int32)
-    epoch[cand] = cand_epoch
-    # frames rejected before ordering take the epoch of the frame before them
-    if n:
+    # frames rejected before ordering take the epoch of the frame before them (epochs only grow: when the last
+    # candidate is still in the batch's first time base, so is every frame)
+    if n and len(cand) and cand_epoch[-1] != state.epoch:
+        epoch[cand] = cand_epoch
         idx = np.full(n, -1, np.int64)
         idx[cand] = cand
         np.maximum.accumulate(idx, out=idx)
@@ -366,30 +374,35 @@ def implausible(data: np.ndarray, mp: MessagePlan) -> tuple[np.ndarray, np.ndarr
     else:
         cache, padded = {}, np.pad(data, ((0, 0), (0, 8)))
     raws: dict[str, np.ndarray] = {}
-    visible: dict[str, np.ndarray] = {}
+    visible: dict[str, np.ndarray | None] = {}  # None: in every frame (no multiplexer)
     for k, sp in enumerate(mp.signals):
         raw = raw_values(padded, sp, cache)
         raws[sp.name] = raw
-        vis = np.ones(n, bool)
+        vis: np.ndarray | None = None
         if sp.mux_selector is not None:
-            vis = visible[sp.mux_selector] & np.isin(raws[sp.mux_selector], np.asarray(sp.mux_ids, np.uint64))
+            shown = np.isin(raws[sp.mux_selector], np.asarray(sp.mux_ids, np.uint64))
+            sel = visible[sp.mux_selector]
+            vis = shown if sel is None else sel & shown
         visible[sp.name] = vis
         if not sp.checked:
             continue
-        open_ = vis & (why == 0)
-        if sp.not_available:
-            na = open_ & np.isin(raw, np.asarray(sp.not_available, np.uint64))
-            why[na], which[na] = CODE["not_available"], k
-            open_ &= ~na
+        na = np.isin(raw, np.asarray(sp.not_available, np.uint64)) if sp.not_available else None
+        out = None
         if sp.minimum is not None or sp.maximum is not None:
             val = physical_values(raw, sp)
             tol = 0.5 * abs(sp.scale) if not sp.is_float else 0.0
             with np.errstate(invalid="ignore"):  # NaN (a float signal) is no range violation: the sample is dropped as non-finite later
-                out = np.zeros(n, bool)
-                if sp.minimum is not None:
-                    out |= val < sp.minimum - tol - 1e-9 * max(1.0, abs(sp.minimum))
-                if sp.maximum is not None:
-                    out |= val > sp.maximum + tol + 1e-9 * max(1.0, abs(sp.maximum))
+                lo = val < sp.minimum - tol - 1e-9 * max(1.0, abs(sp.minimum)) if sp.minimum is not None else None
+                hi = val > sp.maximum + tol + 1e-9 * max(1.0, abs(sp.maximum)) if sp.maximum is not None else None
+            out = lo if hi is None else hi if lo is None else lo | hi
+        if (na is None or not na.any()) and (out is None or not out.any()):
+            continue  # every value of the signal plausible (the usual case): nothing to mark
+        open_ = (why == 0) if vis is None else vis & (why == 0)
+        if na is not None:
+            na &= open_
+            why[na], which[na] = CODE["not_available"], k
+            open_ &= ~na
+        if out is not None:
             oor = open_ & out
             why[oor], which[oor] = CODE["out_of_range"], k
     return why, which
