@@ -18,7 +18,7 @@ synth:
   dt_sim: 0.002             # RK4 step [s]; splits 20 ms evenly
   workers: 2                # 1 = in-process
   recording: production     # production | clean (docs/contracts.md)
-  ins_rate_hz: 50           # production: rate of the INS export [Hz]
+  ins_rate_hz: 50           # production: INS export rate [Hz]
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
@@ -146,6 +146,7 @@ track:
     kp: 0.5                 # higher overshoots at stops
     ki: 0.1
   seed: 0
+  workers: 2                # 1 = in-process
 
 baselines:                  # key = models/<key>
   edmdc:                    # [s, monomials(s), 1] (pykoop)

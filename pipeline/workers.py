@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing.context import BaseContext
 
 PR_SET_PDEATHSIG = 1
 WATCH_S = 0.5  # how often a worker checks that the stage is alive (the fallback path)
@@ -63,6 +64,6 @@ def die_with_parent(stage_pid: int) -> None:
     threading.Thread(target=_watch, args=(stage_pid,), name="die-with-parent", daemon=True).start()
 
 
-def process_pool(max_workers: int) -> ProcessPoolExecutor:
-    """A process pool whose workers die with this process (see the module doc)."""
-    return ProcessPoolExecutor(max_workers=max_workers, initializer=die_with_parent, initargs=(os.getpid(),))
+def process_pool(max_workers: int, mp_context: BaseContext | None = None) -> ProcessPoolExecutor:
+    """A process pool whose workers die with this process (see the module doc); mp_context: how they start (the platform's default)."""
+    return ProcessPoolExecutor(max_workers=max_workers, mp_context=mp_context, initializer=die_with_parent, initargs=(os.getpid(),))

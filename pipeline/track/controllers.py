@@ -86,6 +86,7 @@ class TrackConfig:
     dt_sim: PositiveFloat = 0.002
     pure_pursuit: PurePursuitConfig = PurePursuitConfig()
     seed: NonNegativeInt = 0
+    workers: PositiveInt = 2  # processes running the closed loops (1 = in-process); changes timings, not trajectories
 
     @field_validator("mpc", mode="before")
     @classmethod

@@ -2,21 +2,27 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ddk.normalise import Normalisation
 from ddk.predictor import LatentLinearModel
 from pipeline.artifacts import tracking
 from pipeline.channels import DT
 from pipeline.track.car import TrackedCar, suv_car
-from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Controller, Setup, TrackConfig, ddk_controller
+from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Built, Controller, Setup, TrackConfig, ddk_controller
 from pipeline.track.references import Reference
 from pipeline.track.smoothness import smoothness
+from pipeline.workers import process_pool
 
 
 @dataclass
@@ -117,7 +123,8 @@ def run_track(
     (`pipeline.artifacts.tracking.Tracking`: runs keyed [controller][Np|Nc][reference], Table IX, read-out fits),
     traces keyed [controller][Np|Nc][reference].
 
-    progress(done, total, what) is called before each closed-loop run (done runs so far, of total).
+    progress(done, total, what) is called before each closed-loop run (done runs so far, of total); with
+    cfg.workers > 1 (the runs spread over processes, `_run_jobs`) as each run finishes, with that run.
 
     With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_latent_pose" (pose kinematic with
     output least_squares: the same read-out, the pose read from z) and "ddk_<output>" for each other output.
@@ -135,20 +142,85 @@ def run_track(
                 runs.append(("ddk_latent_pose", lambda st, h, r: ddk_controller(st, h, r, "least_squares", "latent")))
             for other in (o for o in OUTPUTS if o != cfg.output):
                 runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
-    plan = [(name, build, name not in CONTROLLERS or CONTROLLERS[name][1]) for name, build in runs]
-    total = sum(len(cfg.horizons) if uses else 1 for _, _, uses in plan) * len(references)
-    done = 0
-    for name, build, uses_horizon in plan:
+    # Every controller is built here, in the order the runs are listed, before any run: a setting that cannot
+    # build fails before minutes of runs, and the read-outs are fitted once, here (Setup caches them), whichever
+    # process then drives the run.
+    jobs: list[_Job] = []
+    for name, build in runs:
+        uses_horizon = name not in CONTROLLERS or CONTROLLERS[name][1]
         for horizon in cfg.horizons if uses_horizon else (1,):
             key_h = f"{horizon}|{horizon}" if uses_horizon else "-"
-            for ref in references:
-                if progress:
-                    progress(done, total, f"{name} {key_h} {ref.name}")
-                done += 1
-                ctl, fallbacks = build(setup, horizon, ref)
-                trace = run_closed_loop(setup.car.make_plant(), ctl, ref, horizon, fallbacks)
-                m, errs = tracking_metrics(trace, ref)
-                metrics.setdefault(name, {}).setdefault(key_h, {})[ref.name] = m
-                traces.setdefault(name, {}).setdefault(key_h, {})[ref.name] = (trace, errs)
+            jobs += [_Job(name, build(setup, horizon, ref), horizon, key_h, ref) for ref in references]
+    for job, (m, trace, errs) in zip(jobs, _run_jobs(setup, jobs, cfg.workers, progress), strict=True):
+        metrics.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = m
+        traces.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = (trace, errs)
     readout = setup.fitted_readouts()
     return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe()), traces
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One closed-loop run: a controller at one horizon on one reference."""
+
+    name: str
+    built: Built  # the controller, fresh (never stepped), and its fallback counts
+    horizon: int
+    key_h: str
+    reference: Reference
+
+    @property
+    def what(self) -> str:
+        return f"{self.name} {self.key_h} {self.reference.name}"
+
+
+def _run_job(setup: Setup, job: _Job) -> tuple[dict, Trace, dict[str, np.ndarray]]:
+    ctl, fallbacks = job.built
+    trace = run_closed_loop(setup.car.make_plant(), ctl, job.reference, job.horizon, fallbacks)
+    m, errs = tracking_metrics(trace, job.reference)
+    return m, trace, errs
+
+
+# What a worker runs on: set before the pool forks its workers (fork: they inherit it, whatever the platform's
+# default). The controllers are closures over solvers and a torch module: none is pickled, only a job's index goes out.
+_FORKED: tuple[Setup, list[_Job]] | None = None
+
+
+def _run_forked(index: int) -> tuple[dict, Trace, dict[str, np.ndarray]]:
+    assert _FORKED is not None
+    # one thread per worker: two workers on two cores with two BLAS / torch threads each would fight for them
+    threadpool_limits(1)
+    torch = sys.modules.get("torch")  # loaded with a DDK model; a run without one has no torch to limit
+    if torch is not None:
+        torch.set_num_threads(1)
+    setup, jobs = _FORKED
+    return _run_job(setup, jobs[index])
+
+
+def _run_jobs(
+    setup: Setup, jobs: list[_Job], workers: int, progress: Callable[[int, int, str], None] | None
+) -> list[tuple[dict, Trace, dict[str, np.ndarray]]]:
+    """Every job's (metrics, trace, errors), in the jobs' order. Each run drives its own controller and a plant
+    of its own, so the process it runs in changes its timings, not its trajectory."""
+    workers = min(workers, len(jobs), os.cpu_count() or 1)
+    if workers <= 1:
+        results = []
+        for done, job in enumerate(jobs):
+            if progress:
+                progress(done, len(jobs), job.what)
+            results.append(_run_job(setup, job))
+        return results
+    global _FORKED
+    _FORKED = (setup, jobs)
+    out: dict[int, tuple[dict, Trace, dict[str, np.ndarray]]] = {}
+    try:
+        with process_pool(workers, multiprocessing.get_context("fork")) as pool:
+            futures = {pool.submit(_run_forked, i): i for i in range(len(jobs))}
+            if progress:
+                progress(0, len(jobs), jobs[0].what)
+            for future in as_completed(futures):
+                out[futures[future]] = future.result()
+                if progress:  # as runs finish: the last one finished stands for what is running
+                    progress(len(out), len(jobs), jobs[futures[future]].what)
+    finally:
+        _FORKED = None
+    return [out[i] for i in range(len(jobs))]

@@ -224,3 +224,34 @@ def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_comp
         assert m["completed"] and m["mean"]["p2p"] < 0.5 * _mean_step_m(ref.states)  # as on the whole course (0.18 m here)
     with pytest.raises(ConfigError, match="observer"):
         build(TrackConfig, {"observer": 1.5}, "params.yaml: track")
+
+
+def test_runs_spread_over_worker_processes_drive_the_same_trajectories_as_in_process() -> None:
+    """Oracle: the in-process run (workers 1). Each run drives its own controller and plant, so the runs spread
+    over two forked workers must give the same states, controls and metrics bit for bit, in the same order;
+    only the wall-clock timings (step_ms, solve_ms) may differ."""
+    ref = hand_made_course()
+    ref = type(ref)(ref.name, ref.states[:150])
+    other = type(ref)("short", ref.states[:100])
+    results = {
+        w: run_track(
+            [ref, other],
+            TrackConfig(horizons=(10, 15), references=0, output="paper", compare_outputs=False, workers=w),
+            model=linear_surrogate(),
+            normalisation=NORM,
+        )
+        for w in (1, 2)
+    }
+    (m1, t1), (m2, t2) = results[1], results[2]
+    assert list(m2["runs"]) == list(m1["runs"]) == ["ddk", "ltv", "pure_pursuit"]
+    for name, by_h in t1.items():
+        assert list(t2[name]) == list(by_h)
+        for h, by_ref in by_h.items():
+            assert list(t2[name][h]) == list(by_ref)
+            for r, (trace, errs) in by_ref.items():
+                trace2, errs2 = t2[name][h][r]
+                np.testing.assert_array_equal(trace2.states, trace.states)
+                np.testing.assert_array_equal(trace2.controls, trace.controls)
+                assert all(np.array_equal(errs2[k], v) for k, v in errs.items())
+                untimed = {k: v for k, v in m1["runs"][name][h][r].items() if k not in ("step_ms", "solve_ms")}
+                assert {k: v for k, v in m2["runs"][name][h][r].items() if k not in ("step_ms", "solve_ms")} == untimed
