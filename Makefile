@@ -6,12 +6,16 @@ export DVC_NO_ANALYTICS := 1
 
 .PHONY: install repro test lint bench
 
+# uv installs what pip installed, in one resolve and in parallel: 33 s where pip took 183 s (docs/2026-12-23-repro.md).
+# It reads no pip configuration, so the folders pip finds wheels in (PIP_FIND_LINKS or pip's global.find-links:
+# this machine's CPU torch) are passed on; elsewhere set FIND_LINKS, or UV_EXTRA_INDEX_URL to a CPU torch index.
+FIND_LINKS ?= $(or $(PIP_FIND_LINKS),$(shell $(PY) -m pip config get global.find-links 2>/dev/null))
+
 $(BIN)/ddk: pyproject.toml
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	# The CPU build first: a plain torch requirement would pull a multi-GB CUDA build.
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test,mf4]'
+	$(BIN)/pip install -q uv
+	# The CPU build, pinned by its local label: a plain torch requirement would pull a multi-GB CUDA build.
+	$(BIN)/uv pip install -q --python $(BIN)/python $(foreach f,$(FIND_LINKS),--find-links $(f)) torch==2.13.0+cpu -e '.[test,mf4]'
 	touch $(BIN)/ddk
 
 install: $(BIN)/ddk
