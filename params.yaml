@@ -88,7 +88,7 @@ train:
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
   horizon_gamma: 1.5        # L_mr step weight i^-gamma; 0 = paper
-  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg]
+  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # as episodes.offsets
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
   variants:                 # overrides per variant
@@ -151,6 +151,7 @@ track:
     kp: 0.5                 # higher overshoots at stops
     ki: 0.1
   seed: 0
+  workers: 2                # 1 = in-process
 
 baselines:                  # key = models/<key>
   edmdc:                    # [s, monomials(s), 1] (pykoop)
