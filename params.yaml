@@ -19,10 +19,10 @@ synth:
   workers: 2                # 1 = in-process
   recording: production     # production | clean
   ins_rate_hz: 50           # [Hz] INS export rate
-  ins_lever_arm: [-1.4, 0.3]  # [m] INS fwd/left
-  vy_estimator: true        # vy lagged, biased
-  vx_scale_error: 0.01      # tyre radius
-  yaw_rate_bias: 0.003      # [rad/s] gyro bias
+  ins_lever_arm: [0.0, 0.0]  # [m] INS fwd/left
+  vy_estimator: false       # vy lagged, biased
+  vx_scale_error: 0.0       # tyre radius
+  yaw_rate_bias: 0.0        # [rad/s] gyro bias
   excitation: 0.0           # [m/s^2] steer steps
 
 ingest:

@@ -148,14 +148,18 @@ def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
                 cells,
                 f"chosen per step on the validation windows; switches at {where}" if at else "chosen per step on the validation windows; no switch",
             )
-        inner = w[1:]
-        lean = np.flatnonzero(inner >= 0.5)  # a blend's switch: where the weight last leans kinematic
-        if not len(lean):
+        inner = w[1:]  # inner[j]: the weight of step j + 1
+        latent = inner < 0.5
+        if latent.all():
             tilt = "latent-leaning (w < 0.5) at every step"
-        elif lean[-1] == len(inner) - 1:
+        elif not latent.any():
             tilt = "kinematic-leaning (w >= 0.5) at every step"
-        else:
-            tilt = f"leans latent (w < 0.5) from {(lean[-1] + 2) * DT:g} s on"
+        else:  # the stretches of steps that lean latent, in seconds
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], latent.astype(np.int8), [0]])))
+            runs = [(a + 1, b) for a, b in zip(edges[::2], edges[1::2])]  # steps a+1 .. b lean latent
+            spans = ", ".join(f"{a * DT:g} s" if a == b else f"{a * DT:g}-{b * DT:g} s" for a, b in runs[:4])
+            more = f" and {len(runs) - 4} more stretches" if len(runs) > 4 else ""
+            tilt = f"leans latent (w < 0.5) over {spans}{more}, kinematic elsewhere"
         return cells, f"blended per step, weights fitted on the validation windows: kinematic weight {inner.min():.2f} to {inner.max():.2f}, {tilt}"
     if i.pose in ("kinematic", "latent"):
         # the comparison variants keep the paper's pose whatever model.pose says (ddk.model_config.variant_config)

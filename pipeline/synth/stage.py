@@ -53,10 +53,10 @@ class SynthConfig:
     ins_rate_hz: Annotated[float, Number(gt=0)] = 50.0  # [Hz] production: rate of the INS export
     # production: the sensors that disagree (pipeline/synth/sensor_errors.py); each switched off by its zero / false
     # The INS on the boot floor, just ahead of the rear axle (lr = 1.55 m) and off the centre line, as test cars carry it.
-    ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (-1.4, 0.3)  # [m] body frame: forward, left
-    vy_estimator: Bool = True  # vy from an estimator: lagged, scaled, biased, noisy
-    vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.01  # tyre radius: wheel speeds and vx read 1 + this times the truth
-    yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.003  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
+    ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (0.0, 0.0)  # [m] body frame: forward, left (a real SUV: sensor_errors.A_REAL_CAR)
+    vy_estimator: Bool = False  # vy from an estimator: lagged, scaled, biased, noisy
+    vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.0  # tyre radius: wheel speeds and vx read 1 + this times the truth
+    yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.0  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
     excitation: Annotated[float, Number(ge=0.0, le=4.0)] = 0.0  # [m/s^2] steering excitation of every third drive (0 = off)
 
     def __post_init__(self) -> None:

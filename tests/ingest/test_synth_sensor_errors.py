@@ -23,7 +23,7 @@ import pytest
 
 from pipeline.artifacts.synth import read_synth
 from pipeline.ingest.stage import IngestConfig, run_ingest
-from pipeline.synth.sensor_errors import SWITCHED_OFF
+from pipeline.synth.sensor_errors import A_REAL_CAR, SWITCHED_OFF
 from pipeline.synth.stage import SynthConfig, run_synth
 
 ALL_OFF: dict[str, Any] = SWITCHED_OFF
@@ -34,13 +34,13 @@ ESC_YAW_RATE_SIGMA = 0.1 * DEG  # [rad/s] the ESC's yaw-rate noise
 
 
 def _synth(d: Path, duration_s: float, fmt: str = "log", **switches: Any) -> dict:
-    cfg = SynthConfig(**{"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", **switches})
+    cfg = SynthConfig(**{"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", **A_REAL_CAR, **switches})
     return run_synth(cfg, d)
 
 
 @pytest.fixture(scope="module")
 def on(tmp_path_factory: pytest.TempPathFactory) -> tuple[pd.DataFrame, dict]:
-    """A 40 s drive with every effect at its default, ingested, joined row for row with the truth."""
+    """A 40 s drive with every effect on (a real car's values), ingested, joined row for row with the truth."""
     d = tmp_path_factory.mktemp("errors_on")
     manifest = _synth(d, 40.0)
     (rep,) = run_ingest([d / "logs"], d / "suv_production.dbc", d / "suv_production_profile.yaml", d / "out", IngestConfig(workers=1))["logs"]
@@ -120,8 +120,8 @@ BEFORE_SHA256 = {
 
 def test_the_effects_are_deterministic_and_the_pool_changes_no_byte(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    run_synth(SynthConfig(seed=5, episodes=2, duration_s=6.0, format="log", workers=1, recording="production"), a)
-    run_synth(SynthConfig(seed=5, episodes=2, duration_s=6.0, format="log", workers=2, recording="production"), b)
+    run_synth(SynthConfig(seed=5, episodes=2, duration_s=6.0, format="log", workers=1, recording="production", **A_REAL_CAR), a)
+    run_synth(SynthConfig(seed=5, episodes=2, duration_s=6.0, format="log", workers=2, recording="production", **A_REAL_CAR), b)
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     assert all((a / f).read_bytes() == (b / f).read_bytes() for f in files)

@@ -737,7 +737,13 @@ def test_the_pose_table_says_each_models_read_out_per_horizon() -> None:
     rows = {c[0].strip(): [x.strip() for x in c] for c in table[2:]}
     assert [x.strip() for x in table[0]] == ["model", "2s", "4s", "10s", "how"]
     assert rows["ddk"][1:4] == [f"blend, kinematic weight {w[h]:.2f}" for h in (100, 200, 500)]
-    assert "leans latent (w < 0.5) from 5.02 s on" in rows["ddk"][4]
+    assert "leans latent (w < 0.5) over 5.02-10 s, kinematic elsewhere" in rows["ddk"][4]
+    # The default run's shape (sensors that disagree): latent-leaning first, kinematic later. Steps 1..3 below 0.5
+    # (0.02-0.06 s), then step 7 alone (0.14 s); the report once called such a model kinematic-leaning at every step.
+    early = [1.0, 0.47, 0.48, 0.49, 0.5, 0.6, 0.7, 0.45, *[0.8] * 493]
+    md = pose_section({"ddk": dataclasses.replace(base, pose="auto", pose_weights=tuple(early))}, {"2s": 100, "4s": 200, "10s": 500})
+    how = [ln for ln in md.splitlines() if ln.startswith("| ddk")][0]
+    assert "leans latent (w < 0.5) over 0.02-0.06 s, 0.14 s, kinematic elsewhere" in how and "at every step" not in how
     assert rows["ddk_paper"][1:4] == ["latent"] * 3 and rows["ddk_paper"][4] == "the paper's, fixed by the variant"
     assert rows["physics"][1:4] == ["kinematic"] * 3 and "integrated" in rows["physics"][4]
     assert rows["constant_velocity"][1:4] == ["kinematic"] * 3
