@@ -34,7 +34,9 @@ ESC_YAW_RATE_SIGMA = 0.1 * DEG  # [rad/s] the ESC's yaw-rate noise
 
 
 def _synth(d: Path, duration_s: float, fmt: str = "log", **switches: Any) -> dict:
-    cfg = SynthConfig(**{"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", **A_REAL_CAR, **switches})
+    cfg = SynthConfig(
+        **{"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", **A_REAL_CAR, **switches}
+    )
     return run_synth(cfg, d)
 
 
