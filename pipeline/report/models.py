@@ -92,7 +92,9 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
         elif i.pose_weights is not None:
             rmse = i.pose_choice.position_rmse_m if i.pose_choice is not None else None
             val = (
-                f" (validation position RMSE {rmse['per_step']:.3g} m, kinematic {rmse['kinematic']:.3g} m, latent {rmse['latent']:.3g} m)"
+                # the per-step figure is in-sample: the weights were fitted on these windows, the two read-outs were not
+                f" (position RMSE on the validation windows the weights were fitted on: {rmse['per_step']:.3g} m,"
+                f" kinematic {rmse['kinematic']:.3g} m, latent {rmse['latent']:.3g} m)"
                 if rmse and "per_step" in rmse
                 else ""
             )

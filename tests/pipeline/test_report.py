@@ -213,7 +213,10 @@ def test_eigenvalues_flagged_models_ingest_provenance(inputs: dict[str, Path], r
     assert (
         "pose integrated from the predicted velocities, chosen on the validation windows (position RMSE 0.75 m, latent 1.5 m)" in row["ddk"]["note"]
     )
-    assert "pose read-out chosen per horizon step (validation position RMSE 1 m, kinematic 1.25 m, latent 1.5 m)" in row["wddk"]["note"]
+    assert (
+        "pose read-out chosen per horizon step (position RMSE on the validation windows the weights were fitted on: 1 m, kinematic 1.25 m, latent 1.5 m)"
+        in row["wddk"]["note"]
+    )
 
     pose = _table_after(report, "## Pose read-out per horizon")
     assert pose[0] == ["model", "0.2s", "0.4s", "1s", "how"]
