@@ -25,6 +25,9 @@ control, which is second-order accurate in dt. Two lateral variants:
 - lf, lr unset: the six coefficients above are fitted freely (identifiable
   groups; no geometry needed, the steering ratio is absorbed in a_delta, b_delta),
   through the same four groups plus a_r and b_r (a linear change of variables).
+`refine` then polishes that fit by the simulation error over short segments through the model's own
+steps (`_refine`); with lf, lr given it fits one yaw inertia (Cf/m, Cr/m, m/Iz), so the two yaw groups
+are one car's.
 The four groups are cornering stiffnesses over mass or inertia: each is bounded
 below by 0 (and b_r above by 0), so a fitted model is a car by construction
 (Cf, Cr, Iz positive). Where the unconstrained optimum is inside the bounds it is
@@ -94,8 +97,9 @@ class PhysicsConfig:
     v_min: float = 1.0  # [m/s] below this the lateral state is quasi-static (see module doc)
     fit_min_speed: float = 3.0  # [m/s] samples slower than this are left out of the fit (1/vx noise)
     substeps: int = 4  # RK4 substeps per 20 ms step
-    refine: bool = True  # polish the finite-difference fit by one-step prediction error (see fit)
-    refine_max_samples: int = 50_000  # evenly thinned beyond this, to bound the refinement's cost
+    refine: bool = True  # polish the finite-difference fit by simulation error over short segments (see _refine)
+    refine_steps: int = 10  # steps per refinement segment (0.2 s; see _refine and docs/2026-12-24-physics-fit-sensors.md)
+    refine_max_samples: int = 50_000  # segment steps in all, evenly thinned beyond this, to bound the refinement's cost
     dt: float = DT
 
     def __post_init__(self) -> None:
@@ -113,6 +117,8 @@ class PhysicsConfig:
             raise ConfigError(f"substeps must be a positive integer, got {self.substeps}")
         if not self.dt > 0:
             raise ConfigError(f"dt must be positive, got {self.dt}")
+        if int(self.refine_steps) != self.refine_steps or self.refine_steps < 1:
+            raise ConfigError(f"refine_steps must be a positive integer, got {self.refine_steps}")
         if int(self.refine_max_samples) != self.refine_max_samples or self.refine_max_samples < 100:
             raise ConfigError(f"refine_max_samples must be an integer >= 100, got {self.refine_max_samples}")
 
@@ -315,43 +321,108 @@ def _coefficients(lat: np.ndarray, lon: np.ndarray, config: PhysicsConfig) -> Bi
     return BicycleCoefficients(cf_m, -(cf_m + cr_m), a_r, lfcf_iz, lrcr_iz - lfcf_iz, b_r, *(float(v) for v in lon))
 
 
-def _refine(
-    lat: np.ndarray, lon: np.ndarray, d: dict[str, np.ndarray], config: PhysicsConfig
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
-    """Minimise the one-step prediction error of (vx, vy, r) through the model's own RK4 step.
+def _segments(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Non-overlapping runs of refine_steps steps, every row faster than fit_min_speed: states (S, L+1, 6), controls (S, L, 2).
 
-    The finite-difference fit carries an O(dt^2) bias (the difference quotient is
-    the step's mean acceleration, the regressors are midpoint values), which the
-    near-collinear lateral regressors amplify; the one-step fit has none beyond
-    the integrator's. Started from the linear fit, it converges in a few
-    iterations. Same parameterisation and bounds as the linear fit. Returns the lateral and longitudinal
+    Evenly thinned to at most refine_max_samples steps in all, to bound the refinement's cost."""
+    n = config.refine_steps
+    states_out, controls_out = [], []
+    for states, controls in episodes:
+        states, controls = np.asarray(states, float), np.asarray(controls, float)
+        fast = states[:, 3] > config.fit_min_speed
+        start = 0
+        while start + n < len(states):
+            bad = np.flatnonzero(~fast[start : start + n + 1])
+            if bad.size:  # restart after the slow row: a segment is simulated from its first row only
+                start += int(bad[-1]) + 1
+                continue
+            states_out.append(states[start : start + n + 1])
+            controls_out.append(controls[start : start + n])
+            start += n
+    if not states_out:
+        return np.empty((0, n + 1, 6)), np.empty((0, n, 2))
+    s, u = np.stack(states_out), np.stack(controls_out)
+    keep = max(1, config.refine_max_samples // n)
+    if len(s) > keep:
+        idx = np.linspace(0, len(s) - 1, keep).astype(int)
+        s, u = s[idx], u[idx]
+    return s, u
+
+
+def _refine(
+    lat: np.ndarray, lon: np.ndarray, seg_states: np.ndarray, seg_controls: np.ndarray, config: PhysicsConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
+    """Minimise the simulation error of (vx, vy, r) over short segments through the model's own RK4 steps.
+
+    The finite-difference fit carries an O(dt^2) bias (the difference quotient is the step's mean
+    acceleration, the regressors are midpoint values), which the near-collinear lateral regressors
+    amplify; a fit through the model's own steps has none beyond the integrator's. Two choices make it
+    hold on a real car's logs (issue 26, docs/2026-12-24-physics-fit-sensors.md):
+
+    - Segments of refine_steps steps, each simulated from its first measured row, scored at every later
+      row. Not one step: a logged vy's noise (0.02 to 0.05 m/s) is larger than its change in 20 ms, so a
+      one-step fit gains most by dynamics that cancel the start row's noise within the step (over-damped
+      lateral modes). Over several steps the dynamics' share of the error grows and that gain does not.
+    - With lf, lr known, one yaw inertia: the parameters are Cf/m, Cr/m and m/Iz, so lf Cf/Iz and lr Cr/Iz
+      come from the same Iz and the fit is a car by construction. Four free groups let a lagging vy
+      (an estimator's) pull Cf/m to 0 while the yaw rate, measured directly, keeps lf Cf/Iz: two cars in one.
+
+    Bounds as the linear fit's. Returns the lateral groups (`_lateral_names`) and longitudinal
     parameters, the lateral active-bound mask (None where the refinement was not used) and its record.
     """
     from scipy.optimize import least_squares
 
-    idx = np.arange(len(d["vx"]))
-    if len(idx) > config.refine_max_samples:
-        idx = np.linspace(0, len(idx) - 1, config.refine_max_samples).astype(int)
-    s_now = d["s_now"][idx].copy()
-    s_now[:, :3] = 0.0  # poses do not influence velocities
-    target = d["s_next"][idx, 3:]
-    delta, u2 = d["delta"][idx], d["u2"][idx]
-    weight = 1.0 / np.maximum((target - s_now[:, 3:]).std(axis=0), 1e-9)  # per-channel step-change scale
-    n_lat = len(lat)
-    lat_lo, lat_hi = _lateral_bounds(n_lat > 4)
+    if len(seg_states) == 0:
+        return lat, lon, None, {"used": False, "message": f"no run of {config.refine_steps} steps above fit_min_speed"}
+    s0 = seg_states[:, 0].copy()
+    s0[:, :3] = 0.0  # poses do not influence velocities
+    target = seg_states[:, 1:, 3:]  # (S, L, 3)
+    delta, u2 = seg_controls[:, :, 0] / config.steering_ratio, seg_controls[:, :, 1]
+    weight = 1.0 / np.maximum((target - seg_states[:, :1, 3:]).std(axis=(0, 1)), 1e-9)  # per-channel change scale over a segment
+    lf, lr = config.lf, config.lr
+    if lf is not None and lr is not None:
+        # m/Iz from the linear fit's two yaw groups (their geometric mean, or the one that is positive)
+        rho = [g / (arm * c) for g, arm, c in ((lat[2], lf, lat[0]), (lat[3], lr, lat[1])) if c > 0 and g > 0]
+        xl0 = np.array([lat[0], lat[1], float(np.exp(np.mean(np.log(rho)))) if rho else 1.0])
+        lat_lo, lat_hi = np.zeros(3), np.full(3, np.inf)
+
+        def groups(x: np.ndarray) -> np.ndarray:
+            return np.array([x[0], x[1], lf * x[0] * x[2], lr * x[1] * x[2]])
+
+        def groups_at_bound(active: np.ndarray) -> np.ndarray:  # Cf/m = 0 puts lf Cf/Iz there too; m/Iz = 0 both yaw groups
+            return np.array([active[0], active[1], active[0] | active[2], active[1] | active[2]])
+    else:
+        xl0 = lat
+        lat_lo, lat_hi = _lateral_bounds(True)
+
+        def groups(x: np.ndarray) -> np.ndarray:
+            return x
+
+        def groups_at_bound(active: np.ndarray) -> np.ndarray:
+            return active
+
+    nx = len(xl0)
     lower, upper = np.concatenate([lat_lo, np.zeros(4)]), np.concatenate([lat_hi, np.full(4, np.inf)])
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return ((_step(_coefficients(x[:n_lat], x[n_lat:], config), s_now, delta, u2, config)[:, 3:] - target) * weight).ravel()
+        p = _coefficients(groups(x[:nx]), x[nx:], config)
+        s, out = s0, np.empty_like(target)
+        for k in range(target.shape[1]):
+            s = _step(p, s, delta[:, k], u2[:, k], config)
+            out[:, k] = s[:, 3:]  # (S, 3)
+        return ((out - target) * weight).ravel()
 
-    x0 = np.concatenate([lat, lon])
+    x0 = np.concatenate([xl0, lon])
     r0 = float(np.sqrt(np.mean(residual(x0) ** 2)))
     sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
         return lat, lon, None, {"used": False, "message": str(sol.message), "rms_before": r0}
-    record = {"used": True, "samples": int(len(idx)), "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1}
-    return sol.x[:n_lat], sol.x[n_lat:], np.asarray(sol.active_mask[:n_lat]) != 0, record
+    record = {
+        "used": True, "segments": int(len(seg_states)), "steps": int(config.refine_steps), "one_yaw_inertia": nx == 3,
+        "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1,
+    }  # fmt: skip
+    return groups(sol.x[:nx]), sol.x[nx:], groups_at_bound(np.asarray(sol.active_mask[:nx]) != 0), record
 
 
 def identification(lat: np.ndarray, at_bound: np.ndarray, geometry: bool) -> dict[str, Any]:
@@ -380,7 +451,7 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     t0 = time.perf_counter()
     if config.steering_ratio is None:
         raise ConfigError("the steering ratio is unknown (the vehicle profile's vehicle.steering_ratio, or steer_is: road_wheel)")
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr", "s_now", "s_next")}
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in ("vx", "vy", "r", "delta", "u2", "dvx", "dvy", "dr")}
     for states, controls in episodes:
         states, controls = np.asarray(states, float), np.asarray(controls, float)
         if len(states) < 2:
@@ -396,8 +467,6 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
             ("dvx", diff[:, 3]),
             ("dvy", diff[:, 4]),
             ("dr", diff[:, 5]),
-            ("s_now", states[:-1]),
-            ("s_next", states[1:]),
         ):
             cols[key].append(val)
     if not cols["vx"]:
@@ -443,7 +512,8 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     linear_groups = {g: float(v) for g, v in zip(GROUPS, lat)}
     refined = None
     if config.refine:
-        lat, lon_x, refined_bound, refined = _refine(lat, lon_x, d, config)
+        seg_states, seg_controls = _segments(episodes, config)
+        lat, lon_x, refined_bound, refined = _refine(lat, lon_x, seg_states, seg_controls, config)
         if refined_bound is not None:  # the refinement's own optimum decides (it may leave the linear fit's bound)
             at_bound = refined_bound
     params = _coefficients(lat, lon_x, config)
