@@ -288,6 +288,7 @@ class BicycleModel(Predictor, Spectral, Summarised):
 
 
 GROUPS: tuple[str, ...] = ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz")  # stiffness groups, each >= 0 (module doc)
+VY_LAG_START, VY_LAG_MAX = 0.05, 1.0  # [s] the logged vy's lag behind the car's, fitted in the refinement (_refine)
 _AT_BOUND = 1e-9  # a group within this fraction of the largest group's size of its bound of 0 is on it
 
 
@@ -366,6 +367,11 @@ def _refine(
     - With lf, lr known, one yaw inertia: the parameters are Cf/m, Cr/m and m/Iz, so lf Cf/Iz and lr Cr/Iz
       come from the same Iz and the fit is a car by construction. Four free groups let a lagging vy
       (an estimator's) pull Cf/m to 0 while the yaw rate, measured directly, keeps lf Cf/Iz: two cars in one.
+    - The logged vy is compared through a first-order lag whose time constant is fitted with the car (0 to
+      VY_LAG_MAX s; `vy_lag_s` in the record): no sensor measures vy, an estimator gives it late, and a fit
+      that took the late vy for the state would bend the tyres to explain the delay. The model itself predicts
+      the car's vy (its pose integrates that); the lag is the log's, not the car's. Each segment starts both
+      the car's and the lagged vy at the logged value, so the fitted lag reads short of the estimator's.
 
     Bounds as the linear fit's. Returns the lateral groups (`_lateral_names`) and longitudinal
     parameters, the lateral active-bound mask (None where the refinement was not used) and its record.
@@ -402,17 +408,20 @@ def _refine(
             return active
 
     nx = len(xl0)
-    lower, upper = np.concatenate([lat_lo, np.zeros(4)]), np.concatenate([lat_hi, np.full(4, np.inf)])
+    lower, upper = np.concatenate([lat_lo, np.zeros(4), [0.0]]), np.concatenate([lat_hi, np.full(4, np.inf), [VY_LAG_MAX]])
 
     def residual(x: np.ndarray) -> np.ndarray:
-        p = _coefficients(groups(x[:nx]), x[nx:], config)
+        p = _coefficients(groups(x[:nx]), x[nx:-1], config)
+        a = float(np.exp(-config.dt / x[-1])) if x[-1] > 0 else 0.0  # the logged vy's first-order lag over one step
         s, out = s0, np.empty_like(target)
+        w = s0[:, 4]  # the logged vy: the lag's state starts at the logged value
         for k in range(target.shape[1]):
             s = _step(p, s, delta[:, k], u2[:, k], config)
-            out[:, k] = s[:, 3:]  # (S, 3)
+            w = a * w + (1.0 - a) * s[:, 4]
+            out[:, k, 0], out[:, k, 1], out[:, k, 2] = s[:, 3], w, s[:, 5]  # as logged
         return ((out - target) * weight).ravel()
 
-    x0 = np.concatenate([xl0, lon])
+    x0 = np.concatenate([xl0, lon, [VY_LAG_START]])
     r0 = float(np.sqrt(np.mean(residual(x0) ** 2)))
     sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
@@ -422,7 +431,8 @@ def _refine(
         "used": True, "segments": int(len(seg_states)), "steps": int(config.refine_steps), "one_yaw_inertia": nx == 3,
         "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1,
     }  # fmt: skip
-    return groups(sol.x[:nx]), sol.x[nx:], groups_at_bound(np.asarray(sol.active_mask[:nx]) != 0), record
+    record["vy_lag_s"] = float(sol.x[-1])
+    return groups(sol.x[:nx]), sol.x[nx:-1], groups_at_bound(np.asarray(sol.active_mask[:nx]) != 0), record
 
 
 def identification(lat: np.ndarray, at_bound: np.ndarray, geometry: bool) -> dict[str, Any]:

@@ -255,3 +255,44 @@ def test_the_free_form_is_bounded_too() -> None:
     assert min(g.values()) >= 0 and model.params.b_r <= 0
     at_bound = [k for k, v in g.items() if v <= 1e-9 * max(g.values())]
     assert model.summary["identification"]["identified"] is (not at_bound)
+
+
+def _as_a_real_car_logs_them(episodes, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The known bicycle's states as a production car logs them (issue 26, pipeline/synth/sensor_errors.py, written
+    out independently here): vy from an estimator (first-order lag 0.15 s, gain 0.95, bias 0.02 m/s, noise 0.045
+    m/s), a yaw-rate bias of 3 mrad/s, a 1 % wheel-speed scale, and the INS's white noise on vx and r."""
+    rng = np.random.default_rng(seed)
+    a = np.exp(-DT / 0.15)
+    out = []
+    for s, u in episodes:
+        m = s.copy()
+        vy = np.empty(len(s))
+        vy[0] = s[0, 4]
+        for k in range(1, len(s)):
+            vy[k] = a * vy[k - 1] + (1 - a) * s[k, 4]  # the estimator's lag, settled at the start
+        m[:, 4] = 0.95 * vy + 0.02 + rng.normal(0, 0.045, len(s))
+        m[:, 5] = s[:, 5] + 0.003 + rng.normal(0, 0.002, len(s))
+        m[:, 3] = 1.01 * s[:, 3] + rng.normal(0, 0.02, len(s))
+        out.append((m, u))
+    return out
+
+
+def test_the_fit_is_the_car_when_the_sensors_disagree(episodes) -> None:
+    # Issue 26: on the production recording's sensor errors the one-step refinement in four free groups gave
+    # Cf/m = 0 (understeer gradient 9.5e8). The refined fit in one yaw inertia stays this car: its cornering
+    # stiffnesses and yaw inertia within 15 % of the truth, plausible, identified.
+    model = fit(_as_a_real_car_logs_them(episodes), PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"]))
+    car = model.params.to_params(TRUE["m"], TRUE["lf"], TRUE["lr"], TRUE["ratio"])
+    assert car.cf == pytest.approx(TRUE["Cf"], rel=0.15) and car.cr == pytest.approx(TRUE["Cr"], rel=0.15)
+    assert car.iz == pytest.approx(TRUE["Iz"], rel=0.15)
+    assert model.summary["plausibility"]["ok"] and model.summary["identification"]["identified"]
+    ratio = next(c for c in model.summary["plausibility"]["checks"] if c["name"].startswith("yaw inertia"))
+    assert ratio["value"] == pytest.approx(1.0, abs=1e-9)  # one Iz by construction
+    assert model.summary["refinement"]["used"] and model.summary["refinement"]["one_yaw_inertia"]
+
+
+def test_the_refinement_reads_the_lag_of_a_lagged_vy_and_none_where_there_is_none(episodes) -> None:
+    cfg = PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"])
+    clean = fit(episodes, cfg).summary["refinement"]["vy_lag_s"]
+    lagged = fit(_as_a_real_car_logs_them(episodes), cfg).summary["refinement"]["vy_lag_s"]
+    assert clean < 0.005 and 0.03 < lagged <= 0.15  # the estimator's is 0.15 s; the fit reads it short (see _refine)
