@@ -20,7 +20,9 @@ from pipeline.channels import STATE
 from pipeline.errors import ConfigError, InputError
 from tests.helpers.artifacts import seal
 
-TRUE = BicycleCoefficients.from_physical(cf_m=42.0, cr_m=47.0, lfcf_iz=30.0, lrcr_iz=38.0, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
+# One car: the two yaw groups share one Iz (Iz/m = lf Cf/m / (lf Cf/Iz)), as the fit's refinement requires.
+GROUPS = {"cf_m": 42.0, "cr_m": 47.0, "lfcf_iz": 30.0, "lrcr_iz": 1.6 * 47.0 / (1.3 * 42.0 / 30.0)}
+TRUE = BicycleCoefficients.from_physical(**GROUPS, lf=1.3, lr=1.6, k_pos=3.0, k_neg=7.0, c_d=4e-4, c_r=0.12)
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +74,7 @@ def test_physics_by_name_recovers_parameters(episodes_dir, tmp_path) -> None:
     model = run_baseline("physics", episodes_dir, tmp_path / "physics", {"steering_ratio": 16.0, "lf": 1.3, "lr": 1.6})
     assert isinstance(model, BicycleModel)
     for key in ("cf_m", "cr_m", "lfcf_iz", "lrcr_iz"):
-        assert model.summary["physical_groups"][key] == pytest.approx({"cf_m": 42.0, "cr_m": 47.0, "lfcf_iz": 30.0, "lrcr_iz": 38.0}[key], rel=0.01)
+        assert model.summary["physical_groups"][key] == pytest.approx(GROUPS[key], rel=0.01)
     for key in ("k_pos", "k_neg", "c_d", "c_r"):
         assert getattr(model.params, key) == pytest.approx(getattr(TRUE, key), rel=0.01)
     assert cast(BicycleModel, load_model(tmp_path / "physics")).params == model.params
