@@ -169,7 +169,7 @@ baselines:                  # key = models/<key>
     v_min: 1.0              # below: quasi-static lateral state
     fit_min_speed: 3.0
     substeps: 4
-    refine: true            # one-step prediction-error polish
+    refine: true            # simulation-error polish (0.2 s)
   constant_velocity: {}
 
 replay:
