@@ -357,7 +357,7 @@ def _refine(
 
     The finite-difference fit carries an O(dt^2) bias (the difference quotient is the step's mean
     acceleration, the regressors are midpoint values), which the near-collinear lateral regressors
-    amplify; a fit through the model's own steps has none beyond the integrator's. Two choices make it
+    amplify; a fit through the model's own steps has none beyond the integrator's. Three choices make it
     hold on a real car's logs (issue 26, docs/2026-12-24-physics-fit-sensors.md):
 
     - Segments of refine_steps steps, each simulated from its first measured row, scored at every later
@@ -427,11 +427,11 @@ def _refine(
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
         return lat, lon, None, {"used": False, "message": str(sol.message), "rms_before": r0}
+    # rms_before: the linear fit's parameters, with the lag at VY_LAG_START
     record = {
         "used": True, "segments": int(len(seg_states)), "steps": int(config.refine_steps), "one_yaw_inertia": nx == 3,
-        "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1,
+        "vy_lag_s": float(sol.x[-1]), "evaluations": int(sol.nfev), "rms_before": r0, "rms_after": r1,
     }  # fmt: skip
-    record["vy_lag_s"] = float(sol.x[-1])
     return groups(sol.x[:nx]), sol.x[nx:-1], groups_at_bound(np.asarray(sol.active_mask[:nx]) != 0), record
 
 
