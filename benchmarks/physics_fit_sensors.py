@@ -66,8 +66,8 @@ def score(episodes: list[str], profile: str, old: str | None) -> None:
             model = mod.fit(data.episodes, mod.PhysicsConfig(**car))
             print(f"{ep} [{name}]: {_car(model, *geo)}; {len(ws.ids)} test windows")
             errors.append(score_windows(ws.true_states, ws.controls, ws.origins, model))
-            for h, ch in aggregate(errors[-1], HORIZONS).items():
-                print(f"  {h:>3}: " + " / ".join(f"{ch[c]['rmse']:.4g}" for c in CHANNELS))
+            for key, ch in aggregate(errors[-1], HORIZONS).items():
+                print(f"  {key:>3}: " + " / ".join(f"{ch[c]['rmse']:.4g}" for c in CHANNELS))
         if len(errors) == 2:  # branch / old, paired over the same windows: 2.5-97.5 % of 2000 window resamples
             idx = np.random.default_rng(0).integers(0, len(ws.ids), size=(2000, len(ws.ids)))
             for h in HORIZONS:
