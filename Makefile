@@ -3,6 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(abspath $(VENV))/bin
 export DVC_NO_ANALYTICS := 1
+SHELL := /bin/bash
 
 .PHONY: install repro test lint bench
 
@@ -20,9 +21,23 @@ $(BIN)/ddk: pyproject.toml
 
 install: $(BIN)/ddk
 
+# The five trainings are three quarters of the run. One torch thread each (train.threads: 1), two at a time fill the
+# two cores: 1.4x the throughput of one two-thread training after another (docs/2026-12-24-lanes.md). dvc releases its
+# repo lock while a stage's command runs, so two `dvc repro` of disjoint stages run side by side, each waiting its turn
+# to record (--wait-for-lock); each lane's lines are prefixed. A plain `dvc repro` then runs the rest. LANES= runs all
+# in one `dvc repro`; a project whose models.koopman differs names its own lanes.
+LANES ?= train@ddk,train@deepedmd train@ddk_paper,train@wddk,train@lran
+DVC = PATH=$(BIN):$$PATH $(BIN)/dvc
+
 repro: install
 	$(BIN)/dvc config core.check_update false
-	PATH=$(BIN):$$PATH $(BIN)/dvc repro
+ifneq ($(strip $(LANES)),)
+	$(DVC) repro episodes
+	pids=""; for lane in $(LANES); do \
+	  ( set -o pipefail; $(DVC) --wait-for-lock repro $$(echo $$lane | tr , ' ') 2>&1 | sed -u "s/^/[$$lane] /" ) & pids="$$pids $$!"; \
+	done; rc=0; for p in $$pids; do wait $$p || rc=1; done; exit $$rc
+endif
+	$(DVC) repro
 
 test: install
 	$(BIN)/pytest -n 2

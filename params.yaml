@@ -82,7 +82,7 @@ train:
   patience: 30              # epochs without improvement
   min_delta: 0.0            # relative gain that resets patience
   grad_clip: 1.0            # 0 = off (docs/tuning.md)
-  threads: 2                # torch threads; 0 = torch's default
+  threads: 1                # make repro: 2 at once; 0 = torch
   alpha_r: 50.0             # paper 1; weak at stride 20
   alpha_l: 1.0              # paper
   alpha_mr: 1.0

@@ -62,7 +62,7 @@ class TrainConfig:
     val_windows: PositiveInt = 1024
     patience: PositiveInt = 30  # epochs without a better validation loss before stopping (2x the default curve's longest wait, docs/tuning.md)
     min_delta: Annotated[float, Strict(), Field(ge=0, lt=1)] = 0.0  # "better": below the best by more than this fraction of it
-    threads: NonNegativeInt = 2  # torch intra-op threads while training (0: leave torch's setting)
+    threads: NonNegativeInt = 1  # torch intra-op threads while training (0: leave torch's setting); make repro trains two at a time
     max_minutes: NonNegativeFloat = 0.0  # wall-clock cap on the training loop (0 = none; a capped run is not reproducible)
     grad_clip: NonNegativeFloat = 1.0  # max global gradient norm (0 = off)
     alpha_r: NonNegativeFloat = 50.0  # paper: 1
