@@ -24,8 +24,9 @@ install: $(BIN)/ddk
 # The five trainings are three quarters of the run. One torch thread each (train.threads: 1), two at a time fill the
 # two cores: 1.4x the throughput of one two-thread training after another (docs/2026-12-24-lanes.md). dvc releases its
 # repo lock while a stage's command runs, so two `dvc repro` of disjoint stages run side by side, each waiting its turn
-# to record (--wait-for-lock); each lane's lines are prefixed. A plain `dvc repro` then runs the rest. LANES= runs all
-# in one `dvc repro`; a project whose models.koopman differs names its own lanes.
+# to record (--wait-for-lock), each stage alone (--single-item: the upstream is `dvc repro episodes`, run first, and a
+# skipped upstream stage would take its outputs' write lock); each lane's lines are prefixed. A plain `dvc repro` then
+# runs the rest. LANES= runs all in one `dvc repro`; a project whose models.koopman differs names its own lanes.
 LANES ?= train@ddk,train@deepedmd train@ddk_paper,train@wddk,train@lran
 DVC = PATH=$(BIN):$$PATH $(BIN)/dvc
 
@@ -34,7 +35,7 @@ repro: install
 ifneq ($(strip $(LANES)),)
 	$(DVC) repro episodes
 	pids=""; for lane in $(LANES); do \
-	  ( set -o pipefail; $(DVC) --wait-for-lock repro $$(echo $$lane | tr , ' ') 2>&1 | sed -u "s/^/[$$lane] /" ) & pids="$$pids $$!"; \
+	  ( set -o pipefail; $(DVC) --wait-for-lock repro --single-item $$(echo $$lane | tr , ' ') 2>&1 | sed -u "s/^/[$$lane] /" ) & pids="$$pids $$!"; \
 	done; rc=0; for p in $$pids; do wait $$p || rc=1; done; exit $$rc
 endif
 	$(DVC) repro
