@@ -330,6 +330,11 @@ stages:
         - pipeline/report
       params:
         - track
+        - synth.recording       # with the sensor keys: what the SUV's controllers see (pipeline/track/sensors.py)
+        - synth.ins_lever_arm
+        - synth.vy_estimator
+        - synth.vx_scale_error
+        - synth.yaw_rate_bias
       outs:
         - results/evaluate/track/plots
         - results/evaluate/track/report.md

@@ -35,6 +35,7 @@ def track(
     from pipeline.config import build_section
     from pipeline.errors import ConfigError
     from pipeline.plan import check_stage
+    from pipeline.synth.stage import SynthConfig
     from pipeline.track import (
         TrackConfig,
         hand_made_course,
@@ -46,14 +47,17 @@ def track(
         write_skipped,
     )
     from pipeline.track.car import PlantNotIdentified, tracked_car
+    from pipeline.track.sensors import SensorView
 
     path = params_file(params)
     cfg = build_section(TrackConfig, path, "track")
     declared = check_stage(path)  # under `dvc repro`: the declared plant is the one driven
     if declared is not None and declared.track != plant:
         raise ConfigError(f"{path}: pipeline.track is {[declared.track] if declared.track else []} but track runs with --plant {plant}")
+    # the SUV's controllers see it through the sensors its recording logged (params `synth`); none where all are off
+    sensors = SensorView.from_synth(build_section(SynthConfig, path, "synth")) if plant == "suv" else None
     try:
-        car = tracked_car(plant, physics, profile, cfg.dt_sim)
+        car = tracked_car(plant, physics, profile, cfg.dt_sim, sensors)
     except PlantNotIdentified as exc:
         # The data do not identify the car: an outcome of the data, not a fault of the run. Recorded as the
         # stage's output (the report says it), so `dvc repro` still reaches the report of what did run.
@@ -75,7 +79,7 @@ def track(
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     segments = load_training_segments(episodes) if needs_readout else None
     if cfg.hand_made and car.kind == "suv":  # the course is driven open loop on the SUV itself
-        refs.append(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons)))
+        refs.append(car.seen(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons))))
     console.print(f"track on the {car.name}: {len(refs)} reference(s)")
     with StageProgress("track", unit="runs (controller x horizon x reference)", console=console) as bar:
         metrics, traces = run_track(

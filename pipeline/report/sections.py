@@ -277,6 +277,8 @@ def track_section(tracking: Tracking) -> str:
     failed = [f"{controller_name(r.controller)} {r.horizon}" for r in rows if r.completed != r.references]
     plant = tracking.plant or {}
     where = f"the {plant.get('name') or 'identified plant'}" if plant.get("kind") == "identified" else "the synthetic SUV plant"
+    if plant.get("sensors"):  # pipeline.track.sensors: the controllers see the car as its recording logs it
+        where += " seen through the recording's sensors (metrics.json plant.sensors), every error scored on what they measure"
     text = (
         f"Closed-loop P2P tracking on {where}, {len(refs)} reference{'s' if len(refs) != 1 else ''} "
         f"({', '.join(refs)}). Errors are absolute: per run the mean and max over its steps, then the mean of the "

@@ -3,7 +3,9 @@
 Two kinds (params `pipeline.track`, the track stage's `--plant`):
 
 - `suv`: the synthetic SUV's true plant (the simulator, pipeline.synth), with its
-  nominal parameters for LTV-MPC and Pure Pursuit (what a designer would know);
+  nominal parameters for LTV-MPC and Pure Pursuit (what a designer would know); where the
+  recording's sensors disagree (the `synth` keys), seen through them (`pipeline.track.sensors`):
+  the controllers get, and the errors are scored on, what the car's logger would log;
 - `identified`: a user's car, whose true plant is unknown. The plant is the physics
   baseline fitted to the car's training split (ddk.baselines.physics.BicyclePlant),
   the *identified plant*, named as such wherever results appear: a closed loop on it
@@ -19,13 +21,17 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from ddk.bicycle import BicycleParams
 from pipeline.channels import DT
 from pipeline.errors import ConfigError, InputError
+
+if TYPE_CHECKING:
+    from pipeline.track.references import Reference
+    from pipeline.track.sensors import SensorView
 
 PLANTS = ("suv", "identified")
 
@@ -52,6 +58,11 @@ class TrackedCar:
     steer_range: tuple[float, float]  # [rad] of the steer channel: the actuator range
     pedal_range: tuple[float, float]
     notes: dict[str, Any] = field(default_factory=dict)  # provenance for metrics.json
+    sensors: SensorView | None = None  # what the controllers see of the plant; None: its true state
+
+    def seen(self, reference: Reference) -> Reference:
+        """A reference driven on the true plant (the hand-made course) as the controllers see the car."""
+        return reference if self.sensors is None else self.sensors.measured_reference(reference)
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -62,25 +73,36 @@ class TrackedCar:
             "steer_range": list(self.steer_range),
             "pedal_range": list(self.pedal_range),
             **self.notes,
+            **({"sensors": self.sensors.describe()} if self.sensors is not None else {}),
         }
 
 
-def suv_car(dt_sim: float = 0.002) -> TrackedCar:
-    """The synthetic SUV: true plant, nominal parameters."""
+def suv_car(dt_sim: float = 0.002, sensors: SensorView | None = None) -> TrackedCar:
+    """The synthetic SUV: true plant, nominal parameters; seen through `sensors` where given."""
     from pipeline.synth.vehicle import SuvPlant, VehicleParams
+    from pipeline.track.sensors import MeasuredPlant
 
     vp = VehicleParams()
     w = vp.max_steering_wheel
+
+    def make_plant() -> Plant:
+        plant = SuvPlant(vp, dt=dt_sim)
+        return plant if sensors is None else MeasuredPlant(plant, sensors)
+
+    name = "synthetic SUV (true plant: the simulator)"
+    if sensors is not None:
+        name = "synthetic SUV (true plant: the simulator, seen through the recording's sensors; errors scored on them)"
     return TrackedCar(
         kind="suv",
-        name="synthetic SUV (true plant: the simulator)",
-        make_plant=lambda: SuvPlant(vp, dt=dt_sim),
+        name=name,
+        make_plant=make_plant,
         bicycle=bicycle_from_vehicle(vp),
         wheelbase=vp.wheelbase,
         steering_ratio=vp.steering_ratio,
         steer_range=(-w, w),
         pedal_range=(-1.0, 1.0),
         notes={"ltv_model": "the SUV's nominal bicycle parameters (not its two-track plant)"},
+        sensors=sensors,
     )
 
 
@@ -160,9 +182,13 @@ def identified_car(physics_dir: str | Path, profile_path: str | Path) -> Tracked
     )
 
 
-def tracked_car(plant: str, physics_dir: str | Path | None, profile_path: str | Path | None, dt_sim: float) -> TrackedCar:
+def tracked_car(
+    plant: str, physics_dir: str | Path | None, profile_path: str | Path | None, dt_sim: float, sensors: SensorView | None = None
+) -> TrackedCar:
+    """The car `plant` names; `sensors` (the recording's, `SensorView.from_synth`) only for the synthetic SUV: an
+    identified plant is fitted to the logged data, so it already lives in the sensors' space."""
     if plant == "suv":
-        return suv_car(dt_sim)
+        return suv_car(dt_sim, sensors)
     if plant == "identified":
         if physics_dir is None or profile_path is None:
             raise ConfigError("track --plant identified needs --physics (the fitted physics model) and --profile (the car)")
