@@ -14,7 +14,9 @@ course driven open loop on the plant itself (so it is feasible for the plant):
 two tight bends entered under strong braking.
 
 The car (`car`): the plant and the geometry a controller drives, the synthetic SUV's own or the
-physics model identified for the user's car (`TrackedCar`, `tracked_car`). Metrics per run (mean and max): point-to-point position error, lateral error
+physics model identified for the user's car (`TrackedCar`, `tracked_car`); the SUV seen through the
+sensors its recording logged where the `synth` sensor keys are on (`sensors`: the controllers get, and
+the errors are scored on, what the car's logger would log). Metrics per run (mean and max): point-to-point position error, lateral error
 (distance to the nearest point of the reference polyline), |yaw|, |vx|, |vy|,
 |yaw_rate| errors; controller time per step (median, p99, max); fallbacks.
 """

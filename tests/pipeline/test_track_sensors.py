@@ -152,3 +152,21 @@ def test_track_with_every_sensor_key_off_is_todays_and_with_them_on_sees_the_sen
     # the same references, another car: the test windows' scores move (the controllers see the sensors now)
     ref = off["references"][0]
     assert on["runs"]["ltv"]["10|10"][ref]["mean"] != off["runs"]["ltv"]["10|10"][ref]["mean"]
+
+
+def test_the_report_says_where_the_errors_were_scored_when_the_plant_was_seen_through_its_sensors() -> None:
+    from pipeline.artifacts.results import validate
+    from pipeline.artifacts.tracking import Tracking, tracking_dict
+    from pipeline.report.sections import track_section
+    from pipeline.track.car import suv_car
+
+    run = {
+        "mean": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.1),
+        "max": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.2),
+        "steps": 10,
+        "completed": True,
+        "fallbacks": {},
+    }
+    for car, said in ((suv_car(), False), (suv_car(sensors=REAL), True)):
+        text = track_section(validate(Tracking, tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], car.describe()), "track"))
+        assert ("seen through the recording's sensors" in text and "scored on what they measure" in text) == said
