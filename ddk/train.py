@@ -73,6 +73,8 @@ class TrainConfig:
     offsets: FrameOffsets = FrameOffsets()  # frame-origin offsets, uniform in [-d, d] (paper)
     vehicle_frame: Bool = True  # False: windows stay in the episodes' frame (systems without SE(2) symmetry)
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    physics_start_minutes: NonNegativeFloat = 0.0  # fewer training minutes: the state block starts at the fitted bicycle (0 = never)
+    physics_weight: NonNegativeFloat = 0.0  # with that start: pull of the state block towards it (train.state_pull; 0 = a start only)
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
@@ -118,20 +120,36 @@ def train_step(
     stepwise: bool = False,
     stride: int = 1,
     forward: torch.nn.Module | None = None,
+    penalty: Callable[[], torch.Tensor] | None = None,
 ) -> tuple[float, dict[str, float]]:
     """One Adam step on one batch; `stepwise` swaps the closed-form rollout for the step-by-step one.
 
     `forward`: the module to run the batch through, when it wraps `net` (DistributedDataParallel,
     whose hooks average the gradients over ranks); the l2 term always reads `net`'s parameters.
+    `penalty`: a term added to the loss (the pull of the state block towards its start, `state_pull`).
     """
     out = (forward or net)(states, controls, stepwise=stepwise, stride=stride)
     loss, terms = koopman_loss(out, net, weights)
+    if penalty is not None:
+        loss = loss + penalty()
     opt.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:
         torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
     opt.step()
     return float(loss.detach()), terms
+
+
+def state_pull(net: KoopmanNet, start: tuple[np.ndarray, np.ndarray], weight: float) -> Callable[[], torch.Tensor]:
+    """weight x |[A_m B_m] - [A_0 B_0]|_F^2 (normalised units): the state block held near where it
+    started (the fitted bicycle), so that few windows move it only as far as they can tell."""
+    ref = torch.as_tensor(np.concatenate(start, axis=1), dtype=torch.float32, device=net.B.device)
+
+    def pull() -> torch.Tensor:
+        A_m, B_m = net.subsystem()
+        return weight * (torch.cat([A_m, B_m], dim=1) - ref).pow(2).sum()
+
+    return pull
 
 
 @torch.no_grad()
@@ -172,10 +190,12 @@ def train(
     normalisation: Normalisation,
     kind: str = "ddk",
     progress: Callable[[dict[str, float]], None] | None = None,
+    state_start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TrainResult:
     """Train a Koopman model of variant `kind`; returns the best-validation predictor and the curve.
 
-    `progress`, if given, is called after every epoch with that epoch's row.
+    `progress`, if given, is called after every epoch with that epoch's row. `state_start` (A (m, m),
+    B (m, n), normalised), if given, is where the coupled state block starts (`KoopmanNet.start_state_block`).
     """
     previous_det = torch.are_deterministic_algorithms_enabled()
     previous_threads = torch.get_num_threads()
@@ -185,7 +205,7 @@ def train(
     device = local_device(pick_device(cfg.device))
     world = world_from_env(device)
     try:
-        return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress, device, world)
+        return _train(model_cfg, cfg, train_episodes, val_episodes, normalisation, kind, progress, device, world, state_start)
     finally:
         torch.use_deterministic_algorithms(previous_det)
         torch.set_num_threads(previous_threads)
@@ -245,6 +265,7 @@ def _train(
     progress: Callable[[dict[str, float]], None] | None,
     device: torch.device,
     world: World,
+    state_start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TrainResult:
     if world.active and cfg.max_minutes > 0:
         raise ConfigError("train.max_minutes must be 0 under distributed training (ranks would stop at different steps)")
@@ -263,7 +284,11 @@ def _train(
         for name, eps in (("train", train_episodes), ("val", val_episodes))
     }
     val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride)
-    net = KoopmanNet(model_cfg, kind).to(device)  # same seed: every rank starts from the same weights
+    net = KoopmanNet(model_cfg, kind)  # same seed: every rank starts from the same weights
+    if state_start is not None:
+        net.start_state_block(*state_start)
+    net = net.to(device)
+    penalty = state_pull(net, state_start, cfg.physics_weight) if state_start is not None and cfg.physics_weight > 0 else None
     forward = wrap(net, world, device)
     opt = adam(net.parameters(), cfg.lr)
     if cfg.lr_schedule == "cosine":
@@ -286,7 +311,7 @@ def _train(
             # process takes on the whole batch, so the result does not depend on the world size.
             full = samplers["train"].sample_scored(cfg.batch_size, rng, cfg.loss_stride)
             states, controls = to_tensors(Batch(full.states[shard], full.controls[shard]), device)
-            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, forward=forward)
+            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, forward=forward, penalty=penalty)
             loss, terms = world.mean(loss), {k: world.mean(v) for k, v in terms.items()}
             if step_schedule is not None:
                 step_schedule.step()

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ddk.model import VARIANTS, ModelConfig
+from ddk.channels import DT
+from ddk.model import VARIANTS, ModelConfig, variant_config
+from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, TrainResult, train
 from pipeline.artifacts import models
 from pipeline.artifacts.episodes import EpisodesFolder
@@ -45,6 +47,45 @@ def seed_dir(out_dir: Path, seed: int) -> Path:
     return Path(out_dir) / SEEDS / str(seed)
 
 
+def physics_start(
+    train_episodes: list[tuple[np.ndarray, np.ndarray]],
+    model_cfg: ModelConfig,
+    train_cfg: TrainConfig,
+    variant: str,
+    physics: Path | None,
+    norm: Normalisation,
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict]:
+    """train.physics_start_minutes: with less training data than that, DDK's state block starts at the
+    fitted bicycle's linearisation (`ddk.physics_prior`). Returns (A, B) or None, and the decision as
+    the model file records it (`training.physics_start`)."""
+    minutes = sum(len(s) for s, _ in train_episodes) * DT / 60
+    rule = {"train_minutes": round(minutes, 3), "below_minutes": train_cfg.physics_start_minutes}
+    if not minutes < train_cfg.physics_start_minutes:
+        return None, rule | {"used": False, "why": "enough training data"}
+    if variant_config(model_cfg, variant).state_dynamics != "coupled" or not VARIANTS[variant].concat_state:
+        return None, rule | {"used": False, "why": f"{variant} has no coupled state block"}
+    if physics is None:
+        return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}
+    from ddk.baselines.physics import load
+    from ddk.physics_prior import state_block
+
+    bicycle = load(physics)  # a bad file: its ModelFileError names it (exit 2 at the CLI)
+    ident = bicycle.summary.get("identification", {})
+    if not ident.get("identified", True):
+        return None, rule | {"used": False, "why": f"the physics model does not identify the car ({ident.get('why')})"}
+    try:
+        block = state_block(bicycle, norm)
+    except ValueError as exc:
+        raise InputError(physics, str(exc)) from None
+    return (block.A, block.B), rule | {
+        "used": True,
+        "physics": str(physics),
+        "vx_ref": block.vx_ref,
+        "pedal_trim": block.pedal_trim,
+        "pull_weight": train_cfg.physics_weight,
+    }
+
+
 def run_train(
     episodes_dir: Path,
     out_dir: Path,
@@ -53,6 +94,7 @@ def run_train(
     variant: str = "ddk",
     progress: Callable[[dict[str, float]], None] | None = None,
     curve_path: Path | None = None,
+    physics: Path | None = None,
 ) -> TrainResult:
     """Train `variant` on the episodes in `episodes_dir`, once per seed of `run_seeds`; write the first seed's
     model to `out_dir` (as with one seed) and each other seed's to `seed_dir(out_dir, seed)`. Returns the first's.
@@ -75,14 +117,17 @@ def run_train(
     for s, eps in splits.items():
         if not any(len(e[0]) >= need for e in eps):
             raise InputError(episodes_dir / f"{s}.parquet", f"no episode has the {need} steps one training window needs (c + p)")
+    start, start_record = physics_start(splits["train"], model_cfg, train_cfg, variant, physics, norm)
     seeds = run_seeds(train_cfg)
     first: TrainResult | None = None
     for k, seed in enumerate(seeds):
         try:
-            result = train(model_cfg, dataclasses.replace(train_cfg, seed=seed), splits["train"], splits["val"], norm, variant, progress)
+            result = train(model_cfg, dataclasses.replace(train_cfg, seed=seed), splits["train"], splits["val"], norm, variant, progress, start)
         except ValueError as exc:
             raise ConfigError(f"train: {exc}") from None
         result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
+        result.summary["train_minutes"] = start_record["train_minutes"]
+        result.summary["physics_start"] = start_record
         result.predictor.training = dict(result.summary)
         if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
             # the first seed's folder is rewritten first: that drops any older run's seeds/ inside it

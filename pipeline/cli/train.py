@@ -20,6 +20,10 @@ def train(
     variant: Annotated[str, typer.Option("--variant", help="ddk | wddk | deepedmd | lran")] = "ddk",
     curve: Annotated[Path | None, typer.Option("--curve", help="Training-curve CSV (default: inside the model directory).")] = None,
     max_minutes: Annotated[float | None, typer.Option("--max-minutes", help="Override train.max_minutes (e.g. shorter runs for variants).")] = None,
+    physics: Annotated[
+        Path | None,
+        typer.Option("--physics", help="Fitted physics baseline: DDK's state block starts there on little data (train.physics_start_minutes)."),
+    ] = None,
 ) -> None:
     """Train a Koopman model on the training episodes, early-stopped on the validation episodes.
 
@@ -40,7 +44,7 @@ def train(
         def epoch_done(row: dict[str, float]) -> None:
             bar.update(row["epoch"], detail=f"train loss {row['train_loss']:.4g}, val loss {row['val_loss']:.4g}")
 
-        result = run_train(episodes, out, model_cfg, train_cfg, variant, progress=epoch_done, curve_path=curve)
+        result = run_train(episodes, out, model_cfg, train_cfg, variant, progress=epoch_done, curve_path=curve, physics=physics)
     s = result.summary
     best = s["best_val_loss"] if s["best_val_loss"] is not None else float("nan")
     mod = abs(result.predictor.eigenvalues)
@@ -48,5 +52,10 @@ def train(
         f"{variant}: {s['epochs_run']} epochs, {s['steps']} steps in {s['seconds']:.0f} s on {s['device']} "
         f"(stopped by {s['stopped_by']}); best val loss {best:.4g} at epoch {s['best_epoch']}; "
         f"max |mu| {mod.max():.5f}"
+    )
+    ps = s["physics_start"]
+    console.print(
+        f"training data: {ps['train_minutes']:.1f} min, {s['train_windows']} windows; state block started at the fitted bicycle: "
+        + ("yes" if ps["used"] else f"no ({ps['why']})")
     )
     console.print(f"wrote {out}" + (f" and {curve}" if curve else ""))
