@@ -139,8 +139,8 @@ def test_the_pull_is_the_squared_distance_of_the_state_block_from_its_start() ->
     block = state_block(_bicycle(), _norm())
     net.start_state_block(block.A, block.B)
     pull = state_pull(net, (block.A, block.B), 3.0)
-    assert float(pull()) < 1e-9
+    assert float(pull().detach()) < 1e-9
     with torch.no_grad():
         net.operator.D[4, 5] += 2.0  # A_m[4, 5] moves by rate x 2
         net.B[5, 0] -= 0.1
-    assert float(pull()) == pytest.approx(3.0 * ((net.operator.rate * 2.0) ** 2 + 0.1**2), rel=1e-4)
+    assert float(pull().detach()) == pytest.approx(3.0 * ((net.operator.rate * 2.0) ** 2 + 0.1**2), rel=1e-4)
