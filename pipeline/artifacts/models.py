@@ -145,6 +145,9 @@ class Training(Record):
     best_val_loss: float | None = None
     plausibility: Plausibility | None = None  # physics baseline
     pose: PoseChoice | None = None  # Koopman model.pose auto: what training chose, and why
+    train_minutes: float | None = None  # Koopman: the training split's length
+    train_windows: int | None = None  # Koopman: the training windows it was sampled from
+    physics_start: dict[str, Any] | None = None  # Koopman: whether the state block started at the fitted bicycle (pipeline.train)
 
 
 class ModelFile(Record):
@@ -178,6 +181,9 @@ class ModelSummary:
     pose: str | None = None  # a Koopman model's pose read-out (model.pose)
     pose_choice: PoseChoice | None = None
     pose_weights: tuple[float, ...] | None = None  # pose auto: the kinematic weight at steps 0..H (ddk.pose_readout)
+    train_minutes: float | None = None
+    train_windows: int | None = None
+    physics_start: Mapping[str, Any] | None = None
 
 
 def _count(v: Any) -> int:
@@ -225,6 +231,9 @@ def model_summary(directory: str | Path) -> ModelSummary:
         pose=(cfg.model or {}).get("pose"),
         pose_choice=tr.pose,
         pose_weights=tuple(cfg.pose_readout.kinematic_weight) if cfg.pose_readout is not None else None,
+        train_minutes=tr.train_minutes,
+        train_windows=tr.train_windows,
+        physics_start=tr.physics_start,
     )
 
 

@@ -331,6 +331,28 @@ def unstable(ev: Evaluation, eigenvalues: Mapping[str, np.ndarray] | None) -> li
     return out
 
 
+def physics_prior(ev: Evaluation) -> list[str]:
+    """7. Where a DDK model still loses to the fitted bicycle (the physics prior, a handful of parameters
+    that little data already identify): said so, per horizon and group, with the interval that supports it."""
+    out: list[str] = []
+    prior = next((n for n in ev.full if ev.roles[n][0] == "physics"), None)
+    if prior is None:
+        return out
+    for name in [n for n in ev.full if ev.roles[n][0] == "ddk" and not n.endswith(LATENT_POSE_SUFFIX)]:
+        lost = [
+            f"{group} at {short_horizon(h)} ({ev.factor(h, group, name, prior)})"
+            for h in ev.horizons
+            for group in GROUPS
+            if ev.score(name, h, group) is not None and ev.better(h, group, prior, name)
+        ]
+        if lost:
+            out.append(
+                f"**{name}** still loses to the fitted bicycle (`{prior}`, the physics prior) on {', '.join(lost)}: "
+                "with this much training data (Models table) the bicycle's few parameters are identified, DDK's network is not."
+            )
+    return out
+
+
 def non_finite(ev: Evaluation) -> list[str]:
     """6. Models with non-finite errors are named, not silently dropped from the rankings."""
     out = []
@@ -355,4 +377,4 @@ def automatic_reading(
     ratios: evaluate's ratios.json (the paired intervals; None: the factors stand alone, as before it).
     """
     ev = Evaluation.of(metrics, models, ratios)
-    return [*winners(ev), *ddk_ranks(ev), *subsystems(ev), *paper_ordering(ev), *unstable(ev, eigenvalues), *non_finite(ev)]
+    return [*winners(ev), *ddk_ranks(ev), *subsystems(ev), *paper_ordering(ev), *physics_prior(ev), *unstable(ev, eigenvalues), *non_finite(ev)]

@@ -103,6 +103,13 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             rmse = i.pose_choice.position_rmse_m
             why = f"position RMSE {rmse['latent']:.3g} m against kinematic {rmse['kinematic']:.3g} m" if rmse else (i.pose_choice.reason or "")
             notes.append(f"pose read from z, chosen on the validation windows ({esc(why)})")
+        if i.train_minutes is not None:
+            ps = i.physics_start or {}
+            start = "; state block started at the fitted bicycle's linearisation" if ps.get("used") else ""
+            if ps.get("used") and ps.get("pull_weight"):
+                start += f", pulled towards it (weight {fmt(ps['pull_weight'])})"
+            windows = f", {fmt_count(i.train_windows)} windows" if i.train_windows is not None else ""
+            notes.append(f"trained on {i.train_minutes:.1f} min of data{windows}{start}")
         if name not in evaluated:
             notes.append("not in this evaluation")
         rows.append(

@@ -12,6 +12,7 @@ import torch
 from ddk.baselines.physics import BicycleCoefficients, BicycleModel, PhysicsConfig
 from ddk.channels import STATE
 from ddk.errors import ModelFileError
+from ddk.koopman import CoupledOperator
 from ddk.model import KoopmanNet, ModelConfig
 from ddk.normalise import Normalisation
 from ddk.physics_prior import discrete_linearisation, state_block, trim_pedal
@@ -140,7 +141,9 @@ def test_the_pull_is_the_squared_distance_of_the_state_block_from_its_start() ->
     net.start_state_block(block.A, block.B)
     pull = state_pull(net, (block.A, block.B), 3.0)
     assert float(pull().detach()) < 1e-9
+    op = net.operator
+    assert isinstance(op, CoupledOperator)
     with torch.no_grad():
-        net.operator.D[4, 5] += 2.0  # A_m[4, 5] moves by rate x 2
+        op.D[4, 5] += 2.0  # A_m[4, 5] moves by rate x 2
         net.B[5, 0] -= 0.1
-    assert float(pull().detach()) == pytest.approx(3.0 * ((net.operator.rate * 2.0) ** 2 + 0.1**2), rel=1e-4)
+    assert float(pull().detach()) == pytest.approx(3.0 * ((op.rate * 2.0) ** 2 + 0.1**2), rel=1e-4)

@@ -751,3 +751,30 @@ def test_the_pose_table_says_each_models_read_out_per_horizon() -> None:
     assert rows["physics"][1:4] == ["kinematic"] * 3 and "integrated" in rows["physics"][4]
     assert rows["constant_velocity"][1:4] == ["kinematic"] * 3
     assert rows["edmdc"][1:4] == ["direct"] * 3 and "lifted state" in rows["edmdc"][4]
+
+
+def test_where_ddk_still_loses_to_the_fitted_bicycle_the_reading_says_so() -> None:
+    """Issue 26 item 3: on little data the physics prior may win; the findings name where (and only there)."""
+    pos = {"ddk": (2.0, 2.0), "physics": (1.0, 1.0), "constant_velocity": (10.0, 10.0)}
+    vel = {"ddk": (0.1, 0.1, 0.1), "physics": (0.2, 0.2, 0.2), "constant_velocity": (0.5, 0.5, 0.5)}
+    s = automatic_reading(parse_metrics(_metrics(pos, vel), "test"))
+    lost = [x for x in s if "still loses to the fitted bicycle" in x]
+    # positions: ddk 2 m against the bicycle's 1 m at both horizons; velocities: ddk ahead, not named
+    assert len(lost) == 1 and "positions at 2 s (2.0×" in lost[0] and "positions at 10 s (2.0×" in lost[0]
+    assert "velocities" not in lost[0]
+    even = automatic_reading(parse_metrics(_metrics({**pos, "ddk": (1.0, 1.0)}, vel), "test"))
+    assert not any("still loses to the fitted bicycle" in x for x in even)
+
+
+def test_the_models_table_says_how_much_data_ddk_saw_and_where_it_started() -> None:
+    from pipeline.artifacts.models import ModelSummary
+    from pipeline.report.models import models_table
+
+    base = ModelSummary("ddk", "ddk", 16, 10, 1.0, 150, 7500, None, "epochs", 150, 0.1, None)
+    started = dataclasses.replace(base, train_minutes=2.378, train_windows=5635, physics_start={"used": True, "pull_weight": 0.0})
+    md = models_table(
+        {"ddk": started, "other": dataclasses.replace(base, name="other", train_minutes=62.0, train_windows=180000)}, {}, ["ddk", "other"]
+    )
+    rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
+    assert "trained on 2.4 min of data, 5,635 windows; state block started at the fitted bicycle's linearisation" in rows["ddk"]
+    assert "trained on 62.0 min of data, 180,000 windows" in rows["other"] and "fitted bicycle" not in rows["other"]
