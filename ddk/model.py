@@ -233,15 +233,17 @@ class KoopmanNet(nn.Module):
 
     def start_state_block(self, A: np.ndarray, B: np.ndarray) -> None:
         """Start the coupled state block at s' = A s + B u (normalised units; A (m, m), B (m, n)), the
-        features' coupling E left at 0: e.g. the fitted bicycle's linearisation (`ddk.physics_prior`)."""
+        features' coupling E left at 0: e.g. the fitted bicycle's linearisation (`ddk.physics_prior`).
+        A row of NaN (in A and B) is left where the net started it."""
         op, m = self.operator, self.cfg.m
         if not isinstance(op, CoupledOperator):
             raise ValueError(f"{self.kind}: a state block to start needs state_dynamics coupled")
         if A.shape != (m, m) or B.shape != (m, self.cfg.n):
             raise ValueError(f"state block shapes {A.shape}, {B.shape}, expected ({m}, {m}), ({m}, {self.cfg.n})")
+        rows = np.flatnonzero(np.isfinite(A).all(axis=1) & np.isfinite(B).all(axis=1))
         with torch.no_grad():
-            op.D.copy_(torch.as_tensor((A - np.eye(m)) / op.rate, dtype=op.D.dtype))
-            self.B[:m].copy_(torch.as_tensor(B, dtype=self.B.dtype))
+            op.D[rows] = torch.as_tensor((A - np.eye(m))[rows] / op.rate, dtype=op.D.dtype)
+            self.B[rows] = torch.as_tensor(B[rows], dtype=self.B.dtype)
 
     def subsystem(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(A_m, B_m): the leading m x m block of A and the first m rows of B (paper eq. (12))."""

@@ -89,3 +89,18 @@ def state_block(model: BicycleModel, normalisation: Normalisation) -> StateBlock
     A = A_d * S[None, :] / S[:, None]
     B = B_d * Su[None, :] / S[:, None]
     return StateBlock(A, B, model.vx_ref, trim_pedal(model))
+
+
+def velocity_rows(block: StateBlock) -> tuple[np.ndarray, np.ndarray]:
+    """(A (m, m), B (m, n)): the bicycle's velocity rows (vx, vy, yaw rate), the pose rows NaN (free:
+    `KoopmanNet.start_state_block` leaves them where a fresh net starts, `ddk.train.state_pull` does not pull them).
+
+    The pose rows are left free: x' = x + dt vx is affine in the normalised state (vx's
+    centre, the mean speed, times dt), which a map without a bias cannot hold (started there, the
+    latent x would fall behind by the mean speed x the horizon); the velocity rows' offsets are the
+    small lateral centres and the pedal's distance from the trim. The pose DDK predicts by default
+    is integrated from these velocities (model.pose), not read from these rows."""
+    A, B = np.full_like(block.A, np.nan), np.full_like(block.B, np.nan)
+    v = slice(len(STATE) - 3, len(STATE))
+    A[v], B[v] = block.A[v], block.B[v]
+    return A, B

@@ -141,13 +141,16 @@ def train_step(
 
 
 def state_pull(net: KoopmanNet, start: tuple[np.ndarray, np.ndarray], weight: float) -> Callable[[], torch.Tensor]:
-    """weight x |[A_m B_m] - [A_0 B_0]|_F^2 (normalised units): the state block held near where it
-    started (the fitted bicycle), so that few windows move it only as far as they can tell."""
-    ref = torch.as_tensor(np.concatenate(start, axis=1), dtype=torch.float32, device=net.B.device)
+    """weight x |[A_m B_m] - [A_0 B_0]|_F^2 (normalised units) over the rows the start sets (its NaN
+    rows are free): the state block held near where it started (the fitted bicycle), so that few
+    windows move it only as far as they can tell."""
+    both = np.concatenate(start, axis=1)
+    rows = torch.as_tensor(np.flatnonzero(np.isfinite(both).all(axis=1)), device=net.B.device)
+    ref = torch.as_tensor(both, dtype=torch.float32, device=net.B.device)[rows]
 
     def pull() -> torch.Tensor:
         A_m, B_m = net.subsystem()
-        return weight * (torch.cat([A_m, B_m], dim=1) - ref).pow(2).sum()
+        return weight * (torch.cat([A_m, B_m], dim=1)[rows] - ref).pow(2).sum()
 
     return pull
 

@@ -67,7 +67,7 @@ def physics_start(
     if physics is None:
         return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}
     from ddk.baselines.physics import load
-    from ddk.physics_prior import state_block
+    from ddk.physics_prior import state_block, velocity_rows
 
     bicycle = load(physics)  # a bad file: its ModelFileError names it (exit 2 at the CLI)
     ident = bicycle.summary.get("identification", {})
@@ -77,7 +77,8 @@ def physics_start(
         block = state_block(bicycle, norm)
     except ValueError as exc:
         raise InputError(physics, str(exc)) from None
-    return (block.A, block.B), rule | {
+    # the velocity rows only; the pose rows start as a fresh net's (velocity_rows says why)
+    return velocity_rows(block), rule | {
         "used": True,
         "physics": str(physics),
         "vx_ref": block.vx_ref,

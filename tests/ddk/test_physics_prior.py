@@ -15,7 +15,7 @@ from ddk.errors import ModelFileError
 from ddk.koopman import CoupledOperator
 from ddk.model import KoopmanNet, ModelConfig
 from ddk.normalise import Normalisation
-from ddk.physics_prior import discrete_linearisation, state_block, trim_pedal
+from ddk.physics_prior import discrete_linearisation, state_block, trim_pedal, velocity_rows
 
 V = 12.0  # [m/s] the linearisation speed
 
@@ -119,7 +119,11 @@ def test_the_rule_starts_from_the_bicycle_only_on_little_data(tmp_path: Path, mi
     assert record["used"] is used and why in record.get("why", "")
     assert record["train_minutes"] == pytest.approx(minutes, abs=1e-3)
     if used:
-        assert start is not None and np.array_equal(start[0], state_block(_bicycle(), _norm()).A)
+        assert start is not None
+        block = state_block(_bicycle(), _norm())
+        # the velocity rows are the bicycle's; the pose rows are free (NaN: a fresh net's start, not pulled)
+        assert np.array_equal(start[0][3:], block.A[3:]) and np.array_equal(start[1][3:], block.B[3:])
+        assert np.isnan(start[0][:3]).all() and np.isnan(start[1][:3]).all()
     else:
         assert start is None
 
@@ -147,3 +151,20 @@ def test_the_pull_is_the_squared_distance_of_the_state_block_from_its_start() ->
         op.D[4, 5] += 2.0  # A_m[4, 5] moves by rate x 2
         net.B[5, 0] -= 0.1
     assert float(pull().detach()) == pytest.approx(3.0 * ((op.rate * 2.0) ** 2 + 0.1**2), rel=1e-4)
+
+
+def test_free_rows_keep_the_fresh_nets_start_and_are_not_pulled() -> None:
+    from ddk.train import state_pull
+
+    torch.manual_seed(0)
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2), "ddk")
+    fresh_A, fresh_B = (t.detach().numpy().copy() for t in net.subsystem())
+    start = velocity_rows(state_block(_bicycle(), _norm()))
+    net.start_state_block(*start)
+    A_m, B_m = (t.detach().numpy() for t in net.subsystem())
+    assert np.array_equal(A_m[:3], fresh_A[:3]) and np.array_equal(B_m[:3], fresh_B[:3])
+    assert np.allclose(A_m[3:], start[0][3:], atol=1e-6) and np.allclose(B_m[3:], start[1][3:], atol=1e-6)
+    pull = state_pull(net, start, 1.0)
+    with torch.no_grad():
+        net.B[0, 0] += 5.0  # a pose row: free
+    assert float(pull().detach()) < 1e-9
