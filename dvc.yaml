@@ -117,9 +117,13 @@ stages:
     do:
       cmd: >-
         ddk train --variant ${item} --episodes data/episodes --out models/${item}
-        --curve results/train/${item}.csv --params params.yaml
+        --curve results/train/${item}.csv --params params.yaml --physics models/physics
       deps:
         - data/episodes
+        - models/physics                # train.physics_start_minutes: the state block's start on little data
+        - ddk/physics_prior.py
+        - ddk/baselines
+        - ddk/bicycle.py
         - ddk/model.py
         - ddk/kinematics.py
         - ddk/model_config.py

@@ -70,7 +70,7 @@ train:
   seeds: [0]                # first: models/<name>; others: seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1; ~0.36 of the step cost
-  batch_size: 128           # paper 256 (docs/tuning.md)
+  batch_size: 128           # paper 256
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
   lr_final: 0.01            # cosine: fraction of lr at the end
@@ -81,7 +81,7 @@ train:
   val_windows: 1024
   patience: 30              # epochs without improvement
   min_delta: 0.0            # relative gain that resets patience
-  grad_clip: 1.0            # 0 = off (docs/tuning.md)
+  grad_clip: 1.0            # 0 = off
   threads: 2                # torch threads; 0 = torch's default
   alpha_r: 50.0             # paper 1; weak at stride 20
   alpha_l: 1.0              # paper
@@ -91,6 +91,8 @@ train:
   offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # as episodes.offsets
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
+  physics_start_minutes: 0.0  # [min] less: bicycle start
+  physics_weight: 0.0       # pull to that start
   variants:                 # overrides per variant
     wddk: {epochs: 50}
     deepedmd: {epochs: 50}
@@ -124,7 +126,7 @@ track:
   readout_ridge: 1.0e-8
   readout_horizon: 0        # 0 = the MPC horizon
   input_gain: learned
-  anchor: false             # offset-free read-out (docs/tuning.md)
+  anchor: false             # offset-free read-out
   observer: 0.03            # velocity-drift gain (0 = off)
   control_bounds: actuator  # actuator | normalised (mpc.u_*)
   mpc:                      # both MPCs (normalised); N_p: horizons
