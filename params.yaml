@@ -69,7 +69,7 @@ model:                      # m, n come from the data
 train:
   seeds: [0]                # first: models/<name>; others: seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
-  loss_stride: 20           # paper: 1; ~0.36 of the step cost
+  loss_stride: 20           # paper: 1
   batch_size: 128           # paper 256
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
@@ -92,7 +92,8 @@ train:
   vehicle_frame: true
   device: auto              # auto | cpu | cuda
   physics_start_minutes: 0.0  # [min] less: bicycle start
-  physics_weight: 0.0       # pull to that start
+  physics_weight: 0.0       # pull to it
+  physics_steer_gain: 0.0   # + bicycle data, steer x
   variants:                 # overrides per variant
     wddk: {epochs: 50}
     deepedmd: {epochs: 50}

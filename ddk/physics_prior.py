@@ -104,3 +104,20 @@ def velocity_rows(block: StateBlock) -> tuple[np.ndarray, np.ndarray]:
     v = slice(len(STATE) - 3, len(STATE))
     A[v], B[v] = block.A[v], block.B[v]
     return A, B
+
+
+def simulated_episodes(
+    model: BicycleModel, episodes: list[tuple[np.ndarray, np.ndarray]], steer_gain: float, length: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The fitted bicycle driven past the training data's envelope: each episode cut into `length`-step
+    pieces, each piece re-simulated by the bicycle from its real first state with the steer scaled by
+    `steer_gain` (the pedal as logged). Restarting from the real state every piece keeps the speeds
+    near the logged ones (an open-loop run of minutes would drift). Returns (states, controls) pieces."""
+    out = []
+    for s, u in episodes:
+        for a in range(0, len(s) - length + 1, length):
+            uu = u[a : a + length].copy()
+            uu[:, 0] *= steer_gain
+            pred = model.predict(s[None, a : a + 1], uu[None, :-1])[0]  # (length, 6): the first state, then length - 1 steps
+            out.append((pred, uu))
+    return out

@@ -74,6 +74,7 @@ class TrainConfig:
     vehicle_frame: Bool = True  # False: windows stay in the episodes' frame (systems without SE(2) symmetry)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     physics_start_minutes: NonNegativeFloat = 0.0  # fewer training minutes: the state block starts at the fitted bicycle (0 = never)
+    physics_steer_gain: NonNegativeFloat = 0.0  # with that start: also train on the bicycle driven with steer x this (0 = off)
     physics_weight: NonNegativeFloat = 0.0  # with that start: pull of the state block towards it (train.state_pull; 0 = a start only)
 
     def __post_init__(self) -> None:

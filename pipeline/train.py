@@ -119,6 +119,15 @@ def run_train(
         if not any(len(e[0]) >= need for e in eps):
             raise InputError(episodes_dir / f"{s}.parquet", f"no episode has the {need} steps one training window needs (c + p)")
     start, start_record = physics_start(splits["train"], model_cfg, train_cfg, variant, physics, norm)
+    if start is not None and train_cfg.physics_steer_gain > 0 and physics is not None:
+        from ddk.baselines.physics import load
+        from ddk.physics_prior import simulated_episodes
+
+        # the bicycle's own driving past the envelope, beside the logged data (issue 26 item 3's experiment)
+        sim = simulated_episodes(load(physics), splits["train"], train_cfg.physics_steer_gain, 2 * need)
+        splits["train"] = [*splits["train"], *sim]
+        start_record["simulated_episodes"] = len(sim)
+        start_record["steer_gain"] = train_cfg.physics_steer_gain
     seeds = run_seeds(train_cfg)
     first: TrainResult | None = None
     for k, seed in enumerate(seeds):

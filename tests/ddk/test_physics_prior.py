@@ -168,3 +168,20 @@ def test_free_rows_keep_the_fresh_nets_start_and_are_not_pulled() -> None:
     with torch.no_grad():
         net.B[0, 0] += 5.0  # a pose row: free
     assert float(pull().detach()) < 1e-9
+
+
+def test_simulated_pieces_are_the_bicycle_restarted_at_each_real_state() -> None:
+    from ddk.physics_prior import simulated_episodes
+
+    model = _bicycle()
+    rng = np.random.default_rng(3)
+    T = 1200
+    u = np.stack([0.05 * np.sin(np.arange(T) * 0.01) + 0.01 * rng.normal(size=T), 0.1 * np.ones(T)], axis=1)
+    s = model.predict(np.array([[[0, 0, 0.3, 9.0, 0, 0]]]), u[None, :-1])[0]  # the bicycle's own episode: (T, 6)
+    same = simulated_episodes(model, [(s, u)], 1.0, 500)
+    assert len(same) == 2  # 1200 rows: two whole pieces of 500, the remainder dropped
+    for k, (ps, pu) in enumerate(same):
+        assert np.allclose(ps, s[500 * k : 500 * (k + 1)], atol=1e-9) and np.array_equal(pu, u[500 * k : 500 * (k + 1)])
+    wide = simulated_episodes(model, [(s, u)], 2.0, 500)
+    assert np.array_equal(wide[1][1][:, 0], 2.0 * u[500:1000, 0]) and np.array_equal(wide[1][1][:, 1], u[500:1000, 1])
+    assert np.array_equal(wide[1][0][0], s[500]) and np.abs(wide[1][0][:, 5]).max() > 1.5 * np.abs(s[500:1000, 5]).max()
