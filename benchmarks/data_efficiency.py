@@ -10,7 +10,8 @@
    overrides) in DIR/tries/TAG (its own params.yaml, the prepared data and baselines linked in),
    then `ddk evaluate`; prints DDK's cells against the bicycle's with each cell's interval over the
    test windows (results/evaluate/metrics.json's `ci`), and DDK's train/val losses.
-3. `show DIR TAG`: the same table for a finished try.
+3. `show DIR TAG`: the same table for a finished try; `decompose DIR TAG`: where its error sits
+   (`decompose`'s docstring).
 
     python benchmarks/data_efficiency.py prepare /tmp/eff
     OMP_NUM_THREADS=1 /tmp/lane python benchmarks/data_efficiency.py try /tmp/eff base
@@ -134,9 +135,62 @@ def show(d: Path, tag: str) -> None:
     print(f"  cells DDK loses (paired interval above 1): {losses}")
 
 
+def decompose(d: Path, tag: str) -> None:
+    """Where a try's DDK error sits (test windows, every channel, 2 / 4 / 10 s): the model as evaluated,
+    its kinematic pose, the model with its read-out's network and modes zeroed (the state part of the
+    latent alone), and the state block replaced by the bicycle's linearised velocity rows (no coupling,
+    no read-out), against the non-linear bicycle."""
+    import copy
+
+    import numpy as np
+    import torch
+
+    from ddk.baselines.physics import load as load_physics
+    from ddk.model import load
+    from ddk.physics_prior import state_block
+    from pipeline.evaluate import aggregate, load_windows, score_windows
+
+    torch.set_num_threads(1)
+    p = load(d / "tries" / tag / "models/ddk")
+    bike = load_physics(d / "models/physics")
+    block = state_block(bike, p.normalisation)
+    ws = load_windows(d / "data/episodes", "test", 500, 0)
+
+    def cells(pred: Any) -> str:
+        sl = [slice(i, i + 64) for i in range(0, len(ws.ids), 64)]
+        e = np.concatenate([score_windows(ws.true_states[s], ws.controls[s], ws.origins[s], pred, ws.history[s]) for s in sl])
+        a = aggregate(e, [100, 200, 500])
+        return "  ".join(f"{k} " + "/".join(f"{a[k][c]['rmse']:.3g}" for c in ("x", "y", "yaw", "vx", "vy", "yaw_rate")) for k in a)
+
+    def no_readout(pr: Any) -> Any:
+        q = copy.deepcopy(pr)
+        with torch.no_grad():
+            for prm in q.net.decoder.parameters():
+                prm.zero_()
+            if hasattr(q.net, "modes"):
+                q.net.modes.zero_()
+        return q
+
+    lin = no_readout(p)
+    with torch.no_grad():
+        op, v = lin.net.operator, slice(3, 6)
+        op.E.zero_()
+        op.D[v] = torch.as_tensor((block.A[v] - np.eye(6)[v]) / op.rate, dtype=op.D.dtype)
+        lin.net.B[v] = torch.as_tensor(block.B[v], dtype=lin.net.B.dtype)
+    print("x/y/yaw/vx/vy/yaw_rate RMSE on the test windows")
+    for name, pred in (
+        ("bicycle", bike),
+        ("ddk", p),
+        ("ddk, kinematic pose", p.with_pose("kinematic")),
+        ("ddk, no read-out correction", no_readout(p).with_pose("kinematic")),
+        ("linearised bicycle alone", lin.with_pose("kinematic")),
+    ):
+        print(f"  {name:28s} {cells(pred)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("action", choices=["prepare", "try", "show"])
+    ap.add_argument("action", choices=["prepare", "try", "show", "decompose"])
     ap.add_argument("dir", type=Path)
     ap.add_argument("tag", nargs="?", default="base")
     ap.add_argument("--set", action="append", default=[], help="section.key=VALUE (YAML) in the try's params.yaml")
@@ -146,8 +200,10 @@ def main() -> None:
         prepare(d)
     elif a.action == "try":
         run_try(d, a.tag, a.set)
-    else:
+    elif a.action == "show":
         show(d, a.tag)
+    else:
+        decompose(d, a.tag)
     sys.stdout.flush()
 
 
