@@ -120,6 +120,9 @@ stages:
         --curve results/train/${item}.csv --params params.yaml
       deps:
         - data/episodes
+        - ddk/physics_prior.py
+        - ddk/baselines
+        - ddk/bicycle.py
         - ddk/model.py
         - ddk/kinematics.py
         - ddk/model_config.py
