@@ -127,7 +127,8 @@ class Evaluation:
         return next((n for n in self.full if self.roles[n][0] == CONSTANT_VELOCITY), None)
 
     def score(self, name: str, h: str, group: str = "positions") -> float | None:
-        return group_score(self.metrics, name, h, GROUPS[group])
+        """A group's score (GROUPS), or one channel's RMSE where `group` names a channel."""
+        return group_score(self.metrics, name, h, GROUPS.get(group, (group,)))
 
     def ranked(self, h: str, group: str) -> list[tuple[str, float]]:
         return ranked(self.metrics, self.full, h, GROUPS[group])
@@ -333,22 +334,30 @@ def unstable(ev: Evaluation, eigenvalues: Mapping[str, np.ndarray] | None) -> li
 
 def physics_prior(ev: Evaluation) -> list[str]:
     """7. Where a DDK model still loses to the fitted bicycle (the physics prior, a handful of parameters
-    that little data already identify): said so, per horizon and group, with the interval that supports it."""
+    that little data already identify): said so, per horizon, group and channel, with the interval that supports it."""
     out: list[str] = []
     prior = next((n for n in ev.full if ev.roles[n][0] == "physics"), None)
     if prior is None:
         return out
-    for name in [n for n in ev.full if ev.roles[n][0] == "ddk" and not n.endswith(LATENT_POSE_SUFFIX)]:
-        lost = [
-            f"{group} at {short_horizon(h)} ({ev.factor(h, group, name, prior)})"
+
+    def lost(name: str, keys: Sequence[str]) -> list[str]:
+        return [
+            f"{key} at {short_horizon(h)} ({ev.factor(h, key, name, prior)})"
             for h in ev.horizons
-            for group in GROUPS
-            if ev.score(name, h, group) is not None and ev.better(h, group, prior, name)
+            for key in keys
+            if ev.score(name, h, key) is not None and ev.score(prior, h, key) is not None and ev.better(h, key, prior, name)
         ]
-        if lost:
+
+    for name in [n for n in ev.full if ev.roles[n][0] == "ddk" and not n.endswith(LATENT_POSE_SUFFIX)]:
+        # a group can tie while one of its channels (or the heading, in no group) is lost: both are named
+        groups, channels = lost(name, list(GROUPS)), lost(name, STATE)
+        if groups or channels:
+            where = "; ".join(
+                [", ".join(groups)] * bool(groups) + [("channel by channel: " if groups else "") + ", ".join(channels)] * bool(channels)
+            )
             out.append(
-                f"**{name}** still loses to the fitted bicycle (`{prior}`, the physics prior) on {', '.join(lost)}: "
-                "with this much training data (Models table) the bicycle's few parameters are identified, DDK's network is not."
+                f"**{name}** still loses to the fitted bicycle (`{prior}`, the physics prior) on {where}: "
+                "a handful of physical parameters predicts these better than the network (the Models table says how much data each saw)."
             )
     return out
 

@@ -762,6 +762,9 @@ def test_where_ddk_still_loses_to_the_fitted_bicycle_the_reading_says_so() -> No
     # positions: ddk 2 m against the bicycle's 1 m at both horizons; velocities: ddk ahead, not named
     assert len(lost) == 1 and "positions at 2 s (2.0×" in lost[0] and "positions at 10 s (2.0×" in lost[0]
     assert "velocities" not in lost[0]
+    # and per channel: x and y (2 m against 1 m), not the velocities, where ddk is ahead
+    assert "; channel by channel: x at 2 s (2.0×" in lost[0] and "y at 10 s (2.0×" in lost[0]
+    assert not any(f"{ch} at" in lost[0] for ch in ("vx", "vy", "yaw_rate"))
     even = automatic_reading(parse_metrics(_metrics({**pos, "ddk": (1.0, 1.0)}, vel), "test"))
     assert not any("still loses to the fitted bicycle" in x for x in even)
 
