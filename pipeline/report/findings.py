@@ -352,9 +352,10 @@ def physics_prior(ev: Evaluation) -> list[str]:
         # a group can tie while one of its channels (or the heading, in no group) is lost: both are named
         groups, channels = lost(name, list(GROUPS)), lost(name, STATE)
         if groups or channels:
-            where = "; ".join(
-                [", ".join(groups)] * bool(groups) + [("channel by channel: " if groups else "") + ", ".join(channels)] * bool(channels)
-            )
+            parts = [", ".join(groups)] if groups else []
+            if channels:
+                parts.append(("channel by channel: " if groups else "") + ", ".join(channels))
+            where = "; ".join(parts)
             out.append(
                 f"**{name}** still loses to the fitted bicycle (`{prior}`, the physics prior) on {where}: "
                 "a handful of physical parameters predicts these better than the network (the Models table says how much data each saw)."
