@@ -350,6 +350,9 @@ def _segments(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: Physics
     return s, u
 
 
+DIVERGED = 1e6  # [weighted residual] what a diverging simulation scores in the refinement
+
+
 def _refine(
     lat: np.ndarray, lon: np.ndarray, seg_states: np.ndarray, seg_controls: np.ndarray, config: PhysicsConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
@@ -410,20 +413,33 @@ def _refine(
     nx = len(xl0)
     lower, upper = np.concatenate([lat_lo, np.zeros(4), [0.0]]), np.concatenate([lat_hi, np.full(4, np.inf), [VY_LAG_MAX]])
 
-    def residual(x: np.ndarray) -> np.ndarray:
+    def simulated(x: np.ndarray) -> np.ndarray:
         p = _coefficients(groups(x[:nx]), x[nx:-1], config)
         a = float(np.exp(-config.dt / x[-1])) if x[-1] > 0 else 0.0  # the logged vy's first-order lag over one step
         s, out = s0, np.empty_like(target)
         w = s0[:, 4]  # the logged vy: the lag's state starts at the logged value
-        for k in range(target.shape[1]):
-            s = _step(p, s, delta[:, k], u2[:, k], config)
-            w = a * w + (1.0 - a) * s[:, 4]
-            out[:, k, 0], out[:, k, 1], out[:, k, 2] = s[:, 3], w, s[:, 5]  # as logged
-        return ((out - target) * weight).ravel()
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate is scored, not warned about
+            for k in range(target.shape[1]):
+                s = _step(p, s, delta[:, k], u2[:, k], config)
+                w = a * w + (1.0 - a) * s[:, 4]
+                out[:, k, 0], out[:, k, 1], out[:, k, 2] = s[:, 3], w, s[:, 5]  # as logged
+            return ((out - target) * weight).ravel()
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        # A candidate whose simulation diverges gets a large finite residual, so that the trust region shrinks
+        # away from it instead of the solver stopping on a non-finite value.
+        return np.clip(np.nan_to_num(simulated(x), nan=DIVERGED, posinf=DIVERGED, neginf=-DIVERGED), -DIVERGED, DIVERGED)
 
     x0 = np.concatenate([xl0, lon, [VY_LAG_START]])
-    r0 = float(np.sqrt(np.mean(residual(x0) ** 2)))
-    sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
+    first = simulated(x0)
+    if not np.all(np.isfinite(first)):
+        # the linear fit's own car diverges over a segment (a geometry that is not this car's, say): nothing to polish
+        return lat, lon, None, {"used": False, "message": "the linear fit's simulation diverges over a segment"}
+    r0 = float(np.sqrt(np.mean(first**2)))
+    try:
+        sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
+    except ValueError as exc:  # scipy refuses what it cannot start from; the linear fit stands
+        return lat, lon, None, {"used": False, "message": str(exc), "rms_before": r0}
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
         return lat, lon, None, {"used": False, "message": str(sol.message), "rms_before": r0}
