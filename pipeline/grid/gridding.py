@@ -269,8 +269,9 @@ class Gridder:
             self.stats.valid[ch.spec.name] += int(valid.sum())
         if self._true_north is not None and ok.any():
             self._to_grid_north(values, ok)
-        if self.profile.position_lever_arm is not None and ok.any():
-            self._to_reference_point(values, ok, self.profile.position_lever_arm)
+        arm = self.profile.position_lever_arm
+        if isinstance(arm, tuple) and ok.any():  # "auto" is fitted on the whole drive, by ingest (pipeline.grid.lever_arm)
+            self._to_reference_point(values, ok, arm)
         self.stats.grid_points += len(k)
         self._k_done = int(k[-1])
         self._trim(k)

@@ -33,6 +33,7 @@ from pipeline.decode.messages import MessageSamples
 from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import REASONS, WARNINGS, BusConflict, order_screen
 from pipeline.errors import ConfigError, LogFormatError, PipelineError, ProfileError
+from pipeline.grid import lever_arm
 from pipeline.grid.gridding import CanGridder, Gridder, GridRows, GridStats, TimeBaseError
 from pipeline.ingest.drive import Drive, align_source, check_advances, find_drives, same_time_screen
 from pipeline.ingest.sources import (
@@ -58,7 +59,7 @@ _T = TypeVar("_T")
 
 # The v2 profile features this stage implements; a profile that uses another is refused (never silently ignored).
 SUPPORTED_FEATURES: frozenset[str] = frozenset(
-    {"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm"}
+    {"buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm", "position_lever_arm_auto"}
 )
 
 
@@ -116,9 +117,13 @@ class LogReport:
     files: dict[str, list[str]] = field(default_factory=dict)  # source -> the files read for it
     ignored_files: list[str] = field(default_factory=list)  # files in the drive folder no source claims (not read)
     sources: dict[str, dict] = field(default_factory=dict)  # source -> its time base, clock offset and rejected rows (tables)
+    lever_arm: dict | None = None  # position_lever_arm auto: the drive's fitted arm (pipeline.grid.lever_arm)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        if out["lever_arm"] is None:  # only a profile with `auto` has the key: every other report stays as it was
+            del out["lever_arm"]
+        return out
 
 
 # --------------------------------------------------------------------------- reading in chunks
@@ -239,14 +244,19 @@ def ingest_drive(
     # fails leaves no file
     with ingested.LogWriter(out, meta if one_file else {**meta, "drive": drive.name, "files": report.files}) as sink:
 
-        def emit(rows: GridRows) -> None:
+        def write(rows: GridRows) -> None:
             sink.write({"t": rows.t, "segment": rows.segment.astype(np.int32), **{c: rows.values[:, j] for j, c in enumerate(chans)}})
 
+        # auto: the arm is fitted on the whole drive, so its rows are held (memory: the drive's rows) until it is known
+        held: list[GridRows] = []
+        emit = held.append if profile.position_lever_arm == "auto" else write
         if report.kind == "can":
             stats = _grid_drive(log, can_files, profile, plan, tables, drive, backjump, allow_truncated, report, emit)
         else:
             stats = _grid_table(log, profile, backjump, report, emit)
         _check_sources(log, profile, stats, report)
+        if profile.position_lever_arm == "auto":
+            write(_fit_lever_arm(log, GridRows.concat(held, len(chans)), chans, report))
 
     report.gaps, report.gap_list, report.segments = stats.gaps, stats.gap_list, stats.segments
     report.grid_points, report.nonfinite, report.yaw_wraps = stats.grid_points, dict(stats.nonfinite), stats.yaw_wraps
@@ -254,6 +264,20 @@ def ingest_drive(
     report.rows = sink.rows
     report.output = str(out)
     return report
+
+
+def _fit_lever_arm(log: Path, rows: GridRows, chans: Sequence[str], report: LogReport) -> GridRows:
+    """The drive's rows with x/y moved to the reference point by the arm fitted on them; the fit into the report."""
+    v = {c: rows.values[:, j] for j, c in enumerate(chans)}
+    try:
+        arm = lever_arm.estimate(rows.segment, v["x"], v["y"], v["yaw"], v["vx"], v["vy"])
+    except lever_arm.Unidentifiable as exc:
+        raise LogFormatError(log, f"position_lever_arm auto: {exc}; declare the arm in the profile instead") from None
+    report.lever_arm = arm.to_dict()
+    x, y = lever_arm.to_reference_point(v["x"], v["y"], v["yaw"], (arm.forward, arm.left))
+    values = rows.values.copy()
+    values[:, list(chans).index("x")], values[:, list(chans).index("y")] = x, y
+    return GridRows(rows.k, rows.segment, values)
 
 
 def _fill_read(report: LogReport, files: Sequence[Path], reads: Sequence[ReadStats]) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ValidationError
@@ -28,6 +28,7 @@ from pipeline.profile.schema import (
     CounterRule,
     CsvSection,
     LatLon,
+    LeverArm,
     MessageRule,
     ProfileFile,
     SignalRule,
@@ -199,9 +200,13 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
         transmitted=f.transmitted,
         messages=rules,
         time_zone=f.time_zone,
-        position_lever_arm=None if f.position_lever_arm is None else (f.position_lever_arm.forward, f.position_lever_arm.left),
+        position_lever_arm=_lever_arm(f.position_lever_arm),
         path=str(path),
     )
+
+
+def _lever_arm(arm: LeverArm | Literal["auto"] | None) -> tuple[float, float] | Literal["auto"] | None:
+    return arm if arm is None or arm == "auto" else (arm.forward, arm.left)
 
 
 def _sources(f: ProfileFile, bad: Callable[[str], ProfileError]) -> dict[str, SourceSpec]:

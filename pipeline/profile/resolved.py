@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from pipeline.channels import STATE, controls_for
 from pipeline.errors import ProfileError
@@ -80,7 +80,17 @@ class MessageRules:
 
 
 # Features of schema v2 a consumer may not implement yet: it must refuse a profile that uses one (`refuse_unsupported`).
-FEATURES = ("buses", "transmitted", "checksum", "counter", "several_sources", "clock_offset", "time_zone", "position_lever_arm")
+FEATURES = (
+    "buses",
+    "transmitted",
+    "checksum",
+    "counter",
+    "several_sources",
+    "clock_offset",
+    "time_zone",
+    "position_lever_arm",
+    "position_lever_arm_auto",
+)
 
 
 @dataclass(frozen=True)
@@ -98,7 +108,8 @@ class VehicleProfile:
     transmitted: bool = False
     messages: Mapping[str, MessageRules] = field(default_factory=dict)
     time_zone: str | None = None  # as written; None: UTC
-    position_lever_arm: tuple[float, float] | None = None  # [m] (forward, left) of the point x/y are measured at; None: as logged
+    # [m] (forward, left) of the point x/y are measured at; None: as logged; "auto": fitted per drive by ingest
+    position_lever_arm: tuple[float, float] | Literal["auto"] | None = None
     path: str = ""
 
     # -- the car
@@ -193,7 +204,9 @@ class VehicleProfile:
             out.add("clock_offset")
         if self.time_zone is not None:
             out.add("time_zone")
-        if self.position_lever_arm is not None:
+        if self.position_lever_arm == "auto":  # a feature of its own: the fit needs the whole drive (no streaming)
+            out.add("position_lever_arm_auto")
+        elif self.position_lever_arm is not None:
             out.add("position_lever_arm")
         return out
 

@@ -167,8 +167,10 @@ class ProfileFile(_Model):
     vehicle: VehicleParams | None = None
     gap: Positive = Field(0.1, description="[s] a required message silent for longer splits a segment")
     reference: Literal["first_fix"] | LatLon = "first_fix"
-    position_lever_arm: LeverArm | None = Field(
-        None, description="where x/y are measured (a GNSS antenna, an INS); ingest moves them to the reference point. Default: as logged"
+    position_lever_arm: LeverArm | Literal["auto"] | None = Field(
+        None,
+        description="where x/y are measured (a GNSS antenna, an INS); ingest moves them to the reference point. "
+        "auto: ingest fits each drive's arm from its own data (pipeline.grid.lever_arm). Default: as logged",
     )
     time_zone: Name | None = Field(None, description="IANA zone of ASC header dates (default UTC, never the machine's)")
     buses: dict[Name, BusChannel | list[BusChannel]] | None = Field(None, description="bus name -> channel(s) as python-can reports them")
