@@ -57,6 +57,7 @@ _NESTED: dict[tuple[str, ...], type[BaseModel]] = {
     (): ProfileFile,
     ("vehicle",): VehicleParams,
     ("reference",): LatLon,
+    ("position_lever_arm",): LeverArm,
     ("csv",): CsvSection,
     ("csv", "time"): TimeColumn,
     ("channels", "*"): ChannelFile,
@@ -108,6 +109,8 @@ def _one_line(exc: ValidationError) -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if shown[:1] == ("reference",):
         msg, where = "must be first_fix or {lat: ..., lon: ...} (a latitude/longitude in degrees)", "reference"
+    if shown == ("position_lever_arm",):  # the union's two branches: say both, as for reference
+        msg = "must be auto or {forward: ..., left: ...} (metres in the body frame)"
     val = err.get("input")
     shown_val = "" if isinstance(val, (dict, list)) or val is None or err["type"].startswith("value_error") else f" (got {val!r})"
     return f"{where}: {msg}{shown_val}" if where else msg

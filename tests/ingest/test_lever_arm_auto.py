@@ -94,7 +94,7 @@ def test_auto_is_a_profile_value_of_its_own(tmp_path: Path) -> None:
     with pytest.raises(ProfileError, match=r"p.yaml: uses position_lever_arm_auto, which streaming"):  # it needs the whole drive
         prof.refuse_unsupported(STREAM_FEATURES | {"several_sources", "clock_offset"}, "streaming (replay)")
     p.write_text(PRODUCTION_PROFILE_PATH.read_text() + "position_lever_arm: automatic\n")
-    with pytest.raises(ProfileError, match="position_lever_arm"):
+    with pytest.raises(ProfileError, match=r"p.yaml: position_lever_arm: must be auto or \{forward: ..., left: ...\}.*'automatic'"):
         load_profile(p)
 
 
