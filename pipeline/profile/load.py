@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ValidationError
@@ -28,6 +28,7 @@ from pipeline.profile.schema import (
     CounterRule,
     CsvSection,
     LatLon,
+    LeverArm,
     MessageRule,
     ProfileFile,
     SignalRule,
@@ -56,6 +57,7 @@ _NESTED: dict[tuple[str, ...], type[BaseModel]] = {
     (): ProfileFile,
     ("vehicle",): VehicleParams,
     ("reference",): LatLon,
+    ("position_lever_arm",): LeverArm,
     ("csv",): CsvSection,
     ("csv", "time"): TimeColumn,
     ("channels", "*"): ChannelFile,
@@ -107,6 +109,8 @@ def _one_line(exc: ValidationError) -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if shown[:1] == ("reference",):
         msg, where = "must be first_fix or {lat: ..., lon: ...} (a latitude/longitude in degrees)", "reference"
+    if shown == ("position_lever_arm",):  # the union's two branches: say both, as for reference
+        msg = "must be auto or {forward: ..., left: ...} (metres in the body frame)"
     val = err.get("input")
     shown_val = "" if isinstance(val, (dict, list)) or val is None or err["type"].startswith("value_error") else f" (got {val!r})"
     return f"{where}: {msg}{shown_val}" if where else msg
@@ -199,9 +203,13 @@ def _resolve(f: ProfileFile, path: Path) -> VehicleProfile:
         transmitted=f.transmitted,
         messages=rules,
         time_zone=f.time_zone,
-        position_lever_arm=None if f.position_lever_arm is None else (f.position_lever_arm.forward, f.position_lever_arm.left),
+        position_lever_arm=_lever_arm(f.position_lever_arm),
         path=str(path),
     )
+
+
+def _lever_arm(arm: LeverArm | Literal["auto"] | None) -> tuple[float, float] | Literal["auto"] | None:
+    return arm if arm is None or arm == "auto" else (arm.forward, arm.left)
 
 
 def _sources(f: ProfileFile, bad: Callable[[str], ProfileError]) -> dict[str, SourceSpec]:
