@@ -139,6 +139,7 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
         "TimeBaseError",
         "BusConflict",
         "StuckClock",
+        "Unidentifiable",
     }  # caught inside pipeline/ and reported as an InputError (by name: modules move)
     found = []
     for pkg in (ddk, pipeline):
