@@ -112,7 +112,8 @@ def estimate(
     a = np.stack(cols, axis=1)
     gram = a.T @ a
     # the arm's information once the drift columns have taken theirs: the Schur complement's smaller eigenvalue
-    info_block = gram[:2, :2] - (gram[:2, 2:] @ np.linalg.solve(gram[2:, 2:], gram[2:, :2]) if drift else 0.0)
+    # (pinv: a drive that never moves has no vx-scale column at all, and nothing to tell the arm by either)
+    info_block = gram[:2, :2] - (gram[:2, 2:] @ np.linalg.pinv(gram[2:, 2:]) @ gram[2:, :2] if drift else 0.0)
     information = float(np.linalg.eigvalsh(info_block)[0])
     if not information >= MIN_INFORMATION:
         turn = float(np.max(np.abs(np.angle(np.exp(1j * (yaw[i1] - yaw[i0]))))))

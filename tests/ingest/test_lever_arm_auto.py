@@ -64,6 +64,15 @@ def test_a_weaving_drive_gives_back_its_arm_and_the_reference_points_position() 
     assert np.abs(x - d["x_ref"]).max() < 0.1 and np.abs(y - d["y_ref"]).max() < 0.1  # noise + 3 cm of arm
 
 
+def test_a_parked_drive_is_refused_not_a_linear_algebra_error() -> None:
+    """Standing still, the vx-scale column is all zeros (a singular drift block) and the heading never turns: the
+    one outcome is the refusal that names why, not numpy's "Singular matrix"."""
+    n = 3000
+    still = np.zeros(n)
+    with pytest.raises(lever_arm.Unidentifiable, match="too little heading change"):
+        lever_arm.estimate(np.zeros(n, np.int32), still + 5.0, still - 2.0, still + 0.3, still, still)
+
+
 def test_a_vx_scale_error_is_fitted_beside_the_arm_not_into_it() -> None:
     """1 % on vx in bends of radius ~30 m and more reads as centimetres of `left` when not fitted (the module's docs)."""
     d = _drive(lambda t: 0.4 * np.sin(0.4 * t), vx_scale=0.01)
