@@ -48,6 +48,7 @@ from pipeline.channels import DT
 from pipeline.decode.messages import MessageSamples, decode_frames
 from pipeline.decode.plan import DecodePlan
 from pipeline.decode.screening import BusConflict, FrameScreen, Screened, ScreenState, StuckClock
+from pipeline.grid.lever_arm import to_reference_point
 from pipeline.grid.points import GridRows, Series, candidates
 from pipeline.grid.resample import RESAMPLERS, Neighbours
 from pipeline.profile.geodesy import convergence_at_local
@@ -313,11 +314,7 @@ class Gridder:
 
         After the yaw is the map's (grid north): x/y are map east/north, so the arm turns with the map yaw."""
         ix, iy = self.names.index("x"), self.names.index("y")
-        fwd, left = arm
-        yaw = values[ok, self._iyaw]
-        c, s = np.cos(yaw), np.sin(yaw)
-        values[ok, ix] -= c * fwd - s * left
-        values[ok, iy] -= s * fwd + c * left
+        values[ok, ix], values[ok, iy] = to_reference_point(values[ok, ix], values[ok, iy], values[ok, self._iyaw], arm)
 
     def _rows(self, k: np.ndarray, values: np.ndarray) -> GridRows:
         """Segments and the per-segment yaw shift of the valid rows (carried across calls)."""

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.channels import DT
-from pipeline.synth.sensor_errors import VY_LAG_S, VY_SCALE
+from pipeline.synth.sensor_errors import VY_LAG_S, VY_SCALE, antenna_position
 from pipeline.synth.stage import SynthConfig
 from pipeline.track.references import Reference
 
@@ -76,19 +76,16 @@ class SensorView:
     def measured(self, true: np.ndarray, vy_lagged: np.ndarray | float) -> np.ndarray:
         """Measured states (..., 6) of true states (..., 6) and the estimator's lagged vy (...)."""
         x, y, yaw, vx, _, r = np.moveaxis(np.asarray(true, np.float64), -1, 0)
-        fwd, left = self.lever_arm
-        c, s = np.cos(yaw), np.sin(yaw)
+        xm, ym = antenna_position(x, y, yaw, self.lever_arm)  # where the recording puts the INS's point
         vy = self.vy_scale * np.asarray(vy_lagged, np.float64) + self.vy_bias
-        return np.stack([x + c * fwd - s * left, y + s * fwd + c * left, yaw, self.vx_scale * vx, vy, r + self.yaw_rate_bias], axis=-1)
+        return np.stack([xm, ym, yaw, self.vx_scale * vx, vy, r + self.yaw_rate_bias], axis=-1)
 
     def true_state(self, measured: np.ndarray) -> np.ndarray:
         """The true state (6,) whose measurement is `measured` (6,), the estimator settled (its lagged vy = the true vy)."""
-        x, y, yaw, vx, vy, r = (float(v) for v in measured)
-        fwd, left = self.lever_arm
-        c, s = np.cos(yaw), np.sin(yaw)
-        return np.array(
-            [x - (c * fwd - s * left), y - (s * fwd + c * left), yaw, vx / self.vx_scale, (vy - self.vy_bias) / self.vy_scale, r - self.yaw_rate_bias]
-        )
+        x, y, yaw, vx, vy, r = np.asarray(measured, np.float64)[:, None]
+        ax, ay = antenna_position(np.zeros(1), np.zeros(1), yaw, self.lever_arm)  # the arm turned by the yaw (not changed by it)
+        true = [x - ax, y - ay, yaw, vx / self.vx_scale, (vy - self.vy_bias) / self.vy_scale, r - self.yaw_rate_bias]
+        return np.concatenate(true)
 
     def measured_states(self, true: np.ndarray) -> np.ndarray:
         """Measured (T, 6) of a true trajectory (T, 6), one 20 ms step apart, the estimator settled at its start."""
