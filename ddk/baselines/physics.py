@@ -436,10 +436,8 @@ def _refine(
         # the linear fit's own car diverges over a segment (a geometry that is not this car's, say): nothing to polish
         return lat, lon, None, {"used": False, "message": "the linear fit's simulation diverges over a segment"}
     r0 = float(np.sqrt(np.mean(first**2)))
-    try:
-        sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
-    except ValueError as exc:  # scipy refuses what it cannot start from; the linear fit stands
-        return lat, lon, None, {"used": False, "message": str(exc), "rms_before": r0}
+    # x0 is inside the bounds (the linear fit's are the same) and its residuals finite (above): scipy starts from it
+    sol = least_squares(residual, x0, x_scale=np.maximum(np.abs(x0), 1e-6), bounds=(lower, upper), method="trf")
     r1 = float(np.sqrt(np.mean(sol.fun**2)))
     if not (sol.success and np.all(np.isfinite(sol.x)) and r1 <= r0):
         return lat, lon, None, {"used": False, "message": str(sol.message), "rms_before": r0}

@@ -296,3 +296,21 @@ def test_the_refinement_reads_the_lag_of_a_lagged_vy_and_none_where_there_is_non
     clean = fit(episodes, cfg).summary["refinement"]["vy_lag_s"]
     lagged = fit(_as_a_real_car_logs_them(episodes), cfg).summary["refinement"]["vy_lag_s"]
     assert clean < 0.005 and 0.03 < lagged <= 0.15  # the estimator's is 0.15 s; the fit reads it short (see _refine)
+
+
+def test_a_linear_fit_whose_car_diverges_is_kept_not_refined() -> None:
+    """The README's poor-fit flow (lf, lr swapped) once stopped the whole stage with scipy's "Residuals are not
+    finite in the initial point": the refinement simulates the linear fit's car, and that car blew up. Oracle: a
+    traction gain of 1e200 m/s^2 at full pedal takes vx past 1e197 m/s in the first 5 ms substep, where drag
+    (c_d vx^2) overflows to inf and inf - inf is nan, so the one outcome is the linear fit returned as it came,
+    with the reason recorded."""
+    from ddk.baselines.physics import _refine
+
+    cfg = PhysicsConfig(steering_ratio=16.0, lf=1.3, lr=1.5, refine_steps=10)
+    segs = np.zeros((4, cfg.refine_steps + 1, 6))
+    segs[..., 3], segs[..., 4], segs[..., 5] = 15.0, 0.1, 0.05  # steady driving, a little slip and yaw
+    controls = np.tile([1.0, 1.0], (4, cfg.refine_steps, 1))  # steering wheel 1 rad, full pedal
+    lat, lon = np.array([90.0, 130.0, 60.0, 80.0]), np.array([1e200, 8.0, 4e-4, 0.1])
+    got_lat, got_lon, at_bound, record = _refine(lat, lon, segs, controls, cfg)
+    assert got_lat is lat and got_lon is lon and at_bound is None
+    assert record == {"used": False, "message": "the linear fit's simulation diverges over a segment"}
