@@ -117,7 +117,7 @@ export:
 track:
   horizons: [30, 40]        # N_p = N_c (paper Table IX)
   controllers: [ddk, ltv, pure_pursuit]
-  output: least_squares     # least_squares | linearised | paper
+  output: linearised        # linearised | least_squares | paper
   pose: kinematic           # kinematic | latent
   compare_outputs: true     # also other outputs, pose
   readout_iterations: 1     # linearised: passes per step

@@ -62,9 +62,13 @@ def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np
 
 
 def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in), forward mode."""
+    """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in): forward mode,
+    or reverse mode where the MLP has fewer outputs than inputs (a decoder: 6 states from 16 latents),
+    which carries d_out instead of d_in tangents through the wide hidden layers."""
     h = np.asarray(x, dtype=np.float64)
     N, d_in = h.shape
+    if layers and layers[-1][0].shape[0] < d_in:
+        return _reverse(layers, h)
     # Tangents kept as (width, N d_in), so each layer is one BLAS product.
     T = np.broadcast_to(np.eye(d_in)[:, None, :], (d_in, N, d_in)).reshape(d_in, N * d_in)
     for W, b, act in layers:
@@ -74,3 +78,23 @@ def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], 
             h, slope = _activation_and_slope(act, h)
             T = (T.reshape(-1, N, d_in) * slope.T[:, :, None]).reshape(-1, N * d_in)
     return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
+
+
+def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`mlp_jacobian` by reverse mode: the forward pass keeps each activation's slope, then the
+    output rows' adjoints G (N d_out, width) run back through the layers, one BLAS product each."""
+    N = len(h)
+    slopes: list[np.ndarray | None] = []
+    for W, b, act in layers:
+        h = h @ W.T + b
+        slope = None
+        if act is not None:
+            h, slope = _activation_and_slope(act, h)
+        slopes.append(slope)
+    d_out = h.shape[1]
+    G = np.tile(np.eye(d_out), (N, 1))  # (N d_out, d_out): d out / d out, point after point
+    for (W, _, _), slope in zip(reversed(layers), reversed(slopes), strict=True):
+        if slope is not None:
+            G = (G.reshape(N, d_out, -1) * slope[:, None, :]).reshape(N * d_out, -1)
+        G = G @ W
+    return h, G.reshape(N, d_out, -1)

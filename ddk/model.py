@@ -414,9 +414,8 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         if z.ndim != 2 or z.shape[1] != cfg.K:
             raise ValueError(f"latents must be (N, {cfg.K}), got {z.shape}")
         dec = mlp_layers(self.net.decoder)
-        h, Jh = mlp_jacobian(dec, z)
         if cfg.readout == "paper":
-            return h, Jh
+            return mlp_jacobian(dec, z)
         N, m, K = len(z), cfg.m, cfg.K
         J_pi = np.zeros((N, K, K))
         J_pi[:, np.arange(m), np.arange(m)] = 1.0
@@ -425,7 +424,9 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
             g, Jg = mlp_jacobian(mlp_layers(self.net.encoder), z[:, :m])
             zp[:, m:] = g
             J_pi[:, m:, :m] = Jg
-        hp, Jhp = mlp_jacobian(dec, zp)
+        # one decoder pass over both halves (DDK-MPC linearises its velocities this way every control step)
+        hh, JJ = mlp_jacobian(dec, np.vstack([z, zp]))
+        h, Jh, hp, Jhp = hh[:N], JJ[:N], hh[N:], JJ[N:]
         s = z[:, :m] + h - hp
         J = Jh - Jhp @ J_pi
         J[:, np.arange(m), np.arange(m)] += 1.0

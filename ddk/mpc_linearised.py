@@ -5,7 +5,9 @@ Two ways to predict the outputs, each a DdkTracker (ddk.mpc) with its own `plan`
     LinearisedTracker  the model's own nonlinear read-out, linearised along the latent trajectory
                        the model predicts under the nominal controls (one output matrix per step)
     KinematicTracker   the pose integrated from the read-out's velocities (ddk.kinematics),
-                       linearised along the velocities the model predicts under the nominal controls
+                       linearised along the velocities the model predicts under the nominal controls;
+                       the velocities read by the constant (C, d), or by the model's own read-out
+                       linearised along the nominal latent trajectory (`linearise_velocities`)
 
 The dynamics stay the model's LTI A, B, so the problem stays a QP; its condensed outputs, and
 so its Hessian, change each step. A `Nominal` says which controls to linearise along and how
@@ -155,6 +157,15 @@ class KinematicTracker(DdkTracker):
     anchor: the read-out's velocity error at the current state, held over the horizon (the pose
     starts exact). observer (0 = off): a `VelocityObserver` of that gain on top of the anchor
     (offset-free velocity prediction); the pose integrates the corrected velocities.
+
+    linearise_velocities: the velocities read by the model's own read-out (`LatentModel.linearise`)
+    linearised along the latent trajectory of the nominal controls, v_i ~= read(zbar_i) + J_i (z_i -
+    zbar_i), one output matrix per step, instead of the constant (C, d). Why: a constant C fitted to
+    the recorded windows reads back a fraction of the model's steering response (the human driver's
+    steering is slow and answers the state, so the fit credits the state, not the input), while the
+    model's own read-out carries it; DDK-MPC on that C asked several times the steering the car
+    needs and chattered (docs/2026-12-24-chatter-cause.md). The anchor and the observer then start
+    from the read-out's error at z_0, which DDK's residual read-outs make 0.
     """
 
     def __init__(
@@ -170,7 +181,10 @@ class KinematicTracker(DdkTracker):
         warm_start: bool = True,
         anchor: bool = False,
         error_profile: float = 0.0,
+        linearise_velocities: bool = False,
     ) -> None:
+        if linearise_velocities and model.linearise is None:
+            raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
         if tuple(normalisation.state_names) != STATE:
             raise MpcConfigError(f"KinematicTracker needs the states {STATE}, got {tuple(normalisation.state_names)}")
         if not dt > 0:
@@ -179,6 +193,7 @@ class KinematicTracker(DdkTracker):
         self.nominal, self.dt = nominal or Nominal(), float(dt)
         self.observer = VelocityObserver(observer) if observer != 0 else None
         self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory
+        self.linearise_velocities = bool(linearise_velocities)
         pb = self.solver.problem
         self._lti = (pb.Sx.copy(), pb.Su.copy(), pb.offset.copy())  # the read-out's own condensed outputs
 
@@ -215,16 +230,33 @@ class KinematicTracker(DdkTracker):
         off[:, :3] = ((P[1:].ravel() + J @ (v_const - V[1:].ravel()) - cp) / Sp).reshape(n_p, 3)
         return Sx, Su, off
 
+    def linearise_readout(self, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """linearise_velocities: the model's read-out linearised along the latent rollout from z0 under
+        the nominal `controls` (N_p, n), condensed as the velocities' outputs (`_lti`); returns read(z_0) (m,)."""
+        linearise = self.model.linearise
+        if linearise is None:  # refused by __init__
+            raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
+        Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
+        S, J = (np.asarray(a, dtype=np.float64) for a in linearise(Z))
+        pb = self.solver.problem
+        # the pose rows come along and are replaced by kinematic_outputs; only the velocity rows are used
+        pb.set_readout(J[1:], S[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]))
+        self._lti = (pb.Sx, pb.Su, pb.offset)
+        return S[0]
+
     def plan(self, z0: np.ndarray, s_v: np.ndarray, s_n: np.ndarray, u_prev_n: np.ndarray, r_n: np.ndarray) -> Plan:
+        controls = self.nominal_controls(u_prev_n)
+        s0 = self.linearise_readout(z0, controls) if self.linearise_velocities else None
         bias = np.zeros(self.model.m)
         if self.anchor or self.observer is not None:  # the read-out's velocity error at step 0, held (the pose starts exact)
             C, d = self.model.output
-            bias = s_n - (C @ z0 + d)
+            bias = s_n - (C @ z0 + d if s0 is None else s0)
         S = self.norm.state_scale
         if self.observer is not None:
             bias = bias + self.observer.ramp(s_v[3:], self.horizon, self.model.m, S)
-        controls = self.nominal_controls(u_prev_n)
-        for _ in range(self.nominal.iterations):
+        for i in range(self.nominal.iterations):
+            if i > 0 and self.linearise_velocities:  # re-linearised along the plan just found
+                self.linearise_readout(z0, controls)
             self.solver.set_condensed(*self.kinematic_outputs(z0, s_v[3:], u_prev_n, controls, bias))
             plan = self.solver.solve(z0, u_prev_n, r_n)
             controls = _held(plan.u, self.horizon, plan.u[-1])

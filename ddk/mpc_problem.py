@@ -312,8 +312,9 @@ def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: i
     """
     K, n = G.shape[1:]
     m = C.shape[1]
-    CA = np.einsum("imk,ikl->iml", C, powers[1 : n_p + 1])  # C_i A^i
-    CG = np.einsum("imk,lkn->ilmn", C, G)  # CG[i-1, l] = C_i G_l
+    # batched matmuls, not einsum: the read-outs linearised each step (ddk.mpc_linearised) condense every control step
+    CA = C @ powers[1 : n_p + 1]  # C_i A^i
+    CG = C[:, None] @ G[None]  # CG[i-1, l] = C_i G_l
     steps = np.arange(n_p)
     Sx = np.concatenate([CA, CG[steps, steps]], axis=2).reshape(n_p * m, K + n)
     lag = steps[:, None] - np.arange(n_c)[None, :]  # (i-1) - j

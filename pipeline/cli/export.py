@@ -82,8 +82,9 @@ def mpc(
 ) -> None:
     """DDK-MPC's fixed condensed QP, weights, bounds, normalisation and encoder for the C step (ddk/export/c).
 
-    The track stage's default (output least_squares, pose kinematic) re-linearises every step; its
-    fixed-QP form, the same read-out with the pose read from z (track's ddk_latent_pose), is exported.
+    The track stage's default (output linearised, pose kinematic) re-linearises every step; the fixed-QP
+    form of its least-squares sibling, C_ls with the pose read from z, is exported (it is not the default's
+    moves: docs/2026-12-24-chatter-cause.md).
 
     Example: ddk export mpc --model models/ddk --episodes data/episodes --out results/export/ddk_mpc.bin
     """
@@ -95,19 +96,23 @@ def mpc(
     from pipeline.track.controllers import Setup, ddk_tracker
 
     cfg = build_section(TrackConfig, params_file(params), "track")
-    if cfg.output == "linearised":
-        raise ConfigError("track.output linearised re-linearises the read-out every step: no fixed QP to export (use least_squares or paper)")
+    output = cfg.output
+    if output == "linearised":
+        if cfg.pose != "kinematic":
+            raise ConfigError("track.output linearised re-linearises the read-out every step: no fixed QP to export (use least_squares or paper)")
+        console.print("track.output linearised re-linearises each step; exporting the fixed-QP form of output least_squares (C_ls)")
+        output = "least_squares"
     net = _koopman(model, "export mpc")
     _, norm = load_test_references(episodes, cfg)
     setup = Setup(
-        cfg, tracked_car(plant, physics, profile, cfg.dt_sim), norm, net, load_training_segments(episodes) if cfg.output == "least_squares" else None
+        cfg, tracked_car(plant, physics, profile, cfg.dt_sim), norm, net, load_training_segments(episodes) if output == "least_squares" else None
     )
     n_p = horizon if horizon is not None else cfg.horizons[0]
-    pose = "latent" if cfg.output == "least_squares" else None
-    if cfg.output == "least_squares" and cfg.pose == "kinematic":
+    pose = "latent" if output == "least_squares" else None
+    if output == "least_squares" and cfg.pose == "kinematic":
         console.print("track.pose kinematic re-linearises each step; exporting its fixed-QP form, the pose read from z (ddk_latent_pose)")
     try:
-        path = export_mpc(ddk_tracker(setup, n_p, cfg.output, pose), net, out)
+        path = export_mpc(ddk_tracker(setup, n_p, output, pose), net, out)
     except ValueError as exc:
         raise ConfigError(f"export mpc: {exc}") from None
     console.print(f"wrote {path} (N_p = N_c = {n_p}, {path.stat().st_size / 1024:.0f} KiB); run it with ddk/export/c/mpc_step.c")

@@ -1,8 +1,8 @@
 """The controllers of the tracking stage (registry `CONTROLLERS`) and the settings they share.
 
   ddk           DDK-MPC on a trained Koopman model: ddk.mpc.DdkTracker (output paper, or least_squares
-                with pose latent), ddk.mpc_linearised.KinematicTracker (least_squares, pose kinematic),
-                ddk.mpc_linearised.LinearisedTracker (linearised)
+                with pose latent), ddk.mpc_linearised.KinematicTracker (least_squares or linearised, pose
+                kinematic), ddk.mpc_linearised.LinearisedTracker (linearised, pose latent)
   ltv           LTV-MPC, a dynamic bicycle model linearised each step (ddk.ltv_mpc.LtvMpc)
   pure_pursuit  Pure Pursuit + speed PID; tracks the path, not the time schedule
 
@@ -49,10 +49,11 @@ class TrackConfig:
     # DDK-MPC output matrix: "paper" = first m latent entries; "least_squares" = a read-out of
     # the physical state from the whole latent, fitted on rolled-out training windows;
     # "linearised" = the model's own read-out linearised along the predicted latent trajectory
-    # each step (one output matrix per prediction step)
-    output: Output = "least_squares"
-    # DDK-MPC's pose outputs with output least_squares: "kinematic" = integrated from the predicted
-    # velocities and linearised each step along the nominal plan (ddk.mpc_linearised.KinematicTracker,
+    # each step (one output matrix per prediction step). linearised is the default: C_ls reads back
+    # a fraction of the model's steering response and DDK-MPC on it chattered (docs/2026-12-24-chatter-cause.md)
+    output: Output = "linearised"
+    # DDK-MPC's pose outputs with output least_squares or linearised: "kinematic" = integrated from the
+    # predicted velocities and linearised each step along the nominal plan (ddk.mpc_linearised.KinematicTracker,
     # as a model with pose kinematic predicts); "latent" = read from z like the other states
     pose: Literal["kinematic", "latent"] = "kinematic"
     # also run DDK-MPC with each other output, as controller ddk_<output>, and with pose kinematic the
@@ -227,13 +228,13 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
     if c != 1:
         raise ConfigError(f"DDK-MPC tracking supports history c = 1 (the paper's); the model has c = {c}")
     output = output or setup.cfg.output
-    kinematic = output == "least_squares" and (pose or setup.cfg.pose) == "kinematic"  # the other outputs read the pose from z
+    kinematic = output in ("least_squares", "linearised") and (pose or setup.cfg.pose) == "kinematic"  # paper reads the pose from z
     C = d = linearise = None
     B = np.asarray(model.B)
     if output == "least_squares":
         C, d, _ = setup.readout(horizon)
         B = setup.input_matrix(horizon)  # the refit needs C_ls: with the other outputs B stays the model's
-    if output == "linearised":
+    if output == "linearised":  # with pose kinematic its velocities; with pose latent every state
         if not isinstance(model, LinearisableReadout):
             raise ConfigError("track.output linearised needs a model whose read-out can be linearised (a Koopman model)")
         linearise = model.read_linearised
@@ -241,11 +242,21 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
     cfg, (lo, hi), mpc = setup.cfg, setup.u_phys, setup.mpc(horizon)
     nominal = Nominal(along=cfg.readout_nominal, iterations=cfg.readout_iterations)
     tracker: DdkTracker
-    if output == "linearised":
+    if output == "linearised" and not kinematic:
         tracker = LinearisedTracker(latent, norm, mpc, nominal, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
     elif kinematic:
         tracker = KinematicTracker(
-            latent, norm, mpc, nominal, observer=cfg.observer, dt=DT, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile
+            latent,
+            norm,
+            mpc,
+            nominal,
+            observer=cfg.observer,
+            dt=DT,
+            u_phys_min=lo,
+            u_phys_max=hi,
+            anchor=cfg.anchor,
+            error_profile=cfg.error_profile,
+            linearise_velocities=output == "linearised",
         )
     else:  # the paper's C, or C_ls with the pose read from z
         tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)

@@ -127,7 +127,8 @@ def run_track(
     cfg.workers > 1 (the runs spread over processes, `_run_jobs`) as each run finishes, with that run.
 
     With compare_outputs, "ddk" (output = cfg.output) is followed by "ddk_latent_pose" (pose kinematic with
-    output least_squares: the same read-out, the pose read from z) and "ddk_<output>" for each other output.
+    output least_squares or linearised: the same read-out, the pose read from z) and "ddk_<output>" for each
+    other output (with cfg.pose).
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
     """
     setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data)
@@ -138,8 +139,8 @@ def run_track(
         build, uses_horizon = CONTROLLERS[name]
         runs.append((name, build))
         if name == "ddk" and cfg.compare_outputs:
-            if cfg.output == "least_squares" and cfg.pose == "kinematic":
-                runs.append(("ddk_latent_pose", lambda st, h, r: ddk_controller(st, h, r, "least_squares", "latent")))
+            if cfg.output in ("least_squares", "linearised") and cfg.pose == "kinematic":
+                runs.append(("ddk_latent_pose", lambda st, h, r: ddk_controller(st, h, r, cfg.output, "latent")))
             for other in (o for o in OUTPUTS if o != cfg.output):
                 runs.append((f"ddk_{other}", lambda st, h, r, o=other: ddk_controller(st, h, r, o)))
     # Every controller is built here, in the order the runs are listed, before any run: a setting that cannot

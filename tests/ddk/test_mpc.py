@@ -566,6 +566,69 @@ def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_ord
     np.testing.assert_allclose(pred(controls + off)[:, 3:], truth(controls + off)[:, 3:], atol=1e-10)  # velocities stay linear
 
 
+def test_kinematic_tracker_on_linearised_velocities_predicts_the_nonlinear_readout_and_its_pose() -> None:
+    """linearise_velocities: at the nominal controls the condensed prediction's velocities are the
+    nonlinear read-out of the latent rollout (the oracle's own rollout and read-out) and its pose
+    integrate_pose of them from pose 0; off the nominal the velocity error is second order (half the
+    offset, a quarter the error), where a constant read-out's would not vanish."""
+    from ddk.kinematics import integrate_pose
+
+    model, norm = kinematic_model()
+    rng = np.random.default_rng(37)
+    C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.05, 6)
+    read = _curved_readout(C, d)
+    lat = LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=read)
+    tr = KinematicTracker(lat, norm, MpcConfig(n_p=12, n_c=12), linearise_velocities=True)
+    s0 = np.array([0.0, 0.0, 0.0, 11.0, 0.3, 0.15])
+    z0, u_prev = norm.normalise_state(s0) + rng.normal(0, 0.2, 6), rng.normal(0, 0.3, 2)
+    controls = u_prev + np.cumsum(rng.normal(0, 0.1, (12, 2)), axis=0)
+    np.testing.assert_allclose(tr.linearise_readout(z0, controls), read(z0)[0][0], atol=1e-14)
+    pb = tr.solver.problem
+    pb.set_condensed(*tr.kinematic_outputs(z0, s0[3:], u_prev, controls))
+    phi = np.concatenate([z0, u_prev])
+
+    def truth(ctl: np.ndarray) -> np.ndarray:
+        z, zs = z0, []
+        for u in ctl:
+            z = model.A @ z + model.B @ u
+            zs.append(z)
+        s = np.vstack([s0, norm.denormalise_state(read(np.array(zs))[0])])
+        return integrate_pose(s)[1:]
+
+    def pred(ctl: np.ndarray) -> np.ndarray:
+        return norm.denormalise_state(pb.predict(phi, np.diff(np.vstack([u_prev, ctl]), axis=0)))
+
+    np.testing.assert_allclose(pred(controls), truth(controls), atol=1e-10)
+    off = rng.normal(0, 0.3, (12, 2))
+    e1, e2 = (np.abs(pred(controls + a * off)[:, 3:] - truth(controls + a * off)[:, 3:]).max() for a in (1.0, 0.5))
+    assert e1 > 1e-6 and 3.5 < e1 / e2 < 4.5
+
+
+@pytest.mark.parametrize("observer", [0.0, 0.05])
+def test_kinematic_tracker_on_linearised_velocities_of_a_linear_readout_plans_as_the_constant_readout(observer: float) -> None:
+    """A linear read-out (y = C z + d) linearises to itself along any trajectory: the tracker on
+    linearised velocities must apply exactly the constant read-out's controls, step after step
+    (with the velocity observer too, which starts from the read-out's error at z_0)."""
+    model, norm = kinematic_model()
+    rng = np.random.default_rng(38)
+    C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.05, 6)
+    linear = lambda Z: (np.atleast_2d(Z) @ C.T + d, np.tile(C, (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
+    cfg = MpcConfig(n_p=15, n_c=15)
+    const = KinematicTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, C=C, d=d), norm, cfg, observer=observer)
+    lin = KinematicTracker(
+        LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=linear), norm, cfg, observer=observer, linearise_velocities=True
+    )
+    plant = _kinematic_plant(model, norm, -1.0)
+    state, u_prev = np.array([1.0, -0.5, 0.1, 9.0, 0.1, 0.02]), np.array([0.3, 0.2])
+    ref_local = np.cumsum(np.tile([0.2, 0.01, 0.001, 0.0, 0.0, 0.0], (40, 1)), axis=0) + [0, 0, 0, 10.0, 0, 0.01]
+    ref = from_vehicle_frame(ref_local, state[:3])
+    for k in range(10):
+        u1, _ = const.step(state, ref[k : k + 15], u_prev)
+        u2, _ = lin.step(state, ref[k : k + 15], u_prev)
+        np.testing.assert_allclose(u2, u1, atol=1e-9)
+        state, u_prev = plant(state, u1), u1
+
+
 def _kinematic_plant(model: LatentModel, norm: Normalisation, extra_accel: float = 0.0):
     """The model's own velocity dynamics, the pose integrated exactly, plus an unmodelled constant
     acceleration on vx [m/s^2]."""
@@ -617,6 +680,8 @@ def test_linearised_and_kinematic_tracking_are_refused_where_they_cannot_apply()
         KinematicTracker(model, norm, cfg, observer=1.5)
     with pytest.raises(MpcConfigError, match="dt"):
         KinematicTracker(model, norm, cfg, dt=0.0)
+    with pytest.raises(MpcConfigError, match="read-out to linearise"):
+        KinematicTracker(model, norm, cfg, linearise_velocities=True)  # no LatentModel.linearise
     with pytest.raises(MpcConfigError, match="nominal"):
         Nominal(along="future")
     with pytest.raises(MpcConfigError, match="iterations"):

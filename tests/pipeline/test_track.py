@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -28,6 +29,7 @@ from pipeline.track import (
     write_outputs,
 )
 from pipeline.track.car import suv_car
+from pipeline.track.controllers import Output
 
 NORM = Normalisation(
     state_names=STATE,
@@ -168,7 +170,8 @@ def test_cli_refuses_a_model_without_a_latent_linear_model(tmp_path) -> None:
 
 def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() -> None:
     """Oracle: a read-out that is linear, y = [I 0] z, linearises to itself along any trajectory, so DDK-MPC with
-    output linearised must fly the course exactly as with the paper's C = [I 0] (same runs, same controls)."""
+    output linearised and the pose read from z must fly the course exactly as with the paper's C = [I 0] (same
+    runs, same controls)."""
     model = linear_surrogate()
     K = model.A.shape[0]
     C = np.eye(6, K)
@@ -177,7 +180,7 @@ def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() 
     ref = type(ref)(ref.name, ref.states[:250])  # the first bend: enough to steer and brake
     runs = {}
     for output in ("paper", "linearised"):
-        cfg = TrackConfig(horizons=(15,), references=0, controllers=("ddk",), output=output, compare_outputs=False, anchor=False)
+        cfg = TrackConfig(horizons=(15,), references=0, controllers=("ddk",), output=output, pose="latent", compare_outputs=False, anchor=False)
         metrics, traces = run_track([ref], cfg, model=model, normalisation=NORM)
         runs[output] = traces["ddk"]["15|15"][ref.name][0].controls
     np.testing.assert_allclose(runs["linearised"], runs["paper"], atol=1e-8)
@@ -206,7 +209,7 @@ def test_track_mpc_section_reaches_both_mpcs() -> None:
 
 
 def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_complete() -> None:
-    """pose kinematic (the default) with output least_squares: the run list holds ddk and, with
+    """pose kinematic with output linearised (the defaults) or least_squares: the run list holds ddk and, with
     compare_outputs, ddk_latent_pose (same read-out, pose read from z) before the other outputs;
     both fly the first bend of the course on the linear surrogate. The observer needs [0, 1]."""
     model = linear_surrogate()
@@ -216,12 +219,14 @@ def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_comp
     ref = hand_made_course()
     ref = type(ref)(ref.name, ref.states[:200])
     cfg = TrackConfig(horizons=(15,), references=0, controllers=("ddk",), readout_horizon=15, readout_windows=200)
-    assert (cfg.pose, cfg.output, cfg.compare_outputs) == ("kinematic", "least_squares", True)
-    metrics, _ = run_track([ref], cfg, model=model, normalisation=NORM, readout_data=segs)
-    assert list(metrics["runs"]) == ["ddk", "ddk_latent_pose", "ddk_paper", "ddk_linearised"]
-    for name in ("ddk", "ddk_latent_pose"):
-        m = metrics["runs"][name]["15|15"][ref.name]
-        assert m["completed"] and m["mean"]["p2p"] < 0.5 * _mean_step_m(ref.states)  # as on the whole course (0.18 m here)
+    assert (cfg.pose, cfg.output, cfg.compare_outputs) == ("kinematic", "linearised", True)
+    runs: list[tuple[Output, list[str]]] = [("linearised", ["ddk_paper", "ddk_least_squares"]), ("least_squares", ["ddk_paper", "ddk_linearised"])]
+    for output, others in runs:
+        metrics, _ = run_track([ref], dataclasses.replace(cfg, output=output), model=model, normalisation=NORM, readout_data=segs)
+        assert list(metrics["runs"]) == ["ddk", "ddk_latent_pose", *others]
+        for name in ("ddk", "ddk_latent_pose"):
+            m = metrics["runs"][name]["15|15"][ref.name]
+            assert m["completed"] and m["mean"]["p2p"] < 0.5 * _mean_step_m(ref.states)  # as on the whole course (0.18 m here)
     with pytest.raises(ConfigError, match="observer"):
         build(TrackConfig, {"observer": 1.5}, "params.yaml: track")
 

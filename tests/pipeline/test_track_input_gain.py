@@ -36,10 +36,10 @@ def test_refit_on_training_windows_restores_a_steering_gain_cut_by_five() -> Non
 def test_setup_uses_the_learned_B_by_default_and_records_a_refit() -> None:
     model = linear_surrogate()
     segs = surrogate_segments(model, count=40, steps=31)
-    learned = Setup(TrackConfig(), suv_car(), NORM, model, segs)
+    learned = Setup(TrackConfig(output="least_squares"), suv_car(), NORM, model, segs)  # the refit reads with C_ls
     np.testing.assert_array_equal(ddk_tracker(learned, 30).model.B, model.B)
     assert "input_gain" not in learned.fitted_readouts()[0]
-    refit = Setup(TrackConfig(input_gain="column_gains", readout_windows=60), suv_car(), NORM, model, segs)
+    refit = Setup(TrackConfig(output="least_squares", input_gain="column_gains", readout_windows=60), suv_car(), NORM, model, segs)
     tracker = ddk_tracker(refit, 30)
     # the surrogate generated the data: its own B is the least-squares answer (gains 1)
     np.testing.assert_allclose(tracker.model.B, model.B, atol=1e-6)
