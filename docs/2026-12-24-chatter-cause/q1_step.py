@@ -50,12 +50,13 @@ def resp(v0, ped, du, steps=60):
     return out, (P[1, 1:, 5] - P[0, 1:, 5])
 
 
-print(f"yaw-rate response per rad of steering wheel, step 10 / 30 / 60; N={N} C_ls")
+print(f"yaw-rate response per rad of steering wheel, step 2 / 5 / 10 / 30 / 60; N={N} C_ls")
 print("v du | car | decode | predict() | C_ls | z[:m]")
 for v0 in (10.0, 15.0, 20.0):
     ped = settle(v0)
     for du in (0.05, 0.5):
         r, p = resp(v0, ped, du)
         g, gp = r / du, p / du
-        f = lambda c: f"{g[9, c]:.4f}/{g[29, c]:.4f}/{g[59, c]:.4f}"  # noqa: E731
-        print(f"v={v0:4.1f} du={du:4.2f} | {f(0)} | {f(1)} | {gp[9]:.4f}/{gp[29]:.4f}/{gp[59]:.4f} | {f(2)} | {f(3)}", flush=True)
+        f = lambda c: "/".join(f"{g[k, c]:.4f}" for k in (1, 4, 9, 29, 59))  # noqa: E731
+        fp = "/".join(f"{gp[k]:.4f}" for k in (1, 4, 9, 29, 59))
+        print(f"v={v0:4.1f} du={du:4.2f} | {f(0)} | {f(1)} | {fp} | {f(2)} | {f(3)}", flush=True)
