@@ -109,7 +109,7 @@ def mpc(
     )
     n_p = horizon if horizon is not None else cfg.horizons[0]
     pose = "latent" if output == "least_squares" else None
-    if output == "least_squares" and cfg.pose == "kinematic":
+    if cfg.output == "least_squares" and cfg.pose == "kinematic":
         console.print("track.pose kinematic re-linearises each step; exporting its fixed-QP form, the pose read from z (ddk_latent_pose)")
     try:
         path = export_mpc(ddk_tracker(setup, n_p, output, pose), net, out)
