@@ -22,7 +22,7 @@ fresh `ddk ingest` spends on imports before its first frame (not in the ratio: a
 per worker).
 
 Usage:
-  python benchmarks/ingest.py [--frames 300000] [--repeat 3]
+  python benchmarks/ingest.py [--frames 300000] [--repeat 5]
   python benchmarks/ingest.py --log PATH [--dbc PATH --profile PATH]     (any log python-can reads)
   python benchmarks/ingest.py --production [--clean] [--duration 120]
 """
@@ -302,7 +302,9 @@ def main() -> None:
     ap.add_argument("--dbc", type=Path, default=FIX / "car.dbc")
     ap.add_argument("--profile", type=Path, default=FIX / "profile.yaml")
     ap.add_argument("--frames", type=int, default=300_000, help="frames of the generated logs")
-    ap.add_argument("--repeat", type=int, default=3, help="best of N for each timing")
+    # best of 5: on the shared 2-core machine a round of three left a contender 20-40 % slow in some runs (the
+    # recordings' ingest takes 60 ms, a scheduler's slice of another job is as long)
+    ap.add_argument("--repeat", type=int, default=5, help="best of N for each timing (every contender alike)")
     ap.add_argument("--production", action="store_true", help="also the production synthetic recording")
     ap.add_argument("--clean", action="store_true", help="also the clean synthetic recording")
     ap.add_argument("--duration", type=float, default=120.0, help="seconds of the production recording")

@@ -20,7 +20,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.artifacts.folder import PARQUET_ROW_GROUP, FolderWriter, StageFolder, parquet_metadata, rerun, write_parquet, written
+from pipeline.artifacts.folder import PARQUET_ROW_GROUP, FolderWriter, StageFolder, parquet_metadata, parquet_options, rerun, write_parquet, written
 from pipeline.artifacts.results import Record, validate
 from pipeline.channels import LONGITUDINAL, STATE, STEER
 from pipeline.errors import InputError
@@ -148,7 +148,7 @@ class LogWriter:
         with written(self.path):
             if self._writer is None:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._writer = pq.ParquetWriter(self.path, table.schema, write_page_checksum=True)
+                self._writer = pq.ParquetWriter(self.path, table.schema, **parquet_options(table.schema))
             self._writer.write_table(table, row_group_size=PARQUET_ROW_GROUP)
 
 

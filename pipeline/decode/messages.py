@@ -64,10 +64,10 @@ def decode_frames(
             continue
         if mp.length <= 8:
             # classic CAN: the payload is one 64-bit word; every signal is a shift and a mask
-            cache = word_cache(frames.data[rows])
+            cache = word_cache(np.take(frames.data, rows, axis=0))  # (take: a tenth of the time of 2-D fancy indexing)
             data = None
         else:
-            data = np.pad(frames.data[rows, : mp.length], ((0, 0), (0, 8)))  # spare bytes so every 8-byte window exists
+            data = np.pad(np.take(frames.data, rows, axis=0)[:, : mp.length], ((0, 0), (0, 8)))  # spare bytes so every 8-byte window exists
             cache = {}
         raws: dict[str, np.ndarray] = {}
         visible: dict[str, np.ndarray] = {}

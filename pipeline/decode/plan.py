@@ -101,8 +101,10 @@ class DecodePlan:
         std = np.flatnonzero(keys < _DENSE)
         table = np.full(_DENSE, -1, np.int32)
         table[keys[std].astype(np.int64)] = std
-        code = np.full(len(aid), -1, np.int32)
         small = ~ext & (aid < _DENSE)
+        if small.all():  # standard IDs only (most buses): one gather, no masked copies
+            return table[aid]
+        code = np.full(len(aid), -1, np.int32)
         code[small] = table[aid[small]]
         rest = np.flatnonzero(~small)
         if len(rest) and len(keys):

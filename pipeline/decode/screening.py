@@ -163,6 +163,10 @@ def order_screen(t: np.ndarray, backjump: float, running_max: float = -np.inf, e
     """
     ooo = np.zeros(len(t), bool)
     ep = np.full(len(t), epoch, np.int32)
+    if len(t) and backjump >= 0 and t[0] >= running_max and bool((t[1:] >= t[:-1]).all()):
+        # in time order (the usual log): nothing out of order and no jump back; the running maximum's
+        # accumulate below costs ten times this comparison
+        return ooo, ep, max(running_max, float(t[-1])), epoch
     start = 0
     while start < len(t):
         seg = t[start:]
@@ -290,7 +294,7 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
         prev_last = {int(sid[k]): last.get(int(sid[k])) for k in np.flatnonzero(first)}
         for k in np.flatnonzero(lastk):
             last[int(sid[k])] = (float(st[k]), frames.data[order[k]].tobytes())
-        dup, conflict = _same_time(sid, st, sep, payload_words(frames.data)[order])
+        dup, conflict = _same_time(sid, st, sep, np.take(payload_words(frames.data), order, axis=0))
         for k in np.flatnonzero(first):  # the last frame of the batch before (a caller that does not use FrameScreen)
             prev = prev_last[int(sid[k])]
             if prev is not None and prev[0] == st[k] and not conflict[k]:
@@ -309,7 +313,7 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
             rows = order[a:b][reason[order[a:b]] == 0]  # arrival order within the message (stable sort)
             if not len(rows):
                 continue
-            data = frames.data[rows, : mp.length]
+            data = np.take(frames.data, rows, axis=0)[:, : mp.length]  # (take: a tenth of the time of 2-D fancy indexing)
             if mp.checksum is not None:
                 want = CHECKSUMS[mp.checksum].fn(data, frames.arbitration_id[rows], frames.is_extended[rows], mp.checksum_byte)
                 bad = want != data[:, mp.checksum_byte]
@@ -322,7 +326,7 @@ def screen_frames(frames: FrameBatch, plan: DecodePlan, backjump: float, state: 
             reason[rows[bad]] = CODE["bad_checksum"]
             live = reason[rows] == 0
             if live.any():
-                why, which = implausible(data[live], mp)
+                why, which = implausible(data if live.all() else np.take(data, np.flatnonzero(live), axis=0), mp)
                 r = rows[live][why > 0]
                 reason[r], signal[r] = why[why > 0], which[why > 0]
     long_payload = (reason == OK) & (frames.length > dbc_len)

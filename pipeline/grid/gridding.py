@@ -276,7 +276,7 @@ class Gridder:
         self.stats.grid_points += len(k)
         self._k_done = int(k[-1])
         self._trim(k)
-        return self._rows(k[ok], values[ok])
+        return self._rows(k[ok], np.compress(ok, values, axis=0))  # (compress: a quarter of the time of a 2-D boolean index)
 
     def _on_grid(self, ch: _Channel, tg: np.ndarray, ctx: TransformContext, near: Neighbours) -> tuple[np.ndarray, np.ndarray]:
         spec = ch.spec

@@ -33,6 +33,7 @@ grid step are a warning.
 from __future__ import annotations
 
 import fnmatch
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -404,14 +405,18 @@ def _series(t: np.ndarray, v: np.ndarray, what: str) -> tuple[np.ndarray, np.nda
 def _pearson(x: np.ndarray, y: np.ndarray) -> float:
     """np.corrcoef(x, y)[0, 1], the same operations in the same order (so the same bits) without its generality,
     which costs more than the arithmetic on the fine search's few thousand points."""
-    m = np.stack((x, y))
+    m = np.empty((2, len(x)))
+    m[0], m[1] = x, y
     m -= m.mean(axis=1)[:, None]
-    c = np.dot(m, m.T.conj())
+    c = np.dot(m, m.T.conj())  # (as corrcoef: a @ a.T, the BLAS call whose rounding the result carries)
     c *= np.true_divide(1, m.shape[1] - 1)
-    s = np.sqrt(np.diag(c))
-    c /= s[:, None]
-    c /= s[None, :]
-    return float(np.clip(c[0, 1], -1, 1))
+    # corrcoef divides the matrix by the deviations row-wise, then column-wise: for c[0, 1] that is these two
+    # float64 divisions; and a Python clip (np.clip on one number costs more than the rest of this function)
+    s0, s1 = math.sqrt(float(c[0, 0])), math.sqrt(float(c[1, 1]))
+    if s0 == 0.0 or s1 == 0.0:  # a constant signal: 0 / 0 in corrcoef
+        return math.nan
+    r = float(c[0, 1]) / s0 / s1
+    return min(max(r, -1.0), 1.0)
 
 
 def _prefix(x: np.ndarray) -> np.ndarray:
@@ -557,7 +562,7 @@ def _estimate(ref: _Reference, st: np.ndarray, sv: np.ndarray, min_overlap_s: fl
 
     def corr_at(d: float) -> tuple[float, float]:
         lo, hi = max(ga[0], gb[0] + d), min(ga[-1], gb[-1] + d)
-        i, j = int(np.searchsorted(ga, lo, "left")), int(np.searchsorted(ga, hi, "right"))  # ga increases: [lo, hi] is a slice
+        i, j = int(ga.searchsorted(lo, "left")), int(ga.searchsorted(hi, "right"))  # ga increases: [lo, hi] is a slice
         if gaps_a[j] == gaps_a[i]:  # all finite (the usual case): the slice itself, the same values as picked out
             if j - i < 10:
                 return -1.0, 0.0
