@@ -6,6 +6,7 @@ from collections.abc import Callable
 from functools import partial
 
 import numpy as np
+import torch
 from torch import nn
 
 ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
@@ -30,21 +31,26 @@ def mlp(sizes: list[int], activation: str) -> nn.Sequential:
 
 
 def mlp_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray, nn.Module | None]]:
-    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays."""
+    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays of their
+    own (copies: a float64 network's `.numpy()` would share, and follow, its weights' memory)."""
     mods = list(seq)
     out = []
     for i, mod in enumerate(mods):
         if isinstance(mod, nn.Linear):
             act = mods[i + 1] if i + 1 < len(mods) and not isinstance(mods[i + 1], nn.Linear) else None
-            out.append((mod.weight.detach().double().numpy(), mod.bias.detach().double().numpy(), act))
+            out.append((mod.weight.detach().double().numpy().copy(), mod.bias.detach().double().numpy().copy(), act))
     return out
 
 
 def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """sigma(a) and sigma'(a) for the activations of ACTIVATIONS."""
     if isinstance(act, nn.ELU):
-        e = act.alpha * np.expm1(np.minimum(a, 0.0))
-        return np.where(a > 0, a, e), np.where(a > 0, 1.0, e + act.alpha)
+        # torch's expm1 (vectorised) is ~4x numpy's on these sizes; e is 0 where a > 0, so the
+        # value is max(a, 0) + e and, for alpha 1, the slope e + 1, bit for bit the piecewise forms
+        e = torch.from_numpy(np.minimum(a, 0.0)).expm1_().numpy()
+        if act.alpha != 1.0:
+            e *= act.alpha
+        return np.maximum(a, 0.0) + e, e + 1.0 if act.alpha == 1.0 else np.where(a > 0, 1.0, e + act.alpha)
     if isinstance(act, nn.ReLU):
         return np.maximum(a, 0.0), (a > 0).astype(a.dtype)
     if isinstance(act, nn.Tanh):
@@ -59,6 +65,16 @@ def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np
         cdf = 0.5 * (1.0 + erf(a / np.sqrt(2.0)))
         return a * cdf, cdf + a * np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
     raise ValueError(f"no Jacobian for activation {act!r}")
+
+
+def mlp_forward(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> np.ndarray:
+    """An MLP's outputs (N, d_out) at inputs x (N, d_in), in numpy (the `mlp` itself, without torch's per-call cost)."""
+    h = np.asarray(x, dtype=np.float64)
+    for W, b, act in layers:
+        h = h @ W.T + b
+        if act is not None:
+            h = _activation_and_slope(act, h)[0]
+    return h
 
 
 def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,8 +108,13 @@ def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: n
             h, slope = _activation_and_slope(act, h)
         slopes.append(slope)
     d_out = h.shape[1]
-    G = np.tile(np.eye(d_out), (N, 1))  # (N d_out, d_out): d out / d out, point after point
-    for (W, _, _), slope in zip(reversed(layers), reversed(slopes), strict=True):
+    # the last layer's adjoint is its own W at every point (d out / d out = I): no product needed
+    (W_last, _, _), slope_last = layers[-1], slopes[-1]
+    G = np.broadcast_to(W_last, (N, *W_last.shape))  # (N, d_out, width)
+    if slope_last is not None:
+        G = W_last * slope_last[:, :, None]
+    G = G.reshape(N * d_out, -1)
+    for (W, _, _), slope in zip(reversed(layers[:-1]), reversed(slopes[:-1]), strict=True):
         if slope is not None:
             G = (G.reshape(N, d_out, -1) * slope[:, None, :]).reshape(N * d_out, -1)
         G = G @ W

@@ -53,7 +53,7 @@ from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.kinematics import integrate_pose
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
-from ddk.mlp import ACTIVATIONS, mlp, mlp_jacobian, mlp_layers
+from ddk.mlp import ACTIVATIONS, mlp, mlp_forward, mlp_jacobian, mlp_layers
 from ddk.model_config import (
     POSES,
     READOUTS,
@@ -251,6 +251,15 @@ class KoopmanNet(nn.Module):
         return self.operator.matrix()[:m, :m], self.B[:m]
 
 
+@dataclasses.dataclass(frozen=True)
+class NumpyWeights:
+    """A KoopmanNet's networks as float64 numpy layers (`ddk.mlp.mlp_layers`) and its modes read-out C (m, K) or None."""
+
+    decoder: list[tuple[np.ndarray, np.ndarray, nn.Module | None]]
+    encoder: list[tuple[np.ndarray, np.ndarray, nn.Module | None]] | None
+    modes: np.ndarray | None
+
+
 class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearModel, LinearisableReadout):
     """A trained Koopman model as a `ddk.predictor.Predictor`, in physical units, with every capability
     ddk.predictor names (a subsystem only where the variant holds the state in its latent: `has_subsystem`).
@@ -279,6 +288,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         self.config = net.cfg
         self.normalisation = normalisation
         self.training = dict(training or {})
+        self._weights_cache: tuple[tuple[nn.Parameter, ...], tuple[int, ...], NumpyWeights] | None = None  # `_numpy_weights`
 
     # -- Predictor contract -------------------------------------------------
     @property
@@ -388,24 +398,32 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         with torch.no_grad():
             return self.net.operator.eigenvalues().numpy().astype(np.complex128)
 
-    @torch.no_grad()
     def encode(self, states_norm: np.ndarray) -> np.ndarray:
-        """Normalised states (B, c, m) -> latent z (B, K)."""
-        s = torch.as_tensor(np.asarray(states_norm, dtype=np.float64))
-        return self.net.lift(s)[:, 0].numpy()
+        """Normalised states (B, c, m) -> latent z (B, K): `KoopmanNet.lift_frames` in numpy
+        (DDK-MPC encodes one state every control step; torch's per-call cost was 5x the maths)."""
+        s = np.asarray(states_norm, dtype=np.float64)
+        cfg, weights = self.config, self._numpy_weights()
+        if s.ndim != 3 or s.shape[1:] != (cfg.c, cfg.m):
+            raise ValueError(f"states must be (B, {cfg.c}, {cfg.m}), got {s.shape}")
+        parts = [s[:, -1]] if self.concat_state else []
+        if weights.encoder is not None:
+            parts.append(mlp_forward(weights.encoder, s.reshape(len(s), -1)))
+        return np.concatenate(parts, axis=1)
 
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
         """Latent z (..., K) -> normalised states (..., m), by the model's read-out."""
         return self.net.read(torch.as_tensor(np.asarray(z, dtype=np.float64))).numpy()
 
-    def read_linearised(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The read-out at latents z (N, K) and its Jacobian: states (N, m) and d state / d z
-        (N, m, K), normalised units, float64 (what DDK-MPC's linearised output takes).
+    def read_linearised(self, z: np.ndarray, rows: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """The read-out at latents z (N, K) and its Jacobian: states (N, r) and d state / d z
+        (N, r, K) of the state channels `rows` (all m by default), normalised units, float64 (what
+        DDK-MPC's linearised output takes; its kinematic pose reads only the velocity rows).
 
-        Forward-mode through the networks in numpy (`mlp_jacobian`), exact up to rounding;
-        about two orders of magnitude cheaper per control step than torch's autograd on a
-        batch this small. With pi(z) = [z[:m]; enc(z[:m])] and E = [I_m 0]:
+        Through the networks in numpy (`mlp_jacobian`), exact up to rounding; about two orders of
+        magnitude cheaper per control step than torch's autograd on a batch this small. The decoder's
+        last layer is cut to `rows` first, so the reverse pass carries r adjoints, not m.
+        With pi(z) = [z[:m]; enc(z[:m])], J_pi = [[I_m, 0], [J_enc, 0]] and E = [I_m 0]:
             paper:            J = J_h(z)
             residual / modes: J = E + J_h(z) - J_h(pi(z)) J_pi + C (I - J_pi)   (C = 0 for residual)
         """
@@ -413,32 +431,68 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         cfg = self.config
         if z.ndim != 2 or z.shape[1] != cfg.K:
             raise ValueError(f"latents must be (N, {cfg.K}), got {z.shape}")
-        dec = mlp_layers(self.net.decoder)
+        weights = self._numpy_weights()
+        W, b, act = weights.decoder[-1]
+        dec = [*weights.decoder[:-1], (W[rows], b[rows], act)]
         if cfg.readout == "paper":
             return mlp_jacobian(dec, z)
-        N, m, K = len(z), cfg.m, cfg.K
-        J_pi = np.zeros((N, K, K))
-        J_pi[:, np.arange(m), np.arange(m)] = 1.0
+        N, m = len(z), cfg.m
         zp = z.copy()
-        if self.net.encoder is not None:
-            g, Jg = mlp_jacobian(mlp_layers(self.net.encoder), z[:, :m])
+        Jg = None
+        if weights.encoder is not None:
+            g, Jg = mlp_jacobian(weights.encoder, z[:, :m])
             zp[:, m:] = g
-            J_pi[:, m:, :m] = Jg
         # one decoder pass over both halves (DDK-MPC linearises its velocities this way every control step)
         hh, JJ = mlp_jacobian(dec, np.vstack([z, zp]))
         h, Jh, hp, Jhp = hh[:N], JJ[:N], hh[N:], JJ[N:]
-        s = z[:, :m] + h - hp
-        J = Jh - Jhp @ J_pi
-        J[:, np.arange(m), np.arange(m)] += 1.0
+        s = z[:, :m][:, rows] + h - hp
+        J = Jh.copy()
+        D = Jhp  # what multiplies J_pi: J_h(pi(z)), plus C for modes
         if cfg.readout == "modes":
-            C = self.net.modes.detach().double().numpy()
+            C = weights.modes[rows]
             s = s + (z - zp) @ C.T
-            J = J + C[None] - C @ J_pi
+            J += C
+            D = Jhp + C
+        # D J_pi is nonzero only in the first m columns: D[:, :, :m] + D[:, :, m:] J_enc
+        J[:, :, :m] -= D[:, :, :m] if Jg is None else D[:, :, :m] + D[:, :, m:] @ Jg
+        E = np.eye(m)[rows]
+        J[:, :, :m] += E
         return s, J
+
+    def _numpy_weights(self) -> NumpyWeights:
+        """The networks' weights as float64 numpy arrays (`mlp_layers`), converted once and again only
+        when a parameter is replaced or changed in place (its autograd version counter moves: an
+        optimiser step, load_state_dict, an edit under no_grad; not an assignment to `.data`). Why:
+        DDK-MPC reads the decoder every control step, and converting its weights from torch cost a
+        tenth of the step."""
+        params = _parameters(self.net)
+        versions = tuple(p._version for p in params)
+        cached = self._weights_cache
+        if cached is None or cached[1] != versions or len(cached[0]) != len(params) or any(a is not p for a, p in zip(cached[0], params)):
+            net = self.net
+            weights = NumpyWeights(
+                decoder=mlp_layers(net.decoder),
+                encoder=mlp_layers(net.encoder) if net.encoder is not None else None,
+                modes=net.modes.detach().double().numpy().copy() if self.config.readout == "modes" else None,
+            )
+            cached = self._weights_cache = (params, versions, weights)
+        return cached[2]
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:
         save(self.net, self.normalisation, Path(directory), self.training, self.pose_weights)
+
+
+def _parameters(module: nn.Module) -> tuple[nn.Parameter, ...]:
+    """module.parameters() by a plain walk of the modules' own dicts: a fifth of its cost, which
+    `KoopmanPredictor._numpy_weights` pays every call to see whether a parameter was replaced."""
+    out: list[nn.Parameter] = []
+    stack = [module]
+    while stack:
+        mod = stack.pop()
+        out.extend(p for p in mod._parameters.values() if p is not None)
+        stack.extend(m for m in mod._modules.values() if m is not None)
+    return tuple(out)
 
 
 def _describe(net: KoopmanNet, normalisation: Normalisation, training: dict) -> dict:

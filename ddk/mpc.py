@@ -208,7 +208,7 @@ class ErrorProfile:
         s_n = self.norm.normalise_state(loc)
         Z = latent_rollout(self.model.A, self.model.B, _encode(self.model, s_n[0]), self.norm.normalise_control(U))
         linearise, (C, d) = self.model.linearise, self.model.output
-        read = linearise(Z[1:])[0] if linearise is not None else Z[1:] @ C.T + d
+        read = linearise(Z[1:], slice(None))[0] if linearise is not None else Z[1:] @ C.T + d
         E = s_n[1:] - read
         a = self.weight
         self.profile = E if self.profile is None else a * E + (1 - a) * self.profile

@@ -31,6 +31,7 @@ from ddk.normalise import Normalisation
 __all__ = ["KinematicTracker", "LinearisedTracker", "Nominal", "VelocityObserver"]
 
 
+VELOCITIES = slice(3, 6)  # (vx, vy, yaw_rate) among the states STATE
 NOMINALS = ("hold", "plan")  # the controls a step linearises along: u_prev held, or the last plan shifted
 
 
@@ -97,7 +98,7 @@ class LinearisedTracker(DdkTracker):
         if linearise is None:  # refused by __init__
             raise MpcConfigError("linearise_along needs a model with a read-out to linearise (LatentModel.linearise)")
         Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
-        S, J = linearise(Z)
+        S, J = linearise(Z, slice(None))
         S, J = np.asarray(S, dtype=np.float64), np.asarray(J, dtype=np.float64)
         return J[1:], S[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]), S[0]
 
@@ -195,7 +196,9 @@ class KinematicTracker(DdkTracker):
         self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory
         self.linearise_velocities = bool(linearise_velocities)
         pb = self.solver.problem
-        self._lti = (pb.Sx.copy(), pb.Su.copy(), pb.offset.copy())  # the read-out's own condensed outputs
+        rows_v = (np.arange(pb.n_p)[:, None] * pb.m + np.arange(3, 6)).ravel()
+        # the velocity rows of the read-out's condensed outputs (Sx, Su, offset): all the pose needs of them
+        self._lti = (pb.Sx[rows_v].copy(), pb.Su[rows_v].copy(), pb.offset[:, 3:].copy())
 
     def nominal_controls(self, u_prev_n: np.ndarray) -> np.ndarray:
         return self.nominal.controls(u_prev_n, self._plan_u, self.horizon)
@@ -209,48 +212,47 @@ class KinematicTracker(DdkTracker):
         velocity outputs (the anchor)."""
         pb = self.solver.problem
         n_p, n_c, m = pb.n_p, pb.n_c, pb.m
-        Sx0, Su0, off = self._lti
-        off = off.copy()
+        Sxv, Suv, offv = self._lti  # the velocities' rows
+        offv = offv.copy()
         if bias is not None:  # (m,) held, or (N_p, m) per step
-            off[:, 3:] += np.asarray(bias)[..., 3:]
+            offv += np.asarray(bias)[..., 3:]
         phi = np.concatenate([z0, u_prev_n])
         du = np.diff(np.vstack([u_prev_n, controls[:n_c]]), axis=0).ravel()
         S, c = self.norm.state_scale, self.norm.state_center
-        Y = (Sx0 @ phi + Su0 @ du).reshape(n_p, m) + off  # nominal outputs, normalised
-        V = np.vstack([np.asarray(v0, dtype=np.float64), Y[:, 3:] * S[3:] + c[3:]])  # physical, steps 0 .. N_p
+        Yv = (Sxv @ phi + Suv @ du).reshape(n_p, 3) + offv  # nominal velocities, normalised
+        V = np.vstack([np.asarray(v0, dtype=np.float64), Yv * S[3:] + c[3:]])  # physical, steps 0 .. N_p
         P, J = linearise_pose(V, self.dt)
         J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
-        steps = np.arange(n_p)[:, None] * m
-        rows_p, rows_v = (steps + np.arange(3)).ravel(), (steps + np.arange(3, 6)).ravel()
         Sv, Sp, cp = np.tile(S[3:], n_p), np.tile(S[:3], n_p), np.tile(c[:3], n_p)
-        v_const = (off[:, 3:] * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
-        Sx, Su = Sx0.copy(), Su0.copy()
-        Sx[rows_p] = (J @ (Sx0[rows_v] * Sv[:, None])) / Sp[:, None]
-        Su[rows_p] = (J @ (Su0[rows_v] * Sv[:, None])) / Sp[:, None]
+        v_const = (offv * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
+        Sx, Su, off = np.empty((n_p, m, pb.K + pb.n)), np.empty((n_p, m, n_c * pb.n)), np.empty((n_p, m))
+        Sx[:, 3:], Su[:, 3:], off[:, 3:] = Sxv.reshape(n_p, 3, -1), Suv.reshape(n_p, 3, -1), offv
+        Sx[:, :3] = ((J @ (Sxv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
+        Su[:, :3] = ((J @ (Suv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
         off[:, :3] = ((P[1:].ravel() + J @ (v_const - V[1:].ravel()) - cp) / Sp).reshape(n_p, 3)
-        return Sx, Su, off
+        return Sx.reshape(n_p * m, -1), Su.reshape(n_p * m, -1), off
 
     def linearise_readout(self, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """linearise_velocities: the model's read-out linearised along the latent rollout from z0 under
-        the nominal `controls` (N_p, n), condensed as the velocities' outputs (`_lti`); returns read(z_0) (m,)."""
+        the nominal `controls` (N_p, n), condensed as the velocities' outputs (`_lti`); returns the
+        velocities read at z_0 (3,), normalised."""
         linearise = self.model.linearise
         if linearise is None:  # refused by __init__
             raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
         Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
-        S, J = (np.asarray(a, dtype=np.float64) for a in linearise(Z))
-        pb = self.solver.problem
-        # the pose rows come along and are replaced by kinematic_outputs; only the velocity rows are used
-        pb.set_readout(J[1:], S[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]))
-        self._lti = (pb.Sx, pb.Su, pb.offset)
-        return S[0]
+        # only the velocity rows: kinematic_outputs integrates the pose from them
+        V, J = (np.asarray(a, dtype=np.float64) for a in linearise(Z, VELOCITIES))
+        Sx, Su = self.solver.problem.condense(J[1:])
+        self._lti = (Sx, Su, V[1:] - np.einsum("imk,ik->im", J[1:], Z[1:]))
+        return V[0]
 
     def plan(self, z0: np.ndarray, s_v: np.ndarray, s_n: np.ndarray, u_prev_n: np.ndarray, r_n: np.ndarray) -> Plan:
         controls = self.nominal_controls(u_prev_n)
-        s0 = self.linearise_readout(z0, controls) if self.linearise_velocities else None
+        v0 = self.linearise_readout(z0, controls) if self.linearise_velocities else None
         bias = np.zeros(self.model.m)
         if self.anchor or self.observer is not None:  # the read-out's velocity error at step 0, held (the pose starts exact)
             C, d = self.model.output
-            bias = s_n - (C @ z0 + d if s0 is None else s0)
+            bias[3:] = s_n[3:] - ((C @ z0 + d)[3:] if v0 is None else v0)
         S = self.norm.state_scale
         if self.observer is not None:
             bias = bias + self.observer.ramp(s_v[3:], self.horizon, self.model.m, S)

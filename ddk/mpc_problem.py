@@ -64,10 +64,10 @@ class LatentModel:
     powers: Sequence[np.ndarray] | None = None
     C: np.ndarray | None = None  # (m, K) output matrix; None = [I_m 0]
     d: np.ndarray | None = None  # (m,) output offset; None = 0
-    # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) -> states (N, m) and
-    # d state / d z (N, m, K), normalised; what ddk.mpc_linearised.LinearisedTracker linearises along its
-    # predicted latent trajectory each step.
-    linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+    # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) and the state rows to read
+    # (a slice of the m) -> states (N, r) and d state / d z (N, r, K), normalised; what
+    # ddk.mpc_linearised's trackers linearise along their predicted latent trajectory each step.
+    linearise: Callable[[np.ndarray, slice], tuple[np.ndarray, np.ndarray]] | None = None
 
     def __post_init__(self) -> None:
         A = np.asarray(self.A, dtype=np.float64)
@@ -282,7 +282,12 @@ class MpcProblem:
         if not (np.all(np.isfinite(C)) and np.all(np.isfinite(d))):
             raise MpcConfigError("read-out C and d must be finite")
         self.C, self.offset = C, d
-        self.Sx, self.Su = _condense(self.powers, self.G, C, n_p, self.n_c)
+        self.Sx, self.Su = self.condense(C)
+
+    def condense(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sx (N_p r, K + n), Su (N_p r, N_c n) of outputs y_i = C_i z_i for C (N_p, r, K), any r rows
+        (eq. (19) without the offsets), set nowhere: what `set_readout` stores, or a tracker's own rows."""
+        return _condense(self.powers, self.G, np.asarray(C, dtype=np.float64), self.n_p, self.n_c)
 
     def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
         """The condensed outputs themselves, Y = Sx phi + Su dU + offset: Sx (N_p m, K + n), Su (N_p m,
@@ -314,11 +319,12 @@ def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: i
     m = C.shape[1]
     # batched matmuls, not einsum: the read-outs linearised each step (ddk.mpc_linearised) condense every control step
     CA = C @ powers[1 : n_p + 1]  # C_i A^i
-    CG = C[:, None] @ G[None]  # CG[i-1, l] = C_i G_l
+    # every C_i G_l as one product (N_p m, K) x (K, N_p n), not N_p^2 tiny ones
+    CG = (C.reshape(n_p * m, K) @ G.transpose(1, 0, 2).reshape(K, n_p * n)).reshape(n_p, m, n_p, n)  # CG[i-1, :, l] = C_i G_l
     steps = np.arange(n_p)
-    Sx = np.concatenate([CA, CG[steps, steps]], axis=2).reshape(n_p * m, K + n)
+    Sx = np.concatenate([CA, CG[steps, :, steps]], axis=2).reshape(n_p * m, K + n)
     lag = steps[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
-    Su = CG[steps[:, None], lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, m, n)
+    Su = CG[steps[:, None], :, lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, m, n)
     return Sx, Su.transpose(0, 2, 1, 3).reshape(n_p * m, n_c * n)
 
 

@@ -107,7 +107,9 @@ class LatentLinearModel(Protocol):
 class LinearisableReadout(Protocol):
     """A latent model whose read-out can be linearised at any latent (what DDK-MPC's `output: linearised` takes)."""
 
-    def read_linearised(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...  # (N, K) -> (N, m), (N, m, K), normalised
+    def read_linearised(
+        self, z: np.ndarray, rows: slice = ...
+    ) -> tuple[np.ndarray, np.ndarray]: ...  # (N, K) -> (N, r), (N, r, K) of the state rows (all m by default), normalised
 
 
 @runtime_checkable

@@ -349,6 +349,45 @@ def test_read_linearised_is_the_readout_and_its_finite_difference_jacobian(activ
     np.testing.assert_allclose(J, np.stack(rows, axis=1), atol=1e-12)
 
 
+@pytest.mark.parametrize("readout", ["paper", "modes"])
+def test_read_linearised_of_some_rows_is_those_rows_of_the_whole(readout: Readout) -> None:
+    """rows (DDK-MPC's kinematic pose reads the velocities only): the same values as the whole read-out's rows,
+    from the decoder cut to those rows."""
+    cfg = dataclasses.replace(C1, readout=readout, state_dynamics="coupled")
+    pr = _predictor("ddk", cfg, seed=6)
+    if readout == "modes":
+        with torch.no_grad():
+            pr.net.modes.normal_(0.0, 0.5)
+    z = pr.encode(np.random.default_rng(7).uniform(-1, 1, (5, 1, 6))) + np.random.default_rng(8).normal(0, 0.3, (5, cfg.K))
+    s, J = pr.read_linearised(z)
+    for rows in (slice(3, 6), slice(0, 1), slice(None)):
+        sr, Jr = pr.read_linearised(z, rows)
+        np.testing.assert_allclose(sr, s[:, rows], atol=1e-13)
+        np.testing.assert_allclose(Jr, J[:, rows], atol=1e-13)
+
+
+def test_read_linearised_follows_the_weights_after_they_change() -> None:
+    """The numpy weights are cached on the model: after an in-place edit (an optimiser step, load_state_dict)
+    or a replaced parameter, the read-out and its Jacobian are a fresh model's with those weights, not the old ones."""
+    cfg = dataclasses.replace(C1, readout="modes", state_dynamics="coupled")
+    pr, other = _predictor("ddk", cfg, seed=9), _predictor("ddk", cfg, seed=10)
+    z = np.random.default_rng(11).normal(0, 0.5, (4, cfg.K))
+    before = pr.read_linearised(z)
+    pr.net.load_state_dict(other.net.state_dict())  # in place: copy_ into the same parameters
+    for a, b in zip(pr.read_linearised(z), _predictor("ddk", cfg, seed=10).read_linearised(z)):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+    assert not np.allclose(pr.read_linearised(z)[1], before[1])
+    opt = torch.optim.SGD(pr.net.parameters(), lr=0.1)
+    pr.net.read(torch.as_tensor(z)).square().sum().backward()
+    opt.step()
+    pr.read_linearised(z)
+    pr.net.modes = torch.nn.Parameter(torch.ones_like(pr.net.modes))  # a new parameter object
+    fresh = _predictor("ddk", cfg, seed=0)
+    fresh.net.load_state_dict(pr.net.state_dict())
+    for a, b in zip(pr.read_linearised(z), fresh.read_linearised(z)):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+
+
 def test_coupled_state_dynamics_is_block_triangular_and_rolls_out_exactly() -> None:
     """s' = (I + aD) s + aE g + B_s u, g' = Lambda g + B_g u: the strided rollout equals the
     step-by-step one, the feature block is the eigenvalue operator's, and the subsystem is the state block."""

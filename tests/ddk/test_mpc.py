@@ -444,12 +444,12 @@ def _curved_readout(C: np.ndarray, d: np.ndarray):
     """A smooth nonlinear read-out y = C z + d + 0.3 tanh(z[:m]) and its exact Jacobian."""
     m = C.shape[0]
 
-    def read(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def read(Z: np.ndarray, rows: slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         Z = np.atleast_2d(Z)
         t = np.tanh(Z[:, :m])
         J = np.tile(C, (len(Z), 1, 1))
         J[:, np.arange(m), np.arange(m)] += 0.3 * (1 - t**2)
-        return Z @ C.T + d + 0.3 * t, J
+        return (Z @ C.T + d + 0.3 * t)[:, rows], J[:, rows]
 
     return read
 
@@ -484,7 +484,7 @@ def test_linearised_tracker_with_a_linear_readout_plans_as_the_constant_readout(
     model, norm = kinematic_model()
     rng = np.random.default_rng(24)
     C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.05, 6)
-    linear = lambda Z: (np.atleast_2d(Z) @ C.T + d, np.tile(C, (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
+    linear = lambda Z, rows=slice(None): ((np.atleast_2d(Z) @ C.T + d)[:, rows], np.tile(C[rows], (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
     cfg = MpcConfig(n_p=15, n_c=15)
     lti = DdkTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, C=C, d=d), norm, cfg, anchor=anchor)
     lin = LinearisedTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, linearise=linear), norm, cfg, anchor=anchor)
@@ -582,7 +582,7 @@ def test_kinematic_tracker_on_linearised_velocities_predicts_the_nonlinear_reado
     s0 = np.array([0.0, 0.0, 0.0, 11.0, 0.3, 0.15])
     z0, u_prev = norm.normalise_state(s0) + rng.normal(0, 0.2, 6), rng.normal(0, 0.3, 2)
     controls = u_prev + np.cumsum(rng.normal(0, 0.1, (12, 2)), axis=0)
-    np.testing.assert_allclose(tr.linearise_readout(z0, controls), read(z0)[0][0], atol=1e-14)
+    np.testing.assert_allclose(tr.linearise_readout(z0, controls), read(z0)[0][0, 3:], atol=1e-14)
     pb = tr.solver.problem
     pb.set_condensed(*tr.kinematic_outputs(z0, s0[3:], u_prev, controls))
     phi = np.concatenate([z0, u_prev])
@@ -612,7 +612,7 @@ def test_kinematic_tracker_on_linearised_velocities_of_a_linear_readout_plans_as
     model, norm = kinematic_model()
     rng = np.random.default_rng(38)
     C, d = np.eye(6) + rng.normal(0, 0.1, (6, 6)), rng.normal(0, 0.05, 6)
-    linear = lambda Z: (np.atleast_2d(Z) @ C.T + d, np.tile(C, (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
+    linear = lambda Z, rows=slice(None): ((np.atleast_2d(Z) @ C.T + d)[:, rows], np.tile(C[rows], (len(np.atleast_2d(Z)), 1, 1)))  # noqa: E731
     cfg = MpcConfig(n_p=15, n_c=15)
     const = KinematicTracker(LatentModel(A=model.A, B=model.B, m=6, encode=model.encode, C=C, d=d), norm, cfg, observer=observer)
     lin = KinematicTracker(

@@ -175,7 +175,7 @@ def test_linearised_output_of_a_linear_readout_tracks_as_the_constant_readout() 
     model = linear_surrogate()
     K = model.A.shape[0]
     C = np.eye(6, K)
-    model.read_linearised = lambda Z: (np.asarray(Z) @ C.T, np.tile(C, (len(Z), 1, 1)))
+    model.read_linearised = lambda Z, rows=slice(None): ((np.asarray(Z) @ C.T)[:, rows], np.tile(C[rows], (len(Z), 1, 1)))
     ref = hand_made_course()
     ref = type(ref)(ref.name, ref.states[:250])  # the first bend: enough to steer and brake
     runs = {}
@@ -214,7 +214,7 @@ def test_ddk_mpc_with_a_kinematic_pose_runs_beside_its_latent_pose_and_both_comp
     both fly the first bend of the course on the linear surrogate. The observer needs [0, 1]."""
     model = linear_surrogate()
     C = np.eye(6, model.A.shape[0])
-    model.read_linearised = lambda Z: (np.asarray(Z) @ C.T, np.tile(C, (len(Z), 1, 1)))
+    model.read_linearised = lambda Z, rows=slice(None): ((np.asarray(Z) @ C.T)[:, rows], np.tile(C[rows], (len(Z), 1, 1)))
     segs = surrogate_segments(model, count=60, steps=16)
     ref = hand_made_course()
     ref = type(ref)(ref.name, ref.states[:200])
