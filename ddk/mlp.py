@@ -96,10 +96,13 @@ def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], 
     return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
 
 
-def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`mlp_jacobian` by reverse mode: the forward pass keeps each activation's slope, then the
-    output rows' adjoints G (N d_out, width) run back through the layers, one BLAS product each."""
-    N = len(h)
+Layers = list[tuple[np.ndarray, np.ndarray, nn.Module | None]]
+
+
+def mlp_slopes(layers: Layers, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """An MLP's outputs (N, d_out) at inputs x (N, d_in) and each layer's activation slope (N, width)
+    (None without an activation): the forward pass a reverse-mode product (`mlp_vjp`) runs back along."""
+    h = np.asarray(x, dtype=np.float64)
     slopes: list[np.ndarray | None] = []
     for W, b, act in layers:
         h = h @ W.T + b
@@ -107,15 +110,28 @@ def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: n
         if act is not None:
             h, slope = _activation_and_slope(act, h)
         slopes.append(slope)
-    d_out = h.shape[1]
+    return h, slopes
+
+
+def mlp_vjp(layers: Layers, slopes: list[np.ndarray | None], G: np.ndarray) -> np.ndarray:
+    """Adjoints G (N, r, d_out) of the outputs at the N points of `mlp_slopes` -> G J (N, r, d_in):
+    r rows of the Jacobian's left products, one BLAS product per layer."""
+    N, r = G.shape[:2]
+    G = G.reshape(N * r, -1)
+    for (W, _, _), slope in zip(reversed(layers), reversed(slopes), strict=True):
+        if slope is not None:
+            G = (G.reshape(N, r, -1) * slope[:, None, :]).reshape(N * r, -1)
+        G = G @ W
+    return G.reshape(N, r, -1)
+
+
+def _reverse(layers: Layers, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`mlp_jacobian` by reverse mode: the forward pass keeps each activation's slope, then the
+    output rows' adjoints run back through the layers (`mlp_vjp`)."""
+    h, slopes = mlp_slopes(layers, h)
     # the last layer's adjoint is its own W at every point (d out / d out = I): no product needed
     (W_last, _, _), slope_last = layers[-1], slopes[-1]
-    G = np.broadcast_to(W_last, (N, *W_last.shape))  # (N, d_out, width)
+    G = np.broadcast_to(W_last, (len(h), *W_last.shape))  # (N, d_out, width)
     if slope_last is not None:
         G = W_last * slope_last[:, :, None]
-    G = G.reshape(N * d_out, -1)
-    for (W, _, _), slope in zip(reversed(layers[:-1]), reversed(slopes[:-1]), strict=True):
-        if slope is not None:
-            G = (G.reshape(N, d_out, -1) * slope[:, None, :]).reshape(N * d_out, -1)
-        G = G @ W
-    return h, G.reshape(N, d_out, -1)
+    return h, mlp_vjp(layers[:-1], slopes[:-1], G)

@@ -53,7 +53,7 @@ from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.kinematics import integrate_pose
 from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
-from ddk.mlp import ACTIVATIONS, mlp, mlp_forward, mlp_jacobian, mlp_layers
+from ddk.mlp import ACTIVATIONS, mlp, mlp_forward, mlp_jacobian, mlp_layers, mlp_slopes, mlp_vjp
 from ddk.model_config import (
     POSES,
     READOUTS,
@@ -288,7 +288,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         self.config = net.cfg
         self.normalisation = normalisation
         self.training = dict(training or {})
-        self._weights_cache: tuple[tuple[nn.Parameter, ...], tuple[int, ...], NumpyWeights] | None = None  # `_numpy_weights`
+        self._weights_cache: tuple[tuple[Slot, ...], list[nn.Parameter], tuple[int, ...], NumpyWeights] | None = None  # `_numpy_weights`
 
     # -- Predictor contract -------------------------------------------------
     @property
@@ -438,9 +438,8 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
             return mlp_jacobian(dec, z)
         N, m = len(z), cfg.m
         zp = z.copy()
-        Jg = None
         if weights.encoder is not None:
-            g, Jg = mlp_jacobian(weights.encoder, z[:, :m])
+            g, enc_slopes = mlp_slopes(weights.encoder, z[:, :m])
             zp[:, m:] = g
         # one decoder pass over both halves (DDK-MPC linearises its velocities this way every control step)
         hh, JJ = mlp_jacobian(dec, np.vstack([z, zp]))
@@ -453,10 +452,10 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
             s = s + (z - zp) @ C.T
             J += C
             D = Jhp + C
-        # D J_pi is nonzero only in the first m columns: D[:, :, :m] + D[:, :, m:] J_enc
-        J[:, :, :m] -= D[:, :, :m] if Jg is None else D[:, :, :m] + D[:, :, m:] @ Jg
-        E = np.eye(m)[rows]
-        J[:, :, :m] += E
+        # D J_pi is nonzero only in the first m columns: D[:, :, :m] + D[:, :, m:] J_enc, the second
+        # by reverse mode through the encoder (r adjoints, not m tangents)
+        DJ = D[:, :, :m] if weights.encoder is None else D[:, :, :m] + mlp_vjp(weights.encoder, enc_slopes, np.ascontiguousarray(D[:, :, m:]))
+        J[:, :, :m] += np.eye(m)[rows] - DJ
         return s, J
 
     def _numpy_weights(self) -> NumpyWeights:
@@ -465,33 +464,42 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         optimiser step, load_state_dict, an edit under no_grad; not an assignment to `.data`). Why:
         DDK-MPC reads the decoder every control step, and converting its weights from torch cost a
         tenth of the step."""
-        params = _parameters(self.net)
-        versions = tuple(p._version for p in params)
         cached = self._weights_cache
-        if cached is None or cached[1] != versions or len(cached[0]) != len(params) or any(a is not p for a, p in zip(cached[0], params)):
-            net = self.net
-            weights = NumpyWeights(
-                decoder=mlp_layers(net.decoder),
-                encoder=mlp_layers(net.encoder) if net.encoder is not None else None,
-                modes=net.modes.detach().double().numpy().copy() if self.config.readout == "modes" else None,
-            )
-            cached = self._weights_cache = (params, versions, weights)
-        return cached[2]
+        if cached is not None:
+            slots, params, versions, weights = cached
+            if all(d.get(k) is v for d, k, v in slots) and versions == tuple(p._version for p in params):
+                return weights
+        net = self.net
+        weights = NumpyWeights(
+            decoder=mlp_layers(net.decoder),
+            encoder=mlp_layers(net.encoder) if net.encoder is not None else None,
+            modes=net.modes.detach().double().numpy().copy() if self.config.readout == "modes" else None,
+        )
+        slots = _slots(net)
+        params = [v for _, _, v in slots if isinstance(v, nn.Parameter)]
+        self._weights_cache = (slots, params, tuple(p._version for p in params), weights)
+        return weights
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:
         save(self.net, self.normalisation, Path(directory), self.training, self.pose_weights)
 
 
-def _parameters(module: nn.Module) -> tuple[nn.Parameter, ...]:
-    """module.parameters() by a plain walk of the modules' own dicts: a fifth of its cost, which
-    `KoopmanPredictor._numpy_weights` pays every call to see whether a parameter was replaced."""
-    out: list[nn.Parameter] = []
+Slot = tuple[dict, str, nn.Module | nn.Parameter]
+
+
+def _slots(module: nn.Module) -> tuple[Slot, ...]:
+    """Every (dict, name, value) of a module's submodules and parameters, recursively: where a
+    replaced module or parameter would show (`KoopmanPredictor._numpy_weights` checks them each call,
+    a plain identity test per entry, 5x cheaper than walking module.parameters())."""
+    out: list[Slot] = []
     stack = [module]
     while stack:
         mod = stack.pop()
-        out.extend(p for p in mod._parameters.values() if p is not None)
-        stack.extend(m for m in mod._modules.values() if m is not None)
+        out.extend((mod._parameters, k, p) for k, p in mod._parameters.items() if p is not None)
+        subs = [(k, m) for k, m in mod._modules.items() if m is not None]
+        out.extend((mod._modules, k, m) for k, m in subs)
+        stack.extend(m for _, m in subs)
     return tuple(out)
 
 
