@@ -27,6 +27,7 @@ Only the first block's bounds depend on the step (through u_prev).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, get_args
@@ -333,9 +334,13 @@ def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: i
 
 @dataclass(frozen=True)
 class QP:
-    """min 1/2 x'Px + q'x  s.t.  l <= A x <= u, x = [dU; eps]; P and A constant."""
+    """min 1/2 x'Px + q'x  s.t.  l <= A x <= u, x = [dU; eps]; P and A constant.
 
-    P: sp.csc_matrix  # upper triangle, (N_c n + 1)^2
+    P is held dense and whole (`H`): DAQP takes it so, and a tracker whose Hessian changes every
+    step (ddk.mpc_linearised) then skips a round trip through the sparse upper triangle OSQP takes
+    (`P`, built on first use; `upper_data` its entries alone)."""
+
+    H: np.ndarray  # P whole, dense, symmetric, (N_c n + 1)^2
     A: sp.csc_matrix  # (3 N_c n + 1, N_c n + 1)
     q_phi: np.ndarray  # (N_c n, K+n): q[:N_c n] = q_phi phi - q_ref Y_ref
     q_ref: np.ndarray  # (N_c n, N_p m)
@@ -359,24 +364,45 @@ class QP:
         u[:k] -= tiled
         return q, l, u
 
+    @functools.cached_property
+    def P(self) -> sp.csc_matrix:
+        """P's upper triangle, (N_c n + 1)^2 CSC, every entry structural (what OSQP takes)."""
+        return _upper_csc(self.H)
+
+    def upper_data(self) -> np.ndarray:
+        """The entries of `P` (its `.data`) without building it: OSQP's `update(Px=...)`."""
+        r, c, _ = _upper_pattern(len(self.H))
+        return self.H[r, c]
+
     def dense(self) -> tuple[np.ndarray, np.ndarray]:
         """Full symmetric P and dense A (for reference solvers)."""
-        P = self.P.toarray()
-        return P + np.triu(P, 1).T, self.A.toarray()
+        return self.H, self.A.toarray()
+
+
+@functools.lru_cache(maxsize=16)
+def _upper_pattern(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns (column-major, as CSC stores them) and indptr of a size x size upper triangle."""
+    r, c = np.triu_indices(size)
+    order = np.lexsort((r, c))
+    r, c = r[order], c[order]
+    return r, c, np.concatenate([[0], np.cumsum(np.bincount(c, minlength=size))])
 
 
 def _upper_csc(P: np.ndarray) -> sp.csc_matrix:
     """Upper triangle as CSC with every entry structural (zeros kept), so that a new model with
     the same shapes has the same sparsity pattern and OSQP can take it by `update(Px=...)`."""
-    r, c = np.triu_indices(P.shape[0])
-    order = np.lexsort((r, c))  # column-major, as CSC stores it
-    r, c = r[order], c[order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=P.shape[1]))])
+    r, c, indptr = _upper_pattern(P.shape[0])
     return sp.csc_matrix((P[r, c], r, indptr), shape=P.shape)
 
 
 def qp_cost(problem: MpcProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
     """The model-dependent part of the QP: P (upper CSC), q_phi, q_ref."""
+    H, q_phi, q_ref = qp_cost_dense(problem)
+    return _upper_csc(H), q_phi, q_ref
+
+
+def qp_cost_dense(problem: MpcProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`qp_cost` with P dense and whole."""
     n_c, n, n_p = problem.n_c, problem.n, problem.n_p
     nu = n_c * n
     Qd = np.tile(problem.q, n_p)  # diag of the stacked Q
@@ -387,13 +413,13 @@ def qp_cost(problem: MpcProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]
     P = np.zeros((nu + 1, nu + 1))
     P[:nu, :nu] = H
     P[nu, nu] = 2.0 * problem.config.rho
-    return _upper_csc(P), 2.0 * SuQ @ problem.Sx, 2.0 * SuQ
+    return P, 2.0 * SuQ @ problem.Sx, 2.0 * SuQ
 
 
 def build_qp(problem: MpcProblem) -> QP:
     n_c, n = problem.n_c, problem.n
     nu = n_c * n
-    P_csc, q_phi, q_ref = qp_cost(problem)
+    H, q_phi, q_ref = qp_cost_dense(problem)
 
     T = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(n))
     I = np.eye(nu)
@@ -410,7 +436,7 @@ def build_qp(problem: MpcProblem) -> QP:
     l0 = np.concatenate([np.tile(problem.u_min, n_c), -inf, np.tile(problem.du_min, n_c), [0.0]])
     u0 = np.concatenate([np.tile(problem.u_max, n_c), np.tile(problem.du_max, n_c), inf, [problem.config.eps_max]])
     return QP(
-        P=P_csc,
+        H=H,
         A=sp.csc_matrix(A),
         q_phi=q_phi,
         q_ref=q_ref,

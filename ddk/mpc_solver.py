@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import osqp
 
-from ddk.mpc_problem import QP, LatentModel, MpcConfig, MpcConfigError, MpcProblem, build_qp, qp_cost
+from ddk.mpc_problem import QP, LatentModel, MpcConfig, MpcConfigError, MpcProblem, build_qp, qp_cost_dense
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class _Osqp:
         )
 
     def update_P(self, qp: QP) -> None:
-        self.w.update(Px=qp.P.data)
+        self.w.update(Px=qp.upper_data())
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, x0: np.ndarray | None) -> tuple[np.ndarray | None, str, int]:
         self.w.update(q=q, l=l, u=u)
@@ -108,8 +108,7 @@ class _Daqp:
         return lo, hi
 
     def update_P(self, qp: QP) -> None:
-        P, _ = qp.dense()
-        self.H = np.ascontiguousarray(P)
+        self.H = np.ascontiguousarray(qp.H)
         self.m.update(H=self.H)
 
     def solve(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, x0: np.ndarray | None) -> tuple[np.ndarray | None, str, int]:
@@ -178,8 +177,8 @@ class MpcSolver:
         self._recost()
 
     def _recost(self) -> None:
-        P, q_phi, q_ref = qp_cost(self.problem)  # the constraints do not depend on the model: kept
-        self.qp = dataclasses.replace(self.qp, P=P, q_phi=q_phi, q_ref=q_ref)
+        H, q_phi, q_ref = qp_cost_dense(self.problem)  # the constraints do not depend on the model: kept
+        self.qp = dataclasses.replace(self.qp, H=H, q_phi=q_phi, q_ref=q_ref)
         self.backend.update_P(self.qp)
 
     def solve(self, z0: np.ndarray, u_prev: np.ndarray, y_ref: np.ndarray) -> Plan:
