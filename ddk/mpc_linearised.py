@@ -239,7 +239,7 @@ class KinematicTracker(DdkTracker):
         linearise = self.model.linearise
         if linearise is None:  # refused by __init__
             raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
-        Z = latent_rollout(self.model.A, self.model.B, z0, controls)  # z_0 .. z_Np
+        Z = self.solver.problem.rollout(z0, controls)  # z_0 .. z_Np
         # only the velocity rows: kinematic_outputs integrates the pose from them
         V, J = (np.asarray(a, dtype=np.float64) for a in linearise(Z, VELOCITIES))
         Sx, Su = self.solver.problem.condense(J[1:])

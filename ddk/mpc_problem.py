@@ -267,6 +267,8 @@ class MpcProblem:
             raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
         self.powers = np.array([np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]])  # (N_p + 1, K, K)
         self.G = np.cumsum(self.powers[:n_p] @ model.B, axis=0)  # (N_p, K, n): G_k = sum_{l<=k} A^l B
+        self._impulse: np.ndarray | None = None  # `rollout`'s map, built on first use
+        self._condenser = _condenser(self.powers, self.G, n_p, n_c)
         self.set_readout(*model.output)
 
     def set_readout(self, C: np.ndarray, d: np.ndarray) -> None:
@@ -285,10 +287,24 @@ class MpcProblem:
         self.C, self.offset = C, d
         self.Sx, self.Su = self.condense(C)
 
+    def rollout(self, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """z_0 .. z_Np (N_p + 1, K) of z' = A z + B u from z0 (K,) under controls (N_p, n), from the
+        powers the condensing uses: z_i = A^i z0 + sum_j A^(i-1-j) B u_j as one product (the trackers
+        linearised along a nominal plan roll it out every control step; a step-by-step loop cost 10x)."""
+        if self._impulse is None:  # (N_p K, N_p n): block (i-1, j) = A^(i-1-j) B for j < i, else 0
+            n_p, K, n = self.n_p, self.K, self.n
+            AB = self.powers[:n_p] @ self.model.B  # (N_p, K, n)
+            lag = np.arange(n_p)[:, None] - np.arange(n_p)[None, :]
+            blocks = AB[lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_p, K, n)
+            self._impulse = blocks.transpose(0, 2, 1, 3).reshape(n_p * K, n_p * n)
+        z0 = np.asarray(z0, dtype=np.float64)
+        Z = self.powers[1:] @ z0 + (self._impulse @ np.asarray(controls, dtype=np.float64).ravel()).reshape(self.n_p, self.K)
+        return np.vstack([z0, Z])
+
     def condense(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sx (N_p r, K + n), Su (N_p r, N_c n) of outputs y_i = C_i z_i for C (N_p, r, K), any r rows
         (eq. (19) without the offsets), set nowhere: what `set_readout` stores, or a tracker's own rows."""
-        return _condense(self.powers, self.G, np.asarray(C, dtype=np.float64), self.n_p, self.n_c)
+        return _condense(self._condenser, np.asarray(C, dtype=np.float64), self.n)
 
     def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
         """The condensed outputs themselves, Y = Sx phi + Su dU + offset: Sx (N_p m, K + n), Su (N_p m,
@@ -309,24 +325,29 @@ class MpcProblem:
         return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m) + self.offset
 
 
-def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offsets d_i).
+def _condenser(powers: np.ndarray, G: np.ndarray, n_p: int, n_c: int) -> np.ndarray:
+    """M (N_p, K, K + N_c n) with C_i M_i = [C_i A^i, Su's row block i]: eq. (19) as one product.
 
     With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]] and
-    C_i the output matrix of step i (C (N_p, m, K); constant for an LTI read-out):
-    y_i = C_i A^i z + C_i G_{i-1} u_prev + sum_{j<i, j<N_c} C_i G_{i-1-j} du_j.
+    C_i the output matrix of step i:
+    y_i = C_i A^i z + C_i G_{i-1} u_prev + sum_{j<i, j<N_c} C_i G_{i-1-j} du_j,
+    so M_i = [A^i, G_{i-1}, G_{i-2}, .., G_0, 0 ..] (the G blocks those of du_0 .. du_{N_c-1}), and
+    Sx's u_prev block C_i G_{i-1} is Su's first.
     """
     K, n = G.shape[1:]
-    m = C.shape[1]
-    # batched matmuls, not einsum: the read-outs linearised each step (ddk.mpc_linearised) condense every control step
-    CA = C @ powers[1 : n_p + 1]  # C_i A^i
-    # every C_i G_l as one product (N_p m, K) x (K, N_p n), not N_p^2 tiny ones
-    CG = (C.reshape(n_p * m, K) @ G.transpose(1, 0, 2).reshape(K, n_p * n)).reshape(n_p, m, n_p, n)  # CG[i-1, :, l] = C_i G_l
-    steps = np.arange(n_p)
-    Sx = np.concatenate([CA, CG[steps, :, steps]], axis=2).reshape(n_p * m, K + n)
-    lag = steps[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
-    Su = CG[steps[:, None], :, lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, m, n)
-    return Sx, Su.transpose(0, 2, 1, 3).reshape(n_p * m, n_c * n)
+    lag = np.arange(n_p)[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
+    Gs = G[lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, K, n)
+    return np.concatenate([powers[1 : n_p + 1], Gs.transpose(0, 2, 1, 3).reshape(n_p, K, n_c * n)], axis=2)
+
+
+def _condense(M: np.ndarray, C: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offsets d_i), for outputs C (N_p, m, K)
+    (constant for an LTI read-out), from `_condenser`'s M: one batched product, as the read-outs
+    linearised each step (ddk.mpc_linearised) condense every control step."""
+    n_p, m, K = C.shape
+    CM = C @ M  # (N_p, m, K + N_c n)
+    Sx = CM[:, :, : K + n].reshape(n_p * m, K + n)
+    return Sx, CM[:, :, K:].reshape(n_p * m, -1)
 
 
 # ----------------------------------------------------------------------------- QP

@@ -440,6 +440,28 @@ def test_condensed_prediction_with_a_readout_per_step_equals_rollout() -> None:
         pb.set_readout(C[:3], d[:3])
 
 
+@pytest.mark.parametrize("n_c", [14, 5])
+def test_problem_rollout_and_condensing_of_some_rows_are_the_step_by_step_ones(n_c: int) -> None:
+    """MpcProblem.rollout (one product from the powers) against z' = A z + B u stepped, and `condense` of
+    a read-out's rows against those rows of the whole read-out's condensing."""
+    base = random_model(K=9, m=4, seed=25)
+    rng = np.random.default_rng(26)
+    n_p = 14
+    pb = MpcProblem(base, MpcConfig(n_p=n_p, n_c=n_c, q=(1.0,) * 4))
+    z0, controls = rng.normal(size=9), rng.normal(size=(n_p, 2))
+    z, Z = z0, [z0]
+    for u in controls:
+        z = base.A @ z + base.B @ u
+        Z.append(z)
+    np.testing.assert_allclose(pb.rollout(z0, controls), np.array(Z), atol=1e-12)
+    C = rng.normal(size=(n_p, 4, 9))
+    pb.set_readout(C, np.zeros((n_p, 4)))
+    Sx, Su = pb.condense(C[:, 1:3])
+    rows = (np.arange(n_p)[:, None] * 4 + np.arange(1, 3)).ravel()
+    np.testing.assert_allclose(Sx, pb.Sx[rows], atol=1e-14)
+    np.testing.assert_allclose(Su, pb.Su[rows], atol=1e-14)
+
+
 def _curved_readout(C: np.ndarray, d: np.ndarray):
     """A smooth nonlinear read-out y = C z + d + 0.3 tanh(z[:m]) and its exact Jacobian."""
     m = C.shape[0]
