@@ -13,6 +13,8 @@ step: on a constant-speed circle its error over 10 s at 20 ms is below a millime
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ddk.channels import DT
@@ -41,12 +43,16 @@ def integrate_pose(states: np.ndarray, dt: float = DT) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=16)
 def trapezoid_weights(steps: int, dt: float = DT) -> np.ndarray:
-    """(T, T) W with (W f)_i = the trapezoidal integral of f_0 .. f_i over [0, i dt] (row 0 is zero)."""
+    """(T, T) W with (W f)_i = the trapezoidal integral of f_0 .. f_i over [0, i dt] (row 0 is zero).
+
+    Read-only and cached: DDK-MPC's kinematic pose linearises with it every control step."""
     W = np.tril(np.full((steps, steps), dt))
     W[:, 0] = 0.5 * dt
     W[np.arange(steps), np.arange(steps)] = 0.5 * dt
     W[0] = 0.0
+    W.flags.writeable = False
     return W
 
 

@@ -47,7 +47,8 @@ def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np
     if isinstance(act, nn.ELU):
         # torch's expm1 (vectorised) is ~4x numpy's on these sizes; e is 0 where a > 0, so the
         # value is max(a, 0) + e and, for alpha 1, the slope e + 1, bit for bit the piecewise forms
-        e = torch.from_numpy(np.minimum(a, 0.0)).expm1_().numpy()
+        neg = np.minimum(a, 0.0)
+        e = np.expm1(neg, out=neg) if neg.size < 2048 else torch.from_numpy(neg).expm1_().numpy()  # torch's call costs ~6 us
         if act.alpha != 1.0:
             e *= act.alpha
         return np.maximum(a, 0.0) + e, e + 1.0 if act.alpha == 1.0 else np.where(a > 0, 1.0, e + act.alpha)

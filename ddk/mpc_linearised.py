@@ -199,6 +199,8 @@ class KinematicTracker(DdkTracker):
         rows_v = (np.arange(pb.n_p)[:, None] * pb.m + np.arange(3, 6)).ravel()
         # the velocity rows of the read-out's condensed outputs (Sx, Su, offset): all the pose needs of them
         self._lti = (pb.Sx[rows_v].copy(), pb.Su[rows_v].copy(), pb.offset[:, 3:].copy())
+        S, c = normalisation.state_scale, normalisation.state_center
+        self._scales = (np.tile(S[3:], pb.n_p), np.tile(S[:3], pb.n_p), np.tile(c[:3], pb.n_p))  # stacked over the horizon
 
     def nominal_controls(self, u_prev_n: np.ndarray) -> np.ndarray:
         return self.nominal.controls(u_prev_n, self._plan_u, self.horizon)
@@ -223,7 +225,7 @@ class KinematicTracker(DdkTracker):
         V = np.vstack([np.asarray(v0, dtype=np.float64), Yv * S[3:] + c[3:]])  # physical, steps 0 .. N_p
         P, J = linearise_pose(V, self.dt)
         J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
-        Sv, Sp, cp = np.tile(S[3:], n_p), np.tile(S[:3], n_p), np.tile(c[:3], n_p)
+        Sv, Sp, cp = self._scales
         v_const = (offv * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
         Sx, Su, off = np.empty((n_p, m, pb.K + pb.n)), np.empty((n_p, m, n_c * pb.n)), np.empty((n_p, m))
         Sx[:, 3:], Su[:, 3:], off[:, 3:] = Sxv.reshape(n_p, 3, -1), Suv.reshape(n_p, 3, -1), offv
