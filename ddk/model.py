@@ -447,7 +447,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         s = z[:, :m][:, rows] + h - hp
         J = Jh.copy()
         D = Jhp  # what multiplies J_pi: J_h(pi(z)), plus C for modes
-        if cfg.readout == "modes":
+        if weights.modes is not None:  # readout modes
             C = weights.modes[rows]
             s = s + (z - zp) @ C.T
             J += C

@@ -1,5 +1,6 @@
-# ruff: noqa: E402  (scratch experiment script of docs/2026-12-24-chatter-cause.md, kept as run)
+# ruff: noqa: E402, B023  (scratch experiment script of docs/2026-12-24-chatter-cause.md, kept as run; each lambda is timed in its own loop pass)
 """The parts of one DDK-MPC control step with output linearised, timed alone (median of 300 calls, ms), N = 30 and 40."""
+
 import time
 
 import harness as H
