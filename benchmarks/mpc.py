@@ -23,9 +23,10 @@ track stage does), weights and bounds from params.yaml's `track:` section. Run:
     python benchmarks/mpc.py                 # synthetic model, N = 30 and 40
     python benchmarks/mpc.py --model models/ddk --episodes data/episodes --horizon 30 --horizon 40
 
-With --model and --episodes it also times DDK-MPC's whole control step as the track stage runs it
-(encoding, frame change, kinematic linearisation, QP) and prints its median as a ratio to the
-QP update + solve of the same steps.
+With --model and --episodes it also times DDK-MPC's whole control step as the track stage runs it (the
+track section's controller: encoding, frame change, the read-out linearised along the nominal plan, the
+kinematic pose, the new Hessian, QP) and prints its median as a ratio to the QP update + solve of the
+same steps (issue 21 item 4; docs/2026-12-24-step-time.md has the figures before and after).
 """
 
 from __future__ import annotations
