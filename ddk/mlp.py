@@ -6,6 +6,7 @@ from collections.abc import Callable
 from functools import partial
 
 import numpy as np
+import torch
 from torch import nn
 
 ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
@@ -30,21 +31,27 @@ def mlp(sizes: list[int], activation: str) -> nn.Sequential:
 
 
 def mlp_layers(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray, nn.Module | None]]:
-    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays."""
+    """(W, b, activation after it or None) per Linear layer of an `mlp`, as float64 arrays of their
+    own (copies: a float64 network's `.numpy()` would share, and follow, its weights' memory)."""
     mods = list(seq)
     out = []
     for i, mod in enumerate(mods):
         if isinstance(mod, nn.Linear):
             act = mods[i + 1] if i + 1 < len(mods) and not isinstance(mods[i + 1], nn.Linear) else None
-            out.append((mod.weight.detach().double().numpy(), mod.bias.detach().double().numpy(), act))
+            out.append((mod.weight.detach().double().numpy().copy(), mod.bias.detach().double().numpy().copy(), act))
     return out
 
 
 def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """sigma(a) and sigma'(a) for the activations of ACTIVATIONS."""
     if isinstance(act, nn.ELU):
-        e = act.alpha * np.expm1(np.minimum(a, 0.0))
-        return np.where(a > 0, a, e), np.where(a > 0, 1.0, e + act.alpha)
+        # torch's expm1 (vectorised) is ~4x numpy's on these sizes; e is 0 where a > 0, so the
+        # value is max(a, 0) + e and, for alpha 1, the slope e + 1, bit for bit the piecewise forms
+        neg = np.minimum(a, 0.0)
+        e = np.expm1(neg, out=neg) if neg.size < 2048 else torch.from_numpy(neg).expm1_().numpy()  # torch's call costs ~6 us
+        if act.alpha != 1.0:
+            e *= act.alpha
+        return np.maximum(a, 0.0) + e, e + 1.0 if act.alpha == 1.0 else np.where(a > 0, 1.0, e + act.alpha)
     if isinstance(act, nn.ReLU):
         return np.maximum(a, 0.0), (a > 0).astype(a.dtype)
     if isinstance(act, nn.Tanh):
@@ -59,6 +66,16 @@ def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np
         cdf = 0.5 * (1.0 + erf(a / np.sqrt(2.0)))
         return a * cdf, cdf + a * np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
     raise ValueError(f"no Jacobian for activation {act!r}")
+
+
+def mlp_forward(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> np.ndarray:
+    """An MLP's outputs (N, d_out) at inputs x (N, d_in), in numpy (the `mlp` itself, without torch's per-call cost)."""
+    h = np.asarray(x, dtype=np.float64)
+    for W, b, act in layers:
+        h = h @ W.T + b
+        if act is not None:
+            h = _activation_and_slope(act, h)[0]
+    return h
 
 
 def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -80,10 +97,13 @@ def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], 
     return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
 
 
-def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`mlp_jacobian` by reverse mode: the forward pass keeps each activation's slope, then the
-    output rows' adjoints G (N d_out, width) run back through the layers, one BLAS product each."""
-    N = len(h)
+Layers = list[tuple[np.ndarray, np.ndarray, nn.Module | None]]
+
+
+def mlp_slopes(layers: Layers, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """An MLP's outputs (N, d_out) at inputs x (N, d_in) and each layer's activation slope (N, width)
+    (None without an activation): the forward pass a reverse-mode product (`mlp_vjp`) runs back along."""
+    h = np.asarray(x, dtype=np.float64)
     slopes: list[np.ndarray | None] = []
     for W, b, act in layers:
         h = h @ W.T + b
@@ -91,10 +111,28 @@ def _reverse(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], h: n
         if act is not None:
             h, slope = _activation_and_slope(act, h)
         slopes.append(slope)
-    d_out = h.shape[1]
-    G = np.tile(np.eye(d_out), (N, 1))  # (N d_out, d_out): d out / d out, point after point
+    return h, slopes
+
+
+def mlp_vjp(layers: Layers, slopes: list[np.ndarray | None], G: np.ndarray) -> np.ndarray:
+    """Adjoints G (N, r, d_out) of the outputs at the N points of `mlp_slopes` -> G J (N, r, d_in):
+    r rows of the Jacobian's left products, one BLAS product per layer."""
+    N, r = G.shape[:2]
+    G = G.reshape(N * r, -1)
     for (W, _, _), slope in zip(reversed(layers), reversed(slopes), strict=True):
         if slope is not None:
-            G = (G.reshape(N, d_out, -1) * slope[:, None, :]).reshape(N * d_out, -1)
+            G = (G.reshape(N, r, -1) * slope[:, None, :]).reshape(N * r, -1)
         G = G @ W
-    return h, G.reshape(N, d_out, -1)
+    return G.reshape(N, r, -1)
+
+
+def _reverse(layers: Layers, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`mlp_jacobian` by reverse mode: the forward pass keeps each activation's slope, then the
+    output rows' adjoints run back through the layers (`mlp_vjp`)."""
+    h, slopes = mlp_slopes(layers, h)
+    # the last layer's adjoint is its own W at every point (d out / d out = I): no product needed
+    (W_last, _, _), slope_last = layers[-1], slopes[-1]
+    G = np.broadcast_to(W_last, (len(h), *W_last.shape))  # (N, d_out, width)
+    if slope_last is not None:
+        G = W_last * slope_last[:, :, None]
+    return h, mlp_vjp(layers[:-1], slopes[:-1], G)

@@ -27,6 +27,7 @@ Only the first block's bounds depend on the step (through u_prev).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, get_args
@@ -64,10 +65,10 @@ class LatentModel:
     powers: Sequence[np.ndarray] | None = None
     C: np.ndarray | None = None  # (m, K) output matrix; None = [I_m 0]
     d: np.ndarray | None = None  # (m,) output offset; None = 0
-    # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) -> states (N, m) and
-    # d state / d z (N, m, K), normalised; what ddk.mpc_linearised.LinearisedTracker linearises along its
-    # predicted latent trajectory each step.
-    linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+    # The model's own (nonlinear) read-out and its Jacobian: latents (N, K) and the state rows to read
+    # (a slice of the m) -> states (N, r) and d state / d z (N, r, K), normalised; what
+    # ddk.mpc_linearised's trackers linearise along their predicted latent trajectory each step.
+    linearise: Callable[[np.ndarray, slice], tuple[np.ndarray, np.ndarray]] | None = None
 
     def __post_init__(self) -> None:
         A = np.asarray(self.A, dtype=np.float64)
@@ -266,6 +267,8 @@ class MpcProblem:
             raise MpcConfigError(f"powers must hold A^0 .. A^{n_p}, each ({K}, {K})")
         self.powers = np.array([np.asarray(P, dtype=np.float64) for P in powers[: n_p + 1]])  # (N_p + 1, K, K)
         self.G = np.cumsum(self.powers[:n_p] @ model.B, axis=0)  # (N_p, K, n): G_k = sum_{l<=k} A^l B
+        self._impulse: np.ndarray | None = None  # `rollout`'s map, built on first use
+        self._condenser = _condenser(self.powers, self.G, n_p, n_c)
         self.set_readout(*model.output)
 
     def set_readout(self, C: np.ndarray, d: np.ndarray) -> None:
@@ -282,7 +285,26 @@ class MpcProblem:
         if not (np.all(np.isfinite(C)) and np.all(np.isfinite(d))):
             raise MpcConfigError("read-out C and d must be finite")
         self.C, self.offset = C, d
-        self.Sx, self.Su = _condense(self.powers, self.G, C, n_p, self.n_c)
+        self.Sx, self.Su = self.condense(C)
+
+    def rollout(self, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """z_0 .. z_Np (N_p + 1, K) of z' = A z + B u from z0 (K,) under controls (N_p, n), from the
+        powers the condensing uses: z_i = A^i z0 + sum_j A^(i-1-j) B u_j as one product (the trackers
+        linearised along a nominal plan roll it out every control step; a step-by-step loop cost 10x)."""
+        if self._impulse is None:  # (N_p K, N_p n): block (i-1, j) = A^(i-1-j) B for j < i, else 0
+            n_p, K, n = self.n_p, self.K, self.n
+            AB = self.powers[:n_p] @ self.model.B  # (N_p, K, n)
+            lag = np.arange(n_p)[:, None] - np.arange(n_p)[None, :]
+            blocks = AB[lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_p, K, n)
+            self._impulse = blocks.transpose(0, 2, 1, 3).reshape(n_p * K, n_p * n)
+        z0 = np.asarray(z0, dtype=np.float64)
+        Z = self.powers[1:] @ z0 + (self._impulse @ np.asarray(controls, dtype=np.float64).ravel()).reshape(self.n_p, self.K)
+        return np.vstack([z0, Z])
+
+    def condense(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sx (N_p r, K + n), Su (N_p r, N_c n) of outputs y_i = C_i z_i for C (N_p, r, K), any r rows
+        (eq. (19) without the offsets), set nowhere: what `set_readout` stores, or a tracker's own rows."""
+        return _condense(self._condenser, np.asarray(C, dtype=np.float64), self.n)
 
     def set_condensed(self, Sx: np.ndarray, Su: np.ndarray, offset: np.ndarray) -> None:
         """The condensed outputs themselves, Y = Sx phi + Su dU + offset: Sx (N_p m, K + n), Su (N_p m,
@@ -303,23 +325,29 @@ class MpcProblem:
         return (self.Sx @ phi + self.Su @ np.asarray(du).ravel()).reshape(self.n_p, self.m) + self.offset
 
 
-def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offsets d_i).
+def _condenser(powers: np.ndarray, G: np.ndarray, n_p: int, n_c: int) -> np.ndarray:
+    """M (N_p, K, K + N_c n) with C_i M_i = [C_i A^i, Su's row block i]: eq. (19) as one product.
 
     With G_k = sum_{l<=k} A^l B (the step response), A_aug^i = [[A^i, G_{i-1}], [0, I]] and
-    C_i the output matrix of step i (C (N_p, m, K); constant for an LTI read-out):
-    y_i = C_i A^i z + C_i G_{i-1} u_prev + sum_{j<i, j<N_c} C_i G_{i-1-j} du_j.
+    C_i the output matrix of step i:
+    y_i = C_i A^i z + C_i G_{i-1} u_prev + sum_{j<i, j<N_c} C_i G_{i-1-j} du_j,
+    so M_i = [A^i, G_{i-1}, G_{i-2}, .., G_0, 0 ..] (the G blocks those of du_0 .. du_{N_c-1}), and
+    Sx's u_prev block C_i G_{i-1} is Su's first.
     """
     K, n = G.shape[1:]
-    m = C.shape[1]
-    # batched matmuls, not einsum: the read-outs linearised each step (ddk.mpc_linearised) condense every control step
-    CA = C @ powers[1 : n_p + 1]  # C_i A^i
-    CG = C[:, None] @ G[None]  # CG[i-1, l] = C_i G_l
-    steps = np.arange(n_p)
-    Sx = np.concatenate([CA, CG[steps, steps]], axis=2).reshape(n_p * m, K + n)
-    lag = steps[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
-    Su = CG[steps[:, None], lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, m, n)
-    return Sx, Su.transpose(0, 2, 1, 3).reshape(n_p * m, n_c * n)
+    lag = np.arange(n_p)[:, None] - np.arange(n_c)[None, :]  # (i-1) - j
+    Gs = G[lag.clip(min=0)] * (lag >= 0)[..., None, None]  # (N_p, N_c, K, n)
+    return np.concatenate([powers[1 : n_p + 1], Gs.transpose(0, 2, 1, 3).reshape(n_p, K, n_c * n)], axis=2)
+
+
+def _condense(M: np.ndarray, C: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sx (N_p m, K+n), Su (N_p m, N_c n) of eq. (19) (without the offsets d_i), for outputs C (N_p, m, K)
+    (constant for an LTI read-out), from `_condenser`'s M: one batched product, as the read-outs
+    linearised each step (ddk.mpc_linearised) condense every control step."""
+    n_p, m, K = C.shape
+    CM = C @ M  # (N_p, m, K + N_c n)
+    Sx = CM[:, :, : K + n].reshape(n_p * m, K + n)
+    return Sx, CM[:, :, K:].reshape(n_p * m, -1)
 
 
 # ----------------------------------------------------------------------------- QP
@@ -327,9 +355,13 @@ def _condense(powers: np.ndarray, G: np.ndarray, C: np.ndarray, n_p: int, n_c: i
 
 @dataclass(frozen=True)
 class QP:
-    """min 1/2 x'Px + q'x  s.t.  l <= A x <= u, x = [dU; eps]; P and A constant."""
+    """min 1/2 x'Px + q'x  s.t.  l <= A x <= u, x = [dU; eps]; P and A constant.
 
-    P: sp.csc_matrix  # upper triangle, (N_c n + 1)^2
+    P is held dense and whole (`H`): DAQP takes it so, and a tracker whose Hessian changes every
+    step (ddk.mpc_linearised) then skips a round trip through the sparse upper triangle OSQP takes
+    (`P`, built on first use; `upper_data` its entries alone)."""
+
+    H: np.ndarray  # P whole, dense, symmetric, (N_c n + 1)^2
     A: sp.csc_matrix  # (3 N_c n + 1, N_c n + 1)
     q_phi: np.ndarray  # (N_c n, K+n): q[:N_c n] = q_phi phi - q_ref Y_ref
     q_ref: np.ndarray  # (N_c n, N_p m)
@@ -353,24 +385,45 @@ class QP:
         u[:k] -= tiled
         return q, l, u
 
+    @functools.cached_property
+    def P(self) -> sp.csc_matrix:
+        """P's upper triangle, (N_c n + 1)^2 CSC, every entry structural (what OSQP takes)."""
+        return _upper_csc(self.H)
+
+    def upper_data(self) -> np.ndarray:
+        """The entries of `P` (its `.data`) without building it: OSQP's `update(Px=...)`."""
+        r, c, _ = _upper_pattern(len(self.H))
+        return self.H[r, c]
+
     def dense(self) -> tuple[np.ndarray, np.ndarray]:
         """Full symmetric P and dense A (for reference solvers)."""
-        P = self.P.toarray()
-        return P + np.triu(P, 1).T, self.A.toarray()
+        return self.H, self.A.toarray()
+
+
+@functools.lru_cache(maxsize=16)
+def _upper_pattern(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns (column-major, as CSC stores them) and indptr of a size x size upper triangle."""
+    r, c = np.triu_indices(size)
+    order = np.lexsort((r, c))
+    r, c = r[order], c[order]
+    return r, c, np.concatenate([[0], np.cumsum(np.bincount(c, minlength=size))])
 
 
 def _upper_csc(P: np.ndarray) -> sp.csc_matrix:
     """Upper triangle as CSC with every entry structural (zeros kept), so that a new model with
     the same shapes has the same sparsity pattern and OSQP can take it by `update(Px=...)`."""
-    r, c = np.triu_indices(P.shape[0])
-    order = np.lexsort((r, c))  # column-major, as CSC stores it
-    r, c = r[order], c[order]
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=P.shape[1]))])
+    r, c, indptr = _upper_pattern(P.shape[0])
     return sp.csc_matrix((P[r, c], r, indptr), shape=P.shape)
 
 
 def qp_cost(problem: MpcProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
     """The model-dependent part of the QP: P (upper CSC), q_phi, q_ref."""
+    H, q_phi, q_ref = qp_cost_dense(problem)
+    return _upper_csc(H), q_phi, q_ref
+
+
+def qp_cost_dense(problem: MpcProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`qp_cost` with P dense and whole."""
     n_c, n, n_p = problem.n_c, problem.n, problem.n_p
     nu = n_c * n
     Qd = np.tile(problem.q, n_p)  # diag of the stacked Q
@@ -381,13 +434,13 @@ def qp_cost(problem: MpcProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]
     P = np.zeros((nu + 1, nu + 1))
     P[:nu, :nu] = H
     P[nu, nu] = 2.0 * problem.config.rho
-    return _upper_csc(P), 2.0 * SuQ @ problem.Sx, 2.0 * SuQ
+    return P, 2.0 * SuQ @ problem.Sx, 2.0 * SuQ
 
 
 def build_qp(problem: MpcProblem) -> QP:
     n_c, n = problem.n_c, problem.n
     nu = n_c * n
-    P_csc, q_phi, q_ref = qp_cost(problem)
+    H, q_phi, q_ref = qp_cost_dense(problem)
 
     T = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(n))
     I = np.eye(nu)
@@ -404,7 +457,7 @@ def build_qp(problem: MpcProblem) -> QP:
     l0 = np.concatenate([np.tile(problem.u_min, n_c), -inf, np.tile(problem.du_min, n_c), [0.0]])
     u0 = np.concatenate([np.tile(problem.u_max, n_c), np.tile(problem.du_max, n_c), inf, [problem.config.eps_max]])
     return QP(
-        P=P_csc,
+        H=H,
         A=sp.csc_matrix(A),
         q_phi=q_phi,
         q_ref=q_ref,
