@@ -42,7 +42,9 @@ class PlantNotIdentified(InputError):
 
 
 class Plant(Protocol):
-    def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0) -> np.ndarray: ...
+    def reset(
+        self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0, *, steer_wheel: float = 0.0, pedal: float = 0.0
+    ) -> np.ndarray: ...  # actuators settled at (steer_wheel, pedal) where the plant has them
 
     def step(self, steer: float, pedal: float, duration: float = DT) -> np.ndarray: ...
 

@@ -37,9 +37,12 @@ class Trace:
 def run_closed_loop(plant: Any, controller: Controller, reference: Reference, horizon: int, fallbacks: Callable[[], dict] | None = None) -> Trace:
     ref = reference.states
     T = len(ref)
-    s = plant.reset(*ref[0])
+    # The car starts as the reference's drive was at its first state, steering wheel and pedal included: a window
+    # that opens in a bend (test_ep26_638: 0.35 rad/s, wheel at 2.5 rad) started with straight wheels and u_prev = 0
+    # set the max vy, yaw-rate and vx errors of the run in its first 0.1-1 s (docs/2026-12-24-tracking-cells.md).
+    u_prev = reference.controls[0].astype(np.float64) if len(reference.controls) else np.zeros(2)
+    s = plant.reset(*ref[0], steer_wheel=float(u_prev[0]), pedal=float(u_prev[1]))
     states, controls, times, solves = [s], [], [], []
-    u_prev = np.zeros(2)
     # past the end: the reference's preview, then (if that is short) its last point held
     pad = np.vstack([ref, reference.preview, np.repeat(ref[-1:], horizon, axis=0)])
     for k in range(T - 1):

@@ -58,8 +58,6 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002,
     tight right bend entered under full braking (the paper's demanding "second bend").
     Driven open loop on the plant, so the reference is exactly what this vehicle can do."""
     plant = SuvPlant(params, dt=dt_sim)
-    s = plant.reset(0.0, 0.0, 0.0, 20.0)
-    states, controls = [s], []
     # (duration [s], steering wheel [rad] at the end of the segment, pedal): ramps between segments
     script = [
         (3.0, 0.0, 0.15),
@@ -73,6 +71,9 @@ def hand_made_course(params: VehicleParams | None = None, dt_sim: float = 0.002,
         (2.0, 0.0, 0.2),
     ]
     steer = 0.0
+    # settled at the first controls, as the closed loop starts the car (run_closed_loop)
+    s = plant.reset(0.0, 0.0, 0.0, 20.0, steer_wheel=steer, pedal=script[0][2])
+    states, controls = [s], []
     for dur, steer_end, pedal in script:
         n = int(round(dur / DT))
         for k in range(n):

@@ -141,8 +141,10 @@ class MeasuredPlant:
         self.plant, self.view = plant, view
         self._est = VyEstimator(view.vy_lag_s, 0.0)
 
-    def reset(self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0) -> np.ndarray:
-        true = self.plant.reset(*self.view.true_state(np.array([x, y, yaw, vx, vy, yaw_rate])))
+    def reset(
+        self, x: float, y: float, yaw: float, vx: float, vy: float = 0.0, yaw_rate: float = 0.0, *, steer_wheel: float = 0.0, pedal: float = 0.0
+    ) -> np.ndarray:
+        true = self.plant.reset(*self.view.true_state(np.array([x, y, yaw, vx, vy, yaw_rate])), steer_wheel=steer_wheel, pedal=pedal)
         self._est = VyEstimator(self.view.vy_lag_s, float(true[4]))
         return self.view.measured(true, self._est.y)
 

@@ -17,7 +17,7 @@ from pipeline.artifacts.models import save_model
 from pipeline.artifacts.tracking import read_tracking
 from pipeline.channels import STATE
 from pipeline.errors import ConfigError
-from pipeline.synth.vehicle import VehicleParams
+from pipeline.synth.vehicle import SuvPlant, VehicleParams
 from pipeline.track import (
     Setup,
     TrackConfig,
@@ -30,6 +30,8 @@ from pipeline.track import (
 )
 from pipeline.track.car import suv_car
 from pipeline.track.controllers import Output
+from pipeline.track.loop import run_closed_loop
+from pipeline.track.references import Reference
 
 NORM = Normalisation(
     state_names=STATE,
@@ -72,6 +74,29 @@ def test_references_from_episodes_are_time_indexed_windows() -> None:
     for r in refs:
         assert r.preview.shape == (30, 6)
         np.testing.assert_array_equal(r.preview[:, 0], r.states[-1, 0] + 1.0 + np.arange(30))
+
+
+def _replay(reference: Reference):
+    """A controller that applies the reference's own logged controls, step by step."""
+    logged = iter(reference.controls)
+    return lambda state, horizon, u_prev: (next(logged), float("nan"))
+
+
+def test_the_closed_loop_starts_the_car_as_the_reference_drove_it() -> None:
+    # Oracle: the reference's own controls, replayed, drive its states back. Exactly on the hand-made course (driven
+    # from settled actuators on the same plant); closely on a window opening mid-bend, whose actuators the closed loop
+    # starts at the first logged controls: from straight wheels the yaw rate of the same window is off by 0.16 rad/s.
+    ref = hand_made_course()
+    trace = run_closed_loop(SuvPlant(dt=0.002), _replay(ref), ref, 10)
+    np.testing.assert_allclose(trace.states, ref.states, rtol=0, atol=1e-9)
+    window = Reference("in_the_bend", ref.states[300:500], controls=ref.controls[300:499])
+    assert abs(window.states[0, 5]) > 0.5 and abs(window.controls[0, 0]) > 3  # mid-bend: 0.68 rad/s, wheel at 4 rad
+    trace = run_closed_loop(SuvPlant(dt=0.002), _replay(window), window, 10)
+    assert np.abs(trace.states[:, 5] - window.states[:, 5]).max() < 0.02
+    straight = dataclasses.replace(window, controls=np.empty((0, 2)))  # no logged controls: the wheels start at 0
+    logged = iter(window.controls)
+    trace = run_closed_loop(SuvPlant(dt=0.002), lambda s, h, u: (next(logged), float("nan")), straight, 10)
+    assert np.abs(trace.states[:, 5] - window.states[:, 5]).max() > 0.1
 
 
 def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
