@@ -105,7 +105,7 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
     np.testing.assert_array_equal(ref.controls, true.controls)
     assert np.abs(ref.states[:, :2] - true.states[:, :2]).max() > 1.0  # the lever arm is in it
     car = MeasuredPlant(SuvPlant(), REAL)
-    car.reset(*ref.states[0])
+    car.reset(*ref.states[0], steer_wheel=float(true.controls[0, 0]), pedal=float(true.controls[0, 1]))  # as the course starts
     np.testing.assert_allclose(car.plant.state, true.states[0], atol=1e-12)
     driven = np.array([car.step(*u) for u in true.controls])
     np.testing.assert_allclose(driven, ref.states[1:], atol=1e-8)
@@ -116,8 +116,9 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
 # ---------------------------------------------------------------- `ddk track` through params.yaml's synth keys
 
 TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "workers": 1}
-# sha256 of metrics.json without the wall-clock timings, from `ddk track` on commit 17d2b4a (before the view)
-TODAY = "6f5c91814f0dba3c9d6ee7672e3102a661208683e4d305a9111f03a4e1c54282"
+# sha256 of metrics.json without the wall-clock timings, from `ddk track` on commit 17d2b4a (before the view), renewed
+# when the closed loop began to start the car at the reference's first controls (docs/2026-12-24-tracking-cells.md)
+TODAY = "db6cbfbd10c4c978a4d54aad8a56f7b56daa07cea066b789021bd658efa6ce03"
 
 
 def _track(tmp_path: Path, name: str, synth: dict[str, Any]) -> dict[str, Any]:
@@ -143,7 +144,8 @@ def _untimed(value: Any) -> Any:
 @pytest.mark.slow  # two `ddk track` runs (LTV-MPC and Pure Pursuit on a test window and the hand-made course): 20 s
 def test_track_with_every_sensor_key_off_is_todays_and_with_them_on_sees_the_sensors(tmp_path: Path) -> None:
     off = _track(tmp_path, "off", SWITCHED_OFF)
-    assert hashlib.sha256(json.dumps(_untimed(off), sort_keys=True).encode()).hexdigest() == TODAY
+    digest = hashlib.sha256(json.dumps(_untimed(off), sort_keys=True).encode()).hexdigest()
+    assert digest == TODAY, digest
     assert "sensors" not in off["plant"]
     on = _track(tmp_path, "on", A_REAL_CAR)
     assert on["plant"]["sensors"]["lever_arm_m"] == [-1.4, 0.3] and "measured" in on["plant"]["sensors"]["scored"]
