@@ -99,6 +99,8 @@ class FrameBatch:
         """The frames at `index` (an integer or boolean index, or a slice); the channel table is kept."""
         if not isinstance(index, slice):  # an index array: np.take, a tenth of the time of fancy indexing on the payloads
             index = np.asarray(index)
+            if index.dtype == bool and index.shape != (len(self),):  # as a boolean index would: not silently the first rows
+                raise IndexError(f"boolean index of shape {index.shape} for {len(self)} frames")
             rows = np.flatnonzero(index) if index.dtype == bool else index
             return FrameBatch(**{k: np.take(v, rows, axis=0) for k, v in self.columns().items()}, channels=self.channels)
         return FrameBatch(**{k: v[index] for k, v in self.columns().items()}, channels=self.channels)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import warnings
 
+import can
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -14,6 +15,7 @@ from pipeline.artifacts.folder import write_parquet
 from pipeline.decode.plan import compile_plan, load_dbc
 from pipeline.decode.screening import order_screen
 from pipeline.ingest.drive import _pearson
+from pipeline.readers.frames import from_messages
 from tests.helpers.drive import DBC
 
 
@@ -96,3 +98,23 @@ def test_parquet_floats_plain_integers_by_dictionary(tmp_path):
     assert "RLE_DICTIONARY" in enc["segment"]
     back = pq.read_table(tmp_path / "a.parquet", page_checksum_verification=True)
     assert back.select(["t", "segment", "x"]).equals(table)
+
+
+def test_frame_batch_take_is_numpy_indexing_of_every_column():
+    rng = np.random.default_rng(5)
+    msgs = [
+        can.Message(
+            timestamp=10.0 + 0.01 * i, arbitration_id=int(rng.integers(0x7FF)), data=rng.integers(0, 256, 8, dtype=np.uint8).tobytes(), channel=i % 2
+        )
+        for i in range(50)
+    ]
+    batch = from_messages(msgs)
+    mask = rng.random(50) < 0.4
+    rows = np.array([3, 3, 49, 0, 17])
+    for index in (mask, rows, slice(5, 20)):
+        got = batch.take(index)
+        for name, col in batch.columns().items():
+            assert np.array_equal(getattr(got, name), col[index]), name
+        assert got.channels == batch.channels
+    with pytest.raises(IndexError):  # a mask of another batch: refused, as numpy refuses it, not its first rows taken
+        batch.take(mask[:30])
