@@ -275,9 +275,9 @@ def _fit_lever_arm(log: Path, rows: GridRows, chans: Sequence[str], report: LogR
         raise LogFormatError(log, f"position_lever_arm auto: {exc}; declare the arm in the profile instead") from None
     report.lever_arm = arm.to_dict()
     x, y = lever_arm.to_reference_point(v["x"], v["y"], v["yaw"], (arm.forward, arm.left))
-    values = rows.values.copy()
-    values[:, list(chans).index("x")], values[:, list(chans).index("y")] = x, y
-    return GridRows(rows.k, rows.segment, values)
+    # in place: the rows are GridRows.concat's own copy of the held parts (a second copy doubled the drive's memory)
+    rows.values[:, list(chans).index("x")], rows.values[:, list(chans).index("y")] = x, y
+    return rows
 
 
 def _fill_read(report: LogReport, files: Sequence[Path], reads: Sequence[ReadStats]) -> None:
