@@ -36,6 +36,10 @@ STEP_S = 0.5  # [s] a window starts every STEP_S
 # drive needs: its standard error is the residual / sqrt(information), so 4 halves the residual; a 2 s
 # window through a 0.3 rad/s bend gives 0.35
 MIN_INFORMATION = 4.0
+# the largest standard error of an arm component a fit may have for ingest to apply it (`trusted`): beyond it the
+# residual says positions and velocities disagree by more than an arm (a position jump, a clock slip), and the
+# correction it would make to every x/y is not to be trusted
+MAX_STANDARD_ERROR_M = 0.1
 
 
 class Unidentifiable(ValueError):
@@ -143,3 +147,18 @@ def to_reference_point(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, arm: tuple
     fwd, left = arm
     c, s = np.cos(yaw), np.sin(yaw)
     return x - (c * fwd - s * left), y - (s * fwd + c * left)
+
+
+def trusted(estimate: LeverArmEstimate, window_s: float = WINDOW_S, step_s: float = STEP_S) -> LeverArmEstimate:
+    """`estimate` if it is good enough to move a drive's positions by, else Unidentifiable naming the poor fit.
+
+    The windows overlap (window_s / step_s of them share each stretch of the drive), so their residuals are
+    correlated and `standard_error_m` (independent windows) is that factor's square root too small: the check
+    takes it in."""
+    se = estimate.standard_error_m * float(np.sqrt(max(window_s / step_s, 1.0)))
+    if not se <= MAX_STANDARD_ERROR_M:
+        raise Unidentifiable(
+            f"the fit is too poor to trust: standard error {se:.3g} m > {MAX_STANDARD_ERROR_M:g} m (residual "
+            f"{estimate.residual_m:.3g} m over {estimate.windows} windows: positions and velocities disagree by more than an arm)"
+        )
+    return estimate

@@ -270,7 +270,7 @@ def _fit_lever_arm(log: Path, rows: GridRows, chans: Sequence[str], report: LogR
     """The drive's rows with x/y moved to the reference point by the arm fitted on them; the fit into the report."""
     v = {c: rows.values[:, j] for j, c in enumerate(chans)}
     try:
-        arm = lever_arm.estimate(rows.segment, v["x"], v["y"], v["yaw"], v["vx"], v["vy"])
+        arm = lever_arm.trusted(lever_arm.estimate(rows.segment, v["x"], v["y"], v["yaw"], v["vx"], v["vy"]))
     except lever_arm.Unidentifiable as exc:
         raise LogFormatError(log, f"position_lever_arm auto: {exc}; declare the arm in the profile instead") from None
     report.lever_arm = arm.to_dict()

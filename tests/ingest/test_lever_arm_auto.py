@@ -137,3 +137,14 @@ def test_a_drive_that_cannot_tell_its_arm_fails_naming_its_file(tmp_path: Path) 
     profile.write_text((tmp_path / "suv_production_profile.yaml").read_text() + "position_lever_arm: auto\n")
     with pytest.raises(LogFormatError, match=r"suv_000: position_lever_arm auto: too little heading change"):
         run_ingest([tmp_path / "logs"], tmp_path / "suv_production.dbc", profile, tmp_path / "out", IngestConfig(workers=1))
+
+
+def test_a_position_jump_is_refused_not_fitted_into_the_arm() -> None:
+    """A 5 m step in x half-way (a GNSS fix jumping) is no lever arm: fitted, it read as (-1.19, -0.60) m against the
+    true (-1.4, 0.3) and would have moved every row; the one outcome is the refusal naming the poor fit."""
+    d = _drive(lambda t: 0.4 * np.sin(0.4 * t), noise=0.02)
+    d["x"] = d["x"] + np.where(np.arange(len(d["x"])) >= len(d["x"]) // 2, 5.0, 0.0)
+    with pytest.raises(lever_arm.Unidentifiable, match="too poor to trust"):
+        lever_arm.trusted(_fit(d))
+    good = _fit(_drive(lambda t: 0.4 * np.sin(0.4 * t), noise=0.02))
+    assert lever_arm.trusted(good) is good  # 2 cm of position noise: used
