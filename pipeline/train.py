@@ -12,6 +12,7 @@ import dataclasses
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from ddk.train import TrainConfig, TrainResult, train
 from pipeline.artifacts import models
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.errors import ConfigError, InputError
+
+if TYPE_CHECKING:
+    from ddk.baselines.physics import BicycleModel
 
 
 def read_episodes(episodes: EpisodesFolder, split: str) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -54,37 +58,45 @@ def physics_start(
     variant: str,
     physics: Path | None,
     norm: Normalisation,
-) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict]:
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict, BicycleModel | None]:
     """train.physics_start_minutes: with less training data than that, DDK's state block starts at the
-    fitted bicycle's linearisation (`ddk.physics_prior`). Returns (A, B) or None, and the decision as
-    the model file records it (`training.physics_start`)."""
+    fitted bicycle's linearisation (`ddk.physics_prior`). Returns (A, B) or None, the decision as
+    the model file records it (`training.physics_start`), and the bicycle it loaded (None when not used), so
+    that the caller does not read the model file again."""
     minutes = sum(len(s) for s, _ in train_episodes) * DT / 60
     rule = {"train_minutes": round(minutes, 3), "below_minutes": train_cfg.physics_start_minutes}
+    if train_cfg.physics_start_minutes <= 0:
+        return None, rule | {"used": False, "why": "off (train.physics_start_minutes 0)"}, None
     if not minutes < train_cfg.physics_start_minutes:
-        return None, rule | {"used": False, "why": "enough training data"}
+        return None, rule | {"used": False, "why": "enough training data"}, None
     if variant_config(model_cfg, variant).state_dynamics != "coupled" or not VARIANTS[variant].concat_state:
-        return None, rule | {"used": False, "why": f"{variant} has no coupled state block"}
+        return None, rule | {"used": False, "why": f"{variant} has no coupled state block"}, None
     if physics is None:
-        return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}
+        return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}, None
     from ddk.baselines.physics import load
     from ddk.physics_prior import state_block, velocity_rows
 
     bicycle = load(physics)  # a bad file: its ModelFileError names it (exit 2 at the CLI)
     ident = bicycle.summary.get("identification", {})
     if not ident.get("identified", True):
-        return None, rule | {"used": False, "why": f"the physics model does not identify the car ({ident.get('why')})"}
+        return None, rule | {"used": False, "why": f"the physics model does not identify the car ({ident.get('why')})"}, None
     try:
         block = state_block(bicycle, norm)
     except ValueError as exc:
         raise InputError(physics, str(exc)) from None
     # the velocity rows only; the pose rows start as a fresh net's (velocity_rows says why)
-    return velocity_rows(block), rule | {
-        "used": True,
-        "physics": str(physics),
-        "vx_ref": block.vx_ref,
-        "pedal_trim": block.pedal_trim,
-        "pull_weight": train_cfg.physics_weight,
-    }
+    return (
+        velocity_rows(block),
+        rule
+        | {
+            "used": True,
+            "physics": str(physics),
+            "vx_ref": block.vx_ref,
+            "pedal_trim": block.pedal_trim,
+            "pull_weight": train_cfg.physics_weight,
+        },
+        bicycle,
+    )
 
 
 def run_train(
@@ -118,13 +130,13 @@ def run_train(
     for s, eps in splits.items():
         if not any(len(e[0]) >= need for e in eps):
             raise InputError(episodes_dir / f"{s}.parquet", f"no episode has the {need} steps one training window needs (c + p)")
-    start, start_record = physics_start(splits["train"], model_cfg, train_cfg, variant, physics, norm)
-    if start is not None and train_cfg.physics_steer_gain > 0 and physics is not None:
-        from ddk.baselines.physics import load
+    start, start_record, bicycle = physics_start(splits["train"], model_cfg, train_cfg, variant, physics, norm)
+    logged = {s: len(e) for s, e in splits.items()}  # the episodes the data hold (the summary's count)
+    if bicycle is not None and train_cfg.physics_steer_gain > 0:
         from ddk.physics_prior import simulated_episodes
 
         # the bicycle's own driving past the envelope, beside the logged data (issue 26 item 3's experiment)
-        sim = simulated_episodes(load(physics), splits["train"], train_cfg.physics_steer_gain, 2 * need)
+        sim = simulated_episodes(bicycle, splits["train"], train_cfg.physics_steer_gain, 2 * need)
         splits["train"] = [*splits["train"], *sim]
         start_record["simulated_episodes"] = len(sim)
         start_record["steer_gain"] = train_cfg.physics_steer_gain
@@ -135,7 +147,7 @@ def run_train(
             result = train(model_cfg, dataclasses.replace(train_cfg, seed=seed), splits["train"], splits["val"], norm, variant, progress, start)
         except ValueError as exc:
             raise ConfigError(f"train: {exc}") from None
-        result.summary["episodes"] = {s: len(e) for s, e in splits.items()}
+        result.summary["episodes"] = logged  # simulated ones (physics_steer_gain) are counted under physics_start
         result.summary["train_minutes"] = start_record["train_minutes"]
         result.summary["physics_start"] = start_record
         result.predictor.training = dict(result.summary)

@@ -115,8 +115,9 @@ def test_the_rule_starts_from_the_bicycle_only_on_little_data(tmp_path: Path, mi
 
     _bicycle().save(tmp_path)
     cfg = TrainConfig(physics_start_minutes=10.0)
-    start, record = physics_start(_episodes(minutes), ModelConfig(m=6, n=2), cfg, variant, tmp_path, _norm())
+    start, record, bicycle = physics_start(_episodes(minutes), ModelConfig(m=6, n=2), cfg, variant, tmp_path, _norm())
     assert record["used"] is used and why in record.get("why", "")
+    assert (bicycle is not None) is used  # the model it read, handed on (not read again for the simulated episodes)
     assert record["train_minutes"] == pytest.approx(minutes, abs=1e-3)
     if used:
         assert start is not None
@@ -126,6 +127,15 @@ def test_the_rule_starts_from_the_bicycle_only_on_little_data(tmp_path: Path, mi
         assert np.isnan(start[0][:3]).all() and np.isnan(start[1][:3]).all()
     else:
         assert start is None
+
+
+def test_the_rule_off_says_off(tmp_path: Path) -> None:
+    """physics_start_minutes 0 is the default "never": the record says so, not "enough training data"."""
+    from ddk.train import TrainConfig
+    from pipeline.train import physics_start
+
+    start, record, bicycle = physics_start(_episodes(2.0), ModelConfig(m=6, n=2), TrainConfig(physics_start_minutes=0.0), "ddk", tmp_path, _norm())
+    assert start is None and bicycle is None and record["used"] is False and record["why"].startswith("off")
 
 
 def test_a_bad_physics_model_file_is_named(tmp_path: Path) -> None:
