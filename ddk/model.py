@@ -288,7 +288,9 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         self.config = net.cfg
         self.normalisation = normalisation
         self.training = dict(training or {})
-        self._weights_cache: tuple[tuple[Slot, ...], list[nn.Parameter], tuple[int, ...], NumpyWeights] | None = None  # `_numpy_weights`
+        self._weights_cache: tuple[tuple[Slot, ...], list[nn.Parameter], tuple[tuple[int, torch.dtype], ...], NumpyWeights] | None = (
+            None  # `_numpy_weights`
+        )
 
     # -- Predictor contract -------------------------------------------------
     @property
@@ -461,7 +463,8 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     def _numpy_weights(self) -> NumpyWeights:
         """The networks' weights as float64 numpy arrays (`mlp_layers`), converted once and again only
         when a parameter is replaced or changed in place (its autograd version counter moves: an
-        optimiser step, load_state_dict, an edit under no_grad; not an assignment to `.data`). Why:
+        optimiser step, load_state_dict, an edit under no_grad) or cast (`.float()`, `.double()` keep the
+        parameter and its counter, not its dtype); not after an assignment to `.data`. Why:
         DDK-MPC reads the decoder every control step, and converting its weights from torch cost a
         tenth of the step."""
         cached = self._weights_cache
@@ -471,7 +474,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
                 if d.get(k) is not v:
                     break
             else:
-                if versions == tuple([p._version for p in params]):
+                if versions == tuple([(p._version, p.dtype) for p in params]):
                     return weights
         net = self.net
         weights = NumpyWeights(
@@ -481,7 +484,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         )
         slots = _slots(net)
         params = [v for _, _, v in slots if isinstance(v, nn.Parameter)]
-        self._weights_cache = (slots, params, tuple(p._version for p in params), weights)
+        self._weights_cache = (slots, params, tuple((p._version, p.dtype) for p in params), weights)
         return weights
 
     # -- files ----------------------------------------------------------------

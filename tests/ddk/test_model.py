@@ -367,8 +367,8 @@ def test_read_linearised_of_some_rows_is_those_rows_of_the_whole(readout: Readou
 
 
 def test_read_linearised_follows_the_weights_after_they_change() -> None:
-    """The numpy weights are cached on the model: after an in-place edit (an optimiser step, load_state_dict)
-    or a replaced parameter, the read-out and its Jacobian are a fresh model's with those weights, not the old ones."""
+    """The numpy weights are cached on the model: after an in-place edit (an optimiser step, load_state_dict),
+    a cast or a replaced parameter, the read-out and its Jacobian are a fresh model's with those weights, not the old ones."""
     cfg = dataclasses.replace(C1, readout="modes", state_dynamics="coupled")
     pr, other = _predictor("ddk", cfg, seed=9), _predictor("ddk", cfg, seed=10)
     z = np.random.default_rng(11).normal(0, 0.5, (4, cfg.K))
@@ -380,7 +380,16 @@ def test_read_linearised_follows_the_weights_after_they_change() -> None:
     opt = torch.optim.SGD(pr.net.parameters(), lr=0.1)
     pr.net.read(torch.as_tensor(z)).square().sum().backward()
     opt.step()
-    pr.read_linearised(z)
+    stepped = _predictor("ddk", cfg, seed=0)
+    stepped.net.load_state_dict(pr.net.state_dict())
+    for a, b in zip(pr.read_linearised(z), stepped.read_linearised(z)):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+    pr.net.float()  # a cast keeps each parameter and its version counter: the dtype tells
+    cast = _predictor("ddk", cfg, seed=0)
+    cast.net.load_state_dict(pr.net.state_dict())  # the float32-rounded weights, held as float64
+    for a, b in zip(pr.read_linearised(z), cast.read_linearised(z)):
+        np.testing.assert_allclose(a, b, atol=1e-13)
+    pr.net.double()
     pr.net.modes = torch.nn.Parameter(torch.ones_like(pr.net.modes))  # a new parameter object
     fresh = _predictor("ddk", cfg, seed=0)
     fresh.net.load_state_dict(pr.net.state_dict())
