@@ -88,6 +88,12 @@ PARAMETER_NAMES: tuple[str, ...] = (
 )
 
 
+def _whole(v: object) -> bool:
+    """An int (not a bool, nor a float such as 10.0, which range() and the segment shapes refuse later with a
+    traceback instead of this config's error)."""
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
     steering_ratio: float | None = None  # steer channel / road-wheel angle (1.0 if steer is road-wheel); from the profile
@@ -113,13 +119,13 @@ class PhysicsConfig:
             raise ConfigError(f"lf and lr must be positive, got {self.lf}, {self.lr}")
         if not (self.v_min > 0 and self.fit_min_speed >= self.v_min):
             raise ConfigError(f"need 0 < v_min <= fit_min_speed, got {self.v_min}, {self.fit_min_speed}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
+        if not _whole(self.substeps) or self.substeps < 1:
             raise ConfigError(f"substeps must be a positive integer, got {self.substeps}")
         if not self.dt > 0:
             raise ConfigError(f"dt must be positive, got {self.dt}")
-        if int(self.refine_steps) != self.refine_steps or self.refine_steps < 1:
+        if not _whole(self.refine_steps) or self.refine_steps < 1:
             raise ConfigError(f"refine_steps must be a positive integer, got {self.refine_steps}")
-        if int(self.refine_max_samples) != self.refine_max_samples or self.refine_max_samples < 100:
+        if not _whole(self.refine_max_samples) or self.refine_max_samples < 100:
             raise ConfigError(f"refine_max_samples must be an integer >= 100, got {self.refine_max_samples}")
 
 

@@ -314,3 +314,12 @@ def test_a_linear_fit_whose_car_diverges_is_kept_not_refined() -> None:
     got_lat, got_lon, at_bound, record = _refine(lat, lon, segs, controls, cfg)
     assert got_lat is lat and got_lon is lon and at_bound is None
     assert record == {"used": False, "message": "the linear fit's simulation diverges over a segment"}
+
+
+@pytest.mark.parametrize("bad", [{"refine_steps": 10.0}, {"substeps": True}, {"refine_max_samples": 500.0}, {"refine_steps": 0}])
+def test_a_step_count_that_is_not_a_whole_number_is_a_config_error(bad: dict) -> None:
+    """10.0 passed the old int(v) == v test and then broke the segment shapes with a TypeError; a bool is no count."""
+    from ddk.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=next(iter(bad))):
+        PhysicsConfig(**bad)
