@@ -68,17 +68,16 @@ def _activation_and_slope(act: nn.Module, a: np.ndarray) -> tuple[np.ndarray, np
     raise ValueError(f"no Jacobian for activation {act!r}")
 
 
-def mlp_forward(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> np.ndarray:
-    """An MLP's outputs (N, d_out) at inputs x (N, d_in), in numpy (the `mlp` itself, without torch's per-call cost)."""
-    h = np.asarray(x, dtype=np.float64)
-    for W, b, act in layers:
-        h = h @ W.T + b
-        if act is not None:
-            h = _activation_and_slope(act, h)[0]
-    return h
+Layers = list[tuple[np.ndarray, np.ndarray, nn.Module | None]]  # `mlp_layers`: (W, b, activation or None) per layer
 
 
-def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mlp_forward(layers: Layers, x: np.ndarray) -> np.ndarray:
+    """An MLP's outputs (N, d_out) at inputs x (N, d_in), in numpy (the `mlp` itself, without torch's per-call cost):
+    `mlp_slopes`' forward pass (the activations give their slopes at no extra pass)."""
+    return mlp_slopes(layers, x)[0]
+
+
+def mlp_jacobian(layers: Layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An MLP's outputs (N, d_out) and Jacobians (N, d_out, d_in) at inputs x (N, d_in): forward mode,
     or reverse mode where the MLP has fewer outputs than inputs (a decoder: 6 states from 16 latents),
     which carries d_out instead of d_in tangents through the wide hidden layers."""
@@ -95,9 +94,6 @@ def mlp_jacobian(layers: list[tuple[np.ndarray, np.ndarray, nn.Module | None]], 
             h, slope = _activation_and_slope(act, h)
             T = (T.reshape(-1, N, d_in) * slope.T[:, :, None]).reshape(-1, N * d_in)
     return h, T.reshape(-1, N, d_in).transpose(1, 0, 2)
-
-
-Layers = list[tuple[np.ndarray, np.ndarray, nn.Module | None]]
 
 
 def mlp_slopes(layers: Layers, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray | None]]:
