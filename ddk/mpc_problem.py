@@ -396,8 +396,9 @@ class QP:
         return self.H[r, c]
 
     def dense(self) -> tuple[np.ndarray, np.ndarray]:
-        """Full symmetric P and dense A (for reference solvers)."""
-        return self.H, self.A.toarray()
+        """Full symmetric P and dense A (for reference solvers): P a copy, so that a caller changing it cannot change
+        the QP's own H (which `P` and DAQP's update read)."""
+        return self.H.copy(), self.A.toarray()
 
 
 @functools.lru_cache(maxsize=16)
