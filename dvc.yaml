@@ -120,9 +120,6 @@ stages:
         --curve results/train/${item}.csv --params params.yaml
       deps:
         - data/episodes
-        - ddk/physics_prior.py
-        - ddk/baselines
-        - ddk/bicycle.py
         - ddk/model.py
         - ddk/kinematics.py
         - ddk/model_config.py
