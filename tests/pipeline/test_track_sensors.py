@@ -116,8 +116,10 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
 # ---------------------------------------------------------------- `ddk track` through params.yaml's synth keys
 
 TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "workers": 1}
-# sha256 of metrics.json without the wall-clock timings, from `ddk track` on commit 17d2b4a (before the view), renewed
-# when the closed loop began to start the car at the reference's first controls (docs/2026-12-24-tracking-cells.md)
+# sha256 of metrics.json without the wall-clock timings: a pin of the sensors-off closed loop. First taken on commit
+# 17d2b4a, before the view existed (so then an oracle: the view off changed nothing); renewed on the h/cells branch of
+# 4cd5c79 by the change that starts the car at the reference's first controls (docs/2026-12-24-tracking-cells.md), which
+# touches no sensor code: since then a regression pin of that commit's sensors-off output, not an independent oracle
 TODAY = "db6cbfbd10c4c978a4d54aad8a56f7b56daa07cea066b789021bd658efa6ce03"
 
 
