@@ -5,13 +5,15 @@ statistics written here: the logged position minus the truth is the lever arm ro
 logged vx over the true vx is the scale; the yaw rate minus the truth is the bias; the cross-correlation of the
 logged vy with the truth peaks at the estimator's lag. Each effect's value comes from recording.json, which
 must state it. Switched off, an effect gives back the recording as it was before the effects existed: all off,
-the files are byte for byte those of commit 91484a4 (hashes below); one off, the columns it touches are those
-of the all-off recording and no others.
+the logs are byte for byte those of commit 91484a4 (hashes below) and the truth's values theirs to rounding (a
+fingerprint: the simulator's floats move by an ulp from one CPU's numpy to another's); one off, the columns it
+touches are those of the all-off recording and no others.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 from typing import Any, cast
 
@@ -19,6 +21,7 @@ import can
 import cantools
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
 from pipeline.artifacts.synth import read_synth
@@ -105,19 +108,49 @@ def test_vy_lags_the_truth_by_the_estimators_lag(on) -> None:
 
 
 # The production recording at commit 91484a4, before these effects: run_synth(SynthConfig(seed=5, episodes=1,
-# duration_s=6.0, format=F, workers=1, recording="production"), d); sha256 of each file (python-can 4.6.1).
+# duration_s=6.0, format=F, workers=1, recording="production"), d); sha256 of each log file (python-can 4.6.1). Their
+# values are quantised to the DBC's and the CSV's resolution, so the bytes hold on any CPU.
 BEFORE_SHA256 = {
     "blf": {
         "logs/suv_000/suv_000.blf": "5c727820e07954fdade0edf09c49c715398427a104e4df6450773eff04d14cbe",
         "logs/suv_000/suv_000_ins.csv": "3458613894d26e0c8fafecdc12763e60ca09f861b321987cae9144b4e4d91b7a",
-        "truth/suv_000.parquet": "a46198a69aff87c084e4b82ff2502d24059356d424658f8242c3cb991a10c06a",
     },
     "log": {
         "logs/suv_000/suv_000.log": "1dc0072852599b2ba6bc1455ea4435ce73b3e141bf8a38018e0224aba854afee",
         "logs/suv_000/suv_000_ins.csv": "3458613894d26e0c8fafecdc12763e60ca09f861b321987cae9144b4e4d91b7a",
-        "truth/suv_000.parquet": "a46198a69aff87c084e4b82ff2502d24059356d424658f8242c3cb991a10c06a",
     },
 }
+# The truth of the same drive (truth/suv_000.parquet, float64 states, both formats): per column (sum, sum of |v|,
+# sum of v_k cos k). Its file's sha256 was pinned too (a46198a6...) until a CPU with AVX-512 gave other last bits:
+# numpy's SIMD sin / exp differ by an ulp between CPUs, so the simulator's floats do. Taken on such a CPU from this
+# test's drive, whose logs still hash as above (as they did on 91484a4), so the truth they quantise is that
+# commit's; compared to 1e-9 of each column's sum of |v| (ulps stay near 1e-16 relative).
+BEFORE_TRUTH = {
+    "t": (168535.92, 168535.92, -242.86482922056769),
+    "x": (367649.1553828796, 367649.1553828796, -524.5202245801876),
+    "y": (370390.3138971819, 370390.3138971819, -520.7154154974226),
+    "yaw": (-215.57553440291298, 215.57553440291298, 0.30515634318884094),
+    "vx": (338.2865800707754, 338.2865800707754, -2.0733923203411813),
+    "vy": (0.0009115987804409016, 0.15079660558626284, 0.0005644416051181006),
+    "yaw_rate": (0.00046906006285486876, 0.09910259512221177, 0.0003706460440287161),
+    "steer": (-0.01850049011896418, 2.7265237191098555, 0.009970588888193707),
+    "pedal": (19.155026205938682, 52.15502620593869, -0.0886754039963161),
+}
+
+
+BEFORE_TRUTH_META = {
+    "episode": "suv_000",
+    "drive": "logs/suv_000",
+    "longitudinal": "pedal",
+    "clock": "CAN boot clock",
+    "kind": "ground truth (tests/oracles only)",
+}
+
+
+def _fingerprint(path: Path) -> dict[str, tuple[float, float, float]]:
+    table = pd.read_parquet(path)
+    w = np.cos(np.arange(len(table)))
+    return {c: (float(v.sum()), float(np.abs(v).sum()), float(v @ w)) for c, v in ((c, table[c].to_numpy(np.float64)) for c in table.columns)}
 
 
 def test_the_effects_are_deterministic_and_the_pool_changes_no_byte(tmp_path: Path) -> None:
@@ -137,6 +170,12 @@ def test_all_effects_off_is_the_recording_before_them(tmp_path: Path, fmt: str) 
     m = _synth(tmp_path, 6.0, fmt, **ALL_OFF)
     for rel, sha in BEFORE_SHA256[fmt].items():
         assert hashlib.sha256((tmp_path / rel).read_bytes()).hexdigest() == sha, rel
+    truth = _fingerprint(tmp_path / "truth" / "suv_000.parquet")
+    assert list(truth) == list(BEFORE_TRUTH)
+    assert json.loads(pq.read_schema(tmp_path / "truth" / "suv_000.parquet").metadata[b"ddk"]) == BEFORE_TRUTH_META
+    for c, (total, size, wave) in BEFORE_TRUTH.items():
+        assert truth[c][0] == pytest.approx(total, abs=1e-9 * size) and truth[c][2] == pytest.approx(wave, abs=1e-9 * size), c
+        assert truth[c][1] == pytest.approx(size, rel=1e-9), c
     assert m["episodes"][0]["sensor_errors"] == {
         "lever_arm_m": [0.0, 0.0],
         "vy_lag_s": 0.0,

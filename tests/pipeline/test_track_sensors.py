@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -116,11 +115,14 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
 # ---------------------------------------------------------------- `ddk track` through params.yaml's synth keys
 
 TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "workers": 1}
-# sha256 of metrics.json without the wall-clock timings: a pin of the sensors-off closed loop. First taken on commit
+# metrics.json without the wall-clock timings: a pin of the sensors-off closed loop. First taken (as a sha256) on commit
 # 17d2b4a, before the view existed (so then an oracle: the view off changed nothing); renewed on the h/cells branch of
 # 4cd5c79 by the change that starts the car at the reference's first controls (docs/2026-12-24-tracking-cells.md), which
-# touches no sensor code: since then a regression pin of that commit's sensors-off output, not an independent oracle
-TODAY = "db6cbfbd10c4c978a4d54aad8a56f7b56daa07cea066b789021bd658efa6ce03"
+# touches no sensor code: since then a regression pin of that commit's sensors-off output, not an independent oracle.
+# Its values, not its bytes, since a CPU with AVX-512 gave other last bits (numpy's SIMD math differs by an ulp between
+# CPUs, and the closed loop carries it): the file was written from 4cd5c79's output on such a CPU, and every float is
+# compared to 1e-6 relative.
+TODAY = Path(__file__).parent.parent / "fixtures" / "track" / "sensors_off_metrics.json"
 
 
 def _track(tmp_path: Path, name: str, synth: dict[str, Any]) -> dict[str, Any]:
@@ -143,11 +145,26 @@ def _untimed(value: Any) -> Any:
     return [_untimed(v) for v in value] if isinstance(value, list) else value
 
 
+def _assert_close(got: Any, want: Any, where: str = "metrics") -> None:
+    """got equals want with every float to 1e-6 relative (1e-12 absolute), everything else exactly."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and sorted(got) == sorted(want), where
+        for k in want:
+            _assert_close(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_close(g, w, f"{where}[{i}]")
+    elif isinstance(want, float) and not isinstance(got, bool):
+        assert got == pytest.approx(want, rel=1e-6, abs=1e-12), where
+    else:
+        assert type(got) is type(want) and got == want, where
+
+
 @pytest.mark.slow  # two `ddk track` runs (LTV-MPC and Pure Pursuit on a test window and the hand-made course): 20 s
 def test_track_with_every_sensor_key_off_is_todays_and_with_them_on_sees_the_sensors(tmp_path: Path) -> None:
     off = _track(tmp_path, "off", SWITCHED_OFF)
-    digest = hashlib.sha256(json.dumps(_untimed(off), sort_keys=True).encode()).hexdigest()
-    assert digest == TODAY, digest
+    _assert_close(_untimed(off), json.loads(TODAY.read_text()))
     assert "sensors" not in off["plant"]
     on = _track(tmp_path, "on", A_REAL_CAR)
     assert on["plant"]["sensors"]["lever_arm_m"] == [-1.4, 0.3] and "measured" in on["plant"]["sensors"]["scored"]
