@@ -120,6 +120,7 @@ stages:
         --curve results/train/${item}.csv --params params.yaml
       deps:
         - data/episodes
+        - ddk/input_lag.py
         - ddk/model.py
         - ddk/kinematics.py
         - ddk/model_config.py
@@ -196,6 +197,7 @@ stages:
       - ddk/bicycle.py
       - ddk/config.py
       - ddk/frames.py
+      - ddk/input_lag.py
       - ddk/koopman.py
       - ddk/mlp.py
       - ddk/model.py
@@ -255,6 +257,7 @@ stages:
         - pipeline/readers
         - ddk/config.py
         - ddk/frames.py
+        - ddk/input_lag.py
         - ddk/koopman.py
         - ddk/mlp.py
         - ddk/model.py
@@ -296,6 +299,7 @@ stages:
         - pipeline/track
         - pipeline/artifacts
         - pipeline/plots.py
+        - ddk/input_lag.py
         - ddk/readout.py
         - ddk/bicycle.py
         - ddk/baselines
@@ -386,6 +390,7 @@ stages:
         - ddk/channels.py
         - ddk/config.py
         - ddk/frames.py
+        - ddk/input_lag.py
         - ddk/kinematics.py
         - ddk/koopman.py
         - ddk/ltv_mpc.py

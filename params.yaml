@@ -62,9 +62,10 @@ model:                      # m, n come from the data
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
   readout: modes            # paper | residual | modes
-  state_dynamics: coupled   # diagonal (the paper's A) | coupled
+  state_dynamics: coupled   # diagonal (paper) | coupled
   canonical_frame: false    # predict in the state's own frame
   pose: auto                # auto | kinematic | latent (paper)
+  input_lag_s: [0.06, 0.1]  # [s] steer, pedal lag
 
 train:
   seeds: [0]                # first: models/<name>; others: seeds/<k>

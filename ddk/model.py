@@ -47,7 +47,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ddk import modelfile
+from ddk import input_lag, modelfile
 from ddk.channels import POSE, STATE
 from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
@@ -161,6 +161,15 @@ class KoopmanNet(nn.Module):
         self.B = nn.Parameter(cfg.init_b_std * torch.randn(cfg.K, cfg.n))
         if cfg.readout == "modes":  # starts as the plain residual read-out
             self.modes = nn.Parameter(torch.zeros(cfg.m, cfg.K))
+        # the actuators' lag (ddk.input_lag): the coefficients a per control, None without one; not a tensor
+        # of the weights file (config.json's input_lag_s rebuilds it)
+        a = input_lag.coefficients(cfg.input_lag_s) if cfg.input_lag_s else None
+        self.input_lag: np.ndarray | None = a if a is not None and np.any(a > 0) else None
+
+    def lagged(self, controls: torch.Tensor) -> torch.Tensor:
+        """The model's inputs from normalised commands (B, H, n): the lagged commands w (`ddk.input_lag.lag`,
+        started settled at each row's first command), or the commands themselves without a lag."""
+        return controls if self.input_lag is None else input_lag.lag_torch(controls, self.input_lag)
 
     def lift(self, states: torch.Tensor, stride: int = 1) -> torch.Tensor:
         """Latent states of every stride-th step that has c frames: (B, T, m) -> (B, ceil((T - c + 1) / stride), K)."""
@@ -192,8 +201,8 @@ class KoopmanNet(nn.Module):
         return out
 
     def rollout(self, z0: torch.Tensor, controls: torch.Tensor, stepwise: bool = False) -> torch.Tensor:
-        """z_0 .. z_H from z0 (B, K) and normalised controls (B, H, n) -> (B, H + 1, K)."""
-        v = controls @ self.B.T  # (B, H, K)
+        """z_0 .. z_H from z0 (B, K) and normalised controls (B, H, n) (the commands: lagged here) -> (B, H + 1, K)."""
+        v = self.lagged(controls) @ self.B.T  # (B, H, K)
         return self.operator.rollout_stepwise(z0, v) if stepwise else self.operator.rollout(z0, v)
 
     def forward(self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1) -> dict[str, torch.Tensor | int]:
@@ -210,6 +219,7 @@ class KoopmanNet(nn.Module):
         path is the one training took before.
         """
         scored = states.ndim == 4
+        controls = self.lagged(controls)
         frames = states if scored else states.unfold(1, self.cfg.c, 1).transpose(-1, -2)[:, ::stride]
         z_enc = self.lift_frames(frames)  # encoder on all scored states at once
         # The two-level real-arithmetic closed form (exact for every stride, stride 1 included).
@@ -374,7 +384,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         states, origin = self._frame(states)
         sn, un = self._inputs(states, controls)
         Am, Bm = self.net.subsystem()
-        s = rollout_stepwise(Am, sn[:, -1], un @ Bm.T)
+        s = rollout_stepwise(Am, sn[:, -1], self.net.lagged(un) @ Bm.T)
         return self._back(self.normalisation.denormalise_state(s.numpy()), origin)
 
     # -- what the MPC needs -------------------------------------------------
@@ -386,6 +396,11 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     @property
     def B(self) -> np.ndarray:
         return self.net.B.detach().numpy().copy()
+
+    @property
+    def input_lag(self) -> np.ndarray | None:
+        """The actuators' lag coefficients a (n,) (`ddk.input_lag`): A and B act on the lagged commands; None without one."""
+        return None if self.net.input_lag is None else self.net.input_lag.copy()
 
     @property
     def A_m(self) -> np.ndarray:
@@ -564,7 +579,8 @@ def load(directory: str | Path) -> KoopmanPredictor:
         if isinstance(mc, dict):
             # files from before read-outs: the paper's decoder; from before coupled dynamics: the paper's A
             # and from before kinematic poses: every state read from z
-            mc = {"readout": "paper", "state_dynamics": "diagonal", "pose": "latent", **mc}
+            # and from before the actuators' lag: the commands as the model's inputs
+            mc = {"readout": "paper", "state_dynamics": "diagonal", "pose": "latent", "input_lag_s": (), **mc}
         names = {f.name for f in dataclasses.fields(ModelConfig)}
         if not isinstance(mc, dict) or set(mc) - names:
             raise ValueError(f"unknown model keys {sorted(set(mc) - names) if isinstance(mc, dict) else mc!r}")

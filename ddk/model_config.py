@@ -38,7 +38,7 @@ POSES: tuple[str, ...] = get_args(Pose)
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
 # no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
-# follows model.state_dynamics, model.canonical_frame and model.pose; ddk_paper is the paper's DDK throughout.
+# follows model.state_dynamics, model.canonical_frame, model.pose and model.input_lag_s; ddk_paper is the paper's DDK throughout.
 VARIANTS: dict[str, Variant] = {
     "ddk": Variant(concat_state=True, operator="eigen"),
     "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
@@ -85,8 +85,17 @@ class ModelConfig:
     # velocities integrate to the logged pose, the latent where they do not. Training is the same for
     # all (the latent pose is trained as before); a model file without the key is "latent".
     pose: Pose = "auto"
+    # [s] per control (steering wheel, pedal), the time constant of a first-order lag between the logged
+    # command and what the car's actuator does (ddk.input_lag): the model's input is the lagged command.
+    # The default is the synthetic SUV's (steering 60 ms; drive 120 ms and brake 80 ms, one pedal lag
+    # between them): without it DDK-MPC's steering chattered (docs/2026-12-24-actuator-lag.md). () or 0:
+    # the command as is. Only `ddk` takes it (the comparison variants stay the paper's); a model file
+    # without the key has none.
+    input_lag_s: tuple[NonNegativeFloat, ...] = (0.06, 0.1)
 
     def __post_init__(self) -> None:
+        if self.input_lag_s and len(self.input_lag_s) != self.n:
+            raise ConfigError(f"model.input_lag_s: one time constant per control ({self.n}), got {list(self.input_lag_s)}")
         if self.K < self.m:
             raise ConfigError(f"model.K: must be at least m={self.m}, got {self.K}")
         if self.activation not in ACTIVATIONS:
@@ -106,6 +115,6 @@ def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
     variant = VARIANTS[kind]
     if variant.readout is not None and cfg.readout != variant.readout:
         cfg = dataclasses.replace(cfg, readout=variant.readout)
-    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose) != ("diagonal", False, "latent"):
-        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent")
+    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose, cfg.input_lag_s) != ("diagonal", False, "latent", ()):
+        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent", input_lag_s=())
     return cfg

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ddk.frames import to_vehicle_frame
+from ddk.input_lag import LagState, augment
 from ddk.mpc_problem import (
     QP,
     SOLVERS,
@@ -121,6 +122,11 @@ class DdkTracker:
 
     error_profile (0 = off): the weight of an `ErrorProfile`, the model's recent i-step errors
     added to its i-step predictions.
+
+    input_lag: the model's actuator lag coefficients a (n,) (`ddk.input_lag`; a model with
+    `model.input_lag_s`): its A, B act on the lagged commands, so the tracker plans on the model with
+    the lag's states appended to the latent (`input_lag.augment`), [z; w], w carried from the commands
+    it is told were applied (`step`'s u_prev; the first one taken as settled).
     """
 
     def __init__(
@@ -133,6 +139,7 @@ class DdkTracker:
         warm_start: bool = True,
         anchor: bool = False,
         error_profile: float = 0.0,
+        input_lag: np.ndarray | None = None,
     ) -> None:
         if model.encode is None:
             raise MpcConfigError(f"{type(self).__name__} needs a model with an encoder")
@@ -140,6 +147,17 @@ class DdkTracker:
             raise MpcConfigError(f"error_profile must lie in [0, 1], got {error_profile}")
         if normalisation.m != model.m or normalisation.n != model.n:
             raise MpcConfigError(f"normalisation has m = {normalisation.m}, n = {normalisation.n}; model has m = {model.m}, n = {model.n}")
+        self.lag: LagState | None = None
+        if input_lag is not None and np.any(np.asarray(input_lag) > 0):
+            if error_profile > 0:
+                raise MpcConfigError(
+                    "an error profile rolls the model out from past states, which a lagged model's past lag states do not give: error_profile 0 with an input lag"
+                )
+            a = np.asarray(input_lag, dtype=np.float64)
+            if a.shape != (model.n,) or np.any(a < 0) or np.any(a >= 1):
+                raise MpcConfigError(f"input_lag must be ({model.n},) coefficients in [0, 1), got {a.tolist()}")
+            self.lag = LagState(a)
+            model = _with_lag(model, self.lag)
         self.model, self.norm, self.anchor = model, normalisation, bool(anchor)
         self.solver = MpcSolver(MpcProblem(model, config), warm_start=warm_start)
         self.error_profile = ErrorProfile(model, normalisation, self.horizon, error_profile) if error_profile > 0 else None
@@ -155,9 +173,11 @@ class DdkTracker:
         """state (6,) and reference s_{k+1}..s_{k+Np} (N_p, 6) physical in one fixed frame; u_prev (n,) physical."""
         s_v, r_v = in_current_frame(state, reference)
         s_n = self.norm.normalise_state(s_v)
+        u_prev_n = self.norm.normalise_control(np.asarray(u_prev, dtype=np.float64))
+        if self.lag is not None:  # the actuators' state after u_prev, which the latent then carries
+            self.lag.apply(u_prev_n)
         z0 = np.asarray(_encode(self.model, s_n), dtype=np.float64)
         r_n = self.norm.normalise_state(r_v)
-        u_prev_n = self.norm.normalise_control(np.asarray(u_prev, dtype=np.float64))
         if self.error_profile is not None:
             r_n = r_n - self.error_profile.update(np.asarray(state, dtype=np.float64), np.asarray(u_prev, dtype=np.float64))
         plan = self.plan(z0, s_v, s_n, u_prev_n, r_n)
@@ -213,6 +233,37 @@ class ErrorProfile:
         a = self.weight
         self.profile = E if self.profile is None else a * E + (1 - a) * self.profile
         return self.profile
+
+
+def _with_lag(model: LatentModel, lag: LagState) -> LatentModel:
+    """`model` with the lag's states w (`lag`, which the tracker keeps current) appended to its latent:
+    A, B augmented (`input_lag.augment`), the encoding [z; w], the read-outs reading z alone."""
+    A2, B2, _ = augment(model.A, model.B, lag.a)
+    K, nL = model.K, len(lag.lagged)
+    encode, linearise = model.encode, model.linearise
+    assert encode is not None  # DdkTracker refuses a model without one
+
+    def encode_lagged(s_n: np.ndarray) -> np.ndarray:
+        if lag.w is None:
+            raise MpcConfigError("the lag's state is not known yet: apply a command first (DdkTracker.step does)")
+        return np.concatenate([np.asarray(encode(s_n), dtype=np.float64), lag.w])
+
+    def linearise_lagged(Z: np.ndarray, rows: slice) -> tuple[np.ndarray, np.ndarray]:
+        assert linearise is not None
+        S, J = linearise(np.ascontiguousarray(np.asarray(Z)[:, :K]), rows)
+        J = np.asarray(J, dtype=np.float64)
+        return S, np.concatenate([J, np.zeros((*J.shape[:2], nL))], axis=2)
+
+    C, d = model.output
+    return LatentModel(
+        A=A2,
+        B=B2,
+        m=model.m,
+        encode=encode_lagged,
+        C=np.hstack([C, np.zeros((model.m, nL))]),
+        d=d,
+        linearise=None if linearise is None else linearise_lagged,
+    )
 
 
 def _encode(model: LatentModel, s_n: np.ndarray) -> np.ndarray:

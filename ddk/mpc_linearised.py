@@ -81,10 +81,11 @@ class LinearisedTracker(DdkTracker):
         warm_start: bool = True,
         anchor: bool = False,
         error_profile: float = 0.0,
+        input_lag: np.ndarray | None = None,
     ) -> None:
         if model.linearise is None:
             raise MpcConfigError("LinearisedTracker needs a model with a read-out to linearise (LatentModel.linearise)")
-        super().__init__(model, normalisation, config, u_phys_min, u_phys_max, warm_start, anchor, error_profile)
+        super().__init__(model, normalisation, config, u_phys_min, u_phys_max, warm_start, anchor, error_profile, input_lag)
         self.nominal = nominal or Nominal()
         self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory
 
@@ -183,6 +184,7 @@ class KinematicTracker(DdkTracker):
         anchor: bool = False,
         error_profile: float = 0.0,
         linearise_velocities: bool = False,
+        input_lag: np.ndarray | None = None,
     ) -> None:
         if linearise_velocities and model.linearise is None:
             raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
@@ -190,7 +192,7 @@ class KinematicTracker(DdkTracker):
             raise MpcConfigError(f"KinematicTracker needs the states {STATE}, got {tuple(normalisation.state_names)}")
         if not dt > 0:
             raise MpcConfigError(f"dt must be positive, got {dt}")
-        super().__init__(model, normalisation, config, u_phys_min, u_phys_max, warm_start, anchor, error_profile)
+        super().__init__(model, normalisation, config, u_phys_min, u_phys_max, warm_start, anchor, error_profile, input_lag)
         self.nominal, self.dt = nominal or Nominal(), float(dt)
         self.observer = VelocityObserver(observer) if observer != 0 else None
         self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory

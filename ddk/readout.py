@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ddk.frames import to_vehicle_frame
+from ddk.input_lag import lag
 from ddk.mpc import fit_readout, relative_yaw
 from ddk.normalise import Normalisation
 from ddk.predictor import LatentLinearModel
@@ -55,6 +56,7 @@ def fit_latent_readout(
     A, B = np.asarray(model.A, dtype=np.float64), np.asarray(model.B, dtype=np.float64)
     m = norm.m
     Sn, Un = training_windows(norm, segments, horizon, windows, seed)
+    Un = _model_inputs(model, Un)
     z = np.asarray(model.encode(Sn[:, :1]), dtype=np.float64)  # (W, K)
     Z = [z]
     for i in range(horizon):
@@ -146,9 +148,17 @@ def refit_input_gain(
     Why: the learned B's steering response is 5-10x the car's too small (docs/2026-12-23-mpc-chatter.md);
     the model file is kept, the refit lives in the tracker like C_ls."""
     Sn, Un = training_windows(norm, segments, horizon, windows, seed)
+    Un = _model_inputs(model, Un)
     z0 = np.asarray(model.encode(Sn[:, :1]), dtype=np.float64)
     B_new, report = fit_input_gain(np.asarray(model.A), np.asarray(model.B), C, d, z0, Un, Sn, how)
     report["column_gains"] = dict(zip(norm.control_names, report["column_gains"]))
     for k in ("rmse_learned", "rmse_refit"):
         report[k] = dict(zip(norm.state_names, report[k]))
     return B_new, {"horizon": horizon, "windows": int(windows), **report}
+
+
+def _model_inputs(model: LatentLinearModel, Un: np.ndarray) -> np.ndarray:
+    """What the model's B multiplies for recorded commands Un (W, H, n): the lagged commands where the model
+    has an actuator lag (`KoopmanPredictor.input_lag`, each window settled at its first), else Un."""
+    a = getattr(model, "input_lag", None)
+    return Un if a is None else lag(Un, a)

@@ -258,6 +258,8 @@ def _source_files() -> ET.Element:
 
 def fmu_sources(predictor: KoopmanPredictor, model_identifier: str) -> FmuSources:
     """The generated sources and model description; the GUID is a hash of them, so the same model gives the same FMU."""
+    if predictor.input_lag is not None:
+        raise FmuBuildError("the model's inputs are lagged commands (model.input_lag_s): the FMU's step does not carry the lag's state")
     template = resources.files("ddk.export").joinpath("templates", TEMPLATE).read_text()
     draft = model_header(predictor, "") + template + model_description(predictor, model_identifier, "")
     guid = "{" + str(uuid.UUID(hashlib.sha256(draft.encode()).hexdigest()[:32])) + "}"

@@ -64,6 +64,8 @@ def fixed_qp(tracker: DdkTracker, model: KoopmanPredictor) -> dict[str, np.ndarr
         raise ValueError(
             f"{type(tracker).__name__} re-linearises its outputs every step: its QP is not fixed (export output paper, or least_squares with pose latent)"
         )
+    if tracker.lag is not None:
+        raise ValueError("the model's inputs are lagged commands (model.input_lag_s): the C step does not carry the lag's state")
     if tracker.error_profile is not None:
         raise ValueError("an error profile makes the reference depend on past states and rollouts: export with track.error_profile 0")
     if model.history != 1:

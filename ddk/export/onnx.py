@@ -122,6 +122,8 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
     """Write the model's one-step map (module docstring) to `out` as ONNX (opset 18); returns `out`."""
     import onnx
 
+    if model.input_lag is not None:
+        raise ValueError("the model's inputs are lagged commands (model.input_lag_s): the one-step map does not carry the lag's state")
     step = OneStep(model, dt).double().eval()
     cfg = model.config
     B = 2

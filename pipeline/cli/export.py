@@ -25,6 +25,11 @@ def _koopman(model: Path, command: str) -> KoopmanPredictor:
     loaded = load_models([model], command)[model.name]
     if not isinstance(loaded, KoopmanPredictor):
         raise ModelFileError(model, f"a {loaded.kind!r} model is not a Koopman model: only those export")
+    if loaded.input_lag is not None:
+        raise ModelFileError(
+            model,
+            f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which no export carries yet",
+        )
     return loaded
 
 

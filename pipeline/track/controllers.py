@@ -241,9 +241,12 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
     latent = LatentModel(A=np.asarray(model.A), B=B, m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
     cfg, (lo, hi), mpc = setup.cfg, setup.u_phys, setup.mpc(horizon)
     nominal = Nominal(along=cfg.readout_nominal, iterations=cfg.readout_iterations)
+    lag = getattr(model, "input_lag", None)  # the actuators' lag the model was trained with (model.input_lag_s)
     tracker: DdkTracker
     if output == "linearised" and not kinematic:
-        tracker = LinearisedTracker(latent, norm, mpc, nominal, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
+        tracker = LinearisedTracker(
+            latent, norm, mpc, nominal, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile, input_lag=lag
+        )
     elif kinematic:
         tracker = KinematicTracker(
             latent,
@@ -257,9 +260,10 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
             anchor=cfg.anchor,
             error_profile=cfg.error_profile,
             linearise_velocities=output == "linearised",
+            input_lag=lag,
         )
     else:  # the paper's C, or C_ls with the pose read from z
-        tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile)
+        tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile, input_lag=lag)
     return tracker
 
 

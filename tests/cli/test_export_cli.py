@@ -17,7 +17,15 @@ from tests.helpers.models import tiny_koopman
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tiny_koopman(tmp_path_factory.mktemp("m") / "ddk")
+    return tiny_koopman(tmp_path_factory.mktemp("m") / "ddk", input_lag_s=())  # the exports carry no actuator lag
+
+
+@pytest.mark.parametrize("fmt", ["onnx", "fmu"])
+def test_export_of_a_model_with_an_actuator_lag_is_refused_in_one_line(tmp_path: Path, fmt: str) -> None:
+    lagged = tiny_koopman(tmp_path / "lagged", input_lag_s=(0.06, 0.1))
+    res = ddk("export", fmt, "--model", lagged, "--out", tmp_path / f"ddk.{fmt}")
+    clean_error(res, lagged, f"export {fmt}", "lagged commands (model.input_lag_s [0.06, 0.1]), which no export carries yet")
+    assert not (tmp_path / f"ddk.{fmt}").exists()
 
 
 def test_export_onnx_writes_a_graph_onnxruntime_runs(model: Path, tmp_path: Path) -> None:

@@ -84,7 +84,7 @@ def perturbed_model(directory: Path, kind: str, seed: int = 1, **config: object)
     import torch
 
     torch.manual_seed(seed)
-    cfg = ModelConfig(**{"K": 8, "encoder_hidden": (8,), "decoder_hidden": (8, 8), **config})  # type: ignore[arg-type]
+    cfg = ModelConfig(**{"K": 8, "encoder_hidden": (8,), "decoder_hidden": (8, 8), "input_lag_s": (), **config})  # type: ignore[arg-type]
     net = KoopmanNet(cfg, kind=kind)
     with torch.no_grad():
         for p in net.parameters():
@@ -104,7 +104,7 @@ def perturbed_model(directory: Path, kind: str, seed: int = 1, **config: object)
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     folder = tmp_path_factory.mktemp("fmu")
-    model = tiny_koopman(folder / "model")
+    model = tiny_koopman(folder / "model", input_lag_s=())
     return model, export_fmu(model, folder / "ddk.fmu")
 
 
@@ -237,7 +237,7 @@ def test_a_model_with_a_non_finite_weight_is_refused_naming_its_folder(tmp_path:
 
     model = tmp_path / "model"
     torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic"), kind="ddk")
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic", input_lag_s=()), kind="ddk")
     with torch.no_grad():
         net.B[0, 0] = float("nan")  # what a diverged training leaves
     save(net, Normalisation(tuple(STATE), CONTROLS, np.zeros(6), np.ones(6), np.zeros(2), np.ones(2)), model)

@@ -31,7 +31,9 @@ NORM = Normalisation(
     control_scale=np.array([3.0, 0.9]),
 )
 # The initialisation and decoder these tests were written for (not the shipped params.yaml's).
-SPREAD_INIT: dict[str, Any] = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent")
+SPREAD_INIT: dict[str, Any] = dict(
+    init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent", input_lag_s=()
+)
 SMALL = ModelConfig(K=10, c=2, encoder_hidden=(16,), decoder_hidden=(16, 16), **SPREAD_INIT)
 
 

@@ -78,7 +78,7 @@ def test_state_block_is_the_linearisation_in_normalised_units() -> None:
 
 def test_started_state_block_is_what_the_net_rolls_the_state_with() -> None:
     torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2), "ddk")
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2, input_lag_s=()), "ddk")
     block = state_block(_bicycle(), _norm())
     net.start_state_block(block.A, block.B)
     A_m, B_m = net.subsystem()
@@ -150,7 +150,7 @@ def test_a_bad_physics_model_file_is_named(tmp_path: Path) -> None:
 def test_the_pull_is_the_squared_distance_of_the_state_block_from_its_start() -> None:
     from ddk.train import state_pull
 
-    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2), "ddk")
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2, input_lag_s=()), "ddk")
     block = state_block(_bicycle(), _norm())
     net.start_state_block(block.A, block.B)
     pull = state_pull(net, (block.A, block.B), 3.0)
@@ -167,7 +167,7 @@ def test_free_rows_keep_the_fresh_nets_start_and_are_not_pulled() -> None:
     from ddk.train import state_pull
 
     torch.manual_seed(0)
-    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2), "ddk")
+    net = KoopmanNet(ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), m=6, n=2, input_lag_s=()), "ddk")
     fresh_A, fresh_B = (t.detach().numpy().copy() for t in net.subsystem())
     start = velocity_rows(state_block(_bicycle(), _norm()))
     net.start_state_block(*start)

@@ -46,7 +46,8 @@ PAPER_LOOP = dict(
     alpha_r=1.0,
     horizon_gamma=0.0,
 )
-SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent")
+# the configuration these tests were written for: no actuator lag (their oracles are lag-free linear systems)
+SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent", input_lag_s=())
 
 
 def train_config(**kw) -> TrainConfig:

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
 
-def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0, pose_weights: np.ndarray | None = None) -> Path:
+def tiny_koopman(
+    directory: Path, kind: str = "ddk", seed: int = 0, pose_weights: np.ndarray | None = None, input_lag_s: tuple[float, ...] | None = None
+) -> Path:
     """An untrained Koopman model of variant `kind` (ddk, ddk_paper, wddk, deepedmd, lran) saved by ddk.model.save;
-    pose kinematic, or with `pose_weights` pose auto with that per-step read-out (ddk.pose_readout)."""
+    pose kinematic, or with `pose_weights` pose auto with that per-step read-out (ddk.pose_readout); the actuators'
+    lag model.input_lag_s's default unless `input_lag_s` is given (() = none)."""
     import torch
 
     from ddk.model import KoopmanNet, ModelConfig, save
@@ -19,6 +23,8 @@ def tiny_koopman(directory: Path, kind: str = "ddk", seed: int = 0, pose_weights
 
     torch.manual_seed(seed)
     cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic" if pose_weights is None else "auto")
+    if input_lag_s is not None:
+        cfg = dataclasses.replace(cfg, input_lag_s=tuple(input_lag_s))
     norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     with writer(Path(directory), "train") as w:
         save(KoopmanNet(cfg, kind=kind), norm, w.path, pose_weights=pose_weights)

@@ -63,7 +63,7 @@ def _recorded(tracker: DdkTracker, steps: int = 40) -> tuple[np.ndarray, np.ndar
 
 
 def test_the_file_round_trips_and_refuses_damage(tmp_path: Path) -> None:
-    model = load(tiny_koopman(tmp_path / "m"))
+    model = load(tiny_koopman(tmp_path / "m", input_lag_s=()))
     arrays = fixed_qp(_tracker(model, False, True), model)
     path = write_mpc(arrays, tmp_path / "mpc.bin")
     back = read_mpc(path)
@@ -74,7 +74,7 @@ def test_the_file_round_trips_and_refuses_damage(tmp_path: Path) -> None:
 
 
 def test_a_relinearising_tracker_is_refused(tmp_path: Path) -> None:
-    model = load(tiny_koopman(tmp_path / "m"))
+    model = load(tiny_koopman(tmp_path / "m", input_lag_s=()))
     base = _tracker(model, False, True)
     kin = KinematicTracker(base.model, model.normalisation, base.solver.problem.config, Nominal(), dt=0.02)
     with pytest.raises(ValueError, match="not fixed"):
@@ -107,7 +107,7 @@ def mpc_step(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.parametrize(("anchor", "least_squares"), [(False, True), (True, True), (False, False)])
 def test_the_c_step_reproduces_the_python_first_moves(tmp_path: Path, mpc_step: Path, anchor: bool, least_squares: bool) -> None:
-    model = load(tiny_koopman(tmp_path / "m"))
+    model = load(tiny_koopman(tmp_path / "m", input_lag_s=()))
     tracker = _tracker(model, anchor, least_squares)
     path = export_mpc(tracker, model, tmp_path / "mpc.bin")
     lines, moves = _recorded(_tracker(model, anchor, least_squares))

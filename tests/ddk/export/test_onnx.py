@@ -70,7 +70,7 @@ def _onnx_rollout(path: Path, hist: np.ndarray, controls: np.ndarray, K: int) ->
 
 @pytest.mark.parametrize("which", ["ddk_kinematic", "paper_canonical_latent_pose"])
 def test_500_step_rollout_equals_the_python_predictor(tmp_path: Path, which: str) -> None:
-    model = load(tiny_koopman(tmp_path / "m")) if which == "ddk_kinematic" else _canonical_paper(tmp_path / "m")
+    model = load(tiny_koopman(tmp_path / "m", input_lag_s=())) if which == "ddk_kinematic" else _canonical_paper(tmp_path / "m")
     path = export_onnx(model, tmp_path / "ddk.onnx")
     hist, controls = _windows(model.history)
     want = model.predict(hist, controls)  # (W, 501, 6)
@@ -85,7 +85,7 @@ def test_500_step_rollout_equals_the_python_predictor(tmp_path: Path, which: str
 def test_the_graph_names_its_inputs_outputs_and_channels(tmp_path: Path) -> None:
     import onnx
 
-    model = load(tiny_koopman(tmp_path / "m"))
+    model = load(tiny_koopman(tmp_path / "m", input_lag_s=()))
     proto = onnx.load(str(export_onnx(model, tmp_path / "ddk.onnx")))
     assert [i.name for i in proto.graph.input] == list(INPUTS)
     assert [o.name for o in proto.graph.output] == list(OUTPUTS)
@@ -102,7 +102,7 @@ def test_a_per_step_pose_model_exports_the_read_out_its_weights_lean_to(tmp_path
     import onnx
 
     w = np.r_[1.0, np.full(500, 0.8 if lean == "kinematic" else 0.2)]
-    model = load(tiny_koopman(tmp_path / "m", pose_weights=w))
+    model = load(tiny_koopman(tmp_path / "m", pose_weights=w, input_lag_s=()))
     path = export_onnx(model, tmp_path / "ddk.onnx")
     assert {p.key: p.value for p in onnx.load(str(path)).metadata_props}["ddk.pose"] == lean
     hist, controls = _windows(model.history)
