@@ -184,6 +184,7 @@ class ModelSummary:
     train_minutes: float | None = None
     train_windows: int | None = None
     physics_start: Mapping[str, Any] | None = None
+    input_lag_s: tuple[float, ...] = ()  # a Koopman model's actuator lag per control (model.input_lag_s); () none
 
 
 def _count(v: Any) -> int:
@@ -234,6 +235,7 @@ def model_summary(directory: str | Path) -> ModelSummary:
         train_minutes=tr.train_minutes,
         train_windows=tr.train_windows,
         physics_start=tr.physics_start,
+        input_lag_s=tuple(float(t) for t in (cfg.model or {}).get("input_lag_s") or ()),
     )
 
 

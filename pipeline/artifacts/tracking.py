@@ -59,12 +59,20 @@ class TableRow(Record):
     solve_ms: TimeStats | None = None
 
 
+class NoiseFloor(Record):
+    references: dict[str, dict[str, float]]
+    mean: dict[str, float]
+
+
 class Tracking(Record):
     plant: dict[str, Any] | None = None  # what was driven: {kind: suv | identified, name, ...}; None: the synthetic SUV
     references: list[str]
     runs: dict[str, dict[str, dict[str, RunMetrics]]]
     table_ix: list[TableRow]
     readout: list[dict[str, Any]] = []
+    # the references' own noise as a floor under each column (pipeline.track.noise): "references" per reference,
+    # "mean" their mean (what Table IX's mean rows compare with); None in metrics written before it
+    noise_floor: NoiseFloor | None = None
     skipped: str | None = None  # why no closed loop ran (no identified plant: the data do not identify the car); runs are then empty
 
 
@@ -109,13 +117,21 @@ def table_ix(runs: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]) 
 
 
 def tracking_dict(
-    references: list[str], runs: Mapping[str, Any], readout: list[dict[str, Any]], plant: Mapping[str, Any] | None = None
+    references: list[str],
+    runs: Mapping[str, Any],
+    readout: list[dict[str, Any]],
+    plant: Mapping[str, Any] | None = None,
+    noise: Mapping[str, Mapping[str, float]] | None = None,
 ) -> dict[str, Any]:
-    """metrics.json's content: the runs, and Table IX computed from them (once, here)."""
+    """metrics.json's content: the runs, and Table IX computed from them (once, here); `noise`: each reference's
+    noise floor per column (pipeline.track.noise), stored with their mean."""
     stored = {n: {h: {r: run_dict(m) for r, m in by_r.items()} for h, by_r in by_h.items()} for n, by_h in runs.items()}
     out: dict[str, Any] = {"references": list(references), "runs": stored, "table_ix": table_ix(stored), "readout": list(readout)}
     if plant is not None:
         out["plant"] = dict(plant)
+    if noise:
+        per = {r: {c: float(noise[r][c]) for c in COLUMNS} for r in references}
+        out["noise_floor"] = {"references": per, "mean": {c: float(np.mean([per[r][c] for r in references])) for c in COLUMNS}}
     return out
 
 

@@ -103,6 +103,9 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             rmse = i.pose_choice.position_rmse_m
             why = f"position RMSE {rmse['latent']:.3g} m against kinematic {rmse['kinematic']:.3g} m" if rmse else (i.pose_choice.reason or "")
             notes.append(f"pose read from z, chosen on the validation windows ({esc(why)})")
+        if any(t > 0 for t in i.input_lag_s):
+            lags = ", ".join(f"{t * 1e3:.0f} ms" for t in i.input_lag_s)
+            notes.append(f"inputs: the commands through the actuators' first-order lags ({lags}; model.input_lag_s)")
         if i.train_minutes is not None:
             ps = i.physics_start or {}
             start = "; state block started at the fitted bicycle's linearisation" if ps.get("used") else ""

@@ -289,11 +289,34 @@ def track_section(tracking: Tracking) -> str:
     )
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
-    return text + "\n\n" + table_ix(rows)
+    return text + "\n\n" + table_ix(rows) + noise_floor_section(tracking)
 
 
-def exports_section(model_dir: str = "models/ddk") -> str:
-    """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export)."""
+def noise_floor_section(tracking: Tracking) -> str:
+    """The references' own noise under each column (pipeline.track.noise): what a car driving the true trajectory
+    exactly would score; '' for metrics written before it."""
+    floor = tracking.noise_floor
+    if floor is None:
+        return ""
+    rows = [[esc(name), *(f"{floor.references[name][c]:.4f}" for c in COLUMNS)] for name in tracking.references if name in floor.references]
+    rows.append(["**mean** (Table IX's mean rows)", *(f"**{floor.mean[c]:.4f}**" for c in COLUMNS)])
+    return (
+        "\n\nThe references' own measurement noise sets a floor under the mean errors: a car that drove the true trajectory "
+        "exactly would score this much against them (estimated from each reference alone: the residual of a 0.5 s cubic "
+        "Savitzky-Golay fit, pipeline/track/noise.py; a reference driven on the plant has almost none).\n\n"
+        + markdown_table(["reference", *TRACK_HEADERS], rows)
+    )
+
+
+def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = ()) -> str:
+    """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export); none for a model
+    trained on the actuators' lag (`input_lag_s`), which no export carries yet."""
+    if any(t > 0 for t in input_lag_s):
+        return (
+            "## Use the model elsewhere\n\n"
+            f"This run's DDK takes its commands through the actuators' lag (model.input_lag_s {list(input_lag_s)}), which no "
+            "export (ONNX, FMU, the C DDK-MPC) carries yet: `ddk export` refuses it. A model trained with `model.input_lag_s: []` exports.\n"
+        )
     rows = [
         ["ONNX one-step map", f"`ddk export onnx --model {model_dir} --out ddk.onnx`", "onnxruntime, any ONNX runtime; SI in and out"],
         ["FMU (FMI co-simulation, 20 ms)", f"`ddk export fmu --model {model_dir} --out ddk.fmu`", "Simulink, CarMaker, Dymola, OpenModelica, fmpy"],

@@ -20,6 +20,7 @@ from pipeline.artifacts import tracking
 from pipeline.channels import DT
 from pipeline.track.car import TrackedCar, suv_car
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Built, Controller, Setup, TrackConfig, ddk_controller
+from pipeline.track.noise import noise_floor
 from pipeline.track.references import Reference
 from pipeline.track.smoothness import smoothness
 from pipeline.workers import process_pool
@@ -159,7 +160,8 @@ def run_track(
         metrics.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = m
         traces.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = (trace, errs)
     readout = setup.fitted_readouts()
-    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe()), traces
+    noise = {r.name: noise_floor(r.states, DT) for r in references}  # what no controller can track: the references' own noise
+    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise), traces
 
 
 @dataclass(frozen=True)

@@ -781,3 +781,23 @@ def test_the_models_table_says_how_much_data_ddk_saw_and_where_it_started() -> N
     rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
     assert "trained on 2.4 min of data, 5,635 windows; state block started at the fitted bicycle's linearisation" in rows["ddk"]
     assert "trained on 62.0 min of data, 180,000 windows" in rows["other"] and "fitted bicycle" not in rows["other"]
+
+
+def test_a_lagged_ddk_is_named_so_and_its_exports_are_said_to_be_refused(tmp_path: Path) -> None:
+    from pipeline.artifacts.models import ModelSummary, model_summary
+    from pipeline.report.models import models_table
+    from pipeline.report.sections import exports_section
+    from tests.helpers.models import tiny_koopman
+
+    # what the model folder records is what the summary carries
+    assert model_summary(tiny_koopman(tmp_path / "lagged", input_lag_s=(0.06, 0.1))).input_lag_s == (0.06, 0.1)
+    assert model_summary(tiny_koopman(tmp_path / "plain", input_lag_s=())).input_lag_s == ()
+    base = ModelSummary("ddk", "ddk", 16, 10, 1.0, 150, 7500, None, "epochs", 150, 0.1, None)
+    md = models_table({"ddk": dataclasses.replace(base, input_lag_s=(0.06, 0.1)), "other": base}, {}, ["ddk", "other"])
+    rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
+    assert "the commands through the actuators' first-order lags (60 ms, 100 ms; model.input_lag_s)" in rows["ddk"]
+    assert "actuators'" not in rows["other"]
+    refused = exports_section(input_lag_s=(0.06, 0.1))
+    assert "`ddk export` refuses it" in refused and "--out ddk.onnx" not in refused
+    offered = exports_section(input_lag_s=(0.0, 0.0))
+    assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in offered

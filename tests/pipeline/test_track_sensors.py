@@ -121,7 +121,8 @@ TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references":
 # touches no sensor code: since then a regression pin of that commit's sensors-off output, not an independent oracle.
 # Its values, not its bytes, since a CPU with AVX-512 gave other last bits (numpy's SIMD math differs by an ulp between
 # CPUs, and the closed loop carries it): the file was written from 4cd5c79's output on such a CPU, and every float is
-# compared to 1e-6 relative.
+# compared to 1e-6 relative. Its noise_floor entry came with the references' noise floor (pipeline/track/noise.py),
+# rewritten from that commit's output after checking the rest still equal to the file before.
 TODAY = Path(__file__).parent.parent / "fixtures" / "track" / "sensors_off_metrics.json"
 
 

@@ -1,0 +1,49 @@
+"""How much of a tracking error a reference's own measurement noise makes: a floor per Table IX column.
+
+A test window's reference is a logged drive, and its states carry the INS's and the ESC's noise, which no
+car follows: a car that drove the true trajectory exactly would still score the noise's mean |.| against
+the reference (docs/2026-12-24-tracking-cells.md: on the default run the two test windows alone put mean
+v_y at 0.0085 m/s, the paper's DDK-MPC row 0.009). A real recording has no truth, so the floor is estimated
+from the reference alone: the residual of a Savitzky-Golay smoothing (cubic over 0.5 s, far slower than
+the 50 Hz noise and faster than the manoeuvres), whose white-noise part has variance sigma^2 (1 - h0) in the
+interior (h0 the filter's centre weight: the fit is a projection), so
+
+    floor_c = mean |e_c| / sqrt(1 - h0)        (vx, vy, yaw rate, yaw; interior samples only)
+    floor_p2p = mean |(e_x, e_y)| / sqrt(1 - h0),   floor_lateral = mean over x, y of mean |e| / sqrt(1 - h0)
+
+(the lateral error is one component of a 2-D noise, P2P its length). A manoeuvre faster than the window
+leaks into e and raises the estimate; a reference driven on the plant (the hand-made course) has no noise
+and a floor near 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import savgol_coeffs, savgol_filter
+
+from pipeline.artifacts.tracking import COLUMNS
+
+WINDOW_S = 0.5
+ORDER = 3
+
+
+def noise_floor(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, float]:
+    """The floor of each Table IX column (COLUMNS) for a reference's states (T, 6) (x, y, yaw, vx, vy, yaw
+    rate) one dt apart; every column 0 for a reference shorter than two windows."""
+    s = np.asarray(states, dtype=np.float64)
+    n = int(round(window_s / dt)) | 1  # an odd number of samples
+    if s.ndim != 2 or s.shape[1] != 6 or len(s) < 2 * n:
+        return dict.fromkeys(COLUMNS, 0.0)
+    s = s.copy()
+    s[:, 2] = np.unwrap(s[:, 2])
+    e = (s - savgol_filter(s, n, order, axis=0))[n // 2 : len(s) - n // 2]  # the interior: the edges fit otherwise
+    scale = 1.0 / np.sqrt(1.0 - savgol_coeffs(n, order)[n // 2])
+    a = np.abs(e) * scale
+    return {
+        "p2p": float(np.mean(np.hypot(e[:, 0], e[:, 1])) * scale),
+        "lateral": float(np.mean(a[:, :2])),
+        "yaw": float(np.mean(a[:, 2])),
+        "vx": float(np.mean(a[:, 3])),
+        "vy": float(np.mean(a[:, 4])),
+        "yaw_rate": float(np.mean(a[:, 5])),
+    }

@@ -1,0 +1,55 @@
+"""The references' noise floor (pipeline.track.noise): what a car on the true trajectory would score against them.
+
+Oracles: noise drawn here and added to a smooth drive (its own mean |.| and, for P2P, its 2-D length), and a
+course driven on the plant itself (no noise: a floor near zero).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.artifacts.results import validate
+from pipeline.artifacts.tracking import COLUMNS, Tracking, tracking_dict
+from pipeline.report.sections import track_section
+from pipeline.track.noise import noise_floor
+from pipeline.track.references import hand_made_course
+
+DT = 0.02
+SIGMA = np.array([0.02, 0.02, 0.001, 0.02, 0.02, 0.0017])  # the production recording's INS / ESC noise
+
+
+def _smooth_drive(seconds: float = 10.0) -> np.ndarray:
+    t = np.arange(0.0, seconds, DT)
+    return np.column_stack(
+        [10 * t, 2 * np.sin(0.3 * t), 0.2 * np.sin(0.5 * t), 10 + np.sin(0.7 * t), 0.1 * np.sin(1.1 * t), 0.2 * np.sin(0.9 * t)]
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_floor_is_the_drawn_noises_mean_magnitude(seed: int) -> None:
+    drive = _smooth_drive()
+    noise = np.random.default_rng(seed).normal(size=drive.shape) * SIGMA
+    f = noise_floor(drive + noise, DT)
+    want = dict(zip(("yaw", "vx", "vy", "yaw_rate"), np.abs(noise[:, 2:]).mean(axis=0), strict=True))
+    want["p2p"] = float(np.hypot(noise[:, 0], noise[:, 1]).mean())
+    want["lateral"] = float(np.abs(noise[:, :2]).mean())
+    for c in COLUMNS:
+        assert f[c] == pytest.approx(want[c], rel=0.08), c
+
+
+def test_a_course_driven_on_the_plant_has_almost_no_floor_and_a_short_one_none() -> None:
+    f = noise_floor(hand_made_course().states, DT)
+    assert f["p2p"] < 0.002 and f["vy"] < 0.002 and f["yaw_rate"] < 0.001
+    assert noise_floor(_smooth_drive(0.9), DT) == dict.fromkeys(COLUMNS, 0.0)  # shorter than two windows
+
+
+def test_the_metrics_keep_each_references_floor_and_their_mean_and_the_report_shows_them() -> None:
+    run = {"mean": dict.fromkeys(COLUMNS, 0.02), "max": dict.fromkeys(COLUMNS, 0.1), "steps": 10, "completed": True, "fallbacks": {}}
+    noise = {"a": dict.fromkeys(COLUMNS, 0.01), "b": dict.fromkeys(COLUMNS, 0.004)}
+    d = tracking_dict(["a", "b"], {"ltv": {"30|30": {"a": run, "b": run}}}, [], noise=noise)
+    assert d["noise_floor"]["mean"] == pytest.approx(dict.fromkeys(COLUMNS, 0.007))
+    text = track_section(validate(Tracking, d, "metrics.json"))
+    assert "a car that drove the true trajectory exactly would score this much" in text
+    assert "| **mean** (Table IX's mean rows) | **0.0070** |" in text
+    assert "noise_floor" not in tracking_dict(["a"], {"ltv": {"30|30": {"a": run}}}, [])  # none given, none stored
