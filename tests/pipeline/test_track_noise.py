@@ -21,9 +21,7 @@ SIGMA = np.array([0.02, 0.02, 0.001, 0.02, 0.02, 0.0017])  # the production reco
 
 def _smooth_drive(seconds: float = 10.0) -> np.ndarray:
     t = np.arange(0.0, seconds, DT)
-    return np.column_stack(
-        [10 * t, 2 * np.sin(0.3 * t), 0.2 * np.sin(0.5 * t), 10 + np.sin(0.7 * t), 0.1 * np.sin(1.1 * t), 0.2 * np.sin(0.9 * t)]
-    )
+    return np.column_stack([10 * t, 2 * np.sin(0.3 * t), 0.2 * np.sin(0.5 * t), 10 + np.sin(0.7 * t), 0.1 * np.sin(1.1 * t), 0.2 * np.sin(0.9 * t)])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
