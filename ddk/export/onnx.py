@@ -16,6 +16,11 @@ precision `KoopmanPredictor` computes in):
              state_next  (B, 6)  s_{k+1}: the read-out of z_{k+1}; with pose kinematic its velocities,
                                  the pose integrated from s_k (trapezoidal, ddk.kinematics)
 
+A model trained on the actuators' lag (`model.input_lag_s`, ddk.input_lag) carries the lag's state in the
+latent too: `latent` is then (B, K + n), [z; w] with w the lagged commands (normalised), latent_0 = [z_0; u]
+with u the `control` of that call (the actuators settled at it: pass the first command, as `predict` starts),
+latent_next = [A z_k + B w_{k+1}; w_{k+1}], w_{k+1} = a w_k + (1 - a) u_k (metadata ddk.input_lag: a).
+
 A model whose pose read-out is chosen per horizon step (model.pose auto, ddk.pose_readout) is exported
 with one read-out, `ddk.pose_readout.exported_pose` (metadata ddk.pose names it): a step map feeds its
 own pose back and cannot carry the per-step blend.
@@ -32,6 +37,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -54,6 +60,7 @@ class OneStep(nn.Module):
     u_center: torch.Tensor
     u_scale: torch.Tensor
     half_dt: torch.Tensor
+    lag: torch.Tensor
 
     def __init__(self, model: KoopmanPredictor, dt: float = DT) -> None:
         super().__init__()
@@ -67,6 +74,10 @@ class OneStep(nn.Module):
             A = model.net.operator.matrix().double()
         self.register_buffer("At", A.T.contiguous())
         self.register_buffer("Bt", model.net.B.detach().double().T.contiguous())
+        # the actuators' lag a per control (ddk.input_lag); None: the latent is z alone
+        self.lagged = model.input_lag is not None
+        self.register_buffer("lag", torch.as_tensor(model.input_lag if model.input_lag is not None else np.zeros(cfg.n), dtype=torch.float64))
+        self.K = cfg.K
         for name, value in (
             ("s_center", norm.state_center),
             ("s_scale", norm.state_scale),
@@ -99,8 +110,15 @@ class OneStep(nn.Module):
         frames = self._to_frame(history, origin) if self.canonical else history
         z0 = self.net.lift_frames((frames - self.s_center) / self.s_scale)  # (B, K)
         s0 = self._read(z0)
-        z1 = latent @ self.At + ((control - self.u_center) / self.u_scale) @ self.Bt
-        s1 = self._read(z1)
+        u = (control - self.u_center) / self.u_scale
+        if self.lagged:  # latent = [z; w]: the lag's state rides along (module docstring)
+            w1 = self.lag * latent[:, self.K :] + (1.0 - self.lag) * u
+            z1 = latent[:, : self.K] @ self.At + w1 @ self.Bt
+            s1 = self._read(z1)
+            z0, z1 = torch.cat([z0, u], dim=1), torch.cat([z1, w1], dim=1)
+        else:
+            z1 = latent @ self.At + u @ self.Bt
+            s1 = self._read(z1)
         if self.canonical:
             s0, s1 = self._from_frame(s0, origin), self._from_frame(s1, origin)
         if self.kinematic:
@@ -122,14 +140,13 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
     """Write the model's one-step map (module docstring) to `out` as ONNX (opset 18); returns `out`."""
     import onnx
 
-    if model.input_lag is not None:
-        raise ValueError("the model's inputs are lagged commands (model.input_lag_s): the one-step map does not carry the lag's state")
     step = OneStep(model, dt).double().eval()
     cfg = model.config
     B = 2
+    latent = cfg.K + (cfg.n if step.lagged else 0)
     example = (
         torch.zeros(B, cfg.c, cfg.m, dtype=torch.float64),
-        torch.zeros(B, cfg.K, dtype=torch.float64),
+        torch.zeros(B, latent, dtype=torch.float64),
         torch.zeros(B, cfg.m, dtype=torch.float64),
         torch.zeros(B, cfg.n, dtype=torch.float64),
     )
@@ -158,10 +175,12 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
         "ddk.controls": json.dumps(list(norm.control_names)),
         "ddk.dt": repr(float(dt)),
         "ddk.history": str(cfg.c),
-        "ddk.latent": str(cfg.K),
+        "ddk.latent": str(latent),
         "ddk.pose": model.step_pose,
         "ddk.canonical_frame": json.dumps(bool(cfg.canonical_frame)),
     }
+    if step.lagged:
+        meta["ddk.input_lag"] = json.dumps([float(a) for a in step.lag])
     for k, v in meta.items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = k, v

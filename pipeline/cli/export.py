@@ -18,17 +18,17 @@ app.add_typer(export_app, name="export")
 ModelOption = Annotated[Path, typer.Option("--model", help="The trained Koopman model directory (e.g. models/ddk).")]
 
 
-def _koopman(model: Path, command: str) -> KoopmanPredictor:
+def _koopman(model: Path, command: str, lag: bool = False) -> KoopmanPredictor:
     from ddk.model import KoopmanPredictor
     from pipeline.errors import ModelFileError
 
     loaded = load_models([model], command)[model.name]
     if not isinstance(loaded, KoopmanPredictor):
         raise ModelFileError(model, f"a {loaded.kind!r} model is not a Koopman model: only those export")
-    if loaded.input_lag is not None:
+    if loaded.input_lag is not None and not lag:
         raise ModelFileError(
             model,
-            f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which no export carries yet",
+            f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which only the ONNX export carries yet",
         )
     return loaded
 
@@ -45,7 +45,7 @@ def onnx(
     """
     from ddk.export.onnx import export_onnx
 
-    loaded = _koopman(model, "export onnx")
+    loaded = _koopman(model, "export onnx", lag=True)  # the graph carries the actuators' lag in its latent
     if loaded.pose_weights is not None:
         console.print(f"the model's pose read-out is chosen per horizon step; the one-step map carries one: the {loaded.step_pose} pose")
     path = export_onnx(loaded, out)

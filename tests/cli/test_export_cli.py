@@ -20,12 +20,15 @@ def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_koopman(tmp_path_factory.mktemp("m") / "ddk", input_lag_s=())  # the exports carry no actuator lag
 
 
-@pytest.mark.parametrize("fmt", ["onnx", "fmu"])
-def test_export_of_a_model_with_an_actuator_lag_is_refused_in_one_line(tmp_path: Path, fmt: str) -> None:
+def test_a_model_with_an_actuator_lag_exports_to_onnx_and_the_fmu_refuses_it_in_one_line(tmp_path: Path) -> None:
     lagged = tiny_koopman(tmp_path / "lagged", input_lag_s=(0.06, 0.1))
-    res = ddk("export", fmt, "--model", lagged, "--out", tmp_path / f"ddk.{fmt}")
-    clean_error(res, lagged, f"export {fmt}", "lagged commands (model.input_lag_s [0.06, 0.1]), which no export carries yet")
-    assert not (tmp_path / f"ddk.{fmt}").exists()
+    res = ddk("export", "fmu", "--model", lagged, "--out", tmp_path / "ddk.fmu")
+    clean_error(res, lagged, "export fmu", "lagged commands (model.input_lag_s [0.06, 0.1]), which only the ONNX export carries yet")
+    assert not (tmp_path / "ddk.fmu").exists()
+    res = ddk("export", "onnx", "--model", lagged, "--out", tmp_path / "ddk.onnx")
+    assert res.code == 0, res.describe()
+    sess = ort.InferenceSession(str(tmp_path / "ddk.onnx"), providers=["CPUExecutionProvider"])
+    assert {i.name: i.shape[1] for i in sess.get_inputs()}["latent"] == 8 + 2  # K and the lag's state per control
 
 
 def test_export_onnx_writes_a_graph_onnxruntime_runs(model: Path, tmp_path: Path) -> None:

@@ -17,7 +17,6 @@ import torch
 
 from ddk.errors import ConfigError
 from ddk.export.fmu import FmuBuildError, fmu_sources
-from ddk.export.onnx import export_onnx
 from ddk.input_lag import LagState, augment, coefficients, lag
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig, MpcConfigError, in_current_frame
@@ -153,14 +152,12 @@ def test_a_lag_with_an_error_profile_is_refused() -> None:
         DdkTracker(model, NORM, MpcConfig(n_p=10, n_c=10), error_profile=0.5, input_lag=coefficients([0.06, 0.0]))
 
 
-def test_the_exports_refuse_a_lagged_model_rather_than_drop_its_lag() -> None:
+def test_the_fmu_refuses_a_lagged_model_rather_than_drop_its_lag() -> None:
     torch.manual_seed(0)
     cfg = dataclasses.replace(SMALL, c=1, input_lag_s=(0.06, 0.0))
     pr = KoopmanPredictor(KoopmanNet(cfg, "ddk"), NORM, {})
-    with pytest.raises(ValueError, match="lagged commands"):
-        export_onnx(pr, Path("unused.onnx"))
     with pytest.raises(FmuBuildError, match="lagged commands"):
-        fmu_sources(pr, "m")
+        fmu_sources(pr, "m")  # (the ONNX graph carries the lag: tests/ddk/export/test_onnx.py)
 
 
 def test_the_lag_state_starts_settled_and_follows_the_commands() -> None:

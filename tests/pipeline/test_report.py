@@ -797,7 +797,8 @@ def test_a_lagged_ddk_is_named_so_and_its_exports_are_said_to_be_refused(tmp_pat
     rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
     assert "the commands through the actuators' first-order lags (60 ms, 100 ms; model.input_lag_s)" in rows["ddk"]
     assert "actuators'" not in rows["other"]
-    refused = exports_section(input_lag_s=(0.06, 0.1))
-    assert "`ddk export` refuses it" in refused and "--out ddk.onnx" not in refused
+    lagged = exports_section(input_lag_s=(0.06, 0.1))
+    assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in lagged and "ddk export fmu" not in lagged
+    assert "the FMU and the C DDK-MPC do not yet, and `ddk export` refuses them" in lagged
     offered = exports_section(input_lag_s=(0.0, 0.0))
-    assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in offered
+    assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in offered and "`ddk export fmu --model models/ddk --out ddk.fmu`" in offered

@@ -58,9 +58,11 @@ def _canonical_paper(directory: Path) -> KoopmanPredictor:
 
 
 def _onnx_rollout(path: Path, hist: np.ndarray, controls: np.ndarray, K: int) -> np.ndarray:
+    """A rollout as the module docstring says: the first call with the first command (a lagged model's actuators
+    settle at it; the others ignore it there), then one call per step."""
     sess = ort.InferenceSession(str(path))
-    W, n = len(hist), controls.shape[2]
-    z, s = sess.run(["latent_0", "state_0"], {"history": hist, "latent": np.zeros((W, K)), "state": np.zeros((W, 6)), "control": np.zeros((W, n))})
+    W = len(hist)
+    z, s = sess.run(["latent_0", "state_0"], {"history": hist, "latent": np.zeros((W, K)), "state": np.zeros((W, 6)), "control": controls[:, 0]})
     out = [s]
     for k in range(controls.shape[1]):
         z, s = sess.run(["latent_next", "state_next"], {"history": hist, "latent": z, "state": s, "control": controls[:, k]})
@@ -68,13 +70,17 @@ def _onnx_rollout(path: Path, hist: np.ndarray, controls: np.ndarray, K: int) ->
     return np.stack(out, axis=1)
 
 
-@pytest.mark.parametrize("which", ["ddk_kinematic", "paper_canonical_latent_pose"])
+@pytest.mark.parametrize("which", ["ddk_kinematic", "ddk_actuator_lag", "paper_canonical_latent_pose"])
 def test_500_step_rollout_equals_the_python_predictor(tmp_path: Path, which: str) -> None:
-    model = load(tiny_koopman(tmp_path / "m", input_lag_s=())) if which == "ddk_kinematic" else _canonical_paper(tmp_path / "m")
+    if which == "paper_canonical_latent_pose":
+        model = _canonical_paper(tmp_path / "m")
+    else:
+        model = load(tiny_koopman(tmp_path / "m", input_lag_s=(0.06, 0.1) if which == "ddk_actuator_lag" else ()))
     path = export_onnx(model, tmp_path / "ddk.onnx")
     hist, controls = _windows(model.history)
     want = model.predict(hist, controls)  # (W, 501, 6)
-    got = _onnx_rollout(path, hist, controls, model.config.K)
+    # a lagged model's latent carries the lag's state, one entry per control
+    got = _onnx_rollout(path, hist, controls, model.config.K + (model.config.n if which == "ddk_actuator_lag" else 0))
     assert got.shape == want.shape
     # 1e-6 relative to each window's and channel's range of values (a relative error per entry is
     # undefined where the value crosses zero)
