@@ -110,7 +110,7 @@ def control_step(model_dir: str, episodes: str, params: str, N: int, steps: int)
     from pipeline.track import TrackConfig, load_test_references, load_training_segments
     from pipeline.track.car import suv_car
     from pipeline.track.controllers import Setup, ddk_controller
-    from pipeline.track.loop import run_closed_loop
+    from pipeline.track.loop import one_thread, run_closed_loop
     from pipeline.track.references import Reference
 
     cfg = build_section(TrackConfig, Path(params), "track")
@@ -120,7 +120,8 @@ def control_step(model_dir: str, episodes: str, params: str, N: int, steps: int)
     ref = Reference(refs[0].name, full[:steps], full[steps : steps + N])
     car = suv_car(cfg.dt_sim)
     ctl, fallbacks = ddk_controller(Setup(cfg, car, norm, net, load_training_segments(episodes)), N, ref)
-    tr = run_closed_loop(car.make_plant(), ctl, ref, N, fallbacks)
+    with one_thread():  # as the track stage runs every closed loop
+        tr = run_closed_loop(car.make_plant(), ctl, ref, N, fallbacks)
     step, solve = float(np.median(tr.step_time_s)), float(np.nanmedian(np.asarray(tr.solve_time_s)))
     return {"N": N, "reference": ref.name, "steps": len(tr.step_time_s), "step_ms": step * 1e3, "solve_ms": solve * 1e3}
 

@@ -6,8 +6,9 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -191,15 +192,29 @@ def _run_job(setup: Setup, job: _Job) -> tuple[dict, Trace, dict[str, np.ndarray
 _FORKED: tuple[Setup, list[_Job]] | None = None
 
 
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """BLAS and torch on one thread inside, restored after: a control step's matrices are small (tens to a few
+    hundred rows), and OpenBLAS's threads cost more than they share there (DDK-MPC's step at N = 40: 16 ms on two
+    threads against 1.05 ms on one, on this 2-core machine, `benchmarks/mpc.py`). Two workers on two cores with two
+    threads each would also fight for them."""
+    torch = sys.modules.get("torch")  # loaded with a DDK model; a run without one has no torch to limit
+    before = torch.get_num_threads() if torch is not None else None
+    with threadpool_limits(1):
+        if torch is not None:
+            torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if torch is not None and before is not None:
+                torch.set_num_threads(before)
+
+
 def _run_forked(index: int) -> tuple[dict, Trace, dict[str, np.ndarray]]:
     assert _FORKED is not None
-    # one thread per worker: two workers on two cores with two BLAS / torch threads each would fight for them
-    threadpool_limits(1)
-    torch = sys.modules.get("torch")  # loaded with a DDK model; a run without one has no torch to limit
-    if torch is not None:
-        torch.set_num_threads(1)
     setup, jobs = _FORKED
-    return _run_job(setup, jobs[index])
+    with one_thread():
+        return _run_job(setup, jobs[index])
 
 
 def _run_jobs(
@@ -210,10 +225,11 @@ def _run_jobs(
     workers = min(workers, len(jobs), os.cpu_count() or 1)
     if workers <= 1:
         results = []
-        for done, job in enumerate(jobs):
-            if progress:
-                progress(done, len(jobs), job.what)
-            results.append(_run_job(setup, job))
+        with one_thread():  # as each worker runs (below)
+            for done, job in enumerate(jobs):
+                if progress:
+                    progress(done, len(jobs), job.what)
+                results.append(_run_job(setup, job))
         return results
     global _FORKED
     _FORKED = (setup, jobs)

@@ -285,3 +285,18 @@ def test_runs_spread_over_worker_processes_drive_the_same_trajectories_as_in_pro
                 assert all(np.array_equal(errs2[k], v) for k, v in errs.items())
                 untimed = {k: v for k, v in m1["runs"][name][h][r].items() if k not in ("step_ms", "solve_ms")}
                 assert {k: v for k, v in m2["runs"][name][h][r].items() if k not in ("step_ms", "solve_ms")} == untimed
+
+
+def test_the_closed_loops_run_on_one_blas_and_torch_thread_and_give_the_threads_back() -> None:
+    import torch
+    from threadpoolctl import threadpool_info
+
+    from pipeline.track.loop import one_thread
+
+    before_torch = torch.get_num_threads()
+    before_blas = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    with one_thread():
+        assert torch.get_num_threads() == 1
+        assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
+    assert torch.get_num_threads() == before_torch
+    assert [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"] == before_blas
