@@ -170,6 +170,8 @@ def model_header(predictor: KoopmanPredictor, guid: str) -> str:
         _array("DDK_CONTROL_SCALE", norm.control_scale),
         _array("DDK_INIT_START", np.zeros(cfg.m)),  # the parameters' start values (modelDescription.xml says the same)
         _array("DDK_INPUT_START", np.zeros(cfg.n)),
+        # the actuators' lag coefficients a per control (ddk.input_lag; 0: the command as is)
+        _array("DDK_INPUT_LAG", predictor.input_lag if predictor.input_lag is not None else np.zeros(cfg.n)),
     ]
     if cfg.readout == "modes":
         body.append(_array("DDK_MODES", net.modes.detach().double().numpy()))  # (m, K)
@@ -258,8 +260,6 @@ def _source_files() -> ET.Element:
 
 def fmu_sources(predictor: KoopmanPredictor, model_identifier: str) -> FmuSources:
     """The generated sources and model description; the GUID is a hash of them, so the same model gives the same FMU."""
-    if predictor.input_lag is not None:
-        raise FmuBuildError("the model's inputs are lagged commands (model.input_lag_s): the FMU's step does not carry the lag's state")
     template = resources.files("ddk.export").joinpath("templates", TEMPLATE).read_text()
     draft = model_header(predictor, "") + template + model_description(predictor, model_identifier, "")
     guid = "{" + str(uuid.UUID(hashlib.sha256(draft.encode()).hexdigest()[:32])) + "}"

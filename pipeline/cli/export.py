@@ -28,7 +28,7 @@ def _koopman(model: Path, command: str, lag: bool = False) -> KoopmanPredictor:
     if loaded.input_lag is not None and not lag:
         raise ModelFileError(
             model,
-            f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which only the ONNX export carries yet",
+            f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which the ONNX graph and the FMU carry and the C DDK-MPC does not yet",
         )
     return loaded
 
@@ -64,7 +64,7 @@ def fmu(
     """
     from ddk.export.fmu import export_fmu
 
-    loaded = _koopman(model, "export fmu")  # a sealed folder of a Koopman model, checked as every stage checks it
+    loaded = _koopman(model, "export fmu", lag=True)  # a sealed folder of a Koopman model, checked as every stage checks it
     if loaded.pose_weights is not None:
         console.print(f"the model's pose read-out is chosen per horizon step; the FMU's step carries one: the {loaded.step_pose} pose")
     path = export_fmu(model, out)

@@ -310,7 +310,7 @@ def noise_floor_section(tracking: Tracking) -> str:
 
 def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = ()) -> str:
     """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export); for a model trained
-    on the actuators' lag (`input_lag_s`) only ONNX, which carries the lag's state in its latent."""
+    on the actuators' lag (`input_lag_s`) ONNX and the FMU, which carry the lag's state."""
     lagged = any(t > 0 for t in input_lag_s)
     rows = [
         ["ONNX one-step map", f"`ddk export onnx --model {model_dir} --out ddk.onnx`", "onnxruntime, any ONNX runtime; SI in and out"],
@@ -318,10 +318,10 @@ def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] 
         ["DDK-MPC QP for C", f"`ddk export mpc --model {model_dir} --episodes data/episodes --out ddk_mpc.bin`", "ddk/export/c/mpc_step.c with DAQP"],
     ]
     if lagged:
-        rows = rows[:1]
+        rows = rows[:2]
     note = (
         f"\nThis run's DDK takes its commands through the actuators' lag (model.input_lag_s {list(input_lag_s)}): the ONNX graph "
-        "carries the lag's state in its latent; the FMU and the C DDK-MPC do not yet, and `ddk export` refuses them (a model "
+        "and the FMU carry the lag's state; the C DDK-MPC does not yet, and `ddk export mpc` refuses it (a model "
         "trained with `model.input_lag_s: []` exports to all three).\n"
         if lagged
         else "\n(params.yaml `export.formats: [onnx, fmu]` makes `dvc repro` write the first two to results/export.)\n"

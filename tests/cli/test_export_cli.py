@@ -20,11 +20,18 @@ def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_koopman(tmp_path_factory.mktemp("m") / "ddk", input_lag_s=())  # the exports carry no actuator lag
 
 
-def test_a_model_with_an_actuator_lag_exports_to_onnx_and_the_fmu_refuses_it_in_one_line(tmp_path: Path) -> None:
+def test_a_model_with_an_actuator_lag_exports_to_onnx_and_fmu_and_the_c_mpc_refuses_it_in_one_line(tmp_path: Path) -> None:
     lagged = tiny_koopman(tmp_path / "lagged", input_lag_s=(0.06, 0.1))
+    res = ddk("export", "mpc", "--model", lagged, "--episodes", tmp_path / "no_episodes", "--out", tmp_path / "ddk_mpc.bin")
+    clean_error(
+        res,
+        lagged,
+        "export mpc",
+        "lagged commands (model.input_lag_s [0.06, 0.1]), which the ONNX graph and the FMU carry and the C DDK-MPC does not yet",
+    )
+    assert not (tmp_path / "ddk_mpc.bin").exists()
     res = ddk("export", "fmu", "--model", lagged, "--out", tmp_path / "ddk.fmu")
-    clean_error(res, lagged, "export fmu", "lagged commands (model.input_lag_s [0.06, 0.1]), which only the ONNX export carries yet")
-    assert not (tmp_path / "ddk.fmu").exists()
+    assert res.code == 0, res.describe()
     res = ddk("export", "onnx", "--model", lagged, "--out", tmp_path / "ddk.onnx")
     assert res.code == 0, res.describe()
     sess = ort.InferenceSession(str(tmp_path / "ddk.onnx"), providers=["CPUExecutionProvider"])

@@ -121,6 +121,7 @@ def test_fmu_equals_the_python_predictor_over_recorded_windows(tiny: tuple[Path,
     "kind, config",
     [
         ("ddk", {"readout": "modes", "state_dynamics": "coupled", "pose": "kinematic", "activation": "tanh"}),
+        ("ddk", {"readout": "modes", "state_dynamics": "coupled", "pose": "kinematic", "input_lag_s": (0.06, 0.1)}),  # the actuators' lag
         ("ddk", {"readout": "residual", "canonical_frame": True, "pose": "kinematic", "activation": "silu"}),
         ("ddk", {"readout": "paper", "c": 3, "state_dynamics": "diagonal", "canonical_frame": True, "pose": "latent", "activation": "gelu"}),
         ("ddk_paper", {"activation": "relu"}),

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from ddk.errors import ConfigError
-from ddk.export.fmu import FmuBuildError, fmu_sources
+from ddk.export.mpc import fixed_qp
 from ddk.input_lag import LagState, augment, coefficients, lag
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.mpc import DdkTracker, LatentModel, MpcConfig, MpcConfigError, in_current_frame
@@ -152,12 +152,13 @@ def test_a_lag_with_an_error_profile_is_refused() -> None:
         DdkTracker(model, NORM, MpcConfig(n_p=10, n_c=10), error_profile=0.5, input_lag=coefficients([0.06, 0.0]))
 
 
-def test_the_fmu_refuses_a_lagged_model_rather_than_drop_its_lag() -> None:
+def test_the_c_mpc_export_refuses_a_lagged_tracker_rather_than_drop_its_lag() -> None:
     torch.manual_seed(0)
-    cfg = dataclasses.replace(SMALL, c=1, input_lag_s=(0.06, 0.0))
-    pr = KoopmanPredictor(KoopmanNet(cfg, "ddk"), NORM, {})
-    with pytest.raises(FmuBuildError, match="lagged commands"):
-        fmu_sources(pr, "m")  # (the ONNX graph carries the lag: tests/ddk/export/test_onnx.py)
+    pr = KoopmanPredictor(KoopmanNet(dataclasses.replace(SMALL, c=1, input_lag_s=(0.06, 0.0)), "ddk"), NORM, {})
+    model, _, _ = _tracker_model()
+    tracker = DdkTracker(model, NORM, MpcConfig(n_p=10, n_c=10, solver="daqp"), input_lag=pr.input_lag)
+    with pytest.raises(ValueError, match="lagged commands"):
+        fixed_qp(tracker, pr)  # (the ONNX graph and the FMU carry the lag: tests/ddk/export/, tests/ddk/test_export_fmu.py)
 
 
 def test_the_lag_state_starts_settled_and_follows_the_commands() -> None:

@@ -798,7 +798,7 @@ def test_a_lagged_ddk_is_named_so_and_its_exports_are_said_to_be_refused(tmp_pat
     assert "the commands through the actuators' first-order lags (60 ms, 100 ms; model.input_lag_s)" in rows["ddk"]
     assert "actuators'" not in rows["other"]
     lagged = exports_section(input_lag_s=(0.06, 0.1))
-    assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in lagged and "ddk export fmu" not in lagged
-    assert "the FMU and the C DDK-MPC do not yet, and `ddk export` refuses them" in lagged
+    assert "`ddk export fmu --model models/ddk --out ddk.fmu`" in lagged and "--out ddk_mpc.bin" not in lagged
+    assert "the C DDK-MPC does not yet, and `ddk export mpc` refuses it" in lagged
     offered = exports_section(input_lag_s=(0.0, 0.0))
     assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in offered and "`ddk export fmu --model models/ddk --out ddk.fmu`" in offered

@@ -56,6 +56,7 @@ typedef struct {
     double init[DDK_M]; /* parameters: the initial state, physical units, fixed frame */
     double u[DDK_N];    /* inputs: the controls, physical units */
     double z[DDK_K];    /* latent, normalised */
+    double w[DDK_N];    /* the controls through the actuators' lag (DDK_INPUT_LAG), normalised: what B multiplies */
     double s[DDK_M];    /* the current state in the model's frame, physical units */
     double origin[3];   /* canonical frame: the pose of the initial state */
     double out[DDK_M];  /* the outputs: s in the fixed frame */
@@ -197,10 +198,12 @@ static void step(ddk_state *st) {
     double un[DDK_N], z[DDK_K], v[DDK_M];
     int i, j;
     for (j = 0; j < DDK_N; j++) un[j] = (st->u[j] - DDK_CONTROL_CENTER[j]) / DDK_CONTROL_SCALE[j];
+    /* the actuators' lag (ddk.input_lag), settled at the first step's command as predict starts it; a = 0: w = u */
+    for (j = 0; j < DDK_N; j++) st->w[j] = st->steps == 0 ? un[j] : DDK_INPUT_LAG[j] * st->w[j] + (1.0 - DDK_INPUT_LAG[j]) * un[j];
     for (i = 0; i < DDK_K; i++) {
         double az = 0.0, bu = 0.0;
         for (j = 0; j < DDK_K; j++) az += DDK_A[i][j] * st->z[j];
-        for (j = 0; j < DDK_N; j++) bu += DDK_B[i][j] * un[j];
+        for (j = 0; j < DDK_N; j++) bu += DDK_B[i][j] * st->w[j];
         z[i] = az + bu;
     }
     memcpy(st->z, z, sizeof z);
