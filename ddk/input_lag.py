@@ -88,15 +88,12 @@ def augment(A: np.ndarray, B: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np
 
 class LagState:
     """The lag's state w_L after the commands applied so far (normalised), for a tracker: `apply` each
-    command as it is sent; before the first, `start` (the actuators settled at a command)."""
+    command as it is sent; the first one applied is taken as settled (w = u)."""
 
     def __init__(self, a: np.ndarray) -> None:
         self.a = np.asarray(a, dtype=np.float64)
         self.lagged = np.flatnonzero(self.a > 0)
         self.w: np.ndarray | None = None
-
-    def start(self, u: np.ndarray) -> None:
-        self.w = np.asarray(u, dtype=np.float64)[self.lagged].copy()
 
     def apply(self, u: np.ndarray) -> None:
         u = np.asarray(u, dtype=np.float64)[self.lagged]
