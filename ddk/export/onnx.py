@@ -111,14 +111,13 @@ class OneStep(nn.Module):
         z0 = self.net.lift_frames((frames - self.s_center) / self.s_scale)  # (B, K)
         s0 = self._read(z0)
         u = (control - self.u_center) / self.u_scale
+        z, w1 = latent, u
         if self.lagged:  # latent = [z; w]: the lag's state rides along (module docstring)
-            w1 = self.lag * latent[:, self.K :] + (1.0 - self.lag) * u
-            z1 = latent[:, : self.K] @ self.At + w1 @ self.Bt
-            s1 = self._read(z1)
+            z, w1 = latent[:, : self.K], self.lag * latent[:, self.K :] + (1.0 - self.lag) * u
+        z1 = z @ self.At + w1 @ self.Bt
+        s1 = self._read(z1)
+        if self.lagged:
             z0, z1 = torch.cat([z0, u], dim=1), torch.cat([z1, w1], dim=1)
-        else:
-            z1 = latent @ self.At + u @ self.Bt
-            s1 = self._read(z1)
         if self.canonical:
             s0, s1 = self._from_frame(s0, origin), self._from_frame(s1, origin)
         if self.kinematic:

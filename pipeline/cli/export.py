@@ -18,14 +18,14 @@ app.add_typer(export_app, name="export")
 ModelOption = Annotated[Path, typer.Option("--model", help="The trained Koopman model directory (e.g. models/ddk).")]
 
 
-def _koopman(model: Path, command: str, lag: bool = False) -> KoopmanPredictor:
+def _koopman(model: Path, command: str, carries_lag: bool = False) -> KoopmanPredictor:
     from ddk.model import KoopmanPredictor
     from pipeline.errors import ModelFileError
 
     loaded = load_models([model], command)[model.name]
     if not isinstance(loaded, KoopmanPredictor):
         raise ModelFileError(model, f"a {loaded.kind!r} model is not a Koopman model: only those export")
-    if loaded.input_lag is not None and not lag:
+    if loaded.input_lag is not None and not carries_lag:  # a format that cannot carry the lag's state
         raise ModelFileError(
             model,
             f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which the ONNX graph and the FMU carry and the C DDK-MPC does not yet",
@@ -45,7 +45,7 @@ def onnx(
     """
     from ddk.export.onnx import export_onnx
 
-    loaded = _koopman(model, "export onnx", lag=True)  # the graph carries the actuators' lag in its latent
+    loaded = _koopman(model, "export onnx", carries_lag=True)  # the graph carries the actuators' lag in its latent
     if loaded.pose_weights is not None:
         console.print(f"the model's pose read-out is chosen per horizon step; the one-step map carries one: the {loaded.step_pose} pose")
     path = export_onnx(loaded, out)
@@ -64,7 +64,7 @@ def fmu(
     """
     from ddk.export.fmu import export_fmu
 
-    loaded = _koopman(model, "export fmu", lag=True)  # a sealed folder of a Koopman model, checked as every stage checks it
+    loaded = _koopman(model, "export fmu", carries_lag=True)  # a sealed folder of a Koopman model, checked as every stage checks it
     if loaded.pose_weights is not None:
         console.print(f"the model's pose read-out is chosen per horizon step; the FMU's step carries one: the {loaded.step_pose} pose")
     path = export_fmu(model, out)
