@@ -161,7 +161,9 @@ def run_track(
         metrics.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = m
         traces.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = (trace, errs)
     readout = setup.fitted_readouts()
-    noise = {r.name: noise_floor(r.states, DT) for r in references}  # what no controller can track: the references' own noise
+    # what no controller can track: the references' own noise; none stored when a reference is too short to tell it
+    floors = {r.name: noise_floor(r.states, DT) for r in references}
+    noise = {k: f for k, f in floors.items() if f is not None} if all(f is not None for f in floors.values()) else None
     return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise), traces
 
 

@@ -21,19 +21,20 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
-from pipeline.artifacts.tracking import COLUMNS
-
 WINDOW_S = 0.5
 ORDER = 3
 
 
-def noise_floor(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, float]:
+def noise_floor(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, float] | None:
     """The floor of each Table IX column (COLUMNS) for a reference's states (T, 6) (x, y, yaw, vx, vy, yaw
-    rate) one dt apart; every column 0 for a reference shorter than two windows."""
+    rate) one dt apart; None for a reference shorter than two windows (its noise cannot be told from its
+    motion there: not a floor of 0)."""
     s = np.asarray(states, dtype=np.float64)
     n = int(round(window_s / dt)) | 1  # an odd number of samples
-    if s.ndim != 2 or s.shape[1] != 6 or len(s) < 2 * n:
-        return dict.fromkeys(COLUMNS, 0.0)
+    if s.ndim != 2 or s.shape[1] != 6:
+        raise ValueError(f"reference states must be (T, 6), got {s.shape}")
+    if len(s) < 2 * n:
+        return None
     s = s.copy()
     s[:, 2] = np.unwrap(s[:, 2])
     e = (s - savgol_filter(s, n, order, axis=0))[n // 2 : len(s) - n // 2]  # the interior: the edges fit otherwise

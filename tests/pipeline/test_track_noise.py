@@ -29,6 +29,7 @@ def test_the_floor_is_the_drawn_noises_mean_magnitude(seed: int) -> None:
     drive = _smooth_drive()
     noise = np.random.default_rng(seed).normal(size=drive.shape) * SIGMA
     f = noise_floor(drive + noise, DT)
+    assert f is not None
     want = dict(zip(("yaw", "vx", "vy", "yaw_rate"), np.abs(noise[:, 2:]).mean(axis=0), strict=True))
     want["p2p"] = float(np.hypot(noise[:, 0], noise[:, 1]).mean())
     want["lateral"] = float(np.abs(noise[:, :2]).mean())
@@ -38,8 +39,10 @@ def test_the_floor_is_the_drawn_noises_mean_magnitude(seed: int) -> None:
 
 def test_a_course_driven_on_the_plant_has_almost_no_floor_and_a_short_one_none() -> None:
     f = noise_floor(hand_made_course().states, DT)
-    assert f["p2p"] < 0.002 and f["vy"] < 0.002 and f["yaw_rate"] < 0.001
-    assert noise_floor(_smooth_drive(0.9), DT) == dict.fromkeys(COLUMNS, 0.0)  # shorter than two windows
+    assert f is not None and f["p2p"] < 0.002 and f["vy"] < 0.002 and f["yaw_rate"] < 0.001
+    assert noise_floor(_smooth_drive(0.9), DT) is None  # shorter than two windows: no floor, not a floor of 0
+    with pytest.raises(ValueError, match=r"must be \(T, 6\)"):
+        noise_floor(_smooth_drive()[:, :4], DT)
 
 
 def test_the_metrics_keep_each_references_floor_and_their_mean_and_the_report_shows_them() -> None:
@@ -51,3 +54,17 @@ def test_the_metrics_keep_each_references_floor_and_their_mean_and_the_report_sh
     assert "a car that drove the true trajectory exactly would score this much" in text
     assert "| **mean** (Table IX's mean rows) | **0.0070** |" in text
     assert "noise_floor" not in tracking_dict(["a"], {"ltv": {"30|30": {"a": run}}}, [])  # none given, none stored
+
+
+def test_the_track_stage_stores_a_floor_only_when_every_reference_has_one() -> None:
+    from pipeline.track.controllers import TrackConfig
+    from pipeline.track.loop import run_track
+    from pipeline.track.references import Reference
+
+    course = hand_made_course(preview_steps=20)
+    cfg = TrackConfig(horizons=(10,), references=0, controllers=("pure_pursuit",), compare_outputs=False)
+    metrics, _ = run_track([course], cfg)
+    assert set(metrics["noise_floor"]["references"]) == {course.name}
+    short = Reference("short", course.states[:30], course.states[30:50], course.controls[:29])  # 0.6 s
+    metrics, _ = run_track([course, short], cfg)
+    assert "noise_floor" not in metrics  # a floor of 0 for the short one would read as a reference without noise
