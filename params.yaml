@@ -120,9 +120,9 @@ track:
   controllers: [ddk, ltv, pure_pursuit]
   output: linearised        # linearised | least_squares | paper
   pose: kinematic           # kinematic | latent
-  compare_outputs: true     # also other outputs, pose
-  readout_iterations: 1     # linearised: passes per step
-  readout_nominal: hold     # linearised: hold | plan
+  compare_outputs: true     # other outputs, pose
+  readout_iterations: 1     # passes per step
+  readout_nominal: hold     # hold | plan
   error_profile: 0.0        # error profile weight (0 = off)
   readout_windows: 2000
   readout_ridge: 1.0e-8
@@ -147,6 +147,7 @@ track:
     solver: daqp            # daqp | osqp
   references: 2             # windows of the test split
   reference_s: 30.0
+  reference_smoothing_s: 0.5  # [s] SG; 0 = raw
   hand_made: true           # plus the two-bend course
   dt_sim: 0.002             # plant step [s]
   pure_pursuit:

@@ -64,6 +64,21 @@ class NoiseFloor(Record):
     mean: dict[str, float]
 
 
+class ReferenceEnvelope(Record):
+    """One reference against the training envelope (pipeline.track.envelope)."""
+
+    share_outside: float  # share of its rows with any quantity outside the box
+    outside: bool  # share_outside > max_outside_share
+    share_by_quantity: dict[str, float]
+    range: dict[str, list[float]]  # [min, max] per quantity
+
+
+class TrackEnvelope(Record):
+    box: dict[str, list[float]]  # [lo, hi] per quantity: the training split's [0.1th, 99.9th] percentiles
+    max_outside_share: float
+    references: dict[str, ReferenceEnvelope]  # those with logged controls
+
+
 class Tracking(Record):
     plant: dict[str, Any] | None = None  # what was driven: {kind: suv | identified, name, ...}; None: the synthetic SUV
     references: list[str]
@@ -73,6 +88,12 @@ class Tracking(Record):
     # the references' own noise as a floor under each column (pipeline.track.noise): "references" per reference,
     # "mean" their mean (what Table IX's mean rows compare with); None in metrics written before it
     noise_floor: NoiseFloor | None = None
+    # the window [s] of the smoothing the logged references were tracked and scored through (track.reference_smoothing_s,
+    # pipeline.track.noise.smooth); 0: as logged, and in metrics written before it
+    reference_smoothing_s: float = 0.0
+    # each reference against the training data's envelope (pipeline.track.envelope); None without training data
+    # and in metrics written before it
+    envelope: TrackEnvelope | None = None
     skipped: str | None = None  # why no closed loop ran (no identified plant: the data do not identify the car); runs are then empty
 
 
@@ -122,13 +143,21 @@ def tracking_dict(
     readout: list[dict[str, Any]],
     plant: Mapping[str, Any] | None = None,
     noise: Mapping[str, Mapping[str, float]] | None = None,
+    smoothing_s: float = 0.0,
+    envelope: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """metrics.json's content: the runs, and Table IX computed from them (once, here); `noise`: each reference's
-    noise floor per column (pipeline.track.noise), stored with their mean."""
+        noise floor per column (pipeline.track.noise), stored with their mean; `smoothing_s`: the window the logged
+        references were smoothed over (0: none; stored only where > 0); `envelope`: the references against the training
+    envelope (pipeline.track.envelope.reference_envelope), stored where given."""
     stored = {n: {h: {r: run_dict(m) for r, m in by_r.items()} for h, by_r in by_h.items()} for n, by_h in runs.items()}
     out: dict[str, Any] = {"references": list(references), "runs": stored, "table_ix": table_ix(stored), "readout": list(readout)}
     if plant is not None:
         out["plant"] = dict(plant)
+    if smoothing_s > 0:
+        out["reference_smoothing_s"] = float(smoothing_s)
+    if envelope is not None:
+        out["envelope"] = dict(envelope)
     if noise:
         per = {r: {c: float(noise[r][c]) for c in COLUMNS} for r in references}
         out["noise_floor"] = {"references": per, "mean": {c: float(np.mean([per[r][c] for r in references])) for c in COLUMNS}}

@@ -47,6 +47,7 @@ def track(
         write_skipped,
     )
     from pipeline.track.car import PlantNotIdentified, tracked_car
+    from pipeline.track.envelope import training_box
     from pipeline.track.sensors import SensorView
 
     path = params_file(params)
@@ -77,7 +78,8 @@ def track(
         net = loaded
     refs, norm = load_test_references(episodes, cfg)
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
-    segments = load_training_segments(episodes) if needs_readout else None
+    training = load_training_segments(episodes)  # the read-out's data, and the envelope the references are placed in
+    segments = training if needs_readout else None
     if cfg.hand_made and car.kind == "suv":  # the course is driven open loop on the SUV itself
         refs.append(car.seen(hand_made_course(dt_sim=cfg.dt_sim, preview_steps=max(cfg.horizons))))
     console.print(f"track on the {car.name}: {len(refs)} reference(s)")
@@ -89,6 +91,7 @@ def track(
             normalisation=norm,
             readout_data=segments,
             car=car,
+            envelope=training_box(training, norm.control_names[1]) if training else None,
             progress=lambda done, total, what: bar.update(done, total=total, detail=f"now {what}"),
         )
     write_outputs(out, metrics, traces, refs)

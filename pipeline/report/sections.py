@@ -289,23 +289,69 @@ def track_section(tracking: Tracking) -> str:
     )
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
-    return text + "\n\n" + table_ix(rows) + noise_floor_section(tracking)
+    return text + "\n\n" + table_ix(rows) + noise_floor_section(tracking) + reference_envelope_section(tracking)
+
+
+def reference_envelope_section(tracking: Tracking) -> str:
+    """Each reference against the training envelope (pipeline.track.envelope): its share of steps outside the box
+    and, per quantity it leaves, its range against the box; '' for metrics without it."""
+    env = tracking.envelope
+    if env is None or not env.references:
+        return ""
+    from pipeline.report.envelope import NAMES
+
+    rows, outside = [], []
+    for name in tracking.references:
+        r = env.references.get(name)
+        if r is None:
+            continue
+        left = [
+            f"{NAMES.get(q, q)} {fmt(r.range[q][0])} … {fmt(r.range[q][1])} (box {fmt(env.box[q][0])} … {fmt(env.box[q][1])}): {share:.0%}"
+            for q, share in r.share_by_quantity.items()
+            if share > 0
+        ]
+        rows.append([esc(name), f"{r.share_outside:.1%}", "**outside**" if r.outside else "inside", "; ".join(left) or "-"])
+        if r.outside:
+            outside.append(name)
+    text = (
+        "\n\nThe references against the training envelope (the training split's 0.1th-99.9th percentile box of speed, yaw "
+        "rate, centripetal acceleration, steering and the longitudinal command, as for the evaluation windows; a "
+        f"reference lies outside when more than {env.max_outside_share:.0%} of its steps leave it, "
+        "pipeline/track/envelope.py):\n\n"
+        + markdown_table(["reference", "steps outside", "envelope", "what it leaves: its range (the box): share of steps"], rows)
+    )
+    if outside:
+        text += (
+            f"\n\n**{', '.join(outside)} {'asks' if len(outside) == 1 else 'ask'} the controllers for what the training data "
+            "never held**: a learned model's errors there measure its extrapolation as much as its tracking.\n"
+        )
+    return text
 
 
 def noise_floor_section(tracking: Tracking) -> str:
-    """The references' own noise under each column (pipeline.track.noise): what a car driving the true trajectory
-    exactly would score; '' for metrics written before it."""
+    """The references' own noise under each column (pipeline.track.noise): with the references smoothed
+    (`reference_smoothing_s`), what the smoothing took away; without, what a car driving the true trajectory exactly
+    would score against them; '' for metrics written before it."""
     floor = tracking.noise_floor
     if floor is None:
         return ""
     rows = [[esc(name), *(f"{floor.references[name][c]:.4f}" for c in COLUMNS)] for name in tracking.references if name in floor.references]
-    rows.append(["**mean** (Table IX's mean rows)", *(f"**{floor.mean[c]:.4f}**" for c in COLUMNS)])
-    return (
-        "\n\nThe references' own measurement noise sets a floor under the mean errors: a car that drove the true trajectory "
-        "exactly would score this much against them (estimated from each reference alone: the residual of a 0.5 s cubic "
-        "Savitzky-Golay fit, pipeline/track/noise.py; a reference driven on the plant has almost none).\n\n"
-        + markdown_table(["reference", *TRACK_HEADERS], rows)
-    )
+    how = "estimated from each reference alone: the residual of a 0.5 s cubic Savitzky-Golay fit, pipeline/track/noise.py; a reference driven on the plant has almost none"
+    if tracking.reference_smoothing_s > 0:
+        rows.append(["**mean**", *(f"**{floor.mean[c]:.4f}**" for c in COLUMNS)])
+        text = (
+            "\n\nThe test windows were smoothed before the controllers tracked them and were scored against them (a cubic Savitzky-Golay fit over "
+            f"{tracking.reference_smoothing_s:g} s, track.reference_smoothing_s), as a planner hands a controller a trajectory without "
+            "sensor noise. The log's own noise that this took away, per column: the floor it would put under the mean errors "
+            f"had they been scored against the logged states ({how}):\n\n"
+        )
+    else:
+        rows.append(["**mean** (Table IX's mean rows)", *(f"**{floor.mean[c]:.4f}**" for c in COLUMNS)])
+        text = (
+            "\n\nThe references' own measurement noise sets a floor under the mean errors: a car that drove the true trajectory "
+            f"exactly would score this much against them ({how}).\n\n"
+        )
+    return text + markdown_table(["reference", *TRACK_HEADERS], rows)
 
 
 def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = ()) -> str:

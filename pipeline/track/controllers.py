@@ -83,6 +83,11 @@ class TrackConfig:
     mpc: MpcSettings = TRACK_MPC
     references: NonNegativeInt = 2  # windows of the test split
     reference_s: PositiveFloat = 30.0  # length of each [s]
+    # the test windows as the controllers get them and are scored against: the logged states through a cubic
+    # Savitzky-Golay fit over this many seconds (pipeline.track.noise.smooth), the log's measurement noise
+    # removed as a planner's trajectory has none; 0 = the logged states as they are. The hand-made course,
+    # driven on the plant, has no noise and is never smoothed
+    reference_smoothing_s: NonNegativeFloat = 0.5
     hand_made: Bool = True
     dt_sim: PositiveFloat = 0.002
     pure_pursuit: PurePursuitConfig = PurePursuitConfig()

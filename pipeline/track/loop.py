@@ -19,8 +19,10 @@ from ddk.normalise import Normalisation
 from ddk.predictor import LatentLinearModel
 from pipeline.artifacts import tracking
 from pipeline.channels import DT
+from pipeline.episodes.envelope import Box
 from pipeline.track.car import TrackedCar, suv_car
 from pipeline.track.controllers import CONTROLLERS, OUTPUTS, Built, Controller, Setup, TrackConfig, ddk_controller
+from pipeline.track.envelope import reference_envelope
 from pipeline.track.noise import noise_floor
 from pipeline.track.references import Reference
 from pipeline.track.smoothness import smoothness
@@ -123,6 +125,7 @@ def run_track(
     car: TrackedCar | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    envelope: Box | None = None,
 ) -> tuple[dict, dict]:
     """Every controller x horizon x reference. Returns (metrics, traces): metrics as metrics.json holds them
     (`pipeline.artifacts.tracking.Tracking`: runs keyed [controller][Np|Nc][reference], Table IX, read-out fits),
@@ -135,6 +138,7 @@ def run_track(
     output least_squares or linearised: the same read-out, the pose read from z) and "ddk_<output>" for each
     other output (with cfg.pose).
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
+    envelope: the training data's envelope (pipeline.track.envelope.training_box): each reference is placed in it.
     """
     setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data)
     metrics: dict = {}
@@ -161,10 +165,13 @@ def run_track(
         metrics.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = m
         traces.setdefault(job.name, {}).setdefault(job.key_h, {})[job.reference.name] = (trace, errs)
     readout = setup.fitted_readouts()
-    # what no controller can track: the references' own noise; none stored when a reference is too short to tell it
-    floors = {r.name: noise_floor(r.states, DT) for r in references}
+    # what no controller can track: the references' own noise (of the logged states, where the stage smoothed them
+    # away: what it took away); none stored when a reference is too short to tell it
+    floors = {r.name: noise_floor(r.states if r.logged is None else r.logged, DT) for r in references}
     noise = {k: f for k, f in floors.items() if f is not None} if all(f is not None for f in floors.values()) else None
-    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise), traces
+    smoothed = cfg.reference_smoothing_s if any(r.logged is not None for r in references) else 0.0
+    placed = reference_envelope(envelope, references) if envelope is not None else None
+    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise, smoothed, placed), traces
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""How much of a tracking error a reference's own measurement noise makes: a floor per Table IX column.
+"""How much of a tracking error a reference's own measurement noise makes (a floor per Table IX column), and
+the references with it smoothed away.
 
 A test window's reference is a logged drive, and its states carry the INS's and the ESC's noise, which no
 car follows: a car that drove the true trajectory exactly would still score the noise's mean |.| against
@@ -14,6 +15,12 @@ interior (h0 the filter's centre weight: the fit is a projection), so
 (the lateral error is one component of a 2-D noise, P2P its length). A manoeuvre faster than the window
 leaks into e and raises the estimate; a reference driven on the plant (the hand-made course) has no noise
 and a floor near 0.
+
+`smooth` is that fit itself: the track stage gives the controllers (and scores them against) the logged
+references smoothed so (track.reference_smoothing_s), as a planner hands a controller a smooth trajectory:
+a car cannot follow 50 Hz noise, and an MPC that tries steers at it. On the default run's two test windows
+it leaves 0.0048 m/s mean |v_y| from the simulator's true drive, of the log's 0.0141 / 0.0114
+(docs/2026-12-24-smoothed-references.md).
 """
 
 from __future__ import annotations
@@ -23,6 +30,24 @@ from scipy.signal import savgol_coeffs, savgol_filter
 
 WINDOW_S = 0.5
 ORDER = 3
+
+
+def smooth(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> np.ndarray:
+    """The states (T, 6) (x, y, yaw, vx, vy, yaw rate) one dt apart through the Savitzky-Golay fit of `order` over
+    `window_s` (the edges: the polynomial fitted to the first / last window), yaw on its own branch (unwrapped for
+    the fit, each sample's 2 pi offset put back). A polynomial of degree <= order passes unchanged. ValueError for
+    fewer samples than the window."""
+    s = np.asarray(states, dtype=np.float64)
+    n = int(round(window_s / dt)) | 1
+    if s.ndim != 2 or s.shape[1] != 6:
+        raise ValueError(f"reference states must be (T, 6), got {s.shape}")
+    if len(s) < n:
+        raise ValueError(f"a reference of {len(s)} samples is shorter than the {window_s} s smoothing window ({n} samples)")
+    unwrapped = s.copy()
+    unwrapped[:, 2] = np.unwrap(s[:, 2])
+    out = savgol_filter(unwrapped, n, order, axis=0, mode="interp")
+    out[:, 2] += s[:, 2] - unwrapped[:, 2]
+    return out
 
 
 def noise_floor(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> dict[str, float] | None:

@@ -10,6 +10,7 @@ import pandas as pd
 from pipeline.channels import DT, STATE
 from pipeline.errors import ConfigError
 from pipeline.synth.vehicle import SuvPlant, VehicleParams
+from pipeline.track.noise import smooth
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,22 @@ class Reference:
     # The controls logged (or scripted) between the states, (T - 1, 2) steering wheel [rad], pedal: what the
     # controls plot draws each controller's against; (0, 2) where the reference has none.
     controls: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    # The states as logged where `states` (and `preview`) are their smoothing (`smoothed`); None where they are
+    # the log's (or the plant's) own. The noise floor is estimated on these: what the smoothing took away.
+    logged: np.ndarray | None = None
+
+    def smoothed(self, window_s: float, dt: float = DT) -> Reference:
+        """This reference with its states and preview through `pipeline.track.noise.smooth` over `window_s`, as one
+        drive (the scored end's fit sees the drive continue); `window_s` 0: itself. The controls stay as logged."""
+        if window_s <= 0:
+            return self
+        both = np.vstack([self.states, self.preview])
+        try:
+            fit = smooth(both, dt, window_s)
+        except ValueError as exc:
+            raise ConfigError(f"track.reference_smoothing_s {window_s}: reference {self.name}: {exc}") from None
+        n = len(self.states)
+        return Reference(self.name, fit[:n], fit[n:], self.controls, self.states if self.logged is None else self.logged)
 
 
 def references_from_episodes(

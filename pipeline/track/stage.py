@@ -23,7 +23,8 @@ def summary_table(metrics: dict) -> str:
 
 
 def load_test_references(episodes_dir: str | Path, cfg: TrackConfig) -> tuple[list[Reference], Normalisation]:
-    """The test-split references and the episodes' normalisation (read through the artifacts layer)."""
+    """The test-split references, smoothed as cfg.reference_smoothing_s says, and the episodes' normalisation
+    (read through the artifacts layer)."""
     ep = EpisodesFolder(episodes_dir)
     norm = ep.normalisation
     refs: list[Reference] = []
@@ -31,6 +32,7 @@ def load_test_references(episodes_dir: str | Path, cfg: TrackConfig) -> tuple[li
         test = ep.split("test")
         logged = tuple(norm.control_names) if set(norm.control_names) <= set(test.columns) else ()
         refs = references_from_episodes(test, cfg.references, cfg.reference_s, cfg.seed, preview_steps=max(cfg.horizons), controls=logged)
+        refs = [r.smoothed(cfg.reference_smoothing_s) for r in refs]
     return refs, norm
 
 

@@ -68,3 +68,59 @@ def test_the_track_stage_stores_a_floor_only_when_every_reference_has_one() -> N
     short = Reference("short", course.states[:30], course.states[30:50], course.controls[:29])  # 0.6 s
     metrics, _ = run_track([course, short], cfg)
     assert "noise_floor" not in metrics  # a floor of 0 for the short one would read as a reference without noise
+
+
+def test_smoothing_passes_a_cubic_unchanged_and_keeps_yaw_on_its_branch() -> None:
+    from pipeline.track.noise import smooth
+
+    t = np.arange(0.0, 3.0, DT)
+    cubic = np.column_stack([5 * t + 0.1 * t**3, 0.3 * t**2, 3.0 + 0.5 * t - 0.02 * t**3, 10 - t, 0.1 * t**2 - 0.01 * t**3, 0.05 * t])
+    logged = cubic.copy()
+    logged[:, 2] = np.angle(np.exp(1j * cubic[:, 2]))  # wrapped: it jumps by -2 pi where it crosses pi
+    out = smooth(logged, DT)
+    np.testing.assert_allclose(out, logged, atol=1e-9)  # the fit reproduces a cubic; yaw back on the logged branch
+    with pytest.raises(ValueError, match="shorter than the 0.5 s smoothing window"):
+        smooth(logged[:20], DT)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_smoothing_leaves_the_share_of_white_noise_a_projection_keeps(seed: int) -> None:
+    """A least-squares fit over n samples keeps white noise's variance times its centre weight h0 (the sum of its
+    squared weights): in the interior the smoothed drive is off the clean one by sqrt(h0) of the noise."""
+    from scipy.signal import savgol_coeffs
+
+    from pipeline.track.noise import smooth
+
+    drive = _smooth_drive(30.0)
+    noise = np.random.default_rng(seed).normal(size=drive.shape) * SIGMA
+    err = (smooth(drive + noise, DT) - drive)[12:-12]
+    keep = np.sqrt(savgol_coeffs(25, 3)[12])
+    for c in (0, 1, 3, 4, 5):
+        assert np.std(err[:, c]) == pytest.approx(keep * SIGMA[c], rel=0.15), c
+
+
+def test_a_smoothed_reference_keeps_its_log_and_the_stage_says_what_it_took_away() -> None:
+    from pipeline.errors import ConfigError
+    from pipeline.track.controllers import TrackConfig
+    from pipeline.track.loop import run_track
+    from pipeline.track.references import Reference
+
+    course = hand_made_course(preview_steps=20)
+    noise = np.random.default_rng(5).normal(size=(len(course.states) + 20, 6)) * SIGMA
+    noisy = Reference("noisy", course.states + noise[:-20], course.preview + noise[-20:], course.controls)
+    assert noisy.smoothed(0.0) is noisy
+    ref = noisy.smoothed(0.5)
+    assert ref.logged is noisy.states and ref.states.shape == noisy.states.shape and ref.preview.shape == noisy.preview.shape
+    assert np.abs(ref.states - course.states)[:, 4].mean() < 0.5 * np.abs(noise[:, 4]).mean()  # closer to the drive than the log
+    np.testing.assert_array_equal(ref.controls, noisy.controls)
+    with pytest.raises(ConfigError, match="track.reference_smoothing_s 5.0: reference noisy"):
+        Reference("noisy", noisy.states[:100], noisy.preview, noisy.controls).smoothed(5.0)
+
+    cfg = TrackConfig(horizons=(10,), references=0, controllers=("pure_pursuit",), compare_outputs=False)
+    metrics, _ = run_track([course, ref], cfg)
+    assert metrics["reference_smoothing_s"] == 0.5
+    # the floor is the log's noise (what the smoothing took away), not the smoothed reference's (about none)
+    assert metrics["noise_floor"]["references"]["noisy"]["vy"] == pytest.approx(np.abs(noise[:, 4]).mean(), rel=0.1)
+    text = track_section(validate(Tracking, metrics, "metrics.json"))
+    assert "smoothed before the controllers tracked them" in text and "over 0.5 s" in text
+    assert "reference_smoothing_s" not in run_track([course, noisy], cfg)[0]  # none smoothed: none recorded

@@ -114,7 +114,8 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
 
 # ---------------------------------------------------------------- `ddk track` through params.yaml's synth keys
 
-TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "workers": 1}
+# the test window as logged (reference_smoothing_s 0): the pin below was taken before the smoothing existed
+TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "reference_smoothing_s": 0.0, "workers": 1}
 # metrics.json without the wall-clock timings: a pin of the sensors-off closed loop. First taken (as a sha256) on commit
 # 17d2b4a, before the view existed (so then an oracle: the view off changed nothing); renewed on the h/cells branch of
 # 4cd5c79 by the change that starts the car at the reference's first controls (docs/2026-12-24-tracking-cells.md), which
@@ -165,6 +166,11 @@ def _assert_close(got: Any, want: Any, where: str = "metrics") -> None:
 @pytest.mark.slow  # two `ddk track` runs (LTV-MPC and Pure Pursuit on a test window and the hand-made course): 20 s
 def test_track_with_every_sensor_key_off_is_todays_and_with_them_on_sees_the_sensors(tmp_path: Path) -> None:
     off = _track(tmp_path, "off", SWITCHED_OFF)
+    # the references against the training envelope came after the pin: the CLI places both (the hand-made course's
+    # script brakes at pedal -0.9, beyond anything these logs' drivers did), and the closed loop is the pin's
+    envelope = off.pop("envelope")
+    assert set(envelope["references"]) == set(off["references"]) and envelope["references"]["hand_made_two_bends"]["range"]["pedal"][0] == -0.9
+    assert envelope["box"]["pedal"][0] > -0.9 and envelope["references"]["hand_made_two_bends"]["share_by_quantity"]["pedal"] > 0
     _assert_close(_untimed(off), json.loads(TODAY.read_text()))
     assert "sensors" not in off["plant"]
     on = _track(tmp_path, "on", A_REAL_CAR)
