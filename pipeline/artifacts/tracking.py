@@ -147,8 +147,8 @@ def tracking_dict(
     envelope: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """metrics.json's content: the runs, and Table IX computed from them (once, here); `noise`: each reference's
-        noise floor per column (pipeline.track.noise), stored with their mean; `smoothing_s`: the window the logged
-        references were smoothed over (0: none; stored only where > 0); `envelope`: the references against the training
+    noise floor per column (pipeline.track.noise), stored with their mean; `smoothing_s`: the window the logged
+    references were smoothed over (0: none; stored only where > 0); `envelope`: the references against the training
     envelope (pipeline.track.envelope.reference_envelope), stored where given."""
     stored = {n: {h: {r: run_dict(m) for r, m in by_r.items()} for h, by_r in by_h.items()} for n, by_h in runs.items()}
     out: dict[str, Any] = {"references": list(references), "runs": stored, "table_ix": table_ix(stored), "readout": list(readout)}
