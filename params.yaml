@@ -49,6 +49,7 @@ episodes:
   window_stride: 250
   history_rows: 4           # rows before a window for history c <= 5
   offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg]
+  zero_centred: [vy, yaw_rate, steer]  # centre 0
 
 model:                      # m, n come from the data
   K: 16                     # latent size (paper)

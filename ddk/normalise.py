@@ -4,11 +4,21 @@ Velocities map to [-bound_v, bound_v] (2), controls to [-1, 1], poses (after the
 frame change) to [-2, 2] with their centre fixed at 0 so that the frame origin
 stays the origin. Statistics come from the training split only; the object is
 stored beside the episodes and inside every model file.
+
+The paper centres each velocity and control on its range's midpoint. The channels named `zero_centred`
+keep 0 at 0 instead (scale: the largest |value| over the bound): the lateral ones, whose physics is odd
+(steering left and right mirror each other), so that driving straight (no steering, no yaw rate, no
+lateral velocity) is the origin of the normalised space, which a map without a bias (DDK's A z + B u)
+holds exactly. With midpoint centres, straight driving sat at steer -0.20, yaw rate -0.035 normalised
+on the default run (the range of the steering wheel is not symmetric), a steady state a linear model
+must learn to hold; centred at 0, DDK's test RMSE fell on all 18 cells of the default run, yaw rate
+at 2 s by 21 % (docs/2026-12-24-zero-centred.md).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,19 +100,22 @@ def fit_normalisation(
     velocity_bound: float = 2.0,
     control_bound: float = 1.0,
     n_pose: int = 3,
+    zero_centred: Collection[str] = (),
 ) -> Normalisation:
     """Fit from training data.
 
     velocities: (N, m - n_pose) samples; poses_in_frame: (N, n_pose) poses of
     training windows already moved into their vehicle frames; controls: (N, n).
+    zero_centred: velocity and control names normalised about 0 (module docstring); ValueError for a name that is
+    neither.
     """
-    vmin, vmax = velocities.min(axis=0), velocities.max(axis=0)
-    v_center = (vmax + vmin) / 2
-    v_scale = np.maximum((vmax - vmin) / (2 * velocity_bound), 1e-9)
+    velocity_names, control_names = tuple(state_names[n_pose:]), tuple(control_names)
+    unknown = sorted(set(zero_centred) - set(velocity_names) - set(control_names))
+    if unknown:
+        raise ValueError(f"zero_centred names {unknown} are neither a velocity {list(velocity_names)} nor a control {list(control_names)}")
+    v_center, v_scale = _centre_and_scale(velocities, velocity_bound, [n in zero_centred for n in velocity_names])
     p_scale = np.maximum(np.abs(poses_in_frame).max(axis=0) / pose_bound, 1e-9)
-    cmin, cmax = controls.min(axis=0), controls.max(axis=0)
-    c_center = (cmax + cmin) / 2
-    c_scale = np.maximum((cmax - cmin) / (2 * control_bound), 1e-9)
+    c_center, c_scale = _centre_and_scale(controls, control_bound, [n in zero_centred for n in control_names])
     return Normalisation(
         state_names=tuple(state_names),
         control_names=tuple(control_names),
@@ -111,3 +124,13 @@ def fit_normalisation(
         control_center=c_center,
         control_scale=c_scale,
     )
+
+
+def _centre_and_scale(values: np.ndarray, bound: float, zero: list[bool]) -> tuple[np.ndarray, np.ndarray]:
+    """Per column: the range's midpoint and half-range over `bound`, or where `zero` says, 0 and max |value| over `bound`
+    (so that [-bound, bound] holds every value either way)."""
+    vmin, vmax = values.min(axis=0), values.max(axis=0)
+    zero_col = np.asarray(zero, dtype=bool)
+    centre = np.where(zero_col, 0.0, (vmax + vmin) / 2)
+    scale = np.where(zero_col, np.maximum(np.abs(vmin), np.abs(vmax)) / bound, (vmax - vmin) / (2 * bound))
+    return centre, np.maximum(scale, 1e-9)

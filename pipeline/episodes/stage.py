@@ -39,7 +39,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -86,6 +86,9 @@ class EpisodesConfig:
     window_stride: PositiveInt = 250
     history_rows: NonNegativeInt = 4  # rows before each window start, for models with history c > 1
     offsets: FrameOffsets = FrameOffsets()
+    # channels normalised about 0 rather than their range's midpoint (ddk.normalise): the lateral ones, odd by
+    # their physics, so that driving straight is the normalised origin; () = the paper's midpoints for all
+    zero_centred: tuple[Literal["vx", "vy", "yaw_rate", "steer", "pedal", "accel"], ...] = ("vy", "yaw_rate", "steer")
 
     def __post_init__(self) -> None:
         self.split_config  # noqa: B018 (checks episodes.split)
@@ -209,6 +212,7 @@ def fit_train_normalisation(train: Sequence[np.ndarray], control_names: tuple[st
         velocities=arr[:, [STATE.index(v) for v in VELOCITY]],
         poses_in_frame=bounds,
         controls=arr[:, 6:8],
+        zero_centred=[c for c in cfg.zero_centred if c in (*VELOCITY, *control_names)],
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -98,14 +99,28 @@ def test_normalisation_uses_train_only(ingested: Path, tmp_path: Path) -> None:
     rep2 = run_episodes(ingested, tmp_path / "b", CFG)
     assert [rep2["splits"][s]["logs"] for s in ("train", "val", "test")] == [rep["splits"][s]["logs"] for s in ("train", "val", "test")]
     assert (tmp_path / "a" / "normalisation.json").read_text() == (tmp_path / "b" / "normalisation.json").read_text()
-    # and they are the train min/max (velocities to [-2, 2], controls to [-1, 1])
+    # and they are the train min/max (velocities to [-2, 2], controls to [-1, 1]): vx and pedal span their bounds,
+    # the zero-centred lateral channels (episodes.zero_centred) keep 0 at 0 and reach a bound with their largest |.|
     norm = Normalisation.load(tmp_path / "a" / "normalisation.json")
     train = EpisodesFolder(tmp_path / "a").split("train")
     v = norm.normalise_state(train[["x", "y", "yaw", "vx", "vy", "yaw_rate"]].to_numpy())[:, 3:]
-    assert np.allclose(v.min(axis=0), -2) and np.allclose(v.max(axis=0), 2)
     u = norm.normalise_control(train[["steer", "pedal"]].to_numpy())
-    assert np.allclose(u.min(axis=0), -1) and np.allclose(u.max(axis=0), 1)
+    assert np.isclose(v[:, 0].min(), -2) and np.isclose(v[:, 0].max(), 2)
+    assert np.isclose(u[:, 1].min(), -1) and np.isclose(u[:, 1].max(), 1)
+    assert np.allclose(np.abs(v[:, 1:]).max(axis=0), 2) and np.isclose(np.abs(u[:, 0]).max(), 1)
+    assert list(norm.state_center[4:]) == [0.0, 0.0] and norm.control_center[0] == 0.0
     assert norm.control_names == ("steer", "pedal")
+    # with none zero-centred, the paper's midpoints: every channel spans both bounds
+    paper = Normalisation.from_dict(run_episodes_norm(ingested, tmp_path / "c", dataclasses.replace(CFG, zero_centred=())))
+    v = paper.normalise_state(train[["x", "y", "yaw", "vx", "vy", "yaw_rate"]].to_numpy())[:, 3:]
+    u = paper.normalise_control(train[["steer", "pedal"]].to_numpy())
+    assert np.allclose(v.min(axis=0), -2) and np.allclose(v.max(axis=0), 2)
+    assert np.allclose(u.min(axis=0), -1) and np.allclose(u.max(axis=0), 1)
+
+
+def run_episodes_norm(ingested: Path, out: Path, cfg: EpisodesConfig) -> dict:
+    run_episodes(ingested, out, cfg)
+    return json.loads((out / "normalisation.json").read_text())
 
 
 def pa_table(df: pd.DataFrame, metadata: dict | None):

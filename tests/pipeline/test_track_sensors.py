@@ -114,7 +114,8 @@ def test_the_hand_made_course_replayed_through_the_view_is_its_measured_referenc
 
 # ---------------------------------------------------------------- `ddk track` through params.yaml's synth keys
 
-# the test window as logged (reference_smoothing_s 0): the pin below was taken before the smoothing existed
+# the test window as logged (reference_smoothing_s 0) and the paper's normalisation (episodes zero_centred ()): the pin
+# below was taken before either existed
 TRACK = {"horizons": [10], "controllers": ["ltv", "pure_pursuit"], "references": 1, "reference_s": 4.0, "reference_smoothing_s": 0.0, "workers": 1}
 # metrics.json without the wall-clock timings: a pin of the sensors-off closed loop. First taken (as a sha256) on commit
 # 17d2b4a, before the view existed (so then an oracle: the view off changed nothing); renewed on the h/cells branch of
@@ -133,7 +134,9 @@ def _track(tmp_path: Path, name: str, synth: dict[str, Any]) -> dict[str, Any]:
     ep = tmp_path / "ep"
     if not ep.exists():
         make_logs(tmp_path / "in", n_logs=6, rows=240)
-        run_episodes(tmp_path / "in", ep, EpisodesConfig(seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=20))
+        run_episodes(
+            tmp_path / "in", ep, EpisodesConfig(seed=3, min_length_s=2.0, pose_horizon=20, window_steps=50, window_stride=20, zero_centred=())
+        )
     params = tmp_path / f"{name}.yaml"
     params.write_text(yaml.safe_dump({"track": TRACK, "synth": {k: list(v) if isinstance(v, tuple) else v for k, v in synth.items()}}))
     out = ddk("track", "--episodes", ep, "--out", tmp_path / name, "--params", params)
