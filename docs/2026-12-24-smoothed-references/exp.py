@@ -21,9 +21,10 @@ import os
 
 cfg = build_section(TrackConfig, Path(os.environ.get("PARAMS", "params.yaml")), "track")
 cfg = dataclasses.replace(cfg, controllers=ctls, compare_outputs=False, workers=2)
-car = tracked_car("suv", None, None, cfg.dt_sim, None)
-net = load_models([Path("models/ddk")], "track")["ddk"]
-refs, norm = load_test_references("data/episodes", cfg)
+car = tracked_car("suv", None, Path(os.environ["PROFILE"]) if os.environ.get("PROFILE") else None, cfg.dt_sim, None)
+net = load_models([Path(os.environ.get("MODEL", "models/ddk"))], "track")["ddk"]
+# the references as logged (the stage smooths them since 1d94241: smoothing here again would smooth twice)
+refs, norm = load_test_references("data/episodes", dataclasses.replace(cfg, reference_smoothing_s=0.0))
 test = pd.read_parquet("data/episodes/test.parquet")
 
 
@@ -84,6 +85,8 @@ for ctl, byh in traces.items():
                 rates.append(round(m["smoothness"]["steer_rate_rms"], 3))
             mean = np.mean(means, 0)
             mx = np.max(maxs, 0)
-            res[f"{ctl} {h} {scored}"] = dict(mean=mean.tolist(), max=mx.tolist(), per_ref_max=np.array(maxs).tolist(), rates=rates)
+            res[f"{ctl} {h} {scored}"] = dict(
+                mean=mean.tolist(), max=mx.tolist(), per_ref_max=np.array(maxs).tolist(), per_ref_mean=np.array(means).tolist(), rates=rates
+            )
             print(f"{ctl:5s} {h} vs {scored:5s} mean", " ".join(f"{v:.4f}" for v in mean), "| max", " ".join(f"{v:.3f}" for v in mx))
 json.dump(res, open(f"/tmp/smooth/res_{mode}_{window}.json", "w"), indent=1)
