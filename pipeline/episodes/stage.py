@@ -201,6 +201,9 @@ def train_pose_windows(states: np.ndarray, horizon: int, stride: int) -> np.ndar
 
 def fit_train_normalisation(train: Sequence[np.ndarray], control_names: tuple[str, str], cfg: EpisodesConfig) -> Normalisation:
     """Normalisation from train episodes only; each episode (T, 8): STATE then controls."""
+    absent = [c for c in cfg.zero_centred if c not in (*VELOCITY, *control_names)]
+    if absent:  # the other longitudinal command (pedal for a car that logs accel, or the reverse)
+        raise ConfigError(f"episodes.zero_centred names {absent}, which these episodes do not have (controls: {list(control_names)})")
     arr = np.concatenate(train, axis=0)
     bounds = np.concatenate(
         [pose_window_bounds(train_pose_windows(ep[:, :6], cfg.pose_horizon, cfg.stride_poses), cfg.dx, cfg.dy, cfg.dpsi) for ep in train],
@@ -212,7 +215,7 @@ def fit_train_normalisation(train: Sequence[np.ndarray], control_names: tuple[st
         velocities=arr[:, [STATE.index(v) for v in VELOCITY]],
         poses_in_frame=bounds,
         controls=arr[:, 6:8],
-        zero_centred=[c for c in cfg.zero_centred if c in (*VELOCITY, *control_names)],
+        zero_centred=cfg.zero_centred,
     )
 
 

@@ -118,6 +118,13 @@ def test_normalisation_uses_train_only(ingested: Path, tmp_path: Path) -> None:
     assert np.allclose(u.min(axis=0), -1) and np.allclose(u.max(axis=0), 1)
 
 
+def test_a_zero_centred_channel_the_episodes_lack_is_refused(ingested: Path, tmp_path: Path) -> None:
+    with pytest.raises(
+        ConfigError, match=r"episodes.zero_centred names \['accel'\], which these episodes do not have \(controls: \['steer', 'pedal'\]\)"
+    ):
+        run_episodes(ingested, tmp_path / "a", dataclasses.replace(CFG, zero_centred=("vy", "accel")))
+
+
 def run_episodes_norm(ingested: Path, out: Path, cfg: EpisodesConfig) -> dict:
     run_episodes(ingested, out, cfg)
     return json.loads((out / "normalisation.json").read_text())
