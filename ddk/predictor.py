@@ -102,6 +102,11 @@ class LatentLinearModel(Protocol):
 
     def encode(self, states_norm: np.ndarray) -> np.ndarray: ...  # (W, c, m) -> (W, K)
 
+    # the coefficients a (n,) of the actuators' first-order lag that B acts through (ddk.input_lag: B multiplies
+    # the lagged commands, not the commands); None where B multiplies the commands themselves
+    @property
+    def input_lag(self) -> np.ndarray | None: ...
+
 
 @runtime_checkable
 class LinearisableReadout(Protocol):

@@ -159,6 +159,5 @@ def refit_input_gain(
 
 def _model_inputs(model: LatentLinearModel, Un: np.ndarray) -> np.ndarray:
     """What the model's B multiplies for recorded commands Un (W, H, n): the lagged commands where the model
-    has an actuator lag (`KoopmanPredictor.input_lag`, each window settled at its first), else Un."""
-    a = getattr(model, "input_lag", None)
-    return Un if a is None else lag(Un, a)
+    has an actuator lag (`LatentLinearModel.input_lag`, each window settled at its first), else Un."""
+    return Un if model.input_lag is None else lag(Un, model.input_lag)

@@ -246,7 +246,7 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
     latent = LatentModel(A=np.asarray(model.A), B=B, m=norm.m, encode=_encoder(model), C=C, d=d, linearise=linearise)
     cfg, (lo, hi), mpc = setup.cfg, setup.u_phys, setup.mpc(horizon)
     nominal = Nominal(along=cfg.readout_nominal, iterations=cfg.readout_iterations)
-    lag = getattr(model, "input_lag", None)  # the actuators' lag the model was trained with (model.input_lag_s)
+    lag = model.input_lag  # the actuators' lag the model was trained with (model.input_lag_s)
     tracker: DdkTracker
     if output == "linearised" and not kinematic:
         tracker = LinearisedTracker(

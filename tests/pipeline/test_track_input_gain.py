@@ -23,7 +23,7 @@ def test_refit_on_training_windows_restores_a_steering_gain_cut_by_five() -> Non
     segs = surrogate_segments(true, count=40, steps=16)
     small = true.B.copy()
     small[:, 0] /= 5.0
-    weak = SimpleNamespace(A=true.A, B=small, history=1, encode=true.encode)
+    weak = SimpleNamespace(A=true.A, B=small, history=1, input_lag=None, encode=true.encode)
     C, d = _exact_readout()
     B, report = refit_input_gain(weak, NORM, segs, horizon=15, windows=80, seed=1, C=C, d=d, how="column_gains")
     np.testing.assert_allclose([report["column_gains"]["steer"], report["column_gains"]["pedal"]], [5.0, 1.0], rtol=1e-6)
