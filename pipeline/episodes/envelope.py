@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from numpy.typing import ArrayLike
 
 from pipeline.channels import LONGITUDINAL, STEER, UNITS
 
@@ -55,9 +56,13 @@ def longitudinal_of(df: pd.DataFrame) -> str:
 
 def quantities(df: pd.DataFrame) -> np.ndarray:
     """(N, 5) the quantities of an episodes split's rows, in `quantity_names` order."""
-    vx = df["vx"].to_numpy(np.float64)
-    r = df["yaw_rate"].to_numpy(np.float64)
-    return np.column_stack([vx, r, vx * r, df[STEER].to_numpy(np.float64), df[longitudinal_of(df)].to_numpy(np.float64)])
+    return quantities_of(df["vx"], df["yaw_rate"], df[STEER], df[longitudinal_of(df)])
+
+
+def quantities_of(vx: ArrayLike, yaw_rate: ArrayLike, steer: ArrayLike, longitudinal: ArrayLike) -> np.ndarray:
+    """(N, 5) the quantities, in `quantity_names` order, of rows given as columns (N,) each."""
+    v, r = np.asarray(vx, dtype=np.float64), np.asarray(yaw_rate, dtype=np.float64)
+    return np.column_stack([v, r, v * r, np.asarray(steer, dtype=np.float64), np.asarray(longitudinal, dtype=np.float64)])
 
 
 def ranges(values: np.ndarray) -> np.ndarray:

@@ -16,15 +16,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pipeline.episodes.envelope import MAX_OUTSIDE_SHARE, Box, quantity_names
+from pipeline.episodes.envelope import MAX_OUTSIDE_SHARE, Box, quantities_of, quantity_names
 from pipeline.track.references import Reference
 
 
 def _quantities(states: np.ndarray, controls: np.ndarray) -> np.ndarray:
-    """(T, 6) states and (T', 2) controls -> (min(T, T'), 5) rows in `quantity_names` order."""
+    """(T, 6) states and (T', 2) controls -> (min(T, T'), 5) rows in `quantity_names` order (`quantities_of`)."""
     n = min(len(states), len(controls))
-    vx, r = states[:n, 3], states[:n, 5]
-    return np.column_stack([vx, r, vx * r, controls[:n, 0], controls[:n, 1]])
+    return quantities_of(states[:n, 3], states[:n, 5], controls[:n, 0], controls[:n, 1])
 
 
 def training_box(segments: Sequence[tuple[np.ndarray, np.ndarray]], longitudinal: str) -> Box:
