@@ -32,20 +32,34 @@ WINDOW_S = 0.5
 ORDER = 3
 
 
-def smooth(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> np.ndarray:
-    """The states (T, 6) (x, y, yaw, vx, vy, yaw rate) one dt apart through the Savitzky-Golay fit of `order` over
-    `window_s` (the edges: the polynomial fitted to the first / last window), yaw on its own branch (unwrapped for
-    the fit, each sample's 2 pi offset put back). A polynomial of degree <= order passes unchanged. ValueError for
-    fewer samples than the window."""
+def _window(states: np.ndarray, dt: float, window_s: float, order: int) -> tuple[np.ndarray, int]:
+    """The states as floats, checked (T, 6), and the fit's window in samples (odd, more than `order`)."""
     s = np.asarray(states, dtype=np.float64)
-    n = int(round(window_s / dt)) | 1
+    n = int(round(window_s / dt)) | 1  # an odd number of samples
     if s.ndim != 2 or s.shape[1] != 6:
         raise ValueError(f"reference states must be (T, 6), got {s.shape}")
-    if len(s) < n:
-        raise ValueError(f"a reference of {len(s)} samples is shorter than the {window_s} s smoothing window ({n} samples)")
+    if n <= order:
+        raise ValueError(f"a {window_s} s window holds {n} sample(s) of {dt} s: a fit of order {order} needs more than {order}")
+    return s, n
+
+
+def _fit(s: np.ndarray, n: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the states with yaw unwrapped, their Savitzky-Golay fit over n samples; the edges: the polynomial fitted
+    to the first / last window)."""
     unwrapped = s.copy()
     unwrapped[:, 2] = np.unwrap(s[:, 2])
-    out = savgol_filter(unwrapped, n, order, axis=0, mode="interp")
+    return unwrapped, savgol_filter(unwrapped, n, order, axis=0, mode="interp")
+
+
+def smooth(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order: int = ORDER) -> np.ndarray:
+    """The states (T, 6) (x, y, yaw, vx, vy, yaw rate) one dt apart through the Savitzky-Golay fit of `order` over
+    `window_s`, yaw on its own branch (unwrapped for the fit, each sample's 2 pi offset put back). A polynomial of
+    degree <= order passes unchanged. ValueError for fewer samples than the window, or a window too short for
+    the order."""
+    s, n = _window(states, dt, window_s, order)
+    if len(s) < n:
+        raise ValueError(f"a reference of {len(s)} samples is shorter than the {window_s} s smoothing window ({n} samples)")
+    unwrapped, out = _fit(s, n, order)
     out[:, 2] += s[:, 2] - unwrapped[:, 2]
     return out
 
@@ -54,15 +68,11 @@ def noise_floor(states: np.ndarray, dt: float, window_s: float = WINDOW_S, order
     """The floor of each Table IX column (COLUMNS) for a reference's states (T, 6) (x, y, yaw, vx, vy, yaw
     rate) one dt apart; None for a reference shorter than two windows (its noise cannot be told from its
     motion there: not a floor of 0)."""
-    s = np.asarray(states, dtype=np.float64)
-    n = int(round(window_s / dt)) | 1  # an odd number of samples
-    if s.ndim != 2 or s.shape[1] != 6:
-        raise ValueError(f"reference states must be (T, 6), got {s.shape}")
+    s, n = _window(states, dt, window_s, order)
     if len(s) < 2 * n:
         return None
-    s = s.copy()
-    s[:, 2] = np.unwrap(s[:, 2])
-    e = (s - savgol_filter(s, n, order, axis=0))[n // 2 : len(s) - n // 2]  # the interior: the edges fit otherwise
+    unwrapped, fit = _fit(s, n, order)
+    e = (unwrapped - fit)[n // 2 : len(s) - n // 2]  # the interior: the edges fit otherwise
     scale = 1.0 / np.sqrt(1.0 - savgol_coeffs(n, order)[n // 2])
     a = np.abs(e) * scale
     return {

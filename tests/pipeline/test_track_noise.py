@@ -124,3 +124,12 @@ def test_a_smoothed_reference_keeps_its_log_and_the_stage_says_what_it_took_away
     text = track_section(validate(Tracking, metrics, "metrics.json"))
     assert "smoothed before the controllers tracked them" in text and "over 0.5 s" in text
     assert "reference_smoothing_s" not in run_track([course, noisy], cfg)[0]  # none smoothed: none recorded
+
+
+def test_a_smoothing_window_too_short_for_its_cubic_is_refused_in_one_line() -> None:
+    from pipeline.errors import ConfigError
+    from pipeline.track.references import Reference
+
+    course = hand_made_course(preview_steps=20)
+    with pytest.raises(ConfigError, match=r"track.reference_smoothing_s 0.05: reference c: a 0.05 s window holds 3 sample\(s\)"):
+        Reference("c", course.states, course.preview, course.controls).smoothed(0.05)
