@@ -17,6 +17,7 @@ from pipeline.artifacts.replay import ReplayResult
 from pipeline.artifacts.results import Metrics, rmse
 from pipeline.artifacts.tracking import COLUMNS, SMOOTHNESS, TableRow, TimeStats, Tracking
 from pipeline.channels import STATE
+from pipeline.report.envelope import NAMES
 from pipeline.report.markdown import channel_header, esc, fmt, fmt_count, horizon_label, markdown_table, short_horizon, sorted_horizons
 
 TRACK_HEADERS = ("P2P [m]", "Lat [m]", "ψ [rad]", "v<sub>x</sub> [m/s]", "v<sub>y</sub> [m/s]", "ψ̇ [rad/s]")
@@ -298,8 +299,6 @@ def reference_envelope_section(tracking: Tracking) -> str:
     env = tracking.envelope
     if env is None or not env.references:
         return ""
-    from pipeline.report.envelope import NAMES
-
     rows, outside = [], []
     for name in tracking.references:
         r = env.references.get(name)
