@@ -77,6 +77,7 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
     import yaml
 
     from ddk.config import build
+    from ddk.input_lag import augment
     from ddk.model import KoopmanPredictor
     from ddk.readout import fit_latent_readout
     from ddk.registry import load_model
@@ -95,7 +96,12 @@ def trained_model(model_dir: str, episodes: str | None, params: str, horizon: in
             net, net.normalisation, load_training_segments(episodes), cfg.readout_horizon or horizon, cfg.readout_windows, cfg.seed, cfg.readout_ridge
         )
         what = f"trained {model_dir}, output least_squares"
-    return LatentModel(A=net.A, B=net.B, m=net.normalisation.m, C=C, d=d), settings, what, net.normalisation
+    A, B = net.A, net.B
+    if net.input_lag is not None:  # the QP the stage solves: the lag's states in the latent (DdkTracker, ddk.input_lag)
+        A, B, lagged = augment(A, B, net.input_lag)
+        C = None if C is None else np.hstack([C, np.zeros((C.shape[0], len(lagged)))])
+        what += f", actuator lag in the latent ({len(lagged)} state(s))"
+    return LatentModel(A=A, B=B, m=net.normalisation.m, C=C, d=d), settings, what, net.normalisation
 
 
 def control_step(model_dir: str, episodes: str, params: str, N: int, steps: int) -> dict:
