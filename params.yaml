@@ -7,7 +7,7 @@ models:
 pipeline:
   synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
-  csv: []                   # [csv]: CSV logs (ingest.dbc: null) | []
+  csv: []                   # [csv] (ingest.dbc: null) | []
   track: [suv]              # [suv] | [identified] (fitted) | []
 
 synth:
@@ -24,6 +24,7 @@ synth:
   vx_scale_error: 0.0       # tyre radius
   yaw_rate_bias: 0.0        # [rad/s] gyro bias
   excitation: 0.0           # [m/s^2] steer steps
+  limit_drives: 0.0         # [m/s^2] each 4th drive
 
 ingest:
   logs: data/synth/logs     # a folder of logs or one file
@@ -33,7 +34,7 @@ ingest:
   workers: 2                # 1 = in-process
   executor: local           # local | dask
   dask_address: null        # null = a local cluster
-  backjump_s: 1.0           # a jump back this large starts a segment
+  backjump_s: 1.0           # a larger jump back: new segment
   allow_truncated: false    # truncated BLF: keep what reads
   on_bad_log: fail          # fail | skip (in report.json)
 
@@ -181,7 +182,7 @@ baselines:                  # key = models/<key>
 replay:
   interface: virtual        # any python-can interface
   channel: null             # null on virtual: a private channel
-  speed: 0                  # x real time; 0 = as fast as possible
+  speed: 0                  # x real time; 0 = at once
   clock: log                # log | bus (receive times, speed 1)
   queue_size: 65536         # virtual bus blocks while full
   horizons: [100, 200, 500] # as evaluate.horizons

@@ -33,6 +33,8 @@ EXCITE_MAX_WHEEL = 1.5  # [rad] steering wheel: bounds the step at low speed, we
 EXCITE_HOLD_S = (0.3, 2.5)  # [s] step hold times: 0.06-1.7 Hz, around the yaw mode
 EXCITE_V_ON = (4.0, 6.0)  # [m/s] faded in over this speed band: no excitation when manoeuvring slowly
 EXCITE_ZERO_SHARE = 0.3  # share of holds at zero: steps out of straight-ahead as well as between levels
+# A normal driver: bends at up to 3.5 m/s^2, braking ahead of them at 2 m/s^2, the speed reference falling at 3 m/s^2.
+NORMAL_LATERAL, NORMAL_BRAKE, NORMAL_REF_FALL = 3.5, 2.0, 3.0  # [m/s^2]
 
 
 @dataclass(frozen=True)
@@ -55,8 +57,19 @@ def _arc(radius: float, angle: float, sign: float) -> np.ndarray:
     return np.full(n, sign / radius)
 
 
-def make_route(rng: np.random.Generator, length_m: float, x0: float, y0: float, heading0: float) -> Route:
-    """A random route at least `length_m` long starting at (x0, y0) with heading `heading0`."""
+def make_route(
+    rng: np.random.Generator,
+    length_m: float,
+    x0: float,
+    y0: float,
+    heading0: float,
+    lateral_accel: float = NORMAL_LATERAL,
+    brake_accel: float = NORMAL_BRAKE,
+) -> Route:
+    """A random route at least `length_m` long starting at (x0, y0) with heading `heading0`, its bends taken at up to
+    `lateral_accel` [m/s^2] (their speeds drawn as for a normal driver, scaled to it) and braked for ahead at
+    `brake_accel` [m/s^2]. The defaults are a normal driver's; the draws from `rng` are the same whatever they are."""
+    g = lateral_accel / NORMAL_LATERAL  # 1.0 for a normal driver: its speeds bit for bit
     kappa: list[np.ndarray] = []
     vlim: list[np.ndarray] = []
     stop_at: list[int] = []
@@ -91,13 +104,13 @@ def make_route(rng: np.random.Generator, length_m: float, x0: float, y0: float, 
             straight(rng.uniform(80.0, 400.0), cruise * rng.uniform(0.8, 1.0))
         elif kind == "curve":
             radius = rng.uniform(60.0, 400.0)
-            v = min(cruise, np.sqrt(rng.uniform(1.5, 3.5) * radius))
+            v = min(cruise, np.sqrt(g * rng.uniform(1.5, 3.5) * radius))
             add(_arc(radius, np.deg2rad(rng.uniform(20.0, 100.0)), side), v, "curve_left" if side > 0 else "curve_right")
             straight(rng.uniform(30.0, 120.0), cruise)
         elif kind == "turn":
             straight(rng.uniform(40.0, 120.0), cruise)
             radius = rng.uniform(8.0, 16.0)
-            v = np.sqrt(rng.uniform(2.0, 3.5) * radius)
+            v = np.sqrt(g * rng.uniform(2.0, 3.5) * radius)
             if rng.random() < 0.3:  # stop line before the junction
                 stop_at.append(n - 4)
                 dwell.append(float(rng.uniform(1.0, 6.0)))
@@ -106,12 +119,12 @@ def make_route(rng: np.random.Generator, length_m: float, x0: float, y0: float, 
         elif kind == "uturn":
             straight(rng.uniform(40.0, 80.0), cruise)
             radius = rng.uniform(6.5, 9.0)
-            add(_arc(radius, np.pi, 1.0), np.sqrt(rng.uniform(1.5, 2.5) * radius), "uturn")
+            add(_arc(radius, np.pi, 1.0), np.sqrt(g * rng.uniform(1.5, 2.5) * radius), "uturn")
             straight(rng.uniform(60.0, 200.0), cruise)
         elif kind == "roundabout":
             straight(rng.uniform(40.0, 100.0), cruise)
             radius = rng.uniform(12.0, 22.0)
-            v = np.sqrt(rng.uniform(2.0, 3.0) * radius)
+            v = np.sqrt(g * rng.uniform(2.0, 3.0) * radius)
             exit_angle = np.deg2rad(float(rng.choice([90.0, 180.0, 270.0])))
             deflect = np.deg2rad(30.0)
             add(_arc(20.0, deflect, -1.0), v)  # right-hand traffic: enter right, circle left
@@ -140,10 +153,10 @@ def make_route(rng: np.random.Generator, length_m: float, x0: float, y0: float, 
     heading = heading0 + np.concatenate([[0.0], np.cumsum(k[:-1] * DS)])
     x = x0 + np.concatenate([[0.0], np.cumsum(np.cos(heading[:-1]) * DS)])
     y = y0 + np.concatenate([[0.0], np.cumsum(np.sin(heading[:-1]) * DS)])
-    v_lat = np.sqrt(3.5 / np.maximum(np.abs(k), 1e-6))  # never more than 3.5 m/s^2 lateral
+    v_lat = np.sqrt(lateral_accel / np.maximum(np.abs(k), 1e-6))  # never more than lateral_accel
     v_limit = np.minimum(v_limit, v_lat)
     v_plan = v_limit.copy()
-    a_dec = 2.0
+    a_dec = brake_accel
     for i in range(v_plan.size - 2, -1, -1):  # brake ahead of slow pieces
         v_plan[i] = min(v_plan[i], np.sqrt(v_plan[i + 1] ** 2 + 2 * a_dec * DS))
     v_plan = np.maximum(v_plan, 2.0)  # the start "stop" is handled by the stop list
@@ -199,9 +212,12 @@ class Driver:
         dt: float = DT,
         excitation: np.ndarray | None = None,
         excitation_accel: float = 0.0,
+        brake_accel: np.ndarray | None = None,
     ) -> None:
         """`excitation`: (episodes, steps) levels in [-1, 1] (`excitation_schedule`, zeros for a drive without),
-        sized to `excitation_accel` [m/s^2]; None or 0 = none."""
+        sized to `excitation_accel` [m/s^2]; None or 0 = none. `brake_accel`: (episodes,) [m/s^2] how hard each
+        driver lets its speed reference fall, with that fall fed forward into the pedal and the stops braked for
+        as much harder than a normal driver; 0 (or None) = a normal driver, bit for bit."""
         self.p = params
         self.dt = dt
         n = len(routes)
@@ -229,6 +245,10 @@ class Driver:
         # Per-driver style: how hard they accelerate/brake and look ahead.
         self.a_acc = rng.uniform(1.0, 2.2, n)
         self.a_dec = rng.uniform(1.5, 2.5, n)
+        hard = np.zeros(n) if brake_accel is None else np.asarray(brake_accel, dtype=np.float64)
+        self.hard = hard > 0.0
+        self.ref_fall = np.where(self.hard, hard, NORMAL_REF_FALL)
+        self.a_dec = np.where(self.hard, self.a_dec * hard / NORMAL_REF_FALL, self.a_dec)
         self.preview = rng.uniform(0.55, 0.85, n)
         # Band-limited dither: sums of random sines (0.1-2 Hz), steering [rad] and pedal.
         self._f = rng.uniform(0.1, 2.0, (n, 2, 6))
@@ -285,10 +305,15 @@ class Driver:
         st.stop_timer[released] = 0.0
         hold = standing & ~released
         up = np.minimum(target, st.v_ref + self.a_acc * dt)
-        st.v_ref = np.where(target > st.v_ref, up, np.maximum(target, st.v_ref - 3.0 * dt))
+        v_ref = np.where(target > st.v_ref, up, np.maximum(target, st.v_ref - self.ref_fall * dt))
+        # A driver who brakes hard anticipates: the reference's fall goes straight to the pedal.
+        a_ff = np.where(self.hard, np.minimum(v_ref - st.v_ref, 0.0) / dt, 0.0)
+        st.v_ref = v_ref
         err = st.v_ref - v
         st.integ = np.clip(st.integ + err * dt, -3.0, 3.0)
         a_des = 0.8 * err + 0.15 * st.integ
+        if self.hard.any():
+            a_des = a_des + a_ff
         resist = 0.5 * p.rho_air * p.cd_a * v**2 + p.c_rr * p.mass * G
         force = p.mass * a_des + resist
         f_drive = p.max_drive_torque / p.wheel_radius

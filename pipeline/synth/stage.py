@@ -21,7 +21,7 @@ from pipeline.errors import ConfigError
 from pipeline.synth import production, sensor_errors
 from pipeline.synth.logs import write_log
 from pipeline.synth.sensors import Episode, bus_frames
-from pipeline.synth.simulate import excited, simulate
+from pipeline.synth.simulate import excited, limited, simulate
 from pipeline.synth.vehicle import VehicleParams
 from pipeline.workers import process_pool
 
@@ -58,6 +58,9 @@ class SynthConfig:
     vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.0  # tyre radius: wheel speeds and vx read 1 + this times the truth
     yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.0  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
     excitation: Annotated[float, Number(ge=0.0, le=4.0)] = 0.0  # [m/s^2] steering excitation of every third drive (0 = off)
+    # Every fourth drive cornering and braking up to this, the tyres' limit mu g being 8.8 m/s^2; 0 = none, the default
+    # (it did not pay on the default data: docs/2026-12-24-limit-drives.md).
+    limit_drives: Annotated[float, Number(ge=0.0, le=8.8)] = 0.0  # [m/s^2] (pipeline/synth/simulate.py)
 
     def __post_init__(self) -> None:
         step_ms = 1000.0 / self.ins_rate_hz
@@ -186,7 +189,8 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
     params = VehicleParams()
     dbc, profile = (DBC_PATH, PROFILE_PATH) if config.recording == "clean" else (PRODUCTION_DBC_PATH, PRODUCTION_PROFILE_PATH)
     sim_progress = (lambda f: progress("simulate", f)) if progress else None
-    sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress, float(config.excitation))
+    excite, limit = float(config.excitation), float(config.limit_drives)
+    sim = simulate(config.episodes, float(config.duration_s), config.seed, config.dt_sim, params, sim_progress, excite, limit)
     # The folder is written whole, so nothing of an earlier run (more episodes, the other recording) survives.
     with artifact.writer(out_dir) as w:
         tmp = w.path
@@ -229,8 +233,10 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
         for k, v in e["frames"].items():
             totals[k] = totals.get(k, 0) + v
     excited_drives = [e["name"] for i, e in enumerate(entries) if config.excitation > 0.0 and excited(i)]
-    # With no drive excited the drives are what they were before excitation existed, and so is recording.json.
-    left_out = ("workers",) if excited_drives else ("workers", "excitation")
+    limit_drives = [e["name"] for i, e in enumerate(entries) if config.limit_drives > 0.0 and limited(i)]
+    # With no drive excited (or near the limits) the drives are what they were before that existed, and so is
+    # recording.json.
+    left_out = ("workers", *(() if excited_drives else ("excitation",)), *(() if limit_drives else ("limit_drives",)))
     return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {
@@ -245,6 +251,7 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
         "seed": config.seed,
         "episodes": entries,
         **({"excited_drives": excited_drives} if excited_drives else {}),  # steering excitation (pipeline/synth/simulate.py)
+        **({"limit_drives": limit_drives} if limit_drives else {}),  # driven near the limits (the same)
         "total_km": round(sum(e["km"] for e in entries), 3),
         "total_duration_s": round(sum(e["duration_s"] for e in entries), 3),
         "frames": totals,
