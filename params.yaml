@@ -3,7 +3,7 @@ models:
   koopman: [ddk, ddk_paper, wddk, deepedmd, lran]  # ddk train --variant NAME
   baselines: [edmdc, physics, constant_velocity] # ddk baseline NAME
 
-# Stages for the data; `ddk init` writes it.
+# The data's stages; `ddk init` writes it.
 pipeline:
   synth: [suv]              # [suv]: synthetic SUV logs
   can: [can]                # [can] (CAN logs) | []
@@ -48,7 +48,7 @@ episodes:
   pose_stride: null         # null = pose_horizon // 4
   window_steps: 500         # evaluation windows of 10 s
   window_stride: 250
-  history_rows: 4           # rows before a window for history c <= 5
+  history_rows: 4           # rows before a window (c <= 5)
   offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg]
   zero_centred: [vy, yaw_rate, steer]  # centre 0
 
@@ -70,9 +70,10 @@ model:                      # m, n come from the data
   input_lag_s: [0.06, 0.1]  # [s] steer, pedal lag
 
 train:
-  seeds: [0]                # first: models/<name>; others: seeds/<k>
+  seeds: [0]                # first: models/<name>, rest seeds/<k>
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1
+  loss_head: true           # and steps 1 .. stride-1
   batch_size: 128           # paper 256
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
@@ -83,7 +84,7 @@ train:
   max_minutes: 0            # wall-clock cap; 0 = none
   val_windows: 1024
   patience: 30              # epochs without improvement
-  min_delta: 0.0            # relative gain that resets patience
+  min_delta: 0.0            # relative gain resetting patience
   grad_clip: 1.0            # 0 = off
   threads: 1                # make repro: 2 at once; 0 = torch
   alpha_r: 50.0             # paper 1; weak at stride 20

@@ -79,9 +79,9 @@ sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: cfg.lr_final + (1 - cfg
 dev = torch.device("cpu")
 
 def step():
-    b = sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride)
+    b = sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride, cfg.head)
     s, u = T.to_tensors(b, dev)
-    loss, _ = T.train_step(net, opt, s, u, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride)
+    loss, _ = T.train_step(net, opt, s, u, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride, head=cfg.head)
     sched.step()
     return loss
 

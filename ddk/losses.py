@@ -12,7 +12,9 @@ Squared norms are over the channel axis; every term is averaged over the batch.
 With a loss stride s (train.loss_stride; a deviation from the paper, which scores
 every step) the terms are evaluated at steps 0, s, 2s, .., p only: L_r and L_l
 are then means over those steps and L_mr is s times their sum, an unbiased
-estimate of the paper's sum that keeps its scale.
+estimate of the paper's sum that keeps its scale. A head h (train.loss_head < s)
+scores steps 1 .. h as well, each once in L_mr (the short horizons an MPC plans
+over, which the stride alone never scores) and in the means of L_r and L_l.
 """
 
 from __future__ import annotations
@@ -46,12 +48,20 @@ def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -
     loss_r = (s - s_rec).pow(2).sum(-1).mean()
     loss_l = (z_enc[:, 1:] - z_roll[:, 1:]).pow(2).sum(-1).mean()
     # Scored at every stride-th step only: the sum over p steps is estimated as stride x the sum over those.
-    per_step = (s[:, 1:] - s_pred[:, 1:]).pow(2).sum(-1)  # (B, n)
+    # The head's steps (1 .. head, scored one by one before the first stride-th) each stand for themselves,
+    # at the weight of the first stride-th step.
+    head = int(out.get("head", 0))
+    per_step = (s[:, 1 + head :] - s_pred[:, 1 + head :]).pow(2).sum(-1)  # (B, n)
+    hw = None
     if w.horizon_gamma:
         i = torch.arange(1, per_step.shape[1] + 1, dtype=per_step.dtype, device=per_step.device)
         hw = i.pow(-w.horizon_gamma)
-        per_step = per_step * (hw / hw.mean())
+        hw = hw / hw.mean()
+        per_step = per_step * hw
     loss_mr = out.get("stride", 1) * per_step.sum(-1).mean()
+    if head:
+        per_head = (s[:, 1 : 1 + head] - s_pred[:, 1 : 1 + head]).pow(2).sum(-1)  # (B, head)
+        loss_mr = loss_mr + (per_head.sum(-1).mean() if hw is None else hw[0] * per_head.sum(-1).mean())
     l2 = cast(torch.Tensor, sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad))  # a net has trainable parameters
     total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
     terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}

@@ -71,6 +71,7 @@ from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
 from ddk.pose_readout import exported_pose, read_pose
 from ddk.predictor import LatentLinearModel, LinearisableReadout, PoseViews, Predictor, Spectral, Subsystem
+from ddk.windows import scored_steps
 
 __all__ = [
     "ACTIVATIONS",
@@ -205,29 +206,37 @@ class KoopmanNet(nn.Module):
         v = self.lagged(controls) @ self.B.T  # (B, H, K)
         return self.operator.rollout_stepwise(z0, v) if stepwise else self.operator.rollout(z0, v)
 
-    def forward(self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1) -> dict[str, torch.Tensor | int]:
+    def forward(
+        self, states: torch.Tensor, controls: torch.Tensor, stepwise: bool = False, stride: int = 1, head: int = 0
+    ) -> dict[str, torch.Tensor | int]:
         """states (B, p + c, m), controls (B, p, n) -> the tensors the losses compare.
 
         z_enc (B, p+1, K): encoded states s_0..s_p; z_roll (B, p+1, K): K^i z_0;
         s_rec: read(z_enc); s_pred: read(z_roll); s_true (B, p+1, m).
         With stride s > 1 (p a multiple of s) only steps 0, s, 2s, .. p are encoded,
-        rolled out (exactly, `rollout_strided`) and read out: (B, p/s + 1, .) each.
+        rolled out (exactly, `rollout_strided`) and read out: (B, p/s + 1, .) each;
+        with head h (< s) steps 1 .. h as well, one by one (`ddk.windows.scored_steps`):
+        (B, h + p/s + 1, .).
 
-        states may instead be (B, p/s + 1, c, m): the c-frame stacks at the scored
+        states may instead be (B, h + p/s + 1, c, m): the c-frame stacks at the scored
         steps only (`WindowSampler.sample_scored`), which is all the losses read;
         that path also reads both halves with one decoder call. The (B, p + c, m)
         path is the one training took before.
         """
         scored = states.ndim == 4
         controls = self.lagged(controls)
-        frames = states if scored else states.unfold(1, self.cfg.c, 1).transpose(-1, -2)[:, ::stride]
+        steps = torch.as_tensor(scored_steps(controls.shape[1], stride, head), device=controls.device)
+        frames = states if scored else states.unfold(1, self.cfg.c, 1).transpose(-1, -2)[:, steps]
         z_enc = self.lift_frames(frames)  # encoder on all scored states at once
-        # The two-level real-arithmetic closed form (exact for every stride, stride 1 included).
-        z_roll = (
-            self.operator.rollout_stepwise(z_enc[:, 0], controls @ self.B.T)[:, ::stride]
-            if stepwise
-            else self.operator.rollout_strided(z_enc[:, 0], controls, self.B, stride)
-        )
+        if stepwise:
+            z_roll = self.operator.rollout_stepwise(z_enc[:, 0], controls @ self.B.T)[:, steps]
+        else:
+            # The two-level real-arithmetic closed form (exact for every stride, stride 1 included); the head's
+            # few steps one matrix step at a time.
+            z_roll = self.operator.rollout_strided(z_enc[:, 0], controls, self.B, stride)
+            if head:
+                z_head = self.operator.rollout_stepwise(z_enc[:, 0], controls[:, :head] @ self.B.T)[:, 1:]
+                z_roll = torch.cat([z_roll[:, :1], z_head, z_roll[:, 1:]], dim=1)
         s_true = frames[..., -1, :]
         if self.cfg.readout == "paper" and scored:
             dec = _rows(self.decoder, torch.cat([z_enc, z_roll], dim=0))
@@ -239,7 +248,7 @@ class KoopmanNet(nn.Module):
             # and only from step 1: z_roll[:, 0] is z_enc[:, 0], read exactly as s_true[:, 0] (which no
             # loss scores either): 1 / (p/s + 1) of the read-out's networks saved
             s_rec, s_pred = s_true, torch.cat([s_true[:, :1], self.read(z_roll[:, 1:])], dim=1)
-        return {"stride": stride, "s_true": s_true, "z_enc": z_enc, "z_roll": z_roll, "s_rec": s_rec, "s_pred": s_pred}
+        return {"stride": stride, "head": head, "s_true": s_true, "z_enc": z_enc, "z_roll": z_roll, "s_rec": s_rec, "s_pred": s_pred}
 
     def start_state_block(self, A: np.ndarray, B: np.ndarray) -> None:
         """Start the coupled state block at s' = A s + B u (normalised units; A (m, m), B (m, n)), the

@@ -57,6 +57,7 @@ class TrainConfig:
     lr_schedule: Literal["exponential", "cosine"] = "cosine"  # exponential (per epoch, lr_decay) | cosine (per step, lr -> lr * lr_final)
     lr_final: Fraction = 0.01  # cosine: final lr as a fraction of lr
     loss_stride: PositiveInt = 20  # score the losses at every loss_stride-th step of p only (1 = every step, the paper)
+    loss_head: Bool = True  # and at every step before the first loss_stride-th (the short horizons an MPC plans over)
     epochs: PositiveInt = 150
     steps_per_epoch: PositiveInt = 50
     val_windows: PositiveInt = 1024
@@ -82,6 +83,11 @@ class TrainConfig:
             raise ConfigError(f"train.seeds: one or more distinct seeds needed, got {list(self.seeds)}")
         if self.p % self.loss_stride:
             raise ConfigError(f"train.loss_stride: must divide train.p={self.p}, got {self.loss_stride}")
+
+    @property
+    def head(self) -> int:
+        """Steps scored one by one before the first stride-th (`ddk.windows.scored_steps`)."""
+        return self.loss_stride - 1 if self.loss_head else 0
 
     @property
     def weights(self) -> LossWeights:
@@ -120,6 +126,7 @@ def train_step(
     grad_clip: float = 0.0,
     stepwise: bool = False,
     stride: int = 1,
+    head: int = 0,
     forward: torch.nn.Module | None = None,
     penalty: Callable[[], torch.Tensor] | None = None,
 ) -> tuple[float, dict[str, float]]:
@@ -129,7 +136,7 @@ def train_step(
     whose hooks average the gradients over ranks); the l2 term always reads `net`'s parameters.
     `penalty`: a term added to the loss (the pull of the state block towards its start, `state_pull`).
     """
-    out = (forward or net)(states, controls, stepwise=stepwise, stride=stride)
+    out = (forward or net)(states, controls, stepwise=stepwise, stride=stride, head=head)
     loss, terms = koopman_loss(out, net, weights)
     if penalty is not None:
         loss = loss + penalty()
@@ -158,7 +165,7 @@ def state_pull(net: KoopmanNet, start: tuple[np.ndarray, np.ndarray], weight: fl
 
 @torch.no_grad()
 def evaluate(
-    net: KoopmanNet, batch: Batch, weights: LossWeights, device: torch.device, chunk: int = 512, stride: int = 1
+    net: KoopmanNet, batch: Batch, weights: LossWeights, device: torch.device, chunk: int = 512, stride: int = 1, head: int = 0
 ) -> tuple[float, dict[str, float]]:
     """Loss on a fixed batch, computed in chunks, averaged per window."""
     net.eval()
@@ -166,7 +173,7 @@ def evaluate(
     total, terms = 0.0, dict.fromkeys(TERMS, 0.0)
     for s in range(0, n, chunk):
         part = Batch(batch.states[s : s + chunk], batch.controls[s : s + chunk])
-        loss, t = koopman_loss(net(*to_tensors(part, device), stride=stride), net, weights)
+        loss, t = koopman_loss(net(*to_tensors(part, device), stride=stride, head=head), net, weights)
         k = part.states.shape[0] / n
         total += float(loss) * k
         for name in TERMS:
@@ -287,7 +294,7 @@ def _train(
         name: WindowSampler(eps, model_cfg.c, cfg.p, normalisation, offsets, cfg.vehicle_frame)
         for name, eps in (("train", train_episodes), ("val", val_episodes))
     }
-    val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride)
+    val_batch = samplers["val"].fixed(cfg.val_windows, val_rng, cfg.loss_stride, cfg.head)
     net = KoopmanNet(model_cfg, kind)  # same seed: every rank starts from the same weights
     if state_start is not None:
         net.start_state_block(*state_start)
@@ -313,9 +320,11 @@ def _train(
         for _ in range(cfg.steps_per_epoch):
             # Every rank draws the same full batch and trains on its slice: N ranks take the steps one
             # process takes on the whole batch, so the result does not depend on the world size.
-            full = samplers["train"].sample_scored(cfg.batch_size, rng, cfg.loss_stride)
+            full = samplers["train"].sample_scored(cfg.batch_size, rng, cfg.loss_stride, cfg.head)
             states, controls = to_tensors(Batch(full.states[shard], full.controls[shard]), device)
-            loss, terms = train_step(net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, forward=forward, penalty=penalty)
+            loss, terms = train_step(
+                net, opt, states, controls, weights, cfg.grad_clip, stride=cfg.loss_stride, head=cfg.head, forward=forward, penalty=penalty
+            )
             loss, terms = world.mean(loss), {k: world.mean(v) for k, v in terms.items()}
             if step_schedule is not None:
                 step_schedule.step()
@@ -330,7 +339,7 @@ def _train(
             if time.monotonic() > deadline:
                 stopped_by = "max_minutes"
                 break
-        val_loss, val_terms = evaluate(net, val_batch, weights, device, stride=cfg.loss_stride)
+        val_loss, val_terms = evaluate(net, val_batch, weights, device, stride=cfg.loss_stride, head=cfg.head)
         row = {"epoch": epoch, "lr": opt.param_groups[0]["lr"], "train_loss": sums["loss"] / n_steps, "val_loss": val_loss}
         if schedule is not None:
             schedule.step()

@@ -18,10 +18,19 @@ from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation
 
 
+def scored_steps(p: int, stride: int, head: int = 0) -> np.ndarray:
+    """The steps the losses score: 0, then 1 .. head one by one, then stride, 2 stride, .. p."""
+    if stride < 1 or p % stride:
+        raise ValueError(f"stride {stride} must be >= 1 and divide p={p}")
+    if not 0 <= head < stride:
+        raise ValueError(f"head {head} must be >= 0 and below the stride {stride}")
+    return np.concatenate([np.arange(head + 1), stride * np.arange(1, p // stride + 1)])
+
+
 @dataclass(frozen=True)
 class Batch:
     # (B, c + p, m) normalised, float32, row c - 1 is step 0 (`sample`, `fixed`); or, from
-    # `sample_scored` / `fixed_scored`, (B, p / stride + 1, c, m): the c-frame stack at every scored step
+    # `sample_scored` / `fixed_scored`, (B, head + p / stride + 1, c, m): the c-frame stack at every scored step
     states: np.ndarray
     controls: np.ndarray  # (B, p, n) normalised u_0 .. u_{p-1}, float32
 
@@ -75,19 +84,17 @@ class WindowSampler:
         starts = self._starts[rng.integers(0, len(self._starts), size=batch)]
         return self.gather(starts, rng)
 
-    def sample_scored(self, batch: int, rng: np.random.Generator, stride: int) -> Batch:
+    def sample_scored(self, batch: int, rng: np.random.Generator, stride: int, head: int = 0) -> Batch:
         """As `sample` (same draws from rng, same windows and frames), but only the state rows the
-        losses read at steps 0, stride, .. p: states (B, p / stride + 1, c, m)."""
+        losses read at the `scored_steps`: states (B, head + p / stride + 1, c, m)."""
         starts = self._starts[rng.integers(0, len(self._starts), size=batch)]
-        return self.gather(starts, rng, stride)
+        return self.gather(starts, rng, stride, head)
 
-    def scored_rows(self, stride: int) -> np.ndarray:
-        """(p / stride + 1, c) window rows of the c-frame stack at each scored step, oldest first."""
-        if stride < 1 or self.p % stride:
-            raise ValueError(f"stride {stride} must be >= 1 and divide p={self.p}")
-        return stride * np.arange(self.p // stride + 1)[:, None] + np.arange(self.c)[None]
+    def scored_rows(self, stride: int, head: int = 0) -> np.ndarray:
+        """(head + p / stride + 1, c) window rows of the c-frame stack at each scored step, oldest first."""
+        return scored_steps(self.p, stride, head)[:, None] + np.arange(self.c)[None]
 
-    def gather(self, starts: np.ndarray, rng: np.random.Generator, stride: int | None = None) -> Batch:
+    def gather(self, starts: np.ndarray, rng: np.random.Generator, stride: int | None = None, head: int = 0) -> Batch:
         """The windows starting at `starts`; with a stride only the scored rows (see `sample_scored`).
 
         The frame change and normalisation are elementwise per row, so the scored rows are bit for
@@ -99,7 +106,7 @@ class WindowSampler:
             s = self._states[idx]  # (B, c + p, m), episode frame
             step0 = s[:, self.c - 1]
         else:
-            s = self._states[starts[:, None, None] + self.scored_rows(stride)[None]]  # (B, p/s + 1, c, m)
+            s = self._states[starts[:, None, None] + self.scored_rows(stride, head)[None]]  # (B, head + p/s + 1, c, m)
             step0 = s[:, 0, -1]
         if self.vehicle_frame:
             o = self.offsets
@@ -112,11 +119,11 @@ class WindowSampler:
             controls=u,
         )
 
-    def fixed(self, count: int, rng: np.random.Generator, stride: int | None = None) -> Batch:
+    def fixed(self, count: int, rng: np.random.Generator, stride: int | None = None, head: int = 0) -> Batch:
         """`count` windows (all of them if fewer), drawn once: a validation set comparable across epochs.
         With a stride, only the scored rows (as `sample_scored`)."""
         if count >= len(self._starts):
             starts = self._starts
         else:
             starts = np.sort(rng.choice(self._starts, size=count, replace=False))
-        return self.gather(starts, rng, stride)
+        return self.gather(starts, rng, stride, head)

@@ -17,7 +17,7 @@ from ddk.koopman import block_matrix
 from ddk.model import ModelConfig, load
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
-from ddk.windows import WindowSampler
+from ddk.windows import WindowSampler, scored_steps
 
 
 @pytest.fixture(autouse=True)
@@ -269,6 +269,21 @@ def test_scored_sampler_draws_exactly_the_scored_rows_of_the_full_windows() -> N
         )
     with pytest.raises(ValueError, match="divide"):
         sampler.scored_rows(7)
+
+
+def test_the_sampler_draws_the_head_rows_of_the_full_windows() -> None:
+    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
+    eps = simulate(A, B, 3, 200, seed=7)
+    for c in (1, 3):
+        sampler = WindowSampler(eps, c, 40, UNIT, FrameOffsets(dx=2.0, dy=1.0, dpsi_deg=math.degrees(0.3)))
+        full = sampler.sample(50, np.random.default_rng(9))
+        scored = sampler.sample_scored(50, np.random.default_rng(9), 10, head=4)
+        rows = scored_steps(40, 10, 4)[:, None] + np.arange(c)[None]
+        assert scored.states.shape == (50, 9, c, 6)
+        np.testing.assert_array_equal(scored.states, full.states[:, rows])
+        np.testing.assert_array_equal(
+            sampler.fixed(20, np.random.default_rng(2), 10, 4).states, sampler.fixed(20, np.random.default_rng(2)).states[:, rows]
+        )
 
 
 def test_residual_readout_trains_on_the_linear_oracle() -> None:
