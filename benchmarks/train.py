@@ -78,10 +78,12 @@ total = cfg.epochs * cfg.steps_per_epoch
 sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: cfg.lr_final + (1 - cfg.lr_final) * 0.5 * (1 + math.cos(math.pi * min(k, total) / total)))
 dev = torch.device("cpu")
 
+head = {"head": cfg.head} if getattr(cfg, "head", 0) else {}  # train.loss_head (a tree before it: none)
+
 def step():
-    b = sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride, cfg.head)
+    b = sampler.sample_scored(cfg.batch_size, rng, cfg.loss_stride, **head)
     s, u = T.to_tensors(b, dev)
-    loss, _ = T.train_step(net, opt, s, u, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride, head=cfg.head)
+    loss, _ = T.train_step(net, opt, s, u, cfg.weights, cfg.grad_clip, stride=cfg.loss_stride, **head)
     sched.step()
     return loss
 
