@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -83,6 +84,15 @@ def _toeplitz(powers: torch.Tensor, H: int) -> torch.Tensor:
     lag = k[:, None] - k[None, :]  # (H, H)
     T = powers[lag.clamp(min=0)]  # (H, H, M)
     return T * (lag >= 0)[..., None].to(T.dtype)
+
+
+def scored_steps(p: int, stride: int, head: int = 0) -> np.ndarray:
+    """The steps the losses score: 0, then 1 .. head one by one, then stride, 2 stride, .. p."""
+    if stride < 1 or p % stride:
+        raise ValueError(f"stride {stride} must be >= 1 and divide p={p}")
+    if not 0 <= head < stride:
+        raise ValueError(f"head {head} must be >= 0 and below the stride {stride}")
+    return np.concatenate([np.arange(head + 1), stride * np.arange(1, p // stride + 1)])
 
 
 class EigenOperator(nn.Module):

@@ -52,7 +52,7 @@ from ddk.channels import POSE, STATE
 from ddk.errors import ModelFileError
 from ddk.frames import from_vehicle_frame, to_vehicle_frame
 from ddk.kinematics import integrate_pose
-from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise
+from ddk.koopman import CoupledOperator, DenseOperator, EigenOperator, rollout_stepwise, scored_steps
 from ddk.mlp import ACTIVATIONS, mlp, mlp_forward, mlp_jacobian, mlp_layers, mlp_slopes, mlp_vjp
 from ddk.model_config import (
     POSES,
@@ -71,7 +71,6 @@ from ddk.modelfile import CONFIG, WEIGHTS
 from ddk.normalise import Normalisation
 from ddk.pose_readout import exported_pose, read_pose
 from ddk.predictor import LatentLinearModel, LinearisableReadout, PoseViews, Predictor, Spectral, Subsystem
-from ddk.windows import scored_steps
 
 __all__ = [
     "ACTIVATIONS",
@@ -215,7 +214,7 @@ class KoopmanNet(nn.Module):
         s_rec: read(z_enc); s_pred: read(z_roll); s_true (B, p+1, m).
         With stride s > 1 (p a multiple of s) only steps 0, s, 2s, .. p are encoded,
         rolled out (exactly, `rollout_strided`) and read out: (B, p/s + 1, .) each;
-        with head h (< s) steps 1 .. h as well, one by one (`ddk.windows.scored_steps`):
+        with head h (< s) steps 1 .. h as well, one by one (`ddk.koopman.scored_steps`):
         (B, h + p/s + 1, .).
 
         states may instead be (B, h + p/s + 1, c, m): the c-frame stacks at the scored

@@ -86,7 +86,7 @@ class TrainConfig:
 
     @property
     def head(self) -> int:
-        """Steps scored one by one before the first stride-th (`ddk.windows.scored_steps`)."""
+        """Steps scored one by one before the first stride-th (`ddk.koopman.scored_steps`)."""
         return self.loss_stride - 1 if self.loss_head else 0
 
     @property

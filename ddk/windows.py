@@ -15,16 +15,8 @@ import numpy as np
 
 from ddk.config import FrameOffsets
 from ddk.frames import to_vehicle_frame
+from ddk.koopman import scored_steps
 from ddk.normalise import Normalisation
-
-
-def scored_steps(p: int, stride: int, head: int = 0) -> np.ndarray:
-    """The steps the losses score: 0, then 1 .. head one by one, then stride, 2 stride, .. p."""
-    if stride < 1 or p % stride:
-        raise ValueError(f"stride {stride} must be >= 1 and divide p={p}")
-    if not 0 <= head < stride:
-        raise ValueError(f"head {head} must be >= 0 and below the stride {stride}")
-    return np.concatenate([np.arange(head + 1), stride * np.arange(1, p // stride + 1)])
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from ddk.errors import ConfigError
+from ddk.koopman import scored_steps
 from ddk.losses import LossWeights, koopman_loss
 from ddk.model import KoopmanNet
 from ddk.model_config import ModelConfig
 from ddk.train import TrainConfig
-from ddk.windows import scored_steps
 
 SMALL = ModelConfig(K=10, c=1, encoder_hidden=(16,), decoder_hidden=(16, 16))
 

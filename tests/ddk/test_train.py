@@ -13,11 +13,11 @@ import torch
 from ddk.channels import DT, STATE
 from ddk.config import FrameOffsets
 from ddk.frames import from_vehicle_frame
-from ddk.koopman import block_matrix
+from ddk.koopman import block_matrix, scored_steps
 from ddk.model import ModelConfig, load
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
-from ddk.windows import WindowSampler, scored_steps
+from ddk.windows import WindowSampler
 
 
 @pytest.fixture(autouse=True)
