@@ -148,14 +148,15 @@ def flip_row_count(data: bytes) -> bytes:
 
 
 def flip_page(data: bytes, where: float) -> bytes:
-    """A bit of one of the last 8 bytes of a column chunk, chosen by `where`: its last data page's values, which the page
-    checksum covers (not the page header before them, Thrift that no checksum covers: a small chunk's header can lie in
-    its second half)."""
+    """A bit, chosen by `where`, of the last byte of a column chunk chosen by `where`: its last data page's values, which
+    the page checksum covers. Only the last byte is sure to be values: the page header before them is Thrift that no
+    checksum covers, and a tiny page's values are shorter than 8 bytes (one window's dictionary indices: pyarrow 27 wrote
+    that page so that the 8th byte from the chunk's end lay in its header, whose flipped bit changed nothing read)."""
     meta = pq.read_metadata(pa.BufferReader(data))
     chunks = [meta.row_group(g).column(c) for g in range(meta.num_row_groups) for c in range(meta.num_columns)]
     col = chunks[min(int(where * len(chunks)), len(chunks) - 1)]
     start = col.dictionary_page_offset if col.has_dictionary_page else col.data_page_offset
-    pos = start + col.total_compressed_size - 1 - int((where * 1e3) % 1 * 8)
+    pos = start + col.total_compressed_size - 1
     b = bytearray(data)
     b[pos] ^= 1 << (int(where * 1e6) % 8)
     return bytes(b)
