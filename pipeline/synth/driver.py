@@ -156,9 +156,8 @@ def make_route(
     v_lat = np.sqrt(lateral_accel / np.maximum(np.abs(k), 1e-6))  # never more than lateral_accel
     v_limit = np.minimum(v_limit, v_lat)
     v_plan = v_limit.copy()
-    a_dec = brake_accel
     for i in range(v_plan.size - 2, -1, -1):  # brake ahead of slow pieces
-        v_plan[i] = min(v_plan[i], np.sqrt(v_plan[i + 1] ** 2 + 2 * a_dec * DS))
+        v_plan[i] = min(v_plan[i], np.sqrt(v_plan[i + 1] ** 2 + 2 * brake_accel * DS))
     v_plan = np.maximum(v_plan, 2.0)  # the start "stop" is handled by the stop list
     return Route(x, y, heading, k, v_limit, v_plan, np.array(stop_at, dtype=np.int64), np.array(dwell), tuple(labels))
 
@@ -306,14 +305,13 @@ class Driver:
         hold = standing & ~released
         up = np.minimum(target, st.v_ref + self.a_acc * dt)
         v_ref = np.where(target > st.v_ref, up, np.maximum(target, st.v_ref - self.ref_fall * dt))
-        # A driver who brakes hard anticipates: the reference's fall goes straight to the pedal.
+        # A driver who brakes hard anticipates: the reference's fall goes straight to the pedal (+ 0.0 for the others:
+        # their pedal bit for bit).
         a_ff = np.where(self.hard, np.minimum(v_ref - st.v_ref, 0.0) / dt, 0.0)
         st.v_ref = v_ref
         err = st.v_ref - v
         st.integ = np.clip(st.integ + err * dt, -3.0, 3.0)
-        a_des = 0.8 * err + 0.15 * st.integ
-        if self.hard.any():
-            a_des = a_des + a_ff
+        a_des = 0.8 * err + 0.15 * st.integ + a_ff
         resist = 0.5 * p.rho_air * p.cd_a * v**2 + p.c_rr * p.mass * G
         force = p.mass * a_des + resist
         f_drive = p.max_drive_torque / p.wheel_radius

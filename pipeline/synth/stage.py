@@ -234,9 +234,8 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
             totals[k] = totals.get(k, 0) + v
     excited_drives = [e["name"] for i, e in enumerate(entries) if config.excitation > 0.0 and excited(i)]
     limit_drives = [e["name"] for i, e in enumerate(entries) if config.limit_drives > 0.0 and limited(i)]
-    # With no drive excited (or near the limits) the drives are what they were before that existed, and so is
-    # recording.json.
-    left_out = ("workers", *(() if excited_drives else ("excitation",)), *(() if limit_drives else ("limit_drives",)))
+    # A key that changes no drive is left out: the drives are what they were before it existed, and so is recording.json.
+    left_out = {"workers"} | {k for k, drives in (("excitation", excited_drives), ("limit_drives", limit_drives)) if not drives}
     return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {
