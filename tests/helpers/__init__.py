@@ -6,5 +6,6 @@ ingested   ingested Parquet logs of exact constant-turn-rate arcs, with closed-f
 reader_fixtures  mixed frames (buses, directions, FD, extended IDs) written in every log format
 csv_drive  the `drive` as a CSV export and the profile that maps its columns
 models     tiny real (untrained) model folders of every Koopman variant
+synth_logs the synthetic SUV's clean recording per `synth` key, a message's signals decoded from its BLF
 cli        the real CLI in-process, and the two outcome classes of bad input (clean error, counted rejects)
 """

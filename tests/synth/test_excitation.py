@@ -7,41 +7,25 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import can
-import cantools
 import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.synth import SynthConfig, run_synth
+from pipeline.synth import SynthConfig
+from tests.helpers.synth_logs import decoded, synth_runs
 
 RUN: dict[str, Any] = dict(seed=3, episodes=2, duration_s=60.0, workers=1, recording="clean")
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[float, tuple[Path, dict]]:
-    out = {}
-    for accel in (0.0, 2.0):
-        folder = tmp_path_factory.mktemp(f"excite_{accel}")
-        out[accel] = folder, run_synth(SynthConfig(**RUN, excitation=accel), folder)
-    return out
+    return synth_runs(tmp_path_factory, RUN, "excitation", (0.0, 2.0))
 
 
 def _steering(folder: Path, episode: str) -> tuple[np.ndarray, np.ndarray]:
     """(t, steering-wheel angle [rad]) as the SAS sensor put it on the bus."""
-    db = cantools.database.load_file(str(folder / "suv.dbc"))
-    assert isinstance(db, cantools.database.can.Database)
-    sas = db.get_message_by_name("SAS_Status")
-    rows = []
-    for m in can.LogReader(str(folder / "logs" / f"{episode}.blf")):
-        if m.arbitration_id == sas.frame_id:
-            signals = sas.decode(bytes(m.data))
-            assert isinstance(signals, dict)  # decoded signals (decode's type also allows raw containers)
-            angle = signals["SteeringWheelAngle"]
-            assert isinstance(angle, int | float)  # a scaled number, not a named value
-            rows.append((m.timestamp, float(angle)))
-    t, deg = np.array(rows).T
+    t, deg = decoded(folder, episode, "SAS_Status", ["SteeringWheelAngle"]).T
     return t, np.deg2rad(deg)
 
 

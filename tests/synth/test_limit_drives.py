@@ -7,42 +7,26 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import can
-import cantools
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.synth import SynthConfig, run_synth
+from pipeline.synth import SynthConfig
 from pipeline.synth.simulate import simulate
 from pipeline.synth.vehicle import G, VehicleParams
+from tests.helpers.synth_logs import decoded, synth_runs
 
 RUN: dict[str, Any] = dict(seed=3, episodes=4, duration_s=90.0, workers=1, recording="clean")
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[float, tuple[Path, dict]]:
-    out = {}
-    for accel in (0.0, 8.0):
-        folder = tmp_path_factory.mktemp(f"limit_{accel}")
-        out[accel] = folder, run_synth(SynthConfig(**RUN, limit_drives=accel), folder)
-    return out
+    return synth_runs(tmp_path_factory, RUN, "limit_drives", (0.0, 8.0))
 
 
 def _accelerations(folder: Path, episode: str) -> tuple[np.ndarray, np.ndarray]:
     """(longitudinal, lateral) acceleration [m/s^2] as the ESC put them on the bus."""
-    db = cantools.database.load_file(str(folder / "suv.dbc"))
-    assert isinstance(db, cantools.database.can.Database)
-    esc = db.get_message_by_name("ESC_Dynamics")
-    rows = []
-    for m in can.LogReader(str(folder / "logs" / f"{episode}.blf")):
-        if m.arbitration_id == esc.frame_id:
-            signals = esc.decode(bytes(m.data))
-            assert isinstance(signals, dict)
-            ax, ay = signals["LongAccel"], signals["LatAccel"]
-            assert isinstance(ax, int | float) and isinstance(ay, int | float)
-            rows.append((float(ax), float(ay)))
-    ax, ay = np.array(rows).T
+    _, ax, ay = decoded(folder, episode, "ESC_Dynamics", ["LongAccel", "LatAccel"]).T
     return ax, ay
 
 
