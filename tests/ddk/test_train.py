@@ -13,7 +13,7 @@ import torch
 from ddk.channels import DT, STATE
 from ddk.config import FrameOffsets
 from ddk.frames import from_vehicle_frame
-from ddk.koopman import block_matrix, scored_steps
+from ddk.koopman import block_matrix
 from ddk.model import ModelConfig, load
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, train
@@ -252,38 +252,29 @@ def test_same_seed_same_weights_with_strided_loss_and_cosine() -> None:
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
-def test_scored_sampler_draws_exactly_the_scored_rows_of_the_full_windows() -> None:
-    """sample_scored = sample, same generator: the same windows and frames, bit for bit at the scored rows."""
+@pytest.mark.parametrize(
+    "head, steps",
+    [(0, [0, 10, 20, 30, 40]), (4, [0, 1, 2, 3, 4, 10, 20, 30, 40])],  # the scored steps written out: the oracle
+)
+def test_scored_sampler_draws_exactly_the_scored_rows_of_the_full_windows(head: int, steps: list[int]) -> None:
+    """sample_scored = sample, same generator: the same windows and frames, bit for bit at the scored rows (with a
+    head, steps 1 .. head too)."""
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 3, 200, seed=7)
     for c in (1, 3):
         sampler = WindowSampler(eps, c, 40, UNIT, FrameOffsets(dx=2.0, dy=1.0, dpsi_deg=math.degrees(0.3)))
         full = sampler.sample(50, np.random.default_rng(9))
-        scored = sampler.sample_scored(50, np.random.default_rng(9), 10)
-        assert scored.states.shape == (50, 5, c, 6)
-        rows = sampler.scored_rows(10)
+        scored = sampler.sample_scored(50, np.random.default_rng(9), 10, head)
+        assert scored.states.shape == (50, len(steps), c, 6)
+        rows = np.array(steps)[:, None] + np.arange(c)[None]  # each step's c frames, oldest first
+        np.testing.assert_array_equal(sampler.scored_rows(10, head), rows)
         np.testing.assert_array_equal(scored.states, full.states[:, rows])
         np.testing.assert_array_equal(scored.controls, full.controls)
         np.testing.assert_array_equal(
-            sampler.fixed(20, np.random.default_rng(2), 10).states, sampler.fixed(20, np.random.default_rng(2)).states[:, rows]
+            sampler.fixed(20, np.random.default_rng(2), 10, head).states, sampler.fixed(20, np.random.default_rng(2)).states[:, rows]
         )
     with pytest.raises(ValueError, match="divide"):
         sampler.scored_rows(7)
-
-
-def test_the_sampler_draws_the_head_rows_of_the_full_windows() -> None:
-    A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
-    eps = simulate(A, B, 3, 200, seed=7)
-    for c in (1, 3):
-        sampler = WindowSampler(eps, c, 40, UNIT, FrameOffsets(dx=2.0, dy=1.0, dpsi_deg=math.degrees(0.3)))
-        full = sampler.sample(50, np.random.default_rng(9))
-        scored = sampler.sample_scored(50, np.random.default_rng(9), 10, head=4)
-        rows = scored_steps(40, 10, 4)[:, None] + np.arange(c)[None]
-        assert scored.states.shape == (50, 9, c, 6)
-        np.testing.assert_array_equal(scored.states, full.states[:, rows])
-        np.testing.assert_array_equal(
-            sampler.fixed(20, np.random.default_rng(2), 10, 4).states, sampler.fixed(20, np.random.default_rng(2)).states[:, rows]
-        )
 
 
 def test_residual_readout_trains_on_the_linear_oracle() -> None:
