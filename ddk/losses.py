@@ -52,16 +52,17 @@ def koopman_loss(out: dict[str, torch.Tensor], net: nn.Module, w: LossWeights) -
     # at the weight of the first stride-th step.
     head = int(out.get("head", 0))
     per_step = (s[:, 1 + head :] - s_pred[:, 1 + head :]).pow(2).sum(-1)  # (B, n)
-    hw = None
+    first_weight: torch.Tensor | float = 1.0
     if w.horizon_gamma:
         i = torch.arange(1, per_step.shape[1] + 1, dtype=per_step.dtype, device=per_step.device)
         hw = i.pow(-w.horizon_gamma)
         hw = hw / hw.mean()
         per_step = per_step * hw
+        first_weight = hw[0]
     loss_mr = out.get("stride", 1) * per_step.sum(-1).mean()
     if head:
         per_head = (s[:, 1 : 1 + head] - s_pred[:, 1 : 1 + head]).pow(2).sum(-1)  # (B, head)
-        loss_mr = loss_mr + (per_head.sum(-1).mean() if hw is None else hw[0] * per_head.sum(-1).mean())
+        loss_mr = loss_mr + first_weight * per_head.sum(-1).mean()
     l2 = cast(torch.Tensor, sum(p.pow(2).sum() for p in net.parameters() if p.requires_grad))  # a net has trainable parameters
     total = w.alpha_r * loss_r + w.alpha_l * loss_l + w.alpha_mr * loss_mr + w.alpha_l2 * l2
     terms = {"loss_r": loss_r, "loss_l": loss_l, "loss_mr": loss_mr, "l2": l2}
