@@ -336,6 +336,7 @@ stages:
         - track
         - synth.recording       # with the sensor keys: what the SUV's controllers see (pipeline/track/sensors.py)
         - synth.ins_lever_arm
+        - synth.lever_arm_declared
         - synth.vy_estimator
         - synth.vx_scale_error
         - synth.yaw_rate_bias

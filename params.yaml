@@ -20,6 +20,7 @@ synth:
   recording: production     # production | clean
   ins_rate_hz: 50           # [Hz] INS export rate
   ins_lever_arm: [0.0, 0.0]  # [m] INS fwd/left
+  lever_arm_declared: true  # in profile
   vy_estimator: false       # vy lagged, biased
   vx_scale_error: 0.0       # tyre radius
   yaw_rate_bias: 0.0        # [rad/s] gyro bias
@@ -49,7 +50,7 @@ episodes:
   window_steps: 500         # evaluation windows of 10 s
   window_stride: 250
   history_rows: 4           # rows before a window (c <= 5)
-  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # window origin offsets [m, m, deg]
+  offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # origin offsets [m, m, deg]
   zero_centred: [vy, yaw_rate, steer]  # centre 0
 
 model:                      # m, n come from the data
@@ -111,7 +112,7 @@ evaluate:
   latent_pose: true         # and <model>-latent_pose
   plot_windows: 3
   plots: true
-  bootstrap: {resamples: 2000, level: 0.95, seed: 0}  # intervals over windows
+  bootstrap: {resamples: 2000, level: 0.95, seed: 0}  # window intervals
 
 report: {}
 

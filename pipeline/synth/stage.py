@@ -32,7 +32,7 @@ PRODUCTION_DBC_PATH = PACKAGE_DIR / "suv_production.dbc"
 PRODUCTION_PROFILE_PATH = PACKAGE_DIR / "suv_production_profile.yaml"
 RECORDINGS = ("clean", "production")
 # config keys a clean recording.json leaves out (it stays as it was before them)
-PRODUCTION_ONLY = ("ins_rate_hz", "ins_lever_arm", "vy_estimator", "vx_scale_error", "yaw_rate_bias")
+PRODUCTION_ONLY = ("ins_rate_hz", "ins_lever_arm", "lever_arm_declared", "vy_estimator", "vx_scale_error", "yaw_rate_bias")
 EPOCH0 = 1_700_000_000  # [s] seeded start epochs count from here
 TRUTH_COLUMNS = artifact.TRUTH_COLUMNS
 
@@ -54,6 +54,9 @@ class SynthConfig:
     # production: the sensors that disagree (pipeline/synth/sensor_errors.py); each switched off by its zero / false
     # The INS on the boot floor, just ahead of the rear axle (lr = 1.55 m) and off the centre line, as test cars carry it.
     ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (0.0, 0.0)  # [m] body frame: forward, left (a real SUV: sensor_errors.A_REAL_CAR)
+    # The production profile states the arm (`position_lever_arm`), as a car whose INS mounting is in its configuration:
+    # ingest then moves x/y to the reference point. false: x/y stay the INS's point (a user who does not know the arm).
+    lever_arm_declared: Bool = True
     vy_estimator: Bool = False  # vy from an estimator: lagged, scaled, biased, noisy
     vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.0  # tyre radius: wheel speeds and vx read 1 + this times the truth
     yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.0  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
@@ -179,6 +182,16 @@ def _write_episode(job: tuple) -> dict:
     }
 
 
+def declares_lever_arm(config: SynthConfig) -> bool:
+    """Whether the production profile `config` writes states the INS's lever arm (`position_lever_arm`)."""
+    return bool(config.lever_arm_declared) and tuple(config.ins_lever_arm) != (0.0, 0.0)
+
+
+def lever_arm_line(arm: tuple[float, ...]) -> str:
+    """The production profile's `position_lever_arm` line for the INS's arm (forward, left) [m]."""
+    return f"position_lever_arm: {{forward: {float(arm[0])!r}, left: {float(arm[1])!r}}}   # the INS's mounting (synth.ins_lever_arm)\n"
+
+
 def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = None) -> dict:
     """Simulate `config.episodes` drives and write `out_dir` as one sealed folder (pipeline/artifacts/synth.py):
     truth/<episode>.parquet, recording.json and
@@ -198,6 +211,9 @@ def run_synth(config: SynthConfig, out_dir: Path, progress: Progress | None = No
             (tmp / sub).mkdir()
         shutil.copyfile(dbc, tmp / dbc.name)
         shutil.copyfile(profile, tmp / profile.name)
+        if config.recording == "production" and declares_lever_arm(config):
+            with open(tmp / profile.name, "a", encoding="utf-8") as f:
+                f.write(lever_arm_line(config.ins_lever_arm))
         effects = (config.ins_lever_arm, config.vy_estimator, float(config.vx_scale_error), float(config.yaw_rate_bias))
         extra = (float(config.ins_rate_hz), effects) if config.recording == "production" else ()
         jobs = [(config.recording, i, sim.rec[i], sim.cmd[i], config.seed, config.format, str(tmp), params, *extra) for i in range(config.episodes)]
@@ -236,6 +252,8 @@ def _recording(config: SynthConfig, params: VehicleParams, dbc: Path, profile: P
     limit_drives = [e["name"] for i, e in enumerate(entries) if config.limit_drives > 0.0 and limited(i)]
     # A key that changes no drive is left out: the drives are what they were before it existed, and so is recording.json.
     left_out = {"workers"} | {k for k, drives in (("excitation", excited_drives), ("limit_drives", limit_drives)) if not drives}
+    if tuple(config.ins_lever_arm) == (0.0, 0.0):  # no arm: nothing to declare
+        left_out.add("lever_arm_declared")
     return {
         # `workers` is left out: it changes how fast, never what is written.
         "config": {

@@ -6,7 +6,10 @@ those same sensors; the simulator's true state is what no controller on a real c
 on (and `synth.recording: production`, the only recording that carries them), `--plant suv` drives the
 simulator through this view:
 
-- position: the INS's point, the lever arm (forward, left) turned by the true yaw and added to x/y;
+- position: the INS's point, the lever arm (forward, left) turned by the true yaw and added to x/y; where the
+  production profile states the arm (`synth.lever_arm_declared`, the default), the car's pipeline moves that point
+  back to the reference point with it (as ingest does with the logged data), so the controllers get the reference
+  point's position (the INS's heading being unbiased, exactly);
 - yaw: as is (the INS's heading is unbiased);
 - vx: times `1 + vx_scale_error` (the tyre radius);
 - yaw rate: plus the gyro's bias;
@@ -36,7 +39,7 @@ import numpy as np
 
 from pipeline.channels import DT
 from pipeline.synth.sensor_errors import VY_LAG_S, VY_SCALE, antenna_position
-from pipeline.synth.stage import SynthConfig
+from pipeline.synth.stage import SynthConfig, declares_lever_arm
 from pipeline.track.references import Reference
 
 SCORED = "in the measured space: the car's sensors (this view) against the logged reference, as a test on the real car scores"
@@ -47,6 +50,7 @@ class SensorView:
     """The static maps and the vy estimator's settings; `VyEstimator` holds the estimator's filter state."""
 
     lever_arm: tuple[float, float] = (0.0, 0.0)  # [m] the INS's point from the reference point, body frame (forward, left)
+    declared_lever_arm: tuple[float, float] = (0.0, 0.0)  # [m] the arm the profile states, taken back off the position
     vx_scale: float = 1.0
     yaw_rate_bias: float = 0.0  # [rad/s]
     vy_lag_s: float = 0.0  # [s] 0: no estimator (vy as is)
@@ -61,11 +65,13 @@ class SensorView:
     def from_synth(cls, cfg: SynthConfig) -> SensorView | None:
         """The view of the recording `cfg` writes, per-drive draws at their expected values; None where it logs the truth."""
         arm = (float(cfg.ins_lever_arm[0]), float(cfg.ins_lever_arm[1]))
-        off = arm == (0.0, 0.0) and not cfg.vy_estimator and cfg.vx_scale_error == 0.0 and cfg.yaw_rate_bias == 0.0
+        declared = arm if declares_lever_arm(cfg) else (0.0, 0.0)
+        off = arm == declared and not cfg.vy_estimator and cfg.vx_scale_error == 0.0 and cfg.yaw_rate_bias == 0.0
         if cfg.recording != "production" or off:
             return None
         return cls(
             lever_arm=arm,
+            declared_lever_arm=declared,
             vx_scale=1.0 + float(cfg.vx_scale_error),
             yaw_rate_bias=0.0,  # the recording's bias has a seeded sign per drive: expected 0
             vy_lag_s=VY_LAG_S if cfg.vy_estimator else 0.0,
@@ -73,17 +79,22 @@ class SensorView:
             vy_bias=0.0,  # drawn per drive in [-VY_BIAS, VY_BIAS]: expected 0
         )
 
+    @property
+    def _arm(self) -> tuple[float, float]:
+        """The arm left in the position the controllers get: the INS's less the one the profile states."""
+        return (self.lever_arm[0] - self.declared_lever_arm[0], self.lever_arm[1] - self.declared_lever_arm[1])
+
     def measured(self, true: np.ndarray, vy_lagged: np.ndarray | float) -> np.ndarray:
         """Measured states (..., 6) of true states (..., 6) and the estimator's lagged vy (...)."""
         x, y, yaw, vx, _, r = np.moveaxis(np.asarray(true, np.float64), -1, 0)
-        xm, ym = antenna_position(x, y, yaw, self.lever_arm)  # where the recording puts the INS's point
+        xm, ym = antenna_position(x, y, yaw, self._arm)  # where the recording puts the INS's point, less the arm stated
         vy = self.vy_scale * np.asarray(vy_lagged, np.float64) + self.vy_bias
         return np.stack([xm, ym, yaw, self.vx_scale * vx, vy, r + self.yaw_rate_bias], axis=-1)
 
     def true_state(self, measured: np.ndarray) -> np.ndarray:
         """The true state (6,) whose measurement is `measured` (6,), the estimator settled (its lagged vy = the true vy)."""
         x, y, yaw, vx, vy, r = np.asarray(measured, np.float64)[:, None]
-        ax, ay = antenna_position(np.zeros(1), np.zeros(1), yaw, self.lever_arm)  # the arm turned by the yaw (not changed by it)
+        ax, ay = antenna_position(np.zeros(1), np.zeros(1), yaw, self._arm)  # the arm turned by the yaw (not changed by it)
         true = [x - ax, y - ay, yaw, vx / self.vx_scale, (vy - self.vy_bias) / self.vy_scale, r - self.yaw_rate_bias]
         return np.concatenate(true)
 
@@ -104,6 +115,7 @@ class SensorView:
         """The plant entry's `sensors` (metrics.json): the maps, the choice for the per-drive draws, where it is scored."""
         return {
             "lever_arm_m": list(self.lever_arm),
+            "declared_lever_arm_m": list(self.declared_lever_arm),
             "vx_scale": self.vx_scale,
             "yaw_rate_bias": self.yaw_rate_bias,
             "vy_estimator": {"lag_s": self.vy_lag_s, "scale": self.vy_scale, "bias": self.vy_bias} if self.vy_lag_s > 0.0 else None,
