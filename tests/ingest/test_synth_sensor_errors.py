@@ -37,9 +37,9 @@ ESC_YAW_RATE_SIGMA = 0.1 * DEG  # [rad/s] the ESC's yaw-rate noise
 
 
 def _synth(d: Path, duration_s: float, fmt: str = "log", **switches: Any) -> dict:
-    cfg = SynthConfig(
-        **{"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", **A_REAL_CAR, **switches}
-    )
+    """A drive with the effects on (or `switches`), the profile not stating the arm: ingest keeps the INS's point."""
+    base = {"seed": 5, "episodes": 1, "duration_s": duration_s, "format": fmt, "workers": 1, "recording": "production", "lever_arm_declared": False}
+    cfg = SynthConfig(**{**base, **A_REAL_CAR, **switches})
     return run_synth(cfg, d)
 
 
@@ -235,13 +235,24 @@ def test_each_switch_alone_gives_back_its_channels(tmp_path: Path, off: dict[str
             assert np.array_equal(only_this_off[col], before) and np.array_equal(all_on[col], before), (switch, col)
 
 
-def test_a_profile_that_declares_the_lever_arm_gets_the_reference_points_position(tmp_path: Path) -> None:
-    """The user who knows where the INS sits says so in the profile: ingest then gives the reference point's x/y."""
-    m = _synth(tmp_path, 40.0, **{**ALL_OFF, "ins_lever_arm": (-1.4, 0.3)})
+@pytest.mark.parametrize("written_by", ["synth", "hand"])
+def test_a_profile_that_declares_the_lever_arm_gets_the_reference_points_position(tmp_path: Path, written_by: str) -> None:
+    """The car's own profile states where the INS sits (`synth.lever_arm_declared`, the default), or the user who
+    knows it says so by hand: either way ingest gives the reference point's x/y."""
+    from pipeline.profile.load import load_profile
+    from pipeline.synth.stage import PRODUCTION_PROFILE_PATH
+
+    m = _synth(tmp_path, 40.0, **{**ALL_OFF, "ins_lever_arm": (-1.4, 0.3), "lever_arm_declared": written_by == "synth"})
     ep = m["episodes"][0]
-    profile = tmp_path / "with_arm.yaml"
-    text = (tmp_path / "suv_production_profile.yaml").read_text()
-    profile.write_text(text + "position_lever_arm: {forward: -1.4, left: 0.3}\n")
+    written = tmp_path / "suv_production_profile.yaml"
+    if written_by == "synth":
+        profile = written
+        assert m["config"]["lever_arm_declared"] is True
+    else:
+        assert written.read_bytes() == PRODUCTION_PROFILE_PATH.read_bytes()  # not declared: the packaged profile as it is
+        profile = tmp_path / "with_arm.yaml"
+        profile.write_text(written.read_text() + "position_lever_arm: {forward: -1.4, left: 0.3}\n")
+    assert load_profile(profile).position_lever_arm == (-1.4, 0.3)
     (rep,) = run_ingest([tmp_path / "logs"], tmp_path / "suv_production.dbc", profile, tmp_path / "out", IngestConfig(workers=1))["logs"]
     truth = pd.read_parquet(tmp_path / ep["truth"])
     key = lambda f: f.assign(k=np.round(f["t"] / 0.02).astype(int))  # noqa: E731
@@ -251,6 +262,15 @@ def test_a_profile_that_declares_the_lever_arm_gets_the_reference_points_positio
         err = (j[ch] - j[ch + "_true"]).to_numpy()
         # the INS's noise, and the logged yaw's (0.05 deg x 1.4 m = 1 mm) in the arm's direction
         assert np.sqrt(np.mean(err**2)) < 1.2 * INS_XY_SIGMA and np.abs(err).max() < 6 * INS_XY_SIGMA, ch
+
+
+def test_without_an_arm_the_profile_and_the_recording_are_as_before_the_declaration(tmp_path: Path) -> None:
+    """Nothing to declare: the packaged profile byte for byte and no `lever_arm_declared` in recording.json."""
+    from pipeline.synth.stage import PRODUCTION_PROFILE_PATH
+
+    m = _synth(tmp_path, 6.0, **{**ALL_OFF, "lever_arm_declared": True})
+    assert (tmp_path / "suv_production_profile.yaml").read_bytes() == PRODUCTION_PROFILE_PATH.read_bytes()
+    assert "lever_arm_declared" not in m["config"] and "lever_arm_declared" not in json.loads((tmp_path / "recording.json").read_text())["config"]
 
 
 def test_a_lever_arm_without_its_left_part_is_refused(tmp_path: Path) -> None:

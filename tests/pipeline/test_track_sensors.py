@@ -33,6 +33,12 @@ def test_the_view_of_the_synth_keys_is_none_where_the_recording_logs_the_truth()
     assert view.vy_scale == pytest.approx(sum(VY_SCALE) / 2) and view.vy_bias == 0.0 and view.yaw_rate_bias == 0.0
     one = SensorView.from_synth(SynthConfig(**{**SWITCHED_OFF, "vx_scale_error": 0.01}))
     assert one == SensorView(vx_scale=1.01)
+    # the arm the production profile states (the default) is taken back off; one it does not state stays in
+    assert view.declared_lever_arm == (-1.4, 0.3)
+    assert SensorView.from_synth(SynthConfig(**A_REAL_CAR, lever_arm_declared=False)).declared_lever_arm == (0.0, 0.0)  # type: ignore[union-attr]
+    assert SensorView.from_synth(SynthConfig(**{**SWITCHED_OFF, "ins_lever_arm": (-1.4, 0.3)})) is None  # stated, nothing else: the truth
+    arm_only = SensorView.from_synth(SynthConfig(**{**SWITCHED_OFF, "ins_lever_arm": (-1.4, 0.3)}, lever_arm_declared=False))
+    assert arm_only == SensorView(lever_arm=(-1.4, 0.3))
 
 
 def test_a_straight_drive_north_logs_the_ins_point_behind_and_left_and_the_scaled_speed() -> None:
@@ -48,6 +54,26 @@ def test_a_straight_drive_north_logs_the_ins_point_behind_and_left_and_the_scale
         assert abs(true[5]) < 1e-9  # straight: the plant turns nothing
         np.testing.assert_allclose(s[:2], true[:2] + [-0.3, -1.4], atol=1e-9)
         assert s[3] == pytest.approx(1.01 * true[3], rel=1e-12) and s[2] == true[2]
+
+
+def test_a_stated_arm_gives_the_controllers_the_reference_points_position_in_a_turn() -> None:
+    """Oracle: the plant's own state. The INS's point swings sideways in a turn; the arm the profile states, taken back
+    off with the (unbiased) heading, leaves the reference point on every step, the other effects as before."""
+    stated = SensorView(**{**REAL.__dict__, "declared_lever_arm": REAL.lever_arm})
+    car, unstated = MeasuredPlant(SuvPlant(), stated), MeasuredPlant(SuvPlant(), REAL)
+    for c in (car, unstated):
+        c.reset(0.0, 0.0, 0.3, 12.0)
+    swing = 0.0
+    for _ in range(150):
+        s, u = car.step(2.0, 0.05), unstated.step(2.0, 0.05)
+        true = car.plant.state
+        np.testing.assert_allclose(s[:2], true[:2], atol=1e-9)
+        other = unstated.plant.state  # reset from the same measurement, so another true position
+        arm = [-1.4 * np.cos(other[2]) - 0.3 * np.sin(other[2]), -1.4 * np.sin(other[2]) + 0.3 * np.cos(other[2])]
+        np.testing.assert_allclose(u[:2] - other[:2], arm, atol=1e-9)
+        assert s[3] == pytest.approx(1.01 * true[3], rel=1e-12) and s[5] - true[5] == pytest.approx(0.003, abs=1e-12)
+        swing = max(swing, abs(true[2] - 0.3))
+    assert swing > 0.5  # it turned: the arm's direction moved
 
 
 def test_a_constant_yaw_rate_logs_the_gyro_bias_added() -> None:
