@@ -168,8 +168,10 @@ stages:
         - ddk/bicycle.py
         - ddk/config.py
         - ddk/frames.py
+        - ddk/kinematics.py
         - ddk/modelfile.py
         - ddk/normalise.py
+        - ddk/pose_readout.py
         - ddk/predictor.py
         - ddk/channels.py
         - pipeline/channels.py

@@ -75,6 +75,7 @@ train:
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1
   loss_head: true           # and steps 1 .. stride-1
+  pose_scale: false
   batch_size: 128           # paper 256
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
@@ -173,12 +174,13 @@ baselines:                  # key = models/<key>
     frames_per_window: 2
     offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}
     window_seed: 13
-  physics:                  # dynamic bicycle; car from the profile
+  physics:                  # bicycle; car from profile
     geometry: true          # the profile's lf, lr (else free)
     v_min: 1.0              # below: quasi-static lateral state
     fit_min_speed: 3.0
     substeps: 4
     refine: true            # simulation-error polish (0.2 s)
+    pose_scale: false       # = train's
   constant_velocity: {}
 
 replay:

@@ -9,6 +9,11 @@ which a linear latent model can only approximate (the rotation is a product of s
 `integrate_pose` evaluates it on the 20 ms grid by the trapezoidal rule, first the yaw from the
 yaw rate, then the position from the body velocities rotated by that yaw. Second order in the
 step: on a constant-speed circle its error over 10 s at 20 ms is below a millimetre.
+
+`scale` (s_x, s_y) multiplies the body velocities in the position integral only (the yaw is the yaw
+rate's): the pose a model integrates from velocities that read `1 / s` of what moves the logged pose
+(a tyre radius off, a lateral-velocity estimator's gain; `ddk.pose_readout.fit_velocity_scale`).
+None is (1, 1), bit for bit.
 """
 
 from __future__ import annotations
@@ -20,9 +25,10 @@ import numpy as np
 from ddk.channels import DT
 
 
-def integrate_pose(states: np.ndarray, dt: float = DT) -> np.ndarray:
+def integrate_pose(states: np.ndarray, dt: float = DT, scale: np.ndarray | None = None) -> np.ndarray:
     """states (..., T, 6) as (x, y, yaw, vx, vy, yaw_rate) -> a copy whose pose at steps 1..T-1 is
-    integrated from the pose at step 0 and the velocities at every step (trapezoidal rule).
+    integrated from the pose at step 0 and the velocities at every step (trapezoidal rule), the body
+    velocities times `scale` (s_x, s_y) in the position integral where given.
 
     Step 0 and the velocity columns are returned unchanged.
     """
@@ -34,6 +40,9 @@ def integrate_pose(states: np.ndarray, dt: float = DT) -> np.ndarray:
     out = s.copy()
     half = 0.5 * dt
     vx, vy, r = s[..., 3], s[..., 4], s[..., 5]
+    if scale is not None:
+        sx, sy = _scale(scale)
+        vx, vy = sx * vx, sy * vy
     yaw = np.concatenate([s[..., :1, 2], s[..., :1, 2] + np.cumsum(half * (r[..., 1:] + r[..., :-1]), axis=-1)], axis=-1)
     c, sn = np.cos(yaw), np.sin(yaw)
     xdot, ydot = vx * c - vy * sn, vx * sn + vy * c
@@ -56,8 +65,16 @@ def trapezoid_weights(steps: int, dt: float = DT) -> np.ndarray:
     return W
 
 
-def linearise_pose(velocities: np.ndarray, dt: float = DT) -> tuple[np.ndarray, np.ndarray]:
-    """The pose `integrate_pose` drives to from pose 0 and its Jacobian in the velocities.
+def _scale(scale: np.ndarray) -> tuple[float, float]:
+    a = np.asarray(scale, dtype=np.float64)
+    if a.shape != (2,) or not np.all(np.isfinite(a) & (a > 0)):
+        raise ValueError(f"velocity scale must be two positive finite numbers, got {scale!r}")
+    return float(a[0]), float(a[1])
+
+
+def linearise_pose(velocities: np.ndarray, dt: float = DT, scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The pose `integrate_pose` drives to from pose 0 and its Jacobian in the velocities (the body
+    velocities times `scale` in the position integral where given).
 
     velocities (T, 3) as (vx, vy, yaw_rate) at steps 0 .. T-1 -> poses (T, 3) as (x, y, yaw) and
     J (T, 3, T, 3) with J[i, a, j, b] = d pose_i[a] / d velocity_j[b]: what a linear MPC needs to
@@ -66,6 +83,10 @@ def linearise_pose(velocities: np.ndarray, dt: float = DT) -> tuple[np.ndarray, 
     v = np.asarray(velocities, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise ValueError(f"velocities must be (T, 3), got {v.shape}")
+    if scale is not None:
+        sx, sy = _scale(scale)
+        poses, J = linearise_pose(v * [sx, sy, 1.0], dt)
+        return poses, J * np.array([sx, sy, 1.0])  # d/dv = d/d(scaled v) times the scale
     T = len(v)
     W = trapezoid_weights(T, dt)
     yaw = W @ v[:, 2]

@@ -286,7 +286,14 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     are not limited by rounding.
     """
 
-    def __init__(self, net: KoopmanNet, normalisation: Normalisation, training: dict | None = None, pose_weights: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        net: KoopmanNet,
+        normalisation: Normalisation,
+        training: dict | None = None,
+        pose_weights: np.ndarray | None = None,
+        pose_scale: np.ndarray | None = None,
+    ) -> None:
         if normalisation.m != net.cfg.m or normalisation.n != net.cfg.n:
             raise ValueError(f"normalisation has m={normalisation.m}, n={normalisation.n}; model has m={net.cfg.m}, n={net.cfg.n}")
         if net.cfg.canonical_frame and tuple(normalisation.state_names[:3]) != POSE:
@@ -299,8 +306,13 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
                 raise ValueError(f"per-step pose weights need pose auto and the states {STATE} (pose {net.cfg.pose!r})")
             if pose_weights.ndim != 1 or len(pose_weights) < 2 or not np.all((pose_weights >= 0) & (pose_weights <= 1)):
                 raise ValueError(f"pose weights must be a vector of at least 2 values in [0, 1], got shape {pose_weights.shape}")
+        if pose_scale is not None:
+            pose_scale = np.asarray(pose_scale, dtype=np.float64)
+            if tuple(normalisation.state_names) != STATE or pose_scale.shape != (2,) or not np.all(np.isfinite(pose_scale) & (pose_scale > 0)):
+                raise ValueError(f"a velocity scale of the kinematic pose needs the states {STATE} and two positive numbers, got {pose_scale!r}")
         # the kinematic pose's weight at each step 0..H (ddk.pose_readout): the read-out of pose "auto"
         self.pose_weights = pose_weights
+        self._pose_scale = pose_scale
         self.net = net.double().eval()
         self.kind = net.kind
         self.config = net.cfg
@@ -379,9 +391,9 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
         z0 = self.net.lift(sn)[:, 0]
         s = self.normalisation.denormalise_state(self.net.read(self.net.rollout(z0, un)).numpy())
         if self.config.pose == "kinematic":
-            s = integrate_pose(s)
+            s = integrate_pose(s, scale=self.pose_scale)
         elif self.config.pose == "auto" and self.pose_weights is not None:
-            s = read_pose(s, self.pose_weights)
+            s = read_pose(s, self.pose_weights, self.pose_scale)
         return self._back(s, origin)
 
     @torch.no_grad()
@@ -404,6 +416,11 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
     @property
     def B(self) -> np.ndarray:
         return self.net.B.detach().numpy().copy()
+
+    @property
+    def pose_scale(self) -> np.ndarray | None:
+        """(s_x, s_y) on the body velocities in the kinematic pose's integral (train.pose_scale); None: as they are."""
+        return self._pose_scale
 
     @property
     def input_lag(self) -> np.ndarray | None:
@@ -512,7 +529,7 @@ class KoopmanPredictor(Predictor, PoseViews, Subsystem, Spectral, LatentLinearMo
 
     # -- files ----------------------------------------------------------------
     def save(self, directory: Path) -> None:
-        save(self.net, self.normalisation, Path(directory), self.training, self.pose_weights)
+        save(self.net, self.normalisation, Path(directory), self.training, self.pose_weights, self.pose_scale)
 
 
 Slot = tuple[dict, str, nn.Module | nn.Parameter]
@@ -551,10 +568,15 @@ def _describe(net: KoopmanNet, normalisation: Normalisation, training: dict) -> 
 
 
 def save(
-    net: KoopmanNet, normalisation: Normalisation, directory: Path, training: dict | None = None, pose_weights: np.ndarray | None = None
+    net: KoopmanNet,
+    normalisation: Normalisation,
+    directory: Path,
+    training: dict | None = None,
+    pose_weights: np.ndarray | None = None,
+    pose_scale: np.ndarray | None = None,
 ) -> None:
     """Write weights.safetensors (float32, no pickle) and config.json (with the weights' sha256 and, for
-    pose auto, the per-step kinematic weights of the pose read-out)."""
+    pose auto, the per-step kinematic weights of the pose read-out and its velocity scale if fitted)."""
     from safetensors.torch import save_file
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -565,6 +587,8 @@ def save(
     desc = _describe(net, normalisation, dict(training or {}))
     if pose_weights is not None:
         desc[POSE_READOUT] = {"kinematic_weight": [float(w) for w in pose_weights]}
+    if pose_scale is not None:  # a file without it integrates the velocities as they are
+        desc.setdefault(POSE_READOUT, {})["velocity_scale"] = [float(v) for v in pose_scale]
     desc["weights"] = {"file": WEIGHTS, "sha256": modelfile.sha256_file(directory / WEIGHTS)}
     modelfile.write_config(directory, desc)  # last: its checksum covers the config (normalisation included) and the weights
 
@@ -596,8 +620,9 @@ def load(directory: str | Path) -> KoopmanPredictor:
         normalisation = Normalisation.from_dict(desc["normalisation"])
         expected_sha = desc["weights"]["sha256"]
         # files from before per-step poses have none: their pose is the one choice in `model.pose`
-        readout = desc.get(POSE_READOUT)
-        pose_weights = None if readout is None else np.asarray(readout["kinematic_weight"], dtype=np.float64)
+        readout = desc.get(POSE_READOUT) or {}
+        pose_weights = np.asarray(readout["kinematic_weight"], dtype=np.float64) if "kinematic_weight" in readout else None
+        pose_scale = np.asarray(readout["velocity_scale"], dtype=np.float64) if "velocity_scale" in readout else None
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(cfg_path, f"bad model config ({exc})") from None
     if not w_path.is_file():
@@ -621,6 +646,6 @@ def load(directory: str | Path) -> KoopmanPredictor:
             raise ModelFileError(w_path, f"tensor {k} has shape {tuple(tensors[k].shape)}, config implies {tuple(v.shape)}")
     net.load_state_dict(tensors)
     try:
-        return KoopmanPredictor(net, normalisation, desc.get("training"), pose_weights)
+        return KoopmanPredictor(net, normalisation, desc.get("training"), pose_weights, pose_scale)
     except ValueError as exc:
         raise ModelFileError(cfg_path, f"{exc}") from None

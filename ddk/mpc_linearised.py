@@ -160,6 +160,9 @@ class KinematicTracker(DdkTracker):
     starts exact). observer (0 = off): a `VelocityObserver` of that gain on top of the anchor
     (offset-free velocity prediction); the pose integrates the corrected velocities.
 
+    pose_scale: (s_x, s_y) on the body velocities in the pose's integral, the model's own
+    (`LatentLinearModel.pose_scale`, train.pose_scale); None: the velocities as they are.
+
     linearise_velocities: the velocities read by the model's own read-out (`LatentModel.linearise`)
     linearised along the latent trajectory of the nominal controls, v_i ~= read(zbar_i) + J_i (z_i -
     zbar_i), one output matrix per step, instead of the constant (C, d). Why: a constant C fitted to
@@ -185,6 +188,7 @@ class KinematicTracker(DdkTracker):
         error_profile: float = 0.0,
         linearise_velocities: bool = False,
         input_lag: np.ndarray | None = None,
+        pose_scale: np.ndarray | None = None,
     ) -> None:
         if linearise_velocities and model.linearise is None:
             raise MpcConfigError("linearise_velocities needs a model with a read-out to linearise (LatentModel.linearise)")
@@ -197,6 +201,7 @@ class KinematicTracker(DdkTracker):
         self.observer = VelocityObserver(observer) if observer != 0 else None
         self._plan_u: np.ndarray | None = None  # the last plan's controls (normalised), for the nominal trajectory
         self.linearise_velocities = bool(linearise_velocities)
+        self.pose_scale = None if pose_scale is None else np.asarray(pose_scale, dtype=np.float64)  # ddk.kinematics.integrate_pose
         pb = self.solver.problem
         rows_v = (np.arange(pb.n_p)[:, None] * pb.m + np.arange(3, 6)).ravel()
         # the velocity rows of the read-out's condensed outputs (Sx, Su, offset): all the pose needs of them
@@ -225,7 +230,7 @@ class KinematicTracker(DdkTracker):
         S, c = self.norm.state_scale, self.norm.state_center
         Yv = (Sxv @ phi + Suv @ du).reshape(n_p, 3) + offv  # nominal velocities, normalised
         V = np.vstack([np.asarray(v0, dtype=np.float64), Yv * S[3:] + c[3:]])  # physical, steps 0 .. N_p
-        P, J = linearise_pose(V, self.dt)
+        P, J = linearise_pose(V, self.dt, self.pose_scale)
         J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
         Sv, Sp, cp = self._scales
         v_const = (offv * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical

@@ -16,6 +16,14 @@ has the lower position error at step i; ``blend`` the least-squares weight of st
 weight. Steps past the fitted ones take the last weight. A convex blend of two poses in one
 frame is the same blend in any other (rigid motions are affine), so the weights do not depend on
 the frame they were fitted in.
+
+Where the logged velocities read a fixed factor off what moves the logged pose (a tyre radius 1 %
+off scales vx; a lateral-velocity estimator's gain and lag scale vy), the kinematic pose drifts
+along and across the track in proportion to the distance driven, at every step. With
+`train.pose_scale` the kinematic pose integrates the body velocities times a scale (s_x, s_y)
+(`ddk.kinematics.integrate_pose`), fitted before the weights on the same windows
+(`fit_velocity_scale`): the predicted position is linear in (s_x, s_y) for the predicted heading,
+so the fit is a two-column least squares. The yaw is left as the yaw rate integrates it.
 """
 
 from __future__ import annotations
@@ -33,34 +41,62 @@ RULES: tuple[Rule, ...] = ("choose", "blend")
 POSE_RULE: Rule = "blend"
 
 
-def read_pose(latent: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def read_pose(latent: np.ndarray, weights: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     """Predictions with the latent pose (..., T, 6), physical -> the same with pose_i = w_i * kinematic_i
-    + (1 - w_i) * latent_i (weights (H + 1,) for steps 0..H; steps past H take w_H)."""
+    + (1 - w_i) * latent_i (weights (H + 1,) for steps 0..H; steps past H take w_H; the kinematic pose
+    with the velocity `scale` where given)."""
     latent = np.asarray(latent, dtype=np.float64)
     w = np.asarray(weights, dtype=np.float64)
     if w.ndim != 1 or len(w) == 0:
         raise ValueError(f"pose weights must be a non-empty vector, got shape {w.shape}")
     steps = latent.shape[-2]
     w = w[:steps] if len(w) >= steps else np.concatenate([w, np.full(steps - len(w), w[-1])])
-    kin = integrate_pose(latent)
+    kin = integrate_pose(latent, scale=scale)
     out = latent.copy()
     out[..., :3] = w[:, None] * kin[..., :3] + (1.0 - w[:, None]) * latent[..., :3]
     return out
 
 
-def fit_weights(latent: np.ndarray, true: np.ndarray, rule: Rule) -> np.ndarray:
+def fit_velocity_scale(latent: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """Predictions (W, H + 1, 6) and the truth (W, H + 1, 6), physical, one frame, both from the true
+    pose at step 0 -> (s_x, s_y), the velocity scale whose kinematic position (x, y at steps 1..H)
+    is nearest the truth's in least squares: the position is p_0 + s_x int R(yaw) [vx, 0] + s_y int
+    R(yaw) [0, vy], linear in the scale for the integrated yaw. ValueError where the windows cannot
+    tell the two apart (no lateral velocity, say) or the fit is not positive."""
+    latent, true = np.asarray(latent, dtype=np.float64), np.asarray(true, dtype=np.float64)
+    if latent.shape != true.shape or latent.ndim != 3 or latent.shape[-1] != 6:
+        raise ValueError(f"predictions {latent.shape} and truth {true.shape} must both be (W, H + 1, 6)")
+    cols = []
+    for keep in (3, 4):  # the position one velocity alone drives, from pose 0 at the origin
+        part = latent.copy()
+        part[..., :2] = 0.0
+        part[..., 7 - keep] = 0.0
+        cols.append(integrate_pose(part)[:, 1:, :2].ravel())
+    M = np.stack(cols, axis=1)
+    target = (true[:, 1:, :2] - true[:, :1, :2]).ravel()
+    gram = M.T @ M
+    if not np.all(np.isfinite(gram)) or np.linalg.cond(gram) > 1e12:
+        raise ValueError("the windows do not tell the two velocities' scales apart (too little lateral velocity?)")
+    scale = np.linalg.solve(gram, M.T @ target)
+    if not np.all(scale > 0):
+        raise ValueError(f"the fitted velocity scale {scale.tolist()} is not positive")
+    return scale
+
+
+def fit_weights(latent: np.ndarray, true: np.ndarray, rule: Rule, scale: np.ndarray | None = None) -> np.ndarray:
     """Predictions with the latent pose (W, H + 1, 6) and the truth (W, H + 1, 6), physical, one frame
     -> the kinematic weight of each step 0..H (w_0 = 1: both poses are the current pose there).
 
     choose: 1 where the kinematic position (x, y) has the lower RMSE over the windows at that step
     (kinematic on a tie), else 0. blend: the w minimising sum over windows and x, y of
-    (w k + (1 - w) l - t)^2, i.e. <k - l, t - l> / |k - l|^2, clipped to [0, 1] (1 where k = l)."""
+    (w k + (1 - w) l - t)^2, i.e. <k - l, t - l> / |k - l|^2, clipped to [0, 1] (1 where k = l).
+    The kinematic pose with the velocity `scale` where given."""
     if rule not in RULES:
         raise ValueError(f"pose rule must be one of {RULES}, got {rule!r}")
     latent, true = np.asarray(latent, dtype=np.float64), np.asarray(true, dtype=np.float64)
     if latent.shape != true.shape or latent.ndim != 3:
         raise ValueError(f"predictions {latent.shape} and truth {true.shape} must both be (W, H + 1, 6)")
-    kin = integrate_pose(latent)[..., :2]
+    kin = integrate_pose(latent, scale=scale)[..., :2]
     lat, t = latent[..., :2], true[..., :2]
     if rule == "choose":
         err_k = np.sum((kin - t) ** 2, axis=(0, 2))

@@ -107,6 +107,11 @@ class LatentLinearModel(Protocol):
     @property
     def input_lag(self) -> np.ndarray | None: ...
 
+    # (s_x, s_y) on the body velocities in the kinematic pose's integral (ddk.pose_readout.fit_velocity_scale);
+    # None where the velocities integrate as they are
+    @property
+    def pose_scale(self) -> np.ndarray | None: ...
+
 
 @runtime_checkable
 class LinearisableReadout(Protocol):

@@ -35,7 +35,7 @@ from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
 from ddk.normalise import Normalisation
-from ddk.pose_readout import POSE_RULE, Rule, fit_weights, read_pose, switches
+from ddk.pose_readout import POSE_RULE, Rule, fit_velocity_scale, fit_weights, read_pose, switches
 from ddk.windows import Batch, WindowSampler
 
 Episode = tuple[np.ndarray, np.ndarray]  # states (T, m) physical, controls (T, n) physical
@@ -58,6 +58,9 @@ class TrainConfig:
     lr_final: Fraction = 0.01  # cosine: final lr as a fraction of lr
     loss_stride: PositiveInt = 20  # score the losses at every loss_stride-th step of p only (1 = every step, the paper)
     loss_head: Bool = True  # and at every step before the first loss_stride-th (the short horizons an MPC plans over)
+    # model.pose auto: the kinematic pose's velocity scale (s_x, s_y) fitted on validation before its weights
+    # (ddk.pose_readout.fit_velocity_scale): logged velocities that read off what moves the logged pose
+    pose_scale: Bool = False
     epochs: PositiveInt = 150
     steps_per_epoch: PositiveInt = 50
     val_windows: PositiveInt = 1024
@@ -239,29 +242,43 @@ def validation_predictions(
 
 
 def choose_pose(
-    predictor: KoopmanPredictor, sampler: WindowSampler, count: int, rng: np.random.Generator, batch: int = 64, rule: Rule = POSE_RULE
+    predictor: KoopmanPredictor,
+    sampler: WindowSampler,
+    count: int,
+    rng: np.random.Generator,
+    batch: int = 64,
+    rule: Rule = POSE_RULE,
+    scale: bool = False,
 ) -> dict[str, Any]:
     """model.pose auto: the kinematic pose's weight at each horizon step (`ddk.pose_readout.fit_weights`
     by `rule`) on `count` windows of `sampler` (validation), and the position RMSE (x, y together,
     steps 1..p) of the kinematic, the latent and the per-step read-out. A model whose states are not
-    DESIGN.md's six gets "latent" (there is no kinematics to integrate)."""
+    DESIGN.md's six gets "latent" (there is no kinematics to integrate). `scale`: the kinematic pose's
+    velocity scale fitted first (train.pose_scale)."""
     norm = predictor.normalisation
     if tuple(norm.state_names) != STATE:
         return {"chosen": "latent", "reason": f"states {list(norm.state_names)} are not {list(STATE)}"}
     pred, true = validation_predictions(predictor, sampler, count, rng, batch)
-    return {**pick_pose(pred, true, rule), "windows": len(pred), "horizon_steps": sampler.p}
+    return {**pick_pose(pred, true, rule, scale), "windows": len(pred), "horizon_steps": sampler.p}
 
 
-def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE) -> dict[str, Any]:
+def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE, scale: bool = False) -> dict[str, Any]:
     """Predictions with the latent pose (W, H + 1, 6) and the truth (W, H + 1, 6), physical, in one
     frame: the per-step kinematic weights fitted on them ("chosen": "per_step", the weights under
     "kinematic_weight"), and the position RMSE (x, y together, steps 1..H) of the latent pose, the
-    kinematic one (integrate_pose of the same predictions) and the per-step read-out."""
-    weights = fit_weights(latent, true, rule)
+    kinematic one (integrate_pose of the same predictions) and the per-step read-out. `scale`: the
+    velocity scale of the kinematic pose fitted first ("velocity_scale"; `fit_velocity_scale`), the
+    weights and the kinematic and per-step RMSE with it, and the kinematic one without it beside them
+    ("kinematic_unscaled")."""
+    s = fit_velocity_scale(latent, true) if scale else None
+    weights = fit_weights(latent, true, rule, s)
+    poses = [("latent", latent), ("kinematic", integrate_pose(latent, scale=s)), ("per_step", read_pose(latent, weights, s))]
     rmse = {}
-    for pose, p in (("latent", latent), ("kinematic", integrate_pose(latent)), ("per_step", read_pose(latent, weights))):
+    for pose, p in poses + ([("kinematic_unscaled", integrate_pose(latent))] if scale else []):
         rmse[pose] = float(np.sqrt(np.mean(np.sum((p[:, 1:, :2] - true[:, 1:, :2]) ** 2, axis=-1))))
     out = {"chosen": "per_step", "rule": rule, "position_rmse_m": rmse, "kinematic_weight": weights.tolist()}
+    if s is not None:
+        out["velocity_scale"] = s.tolist()
     # a hard choice's switches are few; a blend's weight moves at every step, so it has none to list
     return out | ({"switch_steps": switches(weights)} if rule == "choose" else {})
 
@@ -371,12 +388,17 @@ def _train(
             break
 
     net.load_state_dict(best_state)
-    pose_choice, pose_weights = None, None
+    pose_choice, pose_weights, pose_scale = None, None, None
     if model_cfg.pose == "auto":  # drawn after training, from its own stream: the weights do not depend on it
         pose_choice = choose_pose(
-            KoopmanPredictor(copy.deepcopy(net).cpu(), normalisation), samplers["val"], cfg.val_windows, np.random.default_rng([cfg.seed, 2])
+            KoopmanPredictor(copy.deepcopy(net).cpu(), normalisation),
+            samplers["val"],
+            cfg.val_windows,
+            np.random.default_rng([cfg.seed, 2]),
+            scale=cfg.pose_scale,
         )
         pose_weights = pose_choice.pop("kinematic_weight", None)  # into the model file's pose_readout, not the summary
+        pose_scale = pose_choice.pop("velocity_scale", None)
         if pose_weights is None:
             net.cfg = dataclasses.replace(net.cfg, pose=pose_choice["chosen"])
     summary = {
@@ -399,4 +421,4 @@ def _train(
     }
     if pose_choice is not None:
         summary["pose"] = pose_choice
-    return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary, pose_weights), history, summary)
+    return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary, pose_weights, pose_scale), history, summary)

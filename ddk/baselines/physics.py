@@ -68,6 +68,7 @@ from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
 from ddk.channels import DT
 from ddk.errors import ConfigError, ModelFileError
+from ddk.kinematics import integrate_pose
 from ddk.modelfile import CONFIG
 from ddk.predictor import Predictor, Spectral, Summarised
 
@@ -198,8 +199,11 @@ def _quasi_static(p: BicycleCoefficients, vx: np.ndarray, delta: np.ndarray) -> 
     return vy, r
 
 
-def _derivative(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, v_min: float) -> np.ndarray:
-    """ds/dt, s (B, 6); lateral derivatives are zero where |vx| < v_min (held quasi-static there)."""
+def _derivative(
+    p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, v_min: float, scale: np.ndarray | None = None
+) -> np.ndarray:
+    """ds/dt, s (B, 6); lateral derivatives are zero where |vx| < v_min (held quasi-static there). `scale`
+    (s_x, s_y): the body velocities times it in the position's derivative only (the pose's velocity scale)."""
     psi, vx, vy, r = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
     slow = np.abs(vx) < v_min
     inv_vx = 1.0 / np.where(slow, v_min, vx)
@@ -209,8 +213,13 @@ def _derivative(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np
     ax = np.where((vx <= 0) & (ax < 0), 0.0, ax)
     vx_fwd = np.maximum(vx, 0.0)  # RK4 stages may overshoot below 0 near a stop
     d = np.empty_like(s)
-    d[:, 0] = vx_fwd * c - vy * sn
-    d[:, 1] = vx_fwd * sn + vy * c
+    if scale is None:
+        d[:, 0] = vx_fwd * c - vy * sn
+        d[:, 1] = vx_fwd * sn + vy * c
+    else:
+        px, py = scale[0] * vx_fwd, scale[1] * vy
+        d[:, 0] = px * c - py * sn
+        d[:, 1] = px * sn + py * c
     d[:, 2] = r
     d[:, 3] = ax
     d[:, 4] = np.where(slow, 0.0, -vx * r + p.a_delta * delta + (p.a_v * vy + p.a_r * r) * inv_vx)
@@ -227,16 +236,18 @@ def _settle(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, v_min: flo
         s[slow, 4], s[slow, 5] = vy, r
 
 
-def _step(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cfg: PhysicsConfig) -> np.ndarray:
-    """One dt step (RK4, cfg.substeps substeps) with delta, u2 held; s (B, 6) -> (B, 6)."""
+def _step(
+    p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarray, cfg: PhysicsConfig, scale: np.ndarray | None = None
+) -> np.ndarray:
+    """One dt step (RK4, cfg.substeps substeps) with delta, u2 held; s (B, 6) -> (B, 6); `scale` as `_derivative`'s."""
     h = cfg.dt / cfg.substeps
     s = s.copy()
     _settle(p, s, delta, cfg.v_min)
     for _ in range(cfg.substeps):
-        k1 = _derivative(p, s, delta, u2, cfg.v_min)
-        k2 = _derivative(p, s + h / 2 * k1, delta, u2, cfg.v_min)
-        k3 = _derivative(p, s + h / 2 * k2, delta, u2, cfg.v_min)
-        k4 = _derivative(p, s + h * k3, delta, u2, cfg.v_min)
+        k1 = _derivative(p, s, delta, u2, cfg.v_min, scale)
+        k2 = _derivative(p, s + h / 2 * k1, delta, u2, cfg.v_min, scale)
+        k3 = _derivative(p, s + h / 2 * k2, delta, u2, cfg.v_min, scale)
+        k4 = _derivative(p, s + h * k3, delta, u2, cfg.v_min, scale)
         s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         _settle(p, s, delta, cfg.v_min)
     return s
@@ -245,11 +256,16 @@ def _step(p: BicycleCoefficients, s: np.ndarray, delta: np.ndarray, u2: np.ndarr
 class BicycleModel(Predictor, Spectral, Summarised):
     kind: str = KIND
 
-    def __init__(self, params: BicycleCoefficients, config: PhysicsConfig, vx_ref: float, summary: dict | None = None) -> None:
+    def __init__(
+        self, params: BicycleCoefficients, config: PhysicsConfig, vx_ref: float, summary: dict | None = None, pose_scale: np.ndarray | None = None
+    ) -> None:
         self.params = params
         self.config = config
         self.vx_ref = float(vx_ref)  # speed of the linearisation behind `eigenvalues`
         self.summary = dict(summary or {})
+        # (s_x, s_y) on the body velocities in the pose's integral (`fit(pose_scale=True)`, as DDK's
+        # train.pose_scale: the same chance); None: the velocities as they are
+        self.pose_scale = None if pose_scale is None else np.asarray(pose_scale, dtype=np.float64).reshape(2)
 
     @property
     def history(self) -> int:
@@ -262,7 +278,7 @@ class BicycleModel(Predictor, Spectral, Summarised):
         out[:, 0] = s0
         s = s0.copy()
         for k in range(controls.shape[1]):
-            s = _step(self.params, s, controls[:, k, 0] / cfg.steering_ratio, controls[:, k, 1], cfg)
+            s = _step(self.params, s, controls[:, k, 0] / cfg.steering_ratio, controls[:, k, 1], cfg, self.pose_scale)
             out[:, k + 1] = s
         return out
 
@@ -289,6 +305,7 @@ class BicycleModel(Predictor, Spectral, Summarised):
                 "vx_ref": self.vx_ref,
                 "eigenvalues": {"real": eig.real.tolist(), "imag": eig.imag.tolist(), "modulus": np.abs(eig).tolist()},
                 "training": self.summary,
+                **({"pose_scale": self.pose_scale.tolist()} if self.pose_scale is not None else {}),
             },
         )
 
@@ -472,11 +489,12 @@ def identification(lat: np.ndarray, at_bound: np.ndarray, geometry: bool) -> dic
     }
 
 
-def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig) -> BicycleModel:
+def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig, pose_scale: bool = False) -> BicycleModel:
     """Fit on training episodes, each (states (T, 6), controls (T, 2)) at step config.dt.
 
     Control row k is held over step k -> k+1 (the Predictor convention). Frames
-    do not matter: only velocities enter the fit.
+    do not matter: only velocities enter the fit. `pose_scale`: then the pose's velocity scale
+    (s_x, s_y) on the fitted car's own predictions of the training windows (`_fit_pose_scale`).
     """
     t0 = time.perf_counter()
     if config.steering_ratio is None:
@@ -560,8 +578,39 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         "refinement": refined,
         "fit_seconds": time.perf_counter() - t0,
     }
+    if pose_scale:
+        model.pose_scale, summary["pose_scale"] = _fit_pose_scale(model, episodes)
+        summary["fit_seconds"] = time.perf_counter() - t0
     model.summary = summary
     return model
+
+
+POSE_SCALE_STEPS, POSE_SCALE_WINDOWS = 500, 1024  # the windows the pose's velocity scale is fitted on: DDK's horizon and count
+
+
+def _fit_pose_scale(model: BicycleModel, episodes: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, dict]:
+    """The pose's velocity scale (`ddk.pose_readout.fit_velocity_scale`) on the model's predictions of
+    the training episodes cut into windows of POSE_SCALE_STEPS (one every half window, evenly thinned
+    to POSE_SCALE_WINDOWS): the predicted velocities' kinematic position against the logged one."""
+    from ddk.pose_readout import fit_velocity_scale  # ddk.pose_readout is the Koopman models' read-out; imported where used
+
+    h, states, controls = POSE_SCALE_STEPS, [], []
+    for s, u in episodes:
+        s, u = np.asarray(s, float), np.asarray(u, float)
+        for a in range(0, len(s) - h, h // 2):
+            states.append(s[a : a + h + 1])
+            controls.append(u[a : a + h])
+    if not states:
+        raise ValueError(f"no training episode longer than {h} steps to fit the pose's velocity scale on")
+    pick = np.unique(np.linspace(0, len(states) - 1, min(len(states), POSE_SCALE_WINDOWS)).round().astype(int))
+    true, ctrl = np.stack([states[i] for i in pick]), np.stack([controls[i] for i in pick])
+    pred = model.predict(true[:, :1], ctrl)
+    scale = fit_velocity_scale(pred, true)
+    rmse = {}
+    for name, sc in (("unscaled", None), ("scaled", scale)):
+        kin = integrate_pose(pred, scale=sc)[:, 1:, :2]
+        rmse[name] = float(np.sqrt(np.mean(np.sum((kin - true[:, 1:, :2]) ** 2, axis=-1))))
+    return scale, {"scale": scale.tolist(), "windows": len(pick), "horizon_steps": h, "position_rmse_m": rmse}
 
 
 class BicyclePlant:
@@ -616,6 +665,9 @@ def load(directory: Path) -> BicycleModel:
         vx_ref = float(cfg["vx_ref"])
         if not vx_ref > 0:
             raise ValueError(f"vx_ref must be positive, got {vx_ref}")
+        scale = cfg.get("pose_scale")  # a file without it integrates the velocities as they are
+        if scale is not None and not (len(scale) == 2 and all(np.isfinite(v) and v > 0 for v in scale)):
+            raise ValueError(f"pose_scale must be two positive numbers, got {scale!r}")
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(where, f"bad physics model ({exc})") from None
-    return BicycleModel(BicycleCoefficients(**values), config, vx_ref, cfg.get("training"))
+    return BicycleModel(BicycleCoefficients(**values), config, vx_ref, cfg.get("training"), scale)

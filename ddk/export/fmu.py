@@ -159,6 +159,12 @@ def model_header(predictor: KoopmanPredictor, guid: str) -> str:
         f"#define DDK_CANONICAL_FRAME {int(cfg.canonical_frame)}",
         f"#define DDK_DT {_num(DT)}",
         f"#define DDK_ELU_ALPHA {_num(_elu_alpha(net.encoder, net.decoder))}",
+        # the kinematic pose's velocity scale (train.pose_scale); absent: the velocities as they are
+        *(
+            [f"#define DDK_POSE_SCALE_X {_num(predictor.pose_scale[0])}", f"#define DDK_POSE_SCALE_Y {_num(predictor.pose_scale[1])}"]
+            if kinematic and predictor.pose_scale is not None
+            else []
+        ),
         "",
     ]
     body = [

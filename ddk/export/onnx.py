@@ -61,6 +61,7 @@ class OneStep(nn.Module):
     u_scale: torch.Tensor
     half_dt: torch.Tensor
     lag: torch.Tensor
+    pose_scale: torch.Tensor  # only where the model has one (`scaled`)
 
     def __init__(self, model: KoopmanPredictor, dt: float = DT) -> None:
         super().__init__()
@@ -70,6 +71,10 @@ class OneStep(nn.Module):
         # a float64 tensor, not a Python float: the exporter writes Python scalars as float32 constants
         # (0.01 in float32 moved the pose by 5e-10 a step)
         self.register_buffer("half_dt", torch.tensor(0.5 * dt, dtype=torch.float64))
+        # the kinematic pose's velocity scale (train.pose_scale); None: no multiply in the graph at all
+        self.scaled = model.pose_scale is not None and self.kinematic
+        if self.scaled:
+            self.register_buffer("pose_scale", torch.as_tensor(model.pose_scale, dtype=torch.float64).reshape(1, 2))
         with torch.no_grad():
             A = model.net.operator.matrix().double()
         self.register_buffer("At", A.T.contiguous())
@@ -125,6 +130,9 @@ class OneStep(nn.Module):
             # one step); velocities are body-frame, so this holds in any fixed frame
             yaw0, vx0, vy0, r0 = state[:, 2:3], state[:, 3:4], state[:, 4:5], state[:, 5:6]
             vx1, vy1, r1 = s1[:, 3:4], s1[:, 4:5], s1[:, 5:6]
+            if self.scaled:  # the body velocities times (s_x, s_y) in the position's integral only
+                vx0, vy0 = vx0 * self.pose_scale[:, 0:1], vy0 * self.pose_scale[:, 1:2]
+                vx1, vy1 = vx1 * self.pose_scale[:, 0:1], vy1 * self.pose_scale[:, 1:2]
             yaw1 = yaw0 + self.half_dt * (r0 + r1)
             c0, sn0, c1, sn1 = torch.cos(yaw0), torch.sin(yaw0), torch.cos(yaw1), torch.sin(yaw1)
             x1 = state[:, 0:1] + self.half_dt * ((vx0 * c0 - vy0 * sn0) + (vx1 * c1 - vy1 * sn1))

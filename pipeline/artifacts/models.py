@@ -131,6 +131,7 @@ class PoseReadout(Record):
     """A Koopman model file's per-step pose read-out (model.pose auto): the kinematic pose's weight at steps 0..H."""
 
     kinematic_weight: list[float]
+    velocity_scale: list[float] | None = None  # train.pose_scale: (s_x, s_y) on the velocities in the kinematic pose
 
 
 class Training(Record):
@@ -148,6 +149,7 @@ class Training(Record):
     train_minutes: float | None = None  # Koopman: the training split's length
     train_windows: int | None = None  # Koopman: the training windows it was sampled from
     physics_start: dict[str, Any] | None = None  # Koopman: whether the state block started at the fitted bicycle (pipeline.train)
+    pose_scale: dict[str, Any] | None = None  # physics `pose_scale: true`: the fit of the pose's velocity scale
 
 
 class ModelFile(Record):
@@ -159,6 +161,7 @@ class ModelFile(Record):
     eigenvalues: dict[str, Any] | None = None
     training: Training = Training()
     pose_readout: PoseReadout | None = None
+    pose_scale: list[float] | None = None  # physics `pose_scale: true`: (s_x, s_y) on the velocities in its pose
 
 
 @dataclass(frozen=True)
@@ -181,6 +184,7 @@ class ModelSummary:
     pose: str | None = None  # a Koopman model's pose read-out (model.pose)
     pose_choice: PoseChoice | None = None
     pose_weights: tuple[float, ...] | None = None  # pose auto: the kinematic weight at steps 0..H (ddk.pose_readout)
+    pose_scale: tuple[float, ...] | None = None  # (s_x, s_y) on the velocities in the kinematic pose, where fitted
     train_minutes: float | None = None
     train_windows: int | None = None
     physics_start: Mapping[str, Any] | None = None
@@ -232,11 +236,18 @@ def model_summary(directory: str | Path) -> ModelSummary:
         pose=(cfg.model or {}).get("pose"),
         pose_choice=tr.pose,
         pose_weights=tuple(cfg.pose_readout.kinematic_weight) if cfg.pose_readout is not None else None,
+        pose_scale=_pose_scale(cfg),
         train_minutes=tr.train_minutes,
         train_windows=tr.train_windows,
         physics_start=tr.physics_start,
         input_lag_s=tuple(float(t) for t in (cfg.model or {}).get("input_lag_s") or ()),
     )
+
+
+def _pose_scale(cfg: ModelFile) -> tuple[float, ...] | None:
+    """The velocity scale a model's kinematic pose integrates with: a Koopman file's pose read-out's, a physics file's own."""
+    scale = cfg.pose_readout.velocity_scale if cfg.pose_readout is not None and cfg.pose_readout.velocity_scale is not None else cfg.pose_scale
+    return None if scale is None else tuple(float(v) for v in scale)
 
 
 def write_training_curve(history: Sequence[Mapping[str, float]], path: Path) -> None:

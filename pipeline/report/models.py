@@ -148,7 +148,16 @@ def _weight_cell(w: float) -> str:
 
 
 def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
-    """A model's read-out at each horizon's last step, and where its per-step choice switches."""
+    """A model's read-out at each horizon's last step, and where its per-step choice switches (and the velocity scale its
+    kinematic pose integrates with, where one was fitted)."""
+    cells, how = _pose_cells_unscaled(i, steps)
+    if i.pose_scale is not None:
+        sx, sy = i.pose_scale
+        how += f"; kinematic pose with the velocities scaled by s_x {sx:.4f}, s_y {sy:.4f} (fitted)"
+    return cells, how
+
+
+def _pose_cells_unscaled(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
     if i.pose_weights is not None:
         w = np.asarray(i.pose_weights, dtype=np.float64)
         cells = [_weight_cell(float(w[min(h, len(w) - 1)])) for h in steps]

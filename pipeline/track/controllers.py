@@ -266,6 +266,7 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
             error_profile=cfg.error_profile,
             linearise_velocities=output == "linearised",
             input_lag=lag,
+            pose_scale=model.pose_scale,  # the kinematic pose the model's own read-out integrates (train.pose_scale)
         )
     else:  # the paper's C, or C_ls with the pose read from z
         tracker = DdkTracker(latent, norm, mpc, u_phys_min=lo, u_phys_max=hi, anchor=cfg.anchor, error_profile=cfg.error_profile, input_lag=lag)

@@ -78,9 +78,10 @@ def reference(model_dir: Path, s0: np.ndarray, controls: np.ndarray) -> np.ndarr
     return p.predict(history, controls[None])[0]
 
 
-def perturbed_model(directory: Path, kind: str, seed: int = 1, **config: object) -> Path:
+def perturbed_model(directory: Path, kind: str, seed: int = 1, pose_scale: tuple[float, float] | None = None, **config: object) -> Path:
     """An untrained model whose every parameter is moved off its initial value (coupling, modes and
-    all), with a normalisation that is not the identity, so every term of the C code counts."""
+    all), with a normalisation that is not the identity, so every term of the C code counts (and the
+    kinematic pose's velocity scale where given)."""
     import torch
 
     torch.manual_seed(seed)
@@ -97,7 +98,7 @@ def perturbed_model(directory: Path, kind: str, seed: int = 1, **config: object)
         np.array([0.0, 0.1]),
         np.array([0.3, 0.5]),
     )
-    save(net, norm, directory)
+    save(net, norm, directory, pose_scale=None if pose_scale is None else np.array(pose_scale))
     return directory
 
 
@@ -122,6 +123,7 @@ def test_fmu_equals_the_python_predictor_over_recorded_windows(tiny: tuple[Path,
     [
         ("ddk", {"readout": "modes", "state_dynamics": "coupled", "pose": "kinematic", "activation": "tanh"}),
         ("ddk", {"readout": "modes", "state_dynamics": "coupled", "pose": "kinematic", "input_lag_s": (0.06, 0.1)}),  # the actuators' lag
+        ("ddk", {"readout": "modes", "pose": "kinematic", "pose_scale": (0.99, 1.25)}),  # the kinematic pose's velocity scale
         ("ddk", {"readout": "residual", "canonical_frame": True, "pose": "kinematic", "activation": "silu"}),
         ("ddk", {"readout": "paper", "c": 3, "state_dynamics": "diagonal", "canonical_frame": True, "pose": "latent", "activation": "gelu"}),
         ("ddk_paper", {"activation": "relu"}),

@@ -96,3 +96,47 @@ def test_the_pose_linearisation_is_the_integral_and_its_jacobian() -> None:
             vm[j, b] -= h
             fd = (linearise_pose(vp)[0] - linearise_pose(vm)[0]) / (2 * h)
             np.testing.assert_allclose(J[:, :, j, b], fd, atol=1e-7)
+
+
+def test_a_velocity_scale_moves_the_position_by_it_and_leaves_the_yaw() -> None:
+    """Oracle: the straight line's closed form (x = s_x vx t, y = s_y vy t at heading 0) and, on a circle, the same
+    integral of the velocities multiplied beforehand; the yaw is the yaw rate's whatever the scale."""
+    s = np.zeros((251, 6))
+    s[:, 3], s[:, 4] = 10.0, 0.4
+    got = integrate_pose(s, scale=np.array([0.99, 1.25]))
+    t = np.arange(251) * DT
+    np.testing.assert_allclose(got[:, 0], 0.99 * 10.0 * t, atol=1e-9)
+    np.testing.assert_allclose(got[:, 1], 1.25 * 0.4 * t, atol=1e-9)
+    circle = _circle(15.0, 0.2, 0.4, 10.0, DT)
+    circle[:, 4] = 0.3
+    pre = circle.copy()
+    pre[:, 3] *= 0.99
+    pre[:, 4] *= 1.25
+    scaled = integrate_pose(circle, scale=np.array([0.99, 1.25]))
+    np.testing.assert_allclose(scaled[:, :3], integrate_pose(pre)[:, :3], atol=1e-12)
+    np.testing.assert_array_equal(scaled[:, 3:], circle[:, 3:])  # the velocities are returned as given
+    np.testing.assert_array_equal(integrate_pose(circle, scale=np.array([1.0, 1.0])), integrate_pose(circle))
+    for bad in ([0.0, 1.0], [1.0, -1.0], [np.nan, 1.0], [1.0]):
+        with pytest.raises(ValueError, match="velocity scale"):
+            integrate_pose(circle, scale=np.array(bad))
+
+
+def test_the_scaled_pose_linearisation_is_its_integral_and_jacobian() -> None:
+    """linearise_pose with a scale: the poses are integrate_pose's with it, J their central difference quotient."""
+    from ddk.kinematics import linearise_pose
+
+    rng = np.random.default_rng(6)
+    v = np.column_stack([12 + rng.normal(size=31), 0.3 * rng.normal(size=31), 0.2 * rng.normal(size=31)])
+    k = np.array([0.99, 1.25])
+    poses, J = linearise_pose(v, scale=k)
+    s = np.zeros((31, 6))
+    s[:, 3:] = v
+    np.testing.assert_allclose(poses, integrate_pose(s, scale=k)[:, :3], atol=1e-12)
+    h = 1e-6
+    for j in (0, 9, 30):
+        for b in range(3):
+            vp, vm = v.copy(), v.copy()
+            vp[j, b] += h
+            vm[j, b] -= h
+            fd = (linearise_pose(vp, scale=k)[0] - linearise_pose(vm, scale=k)[0]) / (2 * h)
+            np.testing.assert_allclose(J[:, :, j, b], fd, atol=1e-7)

@@ -323,3 +323,33 @@ def test_a_step_count_that_is_not_a_whole_number_is_a_config_error(bad: dict) ->
 
     with pytest.raises(ConfigError, match=next(iter(bad))):
         PhysicsConfig(**bad)
+
+
+def test_the_pose_scale_is_the_factor_the_logged_speed_reads_off_the_pose(tmp_path, episodes) -> None:
+    """Oracle: the known bicycle's states with vx logged 1 % high (a tyre radius off) and the pose the truth's: the
+    fitted pose scale s_x is 1 / 1.01 and the position the scaled car predicts is nearer the logged pose than
+    the unscaled one; the scale survives save and load; without `pose_scale` the fit and file are as before."""
+    logged = [(np.column_stack([s[:, :3], 1.01 * s[:, 3], s[:, 4:]]), u) for s, u in episodes]
+    cfg = PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"])
+    plain, scaled = fit(logged, cfg), fit(logged, cfg, pose_scale=True)
+    assert plain.pose_scale is None and "pose_scale" not in plain.summary
+    assert scaled.params == plain.params  # the car is fitted as before; the scale is the pose's alone
+    assert scaled.pose_scale[0] == pytest.approx(1 / 1.01, abs=2e-4)
+    assert 0.8 < scaled.pose_scale[1] < 1.25  # the bicycle's own vy, nearly the truth's
+    rmse = scaled.summary["pose_scale"]["position_rmse_m"]
+    assert rmse["scaled"] < 0.5 * rmse["unscaled"]
+    s, u = logged[2]
+    s0, ctrl = s[None, None, 200], u[None, 200:450]
+    p_plain, p_scaled = plain.predict(s0, ctrl), scaled.predict(s0, ctrl)
+    np.testing.assert_array_equal(p_plain[..., 2:], p_scaled[..., 2:])  # yaw and velocities: the pose scale moves x, y only
+    err = lambda p: np.abs(p[0, -1, :2] - s[450, :2]).max()  # noqa: E731
+    assert err(p_scaled) < 0.3 * err(p_plain)
+    scaled.save(tmp_path / "scaled")
+    plain.save(tmp_path / "plain")
+    np.testing.assert_array_equal(load_model(tmp_path / "scaled").predict(s0, ctrl), p_scaled)
+    assert "pose_scale" not in json.loads((tmp_path / "plain" / "config.json").read_text())
+    cfg_file = json.loads((tmp_path / "scaled" / "config.json").read_text())
+    cfg_file["pose_scale"] = [0.99, -1.0]
+    write_config(tmp_path / "scaled", cfg_file)
+    with pytest.raises(ModelFileError, match="pose_scale"):
+        load(tmp_path / "scaled")

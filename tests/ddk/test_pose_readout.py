@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ddk.kinematics import integrate_pose
-from ddk.pose_readout import exported_pose, fit_weights, read_pose, readout_at, switches
+from ddk.pose_readout import exported_pose, fit_velocity_scale, fit_weights, read_pose, readout_at, switches
 
 
 def _arc(T: int) -> np.ndarray:
@@ -99,6 +99,68 @@ def _view(directory: Path, weights: np.ndarray):
     from tests.helpers.models import tiny_koopman
 
     return load(tiny_koopman(directory, seed=5, pose_weights=weights))
+
+
+def _windows(scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Truth and predictions of 6 windows of 300 steps: the truth's pose the integral of its velocities times
+    `scale` (a logger whose velocities read 1 / scale of what moves the pose), the predictions its velocities."""
+    rng = np.random.default_rng(4)
+    t = np.arange(301) * 0.02
+    true = np.zeros((6, 301, 6))
+    for w in range(6):
+        a, b, c = rng.uniform(-1, 1, 3)
+        true[w, 0, :3] = (rng.normal(), rng.normal(), rng.uniform(-3, 3))
+        true[w, :, 3] = 12 + 2 * np.sin(0.3 * t + a)
+        true[w, :, 4] = 0.3 * np.sin(0.7 * t + b)
+        true[w, :, 5] = 0.25 * np.sin(0.4 * t + c)
+    pred = true.copy()
+    true = integrate_pose(true, scale=np.array(scale))
+    return pred, true
+
+
+def test_the_velocity_scale_fitted_is_the_one_the_pose_moved_with() -> None:
+    """Oracle: windows built with a known scale (`_windows`): the fit gives it back, and the per-step read-out
+    with it (pick_pose) puts the kinematic position on the truth, which without it drifts by metres."""
+    from ddk.train import pick_pose
+
+    pred, true = _windows((0.99, 1.25))
+    np.testing.assert_allclose(fit_velocity_scale(pred, true), [0.99, 1.25], rtol=0, atol=1e-9)
+    got = pick_pose(pred, true, scale=True)
+    np.testing.assert_allclose(got["velocity_scale"], [0.99, 1.25], atol=1e-9)
+    rmse = got["position_rmse_m"]
+    assert rmse["kinematic"] < 1e-6 and rmse["per_step"] < 1e-6 and rmse["kinematic_unscaled"] > 0.2
+    assert "velocity_scale" not in pick_pose(pred, true) and "kinematic_unscaled" not in pick_pose(pred, true)["position_rmse_m"]
+
+
+def test_a_scale_the_windows_cannot_tell_is_refused() -> None:
+    """Straight windows without lateral velocity say nothing of s_y: refused, not a singular solve's noise."""
+    pred, true = _windows((1.0, 1.0))
+    pred[..., 4] = true[..., 4] = 0.0
+    true = integrate_pose(true)
+    with pytest.raises(ValueError, match="do not tell the two velocities"):
+        fit_velocity_scale(pred, true)
+    with pytest.raises(ValueError, match=r"\(W, H \+ 1, 6\)"):
+        fit_velocity_scale(pred[0], true[0])
+
+
+def test_a_scaled_model_predicts_its_kinematic_pose_with_the_scale_and_keeps_it_on_save(tmp_path: Path) -> None:
+    """Oracle: integrate_pose with the scale of the same model's latent-pose prediction (and step 0 the current pose)."""
+    from ddk.model import load
+    from tests.helpers.models import tiny_koopman
+
+    m = load(tiny_koopman(tmp_path / "m", pose_scale=(0.99, 1.25)))
+    np.testing.assert_array_equal(m.pose_scale, [0.99, 1.25])
+    rng = np.random.default_rng(0)
+    states, controls = rng.normal(0, 1, (3, 1, 6)), rng.normal(0, 0.3, (3, 40, 2))
+    states[..., 3] += 10
+    got = m.predict(states, controls)
+    want = integrate_pose(m.with_pose("latent").predict(states, controls), scale=np.array([0.99, 1.25]))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert not np.allclose(got[:, 1:, :2], integrate_pose(m.with_pose("latent").predict(states, controls))[:, 1:, :2])
+    m.save(tmp_path / "again")
+    np.testing.assert_array_equal(load(tmp_path / "again").predict(states, controls), got)
+    with pytest.raises(ValueError, match="velocity scale of the kinematic pose"):
+        type(m)(m.net, m.normalisation, pose_scale=np.array([0.99, -1.0]))
 
 
 def test_a_per_step_model_predicts_kinematic_then_latent_and_keeps_step_zero(tmp_path: Path) -> None:

@@ -9,11 +9,17 @@ import numpy as np
 
 
 def tiny_koopman(
-    directory: Path, kind: str = "ddk", seed: int = 0, pose_weights: np.ndarray | None = None, input_lag_s: tuple[float, ...] | None = None
+    directory: Path,
+    kind: str = "ddk",
+    seed: int = 0,
+    pose_weights: np.ndarray | None = None,
+    input_lag_s: tuple[float, ...] | None = None,
+    pose_scale: tuple[float, float] | None = None,
 ) -> Path:
     """An untrained Koopman model of variant `kind` (ddk, ddk_paper, wddk, deepedmd, lran) saved by ddk.model.save;
     pose kinematic, or with `pose_weights` pose auto with that per-step read-out (ddk.pose_readout); the actuators'
-    lag model.input_lag_s's default unless `input_lag_s` is given (() = none)."""
+    lag model.input_lag_s's default unless `input_lag_s` is given (() = none); `pose_scale`: the kinematic pose's
+    velocity scale (train.pose_scale)."""
     import torch
 
     from ddk.model import KoopmanNet, ModelConfig, save
@@ -27,5 +33,5 @@ def tiny_koopman(
         cfg = dataclasses.replace(cfg, input_lag_s=tuple(input_lag_s))
     norm = Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     with writer(Path(directory), "train") as w:
-        save(KoopmanNet(cfg, kind=kind), norm, w.path, pose_weights=pose_weights)
+        save(KoopmanNet(cfg, kind=kind), norm, w.path, pose_weights=pose_weights, pose_scale=None if pose_scale is None else np.array(pose_scale))
     return Path(directory)

@@ -109,7 +109,14 @@ def test_auto_is_a_profile_value_of_its_own(tmp_path: Path) -> None:
 
 def _synth(d: Path, duration_s: float) -> dict:
     cfg = SynthConfig(
-        seed=5, episodes=1, duration_s=duration_s, format="log", workers=1, recording="production", lever_arm_declared=False, **{**SWITCHED_OFF, "ins_lever_arm": ARM}
+        seed=5,
+        episodes=1,
+        duration_s=duration_s,
+        format="log",
+        workers=1,
+        recording="production",
+        lever_arm_declared=False,
+        **{**SWITCHED_OFF, "ins_lever_arm": ARM},
     )
     return run_synth(cfg, d)
 

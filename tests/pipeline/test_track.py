@@ -47,7 +47,9 @@ def linear_surrogate() -> SimpleNamespace:
     """A stand-in for a trained DDK model: the bicycle linearised once at 12 m/s, z = [s_n; 1] (LTI)."""
     Ad, Bd, w = linearise(bicycle_from_vehicle(VehicleParams()), np.array([0, 0, 0, 12.0, 0, 0]), np.array([0.0, 0.1]), 0.02)
     lm = affine_latent_model(Ad, Bd, w, NORM)
-    return SimpleNamespace(A=lm.A, B=lm.B, history=1, input_lag=None, encode=lambda s: np.concatenate([s[:, -1], np.ones((len(s), 1))], axis=1))
+    return SimpleNamespace(
+        A=lm.A, B=lm.B, history=1, input_lag=None, pose_scale=None, encode=lambda s: np.concatenate([s[:, -1], np.ones((len(s), 1))], axis=1)
+    )
 
 
 def _mean_step_m(states: np.ndarray) -> float:

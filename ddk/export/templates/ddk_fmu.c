@@ -215,8 +215,14 @@ static void step(ddk_state *st) {
         const double half = 0.5 * DDK_DT;
         double yaw0 = st->s[2], yaw1 = yaw0 + half * (st->s[5] + v[5]);
         double c0 = cos(yaw0), s0 = sin(yaw0), c1 = cos(yaw1), s1 = sin(yaw1);
-        double xd0 = st->s[3] * c0 - st->s[4] * s0, yd0 = st->s[3] * s0 + st->s[4] * c0;
-        double xd1 = v[3] * c1 - v[4] * s1, yd1 = v[3] * s1 + v[4] * c1;
+#ifdef DDK_POSE_SCALE_X
+        /* the body velocities times the model's velocity scale in the position's integral (train.pose_scale) */
+        double vx0 = DDK_POSE_SCALE_X * st->s[3], vy0 = DDK_POSE_SCALE_Y * st->s[4], vx1 = DDK_POSE_SCALE_X * v[3], vy1 = DDK_POSE_SCALE_Y * v[4];
+#else
+        double vx0 = st->s[3], vy0 = st->s[4], vx1 = v[3], vy1 = v[4];
+#endif
+        double xd0 = vx0 * c0 - vy0 * s0, yd0 = vx0 * s0 + vy0 * c0;
+        double xd1 = vx1 * c1 - vy1 * s1, yd1 = vx1 * s1 + vy1 * c1;
         v[0] = st->s[0] + half * (xd0 + xd1);
         v[1] = st->s[1] + half * (yd0 + yd1);
         v[2] = yaw1;

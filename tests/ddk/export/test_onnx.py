@@ -70,12 +70,14 @@ def _onnx_rollout(path: Path, hist: np.ndarray, controls: np.ndarray, K: int) ->
     return np.stack(out, axis=1)
 
 
-@pytest.mark.parametrize("which", ["ddk_kinematic", "ddk_actuator_lag", "paper_canonical_latent_pose"])
+@pytest.mark.parametrize("which", ["ddk_kinematic", "ddk_actuator_lag", "ddk_pose_scale", "paper_canonical_latent_pose"])
 def test_500_step_rollout_equals_the_python_predictor(tmp_path: Path, which: str) -> None:
     if which == "paper_canonical_latent_pose":
         model = _canonical_paper(tmp_path / "m")
     else:
-        model = load(tiny_koopman(tmp_path / "m", input_lag_s=(0.06, 0.1) if which == "ddk_actuator_lag" else ()))
+        lag, scale = ((0.06, 0.1) if which == "ddk_actuator_lag" else ()), ((0.99, 1.25) if which == "ddk_pose_scale" else None)
+        model = load(tiny_koopman(tmp_path / "m", input_lag_s=lag, pose_scale=scale))
+        assert (model.pose_scale is None) == (scale is None)
     path = export_onnx(model, tmp_path / "ddk.onnx")
     hist, controls = _windows(model.history)
     want = model.predict(hist, controls)  # (W, 501, 6)
