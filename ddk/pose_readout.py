@@ -57,15 +57,24 @@ def read_pose(latent: np.ndarray, weights: np.ndarray, scale: np.ndarray | None 
     return out
 
 
-def fit_velocity_scale(latent: np.ndarray, true: np.ndarray) -> np.ndarray:
+# Steps the velocity scale is fitted over: 2 s, where a model's predicted velocities still follow the logged ones, so
+# the scale is the sensors' and not the model's own drift (over 10 s the fitted bicycle's vy scale came out negative,
+# its heading error taken up by the vy column; DDK's 2 s fit gave the lower test RMSE at 2, 4 and 10 s, docs/2026-12-24-pose-scale.md).
+SCALE_STEPS = 100
+
+
+def fit_velocity_scale(latent: np.ndarray, true: np.ndarray, steps: int = SCALE_STEPS) -> np.ndarray:
     """Predictions (W, H + 1, 6) and the truth (W, H + 1, 6), physical, one frame, both from the true
-    pose at step 0 -> (s_x, s_y), the velocity scale whose kinematic position (x, y at steps 1..H)
-    is nearest the truth's in least squares: the position is p_0 + s_x int R(yaw) [vx, 0] + s_y int
-    R(yaw) [0, vy], linear in the scale for the integrated yaw. ValueError where the windows cannot
-    tell the two apart (no lateral velocity, say) or the fit is not positive."""
+    pose at step 0 -> (s_x, s_y), the velocity scale whose kinematic position (x, y at steps 1..steps,
+    at most H) is nearest the truth's in least squares: the position is p_0 + s_x int R(yaw) [vx, 0]
+    + s_y int R(yaw) [0, vy], linear in the scale for the integrated yaw. ValueError where the windows
+    cannot tell the two apart (no lateral velocity, say) or the fit is not positive."""
     latent, true = np.asarray(latent, dtype=np.float64), np.asarray(true, dtype=np.float64)
     if latent.shape != true.shape or latent.ndim != 3 or latent.shape[-1] != 6:
         raise ValueError(f"predictions {latent.shape} and truth {true.shape} must both be (W, H + 1, 6)")
+    if steps < 1:
+        raise ValueError(f"steps must be at least 1, got {steps}")
+    latent, true = latent[:, : steps + 1], true[:, : steps + 1]
     cols = []
     for keep in (3, 4):  # the position one velocity alone drives, from pose 0 at the origin
         part = latent.copy()

@@ -585,16 +585,16 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     return model
 
 
-POSE_SCALE_STEPS, POSE_SCALE_WINDOWS = 500, 1024  # the windows the pose's velocity scale is fitted on: DDK's horizon and count
+POSE_SCALE_WINDOWS = 4096  # the training windows the pose's velocity scale is fitted on (of ddk.pose_readout.SCALE_STEPS)
 
 
 def _fit_pose_scale(model: BicycleModel, episodes: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, dict]:
     """The pose's velocity scale (`ddk.pose_readout.fit_velocity_scale`) on the model's predictions of
-    the training episodes cut into windows of POSE_SCALE_STEPS (one every half window, evenly thinned
+    the training episodes cut into windows of its SCALE_STEPS (one every half window, evenly thinned
     to POSE_SCALE_WINDOWS): the predicted velocities' kinematic position against the logged one."""
-    from ddk.pose_readout import fit_velocity_scale  # ddk.pose_readout is the Koopman models' read-out; imported where used
+    from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale  # the Koopman models' read-out; imported where used
 
-    h, states, controls = POSE_SCALE_STEPS, [], []
+    h, states, controls = SCALE_STEPS, [], []
     for s, u in episodes:
         s, u = np.asarray(s, float), np.asarray(u, float)
         for a in range(0, len(s) - h, h // 2):
