@@ -270,7 +270,12 @@ def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE, scal
     velocity scale of the kinematic pose fitted first ("velocity_scale"; `fit_velocity_scale`), the
     weights and the kinematic and per-step RMSE with it, and the kinematic one without it beside them
     ("kinematic_unscaled")."""
-    s = fit_velocity_scale(latent, true) if scale else None
+    s, why = None, None
+    if scale:
+        try:
+            s = fit_velocity_scale(latent, true)
+        except ValueError as exc:  # windows that cannot tell the scale (straight, no lateral velocity): the velocities as they are
+            why = str(exc)
     weights = fit_weights(latent, true, rule, s)
     poses = [("latent", latent), ("kinematic", integrate_pose(latent, scale=s)), ("per_step", read_pose(latent, weights, s))]
     rmse = {}
@@ -279,6 +284,8 @@ def pick_pose(latent: np.ndarray, true: np.ndarray, rule: Rule = POSE_RULE, scal
     out = {"chosen": "per_step", "rule": rule, "position_rmse_m": rmse, "kinematic_weight": weights.tolist()}
     if s is not None:
         out["velocity_scale"] = s.tolist()
+    elif why is not None:
+        out["velocity_scale_not_fitted"] = why
     # a hard choice's switches are few; a blend's weight moves at every step, so it has none to list
     return out | ({"switch_steps": switches(weights)} if rule == "choose" else {})
 

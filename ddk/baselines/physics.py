@@ -579,7 +579,10 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
         "fit_seconds": time.perf_counter() - t0,
     }
     if pose_scale:
-        model.pose_scale, summary["pose_scale"] = _fit_pose_scale(model, episodes)
+        try:
+            model.pose_scale, summary["pose_scale"] = _fit_pose_scale(model, episodes)
+        except ValueError as exc:  # too short or too straight to tell: the velocities as they are, and why
+            summary["pose_scale"] = {"scale": None, "not_fitted": str(exc)}
         summary["fit_seconds"] = time.perf_counter() - t0
     model.summary = summary
     return model

@@ -125,6 +125,7 @@ class PoseChoice(Record):
     position_rmse_m: dict[str, float] | None = None  # validation position RMSE of each pose read-out
     reason: str | None = None  # when there was nothing to compare
     rule: str | None = None  # per_step: how the weights were fitted (ddk.pose_readout)
+    velocity_scale_not_fitted: str | None = None  # train.pose_scale on, but the windows could not tell it: why
 
 
 class PoseReadout(Record):

@@ -353,3 +353,10 @@ def test_the_pose_scale_is_the_factor_the_logged_speed_reads_off_the_pose(tmp_pa
     write_config(tmp_path / "scaled", cfg_file)
     with pytest.raises(ModelFileError, match="pose_scale"):
         load(tmp_path / "scaled")
+
+
+def test_episodes_too_short_for_the_pose_scale_keep_the_velocities_as_they_are(episodes) -> None:
+    """Episodes of 2 s less a step: no window of the scale's 2 s; the car is fitted, no scale, and the summary says why."""
+    short = [(s[a : a + 99], u[a : a + 99]) for s, u in episodes for a in range(0, 1800, 99)]
+    model = fit(short, PhysicsConfig(steering_ratio=TRUE["ratio"]), pose_scale=True)
+    assert model.pose_scale is None and "longer than 100 steps" in model.summary["pose_scale"]["not_fitted"]

@@ -139,6 +139,10 @@ def test_a_scale_the_windows_cannot_tell_is_refused() -> None:
     true = integrate_pose(true)
     with pytest.raises(ValueError, match="do not tell the two velocities"):
         fit_velocity_scale(pred, true)
+    from ddk.train import pick_pose
+
+    got = pick_pose(pred, true, scale=True)  # training goes on with the velocities as they are, and says why
+    assert "velocity_scale" not in got and "do not tell the two velocities" in got["velocity_scale_not_fitted"]
     with pytest.raises(ValueError, match=r"\(W, H \+ 1, 6\)"):
         fit_velocity_scale(pred[0], true[0])
 
