@@ -30,8 +30,20 @@ from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolve
 from ddk.normalise import Normalisation
 
 
-def linearise(p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ad (6,6), Bd (6,2), w (6,) with s_{k+1} ~= Ad s_k + Bd u_k + w near (s0, u0), ZOH over dt."""
+def _derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray, pose_scale: np.ndarray | None) -> np.ndarray:
+    """bicycle_derivative, the position's rows with the body velocities times `pose_scale` (s_x, s_y) where given."""
+    F = bicycle_derivative(p, s, u)
+    if pose_scale is not None:
+        yaw, vx, vy = s[..., 2], pose_scale[0] * s[..., 3], pose_scale[1] * s[..., 4]
+        F[..., 0], F[..., 1] = vx * np.cos(yaw) - vy * np.sin(yaw), vx * np.sin(yaw) + vy * np.cos(yaw)
+    return F
+
+
+def linearise(
+    p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float, pose_scale: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ad (6,6), Bd (6,2), w (6,) with s_{k+1} ~= Ad s_k + Bd u_k + w near (s0, u0), ZOH over dt (the pose with the
+    velocity scale `pose_scale` where given, `fit_pose_scale`)."""
     x0 = np.concatenate([s0, u0])
     h = 1e-6 * np.maximum(1.0, np.abs(x0))
     # one batched call: x0, then +h_i and -h_i for each of the 8 inputs
@@ -39,7 +51,7 @@ def linearise(p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float) -> tu
     idx = np.arange(8)
     X[1 + idx, idx] += h
     X[9 + idx, idx] -= h
-    F = bicycle_derivative(p, X[:, :6], X[:, 6:])
+    F = _derivative(p, X[:, :6], X[:, 6:], pose_scale)
     J = ((F[1:9] - F[9:17]) / (2 * h[:, None])).T  # (6, 8)
     Ac, Bc = J[:, :6], J[:, 6:]
     wc = F[0] - Ac @ s0 - Bc @ u0
@@ -47,6 +59,31 @@ def linearise(p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float) -> tu
     M[:6, :6], M[:6, 6:8], M[:6, 8] = Ac, Bc, wc
     E = expm(M * dt)
     return E[:6, :6], E[:6, 6:8], E[:6, 8]
+
+
+def fit_pose_scale(p: BicycleParams, segments: Sequence[tuple[np.ndarray, np.ndarray]], dt: float = DT, windows: int = 4096) -> np.ndarray:
+    """The velocity scale of the car's own bicycle's pose (`ddk.pose_readout.fit_velocity_scale`): its predictions of
+    the training `segments` (states, controls) cut into windows of the scale's 2 s (one every half window, evenly
+    thinned to `windows`), from each window's logged first state under its logged controls, against the logged pose.
+    What DDK's and the fitted bicycle's pose scales are (train.pose_scale), for LTV-MPC's model: the same chance."""
+    from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale
+
+    h, starts, ctrl, true = SCALE_STEPS, [], [], []
+    for s, u in segments:
+        s, u = np.asarray(s, np.float64), np.asarray(u, np.float64)
+        for a in range(0, len(s) - h, h // 2):
+            starts.append(a)
+            true.append(s[a : a + h + 1])
+            ctrl.append(u[a : a + h])
+    if not true:
+        raise ValueError(f"no training segment longer than {h} steps to fit the pose's velocity scale on")
+    pick = np.unique(np.linspace(0, len(true) - 1, min(len(true), windows)).round().astype(int))
+    T, U = np.stack([true[i] for i in pick]), np.stack([ctrl[i] for i in pick])
+    pred = np.empty_like(T)
+    pred[:, 0] = T[:, 0]
+    for k in range(h):
+        pred[:, k + 1] = bicycle_step(p, pred[:, k], U[:, k], dt)
+    return fit_velocity_scale(pred, T)
 
 
 def affine_latent_model(Ad: np.ndarray, Bd: np.ndarray, w: np.ndarray, norm: Normalisation | None) -> LatentModel:
@@ -77,13 +114,16 @@ class LtvMpc:
         dt: float = DT,
         u_phys_min: Sequence[float] | None = None,
         u_phys_max: Sequence[float] | None = None,
+        pose_scale: np.ndarray | None = None,
     ) -> None:
         if not dt > 0:
             raise MpcConfigError(f"dt must be positive, got {dt}")
         if normalisation is not None and (normalisation.m != 6 or normalisation.n != 2):
             raise MpcConfigError(f"LTV-MPC needs m = 6, n = 2; normalisation has {normalisation.m}, {normalisation.n}")
         self.params, self.norm, self.dt = params, normalisation, dt
-        Ad, Bd, w = linearise(params, np.array([0, 0, 0, 10.0, 0, 0]), np.zeros(2), dt)
+        # (s_x, s_y) on the body velocities in the pose (`fit_pose_scale`); None: as they are
+        self.pose_scale = None if pose_scale is None else np.asarray(pose_scale, dtype=np.float64)
+        Ad, Bd, w = linearise(params, np.array([0, 0, 0, 10.0, 0, 0]), np.zeros(2), dt, self.pose_scale)
         self.solver = MpcSolver(MpcProblem(affine_latent_model(Ad, Bd, w, normalisation), config))
         self.u_phys_min = np.full(2, -np.inf) if u_phys_min is None else np.asarray(u_phys_min, dtype=np.float64)
         self.u_phys_max = np.full(2, np.inf) if u_phys_max is None else np.asarray(u_phys_max, dtype=np.float64)
@@ -103,7 +143,7 @@ class LtvMpc:
         t0 = time.perf_counter()
         u_prev = np.asarray(u_prev, dtype=np.float64)
         s_v, r_v = in_current_frame(state, reference)
-        Ad, Bd, w = linearise(self.params, s_v, u_prev, self.dt)
+        Ad, Bd, w = linearise(self.params, s_v, u_prev, self.dt, self.pose_scale)
         self.solver.update_model(affine_latent_model(Ad, Bd, w, self.norm))
         z0 = np.concatenate([self._n_state(s_v), [1.0]])
         plan = self.solver.solve(z0, self._n_control(u_prev), self._n_state(r_v))
@@ -114,4 +154,4 @@ class LtvMpc:
         return u, plan
 
 
-__all__ = ["BicycleParams", "LtvMpc", "affine_latent_model", "bicycle_derivative", "bicycle_step", "linearise"]
+__all__ = ["BicycleParams", "LtvMpc", "affine_latent_model", "bicycle_derivative", "bicycle_step", "fit_pose_scale", "linearise"]

@@ -92,6 +92,7 @@ def track(
             readout_data=segments,
             car=car,
             envelope=training_box(training, norm.control_names[1]) if training else None,
+            train_segments=training,
             progress=lambda done, total, what: bar.update(done, total=total, detail=f"now {what}"),
         )
     write_outputs(out, metrics, traces, refs)

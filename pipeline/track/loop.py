@@ -126,6 +126,7 @@ def run_track(
     progress: Callable[[int, int, str], None] | None = None,
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
     envelope: Box | None = None,
+    train_segments: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict, dict]:
     """Every controller x horizon x reference. Returns (metrics, traces): metrics as metrics.json holds them
     (`pipeline.artifacts.tracking.Tracking`: runs keyed [controller][Np|Nc][reference], Table IX, read-out fits),
@@ -139,8 +140,10 @@ def run_track(
     other output (with cfg.pose).
     readout_data: training (states, controls) segments, physical, for the least-squares read-out.
     envelope: the training data's envelope (pipeline.track.envelope.training_box): each reference is placed in it.
+    train_segments: the training (states, controls) segments LTV-MPC's pose scale is fitted on where DDK's model has
+    one (`Setup.ltv_pose_scale`); metrics.json then lists both under `pose_scale`.
     """
-    setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data)
+    setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data, train_segments)
     metrics: dict = {}
     traces: dict = {}
     runs: list[tuple[str, Callable]] = []
@@ -171,7 +174,11 @@ def run_track(
     noise = {k: f for k, f in floors.items() if f is not None} if all(f is not None for f in floors.values()) else None
     smoothed = cfg.reference_smoothing_s if any(r.logged is not None for r in references) else 0.0
     placed = reference_envelope(envelope, references) if envelope is not None else None
-    return tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise, smoothed, placed), traces
+    out = tracking.tracking_dict([r.name for r in references], metrics, readout, setup.car.describe(), noise, smoothed, placed)
+    if model is not None and model.pose_scale is not None:  # the kinematic poses' velocity scales (train.pose_scale)
+        ltv = setup.ltv_pose_scale() if "ltv" in cfg.controllers else None
+        out["pose_scale"] = {"ddk": [float(v) for v in model.pose_scale], "ltv": None if ltv is None else [float(v) for v in ltv]}
+    return out, traces
 
 
 @dataclass(frozen=True)

@@ -104,3 +104,34 @@ def test_rejects_bad_parameters() -> None:
         replace(CAR, mass=0.0)
     with pytest.raises(MpcConfigError):
         LtvMpc(CAR, norm(), MpcConfig(), dt=0.0)
+
+
+def test_the_pose_scale_is_fitted_from_the_cars_own_predictions_and_linearised() -> None:
+    """Oracle: the test car's own drives with vx logged 1 % high and the pose the truth's: the fitted scale's s_x is
+    1 / 1.01 (s_y 1: vy as logged); the linearised step with a scale moves the position by the scaled velocities."""
+    from ddk.ltv_mpc import fit_pose_scale
+
+    rng = np.random.default_rng(2)
+    segments = []
+    for _ in range(3):
+        s = np.zeros((601, 6))
+        s[0, 3] = rng.uniform(10, 15)
+        t = np.arange(600) * DT
+        u = np.column_stack([1.5 * np.sin(0.5 * t + rng.uniform(0, 6)), 0.1 + 0.1 * np.sin(0.2 * t)])
+        for k in range(600):
+            s[k + 1] = integrate(CAR, s[k], u[k])
+        logged = s.copy()
+        logged[:, 3] *= 1.01
+        segments.append((logged, np.vstack([u, u[-1:]])))
+    scale = fit_pose_scale(CAR, segments)
+    # a 1 %-fast start the car then drives on by its own dynamics: within 1e-3 of 1 / 1.01
+    assert scale[0] == pytest.approx(1 / 1.01, abs=1e-3) and scale[1] == pytest.approx(1.0, abs=0.05)
+    s0, u0 = np.array([0.0, 0.0, 0.3, 12.0, 0.3, 0.1]), np.array([0.8, 0.3])
+    plain, scaled = linearise(CAR, s0, u0, DT), linearise(CAR, s0, u0, DT, np.array([0.99, 1.25]))
+    np.testing.assert_array_equal(plain[0][2:], scaled[0][2:])  # yaw and velocities: the scale is the pose's alone
+    step = lambda m: m[0] @ s0 + m[1] @ u0 + m[2]  # noqa: E731
+    moved = step(scaled)[:2] - s0[:2]
+    want = DT * np.array([0.99 * 12.0 * np.cos(0.3) - 1.25 * 0.3 * np.sin(0.3), 0.99 * 12.0 * np.sin(0.3) + 1.25 * 0.3 * np.cos(0.3)])
+    np.testing.assert_allclose(moved, want, rtol=2e-2)  # the step's own motion within dt (yaw and speed change) aside
+    with pytest.raises(ValueError, match="longer than 100 steps"):
+        fit_pose_scale(CAR, [(s[:50], u[:50]) for s, u in segments])
