@@ -290,6 +290,12 @@ def track_section(tracking: Tracking) -> str:
     )
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
+    if tracking.pose_scale:  # train.pose_scale: the MPCs' kinematic poses integrate scaled velocities
+        said = [
+            f"{name} s<sub>x</sub> {v[0]:.4f}, s<sub>y</sub> {v[1]:.4f}" if v else f"{name} none (the training segments could not tell it)"
+            for name, v in (("DDK-MPC", tracking.pose_scale.get("ddk")), ("LTV-MPC", tracking.pose_scale.get("ltv")))
+        ]
+        text += f" The MPCs' poses integrate the body velocities times a fitted scale (train.pose_scale): {'; '.join(said)}."
     return text + "\n\n" + table_ix(rows) + noise_floor_section(tracking) + reference_envelope_section(tracking)
 
 

@@ -227,3 +227,22 @@ def test_the_report_says_where_the_errors_were_scored_when_the_plant_was_seen_th
     for car, said in ((suv_car(), False), (suv_car(sensors=REAL), True)):
         text = track_section(validate(Tracking, tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], car.describe()), "track"))
         assert ("seen through the recording's sensors" in text and "scored on what they measure" in text) == said
+
+
+def test_the_report_names_the_mpcs_pose_scales_where_they_were_fitted() -> None:
+    from pipeline.artifacts.results import validate
+    from pipeline.artifacts.tracking import Tracking, tracking_dict
+    from pipeline.report.sections import track_section
+    from pipeline.track.car import suv_car
+
+    run = {
+        "mean": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.1),
+        "max": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.2),
+        "steps": 10,
+        "completed": True,
+        "fallbacks": {},
+    }
+    base = tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], suv_car().describe())
+    assert "fitted scale" not in track_section(validate(Tracking, base, "track"))
+    text = track_section(validate(Tracking, {**base, "pose_scale": {"ddk": [0.9906, 1.0758], "ltv": None}}, "track"))
+    assert "DDK-MPC s<sub>x</sub> 0.9906, s<sub>y</sub> 1.0758" in text and "LTV-MPC none" in text
