@@ -334,7 +334,7 @@ def test_the_pose_scale_is_the_factor_the_logged_speed_reads_off_the_pose(tmp_pa
     plain, scaled = fit(logged, cfg), fit(logged, cfg, pose_scale=True)
     assert plain.pose_scale is None and "pose_scale" not in plain.summary
     assert scaled.params == plain.params  # the car is fitted as before; the scale is the pose's alone
-    assert scaled.pose_scale[0] == pytest.approx(1 / 1.01, abs=2e-4)
+    assert scaled.pose_scale is not None and scaled.pose_scale[0] == pytest.approx(1 / 1.01, abs=2e-4)
     assert 0.8 < scaled.pose_scale[1] < 1.25  # the bicycle's own vy, nearly the truth's
     rmse = scaled.summary["pose_scale"]["position_rmse_m"]
     assert rmse["scaled"] < 0.5 * rmse["unscaled"]
