@@ -28,6 +28,7 @@ from ddk.bicycle import BicycleParams, bicycle_derivative, bicycle_step
 from ddk.channels import DT
 from ddk.mpc import LatentModel, MpcConfig, MpcConfigError, MpcProblem, MpcSolver, Plan, in_current_frame
 from ddk.normalise import Normalisation
+from ddk.pose_readout import fit_velocity_scale, scale_windows
 
 
 def _derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray, pose_scale: np.ndarray | None) -> np.ndarray:
@@ -66,22 +67,10 @@ def fit_pose_scale(p: BicycleParams, segments: Sequence[tuple[np.ndarray, np.nda
     the training `segments` (states, controls) cut into windows of the scale's 2 s (one every half window, evenly
     thinned to `windows`), from each window's logged first state under its logged controls, against the logged pose.
     What DDK's and the fitted bicycle's pose scales are (train.pose_scale), for LTV-MPC's model: the same chance."""
-    from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale
-
-    h, starts, ctrl, true = SCALE_STEPS, [], [], []
-    for s, u in segments:
-        s, u = np.asarray(s, np.float64), np.asarray(u, np.float64)
-        for a in range(0, len(s) - h, h // 2):
-            starts.append(a)
-            true.append(s[a : a + h + 1])
-            ctrl.append(u[a : a + h])
-    if not true:
-        raise ValueError(f"no training segment longer than {h} steps to fit the pose's velocity scale on")
-    pick = np.unique(np.linspace(0, len(true) - 1, min(len(true), windows)).round().astype(int))
-    T, U = np.stack([true[i] for i in pick]), np.stack([ctrl[i] for i in pick])
+    T, U = scale_windows(segments, windows)
     pred = np.empty_like(T)
     pred[:, 0] = T[:, 0]
-    for k in range(h):
+    for k in range(U.shape[1]):
         pred[:, k + 1] = bicycle_step(p, pred[:, k], U[:, k], dt)
     return fit_velocity_scale(pred, T)
 

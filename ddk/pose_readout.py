@@ -28,6 +28,7 @@ so the fit is a two-column least squares. The yaw is left as the yaw rate integr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -61,6 +62,22 @@ def read_pose(latent: np.ndarray, weights: np.ndarray, scale: np.ndarray | None 
 # the scale is the sensors' and not the model's own drift (over 10 s the fitted bicycle's vy scale came out negative,
 # its heading error taken up by the vy column; DDK's 2 s fit gave the lower test RMSE at 2, 4 and 10 s, docs/2026-12-24-pose-scale.md).
 SCALE_STEPS = 100
+
+
+def scale_windows(segments: Sequence[tuple[np.ndarray, np.ndarray]], count: int, steps: int = SCALE_STEPS) -> tuple[np.ndarray, np.ndarray]:
+    """(states (T, 6), controls (T, n)) segments cut into windows of `steps` steps (one every half window, evenly
+    thinned to `count`) -> states (W, steps + 1, 6) and controls (W, steps, n): what a model's pose scale is fitted on
+    (its predictions of them from each window's first state). ValueError where no segment is long enough."""
+    states, controls = [], []
+    for s, u in segments:
+        s, u = np.asarray(s, np.float64), np.asarray(u, np.float64)
+        for a in range(0, len(s) - steps, steps // 2):
+            states.append(s[a : a + steps + 1])
+            controls.append(u[a : a + steps])
+    if not states:
+        raise ValueError(f"no training segment longer than {steps} steps to fit the pose's velocity scale on")
+    pick = np.unique(np.linspace(0, len(states) - 1, min(len(states), count)).round().astype(int))
+    return np.stack([states[i] for i in pick]), np.stack([controls[i] for i in pick])
 
 
 def fit_velocity_scale(latent: np.ndarray, true: np.ndarray, steps: int = SCALE_STEPS) -> np.ndarray:

@@ -70,6 +70,7 @@ from ddk.channels import DT
 from ddk.errors import ConfigError, ModelFileError
 from ddk.kinematics import integrate_pose
 from ddk.modelfile import CONFIG
+from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale, scale_windows
 from ddk.predictor import Predictor, Spectral, Summarised
 
 KIND = "physics"
@@ -593,27 +594,16 @@ POSE_SCALE_WINDOWS = 4096  # the training windows the pose's velocity scale is f
 
 def _fit_pose_scale(model: BicycleModel, episodes: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, dict]:
     """The pose's velocity scale (`ddk.pose_readout.fit_velocity_scale`) on the model's predictions of
-    the training episodes cut into windows of its SCALE_STEPS (one every half window, evenly thinned
-    to POSE_SCALE_WINDOWS): the predicted velocities' kinematic position against the logged one."""
-    from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale  # the Koopman models' read-out; imported where used
-
-    h, states, controls = SCALE_STEPS, [], []
-    for s, u in episodes:
-        s, u = np.asarray(s, float), np.asarray(u, float)
-        for a in range(0, len(s) - h, h // 2):
-            states.append(s[a : a + h + 1])
-            controls.append(u[a : a + h])
-    if not states:
-        raise ValueError(f"no training episode longer than {h} steps to fit the pose's velocity scale on")
-    pick = np.unique(np.linspace(0, len(states) - 1, min(len(states), POSE_SCALE_WINDOWS)).round().astype(int))
-    true, ctrl = np.stack([states[i] for i in pick]), np.stack([controls[i] for i in pick])
+    the training episodes' 2 s windows (`ddk.pose_readout.scale_windows`, at most POSE_SCALE_WINDOWS):
+    the predicted velocities' kinematic position against the logged one."""
+    true, ctrl = scale_windows(episodes, POSE_SCALE_WINDOWS)
     pred = model.predict(true[:, :1], ctrl)
     scale = fit_velocity_scale(pred, true)
     rmse = {}
     for name, sc in (("unscaled", None), ("scaled", scale)):
         kin = integrate_pose(pred, scale=sc)[:, 1:, :2]
         rmse[name] = float(np.sqrt(np.mean(np.sum((kin - true[:, 1:, :2]) ** 2, axis=-1))))
-    return scale, {"scale": scale.tolist(), "windows": len(pick), "horizon_steps": h, "position_rmse_m": rmse}
+    return scale, {"scale": scale.tolist(), "windows": len(true), "horizon_steps": SCALE_STEPS, "position_rmse_m": rmse}
 
 
 class BicyclePlant:
