@@ -96,7 +96,8 @@ class Tracking(Record):
     envelope: TrackEnvelope | None = None
     skipped: str | None = None  # why no closed loop ran (no identified plant: the data do not identify the car); runs are then empty
     # the kinematic poses' fitted velocity scales (s_x, s_y) of DDK-MPC (its model's, train.pose_scale) and LTV-MPC
-    # (ddk.ltv_mpc.fit_pose_scale; None where it could not be fitted); absent where the model has none
+    # (ddk.ltv_mpc.fit_pose_scale; None where it could not be fitted, absent where LTV-MPC did not run); absent where the
+    # model has none
     pose_scale: dict[str, list[float] | None] | None = None
 
 

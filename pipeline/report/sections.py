@@ -291,10 +291,13 @@ def track_section(tracking: Tracking) -> str:
     if failed:
         text += f" **Did not complete every reference: {', '.join(failed)}.**"
     if tracking.pose_scale:  # train.pose_scale: the MPCs' kinematic poses integrate scaled velocities
-        said = [
-            f"{name} s<sub>x</sub> {v[0]:.4f}, s<sub>y</sub> {v[1]:.4f}" if v else f"{name} none (the training segments could not tell it)"
-            for name, v in (("DDK-MPC", tracking.pose_scale.get("ddk")), ("LTV-MPC", tracking.pose_scale.get("ltv")))
-        ]
+        said = []
+        for name, key in (("DDK-MPC", "ddk"), ("LTV-MPC", "ltv")):
+            if key in tracking.pose_scale:  # LTV-MPC's is absent where it did not run
+                v = tracking.pose_scale[key]
+                said.append(
+                    f"{name} s<sub>x</sub> {v[0]:.4f}, s<sub>y</sub> {v[1]:.4f}" if v else f"{name} none (the training segments could not tell it)"
+                )
         text += f" The MPCs' poses integrate the body velocities times a fitted scale (train.pose_scale): {'; '.join(said)}."
     return text + "\n\n" + table_ix(rows) + noise_floor_section(tracking) + reference_envelope_section(tracking)
 

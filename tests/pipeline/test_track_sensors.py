@@ -246,3 +246,5 @@ def test_the_report_names_the_mpcs_pose_scales_where_they_were_fitted() -> None:
     assert "fitted scale" not in track_section(validate(Tracking, base, "track"))
     text = track_section(validate(Tracking, {**base, "pose_scale": {"ddk": [0.9906, 1.0758], "ltv": None}}, "track"))
     assert "DDK-MPC s<sub>x</sub> 0.9906, s<sub>y</sub> 1.0758" in text and "LTV-MPC none" in text
+    alone = track_section(validate(Tracking, {**base, "pose_scale": {"ddk": [0.9906, 1.0758]}}, "track"))  # LTV-MPC did not run
+    assert "DDK-MPC s<sub>x</sub> 0.9906" in alone and "LTV-MPC" not in alone.split("fitted scale")[1].split(".")[0]
