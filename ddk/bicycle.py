@@ -62,9 +62,12 @@ class BicycleParams:
         return self.mass * (self.lr / self.cf - self.lf / self.cr) / self.wheelbase
 
 
-def bicycle_derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """ds/dt for states s (..., 6) = (x, y, yaw, vx, vy, yaw_rate) and controls u (..., 2)."""
+def bicycle_derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray, pose_scale: np.ndarray | None = None) -> np.ndarray:
+    """ds/dt for states s (..., 6) = (x, y, yaw, vx, vy, yaw_rate) and controls u (..., 2); `pose_scale` (s_x, s_y):
+    the body velocities times it in the position's rows only (a kinematic pose's velocity scale, ddk.pose_readout;
+    None: 1, 1, the same floats)."""
     x_, y_, yaw, vx, vy, r = np.moveaxis(s, -1, 0)
+    sx, sy = (1.0, 1.0) if pose_scale is None else (float(pose_scale[0]), float(pose_scale[1]))
     steer, pedal = np.moveaxis(u, -1, 0)
     delta = steer / p.steering_ratio
     ve = np.maximum(vx, p.v_min)
@@ -81,8 +84,8 @@ def bicycle_derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray) -> np.nda
     c, s_ = np.cos(yaw), np.sin(yaw)
     return np.stack(
         [
-            vx * c - vy * s_,
-            vx * s_ + vy * c,
+            sx * vx * c - sy * vy * s_,
+            sx * vx * s_ + sy * vy * c,
             r,
             ax + r * vy - fyf * np.sin(delta) / p.mass,
             (fyf * np.cos(delta) + fyr) / p.mass - r * vx,

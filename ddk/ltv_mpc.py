@@ -31,15 +31,6 @@ from ddk.normalise import Normalisation
 from ddk.pose_readout import fit_velocity_scale, scale_windows
 
 
-def _derivative(p: BicycleParams, s: np.ndarray, u: np.ndarray, pose_scale: np.ndarray | None) -> np.ndarray:
-    """bicycle_derivative, the position's rows with the body velocities times `pose_scale` (s_x, s_y) where given."""
-    F = bicycle_derivative(p, s, u)
-    if pose_scale is not None:
-        yaw, vx, vy = s[..., 2], pose_scale[0] * s[..., 3], pose_scale[1] * s[..., 4]
-        F[..., 0], F[..., 1] = vx * np.cos(yaw) - vy * np.sin(yaw), vx * np.sin(yaw) + vy * np.cos(yaw)
-    return F
-
-
 def linearise(
     p: BicycleParams, s0: np.ndarray, u0: np.ndarray, dt: float, pose_scale: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -52,7 +43,7 @@ def linearise(
     idx = np.arange(8)
     X[1 + idx, idx] += h
     X[9 + idx, idx] -= h
-    F = _derivative(p, X[:, :6], X[:, 6:], pose_scale)
+    F = bicycle_derivative(p, X[:, :6], X[:, 6:], pose_scale)
     J = ((F[1:9] - F[9:17]) / (2 * h[:, None])).T  # (6, 8)
     Ac, Bc = J[:, :6], J[:, 6:]
     wc = F[0] - Ac @ s0 - Bc @ u0

@@ -213,14 +213,10 @@ def _derivative(
     # A stopped car is held by its brakes and resistance: they cannot drive it backwards.
     ax = np.where((vx <= 0) & (ax < 0), 0.0, ax)
     vx_fwd = np.maximum(vx, 0.0)  # RK4 stages may overshoot below 0 near a stop
+    sx, sy = (1.0, 1.0) if scale is None else (float(scale[0]), float(scale[1]))  # x 1.0: the same floats
     d = np.empty_like(s)
-    if scale is None:
-        d[:, 0] = vx_fwd * c - vy * sn
-        d[:, 1] = vx_fwd * sn + vy * c
-    else:
-        px, py = scale[0] * vx_fwd, scale[1] * vy
-        d[:, 0] = px * c - py * sn
-        d[:, 1] = px * sn + py * c
+    d[:, 0] = sx * vx_fwd * c - sy * vy * sn
+    d[:, 1] = sx * vx_fwd * sn + sy * vy * c
     d[:, 2] = r
     d[:, 3] = ax
     d[:, 4] = np.where(slow, 0.0, -vx * r + p.a_delta * delta + (p.a_v * vy + p.a_r * r) * inv_vx)
