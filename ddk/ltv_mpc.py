@@ -53,12 +53,12 @@ def linearise(
     return E[:6, :6], E[:6, 6:8], E[:6, 8]
 
 
-def fit_pose_scale(p: BicycleParams, segments: Sequence[tuple[np.ndarray, np.ndarray]], dt: float = DT, windows: int = 4096) -> np.ndarray:
+def fit_pose_scale(p: BicycleParams, segments: Sequence[tuple[np.ndarray, np.ndarray]], dt: float = DT) -> np.ndarray:
     """The velocity scale of the car's own bicycle's pose (`ddk.pose_readout.fit_velocity_scale`): its predictions of
-    the training `segments` (states, controls) cut into windows of the scale's 2 s (one every half window, evenly
-    thinned to `windows`), from each window's logged first state under its logged controls, against the logged pose.
+    the training `segments` (states, controls) cut into the scale's 2 s windows (`ddk.pose_readout.scale_windows`),
+    from each window's logged first state under its logged controls, against the logged pose.
     What DDK's and the fitted bicycle's pose scales are (train.pose_scale), for LTV-MPC's model: the same chance."""
-    T, U = scale_windows(segments, windows)
+    T, U = scale_windows(segments)
     pred = np.empty_like(T)
     pred[:, 0] = T[:, 0]
     for k in range(U.shape[1]):

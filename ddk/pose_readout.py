@@ -62,9 +62,12 @@ def read_pose(latent: np.ndarray, weights: np.ndarray, scale: np.ndarray | None 
 # the scale is the sensors' and not the model's own drift (over 10 s the fitted bicycle's vy scale came out negative,
 # its heading error taken up by the vy column; DDK's 2 s fit gave the lower test RMSE at 2, 4 and 10 s, docs/2026-12-24-pose-scale.md).
 SCALE_STEPS = 100
+SCALE_WINDOWS = 4096  # at most this many of them, from a model's training data (the fitted bicycle's, LTV-MPC's car's)
 
 
-def scale_windows(segments: Sequence[tuple[np.ndarray, np.ndarray]], count: int, steps: int = SCALE_STEPS) -> tuple[np.ndarray, np.ndarray]:
+def scale_windows(
+    segments: Sequence[tuple[np.ndarray, np.ndarray]], count: int = SCALE_WINDOWS, steps: int = SCALE_STEPS
+) -> tuple[np.ndarray, np.ndarray]:
     """(states (T, 6), controls (T, n)) segments cut into windows of `steps` steps (one every half window, evenly
     thinned to `count`) -> states (W, steps + 1, 6) and controls (W, steps, n): what a model's pose scale is fitted on
     (its predictions of them from each window's first state). ValueError where no segment is long enough."""

@@ -149,7 +149,6 @@ def _physics_config(params: dict, profile: str | Path | None) -> physics.Physics
     geometry = params.pop("geometry", True)
     if not isinstance(geometry, bool):
         raise ConfigError(f"geometry must be true or false, not {geometry!r}")
-    params.pop("pose_scale", None)  # the fit's, not the car's (`_fit_physics`)
     (kw,) = _split_keys(params, physics.PhysicsConfig)
     if profile is not None:
         given = [k for k in CAR_KEYS if k in kw]
@@ -166,9 +165,10 @@ def _physics_config(params: dict, profile: str | Path | None) -> physics.Physics
 
 
 def _fit_physics(data: TrainEpisodes, params: dict, progress: Progress, profile: str | Path | None = None) -> Predictor:
-    cfg = _physics_config(params, profile)
+    params = dict(params)
     # `pose_scale: true`: the pose's velocity scale fitted on the car's own predictions, the chance train.pose_scale gives DDK
-    pose_scale = params.get("pose_scale", False)
+    pose_scale = params.pop("pose_scale", False)
+    cfg = _physics_config(params, profile)
     if not isinstance(pose_scale, bool):
         raise ConfigError(f"pose_scale must be true or false, not {pose_scale!r}")
     progress(f"fitting the bicycle model on {len(data.episodes)} episodes", 0.2)

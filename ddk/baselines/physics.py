@@ -68,7 +68,6 @@ from ddk.baselines.plausibility import plausibility
 from ddk.bicycle import BicycleParams
 from ddk.channels import DT
 from ddk.errors import ConfigError, ModelFileError
-from ddk.kinematics import integrate_pose
 from ddk.modelfile import CONFIG
 from ddk.pose_readout import SCALE_STEPS, fit_velocity_scale, scale_windows
 from ddk.predictor import Predictor, Spectral, Summarised
@@ -585,20 +584,18 @@ def fit(episodes: Sequence[tuple[np.ndarray, np.ndarray]], config: PhysicsConfig
     return model
 
 
-POSE_SCALE_WINDOWS = 4096  # the training windows the pose's velocity scale is fitted on (of ddk.pose_readout.SCALE_STEPS)
-
-
 def _fit_pose_scale(model: BicycleModel, episodes: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, dict]:
     """The pose's velocity scale (`ddk.pose_readout.fit_velocity_scale`) on the model's predictions of
-    the training episodes' 2 s windows (`ddk.pose_readout.scale_windows`, at most POSE_SCALE_WINDOWS):
-    the predicted velocities' kinematic position against the logged one."""
-    true, ctrl = scale_windows(episodes, POSE_SCALE_WINDOWS)
+    the training episodes' 2 s windows (`ddk.pose_readout.scale_windows`): the predicted velocities'
+    kinematic position against the logged one; beside it the position RMSE of the model's own
+    predictions (its RK4 pose) without and with the scale."""
+    true, ctrl = scale_windows(episodes)
     pred = model.predict(true[:, :1], ctrl)
     scale = fit_velocity_scale(pred, true)
-    rmse = {}
-    for name, sc in (("unscaled", None), ("scaled", scale)):
-        kin = integrate_pose(pred, scale=sc)[:, 1:, :2]
-        rmse[name] = float(np.sqrt(np.mean(np.sum((kin - true[:, 1:, :2]) ** 2, axis=-1))))
+    scaled = BicycleModel(model.params, model.config, model.vx_ref, pose_scale=scale).predict(true[:, :1], ctrl)
+    rmse = {
+        name: float(np.sqrt(np.mean(np.sum((p[:, 1:, :2] - true[:, 1:, :2]) ** 2, axis=-1)))) for name, p in (("unscaled", pred), ("scaled", scaled))
+    }
     return scale, {"scale": scale.tolist(), "windows": len(true), "horizon_steps": SCALE_STEPS, "position_rmse_m": rmse}
 
 
