@@ -12,6 +12,7 @@ Both MPCs share the cost, weights and bounds (normalised units, `TrackConfig`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Annotated, Literal, Protocol
@@ -145,7 +146,6 @@ class Setup:
     # the training segments LTV-MPC's pose scale is fitted on where DDK's model has one (`ltv_pose_scale`)
     train_segments: list[tuple[np.ndarray, np.ndarray]] | None = None
     _readouts: dict = field(default_factory=dict, compare=False)
-    _ltv_scale: list = field(default_factory=list, compare=False)  # [] until fitted, then [scale or None]
     _input_gains: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -182,19 +182,17 @@ class Setup:
                 raise ConfigError(f"track: {exc}") from None
         return self._readouts[horizon]
 
+    @functools.cached_property
     def ltv_pose_scale(self) -> np.ndarray | None:
         """LTV-MPC's pose scale: where DDK's model integrates its pose with a fitted velocity scale (train.pose_scale),
         the car's own bicycle gets one fitted the same way on the training segments (ddk.ltv_mpc.fit_pose_scale);
-        None otherwise, or where the segments cannot tell it (cached)."""
-        if not self._ltv_scale:
-            scale = None
-            if self.model is not None and self.model.pose_scale is not None and self.train_segments:
-                try:
-                    scale = fit_pose_scale(self.car.bicycle, self.train_segments)
-                except ValueError:
-                    scale = None
-            self._ltv_scale.append(scale)
-        return self._ltv_scale[0]
+        None otherwise, or where the segments cannot tell it (metrics.json says which: `pose_scale.ltv`)."""
+        if self.model is None or self.model.pose_scale is None or not self.train_segments:
+            return None
+        try:
+            return fit_pose_scale(self.car.bicycle, self.train_segments)
+        except ValueError:  # too short or too straight: the velocities as they are
+            return None
 
     def input_matrix(self, horizon: int) -> np.ndarray:
         """DDK-MPC's B for this horizon: the model's, or with track.input_gain refitted with A and C_ls held (cached)."""
@@ -294,7 +292,7 @@ def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
     if setup.normalisation is None:
         raise ConfigError("track: controller 'ltv' needs the normalisation (it shares DDK-MPC's units and weights)")
     lo, hi = setup.u_phys
-    mpc = LtvMpc(setup.car.bicycle, setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi, pose_scale=setup.ltv_pose_scale())
+    mpc = LtvMpc(setup.car.bicycle, setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi, pose_scale=setup.ltv_pose_scale)
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = mpc.step(s, ref, u)

@@ -178,7 +178,7 @@ def run_track(
     if model is not None and model.pose_scale is not None:  # the kinematic poses' velocity scales (train.pose_scale)
         out["pose_scale"] = {"ddk": [float(v) for v in model.pose_scale]}
         if "ltv" in cfg.controllers:  # None: the segments could not tell it
-            ltv = setup.ltv_pose_scale()
+            ltv = setup.ltv_pose_scale
             out["pose_scale"]["ltv"] = None if ltv is None else [float(v) for v in ltv]
     return out, traces
 

@@ -101,6 +101,43 @@ def test_the_closed_loop_starts_the_car_as_the_reference_drove_it() -> None:
     assert np.abs(trace.states[:, 5] - window.states[:, 5]).max() > 0.1
 
 
+def test_ltv_mpc_gets_a_pose_scale_where_ddks_model_has_one() -> None:
+    """Oracle: training segments of the car's own bicycle with vx logged 1 % high: LTV-MPC's fitted scale s_x is
+    1 / 1.01 (to the 1 %-fast start's own drift) and metrics.json lists it beside DDK's; a model without a scale gives
+    LTV-MPC none and no `pose_scale` key; a run without LTV-MPC lists DDK's alone."""
+    from ddk.ltv_mpc import bicycle_step
+
+    car = suv_car()
+    rng = np.random.default_rng(3)
+    segments = []
+    for _ in range(2):
+        t = np.arange(400) * 0.02
+        u = np.column_stack([2.0 * np.sin(0.6 * t + rng.uniform(0, 6)), 0.1 + 0.05 * np.sin(0.3 * t)])
+        s = np.zeros((401, 6))
+        s[0, 3] = rng.uniform(10, 14)
+        for k in range(400):
+            s[k + 1] = bicycle_step(car.bicycle, s[k], u[k], 0.02)
+        s[:, 3] *= 1.01
+        segments.append((s, np.vstack([u, u[-1:]])))
+    ref = references_from_episodes(
+        pd.DataFrame(
+            {"episode": 1, **{c: segments[0][0][:, i] for i, c in enumerate(STATE)}, "steer": segments[0][1][:, 0], "pedal": segments[0][1][:, 1]}
+        ),
+        1,
+        2.0,
+        seed=0,
+    )[0]
+    cfg = TrackConfig(horizons=(10,), references=0, output="paper", compare_outputs=False, controllers=("ltv",))
+    scaled = SimpleNamespace(**{**vars(linear_surrogate()), "pose_scale": np.array([0.99, 1.05])})
+    metrics, _ = run_track([ref], cfg, model=scaled, normalisation=NORM, train_segments=segments)
+    assert metrics["pose_scale"]["ddk"] == [0.99, 1.05]
+    assert metrics["pose_scale"]["ltv"][0] == pytest.approx(1 / 1.01, abs=1e-3)
+    plain, _ = run_track([ref], cfg, model=linear_surrogate(), normalisation=NORM, train_segments=segments)
+    assert "pose_scale" not in plain
+    alone, _ = run_track([ref], dataclasses.replace(cfg, controllers=("pure_pursuit",)), model=scaled, normalisation=NORM, train_segments=segments)
+    assert alone["pose_scale"] == {"ddk": [0.99, 1.05]}
+
+
 def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
     ref = hand_made_course()
     assert ref.states[:, 3].max() - ref.states[:, 3].min() > 10.0  # strong braking is in it
