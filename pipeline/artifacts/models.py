@@ -186,6 +186,7 @@ class ModelSummary:
     pose_choice: PoseChoice | None = None
     pose_weights: tuple[float, ...] | None = None  # pose auto: the kinematic weight at steps 0..H (ddk.pose_readout)
     pose_scale: tuple[float, ...] | None = None  # (s_x, s_y) on the velocities in the kinematic pose, where fitted
+    pose_scale_not_fitted: str | None = None  # asked for, but the windows could not tell it: why (DDK's or the bicycle's)
     train_minutes: float | None = None
     train_windows: int | None = None
     physics_start: Mapping[str, Any] | None = None
@@ -238,6 +239,7 @@ def model_summary(directory: str | Path) -> ModelSummary:
         pose_choice=tr.pose,
         pose_weights=tuple(cfg.pose_readout.kinematic_weight) if cfg.pose_readout is not None else None,
         pose_scale=_pose_scale(cfg),
+        pose_scale_not_fitted=(tr.pose.velocity_scale_not_fitted if tr.pose is not None else None) or (tr.pose_scale or {}).get("not_fitted"),
         train_minutes=tr.train_minutes,
         train_windows=tr.train_windows,
         physics_start=tr.physics_start,

@@ -154,8 +154,8 @@ def _pose_cells(i: ModelSummary, steps: Sequence[int]) -> tuple[list[str], str]:
     if i.pose_scale is not None:
         sx, sy = i.pose_scale
         how += f"; kinematic pose with the velocities scaled by s_x {sx:.4f}, s_y {sy:.4f} (fitted)"
-    elif i.pose_choice is not None and i.pose_choice.velocity_scale_not_fitted:
-        how += f"; no velocity scale fitted ({i.pose_choice.velocity_scale_not_fitted})"
+    elif i.pose_scale_not_fitted:
+        how += f"; no velocity scale fitted ({i.pose_scale_not_fitted})"
     return cells, how
 
 

@@ -802,3 +802,26 @@ def test_a_lagged_ddk_is_named_so_and_its_exports_are_said_to_be_refused(tmp_pat
     assert "the C DDK-MPC does not yet, and `ddk export mpc` refuses it" in lagged
     offered = exports_section(input_lag_s=(0.0, 0.0))
     assert "`ddk export onnx --model models/ddk --out ddk.onnx`" in offered and "`ddk export fmu --model models/ddk --out ddk.fmu`" in offered
+
+
+def test_the_pose_table_gives_each_models_velocity_scale_or_why_there_is_none(tmp_path: Path) -> None:
+    """Real physics model files (ddk.baselines.physics.fit with pose_scale) through model_summary: one fitted on the
+    known bicycle's drives with v_x logged 1 % high carries its scale into the pose table; one fitted on drives too
+    short for the scale's 2 s windows says why it has none; one without the key says neither."""
+    from ddk.baselines.physics import PhysicsConfig, fit
+    from pipeline.artifacts.models import model_summary, save_model
+    from pipeline.report.models import pose_section
+    from tests.ddk.test_physics import TRUE, _episodes
+
+    eps = [(np.column_stack([s[:, :3], 1.01 * s[:, 3], s[:, 4:]]), u) for s, u in _episodes(n=2, T=1200)]
+    cfg = PhysicsConfig(steering_ratio=TRUE["ratio"], lf=TRUE["lf"], lr=TRUE["lr"])
+    short = [(s[a : a + 99], u[a : a + 99]) for s, u in eps for a in range(0, 1100, 99)]
+    for name, model in (("scaled", fit(eps, cfg, pose_scale=True)), ("short", fit(short, cfg, pose_scale=True)), ("plain", fit(eps, cfg))):
+        save_model(model, tmp_path / name, "baseline")
+    infos = {name: dataclasses.replace(model_summary(tmp_path / name), name=name) for name in ("scaled", "short", "plain")}
+    md = pose_section(infos, {"2s": 100, "4s": 200, "10s": 500})
+    rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
+    sx = infos["scaled"].pose_scale[0]  # type: ignore[index]
+    assert sx == pytest.approx(1 / 1.01, abs=1e-3) and f"scaled by s_x {sx:.4f}" in rows["scaled"]
+    assert "no velocity scale fitted (no training segment longer than 100 steps" in rows["short"]
+    assert "scaled by" not in rows["plain"] and "no velocity scale" not in rows["plain"]
