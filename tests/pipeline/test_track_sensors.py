@@ -211,11 +211,11 @@ def test_track_with_every_sensor_key_off_is_todays_and_with_them_on_sees_the_sen
     assert on["runs"]["ltv"]["10|10"][ref]["mean"] != off["runs"]["ltv"]["10|10"][ref]["mean"]
 
 
-def test_the_report_says_where_the_errors_were_scored_when_the_plant_was_seen_through_its_sensors() -> None:
+def _track_text(car: Any, **extra: Any) -> str:
+    """The report's track paragraph for one LTV-MPC run on one reference, the plant `car`, `extra` metrics.json keys."""
     from pipeline.artifacts.results import validate
     from pipeline.artifacts.tracking import Tracking, tracking_dict
     from pipeline.report.sections import track_section
-    from pipeline.track.car import suv_car
 
     run = {
         "mean": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.1),
@@ -224,27 +224,22 @@ def test_the_report_says_where_the_errors_were_scored_when_the_plant_was_seen_th
         "completed": True,
         "fallbacks": {},
     }
+    return track_section(validate(Tracking, {**tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], car.describe()), **extra}, "track"))
+
+
+def test_the_report_says_where_the_errors_were_scored_when_the_plant_was_seen_through_its_sensors() -> None:
+    from pipeline.track.car import suv_car
+
     for car, said in ((suv_car(), False), (suv_car(sensors=REAL), True)):
-        text = track_section(validate(Tracking, tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], car.describe()), "track"))
+        text = _track_text(car)
         assert ("seen through the recording's sensors" in text and "scored on what they measure" in text) == said
 
 
 def test_the_report_names_the_mpcs_pose_scales_where_they_were_fitted() -> None:
-    from pipeline.artifacts.results import validate
-    from pipeline.artifacts.tracking import Tracking, tracking_dict
-    from pipeline.report.sections import track_section
     from pipeline.track.car import suv_car
 
-    run = {
-        "mean": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.1),
-        "max": dict.fromkeys(("p2p", "lateral", "yaw", "vx", "vy", "yaw_rate"), 0.2),
-        "steps": 10,
-        "completed": True,
-        "fallbacks": {},
-    }
-    base = tracking_dict(["r"], {"ltv": {"10|10": {"r": run}}}, [], suv_car().describe())
-    assert "fitted scale" not in track_section(validate(Tracking, base, "track"))
-    text = track_section(validate(Tracking, {**base, "pose_scale": {"ddk": [0.9906, 1.0758], "ltv": None}}, "track"))
+    assert "fitted scale" not in _track_text(suv_car())
+    text = _track_text(suv_car(), pose_scale={"ddk": [0.9906, 1.0758], "ltv": None})
     assert "DDK-MPC s<sub>x</sub> 0.9906, s<sub>y</sub> 1.0758" in text and "LTV-MPC none" in text
-    alone = track_section(validate(Tracking, {**base, "pose_scale": {"ddk": [0.9906, 1.0758]}}, "track"))  # LTV-MPC did not run
+    alone = _track_text(suv_car(), pose_scale={"ddk": [0.9906, 1.0758]})  # LTV-MPC did not run
     assert "DDK-MPC s<sub>x</sub> 0.9906" in alone and "LTV-MPC" not in alone.split("fitted scale")[1].split(".")[0]
