@@ -309,6 +309,10 @@ def _train(
     rng = np.random.default_rng(cfg.seed)
     val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
 
+    if cfg.pose_scale and kind == "ddk" and model_cfg.pose != "auto":  # the variants keep the paper's pose, and no scale
+        raise ConfigError(
+            f"train.pose_scale: the scale is fitted with the per-step pose read-out, so it needs model.pose auto, not {model_cfg.pose!r}"
+        )
     model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
     # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.
     offsets = FrameOffsets(dx=0.0, dy=0.0, dpsi_deg=0.0) if model_cfg.canonical_frame else cfg.offsets

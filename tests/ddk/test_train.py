@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ import torch
 
 from ddk.channels import DT, STATE
 from ddk.config import FrameOffsets
+from ddk.errors import ConfigError
 from ddk.frames import from_vehicle_frame
 from ddk.koopman import block_matrix
 from ddk.model import ModelConfig, load
@@ -414,6 +416,32 @@ def test_pose_auto_is_resolved_by_training_and_recorded(tmp_path: Path) -> None:
     auto.predictor.save(tmp_path / "auto")
     np.testing.assert_array_equal(load(tmp_path / "auto").pose_weights, w)
     assert "pose" not in latent.summary and latent.predictor.pose == "latent"
+    # train.pose_scale: the same network, the velocity scale fitted beside the weights (or why not), kept in the file
+    scaled = train(
+        model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"),
+        dataclasses.replace(cfg, pose_scale=True),
+        eps[:3],
+        eps[3:],
+        norm,
+        "ddk",
+    )
+    ss = scaled.predictor.net.state_dict()
+    assert all(torch.equal(sa[k], ss[k]) for k in sa)
+    s_choice = scaled.summary["pose"]
+    assert scaled.predictor.pose_scale is not None and scaled.predictor.pose_scale.shape == (2,)  # (0.49, 2.04): these "poses" are not kinematic
+    assert "kinematic_unscaled" in s_choice["position_rmse_m"] and "velocity_scale_not_fitted" not in s_choice
+    scaled.predictor.save(tmp_path / "scaled")
+    np.testing.assert_array_equal(load(tmp_path / "scaled").pose_scale, scaled.predictor.pose_scale)
+    assert "velocity_scale" not in s_choice  # in the model file, not the summary
+    with pytest.raises(ConfigError, match=r"train.pose_scale: .*needs model.pose auto, not 'kinematic'"):
+        train(
+            model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic"),
+            dataclasses.replace(cfg, pose_scale=True),
+            eps[:3],
+            eps[3:],
+            norm,
+            "ddk",
+        )
     # states that are not DESIGN.md's: nothing to integrate
     other = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], UNIT, "ddk")
     assert other.predictor.pose == "latent" and "are not" in other.summary["pose"]["reason"]
