@@ -140,6 +140,7 @@ def test_one_error_base_and_configs_raise_config_errors() -> None:
         "BusConflict",
         "StuckClock",
         "Unidentifiable",
+        "NotFitted",  # pipeline.episodes.biases: the log keeps its values, the reason in the episodes report
     }  # caught inside pipeline/ and reported as an InputError (by name: modules move)
     found = []
     for pkg in (ddk, pipeline):

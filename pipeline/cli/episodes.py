@@ -23,6 +23,7 @@ def episodes(
     Example: ddk episodes --ingested data/ingested --out data/episodes --params params.yaml
     """
     from pipeline.config import build_section
+    from pipeline.episodes.biases import biases_line
     from pipeline.episodes.stage import SPLITS, EpisodesConfig, run_episodes
 
     path = params_file(params)
@@ -39,6 +40,8 @@ def episodes(
         f"split by {report['split']['by']}; dropped {dropped} short segment(s), {ds['non_finite']} non-finite, "
         f"{ds['standstill']} standstill, {ds['guard_gap']} guard-gap sample(s)"
     )
+    if "sensor_biases" in report:
+        console.print(biases_line(report["sensor_biases"]))
     if report["logs_not_in_any_split"]:
         console.print(f"[yellow]logs in no split (episodes.split names none of them): {', '.join(report['logs_not_in_any_split'])}[/]")
     console.print(f"wrote {out}")

@@ -44,12 +44,13 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from ddk.config import FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveInt, config
+from ddk.config import Bool, FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveInt, config
 from ddk.frames import to_vehicle_frame
 from ddk.normalise import Normalisation, fit_normalisation
 from pipeline.artifacts.episodes import EVAL_SPLITS, WINDOW_COLUMNS, write_episodes
 from pipeline.artifacts.ingested import IngestedFolder
 from pipeline.channels import DT, STATE, VELOCITY, controls_for
+from pipeline.episodes import biases
 from pipeline.episodes.splits import GUARD, SPLITS, SplitConfig, assign_logs, split_logs, time_labels
 from pipeline.errors import ConfigError, InputError
 
@@ -89,6 +90,9 @@ class EpisodesConfig:
     # channels normalised about 0 rather than their range's midpoint (ddk.normalise): the lateral ones, odd by
     # their physics, so that driving straight is the normalised origin; () = the paper's midpoints for all
     zero_centred: tuple[Literal["vx", "vy", "yaw_rate", "steer", "pedal", "accel"], ...] = ("vy", "yaw_rate", "steer")
+    # fit each log's yaw-rate and vy biases against its own heading and position and take them off (pipeline.episodes.biases):
+    # a gyro's zero point and a vy estimator's offset change from drive to drive, so no model can learn them
+    sensor_biases: Bool = True
 
     def __post_init__(self) -> None:
         self.split_config  # noqa: B018 (checks episodes.split)
@@ -266,6 +270,22 @@ def trim_standstill(run: Run, min_speed: float, min_rows: int) -> tuple[list[Run
     return _pieces(run, np.where(drop, -1, 0))[0], int(drop.sum())
 
 
+def _remove_biases(runs: list[Run]) -> tuple[list[Run], dict[str, Any]]:
+    """A log's runs with its fitted yaw-rate and vy biases taken off (as logged where they cannot be fitted), and
+    the fit (or why there is none) for the report."""
+    try:
+        fit = biases.estimate([r.frame[list(STATE)].to_numpy(np.float64) for r in runs])
+    except biases.NotFitted as exc:
+        return runs, {"not_fitted": str(exc)}
+    out = []
+    for r in runs:
+        f = r.frame.copy()
+        f["vy"] = f["vy"].to_numpy(np.float64) - fit.vy
+        f["yaw_rate"] = f["yaw_rate"].to_numpy(np.float64) - fit.yaw_rate
+        out.append(Run(r.log, r.segment, f))
+    return out, fit.to_dict()
+
+
 def _pieces(run: Run, labels: np.ndarray) -> tuple[list[Run], list[int]]:
     """Consecutive rows of equal label >= 0 as runs (rows labelled < 0 dropped), and each piece's label."""
     out, labs = [], []
@@ -299,6 +319,7 @@ def run_episodes(
     }
     cuts = 0
     rows_read = 0
+    bias_of: dict[str, dict[str, Any]] = {}  # episodes.sensor_biases: each log's fit, or why it has none
     still_rows = max(1, int(math.ceil(cfg.standstill_s / DT - 1e-9)))
     for i, stem in enumerate(logs):
         frame, lon = ingested.read_log(stem)
@@ -309,6 +330,8 @@ def run_episodes(
         rows_read += len(frame)
         runs, counts = split_runs(stem, frame)
         dropped["samples"]["non_finite"] += counts["non_finite_samples"]
+        if cfg.sensor_biases:
+            runs, bias_of[stem] = _remove_biases(runs)
         cuts += counts["cuts_inside_segment"]
         moving = []
         for run in runs:
@@ -415,6 +438,7 @@ def run_episodes(
             }
             for s in SPLITS
         },
+        **({"sensor_biases": bias_of} if cfg.sensor_biases else {}),
         "longitudinal": longitudinal,
         "window_steps": cfg.window_steps,
         "seed": cfg.seed,
