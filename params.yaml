@@ -19,11 +19,11 @@ synth:
   workers: 2                # 1 = in-process
   recording: production     # production | clean
   ins_rate_hz: 50           # [Hz] INS export rate
-  ins_lever_arm: [0.0, 0.0]  # [m] INS fwd/left
+  ins_lever_arm: [-1.4, 0.3]  # [m] INS fwd/left
   lever_arm_declared: true  # in profile
-  vy_estimator: false       # vy lagged, biased
-  vx_scale_error: 0.0       # tyre radius
-  yaw_rate_bias: 0.0        # [rad/s] gyro bias
+  vy_estimator: true        # vy lagged, biased
+  vx_scale_error: 0.01      # tyre radius
+  yaw_rate_bias: 0.003      # [rad/s] gyro bias
   excitation: 0.0           # [m/s^2] steer steps
   limit_drives: 0.0         # [m/s^2] each 4th drive
 
@@ -52,6 +52,7 @@ episodes:
   history_rows: 4           # rows before a window (c <= 5)
   offsets: {dx: 2.0, dy: 2.0, dpsi_deg: 20.0}  # origin offsets [m, m, deg]
   zero_centred: [vy, yaw_rate, steer]  # centre 0
+  sensor_biases: true
 
 model:                      # m, n come from the data
   K: 16                     # latent size (paper)
@@ -61,7 +62,7 @@ model:                      # m, n come from the data
   activation: elu
   stable: true              # false: the paper's free C, P, R
   max_radius: 0.99999       # 0.99999^500 = 0.995
-  init_radius: [0.99, 0.9999]  # slow modes reach 10 s
+  init_radius: [0.85, 0.9999]  # fast: tyres; slow: 10 s
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
   readout: modes            # paper | residual | modes
@@ -75,7 +76,7 @@ train:
   p: 500                    # the 10 s horizon (paper: 80)
   loss_stride: 20           # paper: 1
   loss_head: true           # and steps 1 .. stride-1
-  pose_scale: false
+  pose_scale: true
   batch_size: 128           # paper 256
   lr: 3.0e-3                # paper 1e-4 constant
   lr_schedule: cosine       # exponential | cosine
@@ -180,7 +181,7 @@ baselines:                  # key = models/<key>
     fit_min_speed: 3.0
     substeps: 4
     refine: true            # simulation-error polish (0.2 s)
-    pose_scale: false       # = train's
+    pose_scale: true        # = train's
   constant_velocity: {}
 
 replay:

@@ -64,7 +64,7 @@ class ModelConfig:
     activation: Str = "elu"  # a key of ACTIVATIONS
     stable: Bool = True  # eigenvalues r e^{i theta} with r < max_radius; False: the paper's free (C, P, R)
     max_radius: Radius = 0.99999
-    init_radius: Annotated[tuple[Radius, ...], Length(2)] = (0.99, 0.9999)  # [low, high] of the initial eigenvalue moduli
+    init_radius: Annotated[tuple[Radius, ...], Length(2)] = (0.85, 0.9999)  # [low, high] of the initial eigenvalue moduli
     init_angle_max: NonNegativeFloat = 0.02  # [rad per step]
     init_b_std: NonNegativeFloat = 0.01
     # A model file written before read-outs existed has no `readout` key: `load` reads it as "paper".

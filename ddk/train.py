@@ -60,7 +60,7 @@ class TrainConfig:
     loss_head: Bool = True  # and at every step before the first loss_stride-th (the short horizons an MPC plans over)
     # model.pose auto: the kinematic pose's velocity scale (s_x, s_y) fitted on validation before its weights
     # (ddk.pose_readout.fit_velocity_scale): logged velocities that read off what moves the logged pose
-    pose_scale: Bool = False
+    pose_scale: Bool = True
     epochs: PositiveInt = 150
     steps_per_epoch: PositiveInt = 50
     val_windows: PositiveInt = 1024
@@ -309,9 +309,11 @@ def _train(
     rng = np.random.default_rng(cfg.seed)
     val_rng = np.random.default_rng([cfg.seed, 1])  # separate stream: the val set does not depend on training length
 
-    if cfg.pose_scale and kind == "ddk" and model_cfg.pose != "auto":  # the variants keep the paper's pose, and no scale
+    # the variants keep the paper's pose, and no scale; nor has a latent pose an integral to scale (model.pose latent: none fitted)
+    if cfg.pose_scale and kind == "ddk" and model_cfg.pose == "kinematic":
         raise ConfigError(
-            f"train.pose_scale: the scale is fitted with the per-step pose read-out, so it needs model.pose auto, not {model_cfg.pose!r}"
+            "train.pose_scale: the scale is fitted with the per-step pose read-out, so it needs model.pose auto, not 'kinematic' "
+            "(or set train.pose_scale: false)"
         )
     model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
     # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.

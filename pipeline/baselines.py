@@ -167,7 +167,7 @@ def _physics_config(params: dict, profile: str | Path | None) -> physics.Physics
 def _fit_physics(data: TrainEpisodes, params: dict, progress: Progress, profile: str | Path | None = None) -> Predictor:
     params = dict(params)
     # `pose_scale: true`: the pose's velocity scale fitted on the car's own predictions, the chance train.pose_scale gives DDK
-    pose_scale = params.pop("pose_scale", False)
+    pose_scale = params.pop("pose_scale", True)  # = train.pose_scale's default
     cfg = _physics_config(params, profile)
     if not isinstance(pose_scale, bool):
         raise ConfigError(f"pose_scale must be true or false, not {pose_scale!r}")

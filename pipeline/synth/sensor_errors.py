@@ -37,9 +37,9 @@ from pipeline.synth.vehicle import OUTPUTS
 
 # The `synth` keys that switch every effect off: the production recording as it was before them, byte for byte.
 SWITCHED_OFF: dict[str, Any] = {"ins_lever_arm": (0.0, 0.0), "vy_estimator": False, "vx_scale_error": 0.0, "yaw_rate_bias": 0.0}
-# What a real SUV would have (docs/2026-12-23-sensor-errors.md), the `synth` keys that switch all four on. Not the
-# default yet: with the arm stated in the profile (synth.lever_arm_declared) and train.pose_scale the closed loop is the
-# sensors-off one's, but DDK loses y at 2 s to the fitted bicycle and LTV-MPC diverges at N = 40 (docs/2026-12-24-pose-scale.md).
+# What a real SUV would have (docs/2026-12-23-sensor-errors.md), the `synth` keys that switch all four on: the default
+# since the episodes stage fits each drive's biases (episodes.sensor_biases) and DDK's modes start fast enough for the
+# tyres (model.init_radius), docs/2026-12-24-sensor-biases.md.
 A_REAL_CAR: dict[str, Any] = {"ins_lever_arm": (-1.4, 0.3), "vy_estimator": True, "vx_scale_error": 0.01, "yaw_rate_bias": 0.003}
 VY_LAG_S = 0.15  # [s] the estimator's time constant: a vehicle-state observer's lag of tens to a few hundred ms
 VY_NOISE = 0.04  # [m/s] white noise the estimator adds to the INS's own 0.02 m/s

@@ -53,13 +53,13 @@ class SynthConfig:
     ins_rate_hz: Annotated[float, Number(gt=0)] = 50.0  # [Hz] production: rate of the INS export
     # production: the sensors that disagree (pipeline/synth/sensor_errors.py); each switched off by its zero / false
     # The INS on the boot floor, just ahead of the rear axle (lr = 1.55 m) and off the centre line, as test cars carry it.
-    ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (0.0, 0.0)  # [m] body frame: forward, left (a real SUV: sensor_errors.A_REAL_CAR)
+    ins_lever_arm: Annotated[tuple[FiniteFloat, ...], Length(2)] = (-1.4, 0.3)  # [m] body frame: forward, left (sensor_errors.A_REAL_CAR)
     # The production profile states the arm (`position_lever_arm`), as a car whose INS mounting is in its configuration:
     # ingest then moves x/y to the reference point. false: x/y stay the INS's point (a user who does not know the arm).
     lever_arm_declared: Bool = True
-    vy_estimator: Bool = False  # vy from an estimator: lagged, scaled, biased, noisy
-    vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.0  # tyre radius: wheel speeds and vx read 1 + this times the truth
-    yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.0  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
+    vy_estimator: Bool = True  # vy from an estimator: lagged, scaled, biased, noisy
+    vx_scale_error: Annotated[float, Number(ge=-0.1, le=0.1)] = 0.01  # tyre radius: wheel speeds and vx read 1 + this times the truth
+    yaw_rate_bias: Annotated[float, Number(ge=0.0, le=0.1)] = 0.003  # [rad/s] largest ESC gyro bias per drive (seeded sign, half to all of it)
     excitation: Annotated[float, Number(ge=0.0, le=4.0)] = 0.0  # [m/s^2] steering excitation of every third drive (0 = off)
     # Every fourth drive cornering and braking up to this, the tyres' limit mu g being 8.8 m/s^2; 0 = none, the default
     # (it did not pay on the default data: docs/2026-12-24-limit-drives.md).

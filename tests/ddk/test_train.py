@@ -402,9 +402,23 @@ def test_pose_auto_is_resolved_by_training_and_recorded(tmp_path: Path) -> None:
     norm = Normalisation(names, ("u1", "u2"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
     A, B, _ = linear_system([0.99, 0.97, 0.95], [0.05, 0.1, 0.2])
     eps = simulate(A, B, 4, 120, seed=4)
-    cfg = train_config(seed=3, p=10, batch_size=16, lr=1e-2, epochs=2, steps_per_epoch=5, val_windows=32, patience=100, max_minutes=0)
-    auto = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], norm, "ddk")
-    latent = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="latent"), cfg, eps[:3], eps[3:], norm, "ddk")
+    cfg = train_config(
+        seed=3, p=10, batch_size=16, lr=1e-2, epochs=2, steps_per_epoch=5, val_windows=32, patience=100, max_minutes=0, pose_scale=False
+    )
+
+    def fit(pose: str, scale: bool = False, norm: Normalisation = norm) -> Any:
+        """The same small DDK trained with model.pose `pose`, train.pose_scale `scale`, on the same episodes."""
+        return train(
+            model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose=pose),
+            dataclasses.replace(cfg, pose_scale=scale),
+            eps[:3],
+            eps[3:],
+            norm,
+            "ddk",
+        )
+
+    auto = fit("auto")
+    latent = fit("latent")
     sa, sl = auto.predictor.net.state_dict(), latent.predictor.net.state_dict()
     assert all(torch.equal(sa[k], sl[k]) for k in sa)
     choice = auto.summary["pose"]
@@ -417,14 +431,7 @@ def test_pose_auto_is_resolved_by_training_and_recorded(tmp_path: Path) -> None:
     np.testing.assert_array_equal(load(tmp_path / "auto").pose_weights, w)
     assert "pose" not in latent.summary and latent.predictor.pose == "latent"
     # train.pose_scale: the same network, the velocity scale fitted beside the weights (or why not), kept in the file
-    scaled = train(
-        model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"),
-        dataclasses.replace(cfg, pose_scale=True),
-        eps[:3],
-        eps[3:],
-        norm,
-        "ddk",
-    )
+    scaled = fit("auto", scale=True)
     ss = scaled.predictor.net.state_dict()
     assert all(torch.equal(sa[k], ss[k]) for k in sa)
     s_choice = scaled.summary["pose"]
@@ -434,16 +441,13 @@ def test_pose_auto_is_resolved_by_training_and_recorded(tmp_path: Path) -> None:
     np.testing.assert_array_equal(load(tmp_path / "scaled").pose_scale, scaled.predictor.pose_scale)
     assert "velocity_scale" not in s_choice  # in the model file, not the summary
     with pytest.raises(ConfigError, match=r"train.pose_scale: .*needs model.pose auto, not 'kinematic'"):
-        train(
-            model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="kinematic"),
-            dataclasses.replace(cfg, pose_scale=True),
-            eps[:3],
-            eps[3:],
-            norm,
-            "ddk",
-        )
+        fit("kinematic", scale=True)
+    # a latent pose has no integral to scale: the default pose_scale trains it as before, no scale in the file
+    lat = fit("latent", scale=True)
+    assert lat.predictor.pose_scale is None and "pose" not in lat.summary
+    assert all(torch.equal(v, sl[k]) for k, v in lat.predictor.net.state_dict().items())
     # states that are not DESIGN.md's: nothing to integrate
-    other = train(model_config(K=8, c=1, encoder_hidden=(8,), decoder_hidden=(8,), pose="auto"), cfg, eps[:3], eps[3:], UNIT, "ddk")
+    other = fit("auto", norm=UNIT)
     assert other.predictor.pose == "latent" and "are not" in other.summary["pose"]["reason"]
 
 

@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.artifacts.synth import read_synth
+from pipeline.episodes import biases
 from pipeline.ingest.stage import IngestConfig, run_ingest
 from pipeline.synth.sensor_errors import A_REAL_CAR, SWITCHED_OFF
 from pipeline.synth.stage import SynthConfig, run_synth
@@ -91,6 +92,23 @@ def test_the_yaw_rate_carries_the_gyro_bias(on) -> None:
     err = (j["yaw_rate"] - j["yaw_rate_true"]).to_numpy()
     assert np.mean(err) == pytest.approx(ep["sensor_errors"]["yaw_rate_bias"], abs=3 * ESC_YAW_RATE_SIGMA / np.sqrt(len(err)) + 1e-4)
     assert np.std(err) < 1.3 * ESC_YAW_RATE_SIGMA
+
+
+def test_the_episodes_bias_fit_finds_the_recordings_biases(on) -> None:
+    """episodes.sensor_biases' fit (pipeline.episodes.biases) on the ingested drive, its x/y moved to the reference
+    point by the arm recording.json states: the gyro's bias and the vy estimator's, as the recording drew them."""
+    j, ep = on
+    e = ep["sensor_errors"]
+    fwd, left = e["lever_arm_m"]
+    yaw = j["yaw"].to_numpy()
+    states = j[["x", "y", "yaw", "vx", "vy", "yaw_rate"]].to_numpy(np.float64).copy()
+    states[:, 0] -= np.cos(yaw) * fwd - np.sin(yaw) * left
+    states[:, 1] -= np.sin(yaw) * fwd + np.cos(yaw) * left
+    cuts = np.flatnonzero(np.abs(np.diff(j["t"].to_numpy()) - 0.02) > 1e-4) + 1  # the gap-free runs
+    fit = biases.estimate(np.split(states, cuts), min_windows=10)
+    assert fit.yaw_rate == pytest.approx(e["yaw_rate_bias"], abs=4 * fit.yaw_rate_se + 1e-5)
+    assert fit.vy == pytest.approx(e["vy_bias"], abs=4 * fit.vy_se + 2e-3)
+    assert fit.vx_scale == pytest.approx(1 / e["vx_scale"], abs=2e-3)
 
 
 def test_vy_lags_the_truth_by_the_estimators_lag(on) -> None:
