@@ -173,6 +173,8 @@ def windows(src: Path, tries: list[Path]) -> None:
         steer = np.abs(ws.controls[i, :100, 0]).max()  # type: ignore[attr-defined]
         print(f"window {ids[i]}: v_x {w[0, 3]:.2f} m/s at the start, {w[:, 3].min():.2f}-{w[:, 3].max():.2f} over 2 s, |steer| up to {steer:.2f} rad")
     for n, e in errs.items():
+        k = hard[0]
+        print(f"{n}: window {ids[k]}'s error at step 5 (0.1 s): yaw_rate {e[k, 5, 5]:+.4f} rad/s, vy {e[k, 5, 4]:+.4f} m/s")
         r2 = window_rmse(e, 100)[:, 2:] ** 2  # yaw, vx, vy, yaw_rate at 2 s
         share = r2[hard].sum(axis=0) / r2.sum(axis=0)
         print(f"{n}: share of the squared per-window 2 s RMSE in the three windows: yaw {share[0]:.0%}, vy {share[2]:.0%}, yaw_rate {share[3]:.0%}")
