@@ -25,7 +25,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.artifacts.synth import read_synth
+from pipeline.channels import STATE
 from pipeline.episodes import biases
+from pipeline.episodes.stage import split_runs
 from pipeline.ingest.stage import IngestConfig, run_ingest
 from pipeline.synth.sensor_errors import A_REAL_CAR, SWITCHED_OFF
 from pipeline.synth.stage import SynthConfig, run_synth
@@ -101,11 +103,11 @@ def test_the_episodes_bias_fit_finds_the_recordings_biases(on) -> None:
     e = ep["sensor_errors"]
     fwd, left = e["lever_arm_m"]
     yaw = j["yaw"].to_numpy()
-    states = j[["x", "y", "yaw", "vx", "vy", "yaw_rate"]].to_numpy(np.float64).copy()
-    states[:, 0] -= np.cos(yaw) * fwd - np.sin(yaw) * left
-    states[:, 1] -= np.sin(yaw) * fwd + np.cos(yaw) * left
-    cuts = np.flatnonzero(np.abs(np.diff(j["t"].to_numpy()) - 0.02) > 1e-4) + 1  # the gap-free runs
-    fit = biases.estimate(np.split(states, cuts), min_windows=10)
+    frame = j[["t", "segment", *STATE]].copy()
+    frame["x"] -= np.cos(yaw) * fwd - np.sin(yaw) * left
+    frame["y"] -= np.sin(yaw) * fwd + np.cos(yaw) * left
+    runs, _ = split_runs("drive", frame)  # the gap-free runs the stage fits on
+    fit = biases.estimate([r.frame[list(STATE)].to_numpy(np.float64) for r in runs], min_windows=10)
     assert fit.yaw_rate == pytest.approx(e["yaw_rate_bias"], abs=4 * fit.yaw_rate_se + 1e-5)
     assert fit.vy == pytest.approx(e["vy_bias"], abs=4 * fit.vy_se + 2e-3)
     assert fit.vx_scale == pytest.approx(1 / e["vx_scale"], abs=2e-3)
