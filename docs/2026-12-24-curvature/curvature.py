@@ -34,14 +34,21 @@ import json
 import shutil
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
+from data_efficiency import verdict  # noqa: E402 (the worked example's tries: one verdict per cell for both)
+
+from ddk.channels import STATE  # noqa: E402
+
+if TYPE_CHECKING:
+    from pipeline.evaluate import WindowSet
+
 V0 = 1.0
-CHANNELS = ("x", "y", "yaw", "vx", "vy", "yaw_rate")
 HARD = (26, 52, 71)
 
 
@@ -105,7 +112,7 @@ def prepare(src: Path, dst: Path, vref: float | None, weights: dict[str, float],
     (dst / "curvature.json").write_text(json.dumps({"transformed": not plain, "vref": vref, "weights": weights}))
 
 
-def errors(src: Path, tries: list[Path]) -> tuple[object, dict[str, np.ndarray]]:
+def errors(src: Path, tries: list[Path]) -> tuple[WindowSet, dict[str, np.ndarray]]:
     import torch
 
     from ddk.baselines.physics import load as load_physics
@@ -142,7 +149,7 @@ def score(src: Path, tries: list[Path]) -> None:
     ws, errs = errors(src, tries)
     H = (100, 200, 500)
     per = {n: {h: window_rmse(e, h) for h in H} for n, e in errs.items()}
-    counts = resample_counts(len(ws.ids), 2000, np.random.default_rng(0))  # type: ignore[attr-defined]
+    counts = resample_counts(len(ws.ids), 2000, np.random.default_rng(0))
     _, ratios = bootstrap_intervals(per, counts, 0.95)
     names = list(per)
     ib = names.index("physics")
@@ -151,9 +158,9 @@ def score(src: Path, tries: list[Path]) -> None:
         for h in H:
             m = per[n][h].mean(axis=0)
             cells = []
-            for j, c in enumerate(CHANNELS):
+            for j, c in enumerate(STATE):
                 r, lo, hi = ratios[h][:, i, ib, j]
-                loss = n != "physics" and lo > 1
+                loss = n != "physics" and verdict({"ratio": r, "lo": lo}) == "LOSS"
                 lost += loss
                 cells.append(f"{c} {m[j]:.3g}" + ("" if n == "physics" else f" {r:.2f} [{lo:.2f}, {hi:.2f}]{' LOSS' if loss else ''}"))
             rows.append(f"  {h // 50} s: " + ", ".join(cells))
@@ -165,12 +172,12 @@ def windows(src: Path, tries: list[Path]) -> None:
     from pipeline.evaluate import window_rmse
 
     ws, errs = errors(src, tries)
-    ids = list(ws.ids)  # type: ignore[attr-defined]
+    ids = list(ws.ids)
     hard = [ids.index(i) for i in HARD]
     easy = np.setdiff1d(np.arange(len(ids)), hard)
     for i in hard:
-        w = ws.true_states[i, :101]  # type: ignore[attr-defined]
-        steer = np.abs(ws.controls[i, :100, 0]).max()  # type: ignore[attr-defined]
+        w = ws.true_states[i, :101]
+        steer = np.abs(ws.controls[i, :100, 0]).max()
         print(f"window {ids[i]}: v_x {w[0, 3]:.2f} m/s at the start, {w[:, 3].min():.2f}-{w[:, 3].max():.2f} over 2 s, |steer| up to {steer:.2f} rad")
     for n, e in errs.items():
         k = hard[0]
@@ -184,7 +191,7 @@ def windows(src: Path, tries: list[Path]) -> None:
             for n, e in errs.items():
                 r = window_rmse(e, h)[:, j]
                 line.append(f"{n} " + "/".join(f"{v:.3g}" for v in r[hard]) + f" | {r[easy].mean():.3g}")
-            print(f"{h // 50} s {CHANNELS[j]} (windows {'/'.join(map(str, HARD))} | mean of the other {len(easy)}):")
+            print(f"{h // 50} s {STATE[j]} (windows {'/'.join(map(str, HARD))} | mean of the other {len(easy)}):")
             print("\n".join(f"    {x}" for x in line))
 
 
@@ -197,8 +204,23 @@ def main() -> None:
     ap.add_argument("--plain", action="store_true", help="prepare: no transform, only the --weight scales (a control)")
     ap.add_argument("--weight", action="append", default=[], metavar="CH=W", help="prepare: the normalisation's scale of CH divided by W")
     a = ap.parse_args()
+    if not (a.src / "data/episodes/manifest.json").is_file() or not (a.src / "models/physics").is_dir():
+        ap.error(f"{a.src}: not a folder `benchmarks/data_efficiency.py prepare` wrote (no data/episodes, models/physics)")
     if a.action == "prepare":
-        prepare(a.src, a.rest[0], a.vref, {k: float(v) for k, v in (w.split("=") for w in a.weight)}, a.plain)
+        if a.plain and a.vref is not None:
+            ap.error("--plain keeps today's coordinates: --vref, the curvature's weighting speed, has nothing to scale")
+        weights = {}
+        for w in a.weight:
+            ch, _, value = w.partition("=")
+            if ch not in STATE:
+                ap.error(f"--weight {w}: {ch!r} is not a state channel ({', '.join(STATE)})")
+            try:
+                weights[ch] = float(value)
+            except ValueError:
+                ap.error(f"--weight {w}: the weight must be a number, as in --weight vx=3")
+            if not weights[ch] > 0:
+                ap.error(f"--weight {w}: the weight must be positive")
+        prepare(a.src, a.rest[0], a.vref, weights, a.plain)
     elif a.action == "mirror":
         mirror(a.src, a.rest[0])
     elif a.action == "score":

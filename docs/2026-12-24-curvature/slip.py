@@ -14,25 +14,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from curvature import HARD, errors  # this log's scoring of the worked example's test windows
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+from ddk.frames import to_vehicle_frame
 
 
 def main(src: Path, try_dir: Path) -> None:
-    import torch
-
-    from ddk.baselines.physics import load as load_physics
-    from ddk.frames import to_vehicle_frame
-    from ddk.model import load
-    from pipeline.evaluate import load_windows, score_windows
-
-    torch.set_num_threads(1)
-    ws = load_windows(src / "data/episodes", "test", 500, 0)
-    ed = score_windows(ws.true_states, ws.controls, ws.origins, load(try_dir / "models/ddk"))
-    eb = score_windows(ws.true_states, ws.controls, ws.origins, load_physics(src / "models/physics"))
+    ws, errs = errors(src, [try_dir])
+    ed, eb = errs[try_dir.name], errs["physics"]
     ids = list(ws.ids)
-    easy = np.setdiff1d(np.arange(len(ids)), [ids.index(i) for i in (26, 52, 71)])
+    easy = np.setdiff1d(np.arange(len(ids)), [ids.index(i) for i in HARD])
     steps = [50, 100, 200, 300, 400, 500]
     for name, e in (("ddk", ed), ("bicycle", eb)):
         v = e[easy][:, steps, 4]
