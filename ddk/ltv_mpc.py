@@ -100,6 +100,8 @@ class LtvMpc:
             raise MpcConfigError(f"dt must be positive, got {dt}")
         if normalisation is not None and (normalisation.m != 6 or normalisation.n != 2):
             raise MpcConfigError(f"LTV-MPC needs m = 6, n = 2; normalisation has {normalisation.m}, {normalisation.n}")
+        if normalisation is not None and not normalisation.affine:
+            raise MpcConfigError(f"LTV-MPC's model is affine in the states: it needs a normalisation in velocities, got {normalisation.coordinates}")
         self.params, self.norm, self.dt = params, normalisation, dt
         # (s_x, s_y) on the body velocities in the pose (`fit_pose_scale`); None: as they are
         self.pose_scale = None if pose_scale is None else np.asarray(pose_scale, dtype=np.float64)

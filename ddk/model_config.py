@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import Field, Strict
 
-from ddk.config import Bool, Length, NonNegativeFloat, PositiveInt, Str, config
+from ddk.config import Bool, Length, NonNegativeFloat, PositiveFloat, PositiveInt, Str, config
 from ddk.errors import ConfigError
 from ddk.mlp import ACTIVATIONS
 
@@ -34,11 +34,12 @@ StateDynamics = Literal["diagonal", "coupled"]
 STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
 Pose = Literal["latent", "kinematic", "auto"]
 POSES: tuple[str, ...] = get_args(Pose)
+Coordinates = Literal["velocities", "curvature"]
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
 # no state part to read residually from: the weak variants keep the paper's decoder. Only `ddk`
-# follows model.state_dynamics, model.canonical_frame, model.pose and model.input_lag_s; ddk_paper is the paper's DDK throughout.
+# follows model.state_dynamics, model.canonical_frame, model.pose, model.input_lag_s and model.coordinates; ddk_paper is the paper's DDK throughout.
 VARIANTS: dict[str, Variant] = {
     "ddk": Variant(concat_state=True, operator="eigen"),
     "ddk_paper": Variant(concat_state=True, operator="eigen", readout="paper", paper_dynamics=True),
@@ -92,6 +93,15 @@ class ModelConfig:
     # the command as is. Only `ddk` takes it (the comparison variants stay the paper's); a model file
     # without the key has none.
     input_lag_s: tuple[NonNegativeFloat, ...] = (0.06, 0.1)
+    # "velocities": the states as the data hold them; "curvature": the model's lateral states are the slip beta =
+    # vy / max(vx, 1 m/s) and the curvature kappa = yaw_rate / max(vx, 1 m/s) (ddk.normalise), in which the kinematic
+    # car's steering gain is the same at every speed; the predictor maps to them and back, every consumer sees the
+    # states. `coordinate_speed` [m/s]: beta, kappa normalised as the vy, yaw_rate they make at that speed (their
+    # errors weigh in the loss as those), `coordinate_vx_weight`: vx's normalised scale divided by it (its errors
+    # weigh its square). docs/2026-12-24-curvature.md. Only `ddk` takes it; a model file without it is in velocities.
+    coordinates: Coordinates = "velocities"
+    coordinate_speed: PositiveFloat = 25.0
+    coordinate_vx_weight: PositiveFloat = 3.0
 
     def __post_init__(self) -> None:
         if self.input_lag_s and len(self.input_lag_s) != self.n:
@@ -115,6 +125,7 @@ def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
     variant = VARIANTS[kind]
     if variant.readout is not None and cfg.readout != variant.readout:
         cfg = dataclasses.replace(cfg, readout=variant.readout)
-    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose, cfg.input_lag_s) != ("diagonal", False, "latent", ()):
-        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent", input_lag_s=())
+    paper = ("diagonal", False, "latent", (), "velocities")
+    if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose, cfg.input_lag_s, cfg.coordinates) != paper:
+        cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent", input_lag_s=(), coordinates="velocities")
     return cfg

@@ -132,13 +132,16 @@ class VelocityObserver:
         self.accel = np.zeros(3)  # estimated velocity drift per step the model misses, physical
         self._v_pred: np.ndarray | None = None  # the last plan's velocities at this step, physical
 
-    def ramp(self, v_measured: np.ndarray, n_p: int, m: int, state_scale: np.ndarray) -> np.ndarray:
+    def ramp(self, v_measured: np.ndarray, n_p: int, m: int, state_scale: np.ndarray, to_normalised: np.ndarray | None = None) -> np.ndarray:
         """Update the estimate from this step's measured velocities (3,); the drift i a of each step
-        (N_p, m), normalised, on the velocity rows (the pose rows 0)."""
+        (N_p, m), normalised, on the velocity rows (the pose rows 0). `to_normalised` (3, 3): where the
+        normalisation is not affine (curvature coordinates), the inverse of its velocity Jacobian at the
+        current state, which maps the physical drift into normalised units instead of / state_scale."""
         if self._v_pred is not None:
             self.accel = self.accel + self.gain * (v_measured - self._v_pred)
         ramp = np.zeros((n_p, m))
-        ramp[:, 3:] = np.arange(1, n_p + 1)[:, None] * self.accel / state_scale[3:]
+        drift = np.arange(1, n_p + 1)[:, None] * self.accel
+        ramp[:, 3:] = drift / state_scale[3:] if to_normalised is None else drift @ to_normalised.T
         return ramp
 
     def predicted(self, v_next: np.ndarray) -> None:
@@ -229,16 +232,30 @@ class KinematicTracker(DdkTracker):
         du = np.diff(np.vstack([u_prev_n, controls[:n_c]]), axis=0).ravel()
         S, c = self.norm.state_scale, self.norm.state_center
         Yv = (Sxv @ phi + Suv @ du).reshape(n_p, 3) + offv  # nominal velocities, normalised
-        V = np.vstack([np.asarray(v0, dtype=np.float64), Yv * S[3:] + c[3:]])  # physical, steps 0 .. N_p
-        P, J = linearise_pose(V, self.dt, self.pose_scale)
-        J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
         Sv, Sp, cp = self._scales
-        v_const = (offv * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
         Sx, Su, off = np.empty((n_p, m, pb.K + pb.n)), np.empty((n_p, m, n_c * pb.n)), np.empty((n_p, m))
         Sx[:, 3:], Su[:, 3:], off[:, 3:] = Sxv.reshape(n_p, 3, -1), Suv.reshape(n_p, 3, -1), offv
-        Sx[:, :3] = ((J @ (Sxv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
-        Su[:, :3] = ((J @ (Suv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
-        off[:, :3] = ((P[1:].ravel() + J @ (v_const - V[1:].ravel()) - cp) / Sp).reshape(n_p, 3)
+        if self.norm.affine:
+            V = np.vstack([np.asarray(v0, dtype=np.float64), Yv * S[3:] + c[3:]])  # physical, steps 0 .. N_p
+            P, J = linearise_pose(V, self.dt, self.pose_scale)
+            J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)  # pose_1..N_p by velocity_1..N_p
+            v_const = (offv * S[3:] + c[3:]).ravel()  # the velocities' constant part, physical
+            Sx[:, :3] = ((J @ (Sxv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
+            Su[:, :3] = ((J @ (Suv * Sv[:, None])) / Sp[:, None]).reshape(n_p, 3, -1)
+            off[:, :3] = ((P[1:].ravel() + J @ (v_const - V[1:].ravel()) - cp) / Sp).reshape(n_p, 3)
+            return Sx.reshape(n_p * m, -1), Su.reshape(n_p * m, -1), off
+        # curvature coordinates: the physical velocities a product of the normalised ones, linearised along the
+        # nominal too, v ~= V + D_i (y - Ybar_i) with D_i their Jacobian at step i (Normalisation.state_jacobian)
+        Y = np.zeros((n_p, m))
+        Y[:, 3:] = Yv
+        V = np.vstack([np.asarray(v0, dtype=np.float64), self.norm.denormalise_state(Y)[:, 3:]])
+        P, J = linearise_pose(V, self.dt, self.pose_scale)
+        J = J[1:, :, 1:, :].reshape(3 * n_p, 3 * n_p)
+        D = self.norm.state_jacobian(Y)[:, 3:, 3:]  # (N_p, 3, 3)
+        JD = np.einsum("pjb,jbc->pjc", J.reshape(3 * n_p, n_p, 3), D).reshape(3 * n_p, 3 * n_p)  # J blockdiag(D)
+        Sx[:, :3] = ((JD @ Sxv) / Sp[:, None]).reshape(n_p, 3, -1)
+        Su[:, :3] = ((JD @ Suv) / Sp[:, None]).reshape(n_p, 3, -1)
+        off[:, :3] = ((P[1:].ravel() + JD @ (offv - Yv).ravel() - cp) / Sp).reshape(n_p, 3)
         return Sx.reshape(n_p * m, -1), Su.reshape(n_p * m, -1), off
 
     def linearise_readout(self, z0: np.ndarray, controls: np.ndarray) -> np.ndarray:
@@ -264,7 +281,8 @@ class KinematicTracker(DdkTracker):
             bias[3:] = s_n[3:] - ((C @ z0 + d)[3:] if v0 is None else v0)
         S = self.norm.state_scale
         if self.observer is not None:
-            bias = bias + self.observer.ramp(s_v[3:], self.horizon, self.model.m, S)
+            inv = None if self.norm.affine else np.linalg.inv(self.norm.state_jacobian(s_n)[3:, 3:])
+            bias = bias + self.observer.ramp(s_v[3:], self.horizon, self.model.m, S, inv)
         for i in range(self.nominal.iterations):
             if i > 0 and self.linearise_velocities:  # re-linearised along the plan just found
                 self.linearise_readout(z0, controls)
@@ -272,7 +290,8 @@ class KinematicTracker(DdkTracker):
             plan = self.solver.solve(z0, u_prev_n, r_n)
             controls = _held(plan.u, self.horizon, plan.u[-1])
         if self.observer is not None:
-            self.observer.predicted(plan.y[0, 3:] * S[3:] + self.norm.state_center[3:])
+            y0 = plan.y[0, 3:] * S[3:] + self.norm.state_center[3:] if self.norm.affine else self.norm.denormalise_state(plan.y[0])[3:]
+            self.observer.predicted(y0)
         self._plan_u = plan.u
         return plan
 

@@ -13,10 +13,18 @@ holds exactly. With midpoint centres, straight driving sat at steer -0.20, yaw r
 on the default run (the range of the steering wheel is not symmetric), a steady state a linear model
 must learn to hold; centred at 0, DDK's test RMSE fell on all 18 cells of the default run, yaw rate
 at 2 s by 21 % (docs/2026-12-24-zero-centred.md).
+
+Coordinates (`Normalisation.coordinates`, DDK's `model.coordinates`): "velocities" is the above, an affine map
+of each channel. "curvature" first divides the lateral velocity and the yaw rate by the speed, beta = vy / max(vx,
+v0) and kappa = yaw_rate / max(vx, v0) (v0 = `floor`, 1 m/s), then normalises affinely: in those coordinates the
+kinematic car's steering gain (kappa = delta / L) is the same at every speed, while its yaw rate's is vx / L, which
+a model linear in its lifted state with one input matrix cannot hold (docs/2026-12-24-curvature.md). vx is kept, so
+the map is exactly invertible. `in_curvature` derives the normalisation a model trains with from the episodes'.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Collection
 from dataclasses import dataclass
@@ -25,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 FORMAT_VERSION = 1
+COORDINATES = ("velocities", "curvature")
+CURVED = ("vy", "yaw_rate")  # the channels "curvature" divides by max(vx, floor)
 
 
 @dataclass(frozen=True)
@@ -35,6 +45,62 @@ class Normalisation:
     state_scale: np.ndarray  # (m,)  normalised = (value - center) / scale
     control_center: np.ndarray  # (n,)
     control_scale: np.ndarray  # (n,)
+    # "velocities": normalised = (value - center) / scale; "curvature": vy, yaw_rate divided by max(vx, floor) first
+    coordinates: str = "velocities"
+    floor: float = 1.0  # [m/s] v0 of the curvature coordinates
+
+    def __post_init__(self) -> None:
+        if self.coordinates not in COORDINATES:
+            raise ValueError(f"coordinates must be one of {COORDINATES}, got {self.coordinates!r}")
+        if self.coordinates == "curvature":
+            missing = sorted(set(("vx", *CURVED)) - set(self.state_names))
+            if missing:
+                raise ValueError(f"curvature coordinates need the states vx, vy, yaw_rate; {missing} missing from {list(self.state_names)}")
+            if not (np.isfinite(self.floor) and self.floor > 0):
+                raise ValueError(f"the curvature coordinates' floor must be a positive speed, got {self.floor!r}")
+
+    @property
+    def affine(self) -> bool:
+        """True where normalising is (value - center) / scale alone: what a consumer that applies
+        center and scale itself (the exports, LTV-MPC) needs."""
+        return self.coordinates == "velocities"
+
+    def _curved(self) -> tuple[int, list[int]]:
+        names = list(self.state_names)
+        return names.index("vx"), [names.index(c) for c in CURVED]
+
+    def to_coordinates(self, s: np.ndarray) -> np.ndarray:
+        """Physical states (..., m) -> the model's coordinates (..., m), physical units (a copy)."""
+        s = np.array(s, dtype=np.float64)
+        if self.coordinates == "curvature":
+            ivx, rows = self._curved()
+            s[..., rows] /= np.maximum(s[..., ivx], self.floor)[..., None]
+        return s
+
+    def from_coordinates(self, t: np.ndarray) -> np.ndarray:
+        """The model's coordinates (..., m) -> physical states (..., m) (a copy); the inverse of `to_coordinates`."""
+        t = np.array(t, dtype=np.float64)
+        if self.coordinates == "curvature":
+            ivx, rows = self._curved()
+            t[..., rows] *= np.maximum(t[..., ivx], self.floor)[..., None]
+        return t
+
+    def state_jacobian(self, s_norm: np.ndarray) -> np.ndarray:
+        """d denormalise_state / d s_norm at normalised states (..., m): (..., m, m) (diag(scale) where affine).
+        At vx = floor exactly the one-sided derivative from above."""
+        s_norm = np.asarray(s_norm, dtype=np.float64)
+        J = np.zeros((*s_norm.shape[:-1], self.m, self.m))
+        idx = np.arange(self.m)
+        J[..., idx, idx] = self.state_scale
+        if self.coordinates == "curvature":
+            ivx, rows = self._curved()
+            t = s_norm * self.state_scale + self.state_center  # the model's coordinates, physical units
+            vx = t[..., ivx]
+            above = (vx > self.floor).astype(np.float64)
+            for r in rows:
+                J[..., r, r] = self.state_scale[r] * np.maximum(vx, self.floor)
+                J[..., r, ivx] = t[..., r] * above * self.state_scale[ivx]
+        return J
 
     @property
     def m(self) -> int:
@@ -45,10 +111,13 @@ class Normalisation:
         return len(self.control_names)
 
     def normalise_state(self, s: np.ndarray) -> np.ndarray:
+        if self.coordinates != "velocities":
+            s = self.to_coordinates(s)
         return (np.asarray(s) - self.state_center) / self.state_scale
 
     def denormalise_state(self, s: np.ndarray) -> np.ndarray:
-        return np.asarray(s) * self.state_scale + self.state_center
+        out = np.asarray(s) * self.state_scale + self.state_center
+        return out if self.coordinates == "velocities" else self.from_coordinates(out)
 
     def normalise_control(self, u: np.ndarray) -> np.ndarray:
         return (np.asarray(u) - self.control_center) / self.control_scale
@@ -57,19 +126,23 @@ class Normalisation:
         return np.asarray(u) * self.control_scale + self.control_center
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "format_version": FORMAT_VERSION,
             "state": {name: {"center": float(c), "scale": float(s)} for name, c, s in zip(self.state_names, self.state_center, self.state_scale)},
             "control": {
                 name: {"center": float(c), "scale": float(s)} for name, c, s in zip(self.control_names, self.control_center, self.control_scale)
             },
         }
+        if self.coordinates != "velocities":  # a file without the key is in velocities (every file before curvature)
+            out["coordinates"] = {"kind": self.coordinates, "floor_m_s": float(self.floor)}
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> Normalisation:
         if d.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"normalisation format_version {d.get('format_version')!r}, expected {FORMAT_VERSION}")
         st, ct = d["state"], d["control"]
+        coords = d.get("coordinates", {"kind": "velocities", "floor_m_s": 1.0})
         scales = [v["scale"] for v in st.values()] + [v["scale"] for v in ct.values()]
         if not all(np.isfinite(s) and s > 0 for s in scales):
             raise ValueError("normalisation scales must be finite and positive")
@@ -80,6 +153,8 @@ class Normalisation:
             state_scale=np.array([v["scale"] for v in st.values()], dtype=np.float64),
             control_center=np.array([v["center"] for v in ct.values()], dtype=np.float64),
             control_scale=np.array([v["scale"] for v in ct.values()], dtype=np.float64),
+            coordinates=coords["kind"],
+            floor=float(coords["floor_m_s"]),
         )
 
     def save(self, path: str | Path) -> None:
@@ -134,3 +209,25 @@ def _centre_and_scale(values: np.ndarray, bound: float, zero: list[bool]) -> tup
     centre = np.where(zero_col, 0.0, (vmax + vmin) / 2)
     scale = np.where(zero_col, np.maximum(np.abs(vmin), np.abs(vmax)) / bound, (vmax - vmin) / (2 * bound))
     return centre, np.maximum(scale, 1e-9)
+
+
+def in_curvature(norm: Normalisation, speed: float, vx_weight: float = 1.0, floor: float = 1.0) -> Normalisation:
+    """The normalisation of a model in curvature coordinates, from the episodes' `norm` (in velocities): beta and
+    kappa normalised as the lateral velocity and yaw rate they make at `speed` [m/s] (center and scale of vy,
+    yaw_rate divided by it), so that in the loss a kappa error weighs as the yaw-rate error it makes there; vx's
+    scale divided by `vx_weight` (its errors weigh vx_weight^2 as much: the lateral channels, normalised finer, would
+    otherwise take the loss from it; docs/2026-12-24-curvature.md)."""
+    if not norm.affine:
+        raise ValueError(f"in_curvature takes a normalisation in velocities, got {norm.coordinates!r}")
+    if not (speed > 0 and vx_weight > 0):
+        raise ValueError(f"curvature coordinates need a positive speed and vx weight, got {speed!r}, {vx_weight!r}")
+    names = list(norm.state_names)
+    if "vx" not in names:
+        raise ValueError(f"curvature coordinates need the state vx, not in {names}")
+    center, scale = norm.state_center.copy(), norm.state_scale.copy()
+    for ch in CURVED:
+        if ch in names:
+            center[names.index(ch)] /= speed
+            scale[names.index(ch)] /= speed
+    scale[names.index("vx")] /= vx_weight
+    return dataclasses.replace(norm, state_center=center, state_scale=scale, coordinates="curvature", floor=float(floor))

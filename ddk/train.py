@@ -34,7 +34,7 @@ from ddk.errors import ConfigError
 from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
-from ddk.normalise import Normalisation
+from ddk.normalise import Normalisation, in_curvature
 from ddk.pose_readout import POSE_RULE, Rule, fit_velocity_scale, fit_weights, read_pose, switches
 from ddk.windows import Batch, WindowSampler
 
@@ -316,6 +316,10 @@ def _train(
             "(or set train.pose_scale: false)"
         )
     model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
+    if model_cfg.coordinates == "curvature":  # the model's own normalisation (ddk.normalise.in_curvature), saved with it
+        if state_start is not None:
+            raise ValueError("a state block start (the bicycle's linearisation) is in velocities; model.coordinates curvature takes none")
+        normalisation = in_curvature(normalisation, model_cfg.coordinate_speed, model_cfg.coordinate_vx_weight)
     # A model that predicts in the current state's vehicle frame (canonical_frame) is trained in it.
     offsets = FrameOffsets(dx=0.0, dy=0.0, dpsi_deg=0.0) if model_cfg.canonical_frame else cfg.offsets
     if model_cfg.canonical_frame and not cfg.vehicle_frame:

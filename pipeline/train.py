@@ -71,6 +71,8 @@ def physics_start(
         return None, rule | {"used": False, "why": "enough training data"}, None
     if variant_config(model_cfg, variant).state_dynamics != "coupled" or not VARIANTS[variant].concat_state:
         return None, rule | {"used": False, "why": f"{variant} has no coupled state block"}, None
+    if variant_config(model_cfg, variant).coordinates != "velocities":
+        return None, rule | {"used": False, "why": "the bicycle's linearisation is in velocities, the model in curvature coordinates"}, None
     if physics is None:
         return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}, None
     from ddk.baselines.physics import load

@@ -74,6 +74,8 @@ def fixed_qp(tracker: DdkTracker, model: KoopmanPredictor) -> dict[str, np.ndarr
     if not isinstance(backend, _Daqp):
         raise ValueError("the exported QP is solved by DAQP: build the tracker with mpc.solver daqp")
     pb, qp, norm = tracker.solver.problem, tracker.solver.qp, tracker.norm
+    if not norm.affine:
+        raise ValueError(f"DDK-MPC in {norm.coordinates} coordinates: the C step normalises by center and scale alone, not that map")
     lo, hi = backend._bounds(qp.l0, qp.u0)
     out: dict[str, np.ndarray] = {
         "K": np.array(pb.K),

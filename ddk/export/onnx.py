@@ -147,6 +147,8 @@ def export_onnx(model: KoopmanPredictor, out: Path, dt: float = DT) -> Path:
     """Write the model's one-step map (module docstring) to `out` as ONNX (opset 18); returns `out`."""
     import onnx
 
+    if not model.normalisation.affine:
+        raise ValueError(f"a model in {model.normalisation.coordinates} coordinates: the graph carries center and scale alone, not that map")
     step = OneStep(model, dt).double().eval()
     cfg = model.config
     B = 2

@@ -191,6 +191,10 @@ class ModelSummary:
     train_windows: int | None = None
     physics_start: Mapping[str, Any] | None = None
     input_lag_s: tuple[float, ...] = ()  # a Koopman model's actuator lag per control (model.input_lag_s); () none
+    # a Koopman model's coordinates (model.coordinates; None: velocities, every file before them) and, in curvature,
+    # the speed its slip and curvature are weighted at (model.coordinate_speed)
+    coordinates: str | None = None
+    coordinate_speed: float | None = None
 
 
 def _count(v: Any) -> int:
@@ -244,6 +248,8 @@ def model_summary(directory: str | Path) -> ModelSummary:
         train_windows=tr.train_windows,
         physics_start=tr.physics_start,
         input_lag_s=tuple(float(t) for t in (cfg.model or {}).get("input_lag_s") or ()),
+        coordinates=(cfg.model or {}).get("coordinates"),
+        coordinate_speed=(cfg.model or {}).get("coordinate_speed"),
     )
 
 

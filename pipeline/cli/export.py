@@ -30,6 +30,12 @@ def _koopman(model: Path, command: str, carries_lag: bool = False) -> KoopmanPre
             model,
             f"{command}: the model's inputs are lagged commands (model.input_lag_s {list(loaded.config.input_lag_s)}), which the ONNX graph and the FMU carry and the C DDK-MPC does not yet",
         )
+    if not loaded.normalisation.affine:  # the exports apply center and scale alone
+        raise ModelFileError(
+            model,
+            f"{command}: the model is in {loaded.normalisation.coordinates} coordinates (model.coordinates), whose map from the states "
+            "the exports do not carry yet; train it with model.coordinates: velocities to export it",
+        )
     return loaded
 
 

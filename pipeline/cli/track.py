@@ -31,6 +31,7 @@ def track(
 
     Example: ddk track --plant identified --physics models/physics --profile car.yaml --episodes data/episodes --model models/ddk --out results/track
     """
+    from ddk.model import KoopmanPredictor
     from ddk.predictor import LatentLinearModel, subsystem_of
     from pipeline.config import build_section
     from pipeline.errors import ConfigError
@@ -77,6 +78,8 @@ def track(
             raise ModelFileError(model, f"track.output: paper needs the state inside the latent; {loaded.kind!r} has none")
         net = loaded
     refs, norm = load_test_references(episodes, cfg)
+    # a model in curvature coordinates (model.coordinates) carries its own normalisation: DDK-MPC plans in it
+    model_norm = net.normalisation if isinstance(net, KoopmanPredictor) and not net.normalisation.affine else None
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     training = load_training_segments(episodes)  # the read-out's data, and the envelope the references are placed in
     segments = training if needs_readout else None
@@ -88,7 +91,8 @@ def track(
             refs,
             cfg,
             model=net,
-            normalisation=norm,
+            normalisation=model_norm or norm,
+            ltv_normalisation=norm if model_norm is not None else None,
             readout_data=segments,
             car=car,
             envelope=training_box(training, norm.control_names[1]) if training else None,

@@ -106,6 +106,11 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
         if any(t > 0 for t in i.input_lag_s):
             lags = ", ".join(f"{t * 1e3:.0f} ms" for t in i.input_lag_s)
             notes.append(f"inputs: the commands through the actuators' first-order lags ({lags}; model.input_lag_s)")
+        if i.coordinates == "curvature":
+            at = f", weighted as the v_y and yaw rate they make at {fmt(i.coordinate_speed)} m/s" if i.coordinate_speed else ""
+            notes.append(
+                f"lateral states in curvature coordinates (β = v_y / max(v_x, 1 m/s), κ = yaw rate / max(v_x, 1 m/s){at}; model.coordinates)"
+            )
         if i.train_minutes is not None:
             ps = i.physics_start or {}
             start = "; state block started at the fitted bicycle's linearisation" if ps.get("used") else ""

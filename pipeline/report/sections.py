@@ -362,9 +362,17 @@ def noise_floor_section(tracking: Tracking) -> str:
     return text + markdown_table(["reference", *TRACK_HEADERS], rows)
 
 
-def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = ()) -> str:
+def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = (), coordinates: str | None = None) -> str:
     """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export); for a model trained
-    on the actuators' lag (`input_lag_s`) ONNX and the FMU, which carry the lag's state."""
+    on the actuators' lag (`input_lag_s`) ONNX and the FMU, which carry the lag's state; for one in curvature
+    coordinates (`coordinates`) none, which the report says instead of the table."""
+    if coordinates not in (None, "velocities"):
+        return (
+            "## Use the model elsewhere\n\n"
+            f"This run's DDK is in {coordinates} coordinates (model.coordinates): the exports (ONNX, FMU, the C DDK-MPC) apply "
+            "the normalisation's centre and scale alone, not the division by the speed, and `ddk export` refuses the model; "
+            "one trained with `model.coordinates: velocities` exports.\n"
+        )
     lagged = any(t > 0 for t in input_lag_s)
     rows = [
         ["ONNX one-step map", f"`ddk export onnx --model {model_dir} --out ddk.onnx`", "onnxruntime, any ONNX runtime; SI in and out"],

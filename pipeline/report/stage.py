@@ -276,7 +276,8 @@ def run_report(
             md.append("![Error at each prediction step from step 0, all models](plots/step_error.png)\n")
         md.append(step_section(ev))
         if "ddk" in summary.models:  # the trained DDK of this run can leave Python (ddk export)
-            md.append(exports_section(input_lag_s=infos["ddk"].input_lag_s if "ddk" in infos else ()))
+            ddk_info = infos.get("ddk")
+            md.append(exports_section(input_lag_s=ddk_info.input_lag_s if ddk_info else (), coordinates=ddk_info.coordinates if ddk_info else None))
         windows_png = [p for p in pngs if p.name.startswith("window")]
         others = [p for p in pngs if p.name not in ("rmse_vs_horizon.png", STEP_PLOT, "eigenvalues.png") and p not in windows_png]
         if windows_png or others:

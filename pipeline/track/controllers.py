@@ -145,6 +145,9 @@ class Setup:
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None  # (states, controls) segments for C_ls
     # the training segments LTV-MPC's pose scale is fitted on where DDK's model has one (`ltv_pose_scale`)
     train_segments: list[tuple[np.ndarray, np.ndarray]] | None = None
+    # LTV-MPC's units, where they are not `normalisation`: the episodes' (in velocities) beside a DDK model in
+    # curvature coordinates, whose own normalisation DDK-MPC then plans in (model.coordinates); None: `normalisation`
+    ltv_normalisation: Normalisation | None = None
     _readouts: dict = field(default_factory=dict, compare=False)
     _input_gains: dict = field(default_factory=dict, compare=False)
 
@@ -289,10 +292,11 @@ def ddk_tracker(setup: Setup, horizon: int, output: str | None = None, pose: str
 
 
 def ltv_controller(setup: Setup, horizon: int, reference: Reference) -> Built:
-    if setup.normalisation is None:
+    norm = setup.ltv_normalisation or setup.normalisation
+    if norm is None:
         raise ConfigError("track: controller 'ltv' needs the normalisation (it shares DDK-MPC's units and weights)")
     lo, hi = setup.u_phys
-    mpc = LtvMpc(setup.car.bicycle, setup.normalisation, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi, pose_scale=setup.ltv_pose_scale)
+    mpc = LtvMpc(setup.car.bicycle, norm, setup.mpc(horizon), dt=DT, u_phys_min=lo, u_phys_max=hi, pose_scale=setup.ltv_pose_scale)
 
     def ctl(s: np.ndarray, ref: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
         out, plan = mpc.step(s, ref, u)

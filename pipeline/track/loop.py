@@ -127,6 +127,7 @@ def run_track(
     readout_data: list[tuple[np.ndarray, np.ndarray]] | None = None,
     envelope: Box | None = None,
     train_segments: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    ltv_normalisation: Normalisation | None = None,
 ) -> tuple[dict, dict]:
     """Every controller x horizon x reference. Returns (metrics, traces): metrics as metrics.json holds them
     (`pipeline.artifacts.tracking.Tracking`: runs keyed [controller][Np|Nc][reference], Table IX, read-out fits),
@@ -142,8 +143,9 @@ def run_track(
     envelope: the training data's envelope (pipeline.track.envelope.training_box): each reference is placed in it.
     train_segments: the training (states, controls) segments LTV-MPC's pose scale is fitted on where DDK's model has
     one (`Setup.ltv_pose_scale`); metrics.json then lists both under `pose_scale`.
+    normalisation: DDK-MPC's units (the model's own); ltv_normalisation: LTV-MPC's where they differ (`Setup`).
     """
-    setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data, train_segments)
+    setup = Setup(cfg, car or suv_car(cfg.dt_sim), normalisation, model, readout_data, train_segments, ltv_normalisation)
     metrics: dict = {}
     traces: dict = {}
     runs: list[tuple[str, Callable]] = []

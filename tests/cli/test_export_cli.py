@@ -38,6 +38,29 @@ def test_a_model_with_an_actuator_lag_exports_to_onnx_and_fmu_and_the_c_mpc_refu
     assert {i.name: i.shape[1] for i in sess.get_inputs()}["latent"] == 8 + 2  # K and the lag's state per control
 
 
+def test_a_model_in_curvature_coordinates_is_refused_by_every_export_in_one_line(tmp_path: Path) -> None:
+    """The exports apply center and scale alone; a model whose normalisation divides by the speed first
+    (model.coordinates curvature) would export wrong numbers: one line naming the folder, nothing written."""
+    import torch
+
+    from ddk.model import KoopmanNet, ModelConfig, save
+    from ddk.normalise import Normalisation, in_curvature
+    from pipeline.artifacts.models import writer
+    from pipeline.channels import STATE
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), input_lag_s=(), coordinates="curvature")
+    norm = in_curvature(Normalisation(tuple(STATE), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2)), 25.0, 3.0)
+    folder = tmp_path / "curved"
+    with writer(folder, "train") as w:
+        save(KoopmanNet(cfg), norm, w.path)
+    for fmt, out in (("onnx", "ddk.onnx"), ("fmu", "ddk.fmu"), ("mpc", "ddk_mpc.bin")):
+        extra: list[str | Path] = ["--episodes", tmp_path / "no_episodes"] if fmt == "mpc" else []
+        res = ddk("export", fmt, "--model", folder, *extra, "--out", tmp_path / out)
+        clean_error(res, folder, f"export {fmt}", "curvature coordinates (model.coordinates)")
+        assert not (tmp_path / out).exists()
+
+
 def test_export_onnx_writes_a_graph_onnxruntime_runs(model: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddk.onnx"
     res = ddk("export", "onnx", "--model", model, "--out", out)

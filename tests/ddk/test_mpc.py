@@ -554,13 +554,20 @@ def _kin_tracker(n_p: int = 12, **kw) -> tuple[KinematicTracker, LatentModel, No
     return KinematicTracker(model, norm, MpcConfig(n_p=n_p, n_c=n_p), **kw), model, norm
 
 
-def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_order_near_it() -> None:
+@pytest.mark.parametrize("coordinates", ["velocities", "curvature"])
+def test_kinematic_outputs_are_the_integrated_pose_at_the_nominal_and_second_order_near_it(coordinates: str) -> None:
     """DDK-MPC with pose kinematic: at the controls it linearised along, the condensed prediction's
     velocities are the read-out's and its pose is integrate_pose of them from pose 0 (exact); for
-    controls off the nominal the pose error is second order (half the offset, a quarter the error)."""
+    controls off the nominal the pose error is second order (half the offset, a quarter the error).
+    In curvature coordinates the same, the physical velocities a product of the model's (vy = beta vx):
+    the oracle maps them back with the normalisation, the tracker linearises that map too."""
     from ddk.kinematics import integrate_pose
+    from ddk.normalise import in_curvature
 
-    tr, model, norm = _kin_tracker()
+    model, norm = kinematic_model()
+    if coordinates == "curvature":
+        norm = in_curvature(norm, 25.0, 3.0)
+    tr = KinematicTracker(model, norm, MpcConfig(n_p=12, n_c=12))
     rng = np.random.default_rng(31)
     s0 = np.array([0.0, 0.0, 0.0, 11.0, 0.3, 0.15])
     z0, u_prev = norm.normalise_state(s0), rng.normal(0, 0.3, 2)
@@ -667,12 +674,19 @@ def _kinematic_plant(model: LatentModel, norm: Normalisation, extra_accel: float
     return step
 
 
+@pytest.mark.parametrize("coordinates", ["velocities", "curvature"])
 @pytest.mark.parametrize("extra_accel", [0.0, -1.5])
-def test_the_velocity_observer_learns_an_unmodelled_acceleration_and_nothing_else(extra_accel: float) -> None:
+def test_the_velocity_observer_learns_an_unmodelled_acceleration_and_nothing_else(extra_accel: float, coordinates: str) -> None:
     """With the plant equal to the model the observer's estimate stays 0 and the controls are those
-    without it; with a constant unmodelled braking it converges to that acceleration per step."""
-    obs, model, norm = _kin_tracker(15, observer=0.05)
-    plain, _, _ = _kin_tracker(15)
+    without it; with a constant unmodelled braking it converges to that acceleration per step. In curvature
+    coordinates the same (the plant linear in them; driving straight, the braking moves vx alone)."""
+    from ddk.normalise import in_curvature
+
+    model, norm = kinematic_model()
+    if coordinates == "curvature":
+        norm = in_curvature(norm, 25.0, 3.0)
+    cfg = MpcConfig(n_p=15, n_c=15)
+    obs, plain = KinematicTracker(model, norm, cfg, observer=0.05), KinematicTracker(model, norm, cfg)
     plant = _kinematic_plant(model, norm, extra_accel)
     state, u_prev = np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]), np.array([0.0, 0.1])
     ref = np.zeros((400, 6))

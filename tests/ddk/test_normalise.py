@@ -61,3 +61,61 @@ def test_zero_centred_channels_keep_straight_driving_at_the_origin_and_the_other
     assert odd.control_center[1] == paper.control_center[1] and odd.control_scale[1] == paper.control_scale[1]
     with pytest.raises(ValueError, match=r"zero_centred names \['x'\]"):
         fit_normalisation(STATE, ("steer", "pedal"), vel, poses, ctl, zero_centred=("x",))
+
+
+def test_curvature_coordinates_are_slip_and_curvature_over_the_floored_speed_and_invert_exactly():
+    """Oracle: beta = vy / max(vx, 1), kappa = yaw_rate / max(vx, 1) by hand, normalised as the vy and yaw rate they
+    make at the weighting speed (25 m/s), vx's scale a third; the pose channels untouched."""
+    from ddk.normalise import in_curvature
+
+    norm, vel, poses, _ = _fit(np.random.default_rng(4))
+    curv = in_curvature(norm, 25.0, 3.0)
+    s = np.column_stack([poses, vel])
+    s[:5, 3] = [0.0, 0.5, 1.0, -0.3, 2.0]  # standstill, creeping and reversing: the floor holds the division
+    speed = np.maximum(s[:, 3], 1.0)
+    beta, kappa = s[:, 4] / speed, s[:, 5] / speed
+    n = curv.normalise_state(s)
+    np.testing.assert_allclose(n[:, 4], (25 * beta - norm.state_center[4]) / norm.state_scale[4], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(n[:, 5], (25 * kappa - norm.state_center[5]) / norm.state_scale[5], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(n[:, 3], 3 * (s[:, 3] - norm.state_center[3]) / norm.state_scale[3], rtol=1e-12)
+    np.testing.assert_array_equal(n[:, :3], norm.normalise_state(s)[:, :3])
+    np.testing.assert_allclose(curv.denormalise_state(n), s, atol=1e-12)
+    # the file: the coordinates kept; a file without them (every one before) reads as velocities
+    back = Normalisation.from_dict(curv.to_dict())
+    assert (back.coordinates, back.floor) == ("curvature", 1.0) and back.to_dict() == curv.to_dict()
+    assert "coordinates" not in norm.to_dict() and Normalisation.from_dict(norm.to_dict()).affine
+
+
+def test_the_state_jacobian_is_the_derivative_of_denormalising():
+    """Central differences of denormalise_state (the oracle) against state_jacobian, above and below the floor."""
+    from ddk.normalise import in_curvature
+
+    norm, vel, poses, _ = _fit(np.random.default_rng(5))
+    curv = in_curvature(norm, 13.6, 2.0)
+    s = np.column_stack([poses, vel])[:20]
+    s[:3, 3] = [0.2, 0.6, 4.0]
+    for nz in (norm, curv):
+        x = nz.normalise_state(s)
+        h = 1e-6
+        fd = np.stack([(nz.denormalise_state(x + h * e) - nz.denormalise_state(x - h * e)) / (2 * h) for e in np.eye(6)], axis=-1)
+        np.testing.assert_allclose(nz.state_jacobian(x), fd, rtol=1e-6, atol=1e-7)
+    assert np.abs(curv.state_jacobian(curv.normalise_state(s))[5:, 4, 3]).max() > 0  # the product's cross term is there
+
+
+def test_curvature_coordinates_refuse_what_they_cannot_map():
+    from ddk.normalise import in_curvature
+
+    norm, *_ = _fit(np.random.default_rng(6))
+    with pytest.raises(ValueError, match="positive speed"):
+        in_curvature(norm, 0.0)
+    with pytest.raises(ValueError, match="in velocities"):
+        in_curvature(in_curvature(norm, 25.0), 25.0)
+    d = in_curvature(norm, 25.0).to_dict()
+    d["coordinates"]["kind"] = "polar"
+    with pytest.raises(ValueError, match="coordinates must be one of"):
+        Normalisation.from_dict(d)
+    d["coordinates"] = {"kind": "curvature", "floor_m_s": 0.0}
+    with pytest.raises(ValueError, match="floor must be a positive speed"):
+        Normalisation.from_dict(d)
+    with pytest.raises(ValueError, match=r"\['yaw_rate'\] missing"):
+        Normalisation(("x", "vx", "vy"), ("steer",), np.zeros(3), np.ones(3), np.zeros(1), np.ones(1), coordinates="curvature")

@@ -129,6 +129,22 @@ def test_the_rule_starts_from_the_bicycle_only_on_little_data(tmp_path: Path, mi
         assert start is None
 
 
+def test_a_model_in_curvature_coordinates_takes_no_bicycle_start_and_says_why(tmp_path: Path) -> None:
+    """The bicycle's linearisation is a block in velocities; a DDK in curvature coordinates would start from the
+    wrong map: not used, on the little data where a DDK in velocities starts from it (the test above); the
+    comparison variants stay in velocities whatever model.coordinates says."""
+    from ddk.model_config import variant_config
+    from ddk.train import TrainConfig
+    from pipeline.train import physics_start
+
+    _bicycle().save(tmp_path)
+    curv = ModelConfig(m=6, n=2, coordinates="curvature")
+    start, record, bicycle = physics_start(_episodes(2.0), curv, TrainConfig(physics_start_minutes=10.0), "ddk", tmp_path, _norm())
+    assert start is None and bicycle is None and record["used"] is False and "curvature coordinates" in record["why"]
+    assert variant_config(curv, "ddk").coordinates == "curvature"
+    assert {variant_config(curv, k).coordinates for k in ("ddk_paper", "wddk", "deepedmd", "lran")} == {"velocities"}
+
+
 def test_the_rule_off_says_off(tmp_path: Path) -> None:
     """physics_start_minutes 0 is the default "never": the record says so, not "enough training data"."""
     from ddk.train import TrainConfig

@@ -118,6 +118,37 @@ def test_oracle_linear_system_is_recovered() -> None:
     assert res.summary["stopped_by"] == "epochs" and len(res.history) == 100
 
 
+def test_a_system_linear_in_slip_and_curvature_is_recovered_in_curvature_coordinates_and_not_in_velocities(tmp_path: Path) -> None:
+    """The oracle system evolves linearly in (vx, beta, kappa) normalised as in_curvature makes them (the pose channels
+    linear states too); the data are its physical image, vy = beta vx and yaw_rate = kappa vx (vx 6.7-13.3 m/s, above
+    the floor). DDK with model.coordinates curvature recovers its eigenvalues and 10 s predictions as the plain oracle
+    test does; the same DDK in velocities, where the data are not linear, misses them by far; the saved model keeps its
+    coordinates and predicts the same after load."""
+    from ddk.normalise import in_curvature
+
+    base = Normalisation(STATE, ("steer", "pedal"), np.array([0, 0, 0, 10.0, 0, 0]), np.array([1, 1, 1, 5.0, 1, 1]), np.zeros(2), np.ones(2))
+    truth_norm = in_curvature(base, 25.0, 3.0)
+    A, B, mu = linear_system([0.995, 0.98, 0.96], [0.03, 0.08, 0.15])
+    eps = [(truth_norm.denormalise_state(s), u) for s, u in simulate(A, B, 12, 600, seed=1)]
+    assert min(s[:, 3].min() for s, _ in eps) > 1.0  # every sample above the floor: the map is the plain product
+    errors = {}
+    for coords in ("curvature", "velocities"):
+        cfg = dataclasses.replace(ORACLE_MODEL, coordinates=coords, coordinate_speed=25.0, coordinate_vx_weight=3.0)
+        pr = train(cfg, ORACLE_TRAIN, eps[:10], eps[10:], base, "ddk").predictor
+        s, u = eps[11]
+        pred = pr.predict(s[None, :1], u[None, :500])[0]
+        errors[coords] = np.abs(pred - s[:501]).max(axis=0) / np.abs(s[:501]).max(axis=0)
+        if coords == "curvature":
+            assert pr.normalisation.to_dict() == truth_norm.to_dict()
+            np.testing.assert_allclose(np.sort_complex(pr.eigenvalues), np.sort_complex(mu), atol=3e-3)
+            pr.save(tmp_path / "m")
+            np.testing.assert_array_equal(load(tmp_path / "m").predict(s[None, :1], u[None, :500])[0], pred)
+        else:
+            assert pr.normalisation.affine
+    assert errors["curvature"].max() < 0.08
+    assert errors["velocities"][4:].max() > 3 * errors["curvature"][4:].max()
+
+
 def test_stable_parameterisation_stays_inside_unit_circle() -> None:
     """Data with modes on the unit circle (undamped rotations): the stable model stays |mu| < 1, the free one may not."""
     A, B, _ = linear_system([1.0, 1.0, 0.999], [0.02, 0.05, 0.1])

@@ -783,6 +783,34 @@ def test_the_models_table_says_how_much_data_ddk_saw_and_where_it_started() -> N
     assert "trained on 62.0 min of data, 180,000 windows" in rows["other"] and "fitted bicycle" not in rows["other"]
 
 
+def test_a_ddk_in_curvature_coordinates_is_named_so_and_its_exports_are_said_to_be_refused(tmp_path: Path) -> None:
+    """What the model file records (its model section) is what the summary carries; the Models table names the
+    coordinates and the speed they are weighted at, and the exports section says the exports refuse it."""
+    import torch
+
+    from ddk.model import KoopmanNet, ModelConfig, save
+    from ddk.normalise import Normalisation, in_curvature
+    from pipeline.artifacts.models import ModelSummary, model_summary, writer
+    from pipeline.report.models import models_table
+    from pipeline.report.sections import exports_section
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(K=8, encoder_hidden=(8,), decoder_hidden=(8,), coordinates="curvature", coordinate_speed=13.6)
+    norm = Normalisation(("x", "y", "yaw", "vx", "vy", "yaw_rate"), ("steer", "pedal"), np.zeros(6), np.ones(6), np.zeros(2), np.ones(2))
+    with writer(tmp_path / "ddk", "train") as w:
+        save(KoopmanNet(cfg), in_curvature(norm, 13.6, 3.0), w.path)
+    info = model_summary(tmp_path / "ddk")
+    assert (info.coordinates, info.coordinate_speed) == ("curvature", 13.6)
+    base = ModelSummary("ddk", "ddk", 16, 10, 1.0, 150, 7500, None, "epochs", 150, 0.1, None)
+    md = models_table({"ddk": dataclasses.replace(base, coordinates="curvature", coordinate_speed=13.6), "other": base}, {}, ["ddk", "other"])
+    rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
+    assert "lateral states in curvature coordinates (β = v_y / max(v_x, 1 m/s), κ = yaw rate / max(v_x, 1 m/s), weighted as" in rows["ddk"]
+    assert "at 13.6 m/s; model.coordinates)" in rows["ddk"] and "curvature" not in rows["other"]
+    curved = exports_section(coordinates="curvature")
+    assert "`ddk export` refuses the model" in curved and "ddk export onnx --model" not in curved
+    assert "ddk export onnx --model" in exports_section(coordinates="velocities")
+
+
 def test_a_lagged_ddk_is_named_so_and_its_exports_are_said_to_be_refused(tmp_path: Path) -> None:
     from pipeline.artifacts.models import ModelSummary, model_summary
     from pipeline.report.models import models_table

@@ -11,6 +11,7 @@ import pytest
 
 from ddk.config import build
 from ddk.ltv_mpc import affine_latent_model, linearise
+from ddk.mpc import MpcConfigError
 from ddk.normalise import Normalisation
 from ddk.readout import fit_latent_readout
 from pipeline.artifacts.models import save_model
@@ -136,6 +137,24 @@ def test_ltv_mpc_gets_a_pose_scale_where_ddks_model_has_one() -> None:
     assert "pose_scale" not in plain
     alone, _ = run_track([ref], dataclasses.replace(cfg, controllers=("pure_pursuit",)), model=scaled, normalisation=NORM, train_segments=segments)
     assert alone["pose_scale"] == {"ddk": [0.99, 1.05]}
+
+
+def test_beside_a_ddk_in_curvature_coordinates_ltv_mpc_plans_in_the_episodes_units() -> None:
+    """DDK-MPC plans in its model's normalisation (curvature coordinates: a map LTV-MPC's affine model cannot take);
+    LTV-MPC in the episodes' (`ltv_normalisation`): its closed loop is, to the bit, the one it drives with those
+    units alone."""
+    from ddk.normalise import in_curvature
+
+    ref = hand_made_course()
+    cfg = TrackConfig(horizons=(20,), references=0, output="paper", compare_outputs=False, controllers=("ltv",))
+    alone, alone_traces = run_track([ref], cfg, model=linear_surrogate(), normalisation=NORM)
+    curved = in_curvature(NORM, 25.0, 3.0)
+    beside, beside_traces = run_track([ref], cfg, model=linear_surrogate(), normalisation=curved, ltv_normalisation=NORM)
+    a, b = alone_traces["ltv"]["20|20"][ref.name][0], beside_traces["ltv"]["20|20"][ref.name][0]
+    np.testing.assert_array_equal(a.controls, b.controls)
+    assert beside["runs"]["ltv"]["20|20"][ref.name]["completed"]
+    with pytest.raises(MpcConfigError, match="needs a normalisation in velocities, got curvature"):
+        run_track([ref], cfg, model=linear_surrogate(), normalisation=curved)
 
 
 def test_all_controllers_complete_the_two_bend_course(tmp_path) -> None:
