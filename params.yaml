@@ -70,9 +70,10 @@ model:                      # m, n come from the data
   canonical_frame: false    # predict in the state's own frame
   pose: auto                # auto | kinematic | latent (paper)
   input_lag_s: [0.06, 0.1]  # [s] steer, pedal lag
-  coordinates: velocities   # | curvature (vy, r / vx)
+  coordinates: auto         # velocities | curvature | auto
+  curvature_below_minutes: 30.0  # auto: curvature below
   coordinate_speed: 25.0    # [m/s] curvature
-  coordinate_vx_weight: 3.0 # curvature
+  coordinate_vx_weight: 2.0 # curvature
 
 train:
   seeds: [0]                # first: models/<name>, rest seeds/<k>

@@ -34,7 +34,7 @@ StateDynamics = Literal["diagonal", "coupled"]
 STATE_DYNAMICS: tuple[str, ...] = get_args(StateDynamics)
 Pose = Literal["latent", "kinematic", "auto"]
 POSES: tuple[str, ...] = get_args(Pose)
-Coordinates = Literal["velocities", "curvature"]
+Coordinates = Literal["velocities", "curvature", "auto"]
 
 # The paper's comparison (Sec. IV): DDK and its weak version, and the dense-matrix methods; plus
 # DDK with the paper's pure decoder, scored beside DDK's read-out. Without the state in z there is
@@ -96,12 +96,16 @@ class ModelConfig:
     # "velocities": the states as the data hold them; "curvature": the model's lateral states are the slip beta =
     # vy / max(vx, 1 m/s) and the curvature kappa = yaw_rate / max(vx, 1 m/s) (ddk.normalise), in which the kinematic
     # car's steering gain is the same at every speed; the predictor maps to them and back, every consumer sees the
-    # states. `coordinate_speed` [m/s]: beta, kappa normalised as the vy, yaw_rate they make at that speed (their
-    # errors weigh in the loss as those), `coordinate_vx_weight`: vx's normalised scale divided by it (its errors
-    # weigh its square). docs/2026-12-24-curvature.md. Only `ddk` takes it; a model file without it is in velocities.
-    coordinates: Coordinates = "velocities"
+    # states. "auto": curvature where the training split holds less than `curvature_below_minutes` of data (there
+    # it predicts better; with an hour of the SUV DDK-MPC on it left the hand-made course's braked bend), velocities
+    # otherwise (`resolve_coordinates`; the model file's training.coordinates records the choice).
+    # `coordinate_speed` [m/s]: beta, kappa normalised as the vy, yaw_rate they make at that speed (their errors weigh
+    # in the loss as those), `coordinate_vx_weight`: vx's normalised scale divided by it (its errors weigh its
+    # square). docs/2026-12-24-curvature.md. Only `ddk` takes it; a model file without it is in velocities.
+    coordinates: Coordinates = "auto"
+    curvature_below_minutes: NonNegativeFloat = 30.0
     coordinate_speed: PositiveFloat = 25.0
-    coordinate_vx_weight: PositiveFloat = 3.0
+    coordinate_vx_weight: PositiveFloat = 2.0
 
     def __post_init__(self) -> None:
         if self.input_lag_s and len(self.input_lag_s) != self.n:
@@ -129,3 +133,14 @@ def variant_config(cfg: ModelConfig, kind: str) -> ModelConfig:
     if variant.paper_dynamics and (cfg.state_dynamics, cfg.canonical_frame, cfg.pose, cfg.input_lag_s, cfg.coordinates) != paper:
         cfg = dataclasses.replace(cfg, state_dynamics="diagonal", canonical_frame=False, pose="latent", input_lag_s=(), coordinates="velocities")
     return cfg
+
+
+def resolve_coordinates(cfg: ModelConfig, train_minutes: float) -> tuple[ModelConfig, dict[str, Any]]:
+    """model.coordinates "auto" made a choice for `train_minutes` of training data (curvature below
+    cfg.curvature_below_minutes), and the record of it (the model file's training.coordinates); another value as is."""
+    rec: dict[str, Any] = {"setting": cfg.coordinates, "train_minutes": round(float(train_minutes), 3)}
+    if cfg.coordinates != "auto":
+        return cfg, rec | {"chosen": cfg.coordinates}
+    chosen: Coordinates = "curvature" if train_minutes < cfg.curvature_below_minutes else "velocities"
+    why = f"{'less' if chosen == 'curvature' else 'not less'} than model.curvature_below_minutes {cfg.curvature_below_minutes:g} of training data"
+    return dataclasses.replace(cfg, coordinates=chosen), rec | {"chosen": chosen, "why": why}

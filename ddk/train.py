@@ -27,13 +27,14 @@ import numpy as np
 import torch
 from pydantic import Field, Strict
 
-from ddk.channels import STATE
+from ddk.channels import DT, STATE
 from ddk.config import Bool, FrameOffsets, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, config
 from ddk.distributed import World, leave, local_device, world_from_env, wrap
 from ddk.errors import ConfigError
 from ddk.kinematics import integrate_pose
 from ddk.losses import TERMS, LossWeights, koopman_loss
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig, variant_config
+from ddk.model_config import resolve_coordinates
 from ddk.normalise import Normalisation, in_curvature
 from ddk.pose_readout import POSE_RULE, Rule, fit_velocity_scale, fit_weights, read_pose, switches
 from ddk.windows import Batch, WindowSampler
@@ -316,6 +317,7 @@ def _train(
             "(or set train.pose_scale: false)"
         )
     model_cfg = variant_config(model_cfg, kind)  # e.g. ddk_paper keeps the paper's dynamics and frame
+    model_cfg, coordinates = resolve_coordinates(model_cfg, sum(len(s) for s, _ in train_episodes) * DT / 60)
     if model_cfg.coordinates == "curvature":  # the model's own normalisation (ddk.normalise.in_curvature), saved with it
         if state_start is not None:
             raise ValueError("a state block start (the bicycle's linearisation) is in velocities; model.coordinates curvature takes none")
@@ -436,6 +438,7 @@ def _train(
         "episodes_too_short": {k: s.episodes_short for k, s in samplers.items()},
         "sequences_per_second": round(steps * cfg.batch_size / max(time.monotonic() - t0, 1e-9), 1),
     }
+    summary["coordinates"] = coordinates  # model.coordinates and, for "auto", what it chose and why
     if pose_choice is not None:
         summary["pose"] = pose_choice
     return TrainResult(KoopmanPredictor(net.cpu(), normalisation, summary, pose_weights, pose_scale), history, summary)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ddk.channels import DT
 from ddk.model import VARIANTS, ModelConfig, variant_config
+from ddk.model_config import resolve_coordinates
 from ddk.normalise import Normalisation
 from ddk.train import TrainConfig, TrainResult, train
 from pipeline.artifacts import models
@@ -71,7 +72,7 @@ def physics_start(
         return None, rule | {"used": False, "why": "enough training data"}, None
     if variant_config(model_cfg, variant).state_dynamics != "coupled" or not VARIANTS[variant].concat_state:
         return None, rule | {"used": False, "why": f"{variant} has no coupled state block"}, None
-    if variant_config(model_cfg, variant).coordinates != "velocities":
+    if resolve_coordinates(variant_config(model_cfg, variant), minutes)[0].coordinates != "velocities":
         return None, rule | {"used": False, "why": "the bicycle's linearisation is in velocities, the model in curvature coordinates"}, None
     if physics is None:
         return None, rule | {"used": False, "why": "no physics model given (ddk train --physics)"}, None

@@ -163,6 +163,7 @@ class ModelFile(Record):
     training: Training = Training()
     pose_readout: PoseReadout | None = None
     pose_scale: list[float] | None = None  # physics `pose_scale: true`: (s_x, s_y) on the velocities in its pose
+    normalisation: dict[str, Any] | None = None  # a Koopman model's (ddk.normalise), its coordinates included
 
 
 @dataclass(frozen=True)
@@ -225,6 +226,8 @@ def model_summary(directory: str | Path) -> ModelSummary:
     if cfg.eigenvalues is not None and "real" in cfg.eigenvalues:
         mu = np.asarray(cfg.eigenvalues["real"], dtype=np.float64) + 1j * np.asarray(cfg.eigenvalues.get("imag", 0.0), dtype=np.float64)
     lifted = (cfg.model or {}).get("K") or cfg.dictionary_size
+    # what the model computes in is its normalisation's (a file without the key: velocities), not the setting alone
+    coordinates = ((cfg.normalisation or {}).get("coordinates") or {}).get("kind", "velocities") if cfg.normalisation else None
     return ModelSummary(
         name=Path(directory).name,
         kind=cfg.kind,
@@ -248,8 +251,8 @@ def model_summary(directory: str | Path) -> ModelSummary:
         train_windows=tr.train_windows,
         physics_start=tr.physics_start,
         input_lag_s=tuple(float(t) for t in (cfg.model or {}).get("input_lag_s") or ()),
-        coordinates=(cfg.model or {}).get("coordinates"),
-        coordinate_speed=(cfg.model or {}).get("coordinate_speed"),
+        coordinates=coordinates,
+        coordinate_speed=(cfg.model or {}).get("coordinate_speed") if coordinates == "curvature" else None,
     )
 
 

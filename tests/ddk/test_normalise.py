@@ -119,3 +119,14 @@ def test_curvature_coordinates_refuse_what_they_cannot_map():
         Normalisation.from_dict(d)
     with pytest.raises(ValueError, match=r"\['yaw_rate'\] missing"):
         Normalisation(("x", "vx", "vy"), ("steer",), np.zeros(3), np.ones(3), np.zeros(1), np.ones(1), coordinates="curvature")
+
+
+@pytest.mark.parametrize(("minutes", "chosen"), [(2.4, "curvature"), (29.9, "curvature"), (30.0, "velocities"), (60.0, "velocities")])
+def test_auto_coordinates_are_curvature_on_little_data_and_velocities_on_much(minutes: float, chosen: str):
+    """model.coordinates auto: curvature below model.curvature_below_minutes (30) of training data; a set value as it is."""
+    from ddk.model_config import ModelConfig, resolve_coordinates
+
+    cfg, rec = resolve_coordinates(ModelConfig(), minutes)
+    assert cfg.coordinates == chosen and rec["chosen"] == chosen and rec["setting"] == "auto" and rec["train_minutes"] == minutes
+    fixed, rec = resolve_coordinates(ModelConfig(coordinates="velocities"), 2.4)
+    assert fixed.coordinates == "velocities" and rec == {"setting": "velocities", "train_minutes": 2.4, "chosen": "velocities"}

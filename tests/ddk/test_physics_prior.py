@@ -115,7 +115,8 @@ def test_the_rule_starts_from_the_bicycle_only_on_little_data(tmp_path: Path, mi
 
     _bicycle().save(tmp_path)
     cfg = TrainConfig(physics_start_minutes=10.0)
-    start, record, bicycle = physics_start(_episodes(minutes), ModelConfig(m=6, n=2), cfg, variant, tmp_path, _norm())
+    velocities = ModelConfig(m=6, n=2, coordinates="velocities")  # the bicycle's block is in velocities (the test below)
+    start, record, bicycle = physics_start(_episodes(minutes), velocities, cfg, variant, tmp_path, _norm())
     assert record["used"] is used and why in record.get("why", "")
     assert (bicycle is not None) is used  # the model it read, handed on (not read again for the simulated episodes)
     assert record["train_minutes"] == pytest.approx(minutes, abs=1e-3)
@@ -141,6 +142,9 @@ def test_a_model_in_curvature_coordinates_takes_no_bicycle_start_and_says_why(tm
     curv = ModelConfig(m=6, n=2, coordinates="curvature")
     start, record, bicycle = physics_start(_episodes(2.0), curv, TrainConfig(physics_start_minutes=10.0), "ddk", tmp_path, _norm())
     assert start is None and bicycle is None and record["used"] is False and "curvature coordinates" in record["why"]
+    # model.coordinates auto (the default) is curvature on these 2 minutes: no start either
+    start, record, _ = physics_start(_episodes(2.0), ModelConfig(m=6, n=2), TrainConfig(physics_start_minutes=10.0), "ddk", tmp_path, _norm())
+    assert start is None and "curvature coordinates" in record["why"]
     assert variant_config(curv, "ddk").coordinates == "curvature"
     assert {variant_config(curv, k).coordinates for k in ("ddk_paper", "wddk", "deepedmd", "lran")} == {"velocities"}
 
@@ -160,7 +164,9 @@ def test_a_bad_physics_model_file_is_named(tmp_path: Path) -> None:
 
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(ModelFileError, match=str(tmp_path)):
-        physics_start(_episodes(2.0), ModelConfig(m=6, n=2), TrainConfig(physics_start_minutes=10.0), "ddk", tmp_path, _norm())
+        physics_start(
+            _episodes(2.0), ModelConfig(m=6, n=2, coordinates="velocities"), TrainConfig(physics_start_minutes=10.0), "ddk", tmp_path, _norm()
+        )
 
 
 def test_the_pull_is_the_squared_distance_of_the_state_block_from_its_start() -> None:

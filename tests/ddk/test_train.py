@@ -49,7 +49,10 @@ PAPER_LOOP = dict(
     horizon_gamma=0.0,
 )
 # the configuration these tests were written for: no actuator lag (their oracles are lag-free linear systems)
-SPREAD_INIT = dict(init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent", input_lag_s=())
+# and the states in velocities (their oracles are linear in them; the curvature oracle says its coordinates)
+SPREAD_INIT = dict(
+    init_radius=(0.9, 0.999), init_angle_max=0.2, readout="paper", state_dynamics="diagonal", pose="latent", input_lag_s=(), coordinates="velocities"
+)
 
 
 def train_config(**kw) -> TrainConfig:
