@@ -13,7 +13,7 @@ import torch
 from typer.testing import CliRunner
 
 from ddk.model import KoopmanPredictor
-from ddk.normalise import Normalisation
+from ddk.normalise import Normalisation, in_curvature
 from ddk.registry import load_model
 from pipeline.artifacts.episodes import EpisodesFolder
 from pipeline.channels import DT, STATE
@@ -102,8 +102,10 @@ def test_cli_trains_writes_model_and_curve(tmp_path: Path) -> None:
     pr = load_model(out)
     assert isinstance(pr, KoopmanPredictor)
     assert pr.kind == "ddk" and pr.config.K == 8 and pr.config.m == 6 and pr.config.n == 2
-    assert pr.normalisation.to_dict() == norm.to_dict()
     cfg = json.loads((out / "config.json").read_text())
+    # model.coordinates auto on these 9 s of training data: curvature, the episodes' normalisation made so (ddk.normalise)
+    assert cfg["training"]["coordinates"]["chosen"] == "curvature" and cfg["model"]["coordinates"] == "curvature"
+    assert pr.normalisation.to_dict() == in_curvature(norm, 25.0, 2.0).to_dict()
     assert cfg["training"]["episodes"] == {"train": 3, "val": 1} and cfg["training"]["epochs_run"] == 3
     assert cfg["training"]["train_windows"] == 3 * (150 - 21 + 1)
     rows = list(csv.DictReader(curve.open()))
