@@ -13,7 +13,7 @@ pipeline:
 synth:
   seed: 7
   episodes: 20
-  duration_s: 260           # per episode; ~60 km in all
+  duration_s: 260           # [s] per episode
   format: blf               # blf | asc | log | trc
   dt_sim: 0.002             # [s] RK4; splits 20 ms evenly
   workers: 2                # 1 = in-process
@@ -45,7 +45,7 @@ episodes:
   min_speed: 0.0            # [m/s] trim standstill (0 = off)
   standstill_s: 2.0
   min_length_s: 12.0        # shorter runs dropped (counted)
-  pose_horizon: 80          # x scale DDK was tuned with
+  pose_horizon: 80          # steps the pose scale spans
   pose_stride: null         # null = pose_horizon // 4
   window_steps: 500         # evaluation windows of 10 s
   window_stride: 250
@@ -61,8 +61,8 @@ model:                      # m, n come from the data
   decoder_hidden: [128, 64, 64]  # paper
   activation: elu
   stable: true              # false: the paper's free C, P, R
-  max_radius: 0.99999       # 0.99999^500 = 0.995
-  init_radius: [0.85, 0.9999]  # fast: tyres; slow: 10 s
+  max_radius: 0.99999       # bound on |mu|
+  init_radius: [0.85, 0.9999]  # initial |mu| range
   init_angle_max: 0.02      # [rad/step]
   init_b_std: 0.01
   readout: modes            # paper | residual | modes
@@ -71,18 +71,18 @@ model:                      # m, n come from the data
   pose: auto                # auto | kinematic | latent (paper)
   input_lag_s: [0.06, 0.1]  # [s] steer, pedal lag
   coordinates: auto         # velocities | curvature | auto
-  curvature_below_minutes: 30.0  # auto: curvature below
-  coordinate_speed: 25.0    # [m/s] curvature
-  coordinate_vx_weight: 2.0 # curvature
+  curvature_below_minutes: 30.0  # [min] auto
+  coordinate_speed: 25.0    # [m/s]
+  coordinate_vx_weight: 2.0
 
 train:
   seeds: [0]                # first: models/<name>, rest seeds/<k>
-  p: 500                    # the 10 s horizon (paper: 80)
-  loss_stride: 20           # paper: 1
+  p: 500                    # the 10 s horizon
+  loss_stride: 20           # score every 20th step
   loss_head: true           # and steps 1 .. stride-1
   pose_scale: true
-  batch_size: 128           # paper 256
-  lr: 3.0e-3                # paper 1e-4 constant
+  batch_size: 128
+  lr: 3.0e-3
   lr_schedule: cosine       # exponential | cosine
   lr_final: 0.01            # cosine: fraction of lr at the end
   lr_decay: 1.0             # exponential only
@@ -93,9 +93,9 @@ train:
   patience: 30              # epochs without improvement
   min_delta: 0.0            # relative gain resetting patience
   grad_clip: 1.0            # 0 = off
-  threads: 1                # make repro: 2 at once; 0 = torch
-  alpha_r: 50.0             # paper 1; weak at stride 20
-  alpha_l: 1.0              # paper
+  threads: 1                # 0 = torch's default
+  alpha_r: 50.0             # reconstruction weight
+  alpha_l: 1.0
   alpha_mr: 1.0
   alpha_l2: 1.0e-6
   horizon_gamma: 1.5        # L_mr step weight i^-gamma; 0 = paper
@@ -150,7 +150,7 @@ track:
     du_min: [-0.5, -0.5]
     du_max: [0.5, 0.5]
     eps_max: 100.0
-    eps_abs: 1.0e-5         # osqp; 1e-3 moves u_0
+    eps_abs: 1.0e-5         # osqp tolerance
     eps_rel: 1.0e-5
     max_iter: 4000
     polish: false
@@ -163,7 +163,7 @@ track:
   pure_pursuit:
     k_d: 0.2                # L_d = k_d vx (paper)
     l_min: 2.0
-    kp: 0.5                 # higher overshoots at stops
+    kp: 0.5                 # speed loop gain
     ki: 0.1
   seed: 0
   workers: 2                # 1 = in-process
