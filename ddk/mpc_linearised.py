@@ -290,8 +290,7 @@ class KinematicTracker(DdkTracker):
             plan = self.solver.solve(z0, u_prev_n, r_n)
             controls = _held(plan.u, self.horizon, plan.u[-1])
         if self.observer is not None:
-            y0 = plan.y[0, 3:] * S[3:] + self.norm.state_center[3:] if self.norm.affine else self.norm.denormalise_state(plan.y[0])[3:]
-            self.observer.predicted(y0)
+            self.observer.predicted(self.norm.denormalise_state(plan.y[0])[3:])
         self._plan_u = plan.u
         return plan
 

@@ -143,6 +143,8 @@ class Normalisation:
             raise ValueError(f"normalisation format_version {d.get('format_version')!r}, expected {FORMAT_VERSION}")
         st, ct = d["state"], d["control"]
         coords = d.get("coordinates", {"kind": "velocities", "floor_m_s": 1.0})
+        if not isinstance(coords, dict) or set(coords) != {"kind", "floor_m_s"}:
+            raise ValueError(f"normalisation coordinates must be {{kind, floor_m_s}}, got {coords!r}")
         scales = [v["scale"] for v in st.values()] + [v["scale"] for v in ct.values()]
         if not all(np.isfinite(s) and s > 0 for s in scales):
             raise ValueError("normalisation scales must be finite and positive")

@@ -114,6 +114,9 @@ def test_curvature_coordinates_refuse_what_they_cannot_map():
     d["coordinates"]["kind"] = "polar"
     with pytest.raises(ValueError, match="coordinates must be one of"):
         Normalisation.from_dict(d)
+    d["coordinates"] = {"kind": "curvature"}  # a hand-edited file without its floor: one line, not a KeyError
+    with pytest.raises(ValueError, match=r"must be \{kind, floor_m_s\}"):
+        Normalisation.from_dict(d)
     d["coordinates"] = {"kind": "curvature", "floor_m_s": 0.0}
     with pytest.raises(ValueError, match="floor must be a positive speed"):
         Normalisation.from_dict(d)
