@@ -105,6 +105,8 @@ train:
   physics_start_minutes: 0.0  # [min] less: bicycle start
   physics_weight: 0.0       # pull to it
   physics_steer_gain: 0.0   # + bicycle data, steer x
+  members: 4                # less data: ddk = mean of 4 trainings
+  members_below_minutes: 30.0  # [min]
   variants:                 # overrides per variant
     wddk: {epochs: 50}
     deepedmd: {epochs: 50}

@@ -39,7 +39,7 @@ def load_model(directory: str | Path) -> Predictor:
 def _import_builtin() -> None:
     """Built-in model kinds; each line names where a kind's loader lives."""
     for kind, loader in {
-        "ddk": "ddk.model:load",
+        "ddk": "ddk.seed_mean:load",  # one trained model, or the mean of train.members trainings
         "ddk_paper": "ddk.model:load",
         "wddk": "ddk.model:load",
         "deepedmd": "ddk.model:load",

@@ -81,6 +81,10 @@ class TrainConfig:
     physics_start_minutes: NonNegativeFloat = 0.0  # fewer training minutes: the state block starts at the fitted bicycle (0 = never)
     physics_steer_gain: NonNegativeFloat = 0.0  # with that start: also train on the bicycle driven with steer x this (0 = off)
     physics_weight: NonNegativeFloat = 0.0  # with that start: pull of the state block towards it (train.state_pull; 0 = a start only)
+    # with less than members_below_minutes of training data, `ddk` is the mean of `members` trainings (seeds
+    # seed + 1000 j; ddk.seed_mean): on little data a training's error is its seed's as much as the model's
+    members: PositiveInt = 4
+    members_below_minutes: NonNegativeFloat = 30.0
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):

@@ -20,6 +20,7 @@ from ddk.channels import DT
 from ddk.model import VARIANTS, ModelConfig, variant_config
 from ddk.model_config import resolve_coordinates
 from ddk.normalise import Normalisation
+from ddk.seed_mean import MEMBERS, member_seeds
 from ddk.train import TrainConfig, TrainResult, train
 from pipeline.artifacts import models
 from pipeline.artifacts.episodes import EpisodesFolder
@@ -144,25 +145,46 @@ def run_train(
         start_record["simulated_episodes"] = len(sim)
         start_record["steer_gain"] = train_cfg.physics_steer_gain
     seeds = run_seeds(train_cfg)
+    count, member_record = members(start_record["train_minutes"], train_cfg, variant)
     first: TrainResult | None = None
     for k, seed in enumerate(seeds):
-        try:
-            result = train(model_cfg, dataclasses.replace(train_cfg, seed=seed), splits["train"], splits["val"], norm, variant, progress, start)
-        except ValueError as exc:
-            raise ConfigError(f"train: {exc}") from None
-        result.summary["episodes"] = logged  # simulated ones (physics_steer_gain) are counted under physics_start
-        result.summary["train_minutes"] = start_record["train_minutes"]
-        result.summary["physics_start"] = start_record
-        result.predictor.training = dict(result.summary)
+        trained: list[TrainResult] = []
+        for member in member_seeds(seed, count) if count > 1 else (seed,):
+            try:
+                result = train(model_cfg, dataclasses.replace(train_cfg, seed=member), splits["train"], splits["val"], norm, variant, progress, start)
+            except ValueError as exc:
+                raise ConfigError(f"train: {exc}") from None
+            result.summary["episodes"] = logged  # simulated ones (physics_steer_gain) are counted under physics_start
+            result.summary["train_minutes"] = start_record["train_minutes"]
+            result.summary["physics_start"] = start_record
+            result.predictor.training = dict(result.summary)
+            trained.append(result)
+        if count > 1:  # the first member's folder lists the others (ddk.seed_mean.load reads them back as one model)
+            trained[0].summary[MEMBERS] = member_record | {
+                "seeds": [r.summary["seed"] for r in trained],
+                "folders": [f"{MEMBERS}/{j}" for j in range(1, count)],
+            }
+            trained[0].predictor.training = dict(trained[0].summary)
         if int(os.environ.get("RANK", "0")) == 0:  # under torchrun every rank holds the same model; one writes
-            # the first seed's folder is rewritten first: that drops any older run's seeds/ inside it
+            # the first seed's folder is rewritten first: that drops any older run's seeds/ and members/ inside it
             where, curve = (out_dir, curve_path) if k == 0 else (seed_dir(out_dir, seed), None)
-            with models.writer(where, "train") as w:  # a sealed model folder, renamed into place
-                result.predictor.save(w.path)
-                if curve is None:
-                    models.write_training_curve(result.history, w.path / models.TRAINING_CURVE)
+            for j, result in enumerate(trained):
+                folder = where if j == 0 else where / MEMBERS / str(j)
+                with models.writer(folder, "train") as w:  # a sealed model folder, renamed into place
+                    result.predictor.save(w.path)
+                    if curve is None or j > 0:
+                        models.write_training_curve(result.history, w.path / models.TRAINING_CURVE)
             if curve is not None:
-                models.write_training_curve(result.history, Path(curve))
-        first = first or result
+                models.write_training_curve(trained[0].history, Path(curve))
+        first = first or trained[0]
     assert first is not None  # TrainConfig holds at least one seed
     return first
+
+
+def members(train_minutes: float, cfg: TrainConfig, variant: str) -> tuple[int, dict]:
+    """How many trainings `variant`'s model is the mean of (train.members below train.members_below_minutes of
+    training data; 1: one training, the comparison variants always), and the record of the choice."""
+    record = {"train_minutes": round(train_minutes, 3), "below_minutes": cfg.members_below_minutes, "members": cfg.members}
+    if variant != "ddk" or cfg.members < 2 or not train_minutes < cfg.members_below_minutes:
+        return 1, record
+    return cfg.members, record

@@ -151,6 +151,7 @@ class Training(Record):
     train_windows: int | None = None  # Koopman: the training windows it was sampled from
     physics_start: dict[str, Any] | None = None  # Koopman: whether the state block started at the fitted bicycle (pipeline.train)
     pose_scale: dict[str, Any] | None = None  # physics `pose_scale: true`: the fit of the pose's velocity scale
+    members: dict[str, Any] | None = None  # Koopman train.members: the mean of these trainings (pipeline.train.members)
 
 
 class ModelFile(Record):
@@ -196,6 +197,9 @@ class ModelSummary:
     # the speed its slip and curvature are weighted at (model.coordinate_speed)
     coordinates: str | None = None
     coordinate_speed: float | None = None
+    # a Koopman model that is the mean of several trainings (train.members): their seeds, and the rule that chose it
+    members: tuple[int, ...] | None = None
+    members_below_minutes: float | None = None
 
 
 def _count(v: Any) -> int:
@@ -253,6 +257,8 @@ def model_summary(directory: str | Path) -> ModelSummary:
         input_lag_s=tuple(float(t) for t in (cfg.model or {}).get("input_lag_s") or ()),
         coordinates=coordinates,
         coordinate_speed=(cfg.model or {}).get("coordinate_speed") if coordinates == "curvature" else None,
+        members=tuple(int(k) for k in tr.members.get("seeds", ())) if tr.members else None,
+        members_below_minutes=tr.members.get("below_minutes") if tr.members else None,
     )
 
 

@@ -20,9 +20,16 @@ ModelOption = Annotated[Path, typer.Option("--model", help="The trained Koopman 
 
 def _koopman(model: Path, command: str, carries_lag: bool = False) -> KoopmanPredictor:
     from ddk.model import KoopmanPredictor
+    from ddk.seed_mean import SeedMean
     from pipeline.errors import ModelFileError
 
     loaded = load_models([model], command)[model.name]
+    if isinstance(loaded, SeedMean):
+        raise ModelFileError(
+            model,
+            f"{command}: the model is the mean of {len(loaded.members)} trainings (train.members), which the exports do not carry yet; "
+            "train it with train.members: 1 to export it",
+        )
     if not isinstance(loaded, KoopmanPredictor):
         raise ModelFileError(model, f"a {loaded.kind!r} model is not a Koopman model: only those export")
     if loaded.input_lag is not None and not carries_lag:  # a format that cannot carry the lag's state

@@ -33,6 +33,7 @@ def track(
     """
     from ddk.model import KoopmanPredictor
     from ddk.predictor import LatentLinearModel, subsystem_of
+    from ddk.seed_mean import SeedMean
     from pipeline.config import build_section
     from pipeline.errors import ConfigError
     from pipeline.plan import check_stage
@@ -79,7 +80,7 @@ def track(
         net = loaded
     refs, norm = load_test_references(episodes, cfg)
     # a model in curvature coordinates (model.coordinates) carries its own normalisation: DDK-MPC plans in it
-    model_norm = net.normalisation if isinstance(net, KoopmanPredictor) and not net.normalisation.affine else None
+    model_norm = net.normalisation if isinstance(net, (KoopmanPredictor, SeedMean)) and not net.normalisation.affine else None
     needs_readout = "ddk" in cfg.controllers and (cfg.output == "least_squares" or cfg.compare_outputs)
     training = load_training_segments(episodes)  # the read-out's data, and the envelope the references are placed in
     segments = training if needs_readout else None

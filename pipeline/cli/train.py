@@ -58,4 +58,10 @@ def train(
         f"training data: {ps['train_minutes']:.1f} min, {s['train_windows']} windows; state block started at the fitted bicycle: "
         + ("yes" if ps["used"] else f"no ({ps['why']})")
     )
+    if "members" in s:  # train.members: the model is the mean of several trainings (ddk.seed_mean)
+        mem = s["members"]
+        console.print(
+            f"{variant} is the mean of {len(mem['seeds'])} trainings (seeds {', '.join(map(str, mem['seeds']))}): less than "
+            f"train.members_below_minutes {mem['below_minutes']:g} of training data; the line above is the first's"
+        )
     console.print(f"wrote {out}" + (f" and {curve}" if curve else ""))

@@ -111,6 +111,12 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             notes.append(
                 f"lateral states in curvature coordinates (β = v_y / max(v_x, 1 m/s), κ = yaw rate / max(v_x, 1 m/s){at}; model.coordinates)"
             )
+        if i.members:
+            below = f": less than {fmt(i.members_below_minutes)} min of training data" if i.members_below_minutes is not None else ""
+            notes.append(
+                f"the mean of {len(i.members)} trainings (seeds {', '.join(map(str, i.members))}{below}; train.members), "
+                "one linear model with their latents side by side; time, budget, loss and \\|μ\\| of this row are the first's"
+            )
         if i.train_minutes is not None:
             ps = i.physics_start or {}
             start = "; state block started at the fitted bicycle's linearisation" if ps.get("used") else ""

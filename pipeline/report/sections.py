@@ -362,10 +362,17 @@ def noise_floor_section(tracking: Tracking) -> str:
     return text + markdown_table(["reference", *TRACK_HEADERS], rows)
 
 
-def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = (), coordinates: str | None = None) -> str:
+def exports_section(model_dir: str = "models/ddk", input_lag_s: Sequence[float] = (), coordinates: str | None = None, members: int = 1) -> str:
     """The exports a user can make of this run's DDK (README "Use the model elsewhere"; ddk.export); for a model trained
     on the actuators' lag (`input_lag_s`) ONNX and the FMU, which carry the lag's state; for one in curvature
-    coordinates (`coordinates`) none, which the report says instead of the table."""
+    coordinates (`coordinates`) or the mean of several trainings (`members` > 1) none, which the report says instead
+    of the table."""
+    if members > 1:
+        return (
+            "## Use the model elsewhere\n\n"
+            f"This run's DDK is the mean of {members} trainings (train.members): the exports carry one trained network, and "
+            "`ddk export` refuses the model; one trained with `train.members: 1` exports.\n"
+        )
     if coordinates not in (None, "velocities"):
         return (
             "## Use the model elsewhere\n\n"

@@ -277,7 +277,13 @@ def run_report(
         md.append(step_section(ev))
         if "ddk" in summary.models:  # the trained DDK of this run can leave Python (ddk export)
             ddk_info = infos.get("ddk")
-            md.append(exports_section(input_lag_s=ddk_info.input_lag_s if ddk_info else (), coordinates=ddk_info.coordinates if ddk_info else None))
+            md.append(
+                exports_section(
+                    input_lag_s=ddk_info.input_lag_s if ddk_info else (),
+                    coordinates=ddk_info.coordinates if ddk_info else None,
+                    members=len(ddk_info.members) if ddk_info and ddk_info.members else 1,
+                )
+            )
         windows_png = [p for p in pngs if p.name.startswith("window")]
         others = [p for p in pngs if p.name not in ("rmse_vs_horizon.png", STEP_PLOT, "eigenvalues.png") and p not in windows_png]
         if windows_png or others:

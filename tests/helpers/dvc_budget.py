@@ -12,6 +12,7 @@ CI_BUDGET: dict[str, Any] = {
         "epochs": 2,
         "steps_per_epoch": 3,
         "val_windows": 32,
+        "members": 2,  # the data are little: ddk the mean of two trainings, every stage past train sees one (ddk.seed_mean)
         "variants": {"wddk": {"epochs": 1}, "deepedmd": {"epochs": 1}, "lran": {"epochs": 1}},
     },
     "track": {"horizons": [10], "references": 1, "reference_s": 4.0, "hand_made": False},

@@ -853,3 +853,35 @@ def test_the_pose_table_gives_each_models_velocity_scale_or_why_there_is_none(tm
     assert sx == pytest.approx(1 / 1.01, abs=1e-3) and f"scaled by s_x {sx:.4f}" in rows["scaled"]
     assert "no velocity scale fitted (no training segment longer than 100 steps" in rows["short"]
     assert "scaled by" not in rows["plain"] and "no velocity scale" not in rows["plain"]
+
+
+def test_a_ddk_that_is_the_mean_of_trainings_says_so_and_its_exports_are_said_to_be_refused(tmp_path: Path) -> None:
+    """What the first member's file records (training.members) is what the summary carries; the Models table names the
+    members' seeds and the rule, and the exports section says the exports refuse it."""
+    import json
+
+    from pipeline.artifacts.models import ModelSummary, model_summary
+    from pipeline.report.models import models_table
+    from pipeline.report.sections import exports_section
+    from tests.helpers.models import tiny_koopman
+
+    folder = tiny_koopman(tmp_path / "ddk")
+    assert model_summary(folder).members is None
+    cfg = json.loads((folder / "config.json").read_text())
+    cfg["training"]["members"] = {"train_minutes": 2.4, "below_minutes": 30.0, "members": 2, "seeds": [0, 1000], "folders": ["members/1"]}
+    from ddk.modelfile import write_config
+
+    (folder / "manifest.json").unlink()  # resealed below, after config.json's checksums
+    write_config(folder, cfg)
+    from tests.helpers.artifacts import seal
+
+    seal(folder, "train")
+    info = model_summary(folder)
+    assert (info.members, info.members_below_minutes) == ((0, 1000), 30.0)
+    base = ModelSummary("ddk", "ddk", 16, 10, 1.0, 150, 7500, None, "epochs", 150, 0.1, None)
+    md = models_table({"ddk": dataclasses.replace(base, members=(0, 1000), members_below_minutes=30.0), "other": base}, {}, ["ddk", "other"])
+    rows = {ln.split("|")[1].strip(): ln for ln in md.splitlines() if ln.startswith("| ")}
+    assert "the mean of 2 trainings (seeds 0, 1000: less than 30 min of training data; train.members)" in rows["ddk"]
+    assert "trainings" not in rows["other"]
+    meant = exports_section(members=2)
+    assert "mean of 2 trainings" in meant and "`ddk export` refuses the model" in meant and "ddk export onnx --model" not in meant

@@ -86,7 +86,7 @@ def write_episodes(folder: Path, seed: int = 0) -> Normalisation:
 
 PARAMS = """
 model: {K: 8, encoder_hidden: [8], decoder_hidden: [8]}
-train: {seed: 1, p: 20, batch_size: 16, epochs: 3, steps_per_epoch: 4, val_windows: 32, max_minutes: 0}
+train: {seed: 1, p: 20, batch_size: 16, epochs: 3, steps_per_epoch: 4, val_windows: 32, max_minutes: 0, members: 1}
 evaluate: {split: val}  # another stage's section: train ignores it
 """
 
@@ -214,3 +214,53 @@ def test_seed_and_seeds_that_disagree_are_refused(tmp_path: Path) -> None:
     params.write_text(PARAMS.replace("train: {seed: 1, ", "train: {seed: 1, seeds: [2, 3], "))
     res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "m"), "--params", str(params)])
     assert res.exit_code == 2 and "train.seed 1 and train.seeds [2, 3] disagree" in res.output and not (tmp_path / "m").exists()
+
+
+def test_members_on_little_data_make_one_model_the_mean_of_their_trainings(tmp_path: Path) -> None:
+    """train.members 2 below train.members_below_minutes (the default 30; these data hold 9 s): <out>/ is the first
+    member, the one training of the seed (byte-identical to a members: 1 run's weights), members/1 the second,
+    trained with seed + 1000; the registry loads the two as one model whose prediction is the mean of the two
+    folders' own (the oracle: each loaded alone); the comparison variants stay one training; above the threshold one."""
+    from ddk.model import load as load_one
+    from ddk.seed_mean import SeedMean
+
+    write_episodes(tmp_path / "episodes")
+    params = tmp_path / "params.yaml"
+    params.write_text(PARAMS.replace("members: 1", "members: 2"))
+    one = tmp_path / "one"
+    (tmp_path / "params-one.yaml").write_text(PARAMS)
+    res = CliRunner().invoke(
+        app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(one), "--params", str(tmp_path / "params-one.yaml")]
+    )
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "models" / "ddk"
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(params)])
+    assert res.exit_code == 0, res.output
+    assert "ddk is the mean of 2 trainings (seeds 1, 1001)" in " ".join(res.output.split())
+    cfg = json.loads((out / "config.json").read_text())["training"]
+    assert cfg["seed"] == 1 and cfg["members"]["seeds"] == [1, 1001] and cfg["members"]["folders"] == ["members/1"]
+    assert json.loads((out / "members" / "1" / "config.json").read_text())["training"]["seed"] == 1001
+    assert (out / "weights.safetensors").read_bytes() == (one / "weights.safetensors").read_bytes()
+    pr = load_model(out)
+    assert isinstance(pr, SeedMean) and len(pr.members) == 2
+    eps = read_episodes(EpisodesFolder(tmp_path / "episodes"), "test")
+    s, u = eps[0]
+    want = (load_one(out).predict(s[None, :1], u[None, :50]) + load_one(out / "members" / "1").predict(s[None, :1], u[None, :50])) / 2
+    np.testing.assert_allclose(pr.predict(s[None, :1], u[None, :50]), want, rtol=1e-12, atol=1e-12)
+    # a lost member: one line naming it, never the first member taken for the model
+    import shutil
+
+    shutil.rmtree(out / "members" / "1")
+    from ddk.errors import ModelFileError
+
+    with pytest.raises(ModelFileError, match="a member of this mean of trainings is missing"):
+        load_model(out)
+    res = CliRunner().invoke(
+        app, ["train", "--variant", "wddk", "--episodes", str(tmp_path / "episodes"), "--out", str(tmp_path / "wddk"), "--params", str(params)]
+    )
+    assert res.exit_code == 0, res.output
+    assert not (tmp_path / "wddk" / "members").exists() and "members" not in json.loads((tmp_path / "wddk" / "config.json").read_text())["training"]
+    params.write_text(PARAMS.replace("members: 1", "members: 2, members_below_minutes: 0.1"))  # 9 s is not below 6 s
+    res = CliRunner().invoke(app, ["train", "--episodes", str(tmp_path / "episodes"), "--out", str(out), "--params", str(params)])
+    assert res.exit_code == 0, res.output
+    assert isinstance(load_model(out), KoopmanPredictor) and not (out / "members").exists()
