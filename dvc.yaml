@@ -122,6 +122,7 @@ stages:
         - data/episodes
         - ddk/input_lag.py
         - ddk/model.py
+        - ddk/seed_mean.py
         - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/mlp.py
@@ -203,6 +204,7 @@ stages:
       - ddk/koopman.py
       - ddk/mlp.py
       - ddk/model.py
+      - ddk/seed_mean.py
       - ddk/kinematics.py
       - ddk/model_config.py
       - ddk/modelfile.py
@@ -263,6 +265,7 @@ stages:
         - ddk/koopman.py
         - ddk/mlp.py
         - ddk/model.py
+        - ddk/seed_mean.py
         - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/modelfile.py
@@ -316,6 +319,7 @@ stages:
         - ddk/koopman.py
         - ddk/mlp.py
         - ddk/model.py
+        - ddk/seed_mean.py
         - ddk/kinematics.py
         - ddk/model_config.py
         - ddk/modelfile.py
@@ -399,6 +403,7 @@ stages:
         - ddk/ltv_mpc.py
         - ddk/mlp.py
         - ddk/model.py
+        - ddk/seed_mean.py
         - ddk/model_config.py
         - ddk/modelfile.py
         - ddk/mpc.py
