@@ -96,9 +96,10 @@ class ModelConfig:
     # "velocities": the states as the data hold them; "curvature": the model's lateral states are the slip beta =
     # vy / max(vx, 1 m/s) and the curvature kappa = yaw_rate / max(vx, 1 m/s) (ddk.normalise), in which the kinematic
     # car's steering gain is the same at every speed; the predictor maps to them and back, every consumer sees the
-    # states. "auto": curvature where the training split holds less than `curvature_below_minutes` of data (there
-    # it predicts better; with an hour of the SUV DDK-MPC on it left the hand-made course's braked bend), velocities
-    # otherwise (`resolve_coordinates`; the model file's training.coordinates records the choice).
+    # states. "auto": curvature where the training split holds less than `curvature_below_minutes` of data (on the
+    # README's worked example, 2.4 min, it lost 1 of 18 cells to the fitted bicycle where velocities lost 10; on a few
+    # minutes of the SUV it was not measured against velocities; with an hour of the SUV DDK-MPC on it left the
+    # hand-made course's braked bend), velocities otherwise (`resolve_coordinates`; the model file's training.coordinates records the choice).
     # `coordinate_speed` [m/s]: beta, kappa normalised as the vy, yaw_rate they make at that speed (their errors weigh
     # in the loss as those), `coordinate_vx_weight`: vx's normalised scale divided by it (its errors weigh its
     # square). docs/2026-12-24-curvature.md. Only `ddk` takes it; a model file without it is in velocities.
