@@ -13,6 +13,9 @@ written: `--out` (JSON, every cell).
     OMP_NUM_THREADS=1 /tmp/lane python benchmarks/learning_curve.py --episodes /tmp/fresh2/data/episodes \\
         --physics /tmp/fresh2/models/physics --minutes 2 5 10 30 60 --out /tmp/curve.json
 
+`--members N`: each point trains N seeds (`ddk.seed_mean.member_seeds`: the seed, then seed + 1000 j) and scores each
+alone and their mean (what train.members makes of them below train.members_below_minutes).
+
 A DDK training at the default budget takes ~5-10 min at one thread: 5 points x 2 starts ~1-2 h.
 `--epochs N` trains a reduced budget (a different run: for a quick look only).
 """
@@ -66,12 +69,16 @@ def main() -> None:
     ap.add_argument("--starts", nargs="+", choices=["off", "on"], default=["off", "on"])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--epochs", type=int, default=0, help="a reduced budget (0: train.epochs)")
+    ap.add_argument(
+        "--members", type=int, default=1, help="train this many seeds per point (ddk.seed_mean.member_seeds) and score each and their mean"
+    )
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args()
 
     from ddk.baselines import physics
     from ddk.model import ModelConfig
     from ddk.physics_prior import state_block
+    from ddk.seed_mean import SeedMean, member_seeds
     from ddk.train import TrainConfig, train
     from pipeline.artifacts.episodes import EpisodesFolder
     from pipeline.evaluate import horizon_key, load_windows
@@ -95,9 +102,15 @@ def main() -> None:
         models: dict[str, Any] = {"physics": (bicycle, None)}
         block = state_block(bicycle, norm)
         for start in a.starts:
-            t = time.monotonic()
-            res = train(mc, cfg, eps, val, norm, "ddk", state_start=(block.A, block.B) if start == "on" else None)
-            models[f"ddk_start_{start}"] = (res.predictor, {**res.summary, "wall_s": round(time.monotonic() - t, 1)})
+            trained = []
+            for j, seed in enumerate(member_seeds(cfg.seed, a.members)):
+                t = time.monotonic()
+                res = train(mc, dataclasses.replace(cfg, seed=seed), eps, val, norm, "ddk", state_start=(block.A, block.B) if start == "on" else None)
+                name = f"ddk_start_{start}" + (f"_seed{seed}" if j else "")  # the first: the one training of the seed, as before
+                models[name] = (res.predictor, {**res.summary, "wall_s": round(time.monotonic() - t, 1)})
+                trained.append(res.predictor)
+            if len(trained) > 1:  # what train.members makes of them (ddk.seed_mean)
+                models[f"ddk_start_{start}_mean{len(trained)}"] = (SeedMean(trained), None)
         for name, (pred, summary) in models.items():
             cells = score(pred, ws, horizons)
             rows.append(
@@ -111,7 +124,7 @@ def main() -> None:
             line = "  ".join(
                 f"{horizon_key(h)} " + "/".join(f"{cells[horizon_key(h)][ch]['rmse']:.3g}" for ch in ("x", "y", "yaw", "vx")) for h in horizons
             )
-            print(f"{got:6.2f} min {name:14s} x/y/yaw/vx  {line}", flush=True)
+            print(f"{got:6.2f} min {name:22s} x/y/yaw/vx  {line}", flush=True)
         if a.out:
             a.out.write_text(json.dumps({"episodes": str(a.episodes), "windows": len(ws.ids), "rows": rows}, indent=1))
 

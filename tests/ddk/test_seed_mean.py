@@ -75,7 +75,9 @@ def test_the_kinematic_view_and_the_pose_scale_are_the_members() -> None:
     b._pose_scale = np.array([1.02, 0.98])
     mean = SeedMean([a, b])
     states, controls = _inputs()
-    np.testing.assert_allclose(mean.pose_scale, [1.01, 0.99])
+    scale = mean.pose_scale
+    assert scale is not None
+    np.testing.assert_allclose(scale, np.array([1.01, 0.99]))
     latent = mean.with_pose("latent")
     assert latent.pose == "latent" and mean.pose == "kinematic"
     np.testing.assert_allclose(
