@@ -149,9 +149,18 @@ def run_train(
     first: TrainResult | None = None
     for k, seed in enumerate(seeds):
         trained: list[TrainResult] = []
-        for member in member_seeds(seed, count) if count > 1 else (seed,):
+        for j, member in enumerate(member_seeds(seed, count) if count > 1 else (seed,)):
             try:
-                result = train(model_cfg, dataclasses.replace(train_cfg, seed=member), splits["train"], splits["val"], norm, variant, progress, start)
+                result = train(
+                    model_cfg,
+                    dataclasses.replace(train_cfg, seed=member),
+                    splits["train"],
+                    splits["val"],
+                    norm,
+                    variant,
+                    progress if count == 1 or progress is None else _member_progress(progress, j, count, train_cfg.epochs),
+                    start,
+                )
             except ValueError as exc:
                 raise ConfigError(f"train: {exc}") from None
             result.summary["episodes"] = logged  # simulated ones (physics_steer_gain) are counted under physics_start
@@ -179,6 +188,12 @@ def run_train(
         first = first or trained[0]
     assert first is not None  # TrainConfig holds at least one seed
     return first
+
+
+def _member_progress(progress: Callable[[dict[str, float]], None], j: int, count: int, epochs: int) -> Callable[[dict[str, float]], None]:
+    """Member j's epochs as the stage's: counted on from the members before it (each budgeted `epochs`), out of
+    count x epochs (`epochs_total`), with `member` (1-based) for the progress line."""
+    return lambda row: progress({**row, "epoch": j * epochs + row["epoch"], "epochs_total": count * epochs, "member": j + 1, "members": count})
 
 
 def members(train_minutes: float, cfg: TrainConfig, variant: str) -> tuple[int, dict]:

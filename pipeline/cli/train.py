@@ -42,7 +42,12 @@ def train(
     with StageProgress(f"train {variant}", total=train_cfg.epochs, unit="epochs", console=console, left="upper") as bar:
 
         def epoch_done(row: dict[str, float]) -> None:
-            bar.update(row["epoch"], detail=f"train loss {row['train_loss']:.4g}, val loss {row['val_loss']:.4g}")
+            member = f"member {int(row['member'])}/{int(row['members'])}, " if "member" in row else ""  # train.members
+            bar.update(
+                row["epoch"],
+                total=int(row.get("epochs_total", train_cfg.epochs)),
+                detail=f"{member}train loss {row['train_loss']:.4g}, val loss {row['val_loss']:.4g}",
+            )
 
         result = run_train(episodes, out, model_cfg, train_cfg, variant, progress=epoch_done, curve_path=curve, physics=physics)
     s = result.summary
