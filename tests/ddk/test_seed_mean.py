@@ -8,20 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from ddk.channels import STATE
 from ddk.model import KoopmanNet, KoopmanPredictor, ModelConfig
 from ddk.normalise import Normalisation
 from ddk.predictor import LatentLinearModel, LinearisableReadout, PoseViews, Spectral, subsystem_of
 from ddk.seed_mean import SeedMean, member_seeds
+from tests.ddk.test_model import NORM  # the model tests' normalisation
 
-NORM = Normalisation(
-    state_names=STATE,
-    control_names=("steer", "pedal"),
-    state_center=np.array([0.0, 0.0, 0.0, 10.0, 0.0, 0.0]),
-    state_scale=np.array([5.0, 2.0, 0.3, 4.0, 0.5, 0.2]),
-    control_center=np.array([0.0, 0.1]),
-    control_scale=np.array([3.0, 0.9]),
-)
 CFG = ModelConfig(K=10, encoder_hidden=(16,), decoder_hidden=(16,), pose="latent", input_lag_s=(), coordinates="velocities")
 
 
