@@ -61,6 +61,22 @@ def test_a_model_in_curvature_coordinates_is_refused_by_every_export_in_one_line
         assert not (tmp_path / out).exists()
 
 
+def test_a_mean_of_trainings_is_refused_by_every_export_in_one_line(tmp_path: Path) -> None:
+    """The exports carry one network; exporting the first member of a mean (train.members) would export another
+    model than the one the report scored: one line naming the folder, nothing written."""
+    from ddk.seed_mean import SeedMean
+    from pipeline.artifacts.models import load_model
+    from tests.helpers.models import tiny_mean
+
+    folder = tiny_mean(tmp_path / "ddk", input_lag_s=())
+    assert isinstance(load_model(folder), SeedMean)
+    for fmt, out in (("onnx", "ddk.onnx"), ("fmu", "ddk.fmu"), ("mpc", "ddk_mpc.bin")):
+        extra: list[str | Path] = ["--episodes", tmp_path / "no_episodes"] if fmt == "mpc" else []
+        res = ddk("export", fmt, "--model", folder, *extra, "--out", tmp_path / out)
+        clean_error(res, folder, f"export {fmt}", "the mean of 2 trainings (train.members)")
+        assert not (tmp_path / out).exists()
+
+
 def test_export_onnx_writes_a_graph_onnxruntime_runs(model: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddk.onnx"
     res = ddk("export", "onnx", "--model", model, "--out", out)

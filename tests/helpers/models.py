@@ -35,3 +35,32 @@ def tiny_koopman(
     with writer(Path(directory), "train") as w:
         save(KoopmanNet(cfg, kind=kind), norm, w.path, pose_weights=pose_weights, pose_scale=None if pose_scale is None else np.array(pose_scale))
     return Path(directory)
+
+
+def tiny_mean(directory: Path, members: int = 2, input_lag_s: tuple[float, ...] | None = None) -> Path:
+    """A mean of `members` untrained DDKs (train.members; ddk.seed_mean) laid out as the train stage lays it out: the
+    first member's folder (seed 0) with the others in members/<j> (seed 1000 j), the first's training summary listing
+    them, the whole sealed again."""
+    import json
+
+    from ddk.modelfile import write_config
+    from tests.helpers.artifacts import seal
+
+    directory = Path(directory)
+    tiny_koopman(directory, input_lag_s=input_lag_s)
+    for j in range(1, members):
+        tiny_koopman(directory / "members" / str(j), seed=1000 * j, input_lag_s=input_lag_s)
+    cfg = json.loads((directory / "config.json").read_text())
+    cfg["training"] = {
+        **cfg.get("training", {}),
+        "members": {
+            "train_minutes": 2.4,
+            "below_minutes": 30.0,
+            "members": members,
+            "seeds": [1000 * j for j in range(members)],
+            "folders": [f"members/{j}" for j in range(1, members)],
+        },
+    }
+    (directory / "manifest.json").unlink()  # sealed again below, after config.json's checksums
+    write_config(directory, cfg)
+    return seal(directory, "train")

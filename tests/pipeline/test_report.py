@@ -858,24 +858,14 @@ def test_the_pose_table_gives_each_models_velocity_scale_or_why_there_is_none(tm
 def test_a_ddk_that_is_the_mean_of_trainings_says_so_and_its_exports_are_said_to_be_refused(tmp_path: Path) -> None:
     """What the first member's file records (training.members) is what the summary carries; the Models table names the
     members' seeds and the rule, and the exports section says the exports refuse it."""
-    import json
 
     from pipeline.artifacts.models import ModelSummary, model_summary
     from pipeline.report.models import models_table
     from pipeline.report.sections import exports_section
-    from tests.helpers.models import tiny_koopman
+    from tests.helpers.models import tiny_koopman, tiny_mean
 
-    folder = tiny_koopman(tmp_path / "ddk")
-    assert model_summary(folder).members is None
-    cfg = json.loads((folder / "config.json").read_text())
-    cfg["training"]["members"] = {"train_minutes": 2.4, "below_minutes": 30.0, "members": 2, "seeds": [0, 1000], "folders": ["members/1"]}
-    from ddk.modelfile import write_config
-
-    (folder / "manifest.json").unlink()  # resealed below, after config.json's checksums
-    write_config(folder, cfg)
-    from tests.helpers.artifacts import seal
-
-    seal(folder, "train")
+    assert model_summary(tiny_koopman(tmp_path / "one")).members is None
+    folder = tiny_mean(tmp_path / "ddk")
     info = model_summary(folder)
     assert (info.members, info.members_below_minutes) == ((0, 1000), 30.0)
     base = ModelSummary("ddk", "ddk", 16, 10, 1.0, 150, 7500, None, "epochs", 150, 0.1, None)
