@@ -6,7 +6,7 @@ mean of their four predictions lost none (docs/2026-12-25-seed-mean.md). The mea
 one: its latent is the members' latents stacked, z = [z_1; ...; z_k], its operator blkdiag(A_1, ..., A_k), its
 input matrix [B_1; ...; B_k], and its read-out the mean of the members' read-outs, so that DDK-MPC plans over it
 as over one model (the members' pose scales averaged: its kinematic pose integrates the mean of the members'
-velocities, where each member integrates its own; they differ by the scales' spread, under 1 % on the runs measured).
+velocities, where each member integrates its own; on the worked example the members' lateral scales were 0.967-1.009).
 
 The folder of a mean is the first member's model folder (what a reader that knows nothing of members loads as one
 model) with the others in `members/<j>/`, each a sealed model folder of its own; the first's config.json lists
