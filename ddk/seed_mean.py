@@ -40,6 +40,15 @@ def member_seeds(seed: int, members: int) -> tuple[int, ...]:
     return tuple(seed + MEMBER_STRIDE * j for j in range(members))
 
 
+def _shape(p: KoopmanPredictor) -> tuple:
+    """What members of one mean must share besides their normalisation and lag: kind, history, sizes, pose read-out, frame."""
+    return (p.kind, p.config.c, p.config.m, p.config.n, p.config.pose, p.config.canonical_frame)
+
+
+def _lag(p: KoopmanPredictor) -> tuple[float, ...] | None:
+    return None if p.input_lag is None else tuple(float(a) for a in p.input_lag)
+
+
 class SeedMean(Predictor, PoseViews, Subsystem, Spectral, LatentLinearModel, LinearisableReadout):
     """The mean of `members`' predictions, with every capability of one Koopman model (the module docstring)."""
 
@@ -50,17 +59,9 @@ class SeedMean(Predictor, PoseViews, Subsystem, Spectral, LatentLinearModel, Lin
         for j, p in enumerate(members[1:], start=1):
             if p.normalisation.to_dict() != first.normalisation.to_dict():
                 raise ValueError(f"member {j}'s normalisation differs from the first's: the members must be trained on the same data")
-            if (p.kind, p.config.c, p.config.m, p.config.n, p.config.pose, p.config.canonical_frame) != (
-                first.kind,
-                first.config.c,
-                first.config.m,
-                first.config.n,
-                first.config.pose,
-                first.config.canonical_frame,
-            ):
+            if _shape(p) != _shape(first):
                 raise ValueError(f"member {j}'s model settings differ from the first's (kind, history, sizes, pose, frame)")
-            lag, lag0 = p.input_lag, first.input_lag
-            if (lag is None) != (lag0 is None) or (lag is not None and lag0 is not None and not np.array_equal(lag, lag0)):
+            if _lag(p) != _lag(first):
                 raise ValueError(f"member {j}'s input lag differs from the first's")
         self.members = list(members)
         self.kind = first.kind
@@ -143,9 +144,17 @@ def load(directory: str | Path) -> Predictor:
         return first
     if not isinstance(listed, dict) or not isinstance(listed.get("folders"), list) or not listed["folders"]:
         raise ModelFileError(directory / "config.json", f"training.members must list the other members' folders, got {listed!r}")
+    folders = [str(rel) for rel in listed["folders"]]
+    seeds = listed.get("seeds")
+    if isinstance(seeds, list) and len(seeds) != len(folders) + 1:
+        raise ModelFileError(
+            directory / "config.json", f"training.members lists {len(seeds)} seeds but {len(folders) + 1} members (this folder and {folders})"
+        )
     others = []
-    for rel in listed["folders"]:
-        where = directory / str(rel)
+    for rel in folders:
+        where = directory / rel
+        if not where.resolve().is_relative_to(directory.resolve()) or where.resolve() == directory.resolve():
+            raise ModelFileError(directory / "config.json", f"training.members: a member folder must lie inside the model's, got {rel!r}")
         if not (where / "config.json").is_file():
             raise ModelFileError(where, "a member of this mean of trainings is missing (training.members lists it)")
         others.append(load_one(where))

@@ -95,3 +95,32 @@ def test_members_that_are_not_of_one_model_are_refused() -> None:
 def test_member_seeds_start_at_the_seed_and_keep_the_seeds_means_apart() -> None:
     assert member_seeds(0, 4) == (0, 1000, 2000, 3000) and member_seeds(7, 2) == (7, 1007)
     assert not set(member_seeds(0, 4)) & set(member_seeds(1, 4))
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        ({"seeds": [0, 1000, 2000]}, "lists 3 seeds but 2 members"),  # a member dropped from the list by hand
+        ({"folders": ["../elsewhere"]}, "must lie inside the model's"),
+        ({"folders": ["."]}, "must lie inside the model's"),  # the first member counted twice
+        ({"folders": []}, "must list the other members' folders"),
+    ],
+)
+def test_a_hand_edited_member_list_is_one_line_naming_the_file_not_a_smaller_or_other_mean(tmp_path, edit, message) -> None:
+    """The damage each edit does (a mean of fewer trainings than recorded, a member from outside the folder) is refused
+    with a ModelFileError naming config.json; the untouched folder loads as the mean of its two members."""
+    import json
+
+    from ddk.errors import ModelFileError
+    from ddk.modelfile import write_config
+    from ddk.registry import load_model
+    from tests.helpers.models import tiny_mean
+
+    folder = tiny_mean(tmp_path / "ddk")
+    assert isinstance(load_model(folder), SeedMean)
+    cfg = json.loads((folder / "config.json").read_text())
+    cfg["training"]["members"] |= edit
+    write_config(folder, cfg)
+    with pytest.raises(ModelFileError, match=message) as err:
+        load_model(folder)
+    assert "config.json" in str(err.value)
