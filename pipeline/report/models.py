@@ -115,7 +115,7 @@ def models_table(infos: Mapping[str, ModelSummary], eigs: Mapping[str, np.ndarra
             below = f": less than {fmt(i.members_below_minutes)} min of training data" if i.members_below_minutes is not None else ""
             notes.append(
                 f"the mean of {len(i.members)} trainings (seeds {', '.join(map(str, i.members))}{below}; train.members), "
-                "one linear model with their latents side by side; time, budget, loss and \\|μ\\| of this row are the first's"
+                "one linear model with their latents side by side; time, budget and loss of this row are the first's, max \\|μ\\| all members'"
             )
         if i.train_minutes is not None:
             ps = i.physics_start or {}
