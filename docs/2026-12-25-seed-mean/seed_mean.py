@@ -4,7 +4,8 @@
 
 EFF: a folder of benchmarks/data_efficiency.py (`prepare`, then one `try` per member); OUT: evaluate's folder for the
 mean (no plots); then the tries' names. Scored by evaluate itself (`run_evaluate`, the project's bootstrap settings),
-the members' predictions averaged in physical units at every step; prints each cell's paired ratio mean / bicycle
+the members' predictions averaged in physical units at every step (`ddk.seed_mean.SeedMean`, what train.members
+makes of them); prints each cell's paired ratio mean / bicycle
 with its interval and the verdict of data_efficiency.py (win, tie, LOSS), and the geometric mean of the 18 ratios.
 """
 
@@ -18,27 +19,18 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from ddk.seed_mean import SeedMean  # noqa: E402
 from pipeline.artifacts.models import load_model  # noqa: E402
 from pipeline.config import build_section  # noqa: E402
 from pipeline.evaluate import EvaluateConfig, run_evaluate  # noqa: E402
 
 
-class SeedMean:
-    """Predicts the mean of its members' predictions (each fed the history it needs)."""
-
-    def __init__(self, members: list) -> None:
-        self.members, self.kind = members, "ddk"
-        self.history = max(int(p.history) for p in members)
-
-    def predict(self, inputs: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        c = inputs.shape[1]
-        return np.mean([p.predict(inputs[:, c - int(p.history) :], controls) for p in self.members], axis=0)
-
-
 def main(eff: Path, out: Path, tries: list[str]) -> None:
     cfg = build_section(EvaluateConfig, eff / "params.yaml", "evaluate")
     cfg = dataclasses.replace(cfg, plots=False, subsystem=False, latent_pose=False)
-    models = {"ddk": SeedMean([load_model(eff / "tries" / t / "models/ddk") for t in tries]), "physics": load_model(eff / "models/physics")}
+    members = [load_model(eff / "tries" / t / "models/ddk") for t in tries]
+    # the pipeline's own mean (ddk.seed_mean.SeedMean); one try alone is scored as itself
+    models = {"ddk": SeedMean(members) if len(members) > 1 else members[0], "physics": load_model(eff / "models/physics")}
     run_evaluate(eff / "data/episodes", models, out, cfg)
     ratios = json.loads((out / "ratios.json").read_text())["ratios"]
     lost, logs = 0, []
